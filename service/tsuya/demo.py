@@ -1,0 +1,100 @@
+"""The project's own demo assets, made by code: a character head with a hair cap and
+eyes, a hair-band highlight (the anime "angel ring") and an eye sparkle.
+
+`tsuya demo` writes them to jobs/assets/, where jobs/turntable.json and
+jobs/light_sweep.json find them. Nothing here depends on files from outside the project.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from .io.images import write_png, srgb_encode
+
+SKIN = (0.93, 0.62, 0.50)
+HAIR = (0.10, 0.07, 0.22)
+EYE = (0.05, 0.10, 0.35)
+
+
+def _colored(mesh: trimesh.Trimesh, rgb) -> trimesh.Trimesh:
+    # glTF COLOR_0 is linear; trimesh stores it as uint8 (value * 255).
+    c = np.tile(np.append(np.round(np.asarray(rgb) * 255), 255).astype(np.uint8), (len(mesh.vertices), 1))
+    mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=c)
+    return mesh
+
+
+def head_scene(subdivisions: int = 5) -> trimesh.Scene:
+    """Head (unit sphere, slightly long), a bumpy hair cap and two eyes, as named parts."""
+    head = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    head.vertices *= [0.95, 1.05, 0.98]
+
+    cap = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.09)
+    v = cap.vertices / np.linalg.norm(cap.vertices, axis=1, keepdims=True)
+    az = np.arctan2(v[:, 0], v[:, 2])
+    # Strands: ridges running down from the crown, so model normals scatter a highlight.
+    bump = 0.025 * np.sin(az * 24.0) * np.clip(1.2 - v[:, 1], 0, 1)
+    cap.vertices = v * (1.09 + bump)[:, None] * [0.97, 1.07, 1.0]
+    # Keep the cap above a hairline: high over the face (+Z), low at the back.
+    hairline = 0.42 * np.clip(v[:, 2], 0, 1) - 0.35 * np.clip(-v[:, 2], 0, 1) + 0.05
+    keep = (v[:, 1] > hairline)[cap.faces].all(axis=1)
+    cap.update_faces(keep)
+    cap.remove_unreferenced_vertices()
+
+    eyes = []
+    for x in (-0.34, 0.34):
+        e = trimesh.creation.icosphere(subdivisions=3, radius=0.16)
+        e.vertices *= [1.0, 1.3, 0.45]
+        e.apply_translation([x, 0.05, 0.93])
+        eyes.append(e)
+    eyes = trimesh.util.concatenate(eyes)
+
+    scene = trimesh.Scene()
+    scene.add_geometry(_colored(head, SKIN), geom_name="head", node_name="head")
+    scene.add_geometry(_colored(cap, HAIR), geom_name="hair", node_name="hair")
+    scene.add_geometry(_colored(eyes, EYE), geom_name="eyes", node_name="eyes")
+    return scene
+
+
+def band_texture(w: int = 512, h: int = 96) -> np.ndarray:
+    """The hair band: a bright strip with a saw-tooth lower edge, soft alpha. (h, w, 4)
+    linear premultiplied."""
+    x = (np.arange(w) + 0.5) / w
+    y = (np.arange(h) + 0.5) / h
+    X, Y = np.meshgrid(x, y)
+    teeth = 0.62 + 0.28 * np.abs(((X * 9.0) % 1.0) - 0.5) * 2.0
+    top = 0.18 + 0.05 * np.sin(X * np.pi * 2.0)
+    edge = 1.5 / h
+    a = (np.clip((Y - top) / edge + 0.5, 0, 1) * np.clip((teeth - Y) / edge + 0.5, 0, 1)
+         * np.clip(np.sin(np.pi * X) * 3.0, 0, 1))
+    rgb = np.array([1.0, 0.95, 1.0])
+    return np.concatenate([a[..., None] * rgb, a[..., None]], axis=2).astype(np.float32)
+
+
+def sparkle_texture(n: int = 96) -> np.ndarray:
+    """A four-pointed star. (n, n, 4) linear premultiplied."""
+    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    X, Y = np.meshgrid(c, c)
+    r = np.abs(X) ** 0.5 + np.abs(Y) ** 0.5
+    a = np.clip((0.75 - r) * n / 6.0, 0, 1)
+    return np.stack([a, a, a, a], axis=2).astype(np.float32)
+
+
+def _png(path: Path, premul: np.ndarray) -> None:
+    a = premul[..., 3:4]
+    straight = np.where(a > 0, premul[..., :3] / np.where(a > 0, a, 1), 0)
+    rgba = np.concatenate([srgb_encode(straight), a], axis=2)
+    write_png(path, np.round(np.clip(rgba, 0, 1) * 255).astype(np.uint8))
+
+
+def make_demo_assets(out: Path) -> list[Path]:
+    """Write head.glb, hair_band.png and sparkle.png into `out`; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "head.glb", out / "hair_band.png", out / "sparkle.png"]
+    tmp = paths[0].with_name(".head.glb.tmp")
+    head_scene().export(tmp, file_type="glb")
+    tmp.replace(paths[0])
+    _png(paths[1], band_texture())
+    _png(paths[2], sparkle_texture())
+    return paths

@@ -1,0 +1,345 @@
+"""The frame pass: one mesh, its highlight layers and the targets a job asked for.
+
+`FrameRenderer` uploads the mesh and textures once per job, compiles the one shader
+variant the job needs (no AOV target that was not asked for, no cube pass in direct mode,
+no pseudo-normal attribute for a layer with gamma = 0), and per frame: updates the cube
+maps whose layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back
+into caller-owned, preallocated numpy arrays.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import moderngl
+import numpy as np
+
+from ..method.frame import Camera, Cel
+from ..method.normals import pseudo_offsets
+from . import textures
+from .envmap import CubeBuilder, LayerEnv
+from .programs import Programs
+
+COLOR_AOVS = ("diffuse", "highlight")
+DATA_AOVS = ("N", "Nb", "Z")
+AOV_COMPONENTS = {"beauty": 4, "diffuse": 4, "highlight": 4, "N": 4, "Nb": 4, "Z": 1}
+
+
+@dataclass
+class GpuLayer:
+    """A highlight layer's per-job data as the GPU pass needs it."""
+
+    env: LayerEnv
+    center: np.ndarray              # O, (3,) float64 mesh coordinates
+    gamma: float
+    intensity: float
+    lookup: str                     # "reflect" | "normal"
+    space: str                      # "view" | "world"
+    face_mask: np.ndarray | None = None     # (m,) bool
+    mask_image: np.ndarray | None = None    # (H, W, 1) float32, sampled with mesh UVs
+
+
+@dataclass
+class Targets:
+    """What a frame produces: resolution, anti-aliasing, AOVs, PNG bit depth (or None)."""
+
+    width: int
+    height: int
+    aa: str = "none"            # "none" | "msaa" | "ssaa"
+    samples: int = 1
+    aovs: tuple[str, ...] = ()
+    exr: bool = True
+    png_bits: int | None = 8
+
+
+@dataclass
+class Timings:
+    env_ms: float = 0.0
+    draw_ms: float = 0.0
+    readback_ms: float = 0.0
+    cube_rebuilds: int = 0
+
+
+@dataclass
+class FrameArrays:
+    """Preallocated readback arrays for one frame (row 0 = image top)."""
+
+    exr: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (H, W, C)
+    png: np.ndarray | None = None
+
+
+class FrameRenderer:
+    """Renders frames of one mesh with fixed layers and targets on a warm context."""
+
+    def __init__(self, ctx: moderngl.Context, programs: Programs, mesh, origin: np.ndarray,
+                 radius: float, layers: list[GpuLayer], cel: Cel, base: str, base_color,
+                 env_mode: str, face_size: int, targets: Targets, projection: str):
+        self.ctx, self.programs = ctx, programs
+        self.layers, self.cel, self.targets = layers, cel, targets
+        self.env_mode = env_mode
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self.base_color = tuple(float(c) for c in base_color)
+        self._objs: list = []
+        self._make_program(mesh, base, projection)
+        self._upload_mesh(mesh, radius)
+        self._make_targets()
+        self.cubes = (CubeBuilder(ctx, programs, face_size, len(layers))
+                      if env_mode == "cube" and layers else None)
+        self.timings = Timings()
+
+    # ------------------------------------------------------------ set-up
+
+    def _make_program(self, mesh, base, projection):
+        L = self.layers
+        self.pslot, n_pseudo = [], 0
+        for lay in L:
+            if lay.gamma > 0.0:
+                self.pslot.append(n_pseudo)
+                n_pseudo += 1
+            else:
+                self.pslot.append(-1)
+        self.aov_index = {}
+        t = self.targets
+        for name in ("diffuse", "highlight", "N", "Nb", "Z"):
+            if t.exr and name in t.aovs:
+                self.aov_index[name] = 1 + len(self.aov_index)
+        self.target_names = ["beauty", *self.aov_index]
+        self.base = base
+        d: dict[str, object] = {
+            "NUM_LAYERS": len(L), "NUM_PSEUDO": n_pseudo, "NUM_TARGETS": len(self.target_names),
+            "ENV_CUBE": self.env_mode == "cube", "ENV_DIRECT": self.env_mode == "direct",
+            "PERSPECTIVE": projection == "perspective",
+            "BASE_TEXTURE": base == "texture", "BASE_VERTEX": base == "vertex",
+            "MASK_FACES": any(x.face_mask is not None for x in L),
+            "MASK_TEXTURE": any(x.mask_image is not None for x in L),
+        }
+        if L:
+            b = lambda xs: "bool[](" + ",".join("true" if x else "false" for x in xs) + ")"
+            d["LAYER_REFLECT"] = b([x.lookup == "reflect" for x in L])
+            d["LAYER_WORLD"] = b([x.space == "world" for x in L])
+            d["LAYER_PSLOT"] = "int[](" + ",".join(str(s) for s in self.pslot) + ")"
+        for name, idx in self.aov_index.items():
+            d["TARGET_" + name.upper()] = idx
+        self.defines = d
+        self.prog = self.programs.get("shade.vert", "shade.frag", d)
+
+    def _buffer(self, data: np.ndarray) -> moderngl.Buffer:
+        buf = self.ctx.buffer(np.ascontiguousarray(data).tobytes())
+        self._objs.append(buf)
+        return buf
+
+    def _texture(self, tex):
+        self._objs.append(tex)
+        return tex
+
+    def _upload_mesh(self, mesh, radius):
+        ctx, L = self.ctx, self.layers
+        pos = (np.asarray(mesh.positions, dtype=np.float64) - self.origin).astype(np.float32)
+        content = [(self._buffer(pos), "3f", "in_pos"),
+                   (self._buffer(mesh.normals.astype(np.float32)), "3f", "in_normal")]
+        if (self.base == "texture" or any(x.mask_image is not None for x in L)):
+            content.append((self._buffer(mesh.uvs.astype(np.float32)), "2f", "in_uv"))
+        if self.base == "vertex":
+            content.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
+        for i, lay in enumerate(L):
+            if self.pslot[i] >= 0:
+                po = pseudo_offsets(mesh.positions, lay.center, radius)
+                content.append((self._buffer(po), "3f", f"in_po{self.pslot[i]}"))
+        ibo = self._buffer(np.asarray(mesh.faces, dtype=np.uint32))
+        self.vao = ctx.vertex_array(self.prog, content, ibo, index_element_size=4, skip_errors=True)
+        self._objs.append(self.vao)
+        self.n_faces = len(mesh.faces)
+
+        self.units: dict[str, int] = {}
+        unit = 0
+        if self.base == "texture":
+            straight = mesh.base_texture.copy()
+            a = straight[..., 3:4]
+            straight[..., :3] = np.where(a > 0, straight[..., :3] / np.where(a > 0, a, 1), 0)
+            self.base_tex = self._texture(textures.upload(ctx, straight[..., :3]))
+            self.base_tex.repeat_x = self.base_tex.repeat_y = True
+            self.units["u_base_tex"] = unit
+            unit += 1
+        if self.defines["MASK_FACES"]:
+            bits = np.zeros(self.n_faces, dtype=np.uint8)
+            for i, lay in enumerate(L):
+                m = lay.face_mask if lay.face_mask is not None else np.ones(self.n_faces, bool)
+                bits |= (m.astype(np.uint8) << i)
+            w = min(4096, max(1, self.n_faces))
+            h = -(-self.n_faces // w)
+            data = np.zeros(w * h, dtype=np.uint8)
+            data[: self.n_faces] = bits
+            self.mask_tex = self._texture(ctx.texture((w, h), 1, data.tobytes(), dtype="u1"))
+            self.mask_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self.units["u_face_mask"] = unit
+            unit += 1
+        self.layer_units = unit
+        if self.defines["MASK_TEXTURE"]:
+            self.mask_texs = []
+            for lay in L:
+                img = lay.mask_image if lay.mask_image is not None else np.ones((1, 1, 1), np.float32)
+                tex = self._texture(textures.upload(ctx, img))
+                tex.repeat_x = tex.repeat_y = True
+                self.mask_texs.append(tex)
+
+    def _make_targets(self):
+        ctx, t = self.ctx, self.targets
+        k = t.samples if t.aa == "ssaa" else 1
+        ms = t.samples if t.aa == "msaa" else 0
+        self.shade_size = (t.width * k, t.height * k)
+        fmt = lambda n: "f4" if n in DATA_AOVS else "f2"
+        self.shade_texs = [self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
+                           for n in self.target_names]
+        depth = self._texture(ctx.depth_renderbuffer(self.shade_size, samples=ms))
+        self.shade_fbo = ctx.framebuffer(self.shade_texs, depth)
+        self._objs.append(self.shade_fbo)
+        aa = t.aa != "none"
+        self.read_fbo = self.shade_fbo
+        self.resolve = None
+        if aa or t.png_bits:
+            outs = []
+            if aa and t.exr:
+                self.res_texs = [self._texture(ctx.texture((t.width, t.height), AOV_COMPONENTS[n], dtype=fmt(n)))
+                                 for n in self.target_names]
+                outs += self.res_texs
+            if t.png_bits:
+                self.png_tex = self._texture(ctx.texture((t.width, t.height), 4,
+                                                         dtype="f1" if t.png_bits == 8 else "f4"))
+                outs.append(self.png_tex)
+            d = {"NUM_SRC": len(self.target_names),
+                 "SRC_IS_DATA": "bool[](" + ",".join("true" if n in DATA_AOVS else "false"
+                                                    for n in self.target_names) + ")",
+                 "MSAA": ms if ms else None, "SSAA": k if k > 1 else None,
+                 "RESOLVE_TARGETS": bool(aa and t.exr), "PNG_OUT": bool(t.png_bits),
+                 "PNG_LOCATION": len(self.target_names) if (aa and t.exr) else 0}
+            self.resolve = self.programs.get("fullscreen.vert", "resolve.frag", d)
+            self.resolve_vao = ctx.vertex_array(self.resolve, [])
+            self._objs.append(self.resolve_vao)
+            self.resolve_fbo = ctx.framebuffer(outs)
+            self._objs.append(self.resolve_fbo)
+            if aa and t.exr:
+                self.read_fbo = self.resolve_fbo
+
+    def new_arrays(self) -> FrameArrays:
+        """Readback arrays for one frame, to be reused (no per-frame allocation)."""
+        t = self.targets
+        out = FrameArrays()
+        if t.exr:
+            for n in self.target_names:
+                dt = np.float32 if n in DATA_AOVS else np.float16
+                out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS[n]), dtype=dt)
+        if t.png_bits:
+            out.png = np.empty((t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32)
+        return out
+
+    # ------------------------------------------------------------ per frame
+
+    def _set(self, name, value):
+        if name in self.prog:
+            u = self.prog[name]
+            if isinstance(value, np.ndarray):
+                # The compiler may drop trailing array elements no code reads.
+                flat = value.reshape(len(value), -1)[: u.array_length]
+                u.write(flat.astype(np.int32 if value.dtype.kind in "iu" else np.float32).tobytes())
+            else:
+                u.value = value
+
+    def render(self, camera: Camera, light_world: np.ndarray,
+               positions: list[tuple[float, float]], out: FrameArrays) -> Timings:
+        """Draw one frame into `out`. positions: each layer's (u, v) this frame."""
+        ctx, L = self.ctx, self.layers
+        tm = Timings()
+        t0 = time.perf_counter()
+        if self.cubes is not None:
+            for i, lay in enumerate(L):
+                if self.cubes.update(i, lay.env, positions[i]):
+                    tm.cube_rebuilds += 1
+        t1 = time.perf_counter()
+        tm.env_ms = (t1 - t0) * 1e3
+
+        view = camera.view_matrix(self.origin)
+        proj = camera.projection_matrix(flip_y=True)
+        rot = camera.rot
+        f4 = lambda m: tuple(np.asarray(m, dtype=np.float64).T.reshape(-1))  # column-major
+        self._set("u_modelview", f4(view))
+        self._set("u_proj", f4(proj))
+        self._set("u_view_rot", f4(rot.T))
+        self._set("u_cam_rot", f4(rot))
+        self._set("u_light", tuple(rot.T @ np.asarray(light_world, dtype=np.float64)))
+        c = self.cel
+        self._set("u_threshold", c.threshold)
+        self._set("u_softness", c.softness)
+        self._set("u_lit", tuple(c.lit))
+        self._set("u_shade", tuple(c.shade))
+        self._set("u_base_color", self.base_color)
+        for name, unit in self.units.items():
+            self._set(name, unit)
+        if self.base == "texture":
+            self.base_tex.use(self.units["u_base_tex"])
+        if self.defines["MASK_FACES"]:
+            self.mask_tex.use(self.units["u_face_mask"])
+        if L:
+            self._set("u_gamma", np.array([x.gamma for x in L], np.float32))
+            self._set("u_intensity", np.array([x.intensity for x in L], np.float32))
+            u = self.layer_units
+            if self.cubes is not None:
+                for i in range(len(L)):
+                    self.cubes.cubes[i].use(u + i)
+                self._set("u_cube", np.arange(u, u + len(L), dtype=np.int32))
+                u += len(L)
+            else:
+                for i, lay in enumerate(L):
+                    lay.env.hl_tex.use(u + 2 * i)
+                    lay.env.bg_tex.use(u + 2 * i + 1)
+                self._set("u_hl", np.arange(u, u + 2 * len(L), 2, dtype=np.int32))
+                self._set("u_bg", np.arange(u + 1, u + 2 * len(L), 2, dtype=np.int32))
+                self._set("u_rect", np.array([lay.env.rect(positions[i]) for i, lay in enumerate(L)], np.float32))
+                self._set("u_pad", np.array([lay.env.pad for lay in L], np.float32))
+                self._set("u_bg_scale", np.array([lay.env.bg_scale for lay in L], np.float32))
+                u += 2 * len(L)
+            if self.defines["MASK_TEXTURE"]:
+                for i, tex in enumerate(self.mask_texs):
+                    tex.use(u + i)
+                self._set("u_mask_tex", np.arange(u, u + len(L), dtype=np.int32))
+
+        self.shade_fbo.use()
+        ctx.viewport = (0, 0, *self.shade_size)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        self.shade_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self.vao.render(moderngl.TRIANGLES)
+        if self.resolve is not None:
+            for j, tex in enumerate(self.shade_texs):
+                tex.use(j)
+            if "u_src" in self.resolve:
+                self.resolve["u_src"].write(np.arange(len(self.shade_texs), dtype=np.int32).tobytes())
+            self.resolve_fbo.use()
+            ctx.viewport = (0, 0, self.targets.width, self.targets.height)
+            ctx.disable(moderngl.DEPTH_TEST)
+            self.resolve_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.finish()
+        t2 = time.perf_counter()
+        tm.draw_ms = (t2 - t1) * 1e3
+
+        if out.exr:
+            for j, name in enumerate(self.target_names):
+                arr = out.exr[name]
+                self.read_fbo.read_into(arr, attachment=j, components=arr.shape[2],
+                                        dtype="f4" if arr.dtype == np.float32 else "f2")
+        if out.png is not None:
+            att = len(self.target_names) if (self.targets.aa != "none" and self.targets.exr) else 0
+            self.resolve_fbo.read_into(out.png, attachment=att, components=4,
+                                       dtype="f1" if out.png.dtype == np.uint8 else "f4")
+        tm.readback_ms = (time.perf_counter() - t2) * 1e3
+        self.timings = tm
+        return tm
+
+    def release(self):
+        """Release every GL object this renderer made (the programs stay cached)."""
+        if self.cubes is not None:
+            self.cubes.release()
+        for lay in self.layers:
+            lay.env.release()
+        for obj in reversed(self._objs):
+            obj.release()
+        self._objs.clear()

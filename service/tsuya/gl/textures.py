@@ -1,0 +1,50 @@
+"""Images to GL textures: half float, rows flipped once on upload, mipmapped.
+
+Images arrive as (H, W, C) float32 linear arrays with row 0 at the top (io.images);
+GL's row 0 is the bottom, so rows are flipped here and nowhere else. Values beyond the
+half-float range are clamped to +-65504 (never Inf).
+"""
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+
+HALF_MAX = 65504.0
+HL_PAD = 1  # transparent texels around a highlight texture (see shaders/latlong.glsl)
+
+
+def to_half(img: np.ndarray) -> np.ndarray:
+    """float16 copy, clamped to the half range, rows flipped for GL."""
+    return np.ascontiguousarray(np.clip(img, -HALF_MAX, HALF_MAX)[::-1]).astype(np.float16)
+
+
+def upload(ctx: moderngl.Context, img: np.ndarray, repeat_x: bool = False,
+           mipmaps: bool = True) -> moderngl.Texture:
+    """A half-float texture of img (H, W, C), C in 1..4."""
+    h, w, c = img.shape
+    tex = ctx.texture((w, h), c, to_half(img).tobytes(), dtype="f2")
+    tex.repeat_x = repeat_x
+    tex.repeat_y = False
+    if mipmaps:
+        tex.build_mipmaps()
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+    else:
+        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+    return tex
+
+
+def upload_highlight(ctx: moderngl.Context, img: np.ndarray) -> tuple[moderngl.Texture, tuple]:
+    """Highlight texture with a transparent border, and its pad transform (sx, sy, ox, oy)
+    mapping unpadded (s, t) to padded texture coordinates."""
+    h, w = img.shape[:2]
+    padded = np.zeros((h + 2 * HL_PAD, w + 2 * HL_PAD, 4), dtype=np.float32)
+    padded[HL_PAD:HL_PAD + h, HL_PAD:HL_PAD + w] = img
+    pw, ph = w + 2 * HL_PAD, h + 2 * HL_PAD
+    return upload(ctx, padded), (w / pw, h / ph, HL_PAD / pw, HL_PAD / ph)
+
+
+def constant(ctx: moderngl.Context, rgba) -> moderngl.Texture:
+    """A 1x1 texture of a constant colour (stands in for an absent image)."""
+    tex = ctx.texture((1, 1), 4, np.asarray(rgba, dtype=np.float16).tobytes(), dtype="f2")
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return tex

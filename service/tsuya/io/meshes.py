@@ -1,0 +1,610 @@
+"""Mesh loading: any supported file -> one flat, render-ready `MeshData`.
+
+`load_mesh` reads OBJ, PLY, STL, OFF, glTF, GLB and VRM (VRM is glTF binary) with
+trimesh, flattens the scene graph with its node transforms into ONE triangle list in
+world coordinates, and returns positions (float64), unit normals, uint32 faces, and at
+most one colour source of each kind:
+
+* ``colors``: linear RGBA vertex colours. trimesh stores vertex colours as uint8. For
+  glTF/GLB, trimesh quantises the (linear) float COLOR_0 accessor to ``round(255*c)``
+  without any transfer function, so these are only divided by 255. For the other
+  formats (PLY/OBJ/OFF) 8-bit vertex colours are taken to be sRGB-encoded and decoded
+  with the exact sRGB EOTF.
+* ``base_texture`` + ``uvs``: ONE base-colour texture for the whole mesh, float32
+  linear, premultiplied alpha, row 0 = top of the image; UVs in the OpenGL
+  convention (v = 0 at the bottom row). When the parts use different textures (or
+  some parts are textured and others only have a colour, or factors differ between
+  parts) the textures are packed side by side into an atlas here (trimesh's own
+  packing on concatenation was checked on the Godette VRM and returns wrong colours
+  for the parts that share a texture). A texture used with repeating UVs (outside
+  [0, 1]) is tiled in the atlas over the integer UV range its parts use, so repeat
+  wrapping survives packing; an untextured part gets a small solid block of its
+  base colour. Per-part colour factors are baked into the atlas in that case.
+  A texture with only one user keeps its UVs unchanged (sample it with REPEAT).
+* ``base_color``: the linear material base-colour factor shared by all parts (None
+  when no part has one, or when it was baked into the atlas / vertex colours).
+
+The albedo the renderer should use is ``base_color * colors * base_texture(uv)`` where
+each missing term is 1. Material alpha follows glTF: OPAQUE materials get alpha 1,
+MASK materials get alpha thresholded at alphaCutoff (default 0.5), BLEND keeps alpha.
+For OBJ materials with a texture map the Kd colour is ignored (trimesh reports 0.4
+grey when the file has none); trimesh's 2x2 placeholder image (made when an OBJ has
+UVs but no material, e.g. spot.obj which has no ``mtllib``) is not a texture.
+
+Normals: ``normals="auto"`` keeps the file's vertex normals where they are finite and
+non-zero (renormalised; e.g. BoxBadNormals.glb stores four zero normals and four of
+length 0.1), and replaces the others with computed ones; a stored normal more than
+120 degrees away from EVERY non-degenerate face using the vertex is also treated as
+invalid (this replaces 2 of Godette's 3109 normals, at a mis-wound triangle).
+``normals="recompute"`` always computes. Computed normals are area weighted face
+normal sums; when the winding is inconsistent, trimesh's ``fix_winding`` is run on a
+copy and each connected component keeps the orientation of the majority (by area) of
+its faces, so the normals are coherent. The output faces keep the file's order AND
+winding (`groups` index them). Vertices touching only zero-area faces take a
+neighbour's normal (or +Z): output normals are always finite unit vectors.
+
+Vertices no face references are dropped (per part, order kept); everything else is
+kept as stored (``process=False``: no merging, so UV seams survive).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field as dc_field
+from pathlib import Path
+
+import numpy as np
+
+from tsuya.errors import MeshError
+
+SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
+_FILE_TYPE_ALIASES = {"vrm": "glb"}
+_LINEAR_FILE_TYPES = ("gltf", "glb")  # vertex colours stored linear
+_ATLAS_PAD = 4  # px of edge-replicated gutter around each atlas block
+_SOLID_BLOCK = 4  # px, content size of a solid-colour atlas block
+_MAX_TILES = 64  # tiles of one repeating texture in the atlas
+_MAX_ATLAS_SIDE = 16384
+_WINDING_FIX_MAX_FACES = 1_000_000
+# a stored normal more than 120 degrees from EVERY adjacent face is treated as invalid
+_OPPOSED_DOT = -0.5
+
+
+@dataclass
+class MeshData:
+    """A flat triangle mesh ready for upload.
+
+    positions (n, 3) float64 world coordinates; normals (n, 3) float32 unit;
+    faces (m, 3) uint32; colors (n, 4) float32 linear or None; uvs (n, 2) float32
+    (OpenGL: (0, 0) = bottom-left of the image) or None; base_texture (H, W, 4)
+    float32 linear premultiplied, row 0 = top, or None; base_color (4,) float32
+    linear or None; groups: part name -> (k,) int64 face indices; source: path.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray | None
+    uvs: np.ndarray | None
+    base_texture: np.ndarray | None
+    base_color: np.ndarray | None
+    groups: dict[str, np.ndarray] = dc_field(default_factory=dict)
+    source: str = ""
+
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float64: min and max corner of the positions."""
+        return np.stack([self.positions.min(axis=0), self.positions.max(axis=0)])
+
+
+# ----------------------------------------------------------------------------- colour
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """Exact sRGB EOTF on values in [0, 1] (any shape), float64 out."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+_SRGB_LUT = srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)
+
+
+def _rgba_uint8_to_linear(rgba: np.ndarray, srgb: bool) -> np.ndarray:
+    """(..., 4) uint8 -> (..., 4) float32; RGB sRGB-decoded when `srgb`, alpha / 255."""
+    rgba = np.asarray(rgba)
+    out = np.empty(rgba.shape, dtype=np.float32)
+    if srgb:
+        out[..., :3] = _SRGB_LUT[rgba[..., :3]]
+    else:
+        out[..., :3] = rgba[..., :3].astype(np.float32) / 255.0
+    out[..., 3] = rgba[..., 3].astype(np.float32) / 255.0
+    return out
+
+
+def _to_rgba_uint8(colors: np.ndarray) -> np.ndarray:
+    """(n, 3|4) uint8 -> (n, 4) uint8 (alpha 255 when missing)."""
+    colors = np.asarray(colors)
+    if colors.shape[1] == 3:
+        colors = np.concatenate([colors, np.full((len(colors), 1), 255, colors.dtype)], 1)
+    return colors[:, :4]
+
+
+def _image_to_linear_premul(image) -> np.ndarray:
+    """PIL image (sRGB) -> (H, W, 4) float32 linear, premultiplied alpha, row 0 = top."""
+    if image.mode not in ("RGBA", "RGB", "L", "LA", "P", "PA"):
+        # 16-bit / float modes: go through 8-bit RGBA (sRGB-encoded data assumed)
+        image = image.convert("RGB")
+    arr = np.asarray(image.convert("RGBA"), dtype=np.uint8)
+    out = _rgba_uint8_to_linear(arr, srgb=True)
+    out[..., :3] *= out[..., 3:4]
+    return out
+
+
+def _is_placeholder_image(image) -> bool:
+    """True for trimesh's `empty_material()` 2x2 RGBA (100, 100, 100, 255) image."""
+    if image.size != (2, 2) or image.mode != "RGBA":
+        return False
+    arr = np.asarray(image)
+    return bool((arr == np.array([100, 100, 100, 255], np.uint8)).all())
+
+
+def _image_key(image) -> str:
+    h = hashlib.sha1(image.tobytes())
+    h.update(f"{image.mode}{image.size}".encode())
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------- parts
+
+@dataclass
+class _Part:
+    name: str
+    positions: np.ndarray  # (n, 3) float64 world
+    faces: np.ndarray  # (m, 3) int64 local
+    normals: np.ndarray | None  # (n, 3) float64 world, stored (not validated)
+    uv: np.ndarray | None  # (n, 2) float64
+    image: object | None  # PIL image
+    alpha_mode: str | None  # glTF alphaMode; None for non-PBR
+    alpha_cutoff: float
+    factor: np.ndarray | None  # (4,) float32 linear
+    colors: np.ndarray | None  # (n, 4) float32 linear
+
+
+def _material_info(visual, n: int):
+    """-> (uv, image, alpha_mode, alpha_cutoff, factor) of a trimesh visual."""
+    from trimesh.visual.material import PBRMaterial, SimpleMaterial
+
+    uv = image = factor = alpha_mode = None
+    cutoff = 0.5
+    mat = getattr(visual, "material", None)
+    raw_uv = getattr(visual, "uv", None)
+    if raw_uv is not None and len(raw_uv) == n:
+        uv = np.asarray(raw_uv, dtype=np.float64).reshape(n, -1)[:, :2]
+    if isinstance(mat, PBRMaterial):
+        image = mat.baseColorTexture
+        if mat.baseColorFactor is not None:
+            f = _to_rgba_uint8(np.asarray(mat.baseColorFactor).reshape(1, -1))[0]
+            factor = _rgba_uint8_to_linear(f, srgb=False)  # glTF factor is linear
+        alpha_mode = (mat.alphaMode or "OPAQUE").upper()
+        if mat.alphaCutoff is not None:
+            cutoff = float(mat.alphaCutoff)
+    elif isinstance(mat, SimpleMaterial):
+        image = mat.image
+        if image is not None and _is_placeholder_image(image):
+            image = None
+        elif image is None and mat.diffuse is not None:
+            f = _to_rgba_uint8(np.asarray(mat.diffuse).reshape(1, -1))[0]
+            factor = _rgba_uint8_to_linear(f, srgb=True)  # MTL Kd: sRGB convention
+    if image is not None and uv is None:
+        image = None  # a texture nobody can sample
+    return uv, image, alpha_mode, cutoff, factor
+
+
+def _vertex_colors(geom, file_type: str) -> np.ndarray | None:
+    """(n, 4) float32 linear vertex colours of a trimesh geometry, or None."""
+    visual = geom.visual
+    n = len(geom.vertices)
+    linear = file_type in _LINEAR_FILE_TYPES
+    attr = getattr(visual, "vertex_attributes", None)
+    if getattr(visual, "kind", None) in ("vertex", "face"):
+        vc = _to_rgba_uint8(np.asarray(visual.vertex_colors))
+        if len(vc) == n:
+            return _rgba_uint8_to_linear(vc, srgb=not linear)
+    if attr is not None and "color" in attr:  # glTF COLOR_0 next to a texture
+        c = np.asarray(attr["color"])
+        if c.ndim == 2 and len(c) == n and c.shape[1] in (3, 4):
+            if c.dtype.kind == "f":
+                c = c.astype(np.float32)
+                if c.shape[1] == 3:
+                    c = np.concatenate([c, np.ones((n, 1), np.float32)], 1)
+                return np.clip(c, 0.0, 1.0)
+            scale = 65535.0 if c.dtype.itemsize == 2 else 255.0
+            out = c.astype(np.float32) / scale
+            if out.shape[1] == 3:
+                out = np.concatenate([out, np.ones((n, 1), np.float32)], 1)
+            return out
+    return None
+
+
+def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
+    import trimesh
+
+    parts: list[_Part] = []
+    used: set[str] = set()
+    n_points = 0
+    for node in scene.graph.nodes_geometry:
+        transform, gname = scene.graph[node]
+        geom = scene.geometry.get(gname)
+        if not isinstance(geom, trimesh.Trimesh):
+            if geom is not None and hasattr(geom, "vertices"):
+                n_points += len(geom.vertices)
+            continue
+        faces = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
+        if len(faces) == 0:
+            continue
+        stored = geom._cache.cache.get("vertex_normals")  # only present when read from file
+        verts = np.asarray(geom.vertices, dtype=np.float64).reshape(-1, 3)
+        n = len(verts)
+        if faces.min() < 0 or faces.max() >= n:
+            bad = int(((faces < 0) | (faces >= n)).any(axis=1).sum())
+            raise MeshError(field, f"part {gname!r}: {bad} faces index vertices out of "
+                                   f"range (the part has {n} vertices)")
+        bad_pos = ~np.isfinite(verts).all(axis=1)
+        if bad_pos.any():
+            raise MeshError(field, f"part {gname!r}: {int(bad_pos.sum())} of {n} vertices "
+                                   "have non-finite positions (NaN or inf)")
+        if stored is not None:
+            stored = np.asarray(stored, dtype=np.float64)
+            if stored.shape != (n, 3):
+                stored = None
+        uv, image, alpha_mode, cutoff, factor = _material_info(geom.visual, n)
+        colors = _vertex_colors(geom, file_type)
+
+        # drop unreferenced vertices, keeping order
+        ref = np.unique(faces)
+        if len(ref) < n:
+            remap = np.full(n, -1, np.int64)
+            remap[ref] = np.arange(len(ref))
+            faces = remap[faces]
+            verts = verts[ref]
+            stored = stored[ref] if stored is not None else None
+            uv = uv[ref] if uv is not None else None
+            colors = colors[ref] if colors is not None else None
+
+        transform = np.asarray(transform, dtype=np.float64)
+        if not np.allclose(transform, np.eye(4), rtol=0, atol=0):
+            lin = transform[:3, :3]
+            verts = verts @ lin.T + transform[:3, 3]
+            if stored is not None:
+                try:
+                    stored = stored @ np.linalg.inv(lin)  # inverse transpose, row vectors
+                except np.linalg.LinAlgError:
+                    stored = None
+            if np.linalg.det(lin) < 0:  # mirroring: keep winding consistent with normals
+                faces = faces[:, ::-1].copy()
+            if not np.isfinite(verts).all():
+                raise MeshError(field, f"part {gname!r}: node transform gives non-finite "
+                                       "positions")
+        name = gname if gname not in used else str(node)
+        k = 1
+        while name in used:
+            name = f"{node}#{k}"
+            k += 1
+        used.add(name)
+        parts.append(_Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff,
+                           factor, colors))
+    if not parts:
+        what = f"{n_points} points/vertices but no" if n_points else "no"
+        raise MeshError(field, f"no triangles: the file holds {what} triangle faces")
+    return parts
+
+
+# ----------------------------------------------------------------------------- normals
+
+def _face_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) float64 area-weighted (unnormalised, |n| = 2 * area) face normals."""
+    a = pos[faces[:, 0]]
+    return np.cross(pos[faces[:, 1]] - a, pos[faces[:, 2]] - a)
+
+
+def _coherent_faces(pos: np.ndarray, faces: np.ndarray, fn: np.ndarray) -> np.ndarray:
+    """(m,) +1/-1: orientation signs making face normals coherent per component."""
+    import trimesh
+
+    sign = np.ones(len(faces))
+    if len(faces) > _WINDING_FIX_MAX_FACES:
+        return sign
+    tm = trimesh.Trimesh(vertices=pos, faces=faces, process=False, validate=False)
+    if tm.is_winding_consistent:
+        return sign
+    tm_fixed = tm.copy()
+    trimesh.repair.fix_winding(tm_fixed)
+    flipped = ~(np.asarray(tm_fixed.faces) == faces).all(axis=1)
+    area = np.linalg.norm(fn, axis=1)
+    comps = trimesh.graph.connected_components(tm.face_adjacency, nodes=np.arange(len(faces)))
+    for comp in comps:
+        comp = np.asarray(comp, dtype=np.int64)
+        f = flipped[comp]
+        if area[comp][f].sum() > area[comp][~f].sum():
+            f = ~f  # keep the majority's orientation
+        sign[comp[f]] = -1.0
+    return sign
+
+
+def _compute_normals(pos: np.ndarray, faces: np.ndarray, fn: np.ndarray) -> np.ndarray:
+    """(n, 3) float64 unit vertex normals (area weighted), always finite."""
+    n = len(pos)
+    sign = _coherent_faces(pos, faces, fn)
+    wfn = fn * sign[:, None]
+    acc = np.zeros((n, 3))
+    for k in range(3):
+        np.add.at(acc, faces[:, k], wfn)
+    length = np.linalg.norm(acc, axis=1)
+    ok = np.isfinite(length) & (length > 1e-300)
+    acc[ok] /= length[ok][:, None]
+    acc[~ok] = 0.0
+    # vertices with no usable area: borrow from face neighbours, a few rings
+    for _ in range(8):
+        if ok.all():
+            break
+        fok = ok[faces]  # (m, 3)
+        donor = np.zeros((n, 3))
+        fsum = (acc[faces] * fok[..., None]).sum(axis=1)  # (m, 3)
+        for k in range(3):
+            np.add.at(donor, faces[:, k], np.where(fok[:, k:k + 1], 0.0, fsum))
+        dl = np.linalg.norm(donor, axis=1)
+        new = ~ok & (dl > 1e-12)
+        if not new.any():
+            break
+        acc[new] = donor[new] / dl[new][:, None]
+        ok |= new
+    acc[~ok] = (0.0, 0.0, 1.0)
+    return acc
+
+
+def _final_normals(part: _Part, mode: str, computed: np.ndarray, fn: np.ndarray) -> np.ndarray:
+    if mode == "recompute" or part.normals is None:
+        return computed
+    stored = part.normals.copy()
+    length = np.linalg.norm(stored, axis=1)
+    valid = np.isfinite(stored).all(axis=1) & np.isfinite(length) & (length > 1e-12)
+    stored[valid] /= length[valid][:, None]
+    # stored normal against every non-degenerate adjacent face -> invalid
+    faces = part.faces
+    fl = np.linalg.norm(fn, axis=1)
+    good_face = fl > 1e-300
+    fnu = np.zeros_like(fn)
+    fnu[good_face] = fn[good_face] / fl[good_face][:, None]
+    n = len(stored)
+    agree = np.zeros(n, dtype=bool)
+    touched = np.zeros(n, dtype=bool)
+    for k in range(3):
+        idx = faces[good_face, k]
+        d = np.einsum("ij,ij->i", np.where(valid[idx][:, None], stored[idx], 0.0),
+                      fnu[good_face])
+        np.logical_or.at(agree, idx, d > _OPPOSED_DOT)
+        touched[idx] = True
+    valid &= agree | ~touched
+    out = computed.copy()
+    out[valid] = stored[valid]
+    return out
+
+
+# ----------------------------------------------------------------------------- textures
+
+def _block_image(part: _Part, bake_factor: bool) -> np.ndarray:
+    img = _image_to_linear_premul(part.image)
+    return _apply_alpha_mode(img, part, bake_factor)
+
+
+def _apply_alpha_mode(img: np.ndarray, part: _Part, bake_factor: bool) -> np.ndarray:
+    """Bake the factor (optionally) and the glTF alpha mode into a premultiplied image."""
+    img = img.copy()
+    if bake_factor and part.factor is not None:
+        f = part.factor
+        img[..., :3] *= f[:3] * f[3]
+        img[..., 3] *= f[3]
+    if part.alpha_mode is not None and part.alpha_mode != "BLEND":
+        a = img[..., 3:4]
+        straight = np.divide(img[..., :3], a, out=np.zeros_like(img[..., :3]), where=a > 0)
+        if part.alpha_mode == "MASK":
+            # alpha after the (possibly unbaked) factor decides the mask
+            fa = part.factor[3] if (part.factor is not None and not bake_factor) else 1.0
+            new_a = (a * fa >= part.alpha_cutoff).astype(np.float32)
+        else:  # OPAQUE (or unknown): ignore alpha
+            new_a = np.ones_like(a)
+        img[..., :3] = straight * new_a
+        img[..., 3:4] = new_a
+    return img
+
+
+def _merge_visuals(parts: list[_Part]):
+    """-> (uvs, base_texture, base_color, extra_colors) for the concatenated parts.
+
+    extra_colors: per-part (n_i, 4) colour multipliers when factors had to go into vertex
+    colours (no texture anywhere, factors differ), else None.
+    """
+    def fkey(p):
+        return None if p.factor is None else tuple(np.round(p.factor, 6).tolist())
+
+    factors = {fkey(p) for p in parts}
+    factors_w = {fk if fk is not None else (1.0, 1.0, 1.0, 1.0) for fk in factors}
+    one_factor = len(factors_w) == 1
+    common = None
+    if one_factor and factors != {None}:
+        common = np.array(next(iter(factors_w)), dtype=np.float32)
+    textured = [p for p in parts if p.image is not None]
+
+    if not textured:
+        uvs = (np.concatenate([p.uv for p in parts]).astype(np.float32)
+               if all(p.uv is not None for p in parts) else None)
+        if one_factor:
+            return uvs, None, common, None
+        extra = [np.tile(p.factor if p.factor is not None else np.ones(4, np.float32),
+                         (len(p.positions), 1)) for p in parts]
+        return uvs, None, None, extra
+
+    keys = {_image_key(p.image) for p in textured}
+    if len(keys) == 1 and len(textured) == len(parts) and one_factor:
+        # one texture for everything: keep UVs (REPEAT sampling) and the factor
+        tex = _block_image(textured[0], bake_factor=False)
+        uvs = np.concatenate([p.uv for p in parts]).astype(np.float32)
+        return uvs, tex, common, None
+
+    bake = not one_factor
+    # --- atlas: blocks keyed by (image, factor if baked, alpha handling)
+    blocks: dict[tuple, dict] = {}
+    part_block: list[tuple] = []
+    for p in parts:
+        if p.image is not None:
+            key = ("tex", _image_key(p.image), fkey(p) if bake else None, p.alpha_mode,
+                   p.alpha_cutoff)
+        else:
+            key = ("solid", fkey(p))
+        b = blocks.setdefault(key, {"parts": [], "lo": np.array([np.inf, np.inf]),
+                                    "hi": np.array([-np.inf, -np.inf])})
+        b["parts"].append(p)
+        if p.image is not None:
+            b["lo"] = np.minimum(b["lo"], p.uv.min(axis=0))
+            b["hi"] = np.maximum(b["hi"], p.uv.max(axis=0))
+        part_block.append(key)
+
+    for key, b in blocks.items():
+        p0 = b["parts"][0]
+        if key[0] == "solid":
+            f = p0.factor if (bake and p0.factor is not None) else np.ones(4, np.float32)
+            col = np.array([f[0] * f[3], f[1] * f[3], f[2] * f[3], f[3]], np.float32)
+            b["img"] = np.broadcast_to(col, (_SOLID_BLOCK, _SOLID_BLOCK, 4)).copy()
+            b["tiles"] = None
+            continue
+        img = _block_image(p0, bake_factor=bake)
+        h, w = img.shape[:2]
+        lo = np.floor(b["lo"] + 1e-6)
+        hi = np.ceil(b["hi"] - 1e-6)
+        n_t = np.maximum(hi - lo, 1).astype(int)
+        if (n_t[0] * n_t[1] > _MAX_TILES or n_t[0] * w > _MAX_ATLAS_SIDE
+                or n_t[1] * h > _MAX_ATLAS_SIDE):
+            lo, n_t = None, np.array([1, 1])  # too many repeats: wrap UVs (lossy)
+        else:
+            img = np.tile(img, (n_t[1], n_t[0], 1))
+        b["img"] = img
+        b["tiles"] = (lo, n_t)
+
+    # --- shelf packing, tallest first
+    pad = _ATLAS_PAD
+    order = sorted(blocks, key=lambda k: -blocks[k]["img"].shape[0])
+    sizes = {k: (blocks[k]["img"].shape[1] + 2 * pad, blocks[k]["img"].shape[0] + 2 * pad)
+             for k in order}
+    area = sum(w * h for w, h in sizes.values())
+    width = max(max(w for w, _ in sizes.values()), int(np.ceil(np.sqrt(area))))
+    x = y = shelf_h = 0
+    for k in order:
+        w, h = sizes[k]
+        if x + w > width:
+            x, y, shelf_h = 0, y + shelf_h, 0
+        blocks[k]["xy"] = (x + pad, y + pad)
+        x += w
+        shelf_h = max(shelf_h, h)
+    height = y + shelf_h
+    if width > _MAX_ATLAS_SIDE or height > _MAX_ATLAS_SIDE:
+        raise MeshError("mesh.textures", f"packing the part textures needs a {width}x{height} "
+                                         f"atlas (limit {_MAX_ATLAS_SIDE})")
+    atlas = np.zeros((height, width, 4), np.float32)
+    for k in order:
+        b = blocks[k]
+        bx, by = b["xy"]
+        img = b["img"]
+        padded = np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+        atlas[by - pad:by - pad + padded.shape[0], bx - pad:bx - pad + padded.shape[1]] = padded
+
+    uv_out = []
+    for p, key in zip(parts, part_block):
+        b = blocks[key]
+        bx, by = b["xy"]
+        bh, bw = b["img"].shape[:2]
+        if b["tiles"] is None:
+            st = np.full((len(p.positions), 2), 0.5)
+        else:
+            lo, n_t = b["tiles"]
+            if lo is None:
+                st = p.uv - np.floor(p.uv)
+            else:
+                st = (p.uv - lo) / n_t
+        u = (bx + st[:, 0] * bw) / width
+        v = 1.0 - (by + (1.0 - st[:, 1]) * bh) / height
+        uv_out.append(np.stack([u, v], axis=1))
+    uvs = np.concatenate(uv_out).astype(np.float32)
+    return uvs, atlas, (None if bake else common), None
+
+
+# ----------------------------------------------------------------------------- loader
+
+def _resolve_type(path: Path, file_type: str | None, field: str) -> str:
+    ft = (file_type or path.suffix.lstrip(".")).lower().lstrip(".")
+    if ft not in SUPPORTED_FORMATS:
+        shown = f".{ft}" if ft else "(no extension)"
+        raise MeshError(field, f"unsupported mesh format {shown} for {path.name}; "
+                               f"supported: {', '.join(SUPPORTED_FORMATS)}")
+    return _FILE_TYPE_ALIASES.get(ft, ft)
+
+
+def load_mesh(path, *, field: str = "mesh.path", file_type: str | None = None,
+              normals: str = "auto", max_triangles: int = 5_000_000) -> MeshData:
+    """Load a mesh file into one flat `MeshData` (see the module docstring).
+
+    path: OBJ/PLY/STL/OFF/glTF/GLB/VRM file; file_type overrides the extension;
+    normals: "auto" (file normals where valid) or "recompute"; raises MeshError(field,
+    reason) for missing/unreadable files, no triangles, non-finite positions,
+    out-of-range faces and more than max_triangles triangles.
+    """
+    import trimesh
+
+    if normals not in ("auto", "recompute"):
+        raise MeshError("mesh.normals", f"must be 'auto' or 'recompute', got {normals!r}")
+    path = Path(os.fspath(path))
+    if not path.exists():
+        raise MeshError(field, f"file not found: {path}")
+    if not path.is_file():
+        raise MeshError(field, f"not a file: {path}")
+    ft = _resolve_type(path, file_type, field)
+    try:
+        scene = trimesh.load(str(path), file_type=ft, force="scene", process=False)
+    except MeshError:
+        raise
+    except Exception as exc:  # trimesh raises anything from ValueError to KeyError
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise MeshError(field, f"cannot read {path.name} as {ft}: {reason[:300]}") from exc
+
+    parts = _collect_parts(scene, field, ft)
+    total = sum(len(p.faces) for p in parts)
+    if total > max_triangles:
+        raise MeshError(field, f"{total} triangles is more than the limit of {max_triangles}")
+
+    pos_list, nrm_list, face_list, groups = [], [], [], {}
+    v_off = f_off = 0
+    for p in parts:
+        fn = _face_normals(p.positions, p.faces)
+        computed = _compute_normals(p.positions, p.faces, fn)
+        nrm_list.append(_final_normals(p, normals, computed, fn))
+        pos_list.append(p.positions)
+        face_list.append(p.faces + v_off)
+        groups[p.name] = np.arange(f_off, f_off + len(p.faces), dtype=np.int64)
+        v_off += len(p.positions)
+        f_off += len(p.faces)
+    positions = np.ascontiguousarray(np.concatenate(pos_list), dtype=np.float64)
+    faces = np.concatenate(face_list).astype(np.uint32)
+    nrm = np.concatenate(nrm_list)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm = nrm.astype(np.float32)
+
+    uvs, tex, base_color, extra = _merge_visuals(parts)
+    colors = None
+    if any(p.colors is not None for p in parts) or extra is not None:
+        cl = []
+        for i, p in enumerate(parts):
+            c = p.colors if p.colors is not None else np.ones((len(p.positions), 4), np.float32)
+            if extra is not None:
+                c = c * extra[i]
+            cl.append(c)
+        colors = np.concatenate(cl).astype(np.float32)
+
+    return MeshData(positions=positions, normals=nrm, faces=faces, colors=colors, uvs=uvs,
+                    base_texture=tex, base_color=base_color, groups=groups,
+                    source=str(path))

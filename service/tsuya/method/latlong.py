@@ -1,0 +1,106 @@
+"""The lat-long environment: background B with the highlight H composited over it.
+
+A direction d maps to `u' = 0.5 + atan2(d.x, d.z) / 2pi`, `v' = acos(d.y) / pi`
+(v' = 0 straight up; (0.5, 0.5) faces +Z). Image coordinates have their origin at the
+top-left of the image as stored (row 0 on top), texel centres at (i + 0.5) / W.
+`Env(u', v') = H(s, t) over B(u', v')` with
+`s = (u' - u - round(u' - u)) / w + 0.5`, `t = (v' - v) / h + 0.5`; colours are
+linear and premultiplied. The GL shaders in shaders/latlong.glsl mirror this module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def to_latlong(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u', v') of directions d (..., 3) (normalised here)."""
+    d = np.asarray(d, dtype=np.float64)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    u = 0.5 + np.arctan2(d[..., 0], d[..., 2]) / (2.0 * np.pi)
+    v = np.arccos(np.clip(d[..., 1], -1.0, 1.0)) / np.pi
+    return u, v
+
+
+def from_latlong(u, v) -> np.ndarray:
+    """Unit directions (..., 3) of lat-long coordinates (u', v')."""
+    phi = (np.asarray(u, dtype=np.float64) - 0.5) * 2.0 * np.pi
+    theta = np.asarray(v, dtype=np.float64) * np.pi
+    st = np.sin(theta)
+    return np.stack([st * np.sin(phi), np.cos(theta), st * np.cos(phi)], axis=-1)
+
+
+def bilinear(img: np.ndarray, s: np.ndarray, t: np.ndarray, wrap_s: bool) -> np.ndarray:
+    """Bilinear sample of img (H, W, C) at top-left-origin coordinates (s, t).
+
+    wrap_s: repeat horizontally (a lat-long background); otherwise texels outside the
+    image are transparent (zero), as for the highlight texture. Vertically the
+    background clamps to the edge row (the poles). Returns (..., C) float64.
+    """
+    img = np.asarray(img, dtype=np.float64)
+    H, W = img.shape[:2]
+    x = np.asarray(s, dtype=np.float64) * W - 0.5
+    y = np.asarray(t, dtype=np.float64) * H - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = (x - x0)[..., None]
+    fy = (y - y0)[..., None]
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+
+    def fetch(ix, iy):
+        if wrap_s:
+            return img[np.clip(iy, 0, H - 1), np.mod(ix, W)]
+        inside = ((ix >= 0) & (ix < W) & (iy >= 0) & (iy < H))[..., None]
+        return np.where(inside, img[np.clip(iy, 0, H - 1), np.clip(ix, 0, W - 1)], 0.0)
+
+    top = fetch(x0, y0) * (1 - fx) + fetch(x0 + 1, y0) * fx
+    bottom = fetch(x0, y0 + 1) * (1 - fx) + fetch(x0 + 1, y0 + 1) * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def over(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Premultiplied `a over b` on (..., 4) arrays."""
+    return a + (1.0 - a[..., 3:4]) * b
+
+
+@dataclass
+class Environment:
+    """One highlight layer's lat-long environment.
+
+    highlight: (h, w, 4) linear premultiplied RGBA. footprint: (w, h) in lat-long
+    units. position: (u, v), the highlight's centre. background: (H, W, 4) image or
+    a (4,) constant colour, linear premultiplied.
+    """
+
+    highlight: np.ndarray
+    footprint: tuple[float, float]
+    position: tuple[float, float]
+    background: np.ndarray
+
+    def highlight_coords(self, up, vp):
+        """(s, t) of the highlight texture at lat-long (u', v'), with the horizontal wrap."""
+        u, v = self.position
+        w, h = self.footprint
+        du = up - u
+        s = (du - np.round(du)) / w + 0.5
+        t = (vp - v) / h + 0.5
+        return s, t
+
+    def at_latlong(self, up, vp) -> np.ndarray:
+        """Env(u', v'), (..., 4) float64."""
+        up = np.asarray(up, dtype=np.float64)
+        vp = np.asarray(vp, dtype=np.float64)
+        s, t = self.highlight_coords(up, vp)
+        hl = bilinear(self.highlight, s, t, wrap_s=False)
+        bg = np.asarray(self.background, dtype=np.float64)
+        if bg.ndim == 1:
+            bg = np.broadcast_to(bg, up.shape + (4,))
+        else:
+            bg = bilinear(bg, up, vp, wrap_s=True)
+        return over(hl, bg)
+
+    def at(self, d: np.ndarray) -> np.ndarray:
+        """Env(latlong(d)) for directions d (..., 3)."""
+        return self.at_latlong(*to_latlong(d))

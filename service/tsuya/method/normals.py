@@ -1,0 +1,48 @@
+"""Pseudo normals `N* = normalize(p - O)` and their blend with the model normal.
+
+`Nb = normalize(gamma N* + (1 - gamma) N)`. Degenerate cases fall back to N:
+|p - O| tiny (p at O) or the blend nearly zero (N* close to -N with gamma near 0.5).
+The GL shader (shaders/shade.frag) applies the same thresholds.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# |p - O| below this, in units of the mesh radius, has no direction.
+PSEUDO_MIN = 1e-6
+# |gamma N* + (1 - gamma) N| below this has no reliable direction.
+BLEND_MIN = 1e-3
+
+
+def pseudo_offsets(positions: np.ndarray, center, radius: float) -> np.ndarray:
+    """(n, 3) float32 `(p - O) / radius`, formed in float64 before the cast.
+
+    Dividing by the mesh radius keeps the vector near unit scale whatever the
+    mesh's size or distance from the origin; its direction is all that is used.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    o = np.asarray(center, dtype=np.float64)
+    return ((p - o) / float(radius)).astype(np.float32)
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def blend(n: np.ndarray, p_minus_o: np.ndarray, gamma: float) -> np.ndarray:
+    """Blended normals (..., 3) float64 from unit model normals n and p - O vectors."""
+    n = np.asarray(n, dtype=np.float64)
+    if gamma <= 0.0:
+        return n
+    po = np.asarray(p_minus_o, dtype=np.float64)
+    plen = np.linalg.norm(po, axis=-1, keepdims=True)
+    ns = np.where(plen > PSEUDO_MIN, po / np.where(plen > 0, plen, 1.0), n)
+    b = gamma * ns + (1.0 - gamma) * n
+    blen = np.linalg.norm(b, axis=-1, keepdims=True)
+    return np.where(blen > BLEND_MIN, b / np.where(blen > 0, blen, 1.0), n)
+
+
+def reflect(i: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """GLSL reflect: `i - 2 dot(n, i) n` on (..., 3) arrays."""
+    return i - 2.0 * np.sum(n * i, axis=-1, keepdims=True) * n

@@ -1,0 +1,382 @@
+"""The job spec and key file (pydantic): the one place input is checked.
+
+A job is JSON (see jobs/*.json and docs/job.schema.json, written by
+`tsuya schema`). Relative paths resolve against the spec's folder and may not escape
+it. Every error names the field (a dotted path such as `highlights[0].footprint`) and
+the reason.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
+                      model_validator)
+
+from .errors import SpecError
+from .method.angles import relative
+from .method.keys import MODES, HighlightPath, KeyConflict
+
+SPEC_VERSION = 1
+KEYS_VERSION = 1
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Color3 = tuple[Finite, Finite, Finite]
+Color4 = tuple[Finite, Finite, Finite, Finite]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ---------------------------------------------------------------- key file
+
+class Angles(Strict):
+    """A direction as the paper's angles: start at +Z, rotate about X (rx), then Y (ry).
+    rx > 0 tilts toward -Y. Degrees."""
+
+    rx: Finite = 0.0
+    ry: Finite = 0.0
+
+
+class Key(Strict):
+    """One key as the user recorded it: what they saw and where they put the highlight."""
+
+    view: Angles
+    light: Angles
+    u: Finite = Field(description="highlight centre, lat-long x (may pass 1 to cross the edge)")
+    v: Finite = Field(description="highlight centre, lat-long y (0 top)")
+
+
+class KeyFile(Strict):
+    """A key file: keys plus how to interpolate them. Versioned JSON."""
+
+    version: Literal[1] = KEYS_VERSION
+    interpolation: Literal["step", "linear", "smooth"] = "smooth"
+    v_range: tuple[Unit, Unit] = (0.0, 1.0)
+    keys: list[Key] = Field(default_factory=list, max_length=100_000)
+
+    @field_validator("v_range")
+    @classmethod
+    def _ordered(cls, v):
+        if v[0] > v[1]:
+            raise ValueError(f"v_range must be [low, high], got {list(v)}")
+        return v
+
+    def path(self, fixed: tuple[float, float]) -> HighlightPath:
+        """The interpolated highlight path; raises ValueError on conflicting keys."""
+        rel = [relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in self.keys]
+        return HighlightPath(dry=[r[1] for r in rel], u=[k.u for k in self.keys],
+                             drx=[r[0] for r in rel], v=[k.v for k in self.keys],
+                             mode=self.interpolation, v_range=self.v_range, fixed=fixed,
+                             labels=[f"keys[{i}]" for i in range(len(self.keys))])
+
+
+assert set(MODES) == {"step", "linear", "smooth"}
+
+
+# ---------------------------------------------------------------- job spec
+
+class MeshSpec(Strict):
+    path: str = Field(description="mesh file: OBJ, PLY, STL, OFF, glTF, GLB, VRM")
+    normals: Literal["auto", "recompute"] = "auto"
+
+
+class FaceMask(Strict):
+    """Faces that carry the highlight: mesh part names and/or face index ranges [a, b)."""
+
+    groups: list[str] = Field(default_factory=list)
+    ranges: list[tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]] = Field(default_factory=list)
+
+
+class TextureMask(Strict):
+    """A mask texture sampled with the mesh UVs; its luminance (or alpha) gates the highlight."""
+
+    texture: str
+    channel: Literal["luminance", "alpha", "r", "g", "b"] = "luminance"
+
+
+class Background(Strict):
+    """The environment behind the highlight: a lat-long image or a constant colour."""
+
+    image: str | None = None
+    color: Color4 = (0.0, 0.0, 0.0, 0.0)
+    intensity: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
+
+
+class HighlightLayer(Strict):
+    """One painted highlight: its texture, footprint, keys, pseudo-normal centre and mask."""
+
+    name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
+    texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
+    footprint: tuple[Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)],
+                     Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)]] = (0.15, 0.1)
+    position: tuple[Finite, Finite] = Field((0.5, 0.5), description="(u, v) used when there are no keys")
+    keys: str | KeyFile | None = Field(None, description="key file path, or the key file inline")
+    center: Literal["auto"] | tuple[Finite, Finite, Finite] = Field(
+        "auto", description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces")
+    gamma: Unit = 1.0
+    intensity: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 1.0
+    lookup: Literal["reflect", "normal"] = "reflect"
+    space: Literal["view", "world"] = "view"
+    mask: FaceMask | TextureMask | None = None
+    background: Background = Background()
+
+
+class CelSpec(Strict):
+    threshold: Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)] = 0.0
+    softness: Annotated[float, Field(ge=0.0, le=2.0, allow_inf_nan=False)] = 0.02
+    lit: Color3 = (1.0, 1.0, 1.0)
+    shade: Color3 = (0.55, 0.55, 0.7)
+    base: Literal["auto", "color", "vertex", "texture"] = Field(
+        "auto", description="base colour source; auto = texture, else vertex colours, else color")
+    color: Color3 = (1.0, 1.0, 1.0)
+
+
+class CameraSpec(Strict):
+    rx: Finite = 0.0
+    ry: Finite = 0.0
+    vector: tuple[Finite, Finite, Finite] | None = Field(
+        None, description="view vector V (target toward camera) instead of rx, ry")
+    distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | Literal["auto"] = "auto"
+    target: Literal["auto"] | tuple[Finite, Finite, Finite] = "auto"
+    projection: Literal["perspective", "orthographic"] = "perspective"
+    fov: Annotated[float, Field(gt=0.5, lt=170.0)] = 30.0
+    ortho_height: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | Literal["auto"] = "auto"
+    fit_margin: Annotated[float, Field(ge=1.0, le=10.0)] = 1.1
+
+
+class LightSpec(Strict):
+    rx: Finite = -30.0
+    ry: Finite = 30.0
+    vector: tuple[Finite, Finite, Finite] | None = Field(
+        None, description="light vector L (toward the light) instead of rx, ry")
+
+
+class Still(Strict):
+    kind: Literal["still"] = "still"
+
+
+class Turntable(Strict):
+    """The camera orbits the target about +Y: ry from start over `degrees` in `frames`."""
+
+    kind: Literal["turntable"]
+    frames: Annotated[int, Field(ge=1, le=100_000)] = 36
+    start: Finite = 0.0
+    degrees: Finite = 360.0
+    endpoint: bool = Field(False, description="include the end angle (False for a loop)")
+
+
+class LightSweep(Strict):
+    """The camera fixed, the light swept: rx or ry from start over `degrees`."""
+
+    kind: Literal["light_sweep"]
+    frames: Annotated[int, Field(ge=1, le=100_000)] = 36
+    axis: Literal["rx", "ry"] = "ry"
+    start: Finite = -180.0
+    degrees: Finite = 360.0
+    endpoint: bool = False
+
+
+class FrameAngles(Strict):
+    view: Angles | tuple[Finite, Finite, Finite]
+    light: Angles | tuple[Finite, Finite, Finite]
+
+
+class FrameList(Strict):
+    """Explicit per-frame view and light (angles, or vectors as [x, y, z])."""
+
+    kind: Literal["frames"]
+    frames: list[FrameAngles] = Field(min_length=1, max_length=100_000)
+
+
+Sequence = Annotated[Union[Still, Turntable, LightSweep, FrameList], Field(discriminator="kind")]
+
+
+class EnvSpec(Strict):
+    """How the environment reaches the shading: the paper's dynamic cube map, or direct."""
+
+    mode: Literal["cube", "direct"] = "cube"
+    face_size: Annotated[int, Field(ge=8, le=4096)] = 256
+
+
+class AASpec(Strict):
+    mode: Literal["none", "msaa", "ssaa"] = "none"
+    samples: Annotated[int, Field(ge=1, le=16)] = 4
+
+
+AOVS = ("diffuse", "highlight", "N", "Nb", "Z")
+
+
+class ExrOut(Strict):
+    aovs: list[Literal["diffuse", "highlight", "N", "Nb", "Z"]] = Field(default_factory=list)
+    compression: Literal["zip", "piz", "none"] = "zip"
+
+
+class PngOut(Strict):
+    bits: Literal[8, 16] = 8
+
+
+class Outputs(Strict):
+    dir: str = "out"
+    name: str = Field("frame", pattern=r"^[A-Za-z0-9_.-]+$")
+    exr: ExrOut | None = ExrOut()
+    png: PngOut | None = PngOut()
+    first_frame: Annotated[int, Field(ge=0)] = 1
+
+
+class JobSpec(Strict):
+    """A render job: mesh, highlight layers, camera, light, sequence, outputs."""
+
+    version: Literal[1] = SPEC_VERSION
+    name: str = Field("job", pattern=r"^[A-Za-z0-9_.-]+$")
+    mesh: MeshSpec
+    resolution: tuple[Annotated[int, Field(ge=1, le=8192)], Annotated[int, Field(ge=1, le=8192)]] = (512, 512)
+    camera: CameraSpec = CameraSpec()
+    light: LightSpec = LightSpec()
+    sequence: Sequence = Still()
+    cel: CelSpec = CelSpec()
+    highlights: list[HighlightLayer] = Field(default_factory=list, max_length=4)
+    env: EnvSpec = EnvSpec()
+    aa: AASpec = AASpec()
+    outputs: Outputs = Outputs()
+
+    @model_validator(mode="after")
+    def _unique_names(self):
+        names = [h.name for h in self.highlights]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                raise ValueError(f"highlights[{i}].name {n!r} is used twice")
+        if self.outputs.exr is None and self.outputs.png is None:
+            raise ValueError("outputs: ask for exr, png or both")
+        return self
+
+    def frame_count(self) -> int:
+        s = self.sequence
+        return 1 if isinstance(s, Still) else len(s.frames) if isinstance(s, FrameList) else s.frames
+
+
+# ---------------------------------------------------------------- loading
+
+def _loc(err) -> str:
+    out, parts = "", list(err["loc"])
+    for i, part in enumerate(parts):
+        if i > 0 and parts[i - 1] == "sequence" and part in ("still", "turntable", "light_sweep", "frames"):
+            continue  # the union's discriminator tag is not a field
+        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
+    return out
+
+
+def _raise_validation(e: ValidationError, prefix: str = ""):
+    err = e.errors()[0]
+    loc = _loc(err)
+    field = f"{prefix}.{loc}" if prefix and loc else (prefix or loc)
+    msg = err["msg"].removeprefix("Value error, ")
+    more = f" (and {len(e.errors()) - 1} more)" if len(e.errors()) > 1 else ""
+    raise SpecError(field, msg + more) from None
+
+
+def _read_json(path: Path, field: str):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(field, f"file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SpecError(field, f"cannot read {path}: {e}") from None
+    try:
+        return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not allowed")))
+    except ValueError as e:
+        raise SpecError(field, f"not valid JSON ({e})") from None
+
+
+def resolve_path(base: Path, rel: str, field: str, must_exist: bool = True) -> Path:
+    """`rel` against the spec folder `base`; it may not escape it."""
+    base = base.resolve()
+    p = (base / rel).resolve()
+    if p != base and base not in p.parents:
+        raise SpecError(field, f"path {rel!r} escapes the job folder {base}")
+    if must_exist and not p.is_file():
+        raise SpecError(field, f"file not found: {rel!r} (looked in {base})")
+    return p
+
+
+def load_keys(path: Path, field: str = "keys") -> KeyFile:
+    """Read and validate a key file."""
+    data = _read_json(path, field)
+    try:
+        return KeyFile.model_validate(data)
+    except ValidationError as e:
+        _raise_validation(e, field)
+
+
+def key_path(layer: HighlightLayer, keys: KeyFile | None, field: str) -> HighlightPath:
+    """The layer's highlight path from its key file; conflicts become SpecError."""
+    kf = keys if keys is not None else KeyFile()
+    try:
+        return kf.path(layer.position)
+    except KeyConflict as e:
+        raise SpecError(f"{field}.keys", str(e)) from None
+    except ValueError as e:
+        raise SpecError(f"{field}.keys", str(e)) from None
+
+
+class Job:
+    """A validated spec with its paths resolved and its key files read."""
+
+    def __init__(self, spec: JobSpec, base: Path):
+        self.spec = spec
+        self.base = base.resolve()
+        sp = spec
+        self.mesh_path = resolve_path(self.base, sp.mesh.path, "mesh.path")
+        self.keys: list[KeyFile | None] = []
+        self.paths = []
+        self.textures = []
+        for i, h in enumerate(sp.highlights):
+            f = f"highlights[{i}]"
+            self.textures.append(resolve_path(self.base, h.texture, f"{f}.texture"))
+            if isinstance(h.keys, str):
+                kf = load_keys(resolve_path(self.base, h.keys, f"{f}.keys"), f"{f}.keys")
+            else:
+                kf = h.keys
+            self.keys.append(kf)
+            self.paths.append(key_path(h, kf, f))
+        self.backgrounds = [resolve_path(self.base, h.background.image, f"highlights[{i}].background.image")
+                            if h.background.image else None for i, h in enumerate(sp.highlights)]
+        self.mask_textures = [resolve_path(self.base, h.mask.texture, f"highlights[{i}].mask.texture")
+                              if isinstance(h.mask, TextureMask) else None
+                              for i, h in enumerate(sp.highlights)]
+
+    def out_dir(self, override: str | Path | None = None) -> Path:
+        """Output folder: the override (CLI --out) or outputs.dir under the spec folder."""
+        if override is not None:
+            return Path(override).resolve()
+        return resolve_path(self.base, self.spec.outputs.dir, "outputs.dir", must_exist=False)
+
+
+def parse_spec(data: dict, base: Path) -> Job:
+    """Validate a spec dict (paths relative to `base`)."""
+    if isinstance(data, dict) and "version" in data and data["version"] != SPEC_VERSION:
+        raise SpecError("version", f"unsupported spec version {data['version']!r} (this Tsuya reads {SPEC_VERSION})")
+    try:
+        spec = JobSpec.model_validate(data)
+    except ValidationError as e:
+        _raise_validation(e)
+    return Job(spec, base)
+
+
+def load_job(path: str | Path) -> Job:
+    """Read, validate and resolve a job file."""
+    path = Path(path)
+    return parse_spec(_read_json(path, "job"), path.parent)
+
+
+def json_schema() -> dict:
+    """The JSON Schema of the job spec (written out for users by `tsuya schema`)."""
+    return JobSpec.model_json_schema()
+
+
+def keys_schema() -> dict:
+    """The JSON Schema of the key file."""
+    return KeyFile.model_json_schema()

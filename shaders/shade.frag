@@ -1,0 +1,151 @@
+// The frame pass: cel diffuse + highlight layers, per METHOD.md "Shading, per fragment".
+// Defines (set by service/tsuya/gl/shade.py): NUM_LAYERS, NUM_PSEUDO, NUM_TARGETS,
+// ENV_CUBE | ENV_DIRECT, PERSPECTIVE, BASE_TEXTURE | BASE_VERTEX, MASK_FACES,
+// MASK_TEXTURE, the per-layer constant arrays LAYER_*, and the target index of each
+// AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z).
+#include "latlong.glsl"
+#include "color.glsl"
+
+in vec3 v_pos;
+in vec3 v_normal;
+#if defined(BASE_TEXTURE) || defined(MASK_TEXTURE)
+in vec2 v_uv;
+#endif
+#ifdef BASE_VERTEX
+in vec4 v_color;
+#endif
+#if NUM_PSEUDO > 0
+in vec3 v_po[NUM_PSEUDO];
+#endif
+
+uniform mat3 u_view_rot;     // world -> view
+uniform mat3 u_cam_rot;      // view -> world
+uniform vec3 u_light;        // L in view space
+uniform float u_threshold;
+uniform float u_softness;
+uniform vec3 u_lit;
+uniform vec3 u_shade;
+uniform vec3 u_base_color;
+#ifdef BASE_TEXTURE
+uniform sampler2D u_base_tex;
+#endif
+
+#if NUM_LAYERS > 0
+uniform float u_gamma[NUM_LAYERS];
+uniform float u_intensity[NUM_LAYERS];
+const bool LAYER_IS_REFLECT[NUM_LAYERS] = LAYER_REFLECT;
+const bool LAYER_IS_WORLD[NUM_LAYERS] = LAYER_WORLD;
+const int LAYER_PSEUDO_SLOT[NUM_LAYERS] = LAYER_PSLOT;
+#ifdef ENV_CUBE
+uniform samplerCube u_cube[NUM_LAYERS];
+#else
+uniform sampler2D u_hl[NUM_LAYERS];
+uniform sampler2D u_bg[NUM_LAYERS];
+uniform vec4 u_rect[NUM_LAYERS];
+uniform vec4 u_pad[NUM_LAYERS];
+uniform float u_bg_scale[NUM_LAYERS];
+#endif
+#ifdef MASK_FACES
+uniform usampler2D u_face_mask;   // bit i: the face carries layer i
+#endif
+#ifdef MASK_TEXTURE
+uniform sampler2D u_mask_tex[NUM_LAYERS];
+#endif
+#endif
+
+const float PSEUDO_MIN = 1e-6;  // |p - O| / r below this has no direction
+const float BLEND_MIN = 1e-3;   // |gamma N* + (1 - gamma) N| below this has no direction
+
+layout(location = 0) out vec4 o_target[NUM_TARGETS];
+
+void main() {
+    vec3 p = v_pos;
+#ifdef PERSPECTIVE
+    vec3 I = normalize(p);
+#else
+    vec3 I = vec3(0.0, 0.0, -1.0);
+#endif
+    // Geometric normal from screen derivatives, turned toward the viewer.
+    vec3 ng = cross(dFdx(p), dFdy(p));
+    float ng_len = length(ng);
+    ng = ng_len > 0.0 ? ng / ng_len : -I;
+    if (dot(ng, I) > 0.0) ng = -ng;
+    float n_len = length(v_normal);
+    vec3 N = n_len > 0.0 ? v_normal / n_len : ng;
+    // Two-sided: a normal pointing away from its visible face is flipped.
+    if (dot(N, ng) < 0.0) N = -N;
+
+    // Cel diffuse.
+    float t = dot(N, u_light);
+    float s = u_softness > 0.0
+        ? smoothstep(u_threshold - 0.5 * u_softness, u_threshold + 0.5 * u_softness, t)
+        : float(t > u_threshold);
+#ifdef BASE_TEXTURE
+    vec3 base = texture(u_base_tex, v_uv).rgb * u_base_color;
+#elif defined(BASE_VERTEX)
+    vec3 base = v_color.rgb * u_base_color;
+#else
+    vec3 base = u_base_color;
+#endif
+    vec4 diffuse = vec4(mix(u_shade, u_lit, s) * base, 1.0);
+
+    vec4 hl = vec4(0.0);
+    vec3 nb0 = N;
+#if NUM_LAYERS > 0
+#ifdef MASK_FACES
+    ivec2 msize = textureSize(u_face_mask, 0);
+    uint mbits = texelFetch(u_face_mask, ivec2(gl_PrimitiveID % msize.x, gl_PrimitiveID / msize.x), 0).r;
+#endif
+    for (int i = 0; i < NUM_LAYERS; ++i) {
+        vec3 Nb = N;
+        int slot = LAYER_PSEUDO_SLOT[i];
+#if NUM_PSEUDO > 0
+        if (slot >= 0) {
+            vec3 po = v_po[slot];
+            float l2 = dot(po, po);
+            if (l2 > PSEUDO_MIN * PSEUDO_MIN) {
+                vec3 ns = u_view_rot * (po * inversesqrt(l2));
+                vec3 b = u_gamma[i] * ns + (1.0 - u_gamma[i]) * N;
+                float bl = length(b);
+                if (bl > BLEND_MIN) Nb = b / bl;
+            }
+        }
+#endif
+        if (i == 0) nb0 = Nb;
+        vec3 R = LAYER_IS_REFLECT[i] ? reflect(I, Nb) : Nb;
+        if (LAYER_IS_WORLD[i]) R = u_cam_rot * R;
+#ifdef ENV_CUBE
+        vec4 h = texture(u_cube[i], R);
+#else
+        vec2 uv = to_latlong(R);
+        vec4 h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, latlong_derivs(uv));
+#endif
+        float m = u_intensity[i];
+#ifdef MASK_FACES
+        m *= float((mbits >> uint(i)) & 1u);
+#endif
+#ifdef MASK_TEXTURE
+        m *= texture(u_mask_tex[i], v_uv).r;
+#endif
+        h *= m;
+        h.a = min(h.a, 1.0);
+        hl = premul_over(h, hl);
+    }
+#endif
+    o_target[0] = premul_over(hl, diffuse);
+#ifdef TARGET_DIFFUSE
+    o_target[TARGET_DIFFUSE] = diffuse;
+#endif
+#ifdef TARGET_HIGHLIGHT
+    o_target[TARGET_HIGHLIGHT] = hl;
+#endif
+#ifdef TARGET_N
+    o_target[TARGET_N] = vec4(N, 1.0);
+#endif
+#ifdef TARGET_NB
+    o_target[TARGET_NB] = vec4(nb0, 1.0);
+#endif
+#ifdef TARGET_Z
+    o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0);
+#endif
+}
