@@ -36,10 +36,14 @@ def _cmd_render(a) -> int:
 
 
 def _cmd_keys(a) -> int:
-    from .spec import KeyFile, key_path, load_keys, HighlightLayer
+    from .errors import SpecError
+    from .spec import load_keys
 
     kf = load_keys(Path(a.keys), "keys")
-    path = key_path(HighlightLayer(texture="-", position=tuple(a.fixed)), kf, "keys")
+    try:  # the key file itself is the field here (spec.key_path would say "keys.keys")
+        path = kf.path(tuple(a.fixed))
+    except ValueError as e:  # KeyConflict and other bad key sets
+        raise SpecError("keys", str(e)) from None
     from .method.angles import relative
     if a.relative is not None:
         rel = [tuple(a.relative)]

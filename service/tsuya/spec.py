@@ -246,11 +246,14 @@ class JobSpec(Strict):
     @model_validator(mode="after")
     def _unique_names(self):
         names = [h.name for h in self.highlights]
+        # SpecError (not ValueError) so that the field is named: pydantic would report a
+        # model-level ValueError with an empty location. It passes through model_validate.
         for i, n in enumerate(names):
             if n in names[:i]:
-                raise ValueError(f"highlights[{i}].name {n!r} is used twice")
+                raise SpecError(f"highlights[{i}].name",
+                                f"{n!r} is used twice (also highlights[{names.index(n)}].name)")
         if self.outputs.exr is None and self.outputs.png is None:
-            raise ValueError("outputs: ask for exr, png or both")
+            raise SpecError("outputs", "ask for exr, png or both")
         return self
 
     def frame_count(self) -> int:
@@ -265,14 +268,20 @@ def _loc(err) -> str:
     for i, part in enumerate(parts):
         if i > 0 and parts[i - 1] == "sequence" and part in ("still", "turntable", "light_sweep", "frames"):
             continue  # the union's discriminator tag is not a field
+        if isinstance(part, str) and (part[:1].isupper() or "[" in part or part in _TYPE_TAGS):
+            continue  # a union member's type name (`str`, `KeyFile`, `tuple[...]`) is not a field
         out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
     return out
 
 
+_TYPE_TAGS = {"str", "int", "float", "bool", "list", "dict", "tuple", "literal", "none"}
+
+
 def _raise_validation(e: ValidationError, prefix: str = ""):
-    err = e.errors()[0]
+    # In a union every member reports; the deepest location is the one the user meant.
+    err = max(e.errors(), key=lambda er: len(er["loc"]))
     loc = _loc(err)
-    field = f"{prefix}.{loc}" if prefix and loc else (prefix or loc)
+    field = f"{prefix}.{loc}" if prefix and loc else (prefix or loc or "job")
     msg = err["msg"].removeprefix("Value error, ")
     more = f" (and {len(e.errors()) - 1} more)" if len(e.errors()) > 1 else ""
     raise SpecError(field, msg + more) from None

@@ -75,5 +75,6 @@ class CubeBuilder:
         return True
 
     def release(self):
+        self.ctx.detect_framebuffer(0).use()   # see FrameRenderer.release
         for obj in [self.vao, self.fbo, self.face_tex, self.buffer, *self.cubes]:
             obj.release()

@@ -187,7 +187,9 @@ class FrameRenderer:
         k = t.samples if t.aa == "ssaa" else 1
         ms = t.samples if t.aa == "msaa" else 0
         self.shade_size = (t.width * k, t.height * k)
-        fmt = lambda n: "f4" if n in DATA_AOVS else "f2"
+        # Colour targets are half float (what EXR stores), but a 16-bit PNG needs more
+        # than half's 11 bits, so its beauty is shaded in float.
+        fmt = lambda n: "f4" if n in DATA_AOVS or (n == "beauty" and t.png_bits == 16) else "f2"
         self.shade_texs = [self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
                            for n in self.target_names]
         depth = self._texture(ctx.depth_renderbuffer(self.shade_size, samples=ms))
@@ -226,7 +228,7 @@ class FrameRenderer:
         out = FrameArrays()
         if t.exr:
             for n in self.target_names:
-                dt = np.float32 if n in DATA_AOVS else np.float16
+                dt = np.float32 if n in DATA_AOVS or (n == "beauty" and t.png_bits == 16) else np.float16
                 out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS[n]), dtype=dt)
         if t.png_bits:
             out.png = np.empty((t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32)
@@ -312,7 +314,8 @@ class FrameRenderer:
             for j, tex in enumerate(self.shade_texs):
                 tex.use(j)
             if "u_src" in self.resolve:
-                self.resolve["u_src"].write(np.arange(len(self.shade_texs), dtype=np.int32).tobytes())
+                u = self.resolve["u_src"]  # trailing samplers no code reads are dropped
+                u.write(np.arange(u.array_length, dtype=np.int32).tobytes())
             self.resolve_fbo.use()
             ctx.viewport = (0, 0, self.targets.width, self.targets.height)
             ctx.disable(moderngl.DEPTH_TEST)
@@ -336,6 +339,10 @@ class FrameRenderer:
 
     def release(self):
         """Release every GL object this renderer made (the programs stay cached)."""
+        # moderngl remembers the last framebuffer used and rebinds it whenever it makes a
+        # new one; if that is one of ours, deleted below, the next ctx.framebuffer() raises
+        # GL_INVALID_OPERATION. Park the binding on the default framebuffer first.
+        self.ctx.detect_framebuffer(0).use()
         if self.cubes is not None:
             self.cubes.release()
         for lay in self.layers:

@@ -23,6 +23,8 @@ import secrets
 from pathlib import Path
 from typing import Callable
 
+from functools import lru_cache
+
 import numpy as np
 import OpenImageIO as oiio
 
@@ -58,6 +60,13 @@ def _as_float(x) -> np.ndarray:
     if np.issubdtype(arr.dtype, np.floating):
         return arr
     return arr.astype(np.float64)
+
+
+@lru_cache(maxsize=None)
+def _lut(basetype: str, srgb: bool) -> np.ndarray:
+    """float32 value of every code of an integer type: normalized, or sRGB-decoded."""
+    x = np.arange(int(_INT_TYPES[basetype]) + 1, dtype=np.float64) / _INT_TYPES[basetype]
+    return (srgb_decode(x) if srgb else x).astype(np.float32)
 
 
 def srgb_decode(x) -> np.ndarray:
@@ -191,14 +200,16 @@ def read_image(
         basetype = str(spec.format)
         is_int = basetype in _INT_TYPES
         is_float = basetype in _FLOAT_BASETYPES
+        raw = None
         if is_int:
             raw = _read_pixels(inp, spec, oiio.UNKNOWN, path, field)
             if str(raw.dtype) != basetype:  # defensive: fall back to normalized float
-                data = _read_pixels(inp, spec, "float", path, field).astype(np.float64)
+                raw = None
+                data = _read_pixels(inp, spec, "float", path, field).astype(np.float32)
             else:
-                data = raw.astype(np.float64) / _INT_TYPES[basetype]
+                data = _lut(basetype, False)[raw]
         else:
-            data = _read_pixels(inp, spec, "float", path, field).astype(np.float64)
+            data = _read_pixels(inp, spec, "float", path, field).astype(np.float32)
         file_unassociated = bool(spec.get_int_attribute("oiio:UnassociatedAlpha", 0))
         fmt_name = inp.format_name()
         names = list(spec.channelnames)
@@ -206,33 +217,29 @@ def read_image(
     finally:
         inp.close()
 
-    if not np.all(np.isfinite(data)):
+    if raw is None and not np.all(np.isfinite(data)):
         bad = int(np.count_nonzero(~np.isfinite(data)))
         raise ImageError(field, f"image {path.name} has {bad} non-finite (NaN/Inf) values")
 
-    # ---- channels -> RGBA
+    # ---- channels -> RGBA (indices into the file's channels)
     if nch == 1:
-        rgb = np.repeat(data[:, :, 0:1], 3, axis=2)
-        alpha = None
+        rgb_i, a_i = [0, 0, 0], None
     elif nch == 2:
         a_i = alpha_index if alpha_index in (0, 1) else 1
-        g_i = 1 - a_i
-        rgb = np.repeat(data[:, :, g_i:g_i + 1], 3, axis=2)
-        alpha = data[:, :, a_i]
+        rgb_i = [1 - a_i] * 3
     elif nch == 3:
-        rgb = data[:, :, :3]
-        alpha = None
+        rgb_i, a_i = [0, 1, 2], None
     else:
-        idx = [_find_channel(names, c) for c in ("R", "G", "B")]
-        if any(i is None for i in idx):
-            idx = [0, 1, 2]
+        rgb_i = [_find_channel(names, c) for c in ("R", "G", "B")]
+        if any(i is None for i in rgb_i):
+            rgb_i = [0, 1, 2]
         a_i = _find_channel(names, "A")
         if a_i is None and 0 <= alpha_index < nch:
             a_i = alpha_index
         if a_i is None and nch == 4:
             a_i = 3
-        rgb = data[:, :, idx]
-        alpha = data[:, :, a_i] if a_i is not None else None
+    rgb = data[:, :, rgb_i]
+    alpha = data[:, :, a_i] if a_i is not None else None
 
     # ---- colour
     if colorspace == "auto":
@@ -240,19 +247,27 @@ def read_image(
     else:
         srgb = colorspace == "srgb"
 
+    def decode(values, codes):
+        # Integer files decode through an exact lookup table (float64 curve, one
+        # entry per code): the same numbers as srgb_decode, without its cost.
+        if codes is not None:
+            return _lut(basetype, True)[codes]
+        return srgb_decode(values)
+
     # Unassociated files (PNG always, TIFF when flagged) were read as stored;
     # others (EXR, associated TIFF) are premultiplied in their own encoding.
     unassociated = file_unassociated or fmt_name == "png"
+    codes = raw[:, :, rgb_i] if raw is not None else None
     if alpha is None:
-        lin = srgb_decode(rgb) if srgb else rgb
-        alpha = np.ones(rgb.shape[:2], np.float64)
+        lin = decode(rgb, codes) if srgb else rgb
+        alpha = np.ones(rgb.shape[:2], np.float32)
     elif unassociated:
-        lin = srgb_decode(rgb) if srgb else rgb
+        lin = decode(rgb, codes) if srgb else rgb
         lin = lin * alpha[:, :, None]
     elif srgb:
         # premultiplied in encoded space: unpremultiply, decode, premultiply in linear
         safe = np.where(alpha > 0, alpha, 1.0)[:, :, None]
-        lin = srgb_decode(rgb / safe) * alpha[:, :, None]
+        lin = srgb_decode(rgb.astype(np.float64) / safe) * alpha[:, :, None]
     else:
         lin = rgb
 

@@ -15,7 +15,9 @@ def wrap(a):
     """Wrap degrees into [-180, 180): `a - 360 floor((a + 180) / 360)`."""
     a = np.asarray(a, dtype=np.float64)
     out = a - 360.0 * np.floor((a + 180.0) / 360.0)
-    # Floating error can land exactly on 180 for inputs just below it.
+    # Floating error: (a + 180) / 360 can round up to an integer for a just below
+    # 180 (giving out just below -180), or out can land exactly on 180.
+    out = np.where(out < -180.0, out + 360.0, out)
     out = np.where(out >= 180.0, out - 360.0, out)
     return out if out.ndim else float(out)
 
@@ -45,8 +47,8 @@ def rotation(rx: float, ry: float) -> np.ndarray:
 
 def direction(rx, ry) -> np.ndarray:
     """Unit vector(s) `dir(rx, ry)`; broadcasts, shape (..., 3) float64."""
-    rx = np.radians(np.asarray(rx, dtype=np.float64))
-    ry = np.radians(np.asarray(ry, dtype=np.float64))
+    rx, ry = np.broadcast_arrays(np.radians(np.asarray(rx, dtype=np.float64)),
+                                 np.radians(np.asarray(ry, dtype=np.float64)))
     return np.stack([np.cos(rx) * np.sin(ry), -np.sin(rx), np.cos(rx) * np.cos(ry)], axis=-1)
 
 

@@ -41,12 +41,13 @@ class Curve:
                  angle_name: str = "angle", value_name: str = "value"):
         if mode not in MODES:
             raise ValueError(f"interpolation must be one of {', '.join(MODES)}, not {mode!r}")
-        x = wrap(np.asarray(x, dtype=np.float64).reshape(-1))
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
         y = np.asarray(y, dtype=np.float64).reshape(-1)
         if x.shape != y.shape:
             raise ValueError("angles and values differ in length")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
             raise ValueError("key angles and values must be finite")
+        x = wrap(x)
         labels = list(labels) if labels is not None else [f"keys[{i}]" for i in range(len(x))]
         order = np.argsort(x, kind="stable")
         x, y = x[order], y[order]
@@ -155,6 +156,7 @@ class HighlightPath:
         else:
             u, v = self.u_curve(dry), self.v_curve(drx)
         u = np.mod(u, 1.0)
+        u = np.where(u >= 1.0, 0.0, u)  # mod of a tiny negative rounds to 1.0; keep [0, 1)
         v = np.clip(v, *self.v_range)
         if np.ndim(u) == 0:
             return float(u), float(v)

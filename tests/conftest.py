@@ -1,0 +1,76 @@
+"""Shared fixtures: one warm GL `renderer` per session, and `failure_dir` for diff images."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+FAILURES = Path(__file__).parent / "_failures"
+
+
+@pytest.fixture(scope="session")
+def renderer():
+    """One `runner.Renderer()` (GL context + program cache) shared by the whole session."""
+    from tsuya.runner import Renderer
+
+    r = Renderer()
+    yield r
+    r.release()
+
+
+@pytest.fixture(autouse=True)
+def _gl_error_check(request):
+    """For tests that use `renderer`: make its context current, and require GL_NO_ERROR after."""
+    if "renderer" not in request.fixturenames:
+        yield
+        return
+    from tsuya.gl.context import make_current
+
+    r = request.getfixturevalue("renderer")
+    make_current(r.ctx)
+    for _ in range(8):   # drain a flag left by someone else: it is not this test's
+        if r.ctx.error == "GL_NO_ERROR":
+            break
+    yield
+    make_current(r.ctx)
+    err = r.ctx.error
+    assert err == "GL_NO_ERROR", f"GL error flag set after {request.node.name}: {err}"
+
+
+class FailureDir:
+    """tests/_failures/<test name>/, created on first write. Images: (H, W, C) float, linear,
+    row 0 = top; written as 8-bit sRGB PNG (alpha dropped)."""
+
+    def __init__(self, test_name: str):
+        self.path = FAILURES / re.sub(r"[^A-Za-z0-9_.-]+", "_", test_name)
+
+    def save(self, name: str, img: np.ndarray, scale: float = 1.0) -> Path:
+        from PIL import Image
+
+        a = np.asarray(img, dtype=np.float64)
+        if a.ndim == 2:
+            a = a[..., None]
+        a = np.clip(a[..., :3] * scale, 0.0, 1.0)
+        if a.shape[2] == 1:
+            a = np.repeat(a, 3, axis=2)
+        enc = np.where(a <= 0.0031308, 12.92 * a, 1.055 * a ** (1 / 2.4) - 0.055)
+        self.path.mkdir(parents=True, exist_ok=True)
+        p = self.path / f"{name}.png"
+        Image.fromarray(np.round(enc * 255).astype(np.uint8)).save(p)
+        return p
+
+    def save_diff(self, name: str, reference: np.ndarray, got: np.ndarray, scale: float = 10.0) -> Path:
+        """Writes <name>_reference, <name>_gl and <name>_diff (|diff| max over channels x scale)."""
+        self.save(f"{name}_reference", reference)
+        self.save(f"{name}_gl", got)
+        d = np.abs(np.asarray(got, np.float64) - np.asarray(reference, np.float64))
+        d = d.max(axis=-1) if d.ndim == 3 else d
+        return self.save(f"{name}_diff", d, scale)
+
+
+@pytest.fixture
+def failure_dir(request) -> FailureDir:
+    """Where this test writes its diff images when it fails (nothing is written otherwise)."""
+    return FailureDir(request.node.name)

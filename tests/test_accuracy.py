@@ -1,0 +1,398 @@
+"""GL frame pass (gl.shade.FrameRenderer) measured against the float64 reference
+(tsuya.method.reference), never against GL's own earlier output.
+
+Run with `pytest tests/test_accuracy.py -s` to see the measured error table.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.ndimage import binary_dilation
+
+from tsuya.gl import textures
+from tsuya.gl.envmap import LayerEnv
+from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
+from tsuya.io.meshes import MeshData
+from tsuya.method.angles import direction
+from tsuya.method.frame import Camera, Cel, Frame, Layer
+from tsuya.method.latlong import Environment, from_latlong, to_latlong
+from tsuya.method.reference import Sphere, render_mesh, render_sphere
+
+# Tolerances on |GL - reference| over interior pixels, all RGBA channels (linear,
+# premultiplied). Measured on llvmpipe (Mesa 22.3.6, LLVM 15, EGL): the sphere scenes at
+# 128^2 vs render_sphere ss=4, worst scene (RMSE / p99.9 / max):
+#   cube 128/256/512 none   0.0036 / 0.047 / 0.089   (face size hardly matters)
+#   cube 128/256/512 ssaa2  0.0015 / 0.025 / 0.055
+#   direct           none   0.0024 / 0.028 / 0.113   (gamma0.5: one pixel on the seam)
+#   direct           ssaa2  0.0006 / 0.008 / 0.018
+#   lookup (test 3)  cube512 0.0026 / 0.020,  direct 0.0004 / 0.005
+#   world  (test 4, 96^2)    0.0047 / 0.063   (cel terminator in view at ry 50)
+#   mesh   (test 5, 96^2)    cube 0.0058 / 0.060,  direct 0.0021 / 0.018
+# The bounds below are these with a margin of ~1.3-2x. The cube path's larger error is its
+# mip chain: box mips of an already magnified highlight blur its soft edge more than the
+# reference's box filter (no-mip sampling measured 0.0010 / 0.011 at cube 512, aa none).
+# aa none: the cel terminator, the highlight edge and the background seam are point sampled.
+TOLERANCES = {
+    # (mode, aa): (rmse, p99.9)
+    ("cube", "none"): (0.0045, 0.060),
+    ("cube", "ssaa"): (0.0025, 0.038),
+    ("direct", "none"): (0.0035, 0.040),
+    ("direct", "ssaa"): (0.0012, 0.014),
+    # cube texels vs Environment.at at the exact lookup directions (test 3), RGBA
+    "lookup_cube": (0.004, 0.05),
+    "lookup_direct": (0.001, 0.01),
+    # world-space layer under an orbiting camera (test 4), direct + cube 256, aa none
+    "world": (0.007, 0.090),
+    # two layers with a face mask on the icosphere mesh vs render_mesh (test 5), aa none
+    "mesh_layers": (0.008, 0.090),
+}
+
+W = 128                      # sphere scene resolution (square)
+SS = 4                       # reference sub-samples per pixel side
+CEL = Cel(threshold=0.0, softness=0.05)
+LIGHT = direction(-10.0, 80.0)          # from the side (right, a little up)
+TABLE: list[tuple] = []                 # (scene, mode, face size, aa, rmse, p99.9, max)
+
+
+# --- synthetic images -------------------------------------------------------------------
+
+def ellipse_texture(h: int = 32, w: int = 48) -> np.ndarray:
+    """Soft-edged warm ellipse, premultiplied, with an asymmetric bright notch top-left."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot((xx + 0.5 - w / 2) / (w / 2), (yy + 0.5 - h / 2) / (h / 2))
+    a = np.clip((1.0 - r) / 0.35, 0.0, 1.0)
+    a = a * a * (3.0 - 2.0 * a)
+    rgb = np.stack([np.ones_like(a), np.full_like(a, 0.85), np.full_like(a, 0.55)], -1)
+    rgb[: h // 3, : w // 3] = (0.6, 1.0, 0.6)
+    return np.concatenate([rgb * a[..., None], a[..., None]], -1).astype(np.float32)
+
+
+def letter_f(scale: int = 2) -> np.ndarray:
+    """A white letter "F" (premultiplied RGBA): stem on the left, bars at top and middle."""
+    m = np.zeros((10, 7))
+    m[1:9, 1:3] = 1          # stem
+    m[1:3, 1:6] = 1          # top bar, full width
+    m[4:6, 1:5] = 1          # middle bar, shorter
+    m = np.kron(m, np.ones((scale, scale)))
+    return np.repeat(m[..., None], 4, -1).astype(np.float32)
+
+
+def gradient_background(h: int = 16, w: int = 32) -> np.ndarray:
+    """Small smooth lat-long gradient, premultiplied alpha 0.4 (it jumps at u = 0/1)."""
+    v, u = np.mgrid[0:h, 0:w]
+    r = 0.3 * (u + 0.5) / w
+    g = 0.3 * (v + 0.5) / h
+    b = 0.15 + 0.1 * np.sin(2 * np.pi * (u + 0.5) / w)
+    return np.stack([r, g, b, np.full_like(r, 0.4)], -1).astype(np.float32)
+
+
+def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
+    """Grey lat-long image whose top-left quadrant (u < 0.5, v < 0.5) is red."""
+    img = np.full((h, w, 4), 0.2, np.float32)
+    img[..., 3] = 1.0
+    img[: h // 2, : w // 2] = (1.0, 0.0, 0.0, 1.0)
+    return img
+
+
+# --- scene plumbing ---------------------------------------------------------------------
+
+@lru_cache(maxsize=None)
+def icosphere(subdivisions: int) -> MeshData:
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
+    pos = np.asarray(ico.vertices, np.float64)
+    pos /= np.linalg.norm(pos, axis=1, keepdims=True)
+    return MeshData(pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32),
+                    None, None, None, None)
+
+
+def camera(rx, ry, w=W, projection="perspective", distance=4.0) -> Camera:
+    return Camera(rx, ry, np.zeros(3), distance, w, w, projection=projection, fov=35.0,
+                  ortho_height=2.2)
+
+
+def gl_render(renderer, layers_spec, cam, mode, face_size=256, aa="none", cel=CEL,
+              mesh=None, aovs=(), light=LIGHT):
+    """Render one frame. layers_spec: dicts with hl, bg, footprint, position, center,
+    gamma, lookup, space, face_mask. Returns FrameArrays.exr as float64 arrays."""
+    ctx = renderer.ctx
+    mesh = mesh or icosphere(5)
+    gl_layers = []
+    for s in layers_spec:
+        hl_tex, pad = textures.upload_highlight(ctx, s["hl"])
+        bg = s["bg"]
+        bg_tex = (textures.upload(ctx, bg, repeat_x=True) if np.ndim(bg) == 3
+                  else textures.constant(ctx, bg))
+        env = LayerEnv(hl_tex, pad, bg_tex, tuple(s["footprint"]), 1.0)
+        gl_layers.append(GpuLayer(env, np.asarray(s.get("center", np.zeros(3)), np.float64),
+                                  s.get("gamma", 1.0), 1.0, s.get("lookup", "reflect"),
+                                  s.get("space", "view"), s.get("face_mask")))
+    t = Targets(cam.width, cam.height, aa=aa, samples=2, aovs=tuple(aovs), png_bits=None)
+    fr = FrameRenderer(ctx, renderer.programs, mesh, np.zeros(3), 1.0, gl_layers, cel, "color",
+                       (1.0, 1.0, 1.0), mode, face_size, t, cam.projection)
+    try:
+        arrays = fr.new_arrays()
+        fr.render(cam, light, [s["position"] for s in layers_spec], arrays)
+        return {k: v.astype(np.float64) for k, v in arrays.exr.items()}
+    finally:
+        fr.release()
+
+
+def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
+    layers = [Layer(Environment(s["hl"].astype(np.float64), tuple(s["footprint"]),
+                                tuple(s["position"]), np.asarray(s["bg"], np.float64)),
+                    np.asarray(s.get("center", np.zeros(3)), np.float64), s.get("gamma", 1.0),
+                    1.0, s.get("lookup", "reflect"), s.get("space", "view"), s.get("face_mask"))
+              for s in layers_spec]
+    return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
+
+
+def interior(coverage: np.ndarray) -> np.ndarray:
+    """Fully covered pixels not adjacent (8-neighbourhood) to a partly covered one."""
+    full = coverage >= 1.0
+    return full & ~binary_dilation(~full, np.ones((3, 3), bool))
+
+
+def errors(got, ref, mask):
+    d = np.abs(got - ref)[mask]
+    return float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9)), float(d.max())
+
+
+# --- 1. the sphere scene ------------------------------------------------------------------
+
+HL = ellipse_texture()
+BG = gradient_background()
+SCENES = {
+    # head-on-ish: highlight in the middle of the view-space environment
+    "centre": dict(view=(10.0, 20.0), position=(0.5, 0.5), gamma=1.0, center=(0, 0, 0)),
+    # highlight centred on u = 0/1 (it straddles the lat-long seam), i.e. behind the
+    # sphere: seen in the reflections at the rim
+    "seam": dict(view=(0.0, 0.0), position=(0.0, 0.5), gamma=1.0, center=(0, 0, 0)),
+    # highlight centred on direction (1, 1, 1): a cube corner (three faces meet)
+    "corner": dict(view=(-5.0, -10.0),
+                   position=tuple(float(x[0]) for x in to_latlong(np.array([[1.0, 1.0, 1.0]]))),
+                   gamma=1.0, center=(0, 0, 0)),
+    # pseudo normals blended half and half, O off the sphere's centre
+    "gamma0.5": dict(view=(-15.0, 40.0), position=(0.45, 0.55), gamma=0.5, center=(0.3, 0.2, -0.2)),
+}
+
+
+def scene_layer(name):
+    s = SCENES[name]
+    return dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=s["position"], center=s["center"],
+                gamma=s["gamma"], lookup="reflect", space="view")
+
+
+@lru_cache(maxsize=None)
+def sphere_reference(name):
+    s = SCENES[name]
+    return render_sphere(ref_frame([scene_layer(name)], camera(*s["view"])),
+                         Sphere(np.zeros(3), 1.0), ss=SS)
+
+
+def test_scene_directions_are_what_they_claim():
+    # corner scene: the highlight centre is the direction (1, 1, 1)
+    d = from_latlong(*SCENES["corner"]["position"])
+    np.testing.assert_allclose(d, np.ones(3) / np.sqrt(3), atol=1e-12)
+    # seam scene: the highlight centre faces -Z and its footprint covers both u < 0.1 and u > 0.9
+    np.testing.assert_allclose(from_latlong(*SCENES["seam"]["position"]), [0, 0, -1], atol=1e-12)
+    # and the reference does show both halves of the highlight on the sphere's rim
+    ref = sphere_reference("seam")
+    hl_a = ref["highlight"][..., 3] * interior(ref["coverage"])
+    assert hl_a[:, : W // 2].sum() > 5 and hl_a[:, W // 2:].sum() > 5
+
+
+CASES = [("cube", 128), ("cube", 256), ("cube", 512), ("direct", 0)]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _print_table():
+    yield
+    if TABLE:
+        print("\n\nGL vs float64 reference, interior pixels, RGBA linear premultiplied "
+              f"(sphere scenes {W}x{W}, world/mesh 96x96; reference ss={SS}x{SS}; "
+              "lookup: vs Environment.at at GL's own Nb)")
+        print(f"{'scene':<9} {'mode':<6} {'face':>4} {'AA':<6} {'RMSE':>8} {'p99.9':>8} {'max':>8}")
+        for sc, mode, fs, aa, r, p, m in TABLE:
+            print(f"{sc:<9} {mode:<6} {fs if fs else '-':>4} {aa:<6} {r:8.5f} {p:8.5f} {m:8.5f}")
+
+
+@pytest.mark.parametrize("aa", ["none", "ssaa"])
+@pytest.mark.parametrize("mode,face_size", CASES, ids=[f"{m}{f or ''}" for m, f in CASES])
+def test_sphere_scene_accuracy(renderer, failure_dir, mode, face_size, aa):
+    tol_rmse, tol_p = TOLERANCES[(mode, aa)]
+    failed = []
+    for name, s in SCENES.items():
+        ref = sphere_reference(name)
+        got = gl_render(renderer, [scene_layer(name)], camera(*s["view"]), mode,
+                        face_size or 256, aa)["beauty"]
+        mask = interior(ref["coverage"])
+        rmse, p999, mx = errors(got, ref["beauty"], mask)
+        TABLE.append((name, mode, face_size, aa + ("2" if aa == "ssaa" else ""), rmse, p999, mx))
+        print(f"{name:<9} {mode:<6} {face_size or '-':>4} {aa:<5} rmse {rmse:.5f} "
+              f"p99.9 {p999:.5f} max {mx:.5f}")
+        if rmse > tol_rmse or p999 > tol_p:
+            failed.append(f"{name}: rmse {rmse:.5f} (tol {tol_rmse}), p99.9 {p999:.5f} (tol {tol_p})")
+            failure_dir.save_diff(name, ref["beauty"] * mask[..., None], got * mask[..., None])
+    assert not failed, "; ".join(failed) + f" -> diff images in {failure_dir.path}"
+
+
+# --- 2. orientation ---------------------------------------------------------------------
+
+def _matcap(hl, bg, footprint=(0.4, 0.4), position=(0.5, 0.5)):
+    return dict(hl=hl, bg=bg, footprint=footprint, position=position, gamma=1.0,
+                lookup="normal", space="view")
+
+
+BLACK = Cel(softness=0.05, lit=(0.0, 0.0, 0.0), shade=(0.0, 0.0, 0.0))
+
+
+def _profiles(alpha):
+    """Row and column sums of a highlight alpha image."""
+    return alpha.sum(axis=1), alpha.sum(axis=0)
+
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
+def test_letter_f_upright_not_mirrored(renderer, failure_dir, mode):
+    spec = [_matcap(letter_f(), np.zeros(4, np.float32), footprint=(0.15, 0.25))]
+    cam = camera(0.0, 0.0, w=96, projection="orthographic")
+    ref = render_sphere(ref_frame(spec, cam, cel=BLACK), Sphere(np.zeros(3), 1.0), ss=3)
+    got = gl_render(renderer, spec, cam, mode, 256, cel=BLACK, aovs=("highlight",))["highlight"]
+    a_ref, a_gl = ref["highlight"][..., 3], got[..., 3]
+    try:
+        # The F is where the reference puts it: its ink is in the same pixels.
+        assert np.abs(a_gl - a_ref).mean() < 0.02
+        corr = lambda a, b: float(np.corrcoef(a.ravel(), b.ravel())[0, 1])
+        c = corr(a_gl, a_ref)
+        assert c > 0.9, c
+        assert c > corr(a_gl[:, ::-1], a_ref) + 0.2      # not mirrored left-right
+        assert c > corr(a_gl[::-1, :], a_ref) + 0.2      # not upside down
+        # Bars in pixel space: the row and column ink profiles match the reference's (the
+        # top bar where the reference has it, the stem on the same side) ...
+        rows_r, cols_r = _profiles(a_ref)
+        rows_g, cols_g = _profiles(a_gl)
+        assert corr(rows_g, rows_r) > 0.97 and corr(cols_g, cols_r) > 0.97
+        # ... and, read straight off the GL image: within the F's bounding box the stem puts
+        # more ink on the left than the right, the bars more in the top half than the bottom.
+        ys, xs = np.nonzero(a_gl > 0.5)
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        box = a_gl[y0:y1, x0:x1]
+        hh, hw = box.shape[0] // 2, box.shape[1] // 2
+        assert box[:, :hw].sum() > 1.3 * box[:, -hw:].sum()
+        assert box[:hh].sum() > 1.2 * box[-hh:].sum()
+        assert y1 - y0 > 20 and x1 - x0 > 12          # the F lies inside the disc
+    except AssertionError:
+        failure_dir.save_diff("letter_f", a_ref, a_gl, scale=1.0)
+        raise
+
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
+def test_background_top_left_quadrant(renderer, failure_dir, mode):
+    spec = [_matcap(np.zeros((4, 4, 4), np.float32), quadrant_background())]
+    cam = camera(0.0, 0.0, w=96, projection="orthographic")
+    ref = render_sphere(ref_frame(spec, cam, cel=BLACK), Sphere(np.zeros(3), 1.0), ss=2)
+    got = gl_render(renderer, spec, cam, mode, 256, cel=BLACK)["beauty"]
+    m = interior(ref["coverage"])
+    redness = lambda img: (img[..., 0] - img[..., 1]) * m
+    try:
+        for img in (ref["beauty"], got):
+            r = redness(img)
+            q = [r[:48, :48].sum(), r[:48, 48:].sum(), r[48:, :48].sum(), r[48:, 48:].sum()]
+            assert q[0] > 0.9 * sum(q), q                 # red: the image's top-left
+        assert np.abs(redness(got) - redness(ref["beauty"])).mean() < 0.02
+    except AssertionError:
+        failure_dir.save_diff("background", ref["beauty"], got, scale=1.0)
+        raise
+
+
+# --- 3. cube vs direct vs method, at the exact lookup directions --------------------------
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
+def test_env_lookup_matches_method(renderer, failure_dir, mode):
+    """lookup normal, gamma 0, orthographic: the Nb AOV is each pixel's lookup direction;
+    the highlight AOV must equal Environment.at of exactly that direction."""
+    spec = [dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=(0.55, 0.45), gamma=0.0,
+                 lookup="normal", space="view")]
+    cam = camera(20.0, -30.0, w=128, projection="orthographic")
+    out = gl_render(renderer, spec, cam, mode, 512, aovs=("highlight", "Nb"))
+    nb, hl = out["Nb"][..., :3], out["highlight"]
+    hit = np.linalg.norm(nb, axis=-1) > 0.5
+    # not the pixels at the silhouette (their mip level is chosen across it)
+    hit &= ~binary_dilation(~hit, np.ones((5, 5), bool))
+    env = ref_frame(spec, cam).layers[0].env
+    want = env.at(nb[hit])
+    d = np.abs(hl[hit] - want)
+    rmse, p999 = float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9))
+    TABLE.append(("lookup", mode, 512 if mode == "cube" else 0, "none", rmse, p999, float(d.max())))
+    print(f"lookup {mode}: rmse {rmse:.5f} p99.9 {p999:.5f} max {d.max():.5f}")
+    tol_rmse, tol_p = TOLERANCES["lookup_" + mode]
+    if rmse > tol_rmse or p999 > tol_p:
+        img = np.zeros_like(hl)
+        img[hit] = want
+        failure_dir.save_diff("lookup", img, hl * hit[..., None])
+    assert rmse <= tol_rmse and p999 <= tol_p, (rmse, p999)
+
+
+# --- 4. world-space environment ------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
+def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
+    spec = [dict(hl=HL, bg=np.zeros(4, np.float32), footprint=(0.3, 0.3), position=(0.6, 0.45),
+                 gamma=1.0, lookup="normal", space="world")]
+    tol_rmse, tol_p = TOLERANCES["world"]
+    centroids = []
+    for ry in (0.0, 25.0, 50.0):
+        cam = camera(10.0, ry, w=96)
+        ref = render_sphere(ref_frame(spec, cam), Sphere(np.zeros(3), 1.0), ss=SS)
+        got = gl_render(renderer, spec, cam, mode, 256)["beauty"]
+        mask = interior(ref["coverage"])
+        rmse, p999, mx = errors(got, ref["beauty"], mask)
+        TABLE.append((f"world{ry:g}", mode, 256 if mode == "cube" else 0, "none", rmse, p999, mx))
+        if rmse > tol_rmse or p999 > tol_p:
+            failure_dir.save_diff(f"ry{ry:g}", ref["beauty"] * mask[..., None], got * mask[..., None])
+        assert rmse <= tol_rmse and p999 <= tol_p, (ry, rmse, p999)
+        a = ref["highlight"][..., 3]
+        assert a.sum() > 20, "the world-space highlight must be in view"
+        centroids.append((a * np.arange(96)[None, :]).sum() / a.sum())
+    # fixed in the world: as the camera orbits to +ry the highlight moves left on screen
+    assert centroids[0] > centroids[1] + 3 > centroids[2] + 6, centroids
+
+
+# --- 5. two layers, one with a face mask, on a mesh ---------------------------------------
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
+def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
+    mesh = icosphere(3)
+    centroids = mesh.positions[mesh.faces].mean(axis=1)
+    upper = centroids[:, 1] > 0.0
+    spec = [
+        dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=(0.45, 0.5), gamma=1.0, lookup="reflect"),
+        dict(hl=letter_f(), bg=np.zeros(4, np.float32), footprint=(0.35, 0.35), position=(0.55, 0.5),
+             gamma=0.7, center=(0.0, -0.2, 0.1), lookup="normal", face_mask=upper),
+    ]
+    cam = camera(-10.0, 15.0, w=96)
+    ref = render_mesh(ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS,
+                      radius_scale=1.0)
+    got = gl_render(renderer, spec, cam, mode, 256, mesh=mesh)["beauty"]
+    # interior pixels, not at the mask boundary (faces at the equator): per-face masks are
+    # point sampled in GL and box filtered in the reference
+    fid = ref["face_id"]
+    face_up = np.where(fid >= 0, upper[np.clip(fid, 0, None)], False)
+    edge = binary_dilation(face_up, np.ones((3, 3), bool)) & ~face_up
+    mask = interior(ref["coverage"]) & ~binary_dilation(edge, np.ones((3, 3), bool))
+    rmse, p999, mx = errors(got, ref["beauty"], mask)
+    TABLE.append(("mesh2lay", mode, 256 if mode == "cube" else 0, "none", rmse, p999, mx))
+    tol_rmse, tol_p = TOLERANCES["mesh_layers"]
+    if rmse > tol_rmse or p999 > tol_p:
+        failure_dir.save_diff("mesh", ref["beauty"] * mask[..., None], got * mask[..., None])
+    assert rmse <= tol_rmse and p999 <= tol_p, (rmse, p999)
+    # the masked layer is really masked: where its F would be on the lower faces, GL
+    # shows what the masked reference shows, not the F
+    lower = (~face_up) & mask & (fid >= 0)
+    ref_no_mask = render_mesh(ref_frame([spec[0], {**spec[1], "face_mask": None}], cam),
+                              mesh.positions, mesh.normals, mesh.faces, ss=1, radius_scale=1.0)
+    diff_lower = np.abs(ref_no_mask["beauty"] - ref["beauty"])[lower].max()
+    assert diff_lower > 0.2, "the scene must put layer 1's F where the mask hides it"
+    assert np.abs(got - ref["beauty"])[lower].max() < 0.1

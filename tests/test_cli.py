@@ -1,0 +1,205 @@
+"""The `tsuya` command, run as a subprocess (the installed console script)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from tsuya.io.images import read_pixels_raw, write_png
+from tsuya.spec import HighlightLayer, json_schema, key_path, keys_schema, load_keys
+from tsuya.method.angles import relative
+
+ROOT = Path(__file__).resolve().parents[1]
+_SCRIPT = Path(sys.executable).with_name("tsuya")
+TSUYA = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "tsuya.cli"]
+
+
+def tsuya(*args, cwd=None, timeout=120) -> subprocess.CompletedProcess:
+    return subprocess.run([*TSUYA, *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout)
+
+
+KEYS = {"version": 1, "interpolation": "smooth", "v_range": [0.2, 0.8], "keys": [
+    {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": -60}, "u": 0.3, "v": 0.35},
+    {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": 0.5, "v": 0.5},
+    {"view": {"rx": 0, "ry": 0}, "light": {"rx": 40, "ry": 90}, "u": 0.9, "v": 0.7},
+]}
+
+
+@pytest.fixture
+def job_dir(tmp_path) -> Path:
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    mesh.export(tmp_path / "ball.obj")
+    write_png(tmp_path / "dot.png", np.full((8, 8, 4), 255, np.uint8))
+    (tmp_path / "keys.json").write_text(json.dumps(KEYS))
+    job = {"version": 1, "name": "cli", "mesh": {"path": "ball.obj"}, "resolution": [48, 32],
+           "highlights": [{"texture": "dot.png", "keys": "keys.json"}],
+           "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
+           "outputs": {"dir": "renders", "name": "ball", "exr": {"aovs": ["Z"]}, "png": None}}
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    return tmp_path
+
+
+def write_job(d: Path, change: dict, name="bad.json") -> Path:
+    job = json.loads((d / "job.json").read_text())
+    job.update(change)
+    (d / name).write_text(json.dumps(job))
+    return d / name
+
+
+def test_render_writes_frames_and_manifest(job_dir):
+    r = tsuya("render", job_dir / "job.json")
+    assert (r.returncode, r.stderr) == (0, "")
+    out = job_dir / "renders"
+    assert sorted(p.name for p in out.iterdir()) == ["ball.0001.exr", "ball.0002.exr", "ball.0003.exr",
+                                                     "manifest.json"]
+    assert r.stdout.startswith("3 frames in ")
+    assert str(out) in r.stdout
+    m = json.loads((out / "manifest.json").read_text())
+    assert [f["frame"] for f in m["frames"]] == [1, 2, 3]
+    px, info = read_pixels_raw(out / "ball.0002.exr")
+    assert px.shape == (32, 48, 5)
+    assert int(np.count_nonzero(~np.isfinite(px))) == 0
+    assert 0.1 < float((px[..., info["channels"].index("A")] > 0.5).mean()) < 0.5
+
+
+def test_render_frames_subset_and_out(job_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli_out")
+    r = tsuya("render", job_dir / "job.json", "--frames", "2-3", "--out", out, "--quiet")
+    assert r.returncode == 0
+    assert sorted(p.name for p in out.glob("*.exr")) == ["ball.0002.exr", "ball.0003.exr"]
+    assert r.stdout.startswith("2 frames in ")
+    r = tsuya("render", job_dir / "job.json", "--frames", "1", "--out", out, "--quiet")
+    assert r.returncode == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert [f["frame"] for f in m["frames"]] == [1, 2, 3]
+    assert m["last_run"]["frames"] == 1
+    assert not (job_dir / "renders").exists()
+
+
+def one_error_line(r: subprocess.CompletedProcess) -> str:
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith("tsuya: error: ")
+    return lines[0].removeprefix("tsuya: error: ")
+
+
+@pytest.mark.parametrize("change, field, phrase", [
+    ({"resolution": [0, 32]}, "resolution[0]", "greater than or equal to 1"),
+    ({"mesh": {"path": "nowhere.obj"}}, "mesh.path", "file not found"),
+    ({"mesh": {"path": "../ball.obj"}}, "mesh.path", "escapes the job folder"),
+    ({"highlights": [{"texture": "dot.png", "gamma": 1.5}]}, "highlights[0].gamma", "less than or equal to 1"),
+    ({"sequence": {"kind": "spin"}}, "sequence", "does not match any of the expected tags"),
+    ({"colour": 1}, "colour", "Extra inputs are not permitted"),
+    ({"version": 2}, "version", "unsupported spec version"),
+])
+def test_bad_spec_is_one_line_exit_2(job_dir, change, field, phrase):
+    msg = one_error_line(tsuya("render", write_job(job_dir, change)))
+    assert msg.startswith(f"{field}: ")
+    assert phrase in msg
+
+
+def test_bad_key_file_is_one_line(job_dir):
+    (job_dir / "nan.json").write_text('{"keys": [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, '
+                                      '"u": NaN, "v": 0.5}]}')
+    msg = one_error_line(tsuya("render", write_job(job_dir, {"highlights": [{"texture": "dot.png",
+                                                                             "keys": "nan.json"}]})))
+    assert msg.startswith("highlights[0].keys: not valid JSON")
+    assert "NaN is not allowed" in msg
+
+
+def test_bad_mesh_is_one_line(job_dir):
+    (job_dir / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 nan 0\nf 1 2 3\n")
+    msg = one_error_line(tsuya("render", write_job(job_dir, {"mesh": {"path": "nan.obj"}})))
+    assert msg.startswith("mesh.path: ")
+    assert "non-finite positions" in msg
+
+
+def test_unreadable_job_file_is_one_line(job_dir):
+    (job_dir / "broken.json").write_text("{ not json")
+    msg = one_error_line(tsuya("render", job_dir / "broken.json"))
+    assert msg.startswith("job: not valid JSON")
+    msg = one_error_line(tsuya("render", job_dir / "missing.json"))
+    assert msg.startswith("job: file not found")
+
+
+@pytest.mark.parametrize("frames, phrase", [("7", "outside the job's frames 1-3"), ("x", "cannot read 'x'"),
+                                            ("3-1", "empty range")])
+def test_bad_frames_is_one_line(job_dir, frames, phrase):
+    msg = one_error_line(tsuya("render", job_dir / "job.json", "--frames", frames))
+    assert msg.startswith("frames: ")
+    assert phrase in msg
+    assert not (job_dir / "renders").exists()
+
+
+@pytest.mark.parametrize("view, light", [((0.0, 0.0), (-30.0, -60.0)), ((0.0, 0.0), (-10.0, 20.0)),
+                                         ((15.0, 170.0), (-20.0, -150.0)), ((0.0, 0.0), (40.0, 150.0))])
+def test_keys_prints_the_interpolated_position(job_dir, view, light):
+    r = tsuya("keys", job_dir / "keys.json", "--view", *view, "--light", *light)
+    assert (r.returncode, r.stderr) == (0, "")
+    out = json.loads(r.stdout)
+    path = key_path(HighlightLayer(texture="-"), load_keys(job_dir / "keys.json"), "keys")
+    drx, dry = relative(view, light)
+    u, v = path.at(drx, dry)
+    assert (out["drx"], out["dry"]) == pytest.approx((drx, dry))
+    assert out["u"] == pytest.approx(u, abs=1e-9)
+    assert out["v"] == pytest.approx(v, abs=1e-9)
+    assert (out["interpolation"], out["keys"]) == ("smooth", 3)
+    assert 0.2 <= out["v"] <= 0.8
+
+
+def test_keys_at_a_key_and_relative(job_dir):
+    r = tsuya("keys", job_dir / "keys.json", "--relative", -30, -60)
+    out = json.loads(r.stdout)
+    assert (out["u"], out["v"]) == pytest.approx((0.3, 0.35), abs=1e-9)
+    # no keys: the fixed position
+    (job_dir / "none.json").write_text('{"version": 1}')
+    out = json.loads(tsuya("keys", job_dir / "none.json", "--fixed", 0.25, 0.75).stdout)
+    assert (out["u"], out["v"], out["keys"]) == (0.25, 0.75, 0)
+
+
+def test_keys_conflict_is_one_line(job_dir):
+    bad = dict(KEYS, keys=KEYS["keys"] + [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 360},
+                                           "u": 0.6, "v": 0.5}])
+    (job_dir / "conflict.json").write_text(json.dumps(bad))
+    msg = one_error_line(tsuya("keys", job_dir / "conflict.json"))
+    assert msg.startswith("keys: keys[1] and keys[3]")
+
+
+def test_render_help():
+    r = tsuya("render", "--help")
+    assert r.returncode == 0
+    assert r.stdout.startswith("usage: tsuya render")
+    for opt in ("--frames", "--out", "--quiet", "job"):
+        assert opt in r.stdout
+
+
+def test_schema_writes_json_schemas(tmp_path):
+    r = tsuya("schema", "--out", tmp_path / "schemas")
+    assert r.returncode == 0
+    job = json.loads((tmp_path / "schemas" / "job.schema.json").read_text())
+    keys = json.loads((tmp_path / "schemas" / "keys.schema.json").read_text())
+    assert job == json_schema() and keys == keys_schema()
+    assert job["title"] == "JobSpec" and job["type"] == "object"
+    assert job["required"] == ["mesh"]
+    assert {"mesh", "camera", "highlights", "sequence", "outputs"} <= set(job["properties"])
+    assert keys["title"] == "KeyFile" and "keys" in keys["properties"]
+    # every $ref points at a definition that exists
+    text = json.dumps(job)
+    for ref in {p.split('"')[0] for p in text.split('"$ref": "#/$defs/')[1:]}:
+        assert ref in job["$defs"]
+    try:
+        import jsonschema
+    except ImportError:
+        return
+    jsonschema.Draft202012Validator.check_schema(job)
+    jsonschema.Draft202012Validator.check_schema(keys)
+    for f in sorted((ROOT / "jobs").glob("*.json")):
+        jsonschema.validate(json.loads(f.read_text()), job)
