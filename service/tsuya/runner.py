@@ -239,43 +239,48 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
     try:
         names = fr.target_names
         spec_json = sp.model_dump_json()
+        # Two readback slots: the writer thread encodes one frame while the next renders.
         pool = [fr.new_arrays(), fr.new_arrays()]
-        pending: list[Future | None] = [None, None]
+        inflight: list[tuple[Future, dict] | None] = [None, None]
         records = []
+
+        def finish(slot):
+            if inflight[slot] is not None:
+                fut, rec = inflight[slot]
+                rec.update(fut.result())
+                inflight[slot] = None
+
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer:
-            for k, f in enumerate(picked):
-                slot = k % 2
-                if pending[slot] is not None:
-                    records[-2]["written"] = pending[slot].result()
-                camera = make_camera(job, f, fitted)
-                light = direction(*f.light)
-                drx, dry = relative(f.view, f.light)
-                positions = [path.at(drx, dry) for path in job.paths]
-                tm = fr.render(camera, light, positions, pool[slot])
-                number = sp.outputs.first_frame + f.index
-                meta = {"tsuya:job": spec_json, "tsuya:renderer": renderer.fingerprint,
-                        "tsuya:frame": number, "tsuya:view": json.dumps(f.view),
-                        "tsuya:light": json.dumps(f.light),
-                        "tsuya:highlights": json.dumps({h.name: positions[i] for i, h in enumerate(sp.highlights)}),
-                        "Software": f"tsuya {__version__}"}
-                base = out / f"{sp.outputs.name}.{number:04d}"
-                pending[slot] = writer.submit(_write_frame, pool[slot], names, base, meta,
-                                              sp.outputs.exr is not None,
-                                              sp.outputs.exr.compression if sp.outputs.exr else "zip")
-                records.append({"frame": number, "view": list(f.view), "light": list(f.light),
-                                "relative": [drx, dry],
-                                "highlights": {h.name: list(positions[i]) for i, h in enumerate(sp.highlights)},
-                                "timings_ms": {"env": round(tm.env_ms, 3), "draw": round(tm.draw_ms, 3),
-                                               "readback": round(tm.readback_ms, 3)},
-                                "cube_rebuilds": tm.cube_rebuilds})
-                if progress:
-                    progress(k + 1, len(picked))
-            for j, fut in enumerate(pending):
-                if fut is not None:
-                    idx = len(records) - (1 if (len(picked) - 1) % 2 == j else 2)
-                    records[idx]["written"] = fut.result()
-        for r in records:
-            r.update(r.pop("written"))
+            try:
+                for k, f in enumerate(picked):
+                    slot = k % 2
+                    finish(slot)
+                    camera = make_camera(job, f, fitted)
+                    drx, dry = relative(f.view, f.light)
+                    positions = [path.at(drx, dry) for path in job.paths]
+                    tm = fr.render(camera, direction(*f.light), positions, pool[slot])
+                    number = sp.outputs.first_frame + f.index
+                    hl = {h.name: list(positions[i]) for i, h in enumerate(sp.highlights)}
+                    meta = {"tsuya:job": spec_json, "tsuya:renderer": renderer.fingerprint,
+                            "tsuya:frame": number, "tsuya:view": json.dumps(f.view),
+                            "tsuya:light": json.dumps(f.light), "tsuya:highlights": json.dumps(hl),
+                            "Software": f"tsuya {__version__}"}
+                    rec = {"frame": number, "view": list(f.view), "light": list(f.light),
+                           "relative": [drx, dry], "highlights": hl,
+                           "timings_ms": {"env": round(tm.env_ms, 3), "draw": round(tm.draw_ms, 3),
+                                          "readback": round(tm.readback_ms, 3)},
+                           "cube_rebuilds": tm.cube_rebuilds}
+                    records.append(rec)
+                    fut = writer.submit(_write_frame, pool[slot], names,
+                                        out / f"{sp.outputs.name}.{number:04d}", meta,
+                                        sp.outputs.exr is not None,
+                                        sp.outputs.exr.compression if sp.outputs.exr else "zip")
+                    inflight[slot] = (fut, rec)
+                    if progress:
+                        progress(k + 1, len(picked))
+            finally:
+                for slot in (0, 1):
+                    finish(slot)
         elapsed = time.perf_counter() - t_start
         manifest = _merge_manifest(out / "manifest.json", {
             "tsuya": __version__, "job": json.loads(spec_json), "job_file_base": str(job.base),
