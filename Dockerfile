@@ -18,4 +18,8 @@ COPY jobs jobs
 RUN make setup && .venv/bin/tsuya demo --out jobs/assets
 ENV PATH=/opt/tsuya/.venv/bin:$PATH
 ENTRYPOINT ["tsuya"]
-CMD ["render", "jobs/turntable.json", "--out", "/out"]
+# The service: API plus embedded workers; assets, jobs and the job table in /data.
+ENV TSUYA_STORAGE=/data TSUYA_HOST=0.0.0.0 TSUYA_PORT=8600
+EXPOSE 8600
+VOLUME /data
+CMD ["serve"]

@@ -5,9 +5,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 python3-venv \
-                redis-server openimageio-tools
+                redis-server openimageio-tools chromium
 
-.PHONY: setup system demo test bench schema clean
+.PHONY: setup system demo test bench schema clean serve
 
 setup: $(STAMP)
 
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	$(MAKE) system
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[service,farm,test]"
+	$(BIN)/pip install -q -e ".[service,farm,test,bench]"
 	# pyrender (test peer only) pins networkx 2.2 and PyOpenGL 3.1.0, which break on
 	# Python 3.11 and EGL: install it without its pins, with working versions.
 	$(BIN)/pip install -q --no-deps "pyrender==0.1.45"
@@ -38,6 +38,9 @@ demo: jobs/assets/head.glb
 
 test: jobs/assets/head.glb
 	$(BIN)/pytest -q
+
+serve: jobs/assets/head.glb
+	$(BIN)/tsuya serve
 
 schema: $(STAMP)
 	$(BIN)/tsuya schema --out docs

@@ -54,7 +54,9 @@ def write_job(d: Path, change: dict, name="bad.json") -> Path:
 
 def test_render_writes_frames_and_manifest(job_dir):
     r = tsuya("render", job_dir / "job.json")
-    assert (r.returncode, r.stderr) == (0, "")
+    assert r.returncode == 0
+    # not a terminal: one progress line per frame on stderr (for farms), nothing else
+    assert r.stderr.splitlines() == [f"tsuya: frame {k}/3 done (frame {k})" for k in (1, 2, 3)]
     out = job_dir / "renders"
     assert sorted(p.name for p in out.iterdir()) == ["ball.0001.exr", "ball.0002.exr", "ball.0003.exr",
                                                      "manifest.json"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -14,24 +15,81 @@ from .errors import TsuyaError
 
 
 def _cmd_render(a) -> int:
-    from tqdm import tqdm
-
     from .runner import render_job
-    from .sequence import parse_frame_ranges
+    from .sequence import chunk_frames, parse_chunk, parse_frame_ranges
     from .spec import load_job
 
     job = load_job(a.job)
     n = job.spec.frame_count()
-    frames = parse_frame_ranges(a.frames, n, job.spec.outputs.first_frame) if a.frames else None
-    bar = tqdm(total=len(frames) if frames else n, unit="frame", disable=a.quiet or None,
-               file=sys.stderr, desc=job.spec.name)
-    manifest = render_job(job, frames=frames, out_dir=a.out,
-                          progress=lambda k, total: bar.update(1))
-    bar.close()
+    first = job.spec.outputs.first_frame
+    frames = parse_frame_ranges(a.frames, n, first) if a.frames else None
+    if a.chunk:
+        k, m = parse_chunk(a.chunk)
+        frames = chunk_frames(frames if frames is not None else list(range(n)), k, m)
+        if not frames:
+            print(f"chunk {a.chunk}: no frames (fewer frames than chunks)")
+            return 0
+    if a.update and not a.check:
+        from .errors import SpecError
+        raise SpecError("update", "--update needs --check GOLDEN_DIR")
+    picked = frames if frames is not None else list(range(n))
+    progress, close = _progress(a, job.spec.name, picked, first)
+    try:
+        manifest = render_job(job, frames=frames, out_dir=a.out, progress=progress)
+    finally:
+        close()
     run = manifest["last_run"]
     out = job.out_dir(a.out)
     print(f"{run['frames']} frames in {run['seconds']:.2f} s "
           f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]")
+    if a.check:
+        from . import goldens
+        numbers = [first + i for i in picked]
+        if a.update:
+            print(f"goldens updated: {goldens.update(a.check, manifest, out)}")
+            return 0
+        rep = goldens.check(a.check, manifest, out, frames=numbers, diff_dir=out / "golden_diff")
+        for line in rep.lines():
+            print(line)
+        return 0 if rep.ok else 1
+    return 0
+
+
+def _progress(a, name: str, picked: list[int], first: int):
+    """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
+    frame on stderr, `tsuya: frame K/N done (frame F)`; nothing with --quiet."""
+    mode = a.progress
+    if a.quiet:
+        mode = "none"
+    elif mode == "auto":
+        mode = "bar" if sys.stderr.isatty() else "lines"
+    if mode == "bar":
+        from tqdm import tqdm
+        bar = tqdm(total=len(picked), unit="frame", file=sys.stderr, desc=name)
+        return (lambda k, total: bar.update(1)), bar.close
+    if mode == "lines":
+        def line(k, total):
+            print(f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})", file=sys.stderr, flush=True)
+        return line, lambda: None
+    return None, lambda: None
+
+
+def _cmd_compare(a) -> int:
+    from . import compare as cmp
+
+    th = cmp.Thresholds(fail=a.fail, failrelative=a.failrelative, failpercent=a.failpercent,
+                        hardfail=a.hardfail, allowfailures=a.allowfailures, warn=a.warn,
+                        warnrelative=a.warnrelative, warnpercent=a.warnpercent, hardwarn=a.hardwarn)
+    return cmp.run(a.a, a.b, th, pad=a.pad, aovs=a.aov, flip=a.flip, flipfail=a.flipfail,
+                   diff=a.diff, scale=a.scale, json_path=a.json, quiet=a.q)
+
+
+def _cmd_assemble(a) -> int:
+    from .pictures import assemble
+    from .spec import load_job
+
+    for p in assemble(load_job(a.job), a.out, require_complete=not a.pictures_only):
+        print(p)
     return 0
 
 
@@ -67,12 +125,44 @@ def _cmd_schema(a) -> int:
     return 0
 
 
+def _cmd_bench(a) -> int:
+    from .bench.run import run
+
+    out = Path(a.out or ("docs" if not a.quick else "bench-out"))
+    res = run(out, quick=a.quick, fit=a.fit_model, log=(lambda *x: None) if a.quiet else print)
+    name = "bench-quick" if a.quick else "benchmarks"
+    print(f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png")
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .demo import make_demo_assets
 
     for p in make_demo_assets(Path(a.out)):
         print(p)
     return 0
+
+
+def _service_settings(a):
+    from .settings import load_settings
+
+    over = {k: getattr(a, k, None) for k in ("storage", "host", "port", "workers", "redis_url")}
+    s = load_settings(a.config, **over)
+    for k, v in s.env().items():   # so a recycled worker (re-exec) and spawned workers get the same
+        os.environ[k] = v
+    return s
+
+
+def _cmd_serve(a) -> int:
+    from .api.serve import serve
+
+    return serve(_service_settings(a))
+
+
+def _cmd_worker(a) -> int:
+    from .api.serve import worker
+
+    return worker(_service_settings(a))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,8 +174,52 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("job", help="job spec (JSON)")
     r.add_argument("--frames", help="frame numbers, e.g. 1-10,20,30-40:2 (default: all)")
     r.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--chunk", metavar="K/N",
+                   help="render only chunk K of N (contiguous, of --frames or all frames), for farms")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto",
+                   help="auto (default): a bar on a terminal, else one line per frame on stderr")
+    r.add_argument("--check", metavar="GOLDEN_DIR",
+                   help="compare the frames with the goldens there (exact on the same renderer "
+                        "fingerprint, thresholds elsewhere); exit 1 on a mismatch")
+    r.add_argument("--update", action="store_true",
+                   help="with --check: rewrite the goldens of this renderer fingerprint instead")
     r.set_defaults(fn=_cmd_render)
+
+    c = sub.add_parser("compare", help="compare images or sequences as idiff does (exit 0 pass, "
+                                       "1 warn, 2 fail, 3 size/channel mismatch, 4 file error)")
+    c.add_argument("a", help="image, folder, or sequence pattern (name.####.exr, name.%%04d.png)")
+    c.add_argument("b", help="image, folder, or sequence pattern")
+    for opt, default, what in (("fail", 1e-6, "failure absolute difference threshold"),
+                               ("failrelative", 0.0, "failure relative threshold"),
+                               ("failpercent", 0.0, "allow this percentage of pixels to fail"),
+                               ("hardfail", float("inf"), "fail if any one value exceeds this error"),
+                               ("warn", 1e-6, "warning absolute difference threshold"),
+                               ("warnrelative", 0.0, "warning relative threshold"),
+                               ("warnpercent", 0.0, "allow this percentage of pixels to warn"),
+                               ("hardwarn", float("inf"), "warn if any one value exceeds this error")):
+        c.add_argument(f"--{opt}", f"-{opt}", type=float, default=default, metavar="VAL",
+                       help=f"{what} (default {default:g})")
+    c.add_argument("--allowfailures", "-allowfailures", type=int, default=0, metavar="N",
+                   help="pass if at most N pixels fail (default 0)")
+    c.add_argument("--aov", action="append", metavar="NAME",
+                   help="compare only this AOV (beauty, diffuse, highlight, N, Nb, Z); repeatable")
+    c.add_argument("--pad", action="store_true",
+                   help="compare different sizes/channels over their union, missing values black (idiff 2.x)")
+    c.add_argument("--diff", metavar="PATH", help="write |A - B| x scale (PNG or EXR; a folder for sequences)")
+    c.add_argument("--scale", "-scale", type=float, default=1.0, help="diff image scale (default 1)")
+    c.add_argument("--flip", action="store_true", help="report the mean FLIP error (LDR for PNG, HDR for EXR)")
+    c.add_argument("--flipfail", type=float, metavar="VAL", help="fail when the mean FLIP error is over VAL")
+    c.add_argument("--json", metavar="PATH", help="write a JSON report")
+    c.add_argument("-q", action="store_true", help="print only what did not pass, and the summary")
+    c.set_defaults(fn=_cmd_compare)
+
+    m = sub.add_parser("assemble", help="after all chunks: check the manifest is complete, write the "
+                                        "contact sheet and key-space map")
+    m.add_argument("job", help="job spec (JSON)")
+    m.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
+    m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
+    m.set_defaults(fn=_cmd_assemble)
 
     k = sub.add_parser("keys", help="print the interpolated highlight (u, v) of a key file")
     k.add_argument("keys", help="key file (JSON)")
@@ -101,9 +235,30 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--out", default="docs", help="folder (default: docs)")
     s.set_defaults(fn=_cmd_schema)
 
+    b = sub.add_parser("bench", help="speed against error: sweep, peers (pyrender, floor), report")
+    b.add_argument("--quick", action="store_true", help="the CI smoke run (256², under a minute)")
+    b.add_argument("--out", help="report folder (default: docs, or bench-out with --quick)")
+    b.add_argument("--fit-model", action="store_true",
+                   help="also fit the automatic cube-size model and write it into the package")
+    b.add_argument("--quiet", action="store_true", help="no progress lines")
+    b.set_defaults(fn=_cmd_bench)
+
     d = sub.add_parser("demo", help="make the demo assets (head mesh, highlight textures)")
     d.add_argument("--out", default="jobs/assets", help="folder (default: jobs/assets)")
     d.set_defaults(fn=_cmd_demo)
+
+    for name, helptext in (("serve", "the HTTP job service: API plus embedded worker processes"),
+                           ("worker", "a render worker (more on this machine, or others with --redis)")):
+        w = sub.add_parser(name, help=helptext)
+        w.add_argument("--config", help="TOML settings file (else TSUYA_CONFIG)")
+        w.add_argument("--storage", help="storage folder: assets, jobs, job table (TSUYA_STORAGE)")
+        w.add_argument("--redis", dest="redis_url", metavar="URL",
+                       help="Redis URL for the queue (default: SQLite in the storage folder)")
+        if name == "serve":
+            w.add_argument("--host", help="bind address (default 127.0.0.1)")
+            w.add_argument("--port", type=int, help="port (default 8600)")
+            w.add_argument("--workers", type=int, help="embedded worker processes (default 1)")
+        w.set_defaults(fn=_cmd_serve if name == "serve" else _cmd_worker)
 
     a = ap.parse_args(argv)
     try:
@@ -111,6 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     except TsuyaError as e:
         print(f"tsuya: error: {e}", file=sys.stderr)
         return e.exit_code
+    except __import__("pydantic").ValidationError as e:
+        print(f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("tsuya: interrupted", file=sys.stderr)
         return 130

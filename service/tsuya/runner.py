@@ -6,6 +6,8 @@ life of a worker and pass it to every job.
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -172,9 +174,26 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
     # colours (io.meshes: albedo = base_color * colors * texture), the spec's colour otherwise.
     base_color = (c.color if base == "color" else
                   tuple(mesh.base_color[:3]) if mesh.base_color is not None else (1.0, 1.0, 1.0))
+    face_size, choice = cube_face_size(job)
     fr = FrameRenderer(ctx, renderer.programs, mesh, fitted.target, fitted.radius, layers, cel, base,
-                       base_color, sp.env.mode, sp.env.face_size, targets, sp.camera.projection)
+                       base_color, sp.env.mode, face_size, targets, sp.camera.projection)
+    fr.cube_choice = choice
     return fr, fitted, mesh
+
+
+def cube_face_size(job: Job) -> tuple[int, dict | None]:
+    """The cube face size and, for `face_size: "auto"`, how it was chosen (the error model
+    of tsuya.bench.cubesize, from the shading resolution and the smallest footprint)."""
+    env = job.spec.env
+    if env.face_size != "auto":
+        return int(env.face_size), None
+    from .bench.cubesize import choose_face_size
+
+    sp = job.spec
+    k = sp.aa.samples if sp.aa.mode == "ssaa" else 1
+    n = min(sp.resolution) * k
+    choice = choose_face_size(n, [min(h.footprint) for h in sp.highlights], env.tolerance)
+    return choice["face_size"], {"auto": True, **choice}
 
 
 def _atomic_json(path: Path, data) -> None:
@@ -201,6 +220,8 @@ def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[
         chans += CHANNELS[n]
         fmts += ["float" if n in DATA_AOVS else "half"] * k
     dt = np.float16 if all(f == "half" for f in fmts) else np.float32
+    if len(parts) == 1 and parts[0].dtype == dt and parts[0].flags.c_contiguous:
+        return parts[0], chans, fmts   # beauty alone: the readback array itself, no copy
     return np.concatenate([p.astype(dt, copy=False) for p in parts], axis=2), chans, fmts
 
 
@@ -211,7 +232,9 @@ def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: b
     if want_exr:
         px, chans, fmts = exr_pixels(arrays, names)
         p = base.parent / (base.name + ".exr")
-        write_exr(p, px, chans, fmts, meta, compression=compression)
+        # An empty DateTime keeps OpenImageIO from stamping the write time (capDate): a
+        # rerun of a frame rewrites the same bytes.
+        write_exr(p, px, chans, fmts, {**meta, "DateTime": ""}, compression=compression)
         files["exr"], hashes["exr"] = p.name, hashlib.sha256(px.tobytes()).hexdigest()
     if arrays.png is not None:
         png = arrays.png
@@ -223,10 +246,23 @@ def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: b
     return {"files": files, "pixel_sha256": hashes}
 
 
+class Cancelled(Exception):
+    """`render_job` stopped because its `cancelled` callback said so (frames done, total)."""
+
+    def __init__(self, done: int, total: int):
+        super().__init__(f"cancelled after {done} of {total} frames")
+        self.done, self.total = done, total
+
+
 def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | None = None,
                renderer: Renderer | None = None,
-               progress: Callable[[int, int], None] | None = None) -> dict:
-    """Render the job's frames (0-based indices; all by default) and write the manifest."""
+               progress: Callable[[int, int], None] | None = None,
+               cancelled: Callable[[], bool] | None = None) -> dict:
+    """Render the job's frames (0-based indices; all by default) and write the manifest.
+
+    `cancelled` is asked before each frame; when it answers True the frames already
+    started are finished, nothing more is rendered, no manifest is written, and
+    `Cancelled` is raised."""
     own = renderer is None
     renderer = renderer or Renderer()
     sp = job.spec
@@ -253,6 +289,8 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer:
             try:
                 for k, f in enumerate(picked):
+                    if cancelled is not None and cancelled():
+                        raise Cancelled(k, len(picked))
                     slot = k % 2
                     finish(slot)
                     camera = make_camera(job, f, fitted)
@@ -282,17 +320,22 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                 for slot in (0, 1):
                     finish(slot)
         elapsed = time.perf_counter() - t_start
-        manifest = _merge_manifest(out / "manifest.json", {
-            "tsuya": __version__, "job": json.loads(spec_json), "job_file_base": str(job.base),
-            "renderer": renderer.info, "fingerprint": renderer.fingerprint,
-            "mesh": {"path": str(job.mesh_path), "vertices": int(len(mesh.positions)),
-                     "faces": int(len(mesh.faces))},
-            "env": {"mode": sp.env.mode, "face_size": sp.env.face_size if sp.env.mode == "cube" else None},
-            "frames": records,
-        })
-        manifest["last_run"] = {"frames": len(records), "seconds": round(elapsed, 3),
-                                "cube_rebuilds": sum(r["cube_rebuilds"] for r in records)}
-        _atomic_json(out / "manifest.json", manifest)
+        for r in records:
+            r["fingerprint"] = renderer.fingerprint
+        # Chunks of one job may run at once into one folder (a farm): read-merge-write the
+        # manifest under an exclusive lock on the folder, so no chunk loses another's frames.
+        with _folder_lock(out):
+            manifest = _merge_manifest(out / "manifest.json", {
+                "tsuya": __version__, "job": json.loads(spec_json), "job_file_base": str(job.base),
+                "renderer": renderer.info, "fingerprint": renderer.fingerprint,
+                "mesh": {"path": str(job.mesh_path), "vertices": int(len(mesh.positions)),
+                         "faces": int(len(mesh.faces))},
+                "env": _env_record(sp, fr),
+                "frames": records,
+            })
+            manifest["last_run"] = {"frames": len(records), "seconds": round(elapsed, 3),
+                                    "cube_rebuilds": sum(r["cube_rebuilds"] for r in records)}
+            _atomic_json(out / "manifest.json", manifest)
         return manifest
     finally:
         fr.release()
@@ -300,15 +343,42 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
             renderer.release()
 
 
+def _env_record(sp, fr) -> dict:
+    """The manifest's `env`: mode, the face size used and, when automatic, how it was chosen."""
+    if sp.env.mode != "cube":
+        return {"mode": sp.env.mode, "face_size": None}
+    rec = {"mode": "cube", "face_size": fr.cubes.size if fr.cubes is not None else None}
+    if getattr(fr, "cube_choice", None):
+        rec["face_size_auto"] = fr.cube_choice
+    return rec
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive flock on the output folder itself (no lock file is left behind)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
 def _merge_manifest(path: Path, new: dict) -> dict:
-    """Keep frames of an earlier run of the same job and renderer that this run did not redo."""
+    """Keep frames of an earlier run of the same job that this run did not redo.
+
+    Each frame record carries the fingerprint of the renderer that made it, so chunks
+    rendered on different workers merge too; `fingerprints` lists them all (one entry when
+    the whole sequence came from one renderer) and `fingerprint` is this run's."""
     try:
         old = json.loads(path.read_text())
     except (FileNotFoundError, ValueError):
-        return new
-    if old.get("job") != new["job"] or old.get("fingerprint") != new["fingerprint"]:
-        return new
-    done = {r["frame"] for r in new["frames"]}
-    new["frames"] = sorted([r for r in old.get("frames", []) if r["frame"] not in done] + new["frames"],
-                           key=lambda r: r["frame"])
+        old = None
+    if old is not None and old.get("job") == new["job"]:
+        done = {r["frame"] for r in new["frames"]}
+        kept = [dict(r, fingerprint=r.get("fingerprint", old.get("fingerprint")))
+                for r in old.get("frames", []) if r["frame"] not in done]
+        new["frames"] = sorted(kept + new["frames"], key=lambda r: r["frame"])
+    new["fingerprints"] = sorted({r["fingerprint"] for r in new["frames"] if r.get("fingerprint")}
+                                 or {new["fingerprint"]})
     return new

@@ -87,3 +87,25 @@ def parse_frame_ranges(text: str, count: int, first: int) -> list[int]:
     if not picked:
         raise SpecError("frames", "no frames selected")
     return sorted(set(picked))
+
+
+def parse_chunk(text: str) -> tuple[int, int]:
+    """`K/N` (1-based chunk K of N) as (k, n)."""
+    try:
+        k_s, sep, n_s = text.partition("/")
+        if not sep:
+            raise ValueError
+        k, n = int(k_s), int(n_s)
+    except ValueError:
+        raise SpecError("chunk", f"cannot read {text!r}: use K/N, e.g. 3/8 (chunk 3 of 8)") from None
+    if n < 1 or not 1 <= k <= n:
+        raise SpecError("chunk", f"{text!r}: K must be in 1..N and N at least 1")
+    return k, n
+
+
+def chunk_frames(picked: list[int], k: int, n: int) -> list[int]:
+    """Chunk k (1-based) of n of the frames `picked`: contiguous runs, in order, whose sizes
+    differ by at most one; the n chunks together are `picked`, each frame in exactly one.
+    A chunk may be empty when n exceeds the number of frames."""
+    m = len(picked)
+    return picked[(k - 1) * m // n: k * m // n]

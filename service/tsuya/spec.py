@@ -196,10 +196,18 @@ Sequence = Annotated[Union[Still, Turntable, LightSweep, FrameList], Field(discr
 
 
 class EnvSpec(Strict):
-    """How the environment reaches the shading: the paper's dynamic cube map, or direct."""
+    """How the environment reaches the shading: the paper's dynamic cube map, or direct.
+
+    `face_size: "auto"` picks the smallest cube face whose predicted error (the error
+    model fitted by `tsuya bench`, from the shading resolution and the highlight
+    footprint) is within `tolerance`; the choice is written to the manifest."""
 
     mode: Literal["cube", "direct"] = "cube"
-    face_size: Annotated[int, Field(ge=8, le=4096)] = 256
+    face_size: Annotated[int, Field(ge=8, le=4096)] | Literal["auto"] = Field(
+        "auto", description="cube face size in texels, or auto (from tolerance and the error model)")
+    tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.02, description="auto face size: the largest predicted 99.9th-percentile error of "
+                          "interior pixels against the float64 reference (linear RGBA units)")
 
 
 class AASpec(Strict):

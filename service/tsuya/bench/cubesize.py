@@ -1,0 +1,81 @@
+"""Automatic cube face size from the error model that `tsuya bench` fits.
+
+The model predicts the 99.9th percentile of |GL - float64 reference| over interior
+pixels (linear RGBA) of a cube-mapped highlight layer:
+
+    err(S, n, w) = sqrt((a / n) ** 2 + (b * S ** -alpha * w ** -beta) ** 2)
+
+S: cube face size (texels); n: shading resolution along the short side of the image
+(pixels, times the supersampling factor); w: the layer's smaller footprint side in
+lat-long units. The first term is the floor of a cube lookup at this resolution (its
+mip chain box-filters what the reference filters per pixel: no face size removes it),
+the second the cube's own discretisation. The coefficients live in cube_model.json
+next to this file, written by `tsuya bench --fit-model` (docs/benchmarks.md shows the
+fit).
+
+`choose_face_size` returns the smallest power of two in [MIN_FACE, MAX_FACE] whose
+prediction meets the tolerance; where the floor alone exceeds the tolerance (no size
+can meet it), the smallest size whose discretisation term alone is within it (a larger
+face would cost time and buy little). The fit found the discretisation term independent
+of n and of the footprint (beta = 0, held >= 0): in these scenes the sharpest feature is
+the background's seam, not the highlight's soft edge.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+MODEL_FILE = Path(__file__).with_name("cube_model.json")
+MIN_FACE, MAX_FACE = 32, 2048
+SIZES = tuple(1 << k for k in range(5, 12))   # 32 .. 2048
+
+
+@dataclass(frozen=True)
+class CubeModel:
+    a: float
+    b: float
+    alpha: float
+    beta: float
+    fitted_on: str = ""
+
+    def predict(self, face: float, n: float, footprint: float) -> float:
+        floor = self.a / max(float(n), 1.0)
+        disc = self.b * float(face) ** -self.alpha * max(float(footprint), 1e-4) ** -self.beta
+        return float((floor * floor + disc * disc) ** 0.5)
+
+    def discretisation(self, face: float, footprint: float) -> float:
+        return self.b * float(face) ** -self.alpha * max(float(footprint), 1e-4) ** -self.beta
+
+    def floor(self, n: float) -> float:
+        return self.a / max(float(n), 1.0)
+
+
+@lru_cache(maxsize=None)
+def load_model(path: str | None = None) -> CubeModel:
+    data = json.loads(Path(path or MODEL_FILE).read_text())
+    c = data["coefficients"]
+    return CubeModel(float(c["a"]), float(c["b"]), float(c["alpha"]), float(c["beta"]),
+                     str(data.get("fitted_on", "")))
+
+
+def choose_face_size(n: int, footprints: list[float], tolerance: float,
+                     model: CubeModel | None = None) -> dict:
+    """The face size for shading resolution `n` (short side, pixels) and the layers'
+    smaller footprint sides. Returns {"face_size", "predicted_p999", "floor", "tolerance",
+    "met"}: met is False where no size reaches the tolerance (the floor is above it)."""
+    m = model or load_model()
+    w = min(footprints) if footprints else 1.0
+    pick, met = None, True
+    for s in SIZES:
+        if m.predict(s, n, w) <= tolerance:
+            pick = s
+            break
+    if pick is None:
+        # the floor alone is above the tolerance: hold the cube's own term to it
+        met = False
+        pick = next((s for s in SIZES if m.discretisation(s, w) <= tolerance), MAX_FACE)
+    return {"face_size": int(pick), "predicted_p999": round(m.predict(pick, n, w), 6),
+            "floor": round(m.floor(n), 6), "tolerance": float(tolerance), "met": met,
+            "shading_resolution": int(n), "footprint": float(w)}

@@ -1,0 +1,186 @@
+"""One bench configuration: render a job with the real runner, time it, measure its error.
+
+Time: the runner's own per-frame split (env = cube rebuild, draw = frame pass + resolve +
+finish, readback) plus encode (EXR + PNG in the writer thread, timed around the runner's
+`_write_frame`); the frame time is the steady-state wall time per frame (first frame,
+which compiles and uploads, excluded), so it shows the writer thread's overlap.
+
+Error: frame 0's files (half EXR beauty and 8-bit PNG) against the float64 reference of
+the same camera, light and keyed position: RMSE, 99.9th percentile and max of |Δ| over
+all RGBA channels, linear premultiplied (EXR) and in 8-bit steps (PNG), for interior
+pixels (fully covered, not next to a partly covered one) and silhouette pixels (the
+rest of the pixels either image covers).
+"""
+from __future__ import annotations
+
+import contextlib
+import statistics
+import time
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+from .. import runner as _runner
+from ..io.images import read_image, read_pixels_raw, srgb_decode, srgb_encode
+from ..io.meshes import load_mesh
+from ..method.angles import direction, relative
+from ..method.frame import Cel, Frame, Layer
+from ..method.latlong import Environment
+from ..method.reference import Sphere, render_mesh, render_sphere
+from ..sequence import frames as job_frames
+from ..spec import parse_spec
+
+
+@contextlib.contextmanager
+def encode_timer(sink: list):
+    """Times every runner._write_frame call (the writer thread's encode) into `sink` (ms)."""
+    orig = _runner._write_frame
+
+    def timed(*a, **k):
+        t = time.perf_counter()
+        try:
+            return orig(*a, **k)
+        finally:
+            sink.append((time.perf_counter() - t) * 1e3)
+
+    _runner._write_frame = timed
+    try:
+        yield
+    finally:
+        _runner._write_frame = orig
+
+
+def run_job(renderer, folder: Path, spec: dict, out: str = "out") -> dict:
+    """Render the job; returns timings (medians, ms) and the manifest."""
+    job = parse_spec(spec, folder)
+    stamps, enc = [], []
+    with encode_timer(enc):
+        t0 = time.perf_counter()
+        m = _runner.render_job(job, out_dir=folder / out, renderer=renderer,
+                               progress=lambda k, n: stamps.append(time.perf_counter()))
+        total = time.perf_counter() - t0
+    fr = m["frames"]
+    n = len(fr)
+    med = lambda key: statistics.median(r["timings_ms"][key] for r in fr[1:] or fr)
+    steady = ((stamps[-1] - stamps[0]) / (n - 1) * 1e3) if n > 1 else total * 1e3
+    return {"job": job, "manifest": m, "frames": n,
+            "env_ms": med("env"), "draw_ms": med("draw"), "readback_ms": med("readback"),
+            "encode_ms": statistics.median(enc[1:] or enc), "frame_ms": steady,
+            "total_s": total, "rebuilds": m["last_run"]["cube_rebuilds"]}
+
+
+# ------------------------------------------------------------------ reference
+
+def reference_frame(job) -> tuple[Frame, object]:
+    """The float64 Frame of the job's frame 0 and the camera (exactly the runner's)."""
+    sp = job.spec
+    mesh = _cached_mesh(str(job.mesh_path))
+    f = job_frames(sp)[0]
+    cam = _runner.make_camera(job, f, _runner.fit(mesh))
+    drx, dry = relative(f.view, f.light)
+    layers = []
+    for i, h in enumerate(sp.highlights):
+        hl = read_image(job.textures[i], field="hl").astype(np.float64)
+        bg = (read_image(job.backgrounds[i], field="bg").astype(np.float64) * h.background.intensity
+              if job.backgrounds[i] else np.asarray(h.background.color, np.float64))
+        env = Environment(hl, tuple(h.footprint), job.paths[i].at(drx, dry), bg)
+        center = (mesh.positions.min(0) + mesh.positions.max(0)) / 2 if h.center == "auto" else np.asarray(h.center)
+        layers.append(Layer(env, np.asarray(center, np.float64), h.gamma, h.intensity, h.lookup, h.space))
+    c = sp.cel
+    frame = Frame(cam, direction(*f.light), Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade)),
+                  base_color=tuple(c.color), layers=layers)
+    return frame, mesh
+
+
+@lru_cache(maxsize=4)
+def _cached_mesh(path: str):
+    return load_mesh(Path(path))
+
+
+@lru_cache(maxsize=4)
+def _face_parts(path: str) -> np.ndarray:
+    """Connected-component label of each face."""
+    import trimesh
+
+    mesh = _cached_mesh(path)
+    tm = trimesh.Trimesh(mesh.positions, mesh.faces, process=True)  # merge split seams
+    return trimesh.graph.connected_component_labels(tm.face_adjacency, node_count=len(mesh.faces))
+
+
+_REF_CACHE: dict = {}
+
+
+def reference(job, scene: str, ss: int) -> dict:
+    """The reference images of the job's frame 0 (cached by everything they depend on)."""
+    sp = job.spec
+    key = (scene, tuple(sp.resolution), sp.highlights[0].footprint, sp.highlights[0].gamma, ss,
+           sp.camera.model_dump_json(), sp.sequence.model_dump_json(), sp.mesh.path if scene != "sphere" else "")
+    if key not in _REF_CACHE:
+        frame, mesh = reference_frame(job)
+        if scene == "sphere":
+            _REF_CACHE[key] = render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
+        else:
+            _REF_CACHE[key] = render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
+    return _REF_CACHE[key]
+
+
+def interior(coverage: np.ndarray) -> np.ndarray:
+    full = coverage >= 1.0
+    return full & ~binary_dilation(~full, np.ones((3, 3), bool))
+
+
+def over_black8(premul: np.ndarray) -> np.ndarray:
+    """8-bit sRGB of the image over black, and alpha, in 0..255 (unrounded): the steps a
+    viewer sees (straight-alpha colour under tiny alpha would magnify nothing visible)."""
+    a = np.clip(premul[..., 3:4], 0.0, 1.0)
+    return np.concatenate([srgb_encode(np.clip(premul[..., :3], 0, 1)), a], -1) * 255.0
+
+
+def _stats(d: np.ndarray) -> tuple[float, float, float]:
+    if d.size == 0:
+        return 0.0, 0.0, 0.0
+    return float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9)), float(d.max())
+
+
+def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") -> dict:
+    """Error of frame 0's files against the reference."""
+    job = result["job"]
+    ref = reference(job, scene, ss)
+    rec = result["manifest"]["frames"][0]
+    res = {}
+    inner = interior(ref["coverage"])
+    if scene != "sphere":
+        # a mesh of several parts (head, hair cap, eyes) has silhouettes inside the
+        # coverage too: pixels next to another part's pixels are silhouette, not interior
+        part = _face_parts(str(job.mesh_path))
+        fid = ref["face_id"]
+        lab = np.where(fid >= 0, part[np.clip(fid, 0, None)], -1)
+        edge = np.zeros(lab.shape, bool)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                edge |= lab != np.roll(np.roll(lab, dy, 0), dx, 1)
+        inner &= ~binary_dilation(edge, np.ones((3, 3), bool))
+    exr_name, png_name = rec["files"].get("exr"), rec["files"].get("png")
+    if exr_name:
+        px, info = read_pixels_raw(folder / out / exr_name)
+        got = np.stack([px[..., info["channels"].index(c)] for c in "RGBA"], -1).astype(np.float64)
+        cover = (ref["coverage"] > 0) | (got[..., 3] > 0)
+        sil = cover & ~inner
+        d = np.abs(got - ref["beauty"])
+        for name, m in (("int", inner), ("sil", sil)):
+            res[f"rmse_{name}"], res[f"p999_{name}"], res[f"max_{name}"] = _stats(d[m])
+        res["finite"] = bool(np.isfinite(got).all())
+    if png_name:
+        png, _ = read_pixels_raw(folder / out / png_name)
+        png = png.astype(np.float64)
+        got8 = over_black8(np.concatenate([srgb_decode(png[..., :3]) * png[..., 3:4], png[..., 3:4]], -1))
+        want8 = over_black8(ref["beauty"])
+        cover = (ref["coverage"] > 0) | (got8[..., 3] > 0)
+        d8 = np.abs(got8 - want8)
+        for name, m in (("int", inner), ("sil", cover & ~inner)):
+            r, p, mx = _stats(d8[m])
+            res[f"rmse8_{name}"], res[f"p999_8_{name}"], res[f"max8_{name}"] = r, p, mx
+    res["interior_px"] = int(inner.sum())
+    return res

@@ -1,0 +1,235 @@
+"""The bench report: Markdown, CSV and a time-against-error plot with the Pareto front."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+COLUMNS = ["group", "scene", "triangles", "res", "env", "face_size", "aa", "frames", "frame_ms", "fps",
+           "env_ms", "draw_ms", "readback_ms", "encode_ms", "cube_rebuilds",
+           "rmse_int", "p999_int", "max_int", "rmse_sil", "p999_sil", "max_sil",
+           "rmse8_int", "p999_8_int", "max8_int", "rmse8_sil", "p999_8_sil", "max8_sil",
+           "interior_px", "ref_ss", "peer", "rss_mb_after", "rss_growth_mb"]
+
+
+def pareto(rows: list[dict], x="frame_ms", y="p999_int") -> set[int]:
+    """Indices (into rows) of the points no other point beats on both x and y."""
+    pts = [(r[x], r[y], i) for i, r in enumerate(rows) if r.get(x) is not None and r.get(y) is not None]
+    front, best = set(), float("inf")
+    for xv, yv, i in sorted(pts):
+        if yv < best:
+            front.add(i)
+            best = yv
+    return front
+
+
+def _f(v, nd=1):
+    if v is None or v == "":
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def _table(rows, cols, heads, fmt):
+    out = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
+    for r in rows:
+        out.append("| " + " | ".join(_f(r.get(c), fmt.get(c, 1)) for c in cols) + " |")
+    return "\n".join(out)
+
+
+ERR_FMT = {"p999_int": 4, "rmse_int": 5, "max_int": 3, "rmse_sil": 4, "p999_sil": 3, "p999_8_int": 1,
+           "max8_int": 1, "p999_8_sil": 1, "rmse8_int": 2}
+SPEED_COLS = ["triangles", "res", "env", "aa", "frame_ms", "fps", "env_ms", "draw_ms", "readback_ms", "encode_ms"]
+SPEED_HEADS = ["tris", "res", "env", "AA", "ms/frame", "fps", "env", "draw", "readback", "encode"]
+ERR_COLS = ["rmse_int", "p999_int", "max_int", "rmse_sil", "p999_sil", "p999_8_int", "max8_int", "p999_8_sil"]
+ERR_HEADS = ["RMSE int", "p99.9 int", "max int", "RMSE sil", "p99.9 sil", "p99.9 int (8-bit)",
+             "max int (8-bit)", "p99.9 sil (8-bit)"]
+
+
+def plot(path: Path, rows: list[dict]) -> bool:
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    sweep = [r for r in rows if r["group"] == "sweep"]
+    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
+    markers = {"none": "o", "msaa4": "s", "ssaa2": "^"}
+    for aa, mk in markers.items():
+        pts = [r for r in sweep if r["aa"] == aa]
+        if not pts:
+            continue
+        ax.scatter([r["frame_ms"] for r in pts], [r["p999_int"] for r in pts], marker=mk, s=40,
+                   label=f"AA {aa}", alpha=0.8)
+        for r in pts:
+            ax.annotate(r["env"].replace("cube", "c"), (r["frame_ms"], r["p999_int"]), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")
+    front = sorted((sweep[i] for i in pareto(sweep)), key=lambda r: r["frame_ms"])
+    if front:
+        ax.step([r["frame_ms"] for r in front], [r["p999_int"] for r in front], where="post",
+                color="crimson", lw=1.5, label="Pareto front")
+        ax.scatter([r["frame_ms"] for r in front], [r["p999_int"] for r in front], s=120,
+                   facecolors="none", edgecolors="crimson")
+    res = sweep[0]["res"] if sweep else "?"
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("frame time, ms (steady state, EXR half ZIP + PNG written)")
+    ax.set_ylabel("error p99.9, interior pixels (linear RGBA)")
+    ax.set_title(f"Tsuya, sphere scene {res}²: time against error vs the float64 reference")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return True
+
+
+# What the time went to: py-spy (`py-spy record -r 200 --threads`) over the peers job
+# (1024², 81920 triangles, cube 256 rebuilt every frame, EXR half ZIP + PNG, 24 frames).
+# Written by hand from that profile; rerun it after changing the frame loop.
+PROFILE_NOTES = """\
+## Where the time goes (py-spy, 1024², the full method)
+
+Two threads share the 2 cores: the main thread (GL: llvmpipe rasterises on its own 2
+threads as well) and the writer thread. Samples over the run: writer 864, main 807.
+
+- **Writer thread (the limit at 1024²):** OpenImageIO encode (`_write_with`: EXR ZIP +
+  PNG level 1 Up) 33 %; `np.clip` inside `io.images.write_exr` 23 % (it clamps and
+  converts to half data that is already half: 16 ms of ~100 ms per frame); SHA-256 of
+  the pixels for the manifest 14 %; the NaN check of `write_exr` 7 %; fsync 5 %.
+- **Main thread:** `vao.render` of the frame pass 29 % (llvmpipe's vertex work for 82k
+  triangles runs on this thread), `read_into` 15 % (this waits for the rasteriser:
+  reading is where the GPU work is finished), cube rebuild (6 faces + `build_mipmaps`)
+  11 %, mesh load 13 % (once per job).
+- Changed here: `runner.exr_pixels` hands the readback array to the writer as it is when
+  the EXR holds the beauty alone (it copied 8 MB per frame through `np.concatenate`);
+  readback buffers were already preallocated (two slots), and RSS stays flat over 1,000
+  frames (the scaling table). fsync costs ~5 % of the writer: kept (atomic, durable
+  outputs).
+- Not changed (outside this issue's files): skipping the clamp in `write_exr` for input
+  that is already float16 (clamp only ±Inf) would take ~16 ms per 1024² frame off the
+  writer, the thread that bounds the frame rate here.
+"""
+
+
+def write(out: Path, result: dict) -> None:
+    rows = result["rows"]
+    name = "benchmarks" if not result["quick"] else "bench-quick"
+    with open(out / f"{name}.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    has_plot = plot(out / f"{name}.png", rows)
+    (out / f"{name}.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
+    (out / f"{name}.md").write_text(markdown(result, name, has_plot))
+
+
+def _group(rows, g):
+    return [r for r in rows if r["group"] == g]
+
+
+def markdown(result: dict, name: str, has_plot: bool) -> str:
+    from .run import TOLERANCES, TOLERANCES_HEAD, TOLERANCE_MIN_FACE
+
+    m = result["machine"]
+    rows = result["rows"]
+    gl = m["gl"]
+    L = [f"# Benchmarks{' (quick)' if result['quick'] else ''}", "",
+         f"Generated by `tsuya bench{' --quick' if result['quick'] else ''}` on {m['date']} in "
+         f"{result['seconds']:.0f} s. **Machine:** {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
+         f"{m['os']}. **GL:** `{gl.get('GL_RENDERER')}`, `{gl.get('GL_VERSION')}` ({gl.get('backend')}), "
+         f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.", "",
+         "Every row renders a turntable job through the real runner (`render_job`: cube rebuilt "
+         "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
+         "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
+         "wall time per frame (the first frame, which compiles shaders and uploads, is excluded); "
+         "env / draw / readback / encode are per-frame medians of the parts (encode runs in the "
+         "writer thread, overlapped with the next frame's render, so the parts add up to more "
+         "than ms/frame). Errors are of frame 0's files against the float64 reference "
+         "(`method.reference`: the analytic sphere, or ray casting for the head mesh, "
+         "`ref_ss`² samples per pixel): |Δ| over all RGBA channels, linear premultiplied from "
+         "the EXR, and in 8-bit sRGB steps (the PNG over black); **int** = interior pixels (fully "
+         "covered, not next to a partly covered one), **sil** = silhouette (the other covered "
+         "pixels). Run-to-run noise of the times is ±15-30 %: compare ratios within one run.", ""]
+    pe = {r.get("peer"): r for r in _group(rows, "peers")}
+    if pe.get("tsuya"):
+        t = pe["tsuya"]
+        L += ["## Peers, same mesh, resolution and camera path", "",
+              f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
+              "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
+              "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
+              "(half + RGBA8) and encodes it exactly as Tsuya does (the runner's `_write_frame`, writer "
+              "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "
+              "readback), PNG with the same writer settings, one frame after another, in a child process.", "",
+              "| renderer | ms/frame | fps | draw | encode |", "|---|---|---|---|---|"]
+        for k in ("tsuya", "floor", "pyrender"):
+            if pe.get(k):
+                r = pe[k]
+                L.append(f"| {k} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_f(r.get('draw_ms'))} | "
+                         f"{_f(r.get('encode_ms'))} |")
+        L.append("")
+        if pe.get("floor"):
+            L.append(f"- Tsuya / floor frame time: **{t['frame_ms'] / pe['floor']['frame_ms']:.2f}×** "
+                     "(target ≤ 1.3×)")
+        if pe.get("pyrender"):
+            L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pe['pyrender']['fps']:.2f}×** (target ≥ 3×)")
+        else:
+            L.append("- pyrender: not installed or failed, no ratio")
+        L.append("")
+    sweep = _group(rows, "sweep")
+    if sweep:
+        front = pareto(sweep)
+        if has_plot:
+            L += [f"![time against error]({name}.png)", ""]
+        L += [f"## Sphere sweep ({sweep[0]['res']}², {sweep[0]['triangles']} triangles)", "",
+              "Pareto-optimal rows (no other row is both faster and more accurate) are marked ★.", "",
+              _table([dict(r, env=("★ " if i in front else "") + r["env"]) for i, r in enumerate(sweep)],
+                     SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT), ""]
+    for g, title in (("tess", "Tessellation (512², cube 256, AA none)"),
+                     ("res", "Resolution"),
+                     ("head", "Head mesh (bumpy hair cap, γ 0.9; ray-cast reference)"),
+                     ("auto", "Automatic face size (default `face_size: auto`, tolerance 0.02)"),
+                     ("verify", "Automatic face size verified on scenes it was not fitted on")):
+        gr = _group(rows, g)
+        if gr:
+            L += [f"## {title}", "", _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT), ""]
+    if result.get("model"):
+        mod = result["model"]
+        c = mod["coefficients"]
+        fr = mod["fit_ratio_predicted_over_measured"]
+        L += ["## Cube-size error model", "",
+              f"`{mod['model']}` with a = {c['a']}, b = {c['b']}, α = {c['alpha']}, β = {c['beta']} "
+              f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
+              f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
+              f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/bench/cube_model.json`; "
+              "`face_size: auto` picks the smallest power of two (32–2048) whose prediction is within "
+              "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
+              "discretisation term alone is within it.", ""]
+        if result.get("verify"):
+            L += ["| scene | res | AA | footprint | tolerance | chosen S | predicted p99.9 | measured p99.9 |",
+                  "|---|---|---|---|---|---|---|---|"]
+            for v in result["verify"]:
+                L.append(f"| {v['scene']} | {v['res']} | {v['aa']} | {v['footprint']} | {v['tolerance']} | "
+                         f"{v['face_size']} | {v['predicted']:.4f} | {v['measured']:.4f} |")
+            L.append("")
+    sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
+    if sc:
+        L += ["## Scaling (cube 256, AA none, no error measured)", "",
+              _table(sc, ["group", "triangles", "res", "frames", "frame_ms", "fps", "draw_ms", "encode_ms",
+                          "rss_mb_after", "rss_growth_mb"],
+                     ["sweep", "tris", "res", "frames", "ms/frame", "fps", "draw", "encode", "RSS MB after",
+                      "RSS growth MB"], {}), ""]
+    if not result["quick"]:
+        L += [PROFILE_NOTES]
+    L += ["## Tolerances checked by `tsuya bench --quick` (tests/test_bench.py)", "",
+          f"Interior pixels, linear RGBA (RMSE, p99.9); cube faces ≥ {TOLERANCE_MIN_FACE}. Speed is reported, "
+          "never asserted.", "", "| env | AA | RMSE | p99.9 |", "|---|---|---|---|"]
+    for (mode, aa), (r_, p_) in TOLERANCES.items():
+        L.append(f"| {mode} (sphere) | {aa} | {r_} | {p_} |")
+    for aa, (r_, p_) in TOLERANCES_HEAD.items():
+        L.append(f"| any (head mesh) | {aa} | {r_} | {p_} |")
+    L.append("")
+    return "\n".join(L)

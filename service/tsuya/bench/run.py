@@ -1,0 +1,292 @@
+"""`tsuya bench`: the sweep, the peers, the cube-size fit, the report.
+
+Every row renders a job through the real runner (tsuya.runner.render_job) on one warm
+context and measures frame 0's files against the float64 reference. `--quick` is the CI
+smoke run (256², a few settings, under a minute); the full run takes several minutes.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import measure, peers, scenes
+from .cubesize import MODEL_FILE, CubeModel, SIZES
+
+# Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
+# and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
+# From the measured full run with a margin of about 1.5x (docs/benchmarks.md).
+TOLERANCES = {
+    ("cube", "none"): (0.006, 0.070), ("cube", "msaa"): (0.006, 0.070), ("cube", "ssaa"): (0.004, 0.050),
+    ("direct", "none"): (0.004, 0.040), ("direct", "msaa"): (0.004, 0.040), ("direct", "ssaa"): (0.002, 0.020),
+}
+# the head mesh: its bumpy cap and part boundaries alias at aa none whatever the lookup
+# (direct measured p99.9 0.067 at 512², 0.099 at 256²)
+TOLERANCES_HEAD = {"none": (0.013, 0.15), "msaa": (0.013, 0.15), "ssaa": (0.008, 0.07)}
+# cube faces below 64 add their own discretisation on top: not held to the table above
+TOLERANCE_MIN_FACE = 64
+
+ENVS = [{"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)] + [{"mode": "direct"}]
+AAS = [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}]
+
+
+def _aa_name(aa):
+    return aa["mode"] + (str(aa["samples"]) if aa["mode"] != "none" else "")
+
+
+def _env_name(env):
+    return f"cube{env['face_size']}" if env["mode"] == "cube" else env["mode"]
+
+
+class Bench:
+    def __init__(self, out: Path, quick: bool, log=print):
+        from ..runner import Renderer
+
+        self.out = out
+        self.quick = quick
+        self.log = log
+        self.renderer = Renderer()
+        self.work = Path(tempfile.mkdtemp(prefix="tsuya-bench-"))
+        self.rows: list[dict] = []
+
+    def close(self):
+        self.renderer.release()
+        shutil.rmtree(self.work, ignore_errors=True)
+
+    # -------------------------------------------------------------- one row
+    def row(self, group: str, scene: str, res: int, env: dict, aa: dict, frames: int, level: int = 6,
+            ss: int | None = 3, footprint=(0.3, 0.3), **extra) -> dict:
+        folder = self.work / scene
+        spec = scenes.job_spec(folder, scene, res, env, aa, frames, level=level, footprint=footprint)
+        shutil.rmtree(folder / "out", ignore_errors=True)
+        r = measure.run_job(self.renderer, folder, spec)
+        m = r["manifest"]
+        row = {"group": group, "scene": scene, "triangles": m["mesh"]["faces"], "res": res,
+               "env": _env_name(env) if env.get("face_size") != "auto" else f"auto{m['env']['face_size']}",
+               "face_size": m["env"].get("face_size"), "aa": _aa_name(aa), "frames": r["frames"],
+               **{k: round(r[k], 3) for k in ("env_ms", "draw_ms", "readback_ms", "encode_ms", "frame_ms")},
+               "fps": round(1e3 / r["frame_ms"], 2), "cube_rebuilds": r["rebuilds"],
+               "footprint": min(footprint), **extra}
+        if ss:
+            t = time.perf_counter()
+            row.update({k: (round(v, 6) if isinstance(v, float) else v)
+                        for k, v in measure.errors(folder, r, scene, ss).items()})
+            row["ref_ss"] = ss
+            row["error_s"] = round(time.perf_counter() - t, 2)
+        self.rows.append(row)
+        self.log(f"  {group:<8} {scene:<6} {row['triangles']:>7} {res:>5} {row['env']:<9} {row['aa']:<6} "
+                 f"{row['frame_ms']:8.1f} ms/frame  p99.9 {row.get('p999_int', float('nan')):.4f}")
+        return row
+
+    # -------------------------------------------------------------- sweeps
+    def sweep(self):
+        q = self.quick
+        res = 256 if q else 512
+        level = 5 if q else 6
+        nf = 3 if q else 6
+        envs = [ENVS[1], ENVS[3], ENVS[6]] if q else ENVS
+        aas = [AAS[0], AAS[2]] if q else AAS
+        self.log(f"sphere sweep at {res}², level {level}")
+        for env in envs:
+            for aa in aas:
+                self.row("sweep", "sphere", res, env, aa, nf, level=level, ss=3 if q else 4)
+        if not q:
+            self.log("tessellation")
+            for lv in (2, 3, 4, 5, 7):
+                self.row("tess", "sphere", 512, ENVS[3], AAS[0], nf, level=lv, ss=4)
+            self.log("resolution")
+            for r_, ss, n in ((256, 4, 6), (1024, 3, 6), (2048, 2, 4)):
+                for env, aa in ((ENVS[3], AAS[0]), (ENVS[3], AAS[2]), (ENVS[6], AAS[0])):
+                    self.row("res", "sphere", r_, env, aa, n, level=6, ss=ss)
+        self.log("head mesh (ray-cast reference)")
+        hres = 256 if q else 512
+        for env in ([ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]):
+            for aa in ([AAS[0]] if q else [AAS[0], AAS[2]]):
+                self.row("head", "head", hres, env, aa, nf, ss=3 if q else 3)
+        self.log("auto face size")
+        for scene, r_ in (("sphere", res), ("head", hres)):
+            self.row("auto", scene, r_, {"mode": "cube", "face_size": "auto"}, AAS[0], nf, level=level, ss=3)
+
+    def peers(self):
+        q = self.quick
+        res, level, nf = (256, 5, 6) if q else (1024, 6, 16)
+        self.log(f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG)")
+        folder = self.work / "peers"
+        spec = scenes.job_spec(folder, "sphere", res, ENVS[3], AAS[0], nf, level=level)
+        ts = self.row("peers", "sphere", res, ENVS[3], AAS[0], nf, level=level, ss=None, peer="tsuya")
+        fl = peers.floor_run(self.renderer, folder, spec)
+        tri = ts["triangles"]
+        base = {"group": "peers", "scene": "sphere", "triangles": tri, "res": res, "aa": "-"}
+        self.rows.append({**base, "env": "floor", "peer": "floor", "frames": fl["frames"],
+                          "frame_ms": round(fl["frame_ms"], 3), "draw_ms": round(fl["draw_ms"], 3),
+                          "encode_ms": round(fl["encode_ms"], 3), "fps": round(1e3 / fl["frame_ms"], 2)})
+        self.log(f"  floor {fl['frame_ms']:.1f} ms/frame")
+        pr = peers.pyrender_run(folder, spec)
+        if pr:
+            self.rows.append({**base, "env": "pyrender", "aa": "msaa4", "peer": "pyrender", "frames": pr["frames"],
+                              "frame_ms": round(pr["frame_ms"], 3), "draw_ms": round(pr["draw_ms"], 3),
+                              "encode_ms": round(pr["encode_ms"], 3), "fps": round(1e3 / pr["frame_ms"], 2)})
+            self.log(f"  pyrender {pr['frame_ms']:.1f} ms/frame")
+
+    def scaling(self):
+        self.log("scaling")
+        for n in (10, 100, 1000):
+            rss0 = _rss_mb()
+            row = self.row("frames", "sphere", 256, ENVS[3], AAS[0], n, level=5, ss=None)
+            row["rss_mb_after"] = round(_rss_mb(), 1)
+            row["rss_growth_mb"] = round(row["rss_mb_after"] - rss0, 1)
+        for lv in (3, 5, 7, 8):
+            self.row("tris", "sphere", 1024, ENVS[3], AAS[0], 4, level=lv, ss=None)
+        for r_ in (256, 4096):
+            self.row("scale_res", "sphere", r_, ENVS[3], AAS[0], 3 if r_ > 2048 else 6, level=6, ss=None)
+
+    # -------------------------------------------------------------- cube-size model
+    def fit_model(self) -> dict:
+        """Fit err(S, n, w) on the sphere scene: p99.9 interior vs the reference, aa none."""
+        self.log("cube-size model fit (sphere, aa none)")
+        pts = []
+        for fp in (0.15, 0.3):
+            for n in (128, 256, 512, 1024):
+                for s in SIZES[:6]:
+                    r = self.row("fit", "sphere", n, {"mode": "cube", "face_size": s}, AAS[0], 1, level=6,
+                                 ss=3 if n <= 512 else 2, footprint=(fp, fp))
+                    pts.append((s, n, fp, r["p999_int"]))
+        return fit_points(np.array(pts, float))
+
+
+    def verify_model(self, model: dict):
+        """Auto choices on scenes the model was not fitted on: the head mesh, SSAA, footprints."""
+        from .cubesize import choose_face_size
+
+        self.log("auto face size, verified off the fit scene")
+        m = CubeModel(**model["coefficients"])
+        out = []
+        for scene, res, aa, fp, tol in (("head", 512, AAS[0], (0.3, 0.3), 0.03),
+                                        ("head", 512, AAS[2], (0.2, 0.2), 0.02),
+                                        ("sphere", 384, AAS[2], (0.5, 0.25), 0.02),
+                                        ("head", 1024, AAS[0], (0.15, 0.15), 0.02)):
+            k = 2 if aa["mode"] == "ssaa" else 1
+            ch = choose_face_size(res * k, [min(fp)], tol, m)
+            r = self.row("verify", scene, res, {"mode": "cube", "face_size": ch["face_size"]}, aa, 1,
+                         ss=3 if res <= 512 else 2, footprint=fp)
+            out.append({"scene": scene, "res": res, "aa": _aa_name(aa), "footprint": fp, "tolerance": tol,
+                        "face_size": ch["face_size"], "predicted": ch["predicted_p999"],
+                        "measured": r["p999_int"], "met_predicted": ch["met"]})
+        return out
+
+
+def fit_points(P: np.ndarray) -> dict:
+    """Least squares in log error over points (S, n, w, p99.9); beta held in [0, 2] (a
+    smaller footprint never needs a coarser cube)."""
+    from scipy.optimize import least_squares
+
+    def resid(c):
+        m = CubeModel(*np.exp(c[:2]), c[2], c[3])
+        return [np.log(m.predict(s, n, w)) - np.log(e) for s, n, w, e in P]
+
+    sol = least_squares(resid, x0=[np.log(9.0), np.log(12.0), 1.5, 0.3],
+                        bounds=([-10, -10, 0.1, 0.0], [10, 10, 4.0, 2.0]))
+    a, b = np.exp(sol.x[:2])
+    coef = {"a": round(float(a), 4), "b": round(float(b), 4), "alpha": round(float(sol.x[2]), 4),
+            "beta": round(float(sol.x[3]), 4)}
+    m = CubeModel(**coef)
+    rel = [m.predict(s, n, w) / e for s, n, w, e in P]
+    return {"model": "p999 = sqrt((a/n)^2 + (b * S^-alpha * w^-beta)^2)", "coefficients": coef,
+            "fitted_on": f"sphere scene (level 6, distance {scenes.CAMERA_DISTANCE}, fov {scenes.FOV}), "
+                         f"aa none, n 128-1024, S 32-1024, w 0.15/0.3; {len(P)} points",
+            "fit_ratio_predicted_over_measured": {"min": round(min(rel), 3), "max": round(max(rel), 3),
+                                                  "median": round(float(np.median(rel)), 3)}}
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def machine(renderer) -> dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "os": platform.platform(), "gl": renderer.info, "fingerprint": renderer.fingerprint,
+            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "unset"),
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+
+
+def run(out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print) -> dict:
+    """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
+    from . import report
+
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    b = Bench(out, quick, log)
+    try:
+        info = machine(b.renderer)
+        b.sweep()
+        b.peers()
+        model = verify = None
+        if fit:
+            model = b.fit_model()
+            (MODEL_FILE).write_text(json.dumps(model, indent=1) + "\n")
+            from .cubesize import load_model
+            load_model.cache_clear()
+            verify = b.verify_model(model)
+        if scaling if scaling is not None else not quick:
+            b.scaling()
+        elapsed = time.perf_counter() - t0
+        result = {"machine": info, "quick": quick, "rows": b.rows, "model": model, "verify": verify,
+                  "tolerances": {f"{k[0]}/{k[1]}": v for k, v in TOLERANCES.items()},
+                  "seconds": round(elapsed, 1)}
+        report.write(out, result)
+        return result
+    finally:
+        b.close()
+
+
+def check_tolerances(rows: list[dict]) -> list[str]:
+    """Rows whose interior error breaks TOLERANCES (cube faces >= TOLERANCE_MIN_FACE)."""
+    bad = []
+    for r in rows:
+        if "p999_int" not in r or r["group"] in ("fit", "tess"):
+            continue
+        mode = "cube" if r["env"].startswith(("cube", "auto")) else "direct"
+        if mode == "cube" and (r.get("face_size") or 0) < TOLERANCE_MIN_FACE:
+            continue
+        aa = r["aa"].rstrip("0123456789")
+        tr, tp = TOLERANCES_HEAD[aa] if r["scene"] == "head" else TOLERANCES[(mode, aa)]
+        if r["rmse_int"] > tr or r["p999_int"] > tp or not r.get("finite", True):
+            bad.append(f"{r['group']} {r['scene']} {r['res']} {r['env']} {r['aa']}: rmse {r['rmse_int']} "
+                       f"(tol {tr}), p99.9 {r['p999_int']} (tol {tp})")
+    return bad
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="tsuya bench")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default="docs")
+    ap.add_argument("--fit-model", action="store_true")
+    a = ap.parse_args(argv)
+    run(Path(a.out), quick=a.quick, fit=a.fit_model)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,102 @@
+"""The service's settings: one pydantic-settings object, from the environment and a file.
+
+Precedence (highest first): keyword arguments (the CLI's flags), `TSUYA_*` environment
+variables, the TOML file named by `TSUYA_CONFIG` (or `--config`), the defaults below.
+Bad values fail fast, at start-up, naming the setting.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict, TomlConfigSettingsSource
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="TSUYA_", extra="forbid", validate_default=True)
+
+    # where everything lives: assets/, jobs/, previews/, tsuya.sqlite (job table), queue.sqlite
+    storage: Path = Path("tsuya-data")
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=0, le=65535)] = 8600
+    workers: Annotated[int, Field(ge=0, le=64)] = 1          # embedded `tsuya worker` processes of `serve`
+    redis_url: str | None = None                             # None: SqliteHuey in storage; else RedisHuey
+    queue_name: str = "tsuya"
+    tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)  # bearer tokens; empty = auth off
+
+    chunk_size: Annotated[int, Field(ge=1, le=10_000)] = 4   # frames per task
+    lease_seconds: Annotated[float, Field(gt=0.5, le=3600)] = 30.0   # a running chunk's lease; renewed while it runs
+    max_attempts: Annotated[int, Field(ge=1, le=20)] = 3     # tries of a chunk (lost workers, unexpected errors)
+    recycle_after: Annotated[int, Field(ge=1)] = 200         # a worker process restarts after this many jobs
+    poll_seconds: Annotated[float, Field(gt=0, le=10)] = 0.1  # SqliteHuey dequeue poll
+
+    max_upload_bytes: Annotated[int, Field(ge=1)] = 64 * 1024 * 1024
+    max_spec_bytes: Annotated[int, Field(ge=1)] = 1024 * 1024
+    max_image_pixels: Annotated[int, Field(ge=1)] = 4096 * 4096
+    max_triangles: Annotated[int, Field(ge=1)] = 2_000_000
+    max_resolution: Annotated[int, Field(ge=1, le=8192)] = 4096   # per side
+    max_frames: Annotated[int, Field(ge=1)] = 2000
+    max_active_jobs: Annotated[int, Field(ge=1)] = 200       # queued + running jobs; past it 429
+    retry_after_seconds: Annotated[int, Field(ge=1)] = 10
+    preview_max_side: Annotated[int, Field(ge=16, le=512)] = 512
+    preview_cache_entries: Annotated[int, Field(ge=0)] = 2000
+
+    @field_validator("tokens", mode="before")
+    @classmethod
+    def _split_tokens(cls, v):
+        if isinstance(v, str):
+            v = v.strip()
+            if v.startswith("["):
+                import json
+                return json.loads(v)
+            return [t.strip() for t in v.split(",") if t.strip()]
+        return v
+
+    @field_validator("tokens")
+    @classmethod
+    def _token_length(cls, v):
+        for t in v:
+            if len(t) < 8:
+                raise ValueError("each token must be at least 8 characters")
+        return v
+
+    @classmethod
+    def settings_customise_sources(cls, settings_cls, init_settings, env_settings, dotenv_settings,
+                                   file_secret_settings):
+        sources = [init_settings, env_settings]
+        cfg = os.environ.get("TSUYA_CONFIG")
+        if cfg:
+            if not Path(cfg).is_file():
+                raise ValueError(f"TSUYA_CONFIG: file not found: {cfg}")
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=Path(cfg)))
+        return tuple(sources)
+
+    # ------------------------------------------------------------ derived paths
+    @property
+    def db_path(self) -> Path:
+        return self.storage / "tsuya.sqlite"
+
+    @property
+    def queue_path(self) -> Path:
+        return self.storage / "queue.sqlite"
+
+    def env(self) -> dict[str, str]:
+        """These settings as `TSUYA_*` variables, for the worker processes `serve` starts."""
+        import json
+        out = {}
+        for k, v in self.model_dump().items():
+            if v is None:
+                continue
+            out[f"TSUYA_{k.upper()}"] = json.dumps(v) if isinstance(v, list) else str(v)
+        return out
+
+
+def load_settings(config: str | Path | None = None, **overrides) -> Settings:
+    """The settings; `config` names a TOML file (else `TSUYA_CONFIG`)."""
+    if config is not None:
+        os.environ["TSUYA_CONFIG"] = str(config)
+    s = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    s.storage = s.storage.resolve()
+    return s

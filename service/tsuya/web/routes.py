@@ -1,0 +1,250 @@
+"""The key editor's routes: GET /ui (the page) and a small JSON API under /ui/api/.
+
+Conventions are the service's (tsuya.api.app): bearer auth when tokens are configured
+(`deps.auth`; a scene is visible only to the token that made it), domain errors
+(`SpecError`, `MeshError`, ... from the renderer's own loaders) mapped by the app's
+handler to `{"detail": "FIELD: REASON", "field", "reason"}` with 4xx codes.
+
+  GET  /ui                                   the editor page (static HTML + JS + CSS)
+  GET  /ui/static/{name}                     its script and style sheet
+  GET  /ui/api/info                          auth on?, can jobs be submitted?
+  POST /ui/api/scenes/demo                   a scene of the demo assets
+  POST /ui/api/scenes                        multipart mesh, texture[, keys][, background]
+  GET  /ui/api/scenes/{id}                   a scene: files, parts, the layers' starting values
+  GET  /ui/api/scenes/{id}/images/{name}     a layer's texture or background, as PNG
+  POST /ui/api/scenes/{id}/render            one frame of the page's state -> PNG
+  POST /ui/api/curves                        u(dry), v(drx) sampled by the renderer's code
+  POST /ui/api/keyfile                       the validated, versioned key file (download)
+  POST /ui/api/scenes/{id}/jobspec           the job spec for POST /v1/jobs (assets stored)
+"""
+from __future__ import annotations
+
+import json
+import re
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import HTMLResponse, JSONResponse, Response
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+
+from ..api.deps import auth, bearer
+from ..errors import SpecError
+from .editor import Editor, scene_spec
+
+STATIC = Path(__file__).resolve().parent / "static"
+STATIC_TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8",
+                ".html": "text/html; charset=utf-8", ".svg": "image/svg+xml", ".png": "image/png"}
+
+
+
+class AnglesIn(BaseModel):
+    rx: float = Field(0.0, allow_inf_nan=False, description="degrees; rx > 0 tilts toward -Y")
+    ry: float = Field(0.0, allow_inf_nan=False, description="degrees")
+
+
+class LayerState(BaseModel):
+    gamma: float = Field(1.0, allow_inf_nan=False)
+    center: Literal["auto"] | tuple[float, float, float] = "auto"
+    footprint: tuple[float, float] = (0.15, 0.1)
+    intensity: float = Field(1.0, allow_inf_nan=False)
+    interpolation: str = "smooth"
+    v_range: tuple[float, float] = (0.0, 1.0)
+    keys: list[dict[str, Any]] = Field(default_factory=list, max_length=10_000)
+    position: tuple[float, float] = (0.5, 0.5)
+    mask_groups: list[str] | None = None
+
+
+class Override(BaseModel):
+    layer: int = 0
+    u: float = Field(allow_inf_nan=False)
+    v: float = Field(allow_inf_nan=False)
+
+
+class EditorState(BaseModel):
+    view: AnglesIn = AnglesIn()
+    light: AnglesIn = AnglesIn(rx=-30, ry=30)
+    resolution: int = Field(384, ge=16, le=1024)
+    aa: Literal["none", "msaa", "ssaa"] = "none"
+    env: Literal["cube", "direct"] = "cube"
+    layers: list[LayerState] = Field(default_factory=list, max_length=4)
+    override: Override | None = None
+
+    def as_state(self) -> dict:
+        d = self.model_dump(mode="json")
+        d["env"] = {"mode": self.env, "face_size": "auto"}
+        return d
+
+
+class CurvesRequest(BaseModel):
+    layer: LayerState
+    samples: int = Field(361, ge=2, le=4001)
+
+
+class JobSpecRequest(BaseModel):
+    state: EditorState
+    sequence: dict[str, Any] = Field(default_factory=lambda: {"kind": "still"})
+    name: str = Field("editor", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
+    exr: bool = False
+
+
+def _editor(request: Request) -> Editor:
+    app = request.app
+    ed = getattr(app.state, "tsuya_editor", None)
+    if ed is None:
+        ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings)
+    return ed
+
+
+@asynccontextmanager
+async def _lifespan(app):
+    yield
+    ed = getattr(app.state, "tsuya_editor", None)
+    if ed is not None:
+        await run_in_threadpool(ed.close)
+
+
+router = APIRouter(lifespan=_lifespan)
+api = "/ui/api"
+TAGS = ["editor"]
+
+
+@router.get("/ui", response_class=HTMLResponse, include_in_schema=False)
+def page():
+    return HTMLResponse((STATIC / "index.html").read_text(encoding="utf-8"),
+                        headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/ui/static/{name}", include_in_schema=False)
+def static(name: str):
+    p = STATIC / name
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or p.suffix not in STATIC_TYPES or not p.is_file():
+        return JSONResponse({"detail": f"name: no static file {name!r}", "field": "name",
+                             "reason": f"no static file {name!r}"}, status_code=404)
+    return Response(p.read_bytes(), media_type=STATIC_TYPES[p.suffix], headers={"Cache-Control": "no-cache"})
+
+
+@router.get(f"{api}/info", tags=TAGS)
+def info(request: Request):
+    st = request.app.state.tsuya
+    jobs = any(getattr(r, "path", None) == "/v1/jobs" and "POST" in getattr(r, "methods", ())
+               for r in request.app.routes)
+    from .. import __version__
+    return {"version": __version__, "auth": bool(st.settings.tokens), "jobs": jobs,
+            "max_resolution": 1024, "max_upload_bytes": st.settings.max_upload_bytes}
+
+
+@router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
+def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    return JSONResponse(_editor(request).create_demo(owner), status_code=201)
+
+
+@router.post(f"{api}/scenes", tags=TAGS, status_code=201, openapi_extra={"requestBody": {
+    "required": True, "content": {"multipart/form-data": {"schema": {
+        "type": "object", "required": ["mesh", "texture"], "properties": {
+            f: {"type": "string", "format": "binary"} for f in ("mesh", "texture", "keys", "background")}}}}}})
+async def upload_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
+        raise SpecError("body", "send the files as multipart/form-data: mesh, texture[, keys][, background]")
+    try:
+        form = await request.form(max_files=8, max_fields=8)
+    except Exception as e:  # malformed multipart
+        raise SpecError("body", f"cannot read the multipart form ({e})") from None
+    files = {}
+    for key, v in form.multi_items():
+        if isinstance(v, str):
+            if v:
+                raise SpecError(key, "expected a file, got a text field")
+            continue
+        if key in files:
+            raise SpecError(key, "given twice")
+        files[key] = (v.file, v.filename)
+    sc = await run_in_threadpool(_editor(request).create_upload, owner, files)
+    return JSONResponse(sc, status_code=201)
+
+
+@router.get(f"{api}/scenes/{{sid}}", tags=TAGS)
+def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    return _editor(request).scene(sid, owner)
+
+
+@router.get(f"{api}/scenes/{{sid}}/images/{{name}}", tags=TAGS, response_class=Response,
+            responses={200: {"content": {"image/png": {}}}})
+def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    from ..api.engine import NotFound
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background")) if x}
+    if name not in allowed:
+        raise NotFound("name", f"the scene has no image {name!r}")
+    return Response(ed.image_png(sc, name), media_type="image/png",
+                    headers={"Cache-Control": "private, max-age=3600"})
+
+
+@router.post(f"{api}/scenes/{{sid}}/render", tags=TAGS, response_class=Response,
+             responses={200: {"content": {"image/png": {}}}})
+def render(sid: str, req: EditorState, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    data, inf = ed.render(sc, req.as_state())
+    return Response(data, media_type="image/png", headers={
+        "Cache-Control": "no-store", "X-Tsuya-Frame": json.dumps(inf, separators=(",", ":")),
+        "X-Tsuya-Ms": str(inf["total_ms"])})
+
+
+@router.post(f"{api}/curves", tags=TAGS)
+def key_curves(req: CurvesRequest, owner: str = Depends(auth), _t=Depends(bearer)):
+    from .editor import curves
+    return curves(req.layer.model_dump(mode="json"), req.samples)
+
+
+@router.post(f"{api}/keyfile", tags=TAGS)
+async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth), _t=Depends(bearer)):
+    """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
+    from .editor import validate_keyfile
+    body = await request.body()
+    if len(body) > 8 * 1024 * 1024:
+        raise SpecError("keys", "over 8 MiB")
+    try:
+        data = json.loads(body)
+    except ValueError as e:
+        raise SpecError("keys", f"not valid JSON ({e})") from None
+    kf = validate_keyfile(data, "keys")
+    fname = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "keys"
+    return Response(json.dumps(kf, indent=1) + "\n", media_type="application/json",
+                    headers={"Content-Disposition": f'attachment; filename="{fname}.json"'})
+
+
+@router.post(f"{api}/scenes/{{sid}}/jobspec", tags=TAGS)
+def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+    """The page's state as a job spec for POST /v1/jobs: the scene's files are stored as
+    service assets (content-addressed) and referenced by `sha256:HEX`, keys inline."""
+    from ..api import engine
+    from ..spec import parse_spec
+
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    st = request.app.state.tsuya
+    outputs = {"name": req.name, "png": {"bits": 8}, "exr": {"aovs": []} if req.exr else None}
+    spec = scene_spec(sc, req.state.as_state(), sequence=req.sequence, name=req.name, outputs=outputs)
+    folder = ed.scene_dir(sid)
+    job = parse_spec(spec, folder)     # the spec's own checks, against the scene's files
+    from ..api.engine import check_limits
+    check_limits(st.settings, job)
+    refs: dict[str, str] = {}
+
+    def ref(name: str, field: str) -> str:
+        if name not in refs:
+            with open(folder / name, "rb") as fh:
+                row, _ = engine.ingest_asset(st.settings, st.store, fh, name, field)
+            refs[name] = f"sha256:{row['sha256']}"
+        return refs[name]
+
+    spec["mesh"]["path"] = ref(spec["mesh"]["path"], "mesh.path")
+    for i, h in enumerate(spec["highlights"]):
+        h["texture"] = ref(h["texture"], f"highlights[{i}].texture")
+        if h.get("background", {}).get("image"):
+            h["background"]["image"] = ref(h["background"]["image"], f"highlights[{i}].background.image")
+    return {"spec": spec, "frames": job.spec.frame_count()}

@@ -1,0 +1,51 @@
+"""schemathesis over the served OpenAPI schema: no request it makes gets a 5xx.
+
+(Driven through each operation's hypothesis strategy inside one test: schemathesis'
+lazy `from_fixture` loader does not run under pytest 9.)"""
+from __future__ import annotations
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, given, settings
+from schemathesis.checks import not_a_server_error
+
+from _svc import Server
+
+EXAMPLES = 15   # per operation
+
+
+@pytest.fixture(scope="module")
+def st_server(tmp_path_factory):
+    s = Server(tmp_path_factory.mktemp("schema"), workers=1).start()
+    yield s
+    s.stop()
+
+
+def test_no_server_errors(st_server):
+    schema = schemathesis.openapi.from_url(st_server.url + "/openapi.json")
+    ops, failures = 0, []
+    for result in schema.get_all_operations():
+        op = result.ok()
+        ops += 1
+
+        @given(case=op.as_strategy())
+        @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck),
+                  derandomize=True, database=None)
+        def run(case):
+            case.call_and_validate(checks=[not_a_server_error], timeout=30)
+
+        try:
+            run()
+        except Exception as e:  # collect them all, then report
+            failures.append(f"{op.method.upper()} {op.path}: {str(e)[:2000]}")
+    assert ops >= 12
+    assert not failures, "\n\n".join(failures)
+    import httpx
+    sent, by_status = 0, {}
+    for line in httpx.get(st_server.url + "/metrics").text.splitlines():
+        if line.startswith("tsuya_http_request_seconds_count"):
+            status = line.split('status="')[1].split('"')[0]
+            by_status[status] = by_status.get(status, 0) + float(line.rsplit(" ", 1)[1])
+            sent += float(line.rsplit(" ", 1)[1])
+    print(f"schemathesis: {ops} operations, {sent:.0f} requests, by status {by_status}")
+    assert sent >= 5 * ops and not any(s.startswith("5") for s in by_status)

@@ -1,0 +1,258 @@
+"""`tsuya compare`: idiff's thresholds and exit codes, checked against idiff itself on the
+same pairs; per-channel and per-AOV results, sequences, diff images, FLIP."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tsuya import compare as cmp
+from tsuya.io.images import read_pixels_raw, write_exr, write_png
+
+_SCRIPT = Path(sys.executable).with_name("tsuya")
+TSUYA = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "tsuya.cli"]
+IDIFF = shutil.which("idiff")
+
+
+def tsuya(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([*TSUYA, *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def _images(d: Path) -> dict[str, list[Path]]:
+    """Families of images: a base and variants of it, in several formats."""
+    rng = np.random.default_rng(7)
+    fam: dict[str, list[Path]] = {}
+    h, w = 24, 32
+    # 8-bit RGB and RGBA PNG (partial alpha: idiff premultiplies PNG alpha on read)
+    for c in (3, 4):
+        base = rng.integers(0, 256, (h, w, c), dtype=np.uint8)
+        if c == 4:
+            base[..., 3] = rng.choice([0, 64, 200, 255], (h, w))
+        out = [d / f"p{c}_base.png"]
+        write_png(out[0], base)
+        v = base.astype(np.int32)
+        variants = {"same": v,
+                    "lsb": np.where(rng.random((h, w, 1)) < 0.03, np.minimum(v + 1, 255), v),   # 1/255 on ~3%
+                    "few": v.copy(), "many": np.minimum(v + rng.integers(0, 6, v.shape), 255)}
+        variants["few"][3, 5, 0] = (variants["few"][3, 5, 0] + 40) % 256                        # one big error
+        variants["few"][10, 7, 1] = (variants["few"][10, 7, 1] + 3) % 256
+        for k, arr in variants.items():
+            p = d / f"p{c}_{k}.png"
+            write_png(p, arr.astype(np.uint8))
+            out.append(p)
+        fam[f"png{c}"] = out
+    # 16-bit RGB
+    base16 = rng.integers(0, 65536, (h, w, 3), dtype=np.uint16)
+    write_png(d / "p16_base.png", base16)
+    v16 = base16.astype(np.int64)
+    v16[::5, ::7, :] = np.clip(v16[::5, ::7, :] + 400, 0, 65535)
+    write_png(d / "p16_var.png", v16.astype(np.uint16))
+    fam["png16"] = [d / "p16_base.png", d / "p16_var.png"]
+    # EXR: half beauty + float Z, like tsuya's frames
+    beauty = rng.random((h, w, 4)).astype(np.float32) * 2.0
+    z = (rng.random((h, w, 1)) * 10).astype(np.float32)
+    names, fmts = ["R", "G", "B", "A", "Z"], ["half"] * 4 + ["float"]
+    write_exr(d / "e_base.exr", np.concatenate([beauty, z], 2), names, fmts)
+    b2 = beauty.copy()
+    b2[2:6, 3:9, 1] += 0.02
+    b2[0, 0, 0] += 0.3
+    z2 = z.copy()
+    z2[5, 5, 0] += 1e-3
+    write_exr(d / "e_var.exr", np.concatenate([b2, z2], 2), names, fmts)
+    fam["exr"] = [d / "e_base.exr", d / "e_var.exr"]
+    # size and channel mismatches
+    write_png(d / "m_small.png", np.zeros((h, w - 4, 3), np.uint8))
+    write_png(d / "m_zero.png", np.zeros((h, w, 3), np.uint8))
+    write_png(d / "m_rgba.png", np.concatenate([np.zeros((h, w, 3), np.uint8),
+                                                np.full((h, w, 1), 255, np.uint8)], 2))
+    write_png(d / "m_grey.png", rng.integers(0, 256, (h, w - 4, 3), dtype=np.uint8))
+    return fam
+
+
+THRESHOLDS = [
+    cmp.Thresholds(),                                                        # idiff defaults
+    cmp.Thresholds(fail=0.1, warn=0.01),                                     # warn needs a failure
+    cmp.Thresholds(fail=0.005, failpercent=5.0, warn=0.001),                 # allowed failures -> warn
+    cmp.Thresholds(fail=0.005, failpercent=5.0, warn=0.001, warnpercent=50.0),
+    cmp.Thresholds(fail=0.002, failpercent=10.0, hardfail=0.1, warn=0.001),  # hardfail
+    cmp.Thresholds(fail=0.002, failpercent=100.0, hardwarn=0.05, warn=0.001),
+    cmp.Thresholds(fail=0.003, allowfailures=2),
+    cmp.Thresholds(fail=0.001, failrelative=0.05, failpercent=1.0, warn=0.001, warnrelative=0.01),
+]
+
+
+@pytest.fixture(scope="module")
+def images(tmp_path_factory):
+    d = tmp_path_factory.mktemp("compare")
+    return d, _images(d)
+
+
+def _pairs(d: Path, fam) -> list[tuple[Path, Path]]:
+    out = []
+    for paths in fam.values():
+        out += [(paths[0], p) for p in paths]
+    out += [(d / "m_zero.png", d / "m_small.png"), (d / "m_grey.png", d / "m_zero.png"),
+            (d / "m_zero.png", d / "m_rgba.png"), (d / "p3_base.png", d / "m_small.png")]
+    return out
+
+
+def _idiff(a: Path, b: Path, th: cmp.Thresholds) -> int:
+    return subprocess.run([IDIFF, "-q", *th.idiff_args(), str(a), str(b)], capture_output=True,
+                          timeout=60).returncode
+
+
+@pytest.mark.skipif(IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)")
+def test_same_verdicts_as_idiff(images):
+    """Every pair x threshold set: tsuya's verdict is idiff's. Pairs whose sizes or
+    channels differ: tsuya says MISMATCH (3); with --pad (idiff 2.x's union compare) it
+    gives idiff's own verdict."""
+    d, fam = images
+    jobs = []
+    for a, b in _pairs(d, fam):
+        # every threshold set on the RGBA PNGs (premultiplied on read) and the EXRs, a few elsewhere
+        sets = THRESHOLDS if a.name.startswith(("p4", "e_")) else [THRESHOLDS[i] for i in (0, 2, 4, 7)]
+        jobs += [(a, b, th) for th in sets]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        wants = list(pool.map(lambda j: _idiff(*j), jobs))
+    seen, rows, cache = set(), [], {}
+    for (a, b, th), want in zip(jobs, wants):
+        if (a, b) not in cache:
+            cache[a, b] = cmp.read(a), cmp.read(b)
+        ia, ib = cache[a, b]
+        mismatch = ia.pixels.shape != ib.pixels.shape or ia.channels != ib.channels
+        got = cmp.compare_images(ia, ib, th).code
+        if mismatch:
+            assert got == cmp.MISMATCH, (a.name, b.name)
+            got = cmp.compare_images(ia, ib, th, pad=True).code
+        rows.append((a.name, b.name, th, want, got))
+        seen.add(want)
+    bad = [r for r in rows if r[3] != r[4]]
+    assert not bad, "\n".join(f"{a} vs {b} {th}: idiff {w}, tsuya {g}" for a, b, th, w, g in bad)
+    assert {cmp.PASS, cmp.WARN, cmp.FAIL} <= seen       # the set covers pass, warn and fail
+    assert len(rows) >= 80
+
+
+@pytest.mark.skipif(IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)")
+def test_cli_exit_codes_match_idiff(images):
+    d, _ = images
+    cases = [("p3_base.png", "p3_same.png", []), ("p3_base.png", "p3_few.png", []),
+             ("p3_base.png", "p3_few.png", ["-fail", "0.005", "-failpercent", "5", "-warn", "0.001"]),
+             ("e_base.exr", "e_var.exr", ["--fail", "0.5"]),
+             ("p3_base.png", "missing.png", [])]
+    for a, b, opts in cases:
+        r = tsuya("compare", d / a, d / b, *opts)
+        i = subprocess.run([IDIFF, *[o.lstrip("-").join(["-", ""]) if o.startswith("-") and not
+                                     o[1:2].isdigit() else o for o in opts], str(d / a), str(d / b)],
+                           capture_output=True)
+        assert r.returncode == i.returncode, (a, b, opts, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and r.stdout.startswith("FILE ERROR")
+    r = tsuya("compare", d / "m_zero.png", d / "m_small.png")
+    assert r.returncode == 3 and "size 32x24 vs 28x24" in r.stdout
+    r = tsuya("compare", d / "m_zero.png", d / "m_rgba.png")
+    assert r.returncode == 3 and "channels R,G,B vs R,G,B,A" in r.stdout
+
+
+def test_idiff_rules_without_idiff():
+    """The verdict rules, on arrays (runs where idiff is missing too)."""
+    def img(px, ch=("R", "G", "B")):
+        return cmp.Image(Path("x.exr"), np.asarray(px, np.float32), list(ch), "openexr")
+    a = img(np.zeros((10, 10, 3)))
+    b = np.zeros((10, 10, 3))
+    b[0, 0, 0], b[1, 1, 1] = 0.5, 0.02
+    b = img(b)
+    code = lambda **k: cmp.compare_images(a, b, cmp.Thresholds(**k)).code
+    assert code() == cmp.FAIL
+    assert code(fail=0.6, warn=0.01) == cmp.PASS               # no failure: PASS, as idiff
+    assert code(fail=0.01, failpercent=2.0) == cmp.WARN         # 2 of 100 px fail: allowed, so warn
+    assert code(fail=0.01, failpercent=2.0, warnpercent=2.0) == cmp.PASS
+    assert code(fail=0.01, failpercent=1.0) == cmp.FAIL         # "over": 2 > 1% of 100
+    assert code(fail=0.01, failpercent=2.0, hardfail=0.4) == cmp.FAIL
+    assert code(fail=0.01, failpercent=2.0, warnpercent=5.0, hardwarn=0.4) == cmp.WARN
+    assert code(fail=0.01, allowfailures=2) == cmp.PASS
+    assert code(fail=0.5) == cmp.PASS                           # 0.5 is not over 0.5
+    r = cmp.compare_images(a, b, cmp.Thresholds(fail=0.01))
+    assert r.stats.nfail == 2 and r.stats.max_error == pytest.approx(0.5)
+    assert r.stats.max_at == (0, 0) and r.stats.max_channel == "R"
+    assert r.per_channel["R"].nfail == 1 and r.per_channel["B"].nfail == 0
+    nan = np.zeros((10, 10, 3))
+    nan[2, 2, 2] = np.nan
+    assert cmp.compare_images(a, img(nan), cmp.Thresholds(fail=1.0)).code == cmp.FAIL
+    assert cmp.compare_images(img(nan), img(nan)).code == cmp.PASS
+
+
+def _frame(d: Path, name: str, n: int, bump: float = 0.0, aov_bump: float = 0.0):
+    rng = np.random.default_rng(n)
+    beauty = rng.random((16, 16, 4)).astype(np.float32)
+    hl = rng.random((16, 16, 4)).astype(np.float32)
+    beauty[4, 4, 0] += bump
+    hl[8, 8, 2] += aov_bump
+    names = ["R", "G", "B", "A", "highlight.R", "highlight.G", "highlight.B", "highlight.A", "Z"]
+    px = np.concatenate([beauty, hl, rng.random((16, 16, 1)).astype(np.float32)], 2)
+    write_exr(d / f"{name}.{n:04d}.exr", px, names, ["half"] * 8 + ["float"])
+
+
+def test_sequences_per_aov_diff_and_json(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    for n in (1, 2, 3):
+        _frame(a, "shot", n)
+        _frame(b, "shot", n, aov_bump=0.25 if n == 2 else 0.0)
+    r = tsuya("compare", a / "shot.####.exr", b / "shot.####.exr", "--fail", "0.1",
+              "--json", tmp_path / "r.json", "--diff", tmp_path / "diffs", "--scale", "4")
+    assert r.returncode == 2, r.stdout
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert [x["verdict"] for x in rep["results"]] == ["PASS", "FAILURE", "PASS"]
+    f2 = rep["results"][1]
+    assert f2["per_aov"]["highlight"]["verdict"] == "FAILURE"
+    assert f2["per_aov"]["beauty"]["verdict"] == "PASS" and f2["per_aov"]["Z"]["verdict"] == "PASS"
+    assert f2["per_channel"]["highlight.B"]["nfail"] == 1 and f2["per_channel"]["highlight.R"]["nfail"] == 0
+    assert "3 pairs: 2 PASS, 1 FAILURE -> FAILURE" in r.stdout
+    assert "  highlight: FAILURE" in r.stdout
+    diff, _ = read_pixels_raw(tmp_path / "diffs" / "shot.0002.diff.png")
+    assert diff.shape == (16, 16, 3) and float(diff.max()) == 0.0    # the beauty did not change
+    # only the beauty: passes; the same by %04d pattern and by folder
+    assert tsuya("compare", a / "shot.%04d.exr", b / "shot.%04d.exr", "--fail", "0.1",
+                 "--aov", "beauty").returncode == 0
+    assert tsuya("compare", a, b, "--fail", "0.1", "--aov", "beauty", "--aov", "Z", "-q").returncode == 0
+    assert tsuya("compare", a, b, "--aov", "diffuse").returncode == 3
+    # a frame missing on one side is a file error
+    (b / "shot.0003.exr").unlink()
+    r = tsuya("compare", a, b, "--fail", "0.1", "--aov", "beauty")
+    assert r.returncode == 4 and "no counterpart" in r.stdout
+
+
+def test_diff_image_and_flip(tmp_path):
+    base = np.zeros((32, 32, 3), np.uint8)
+    base[8:24, 8:24] = 200
+    other = base.copy()
+    other[8:24, 8:12] = 100
+    write_png(tmp_path / "a.png", base)
+    write_png(tmp_path / "b.png", other)
+    r = cmp.compare_paths(str(tmp_path / "a.png"), str(tmp_path / "b.png"), flip=True)
+    same = cmp.compare_paths(str(tmp_path / "a.png"), str(tmp_path / "a.png"), flip=True)
+    assert same.flip == 0.0 and 0.0 < r.flip < 1.0
+    assert tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1",
+                 "--flipfail", "0.001").returncode == 2
+    assert tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1",
+                 "--flipfail", "0.9").returncode == 0
+    r = tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--diff", tmp_path / "d.png", "--scale", "2")
+    assert r.returncode == 2
+    d, _ = read_pixels_raw(tmp_path / "d.png")
+    assert float(d[10, 9, 0]) == pytest.approx(min(1.0, 2 * 100 / 255), abs=1 / 255)
+    assert float(d[10, 20, 0]) == 0.0
+    # HDR: EXR uses FLIP's HDR mode
+    hdr = np.zeros((32, 32, 4), np.float32)
+    hdr[..., 3] = 1
+    hdr[8:24, 8:24, :3] = 4.0
+    write_exr(tmp_path / "a.exr", hdr, list("RGBA"), ["half"] * 4)
+    hdr[8:24, 8:12, :3] = 2.0
+    write_exr(tmp_path / "b.exr", hdr, list("RGBA"), ["half"] * 4)
+    r = cmp.compare_paths(str(tmp_path / "a.exr"), str(tmp_path / "b.exr"), flip=True)
+    assert r.flip is not None and 0.0 < r.flip < 1.0 and math.isfinite(r.flip)
