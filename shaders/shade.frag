@@ -2,7 +2,8 @@
 // Defines (set by service/tsuya/gl/shade.py): NUM_LAYERS, NUM_PSEUDO, NUM_TARGETS,
 // ENV_CUBE | ENV_DIRECT, PERSPECTIVE, BASE_TEXTURE | BASE_VERTEX, MASK_FACES,
 // MASK_TEXTURE, the per-layer constant arrays LAYER_*, and the target index of each
-// AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z).
+// AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and
+// TARGET_PNG when the PNG is encoded in this pass (no anti-aliasing).
 #include "latlong.glsl"
 #include "color.glsl"
 
@@ -46,7 +47,7 @@ uniform vec4 u_pad[NUM_LAYERS];
 uniform float u_bg_scale[NUM_LAYERS];
 #endif
 #ifdef MASK_FACES
-uniform usampler2D u_face_mask;   // bit i: the face carries layer i
+uniform uint u_mask_bits;   // bit i: the faces of this draw carry layer i
 #endif
 #ifdef MASK_TEXTURE
 uniform sampler2D u_mask_tex[NUM_LAYERS];
@@ -92,10 +93,6 @@ void main() {
     vec4 hl = vec4(0.0);
     vec3 nb0 = N;
 #if NUM_LAYERS > 0
-#ifdef MASK_FACES
-    ivec2 msize = textureSize(u_face_mask, 0);
-    uint mbits = texelFetch(u_face_mask, ivec2(gl_PrimitiveID % msize.x, gl_PrimitiveID / msize.x), 0).r;
-#endif
     for (int i = 0; i < NUM_LAYERS; ++i) {
         vec3 Nb = N;
         int slot = LAYER_PSEUDO_SLOT[i];
@@ -114,30 +111,40 @@ void main() {
         if (i == 0) nb0 = Nb;
         vec3 R = LAYER_IS_REFLECT[i] ? reflect(I, Nb) : Nb;
         if (LAYER_IS_WORLD[i]) R = u_cam_rot * R;
-#ifdef ENV_CUBE
-        vec4 h = texture(u_cube[i], R);
-#else
-        vec2 uv = to_latlong(R);
-        vec4 h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, latlong_derivs(uv));
-#endif
         float m = u_intensity[i];
 #ifdef MASK_FACES
-        m *= float((mbits >> uint(i)) & 1u);
+        m *= float((u_mask_bits >> uint(i)) & 1u);
 #endif
 #ifdef MASK_TEXTURE
         m *= texture(u_mask_tex[i], v_uv).r;
+#endif
+        // Derivatives are taken here, in uniform control flow, so the lookup can be
+        // skipped where the mask is zero (for face masks the branch is uniform per draw).
+#ifdef ENV_CUBE
+        vec3 dRx = dFdx(R);
+        vec3 dRy = dFdy(R);
+        vec4 h = vec4(0.0);
+        if (m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
+#else
+        vec2 uv = to_latlong(R);
+        vec4 duv = latlong_derivs(uv);
+        vec4 h = vec4(0.0);
+        if (m > 0.0) h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, duv);
 #endif
         h *= m;
         h.a = min(h.a, 1.0);
         hl = premul_over(h, hl);
     }
 #endif
-    o_target[0] = premul_over(hl, diffuse);
+    // Half-float targets hold at most 65504: clamp, so no Inf reaches an EXR.
+    const vec4 HMAX = vec4(65504.0);
+    vec4 beauty = premul_over(hl, diffuse);
+    o_target[0] = clamp(beauty, -HMAX, HMAX);
 #ifdef TARGET_DIFFUSE
-    o_target[TARGET_DIFFUSE] = diffuse;
+    o_target[TARGET_DIFFUSE] = clamp(diffuse, -HMAX, HMAX);
 #endif
 #ifdef TARGET_HIGHLIGHT
-    o_target[TARGET_HIGHLIGHT] = hl;
+    o_target[TARGET_HIGHLIGHT] = clamp(hl, -HMAX, HMAX);
 #endif
 #ifdef TARGET_N
     o_target[TARGET_N] = vec4(N, 1.0);
@@ -147,5 +154,10 @@ void main() {
 #endif
 #ifdef TARGET_Z
     o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0);
+#endif
+#ifdef TARGET_PNG
+    // Without anti-aliasing a covered pixel has alpha 1, so premultiplied is straight:
+    // the PNG is encoded here and the resolve pass is skipped.
+    o_target[TARGET_PNG] = vec4(srgb_encode(clamp(beauty.rgb, 0.0, 1.0)), 1.0);
 #endif
 }

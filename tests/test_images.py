@@ -497,3 +497,21 @@ def test_successful_write_leaves_only_target(tmp_path):
     write_exr(tmp_path / "a.exr", np.ones((3, 3, 3), np.float32), ["R", "G", "B"], ["half"] * 3)
     write_png(tmp_path / "a.png", np.ones((3, 3, 3), np.uint8))
     assert sorted(os.listdir(tmp_path)) == ["a.exr", "a.png"]
+
+
+def test_write_exr_float16_input_fast_path(tmp_path):
+    """float16 pixels (the renderer's readback) skip the float conversion: Inf still
+    becomes 65504, NaN is still refused, finite values are written bit-exact."""
+    arr = np.array([[[0.1, 2.5, np.inf, -np.inf]], [[1.0, 0.5, 0.25, 1.0]]], np.float16)
+    p = tmp_path / "half_in.exr"
+    write_exr(p, arr, list("RGBA"), ["half"] * 4)
+    pix, _ = read_pixels_raw(p)
+    assert pix[0, 0, 2] == 65504.0 and pix[0, 0, 3] == -65504.0
+    np.testing.assert_array_equal(pix[1, 0], arr[1, 0].astype(np.float32))
+    np.testing.assert_array_equal(pix[0, 0, :2], arr[0, 0, :2].astype(np.float32))
+    bad = arr.copy()
+    bad[1, 0, 1] = np.nan
+    with pytest.raises(RenderError) as exc:
+        write_exr(tmp_path / "nan16.exr", bad, list("RGBA"), ["half"] * 4)
+    assert "1 NaN" in exc.value.reason
+    assert not (tmp_path / "nan16.exr").exists()

@@ -104,9 +104,13 @@ class FrameRenderer:
             if t.exr and name in t.aovs:
                 self.aov_index[name] = 1 + len(self.aov_index)
         self.target_names = ["beauty", *self.aov_index]
+        # Without anti-aliasing the frame pass encodes the PNG itself (no resolve pass).
+        self.png_in_shade = t.aa == "none" and bool(t.png_bits)
         self.base = base
         d: dict[str, object] = {
-            "NUM_LAYERS": len(L), "NUM_PSEUDO": n_pseudo, "NUM_TARGETS": len(self.target_names),
+            "NUM_LAYERS": len(L), "NUM_PSEUDO": n_pseudo,
+            "NUM_TARGETS": len(self.target_names) + self.png_in_shade,
+            "TARGET_PNG": len(self.target_names) if self.png_in_shade else None,
             "ENV_CUBE": self.env_mode == "cube", "ENV_DIRECT": self.env_mode == "direct",
             "PERSPECTIVE": projection == "perspective",
             "BASE_TEXTURE": base == "texture", "BASE_VERTEX": base == "vertex",
@@ -145,10 +149,24 @@ class FrameRenderer:
             if self.pslot[i] >= 0:
                 po = pseudo_offsets(mesh.positions, lay.center, radius)
                 content.append((self._buffer(po), "3f", f"in_po{self.pslot[i]}"))
-        ibo = self._buffer(np.asarray(mesh.faces, dtype=np.uint32))
+        faces = np.asarray(mesh.faces, dtype=np.uint32)
+        self.n_faces = len(faces)
+        # Face masks: faces are sorted by which layers they carry and drawn in one call per
+        # class with the class's bits as a uniform (no per-fragment mask lookup).
+        self.draws = [(0, self.n_faces, 0)]
+        if self.defines["MASK_FACES"]:
+            bits = np.zeros(self.n_faces, dtype=np.int64)
+            for i, lay in enumerate(L):
+                m = lay.face_mask if lay.face_mask is not None else np.ones(self.n_faces, bool)
+                bits |= m.astype(np.int64) << i
+            order = np.argsort(bits, kind="stable")
+            faces, bits = faces[order], bits[order]
+            starts = np.flatnonzero(np.diff(bits, prepend=-1))
+            ends = np.append(starts[1:], self.n_faces)
+            self.draws = [(int(a), int(b - a), int(bits[a])) for a, b in zip(starts, ends)]
+        ibo = self._buffer(faces)
         self.vao = ctx.vertex_array(self.prog, content, ibo, index_element_size=4, skip_errors=True)
         self._objs.append(self.vao)
-        self.n_faces = len(mesh.faces)
 
         self.units: dict[str, int] = {}
         unit = 0
@@ -159,19 +177,6 @@ class FrameRenderer:
             self.base_tex = self._texture(textures.upload(ctx, straight[..., :3]))
             self.base_tex.repeat_x = self.base_tex.repeat_y = True
             self.units["u_base_tex"] = unit
-            unit += 1
-        if self.defines["MASK_FACES"]:
-            bits = np.zeros(self.n_faces, dtype=np.uint8)
-            for i, lay in enumerate(L):
-                m = lay.face_mask if lay.face_mask is not None else np.ones(self.n_faces, bool)
-                bits |= (m.astype(np.uint8) << i)
-            w = min(4096, max(1, self.n_faces))
-            h = -(-self.n_faces // w)
-            data = np.zeros(w * h, dtype=np.uint8)
-            data[: self.n_faces] = bits
-            self.mask_tex = self._texture(ctx.texture((w, h), 1, data.tobytes(), dtype="u1"))
-            self.mask_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            self.units["u_face_mask"] = unit
             unit += 1
         self.layer_units = unit
         if self.defines["MASK_TEXTURE"]:
@@ -187,26 +192,29 @@ class FrameRenderer:
         k = t.samples if t.aa == "ssaa" else 1
         ms = t.samples if t.aa == "msaa" else 0
         self.shade_size = (t.width * k, t.height * k)
-        # Colour targets are half float (what EXR stores), but a 16-bit PNG needs more
-        # than half's 11 bits, so its beauty is shaded in float.
-        fmt = lambda n: "f4" if n in DATA_AOVS or (n == "beauty" and t.png_bits == 16) else "f2"
+        fmt = lambda n: "f4" if n in DATA_AOVS or (n == "beauty" and self._beauty_f4) else "f2"
         self.shade_texs = [self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
                            for n in self.target_names]
+        png_dtype = "f1" if t.png_bits == 8 else "f4"
+        attachments = list(self.shade_texs)
+        if self.png_in_shade:
+            self.png_tex = self._texture(ctx.texture(self.shade_size, 4, dtype=png_dtype))
+            attachments.append(self.png_tex)
         depth = self._texture(ctx.depth_renderbuffer(self.shade_size, samples=ms))
-        self.shade_fbo = ctx.framebuffer(self.shade_texs, depth)
+        self.shade_fbo = ctx.framebuffer(attachments, depth)
         self._objs.append(self.shade_fbo)
         aa = t.aa != "none"
-        self.read_fbo = self.shade_fbo
+        self.read_fbo = self.png_fbo = self.shade_fbo
+        self.png_attachment = len(self.target_names)
         self.resolve = None
-        if aa or t.png_bits:
+        if aa:
             outs = []
             if aa and t.exr:
                 self.res_texs = [self._texture(ctx.texture((t.width, t.height), AOV_COMPONENTS[n], dtype=fmt(n)))
                                  for n in self.target_names]
                 outs += self.res_texs
             if t.png_bits:
-                self.png_tex = self._texture(ctx.texture((t.width, t.height), 4,
-                                                         dtype="f1" if t.png_bits == 8 else "f4"))
+                self.png_tex = self._texture(ctx.texture((t.width, t.height), 4, dtype=png_dtype))
                 outs.append(self.png_tex)
             d = {"NUM_SRC": len(self.target_names),
                  "SRC_IS_DATA": "bool[](" + ",".join("true" if n in DATA_AOVS else "false"
@@ -219,8 +227,16 @@ class FrameRenderer:
             self._objs.append(self.resolve_vao)
             self.resolve_fbo = ctx.framebuffer(outs)
             self._objs.append(self.resolve_fbo)
-            if aa and t.exr:
+            self.png_fbo = self.resolve_fbo
+            self.png_attachment = len(self.target_names) if t.exr else 0
+            if t.exr:
                 self.read_fbo = self.resolve_fbo
+
+    @property
+    def _beauty_f4(self) -> bool:
+        # Colour targets are half float (what EXR stores), but a 16-bit PNG resolved from
+        # the beauty needs more than half's 11 bits, so that beauty is shaded in float.
+        return self.targets.png_bits == 16 and self.targets.aa != "none"
 
     def new_arrays(self) -> FrameArrays:
         """Readback arrays for one frame, to be reused (no per-frame allocation)."""
@@ -228,7 +244,7 @@ class FrameRenderer:
         out = FrameArrays()
         if t.exr:
             for n in self.target_names:
-                dt = np.float32 if n in DATA_AOVS or (n == "beauty" and t.png_bits == 16) else np.float16
+                dt = np.float32 if n in DATA_AOVS or (n == "beauty" and self._beauty_f4) else np.float16
                 out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS[n]), dtype=dt)
         if t.png_bits:
             out.png = np.empty((t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32)
@@ -278,8 +294,6 @@ class FrameRenderer:
             self._set(name, unit)
         if self.base == "texture":
             self.base_tex.use(self.units["u_base_tex"])
-        if self.defines["MASK_FACES"]:
-            self.mask_tex.use(self.units["u_face_mask"])
         if L:
             self._set("u_gamma", np.array([x.gamma for x in L], np.float32))
             self._set("u_intensity", np.array([x.intensity for x in L], np.float32))
@@ -309,7 +323,10 @@ class FrameRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         self.shade_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        self.vao.render(moderngl.TRIANGLES)
+        for first, count, bits in self.draws:
+            if self.defines["MASK_FACES"]:
+                self.prog["u_mask_bits"].value = bits
+            self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
         if self.resolve is not None:
             for j, tex in enumerate(self.shade_texs):
                 tex.use(j)
@@ -330,9 +347,8 @@ class FrameRenderer:
                 self.read_fbo.read_into(arr, attachment=j, components=arr.shape[2],
                                         dtype="f4" if arr.dtype == np.float32 else "f2")
         if out.png is not None:
-            att = len(self.target_names) if (self.targets.aa != "none" and self.targets.exr) else 0
-            self.resolve_fbo.read_into(out.png, attachment=att, components=4,
-                                       dtype="f1" if out.png.dtype == np.uint8 else "f4")
+            self.png_fbo.read_into(out.png, attachment=self.png_attachment, components=4,
+                                   dtype="f1" if out.png.dtype == np.uint8 else "f4")
         tm.readback_ms = (time.perf_counter() - t2) * 1e3
         self.timings = tm
         return tm

@@ -417,12 +417,22 @@ def write_exr(
     if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
         raise RenderError(field, f"pixels must be real numbers, got dtype {arr.dtype}")
 
-    if np.issubdtype(arr.dtype, np.floating) and np.isnan(arr).any():
+    half = np.array([f == "half" for f in fmts])
+    if arr.dtype == np.float16:
+        # The renderer's own frames: check NaN/Inf on the bit patterns (exponent all
+        # ones), much cheaper than float16 arithmetic; clamp only if Inf is present.
+        bits = arr.view(np.uint16)
+        special = (bits & 0x7C00) == 0x7C00
+        if special.any():
+            nan = int(np.count_nonzero(special & ((bits & 0x03FF) != 0)))
+            if nan:
+                raise RenderError(field, f"pixels contain {nan} NaN values; refusing to write {Path(path).name}")
+            arr = np.clip(arr, -HALF_MAX, HALF_MAX)
+    elif np.issubdtype(arr.dtype, np.floating) and np.isnan(arr).any():
         raise RenderError(field, f"pixels contain {int(np.isnan(arr).sum())} NaN values; refusing to write {Path(path).name}")
 
-    half = np.array([f == "half" for f in fmts])
     if half.all():
-        data = np.clip(arr, -HALF_MAX, HALF_MAX).astype(np.float16)
+        data = arr if arr.dtype == np.float16 else np.clip(arr, -HALF_MAX, HALF_MAX).astype(np.float16)
         spec = oiio.ImageSpec(w, h, c, "half")
     else:
         data = np.array(arr, dtype=np.float32, copy=True)
