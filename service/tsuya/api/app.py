@@ -394,6 +394,8 @@ def create_app(settings: Settings, *, previews: bool = True) -> FastAPI:
                         headers={"ETag": f'"{key}"', "Cache-Control": "private, max-age=0, must-revalidate",
                                  "X-Tsuya-Cache": "hit" if hit else "miss"})
 
+    from ..web import router as web_router   # the key editor: GET /ui, /ui/api/ (issue 6)
+    app.include_router(web_router)
     return app
 
 

@@ -215,6 +215,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
                 L.append(f"| {v['scene']} | {v['res']} | {v['aa']} | {v['footprint']} | {v['tolerance']} | "
                          f"{v['face_size']} | {v['predicted']:.4f} | {v['measured']:.4f} |")
             L.append("")
+            L.append("\nWhere the measured error is above the prediction (the head mesh at AA none), the scene's own error without any cube is as large: its direct lookup measures p99.9 0.067 at 512² (head table), aliasing of the bumpy cap, which no face size removes. `tests/test_bench.py` checks, on the head mesh and a supersampled flat-footprint sphere, that the chosen size measures at most 1.25 × max(tolerance, the direct lookup's error) and that half the size is predicted to miss.\n")
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:
         L += ["## Scaling (cube 256, AA none, no error measured)", "",

@@ -131,7 +131,10 @@ def curves(layer: dict, samples: int = 361) -> dict:
     except ValidationError as e:
         _raise_validation(e, "keys")
     pos = tuple(layer.get("position", (0.5, 0.5)))
-    path = key_path(HighlightLayer(texture="x", position=pos), kf, "layer")
+    try:
+        path = key_path(HighlightLayer(texture="x", position=pos), kf, "layer")
+    except SpecError as e:
+        raise SpecError("keys", e.reason) from None
     a = np.linspace(-180.0, 180.0, samples)
     u, _ = path.at(np.zeros_like(a), a)
     _, v = path.at(a, np.zeros_like(a))
@@ -334,6 +337,16 @@ class Editor:
 
     def render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
         """One frame of the page's state: (PNG bytes, info)."""
+        try:
+            return self._render(sc, state)
+        except TsuyaError as e:   # name the layer as the page shows it: highlights[0].gamma -> hair_band.gamma
+            m = re.match(r"^highlights\[(\d+)\]\.?(.*)$", e.field or "")
+            if m and int(m.group(1)) < len(sc["layers"]):
+                name = sc["layers"][int(m.group(1))]["name"]
+                raise type(e)(f"{name}.{m.group(2)}" if m.group(2) else name, e.reason) from None
+            raise
+
+    def _render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
         from ..spec import parse_spec
 
         t0 = time.perf_counter()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any, Literal
@@ -90,11 +91,16 @@ class JobSpecRequest(BaseModel):
     exr: bool = False
 
 
+_EDITOR_LOCK = threading.Lock()
+
+
 def _editor(request: Request) -> Editor:
+    """The app's editor engine (one GL context on its own thread), made on first use."""
     app = request.app
-    ed = getattr(app.state, "tsuya_editor", None)
-    if ed is None:
-        ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings)
+    with _EDITOR_LOCK:
+        ed = getattr(app.state, "tsuya_editor", None)
+        if ed is None:
+            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings)
     return ed
 
 

@@ -1,0 +1,754 @@
+// Tsuya key editor: vanilla JS, no build step. Every frame is rendered by the service's
+// own renderer (POST /ui/api/scenes/ID/render); the key curves come from the renderer's
+// interpolation code (POST /ui/api/curves). The editing state lives here and in
+// localStorage (with the undo history), so a reload keeps the work in progress.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const LS_KEY = "tsuya.editor.v1";
+const LL = { W: 512, H: 256, M: 64 };          // lat-long panel: width, height, wrap margin
+const wrap = (a) => { let o = a - 360 * Math.floor((a + 180) / 360); if (o >= 180) o -= 360; if (o < -180) o += 360; return o; };
+const clamp = (x, a, b) => Math.min(b, Math.max(a, x));
+const fmt = (x, d = 3) => (Math.round(x * 10 ** d) / 10 ** d).toString();
+const clone = (x) => JSON.parse(JSON.stringify(x));
+
+let S = null;                 // the editing state (persisted)
+let scene = null;             // the scene as the server describes it
+let undoStack = [], redoStack = [], committed = null;
+let info = { auth: false, jobs: false };
+const images = {};
+let frame = null;             // the last rendered frame's info (positions, timings)
+let curveData = null;
+let wantSeq = 0, doneSeq = 0, inflight = false, curvesInflight = 0, lastBlob = null, lastUrl = null;
+let playTimer = null;
+const stats = { server: [], roundtrip: [] };
+
+// ------------------------------------------------------------------ messages, requests
+
+function say(text, kind = "info") {
+  const m = $("message");
+  m.textContent = text || "";
+  m.className = text ? kind : "";
+}
+
+function errorText(body, status) {
+  if (body && typeof body.detail === "string") return body.detail;
+  if (body && Array.isArray(body.detail))
+    return body.detail.map((e) => `${(e.loc || []).filter((x) => x !== "body").join(".")}: ${e.msg}`).join("; ");
+  return `HTTP ${status}`;
+}
+
+async function api(path, { method = "GET", json, body, raw = false } = {}) {
+  const headers = {};
+  const tok = sessionStorage.getItem("tsuya.token");
+  if (tok) headers["Authorization"] = `Bearer ${tok}`;
+  if (json !== undefined) { headers["Content-Type"] = "application/json"; body = JSON.stringify(json); }
+  let r;
+  try { r = await fetch(path, { method, headers, body }); }
+  catch (e) { throw new Error(`the service cannot be reached (${e.message})`); }
+  if (!r.ok) {
+    let b = null;
+    try { b = await r.json(); } catch (_) { /* not JSON */ }
+    const err = new Error(errorText(b, r.status));
+    err.status = r.status;
+    throw err;
+  }
+  return raw ? r : r.json();
+}
+
+// ------------------------------------------------------------------ state, history, storage
+
+function fromScene(sc, old) {
+  return {
+    sceneId: sc.id, sceneKind: sc.kind, view: clone(sc.view), light: clone(sc.light),
+    resolution: old ? old.resolution : 384, aa: old ? old.aa : "none", env: old ? old.env : "cube",
+    layer: 0, override: null, selectedKey: null,
+    layers: sc.layers.map((l) => ({
+      name: l.name, gamma: l.gamma, center: l.center, footprint: clone(l.footprint), intensity: l.intensity,
+      interpolation: l.interpolation, v_range: clone(l.v_range), keys: clone(l.keys), position: clone(l.position),
+      mask_groups: null })),
+    seq: old ? clone(old.seq) : { kind: "turntable", axis: "ry", start: -60, degrees: 120, frames: 24, endpoint: true, frame: 0 },
+  };
+}
+
+function save() {
+  if (!S) return;
+  try {
+    localStorage.setItem(LS_KEY, JSON.stringify({ v: 1, state: S, undo: undoStack.slice(-40), redo: redoStack.slice(-40) }));
+  } catch (e) { say(`could not keep the work in the browser's storage: ${e.message}`, "error"); }
+}
+
+function commit() {
+  if (!S) return;
+  const now = JSON.stringify(S);
+  if (committed !== null && committed !== now) {
+    undoStack.push(committed);
+    if (undoStack.length > 100) undoStack.shift();
+    redoStack = [];
+  }
+  committed = now;
+  save();
+  syncHistory();
+}
+
+async function restore(snapshot, from, to) {
+  if (!snapshot) return;
+  to.push(JSON.stringify(S));
+  const next = JSON.parse(snapshot);
+  if (!scene || next.sceneId !== scene.id) {
+    try { await openScene(next.sceneId); }
+    catch (e) { say(`undo: ${e.message}`, "error"); from.push(snapshot); to.pop(); return; }
+  }
+  S = next;
+  committed = JSON.stringify(S);
+  save(); syncHistory(); syncUI(); refreshCurves(); requestRender();
+}
+function undo() { if (undoStack.length) restore(undoStack.pop(), undoStack, redoStack); }
+function redo() { if (redoStack.length) restore(redoStack.pop(), redoStack, undoStack); }
+function syncHistory() { $("undo").disabled = !undoStack.length; $("redo").disabled = !redoStack.length; }
+
+// ------------------------------------------------------------------ scenes
+
+function loadImage(name) {
+  if (images[name]) return Promise.resolve(images[name]);
+  return api(`/ui/api/scenes/${scene.id}/images/${encodeURIComponent(name)}`, { raw: true })
+    .then((r) => r.blob()).then((b) => new Promise((ok) => {
+      const im = new Image();
+      im.onload = () => { images[name] = im; ok(im); drawLatlong(); };
+      im.onerror = () => ok(null);
+      im.src = URL.createObjectURL(b);
+    }));
+}
+
+async function openScene(id) {
+  const sc = await api(`/ui/api/scenes/${id}`);
+  useScene(sc);
+  return sc;
+}
+
+function useScene(sc) {
+  scene = sc;
+  for (const k of Object.keys(images)) delete images[k];
+  for (const l of sc.layers) { loadImage(l.texture); if (l.background) loadImage(l.background); }
+}
+
+async function newScene(promise, what) {
+  say(`loading ${what}…`);
+  try {
+    const sc = await promise;
+    if (S) commit();          // the previous scene and its keys stay one undo away
+    const old = S;
+    useScene(sc);
+    S = fromScene(sc, old);
+    commit();
+    syncUI(); refreshCurves(); requestRender();
+    say(`${what} loaded: ${sc.layers.length} highlight layer(s), parts: ${sc.groups.join(", ") || "none"}`, "ok");
+  } catch (e) { say(`${what}: ${e.message}`, "error"); }
+}
+
+// ------------------------------------------------------------------ rendering
+
+function layerPayload(l) {
+  return { gamma: l.gamma, center: l.center, footprint: l.footprint, intensity: l.intensity,
+           interpolation: l.interpolation, v_range: l.v_range, keys: l.keys, position: l.position,
+           mask_groups: l.mask_groups };
+}
+function renderPayload() {
+  return { view: S.view, light: S.light, resolution: S.resolution, aa: S.aa, env: S.env,
+           layers: S.layers.map(layerPayload), override: S.override };
+}
+
+function requestRender() {
+  if (!S || !scene) return;
+  wantSeq++;
+  save();
+  drawLatlong(); drawCurves(); showPos();
+  pump();
+}
+
+async function pump() {
+  if (inflight || !scene || doneSeq === wantSeq) return;
+  inflight = true;
+  const seq = wantSeq;
+  const t0 = performance.now();
+  try {
+    const r = await api(`/ui/api/scenes/${scene.id}/render`, { method: "POST", json: renderPayload(), raw: true });
+    const blob = await r.blob();
+    const fi = JSON.parse(r.headers.get("X-Tsuya-Frame") || "{}");
+    const img = $("preview");
+    await new Promise((ok) => {
+      const url = URL.createObjectURL(blob);
+      img.onload = img.onerror = () => ok();
+      img.src = url;
+      if (lastUrl) URL.revokeObjectURL(lastUrl);
+      lastUrl = url;
+    });
+    lastBlob = blob;
+    frame = fi;
+    const rt = performance.now() - t0;
+    stats.server.push(fi.total_ms); stats.roundtrip.push(rt);
+    if (stats.server.length > 500) { stats.server.shift(); stats.roundtrip.shift(); }
+    $("frame-info").textContent =
+      `${S.resolution}² · server ${fmt(fi.total_ms, 1)} ms (draw ${fmt(fi.draw_ms, 1)}, env ${fmt(fi.env_ms, 1)}` +
+      `${fi.rebuilt ? `, rebuilt ${fmt(fi.build_ms, 0)}` : ""}) · round trip ${fmt(rt, 0)} ms · cube ${fi.face_size || "–"}`;
+    if ($("message").className === "render-error") say("");
+  } catch (e) {
+    say(`render: ${e.message}`, "render-error");
+    $("message").className = "error render-error";
+  } finally {
+    doneSeq = seq;
+    inflight = false;
+    if (doneSeq !== wantSeq) pump();
+    drawLatlong(); drawCurves(); showPos();
+  }
+}
+
+function currentPos() {
+  if (S.override && S.override.layer === S.layer) return { u: S.override.u, v: S.override.v, dragged: true };
+  if (frame && frame.positions && frame.positions[S.layer]) return { u: frame.positions[S.layer][0], v: frame.positions[S.layer][1], dragged: false };
+  const l = S.layers[S.layer];
+  return { u: l.position[0], v: l.position[1], dragged: false };
+}
+
+function rel() { return { drx: wrap(S.light.rx - S.view.rx), dry: wrap(S.light.ry - S.view.ry) }; }
+
+function showPos() {
+  if (!S) return;
+  const p = currentPos(), r = rel();
+  $("pos-info").textContent = `Δrx ${fmt(r.drx, 2)}°, Δry ${fmt(r.dry, 2)}° → u ${fmt(p.u)}, v ${fmt(p.v)}` +
+    (p.dragged ? " (dragged: Add key or Update selected to keep it)" : " (from the keys)");
+}
+
+// ------------------------------------------------------------------ lat-long panel
+
+function drawLatlong() {
+  const c = $("latlong"), g = c.getContext("2d");
+  const { W, H, M } = LL;
+  g.fillStyle = "#20232c"; g.fillRect(0, 0, c.width, c.height);
+  if (!S || !scene) return;
+  const l = S.layers[S.layer], sl = scene.layers[S.layer];
+  const bg = sl.background && images[sl.background];
+  if (bg) for (const k of [-1, 0, 1]) g.drawImage(bg, M + k * W, 0, W, H);
+  g.strokeStyle = "rgba(255,255,255,0.10)"; g.lineWidth = 1;
+  for (let i = -2; i <= 14; i++) { const x = M + i * W / 12 + 0.5; g.beginPath(); g.moveTo(x, 0); g.lineTo(x, H); g.stroke(); }
+  for (let j = 1; j < 6; j++) { const y = j * H / 6 + 0.5; g.beginPath(); g.moveTo(0, y); g.lineTo(c.width, y); g.stroke(); }
+  // v range: the highlight centre is clamped into it
+  g.fillStyle = "rgba(255,90,90,0.10)";
+  g.fillRect(0, 0, c.width, l.v_range[0] * H); g.fillRect(0, l.v_range[1] * H, c.width, H - l.v_range[1] * H);
+  g.strokeStyle = "rgba(255,120,120,0.6)"; g.setLineDash([4, 4]);
+  for (const v of l.v_range) { g.beginPath(); g.moveTo(0, v * H); g.lineTo(c.width, v * H); g.stroke(); }
+  g.setLineDash([]);
+  // the highlight, drawn three times so that a part past one edge shows on the other
+  const p = currentPos(), tex = images[sl.texture];
+  const w = l.footprint[0] * W, h = l.footprint[1] * H;
+  for (const k of [-1, 0, 1]) {
+    const x = M + (p.u + k) * W - w / 2, y = p.v * H - h / 2;
+    if (tex) g.drawImage(tex, x, y, w, h);
+    g.strokeStyle = p.dragged ? "rgba(255,200,60,0.9)" : "rgba(120,200,255,0.8)";
+    g.strokeRect(x + 0.5, y + 0.5, w, h);
+  }
+  // the wrap margins: the same environment continued, dimmed
+  g.fillStyle = "rgba(10,10,14,0.55)";
+  g.fillRect(0, 0, M, H); g.fillRect(M + W, 0, M, H);
+  g.strokeStyle = "rgba(255,255,255,0.7)"; g.setLineDash([6, 3]);
+  for (const x of [M + 0.5, M + W + 0.5]) { g.beginPath(); g.moveTo(x, 0); g.lineTo(x, H); g.stroke(); }
+  g.setLineDash([]);
+  g.fillStyle = "rgba(255,255,255,0.6)"; g.font = "10px sans-serif";
+  g.fillText("u=1 ↺", 4, 12); g.fillText("↻ u=0", M + W + 6, 12);
+  g.fillText("u=0", M + 3, H - 4); g.fillText("u=0.5 faces the camera", M + W / 2 + 3, H - 4);
+  g.fillText("u=1", M + W - 20, H - 4);
+  // keys
+  l.keys.forEach((k, i) => {
+    const u = ((k.u % 1) + 1) % 1, x = M + u * W, y = clamp(k.v, l.v_range[0], l.v_range[1]) * H;
+    g.beginPath(); g.arc(x, y, i === S.selectedKey ? 6 : 4, 0, 2 * Math.PI);
+    g.fillStyle = i === S.selectedKey ? "#ffb020" : "#7fd0ff"; g.fill();
+    g.fillStyle = "#fff"; g.fillText(String(i + 1), x + 6, y - 5);
+  });
+  // the current centre
+  const cx = M + p.u * W, cy = p.v * H;
+  g.strokeStyle = "#fff"; g.beginPath(); g.moveTo(cx - 8, cy); g.lineTo(cx + 8, cy); g.moveTo(cx, cy - 8); g.lineTo(cx, cy + 8); g.stroke();
+}
+
+let drag = null;
+function toUV(e) {
+  const c = $("latlong"), r = c.getBoundingClientRect();
+  const x = (e.clientX - r.left) * c.width / r.width, y = (e.clientY - r.top) * c.height / r.height;
+  return { u: (x - LL.M) / LL.W, v: y / LL.H };
+}
+function dragTo(q) {
+  const l = S.layers[S.layer];
+  let u = q.u - drag.ou, v = q.v - drag.ov;
+  u = ((u % 1) + 1) % 1;
+  v = clamp(v, l.v_range[0], l.v_range[1]);
+  S.override = { layer: S.layer, u, v };
+  requestRender();
+}
+function setupLatlong() {
+  const c = $("latlong");
+  c.addEventListener("pointerdown", (e) => {
+    if (!S || !scene) return;
+    stopPlay();
+    c.setPointerCapture(e.pointerId);
+    const q = toUV(e), p = currentPos(), l = S.layers[S.layer];
+    let du = q.u - p.u; du -= Math.round(du);
+    const dv = q.v - p.v;
+    drag = (Math.abs(du) <= l.footprint[0] / 2 && Math.abs(dv) <= l.footprint[1] / 2) ? { ou: du, ov: dv } : { ou: 0, ov: 0 };
+    dragTo(q);
+  });
+  c.addEventListener("pointermove", (e) => { if (drag) dragTo(toUV(e)); });
+  const end = () => { if (drag) { drag = null; commit(); } };
+  c.addEventListener("pointerup", end);
+  c.addEventListener("pointercancel", end);
+}
+
+// ------------------------------------------------------------------ curves
+
+async function refreshCurves() {
+  if (!S) return;
+  const l = S.layers[S.layer];
+  const my = ++curvesInflight;
+  try {
+    const d = await api("/ui/api/curves", { method: "POST", json: { layer: layerPayload(l), samples: 361 } });
+    if (my === curvesInflight) { curveData = d; drawCurves(); }
+  } catch (e) {
+    if (my === curvesInflight) { curveData = null; drawCurves(); say(`keys: ${e.message}`, "error"); }
+  }
+}
+
+function drawCurve(id, which) {
+  const c = $(id), g = c.getContext("2d");
+  const W = c.width, H = c.height, L = 28, R = 6, T = 8, B = 18;
+  const X = (a) => L + (a + 180) / 360 * (W - L - R), Y = (y) => T + (1 - y) * (H - T - B);
+  g.fillStyle = "#20232c"; g.fillRect(0, 0, W, H);
+  g.strokeStyle = "rgba(255,255,255,0.12)"; g.fillStyle = "rgba(255,255,255,0.6)"; g.font = "10px sans-serif";
+  for (let a = -180; a <= 180; a += 90) { g.beginPath(); g.moveTo(X(a), T); g.lineTo(X(a), H - B); g.stroke(); g.fillText(String(a), X(a) - 8, H - 5); }
+  for (const y of [0, 0.5, 1]) { g.beginPath(); g.moveTo(L, Y(y)); g.lineTo(W - R, Y(y)); g.stroke(); g.fillText(String(y), 4, Y(y) + 3); }
+  if (!S) return;
+  const l = S.layers[S.layer];
+  if (which === "v") {
+    g.fillStyle = "rgba(255,90,90,0.12)";
+    g.fillRect(L, Y(1), W - L - R, Y(l.v_range[1]) - Y(1)); g.fillRect(L, Y(l.v_range[0]), W - L - R, Y(0) - Y(l.v_range[0]));
+  }
+  if (curveData) {
+    const ys = curveData[which], as = curveData.angles;
+    g.strokeStyle = "#7fd0ff"; g.lineWidth = 1.5; g.beginPath();
+    for (let i = 0; i < as.length; i++) {
+      const jump = i > 0 && which === "u" && Math.abs(ys[i] - ys[i - 1]) > 0.5;
+      if (i === 0 || jump) g.moveTo(X(as[i]), Y(ys[i])); else g.lineTo(X(as[i]), Y(ys[i]));
+    }
+    g.stroke(); g.lineWidth = 1;
+    curveData.keys.forEach((k, i) => {
+      const a = which === "u" ? k.dry : k.drx;
+      const y = which === "u" ? ((k.u % 1) + 1) % 1 : clamp(k.v, l.v_range[0], l.v_range[1]);
+      g.beginPath(); g.arc(X(a), Y(y), i === S.selectedKey ? 5 : 3.5, 0, 2 * Math.PI);
+      g.fillStyle = i === S.selectedKey ? "#ffb020" : "#ffffff"; g.fill();
+    });
+  }
+  const r = rel(), a = which === "u" ? r.dry : r.drx, p = currentPos();
+  g.strokeStyle = "#ffb020"; g.setLineDash([3, 3]); g.beginPath(); g.moveTo(X(a), T); g.lineTo(X(a), H - B); g.stroke(); g.setLineDash([]);
+  g.beginPath(); g.arc(X(a), Y(which === "u" ? p.u : p.v), 4, 0, 2 * Math.PI);
+  g.strokeStyle = p.dragged ? "#ffb020" : "#7fd0ff"; g.stroke();
+  g.fillStyle = "rgba(255,255,255,0.8)"; g.fillText(`${which === "u" ? "Δry" : "Δrx"} ${fmt(a, 1)}°`, W - 80, T + 10);
+}
+function drawCurves() { drawCurve("curve-u", "u"); drawCurve("curve-v", "v"); }
+
+// ------------------------------------------------------------------ keys
+
+async function setKeys(keys, selected, what) {
+  const l = S.layers[S.layer];
+  try {   // the renderer's own rules decide (e.g. two keys at one Δry with different u)
+    const d = await api("/ui/api/curves", { method: "POST", json: { layer: { ...layerPayload(l), keys }, samples: 361 } });
+    l.keys = keys; S.selectedKey = selected; S.override = null;
+    curveData = d;
+    commit(); syncKeys(); requestRender();
+    say(what, "ok");
+    return true;
+  } catch (e) {
+    const hint = / dry=/.test(e.message) ? " (u is keyed by Δry = ry_L − ry_V: keys at one Δry share u; select that key and Update it, or change ry)"
+      : / drx=/.test(e.message) ? " (v is keyed by Δrx = rx_L − rx_V: keys at one Δrx share v; keep v, or change rx)" : "";
+    say(`${what.split(" ").slice(0, 2).join(" ")} refused: ${e.message}${hint}. Nothing was changed.`, "error");
+    return false;
+  }
+}
+
+function keyAtCurrent() {
+  const p = currentPos();
+  return { view: { rx: S.view.rx, ry: S.view.ry }, light: { rx: S.light.rx, ry: S.light.ry }, u: +p.u.toFixed(6), v: +p.v.toFixed(6) };
+}
+
+function addKey() {
+  if (!S) return;
+  const l = S.layers[S.layer], k = keyAtCurrent();
+  const same = l.keys.findIndex((o) => o.view.rx === k.view.rx && o.view.ry === k.view.ry && o.light.rx === k.light.rx && o.light.ry === k.light.ry);
+  const keys = clone(l.keys);
+  if (same >= 0) {   // a key at exactly these angles: change it rather than conflict with it
+    keys[same] = { ...k, u: k.u + Math.round(keys[same].u - k.u) };
+    return setKeys(keys, same, `key ${same + 1} changed (same view and light)`);
+  }
+  if (keys.length) {   // u is periodic: write it the short way round from the nearest key in Δry
+    const dry = wrap(k.light.ry - k.view.ry);
+    let best = keys[0], bd = 1e9;
+    for (const o of keys) { const d = Math.abs(wrap(wrap(o.light.ry - o.view.ry) - dry)); if (d < bd) { bd = d; best = o; } }
+    k.u = +(k.u + Math.round(best.u - k.u)).toFixed(6);
+  }
+  keys.push(k);
+  return setKeys(keys, keys.length - 1, `key ${keys.length} added at Δrx ${fmt(wrap(k.light.rx - k.view.rx), 1)}°, Δry ${fmt(wrap(k.light.ry - k.view.ry), 1)}°`);
+}
+
+function updateKey() {
+  const l = S.layers[S.layer], i = S.selectedKey;
+  if (i === null || i === undefined || !l.keys[i]) return say("select a key first (click its row)", "error");
+  const keys = clone(l.keys), k = keyAtCurrent();
+  keys[i] = { ...k, u: k.u + Math.round(keys[i].u - k.u) };
+  return setKeys(keys, i, `key ${i + 1} changed`);
+}
+
+function deleteKey() {
+  const l = S.layers[S.layer], i = S.selectedKey;
+  if (i === null || i === undefined || !l.keys[i]) return say("select a key first (click its row)", "error");
+  const keys = clone(l.keys); keys.splice(i, 1);
+  return setKeys(keys, null, `key ${i + 1} deleted (Undo brings it back)`);
+}
+
+function clearKeys() {
+  const l = S.layers[S.layer];
+  if (!l.keys.length) return;
+  return setKeys([], null, `${l.keys.length} key(s) cleared (Undo brings them back)`);
+}
+
+function selectKey(i) {
+  const k = S.layers[S.layer].keys[i];
+  if (!k) return;
+  stopPlay();
+  S.selectedKey = i; S.view = clone(k.view); S.light = clone(k.light); S.override = null;
+  commit(); syncUI(); requestRender();
+}
+
+function syncKeys() {
+  const l = S.layers[S.layer], tb = $("keys-table").querySelector("tbody");
+  tb.innerHTML = "";
+  $("keys-count").textContent = `(${l.keys.length}, ${l.interpolation})`;
+  l.keys.forEach((k, i) => {
+    const tr = document.createElement("tr");
+    if (i === S.selectedKey) tr.className = "selected";
+    const td = (t) => { const e = document.createElement("td"); e.textContent = t; tr.appendChild(e); return e; };
+    td(String(i + 1));
+    const cell = (get, set) => {
+      const e = document.createElement("td"), inp = document.createElement("input");
+      inp.type = "number"; inp.step = "any"; inp.value = get();
+      inp.addEventListener("click", (ev) => ev.stopPropagation());
+      inp.addEventListener("change", () => {
+        const x = parseFloat(inp.value);
+        if (!Number.isFinite(x)) { say(`key ${i + 1}: not a number: ${JSON.stringify(inp.value)}`, "error"); inp.value = get(); return; }
+        const keys = clone(l.keys); set(keys[i], x);
+        setKeys(keys, i, `key ${i + 1} changed`).then((ok) => { if (!ok) inp.value = get(); });
+      });
+      e.appendChild(inp); tr.appendChild(e);
+    };
+    cell(() => k.view.rx, (o, x) => { o.view.rx = x; }); cell(() => k.view.ry, (o, x) => { o.view.ry = x; });
+    cell(() => k.light.rx, (o, x) => { o.light.rx = x; }); cell(() => k.light.ry, (o, x) => { o.light.ry = x; });
+    td(fmt(wrap(k.light.rx - k.view.rx), 1)); td(fmt(wrap(k.light.ry - k.view.ry), 1));
+    cell(() => k.u, (o, x) => { o.u = x; }); cell(() => k.v, (o, x) => { o.v = x; });
+    tr.addEventListener("click", () => selectKey(i));
+    tb.appendChild(tr);
+  });
+}
+
+// ------------------------------------------------------------------ controls
+
+const controls = [];   // {get, set, range, num, min, max, onLive}
+function control(parent, id, label, min, max, step, get, set, { angle = false, live = null, note = "" } = {}) {
+  const row = document.createElement("div"); row.className = "ctl";
+  row.innerHTML = `<label for="${id}">${label}</label><input type="range" id="${id}" min="${min}" max="${max}" step="${step}">` +
+    `<input type="number" id="${id}-num" step="${step}" ${angle ? "" : `min="${min}" max="${max}"`}>` + (note ? `<span class="small">${note}</span>` : "");
+  parent.appendChild(row);
+  const range = row.querySelector(`#${id}`), num = row.querySelector(`#${id}-num`);
+  const c = { get, set, range, num, angle, min, max, label };
+  controls.push(c);
+  range.addEventListener("input", () => {
+    if (!S) return;
+    set(parseFloat(range.value)); num.value = range.value;
+    if (live) live(); requestRender();
+  });
+  range.addEventListener("change", () => { if (S) { commit(); if (c.after) c.after(); } });
+  num.addEventListener("change", () => {
+    if (!S) return;
+    const x = parseFloat(num.value);
+    if (!Number.isFinite(x) || (!angle && (x < min || x > max))) {
+      say(`${label}: must be ${angle ? "a finite number" : `between ${min} and ${max}`} (got ${JSON.stringify(num.value)})`, "error");
+      num.value = get(); return;
+    }
+    set(x); range.value = angle ? wrap(x) : x;
+    if (live) live(); commit(); requestRender(); if (c.after) c.after();
+  });
+  return c;
+}
+
+function setupControls() {
+  const angleLive = () => { S.override = null; stopPlay(); };
+  const v = $("ctl-view"), li = $("ctl-light"), ly = $("ctl-layer");
+  control(v, "view-rx", "rx", -89, 89, 1, () => S.view.rx, (x) => { S.view.rx = x; }, { angle: true, live: angleLive });
+  control(v, "view-ry", "ry", -180, 180, 1, () => S.view.ry, (x) => { S.view.ry = x; }, { angle: true, live: angleLive });
+  control(li, "light-rx", "rx", -89, 89, 1, () => S.light.rx, (x) => { S.light.rx = x; }, { angle: true, live: angleLive });
+  control(li, "light-ry", "ry", -180, 180, 1, () => S.light.ry, (x) => { S.light.ry = x; }, { angle: true, live: angleLive });
+  const L = () => S.layers[S.layer];
+  control(ly, "gamma", "γ", 0, 1, 0.01, () => L().gamma, (x) => { L().gamma = x; }, { note: "pseudo : model normal" });
+  control(ly, "intensity", "intensity", 0, 4, 0.05, () => L().intensity, (x) => { L().intensity = x; });
+  control(ly, "fp-w", "footprint w", 0.01, 1, 0.01, () => L().footprint[0], (x) => { L().footprint[0] = x; });
+  control(ly, "fp-h", "footprint h", 0.01, 1, 0.01, () => L().footprint[1], (x) => { L().footprint[1] = x; });
+  const vr = (i) => (x) => {
+    const r = L().v_range; r[i] = x;
+    if (r[0] > r[1]) { if (i === 0) r[1] = x; else r[0] = x; }
+    syncUI();
+  };
+  for (const c of [control(ly, "v-lo", "v range low", 0, 1, 0.01, () => L().v_range[0], vr(0)),
+                   control(ly, "v-hi", "v range high", 0, 1, 0.01, () => L().v_range[1], vr(1))]) c.after = refreshCurves;
+
+  $("interp").addEventListener("change", () => { L().interpolation = $("interp").value; commit(); refreshCurves(); requestRender(); syncKeys(); });
+  $("layer").addEventListener("change", () => { S.layer = +$("layer").value; S.selectedKey = null; commit(); syncUI(); refreshCurves(); requestRender(); });
+  for (const id of ["resolution", "aa", "env"]) $(id).addEventListener("change", () => {
+    S[id] = id === "resolution" ? +$(id).value : $(id).value; commit(); requestRender();
+  });
+  const centre = () => {
+    if ($("center-auto").checked) { L().center = "auto"; }
+    else {
+      const xs = ["x", "y", "z"].map((a) => parseFloat($(`center-${a}`).value));
+      if (!xs.every(Number.isFinite)) { say("O: give x, y and z as numbers (in mesh coordinates), or tick auto", "error"); return; }
+      L().center = xs;
+    }
+    commit(); syncUI(); requestRender();
+  };
+  $("center-auto").addEventListener("change", () => {
+    if (!$("center-auto").checked && L().center === "auto") {
+      for (const a of ["x", "y", "z"]) if ($(`center-${a}`).value === "") $(`center-${a}`).value = "0";
+    }
+    centre();
+  });
+  for (const a of ["x", "y", "z"]) $(`center-${a}`).addEventListener("change", () => { $("center-auto").checked = false; centre(); });
+}
+
+function syncUI() {
+  if (!S) return;
+  for (const c of controls) {
+    const x = c.get();
+    c.num.value = +x.toFixed(4); c.range.value = c.angle ? wrap(x) : x;
+  }
+  const l = S.layers[S.layer];
+  $("interp").value = l.interpolation;
+  $("resolution").value = String(S.resolution); $("aa").value = S.aa; $("env").value = S.env;
+  const sel = $("layer");
+  sel.innerHTML = S.layers.map((x, i) => `<option value="${i}">${x.name}</option>`).join("");
+  sel.value = String(S.layer);
+  $("center-auto").checked = l.center === "auto";
+  ["x", "y", "z"].forEach((a, i) => { $(`center-${a}`).value = l.center === "auto" ? "" : l.center[i]; $(`center-${a}`).disabled = false; });
+  // mask: the scene's parts
+  const box = $("mask-box"), sl = scene ? scene.layers[S.layer] : null;
+  const groups = scene ? scene.groups : [];
+  const cur = l.mask_groups !== null ? l.mask_groups : (sl && sl.mask && sl.mask.groups) || [];
+  box.innerHTML = groups.length ? "mask (parts): " + groups.map((g) =>
+    `<label><input type="checkbox" data-group="${g}" ${cur.includes(g) ? "checked" : ""}> ${g}</label>`).join(" ") + " <span class='small'>(none = whole mesh)</span>" : "";
+  box.querySelectorAll("input").forEach((inp) => inp.addEventListener("change", () => {
+    l.mask_groups = [...box.querySelectorAll("input:checked")].map((x) => x.dataset.group);
+    commit(); requestRender();
+  }));
+  const q = S.seq;
+  $("seq-kind").value = q.kind; $("seq-axis").value = q.axis; $("seq-start").value = q.start; $("seq-degrees").value = q.degrees;
+  $("seq-frames").value = q.frames; $("seq-endpoint").checked = q.endpoint;
+  $("seq-axis").disabled = q.kind !== "light_sweep";
+  $("scrub").max = String(q.frames - 1); $("scrub").value = String(q.frame);
+  $("scrub-label").textContent = `frame ${q.frame + 1}/${q.frames}: ${q.kind === "turntable" ? "view ry" : `light ${q.axis}`} = ${fmt(seqAngle(q.frame), 2)}°`;
+  syncKeys(); syncHistory(); drawLatlong(); drawCurves(); showPos();
+}
+
+// ------------------------------------------------------------------ sequence scrub
+
+function seqAngle(i) {   // tsuya.sequence._steps
+  const q = S.seq;
+  if (q.frames <= 1) return q.start;
+  return q.start + q.degrees * i / (q.endpoint ? q.frames - 1 : q.frames);
+}
+function seqSpec() {
+  const q = S.seq;
+  const s = { kind: q.kind, frames: q.frames, start: q.start, degrees: q.degrees, endpoint: q.endpoint };
+  if (q.kind === "light_sweep") s.axis = q.axis;
+  return s;
+}
+function scrubTo(i) {
+  const q = S.seq;
+  q.frame = clamp(Math.round(i), 0, q.frames - 1);
+  const a = seqAngle(q.frame);
+  if (q.kind === "turntable") S.view.ry = a; else S.light[q.axis] = a;
+  S.override = null;
+  syncUI(); requestRender();
+}
+function setupSequence() {
+  const read = () => {
+    const q = S.seq;
+    const n = parseInt($("seq-frames").value, 10), st = parseFloat($("seq-start").value), dg = parseFloat($("seq-degrees").value);
+    if (!(n >= 1 && n <= 2000) || !Number.isFinite(st) || !Number.isFinite(dg)) {
+      say("sequence: frames must be 1–2000, start and degrees finite numbers", "error"); syncUI(); return;
+    }
+    Object.assign(q, { kind: $("seq-kind").value, axis: $("seq-axis").value, start: st, degrees: dg, frames: n, endpoint: $("seq-endpoint").checked });
+    q.frame = Math.min(q.frame, n - 1);
+    commit(); scrubTo(q.frame);
+  };
+  for (const id of ["seq-kind", "seq-axis", "seq-start", "seq-degrees", "seq-frames", "seq-endpoint"]) $(id).addEventListener("change", () => S && read());
+  $("scrub").addEventListener("input", () => { if (S) { stopPlay(); scrubTo(+$("scrub").value); } });
+  $("scrub").addEventListener("change", () => S && commit());
+  $("play").addEventListener("click", () => {
+    if (!S) return;
+    if (playTimer) return stopPlay();
+    $("play").textContent = "■";
+    playTimer = setInterval(() => { if (!inflight && doneSeq === wantSeq) scrubTo((S.seq.frame + 1) % S.seq.frames); }, 30);
+  });
+}
+function stopPlay() { if (playTimer) { clearInterval(playTimer); playTimer = null; $("play").textContent = "▶"; if (S) commit(); } }
+
+// ------------------------------------------------------------------ files, jobs
+
+function keyFileOf(l) { return { version: 1, interpolation: l.interpolation, v_range: l.v_range, keys: l.keys }; }
+
+async function saveKeys() {
+  if (!S) return;
+  const l = S.layers[S.layer];
+  try {
+    const r = await api(`/ui/api/keyfile?name=${encodeURIComponent(l.name)}`, { method: "POST", json: keyFileOf(l), raw: true });
+    const blob = await r.blob();
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(blob); a.download = `${l.name}.json`;
+    document.body.appendChild(a); a.click(); a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    say(`saved ${l.name}.json: ${l.keys.length} key(s), ${l.interpolation}, v range [${l.v_range}]`, "ok");
+  } catch (e) { say(`save key file: ${e.message}`, "error"); }
+}
+
+async function openKeys(file) {
+  if (!S || !file) return;
+  let data;
+  try { data = JSON.parse(await file.text()); }
+  catch (e) { return say(`key file ${file.name}: not valid JSON (${e.message}); nothing was changed`, "error"); }
+  try {
+    const r = await api("/ui/api/keyfile", { method: "POST", json: data, raw: true });
+    const kf = await r.json();
+    const l = S.layers[S.layer];
+    l.interpolation = kf.interpolation; l.v_range = kf.v_range; l.keys = kf.keys;
+    S.selectedKey = null; S.override = null;
+    commit(); syncUI(); refreshCurves(); requestRender();
+    say(`${file.name}: ${kf.keys.length} key(s) loaded into ${l.name} (Undo restores the previous keys)`, "ok");
+  } catch (e) { say(`key file ${file.name}: ${e.message}; nothing was changed`, "error"); }
+}
+
+async function submitJob() {
+  if (!S || !scene) return;
+  if (!info.jobs) return say("this service has no job endpoint (/v1/jobs); save the key file instead", "error");
+  const name = $("job-name").value.trim() || "editor";
+  const st = $("job-status");
+  try {
+    st.textContent = "storing assets…";
+    const { spec, frames } = await api(`/ui/api/scenes/${scene.id}/jobspec`, {
+      method: "POST", json: { state: { ...renderPayload(), override: null }, sequence: seqSpec(), name } });
+    const job = await api("/v1/jobs", { method: "POST", json: { spec } });
+    st.innerHTML = "";
+    const a = document.createElement("a"); a.href = `/v1/jobs/${job.id}`; a.target = "_blank"; a.textContent = job.id.slice(0, 8);
+    st.append("job ", a, ` queued: ${frames} frame(s)`);
+    st.dataset.job = job.id;
+    say(`job ${job.id} submitted (${frames} frames)`, "ok");
+    pollJob(job.id);
+  } catch (e) { st.textContent = ""; say(`submit job: ${e.message}`, "error"); }
+}
+async function pollJob(id) {
+  const st = $("job-status");
+  for (let i = 0; i < 600 && st.dataset.job === id; i++) {
+    try {
+      const j = await api(`/v1/jobs/${id}`);
+      st.dataset.state = j.state;
+      const bits = [`job ${id.slice(0, 8)}: ${j.state}, ${j.frames.done}/${j.frames.total} frames`];
+      if (j.error) bits.push(j.error);
+      st.textContent = bits.join(" — ");
+      if (j.state === "done") {
+        const a = document.createElement("a"); a.href = `/v1/jobs/${id}/artifacts/frames.zip`; a.textContent = "frames.zip";
+        st.append(" ", a);
+      }
+      if (["done", "failed", "cancelled"].includes(j.state)) return;
+    } catch (e) { st.textContent = `job ${id.slice(0, 8)}: ${e.message}`; return; }
+    await new Promise((ok) => setTimeout(ok, 1000));
+  }
+}
+
+// ------------------------------------------------------------------ start
+
+function setupButtons() {
+  $("load-demo").addEventListener("click", () => newScene(api("/ui/api/scenes/demo", { method: "POST" }), "demo"));
+  $("upload-form").addEventListener("submit", (e) => {
+    e.preventDefault();
+    const fd = new FormData();
+    for (const f of ["mesh", "texture", "keys", "background"]) { const x = $(`up-${f}`).files[0]; if (x) fd.append(f, x, x.name); }
+    if (!fd.has("mesh") || !fd.has("texture")) return say("files: choose at least a mesh and a highlight texture", "error");
+    newScene(api("/ui/api/scenes", { method: "POST", body: fd }), "files");
+  });
+  $("add-key").addEventListener("click", addKey);
+  $("update-key").addEventListener("click", updateKey);
+  $("delete-key").addEventListener("click", deleteKey);
+  $("clear-keys").addEventListener("click", clearKeys);
+  $("revert-pos").addEventListener("click", () => { if (S && S.override) { S.override = null; commit(); requestRender(); } });
+  $("undo").addEventListener("click", undo);
+  $("redo").addEventListener("click", redo);
+  $("save-keys").addEventListener("click", saveKeys);
+  $("open-keys").addEventListener("change", (e) => { openKeys(e.target.files[0]); e.target.value = ""; });
+  $("submit-job").addEventListener("click", submitJob);
+  $("token").addEventListener("change", () => { sessionStorage.setItem("tsuya.token", $("token").value.trim()); start(); });
+  document.addEventListener("keydown", (e) => {
+    if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
+    if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "z") { e.preventDefault(); e.shiftKey ? redo() : undo(); }
+    if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === "y") { e.preventDefault(); redo(); }
+  });
+}
+
+async function start() {
+  try { info = await api("/ui/api/info"); } catch (e) { say(e.message, "error"); }
+  $("token-box").hidden = !info.auth;
+  $("submit-job").disabled = !info.jobs;
+  if (!info.jobs) $("submit-job").title = "this service has no /v1/jobs endpoint";
+  let saved = null;
+  try { saved = JSON.parse(localStorage.getItem(LS_KEY) || "null"); } catch (_) { saved = null; }
+  if (!saved || !saved.state) { say("Load the demo, or your own mesh and highlight texture, to begin."); syncHistory(); return; }
+  S = saved.state; undoStack = saved.undo || []; redoStack = saved.redo || [];
+  committed = JSON.stringify(S);
+  try {
+    await openScene(S.sceneId);
+    say("work in progress restored", "ok");
+  } catch (e) {
+    if (e.status === 401) { say("this service needs a token: enter it above", "error"); return; }
+    if (S.sceneKind === "demo") {
+      try {
+        const sc = await api("/ui/api/scenes/demo", { method: "POST" });
+        useScene(sc); S.sceneId = sc.id; commit();
+        say("the demo scene was made again; your keys are kept", "ok");
+      } catch (e2) { say(`demo: ${e2.message}`, "error"); return; }
+    } else {
+      say(`the scene's files are no longer on the server (${e.message}). Your keys are kept: save the key file, or load the files again.`, "error");
+      syncUI(); return;
+    }
+  }
+  syncUI(); refreshCurves(); requestRender();
+}
+
+window.tsuya = {
+  stats,
+  get state() { return S; },
+  get scene() { return scene; },
+  get frame() { return frame; },
+  idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag,
+  settled: () => !!scene && !inflight && doneSeq === wantSeq,
+  payload: () => renderPayload(),
+  previewBase64: async () => {
+    if (!lastBlob) return null;
+    const b = new Uint8Array(await lastBlob.arrayBuffer());
+    let s = ""; for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode.apply(null, b.subarray(i, i + 0x8000));
+    return btoa(s);
+  },
+  latlongPoint: (u, v) => ({ x: (LL.M + u * LL.W) / $("latlong").width, y: v * LL.H / $("latlong").height }),
+};
+
+setupControls(); setupSequence(); setupLatlong(); setupButtons(); drawLatlong(); drawCurves();
+start();
