@@ -10,7 +10,7 @@ import json
 import pytest
 
 from tsuya.bench import measure, scenes
-from tsuya.bench.cubesize import choose_face_size, load_model
+from tsuya.cubesize import choose_face_size, load_model
 from tsuya.bench.run import TOLERANCES, check_tolerances
 from tsuya.cli import main
 

@@ -6,7 +6,6 @@ Regenerate the sample goldens: `pytest tests/test_goldens.py --tsuya-update-gold
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path

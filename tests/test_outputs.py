@@ -7,7 +7,6 @@ import hashlib
 import json
 from pathlib import Path
 
-import moderngl
 import numpy as np
 import pytest
 import trimesh

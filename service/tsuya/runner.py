@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from .cubesize import choose_face_size
 from .errors import SpecError
 from .gl.context import create_context, fingerprint, renderer_info
 from .gl.envmap import LayerEnv
@@ -143,15 +144,13 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
     mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
     fitted = fit(mesh)
     images = _Images()
-    layers = []
-    ctx = renderer.ctx
+    # Everything that can reject the input is checked before anything goes to the GPU.
+    prepared = []
     for i, h in enumerate(sp.highlights):
         f = f"highlights[{i}]"
-        hl_tex, pad = textures.upload_highlight(ctx, images.get(job.textures[i], f"{f}.texture"))
+        hl_img = images.get(job.textures[i], f"{f}.texture")
         bg = job.backgrounds[i]
-        bg_tex = (textures.upload(ctx, images.get(bg, f"{f}.background.image"), repeat_x=True)
-                  if bg else textures.constant(ctx, h.background.color))
-        env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
+        bg_img = images.get(bg, f"{f}.background.image") if bg else None
         face_mask = _face_mask(h.mask, mesh, f"{f}.mask") if isinstance(h.mask, FaceMask) else None
         mask_img = (_mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
                     if isinstance(h.mask, TextureMask) else None)
@@ -160,12 +159,30 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
             center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
         else:
             center = np.asarray(h.center, dtype=np.float64)
-        layers.append(GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img))
+        prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))
     base = _base_mode(job, mesh)
+    ctx = renderer.ctx
+    layers = []
+    try:
+        for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
+            hl_tex, pad = textures.upload_highlight(ctx, hl_img)
+            bg_tex = (textures.upload(ctx, bg_img, repeat_x=True) if bg_img is not None
+                      else textures.constant(ctx, h.background.color))
+            env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
+            layers.append(GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img))
+        return _frame_renderer(job, renderer, mesh, fitted, layers, base)
+    except BaseException:
+        for lay in layers:
+            lay.env.release()
+        raise
+
+
+def _frame_renderer(job, renderer, mesh, fitted, layers, base):
+    sp = job.spec
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
     aa = sp.aa
-    samples = aa.samples if aa.samples is not None else (4 if aa.mode == "msaa" else 2)
+    samples = aa.samples if aa.samples is not None else (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
     out = sp.outputs
     targets = Targets(width=sp.resolution[0], height=sp.resolution[1], aa=aa.mode, samples=samples,
                       aovs=tuple(out.exr.aovs) if out.exr else (), exr=out.exr is not None,
@@ -175,7 +192,7 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
     base_color = (c.color if base == "color" else
                   tuple(mesh.base_color[:3]) if mesh.base_color is not None else (1.0, 1.0, 1.0))
     face_size, choice = cube_face_size(job)
-    fr = FrameRenderer(ctx, renderer.programs, mesh, fitted.target, fitted.radius, layers, cel, base,
+    fr = FrameRenderer(renderer.ctx, renderer.programs, mesh, fitted.target, fitted.radius, layers, cel, base,
                        base_color, sp.env.mode, face_size, targets, sp.camera.projection)
     fr.cube_choice = choice
     return fr, fitted, mesh
@@ -183,14 +200,12 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
 
 def cube_face_size(job: Job) -> tuple[int, dict | None]:
     """The cube face size and, for `face_size: "auto"`, how it was chosen (the error model
-    of tsuya.bench.cubesize, from the shading resolution and the smallest footprint)."""
+    of tsuya.cubesize, fitted by `tsuya bench`, from the shading resolution and the smallest footprint)."""
     env = job.spec.env
     if env.face_size != "auto":
         return int(env.face_size), None
-    from .bench.cubesize import choose_face_size
-
     sp = job.spec
-    k = sp.aa.samples if sp.aa.mode == "ssaa" else 1
+    k = (sp.aa.samples or 2) if sp.aa.mode == "ssaa" else 1
     n = min(sp.resolution) * k
     choice = choose_face_size(n, [min(h.footprint) for h in sp.highlights], env.tolerance)
     return choice["face_size"], {"auto": True, **choice}
@@ -348,7 +363,7 @@ def _env_record(sp, fr) -> dict:
     if sp.env.mode != "cube":
         return {"mode": sp.env.mode, "face_size": None}
     rec = {"mode": "cube", "face_size": fr.cubes.size if fr.cubes is not None else None}
-    if getattr(fr, "cube_choice", None):
+    if fr.cube_choice:
         rec["face_size_auto"] = fr.cube_choice
     return rec
 

@@ -211,8 +211,19 @@ class EnvSpec(Strict):
 
 
 class AASpec(Strict):
+    """Anti-aliasing. msaa: `samples` per pixel (default 4); ssaa: `samples` is the factor
+    per side (default 2, so 2x2), the frame shaded at that multiple and box-filtered."""
+
     mode: Literal["none", "msaa", "ssaa"] = "none"
-    samples: Annotated[int, Field(ge=1, le=16)] = 4
+    samples: Annotated[int, Field(ge=1, le=16)] | None = None
+
+    @model_validator(mode="after")
+    def _samples_fit_mode(self):
+        if self.mode == "msaa" and self.samples not in (None, 2, 4, 8):
+            raise ValueError(f"msaa samples must be 2, 4 or 8, not {self.samples}")
+        if self.mode == "ssaa" and self.samples is not None and self.samples > 4:
+            raise ValueError(f"ssaa samples is the factor per side: at most 4, not {self.samples}")
+        return self
 
 
 AOVS = ("diffuse", "highlight", "N", "Nb", "Z")

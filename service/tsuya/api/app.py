@@ -29,7 +29,7 @@ from ..settings import Settings
 from . import engine
 from .deps import auth, bearer
 from .engine import (Conflict, IdempotencyMismatch, NotFound, QueueFull, TooLarge, Unsupported)
-from .store import JOB_STATES, Store
+from .store import Store
 
 STATUS = [(TooLarge, 413), (Unsupported, 415), (NotFound, 404), (Conflict, 409), (QueueFull, 429),
           (IdempotencyMismatch, 422), (SpecError, 422), (MeshError, 422), (ImageError, 422),
@@ -285,7 +285,7 @@ def create_app(settings: Settings, *, previews: bool = True) -> FastAPI:
 
     @app.post("/v1/jobs/{job_id}/cancel", tags=["jobs"], status_code=202, responses=ERRORS)
     def cancel_job(job_id: str, owner: str = Depends(auth), _t=Depends(bearer)):
-        row = _own_job(st, job_id, owner)
+        _own_job(st, job_id, owner)
         if not engine.cancel(st.store, job_id):
             raise Conflict("state", f"job {job_id} is already {st.store.job(job_id)['state']}")
         return JSONResponse(_job_json(st, st.store.job(job_id)), status_code=202)

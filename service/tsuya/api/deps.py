@@ -5,7 +5,7 @@ import hashlib
 import hmac
 
 from fastapi import HTTPException, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security import HTTPBearer
 
 bearer = HTTPBearer(auto_error=False, description="required once the service has tokens configured")
 

@@ -630,15 +630,18 @@ class Previewer:
         self.settings, self.store = settings, store
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-preview")
         self.renderer = None
+        self.live = None
         self.error: str | None = None
         self.cache = settings.storage / "previews"
         self.cache.mkdir(parents=True, exist_ok=True)
         self.pool.submit(self._start).result()
 
     def _start(self):
+        from ..live import LiveRenderer
         from ..runner import Renderer
         try:
             self.renderer = Renderer()
+            self.live = LiveRenderer(self.renderer, max_triangles=self.settings.max_triangles)
         except TsuyaError as e:
             self.error = str(e)
 
@@ -662,29 +665,26 @@ class Previewer:
             return hit.read_bytes(), key, True
         if self.renderer is None:
             raise Conflict("renderer", f"no GL context: {self.error}")
-        tmp = Path(tempfile.mkdtemp(prefix="p-", dir=self.cache))
-        try:
-            job, _ = materialise(self.settings, self.store, spec, tmp / "input")
-            check_limits(self.settings, job, side=self.settings.preview_max_side)
-            n = job.spec.frame_count()
-            if not 0 <= frame < n:
-                raise SpecError("frame", f"{frame} is not a frame index of the sequence's {n} frames (0-{n - 1})")
-            from ..runner import render_job
-            m = self.pool.submit(render_job, job, [frame], tmp / "out", self.renderer).result()
-            png = tmp / "out" / m["frames"][0]["files"]["png"]
-            data_out = png.read_bytes()
-            if fmt == "webp":
-                from PIL import Image
-                buf = io.BytesIO()
-                Image.open(png).save(buf, format="WEBP", quality=90)
-                data_out = buf.getvalue()
-            if self.settings.preview_cache_entries > 0:
-                _atomic_write(self.cache / f"{key}.{fmt}", data_out)
-            return data_out, key, False
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+        from ..live import encode_png
+        from ..sequence import frames as job_frames
+
+        # Assets are linked under their content hashes into one folder, so a scene seen
+        # before resolves to the same paths and its built renderer is reused (warm: one
+        # draw and one readback per preview).
+        job, _ = materialise(self.settings, self.store, spec, self.cache / "inputs")
+        check_limits(self.settings, job, side=self.settings.preview_max_side)
+        frames = job_frames(job.spec)
+        if not 0 <= frame < len(frames):
+            n = len(frames)
+            raise SpecError("frame", f"{frame} is not a frame index of the sequence's {n} frames (0-{n - 1})")
+        pixels, _ = self.pool.submit(self.live.frame, job, frames[frame]).result()
+        data_out = encode_png(pixels, fmt)
+        if self.settings.preview_cache_entries > 0:
+            _atomic_write(self.cache / f"{key}.{fmt}", data_out)
+        return data_out, key, False
 
     def close(self):
         if self.renderer is not None:
+            self.pool.submit(self.live.release).result()
             self.pool.submit(self.renderer.release).result()
         self.pool.shutdown()

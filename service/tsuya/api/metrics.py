@@ -3,11 +3,10 @@ scrape time (workers are other processes, maybe other machines); request and pre
 timings are this API process's own."""
 from __future__ import annotations
 
-from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client import CollectorRegistry, Histogram, generate_latest
 from prometheus_client.core import GaugeMetricFamily, SummaryMetricFamily, CounterMetricFamily
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
-from .store import JOB_STATES
 
 
 class _TableCollector:

@@ -139,7 +139,7 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
 
     if importlib.util.find_spec("pyrender") is None:
         return None
-    from ..method.angles import rotation, direction
+    from ..method.angles import rotation
 
     job = parse_spec(spec, folder)
     sp = job.spec

@@ -204,7 +204,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
               f"`{mod['model']}` with a = {c['a']}, b = {c['b']}, α = {c['alpha']}, β = {c['beta']} "
               f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
               f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
-              f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/bench/cube_model.json`; "
+              f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/cube_model.json`; "
               "`face_size: auto` picks the smallest power of two (32–2048) whose prediction is within "
               "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
               "discretisation term alone is within it.", ""]

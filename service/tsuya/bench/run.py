@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import measure, peers, scenes
-from .cubesize import MODEL_FILE, CubeModel, SIZES
+from ..cubesize import MODEL_FILE, CubeModel, SIZES
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -164,7 +164,7 @@ class Bench:
 
     def verify_model(self, model: dict):
         """Auto choices on scenes the model was not fitted on: the head mesh, SSAA, footprints."""
-        from .cubesize import choose_face_size
+        from ..cubesize import choose_face_size
 
         self.log("auto face size, verified off the fit scene")
         m = CubeModel(**model["coefficients"])
@@ -244,7 +244,7 @@ def run(out: Path, quick: bool = False, fit: bool = False, scaling: bool | None 
         if fit:
             model = b.fit_model()
             (MODEL_FILE).write_text(json.dumps(model, indent=1) + "\n")
-            from .cubesize import load_model
+            from ..cubesize import load_model
             load_model.cache_clear()
             verify = b.verify_model(model)
         if scaling if scaling is not None else not quick:

@@ -71,6 +71,8 @@ class FrameArrays:
 class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
+    cube_choice: dict | None = None   # how an automatic face size was chosen (runner sets it)
+
     def __init__(self, ctx: moderngl.Context, programs: Programs, mesh, origin: np.ndarray,
                  radius: float, layers: list[GpuLayer], cel: Cel, base: str, base_color,
                  env_mode: str, face_size: int, targets: Targets, projection: str):
@@ -80,11 +82,16 @@ class FrameRenderer:
         self.origin = np.asarray(origin, dtype=np.float64)
         self.base_color = tuple(float(c) for c in base_color)
         self._objs: list = []
-        self._make_program(mesh, base, projection)
-        self._upload_mesh(mesh, radius)
-        self._make_targets()
-        self.cubes = (CubeBuilder(ctx, programs, face_size, len(layers))
-                      if env_mode == "cube" and layers else None)
+        self.cubes = None
+        try:
+            self._make_program(mesh, base, projection)
+            self._upload_mesh(mesh, radius)
+            self._make_targets()
+            if env_mode == "cube" and layers:
+                self.cubes = CubeBuilder(ctx, programs, face_size, len(layers))
+        except BaseException:
+            self._release_own()  # the layers' textures stay the caller's to release
+            raise
         self.timings = Timings()
 
     # ------------------------------------------------------------ set-up
@@ -358,11 +365,15 @@ class FrameRenderer:
         # moderngl remembers the last framebuffer used and rebinds it whenever it makes a
         # new one; if that is one of ours, deleted below, the next ctx.framebuffer() raises
         # GL_INVALID_OPERATION. Park the binding on the default framebuffer first.
+        for lay in self.layers:
+            lay.env.release()
+        self._release_own()
+
+    def _release_own(self):
         self.ctx.detect_framebuffer(0).use()
         if self.cubes is not None:
             self.cubes.release()
-        for lay in self.layers:
-            lay.env.release()
+            self.cubes = None
         for obj in reversed(self._objs):
             obj.release()
         self._objs.clear()

@@ -26,7 +26,6 @@ import tempfile
 import threading
 import time
 import uuid
-from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -105,19 +104,6 @@ def scene_spec(scene: dict, state: dict, *, sequence: dict | None = None, name: 
             "outputs": outputs or {"name": "preview", "exr": None, "png": {"bits": 8}}}
 
 
-def build_key(spec: dict) -> str:
-    """What runner.build depends on: the spec less angles, keys, positions, sequence, name."""
-    s = json.loads(json.dumps(spec))
-    for k in ("camera", "light"):
-        s[k] = {kk: vv for kk, vv in s[k].items() if kk not in ("rx", "ry")}
-    s.pop("sequence", None)
-    s.pop("name", None)
-    for h in s["highlights"]:
-        h.pop("keys", None)
-        h.pop("position", None)
-    return json.dumps(s, sort_keys=True)
-
-
 def curves(layer: dict, samples: int = 361) -> dict:
     """The layer's two key curves, sampled by the renderer's own interpolation
     (`KeyFile.path(...).at`), and its keys' relative angles."""
@@ -169,14 +155,6 @@ def validate_keyfile(data: Any, field: str = "keys") -> dict:
 
 # ================================================================ the engine
 
-class _Live:
-    """One scene's built renderer."""
-
-    def __init__(self, key, fr, fitted, mesh):
-        self.key, self.fr, self.fitted, self.mesh = key, fr, fitted, mesh
-        self.arrays = fr.new_arrays()
-
-
 class Editor:
     def __init__(self, settings):
         self.settings = settings
@@ -186,8 +164,7 @@ class Editor:
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
         self.renderer = None
         self.error: str | None = None
-        self.live: OrderedDict[str, _Live] = OrderedDict()
-        self.meshes: OrderedDict[str, Any] = OrderedDict()
+        self.live = None   # a tsuya.live.LiveRenderer, made on the GL thread
         self._demo_lock = threading.Lock()
         self.stats: list[float] = []
 
@@ -328,12 +305,15 @@ class Editor:
 
     def _ensure_renderer(self):
         if self.renderer is None:
+            from ..live import LiveRenderer
             from ..runner import Renderer
             try:
                 self.renderer = Renderer()
             except TsuyaError as e:
                 self.error = str(e)
                 raise
+            self.live = LiveRenderer(self.renderer, max_scenes=MAX_LIVE,
+                                     max_triangles=self.settings.max_triangles)
 
     def render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
         """One frame of the page's state: (PNG bytes, info)."""
@@ -352,78 +332,40 @@ class Editor:
         t0 = time.perf_counter()
         spec = scene_spec(sc, state)
         job = parse_spec(spec, self.scene_dir(sc["id"]))
-        key = build_key(spec)
         override = state.get("override")
         if override is not None:
             i = int(override.get("layer", 0))
             if not 0 <= i < len(job.paths):
                 raise SpecError("override.layer", f"no layer {i} (the scene has {len(job.paths)})")
-        arr, info = self._gl(self._render_gl, sc["id"], key, job, state, override)
+        arr, info = self._gl(self._render_gl, job, state, override)
         t1 = time.perf_counter()
-        from PIL import Image
-        buf = io.BytesIO()
-        Image.fromarray(arr, "RGBA").save(buf, "PNG", compress_level=1)
-        data = buf.getvalue()
+        from ..live import encode_png
+        data = encode_png(arr)
         ms = (time.perf_counter() - t0) * 1e3
         info.update(total_ms=round(ms, 2), encode_ms=round((time.perf_counter() - t1) * 1e3, 2))
         self.stats = (self.stats + [ms])[-1000:]
         return data, info
 
-    def _render_gl(self, sid, key, job, state, override):
-        from .. import runner
-        from ..io.meshes import load_mesh
-        from ..method.angles import direction, relative
+    def _render_gl(self, job, state, override):
         from ..sequence import FrameAngles
 
         self._ensure_renderer()
-        live = self.live.get(sid)
-        rebuilt = False
-        tb = time.perf_counter()
-        if live is None or live.key != key:
-            if live is not None:
-                live.fr.release()
-                del self.live[sid]
-            mkey = (sid, job.spec.mesh.path, job.spec.mesh.normals)
-            mesh = self.meshes.get(mkey)
-            if mesh is None:
-                mesh = load_mesh(job.mesh_path, field="mesh.path", normals=job.spec.mesh.normals,
-                                 max_triangles=self.settings.max_triangles)
-                self.meshes[mkey] = mesh
-                while len(self.meshes) > MAX_LIVE:
-                    self.meshes.popitem(last=False)
-            fr, fitted, mesh = runner.build(job, self.renderer, mesh=mesh)
-            live = self.live[sid] = _Live(key, fr, fitted, mesh)
-            rebuilt = True
-            while len(self.live) > MAX_LIVE:
-                _, old = self.live.popitem(last=False)
-                old.fr.release()
-        self.live.move_to_end(sid)
-        build_ms = (time.perf_counter() - tb) * 1e3
         view = (float(state["view"]["rx"]), float(state["view"]["ry"]))
         light = (float(state["light"]["rx"]), float(state["light"]["ry"]))
-        f = FrameAngles(0, view, light)
-        camera = runner.make_camera(job, f, live.fitted)
-        drx, dry = relative(view, light)
-        positions = [p.at(drx, dry) for p in job.paths]
+        positions = None
         if override is not None:
             i = int(override.get("layer", 0))
             u, v = float(override["u"]), float(override["v"])
             if not (np.isfinite(u) and np.isfinite(v)):
                 raise SpecError("override", "u and v must be finite numbers")
+            positions = [None] * len(job.paths)
             positions[i] = (u % 1.0, v)
-        tm = live.fr.render(camera, direction(*light), positions, live.arrays)
-        return live.arrays.png.copy(), {
-            "positions": [[float(a), float(b)] for a, b in positions], "relative": [drx, dry],
-            "rebuilt": rebuilt, "build_ms": round(build_ms, 2), "env_ms": round(tm.env_ms, 2),
-            "draw_ms": round(tm.draw_ms, 2), "readback_ms": round(tm.readback_ms, 2),
-            "cube_rebuilds": tm.cube_rebuilds,
-            "face_size": live.fr.cubes.size if live.fr.cubes is not None else None}
+        return self.live.frame(job, FrameAngles(0, view, light), positions)
 
     def close(self):
         def _release():
-            for lv in self.live.values():
-                lv.fr.release()
-            self.live.clear()
+            if self.live is not None:
+                self.live.release()
             if self.renderer is not None:
                 self.renderer.release()
                 self.renderer = None
