@@ -15,6 +15,7 @@ from scipy.ndimage import binary_dilation
 from tsuya.gl import textures
 from tsuya.gl.envmap import LayerEnv
 from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
+from tsuya.bench import scenes as bench_scenes
 from tsuya.io.meshes import MeshData
 from tsuya.method.angles import direction
 from tsuya.method.frame import Camera, Cel, Frame, Layer
@@ -60,14 +61,8 @@ TABLE: list[tuple] = []                 # (scene, mode, face size, aa, rmse, p99
 # --- synthetic images -------------------------------------------------------------------
 
 def ellipse_texture(h: int = 32, w: int = 48) -> np.ndarray:
-    """Soft-edged warm ellipse, premultiplied, with an asymmetric bright notch top-left."""
-    yy, xx = np.mgrid[0:h, 0:w]
-    r = np.hypot((xx + 0.5 - w / 2) / (w / 2), (yy + 0.5 - h / 2) / (h / 2))
-    a = np.clip((1.0 - r) / 0.35, 0.0, 1.0)
-    a = a * a * (3.0 - 2.0 * a)
-    rgb = np.stack([np.ones_like(a), np.full_like(a, 0.85), np.full_like(a, 0.55)], -1)
-    rgb[: h // 3, : w // 3] = (0.6, 1.0, 0.6)
-    return np.concatenate([rgb * a[..., None], a[..., None]], -1).astype(np.float32)
+    """The bench's soft ellipse (asymmetric notch top-left), smaller."""
+    return bench_scenes.ellipse_texture(h, w)
 
 
 def letter_f(scale: int = 2) -> np.ndarray:

@@ -11,7 +11,6 @@ import fcntl
 import hashlib
 import json
 import os
-import tempfile
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
 from .gl import textures
+from .io.atomic import write_bytes
 from .io.images import read_image, write_exr, write_png
 from .io.meshes import MeshData, load_mesh
 from .method.angles import direction, relative
@@ -211,20 +211,6 @@ def cube_face_size(job: Job) -> tuple[int, dict | None]:
     return choice["face_size"], {"auto": True, **choice}
 
 
-def _atomic_json(path: Path, data) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[str], list[str]]:
     """(H, W, C) pixels, channel names and formats of an EXR frame."""
     chans, fmts, parts = [], [], []
@@ -350,7 +336,7 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
             })
             manifest["last_run"] = {"frames": len(records), "seconds": round(elapsed, 3),
                                     "cube_rebuilds": sum(r["cube_rebuilds"] for r in records)}
-            _atomic_json(out / "manifest.json", manifest)
+            write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
         return manifest
     finally:
         fr.release()

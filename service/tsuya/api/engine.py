@@ -29,6 +29,7 @@ import uuid
 from pathlib import Path
 
 from ..errors import ImageError, MeshError, SpecError, TsuyaError
+from ..io.atomic import write_bytes
 from ..settings import Settings
 from .store import ACTIVE, Store
 
@@ -339,20 +340,6 @@ def fail(store: Store, job_id: str, message: str) -> bool:
     return bool(n)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def finalize(settings: Settings, store: Store, job_id: str) -> bool:
     """If every chunk is done: merge the chunk manifests, make the animation, mark done."""
     row = store.job(job_id)
@@ -374,7 +361,7 @@ def finalize(settings: Settings, store: Store, job_id: str) -> bool:
                            "workers": sorted({c["worker"] for c in chunks if c["worker"]})}
     if row["animation"]:
         manifest["animation"] = _animation(out, manifest, row["animation"])
-    _atomic_write(out / "manifest.json", json.dumps(manifest, indent=1).encode())
+    write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
     n = store.x("UPDATE jobs SET state='done', finished=? WHERE id=? AND state='running'",
                 (time.time(), job_id)).rowcount
     return bool(n)
@@ -397,7 +384,7 @@ def _animation(out: Path, manifest: dict, kind: str) -> str | None:
     fmt = "WEBP" if kind == "webp" else "PNG"
     extra = {"lossless": False, "quality": 85} if kind == "webp" else {}
     imgs[0].save(buf, format=fmt, save_all=True, append_images=imgs[1:], duration=1000 // 24, loop=0, **extra)
-    _atomic_write(out / name, buf.getvalue())
+    write_bytes(out / name, buf.getvalue())
     return name
 
 
@@ -530,7 +517,7 @@ class Worker:
                 for fname in rec["files"].values():
                     os.replace(work / fname, out / fname)
             (folder / "parts").mkdir(exist_ok=True)
-            _atomic_write(folder / "parts" / f"{idx}.json", json.dumps(manifest).encode())
+            write_bytes(folder / "parts" / f"{idx}.json", json.dumps(manifest).encode())
             seconds = time.perf_counter() - t0
             st.x("UPDATE chunks SET state='done', finished=?, seconds=?, progress=?, lease_until=NULL, worker=? "
                  "WHERE job_id=? AND idx=? AND state IN ('queued','running')",
@@ -680,7 +667,7 @@ class Previewer:
         pixels, _ = self.pool.submit(self.live.frame, job, frames[frame]).result()
         data_out = encode_png(pixels, fmt)
         if self.settings.preview_cache_entries > 0:
-            _atomic_write(self.cache / f"{key}.{fmt}", data_out)
+            write_bytes(self.cache / f"{key}.{fmt}", data_out)
         return data_out, key, False
 
     def close(self):

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImageError, MeshError, SpecError, TsuyaError
+from ..io.atomic import write_bytes
 
 SCENE_RE = re.compile(r"^[0-9a-f]{32}$")
 MAX_LIVE = 4          # built renderers kept (one per recently used scene)
@@ -187,9 +188,7 @@ class Editor:
         return sc
 
     def _save_scene(self, folder: Path, sc: dict) -> dict:
-        tmp = folder / ".scene.json.tmp"
-        tmp.write_text(json.dumps(sc, indent=1))
-        os.replace(tmp, folder / "scene.json")
+        write_bytes(folder / "scene.json", json.dumps(sc, indent=1).encode())
         return sc
 
     def _new_folder(self) -> tuple[str, Path]:
