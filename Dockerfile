@@ -7,15 +7,19 @@ ENV DEBIAN_FRONTEND=noninteractive \
     NVIDIA_DRIVER_CAPABILITIES=graphics,compute,utility \
     NVIDIA_VISIBLE_DEVICES=all
 RUN apt-get update -qq \
- && apt-get install -y -qq --no-install-recommends python3 python3-venv make ca-certificates \
+ && apt-get install -y -qq --no-install-recommends python3 python3-venv ca-certificates \
       libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libglvnd0 \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /opt/tsuya
-COPY pyproject.toml Makefile README.md ./
+COPY pyproject.toml README.md ./
 COPY service service
 COPY shaders shaders
 COPY jobs jobs
-RUN make setup && .venv/bin/tsuya demo --out jobs/assets
+# Runtime only: the renderer and the service (`make setup` adds the test, farm and bench
+# tools, and the system packages they need, for development machines and CI).
+RUN python3 -m venv .venv \
+ && .venv/bin/pip install -q --no-cache-dir ".[service]" \
+ && .venv/bin/tsuya demo --out jobs/assets
 ENV PATH=/opt/tsuya/.venv/bin:$PATH
 ENTRYPOINT ["tsuya"]
 # The service: API plus embedded workers; assets, jobs and the job table in /data.

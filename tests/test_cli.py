@@ -205,3 +205,11 @@ def test_schema_writes_json_schemas(tmp_path):
     jsonschema.Draft202012Validator.check_schema(keys)
     for f in sorted((ROOT / "jobs").glob("*.json")):
         jsonschema.validate(json.loads(f.read_text()), job)
+
+
+def test_committed_schemas_match_the_code():
+    """docs/*.schema.json are what users read: they must be what the code validates
+    (regenerate with `tsuya schema --out docs`)."""
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    assert json.loads((docs / "job.schema.json").read_text()) == json_schema()
+    assert json.loads((docs / "keys.schema.json").read_text()) == keys_schema()
