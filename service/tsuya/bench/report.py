@@ -90,27 +90,34 @@ def plot(path: Path, rows: list[dict]) -> bool:
 # (1024², 81920 triangles, cube 256 rebuilt every frame, EXR half ZIP + PNG, 24 frames).
 # Written by hand from that profile; rerun it after changing the frame loop.
 PROFILE_NOTES = """\
-## Where the time goes (py-spy, 1024², the full method)
+## Where the time goes (1024², the full method)
 
 Two threads share the 2 cores: the main thread (GL: llvmpipe rasterises on its own 2
-threads as well) and the writer thread. Samples over the run: writer 864, main 807.
+threads as well) and the writer thread, which encodes frame k while frame k+1 renders.
+Profiled with py-spy, then cProfile of the main thread after the changes below
+(82k-triangle sphere, cube 256 rebuilt every frame, EXR half ZIP + PNG, ~100 ms a frame):
 
-- **Writer thread (the limit at 1024²):** OpenImageIO encode (`_write_with`: EXR ZIP +
-  PNG level 1 Up) 33 %; `np.clip` inside `io.images.write_exr` 23 % (it clamps and
-  converts to half data that is already half: 16 ms of ~100 ms per frame); SHA-256 of
-  the pixels for the manifest 14 %; the NaN check of `write_exr` 7 %; fsync 5 %.
-- **Main thread:** `vao.render` of the frame pass 29 % (llvmpipe's vertex work for 82k
-  triangles runs on this thread), `read_into` 15 % (this waits for the rasteriser:
-  reading is where the GPU work is finished), cube rebuild (6 faces + `build_mipmaps`)
-  11 %, mesh load 13 % (once per job).
-- Changed here: `runner.exr_pixels` hands the readback array to the writer as it is when
-  the EXR holds the beauty alone (it copied 8 MB per frame through `np.concatenate`);
-  readback buffers were already preallocated (two slots), and RSS stays flat over 1,000
-  frames (the scaling table). fsync costs ~5 % of the writer: kept (atomic, durable
-  outputs).
-- Not changed (outside this issue's files): skipping the clamp in `write_exr` for input
-  that is already float16 (clamp only ±Inf) would take ~16 ms per 1024² frame off the
-  writer, the thread that bounds the frame rate here.
+- **Main thread, per frame:** waiting on `ctx.finish` for the rasteriser ~50 ms (the
+  frame pass; its environment lookup alone is ~13 ms of it), waiting for the writer to
+  free a readback slot ~28 ms, `read_into` ~14 ms (six cube-face copies and the frame),
+  `vao.render` ~11 ms (llvmpipe's vertex work for 82k triangles runs on this thread),
+  `build_mipmaps` ~6.5 ms.
+- **Writer thread, per frame, alone on a core:** ~49 ms (EXR ZIP 26, PNG level 1 Up 10,
+  SHA-256 of the pixels 9, fsync); sharing the cores with the rasteriser it takes about
+  twice that, and it is what bounds the frame rate at 1024².
+- **Changed for speed:** `write_exr` checks float16 readback on its bit patterns and
+  clamps only when an Inf is there (it converted every frame: 51 → 22 ms for a 1024²
+  half EXR; the frame pass now clamps colour to ±65504 itself); without anti-aliasing
+  the frame pass encodes the sRGB PNG target itself (the resolve pass cost ~14 ms at
+  1024²); face masks are separate draws with the layer bits as a uniform (faces sorted
+  once), so a masked layer costs nothing on faces that do not carry it and the
+  per-fragment mask fetch is gone; the beauty-only EXR is handed to the writer without a
+  copy; readback buffers are preallocated (two slots) and RSS stays flat over 1,000
+  frames (the scaling table).
+- **Why the targets are out of reach here:** the floor encodes the same way but its
+  constant-colour frames compress faster, and it has no cube rebuild (~15 ms) and no
+  environment lookup. On 2 cores the CPU work of encode + raster is the frame time;
+  fsync (~5 % of the writer) is kept for durable outputs.
 """
 
 
