@@ -1,0 +1,73 @@
+"""The dynamic cube map's partial updates: re-rendering only the texels the old and new
+highlight footprints touch must give exactly the cube a full rebuild gives."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tsuya.demo import band_texture, sparkle_texture
+from tsuya.gl import textures
+from tsuya.gl.envmap import CubeBuilder, LayerEnv, face_coords
+from tsuya.method.latlong import from_latlong
+from tsuya.gl.envmap import footprint_boxes
+
+S = 64
+
+
+def _faces(cb: CubeBuilder) -> np.ndarray:
+    return np.stack([np.frombuffer(cb.cubes[0].read(f), np.float16) for f in range(6)])
+
+
+@pytest.mark.parametrize("footprint,tex", [((0.3, 0.1), "band"), ((0.05, 0.07), "sparkle"),
+                                          ((1.0, 0.2), "band"), ((0.002, 0.4), "band")])
+def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
+    ctx = renderer.ctx
+    img = band_texture() if tex == "band" else sparkle_texture()
+    hl, pad = textures.upload_highlight(ctx, img)
+    bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
+    env = LayerEnv(hl, pad, bg, footprint, 1.0)
+    partial = CubeBuilder(ctx, renderer.programs, S, 1)
+    full = CubeBuilder(ctx, renderer.programs, S, 1)
+    full.partial = False
+    rng = np.random.default_rng(7)
+    # small moves, a jump, the u = 0/1 seam, both poles, and random positions
+    path = [(0.5, 0.5), (0.51, 0.49), (0.98, 0.3), (0.01, 0.31), (0.5, 0.02), (0.7, 0.0),
+            (0.2, 0.99), (0.21, 1.0)] + [tuple(x) for x in rng.random((8, 2))]
+    walk = np.cumsum(rng.normal(0.0, 0.03, (16, 2)), axis=0) + (0.95, 0.15)   # across seam and pole
+    path += [(float(a % 1.0), float(np.clip(b, 0.0, 1.0))) for a, b in walk]
+    saved = []
+    try:
+        for pos in path:
+            partial.update(0, env, pos)
+            full.update(0, env, pos)
+            np.testing.assert_array_equal(_faces(partial), _faces(full), err_msg=f"at {pos}")
+            saved.append(partial.texels)
+    finally:
+        partial.release()
+        full.release()
+        env.release()
+    assert saved[0] == 6 * S * S              # the first build is whole
+    if footprint[0] < 0.5:
+        assert saved[1] < 6 * S * S / 4       # a small move re-renders a small part
+
+
+def test_face_coords_invert_the_gl_convention():
+    """Directions at face centres and corners land where the GL table puts them."""
+    d = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],
+                  [1, -0.5, -0.5]], dtype=np.float64)
+    face, s, t = face_coords(d)
+    assert list(face) == [0, 1, 2, 3, 4, 5, 0]
+    np.testing.assert_allclose(s[:6], 0.5)
+    np.testing.assert_allclose(t[:6], 0.5)
+    np.testing.assert_allclose((s[6], t[6]), (0.75, 0.75))   # +X: sc = -z, tc = -y
+
+
+def test_footprint_boxes_cover_every_sample_of_the_footprint():
+    rect, pad = (0.97, 0.45, 0.2, 0.3), (0.9, 0.9, 0.05, 0.05)
+    boxes = footprint_boxes(rect, pad, 128)
+    u = (rng := np.random.default_rng(3)).uniform(rect[0] - 0.1, rect[0] + 0.1, 2000)
+    v = rng.uniform(rect[1] - 0.15, rect[1] + 0.15, 2000)
+    face, s, t = face_coords(from_latlong(u, v))
+    for f, x, y in zip(face, s * 128, t * 128):
+        x0, y0, x1, y1 = boxes[int(f)]
+        assert x0 <= x <= x1 and y0 <= y <= y1
