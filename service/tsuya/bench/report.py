@@ -114,10 +114,15 @@ Profiled with py-spy, then cProfile of the main thread after the changes below
   per-fragment mask fetch is gone; the beauty-only EXR is handed to the writer without a
   copy; readback buffers are preallocated (two slots) and RSS stays flat over 1,000
   frames (the scaling table).
+- **The cube map** is updated only where the highlight was and now is (a box per face
+  from the two footprints projected onto the faces; bit-identical to a full rebuild,
+  `tests/test_envmap.py`): a keyed turntable re-renders a few percent of the texels, and
+  what remains of the environment cost is `build_mipmaps` (~5 ms at face 256) and the
+  face-box projection (~2.5 ms).
 - **Why the targets are out of reach here:** the floor encodes the same way but its
-  constant-colour frames compress faster, and it has no cube rebuild (~15 ms) and no
-  environment lookup. On 2 cores the CPU work of encode + raster is the frame time;
-  fsync (~5 % of the writer) is kept for durable outputs.
+  constant-colour frames compress faster, and it has no environment at all. On 2 cores
+  the CPU work of encode + raster is the frame time; fsync (~5 % of the writer) is kept
+  for durable outputs.
 """
 
 
