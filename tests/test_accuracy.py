@@ -76,12 +76,8 @@ def letter_f(scale: int = 2) -> np.ndarray:
 
 
 def gradient_background(h: int = 16, w: int = 32) -> np.ndarray:
-    """Small smooth lat-long gradient, premultiplied alpha 0.4 (it jumps at u = 0/1)."""
-    v, u = np.mgrid[0:h, 0:w]
-    r = 0.3 * (u + 0.5) / w
-    g = 0.3 * (v + 0.5) / h
-    b = 0.15 + 0.1 * np.sin(2 * np.pi * (u + 0.5) / w)
-    return np.stack([r, g, b, np.full_like(r, 0.4)], -1).astype(np.float32)
+    """The bench's smooth lat-long gradient (it jumps at u = 0/1), smaller."""
+    return bench_scenes.gradient_background(h, w)
 
 
 def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:

@@ -400,8 +400,15 @@ def test_direct_mode_very_thin_and_wide(renderer, tmp_path):
     for fp in ([0.001, 0.001], [1.0, 1.0]):
         sub = tmp_path / str(fp[0])
         sub.mkdir()
-        d = sphere_job(sub, {"footprint": fp}, env={"mode": "direct"})
-        render(renderer, sub, d)   # finite outputs are checked in render()
+        d = sphere_job(sub, {"footprint": fp, "gamma": 1.0, "lookup": "normal"}, env={"mode": "direct"})
+        _, files = render(renderer, sub, d)   # finite outputs are checked in render()
+        hl = rgba(files["frame.0001.exr"])
+        cover = hl[..., 3] > 0.5
+        white = float(((hl[..., :3].min(axis=-1) > 0.98) & cover).sum() / cover.sum())
+        if fp[0] < 0.01:
+            assert white < 0.01            # at most a pixel or two
+        else:
+            assert white > 0.5             # most of the visible hemisphere
 
 
 def test_camera_straight_down_and_up_as_vectors(renderer, tmp_path):
