@@ -19,6 +19,7 @@ import moderngl
 import numpy as np
 
 from .. import runner as _runner
+from ..gl.context import finisher
 from ..gl.shade import FrameArrays
 from ..io.meshes import load_mesh
 from ..sequence import frames as job_frames
@@ -59,6 +60,7 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
             for _ in range(2)]
     inflight = [None, None]
     stamps, draw, enc = [], [], []
+    finish = finisher(ctx)
 
     def write(arrays, base):
         t = time.perf_counter()
@@ -81,6 +83,7 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
                 ctx.enable(moderngl.DEPTH_TEST)
                 fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
                 vao.render(moderngl.TRIANGLES)
+                finish()   # as the renderer waits: without the GIL, so the writer runs
                 fbo.read_into(pool[slot].exr["beauty"], attachment=0, components=4, dtype="f2")
                 fbo.read_into(pool[slot].png, attachment=1, components=4, dtype="f1")
                 draw.append((time.perf_counter() - t0) * 1e3)

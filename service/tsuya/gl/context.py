@@ -62,6 +62,7 @@ __all__ = [
     "check_gl_error",
     "gl_is_enabled",
     "make_current",
+    "finisher",
 ]
 
 GL_TEXTURE_CUBE_MAP_SEAMLESS = 0x884F
@@ -253,6 +254,18 @@ def gl_is_enabled(ctx: moderngl.Context, cap: int) -> bool:
     if not fn:
         raise RenderError("gl.context", "glIsEnabled is not available")
     return bool(_GL_IS_ENABLED(fn)(cap))
+
+
+_GL_FINISH = ctypes.CFUNCTYPE(None)
+
+
+def finisher(ctx: moderngl.Context):
+    """A glFinish that releases the GIL while it waits (a ctypes call does; moderngl's
+    `ctx.finish()` holds it), so the writer thread encodes while the rasteriser works."""
+    fn = _procs(ctx).get("glFinish")
+    if not fn:
+        return ctx.finish
+    return _GL_FINISH(fn)
 
 
 def _ensure_seamless(ctx: moderngl.Context) -> None:

@@ -14,6 +14,7 @@ import moderngl
 import numpy as np
 
 from ..method.latlong import from_latlong
+from .context import finisher
 from .programs import Programs
 
 _MAX_GRID = 256  # most samples per side of a footprint when projecting it onto the faces
@@ -87,6 +88,7 @@ class CubeBuilder:
     def __init__(self, ctx: moderngl.Context, programs: Programs, size: int, layers: int):
         self.ctx = ctx
         self.size = size
+        self._finish = finisher(ctx)
         self.prog = programs.get("fullscreen.vert", "cube_face.frag")
         self.vao = ctx.vertex_array(self.prog, [])
         self.face_tex = ctx.texture((size, size), 4, dtype="f2")
@@ -135,6 +137,7 @@ class CubeBuilder:
             self.fbo.scissor = box
             p["u_face"] = face
             self.vao.render(moderngl.TRIANGLES, vertices=3)
+            self._finish()   # wait without the GIL; read_into would hold it while waiting
             self.fbo.read_into(self.buffer, viewport=box, components=4, dtype="f2")
             self.cubes[i].write(face, self.buffer, viewport=box)
         self.fbo.scissor = None

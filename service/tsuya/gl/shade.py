@@ -17,6 +17,7 @@ import numpy as np
 from ..method.frame import Camera, Cel
 from ..method.normals import pseudo_offsets
 from . import textures
+from .context import finisher
 from .envmap import CubeBuilder, LayerEnv
 from .programs import Programs
 
@@ -83,6 +84,7 @@ class FrameRenderer:
         self.base_color = tuple(float(c) for c in base_color)
         self._objs: list = []
         self.cubes = None
+        self._finish = finisher(ctx)
         try:
             self._make_program(mesh, base, projection)
             self._upload_mesh(mesh, radius)
@@ -344,7 +346,7 @@ class FrameRenderer:
             ctx.viewport = (0, 0, self.targets.width, self.targets.height)
             ctx.disable(moderngl.DEPTH_TEST)
             self.resolve_vao.render(moderngl.TRIANGLES, vertices=3)
-        ctx.finish()
+        self._finish()   # waits without the GIL: the writer thread runs meanwhile
         t2 = time.perf_counter()
         tm.draw_ms = (t2 - t1) * 1e3
 
