@@ -105,6 +105,13 @@ Profiled with py-spy, then cProfile of the main thread after the changes below
 - **Writer thread, per frame, alone on a core:** ~49 ms (EXR ZIP 26, PNG level 1 Up 10,
   SHA-256 of the pixels 9, fsync); sharing the cores with the rasteriser it takes about
   twice that, and it is what bounds the frame rate at 1024².
+- **The GIL was the overlap killer:** moderngl holds the GIL while it waits
+  (`ctx.finish`, and `read_into` of a frame still being drawn), so the writer thread sat
+  idle for the whole raster wait (a 1 ms sleeper woke twice in a 60 ms frame). The
+  renderer now waits with `glFinish` called through ctypes, which releases the GIL, and
+  the writer encodes meanwhile (the sleeper wakes ~30 times; the 1024² sphere job went
+  from ~110 to ~83 ms a frame in a side-by-side run). `vao.render` still holds the GIL
+  for its ~11 ms of vertex work. The floor peer waits the same way.
 - **Changed for speed:** `write_exr` checks float16 readback on its bit patterns and
   clamps only when an Inf is there (it converted every frame: 51 → 22 ms for a 1024²
   half EXR; the frame pass now clamps colour to ±65504 itself); without anti-aliasing
