@@ -213,3 +213,15 @@ def test_committed_schemas_match_the_code():
     docs = Path(__file__).resolve().parents[1] / "docs"
     assert json.loads((docs / "job.schema.json").read_text()) == json_schema()
     assert json.loads((docs / "keys.schema.json").read_text()) == keys_schema()
+
+
+def test_an_output_folder_that_is_a_file_is_one_line_and_exit_3(job_dir):
+    """An I/O failure (here: --out names a file) is a render failure a farm can act on:
+    exit 3 and one line, never a traceback."""
+    blocker = job_dir / "not_a_folder"
+    blocker.write_text("x")
+    r = tsuya("render", job_dir / "job.json", "--out", blocker / "sub", "--quiet")
+    assert r.returncode == 3
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tsuya: error: io: ")
+    assert "not_a_folder" in lines[0] and "Traceback" not in r.stderr

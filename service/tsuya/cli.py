@@ -270,6 +270,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
               file=sys.stderr)
         return 2
+    except OSError as e:   # disk full, permissions, a path that is a file: one line, exit 3
+        where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+        print(f"tsuya: error: io: {e.strerror or e}{where}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("tsuya: interrupted", file=sys.stderr)
         return 130
