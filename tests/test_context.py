@@ -82,7 +82,7 @@ def test_egl_context_info(egl_ctx):
 def test_egl_clear_readback_exact(egl_ctx):
     colour = (0.25, 0.5, 0.125, 0.75)
     data = _clear_and_read(egl_ctx, colour)
-    assert np.array_equal(data, np.broadcast_to(np.array(colour, np.float32), (4, 4, 4)))
+    np.testing.assert_array_equal(data, np.broadcast_to(np.array(colour, np.float32), (4, 4, 4)))
     check_gl_error(egl_ctx, "test.egl")
 
 
@@ -96,7 +96,7 @@ def test_osmesa_context_renders_clear_colour(osmesa_ctx):
     assert "Core Profile" in info["GL_VERSION"]
     colour = (0.25, 0.5, 0.125, 0.75)
     data = _clear_and_read(osmesa_ctx, colour)
-    assert np.array_equal(data, np.broadcast_to(np.array(colour, np.float32), (4, 4, 4)))
+    np.testing.assert_array_equal(data, np.broadcast_to(np.array(colour, np.float32), (4, 4, 4)))
     check_gl_error(osmesa_ctx, "test.osmesa")
 
 

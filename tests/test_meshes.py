@@ -51,7 +51,7 @@ def check_common(m: MeshData):
     np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0, atol=1e-5)
     assert m.faces.max() < n
     covered = np.concatenate(list(m.groups.values()))
-    assert np.array_equal(np.sort(covered), np.arange(f))  # groups partition the faces
+    np.testing.assert_array_equal(np.sort(covered), np.arange(f))  # groups partition the faces
     for arr, width in ((m.colors, 4), (m.uvs, 2)):
         if arr is not None:
             assert arr.dtype == np.float32 and arr.shape == (n, width)

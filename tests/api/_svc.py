@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import httpx
-import pytest
 
 TOKEN_A = "token-aaaa-1111"
 TOKEN_B = "token-bbbb-2222"

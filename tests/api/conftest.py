@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from _svc import free_port
+from _svc import Server, free_port
 
 
 @pytest.fixture(scope="session")
@@ -45,3 +45,11 @@ def redis_url(tmp_path_factory):
     yield f"redis://127.0.0.1:{port}/0"
     p.terminate()
     p.wait(10)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """A `tsuya serve` with one worker and default settings, for a module's tests."""
+    s = Server(tmp_path_factory.mktemp("server"), workers=1).start()
+    yield s
+    s.stop()

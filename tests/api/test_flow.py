@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _svc import TOKEN_A, TOKEN_B, Server, check_frames, make_spec, upload, upload_all, wait_state
+from _svc import TOKEN_A, TOKEN_B, Server, check_frames, make_spec, upload_all, wait_state
 
 LIMITS = dict(max_upload_bytes=1_000_000, max_image_pixels=1_000_000, max_triangles=50_000,
               max_resolution=1024, max_frames=200)

@@ -7,18 +7,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import pytest
 
-from _svc import Server, make_spec, upload_all, wait_state
+from _svc import make_spec, upload_all, wait_state
 
 JOBS, FRAMES, MISSES, HITS, CLIENTS = 6, 24, 12, 48, 4
 
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    s = Server(tmp_path_factory.mktemp("load"), workers=1).start()
-    yield s
-    s.stop()
 
 
 def _pct(xs):

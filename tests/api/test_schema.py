@@ -4,25 +4,17 @@
 lazy `from_fixture` loader does not run under pytest 9.)"""
 from __future__ import annotations
 
-import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import not_a_server_error
 
-from _svc import Server
 
 EXAMPLES = 15   # per operation
 
 
-@pytest.fixture(scope="module")
-def st_server(tmp_path_factory):
-    s = Server(tmp_path_factory.mktemp("schema"), workers=1).start()
-    yield s
-    s.stop()
 
-
-def test_no_server_errors(st_server):
-    schema = schemathesis.openapi.from_url(st_server.url + "/openapi.json")
+def test_no_server_errors(server):
+    schema = schemathesis.openapi.from_url(server.url + "/openapi.json")
     ops, failures = 0, []
     for result in schema.get_all_operations():
         op = result.ok()
@@ -42,7 +34,7 @@ def test_no_server_errors(st_server):
     assert not failures, "\n\n".join(failures)
     import httpx
     sent, by_status = 0, {}
-    for line in httpx.get(st_server.url + "/metrics").text.splitlines():
+    for line in httpx.get(server.url + "/metrics").text.splitlines():
         if line.startswith("tsuya_http_request_seconds_count"):
             status = line.split('status="')[1].split('"')[0]
             by_status[status] = by_status.get(status, 0) + float(line.rsplit(" ", 1)[1])

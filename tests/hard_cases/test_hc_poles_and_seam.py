@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tsuya.method.angles import relative
 
 from ._util import all_finite, fixed_position, render_and_measure, sphere_spec
 
