@@ -62,8 +62,10 @@ def test_model_choices_are_monotone():
     sizes = [choose_face_size(512, [0.3], t)["face_size"] for t in (0.2, 0.1, 0.05, 0.03, 0.02, 0.01)]
     assert sizes == sorted(sizes)
     # where the floor a/n is above the tolerance, the choice says so
-    low = choose_face_size(128, [0.3], 0.02)
+    low = choose_face_size(32, [0.3], 0.02)
     assert not low["met"] and low["floor"] > 0.02
+    # no face larger than the shading resolution (it would need mipmaps, which blur)
+    assert all(choose_face_size(n, [0.05], 0.001)["face_size"] <= max(n, 32) for n in (16, 100, 128, 300))
     assert choose_face_size(2048, [0.3], 0.02)["met"]
     assert m.predict(64, 512, 0.3) > m.predict(256, 512, 0.3) > m.floor(512)
 

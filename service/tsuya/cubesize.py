@@ -7,18 +7,18 @@ pixels (linear RGBA) of a cube-mapped highlight layer:
 
 S: cube face size (texels); n: shading resolution along the short side of the image
 (pixels, times the supersampling factor); w: the layer's smaller footprint side in
-lat-long units. The first term is the floor of a cube lookup at this resolution (its
-mip chain box-filters what the reference filters per pixel: no face size removes it),
-the second the cube's own discretisation. The coefficients live in cube_model.json
-next to this file, written by `tsuya bench --fit-model` (docs/benchmarks.md shows the
-fit).
+lat-long units. The first term is the floor of any lookup at this resolution without
+anti-aliasing (point-sampled edges: no face size removes it), the second the cube's own
+discretisation. The coefficients live in cube_model.json next to this file, written by
+`tsuya bench --fit-model` (docs/benchmarks.md shows the fit).
 
-`choose_face_size` returns the smallest power of two in [MIN_FACE, MAX_FACE] whose
-prediction meets the tolerance; where the floor alone exceeds the tolerance (no size
-can meet it), the smallest size whose discretisation term alone is within it (a larger
-face would cost time and buy little). The fit found the discretisation term independent
-of n and of the footprint (beta = 0, held >= 0): in these scenes the sharpest feature is
-the background's seam, not the highlight's soft edge.
+The model and the choice cover faces no larger than the shading resolution, the ones
+sampled without mipmaps (`needs_mipmaps`): a larger face is minified, and its mip chain
+blurs more than the finer texels gain (measured), so it is never the better choice.
+`choose_face_size` returns the smallest power of two in [MIN_FACE, min(MAX_FACE, n)]
+whose prediction meets the tolerance; where the floor alone exceeds the tolerance (no
+size can meet it), the smallest size whose discretisation term alone is within it (a
+larger face would cost time and buy little), at most that largest size.
 """
 from __future__ import annotations
 
@@ -60,6 +60,16 @@ def load_model(path: str | None = None) -> CubeModel:
                      str(data.get("fitted_on", "")))
 
 
+def needs_mipmaps(face_size: int, n: int) -> bool:
+    """Whether a cube of `face_size` needs its mip chain at shading resolution `n` (short
+    side, pixels). A face no larger than the frame is looked up at about a texel per pixel
+    or coarser, and its texels already hold Env filtered over their own footprint
+    (cube_face.frag): box mips on top blur what the reference filters per pixel (the bench
+    measured p99.9 0.031 with mips, 0.004 without, cube 256 at 512², and no worse on a
+    sharp checkered highlight). A larger face is minified and aliases without them."""
+    return int(face_size) > int(n)
+
+
 def choose_face_size(n: int, footprints: list[float], tolerance: float,
                      model: CubeModel | None = None) -> dict:
     """The face size for shading resolution `n` (short side, pixels) and the layers'
@@ -67,15 +77,16 @@ def choose_face_size(n: int, footprints: list[float], tolerance: float,
     "met"}: met is False where no size reaches the tolerance (the floor is above it)."""
     m = model or load_model()
     w = min(footprints) if footprints else 1.0
+    sizes = [s for s in SIZES if s <= n] or [MIN_FACE]
     pick, met = None, True
-    for s in SIZES:
+    for s in sizes:
         if m.predict(s, n, w) <= tolerance:
             pick = s
             break
     if pick is None:
         # the floor alone is above the tolerance: hold the cube's own term to it
         met = False
-        pick = next((s for s in SIZES if m.discretisation(s, w) <= tolerance), MAX_FACE)
+        pick = next((s for s in sizes if m.discretisation(s, w) <= tolerance), sizes[-1])
     return {"face_size": int(pick), "predicted_p999": round(m.predict(pick, n, w), 6),
             "floor": round(m.floor(n), 6), "tolerance": float(tolerance), "met": met,
             "shading_resolution": int(n), "footprint": float(w)}

@@ -193,7 +193,8 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base):
                   tuple(mesh.base_color[:3]) if mesh.base_color is not None else (1.0, 1.0, 1.0))
     face_size, choice = cube_face_size(job)
     fr = FrameRenderer(renderer.ctx, renderer.programs, mesh, fitted.target, fitted.radius, layers, cel, base,
-                       base_color, sp.env.mode, face_size, targets, sp.camera.projection)
+                       base_color, sp.env.mode, face_size, targets, sp.camera.projection,
+                       mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps)
     fr.cube_choice = choice
     return fr, fitted, mesh
 
@@ -308,7 +309,7 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                            "relative": [drx, dry], "highlights": hl,
                            "timings_ms": {"env": round(tm.env_ms, 3), "draw": round(tm.draw_ms, 3),
                                           "readback": round(tm.readback_ms, 3)},
-                           "cube_rebuilds": tm.cube_rebuilds}
+                           "cube_rebuilds": tm.cube_rebuilds, "back_faces_culled": tm.culled}
                     records.append(rec)
                     fut = writer.submit(_write_frame, pool[slot], names,
                                         out / f"{sp.outputs.name}.{number:04d}", meta,
@@ -330,7 +331,7 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                 "tsuya": __version__, "job": json.loads(spec_json), "job_file_base": str(job.base),
                 "renderer": renderer.info, "fingerprint": renderer.fingerprint,
                 "mesh": {"path": str(job.mesh_path), "vertices": int(len(mesh.positions)),
-                         "faces": int(len(mesh.faces))},
+                         "faces": int(len(mesh.faces)), "closed": fr.closed},
                 "env": _env_record(sp, fr),
                 "frames": records,
             })
@@ -348,7 +349,8 @@ def _env_record(sp, fr) -> dict:
     """The manifest's `env`: mode, the face size used and, when automatic, how it was chosen."""
     if sp.env.mode != "cube":
         return {"mode": sp.env.mode, "face_size": None}
-    rec = {"mode": "cube", "face_size": fr.cubes.size if fr.cubes is not None else None}
+    rec = {"mode": "cube", "face_size": fr.cubes.size if fr.cubes is not None else None,
+           "mipmaps": fr.cubes.mipmaps if fr.cubes is not None else None}
     if fr.cube_choice:
         rec["face_size_auto"] = fr.cube_choice
     return rec

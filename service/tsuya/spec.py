@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
+from pydantic import (BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator,
                       model_validator)
 
 from .errors import SpecError
@@ -208,6 +208,10 @@ class EnvSpec(Strict):
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         0.02, description="auto face size: the largest predicted 99.9th-percentile error of "
                           "interior pixels against the float64 reference (linear RGBA units)")
+    mipmaps: StrictBool | Literal["auto"] = Field(
+        "auto", description="build and sample the cube's mipmaps; auto: only when the face is "
+                            "larger than the shading resolution (short side), where the lookup "
+                            "minifies it")
 
 
 class AASpec(Strict):

@@ -155,7 +155,7 @@ class Bench:
         pts = []
         for fp in (0.15, 0.3):
             for n in (128, 256, 512, 1024):
-                for s in SIZES[:6]:
+                for s in (s for s in SIZES[:6] if s <= n):   # the sizes auto chooses from
                     r = self.row("fit", "sphere", n, {"mode": "cube", "face_size": s}, AAS[0], 1, level=6,
                                  ss=3 if n <= 512 else 2, footprint=(fp, fp))
                     pts.append((s, n, fp, r["p999_int"]))
@@ -184,8 +184,9 @@ class Bench:
 
 
 def fit_points(P: np.ndarray) -> dict:
-    """Least squares in log error over points (S, n, w, p99.9); beta held in [0, 2] (a
-    smaller footprint never needs a coarser cube)."""
+    """Least squares in log error over points (S, n, w, p99.9), beta held in [0, 2] (a
+    smaller footprint never needs a coarser cube), then scaled so that no fit point is
+    above its prediction."""
     from scipy.optimize import least_squares
 
     def resid(c):
@@ -195,7 +196,10 @@ def fit_points(P: np.ndarray) -> dict:
     sol = least_squares(resid, x0=[np.log(9.0), np.log(12.0), 1.5, 0.3],
                         bounds=([-10, -10, 0.1, 0.0], [10, 10, 4.0, 2.0]))
     a, b = np.exp(sol.x[:2])
-    coef = {"a": round(float(a), 4), "b": round(float(b), 4), "alpha": round(float(sol.x[2]), 4),
+    # scaled up to bound every fit point: the tolerance is a bound, not a typical error
+    m = CubeModel(a, b, sol.x[2], sol.x[3])
+    k = max(e / m.predict(s, n, w) for s, n, w, e in P)
+    coef = {"a": round(float(a * k), 4), "b": round(float(b * k), 4), "alpha": round(float(sol.x[2]), 4),
             "beta": round(float(sol.x[3]), 4)}
     m = CubeModel(**coef)
     rel = [m.predict(s, n, w) / e for s, n, w, e in P]

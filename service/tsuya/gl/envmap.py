@@ -2,7 +2,8 @@
 
 moderngl cannot attach a cube face to a framebuffer, so each face is rendered into a 2D
 half-float target, copied into a GL buffer with `read_into` and from there into the face
-with `cube.write` (the copy stays on the GPU). Then mipmaps, sampled seamlessly.
+with `cube.write` (the copy stays on the GPU). Then mipmaps, where the lookup minifies
+the cube (cubesize.needs_mipmaps); sampled seamlessly.
 
 When only the keyed position moved, Env changed only where the highlight was or now is:
 those texels (a conservative box per face, found by projecting the two footprints onto
@@ -85,9 +86,13 @@ class LayerEnv:
 class CubeBuilder:
     """Renders Env into a cube map per layer; skips layers whose position did not change."""
 
-    def __init__(self, ctx: moderngl.Context, programs: Programs, size: int, layers: int):
+    def __init__(self, ctx: moderngl.Context, programs: Programs, size: int, layers: int,
+                 mipmaps: bool = True):
         self.ctx = ctx
         self.size = size
+        self.mipmaps = mipmaps
+        self._filter = ((moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR) if mipmaps
+                        else (moderngl.LINEAR, moderngl.LINEAR))
         self._finish = finisher(ctx)
         self.prog = programs.get("fullscreen.vert", "cube_face.frag")
         self.vao = ctx.vertex_array(self.prog, [])
@@ -97,7 +102,7 @@ class CubeBuilder:
         self.cubes = []
         for _ in range(layers):
             cube = ctx.texture_cube((size, size), 4, dtype="f2")
-            cube.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            cube.filter = self._filter
             self.cubes.append(cube)
         self._built: list[tuple | None] = [None] * layers
         self._boxes: list[dict | None] = [None] * layers   # face boxes of each cube's highlight
@@ -141,8 +146,9 @@ class CubeBuilder:
             self.fbo.read_into(self.buffer, viewport=box, components=4, dtype="f2")
             self.cubes[i].write(face, self.buffer, viewport=box)
         self.fbo.scissor = None
-        self.cubes[i].build_mipmaps()
-        self.cubes[i].filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        if self.mipmaps:
+            self.cubes[i].build_mipmaps()
+            self.cubes[i].filter = self._filter
         self._built[i] = key
         self.rebuilds += 1
         self.texels = sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes.values())

@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 import moderngl
 import numpy as np
 
+from ..cubesize import needs_mipmaps
 from ..method.frame import Camera, Cel
 from ..method.normals import pseudo_offsets
-from . import textures
+from . import culling, textures
 from .context import finisher
 from .envmap import CubeBuilder, LayerEnv
 from .programs import Programs
@@ -59,6 +60,7 @@ class Timings:
     draw_ms: float = 0.0
     readback_ms: float = 0.0
     cube_rebuilds: int = 0
+    culled: bool = False      # back faces were culled (a closed mesh seen from outside)
 
 
 @dataclass
@@ -73,14 +75,18 @@ class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
     cube_choice: dict | None = None   # how an automatic face size was chosen (runner sets it)
+    cull_closed = True                # cull back faces of a closed mesh seen from outside
 
     def __init__(self, ctx: moderngl.Context, programs: Programs, mesh, origin: np.ndarray,
                  radius: float, layers: list[GpuLayer], cel: Cel, base: str, base_color,
-                 env_mode: str, face_size: int, targets: Targets, projection: str):
+                 env_mode: str, face_size: int, targets: Targets, projection: str,
+                 mipmaps: bool | None = None):
         self.ctx, self.programs = ctx, programs
         self.layers, self.cel, self.targets = layers, cel, targets
         self.env_mode = env_mode
         self.origin = np.asarray(origin, dtype=np.float64)
+        self.radius = float(radius)
+        self.closed = culling.closed_outward(mesh.positions, mesh.faces)
         self.base_color = tuple(float(c) for c in base_color)
         self._objs: list = []
         self.cubes = None
@@ -90,7 +96,9 @@ class FrameRenderer:
             self._upload_mesh(mesh, radius)
             self._make_targets()
             if env_mode == "cube" and layers:
-                self.cubes = CubeBuilder(ctx, programs, face_size, len(layers))
+                if mipmaps is None:
+                    mipmaps = needs_mipmaps(face_size, min(self.shade_size))
+                self.cubes = CubeBuilder(ctx, programs, face_size, len(layers), mipmaps)
         except BaseException:
             self._release_own()  # the layers' textures stay the caller's to release
             raise
@@ -332,10 +340,17 @@ class FrameRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         self.shade_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        tm.culled = self.cull_closed and self.closed and culling.outside(view, self.radius, camera.near)
+        if tm.culled:
+            ctx.front_face = "cw"   # the y-flipped projection winds outward faces clockwise
+            ctx.enable(moderngl.CULL_FACE)
         for first, count, bits in self.draws:
             if self.defines["MASK_FACES"]:
                 self.prog["u_mask_bits"].value = bits
             self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
+        if tm.culled:
+            ctx.disable(moderngl.CULL_FACE)
+            ctx.front_face = "ccw"
         if self.resolve is not None:
             for j, tex in enumerate(self.shade_texs):
                 tex.use(j)

@@ -1,0 +1,135 @@
+"""Back-face culling of closed meshes (gl.culling): which meshes count as closed, when a
+frame may cull, and that culling leaves the image as it was (measured against the float64
+reference where the two differ)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from tsuya import runner as R
+from tsuya.bench import scenes
+from tsuya.gl.culling import closed_outward, outside
+from tsuya.method.angles import direction, relative
+from tsuya.spec import parse_spec
+
+
+def _sphere(level=2):
+    s = trimesh.creation.icosphere(subdivisions=level)
+    return np.asarray(s.vertices, np.float64), np.asarray(s.faces, np.int64)
+
+
+def test_a_sphere_is_closed_and_outward():
+    v, f = _sphere()
+    assert closed_outward(v, f)
+
+
+def test_inside_out_open_or_doubly_used_edges_are_not_closed():
+    v, f = _sphere()
+    assert not closed_outward(v, f[:, ::-1])               # wound inward
+    assert not closed_outward(v, f[1:])                    # a hole
+    assert not closed_outward(v, np.vstack([f, f[:1]]))    # a face twice: an edge used twice one way
+    g = f.copy()
+    g[0] = g[0, ::-1]                                      # one face flipped: inconsistent winding
+    assert not closed_outward(v, g)
+    assert not closed_outward(v[:0], f[:0])
+
+
+def test_pieces_seams_and_degenerate_faces():
+    v, f = _sphere()
+    # two separate spheres: closed; one of them inside out: not
+    v2 = np.vstack([v, v * 0.5 + 3.0])
+    assert closed_outward(v2, np.vstack([f, f + len(v)]))
+    assert not closed_outward(v2, np.vstack([f, f[:, ::-1] + len(v)]))
+    # a shell inside out within an outward one (a room inside a box): not closed outward
+    v3 = np.vstack([v, v * 0.5])
+    assert not closed_outward(v3, np.vstack([f, f[:, ::-1] + len(v)]))
+    # vertices split at a seam (same position, separate index) still close the surface
+    seam = f.copy()
+    dup = np.vstack([v, v[f[:10].ravel()]])
+    seam[:10] = len(v) + np.arange(30).reshape(10, 3)
+    assert closed_outward(dup, seam)
+    # a zero-area face (a repeated vertex) and an unused vertex change nothing
+    assert closed_outward(np.vstack([v, [[9.0, 9.0, 9.0]]]), np.vstack([f, [[0, 0, 1]]]))
+    # but a seam split by a tiny offset is a crack, not a closed surface
+    crack = dup.copy()
+    crack[len(v):len(v) + 3] += 1e-7
+    assert not closed_outward(crack, seam)
+
+
+def test_outside_means_the_bounding_sphere_is_beyond_the_near_plane():
+    view = np.eye(4)
+    view[2, 3] = -5.0                     # the origin 5 units in front of the eye
+    assert outside(view, 1.0, 0.1)
+    assert not outside(view, 4.95, 0.1)   # the near plane cuts the sphere
+    assert not outside(view, 6.0, 0.1)    # the eye is inside it
+    view[2, 3] = 5.0                      # behind the eye
+    assert not outside(view, 1.0, 0.1)
+
+
+def _frames(folder, spec, cull, n=3):
+    job = parse_spec(spec, folder)
+    fr, fitted, mesh = R.build(job, RENDERER[0])
+    fr.cull_closed = cull
+    out = []
+    try:
+        arrays = fr.new_arrays()
+        for f in R.job_frames(job.spec)[:n]:
+            cam = R.make_camera(job, f, fitted)
+            drx, dry = relative(f.view, f.light)
+            tm = fr.render(cam, direction(*f.light), [p.at(drx, dry) for p in job.paths], arrays)
+            out.append((arrays.exr["beauty"].astype(np.float32), arrays.png.copy(), tm.culled, cam))
+        return out, fr.closed
+    finally:
+        fr.release()
+
+
+RENDERER = []
+
+
+@pytest.fixture(autouse=True)
+def _renderer(renderer):
+    RENDERER[:] = [renderer]
+
+
+@pytest.mark.parametrize("aa", [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}])
+def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(tmp_path, aa, failure_dir):
+    spec = scenes.job_spec(tmp_path, "sphere", 160, {"mode": "cube", "face_size": 128}, aa, 3, level=4)
+    culled, closed = _frames(tmp_path, spec, True)
+    full, _ = _frames(tmp_path, spec, False)
+    assert closed
+    assert all(c[2] for c in culled) and not any(c[2] for c in full)
+    for (a, pa, _, _), (b, pb, _, _) in zip(culled, full):
+        diff = np.abs(a - b).max(axis=2)
+        covered = (a[..., 3] > 0) | (b[..., 3] > 0)
+        # where front and back faces meet at the rim their depths tie within the depth
+        # buffer's precision: without culling a back face can win such a pixel. Elsewhere
+        # (two pixels in from any uncovered pixel) the images must be bit-identical.
+        from scipy.ndimage import binary_erosion
+        interior = binary_erosion((a[..., 3] >= 1.0) & (b[..., 3] >= 1.0), iterations=2)
+        if diff[interior].max() > 0 or np.count_nonzero(diff) > 0.002 * covered.sum():
+            failure_dir.save("culled", a)
+            failure_dir.save("not_culled", b)
+            failure_dir.save("diff", diff, scale=10.0)
+        assert diff[interior].max() == 0.0
+        assert np.count_nonzero(diff) <= 0.002 * covered.sum()
+        assert np.array_equal(pa[interior], pb[interior])
+
+
+def test_open_meshes_and_a_camera_inside_are_not_culled(tmp_path):
+    # an open hemisphere seen from its open side shows its inside (back faces)
+    v, f = _sphere(3)
+    keep = v[f].mean(axis=1)[:, 2] < 0.0
+    scenes.write_obj(tmp_path / "bowl.obj", v, f[keep], v)
+    spec = scenes.job_spec(tmp_path, "sphere", 96, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
+    spec["mesh"]["path"] = "bowl.obj"
+    spec["camera"] = {"rx": 0.0, "ry": 0.0, "fov": 30.0, "distance": 5.0}
+    frames, closed = _frames(tmp_path, spec, True, n=1)
+    assert not closed and not frames[0][2]
+    assert (frames[0][0][..., 3] > 0).mean() > 0.2      # the inside of the bowl is drawn
+    # the closed sphere with the eye inside it: nothing may be culled
+    spec = scenes.job_spec(tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
+    spec["camera"]["distance"] = 0.5
+    frames, closed = _frames(tmp_path, spec, True, n=1)
+    assert closed and not frames[0][2]
+    assert (frames[0][0][..., 3] > 0).all()             # the inside fills the view
