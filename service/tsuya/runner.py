@@ -12,7 +12,7 @@ import hashlib
 import json
 import os
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -227,24 +227,40 @@ def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[
     return np.concatenate([p.astype(dt, copy=False) for p in parts], axis=2), chans, fmts
 
 
+def _pixel_hash(px: np.ndarray) -> str:
+    """SHA-256 of the pixels' bytes in C order, hashed in place (no copy)."""
+    return hashlib.sha256(memoryview(np.ascontiguousarray(px)).cast("B")).hexdigest()
+
+
 def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: bool,
-                 compression: str) -> dict:
-    """Encode one frame (runs in the writer thread). Returns files and pixel hashes."""
+                 compression: str, png_pool: Executor | None = None) -> dict:
+    """Encode one frame (runs in the writer thread). Returns files and pixel hashes.
+
+    With `png_pool` the PNG is encoded there while this thread writes the EXR: the two
+    encoders are independent, and the frame is done when both are."""
     files, hashes = {}, {}
-    if want_exr:
-        px, chans, fmts = exr_pixels(arrays, names)
-        p = base.parent / (base.name + ".exr")
-        # An empty DateTime keeps OpenImageIO from stamping the write time (capDate): a
-        # rerun of a frame rewrites the same bytes.
-        write_exr(p, px, chans, fmts, {**meta, "DateTime": ""}, compression=compression)
-        files["exr"], hashes["exr"] = p.name, hashlib.sha256(px.tobytes()).hexdigest()
-    if arrays.png is not None:
+
+    def png_part():
         png = arrays.png
         if png.dtype != np.uint8:
             png = np.round(np.clip(png, 0.0, 1.0) * 65535.0).astype(np.uint16)
         p = base.parent / (base.name + ".png")
         write_png(p, png, {k: v for k, v in meta.items() if k != "tsuya:job"})
-        files["png"], hashes["png"] = p.name, hashlib.sha256(png.tobytes()).hexdigest()
+        return p.name, _pixel_hash(png)
+
+    png_job = png_pool.submit(png_part) if (png_pool is not None and arrays.png is not None) else None
+    try:
+        if want_exr:
+            px, chans, fmts = exr_pixels(arrays, names)
+            p = base.parent / (base.name + ".exr")
+            # An empty DateTime keeps OpenImageIO from stamping the write time (capDate): a
+            # rerun of a frame rewrites the same bytes.
+            write_exr(p, px, chans, fmts, {**meta, "DateTime": ""}, compression=compression)
+            files["exr"], hashes["exr"] = p.name, _pixel_hash(px)
+    finally:
+        png_done = png_job.result() if png_job is not None else None   # never left running
+    if arrays.png is not None:
+        files["png"], hashes["png"] = png_done if png_job is not None else png_part()
     return {"files": files, "pixel_sha256": hashes}
 
 
@@ -288,7 +304,9 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                 rec.update(fut.result())
                 inflight[slot] = None
 
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer:
+        # The writer thread takes frames in order; each frame's PNG is encoded beside its EXR.
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer, \
+                ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-png") as png_pool:
             try:
                 for k, f in enumerate(picked):
                     if cancelled is not None and cancelled():
@@ -314,7 +332,7 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                     fut = writer.submit(_write_frame, pool[slot], names,
                                         out / f"{sp.outputs.name}.{number:04d}", meta,
                                         sp.outputs.exr is not None,
-                                        sp.outputs.exr.compression if sp.outputs.exr else "zip")
+                                        sp.outputs.exr.compression if sp.outputs.exr else "zip", png_pool)
                     inflight[slot] = (fut, rec)
                     if progress:
                         progress(k + 1, len(picked))

@@ -64,12 +64,12 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
 
     def write(arrays, base):
         t = time.perf_counter()
-        r = _runner._write_frame(arrays, ["beauty"], base, {"Software": "tsuya bench floor"}, True, "zip")
+        r = _runner._write_frame(arrays, ["beauty"], base, {"Software": "tsuya bench floor"}, True, "zip", png_pool)
         enc.append((time.perf_counter() - t) * 1e3)
         return r
 
     try:
-        with ThreadPoolExecutor(max_workers=1) as writer:
+        with ThreadPoolExecutor(max_workers=1) as writer, ThreadPoolExecutor(max_workers=1) as png_pool:
             for k, f in enumerate(job_frames(sp)):
                 slot = k % 2
                 if inflight[slot] is not None:

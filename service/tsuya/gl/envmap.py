@@ -18,7 +18,7 @@ from ..method.latlong import from_latlong
 from .context import finisher
 from .programs import Programs
 
-_MAX_GRID = 256  # most samples per side of a footprint when projecting it onto the faces
+_MAX_GRID = 96  # most samples per side of a footprint when projecting it onto the faces
 _MARGIN = 3      # texels added around each face box (bilinear and mip footprints)
 
 
