@@ -25,16 +25,19 @@ from tsuya.method.reference import Sphere, render_mesh, render_sphere
 # Tolerances on |GL - reference| over interior pixels, all RGBA channels (linear,
 # premultiplied). Measured on llvmpipe (Mesa 22.3.6, LLVM 15, EGL): the sphere scenes at
 # 128^2 vs render_sphere ss=4, worst scene (RMSE / p99.9 / max):
-#   cube 128/256/512 none   0.0036 / 0.047 / 0.089   (face size hardly matters)
-#   cube 128/256/512 ssaa2  0.0015 / 0.025 / 0.055
+#   cube 128 none (no mips)          0.0017 / 0.024 / 0.047
+#   cube 256/512 none (mips: S > n)  0.0036 / 0.047 / 0.087
+#   cube 128/256 ssaa2 (no mips)     0.0006 / 0.0061 / 0.017
+#   cube 512 ssaa2 (mips)            0.0015 / 0.025 / 0.055
 #   direct           none   0.0024 / 0.028 / 0.113   (gamma0.5: one pixel on the seam)
 #   direct           ssaa2  0.0006 / 0.008 / 0.018
 #   lookup (test 3)  cube512 0.0026 / 0.020,  direct 0.0004 / 0.005
 #   world  (test 4, 96^2)    0.0047 / 0.063   (cel terminator in view at ry 50)
 #   mesh   (test 5, 96^2)    cube 0.0058 / 0.060,  direct 0.0021 / 0.018
-# The bounds below are these with a margin of ~1.3-2x. The cube path's larger error is its
-# mip chain: box mips of an already magnified highlight blur its soft edge more than the
-# reference's box filter (no-mip sampling measured 0.0010 / 0.011 at cube 512, aa none).
+# The bounds below are these with a margin of ~1.3-2x (the mipmapped rows set them). The
+# cube path's larger error where the face exceeds the shading resolution is its mip chain:
+# box mips of an already magnified highlight blur its soft edge more than the reference's
+# box filter, which is why mips are used only there (cubesize.needs_mipmaps).
 # aa none: the cel terminator, the highlight edge and the background seam are point sampled.
 TOLERANCES = {
     # (mode, aa): (rmse, p99.9)

@@ -38,6 +38,10 @@ def test_quick_report_exists(quick):
         assert "Tsuya fps / pyrender fps" in md
     for r in res["rows"]:
         assert r["frame_ms"] > 0 and r["fps"] > 0
+    # the warm preview: a p50 and p95 from request to PNG bytes, quoted against the target
+    pv = [r for r in res["rows"] if r["group"] == "preview"]
+    assert len(pv) == 1 and 0 < pv[0]["frame_ms"] <= pv[0]["p95_ms"] and pv[0]["triangles"] > 0
+    assert "Warm preview" in md and "target p50 ≤ 30 ms" in md
 
 
 def test_quick_errors_within_tolerances(quick):

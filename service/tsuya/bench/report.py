@@ -9,7 +9,7 @@ COLUMNS = ["group", "scene", "triangles", "res", "env", "face_size", "aa", "fram
            "env_ms", "draw_ms", "readback_ms", "encode_ms", "cube_rebuilds",
            "rmse_int", "p999_int", "max_int", "rmse_sil", "p999_sil", "max_sil",
            "rmse8_int", "p999_8_int", "max8_int", "rmse8_sil", "p999_8_sil", "max8_sil",
-           "interior_px", "ref_ss", "peer", "rss_mb_after", "rss_growth_mb"]
+           "interior_px", "ref_ss", "peer", "round", "p95_ms", "rss_mb_after", "rss_growth_mb"]
 
 
 def pareto(rows: list[dict], x="frame_ms", y="p999_int") -> set[int]:
@@ -86,50 +86,52 @@ def plot(path: Path, rows: list[dict]) -> bool:
     return True
 
 
-# What the time went to: py-spy (`py-spy record -r 200 --threads`) over the peers job
-# (1024², 81920 triangles, cube 256 rebuilt every frame, EXR half ZIP + PNG, 24 frames).
-# Written by hand from that profile; rerun it after changing the frame loop.
+# What the time went to: py-spy (`py-spy record -r 200 --threads`), then each part timed
+# alone and whole-job CPU time (time.process_time) on the peers job (1024², 81920
+# triangles, cube 256 updated every frame, EXR half ZIP + PNG). Written by hand from those
+# measurements; rerun them after changing the frame loop.
 PROFILE_NOTES = """\
 ## Where the time goes (1024², the full method)
 
-Two threads share the 2 cores: the main thread (GL: llvmpipe rasterises on its own 2
-threads as well) and the writer thread, which encodes frame k while frame k+1 renders.
-Profiled with py-spy, then cProfile of the main thread after the changes below
-(82k-triangle sphere, cube 256 rebuilt every frame, EXR half ZIP + PNG, ~100 ms a frame):
+Four threads share the 2 cores: the main thread (GL calls; llvmpipe rasterises on 2
+threads of its own) and the writer, which encodes frame k while frame k+1 renders: one
+thread writes the EXR while a second writes the PNG. Each part timed alone, one frame at a
+time (82k-triangle sphere, cube 256 updated every frame, EXR half ZIP + PNG):
 
-- **Main thread, per frame:** waiting on `ctx.finish` for the rasteriser ~50 ms (the
-  frame pass; its environment lookup alone is ~13 ms of it), waiting for the writer to
-  free a readback slot ~28 ms, `read_into` ~14 ms (six cube-face copies and the frame),
-  `vao.render` ~11 ms (llvmpipe's vertex work for 82k triangles runs on this thread),
-  `build_mipmaps` ~6.5 ms.
-- **Writer thread, per frame, alone on a core:** ~49 ms (EXR ZIP 26, PNG level 1 Up 10,
-  SHA-256 of the pixels 9, fsync); sharing the cores with the rasteriser it takes about
-  twice that, and it is what bounds the frame rate at 1024².
-- **The GIL was the overlap killer:** moderngl holds the GIL while it waits
-  (`ctx.finish`, and `read_into` of a frame still being drawn), so the writer thread sat
-  idle for the whole raster wait (a 1 ms sleeper woke twice in a 60 ms frame). The
-  renderer now waits with `glFinish` called through ctypes, which releases the GIL, and
-  the writer encodes meanwhile (the sleeper wakes ~30 times; the 1024² sphere job went
-  from ~110 to ~83 ms a frame in a side-by-side run). `vao.render` still holds the GIL
-  for its ~11 ms of vertex work. The floor peer waits the same way.
-- **Changed for speed:** `write_exr` checks float16 readback on its bit patterns and
-  clamps only when an Inf is there (it converted every frame: 51 → 22 ms for a 1024²
-  half EXR; the frame pass now clamps colour to ±65504 itself); without anti-aliasing
-  the frame pass encodes the sRGB PNG target itself (the resolve pass cost ~14 ms at
-  1024²); face masks are separate draws with the layer bits as a uniform (faces sorted
-  once), so a masked layer costs nothing on faces that do not carry it and the
-  per-fragment mask fetch is gone; the beauty-only EXR is handed to the writer without a
-  copy; readback buffers are preallocated (two slots) and RSS stays flat over 1,000
-  frames (the scaling table).
-- **The cube map** is updated only where the highlight was and now is (a box per face
-  from the two footprints projected onto the faces; bit-identical to a full rebuild,
-  `tests/test_envmap.py`): a keyed turntable re-renders a few percent of the texels, and
-  what remains of the environment cost is `build_mipmaps` (~5 ms at face 256) and the
-  face-box projection (~2.5 ms).
-- **Why the targets are out of reach here:** the floor encodes the same way but its
-  constant-colour frames compress faster, and it has no environment at all. On 2 cores
-  the CPU work of encode + raster is the frame time; fsync (~5 % of the writer) is kept
-  for durable outputs.
+- **Main thread, per frame:** the cube update ~4 ms (face boxes 0.9, six face passes and
+  copies), the draw call ~5 ms (llvmpipe's vertex work runs on this thread and holds the
+  GIL), the raster wait ~29 ms (the cube lookup is ~12 ms of it), readback ~2 ms.
+- **Writer, per frame:** EXR ZIP ~25 ms wall, ~36 ms CPU (OpenEXR's own threads;
+  OpenImageIO's write path is ~10 ms of it even uncompressed), PNG (zlib level 1, Up)
+  ~14 ms, SHA-256 of both pixel buffers ~7-10 ms.
+- **The whole job is CPU-bound:** ~136-143 ms of CPU per frame with 1.77 cores busy
+  (the floor: ~95-100 ms). Of Tsuya's ~40 ms more, ~13 ms is encoding a shaded image
+  rather than a constant colour (EXR 38 against 29 ms of CPU, PNG 19 against 15) and the
+  rest the frame pass's fragment work. Encoding alone is ~55 ms of CPU, fixed by what
+  the target asks for (EXR half ZIP + PNG + the manifest's pixel hashes): so 3× pyrender
+  (≤ ~56 ms a frame) is out of reach on two cores; the floor ratio is at its target.
+- **Changed for speed, this round** (side-by-side, 1024², 30-frame job, medians of 3):
+  - *back faces culled* where that cannot change the image (`gl.culling`: every piece of
+    the mesh closed and wound outward, its bounding sphere beyond the near plane): the
+    draw went from ~74 to ~51 ms alone, the job from ~110 to ~88 ms a frame;
+  - *the cube's mip chain only where the face is larger than the frame*
+    (`env.mipmaps: auto`): at a texel per pixel its blur was most of the cube's error
+    (sweep and tests/test_mipmaps.py), and llvmpipe's mipmapped cube lookup cost ~14 ms
+    more than the bilinear one (plus ~5 ms of `build_mipmaps`): ~88 → ~77 ms;
+  - *face boxes from a coarser footprint grid* (3.6 → 0.9 ms, still bit-identical to
+    full rebuilds), *the PNG encoded beside the EXR* and *pixel hashes without a copy*:
+    ~77 → ~68 ms. The floor writes the same way.
+- **Changed for speed, earlier:** the wait for the rasteriser without the GIL (ctypes
+  `glFinish`; moderngl's `ctx.finish` and `read_into` hold it, so the writer sat idle),
+  the half-EXR fast path (NaN/Inf checked on bit patterns: 51 → 22 ms), the PNG encoded
+  in the frame pass without anti-aliasing (no resolve pass), face masks as draws, the
+  cube map updated only where the highlight was and now is, preallocated readback (RSS
+  flat over 1,000 frames, the scaling table).
+- **Left:** the draw call's vertex work still holds the GIL (~5 ms); the frame pass's
+  fragment work is ~2.5× the floor's (the cube lookup, pseudo normals, two targets);
+  `LP_NUM_THREADS` 1, 3 and 4 were all slower than the default 2; OpenEXR's thread pool
+  off (`exr_threads -1`) measured the same; zip levels 2-5 cost the same CPU (level 1
+  more); fsync (~5 % of the writer) is kept for durable outputs.
 """
 
 
@@ -144,6 +146,13 @@ def write(out: Path, result: dict) -> None:
     has_plot = plot(out / f"{name}.png", rows)
     (out / f"{name}.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
     (out / f"{name}.md").write_text(markdown(result, name, has_plot))
+
+
+def _median_row(rows: list[dict]) -> dict | None:
+    """The row of median frame time (the lower middle of an even count), or None."""
+    if not rows:
+        return None
+    return sorted(rows, key=lambda r: r["frame_ms"])[(len(rows) - 1) // 2]
 
 
 def _group(rows, g):
@@ -173,16 +182,19 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
          "the EXR, and in 8-bit sRGB steps (the PNG over black); **int** = interior pixels (fully "
          "covered, not next to a partly covered one), **sil** = silhouette (the other covered "
          "pixels). Run-to-run noise of the times is ±15-30 %: compare ratios within one run.", ""]
-    pe = {r.get("peer"): r for r in _group(rows, "peers")}
+    prs = _group(rows, "peers")
+    pe = {k: _median_row([r for r in prs if r.get("peer") == k]) for k in ("tsuya", "floor", "pyrender")}
     if pe.get("tsuya"):
         t = pe["tsuya"]
+        n_rounds = len({r.get("round", 0) for r in prs})
         L += ["## Peers, same mesh, resolution and camera path", "",
               f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
               "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
               "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
               "(half + RGBA8) and encodes it exactly as Tsuya does (the runner's `_write_frame`, writer "
               "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "
-              "readback), PNG with the same writer settings, one frame after another, in a child process.", "",
+              "readback), PNG with the same writer settings, one frame after another, in a child process. "
+              f"The three ran in {n_rounds} interleaved round(s); the table shows each one's median round.", "",
               "| renderer | ms/frame | fps | draw | encode |", "|---|---|---|---|---|"]
         for k in ("tsuya", "floor", "pyrender"):
             if pe.get(k):
@@ -190,14 +202,29 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
                 L.append(f"| {k} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_f(r.get('draw_ms'))} | "
                          f"{_f(r.get('encode_ms'))} |")
         L.append("")
+
+        def per_round(other, f):
+            by = {r.get("round", 0): r for r in prs if r.get("peer") == other}
+            xs = [f(r, by[r.get("round", 0)]) for r in prs if r.get("peer") == "tsuya" and r.get("round", 0) in by]
+            return f" (rounds: {', '.join(f'{x:.2f}' for x in xs)})" if len(xs) > 1 else ""
+
         if pe.get("floor"):
             L.append(f"- Tsuya / floor frame time: **{t['frame_ms'] / pe['floor']['frame_ms']:.2f}×** "
-                     "(target ≤ 1.3×)")
+                     "(target ≤ 1.3×)" + per_round("floor", lambda a, b: a["frame_ms"] / b["frame_ms"]))
         if pe.get("pyrender"):
-            L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pe['pyrender']['fps']:.2f}×** (target ≥ 3×)")
+            L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pe['pyrender']['fps']:.2f}×** (target ≥ 3×)"
+                     + per_round("pyrender", lambda a, b: a["fps"] / b["fps"]))
         else:
             L.append("- pyrender: not installed or failed, no ratio")
         L.append("")
+    for pv in _group(rows, "preview"):
+        L += ["## Warm preview (256², cached mesh)", "",
+              f"The service's preview path in process (`live.LiveRenderer.frame` + `live.encode_png`, "
+              f"what `POST /v1/preview` runs; the HTTP layer is measured under load by "
+              f"tests/api/test_load.py): the {pv['triangles']}-triangle sphere, face size {pv['env']}, "
+              f"{pv['frames']} requests with new angles each, the first (build, {pv['first_ms']:.0f} ms) "
+              f"excluded. From request to PNG bytes: **p50 {pv['frame_ms']:.1f} ms**, p95 "
+              f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).", ""]
     sweep = _group(rows, "sweep")
     if sweep:
         front = pareto(sweep)
@@ -224,9 +251,11 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
               f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
               f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
               f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/cube_model.json`; "
-              "`face_size: auto` picks the smallest power of two (32–2048) whose prediction is within "
+              "`face_size: auto` picks the smallest power of two from 32 up to the shading resolution "
+              "(the faces sampled without mipmaps; the fit uses only those) whose prediction is within "
               "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
-              "discretisation term alone is within it.", ""]
+              "discretisation term alone is within it. The fit is scaled so that no fit point lies above "
+              "its prediction.", ""]
         if result.get("verify"):
             L += ["| scene | res | AA | footprint | tolerance | chosen S | predicted p99.9 | measured p99.9 |",
                   "|---|---|---|---|---|---|---|---|"]

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import measure, peers, scenes
+from ..spec import parse_spec
 from ..cubesize import MODEL_FILE, CubeModel, SIZES
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
@@ -116,25 +117,62 @@ class Bench:
             self.row("auto", scene, r_, {"mode": "cube", "face_size": "auto"}, AAS[0], nf, level=level, ss=3)
 
     def peers(self):
+        """Tsuya, the floor and pyrender on one job, in interleaved rounds (3, or 1 when
+        quick): each row carries its round, the report quotes medians and each round's ratios."""
         q = self.quick
         res, level, nf = (256, 5, 6) if q else (1024, 6, 16)
-        self.log(f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG)")
+        rounds = 1 if q else 3
+        self.log(f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG), {rounds} rounds")
         folder = self.work / "peers"
         spec = scenes.job_spec(folder, "sphere", res, ENVS[3], AAS[0], nf, level=level)
-        ts = self.row("peers", "sphere", res, ENVS[3], AAS[0], nf, level=level, ss=None, peer="tsuya")
-        fl = peers.floor_run(self.renderer, folder, spec)
-        tri = ts["triangles"]
-        base = {"group": "peers", "scene": "sphere", "triangles": tri, "res": res, "aa": "-"}
-        self.rows.append({**base, "env": "floor", "peer": "floor", "frames": fl["frames"],
-                          "frame_ms": round(fl["frame_ms"], 3), "draw_ms": round(fl["draw_ms"], 3),
-                          "encode_ms": round(fl["encode_ms"], 3), "fps": round(1e3 / fl["frame_ms"], 2)})
-        self.log(f"  floor {fl['frame_ms']:.1f} ms/frame")
-        pr = peers.pyrender_run(folder, spec)
-        if pr:
-            self.rows.append({**base, "env": "pyrender", "aa": "msaa4", "peer": "pyrender", "frames": pr["frames"],
-                              "frame_ms": round(pr["frame_ms"], 3), "draw_ms": round(pr["draw_ms"], 3),
-                              "encode_ms": round(pr["encode_ms"], 3), "fps": round(1e3 / pr["frame_ms"], 2)})
-            self.log(f"  pyrender {pr['frame_ms']:.1f} ms/frame")
+        for k in range(rounds):
+            ts = self.row("peers", "sphere", res, ENVS[3], AAS[0], nf, level=level, ss=None, peer="tsuya",
+                          round=k)
+            base = {"group": "peers", "scene": "sphere", "triangles": ts["triangles"], "res": res, "aa": "-",
+                    "round": k}
+            fl = peers.floor_run(self.renderer, folder, spec)
+            self.rows.append({**base, "env": "floor", "peer": "floor", "frames": fl["frames"],
+                              "frame_ms": round(fl["frame_ms"], 3), "draw_ms": round(fl["draw_ms"], 3),
+                              "encode_ms": round(fl["encode_ms"], 3), "fps": round(1e3 / fl["frame_ms"], 2)})
+            self.log(f"  floor {fl['frame_ms']:.1f} ms/frame")
+            pr = peers.pyrender_run(folder, spec)
+            if pr:
+                self.rows.append({**base, "env": "pyrender", "aa": "msaa4", "peer": "pyrender",
+                                  "frames": pr["frames"], "frame_ms": round(pr["frame_ms"], 3),
+                                  "draw_ms": round(pr["draw_ms"], 3), "encode_ms": round(pr["encode_ms"], 3),
+                                  "fps": round(1e3 / pr["frame_ms"], 2)})
+                self.log(f"  pyrender {pr['frame_ms']:.1f} ms/frame")
+
+    def preview(self):
+        """A warm 256² preview of a cached mesh (the 82k-triangle sphere), as the service's
+        previewer makes it: `live.LiveRenderer.frame` + `live.encode_png`, new angles each
+        request (no cache hit can help), the first request (build) excluded."""
+        from ..live import LiveRenderer, encode_png
+        from ..sequence import FrameAngles
+
+        n = 10 if self.quick else 60
+        self.log(f"preview: 256², {n} requests")
+        folder = self.work / "preview"
+        spec = scenes.job_spec(folder, "sphere", 256, {"mode": "cube", "face_size": "auto"}, AAS[0], 1,
+                               level=6, exr=False)
+        job = parse_spec(spec, folder)
+        live = LiveRenderer(self.renderer)
+        ms, tris = [], None
+        try:
+            for k in range(n + 1):
+                t = time.perf_counter()
+                png, info = live.frame(job, FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0)))
+                encode_png(png)
+                ms.append((time.perf_counter() - t) * 1e3)
+            tris = next(iter(live._built.values())).fr.n_faces
+        finally:
+            live.release()
+        warm = np.array(ms[1:])
+        self.rows.append({"group": "preview", "scene": "sphere", "triangles": tris,
+                          "res": 256, "env": f"auto{info['face_size']}", "aa": "none", "frames": n,
+                          "frame_ms": round(float(np.median(warm)), 3), "fps": round(1e3 / float(np.median(warm)), 2),
+                          "p95_ms": round(float(np.percentile(warm, 95)), 3), "first_ms": round(ms[0], 1)})
+        self.log(f"  preview p50 {np.median(warm):.1f} ms, p95 {np.percentile(warm, 95):.1f} ms")
 
     def scaling(self):
         self.log("scaling")
@@ -244,6 +282,7 @@ def run(out: Path, quick: bool = False, fit: bool = False, scaling: bool | None 
         info = machine(b.renderer)
         b.sweep()
         b.peers()
+        b.preview()
         model = verify = None
         if fit:
             model = b.fit_model()
