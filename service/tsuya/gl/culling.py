@@ -26,8 +26,7 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(f) == 0 or len(p) == 0:
         return False
-    q, inv = np.unique(p, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    q, inv = _merge_equal(p)
     f = inv[f]
     f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
     if len(f) == 0:
@@ -47,6 +46,18 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     per_piece = np.bincount(piece, weights=vol)[np.unique(piece)]   # pieces that have faces
     scale = float(np.ptp(q, axis=0).max()) ** 3
     return bool((per_piece > 1e-9 * scale).all())
+
+
+def _merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of (n, 3) `p` and each row's index among them (np.unique(axis=0),
+    by a lexsort: several times faster on large meshes)."""
+    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    sp = p[order]
+    first = np.ones(len(p), dtype=bool)
+    first[1:] = np.any(sp[1:] != sp[:-1], axis=1)
+    inv = np.empty(len(p), dtype=np.int64)
+    inv[order] = np.cumsum(first) - 1
+    return sp[first], inv
 
 
 def outside(view: np.ndarray, radius: float, near: float) -> bool:
