@@ -145,3 +145,20 @@ def test_vertex_merge_matches_numpy_unique():
     uq, uinv = np.unique(p, axis=0, return_inverse=True)
     assert np.array_equal(q, uq) and np.array_equal(inv, uinv.reshape(-1))
     assert np.array_equal(q[inv], p)
+
+
+def test_real_meshes_of_shared_assets():
+    """spot and the vertex-coloured box are closed; Suzanne, the Utah teapot and Godette's
+    VRM each have edges that only one face uses (or one used twice the same way)."""
+    from pathlib import Path
+
+    from tsuya.io.meshes import load_mesh
+
+    assets = Path(__file__).resolve().parents[2] / "shared" / "assets"
+    want = {"spot/spot.obj": True, "suzanne/suzanne.obj": False, "teapot/teapot.obj": False,
+            "godette_vrm/Godette_vrm_v4.vrm": False, "boxvertexcolors/BoxVertexColors.gltf": True}
+    got = {}
+    for rel in want:
+        m = load_mesh(assets / rel)
+        got[rel] = closed_outward(m.positions, m.faces)
+    assert got == want
