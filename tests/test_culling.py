@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.ndimage import binary_erosion
 
 from tsuya import runner as R
 from tsuya.bench import scenes
-from tsuya.gl.culling import closed_outward, outside
+from tsuya.gl.culling import outside
+from tsuya.io.meshes import closed_outward
 from tsuya.method.angles import direction, relative
 from tsuya.spec import parse_spec
 
@@ -67,9 +69,9 @@ def test_outside_means_the_bounding_sphere_is_beyond_the_near_plane():
     assert not outside(view, 1.0, 0.1)
 
 
-def _frames(folder, spec, cull, n=3):
+def _frames(renderer, folder, spec, cull, n=3):
     job = parse_spec(spec, folder)
-    fr, fitted, mesh = R.build(job, RENDERER[0])
+    fr, fitted, mesh = R.build(job, renderer)
     fr.cull_closed = cull
     out = []
     try:
@@ -84,19 +86,11 @@ def _frames(folder, spec, cull, n=3):
         fr.release()
 
 
-RENDERER = []
-
-
-@pytest.fixture(autouse=True)
-def _renderer(renderer):
-    RENDERER[:] = [renderer]
-
-
 @pytest.mark.parametrize("aa", [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}])
-def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(tmp_path, aa, failure_dir):
+def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(renderer, tmp_path, aa, failure_dir):
     spec = scenes.job_spec(tmp_path, "sphere", 160, {"mode": "cube", "face_size": 128}, aa, 3, level=4)
-    culled, closed = _frames(tmp_path, spec, True)
-    full, _ = _frames(tmp_path, spec, False)
+    culled, closed = _frames(renderer, tmp_path, spec, True)
+    full, _ = _frames(renderer, tmp_path, spec, False)
     assert closed
     assert all(c[2] for c in culled) and not any(c[2] for c in full)
     for (a, pa, _, _), (b, pb, _, _) in zip(culled, full):
@@ -105,7 +99,6 @@ def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(tmp_p
         # where front and back faces meet at the rim their depths tie within the depth
         # buffer's precision: without culling a back face can win such a pixel. Elsewhere
         # (two pixels in from any uncovered pixel) the images must be bit-identical.
-        from scipy.ndimage import binary_erosion
         interior = binary_erosion((a[..., 3] >= 1.0) & (b[..., 3] >= 1.0), iterations=2)
         if diff[interior].max() > 0 or np.count_nonzero(diff) > 0.002 * covered.sum():
             failure_dir.save("culled", a)
@@ -116,7 +109,7 @@ def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(tmp_p
         assert np.array_equal(pa[interior], pb[interior])
 
 
-def test_open_meshes_and_a_camera_inside_are_not_culled(tmp_path):
+def test_open_meshes_and_a_camera_inside_are_not_culled(renderer, tmp_path):
     # an open hemisphere seen from its open side shows its inside (back faces)
     v, f = _sphere(3)
     keep = v[f].mean(axis=1)[:, 2] < 0.0
@@ -124,19 +117,19 @@ def test_open_meshes_and_a_camera_inside_are_not_culled(tmp_path):
     spec = scenes.job_spec(tmp_path, "sphere", 96, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
     spec["mesh"]["path"] = "bowl.obj"
     spec["camera"] = {"rx": 0.0, "ry": 0.0, "fov": 30.0, "distance": 5.0}
-    frames, closed = _frames(tmp_path, spec, True, n=1)
+    frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
     assert not closed and not frames[0][2]
     assert (frames[0][0][..., 3] > 0).mean() > 0.2      # the inside of the bowl is drawn
     # the closed sphere with the eye inside it: nothing may be culled
     spec = scenes.job_spec(tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
     spec["camera"]["distance"] = 0.5
-    frames, closed = _frames(tmp_path, spec, True, n=1)
+    frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
     assert closed and not frames[0][2]
     assert (frames[0][0][..., 3] > 0).all()             # the inside fills the view
 
 
 def test_vertex_merge_matches_numpy_unique():
-    from tsuya.gl.culling import _merge_equal
+    from tsuya.io.meshes import _merge_equal
 
     rng = np.random.default_rng(3)
     p = rng.integers(0, 4, (500, 3)).astype(np.float64)   # many exact duplicates

@@ -233,11 +233,11 @@ def _pixel_hash(px: np.ndarray) -> str:
 
 
 def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: bool,
-                 compression: str, png_pool: Executor | None = None) -> dict:
+                 compression: str, png_pool: Executor) -> dict:
     """Encode one frame (runs in the writer thread). Returns files and pixel hashes.
 
-    With `png_pool` the PNG is encoded there while this thread writes the EXR: the two
-    encoders are independent, and the frame is done when both are."""
+    The PNG is encoded in `png_pool` while this thread writes the EXR: the two encoders
+    are independent, and the frame is done when both are."""
     files, hashes = {}, {}
 
     def png_part():
@@ -248,7 +248,7 @@ def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: b
         write_png(p, png, {k: v for k, v in meta.items() if k != "tsuya:job"})
         return p.name, _pixel_hash(png)
 
-    png_job = png_pool.submit(png_part) if (png_pool is not None and arrays.png is not None) else None
+    png_job = png_pool.submit(png_part) if arrays.png is not None else None
     try:
         if want_exr:
             px, chans, fmts = exr_pixels(arrays, names)
@@ -258,9 +258,8 @@ def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: b
             write_exr(p, px, chans, fmts, {**meta, "DateTime": ""}, compression=compression)
             files["exr"], hashes["exr"] = p.name, _pixel_hash(px)
     finally:
-        png_done = png_job.result() if png_job is not None else None   # never left running
-    if arrays.png is not None:
-        files["png"], hashes["png"] = png_done if png_job is not None else png_part()
+        if png_job is not None:   # never left running, even when the EXR failed
+            files["png"], hashes["png"] = png_job.result()
     return {"files": files, "pixel_sha256": hashes}
 
 

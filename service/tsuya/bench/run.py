@@ -157,18 +157,17 @@ class Bench:
                                level=6, exr=False)
         job = parse_spec(spec, folder)
         live = LiveRenderer(self.renderer)
-        ms, tris = [], None
+        ms = []
         try:
             for k in range(n + 1):
                 t = time.perf_counter()
                 png, info = live.frame(job, FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0)))
                 encode_png(png)
                 ms.append((time.perf_counter() - t) * 1e3)
-            tris = next(iter(live._built.values())).fr.n_faces
         finally:
             live.release()
         warm = np.array(ms[1:])
-        self.rows.append({"group": "preview", "scene": "sphere", "triangles": tris,
+        self.rows.append({"group": "preview", "scene": "sphere", "triangles": 20 * 4 ** 6,   # the level-6 icosphere
                           "res": 256, "env": f"auto{info['face_size']}", "aa": "none", "frames": n,
                           "frame_ms": round(float(np.median(warm)), 3), "fps": round(1e3 / float(np.median(warm)), 2),
                           "p95_ms": round(float(np.percentile(warm, 95)), 3), "first_ms": round(ms[0], 1)})

@@ -86,7 +86,7 @@ class FrameRenderer:
         self.env_mode = env_mode
         self.origin = np.asarray(origin, dtype=np.float64)
         self.radius = float(radius)
-        self.closed = culling.closed_outward(mesh.positions, mesh.faces)
+        self.closed = mesh.closed
         self.base_color = tuple(float(c) for c in base_color)
         self._objs: list = []
         self.cubes = None
