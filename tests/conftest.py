@@ -1,4 +1,5 @@
 """Shared fixtures: one warm GL `renderer` per session, and `failure_dir` for diff images."""
+
 from __future__ import annotations
 
 import re
@@ -30,7 +31,7 @@ def _gl_error_check(request):
 
     r = request.getfixturevalue("renderer")
     make_current(r.ctx)
-    for _ in range(8):   # drain a flag left by someone else: it is not this test's
+    for _ in range(8):  # drain a flag left by someone else: it is not this test's
         if r.ctx.error == "GL_NO_ERROR":
             break
     yield
@@ -61,7 +62,9 @@ class FailureDir:
         Image.fromarray(np.round(enc * 255).astype(np.uint8)).save(p)
         return p
 
-    def save_diff(self, name: str, reference: np.ndarray, got: np.ndarray, scale: float = 10.0) -> Path:
+    def save_diff(
+        self, name: str, reference: np.ndarray, got: np.ndarray, scale: float = 10.0
+    ) -> Path:
         """Writes <name>_reference, <name>_gl and <name>_diff (|diff| max over channels x scale)."""
         self.save(f"{name}_reference", reference)
         self.save(f"{name}_gl", got)

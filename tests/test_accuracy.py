@@ -3,6 +3,7 @@
 
 Run with `pytest tests/test_accuracy.py -s` to see the measured error table.
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -54,14 +55,15 @@ TOLERANCES = {
     "mesh_layers": (0.008, 0.090),
 }
 
-W = 128                      # sphere scene resolution (square)
-SS = 4                       # reference sub-samples per pixel side
+W = 128  # sphere scene resolution (square)
+SS = 4  # reference sub-samples per pixel side
 CEL = Cel(threshold=0.0, softness=0.05)
-LIGHT = direction(-10.0, 80.0)          # from the side (right, a little up)
-TABLE: list[tuple] = []                 # (scene, mode, face size, aa, rmse, p99.9, max)
+LIGHT = direction(-10.0, 80.0)  # from the side (right, a little up)
+TABLE: list[tuple] = []  # (scene, mode, face size, aa, rmse, p99.9, max)
 
 
 # --- synthetic images -------------------------------------------------------------------
+
 
 def ellipse_texture(h: int = 32, w: int = 48) -> np.ndarray:
     """The bench's soft ellipse (asymmetric notch top-left), smaller."""
@@ -71,9 +73,9 @@ def ellipse_texture(h: int = 32, w: int = 48) -> np.ndarray:
 def letter_f(scale: int = 2) -> np.ndarray:
     """A white letter "F" (premultiplied RGBA): stem on the left, bars at top and middle."""
     m = np.zeros((10, 7))
-    m[1:9, 1:3] = 1          # stem
-    m[1:3, 1:6] = 1          # top bar, full width
-    m[4:6, 1:5] = 1          # middle bar, shorter
+    m[1:9, 1:3] = 1  # stem
+    m[1:3, 1:6] = 1  # top bar, full width
+    m[4:6, 1:5] = 1  # middle bar, shorter
     m = np.kron(m, np.ones((scale, scale)))
     return np.repeat(m[..., None], 4, -1).astype(np.float32)
 
@@ -93,22 +95,35 @@ def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
 
 # --- scene plumbing ---------------------------------------------------------------------
 
+
 @lru_cache(maxsize=None)
 def icosphere(subdivisions: int) -> MeshData:
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
     pos = np.asarray(ico.vertices, np.float64)
     pos /= np.linalg.norm(pos, axis=1, keepdims=True)
-    return MeshData(pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32),
-                    None, None, None, None)
+    return MeshData(
+        pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32), None, None, None, None
+    )
 
 
 def camera(rx, ry, w=W, projection="perspective", distance=4.0) -> Camera:
-    return Camera(rx, ry, np.zeros(3), distance, w, w, projection=projection, fov=35.0,
-                  ortho_height=2.2)
+    return Camera(
+        rx, ry, np.zeros(3), distance, w, w, projection=projection, fov=35.0, ortho_height=2.2
+    )
 
 
-def gl_render(renderer, layers_spec, cam, mode, face_size=256, aa="none", cel=CEL,
-              mesh=None, aovs=(), light=LIGHT):
+def gl_render(
+    renderer,
+    layers_spec,
+    cam,
+    mode,
+    face_size=256,
+    aa="none",
+    cel=CEL,
+    mesh=None,
+    aovs=(),
+    light=LIGHT,
+):
     """Render one frame. layers_spec: dicts with hl, bg, footprint, position, center,
     gamma, lookup, space, face_mask. Returns FrameArrays.exr as float64 arrays."""
     ctx = renderer.ctx
@@ -117,15 +132,39 @@ def gl_render(renderer, layers_spec, cam, mode, face_size=256, aa="none", cel=CE
     for s in layers_spec:
         hl_tex, pad = textures.upload_highlight(ctx, s["hl"])
         bg = s["bg"]
-        bg_tex = (textures.upload(ctx, bg, repeat_x=True) if np.ndim(bg) == 3
-                  else textures.constant(ctx, bg))
+        bg_tex = (
+            textures.upload(ctx, bg, repeat_x=True)
+            if np.ndim(bg) == 3
+            else textures.constant(ctx, bg)
+        )
         env = LayerEnv(hl_tex, pad, bg_tex, tuple(s["footprint"]), 1.0)
-        gl_layers.append(GpuLayer(env, np.asarray(s.get("center", np.zeros(3)), np.float64),
-                                  s.get("gamma", 1.0), 1.0, s.get("lookup", "reflect"),
-                                  s.get("space", "view"), s.get("face_mask")))
+        gl_layers.append(
+            GpuLayer(
+                env,
+                np.asarray(s.get("center", np.zeros(3)), np.float64),
+                s.get("gamma", 1.0),
+                1.0,
+                s.get("lookup", "reflect"),
+                s.get("space", "view"),
+                s.get("face_mask"),
+            )
+        )
     t = Targets(cam.width, cam.height, aa=aa, samples=2, aovs=tuple(aovs), png_bits=None)
-    fr = FrameRenderer(ctx, renderer.programs, mesh, np.zeros(3), 1.0, gl_layers, cel, "color",
-                       (1.0, 1.0, 1.0), mode, face_size, t, cam.projection)
+    fr = FrameRenderer(
+        ctx,
+        renderer.programs,
+        mesh,
+        np.zeros(3),
+        1.0,
+        gl_layers,
+        cel,
+        "color",
+        (1.0, 1.0, 1.0),
+        mode,
+        face_size,
+        t,
+        cam.projection,
+    )
     try:
         arrays = fr.new_arrays()
         fr.render(cam, light, [s["position"] for s in layers_spec], arrays)
@@ -135,11 +174,23 @@ def gl_render(renderer, layers_spec, cam, mode, face_size=256, aa="none", cel=CE
 
 
 def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
-    layers = [Layer(Environment(s["hl"].astype(np.float64), tuple(s["footprint"]),
-                                tuple(s["position"]), np.asarray(s["bg"], np.float64)),
-                    np.asarray(s.get("center", np.zeros(3)), np.float64), s.get("gamma", 1.0),
-                    1.0, s.get("lookup", "reflect"), s.get("space", "view"), s.get("face_mask"))
-              for s in layers_spec]
+    layers = [
+        Layer(
+            Environment(
+                s["hl"].astype(np.float64),
+                tuple(s["footprint"]),
+                tuple(s["position"]),
+                np.asarray(s["bg"], np.float64),
+            ),
+            np.asarray(s.get("center", np.zeros(3)), np.float64),
+            s.get("gamma", 1.0),
+            1.0,
+            s.get("lookup", "reflect"),
+            s.get("space", "view"),
+            s.get("face_mask"),
+        )
+        for s in layers_spec
+    ]
     return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
 
 
@@ -151,7 +202,7 @@ def interior(coverage: np.ndarray) -> np.ndarray:
 
 def errors(got, ref, mask):
     d = np.abs(got - ref)[mask]
-    return float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9)), float(d.max())
+    return float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99.9)), float(d.max())
 
 
 # --- 1. the sphere scene ------------------------------------------------------------------
@@ -165,9 +216,12 @@ SCENES = {
     # sphere: seen in the reflections at the rim
     "seam": dict(view=(0.0, 0.0), position=(0.0, 0.5), gamma=1.0, center=(0, 0, 0)),
     # highlight centred on direction (1, 1, 1): a cube corner (three faces meet)
-    "corner": dict(view=(-5.0, -10.0),
-                   position=tuple(float(x[0]) for x in to_latlong(np.array([[1.0, 1.0, 1.0]]))),
-                   gamma=1.0, center=(0, 0, 0)),
+    "corner": dict(
+        view=(-5.0, -10.0),
+        position=tuple(float(x[0]) for x in to_latlong(np.array([[1.0, 1.0, 1.0]]))),
+        gamma=1.0,
+        center=(0, 0, 0),
+    ),
     # pseudo normals blended half and half, O off the sphere's centre
     "gamma0.5": dict(view=(-15.0, 40.0), position=(0.45, 0.55), gamma=0.5, center=(0.3, 0.2, -0.2)),
 }
@@ -175,15 +229,24 @@ SCENES = {
 
 def scene_layer(name):
     s = SCENES[name]
-    return dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=s["position"], center=s["center"],
-                gamma=s["gamma"], lookup="reflect", space="view")
+    return dict(
+        hl=HL,
+        bg=BG,
+        footprint=(0.3, 0.3),
+        position=s["position"],
+        center=s["center"],
+        gamma=s["gamma"],
+        lookup="reflect",
+        space="view",
+    )
 
 
 @lru_cache(maxsize=None)
 def sphere_reference(name):
     s = SCENES[name]
-    return render_sphere(ref_frame([scene_layer(name)], camera(*s["view"])),
-                         Sphere(np.zeros(3), 1.0), ss=SS)
+    return render_sphere(
+        ref_frame([scene_layer(name)], camera(*s["view"])), Sphere(np.zeros(3), 1.0), ss=SS
+    )
 
 
 def test_scene_directions_are_what_they_claim():
@@ -195,7 +258,7 @@ def test_scene_directions_are_what_they_claim():
     # and the reference does show both halves of the highlight on the sphere's rim
     ref = sphere_reference("seam")
     hl_a = ref["highlight"][..., 3] * interior(ref["coverage"])
-    assert hl_a[:, : W // 2].sum() > 5 and hl_a[:, W // 2:].sum() > 5
+    assert hl_a[:, : W // 2].sum() > 5 and hl_a[:, W // 2 :].sum() > 5
 
 
 CASES = [("cube", 128), ("cube", 256), ("cube", 512), ("direct", 0)]
@@ -205,9 +268,11 @@ CASES = [("cube", 128), ("cube", 256), ("cube", 512), ("direct", 0)]
 def _print_table():
     yield
     if TABLE:
-        print("\n\nGL vs float64 reference, interior pixels, RGBA linear premultiplied "
-              f"(sphere scenes {W}x{W}, world/mesh 96x96; reference ss={SS}x{SS}; "
-              "lookup: vs Environment.at at GL's own Nb)")
+        print(
+            "\n\nGL vs float64 reference, interior pixels, RGBA linear premultiplied "
+            f"(sphere scenes {W}x{W}, world/mesh 96x96; reference ss={SS}x{SS}; "
+            "lookup: vs Environment.at at GL's own Nb)"
+        )
         print(f"{'scene':<9} {'mode':<6} {'face':>4} {'AA':<6} {'RMSE':>8} {'p99.9':>8} {'max':>8}")
         for sc, mode, fs, aa, r, p, m in TABLE:
             print(f"{sc:<9} {mode:<6} {fs if fs else '-':>4} {aa:<6} {r:8.5f} {p:8.5f} {m:8.5f}")
@@ -220,24 +285,37 @@ def test_sphere_scene_accuracy(renderer, failure_dir, mode, face_size, aa):
     failed = []
     for name, s in SCENES.items():
         ref = sphere_reference(name)
-        got = gl_render(renderer, [scene_layer(name)], camera(*s["view"]), mode,
-                        face_size or 256, aa)["beauty"]
+        got = gl_render(
+            renderer, [scene_layer(name)], camera(*s["view"]), mode, face_size or 256, aa
+        )["beauty"]
         mask = interior(ref["coverage"])
         rmse, p999, mx = errors(got, ref["beauty"], mask)
         TABLE.append((name, mode, face_size, aa + ("2" if aa == "ssaa" else ""), rmse, p999, mx))
-        print(f"{name:<9} {mode:<6} {face_size or '-':>4} {aa:<5} rmse {rmse:.5f} "
-              f"p99.9 {p999:.5f} max {mx:.5f}")
+        print(
+            f"{name:<9} {mode:<6} {face_size or '-':>4} {aa:<5} rmse {rmse:.5f} "
+            f"p99.9 {p999:.5f} max {mx:.5f}"
+        )
         if rmse > tol_rmse or p999 > tol_p:
-            failed.append(f"{name}: rmse {rmse:.5f} (tol {tol_rmse}), p99.9 {p999:.5f} (tol {tol_p})")
+            failed.append(
+                f"{name}: rmse {rmse:.5f} (tol {tol_rmse}), p99.9 {p999:.5f} (tol {tol_p})"
+            )
             failure_dir.save_diff(name, ref["beauty"] * mask[..., None], got * mask[..., None])
     assert not failed, "; ".join(failed) + f" -> diff images in {failure_dir.path}"
 
 
 # --- 2. orientation ---------------------------------------------------------------------
 
+
 def _matcap(hl, bg, footprint=(0.4, 0.4), position=(0.5, 0.5)):
-    return dict(hl=hl, bg=bg, footprint=footprint, position=position, gamma=1.0,
-                lookup="normal", space="view")
+    return dict(
+        hl=hl,
+        bg=bg,
+        footprint=footprint,
+        position=position,
+        gamma=1.0,
+        lookup="normal",
+        space="view",
+    )
 
 
 BLACK = Cel(softness=0.05, lit=(0.0, 0.0, 0.0), shade=(0.0, 0.0, 0.0))
@@ -261,8 +339,8 @@ def test_letter_f_upright_not_mirrored(renderer, failure_dir, mode):
         corr = lambda a, b: float(np.corrcoef(a.ravel(), b.ravel())[0, 1])
         c = corr(a_gl, a_ref)
         assert c > 0.9, c
-        assert c > corr(a_gl[:, ::-1], a_ref) + 0.2      # not mirrored left-right
-        assert c > corr(a_gl[::-1, :], a_ref) + 0.2      # not upside down
+        assert c > corr(a_gl[:, ::-1], a_ref) + 0.2  # not mirrored left-right
+        assert c > corr(a_gl[::-1, :], a_ref) + 0.2  # not upside down
         # Bars in pixel space: the row and column ink profiles match the reference's (the
         # top bar where the reference has it, the stem on the same side) ...
         rows_r, cols_r = _profiles(a_ref)
@@ -276,7 +354,7 @@ def test_letter_f_upright_not_mirrored(renderer, failure_dir, mode):
         hh, hw = box.shape[0] // 2, box.shape[1] // 2
         assert box[:, :hw].sum() > 1.3 * box[:, -hw:].sum()
         assert box[:hh].sum() > 1.2 * box[-hh:].sum()
-        assert y1 - y0 > 20 and x1 - x0 > 12          # the F lies inside the disc
+        assert y1 - y0 > 20 and x1 - x0 > 12  # the F lies inside the disc
     except AssertionError:
         failure_dir.save_diff("letter_f", a_ref, a_gl, scale=1.0)
         raise
@@ -294,7 +372,7 @@ def test_background_top_left_quadrant(renderer, failure_dir, mode):
         for img in (ref["beauty"], got):
             r = redness(img)
             q = [r[:48, :48].sum(), r[:48, 48:].sum(), r[48:, :48].sum(), r[48:, 48:].sum()]
-            assert q[0] > 0.9 * sum(q), q                 # red: the image's top-left
+            assert q[0] > 0.9 * sum(q), q  # red: the image's top-left
         assert np.abs(redness(got) - redness(ref["beauty"])).mean() < 0.02
     except AssertionError:
         failure_dir.save_diff("background", ref["beauty"], got, scale=1.0)
@@ -303,12 +381,22 @@ def test_background_top_left_quadrant(renderer, failure_dir, mode):
 
 # --- 3. cube vs direct vs method, at the exact lookup directions --------------------------
 
+
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 def test_env_lookup_matches_method(renderer, failure_dir, mode):
     """lookup normal, gamma 0, orthographic: the Nb AOV is each pixel's lookup direction;
     the highlight AOV must equal Environment.at of exactly that direction."""
-    spec = [dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=(0.55, 0.45), gamma=0.0,
-                 lookup="normal", space="view")]
+    spec = [
+        dict(
+            hl=HL,
+            bg=BG,
+            footprint=(0.3, 0.3),
+            position=(0.55, 0.45),
+            gamma=0.0,
+            lookup="normal",
+            space="view",
+        )
+    ]
     cam = camera(20.0, -30.0, w=128, projection="orthographic")
     out = gl_render(renderer, spec, cam, mode, 512, aovs=("highlight", "Nb"))
     nb, hl = out["Nb"][..., :3], out["highlight"]
@@ -318,7 +406,7 @@ def test_env_lookup_matches_method(renderer, failure_dir, mode):
     env = ref_frame(spec, cam).layers[0].env
     want = env.at(nb[hit])
     d = np.abs(hl[hit] - want)
-    rmse, p999 = float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9))
+    rmse, p999 = float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99.9))
     TABLE.append(("lookup", mode, 512 if mode == "cube" else 0, "none", rmse, p999, float(d.max())))
     print(f"lookup {mode}: rmse {rmse:.5f} p99.9 {p999:.5f} max {d.max():.5f}")
     tol_rmse, tol_p = TOLERANCES["lookup_" + mode]
@@ -331,10 +419,20 @@ def test_env_lookup_matches_method(renderer, failure_dir, mode):
 
 # --- 4. world-space environment ------------------------------------------------------------
 
+
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
-    spec = [dict(hl=HL, bg=np.zeros(4, np.float32), footprint=(0.3, 0.3), position=(0.6, 0.45),
-                 gamma=1.0, lookup="normal", space="world")]
+    spec = [
+        dict(
+            hl=HL,
+            bg=np.zeros(4, np.float32),
+            footprint=(0.3, 0.3),
+            position=(0.6, 0.45),
+            gamma=1.0,
+            lookup="normal",
+            space="world",
+        )
+    ]
     tol_rmse, tol_p = TOLERANCES["world"]
     centroids = []
     for ry in (0.0, 25.0, 50.0):
@@ -345,7 +443,9 @@ def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
         rmse, p999, mx = errors(got, ref["beauty"], mask)
         TABLE.append((f"world{ry:g}", mode, 256 if mode == "cube" else 0, "none", rmse, p999, mx))
         if rmse > tol_rmse or p999 > tol_p:
-            failure_dir.save_diff(f"ry{ry:g}", ref["beauty"] * mask[..., None], got * mask[..., None])
+            failure_dir.save_diff(
+                f"ry{ry:g}", ref["beauty"] * mask[..., None], got * mask[..., None]
+            )
         assert rmse <= tol_rmse and p999 <= tol_p, (ry, rmse, p999)
         a = ref["highlight"][..., 3]
         assert a.sum() > 20, "the world-space highlight must be in view"
@@ -356,6 +456,7 @@ def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
 
 # --- 5. two layers, one with a face mask, on a mesh ---------------------------------------
 
+
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     mesh = icosphere(3)
@@ -363,12 +464,21 @@ def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     upper = centroids[:, 1] > 0.0
     spec = [
         dict(hl=HL, bg=BG, footprint=(0.3, 0.3), position=(0.45, 0.5), gamma=1.0, lookup="reflect"),
-        dict(hl=letter_f(), bg=np.zeros(4, np.float32), footprint=(0.35, 0.35), position=(0.55, 0.5),
-             gamma=0.7, center=(0.0, -0.2, 0.1), lookup="normal", face_mask=upper),
+        dict(
+            hl=letter_f(),
+            bg=np.zeros(4, np.float32),
+            footprint=(0.35, 0.35),
+            position=(0.55, 0.5),
+            gamma=0.7,
+            center=(0.0, -0.2, 0.1),
+            lookup="normal",
+            face_mask=upper,
+        ),
     ]
     cam = camera(-10.0, 15.0, w=96)
-    ref = render_mesh(ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS,
-                      radius_scale=1.0)
+    ref = render_mesh(
+        ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS, radius_scale=1.0
+    )
     got = gl_render(renderer, spec, cam, mode, 256, mesh=mesh)["beauty"]
     # interior pixels, not at the mask boundary (faces at the equator): per-face masks are
     # point sampled in GL and box filtered in the reference
@@ -385,8 +495,14 @@ def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     # the masked layer is really masked: where its F would be on the lower faces, GL
     # shows what the masked reference shows, not the F
     lower = (~face_up) & mask & (fid >= 0)
-    ref_no_mask = render_mesh(ref_frame([spec[0], {**spec[1], "face_mask": None}], cam),
-                              mesh.positions, mesh.normals, mesh.faces, ss=1, radius_scale=1.0)
+    ref_no_mask = render_mesh(
+        ref_frame([spec[0], {**spec[1], "face_mask": None}], cam),
+        mesh.positions,
+        mesh.normals,
+        mesh.faces,
+        ss=1,
+        radius_scale=1.0,
+    )
     diff_lower = np.abs(ref_no_mask["beauty"] - ref["beauty"])[lower].max()
     assert diff_lower > 0.2, "the scene must put layer 1's F where the mask hides it"
     assert np.abs(got - ref["beauty"])[lower].max() < 0.1

@@ -1,4 +1,5 @@
 """Tests for tsuya.method.angles: dir(rx, ry), rotation, angles(), wrap(), relative()."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,15 +17,19 @@ def _dir_formula(rx, ry):
 
 # ----------------------------------------------------------------- direction
 
-@pytest.mark.parametrize("rx, ry, expected", [
-    (0.0, 0.0, (0.0, 0.0, 1.0)),
-    (0.0, 90.0, (1.0, 0.0, 0.0)),
-    (0.0, -90.0, (-1.0, 0.0, 0.0)),
-    (0.0, 180.0, (0.0, 0.0, -1.0)),
-    (90.0, 0.0, (0.0, -1.0, 0.0)),
-    (-90.0, 0.0, (0.0, 1.0, 0.0)),
-    (30.0, 0.0, (0.0, -0.5, np.sqrt(3) / 2)),
-])
+
+@pytest.mark.parametrize(
+    "rx, ry, expected",
+    [
+        (0.0, 0.0, (0.0, 0.0, 1.0)),
+        (0.0, 90.0, (1.0, 0.0, 0.0)),
+        (0.0, -90.0, (-1.0, 0.0, 0.0)),
+        (0.0, 180.0, (0.0, 0.0, -1.0)),
+        (90.0, 0.0, (0.0, -1.0, 0.0)),
+        (-90.0, 0.0, (0.0, 1.0, 0.0)),
+        (30.0, 0.0, (0.0, -0.5, np.sqrt(3) / 2)),
+    ],
+)
 def test_direction_known_values(rx, ry, expected):
     np.testing.assert_allclose(direction(rx, ry), expected, atol=1e-15)
 
@@ -76,11 +81,17 @@ def test_rotation_maps_z_to_direction():
 
 # ----------------------------------------------------------------- angles()
 
+
 def test_round_trip_direction_angles_direction():
     rng = np.random.default_rng(RNG_SEED + 2)
-    rx = np.concatenate([rng.uniform(-90, 90, 2000),
-                         rng.uniform(89.9, 89.99, 100), rng.uniform(-89.99, -89.9, 100),
-                         [89.99, -89.99, 89.95, -89.95, 0.0]])
+    rx = np.concatenate(
+        [
+            rng.uniform(-90, 90, 2000),
+            rng.uniform(89.9, 89.99, 100),
+            rng.uniform(-89.99, -89.9, 100),
+            [89.99, -89.99, 89.95, -89.95, 0.0],
+        ]
+    )
     ry = rng.uniform(-180, 180, rx.size)
     for a, b in zip(rx, ry):
         d = direction(a, b)
@@ -132,21 +143,25 @@ def test_angles_rejects_degenerate(bad):
 
 # ----------------------------------------------------------------- wrap()
 
-@pytest.mark.parametrize("a, expected", [
-    (0.0, 0.0),
-    (180.0, -180.0),
-    (-180.0, -180.0),
-    (540.0, -180.0),
-    (-540.0, -180.0),
-    (360.0, 0.0),
-    (-360.0, 0.0),
-    (179.9999, 179.9999),
-    (-179.9999, -179.9999),
-    (190.0, -170.0),
-    (-190.0, 170.0),
-    (720.0 + 45.0, 45.0),
-    (-1e-300, -1e-300),
-])
+
+@pytest.mark.parametrize(
+    "a, expected",
+    [
+        (0.0, 0.0),
+        (180.0, -180.0),
+        (-180.0, -180.0),
+        (540.0, -180.0),
+        (-540.0, -180.0),
+        (360.0, 0.0),
+        (-360.0, 0.0),
+        (179.9999, 179.9999),
+        (-179.9999, -179.9999),
+        (190.0, -170.0),
+        (-190.0, 170.0),
+        (720.0 + 45.0, 45.0),
+        (-1e-300, -1e-300),
+    ],
+)
 def test_wrap_values(a, expected):
     got = wrap(a)
     assert isinstance(got, float)
@@ -155,9 +170,22 @@ def test_wrap_values(a, expected):
 
 
 def test_wrap_floating_edges_stay_in_range():
-    near = np.array([np.nextafter(180.0, 0.0), np.nextafter(-180.0, 0.0), np.nextafter(-180.0, -400.0),
-                     179.99999999999997, -180.0 - 1e-14, 180.0 + 1e-13, 540.0 - 1e-13,
-                     -1e-17, 1e-17, 1e16 + 0.5, 1e20, -1e20])
+    near = np.array(
+        [
+            np.nextafter(180.0, 0.0),
+            np.nextafter(-180.0, 0.0),
+            np.nextafter(-180.0, -400.0),
+            179.99999999999997,
+            -180.0 - 1e-14,
+            180.0 + 1e-13,
+            540.0 - 1e-13,
+            -1e-17,
+            1e-17,
+            1e16 + 0.5,
+            1e20,
+            -1e20,
+        ]
+    )
     got = wrap(near)
     assert isinstance(got, np.ndarray) and got.shape == near.shape
     assert np.all(got >= -180.0) and np.all(got < 180.0)
@@ -182,11 +210,12 @@ def test_wrap_sweep_is_congruent_and_in_range():
 
 # ----------------------------------------------------------------- relative()
 
+
 def test_relative_wraps_both_components():
     assert relative((0.0, 0.0), (-30.0, 30.0)) == (-30.0, 30.0)
-    drx, dry = relative((-100.0, -170.0), (100.0, 170.0))   # 200, 340
+    drx, dry = relative((-100.0, -170.0), (100.0, 170.0))  # 200, 340
     assert (drx, dry) == (pytest.approx(-160.0), pytest.approx(-20.0))
-    drx, dry = relative((100.0, 170.0), (-100.0, -170.0))   # -200, -340
+    drx, dry = relative((100.0, 170.0), (-100.0, -170.0))  # -200, -340
     assert (drx, dry) == (pytest.approx(160.0), pytest.approx(20.0))
     # Exactly half a turn apart is -180 on both.
     assert relative((0.0, 0.0), (180.0, -180.0)) == (-180.0, -180.0)

@@ -4,6 +4,7 @@ The assets are used in place (never copied): the job folder is the assets folder
 the highlight texture is one of its images (suzanne/suzanne_preview.png, 256 x 160 RGBA)
 and the output goes to tmp_path through `out_dir`.
 """
+
 from __future__ import annotations
 
 import colorsys
@@ -27,12 +28,12 @@ BADNORMALS = "gltf_hard/BoxBadNormals.glb"
 # alpha > 0.5 fraction at 128 x 128 with the auto-fit camera, measured on llvmpipe at
 # (rx, ry) = (0, 0) and (20, 45); the ranges hold both with about 30 % to spare.
 COVERAGE = {
-    GODETTE: (0.07, 0.15),              # measured 0.110, 0.105
-    "spot/spot.obj": (0.08, 0.22),      # 0.124, 0.166
+    GODETTE: (0.07, 0.15),  # measured 0.110, 0.105
+    "spot/spot.obj": (0.08, 0.22),  # 0.124, 0.166
     "suzanne/suzanne.obj": (0.10, 0.20),  # 0.147, 0.143
     "teapot/teapot.obj": (0.09, 0.17),  # 0.128, 0.131
-    BADNORMALS: (0.28, 0.52),           # 0.353, 0.434
-    BOXVC: (0.28, 0.52),                # 0.353, 0.434
+    BADNORMALS: (0.28, 0.52),  # 0.353, 0.434
+    BOXVC: (0.28, 0.52),  # 0.353, 0.434
 }
 
 
@@ -53,9 +54,13 @@ def render(renderer, tmp_path: Path, d: dict):
 def job(rel: str, camera=(0.0, 0.0), layer=None, **top) -> dict:
     lay = {"texture": TEXTURE, "footprint": [0.3, 0.3], "gamma": 0.8}
     lay.update(layer or {})
-    d = {"mesh": {"path": rel}, "resolution": [128, 128],
-         "camera": {"rx": camera[0], "ry": camera[1]}, "highlights": [lay],
-         "outputs": {"exr": {"aovs": ["highlight", "N"]}, "png": None}}
+    d = {
+        "mesh": {"path": rel},
+        "resolution": [128, 128],
+        "camera": {"rx": camera[0], "ry": camera[1]},
+        "highlights": [lay],
+        "outputs": {"exr": {"aovs": ["highlight", "N"]}, "png": None},
+    }
     d.update(top)
     return d
 
@@ -79,7 +84,9 @@ def test_bad_normals_box_faces_the_camera(renderer, tmp_path):
     _, ch = render(renderer, tmp_path, job(asset(BADNORMALS)))
     # seen head-on, the box's front face fills the middle: N = +Z there (view space)
     n = np.stack([ch["N.X"], ch["N.Y"], ch["N.Z"]], -1)[54:74, 54:74]
-    np.testing.assert_allclose(n.reshape(-1, 3), np.broadcast_to([0.0, 0.0, 1.0], (400, 3)), atol=1e-3)
+    np.testing.assert_allclose(
+        n.reshape(-1, 3), np.broadcast_to([0.0, 0.0, 1.0], (400, 3)), atol=1e-3
+    )
 
 
 def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
@@ -89,14 +96,19 @@ def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
     assert len(face) == 742
     # an opaque white background: wherever the mask lets the layer through, highlight.A = 1
     layer = {"footprint": [1.0, 1.0], "background": {"color": [1.0, 1.0, 1.0, 1.0]}}
-    _, masked = render(renderer, tmp_path / "face", job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}}))
+    _, masked = render(
+        renderer, tmp_path / "face", job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}})
+    )
     _, whole = render(renderer, tmp_path / "all", job(rel, layer=layer))
-    _, ranged = render(renderer, tmp_path / "range", job(
-        rel, layer={**layer, "mask": {"ranges": [[int(face.min()), int(face.max()) + 1]]}}))
-    body = (whole["A"] > 0.5)
+    _, ranged = render(
+        renderer,
+        tmp_path / "range",
+        job(rel, layer={**layer, "mask": {"ranges": [[int(face.min()), int(face.max()) + 1]]}}),
+    )
+    body = whole["A"] > 0.5
     hl = masked["highlight.A"] > 0.5
-    assert 0.14 < float(hl.sum() / body.sum()) < 0.25      # measured 0.190
-    assert float(whole["highlight.A"][whole["A"] == 1.0].min()) > 0.99   # no mask: everywhere
+    assert 0.14 < float(hl.sum() / body.sum()) < 0.25  # measured 0.190
+    assert float(whole["highlight.A"][whole["A"] == 1.0].min()) > 0.99  # no mask: everywhere
     assert not (hl & ~body).any()
     # FaceMesh is the head (face and hair): the top of the figure
     rows = np.flatnonzero(body.any(axis=1))
@@ -125,9 +137,12 @@ def hue(rgb) -> float:
 def test_box_vertex_colours(renderer, tmp_path):
     rel = asset(BOXVC)
     # flat white light and shade: the diffuse is the vertex colour itself
-    d = job(rel, layer={"footprint": [0.01, 0.01]},
-            cel={"base": "vertex", "lit": [1, 1, 1], "shade": [1, 1, 1]},
-            outputs={"exr": {"aovs": ["diffuse"]}, "png": None})
+    d = job(
+        rel,
+        layer={"footprint": [0.01, 0.01]},
+        cel={"base": "vertex", "lit": [1, 1, 1], "shade": [1, 1, 1]},
+        outputs={"exr": {"aovs": ["diffuse"]}, "png": None},
+    )
     _, ch = render(renderer, tmp_path, d)
     diffuse = np.stack([ch["diffuse.R"], ch["diffuse.G"], ch["diffuse.B"]], -1)
     cover = ch["A"] == 1.0
@@ -136,10 +151,10 @@ def test_box_vertex_colours(renderer, tmp_path):
     # the front face (z = 1) seen head-on: x right, y up; its corner colours are
     # (0,1,1) cyan top left, (0,0,1) blue bottom left, (1,0,1) magenta bottom right,
     # (1,1,1) white top right (COLOR_0, linear)
-    assert hue(diffuse[y1, x0]) == pytest.approx(240.0, abs=8.0)    # blue
-    assert hue(diffuse[y0, x0]) == pytest.approx(180.0, abs=8.0)    # cyan
-    assert hue(diffuse[y1, x1]) == pytest.approx(300.0, abs=8.0)    # magenta
-    assert float(diffuse[y0, x1].min()) > 0.85                      # white
+    assert hue(diffuse[y1, x0]) == pytest.approx(240.0, abs=8.0)  # blue
+    assert hue(diffuse[y0, x0]) == pytest.approx(180.0, abs=8.0)  # cyan
+    assert hue(diffuse[y1, x1]) == pytest.approx(300.0, abs=8.0)  # magenta
+    assert float(diffuse[y0, x1].min()) > 0.85  # white
     np.testing.assert_allclose(diffuse[y1, x0], [0.0, 0.0, 1.0], atol=0.1)
 
 

@@ -1,4 +1,5 @@
 """The `tsuya` command, run as a subprocess (the installed console script)."""
+
 from __future__ import annotations
 
 import json
@@ -20,15 +21,21 @@ TSUYA = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "tsuya.c
 
 
 def tsuya(*args, cwd=None, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([*TSUYA, *map(str, args)], capture_output=True, text=True, cwd=cwd,
-                          timeout=timeout)
+    return subprocess.run(
+        [*TSUYA, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=timeout
+    )
 
 
-KEYS = {"version": 1, "interpolation": "smooth", "v_range": [0.2, 0.8], "keys": [
-    {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": -60}, "u": 0.3, "v": 0.35},
-    {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": 0.5, "v": 0.5},
-    {"view": {"rx": 0, "ry": 0}, "light": {"rx": 40, "ry": 90}, "u": 0.9, "v": 0.7},
-]}
+KEYS = {
+    "version": 1,
+    "interpolation": "smooth",
+    "v_range": [0.2, 0.8],
+    "keys": [
+        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": -60}, "u": 0.3, "v": 0.35},
+        {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": 0.5, "v": 0.5},
+        {"view": {"rx": 0, "ry": 0}, "light": {"rx": 40, "ry": 90}, "u": 0.9, "v": 0.7},
+    ],
+}
 
 
 @pytest.fixture
@@ -37,10 +44,15 @@ def job_dir(tmp_path) -> Path:
     mesh.export(tmp_path / "ball.obj")
     write_png(tmp_path / "dot.png", np.full((8, 8, 4), 255, np.uint8))
     (tmp_path / "keys.json").write_text(json.dumps(KEYS))
-    job = {"version": 1, "name": "cli", "mesh": {"path": "ball.obj"}, "resolution": [48, 32],
-           "highlights": [{"texture": "dot.png", "keys": "keys.json"}],
-           "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
-           "outputs": {"dir": "renders", "name": "ball", "exr": {"aovs": ["Z"]}, "png": None}}
+    job = {
+        "version": 1,
+        "name": "cli",
+        "mesh": {"path": "ball.obj"},
+        "resolution": [48, 32],
+        "highlights": [{"texture": "dot.png", "keys": "keys.json"}],
+        "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
+        "outputs": {"dir": "renders", "name": "ball", "exr": {"aovs": ["Z"]}, "png": None},
+    }
     (tmp_path / "job.json").write_text(json.dumps(job))
     return tmp_path
 
@@ -58,8 +70,12 @@ def test_render_writes_frames_and_manifest(job_dir):
     # not a terminal: one progress line per frame on stderr (for farms), nothing else
     assert r.stderr.splitlines() == [f"tsuya: frame {k}/3 done (frame {k})" for k in (1, 2, 3)]
     out = job_dir / "renders"
-    assert sorted(p.name for p in out.iterdir()) == ["ball.0001.exr", "ball.0002.exr", "ball.0003.exr",
-                                                     "manifest.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "ball.0001.exr",
+        "ball.0002.exr",
+        "ball.0003.exr",
+        "manifest.json",
+    ]
     assert r.stdout.startswith("3 frames in ")
     assert str(out) in r.stdout
     m = json.loads((out / "manifest.json").read_text())
@@ -93,15 +109,22 @@ def one_error_line(r: subprocess.CompletedProcess) -> str:
     return lines[0].removeprefix("tsuya: error: ")
 
 
-@pytest.mark.parametrize("change, field, phrase", [
-    ({"resolution": [0, 32]}, "resolution[0]", "greater than or equal to 1"),
-    ({"mesh": {"path": "nowhere.obj"}}, "mesh.path", "file not found"),
-    ({"mesh": {"path": "../ball.obj"}}, "mesh.path", "escapes the job folder"),
-    ({"highlights": [{"texture": "dot.png", "gamma": 1.5}]}, "highlights[0].gamma", "less than or equal to 1"),
-    ({"sequence": {"kind": "spin"}}, "sequence", "does not match any of the expected tags"),
-    ({"colour": 1}, "colour", "Extra inputs are not permitted"),
-    ({"version": 2}, "version", "unsupported spec version"),
-])
+@pytest.mark.parametrize(
+    "change, field, phrase",
+    [
+        ({"resolution": [0, 32]}, "resolution[0]", "greater than or equal to 1"),
+        ({"mesh": {"path": "nowhere.obj"}}, "mesh.path", "file not found"),
+        ({"mesh": {"path": "../ball.obj"}}, "mesh.path", "escapes the job folder"),
+        (
+            {"highlights": [{"texture": "dot.png", "gamma": 1.5}]},
+            "highlights[0].gamma",
+            "less than or equal to 1",
+        ),
+        ({"sequence": {"kind": "spin"}}, "sequence", "does not match any of the expected tags"),
+        ({"colour": 1}, "colour", "Extra inputs are not permitted"),
+        ({"version": 2}, "version", "unsupported spec version"),
+    ],
+)
 def test_bad_spec_is_one_line_exit_2(job_dir, change, field, phrase):
     msg = one_error_line(tsuya("render", write_job(job_dir, change)))
     assert msg.startswith(f"{field}: ")
@@ -109,10 +132,15 @@ def test_bad_spec_is_one_line_exit_2(job_dir, change, field, phrase):
 
 
 def test_bad_key_file_is_one_line(job_dir):
-    (job_dir / "nan.json").write_text('{"keys": [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, '
-                                      '"u": NaN, "v": 0.5}]}')
-    msg = one_error_line(tsuya("render", write_job(job_dir, {"highlights": [{"texture": "dot.png",
-                                                                             "keys": "nan.json"}]})))
+    (job_dir / "nan.json").write_text(
+        '{"keys": [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": NaN, "v": 0.5}]}'
+    )
+    msg = one_error_line(
+        tsuya(
+            "render",
+            write_job(job_dir, {"highlights": [{"texture": "dot.png", "keys": "nan.json"}]}),
+        )
+    )
     assert msg.startswith("highlights[0].keys: not valid JSON")
     assert "NaN is not allowed" in msg
 
@@ -132,8 +160,10 @@ def test_unreadable_job_file_is_one_line(job_dir):
     assert msg.startswith("job: file not found")
 
 
-@pytest.mark.parametrize("frames, phrase", [("7", "outside the job's frames 1-3"), ("x", "cannot read 'x'"),
-                                            ("3-1", "empty range")])
+@pytest.mark.parametrize(
+    "frames, phrase",
+    [("7", "outside the job's frames 1-3"), ("x", "cannot read 'x'"), ("3-1", "empty range")],
+)
 def test_bad_frames_is_one_line(job_dir, frames, phrase):
     msg = one_error_line(tsuya("render", job_dir / "job.json", "--frames", frames))
     assert msg.startswith("frames: ")
@@ -141,8 +171,15 @@ def test_bad_frames_is_one_line(job_dir, frames, phrase):
     assert not (job_dir / "renders").exists()
 
 
-@pytest.mark.parametrize("view, light", [((0.0, 0.0), (-30.0, -60.0)), ((0.0, 0.0), (-10.0, 20.0)),
-                                         ((15.0, 170.0), (-20.0, -150.0)), ((0.0, 0.0), (40.0, 150.0))])
+@pytest.mark.parametrize(
+    "view, light",
+    [
+        ((0.0, 0.0), (-30.0, -60.0)),
+        ((0.0, 0.0), (-10.0, 20.0)),
+        ((15.0, 170.0), (-20.0, -150.0)),
+        ((0.0, 0.0), (40.0, 150.0)),
+    ],
+)
 def test_keys_prints_the_interpolated_position(job_dir, view, light):
     r = tsuya("keys", job_dir / "keys.json", "--view", *view, "--light", *light)
     assert (r.returncode, r.stderr) == (0, "")
@@ -168,8 +205,11 @@ def test_keys_at_a_key_and_relative(job_dir):
 
 
 def test_keys_conflict_is_one_line(job_dir):
-    bad = dict(KEYS, keys=KEYS["keys"] + [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 360},
-                                           "u": 0.6, "v": 0.5}])
+    bad = dict(
+        KEYS,
+        keys=KEYS["keys"]
+        + [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 360}, "u": 0.6, "v": 0.5}],
+    )
     (job_dir / "conflict.json").write_text(json.dumps(bad))
     msg = one_error_line(tsuya("keys", job_dir / "conflict.json"))
     assert msg.startswith("keys: keys[1] and keys[3]")

@@ -1,5 +1,6 @@
 """`tsuya compare`: idiff's thresholds and exit codes, checked against idiff itself on the
 same pairs; per-channel and per-AOV results, sequences, diff images, FLIP."""
+
 from __future__ import annotations
 
 import json
@@ -38,10 +39,15 @@ def _images(d: Path) -> dict[str, list[Path]]:
         out = [d / f"p{c}_base.png"]
         write_png(out[0], base)
         v = base.astype(np.int32)
-        variants = {"same": v,
-                    "lsb": np.where(rng.random((h, w, 1)) < 0.03, np.minimum(v + 1, 255), v),   # 1/255 on ~3%
-                    "few": v.copy(), "many": np.minimum(v + rng.integers(0, 6, v.shape), 255)}
-        variants["few"][3, 5, 0] = (variants["few"][3, 5, 0] + 40) % 256                        # one big error
+        variants = {
+            "same": v,
+            "lsb": np.where(
+                rng.random((h, w, 1)) < 0.03, np.minimum(v + 1, 255), v
+            ),  # 1/255 on ~3%
+            "few": v.copy(),
+            "many": np.minimum(v + rng.integers(0, 6, v.shape), 255),
+        }
+        variants["few"][3, 5, 0] = (variants["few"][3, 5, 0] + 40) % 256  # one big error
         variants["few"][10, 7, 1] = (variants["few"][10, 7, 1] + 3) % 256
         for k, arr in variants.items():
             p = d / f"p{c}_{k}.png"
@@ -70,16 +76,18 @@ def _images(d: Path) -> dict[str, list[Path]]:
     # size and channel mismatches
     write_png(d / "m_small.png", np.zeros((h, w - 4, 3), np.uint8))
     write_png(d / "m_zero.png", np.zeros((h, w, 3), np.uint8))
-    write_png(d / "m_rgba.png", np.concatenate([np.zeros((h, w, 3), np.uint8),
-                                                np.full((h, w, 1), 255, np.uint8)], 2))
+    write_png(
+        d / "m_rgba.png",
+        np.concatenate([np.zeros((h, w, 3), np.uint8), np.full((h, w, 1), 255, np.uint8)], 2),
+    )
     write_png(d / "m_grey.png", rng.integers(0, 256, (h, w - 4, 3), dtype=np.uint8))
     return fam
 
 
 THRESHOLDS = [
-    cmp.Thresholds(),                                                        # idiff defaults
-    cmp.Thresholds(fail=0.1, warn=0.01),                                     # warn needs a failure
-    cmp.Thresholds(fail=0.005, failpercent=5.0, warn=0.001),                 # allowed failures -> warn
+    cmp.Thresholds(),  # idiff defaults
+    cmp.Thresholds(fail=0.1, warn=0.01),  # warn needs a failure
+    cmp.Thresholds(fail=0.005, failpercent=5.0, warn=0.001),  # allowed failures -> warn
     cmp.Thresholds(fail=0.005, failpercent=5.0, warn=0.001, warnpercent=50.0),
     cmp.Thresholds(fail=0.002, failpercent=10.0, hardfail=0.1, warn=0.001),  # hardfail
     cmp.Thresholds(fail=0.002, failpercent=100.0, hardwarn=0.05, warn=0.001),
@@ -98,17 +106,24 @@ def _pairs(d: Path, fam) -> list[tuple[Path, Path]]:
     out = []
     for paths in fam.values():
         out += [(paths[0], p) for p in paths]
-    out += [(d / "m_zero.png", d / "m_small.png"), (d / "m_grey.png", d / "m_zero.png"),
-            (d / "m_zero.png", d / "m_rgba.png"), (d / "p3_base.png", d / "m_small.png")]
+    out += [
+        (d / "m_zero.png", d / "m_small.png"),
+        (d / "m_grey.png", d / "m_zero.png"),
+        (d / "m_zero.png", d / "m_rgba.png"),
+        (d / "p3_base.png", d / "m_small.png"),
+    ]
     return out
 
 
 def _idiff(a: Path, b: Path, th: cmp.Thresholds) -> int:
-    return subprocess.run([IDIFF, "-q", *th.idiff_args(), str(a), str(b)], capture_output=True,
-                          timeout=60).returncode
+    return subprocess.run(
+        [IDIFF, "-q", *th.idiff_args(), str(a), str(b)], capture_output=True, timeout=60
+    ).returncode
 
 
-@pytest.mark.skipif(IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)")
+@pytest.mark.skipif(
+    IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)"
+)
 def test_same_verdicts_as_idiff(images):
     """Every pair x threshold set: tsuya's verdict is idiff's. Pairs whose sizes or
     channels differ: tsuya says MISMATCH (3); with --pad (idiff 2.x's union compare) it
@@ -117,7 +132,9 @@ def test_same_verdicts_as_idiff(images):
     jobs = []
     for a, b in _pairs(d, fam):
         # every threshold set on the RGBA PNGs (premultiplied on read) and the EXRs, a few elsewhere
-        sets = THRESHOLDS if a.name.startswith(("p4", "e_")) else [THRESHOLDS[i] for i in (0, 2, 4, 7)]
+        sets = (
+            THRESHOLDS if a.name.startswith(("p4", "e_")) else [THRESHOLDS[i] for i in (0, 2, 4, 7)]
+        )
         jobs += [(a, b, th) for th in sets]
     with ThreadPoolExecutor(max_workers=4) as pool:
         wants = list(pool.map(lambda j: _idiff(*j), jobs))
@@ -135,22 +152,38 @@ def test_same_verdicts_as_idiff(images):
         seen.add(want)
     bad = [r for r in rows if r[3] != r[4]]
     assert not bad, "\n".join(f"{a} vs {b} {th}: idiff {w}, tsuya {g}" for a, b, th, w, g in bad)
-    assert {cmp.PASS, cmp.WARN, cmp.FAIL} <= seen       # the set covers pass, warn and fail
+    assert {cmp.PASS, cmp.WARN, cmp.FAIL} <= seen  # the set covers pass, warn and fail
     assert len(rows) >= 80
 
 
-@pytest.mark.skipif(IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)")
+@pytest.mark.skipif(
+    IDIFF is None, reason="idiff not installed (Debian: apt-get install openimageio-tools)"
+)
 def test_cli_exit_codes_match_idiff(images):
     d, _ = images
-    cases = [("p3_base.png", "p3_same.png", []), ("p3_base.png", "p3_few.png", []),
-             ("p3_base.png", "p3_few.png", ["-fail", "0.005", "-failpercent", "5", "-warn", "0.001"]),
-             ("e_base.exr", "e_var.exr", ["--fail", "0.5"]),
-             ("p3_base.png", "missing.png", [])]
+    cases = [
+        ("p3_base.png", "p3_same.png", []),
+        ("p3_base.png", "p3_few.png", []),
+        ("p3_base.png", "p3_few.png", ["-fail", "0.005", "-failpercent", "5", "-warn", "0.001"]),
+        ("e_base.exr", "e_var.exr", ["--fail", "0.5"]),
+        ("p3_base.png", "missing.png", []),
+    ]
     for a, b, opts in cases:
         r = tsuya("compare", d / a, d / b, *opts)
-        i = subprocess.run([IDIFF, *[o.lstrip("-").join(["-", ""]) if o.startswith("-") and not
-                                     o[1:2].isdigit() else o for o in opts], str(d / a), str(d / b)],
-                           capture_output=True)
+        i = subprocess.run(
+            [
+                IDIFF,
+                *[
+                    o.lstrip("-").join(["-", ""])
+                    if o.startswith("-") and not o[1:2].isdigit()
+                    else o
+                    for o in opts
+                ],
+                str(d / a),
+                str(d / b),
+            ],
+            capture_output=True,
+        )
         assert r.returncode == i.returncode, (a, b, opts, r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and r.stdout.startswith("FILE ERROR")
     r = tsuya("compare", d / "m_zero.png", d / "m_small.png")
@@ -161,22 +194,24 @@ def test_cli_exit_codes_match_idiff(images):
 
 def test_idiff_rules_without_idiff():
     """The verdict rules, on arrays (runs where idiff is missing too)."""
+
     def img(px, ch=("R", "G", "B")):
         return cmp.Image(Path("x.exr"), np.asarray(px, np.float32), list(ch), "openexr")
+
     a = img(np.zeros((10, 10, 3)))
     b = np.zeros((10, 10, 3))
     b[0, 0, 0], b[1, 1, 1] = 0.5, 0.02
     b = img(b)
     code = lambda **k: cmp.compare_images(a, b, cmp.Thresholds(**k)).code
     assert code() == cmp.FAIL
-    assert code(fail=0.6, warn=0.01) == cmp.PASS               # no failure: PASS, as idiff
-    assert code(fail=0.01, failpercent=2.0) == cmp.WARN         # 2 of 100 px fail: allowed, so warn
+    assert code(fail=0.6, warn=0.01) == cmp.PASS  # no failure: PASS, as idiff
+    assert code(fail=0.01, failpercent=2.0) == cmp.WARN  # 2 of 100 px fail: allowed, so warn
     assert code(fail=0.01, failpercent=2.0, warnpercent=2.0) == cmp.PASS
-    assert code(fail=0.01, failpercent=1.0) == cmp.FAIL         # "over": 2 > 1% of 100
+    assert code(fail=0.01, failpercent=1.0) == cmp.FAIL  # "over": 2 > 1% of 100
     assert code(fail=0.01, failpercent=2.0, hardfail=0.4) == cmp.FAIL
     assert code(fail=0.01, failpercent=2.0, warnpercent=5.0, hardwarn=0.4) == cmp.WARN
     assert code(fail=0.01, allowfailures=2) == cmp.PASS
-    assert code(fail=0.5) == cmp.PASS                           # 0.5 is not over 0.5
+    assert code(fail=0.5) == cmp.PASS  # 0.5 is not over 0.5
     r = cmp.compare_images(a, b, cmp.Thresholds(fail=0.01))
     assert r.stats.nfail == 2 and r.stats.max_error == pytest.approx(0.5)
     assert r.stats.max_at == (0, 0) and r.stats.max_channel == "R"
@@ -204,23 +239,44 @@ def test_sequences_per_aov_diff_and_json(tmp_path):
     for n in (1, 2, 3):
         _frame(a, "shot", n)
         _frame(b, "shot", n, aov_bump=0.25 if n == 2 else 0.0)
-    r = tsuya("compare", a / "shot.####.exr", b / "shot.####.exr", "--fail", "0.1",
-              "--json", tmp_path / "r.json", "--diff", tmp_path / "diffs", "--scale", "4")
+    r = tsuya(
+        "compare",
+        a / "shot.####.exr",
+        b / "shot.####.exr",
+        "--fail",
+        "0.1",
+        "--json",
+        tmp_path / "r.json",
+        "--diff",
+        tmp_path / "diffs",
+        "--scale",
+        "4",
+    )
     assert r.returncode == 2, r.stdout
     rep = json.loads((tmp_path / "r.json").read_text())
     assert [x["verdict"] for x in rep["results"]] == ["PASS", "FAILURE", "PASS"]
     f2 = rep["results"][1]
     assert f2["per_aov"]["highlight"]["verdict"] == "FAILURE"
     assert f2["per_aov"]["beauty"]["verdict"] == "PASS" and f2["per_aov"]["Z"]["verdict"] == "PASS"
-    assert f2["per_channel"]["highlight.B"]["nfail"] == 1 and f2["per_channel"]["highlight.R"]["nfail"] == 0
+    assert (
+        f2["per_channel"]["highlight.B"]["nfail"] == 1
+        and f2["per_channel"]["highlight.R"]["nfail"] == 0
+    )
     assert "3 pairs: 2 PASS, 1 FAILURE -> FAILURE" in r.stdout
     assert "  highlight: FAILURE" in r.stdout
     diff, _ = read_pixels_raw(tmp_path / "diffs" / "shot.0002.diff.png")
-    assert diff.shape == (16, 16, 3) and float(diff.max()) == 0.0    # the beauty did not change
+    assert diff.shape == (16, 16, 3) and float(diff.max()) == 0.0  # the beauty did not change
     # only the beauty: passes; the same by %04d pattern and by folder
-    assert tsuya("compare", a / "shot.%04d.exr", b / "shot.%04d.exr", "--fail", "0.1",
-                 "--aov", "beauty").returncode == 0
-    assert tsuya("compare", a, b, "--fail", "0.1", "--aov", "beauty", "--aov", "Z", "-q").returncode == 0
+    assert (
+        tsuya(
+            "compare", a / "shot.%04d.exr", b / "shot.%04d.exr", "--fail", "0.1", "--aov", "beauty"
+        ).returncode
+        == 0
+    )
+    assert (
+        tsuya("compare", a, b, "--fail", "0.1", "--aov", "beauty", "--aov", "Z", "-q").returncode
+        == 0
+    )
     assert tsuya("compare", a, b, "--aov", "diffuse").returncode == 3
     # a frame missing on one side is a file error
     (b / "shot.0003.exr").unlink()
@@ -238,11 +294,27 @@ def test_diff_image_and_flip(tmp_path):
     r = cmp.compare_paths(str(tmp_path / "a.png"), str(tmp_path / "b.png"), flip=True)
     same = cmp.compare_paths(str(tmp_path / "a.png"), str(tmp_path / "a.png"), flip=True)
     assert same.flip == 0.0 and 0.0 < r.flip < 1.0
-    assert tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1",
-                 "--flipfail", "0.001").returncode == 2
-    assert tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1",
-                 "--flipfail", "0.9").returncode == 0
-    r = tsuya("compare", tmp_path / "a.png", tmp_path / "b.png", "--diff", tmp_path / "d.png", "--scale", "2")
+    assert (
+        tsuya(
+            "compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1", "--flipfail", "0.001"
+        ).returncode
+        == 2
+    )
+    assert (
+        tsuya(
+            "compare", tmp_path / "a.png", tmp_path / "b.png", "--fail", "1", "--flipfail", "0.9"
+        ).returncode
+        == 0
+    )
+    r = tsuya(
+        "compare",
+        tmp_path / "a.png",
+        tmp_path / "b.png",
+        "--diff",
+        tmp_path / "d.png",
+        "--scale",
+        "2",
+    )
     assert r.returncode == 2
     d, _ = read_pixels_raw(tmp_path / "d.png")
     assert float(d[10, 9, 0]) == pytest.approx(min(1.0, 2 * 100 / 255), abs=1 / 255)

@@ -1,4 +1,5 @@
 """Tests for tsuya.gl.context: EGL and OSMesa contexts, info, seamless cube maps, errors."""
+
 from __future__ import annotations
 
 import ctypes
@@ -33,7 +34,9 @@ def _have_osmesa() -> bool:
     return False
 
 
-needs_osmesa = pytest.mark.skipif(not _have_osmesa(), reason="libOSMesa (libOSMesa.so.8) is not installed")
+needs_osmesa = pytest.mark.skipif(
+    not _have_osmesa(), reason="libOSMesa (libOSMesa.so.8) is not installed"
+)
 
 
 @pytest.fixture
@@ -139,6 +142,7 @@ def test_all_backends_failing_lists_each(monkeypatch):
     def broken(reason):
         def create():
             raise RuntimeError(reason)
+
         return create
 
     monkeypatch.setattr(
@@ -185,7 +189,12 @@ def test_check_gl_error_raises_with_name(egl_ctx):
 
 
 def test_fingerprint_without_mesa():
-    info = {"GL_RENDERER": "GeForce  RTX", "GL_VENDOR": "NVIDIA", "GL_VERSION": "4.6.0 NVIDIA 550.1", "mesa": None}
+    info = {
+        "GL_RENDERER": "GeForce  RTX",
+        "GL_VENDOR": "NVIDIA",
+        "GL_VERSION": "4.6.0 NVIDIA 550.1",
+        "mesa": None,
+    }
     assert fingerprint(info) == "GeForce RTX | NVIDIA 4.6.0 NVIDIA 550.1"
 
 
@@ -195,9 +204,13 @@ def test_make_current_switches_between_backends():
     b = create_context("osmesa")
     try:
         glctx.make_current(a)
-        assert np.array_equal(_clear_and_read(a, (0.5, 0.25, 1.0, 1.0))[0, 0], [0.5, 0.25, 1.0, 1.0])
+        assert np.array_equal(
+            _clear_and_read(a, (0.5, 0.25, 1.0, 1.0))[0, 0], [0.5, 0.25, 1.0, 1.0]
+        )
         glctx.make_current(b)
-        assert np.array_equal(_clear_and_read(b, (0.125, 0.5, 0.0, 1.0))[0, 0], [0.125, 0.5, 0.0, 1.0])
+        assert np.array_equal(
+            _clear_and_read(b, (0.125, 0.5, 0.0, 1.0))[0, 0], [0.125, 0.5, 0.0, 1.0]
+        )
         assert renderer_info(b)["backend"] == "osmesa"
     finally:
         glctx.make_current(b)

@@ -1,6 +1,7 @@
 """Back-face culling of closed meshes (gl.culling): which meshes count as closed, when a
 frame may cull, and that culling leaves the image as it was (measured against the float64
 reference where the two differ)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,11 +29,11 @@ def test_a_sphere_is_closed_and_outward():
 
 def test_inside_out_open_or_doubly_used_edges_are_not_closed():
     v, f = _sphere()
-    assert not closed_outward(v, f[:, ::-1])               # wound inward
-    assert not closed_outward(v, f[1:])                    # a hole
-    assert not closed_outward(v, np.vstack([f, f[:1]]))    # a face twice: an edge used twice one way
+    assert not closed_outward(v, f[:, ::-1])  # wound inward
+    assert not closed_outward(v, f[1:])  # a hole
+    assert not closed_outward(v, np.vstack([f, f[:1]]))  # a face twice: an edge used twice one way
     g = f.copy()
-    g[0] = g[0, ::-1]                                      # one face flipped: inconsistent winding
+    g[0] = g[0, ::-1]  # one face flipped: inconsistent winding
     assert not closed_outward(v, g)
     assert not closed_outward(v[:0], f[:0])
 
@@ -55,17 +56,17 @@ def test_pieces_seams_and_degenerate_faces():
     assert closed_outward(np.vstack([v, [[9.0, 9.0, 9.0]]]), np.vstack([f, [[0, 0, 1]]]))
     # but a seam split by a tiny offset is a crack, not a closed surface
     crack = dup.copy()
-    crack[len(v):len(v) + 3] += 1e-7
+    crack[len(v) : len(v) + 3] += 1e-7
     assert not closed_outward(crack, seam)
 
 
 def test_outside_means_the_bounding_sphere_is_beyond_the_near_plane():
     view = np.eye(4)
-    view[2, 3] = -5.0                     # the origin 5 units in front of the eye
+    view[2, 3] = -5.0  # the origin 5 units in front of the eye
     assert outside(view, 1.0, 0.1)
-    assert not outside(view, 4.95, 0.1)   # the near plane cuts the sphere
-    assert not outside(view, 6.0, 0.1)    # the eye is inside it
-    view[2, 3] = 5.0                      # behind the eye
+    assert not outside(view, 4.95, 0.1)  # the near plane cuts the sphere
+    assert not outside(view, 6.0, 0.1)  # the eye is inside it
+    view[2, 3] = 5.0  # behind the eye
     assert not outside(view, 1.0, 0.1)
 
 
@@ -86,9 +87,15 @@ def _frames(renderer, folder, spec, cull, n=3):
         fr.release()
 
 
-@pytest.mark.parametrize("aa", [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}])
-def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(renderer, tmp_path, aa, failure_dir):
-    spec = scenes.job_spec(tmp_path, "sphere", 160, {"mode": "cube", "face_size": 128}, aa, 3, level=4)
+@pytest.mark.parametrize(
+    "aa", [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}]
+)
+def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(
+    renderer, tmp_path, aa, failure_dir
+):
+    spec = scenes.job_spec(
+        tmp_path, "sphere", 160, {"mode": "cube", "face_size": 128}, aa, 3, level=4
+    )
     culled, closed = _frames(renderer, tmp_path, spec, True)
     full, _ = _frames(renderer, tmp_path, spec, False)
     assert closed
@@ -114,25 +121,29 @@ def test_open_meshes_and_a_camera_inside_are_not_culled(renderer, tmp_path):
     v, f = _sphere(3)
     keep = v[f].mean(axis=1)[:, 2] < 0.0
     scenes.write_obj(tmp_path / "bowl.obj", v, f[keep], v)
-    spec = scenes.job_spec(tmp_path, "sphere", 96, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
+    spec = scenes.job_spec(
+        tmp_path, "sphere", 96, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2
+    )
     spec["mesh"]["path"] = "bowl.obj"
     spec["camera"] = {"rx": 0.0, "ry": 0.0, "fov": 30.0, "distance": 5.0}
     frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
     assert not closed and not frames[0][2]
-    assert (frames[0][0][..., 3] > 0).mean() > 0.2      # the inside of the bowl is drawn
+    assert (frames[0][0][..., 3] > 0).mean() > 0.2  # the inside of the bowl is drawn
     # the closed sphere with the eye inside it: nothing may be culled
-    spec = scenes.job_spec(tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2)
+    spec = scenes.job_spec(
+        tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2
+    )
     spec["camera"]["distance"] = 0.5
     frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
     assert closed and not frames[0][2]
-    assert (frames[0][0][..., 3] > 0).all()             # the inside fills the view
+    assert (frames[0][0][..., 3] > 0).all()  # the inside fills the view
 
 
 def test_vertex_merge_matches_numpy_unique():
     from tsuya.io.meshes import _merge_equal
 
     rng = np.random.default_rng(3)
-    p = rng.integers(0, 4, (500, 3)).astype(np.float64)   # many exact duplicates
+    p = rng.integers(0, 4, (500, 3)).astype(np.float64)  # many exact duplicates
     p[:5] = [[0.0, -0.0, 1.0]] * 5
     q, inv = _merge_equal(p)
     uq, uinv = np.unique(p, axis=0, return_inverse=True)
@@ -148,8 +159,13 @@ def test_real_meshes_of_shared_assets():
     from tsuya.io.meshes import load_mesh
 
     assets = Path(__file__).resolve().parents[2] / "shared" / "assets"
-    want = {"spot/spot.obj": True, "suzanne/suzanne.obj": False, "teapot/teapot.obj": False,
-            "godette_vrm/Godette_vrm_v4.vrm": False, "boxvertexcolors/BoxVertexColors.gltf": True}
+    want = {
+        "spot/spot.obj": True,
+        "suzanne/suzanne.obj": False,
+        "teapot/teapot.obj": False,
+        "godette_vrm/Godette_vrm_v4.vrm": False,
+        "boxvertexcolors/BoxVertexColors.gltf": True,
+    }
     got = {}
     for rel in want:
         m = load_mesh(assets / rel)

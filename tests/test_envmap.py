@@ -1,5 +1,6 @@
 """The dynamic cube map's partial updates: re-rendering only the texels the old and new
 highlight footprints touch must give exactly the cube a full rebuild gives."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,10 @@ def _faces(cb: CubeBuilder) -> np.ndarray:
     return np.stack([np.frombuffer(cb.cubes[0].read(f), np.float16) for f in range(6)])
 
 
-@pytest.mark.parametrize("footprint,tex", [((0.3, 0.1), "band"), ((0.05, 0.07), "sparkle"),
-                                          ((1.0, 0.2), "band"), ((0.002, 0.4), "band")])
+@pytest.mark.parametrize(
+    "footprint,tex",
+    [((0.3, 0.1), "band"), ((0.05, 0.07), "sparkle"), ((1.0, 0.2), "band"), ((0.002, 0.4), "band")],
+)
 def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
     ctx = renderer.ctx
     img = band_texture() if tex == "band" else sparkle_texture()
@@ -31,9 +34,17 @@ def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
     full.partial = False
     rng = np.random.default_rng(7)
     # small moves, a jump, the u = 0/1 seam, both poles, and random positions
-    path = [(0.5, 0.5), (0.51, 0.49), (0.98, 0.3), (0.01, 0.31), (0.5, 0.02), (0.7, 0.0),
-            (0.2, 0.99), (0.21, 1.0)] + [tuple(x) for x in rng.random((8, 2))]
-    walk = np.cumsum(rng.normal(0.0, 0.03, (16, 2)), axis=0) + (0.95, 0.15)   # across seam and pole
+    path = [
+        (0.5, 0.5),
+        (0.51, 0.49),
+        (0.98, 0.3),
+        (0.01, 0.31),
+        (0.5, 0.02),
+        (0.7, 0.0),
+        (0.2, 0.99),
+        (0.21, 1.0),
+    ] + [tuple(x) for x in rng.random((8, 2))]
+    walk = np.cumsum(rng.normal(0.0, 0.03, (16, 2)), axis=0) + (0.95, 0.15)  # across seam and pole
     path += [(float(a % 1.0), float(np.clip(b, 0.0, 1.0))) for a, b in walk]
     saved = []
     try:
@@ -46,20 +57,22 @@ def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
         partial.release()
         full.release()
         env.release()
-    assert saved[0] == 6 * S * S              # the first build is whole
+    assert saved[0] == 6 * S * S  # the first build is whole
     if footprint[0] < 0.5:
-        assert saved[1] < 6 * S * S / 4       # a small move re-renders a small part
+        assert saved[1] < 6 * S * S / 4  # a small move re-renders a small part
 
 
 def test_face_coords_invert_the_gl_convention():
     """Directions at face centres and corners land where the GL table puts them."""
-    d = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],
-                  [1, -0.5, -0.5]], dtype=np.float64)
+    d = np.array(
+        [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [1, -0.5, -0.5]],
+        dtype=np.float64,
+    )
     face, s, t = face_coords(d)
     assert list(face) == [0, 1, 2, 3, 4, 5, 0]
     np.testing.assert_allclose(s[:6], 0.5)
     np.testing.assert_allclose(t[:6], 0.5)
-    np.testing.assert_allclose((s[6], t[6]), (0.75, 0.75))   # +X: sc = -z, tc = -y
+    np.testing.assert_allclose((s[6], t[6]), (0.75, 0.75))  # +X: sc = -z, tc = -y
 
 
 def test_footprint_boxes_cover_every_sample_of_the_footprint():

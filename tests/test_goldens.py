@@ -3,6 +3,7 @@ keyed by renderer fingerprint (exact on the same one, thresholds elsewhere), and
 pytest plugin (`tsuya_golden` fixture, `--tsuya-update-goldens`).
 
 Regenerate the sample goldens: `pytest tests/test_goldens.py --tsuya-update-goldens`."""
+
 from __future__ import annotations
 
 import json
@@ -38,7 +39,9 @@ def small(name: str):
 def test_sample_job_matches_goldens(name, renderer, request):
     """One line per job: render it small and assert it matches tests/goldens/NAME."""
     update = request.config.getoption("--tsuya-update-goldens")
-    assert_matches_golden(small(name), GOLDENS / name, frames=SAMPLES[name], renderer=renderer, update=update)
+    assert_matches_golden(
+        small(name), GOLDENS / name, frames=SAMPLES[name], renderer=renderer, update=update
+    )
 
 
 def test_goldens_stay_small():
@@ -57,10 +60,15 @@ def ball_job(tmp_path) -> Path:
 
     trimesh.creation.icosphere(subdivisions=2).export(tmp_path / "ball.obj")
     write_png(tmp_path / "dot.png", np.full((8, 8, 4), 255, np.uint8))
-    job = {"version": 1, "name": "ball", "mesh": {"path": "ball.obj"}, "resolution": [40, 32],
-           "highlights": [{"texture": "dot.png", "footprint": [0.3, 0.3]}],
-           "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
-           "outputs": {"dir": "renders", "name": "ball", "exr": {"aovs": ["Z"]}, "png": {"bits": 8}}}
+    job = {
+        "version": 1,
+        "name": "ball",
+        "mesh": {"path": "ball.obj"},
+        "resolution": [40, 32],
+        "highlights": [{"texture": "dot.png", "footprint": [0.3, 0.3]}],
+        "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
+        "outputs": {"dir": "renders", "name": "ball", "exr": {"aovs": ["Z"]}, "png": {"bits": 8}},
+    }
     (tmp_path / "job.json").write_text(json.dumps(job))
     return tmp_path / "job.json"
 
@@ -68,7 +76,7 @@ def ball_job(tmp_path) -> Path:
 def test_render_check_and_update(ball_job, tmp_path):
     gold = tmp_path / "goldens"
     r = tsuya("render", ball_job, "--check", gold, "--quiet")
-    assert r.returncode == 2 and "no goldens in" in r.stderr            # nothing to check against yet
+    assert r.returncode == 2 and "no goldens in" in r.stderr  # nothing to check against yet
     r = tsuya("render", ball_job, "--check", gold, "--update", "--quiet")
     assert r.returncode == 0, r.stderr
     sets = [d for d in gold.iterdir() if d.is_dir()]
@@ -76,13 +84,16 @@ def test_render_check_and_update(ball_job, tmp_path):
     meta = json.loads((sets[0] / "golden.json").read_text())
     index = json.loads((gold / "goldens.json").read_text())
     assert index["reference"] == sets[0].name == goldens.set_key(meta["fingerprint"])
-    assert sorted(p.name for p in sets[0].glob("ball.*")) == [f"ball.000{n}.{e}" for n in (1, 2, 3) for e in ("exr", "png")]
+    assert sorted(p.name for p in sets[0].glob("ball.*")) == [
+        f"ball.000{n}.{e}" for n in (1, 2, 3) for e in ("exr", "png")
+    ]
     # same fingerprint: exact
     r = tsuya("render", ball_job, "--check", gold, "--frames", "2-3", "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "check: 2 frames against" in r.stdout and "(exact): PASS" in r.stdout
     # a golden that differs by one 8-bit step in one pixel fails the exact check ...
     from tsuya.io.images import read_pixels_raw, write_png
+
     png = sets[0] / "ball.0002.png"
     px, _ = read_pixels_raw(png)
     codes = np.round(px * 255).astype(np.uint8)
@@ -111,9 +122,15 @@ def test_pytest_plugin_in_a_users_suite(ball_job, tmp_path):
     suite.mkdir()
     (suite / "test_mine.py").write_text(
         "def test_ball(tsuya_golden):\n"
-        f"    tsuya_golden({str(ball_job)!r}, {str(tmp_path / 'g')!r}, frames=[0, 2])\n")
-    run = lambda *a: subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *a],
-                                    capture_output=True, text=True, cwd=suite, timeout=240)
+        f"    tsuya_golden({str(ball_job)!r}, {str(tmp_path / 'g')!r}, frames=[0, 2])\n"
+    )
+    run = lambda *a: subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *a],
+        capture_output=True,
+        text=True,
+        cwd=suite,
+        timeout=240,
+    )
     r = run()
     assert r.returncode == 1 and "no goldens in" in r.stdout
     r = run("--tsuya-update-goldens")

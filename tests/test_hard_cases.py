@@ -4,6 +4,7 @@ Every failure must be a tsuya error naming the field with a key phrase of the re
 every success must leave no NaN/Inf in any channel of the files read back with
 OpenImageIO.
 """
+
 from __future__ import annotations
 
 import json
@@ -21,12 +22,16 @@ from tsuya.spec import parse_spec
 
 # ------------------------------------------------------------------ helpers
 
+
 def write_obj(path: Path, v: np.ndarray, f: np.ndarray, vn: np.ndarray | None = None) -> Path:
     """OBJ with exact float64 positions (repr round-trips), 0-based faces in."""
     lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in np.asarray(v, dtype=np.float64).tolist()]
     if vn is not None:
         lines += [f"vn {x!r} {y!r} {z!r}" for x, y, z in np.asarray(vn, dtype=np.float64).tolist()]
-        lines += [f"f {a + 1}//{a + 1} {b + 1}//{b + 1} {c + 1}//{c + 1}" for a, b, c in np.asarray(f).tolist()]
+        lines += [
+            f"f {a + 1}//{a + 1} {b + 1}//{b + 1} {c + 1}//{c + 1}"
+            for a, b, c in np.asarray(f).tolist()
+        ]
     else:
         lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(f).tolist()]
     path.write_text("\n".join(lines) + "\n")
@@ -58,10 +63,14 @@ def square_png(path: Path, n: int = 8, value: int = 255) -> Path:
 def spec(mesh: str = "m.obj", texture: str = "h.png", res=(64, 64), layer=None, **top) -> dict:
     lay = {"texture": texture}
     lay.update(layer or {})
-    d = {"mesh": {"path": mesh}, "resolution": list(res), "highlights": [lay],
-         # dark cel colours, so the highlight stands out of the diffuse
-         "cel": {"lit": [0.2, 0.2, 0.2], "shade": [0.1, 0.1, 0.1]},
-         "outputs": {"exr": {"aovs": []}, "png": {"bits": 8}}}
+    d = {
+        "mesh": {"path": mesh},
+        "resolution": list(res),
+        "highlights": [lay],
+        # dark cel colours, so the highlight stands out of the diffuse
+        "cel": {"lit": [0.2, 0.2, 0.2], "shade": [0.1, 0.1, 0.1]},
+        "outputs": {"exr": {"aovs": []}, "png": {"bits": 8}},
+    }
     d.update(top)
     return d
 
@@ -105,15 +114,22 @@ def plane_job(tmp_path, gamma, center):
     write_obj(tmp_path / "m.obj", *grid_plane())
     # an opaque white highlight straight ahead of N (R = +Z at the centre), black around
     square_png(tmp_path / "h.png")
-    return spec(res=RES, layer={"gamma": gamma, "center": center, "footprint": [0.1, 0.1]},
-                light={"rx": 0.0, "ry": 0.0},
-                outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None})
+    return spec(
+        res=RES,
+        layer={"gamma": gamma, "center": center, "footprint": [0.1, 0.1]},
+        light={"rx": 0.0, "ry": 0.0},
+        outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
+    )
 
 
-@pytest.mark.parametrize("gamma, center", [
-    (1.0, [0.0, 0.0, 0.0]),     # O on the surface: O equals the centre vertex
-    (0.5, [0.0, 0.0, 1.0]),     # O in front: N* = -N at the centre, the blend vanishes
-], ids=["O_on_vertex", "O_in_front_gamma_half"])
+@pytest.mark.parametrize(
+    "gamma, center",
+    [
+        (1.0, [0.0, 0.0, 0.0]),  # O on the surface: O equals the centre vertex
+        (0.5, [0.0, 0.0, 1.0]),  # O in front: N* = -N at the centre, the blend vanishes
+    ],
+    ids=["O_on_vertex", "O_in_front_gamma_half"],
+)
 def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, center):
     m, files = render(renderer, tmp_path, plane_job(tmp_path, gamma, center), out="deg")
     _, ref = render(renderer, tmp_path, plane_job(tmp_path, 0.0, center), out="ref")
@@ -121,7 +137,7 @@ def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, cen
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)
     n = np.stack([channel(px, f"N.{c}") for c in "XYZ"], -1)
     np.testing.assert_allclose(n[C, C], [0.0, 0.0, 1.0], atol=1e-6)
-    np.testing.assert_allclose(nb[C, C], n[C, C], atol=1e-6)          # fell back to N
+    np.testing.assert_allclose(nb[C, C], n[C, C], atol=1e-6)  # fell back to N
     np.testing.assert_allclose(rgba(px)[C, C], rgba(ref_px)[C, C], atol=2e-3)
     np.testing.assert_allclose(rgba(px)[C, C], [1.0, 1.0, 1.0, 1.0], atol=2e-3)  # the highlight
     # elsewhere the pseudo normal really bends Nb away from N (the case is not trivial)
@@ -133,13 +149,21 @@ def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, cen
 
 # ------------------------------------------------------------------ far away, tiny, huge
 
+
 def _beauty(renderer, tmp_path, v, f, name):
     d = tmp_path / name
     d.mkdir()
     write_obj(d / "m.obj", v, f)
     square_png(d / "h.png")
-    _, files = render(renderer, d, spec(res=(96, 96), layer={"gamma": 0.8, "footprint": [0.3, 0.2]},
-                                        outputs={"exr": {"aovs": []}, "png": None}))
+    _, files = render(
+        renderer,
+        d,
+        spec(
+            res=(96, 96),
+            layer={"gamma": 0.8, "footprint": [0.3, 0.2]},
+            outputs={"exr": {"aovs": []}, "png": None},
+        ),
+    )
     return rgba(files["frame.0001.exr"])
 
 
@@ -153,13 +177,14 @@ def test_translated_or_scaled_mesh_renders_the_same(renderer, tmp_path, kind, va
     ref = _beauty(renderer, tmp_path, v, f, "ref")
     moved = v + value if kind == "translate" else v * value
     got = _beauty(renderer, tmp_path, moved, f, "moved")
-    assert 0.2 < float((ref[..., 3] > 0.5).mean()) < 0.3   # measured 0.2435
+    assert 0.2 < float((ref[..., 3] > 0.5).mean()) < 0.3  # measured 0.2435
     diff = np.abs(got.astype(np.float64) - ref)
     assert float(diff.max()) <= 1e-3
     assert float(diff.mean()) <= 1e-6
 
 
 # ------------------------------------------------------------------ bad / odd geometry
+
 
 def test_degenerate_and_zero_area_triangles_render(renderer, tmp_path):
     v, f = sphere(2)
@@ -169,7 +194,9 @@ def test_degenerate_and_zero_area_triangles_render(renderer, tmp_path):
     f = np.vstack([f, [[n, n + 1, n + 2], [0, 0, 1], [5, 5, 5], [n, n, n + 2]]])
     write_obj(tmp_path / "m.obj", v, f)
     square_png(tmp_path / "h.png")
-    m, files = render(renderer, tmp_path, spec(outputs={"exr": {"aovs": ["N", "Nb", "Z"]}, "png": None}))
+    m, files = render(
+        renderer, tmp_path, spec(outputs={"exr": {"aovs": ["N", "Nb", "Z"]}, "png": None})
+    )
     assert m["mesh"]["faces"] == len(f)
     px = files["frame.0001.exr"]
     assert 0.1 < float((channel(px, "A") > 0.5).mean()) < 0.6
@@ -177,10 +204,12 @@ def test_degenerate_and_zero_area_triangles_render(renderer, tmp_path):
 
 def test_obj_without_normals_gets_computed_normals(renderer, tmp_path):
     v, f = sphere(3)
-    write_obj(tmp_path / "m.obj", v, f)   # no vn lines, like the teapot
+    write_obj(tmp_path / "m.obj", v, f)  # no vn lines, like the teapot
     assert "vn" not in (tmp_path / "m.obj").read_text()
     square_png(tmp_path / "h.png")
-    _, files = render(renderer, tmp_path, spec(res=(65, 65), outputs={"exr": {"aovs": ["N"]}, "png": None}))
+    _, files = render(
+        renderer, tmp_path, spec(res=(65, 65), outputs={"exr": {"aovs": ["N"]}, "png": None})
+    )
     px = files["frame.0001.exr"]
     # the centre of a unit sphere seen from +Z has N = +Z (view space)
     n = np.array([channel(px, f"N.{c}")[32, 32] for c in "XYZ"])
@@ -198,8 +227,11 @@ def test_non_finite_positions_are_a_mesh_error(renderer, tmp_path, bad):
     assert "non-finite positions" in e.value.reason
 
 
-@pytest.mark.parametrize("body", ["v 0 0 0\nv 1 0 0\nv 0 1 0\n", "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2 3\n"],
-                         ids=["points_only", "lines_only"])
+@pytest.mark.parametrize(
+    "body",
+    ["v 0 0 0\nv 1 0 0\nv 0 1 0\n", "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2 3\n"],
+    ids=["points_only", "lines_only"],
+)
 def test_mesh_without_triangles_is_a_mesh_error(renderer, tmp_path, body):
     (tmp_path / "m.obj").write_text(body)
     square_png(tmp_path / "h.png")
@@ -212,8 +244,14 @@ def test_mesh_without_triangles_is_a_mesh_error(renderer, tmp_path, body):
 
 # ------------------------------------------------------------------ keys
 
+
 def key(view_ry, light_ry, u, v=0.5, view_rx=0.0, light_rx=0.0):
-    return {"view": {"rx": view_rx, "ry": view_ry}, "light": {"rx": light_rx, "ry": light_ry}, "u": u, "v": v}
+    return {
+        "view": {"rx": view_rx, "ry": view_ry},
+        "light": {"rx": light_rx, "ry": light_ry},
+        "u": u,
+        "v": v,
+    }
 
 
 def sphere_job(tmp_path, layer, **top):
@@ -223,14 +261,16 @@ def sphere_job(tmp_path, layer, **top):
 
 
 def test_keys_at_minus_180_and_180_with_equal_values_merge(renderer, tmp_path):
-    keys = {"interpolation": "smooth",
-            "keys": [key(0, -180, 0.3), key(0, 180, 0.3), key(0, 0, 0.6)]}
+    keys = {
+        "interpolation": "smooth",
+        "keys": [key(0, -180, 0.3), key(0, 180, 0.3), key(0, 0, 0.6)],
+    }
     d = sphere_job(tmp_path, {"keys": keys}, camera={"ry": 0.0}, light={"rx": 0.0, "ry": 90.0})
     job = parse_spec(d, tmp_path)
     assert job.paths[0].u_curve.x.tolist() == [-180.0, 0.0]  # two keys left, not three
     m, _ = render(renderer, tmp_path, d)
     u, v = m["frames"][0]["highlights"]["highlight"]
-    assert u == pytest.approx(0.45, abs=0.1)   # between the keys at dry 0 and 180
+    assert u == pytest.approx(0.45, abs=0.1)  # between the keys at dry 0 and 180
     assert 0.3 < u < 0.6
     assert v == pytest.approx(0.5)
 
@@ -245,8 +285,10 @@ def test_keys_at_minus_180_and_180_with_different_values_name_both(tmp_path):
 
 
 def test_key_file_with_nan_is_a_spec_error(tmp_path):
-    (tmp_path / "k.json").write_text('{"version": 1, "keys": [{"view": {"rx": 0, "ry": 0}, '
-                                     '"light": {"rx": 0, "ry": 0}, "u": NaN, "v": 0.5}]}')
+    (tmp_path / "k.json").write_text(
+        '{"version": 1, "keys": [{"view": {"rx": 0, "ry": 0}, '
+        '"light": {"rx": 0, "ry": 0}, "u": NaN, "v": 0.5}]}'
+    )
     with pytest.raises(SpecError) as e:
         parse_spec(sphere_job(tmp_path, {"keys": "k.json"}), tmp_path)
     assert e.value.field == "highlights[0].keys"
@@ -264,9 +306,14 @@ def test_inline_keys_with_inf_name_the_key_field(tmp_path):
 
 
 def test_keys_a_thousandth_of_a_degree_apart(renderer, tmp_path):
-    keys = {"interpolation": "smooth",
-            "keys": [key(0, 10.0, 0.2, 0.3), key(0, 10.001, 0.8, 0.7, light_rx=0.001),
-                     key(0, 100, 0.5, 0.5, light_rx=40.0)]}
+    keys = {
+        "interpolation": "smooth",
+        "keys": [
+            key(0, 10.0, 0.2, 0.3),
+            key(0, 10.001, 0.8, 0.7, light_rx=0.001),
+            key(0, 100, 0.5, 0.5, light_rx=40.0),
+        ],
+    }
     d = sphere_job(tmp_path, {"keys": keys}, light={"rx": 0.0005, "ry": 10.0005})
     job = parse_spec(d, tmp_path)
     assert len(job.paths[0].u_curve.x) == 3
@@ -280,8 +327,10 @@ def test_keys_a_thousandth_of_a_degree_apart(renderer, tmp_path):
 def test_ten_thousand_keys(renderer, tmp_path):
     n = 10_000
     ry = np.linspace(-180.0, 180.0, n, endpoint=False)
-    keys = {"interpolation": "linear",
-            "keys": [key(0.0, float(a), float(0.5 + a / 720.0)) for a in ry]}
+    keys = {
+        "interpolation": "linear",
+        "keys": [key(0.0, float(a), float(0.5 + a / 720.0)) for a in ry],
+    }
     (tmp_path / "k.json").write_text(json.dumps(keys))
     d = sphere_job(tmp_path, {"keys": "k.json"}, light={"rx": 0.0, "ry": 45.0})
     m, _ = render(renderer, tmp_path, d)
@@ -292,9 +341,13 @@ def test_ten_thousand_keys(renderer, tmp_path):
 
 # ------------------------------------------------------------------ textures
 
+
 def test_one_by_one_highlight_texture(renderer, tmp_path):
-    d = sphere_job(tmp_path, {"footprint": [0.5, 0.5], "gamma": 1.0, "lookup": "normal"},
-                   light={"rx": 89.0, "ry": 0.0})  # the light from below: the front is shade
+    d = sphere_job(
+        tmp_path,
+        {"footprint": [0.5, 0.5], "gamma": 1.0, "lookup": "normal"},
+        light={"rx": 89.0, "ry": 0.0},
+    )  # the light from below: the front is shade
     write_png(tmp_path / "h.png", np.array([[[255, 0, 0, 255]]], np.uint8))
     _, files = render(renderer, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
@@ -311,8 +364,16 @@ def test_8192x4096_background(renderer, tmp_path):
     bg[:, 4096:] = (0, 0, 255)
     write_png(tmp_path / "bg.png", bg)
     assert 8192 * 4096 <= 8192 * 8192  # under read_image's default max_pixels
-    d = sphere_job(tmp_path, {"footprint": [0.01, 0.01], "gamma": 1.0, "lookup": "normal",
-                              "background": {"image": "bg.png"}}, resolution=[64, 64])
+    d = sphere_job(
+        tmp_path,
+        {
+            "footprint": [0.01, 0.01],
+            "gamma": 1.0,
+            "lookup": "normal",
+            "background": {"image": "bg.png"},
+        },
+        resolution=[64, 64],
+    )
     _, files = render(renderer, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
     # lookup normal: the sphere's left half (N.x < 0) sees u' < 0.5
@@ -330,29 +391,38 @@ def test_background_over_max_pixels_is_an_image_error(renderer, tmp_path):
 
 
 def test_sixteen_bit_png_highlight(renderer, tmp_path):
-    d = sphere_job(tmp_path, {"footprint": [0.5, 0.5], "lookup": "normal"},
-                   light={"rx": 89.0, "ry": 0.0})
+    d = sphere_job(
+        tmp_path, {"footprint": [0.5, 0.5], "lookup": "normal"}, light={"rx": 89.0, "ry": 0.0}
+    )
     value = 30000  # sRGB-encoded 16-bit; no 8-bit value equals it
     write_png(tmp_path / "h.png", np.full((4, 4, 4), [value, value, value, 65535], np.uint16))
     _, files = render(renderer, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
     from tsuya.io.images import srgb_decode
+
     want = float(srgb_decode(value / 65535.0))
     np.testing.assert_allclose(px[32, 32, :3], want, rtol=2e-3)
 
 
 def test_exr_highlight_above_half_max(renderer, tmp_path):
-    d = sphere_job(tmp_path, {"footprint": [1.0, 1.0], "lookup": "normal", "texture": "h.exr"},
-                   outputs={"exr": {"aovs": ["highlight"]}, "png": {"bits": 16}},
-                   aa={"mode": "ssaa", "samples": 2})  # aa none + AOVs + PNG: see test_outputs
-    write_exr(tmp_path / "h.exr", np.full((4, 4, 4), [1e6, 2e5, 7e4, 1.0], np.float32),
-              ["R", "G", "B", "A"], ["float"] * 4)
+    d = sphere_job(
+        tmp_path,
+        {"footprint": [1.0, 1.0], "lookup": "normal", "texture": "h.exr"},
+        outputs={"exr": {"aovs": ["highlight"]}, "png": {"bits": 16}},
+        aa={"mode": "ssaa", "samples": 2},
+    )  # aa none + AOVs + PNG: see test_outputs
+    write_exr(
+        tmp_path / "h.exr",
+        np.full((4, 4, 4), [1e6, 2e5, 7e4, 1.0], np.float32),
+        ["R", "G", "B", "A"],
+        ["float"] * 4,
+    )
     _, files = render(renderer, tmp_path, d)
     exr = files["frame.0001.exr"]
     assert exr[1]["formats"][exr[1]["channels"].index("R")] == "half"
     px = rgba(exr)
     centre = px[28:36, 28:36]
-    np.testing.assert_array_equal(centre[..., :3], HALF_MAX)       # clamped, not Inf
+    np.testing.assert_array_equal(centre[..., :3], HALF_MAX)  # clamped, not Inf
     np.testing.assert_array_equal(channel(exr, "highlight.R")[28:36, 28:36], HALF_MAX)
     png = files["frame.0001.png"][0]
     np.testing.assert_array_equal(png[28:36, 28:36], 1.0)
@@ -360,12 +430,16 @@ def test_exr_highlight_above_half_max(renderer, tmp_path):
 
 # ------------------------------------------------------------------ extremes of the layer
 
+
 @pytest.mark.parametrize("gamma", [0.0, 1.0])
 def test_gamma_exactly_0_and_1(renderer, tmp_path, gamma):
     write_obj(tmp_path / "m.obj", *sphere(3))
     square_png(tmp_path / "h.png")
-    d = spec(res=(65, 65), layer={"gamma": gamma, "center": [0.0, 0.0, -0.5]},
-             outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None})
+    d = spec(
+        res=(65, 65),
+        layer={"gamma": gamma, "center": [0.0, 0.0, -0.5]},
+        outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
+    )
     _, files = render(renderer, tmp_path, d)
     px = files["frame.0001.exr"]
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)
@@ -383,42 +457,50 @@ def test_gamma_exactly_0_and_1(renderer, tmp_path, gamma):
 
 @pytest.mark.parametrize("footprint", [[0.001, 0.001], [1.0, 1.0]], ids=["thin", "wide"])
 def test_very_thin_and_very_wide_highlights(renderer, tmp_path, footprint):
-    d = sphere_job(tmp_path, {"footprint": footprint, "gamma": 1.0, "lookup": "normal"},
-                   env={"mode": "cube", "face_size": 64})
+    d = sphere_job(
+        tmp_path,
+        {"footprint": footprint, "gamma": 1.0, "lookup": "normal"},
+        env={"mode": "cube", "face_size": 64},
+    )
     _, files = render(renderer, tmp_path, d)
     hl = rgba(files["frame.0001.exr"])
     cover = hl[..., 3] > 0.5
     white = (hl[..., :3].min(axis=-1) > 0.98) & cover
     frac = float(white.sum() / cover.sum())
     if footprint[0] < 0.01:
-        assert frac < 0.01                 # at most a pixel or two
+        assert frac < 0.01  # at most a pixel or two
     else:
-        assert frac > 0.5                  # most of the visible hemisphere
+        assert frac > 0.5  # most of the visible hemisphere
 
 
 def test_direct_mode_very_thin_and_wide(renderer, tmp_path):
     for fp in ([0.001, 0.001], [1.0, 1.0]):
         sub = tmp_path / str(fp[0])
         sub.mkdir()
-        d = sphere_job(sub, {"footprint": fp, "gamma": 1.0, "lookup": "normal"}, env={"mode": "direct"})
-        _, files = render(renderer, sub, d)   # finite outputs are checked in render()
+        d = sphere_job(
+            sub, {"footprint": fp, "gamma": 1.0, "lookup": "normal"}, env={"mode": "direct"}
+        )
+        _, files = render(renderer, sub, d)  # finite outputs are checked in render()
         hl = rgba(files["frame.0001.exr"])
         cover = hl[..., 3] > 0.5
         white = float(((hl[..., :3].min(axis=-1) > 0.98) & cover).sum() / cover.sum())
         if fp[0] < 0.01:
-            assert white < 0.01            # at most a pixel or two
+            assert white < 0.01  # at most a pixel or two
         else:
-            assert white > 0.5             # most of the visible hemisphere
+            assert white > 0.5  # most of the visible hemisphere
 
 
 def test_camera_straight_down_and_up_as_vectors(renderer, tmp_path):
     write_obj(tmp_path / "m.obj", *sphere(3))
     square_png(tmp_path / "h.png")
-    frames = {"kind": "frames", "frames": [
-        {"view": [0.0, 1.0, 0.0], "light": {"rx": -30.0, "ry": 30.0}},
-        {"view": [0.0, -1.0, 0.0], "light": {"rx": -30.0, "ry": 30.0}},
-        {"view": {"rx": -90.0, "ry": 0.0}, "light": {"rx": -30.0, "ry": 30.0}},
-    ]}
+    frames = {
+        "kind": "frames",
+        "frames": [
+            {"view": [0.0, 1.0, 0.0], "light": {"rx": -30.0, "ry": 30.0}},
+            {"view": [0.0, -1.0, 0.0], "light": {"rx": -30.0, "ry": 30.0}},
+            {"view": {"rx": -90.0, "ry": 0.0}, "light": {"rx": -30.0, "ry": 30.0}},
+        ],
+    }
     d = spec(sequence=frames, outputs={"exr": {"aovs": ["Z"]}, "png": None})
     m, files = render(renderer, tmp_path, d)
     assert [r["view"] for r in m["frames"]] == [[-90.0, 0.0], [90.0, 0.0], [-90.0, 0.0]]
@@ -431,11 +513,15 @@ def test_camera_straight_down_and_up_as_vectors(renderer, tmp_path):
 
 # ------------------------------------------------------------------ paths
 
-@pytest.mark.parametrize("field, change", [
-    ("mesh.path", {"mesh": {"path": "../m.obj"}}),
-    ("highlights[0].texture", {"highlights": [{"texture": "../../etc/h.png"}]}),
-    ("outputs.dir", {"outputs": {"dir": "../elsewhere"}}),
-])
+
+@pytest.mark.parametrize(
+    "field, change",
+    [
+        ("mesh.path", {"mesh": {"path": "../m.obj"}}),
+        ("highlights[0].texture", {"highlights": [{"texture": "../../etc/h.png"}]}),
+        ("outputs.dir", {"outputs": {"dir": "../elsewhere"}}),
+    ],
+)
 def test_path_escaping_the_job_folder(tmp_path, field, change):
     job_dir = tmp_path / "job"
     job_dir.mkdir()

@@ -1,4 +1,5 @@
 """Tests for tsuya.io.images: reading (linear, premultiplied RGBA) and atomic writing."""
+
 from __future__ import annotations
 
 import os
@@ -322,7 +323,9 @@ def test_write_exr_names_formats_metadata_compression(tmp_path):
     arr = rng.uniform(0, 4, (6, 5, 4)).astype(np.float32)
     p = tmp_path / "out.exr"
     meta = {"tsuya:job": "job-42", "tsuya:frame": 7, "tsuya:exposure": 0.5}
-    write_exr(p, arr, ["R", "G", "B", "mask"], ["half", "half", "half", "float"], meta, compression="piz")
+    write_exr(
+        p, arr, ["R", "G", "B", "mask"], ["half", "half", "half", "float"], meta, compression="piz"
+    )
     pix, info = read_pixels_raw(p)
     assert info["channels"] == ["R", "G", "B", "mask"]
     assert info["formats"] == ["half", "half", "half", "float"]
@@ -425,9 +428,9 @@ def test_write_png_rejects_float(tmp_path):
 def _png_chunks(data: bytes):
     pos = 8
     while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos:pos + 4])
-        kind = data[pos + 4:pos + 8]
-        yield kind, data[pos + 8:pos + 8 + length]
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind = data[pos + 4 : pos + 8]
+        yield kind, data[pos + 8 : pos + 8 + length]
         pos += 12 + length
 
 
@@ -458,7 +461,9 @@ def test_failed_replace_leaves_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(images.os, "replace", failing_replace)
     with pytest.raises(OSError):
-        write_exr(tmp_path / "beauty.exr", np.zeros((2, 2, 3), np.float32), ["R", "G", "B"], ["half"] * 3)
+        write_exr(
+            tmp_path / "beauty.exr", np.zeros((2, 2, 3), np.float32), ["R", "G", "B"], ["half"] * 3
+        )
     with pytest.raises(OSError):
         write_png(tmp_path / "beauty.png", np.zeros((2, 2, 3), np.uint8))
     assert os.listdir(tmp_path) == []
@@ -489,7 +494,9 @@ def test_bad_shape_write_leaves_nothing(tmp_path):
     with pytest.raises(RenderError):
         write_png(tmp_path / "x.png", np.zeros((2, 2, 7), np.uint8))
     with pytest.raises(RenderError):
-        write_exr(tmp_path / "x.exr", np.zeros((0, 2, 3), np.float32), ["R", "G", "B"], ["half"] * 3)
+        write_exr(
+            tmp_path / "x.exr", np.zeros((0, 2, 3), np.float32), ["R", "G", "B"], ["half"] * 3
+        )
     assert os.listdir(tmp_path) == []
 
 

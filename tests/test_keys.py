@@ -1,4 +1,5 @@
 """Tests for tsuya.method.keys: periodic key curves and the highlight path (u, v)."""
+
 from __future__ import annotations
 
 import time
@@ -27,10 +28,24 @@ def _path(dry, u, drx=None, v=None, **kw):
 
 # ----------------------------------------------------------------- step
 
+
 def test_step_holds_last_key_cyclically():
     c = Curve([0.0, -90.0, 90.0], [0.2, 0.1, 0.3], mode="step")  # unsorted on purpose
-    cases = {-90.0: 0.1, -45.0: 0.1, -1e-9: 0.1, 0.0: 0.2, 45.0: 0.2, 89.999: 0.2,
-             90.0: 0.3, 179.999: 0.3, 180.0: 0.3, -180.0: 0.3, -90.0001: 0.3, 270.0: 0.1, -270.0: 0.3}
+    cases = {
+        -90.0: 0.1,
+        -45.0: 0.1,
+        -1e-9: 0.1,
+        0.0: 0.2,
+        45.0: 0.2,
+        89.999: 0.2,
+        90.0: 0.3,
+        179.999: 0.3,
+        180.0: 0.3,
+        -180.0: 0.3,
+        -90.0001: 0.3,
+        270.0: 0.1,
+        -270.0: 0.3,
+    }
     for a, want in cases.items():
         assert c(a) == want, a
     got = c(np.array(list(cases)))
@@ -54,6 +69,7 @@ def test_step_u_path():
 
 # ----------------------------------------------------------------- linear
 
+
 def test_linear_values_and_closing_segment():
     c = Curve([-90.0, 0.0, 90.0], [0.1, 0.2, 0.4], mode="linear")
     assert c(-90.0) == pytest.approx(0.1, abs=1e-15)
@@ -68,6 +84,7 @@ def test_linear_values_and_closing_segment():
 
 
 # ----------------------------------------------------------------- periodicity
+
 
 @pytest.mark.parametrize("mode", ["step", "linear", "smooth"])
 @pytest.mark.parametrize("periodic_value", [False, True])
@@ -91,6 +108,7 @@ def test_smooth_passes_through_keys():
 
 
 # ----------------------------------------------------------------- smooth: monotone, PCHIP
+
 
 @pytest.mark.parametrize("trial", range(20))
 def test_smooth_never_overshoots(trial):
@@ -159,9 +177,9 @@ def test_smooth_matches_scipy_pchip_on_unrolled_extension(trial, periodic_value)
 def test_smooth_u_never_swings_back():
     # Increasing u keys (crossing the edge): the unrolled u is monotone everywhere.
     dry = [-120.0, -30.0, 0.0, 60.0]
-    u = [0.7, 0.8, 1.05, 1.3]   # closing: 1.3 -> 0.7 + round(0.6) = 1.7
+    u = [0.7, 0.8, 1.05, 1.3]  # closing: 1.3 -> 0.7 + round(0.6) = 1.7
     c = Curve(dry, u, mode="smooth", periodic_value=True)
-    t = np.linspace(-120.0, 240.0, 5001)[:-1]   # 240 itself wraps back to -120
+    t = np.linspace(-120.0, 240.0, 5001)[:-1]  # 240 itself wraps back to -120
     val = c(t)
     assert np.all(np.diff(val) >= -1e-12)
     assert val[-1] == pytest.approx(1.7, abs=1e-3) and val[-1] < 1.7
@@ -169,6 +187,7 @@ def test_smooth_u_never_swings_back():
 
 
 # ----------------------------------------------------------------- u over the edge
+
 
 @pytest.mark.parametrize("mode", ["linear", "smooth"])
 def test_u_passes_over_the_edge(mode):
@@ -179,7 +198,7 @@ def test_u_passes_over_the_edge(mode):
     # Continuous on the circle, never going the long way (no |jump| near 0.5).
     du = np.mod(np.diff(u) + 0.5, 1.0) - 0.5
     assert np.max(np.abs(du)) < 0.01
-    assert np.all(du >= -1e-15)   # moves forward across the edge
+    assert np.all(du >= -1e-15)  # moves forward across the edge
     if mode == "linear":
         assert p.at(0.0, 0.0)[0] == pytest.approx(0.0, abs=1e-12)
         assert p.at(0.0, 15.0)[0] == pytest.approx(0.025, abs=1e-12)
@@ -239,11 +258,18 @@ def test_closing_segment_after_several_turns():
 
 # ----------------------------------------------------------------- v, single key, no keys
 
+
 @pytest.mark.parametrize("mode", ["step", "linear", "smooth"])
 def test_v_clamped_to_v_range(mode):
     drx = [-90.0, 0.0, 90.0]
-    p = HighlightPath(dry=[0.0, 1.0, 2.0], u=[0.5, 0.5, 0.5], drx=drx, v=[0.1, 0.9, 0.5],
-                      mode=mode, v_range=(0.3, 0.6))
+    p = HighlightPath(
+        dry=[0.0, 1.0, 2.0],
+        u=[0.5, 0.5, 0.5],
+        drx=drx,
+        v=[0.1, 0.9, 0.5],
+        mode=mode,
+        v_range=(0.3, 0.6),
+    )
     assert p.at(-90.0, 0.0)[1] == 0.3
     assert p.at(0.0, 0.0)[1] == 0.6
     assert p.at(90.0, 0.0)[1] == pytest.approx(0.5, abs=1e-15)
@@ -282,10 +308,16 @@ def test_no_keys_fixed_position():
 
 # ----------------------------------------------------------------- duplicates
 
+
 def test_same_angle_different_values_conflict_names_both():
     with pytest.raises(KeyConflict) as ei:
-        HighlightPath(dry=[10.0, 50.0, 10.0], u=[0.2, 0.4, 0.3], drx=[0.0, 1.0, 2.0], v=[0.5, 0.5, 0.5],
-                      labels=["keys[0]", "keys[1]", "keys[2]"])
+        HighlightPath(
+            dry=[10.0, 50.0, 10.0],
+            u=[0.2, 0.4, 0.3],
+            drx=[0.0, 1.0, 2.0],
+            v=[0.5, 0.5, 0.5],
+            labels=["keys[0]", "keys[1]", "keys[2]"],
+        )
     e = ei.value
     assert isinstance(e, ValueError)
     assert set(e.labels) == {"keys[0]", "keys[2]"}
@@ -295,8 +327,13 @@ def test_same_angle_different_values_conflict_names_both():
 
 def test_conflict_on_v_curve_names_both():
     with pytest.raises(KeyConflict) as ei:
-        HighlightPath(dry=[0.0, 90.0], u=[0.5, 0.6], drx=[-30.0, -30.0], v=[0.3, 0.4],
-                      labels=["first", "second"])
+        HighlightPath(
+            dry=[0.0, 90.0],
+            u=[0.5, 0.6],
+            drx=[-30.0, -30.0],
+            v=[0.3, 0.4],
+            labels=["first", "second"],
+        )
     assert set(ei.value.labels) == {"first", "second"}
     assert "first" in str(ei.value) and "second" in str(ei.value)
 
@@ -308,7 +345,9 @@ def test_equal_values_merge():
     assert c(30.0) == pytest.approx(0.45, abs=1e-12)
 
 
-@pytest.mark.parametrize("a, b", [(-180.0, 180.0), (180.0, -180.0), (540.0, -180.0), (-180.0, 180.0 - 1e-12)])
+@pytest.mark.parametrize(
+    "a, b", [(-180.0, 180.0), (180.0, -180.0), (540.0, -180.0), (-180.0, 180.0 - 1e-12)]
+)
 def test_minus_180_and_180_are_one_key(a, b):
     c = Curve([a, 0.0, b], [0.3, 0.6, 0.3], mode="linear")
     assert len(c.x) == 2
@@ -339,6 +378,7 @@ def test_keys_a_thousandth_of_a_degree_apart(mode):
 
 # ----------------------------------------------------------------- scale, bad input
 
+
 @pytest.mark.parametrize("mode", ["step", "linear", "smooth"])
 def test_ten_thousand_random_keys_vectorised(mode):
     rng = np.random.default_rng(SEED + 5)
@@ -359,8 +399,15 @@ def test_ten_thousand_random_keys_vectorised(mode):
     assert elapsed < 1.5
 
 
-@pytest.mark.parametrize("x, y", [([0.0, np.nan], [0.1, 0.2]), ([0.0, 10.0], [0.1, np.nan]),
-                                  ([np.inf, 10.0], [0.1, 0.2]), ([0.0, 10.0], [-np.inf, 0.2])])
+@pytest.mark.parametrize(
+    "x, y",
+    [
+        ([0.0, np.nan], [0.1, 0.2]),
+        ([0.0, 10.0], [0.1, np.nan]),
+        ([np.inf, 10.0], [0.1, 0.2]),
+        ([0.0, 10.0], [-np.inf, 0.2]),
+    ],
+)
 def test_non_finite_key_is_value_error(x, y):
     with pytest.raises(ValueError):
         Curve(x, y)

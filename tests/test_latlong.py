@@ -1,4 +1,5 @@
 """Tests for tsuya.method.latlong: the lat-long mapping, sampling and compositing."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,6 +26,7 @@ def _blob(n=9, color=(1.0, 0.5, 0.25)):
 
 # ----------------------------------------------------------------- mapping
 
+
 def test_to_from_latlong_round_trip():
     rng = np.random.default_rng(SEED)
     u = rng.uniform(0.0, 1.0, 5000)
@@ -43,10 +45,14 @@ def test_to_from_latlong_round_trip():
 
 
 def test_latlong_orientation():
-    np.testing.assert_allclose(from_latlong(0.5, 0.5), [0.0, 0.0, 1.0], atol=1e-15)   # centre faces +Z
-    np.testing.assert_allclose(from_latlong(0.3, 0.0), [0.0, 1.0, 0.0], atol=1e-15)   # v' = 0 is +Y
+    np.testing.assert_allclose(
+        from_latlong(0.5, 0.5), [0.0, 0.0, 1.0], atol=1e-15
+    )  # centre faces +Z
+    np.testing.assert_allclose(from_latlong(0.3, 0.0), [0.0, 1.0, 0.0], atol=1e-15)  # v' = 0 is +Y
     np.testing.assert_allclose(from_latlong(0.3, 1.0), [0.0, -1.0, 0.0], atol=1e-15)
-    np.testing.assert_allclose(from_latlong(0.75, 0.5), [1.0, 0.0, 0.0], atol=1e-15)  # +X right of centre
+    np.testing.assert_allclose(
+        from_latlong(0.75, 0.5), [1.0, 0.0, 0.0], atol=1e-15
+    )  # +X right of centre
     np.testing.assert_allclose(from_latlong(0.25, 0.5), [-1.0, 0.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(from_latlong(0.0, 0.5), [0.0, 0.0, -1.0], atol=1e-15)
     u, v = to_latlong(np.array([0.0, 0.0, 1.0]))
@@ -80,10 +86,12 @@ def test_highlight_centre_seen_in_its_direction(pos):
 
 
 def test_highlight_coords():
-    env = Environment(highlight=_blob(), footprint=(0.2, 0.1), position=(0.4, 0.3), background=CLEAR)
+    env = Environment(
+        highlight=_blob(), footprint=(0.2, 0.1), position=(0.4, 0.3), background=CLEAR
+    )
     s, t = env.highlight_coords(0.4, 0.3)
     assert (s, t) == (pytest.approx(0.5), pytest.approx(0.5))
-    s, t = env.highlight_coords(0.5, 0.35)   # right and down: s, t grow
+    s, t = env.highlight_coords(0.5, 0.35)  # right and down: s, t grow
     assert (s, t) == (pytest.approx(1.0), pytest.approx(1.0))
     s, t = env.highlight_coords(0.3, 0.25)
     assert (s, t) == (pytest.approx(0.0), pytest.approx(0.0))
@@ -110,6 +118,7 @@ def test_horizontal_wrap():
 
 # ----------------------------------------------------------------- sampling
 
+
 def test_bilinear_texel_centres_hit_texels_exactly():
     rng = np.random.default_rng(SEED + 2)
     H, W = 5, 7
@@ -127,14 +136,16 @@ def test_bilinear_texel_centres_hit_texels_exactly():
 def test_bilinear_top_left_origin_asymmetric():
     # A letter-F-like asymmetric image: row 0 is the top.
     img = np.zeros((4, 3, 4))
-    img[0, :, :] = 1.0      # top bar
-    img[:, 0, :] = 1.0      # left stem
-    img[2, 1, :] = 1.0      # middle bar
+    img[0, :, :] = 1.0  # top bar
+    img[:, 0, :] = 1.0  # left stem
+    img[2, 1, :] = 1.0  # middle bar
+
     def at(i, j):
         return bilinear(img, np.array((i + 0.5) / 3), np.array((j + 0.5) / 4), wrap_s=False)[0]
-    assert at(2, 0) == 1.0   # top-right: top bar
-    assert at(2, 3) == 0.0   # bottom-right: empty
-    assert at(0, 3) == 1.0   # bottom-left: stem
+
+    assert at(2, 0) == 1.0  # top-right: top bar
+    assert at(2, 3) == 0.0  # bottom-right: empty
+    assert at(0, 3) == 1.0  # bottom-left: stem
     assert at(1, 2) == 1.0 and at(2, 2) == 0.0
     # t near 0 reads row 0, t near 1 the last row (background sampler: clamps vertically).
     s = np.array(2.5 / 3)
@@ -144,7 +155,7 @@ def test_bilinear_top_left_origin_asymmetric():
 
 def test_bilinear_background_wraps_horizontally_and_clamps_vertically():
     img = np.zeros((2, 4, 4))
-    img[:, 0] = 1.0   # leftmost column
+    img[:, 0] = 1.0  # leftmost column
     # s = 0 is halfway between the last and first texel centres when wrapping.
     np.testing.assert_allclose(bilinear(img, np.array(0.0), np.array(0.25), True), 0.5)
     np.testing.assert_allclose(bilinear(img, np.array(1.0), np.array(0.25), True), 0.5)
@@ -158,12 +169,19 @@ def test_bilinear_background_wraps_horizontally_and_clamps_vertically():
 
 
 def test_highlight_transparent_outside_beyond_half_a_texel():
-    hl = np.ones((4, 4, 4))   # opaque white everywhere, premultiplied
+    hl = np.ones((4, 4, 4))  # opaque white everywhere, premultiplied
     n = 4
     half = 0.5 / n
     eps = 1e-9
-    outside = [(-half - eps, 0.5), (1 + half + eps, 0.5), (0.5, -half - eps), (0.5, 1 + half + eps),
-               (-0.7, 0.5), (0.5, 3.0), (-half - eps, -half - eps)]
+    outside = [
+        (-half - eps, 0.5),
+        (1 + half + eps, 0.5),
+        (0.5, -half - eps),
+        (0.5, 1 + half + eps),
+        (-0.7, 0.5),
+        (0.5, 3.0),
+        (-half - eps, -half - eps),
+    ]
     for s, t in outside:
         np.testing.assert_array_equal(bilinear(hl, np.array(s), np.array(t), False), 0.0)
     # Within half a texel it fades; inside the texel centres it is fully opaque.
@@ -180,6 +198,7 @@ def test_highlight_transparent_outside_beyond_half_a_texel():
 
 
 # ----------------------------------------------------------------- compositing
+
 
 def test_over_premultiplied():
     a = np.array([0.2, 0.1, 0.0, 0.4])
@@ -219,17 +238,23 @@ def test_image_background_and_composite():
     bg = np.zeros((8, 16, 4))
     bg[..., 2] = 0.5
     bg[..., 3] = 1.0
-    bg[:4, :, 0] = 1.0   # top half red-ish
+    bg[:4, :, 0] = 1.0  # top half red-ish
     hl = _blob(9, color=(0.0, 1.0, 0.0))
     env = Environment(highlight=hl, footprint=(0.1, 0.1), position=(0.25, 0.75), background=bg)
     # Far from the highlight: the background as sampled.
-    np.testing.assert_allclose(env.at_latlong(0.75 + 0.5 / 16, 0.25 - 0.5 / 8), [1.0, 0.0, 0.5, 1.0])
-    np.testing.assert_allclose(env.at_latlong(0.75 + 0.5 / 16, 0.75 + 0.5 / 8), [0.0, 0.0, 0.5, 1.0])
+    np.testing.assert_allclose(
+        env.at_latlong(0.75 + 0.5 / 16, 0.25 - 0.5 / 8), [1.0, 0.0, 0.5, 1.0]
+    )
+    np.testing.assert_allclose(
+        env.at_latlong(0.75 + 0.5 / 16, 0.75 + 0.5 / 8), [0.0, 0.0, 0.5, 1.0]
+    )
     # At the centre: the opaque green centre texel covers it.
     np.testing.assert_allclose(env.at_latlong(0.25, 0.75), [0.0, 1.0, 0.0, 1.0], atol=1e-12)
     # At a half-transparent point: premultiplied over.
     s, t = 0.5 + 2 / 9, 0.5
     a = bilinear(hl, np.array(s), np.array(t), False)
     b = bilinear(bg, np.array(0.25 + (s - 0.5) * 0.1), np.array(0.75), True)
-    np.testing.assert_allclose(env.at_latlong(0.25 + (s - 0.5) * 0.1, 0.75), a + (1 - a[3]) * b, atol=1e-12)
+    np.testing.assert_allclose(
+        env.at_latlong(0.25 + (s - 0.5) * 0.1, 0.75), a + (1 - a[3]) * b, atol=1e-12
+    )
     assert 0.0 < a[3] < 1.0

@@ -1,4 +1,5 @@
 """Tests for tsuya.io.meshes: shared sample assets (used in place) and generated files."""
+
 from __future__ import annotations
 
 import base64
@@ -74,8 +75,10 @@ def test_shared_assets_load(rel):
     t = time.perf_counter()
     m = load_mesh(path)
     dt = time.perf_counter() - t
-    print(f"{rel}: {len(m.positions)} vertices, {len(m.faces)} faces, "
-          f"groups { {k: len(v) for k, v in m.groups.items()} }, {dt * 1000:.1f} ms")
+    print(
+        f"{rel}: {len(m.positions)} vertices, {len(m.faces)} faces, "
+        f"groups { {k: len(v) for k, v in m.groups.items()} }, {dt * 1000:.1f} ms"
+    )
     check_common(m)
     assert (len(m.positions), len(m.faces)) == EXPECTED[rel]
     assert m.source == str(path)
@@ -95,7 +98,11 @@ def test_godette_groups_texture_atlas():
     path = asset(GODETTE)
     m = load_mesh(path)
     assert {k: len(v) for k, v in m.groups.items()} == {
-        "BodyMesh": 2327, "BodyMesh_1": 2, "BodyMesh_2": 368, "FaceMesh": 742}
+        "BodyMesh": 2327,
+        "BodyMesh_1": 2,
+        "BodyMesh_2": 368,
+        "FaceMesh": 742,
+    }
     assert m.base_texture is not None and m.uvs is not None
     assert m.uvs.min() >= 0.0 and m.uvs.max() <= 1.0  # atlas: no wrapping needed
     np.testing.assert_allclose(m.base_color, [1, 1, 1, 1])
@@ -139,8 +146,12 @@ def test_spot_uvs_without_material():
 def test_spot_with_texture_via_obj_mtl(tmp_path):
     src = load_mesh(asset(SPOT))
     img = Image.open(asset("spot/spot_texture.png"))
-    tm = trimesh.Trimesh(src.positions, src.faces, process=False,
-                         visual=trimesh.visual.TextureVisuals(uv=src.uvs, image=img))
+    tm = trimesh.Trimesh(
+        src.positions,
+        src.faces,
+        process=False,
+        visual=trimesh.visual.TextureVisuals(uv=src.uvs, image=img),
+    )
     out = tmp_path / "spot_tex.obj"
     tm.export(out)
     assert any(p.suffix == ".mtl" for p in tmp_path.iterdir())
@@ -166,8 +177,9 @@ def test_box_vertex_colors_linear():
     assert acc["componentType"] == 5126 and acc["type"] == "VEC3"
     stride = view.get("byteStride", 12)
     start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-    expected = np.array([np.frombuffer(buf, "<f4", 3, start + i * stride)
-                         for i in range(acc["count"])])
+    expected = np.array(
+        [np.frombuffer(buf, "<f4", 3, start + i * stride) for i in range(acc["count"])]
+    )
     assert m.colors is not None
     assert m.colors.min() >= 0.0 and m.colors.max() <= 1.0
     np.testing.assert_allclose(m.colors[:, :3], expected, atol=1 / 255)
@@ -189,8 +201,10 @@ def test_suzanne_keeps_file_normals():
     path = asset(SUZANNE)
     m = load_mesh(path)
     # the file writes `f i//i ...` so vertex i uses `vn` line i
-    stored = np.array([line.split()[1:4] for line in path.read_text().splitlines()
-                       if line.startswith("vn ")], float)
+    stored = np.array(
+        [line.split()[1:4] for line in path.read_text().splitlines() if line.startswith("vn ")],
+        float,
+    )
     stored = stored / np.linalg.norm(stored, axis=1, keepdims=True)
     np.testing.assert_allclose(m.normals, stored, atol=1e-5)
 
@@ -208,6 +222,7 @@ def test_box_bad_normals_repaired():
 
 # ------------------------------------------------------------------ generated files
 
+
 def sphere() -> trimesh.Trimesh:
     return trimesh.creation.icosphere(subdivisions=2)
 
@@ -220,8 +235,9 @@ def test_round_trip_positions(tmp_path, ext):
     m = load_mesh(out)
     check_common(m)
     assert len(m.faces) == len(src.faces)
-    np.testing.assert_allclose(m.positions[m.faces.astype(np.int64)],
-                               src.vertices[src.faces], atol=1e-6)
+    np.testing.assert_allclose(
+        m.positions[m.faces.astype(np.int64)], src.vertices[src.faces], atol=1e-6
+    )
     # computed/stored normals point outward on a sphere
     assert (np.einsum("ij,ij->i", m.normals, m.positions) > 0.9).all()
 
@@ -292,22 +308,43 @@ def test_unreadable_file(tmp_path):
 
 def test_face_index_out_of_range(tmp_path):
     out = tmp_path / "bad.ply"
-    out.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
-                   "property float y\nproperty float z\nelement face 2\n"
-                   "property list uchar int vertex_indices\nend_header\n"
-                   "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 99\n")
+    out.write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+        "property float y\nproperty float z\nelement face 2\n"
+        "property list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 99\n"
+    )
     with pytest.raises(MeshError, match="out of range"):
         load_mesh(out)
 
 
 def test_degenerate_and_duplicated_vertices(tmp_path):
-    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1],  # tetrahedron
-                  [0, 0, 0], [1, 0, 0], [0.5, 0, 0],  # duplicates + collinear point
-                  [2, 2, 2], [2, 2, 2], [2, 2, 2]], float)  # all three the same point
-    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3],
-                  [4, 5, 6],  # zero area, isolated duplicates
-                  [0, 1, 6],  # zero area, shares vertices with good faces
-                  [7, 8, 9]])  # zero area, a single point
+    v = np.array(
+        [
+            [0, 0, 0],
+            [1, 0, 0],
+            [0, 1, 0],
+            [0, 0, 1],  # tetrahedron
+            [0, 0, 0],
+            [1, 0, 0],
+            [0.5, 0, 0],  # duplicates + collinear point
+            [2, 2, 2],
+            [2, 2, 2],
+            [2, 2, 2],
+        ],
+        float,
+    )  # all three the same point
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 1, 3],
+            [0, 3, 2],
+            [1, 2, 3],
+            [4, 5, 6],  # zero area, isolated duplicates
+            [0, 1, 6],  # zero area, shares vertices with good faces
+            [7, 8, 9],
+        ]
+    )  # zero area, a single point
     out = tmp_path / "degen.ply"
     trimesh.Trimesh(v, f, process=False).export(out)
     for mode in ("auto", "recompute"):
@@ -345,11 +382,13 @@ def test_mixed_textured_and_coloured_parts_atlas(tmp_path):
     a = trimesh.creation.box()
     uv = rng.random((len(a.vertices), 2))
     a.visual = trimesh.visual.TextureVisuals(
-        uv=uv, material=trimesh.visual.material.PBRMaterial(baseColorTexture=tex))
+        uv=uv, material=trimesh.visual.material.PBRMaterial(baseColorTexture=tex)
+    )
     b = trimesh.creation.box()
     b.apply_translation([3, 0, 0])
     b.visual = trimesh.visual.TextureVisuals(
-        material=trimesh.visual.material.PBRMaterial(baseColorFactor=[255, 0, 0, 255]))
+        material=trimesh.visual.material.PBRMaterial(baseColorFactor=[255, 0, 0, 255])
+    )
     scene = trimesh.Scene()
     scene.add_geometry(a, geom_name="textured", node_name="textured")
     scene.add_geometry(b, geom_name="red", node_name="red")

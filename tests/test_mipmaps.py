@@ -4,6 +4,7 @@ measured against the float64 reference on a sharp, checkered highlight (the hard
 for sampling without mips): the automatic one must have the lower RMSE. (Minified, the
 mip chain wins on RMSE, by averaging the aliasing, but not on p99.9: its blur is the
 same either way.)"""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,17 +32,34 @@ def test_the_rule():
 
 
 def test_the_setting_is_checked(tmp_path):
-    spec = scenes.job_spec(tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64, "mipmaps": "yes"},
-                           {"mode": "none"}, 1, level=2)
+    spec = scenes.job_spec(
+        tmp_path,
+        "sphere",
+        64,
+        {"mode": "cube", "face_size": 64, "mipmaps": "yes"},
+        {"mode": "none"},
+        1,
+        level=2,
+    )
     with pytest.raises(SpecError) as e:
         parse_spec(spec, tmp_path)
     assert "env.mipmaps" in str(e.value)
 
 
-@pytest.mark.parametrize("res, face", [(160, 128), (160, 1024)], ids=["face_below_res", "face_above_res"])
+@pytest.mark.parametrize(
+    "res, face", [(160, 128), (160, 1024)], ids=["face_below_res", "face_above_res"]
+)
 def test_auto_mipmaps_pick_the_more_accurate_lookup(renderer, tmp_path, res, face):
-    spec = scenes.job_spec(tmp_path, "sphere", res, {"mode": "cube", "face_size": face}, {"mode": "none"}, 1,
-                           level=5, footprint=(0.25, 0.25))
+    spec = scenes.job_spec(
+        tmp_path,
+        "sphere",
+        res,
+        {"mode": "cube", "face_size": face},
+        {"mode": "none"},
+        1,
+        level=5,
+        footprint=(0.25, 0.25),
+    )
     write_exr(tmp_path / "hl.exr", checker_highlight(), list("RGBA"), ["float"] * 4)
     err, used = {}, {}
     for mip in ("auto", True, False):
@@ -52,8 +70,10 @@ def test_auto_mipmaps_pick_the_more_accurate_lookup(renderer, tmp_path, res, fac
     auto = needs_mipmaps(face, res)
     assert used == {"auto": auto, True: True, False: False}
     assert err["auto"] == err[auto]
-    print(f"{res}² face {face}: mips RMSE {err[True]['rmse_int']:.5f} p99.9 {err[True]['p999_int']:.4f}, "
-          f"none RMSE {err[False]['rmse_int']:.5f} p99.9 {err[False]['p999_int']:.4f}")
+    print(
+        f"{res}² face {face}: mips RMSE {err[True]['rmse_int']:.5f} p99.9 {err[True]['p999_int']:.4f}, "
+        f"none RMSE {err[False]['rmse_int']:.5f} p99.9 {err[False]['p999_int']:.4f}"
+    )
     assert err[auto]["rmse_int"] < err[not auto]["rmse_int"]
     if not auto:
         # at about a texel per pixel the mips' blur is most of the error

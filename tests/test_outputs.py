@@ -1,6 +1,7 @@
 """Output files as written by `render_job`, read back with OpenImageIO: EXR channels,
 types, compression and metadata; PNG encoding; the manifest (fingerprint, hashes,
 timings, merging of --frames runs); no temporary files; determinism."""
+
 from __future__ import annotations
 
 import hashlib
@@ -30,8 +31,11 @@ def assets(d: Path) -> Path:
     d.mkdir(parents=True, exist_ok=True)
     write_obj(d / "sphere.obj", trimesh.creation.icosphere(subdivisions=3))
     # a flat square facing +Z, 2 x 2
-    plane = trimesh.Trimesh(vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
-                            faces=[[0, 1, 2], [0, 2, 3]], process=False)
+    plane = trimesh.Trimesh(
+        vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+        faces=[[0, 1, 2], [0, 2, 3]],
+        process=False,
+    )
     write_obj(d / "plane.obj", plane)
     disc = np.zeros((16, 16, 4), np.uint8)
     yy, xx = np.mgrid[0:16, 0:16]
@@ -41,21 +45,36 @@ def assets(d: Path) -> Path:
 
 
 def sphere_spec(**over) -> dict:
-    d = {"name": "out_test", "mesh": {"path": "sphere.obj"}, "resolution": [64, 48],
-         "highlights": [{"texture": "disc.png", "footprint": [0.3, 0.3], "gamma": 0.7}],
-         "sequence": {"kind": "turntable", "frames": 3, "start": -30, "degrees": 60, "endpoint": True},
-         "aa": {"mode": "msaa", "samples": 4},
-         "outputs": {"exr": {"aovs": ["Z", "N", "diffuse", "Nb", "highlight"]}, "png": {"bits": 8}}}
+    d = {
+        "name": "out_test",
+        "mesh": {"path": "sphere.obj"},
+        "resolution": [64, 48],
+        "highlights": [{"texture": "disc.png", "footprint": [0.3, 0.3], "gamma": 0.7}],
+        "sequence": {
+            "kind": "turntable",
+            "frames": 3,
+            "start": -30,
+            "degrees": 60,
+            "endpoint": True,
+        },
+        "aa": {"mode": "msaa", "samples": 4},
+        "outputs": {"exr": {"aovs": ["Z", "N", "diffuse", "Nb", "highlight"]}, "png": {"bits": 8}},
+    }
     d.update(over)
     return d
 
 
 def flat_spec(bits: int) -> dict:
     """The plane seen head-on, lit straight on: one flat colour LIT in the middle."""
-    return {"name": f"flat{bits}", "mesh": {"path": "plane.obj"}, "resolution": [48, 48],
-            "camera": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0},
-            "cel": {"lit": list(LIT), "shade": [0.0, 0.0, 0.0], "base": "color", "color": [1, 1, 1]},
-            "outputs": {"exr": {"aovs": []}, "png": {"bits": bits}}}
+    return {
+        "name": f"flat{bits}",
+        "mesh": {"path": "plane.obj"},
+        "resolution": [48, 48],
+        "camera": {"rx": 0, "ry": 0},
+        "light": {"rx": 0, "ry": 0},
+        "cel": {"lit": list(LIT), "shade": [0.0, 0.0, 0.0], "base": "color", "color": [1, 1, 1]},
+        "outputs": {"exr": {"aovs": []}, "png": {"bits": bits}},
+    }
 
 
 def run(renderer, base: Path, d: dict, out: Path, frames=None) -> dict:
@@ -73,15 +92,34 @@ def rendered(tmp_path_factory, renderer):
 
 # ------------------------------------------------------------------ EXR
 
+
 def test_exr_channels_types_compression(rendered):
     _, out, _ = rendered
     px, info = read_pixels_raw(out / "frame.0001.exr")
     # OpenEXR keeps channels sorted by name in the file: the order tsuya writes
     # (R G B A diffuse.* highlight.* N.* Nb.* Z) is not what a reader gets back. OIIO
     # gives R G B A (and Z) first, then the rest by name.
-    assert info["channels"] == ["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "Nb.X", "Nb.Y", "Nb.Z",
-                                "diffuse.R", "diffuse.G", "diffuse.B", "diffuse.A",
-                                "highlight.R", "highlight.G", "highlight.B", "highlight.A"]
+    assert info["channels"] == [
+        "R",
+        "G",
+        "B",
+        "A",
+        "Z",
+        "N.X",
+        "N.Y",
+        "N.Z",
+        "Nb.X",
+        "Nb.Y",
+        "Nb.Z",
+        "diffuse.R",
+        "diffuse.G",
+        "diffuse.B",
+        "diffuse.A",
+        "highlight.R",
+        "highlight.G",
+        "highlight.B",
+        "highlight.A",
+    ]
     written = [c for n in ("beauty", "diffuse", "highlight", "N", "Nb", "Z") for c in CHANNELS[n]]
     assert sorted(info["channels"]) == sorted(written)
     fmt = dict(zip(info["channels"], info["formats"]))
@@ -113,8 +151,10 @@ def test_exr_and_png_metadata(rendered, renderer):
 @pytest.mark.parametrize("compression", ["piz", "none"])
 def test_exr_other_compressions(renderer, tmp_path, compression):
     base = assets(tmp_path)
-    d = sphere_spec(sequence={"kind": "still"},
-                    outputs={"exr": {"aovs": ["Z"], "compression": compression}, "png": None})
+    d = sphere_spec(
+        sequence={"kind": "still"},
+        outputs={"exr": {"aovs": ["Z"], "compression": compression}, "png": None},
+    )
     run(renderer, base, d, tmp_path / "o")
     _, info = read_pixels_raw(tmp_path / "o" / "frame.0001.exr")
     assert info["attributes"]["compression"] == compression
@@ -124,7 +164,7 @@ def test_exr_values_are_sane(rendered):
     _, out, _ = rendered
     px, info = read_pixels_raw(out / "frame.0001.exr")
     ch = {c: px[..., i] for i, c in enumerate(info["channels"])}
-    assert 0.13 < float((ch["A"] > 0.5).mean()) < 0.17      # measured 0.149
+    assert 0.13 < float((ch["A"] > 0.5).mean()) < 0.17  # measured 0.149
     # data AOVs take MSAA sample 0 (no averaging): use pixels all samples cover
     cover = ch["A"] == 1.0
     n = np.stack([ch["N.X"], ch["N.Y"], ch["N.Z"]], -1)[cover]
@@ -139,13 +179,14 @@ def test_exr_values_are_sane(rendered):
 
 # ------------------------------------------------------------------ PNG
 
+
 @pytest.mark.parametrize("bits", [8, 16])
 def test_png_is_srgb_encoded(renderer, tmp_path, bits):
     base = assets(tmp_path)
     m = run(renderer, base, flat_spec(bits), tmp_path / "o")
     png, info = read_pixels_raw(tmp_path / "o" / "frame.0001.png")
     assert info["formats"] == [f"uint{bits}"] * 4
-    scale = 2 ** bits - 1
+    scale = 2**bits - 1
     got = np.round(png[16:32, 16:32] * scale)
     want = np.round(srgb_encode(np.array(LIT)) * scale)
     assert float(np.abs(got[..., :3] - want).max()) <= 1.0
@@ -160,7 +201,9 @@ def test_png_is_srgb_encoded(renderer, tmp_path, bits):
     dt = np.uint8 if bits == 8 else np.uint16
     stored = np.round(png * scale).astype(dt)
     assert rec["pixel_sha256"]["png"] == hashlib.sha256(stored.tobytes()).hexdigest()
-    assert rec["pixel_sha256"]["exr"] == hashlib.sha256(exr.astype(np.float16).tobytes()).hexdigest()
+    assert (
+        rec["pixel_sha256"]["exr"] == hashlib.sha256(exr.astype(np.float16).tobytes()).hexdigest()
+    )
 
 
 def test_png16_of_a_general_colour_within_one_step(renderer, tmp_path):
@@ -170,7 +213,10 @@ def test_png16_of_a_general_colour_within_one_step(renderer, tmp_path):
     run(renderer, base, d, tmp_path / "o")
     png, _ = read_pixels_raw(tmp_path / "o" / "frame.0001.png")
     got = np.round(png[16:32, 16:32, :3] * 65535.0)
-    assert float(np.abs(got - np.round(srgb_encode(np.array([0.2, 0.7, 0.33])) * 65535.0)).max()) <= 1.0
+    assert (
+        float(np.abs(got - np.round(srgb_encode(np.array([0.2, 0.7, 0.33])) * 65535.0)).max())
+        <= 1.0
+    )
 
 
 @pytest.mark.parametrize("lit", [(0.2, 0.7, 0.33), (0.01, 0.9, 0.45)])
@@ -185,6 +231,7 @@ def test_png8_of_a_general_colour_within_one_step(renderer, tmp_path, lit):
 
 
 # ------------------------------------------------------------------ manifest
+
 
 def exr_hash(path: Path) -> str:
     """sha256 of an EXR's pixels in the order and type the runner hashes them: channel
@@ -210,10 +257,16 @@ def test_manifest_content_and_hashes(rendered, renderer):
         assert set(r["timings_ms"]) == {"env", "draw", "readback"}
         assert all(np.isfinite(v) and v >= 0.0 for v in r["timings_ms"].values())
         assert r["timings_ms"]["draw"] > 0.0
-        assert r["files"] == {"exr": f"frame.{r['frame']:04d}.exr", "png": f"frame.{r['frame']:04d}.png"}
+        assert r["files"] == {
+            "exr": f"frame.{r['frame']:04d}.exr",
+            "png": f"frame.{r['frame']:04d}.png",
+        }
         assert r["pixel_sha256"]["exr"] == exr_hash(out / r["files"]["exr"])
         png, _ = read_pixels_raw(out / r["files"]["png"])
-        assert r["pixel_sha256"]["png"] == hashlib.sha256(np.round(png * 255).astype(np.uint8).tobytes()).hexdigest()
+        assert (
+            r["pixel_sha256"]["png"]
+            == hashlib.sha256(np.round(png * 255).astype(np.uint8).tobytes()).hexdigest()
+        )
     # frames differ (the camera moves), so do their hashes
     assert len({r["pixel_sha256"]["exr"] for r in m["frames"]}) == 3
     # only one cube rebuild: the layer has no keys, its environment never changes
@@ -223,13 +276,25 @@ def test_manifest_content_and_hashes(rendered, renderer):
 def test_hash_of_clamped_half_pixels_matches_the_file(renderer, tmp_path):
     """A highlight above the half range: the file holds 65504, the hash must be of that."""
     base = assets(tmp_path)
-    write_exr(base / "hot.exr", np.full((4, 4, 4), [1e6, 1e6, 1e6, 1.0], np.float32),
-              ["R", "G", "B", "A"], ["float"] * 4)
+    write_exr(
+        base / "hot.exr",
+        np.full((4, 4, 4), [1e6, 1e6, 1e6, 1.0], np.float32),
+        ["R", "G", "B", "A"],
+        ["float"] * 4,
+    )
     for aovs in ([], ["Z"]):
-        d = sphere_spec(sequence={"kind": "still"},
-                        highlights=[{"texture": "hot.exr", "footprint": [1.0, 1.0], "lookup": "normal",
-                                     "intensity": 2.0}],  # 131008: beyond the half range
-                        outputs={"exr": {"aovs": aovs}, "png": None})
+        d = sphere_spec(
+            sequence={"kind": "still"},
+            highlights=[
+                {
+                    "texture": "hot.exr",
+                    "footprint": [1.0, 1.0],
+                    "lookup": "normal",
+                    "intensity": 2.0,
+                }
+            ],  # 131008: beyond the half range
+            outputs={"exr": {"aovs": aovs}, "png": None},
+        )
         out = tmp_path / f"o{len(aovs)}"
         m = run(renderer, base, d, out)
         px, _ = read_pixels_raw(out / "frame.0001.exr")
@@ -240,8 +305,15 @@ def test_hash_of_clamped_half_pixels_matches_the_file(renderer, tmp_path):
 def test_no_temporary_files_left(rendered):
     _, out, _ = rendered
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["frame.0001.exr", "frame.0001.png", "frame.0002.exr", "frame.0002.png",
-                     "frame.0003.exr", "frame.0003.png", "manifest.json"]
+    assert names == [
+        "frame.0001.exr",
+        "frame.0001.png",
+        "frame.0002.exr",
+        "frame.0002.png",
+        "frame.0003.exr",
+        "frame.0003.png",
+        "manifest.json",
+    ]
 
 
 def test_deterministic_with_fresh_renderers(tmp_path):
@@ -267,14 +339,20 @@ def test_frames_subset_then_merge(renderer, tmp_path, rendered):
     out = tmp_path / "o"
     m1 = run(renderer, base, sphere_spec(), out, frames=[0, 2])
     assert [r["frame"] for r in m1["frames"]] == [1, 3]
-    assert sorted(p.name for p in out.glob("frame.*")) == ["frame.0001.exr", "frame.0001.png",
-                                                           "frame.0003.exr", "frame.0003.png"]
+    assert sorted(p.name for p in out.glob("frame.*")) == [
+        "frame.0001.exr",
+        "frame.0001.png",
+        "frame.0003.exr",
+        "frame.0003.png",
+    ]
     m2 = run(renderer, base, sphere_spec(), out, frames=[1])
     assert m2["last_run"]["frames"] == 1
     assert [r["frame"] for r in m2["frames"]] == [1, 2, 3]
     assert json.loads((out / "manifest.json").read_text())["frames"] == m2["frames"]
     # the merged manifest equals the one of a full run, frame by frame (minus timings)
-    strip = lambda rs: [{k: v for k, v in r.items() if k not in ("timings_ms", "cube_rebuilds")} for r in rs]
+    strip = lambda rs: [
+        {k: v for k, v in r.items() if k not in ("timings_ms", "cube_rebuilds")} for r in rs
+    ]
     assert strip(m2["frames"]) == strip(rendered[2]["frames"])
     # a different job in the same folder starts a new manifest
     m3 = run(renderer, base, sphere_spec(resolution=[32, 32]), out, frames=[1])
@@ -283,8 +361,14 @@ def test_frames_subset_then_merge(renderer, tmp_path, rendered):
 
 def test_no_aa_with_aovs_and_png(renderer, tmp_path):
     base = assets(tmp_path)
-    d = sphere_spec(sequence={"kind": "still"}, aa={"mode": "none"},
-                    outputs={"exr": {"aovs": ["N"]}, "png": {"bits": 8}})
+    d = sphere_spec(
+        sequence={"kind": "still"},
+        aa={"mode": "none"},
+        outputs={"exr": {"aovs": ["N"]}, "png": {"bits": 8}},
+    )
     run(renderer, base, d, tmp_path / "o")
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["frame.0001.exr", "frame.0001.png",
-                                                                  "manifest.json"]
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "frame.0001.exr",
+        "frame.0001.png",
+        "manifest.json",
+    ]

@@ -1,4 +1,5 @@
 """Pictures for people: the contact sheet and the key-space map of the sample jobs."""
+
 from __future__ import annotations
 
 import json
@@ -39,16 +40,18 @@ def test_contact_sheet_and_key_map_of_the_sample_jobs(name, renderer, tmp_path):
     assert sheet.shape[1] == 3 * 64 and sheet.shape[0] == 26 + 2 * (64 + 30)
     for i in range(4):
         x0, y0 = (i % 3) * 64, 26 + (i // 3) * 94
-        cell = sheet[y0:y0 + 64, x0:x0 + 64].astype(int)
-        assert cell.std() > 10                                  # a face, not background
-        label = sheet[y0 + 64:y0 + 94, x0:x0 + 64].astype(int)
-        assert (label > 200).any()                              # text
-    assert (sheet[26 + 94:, 64:] == (24, 24, 28)).all(axis=-1).mean() > 0.9   # empty cells stay empty
+        cell = sheet[y0 : y0 + 64, x0 : x0 + 64].astype(int)
+        assert cell.std() > 10  # a face, not background
+        label = sheet[y0 + 64 : y0 + 94, x0 : x0 + 64].astype(int)
+        assert (label > 200).any()  # text
+    assert (sheet[26 + 94 :, 64:] == (24, 24, 28)).all(
+        axis=-1
+    ).mean() > 0.9  # empty cells stay empty
     km = np.asarray(Image.open(key_map(job, tmp_path / "keys.png")).convert("RGB")).astype(int)
     assert km.shape[1] == 720 and km.shape[0] >= 300 * len(job.spec.highlights)
     path_px = (np.abs(km - (255, 59, 107)).sum(-1) < 40).sum()
     keys_px = (km == 255).all(-1).sum()
-    assert path_px > 200 and keys_px > 50                       # the job's path and the keys are drawn
+    assert path_px > 200 and keys_px > 50  # the job's path and the keys are drawn
     # everything rendered: assemble writes both pictures into the output folder
     render_job(job, frames=[4], out_dir=out, renderer=renderer)
     paths = assemble(job, out)

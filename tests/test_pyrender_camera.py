@@ -7,6 +7,7 @@ zfar) or OrthographicCamera(xmag, ymag) = half the view's width and height. The 
 mesh rendered by both must cover the same pixels (mask IoU) at the same view depth
 (tsuya's Z AOV against pyrender's depth) for several angles and both projections.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -108,13 +109,32 @@ def pyrender_depths(mesh, cams, tmp_path: Path) -> np.ndarray:
         pose = np.eye(4)
         pose[:3, :3] = rotation(cam.rx, cam.ry)
         pose[:3, 3] = np.asarray(cam.target, np.float64) + cam.distance * direction(cam.rx, cam.ry)
-        spec.append({"width": cam.width, "height": cam.height, "projection": cam.projection,
-                     "fov": cam.fov, "ortho_height": cam.ortho_height, "near": cam.near,
-                     "far": cam.far, "pose": pose.tolist()})
+        spec.append(
+            {
+                "width": cam.width,
+                "height": cam.height,
+                "projection": cam.projection,
+                "fov": cam.fov,
+                "ortho_height": cam.ortho_height,
+                "near": cam.near,
+                "far": cam.far,
+                "pose": pose.tolist(),
+            }
+        )
     (tmp_path / "cams.json").write_text(json.dumps(spec))
-    r = subprocess.run([sys.executable, "-c", PYRENDER_CHILD, str(tmp_path / "mesh.npz"),
-                        str(tmp_path / "cams.json"), str(tmp_path / "depth.npy")],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            PYRENDER_CHILD,
+            str(tmp_path / "mesh.npz"),
+            str(tmp_path / "cams.json"),
+            str(tmp_path / "depth.npy"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if r.returncode != 0 and ("ImportError" in r.stderr or "ModuleNotFoundError" in r.stderr):
         pytest.skip(f"pyrender cannot be imported: {r.stderr.splitlines()[-1]}")
     assert (r.returncode, r.stderr[-2000:]) == (0, r.stderr[-2000:])
@@ -163,14 +183,22 @@ def test_mask_and_depth_match_pyrender(renderer, scene_dir, mesh_name, tmp_path)
     else:
         base, mesh_path, texture = scene_dir, "blob.obj", "h.png"
     mesh = load_mesh(base / mesh_path)
-    frames = {"kind": "frames", "frames": [{"view": {"rx": rx, "ry": ry}, "light": {"rx": -30, "ry": 30}}
-                                           for _, rx, ry in CASES]}
+    frames = {
+        "kind": "frames",
+        "frames": [
+            {"view": {"rx": rx, "ry": ry}, "light": {"rx": -30, "ry": 30}} for _, rx, ry in CASES
+        ],
+    }
     results = []
     for proj in ("perspective", "orthographic"):
-        d = {"mesh": {"path": mesh_path}, "resolution": [W, H], "sequence": frames,
-             "camera": {"projection": proj, "fov": 40.0},
-             "highlights": [{"texture": texture}],
-             "outputs": {"exr": {"aovs": ["Z"]}, "png": None}}
+        d = {
+            "mesh": {"path": mesh_path},
+            "resolution": [W, H],
+            "sequence": frames,
+            "camera": {"projection": proj, "fov": 40.0},
+            "highlights": [{"texture": texture}],
+            "outputs": {"exr": {"aovs": ["Z"]}, "png": None},
+        }
         job = parse_spec(d, base)
         fl = job_frames(job.spec)
         idx = [i for i, c in enumerate(CASES) if c[0] == proj]

@@ -1,4 +1,5 @@
 """Tests for tsuya.spec: the job spec and key file, and the field names in its errors."""
+
 from __future__ import annotations
 
 import copy
@@ -12,8 +13,17 @@ import pytest
 from tsuya.demo import make_demo_assets
 from tsuya.errors import SpecError
 from tsuya.method.keys import HighlightPath
-from tsuya.spec import (Job, JobSpec, KeyFile, json_schema, key_path, keys_schema, load_job,
-                        load_keys, parse_spec)
+from tsuya.spec import (
+    Job,
+    JobSpec,
+    KeyFile,
+    json_schema,
+    key_path,
+    keys_schema,
+    load_job,
+    load_keys,
+    parse_spec,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 JOBS = REPO / "jobs"
@@ -58,6 +68,7 @@ def _key(vry, lry, u, v=0.3, vrx=0.0, lrx=-30.0):
 
 # ----------------------------------------------------------------- the demo jobs
 
+
 def test_turntable_demo_validates(job_dir):
     job = load_job(job_dir / "turntable.json")
     assert isinstance(job, Job)
@@ -92,6 +103,7 @@ def test_light_sweep_demo_validates(job_dir):
 
 # ----------------------------------------------------------------- field errors
 
+
 def test_footprint_zero_names_field(turntable, job_dir):
     turntable["highlights"][0]["footprint"] = [0, 0.1]
     e = _err(turntable, job_dir)
@@ -102,17 +114,30 @@ def test_footprint_zero_names_field(turntable, job_dir):
     assert _err(turntable, job_dir).field == "highlights[1].footprint[1]"
 
 
-@pytest.mark.parametrize("res, field", [([-1, 512], "resolution[0]"), ([512, -5], "resolution[1]"),
-                                        ([0, 512], "resolution[0]"), ([512, 9000], "resolution[1]")])
+@pytest.mark.parametrize(
+    "res, field",
+    [
+        ([-1, 512], "resolution[0]"),
+        ([512, -5], "resolution[1]"),
+        ([0, 512], "resolution[0]"),
+        ([512, 9000], "resolution[1]"),
+    ],
+)
 def test_bad_resolution_names_field(turntable, job_dir, res, field):
     turntable["resolution"] = res
     assert _err(turntable, job_dir).field == field
 
 
-@pytest.mark.parametrize("where, field", [((), "foo"), (("camera",), "camera.foo"),
-                                          (("highlights", 0), "highlights[0].foo"),
-                                          (("sequence",), "sequence.foo"),
-                                          (("outputs", "png"), "outputs.png.foo")])
+@pytest.mark.parametrize(
+    "where, field",
+    [
+        ((), "foo"),
+        (("camera",), "camera.foo"),
+        (("highlights", 0), "highlights[0].foo"),
+        (("sequence",), "sequence.foo"),
+        (("outputs", "png"), "outputs.png.foo"),
+    ],
+)
 def test_unknown_field_is_forbidden(turntable, job_dir, where, field):
     node = turntable
     for k in where:
@@ -123,13 +148,16 @@ def test_unknown_field_is_forbidden(turntable, job_dir, where, field):
     assert "extra" in e.reason.lower()
 
 
-@pytest.mark.parametrize("path, value, field", [
-    (("env", "mode"), "sphere", "env.mode"),
-    (("highlights", 0, "lookup"), "matcap", "highlights[0].lookup"),
-    (("aa", "mode"), "fxaa", "aa.mode"),
-    (("camera", "projection"), "fisheye", "camera.projection"),
-    (("outputs", "png", "bits"), 12, "outputs.png.bits"),
-])
+@pytest.mark.parametrize(
+    "path, value, field",
+    [
+        (("env", "mode"), "sphere", "env.mode"),
+        (("highlights", 0, "lookup"), "matcap", "highlights[0].lookup"),
+        (("aa", "mode"), "fxaa", "aa.mode"),
+        (("camera", "projection"), "fisheye", "camera.projection"),
+        (("outputs", "png", "bits"), 12, "outputs.png.bits"),
+    ],
+)
 def test_wrong_enum_value_names_field(turntable, job_dir, path, value, field):
     node = turntable
     for k in path[:-1]:
@@ -171,6 +199,7 @@ def test_not_an_object_names_job(job_dir):
 
 # ----------------------------------------------------------------- paths
 
+
 @pytest.mark.parametrize("rel", ["../head.glb", "assets/../../head.glb", "../job/../../x.glb"])
 def test_path_escaping_job_folder(turntable, job_dir, rel):
     shutil.copy(job_dir / "assets" / "head.glb", job_dir.parent / "head.glb")  # it exists out there
@@ -200,9 +229,14 @@ def test_symlink_out_of_job_folder_rejected(turntable, job_dir, tmp_path):
     assert e.field == "highlights[1].texture"
 
 
-@pytest.mark.parametrize("where, field", [(("mesh", "path"), "mesh.path"),
-                                          (("highlights", 0, "texture"), "highlights[0].texture"),
-                                          (("highlights", 1, "keys"), "highlights[1].keys")])
+@pytest.mark.parametrize(
+    "where, field",
+    [
+        (("mesh", "path"), "mesh.path"),
+        (("highlights", 0, "texture"), "highlights[0].texture"),
+        (("highlights", 1, "keys"), "highlights[1].keys"),
+    ],
+)
 def test_missing_file(turntable, job_dir, where, field):
     node = turntable
     for k in where[:-1]:
@@ -240,9 +274,11 @@ def test_unsupported_version(turntable, job_dir, version):
 
 # ----------------------------------------------------------------- key files
 
+
 def test_key_file_with_nan(turntable, job_dir):
     (job_dir / "keys" / "nan.json").write_text(
-        '{"version": 1, "keys": [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": NaN, "v": 0.3}]}')
+        '{"version": 1, "keys": [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": NaN, "v": 0.3}]}'
+    )
     turntable["highlights"][0]["keys"] = "keys/nan.json"
     e = _err(turntable, job_dir)
     assert e.field == "highlights[0].keys"
@@ -250,8 +286,9 @@ def test_key_file_with_nan(turntable, job_dir):
 
 def test_key_file_conflict_names_both_keys(turntable, job_dir):
     # keys[0] and keys[2] share the relative rotation (dry = 30) but set different u.
-    _write_keys(job_dir / "keys" / "clash.json",
-                [_key(0, 30, 0.4), _key(0, 90, 0.6), _key(10, 40, 0.45)])
+    _write_keys(
+        job_dir / "keys" / "clash.json", [_key(0, 30, 0.4), _key(0, 90, 0.6), _key(10, 40, 0.45)]
+    )
     turntable["highlights"][0]["keys"] = "keys/clash.json"
     e = _err(turntable, job_dir)
     assert e.field == "highlights[0].keys"
@@ -260,7 +297,10 @@ def test_key_file_conflict_names_both_keys(turntable, job_dir):
 
 
 def test_inline_key_conflict_names_both_keys(turntable, job_dir):
-    turntable["highlights"][1]["keys"] = {"version": 1, "keys": [_key(0, 10, 0.5, v=0.3), _key(0, 20, 0.6, v=0.4)]}
+    turntable["highlights"][1]["keys"] = {
+        "version": 1,
+        "keys": [_key(0, 10, 0.5, v=0.3), _key(0, 20, 0.6, v=0.4)],
+    }
     # Same drx (-30) with v 0.3 vs 0.4.
     e = _err(turntable, job_dir)
     assert e.field == "highlights[1].keys"
@@ -305,9 +345,15 @@ def test_inline_and_file_keys_give_the_same_path(turntable, job_dir):
 
 
 def test_keyfile_path_uses_relative_rotation(job_dir):
-    kf = KeyFile.model_validate({"interpolation": "linear", "keys": [
-        _key(vry=100, lry=70, u=0.2, vrx=10, lrx=-20),     # drx -30, dry -30
-        _key(vry=-100, lry=-70, u=0.6, vrx=0, lrx=10)]})   # drx 10, dry 30
+    kf = KeyFile.model_validate(
+        {
+            "interpolation": "linear",
+            "keys": [
+                _key(vry=100, lry=70, u=0.2, vrx=10, lrx=-20),  # drx -30, dry -30
+                _key(vry=-100, lry=-70, u=0.6, vrx=0, lrx=10),
+            ],
+        }
+    )  # drx 10, dry 30
     p = kf.path((0.5, 0.5))
     assert p.at(-30.0, -30.0) == (pytest.approx(0.2), pytest.approx(0.3))
     assert p.at(10.0, 30.0) == (pytest.approx(0.6), pytest.approx(0.3))
@@ -333,6 +379,7 @@ def test_load_keys_direct(job_dir):
 
 
 # ----------------------------------------------------------------- schema
+
 
 def test_json_schema():
     s = json_schema()

@@ -3,6 +3,7 @@
 Exit codes: 0 done, 2 bad input (spec, key file, mesh, image), 3 render failure.
 Errors print one line, `tsuya: error: FIELD: REASON`, never a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,6 +32,7 @@ def _cmd_render(a) -> int:
             return 0
     if a.update and not a.check:
         from .errors import SpecError
+
         raise SpecError("update", "--update needs --check GOLDEN_DIR")
     picked = frames if frames is not None else list(range(n))
     progress, close = _progress(a, job.spec.name, picked, first)
@@ -40,10 +42,13 @@ def _cmd_render(a) -> int:
         close()
     run = manifest["last_run"]
     out = job.out_dir(a.out)
-    print(f"{run['frames']} frames in {run['seconds']:.2f} s "
-          f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]")
+    print(
+        f"{run['frames']} frames in {run['seconds']:.2f} s "
+        f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]"
+    )
     if a.check:
         from . import goldens
+
         numbers = [first + i for i in picked]
         if a.update:
             print(f"goldens updated: {goldens.update(a.check, manifest, out)}")
@@ -65,11 +70,18 @@ def _progress(a, name: str, picked: list[int], first: int):
         mode = "bar" if sys.stderr.isatty() else "lines"
     if mode == "bar":
         from tqdm import tqdm
+
         bar = tqdm(total=len(picked), unit="frame", file=sys.stderr, desc=name)
         return (lambda k, total: bar.update(1)), bar.close
     if mode == "lines":
+
         def line(k, total):
-            print(f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})", file=sys.stderr, flush=True)
+            print(
+                f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                file=sys.stderr,
+                flush=True,
+            )
+
         return line, lambda: None
     return None, lambda: None
 
@@ -77,11 +89,30 @@ def _progress(a, name: str, picked: list[int], first: int):
 def _cmd_compare(a) -> int:
     from . import compare as cmp
 
-    th = cmp.Thresholds(fail=a.fail, failrelative=a.failrelative, failpercent=a.failpercent,
-                        hardfail=a.hardfail, allowfailures=a.allowfailures, warn=a.warn,
-                        warnrelative=a.warnrelative, warnpercent=a.warnpercent, hardwarn=a.hardwarn)
-    return cmp.run(a.a, a.b, th, pad=a.pad, aovs=a.aov, flip=a.flip, flipfail=a.flipfail,
-                   diff=a.diff, scale=a.scale, json_path=a.json, quiet=a.q)
+    th = cmp.Thresholds(
+        fail=a.fail,
+        failrelative=a.failrelative,
+        failpercent=a.failpercent,
+        hardfail=a.hardfail,
+        allowfailures=a.allowfailures,
+        warn=a.warn,
+        warnrelative=a.warnrelative,
+        warnpercent=a.warnpercent,
+        hardwarn=a.hardwarn,
+    )
+    return cmp.run(
+        a.a,
+        a.b,
+        th,
+        pad=a.pad,
+        aovs=a.aov,
+        flip=a.flip,
+        flipfail=a.flipfail,
+        diff=a.diff,
+        scale=a.scale,
+        json_path=a.json,
+        quiet=a.q,
+    )
 
 
 def _cmd_assemble(a) -> int:
@@ -103,14 +134,25 @@ def _cmd_keys(a) -> int:
     except ValueError as e:  # KeyConflict and other bad key sets
         raise SpecError("keys", str(e)) from None
     from .method.angles import relative
+
     if a.relative is not None:
         rel = [tuple(a.relative)]
     else:
         rel = [relative((a.view[0], a.view[1]), (a.light[0], a.light[1]))]
     for drx, dry in rel:
         u, v = path.at(drx, dry)
-        print(json.dumps({"drx": drx, "dry": dry, "u": round(u, 9), "v": round(v, 9),
-                          "interpolation": kf.interpolation, "keys": len(kf.keys)}))
+        print(
+            json.dumps(
+                {
+                    "drx": drx,
+                    "dry": dry,
+                    "u": round(u, 9),
+                    "v": round(v, 9),
+                    "interpolation": kf.interpolation,
+                    "keys": len(kf.keys),
+                }
+            )
+        )
     return 0
 
 
@@ -131,7 +173,9 @@ def _cmd_bench(a) -> int:
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
     res = run(out, quick=a.quick, fit=a.fit_model, log=(lambda *x: None) if a.quiet else print)
     name = "bench-quick" if a.quick else "benchmarks"
-    print(f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png")
+    print(
+        f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png"
+    )
     return 0
 
 
@@ -148,7 +192,7 @@ def _service_settings(a):
 
     over = {k: getattr(a, k, None) for k in ("storage", "host", "port", "workers", "redis_url")}
     s = load_settings(a.config, **over)
-    for k, v in s.env().items():   # so a recycled worker (re-exec) and spawned workers get the same
+    for k, v in s.env().items():  # so a recycled worker (re-exec) and spawned workers get the same
         os.environ[k] = v
     return s
 
@@ -174,48 +218,96 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("job", help="job spec (JSON)")
     r.add_argument("--frames", help="frame numbers, e.g. 1-10,20,30-40:2 (default: all)")
     r.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
-    r.add_argument("--chunk", metavar="K/N",
-                   help="render only chunk K of N (contiguous, of --frames or all frames), for farms")
+    r.add_argument(
+        "--chunk",
+        metavar="K/N",
+        help="render only chunk K of N (contiguous, of --frames or all frames), for farms",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
-    r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto",
-                   help="auto (default): a bar on a terminal, else one line per frame on stderr")
-    r.add_argument("--check", metavar="GOLDEN_DIR",
-                   help="compare the frames with the goldens there (exact on the same renderer "
-                        "fingerprint, thresholds elsewhere); exit 1 on a mismatch")
-    r.add_argument("--update", action="store_true",
-                   help="with --check: rewrite the goldens of this renderer fingerprint instead")
+    r.add_argument(
+        "--progress",
+        choices=("auto", "bar", "lines", "none"),
+        default="auto",
+        help="auto (default): a bar on a terminal, else one line per frame on stderr",
+    )
+    r.add_argument(
+        "--check",
+        metavar="GOLDEN_DIR",
+        help="compare the frames with the goldens there (exact on the same renderer "
+        "fingerprint, thresholds elsewhere); exit 1 on a mismatch",
+    )
+    r.add_argument(
+        "--update",
+        action="store_true",
+        help="with --check: rewrite the goldens of this renderer fingerprint instead",
+    )
     r.set_defaults(fn=_cmd_render)
 
-    c = sub.add_parser("compare", help="compare images or sequences as idiff does (exit 0 pass, "
-                                       "1 warn, 2 fail, 3 size/channel mismatch, 4 file error)")
+    c = sub.add_parser(
+        "compare",
+        help="compare images or sequences as idiff does (exit 0 pass, "
+        "1 warn, 2 fail, 3 size/channel mismatch, 4 file error)",
+    )
     c.add_argument("a", help="image, folder, or sequence pattern (name.####.exr, name.%%04d.png)")
     c.add_argument("b", help="image, folder, or sequence pattern")
-    for opt, default, what in (("fail", 1e-6, "failure absolute difference threshold"),
-                               ("failrelative", 0.0, "failure relative threshold"),
-                               ("failpercent", 0.0, "allow this percentage of pixels to fail"),
-                               ("hardfail", float("inf"), "fail if any one value exceeds this error"),
-                               ("warn", 1e-6, "warning absolute difference threshold"),
-                               ("warnrelative", 0.0, "warning relative threshold"),
-                               ("warnpercent", 0.0, "allow this percentage of pixels to warn"),
-                               ("hardwarn", float("inf"), "warn if any one value exceeds this error")):
-        c.add_argument(f"--{opt}", f"-{opt}", type=float, default=default, metavar="VAL",
-                       help=f"{what} (default {default:g})")
-    c.add_argument("--allowfailures", "-allowfailures", type=int, default=0, metavar="N",
-                   help="pass if at most N pixels fail (default 0)")
-    c.add_argument("--aov", action="append", metavar="NAME",
-                   help="compare only this AOV (beauty, diffuse, highlight, N, Nb, Z); repeatable")
-    c.add_argument("--pad", action="store_true",
-                   help="compare different sizes/channels over their union, missing values black (idiff 2.x)")
-    c.add_argument("--diff", metavar="PATH", help="write |A - B| x scale (PNG or EXR; a folder for sequences)")
-    c.add_argument("--scale", "-scale", type=float, default=1.0, help="diff image scale (default 1)")
-    c.add_argument("--flip", action="store_true", help="report the mean FLIP error (LDR for PNG, HDR for EXR)")
-    c.add_argument("--flipfail", type=float, metavar="VAL", help="fail when the mean FLIP error is over VAL")
+    for opt, default, what in (
+        ("fail", 1e-6, "failure absolute difference threshold"),
+        ("failrelative", 0.0, "failure relative threshold"),
+        ("failpercent", 0.0, "allow this percentage of pixels to fail"),
+        ("hardfail", float("inf"), "fail if any one value exceeds this error"),
+        ("warn", 1e-6, "warning absolute difference threshold"),
+        ("warnrelative", 0.0, "warning relative threshold"),
+        ("warnpercent", 0.0, "allow this percentage of pixels to warn"),
+        ("hardwarn", float("inf"), "warn if any one value exceeds this error"),
+    ):
+        c.add_argument(
+            f"--{opt}",
+            f"-{opt}",
+            type=float,
+            default=default,
+            metavar="VAL",
+            help=f"{what} (default {default:g})",
+        )
+    c.add_argument(
+        "--allowfailures",
+        "-allowfailures",
+        type=int,
+        default=0,
+        metavar="N",
+        help="pass if at most N pixels fail (default 0)",
+    )
+    c.add_argument(
+        "--aov",
+        action="append",
+        metavar="NAME",
+        help="compare only this AOV (beauty, diffuse, highlight, N, Nb, Z); repeatable",
+    )
+    c.add_argument(
+        "--pad",
+        action="store_true",
+        help="compare different sizes/channels over their union, missing values black (idiff 2.x)",
+    )
+    c.add_argument(
+        "--diff", metavar="PATH", help="write |A - B| x scale (PNG or EXR; a folder for sequences)"
+    )
+    c.add_argument(
+        "--scale", "-scale", type=float, default=1.0, help="diff image scale (default 1)"
+    )
+    c.add_argument(
+        "--flip", action="store_true", help="report the mean FLIP error (LDR for PNG, HDR for EXR)"
+    )
+    c.add_argument(
+        "--flipfail", type=float, metavar="VAL", help="fail when the mean FLIP error is over VAL"
+    )
     c.add_argument("--json", metavar="PATH", help="write a JSON report")
     c.add_argument("-q", action="store_true", help="print only what did not pass, and the summary")
     c.set_defaults(fn=_cmd_compare)
 
-    m = sub.add_parser("assemble", help="after all chunks: check the manifest is complete, write the "
-                                        "contact sheet and key-space map")
+    m = sub.add_parser(
+        "assemble",
+        help="after all chunks: check the manifest is complete, write the "
+        "contact sheet and key-space map",
+    )
     m.add_argument("job", help="job spec (JSON)")
     m.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
     m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
@@ -225,10 +317,21 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("keys", help="key file (JSON)")
     k.add_argument("--view", nargs=2, type=float, default=(0.0, 0.0), metavar=("RX", "RY"))
     k.add_argument("--light", nargs=2, type=float, default=(0.0, 0.0), metavar=("RX", "RY"))
-    k.add_argument("--relative", nargs=2, type=float, metavar=("DRX", "DRY"),
-                   help="give the relative rotation directly instead of view and light")
-    k.add_argument("--fixed", nargs=2, type=float, default=(0.5, 0.5), metavar=("U", "V"),
-                   help="position used when the key file has no keys")
+    k.add_argument(
+        "--relative",
+        nargs=2,
+        type=float,
+        metavar=("DRX", "DRY"),
+        help="give the relative rotation directly instead of view and light",
+    )
+    k.add_argument(
+        "--fixed",
+        nargs=2,
+        type=float,
+        default=(0.5, 0.5),
+        metavar=("U", "V"),
+        help="position used when the key file has no keys",
+    )
     k.set_defaults(fn=_cmd_keys)
 
     s = sub.add_parser("schema", help="write the JSON Schemas of the job spec and key file")
@@ -238,8 +341,11 @@ def main(argv: list[str] | None = None) -> int:
     b = sub.add_parser("bench", help="speed against error: sweep, peers (pyrender, floor), report")
     b.add_argument("--quick", action="store_true", help="the CI smoke run (256², under a minute)")
     b.add_argument("--out", help="report folder (default: docs, or bench-out with --quick)")
-    b.add_argument("--fit-model", action="store_true",
-                   help="also fit the automatic cube-size model and write it into the package")
+    b.add_argument(
+        "--fit-model",
+        action="store_true",
+        help="also fit the automatic cube-size model and write it into the package",
+    )
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)
 
@@ -247,13 +353,19 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--out", default="jobs/assets", help="folder (default: jobs/assets)")
     d.set_defaults(fn=_cmd_demo)
 
-    for name, helptext in (("serve", "the HTTP job service: API plus embedded worker processes"),
-                           ("worker", "a render worker (more on this machine, or others with --redis)")):
+    for name, helptext in (
+        ("serve", "the HTTP job service: API plus embedded worker processes"),
+        ("worker", "a render worker (more on this machine, or others with --redis)"),
+    ):
         w = sub.add_parser(name, help=helptext)
         w.add_argument("--config", help="TOML settings file (else TSUYA_CONFIG)")
         w.add_argument("--storage", help="storage folder: assets, jobs, job table (TSUYA_STORAGE)")
-        w.add_argument("--redis", dest="redis_url", metavar="URL",
-                       help="Redis URL for the queue (default: SQLite in the storage folder)")
+        w.add_argument(
+            "--redis",
+            dest="redis_url",
+            metavar="URL",
+            help="Redis URL for the queue (default: SQLite in the storage folder)",
+        )
         if name == "serve":
             w.add_argument("--host", help="bind address (default 127.0.0.1)")
             w.add_argument("--port", type=int, help="port (default 8600)")
@@ -267,10 +379,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tsuya: error: {e}", file=sys.stderr)
         return e.exit_code
     except __import__("pydantic").ValidationError as e:
-        print(f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
-              file=sys.stderr)
+        print(
+            f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
+            file=sys.stderr,
+        )
         return 2
-    except OSError as e:   # disk full, permissions, a path that is a file: one line, exit 3
+    except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
         where = f" ({e.filename})" if getattr(e, "filename", None) else ""
         print(f"tsuya: error: io: {e.strerror or e}{where}", file=sys.stderr)
         return 3

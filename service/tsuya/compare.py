@@ -34,6 +34,7 @@ AOVs by prefix, `R,G,B,A` are `beauty`), `--aov` to compare only some AOVs, `--d
 write |a - b| x `--scale`, `--flip` for the mean FLIP error of the beauty (LDR for PNG,
 HDR for EXR) and `--flipfail` to fail above a mean FLIP.
 """
+
 from __future__ import annotations
 
 import glob
@@ -47,7 +48,13 @@ from pathlib import Path
 import numpy as np
 
 PASS, WARN, FAIL, MISMATCH, FILE_ERROR = 0, 1, 2, 3, 4
-VERDICTS = {PASS: "PASS", WARN: "WARNING", FAIL: "FAILURE", MISMATCH: "MISMATCH", FILE_ERROR: "FILE ERROR"}
+VERDICTS = {
+    PASS: "PASS",
+    WARN: "WARNING",
+    FAIL: "FAILURE",
+    MISMATCH: "MISMATCH",
+    FILE_ERROR: "FILE ERROR",
+}
 IMAGE_EXTS = (".exr", ".png")
 
 
@@ -85,12 +92,12 @@ class Stats:
     """Error statistics of a set of channels."""
 
     max_error: float = 0.0
-    max_at: tuple[int, int] | None = None   # (x, y)
+    max_at: tuple[int, int] | None = None  # (x, y)
     max_channel: str | None = None
     mean_error: float = 0.0
     rms_error: float = 0.0
-    nfail: int = 0        # pixels with any channel over --fail
-    nwarn: int = 0        # pixels with any channel over --warn
+    nfail: int = 0  # pixels with any channel over --fail
+    nwarn: int = 0  # pixels with any channel over --warn
     npels: int = 0
     verdict: int = PASS
 
@@ -112,7 +119,7 @@ class Result:
     code: int
     message: str = ""
     channels: list[str] = field(default_factory=list)
-    size: tuple[int, int] | None = None     # (width, height)
+    size: tuple[int, int] | None = None  # (width, height)
     stats: Stats | None = None
     per_channel: dict[str, Stats] = field(default_factory=dict)
     per_aov: dict[str, Stats] = field(default_factory=dict)
@@ -130,11 +137,20 @@ class Result:
             d["verdict"] = VERDICTS[s.verdict]
             d["max_error"] = _finite(s.max_error)
             return d
-        return {"a": self.a, "b": self.b, "verdict": self.verdict, "code": self.code,
-                "message": self.message, "channels": self.channels,
-                "size": list(self.size) if self.size else None, "stats": st(self.stats),
-                "per_channel": {k: st(v) for k, v in self.per_channel.items()},
-                "per_aov": {k: st(v) for k, v in self.per_aov.items()}, "flip": self.flip}
+
+        return {
+            "a": self.a,
+            "b": self.b,
+            "verdict": self.verdict,
+            "code": self.code,
+            "message": self.message,
+            "channels": self.channels,
+            "size": list(self.size) if self.size else None,
+            "stats": st(self.stats),
+            "per_channel": {k: st(v) for k, v in self.per_channel.items()},
+            "per_aov": {k: st(v) for k, v in self.per_aov.items()},
+            "flip": self.flip,
+        }
 
 
 def _finite(x: float):
@@ -143,10 +159,11 @@ def _finite(x: float):
 
 # ----------------------------------------------------------------------------- reading
 
+
 @dataclass
 class Image:
     path: Path
-    pixels: np.ndarray          # (H, W, C) float32, as idiff sees them
+    pixels: np.ndarray  # (H, W, C) float32, as idiff sees them
     channels: list[str]
     format_name: str
 
@@ -179,7 +196,7 @@ def read(path: str | Path) -> Image:
             # OpenImageIO 2.4 (idiff) associates PNG alpha in the integer type, truncating.
             top = 255.0 if basetype == "uint8" else 65535.0
             codes = np.round(px.astype(np.float64) * top)
-            a = codes[:, :, alpha:alpha + 1]
+            a = codes[:, :, alpha : alpha + 1]
             assoc = np.floor(codes * a / top)
             assoc[:, :, alpha] = codes[:, :, alpha]
             px = (assoc / top).astype(np.float32)
@@ -190,6 +207,7 @@ def read(path: str | Path) -> Image:
 
 # ----------------------------------------------------------------------------- comparing
 
+
 def aov_of(channel: str) -> str:
     """AOV a channel belongs to: `diffuse.R` -> diffuse, `R` -> beauty, `Z` -> Z."""
     if "." in channel:
@@ -199,7 +217,7 @@ def aov_of(channel: str) -> str:
 
 def _errors(a: np.ndarray, b: np.ndarray, th: Thresholds):
     """Per value error, and per value over-fail / over-warn flags (idiff's compare_value)."""
-    err = np.abs(a - b).astype(np.float64)      # the subtraction in float, as idiff
+    err = np.abs(a - b).astype(np.float64)  # the subtraction in float, as idiff
     fa, fb = np.isfinite(a), np.isfinite(b)
     both = fa & fb
     same_special = (~both) & (np.isnan(a) == np.isnan(b)) & (np.isinf(a) == np.isinf(b))
@@ -238,23 +256,31 @@ def _stats(err, over_fail, over_warn, names, npels, th) -> Stats:
             s.max_at, s.max_channel = (int(x), int(y)), names[c]
         finite = np.where(np.isfinite(err), err, 0.0)
         s.mean_error = float(finite.mean())
-        s.rms_error = float(np.sqrt((finite ** 2).mean()))
+        s.rms_error = float(np.sqrt((finite**2).mean()))
     s.verdict = _verdict(s.nfail, s.nwarn, s.max_error, npels, th)
     return s
 
 
 def _pad(a: np.ndarray, shape) -> np.ndarray:
     out = np.zeros(shape, np.float32)
-    out[:a.shape[0], :a.shape[1], :a.shape[2]] = a
+    out[: a.shape[0], : a.shape[1], : a.shape[2]] = a
     return out
 
 
-def compare_images(ia: Image, ib: Image, th: Thresholds = Thresholds(), *, pad: bool = False,
-                   aovs: list[str] | None = None, flip: bool = False) -> Result:
+def compare_images(
+    ia: Image,
+    ib: Image,
+    th: Thresholds = Thresholds(),
+    *,
+    pad: bool = False,
+    aovs: list[str] | None = None,
+    flip: bool = False,
+) -> Result:
     """Compare two images already read."""
     a, b = ia.pixels, ib.pixels
-    res = Result(str(ia.path), str(ib.path), PASS, channels=list(ia.channels),
-                 size=(a.shape[1], a.shape[0]))
+    res = Result(
+        str(ia.path), str(ib.path), PASS, channels=list(ia.channels), size=(a.shape[1], a.shape[0])
+    )
     npels = a.shape[0] * a.shape[1] or 1
     if a.shape != b.shape or ia.channels != ib.channels:
         if not pad:
@@ -265,7 +291,11 @@ def compare_images(ia: Image, ib: Image, th: Thresholds = Thresholds(), *, pad: 
                 why.append(f"channels {','.join(ia.channels)} vs {','.join(ib.channels)}")
             res.code, res.message = MISMATCH, "; ".join(why)
             return res
-        shape = (max(a.shape[0], b.shape[0]), max(a.shape[1], b.shape[1]), max(a.shape[2], b.shape[2]))
+        shape = (
+            max(a.shape[0], b.shape[0]),
+            max(a.shape[1], b.shape[1]),
+            max(a.shape[2], b.shape[2]),
+        )
         a, b = _pad(a, shape), _pad(b, shape)
         names = ia.channels if len(ia.channels) >= len(ib.channels) else ib.channels
     else:
@@ -281,12 +311,16 @@ def compare_images(ia: Image, ib: Image, th: Thresholds = Thresholds(), *, pad: 
     err, of, ow = _errors(a[..., sel], b[..., sel], th)
     res.stats = _stats(err, of, ow, names_sel, npels, th)
     for j, n in enumerate(names_sel):
-        res.per_channel[n] = _stats(err[..., j:j + 1], of[..., j:j + 1], ow[..., j:j + 1], [n], npels, th)
+        res.per_channel[n] = _stats(
+            err[..., j : j + 1], of[..., j : j + 1], ow[..., j : j + 1], [n], npels, th
+        )
     groups: dict[str, list[int]] = {}
     for j, n in enumerate(names_sel):
         groups.setdefault(aov_of(n), []).append(j)
     for g, idx in groups.items():
-        res.per_aov[g] = _stats(err[..., idx], of[..., idx], ow[..., idx], [names_sel[i] for i in idx], npels, th)
+        res.per_aov[g] = _stats(
+            err[..., idx], of[..., idx], ow[..., idx], [names_sel[i] for i in idx], npels, th
+        )
     res.code = res.stats.verdict
     if flip:
         res.flip = flip_error(ia, ib)
@@ -309,8 +343,14 @@ def flip_error(ia: Image, ib: Image) -> float:
         ref, test = np.maximum(ref, 0.0), np.maximum(test, 0.0)
     else:
         ref, test = np.clip(ref, 0.0, 1.0), np.clip(test, 0.0, 1.0)
-    _, mean, _ = flip.evaluate(ref, test, "HDR" if hdr else "LDR", inputsRGB=not hdr,
-                               applyMagma=False, computeMeanError=True)
+    _, mean, _ = flip.evaluate(
+        ref,
+        test,
+        "HDR" if hdr else "LDR",
+        inputsRGB=not hdr,
+        applyMagma=False,
+        computeMeanError=True,
+    )
     return float(mean)
 
 
@@ -327,7 +367,9 @@ def write_diff(path: Path, ia: Image, ib: Image, scale: float = 1.0) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".exr":
-        names = ia.channels if len(ia.channels) == d.shape[2] else [f"C{i}" for i in range(d.shape[2])]
+        names = (
+            ia.channels if len(ia.channels) == d.shape[2] else [f"C{i}" for i in range(d.shape[2])]
+        )
         write_exr(path, d, names, ["float"] * d.shape[2], field="diff")
         return
     rgb_idx = [ia.channels.index(c) for c in ("R", "G", "B") if c in ia.channels]
@@ -345,8 +387,11 @@ _PRINTF = re.compile(r"%0?(\d*)d")
 
 
 def _is_pattern(s: str) -> bool:
-    return bool(_HASHES.search(os.path.basename(s)) or _PRINTF.search(os.path.basename(s))
-                or any(c in s for c in "*?["))
+    return bool(
+        _HASHES.search(os.path.basename(s))
+        or _PRINTF.search(os.path.basename(s))
+        or any(c in s for c in "*?[")
+    )
 
 
 def _frame_regex(pattern: str) -> tuple[str, re.Pattern] | None:
@@ -355,8 +400,10 @@ def _frame_regex(pattern: str) -> tuple[str, re.Pattern] | None:
     m = _HASHES.search(name) or _PRINTF.search(name)
     if m is None:
         return None
-    g = os.path.join(os.path.dirname(pattern), name[:m.start()] + "*" + name[m.end():])
-    rx = re.compile(re.escape(name[:m.start()]) + r"(?P<frame>-?\d+)" + re.escape(name[m.end():]) + r"\Z")
+    g = os.path.join(os.path.dirname(pattern), name[: m.start()] + "*" + name[m.end() :])
+    rx = re.compile(
+        re.escape(name[: m.start()]) + r"(?P<frame>-?\d+)" + re.escape(name[m.end() :]) + r"\Z"
+    )
     return g, rx
 
 
@@ -365,15 +412,18 @@ def _subst(pattern: str, frame: str) -> str:
     m = _HASHES.search(name)
     if m is not None:
         n = int(frame)
-        return os.path.join(d, name[:m.start()] + f"{n:0{len(m.group())}d}" + name[m.end():])
+        return os.path.join(d, name[: m.start()] + f"{n:0{len(m.group())}d}" + name[m.end() :])
     m = _PRINTF.search(name)
     width = int(m.group(1) or 0)
-    return os.path.join(d, name[:m.start()] + f"{int(frame):0{width}d}" + name[m.end():])
+    return os.path.join(d, name[: m.start()] + f"{int(frame):0{width}d}" + name[m.end() :])
 
 
 def _images_in(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir()
-                  if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_EXTS)
+    return sorted(
+        p.name
+        for p in folder.iterdir()
+        if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_EXTS
+    )
 
 
 def pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
@@ -385,8 +435,10 @@ def pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
         if not pb.is_dir():
             raise CompareFileError(f"{a} is a folder but {b} is not")
         na, nb = _images_in(pa), _images_in(pb)
-        return [(str(pa / n) if n in na else None, str(pb / n) if n in nb else None)
-                for n in sorted(set(na) | set(nb))]
+        return [
+            (str(pa / n) if n in na else None, str(pb / n) if n in nb else None)
+            for n in sorted(set(na) | set(nb))
+        ]
     fr = _frame_regex(a)
     if fr is not None:
         g, rx = fr
@@ -415,8 +467,10 @@ def pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
             raise CompareFileError(f"no files match {a}")
         if not pb.is_dir():
             raise CompareFileError(f"with a glob {a}, {b} must be a folder")
-        return [(p, str(pb / os.path.basename(p)) if (pb / os.path.basename(p)).is_file() else None)
-                for p in la]
+        return [
+            (p, str(pb / os.path.basename(p)) if (pb / os.path.basename(p)).is_file() else None)
+            for p in la
+        ]
     if pb.is_dir():
         pb = pb / pa.name
     return [(a, str(pb))]
@@ -435,12 +489,15 @@ def compare_paths(a: str | None, b: str | None, th: Thresholds = Thresholds(), *
 
 # ----------------------------------------------------------------------------- report
 
+
 def _fmt_stats(s: Stats) -> str:
     txt = f"max {s.max_error:.6g}"
     if s.max_at is not None:
         txt += f" ({s.max_channel} @ {s.max_at[0]},{s.max_at[1]})"
-    txt += (f", mean {s.mean_error:.3g}, {s.nfail} px ({s.fail_percent:.3g}%) over fail, "
-            f"{s.nwarn} px ({s.warn_percent:.3g}%) over warn")
+    txt += (
+        f", mean {s.mean_error:.3g}, {s.nfail} px ({s.fail_percent:.3g}%) over fail, "
+        f"{s.nwarn} px ({s.warn_percent:.3g}%) over warn"
+    )
     return txt
 
 
@@ -460,8 +517,21 @@ def format_result(r: Result, per_aov: bool = True) -> list[str]:
     return lines
 
 
-def run(a: str, b: str, th: Thresholds, *, pad=False, aovs=None, flip=False, flipfail=None,
-        diff=None, scale=1.0, json_path=None, quiet=False, out=print) -> int:
+def run(
+    a: str,
+    b: str,
+    th: Thresholds,
+    *,
+    pad=False,
+    aovs=None,
+    flip=False,
+    flipfail=None,
+    diff=None,
+    scale=1.0,
+    json_path=None,
+    quiet=False,
+    out=print,
+) -> int:
     """The `tsuya compare` command: compare, print, write diff images and a JSON report."""
     try:
         todo = pairs(a, b)
@@ -487,10 +557,22 @@ def run(a: str, b: str, th: Thresholds, *, pad=False, aovs=None, flip=False, fli
         counts = {}
         for r in results:
             counts[r.verdict] = counts.get(r.verdict, 0) + 1
-        out(f"{len(results)} pairs: " + ", ".join(f"{v} {k}" for k, v in counts.items())
-            + f" -> {VERDICTS[code]}")
+        out(
+            f"{len(results)} pairs: "
+            + ", ".join(f"{v} {k}" for k, v in counts.items())
+            + f" -> {VERDICTS[code]}"
+        )
     if json_path:
-        Path(json_path).write_text(json.dumps({"verdict": VERDICTS[code], "code": code,
-                                               "thresholds": {k: _finite(v) for k, v in asdict(th).items()},
-                                               "results": [r.to_json() for r in results]}, indent=1) + "\n")
+        Path(json_path).write_text(
+            json.dumps(
+                {
+                    "verdict": VERDICTS[code],
+                    "code": code,
+                    "thresholds": {k: _finite(v) for k, v in asdict(th).items()},
+                    "results": [r.to_json() for r in results],
+                },
+                indent=1,
+            )
+            + "\n"
+        )
     return code

@@ -20,6 +20,7 @@ whose prediction meets the tolerance; where the floor alone exceeds the toleranc
 size can meet it), the smallest size whose discretisation term alone is within it (a
 larger face would cost time and buy little), at most that largest size.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,7 +30,7 @@ from pathlib import Path
 
 MODEL_FILE = Path(__file__).with_name("cube_model.json")
 MIN_FACE, MAX_FACE = 32, 2048
-SIZES = tuple(1 << k for k in range(5, 12))   # 32 .. 2048
+SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,13 @@ class CubeModel:
 def load_model(path: str | None = None) -> CubeModel:
     data = json.loads(Path(path or MODEL_FILE).read_text())
     c = data["coefficients"]
-    return CubeModel(float(c["a"]), float(c["b"]), float(c["alpha"]), float(c["beta"]),
-                     str(data.get("fitted_on", "")))
+    return CubeModel(
+        float(c["a"]),
+        float(c["b"]),
+        float(c["alpha"]),
+        float(c["beta"]),
+        str(data.get("fitted_on", "")),
+    )
 
 
 def needs_mipmaps(face_size: int, n: int) -> bool:
@@ -70,8 +76,9 @@ def needs_mipmaps(face_size: int, n: int) -> bool:
     return int(face_size) > int(n)
 
 
-def choose_face_size(n: int, footprints: list[float], tolerance: float,
-                     model: CubeModel | None = None) -> dict:
+def choose_face_size(
+    n: int, footprints: list[float], tolerance: float, model: CubeModel | None = None
+) -> dict:
     """The face size for shading resolution `n` (short side, pixels) and the layers'
     smaller footprint sides. Returns {"face_size", "predicted_p999", "floor", "tolerance",
     "met"}: met is False where no size reaches the tolerance (the floor is above it)."""
@@ -87,6 +94,12 @@ def choose_face_size(n: int, footprints: list[float], tolerance: float,
         # the floor alone is above the tolerance: hold the cube's own term to it
         met = False
         pick = next((s for s in sizes if m.discretisation(s, w) <= tolerance), sizes[-1])
-    return {"face_size": int(pick), "predicted_p999": round(m.predict(pick, n, w), 6),
-            "floor": round(m.floor(n), 6), "tolerance": float(tolerance), "met": met,
-            "shading_resolution": int(n), "footprint": float(w)}
+    return {
+        "face_size": int(pick),
+        "predicted_p999": round(m.predict(pick, n, w), 6),
+        "floor": round(m.floor(n), 6),
+        "tolerance": float(tolerance),
+        "met": met,
+        "shading_resolution": int(n),
+        "footprint": float(w),
+    }

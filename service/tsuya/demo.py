@@ -4,6 +4,7 @@ eyes, a hair-band highlight (the anime "angel ring") and an eye sparkle.
 `tsuya demo` writes them to jobs/assets/, where jobs/turntable.json and
 jobs/light_sweep.json find them. Nothing here depends on files from outside the project.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,7 +21,9 @@ EYE = (0.05, 0.10, 0.35)
 
 def _colored(mesh: trimesh.Trimesh, rgb) -> trimesh.Trimesh:
     # glTF COLOR_0 is linear; trimesh stores it as uint8 (value * 255).
-    c = np.tile(np.append(np.round(np.asarray(rgb) * 255), 255).astype(np.uint8), (len(mesh.vertices), 1))
+    c = np.tile(
+        np.append(np.round(np.asarray(rgb) * 255), 255).astype(np.uint8), (len(mesh.vertices), 1)
+    )
     mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=c)
     return mesh
 
@@ -66,8 +69,11 @@ def band_texture(w: int = 512, h: int = 96) -> np.ndarray:
     teeth = 0.62 + 0.28 * np.abs(((X * 9.0) % 1.0) - 0.5) * 2.0
     top = 0.18 + 0.05 * np.sin(X * np.pi * 2.0)
     edge = 1.5 / h
-    a = (np.clip((Y - top) / edge + 0.5, 0, 1) * np.clip((teeth - Y) / edge + 0.5, 0, 1)
-         * np.clip(np.sin(np.pi * X) * 3.0, 0, 1))
+    a = (
+        np.clip((Y - top) / edge + 0.5, 0, 1)
+        * np.clip((teeth - Y) / edge + 0.5, 0, 1)
+        * np.clip(np.sin(np.pi * X) * 3.0, 0, 1)
+    )
     rgb = np.array([1.0, 0.95, 1.0])
     return np.concatenate([a[..., None] * rgb, a[..., None]], axis=2).astype(np.float32)
 

@@ -3,6 +3,7 @@
 The CLI prints them as one line and exits nonzero; the service maps them to 4xx/5xx
 with the message intact. Nothing below the API layer raises HTTP errors.
 """
+
 from __future__ import annotations
 
 

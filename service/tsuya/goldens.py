@@ -20,6 +20,7 @@ version, see `gl.context.fingerprint`):
 The job must be the one the goldens were made from (its spec is stored and compared);
 otherwise the check fails and says to run `--update`.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -33,8 +34,9 @@ from pathlib import Path
 from . import compare as cmp
 from .errors import SpecError
 
-DEFAULT_THRESHOLDS = cmp.Thresholds(fail=0.05, failpercent=1.0, hardfail=0.75,
-                                    warn=0.01, warnpercent=5.0)
+DEFAULT_THRESHOLDS = cmp.Thresholds(
+    fail=0.05, failpercent=1.0, hardfail=0.75, warn=0.01, warnpercent=5.0
+)
 EXACT = cmp.Thresholds(fail=0.0, warn=0.0)
 INDEX = "goldens.json"
 SET_FILE = "golden.json"
@@ -57,8 +59,8 @@ class FrameCheck:
 class CheckReport:
     golden_dir: str
     fingerprint: str
-    mode: str                      # "exact" or "thresholds"
-    reference: str                 # the set compared against
+    mode: str  # "exact" or "thresholds"
+    reference: str  # the set compared against
     frames: list[FrameCheck] = field(default_factory=list)
     message: str = ""
 
@@ -73,8 +75,10 @@ class CheckReport:
         return self.code <= cmp.WARN
 
     def lines(self) -> list[str]:
-        out = [f"check: {len(self.frames)} frames against {self.reference} ({self.mode}): "
-               f"{cmp.VERDICTS[self.code]}"]
+        out = [
+            f"check: {len(self.frames)} frames against {self.reference} ({self.mode}): "
+            f"{cmp.VERDICTS[self.code]}"
+        ]
         if self.message:
             out.append(f"check: {self.message}")
         for f in self.frames:
@@ -95,8 +99,11 @@ def _read_json(p: Path) -> dict:
 def _sets(golden_dir: Path) -> dict[str, dict]:
     if not golden_dir.is_dir():
         return {}
-    return {d.name: _read_json(d / SET_FILE) for d in sorted(golden_dir.iterdir())
-            if (d / SET_FILE).is_file()}
+    return {
+        d.name: _read_json(d / SET_FILE)
+        for d in sorted(golden_dir.iterdir())
+        if (d / SET_FILE).is_file()
+    }
 
 
 def _thresholds(index: dict) -> cmp.Thresholds:
@@ -104,13 +111,20 @@ def _thresholds(index: dict) -> cmp.Thresholds:
     if not t:
         return DEFAULT_THRESHOLDS
     try:
-        return cmp.Thresholds(**{k: float(v) if k != "allowfailures" else int(v) for k, v in t.items()})
+        return cmp.Thresholds(
+            **{k: float(v) if k != "allowfailures" else int(v) for k, v in t.items()}
+        )
     except TypeError as e:
         raise SpecError("check", f"{INDEX}: bad thresholds: {e}") from None
 
 
-def check(golden_dir: str | Path, manifest: dict, out_dir: str | Path,
-          frames: list[int] | None = None, diff_dir: str | Path | None = None) -> CheckReport:
+def check(
+    golden_dir: str | Path,
+    manifest: dict,
+    out_dir: str | Path,
+    frames: list[int] | None = None,
+    diff_dir: str | Path | None = None,
+) -> CheckReport:
     """Check rendered frames (frame numbers `frames`, default: the manifest's last run, or
     all of its frames of this fingerprint) against the goldens."""
     golden_dir, out_dir = Path(golden_dir), Path(out_dir)
@@ -137,8 +151,13 @@ def check(golden_dir: str | Path, manifest: dict, out_dir: str | Path,
     for n in todo:
         rec, g = records.get(n), golden_frames.get(n)
         if rec is None or g is None:
-            rep.frames.append(FrameCheck(n, cmp.FILE_ERROR, [f"frame {n} is missing from the "
-                                                             f"{'render' if rec is None else 'goldens'}"]))
+            rep.frames.append(
+                FrameCheck(
+                    n,
+                    cmp.FILE_ERROR,
+                    [f"frame {n} is missing from the {'render' if rec is None else 'goldens'}"],
+                )
+            )
             continue
         fc = FrameCheck(n, cmp.PASS)
         for kind, name in sorted(rec.get("files", {}).items()):
@@ -150,8 +169,12 @@ def check(golden_dir: str | Path, manifest: dict, out_dir: str | Path,
             a, b = out_dir / name, golden_dir / key / gname
             if mode == "exact":  # any difference fails: in the pixels, or in the recorded hashes
                 r = cmp.compare_paths(str(a), str(b), EXACT)
-                if r.code == cmp.PASS and r.stats is not None and r.stats.max_error == 0.0 and \
-                        rec.get("pixel_sha256", {}).get(kind) == g.get("pixel_sha256", {}).get(kind):
+                if (
+                    r.code == cmp.PASS
+                    and r.stats is not None
+                    and r.stats.max_error == 0.0
+                    and rec.get("pixel_sha256", {}).get(kind) == g.get("pixel_sha256", {}).get(kind)
+                ):
                     continue
                 if r.code < cmp.FAIL:
                     r.code, r.message = cmp.FAIL, "pixel hash differs from the golden's"
@@ -160,8 +183,12 @@ def check(golden_dir: str | Path, manifest: dict, out_dir: str | Path,
             fc.code = max(fc.code, r.code)
             fc.lines += cmp.format_result(r)
             if diff_dir is not None and r.stats is not None and r.code >= cmp.WARN:
-                cmp.write_diff(Path(diff_dir) / f"{Path(name).stem}.{kind}.diff.png",
-                               cmp.read(a), cmp.read(b), scale=10.0)
+                cmp.write_diff(
+                    Path(diff_dir) / f"{Path(name).stem}.{kind}.diff.png",
+                    cmp.read(a),
+                    cmp.read(b),
+                    scale=10.0,
+                )
         rep.frames.append(fc)
     return rep
 
@@ -184,11 +211,26 @@ def update(golden_dir: str | Path, manifest: dict, out_dir: str | Path) -> Path:
                 continue
             for name in r.get("files", {}).values():
                 shutil.copyfile(out_dir / name, tmp / name)
-            frames.append({"frame": r["frame"], "files": r.get("files", {}),
-                           "pixel_sha256": r.get("pixel_sha256", {})})
-        (tmp / SET_FILE).write_text(json.dumps({"fingerprint": fp, "renderer": manifest.get("renderer"),
-                                                "tsuya": manifest.get("tsuya"), "job": manifest["job"],
-                                                "frames": frames}, indent=1) + "\n")
+            frames.append(
+                {
+                    "frame": r["frame"],
+                    "files": r.get("files", {}),
+                    "pixel_sha256": r.get("pixel_sha256", {}),
+                }
+            )
+        (tmp / SET_FILE).write_text(
+            json.dumps(
+                {
+                    "fingerprint": fp,
+                    "renderer": manifest.get("renderer"),
+                    "tsuya": manifest.get("tsuya"),
+                    "job": manifest["job"],
+                    "frames": frames,
+                },
+                indent=1,
+            )
+            + "\n"
+        )
         if dest.exists():
             shutil.rmtree(dest)
         os.replace(tmp, dest)
@@ -198,7 +240,13 @@ def update(golden_dir: str | Path, manifest: dict, out_dir: str | Path) -> Path:
     index = _read_json(golden_dir / INDEX)
     if index.get("reference") not in _sets(golden_dir):
         index["reference"] = key
-        index.setdefault("thresholds", {k: cmp._finite(v) for k, v in asdict(DEFAULT_THRESHOLDS).items()
-                                        if v != getattr(cmp.Thresholds, k)})
+        index.setdefault(
+            "thresholds",
+            {
+                k: cmp._finite(v)
+                for k, v in asdict(DEFAULT_THRESHOLDS).items()
+                if v != getattr(cmp.Thresholds, k)
+            },
+        )
         (golden_dir / INDEX).write_text(json.dumps(index, indent=1) + "\n")
     return dest

@@ -6,6 +6,7 @@ has seen costs one draw and one readback: camera, light, keys and highlight posi
 per-frame parameters. Frames go through the same `FrameRenderer.render` as the batch
 runner, so a preview is the batch output. Call it from the one thread that owns the context.
 """
+
 from __future__ import annotations
 
 import io
@@ -46,8 +47,9 @@ class _Built:
 class LiveRenderer:
     """Built frame renderers of recently seen scenes, on one warm `runner.Renderer`."""
 
-    def __init__(self, renderer: runner.Renderer, max_scenes: int = 4,
-                 max_triangles: int = 5_000_000):
+    def __init__(
+        self, renderer: runner.Renderer, max_scenes: int = 4, max_triangles: int = 5_000_000
+    ):
         self.renderer = renderer
         self.max_scenes = max_scenes
         self.max_triangles = max_triangles
@@ -63,8 +65,12 @@ class LiveRenderer:
         mkey = (str(job.mesh_path), job.spec.mesh.normals)
         mesh = self._meshes.get(mkey)
         if mesh is None:
-            mesh = load_mesh(job.mesh_path, field="mesh.path", normals=job.spec.mesh.normals,
-                             max_triangles=self.max_triangles)
+            mesh = load_mesh(
+                job.mesh_path,
+                field="mesh.path",
+                normals=job.spec.mesh.normals,
+                max_triangles=self.max_triangles,
+            )
             self._meshes[mkey] = mesh
         self._meshes.move_to_end(mkey)
         while len(self._meshes) > self.max_scenes:
@@ -76,8 +82,9 @@ class LiveRenderer:
             old.fr.release()
         return b, True
 
-    def frame(self, job: Job, f: FrameAngles,
-              positions: list[tuple[float, float]] | None = None) -> tuple[np.ndarray, dict]:
+    def frame(
+        self, job: Job, f: FrameAngles, positions: list[tuple[float, float]] | None = None
+    ) -> tuple[np.ndarray, dict]:
         """The job's PNG pixels (H, W, 4) for frame angles `f` (a copy), and timings.
 
         positions: per-layer (u, v) overriding the keys (None entries keep the keyed one)."""
@@ -93,11 +100,17 @@ class LiveRenderer:
         camera = runner.make_camera(job, f, b.fitted)
         tm = b.fr.render(camera, direction(*f.light), keyed, b.arrays)
         png = b.arrays.png.copy()
-        return png, {"positions": [[float(u), float(v)] for u, v in keyed], "relative": [drx, dry],
-                     "rebuilt": rebuilt, "build_ms": round((t1 - t0) * 1e3, 2),
-                     "env_ms": round(tm.env_ms, 2), "draw_ms": round(tm.draw_ms, 2),
-                     "readback_ms": round(tm.readback_ms, 2), "cube_rebuilds": tm.cube_rebuilds,
-                     "face_size": b.fr.cubes.size if b.fr.cubes is not None else None}
+        return png, {
+            "positions": [[float(u), float(v)] for u, v in keyed],
+            "relative": [drx, dry],
+            "rebuilt": rebuilt,
+            "build_ms": round((t1 - t0) * 1e3, 2),
+            "env_ms": round(tm.env_ms, 2),
+            "draw_ms": round(tm.draw_ms, 2),
+            "readback_ms": round(tm.readback_ms, 2),
+            "cube_rebuilds": tm.cube_rebuilds,
+            "face_size": b.fr.cubes.size if b.fr.cubes is not None else None,
+        }
 
     def release(self):
         """Release every built renderer (not the context)."""

@@ -8,6 +8,7 @@
 * `assemble`: what a farm runs after the last chunk: the merged manifest must hold every
   frame with its files, then both pictures are written next to it.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,12 +32,14 @@ def _thumb(out: Path, rec: dict) -> np.ndarray:
 
     files = rec.get("files", {})
     name = files.get("png") or files.get("exr")
-    img = read_image(out / name, field="frame")           # linear, premultiplied RGBA
-    rgb = img[..., :3] + 0.02 * (1.0 - img[..., 3:4])    # over a dark grey
+    img = read_image(out / name, field="frame")  # linear, premultiplied RGBA
+    rgb = img[..., :3] + 0.02 * (1.0 - img[..., 3:4])  # over a dark grey
     return np.round(np.clip(srgb_encode(np.clip(rgb, 0.0, 1.0)), 0, 1) * 255).astype(np.uint8)
 
 
-def contact_sheet(manifest: dict, out: Path, dest: Path, thumb: int = 160, columns: int | None = None) -> Path:
+def contact_sheet(
+    manifest: dict, out: Path, dest: Path, thumb: int = 160, columns: int | None = None
+) -> Path:
     """Write the frames of `manifest` (files in `out`) as a labelled grid to `dest`."""
     from PIL import Image, ImageDraw, ImageFont
 
@@ -58,17 +61,29 @@ def contact_sheet(manifest: dict, out: Path, dest: Path, thumb: int = 160, colum
     except TypeError:  # Pillow < 10.1
         font = tfont = ImageFont.load_default()
     job = manifest["job"]
-    draw.text((6, 5), f"{job.get('name', '')}: {len(recs)} frames, {w}x{h}, "
-                      f"{manifest.get('fingerprint', '')}", fill=(230, 230, 230), font=tfont)
+    draw.text(
+        (6, 5),
+        f"{job.get('name', '')}: {len(recs)} frames, {w}x{h}, {manifest.get('fingerprint', '')}",
+        fill=(230, 230, 230),
+        font=tfont,
+    )
     for i, r in enumerate(recs):
         x0, y0 = (i % cols) * tw, title_h + (i // cols) * (th + label_h)
         im = Image.fromarray(_thumb(out, r)).resize((tw, th), Image.LANCZOS)
         sheet.paste(im, (x0, y0))
         v, lt = r["view"], r["light"]
-        draw.text((x0 + 3, y0 + th + 2), f"#{r['frame']}  view {v[0]:.0f},{v[1]:.0f}",
-                  fill=(235, 235, 235), font=font)
-        draw.text((x0 + 3, y0 + th + 15), f"light {lt[0]:.0f},{lt[1]:.0f}  "
-                  f"rel {r['relative'][0]:.0f},{r['relative'][1]:.0f}", fill=(170, 170, 180), font=font)
+        draw.text(
+            (x0 + 3, y0 + th + 2),
+            f"#{r['frame']}  view {v[0]:.0f},{v[1]:.0f}",
+            fill=(235, 235, 235),
+            font=font,
+        )
+        draw.text(
+            (x0 + 3, y0 + th + 15),
+            f"light {lt[0]:.0f},{lt[1]:.0f}  rel {r['relative'][0]:.0f},{r['relative'][1]:.0f}",
+            fill=(170, 170, 180),
+            font=font,
+        )
     dest.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(dest, optimize=True)
     return dest
@@ -77,6 +92,7 @@ def contact_sheet(manifest: dict, out: Path, dest: Path, thumb: int = 160, colum
 def key_map(job: Job, dest: Path, n: int = 181) -> Path:
     """Write the key-space map of every highlight layer of `job` to `dest`."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -85,43 +101,68 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
     fr = job_frames(sp)
     rel = np.array([relative(f.view, f.light) for f in fr], dtype=np.float64)  # (drx, dry)
     a = np.linspace(-180.0, 180.0, n)
-    dry, drx = np.meshgrid(a, a)            # x: Δry, y: Δrx
-    fig, axes = plt.subplots(len(layers), 2, figsize=(9.0, 3.9 * len(layers)), squeeze=False,
-                             constrained_layout=True)
+    dry, drx = np.meshgrid(a, a)  # x: Δry, y: Δrx
+    fig, axes = plt.subplots(
+        len(layers), 2, figsize=(9.0, 3.9 * len(layers)), squeeze=False, constrained_layout=True
+    )
     for row, (i, h) in enumerate(layers):
         path = job.paths[i]
         u, v = path.at(drx, dry)
         kf = job.keys[i]
-        keys = (np.array([relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in kf.keys])
-                if kf is not None and kf.keys else np.zeros((0, 2)))
+        keys = (
+            np.array([relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in kf.keys])
+            if kf is not None and kf.keys
+            else np.zeros((0, 2))
+        )
         for col, (val, name) in enumerate(((u, "u"), (v, "v"))):
             ax = axes[row][col]
             lo, hi = float(np.min(val)), float(np.max(val))
             if hi - lo < 0.02:  # a constant (or nearly) coordinate: a readable scale around it
                 lo, hi = (lo + hi) / 2 - 0.01, (lo + hi) / 2 + 0.01
-            im = ax.imshow(val, origin="lower", extent=(-180, 180, -180, 180), cmap="viridis",
-                           vmin=lo, vmax=hi, aspect="equal", interpolation="nearest")
+            im = ax.imshow(
+                val,
+                origin="lower",
+                extent=(-180, 180, -180, 180),
+                cmap="viridis",
+                vmin=lo,
+                vmax=hi,
+                aspect="equal",
+                interpolation="nearest",
+            )
             cb = fig.colorbar(im, ax=ax, shrink=0.85, label=name)
             cb.formatter.set_useOffset(False)
             cb.update_ticks()
             if len(keys):
-                ax.scatter(keys[:, 1], keys[:, 0], s=46, marker="D", facecolor="white",
-                           edgecolor="black", linewidth=1.0, zorder=3, label="keys")
+                ax.scatter(
+                    keys[:, 1],
+                    keys[:, 0],
+                    s=46,
+                    marker="D",
+                    facecolor="white",
+                    edgecolor="black",
+                    linewidth=1.0,
+                    zorder=3,
+                    label="keys",
+                )
             # the job's path: split where it wraps around ±180 so no line crosses the map
             pts = rel[:, ::-1]
             breaks = np.where(np.any(np.abs(np.diff(pts, axis=0)) > 180.0, axis=1))[0] + 1
             for seg in np.split(pts, breaks):
                 ax.plot(seg[:, 0], seg[:, 1], "-", color="#ff3b6b", linewidth=1.8, zorder=4)
             ax.scatter(pts[:, 0], pts[:, 1], s=10, color="#ff3b6b", zorder=5, label="frames")
-            ax.scatter(pts[:1, 0], pts[:1, 1], s=40, facecolor="none", edgecolor="#ff3b6b", zorder=5)
+            ax.scatter(
+                pts[:1, 0], pts[:1, 1], s=40, facecolor="none", edgecolor="#ff3b6b", zorder=5
+            )
             ax.set_xlim(-180, 180)
             ax.set_ylim(-180, 180)
             ax.set_xticks(range(-180, 181, 90))
             ax.set_yticks(range(-180, 181, 90))
             ax.set_xlabel("Δry = ry_L − ry_V (°)")
             ax.set_ylabel("Δrx = rx_L − rx_V (°)")
-            ax.set_title(f"{h.name or f'layer {i}'}: {name} "
-                         f"({kf.interpolation if kf else 'fixed'}, {len(keys)} keys)")
+            ax.set_title(
+                f"{h.name or f'layer {i}'}: {name} "
+                f"({kf.interpolation if kf else 'fixed'}, {len(keys)} keys)"
+            )
             if row == 0 and col == 0:
                 ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
     fig.suptitle(f"{sp.name}: key space, path of {len(fr)} frames")
@@ -135,8 +176,11 @@ def missing_frames(job: Job, manifest: dict, out: Path) -> list[int]:
     """Frame numbers of the job that the manifest lacks, or whose files are not in `out`."""
     first = job.spec.outputs.first_frame
     want = {first + i for i in range(job.spec.frame_count())}
-    have = {r["frame"] for r in manifest.get("frames", [])
-            if r.get("files") and all((out / f).is_file() for f in r["files"].values())}
+    have = {
+        r["frame"]
+        for r in manifest.get("frames", [])
+        if r.get("files") and all((out / f).is_file() for f in r["files"].values())
+    }
     return sorted(want - have)
 
 
@@ -151,14 +195,18 @@ def _ranges(ns: list[int]) -> str:
     return ",".join(out)
 
 
-def assemble(job: Job, out_dir: str | Path | None = None, require_complete: bool = True) -> list[Path]:
+def assemble(
+    job: Job, out_dir: str | Path | None = None, require_complete: bool = True
+) -> list[Path]:
     """Check the merged manifest (every frame, its files present) and write the contact
     sheet and key map into the output folder. Returns the written paths."""
     out = job.out_dir(out_dir)
     try:
         manifest = json.loads((out / "manifest.json").read_text())
     except FileNotFoundError:
-        raise RenderError("assemble", f"no manifest.json in {out}: nothing was rendered there") from None
+        raise RenderError(
+            "assemble", f"no manifest.json in {out}: nothing was rendered there"
+        ) from None
     except ValueError as e:
         raise RenderError("assemble", f"{out / 'manifest.json'} is not valid JSON: {e}") from None
     if manifest.get("job") != json.loads(job.spec.model_dump_json()):

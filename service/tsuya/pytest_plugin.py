@@ -13,6 +13,7 @@ Installed with tsuya (entry point `pytest11: tsuya`), so any test suite gets:
 
 Importing this module imports no GL: the renderer is made on first use.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -28,13 +29,16 @@ def _as_job(job, base=None):
         return job
     if isinstance(job, dict):
         if base is None:
-            raise ValueError("a job given as a dict needs base= (the folder its paths are relative to)")
+            raise ValueError(
+                "a job given as a dict needs base= (the folder its paths are relative to)"
+            )
         return parse_spec(job, Path(base))
     return load_job(job)
 
 
-def assert_matches_golden(job, golden_dir, *, frames=None, base=None, out_dir=None, renderer=None,
-                          update: bool = False):
+def assert_matches_golden(
+    job, golden_dir, *, frames=None, base=None, out_dir=None, renderer=None, update: bool = False
+):
     """Render `job` and assert that it matches the goldens in `golden_dir` (or, with
     `update`, rewrite them). Returns the goldens report (None after an update)."""
     from . import goldens
@@ -48,17 +52,25 @@ def assert_matches_golden(job, golden_dir, *, frames=None, base=None, out_dir=No
             goldens.update(golden_dir, manifest, out)
             return None
         first = j.spec.outputs.first_frame
-        numbers = [first + i for i in (frames if frames is not None else range(j.spec.frame_count()))]
+        numbers = [
+            first + i for i in (frames if frames is not None else range(j.spec.frame_count()))
+        ]
         rep = goldens.check(golden_dir, manifest, out, frames=numbers)
         if not rep.ok:
-            pytest.fail("render does not match its goldens:\n" + "\n".join(rep.lines()), pytrace=False)
+            pytest.fail(
+                "render does not match its goldens:\n" + "\n".join(rep.lines()), pytrace=False
+            )
         return rep
 
 
 def pytest_addoption(parser):
     group = parser.getgroup("tsuya")
-    group.addoption("--tsuya-update-goldens", action="store_true", default=False,
-                    help="tsuya_golden: rewrite the goldens of this renderer fingerprint instead of checking")
+    group.addoption(
+        "--tsuya-update-goldens",
+        action="store_true",
+        default=False,
+        help="tsuya_golden: rewrite the goldens of this renderer fingerprint instead of checking",
+    )
 
 
 @pytest.fixture(scope="session")
@@ -80,6 +92,8 @@ def tsuya_golden(request, tsuya_renderer):
         from .gl.context import make_current
 
         make_current(tsuya_renderer.ctx)
-        return assert_matches_golden(job, golden_dir, frames=frames, base=base,
-                                     renderer=tsuya_renderer, update=update)
+        return assert_matches_golden(
+            job, golden_dir, frames=frames, base=base, renderer=tsuya_renderer, update=update
+        )
+
     return check

@@ -4,6 +4,7 @@ The CLI (and later the service and farm tasks) call `render_job`; none of them r
 its own. A `Renderer` is one warm GL context with its compiled programs: keep it for the
 life of a worker and pass it to every job.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -35,9 +36,14 @@ from .method.frame import Camera, Cel
 from .sequence import FrameAngles, frames as job_frames
 from .spec import FaceMask, Job, TextureMask
 
-CHANNELS = {"beauty": ["R", "G", "B", "A"], "diffuse": ["diffuse.R", "diffuse.G", "diffuse.B", "diffuse.A"],
-            "highlight": ["highlight.R", "highlight.G", "highlight.B", "highlight.A"],
-            "N": ["N.X", "N.Y", "N.Z"], "Nb": ["Nb.X", "Nb.Y", "Nb.Z"], "Z": ["Z"]}
+CHANNELS = {
+    "beauty": ["R", "G", "B", "A"],
+    "diffuse": ["diffuse.R", "diffuse.G", "diffuse.B", "diffuse.A"],
+    "highlight": ["highlight.R", "highlight.G", "highlight.B", "highlight.A"],
+    "N": ["N.X", "N.Y", "N.Z"],
+    "Nb": ["Nb.X", "Nb.Y", "Nb.Z"],
+    "Z": ["Z"],
+}
 
 
 class Renderer:
@@ -86,8 +92,19 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     ortho_h = (2.0 * r * max(1.0, h / w)) if c.ortho_height == "auto" else float(c.ortho_height)
     near = max(dist - 1.5 * r, dist * 1e-4)
     far = dist + 1.5 * r
-    return Camera(rx=f.view[0], ry=f.view[1], target=target, distance=dist, width=w, height=h,
-                  projection=c.projection, fov=c.fov, ortho_height=ortho_h, near=near, far=far)
+    return Camera(
+        rx=f.view[0],
+        ry=f.view[1],
+        target=target,
+        distance=dist,
+        width=w,
+        height=h,
+        projection=c.projection,
+        fov=c.fov,
+        ortho_height=ortho_h,
+        near=near,
+        far=far,
+    )
 
 
 def _base_mode(job: Job, mesh: MeshData) -> str:
@@ -96,7 +113,9 @@ def _base_mode(job: Job, mesh: MeshData) -> str:
     if want == "auto":
         return "texture" if has_tex else "vertex" if mesh.colors is not None else "color"
     if want == "texture" and not has_tex:
-        raise SpecError("cel.base", f"'texture' asked for, but {mesh.source} has no base texture with UVs")
+        raise SpecError(
+            "cel.base", f"'texture' asked for, but {mesh.source} has no base texture with UVs"
+        )
     if want == "vertex" and mesh.colors is None:
         raise SpecError("cel.base", f"'vertex' asked for, but {mesh.source} has no vertex colours")
     return want
@@ -106,11 +125,17 @@ def _face_mask(mask: FaceMask, mesh: MeshData, field: str) -> np.ndarray:
     m = np.zeros(len(mesh.faces), dtype=bool)
     for g in mask.groups:
         if g not in mesh.groups:
-            raise SpecError(f"{field}.groups", f"no part {g!r} in the mesh; it has: {', '.join(sorted(mesh.groups)) or 'none'}")
+            raise SpecError(
+                f"{field}.groups",
+                f"no part {g!r} in the mesh; it has: {', '.join(sorted(mesh.groups)) or 'none'}",
+            )
         m[mesh.groups[g]] = True
     for j, (a, b) in enumerate(mask.ranges):
         if not a < b <= len(mesh.faces):
-            raise SpecError(f"{field}.ranges[{j}]", f"[{a}, {b}) is not a range of the mesh's {len(mesh.faces)} faces")
+            raise SpecError(
+                f"{field}.ranges[{j}]",
+                f"[{a}, {b}) is not a range of the mesh's {len(mesh.faces)} faces",
+            )
         m[a:b] = True
     if not m.any():
         raise SpecError(field, "the mask selects no faces")
@@ -121,8 +146,13 @@ def _mask_image(mask: TextureMask, path: Path, field: str, mesh: MeshData) -> np
     if mesh.uvs is None:
         raise SpecError(field, f"a texture mask needs UVs, and {mesh.source} has none")
     img = read_image(path, field=f"{field}.texture", colorspace="linear")
-    ch = {"alpha": img[..., 3], "r": img[..., 0], "g": img[..., 1], "b": img[..., 2],
-          "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)}[mask.channel]
+    ch = {
+        "alpha": img[..., 3],
+        "r": img[..., 0],
+        "g": img[..., 1],
+        "b": img[..., 2],
+        "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32),
+    }[mask.channel]
     return np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
 
 
@@ -138,7 +168,9 @@ class _Images:
         return self._cache[path]
 
 
-def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[FrameRenderer, Fit, MeshData]:
+def build(
+    job: Job, renderer: Renderer, mesh: MeshData | None = None
+) -> tuple[FrameRenderer, Fit, MeshData]:
     """Everything that is per job on the GPU: mesh, textures, program, targets."""
     sp = job.spec
     mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
@@ -152,10 +184,17 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
         bg = job.backgrounds[i]
         bg_img = images.get(bg, f"{f}.background.image") if bg else None
         face_mask = _face_mask(h.mask, mesh, f"{f}.mask") if isinstance(h.mask, FaceMask) else None
-        mask_img = (_mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
-                    if isinstance(h.mask, TextureMask) else None)
+        mask_img = (
+            _mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
+            if isinstance(h.mask, TextureMask)
+            else None
+        )
         if h.center == "auto":
-            pts = mesh.positions[np.unique(mesh.faces[face_mask])] if face_mask is not None else mesh.positions
+            pts = (
+                mesh.positions[np.unique(mesh.faces[face_mask])]
+                if face_mask is not None
+                else mesh.positions
+            )
             center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
         else:
             center = np.asarray(h.center, dtype=np.float64)
@@ -166,10 +205,15 @@ def build(job: Job, renderer: Renderer, mesh: MeshData | None = None) -> tuple[F
     try:
         for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
             hl_tex, pad = textures.upload_highlight(ctx, hl_img)
-            bg_tex = (textures.upload(ctx, bg_img, repeat_x=True) if bg_img is not None
-                      else textures.constant(ctx, h.background.color))
+            bg_tex = (
+                textures.upload(ctx, bg_img, repeat_x=True)
+                if bg_img is not None
+                else textures.constant(ctx, h.background.color)
+            )
             env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
-            layers.append(GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img))
+            layers.append(
+                GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
+            )
         return _frame_renderer(job, renderer, mesh, fitted, layers, base)
     except BaseException:
         for lay in layers:
@@ -182,19 +226,47 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base):
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
     aa = sp.aa
-    samples = aa.samples if aa.samples is not None else (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    samples = (
+        aa.samples
+        if aa.samples is not None
+        else (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    )
     out = sp.outputs
-    targets = Targets(width=sp.resolution[0], height=sp.resolution[1], aa=aa.mode, samples=samples,
-                      aovs=tuple(out.exr.aovs) if out.exr else (), exr=out.exr is not None,
-                      png_bits=out.png.bits if out.png else None)
+    targets = Targets(
+        width=sp.resolution[0],
+        height=sp.resolution[1],
+        aa=aa.mode,
+        samples=samples,
+        aovs=tuple(out.exr.aovs) if out.exr else (),
+        exr=out.exr is not None,
+        png_bits=out.png.bits if out.png else None,
+    )
     # u_base_color multiplies every base source: the material factor for textures and vertex
     # colours (io.meshes: albedo = base_color * colors * texture), the spec's colour otherwise.
-    base_color = (c.color if base == "color" else
-                  tuple(mesh.base_color[:3]) if mesh.base_color is not None else (1.0, 1.0, 1.0))
+    base_color = (
+        c.color
+        if base == "color"
+        else tuple(mesh.base_color[:3])
+        if mesh.base_color is not None
+        else (1.0, 1.0, 1.0)
+    )
     face_size, choice = cube_face_size(job)
-    fr = FrameRenderer(renderer.ctx, renderer.programs, mesh, fitted.target, fitted.radius, layers, cel, base,
-                       base_color, sp.env.mode, face_size, targets, sp.camera.projection,
-                       mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps)
+    fr = FrameRenderer(
+        renderer.ctx,
+        renderer.programs,
+        mesh,
+        fitted.target,
+        fitted.radius,
+        layers,
+        cel,
+        base,
+        base_color,
+        sp.env.mode,
+        face_size,
+        targets,
+        sp.camera.projection,
+        mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps,
+    )
     fr.cube_choice = choice
     return fr, fitted, mesh
 
@@ -223,7 +295,7 @@ def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[
         fmts += ["float" if n in DATA_AOVS else "half"] * k
     dt = np.float16 if all(f == "half" for f in fmts) else np.float32
     if len(parts) == 1 and parts[0].dtype == dt and parts[0].flags.c_contiguous:
-        return parts[0], chans, fmts   # beauty alone: the readback array itself, no copy
+        return parts[0], chans, fmts  # beauty alone: the readback array itself, no copy
     return np.concatenate([p.astype(dt, copy=False) for p in parts], axis=2), chans, fmts
 
 
@@ -232,8 +304,15 @@ def _pixel_hash(px: np.ndarray) -> str:
     return hashlib.sha256(memoryview(np.ascontiguousarray(px)).cast("B")).hexdigest()
 
 
-def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: bool,
-                 compression: str, png_pool: Executor) -> dict:
+def _write_frame(
+    arrays: FrameArrays,
+    names,
+    base: Path,
+    meta: dict,
+    want_exr: bool,
+    compression: str,
+    png_pool: Executor,
+) -> dict:
     """Encode one frame (runs in the writer thread). Returns files and pixel hashes.
 
     The PNG is encoded in `png_pool` while this thread writes the EXR: the two encoders
@@ -258,7 +337,7 @@ def _write_frame(arrays: FrameArrays, names, base: Path, meta: dict, want_exr: b
             write_exr(p, px, chans, fmts, {**meta, "DateTime": ""}, compression=compression)
             files["exr"], hashes["exr"] = p.name, _pixel_hash(px)
     finally:
-        if png_job is not None:   # never left running, even when the EXR failed
+        if png_job is not None:  # never left running, even when the EXR failed
             files["png"], hashes["png"] = png_job.result()
     return {"files": files, "pixel_sha256": hashes}
 
@@ -271,10 +350,14 @@ class Cancelled(Exception):
         self.done, self.total = done, total
 
 
-def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | None = None,
-               renderer: Renderer | None = None,
-               progress: Callable[[int, int], None] | None = None,
-               cancelled: Callable[[], bool] | None = None) -> dict:
+def render_job(
+    job: Job,
+    frames: list[int] | None = None,
+    out_dir: str | Path | None = None,
+    renderer: Renderer | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> dict:
     """Render the job's frames (0-based indices; all by default) and write the manifest.
 
     `cancelled` is asked before each frame; when it answers True the frames already
@@ -304,8 +387,10 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                 inflight[slot] = None
 
         # The writer thread takes frames in order; each frame's PNG is encoded beside its EXR.
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer, \
-                ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-png") as png_pool:
+        with (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-writer") as writer,
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-png") as png_pool,
+        ):
             try:
                 for k, f in enumerate(picked):
                     if cancelled is not None and cancelled():
@@ -318,20 +403,40 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
                     tm = fr.render(camera, direction(*f.light), positions, pool[slot])
                     number = sp.outputs.first_frame + f.index
                     hl = {h.name: list(positions[i]) for i, h in enumerate(sp.highlights)}
-                    meta = {"tsuya:job": spec_json, "tsuya:renderer": renderer.fingerprint,
-                            "tsuya:frame": number, "tsuya:view": json.dumps(f.view),
-                            "tsuya:light": json.dumps(f.light), "tsuya:highlights": json.dumps(hl),
-                            "Software": f"tsuya {__version__}"}
-                    rec = {"frame": number, "view": list(f.view), "light": list(f.light),
-                           "relative": [drx, dry], "highlights": hl,
-                           "timings_ms": {"env": round(tm.env_ms, 3), "draw": round(tm.draw_ms, 3),
-                                          "readback": round(tm.readback_ms, 3)},
-                           "cube_rebuilds": tm.cube_rebuilds, "back_faces_culled": tm.culled}
+                    meta = {
+                        "tsuya:job": spec_json,
+                        "tsuya:renderer": renderer.fingerprint,
+                        "tsuya:frame": number,
+                        "tsuya:view": json.dumps(f.view),
+                        "tsuya:light": json.dumps(f.light),
+                        "tsuya:highlights": json.dumps(hl),
+                        "Software": f"tsuya {__version__}",
+                    }
+                    rec = {
+                        "frame": number,
+                        "view": list(f.view),
+                        "light": list(f.light),
+                        "relative": [drx, dry],
+                        "highlights": hl,
+                        "timings_ms": {
+                            "env": round(tm.env_ms, 3),
+                            "draw": round(tm.draw_ms, 3),
+                            "readback": round(tm.readback_ms, 3),
+                        },
+                        "cube_rebuilds": tm.cube_rebuilds,
+                        "back_faces_culled": tm.culled,
+                    }
                     records.append(rec)
-                    fut = writer.submit(_write_frame, pool[slot], names,
-                                        out / f"{sp.outputs.name}.{number:04d}", meta,
-                                        sp.outputs.exr is not None,
-                                        sp.outputs.exr.compression if sp.outputs.exr else "zip", png_pool)
+                    fut = writer.submit(
+                        _write_frame,
+                        pool[slot],
+                        names,
+                        out / f"{sp.outputs.name}.{number:04d}",
+                        meta,
+                        sp.outputs.exr is not None,
+                        sp.outputs.exr.compression if sp.outputs.exr else "zip",
+                        png_pool,
+                    )
                     inflight[slot] = (fut, rec)
                     if progress:
                         progress(k + 1, len(picked))
@@ -344,16 +449,29 @@ def render_job(job: Job, frames: list[int] | None = None, out_dir: str | Path | 
         # Chunks of one job may run at once into one folder (a farm): read-merge-write the
         # manifest under an exclusive lock on the folder, so no chunk loses another's frames.
         with _folder_lock(out):
-            manifest = _merge_manifest(out / "manifest.json", {
-                "tsuya": __version__, "job": json.loads(spec_json), "job_file_base": str(job.base),
-                "renderer": renderer.info, "fingerprint": renderer.fingerprint,
-                "mesh": {"path": str(job.mesh_path), "vertices": int(len(mesh.positions)),
-                         "faces": int(len(mesh.faces)), "closed": fr.closed},
-                "env": _env_record(sp, fr),
-                "frames": records,
-            })
-            manifest["last_run"] = {"frames": len(records), "seconds": round(elapsed, 3),
-                                    "cube_rebuilds": sum(r["cube_rebuilds"] for r in records)}
+            manifest = _merge_manifest(
+                out / "manifest.json",
+                {
+                    "tsuya": __version__,
+                    "job": json.loads(spec_json),
+                    "job_file_base": str(job.base),
+                    "renderer": renderer.info,
+                    "fingerprint": renderer.fingerprint,
+                    "mesh": {
+                        "path": str(job.mesh_path),
+                        "vertices": int(len(mesh.positions)),
+                        "faces": int(len(mesh.faces)),
+                        "closed": fr.closed,
+                    },
+                    "env": _env_record(sp, fr),
+                    "frames": records,
+                },
+            )
+            manifest["last_run"] = {
+                "frames": len(records),
+                "seconds": round(elapsed, 3),
+                "cube_rebuilds": sum(r["cube_rebuilds"] for r in records),
+            }
             write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
         return manifest
     finally:
@@ -366,8 +484,11 @@ def _env_record(sp, fr) -> dict:
     """The manifest's `env`: mode, the face size used and, when automatic, how it was chosen."""
     if sp.env.mode != "cube":
         return {"mode": sp.env.mode, "face_size": None}
-    rec = {"mode": "cube", "face_size": fr.cubes.size if fr.cubes is not None else None,
-           "mipmaps": fr.cubes.mipmaps if fr.cubes is not None else None}
+    rec = {
+        "mode": "cube",
+        "face_size": fr.cubes.size if fr.cubes is not None else None,
+        "mipmaps": fr.cubes.mipmaps if fr.cubes is not None else None,
+    }
     if fr.cube_choice:
         rec["face_size_auto"] = fr.cube_choice
     return rec
@@ -396,9 +517,13 @@ def _merge_manifest(path: Path, new: dict) -> dict:
         old = None
     if old is not None and old.get("job") == new["job"]:
         done = {r["frame"] for r in new["frames"]}
-        kept = [dict(r, fingerprint=r.get("fingerprint", old.get("fingerprint")))
-                for r in old.get("frames", []) if r["frame"] not in done]
+        kept = [
+            dict(r, fingerprint=r.get("fingerprint", old.get("fingerprint")))
+            for r in old.get("frames", [])
+            if r["frame"] not in done
+        ]
         new["frames"] = sorted(kept + new["frames"], key=lambda r: r["frame"])
-    new["fingerprints"] = sorted({r["fingerprint"] for r in new["frames"] if r.get("fingerprint")}
-                                 or {new["fingerprint"]})
+    new["fingerprints"] = sorted(
+        {r["fingerprint"] for r in new["frames"] if r.get("fingerprint")} or {new["fingerprint"]}
+    )
     return new

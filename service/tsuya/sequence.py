@@ -1,4 +1,5 @@
 """A job's frames: view and light angles per frame, from the spec's sequence."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from .spec import Angles, FrameList, JobSpec, LightSweep, Still, Turntable
 class FrameAngles:
     """One frame's camera and light angles (degrees)."""
 
-    index: int               # 0-based frame index within the job
+    index: int  # 0-based frame index within the job
     view: tuple[float, float]
     light: tuple[float, float]
 
@@ -37,15 +38,19 @@ def _angles(a, prev_ry, field) -> tuple[float, float]:
 def frames(spec: JobSpec) -> list[FrameAngles]:
     """All frames of the job, in order."""
     cam = spec.camera
-    view0 = _angles(cam.vector, None, "camera.vector") if cam.vector is not None else (cam.rx, cam.ry)
+    view0 = (
+        _angles(cam.vector, None, "camera.vector") if cam.vector is not None else (cam.rx, cam.ry)
+    )
     lt = spec.light
     light0 = _angles(lt.vector, None, "light.vector") if lt.vector is not None else (lt.rx, lt.ry)
     s = spec.sequence
     if isinstance(s, Still):
         return [FrameAngles(0, view0, light0)]
     if isinstance(s, Turntable):
-        return [FrameAngles(i, (view0[0], float(ry)), light0)
-                for i, ry in enumerate(_steps(s.start, s.degrees, s.frames, s.endpoint))]
+        return [
+            FrameAngles(i, (view0[0], float(ry)), light0)
+            for i, ry in enumerate(_steps(s.start, s.degrees, s.frames, s.endpoint))
+        ]
     if isinstance(s, LightSweep):
         out = []
         for i, a in enumerate(_steps(s.start, s.degrees, s.frames, s.endpoint)):
@@ -77,12 +82,16 @@ def parse_frame_ranges(text: str, count: int, first: int) -> list[int]:
             hi = int(b) if sep else lo
             st = int(step) if step else 1
         except ValueError:
-            raise SpecError("frames", f"cannot read {part!r}: use forms like 1-10, 20, 30-40:2") from None
+            raise SpecError(
+                "frames", f"cannot read {part!r}: use forms like 1-10, 20, 30-40:2"
+            ) from None
         if st <= 0 or hi < lo:
             raise SpecError("frames", f"{part!r} is an empty range")
         for n in range(lo, hi + 1, st):
             if not first <= n < first + count:
-                raise SpecError("frames", f"frame {n} is outside the job's frames {first}-{first + count - 1}")
+                raise SpecError(
+                    "frames", f"frame {n} is outside the job's frames {first}-{first + count - 1}"
+                )
             picked.append(n - first)
     if not picked:
         raise SpecError("frames", "no frames selected")
@@ -97,7 +106,9 @@ def parse_chunk(text: str) -> tuple[int, int]:
             raise ValueError
         k, n = int(k_s), int(n_s)
     except ValueError:
-        raise SpecError("chunk", f"cannot read {text!r}: use K/N, e.g. 3/8 (chunk 3 of 8)") from None
+        raise SpecError(
+            "chunk", f"cannot read {text!r}: use K/N, e.g. 3/8 (chunk 3 of 8)"
+        ) from None
     if n < 1 or not 1 <= k <= n:
         raise SpecError("chunk", f"{text!r}: K must be in 1..N and N at least 1")
     return k, n
@@ -108,4 +119,4 @@ def chunk_frames(picked: list[int], k: int, n: int) -> list[int]:
     differ by at most one; the n chunks together are `picked`, each frame in exactly one.
     A chunk may be empty when n exceeds the number of frames."""
     m = len(picked)
-    return picked[(k - 1) * m // n: k * m // n]
+    return picked[(k - 1) * m // n : k * m // n]

@@ -4,6 +4,7 @@ Precedence (highest first): keyword arguments (the CLI's flags), `TSUYA_*` envir
 variables, the TOML file named by `TSUYA_CONFIG` (or `--config`), the defaults below.
 Bad values fail fast, at start-up, naming the setting.
 """
+
 from __future__ import annotations
 
 import os
@@ -21,24 +22,32 @@ class Settings(BaseSettings):
     storage: Path = Path("tsuya-data")
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=0, le=65535)] = 8600
-    workers: Annotated[int, Field(ge=0, le=64)] = 1          # embedded `tsuya worker` processes of `serve`
-    redis_url: str | None = None                             # None: SqliteHuey in storage; else RedisHuey
+    workers: Annotated[int, Field(ge=0, le=64)] = 1  # embedded `tsuya worker` processes of `serve`
+    redis_url: str | None = None  # None: SqliteHuey in storage; else RedisHuey
     queue_name: str = "tsuya"
-    tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)  # bearer tokens; empty = auth off
+    tokens: Annotated[list[str], NoDecode] = Field(
+        default_factory=list
+    )  # bearer tokens; empty = auth off
 
-    chunk_size: Annotated[int, Field(ge=1, le=10_000)] = 4   # frames per task
-    lease_seconds: Annotated[float, Field(gt=0.5, le=3600)] = 30.0   # a running chunk's lease; renewed while it runs
-    max_attempts: Annotated[int, Field(ge=1, le=20)] = 3     # tries of a chunk (lost workers, unexpected errors)
-    recycle_after: Annotated[int, Field(ge=1)] = 200         # a worker process restarts after this many jobs
+    chunk_size: Annotated[int, Field(ge=1, le=10_000)] = 4  # frames per task
+    lease_seconds: Annotated[float, Field(gt=0.5, le=3600)] = (
+        30.0  # a running chunk's lease; renewed while it runs
+    )
+    max_attempts: Annotated[int, Field(ge=1, le=20)] = (
+        3  # tries of a chunk (lost workers, unexpected errors)
+    )
+    recycle_after: Annotated[int, Field(ge=1)] = (
+        200  # a worker process restarts after this many jobs
+    )
     poll_seconds: Annotated[float, Field(gt=0, le=10)] = 0.1  # SqliteHuey dequeue poll
 
     max_upload_bytes: Annotated[int, Field(ge=1)] = 64 * 1024 * 1024
     max_spec_bytes: Annotated[int, Field(ge=1)] = 1024 * 1024
     max_image_pixels: Annotated[int, Field(ge=1)] = 4096 * 4096
     max_triangles: Annotated[int, Field(ge=1)] = 2_000_000
-    max_resolution: Annotated[int, Field(ge=1, le=8192)] = 4096   # per side
+    max_resolution: Annotated[int, Field(ge=1, le=8192)] = 4096  # per side
     max_frames: Annotated[int, Field(ge=1)] = 2000
-    max_active_jobs: Annotated[int, Field(ge=1)] = 200       # queued + running jobs; past it 429
+    max_active_jobs: Annotated[int, Field(ge=1)] = 200  # queued + running jobs; past it 429
     retry_after_seconds: Annotated[int, Field(ge=1)] = 10
     preview_max_side: Annotated[int, Field(ge=16, le=512)] = 512
     preview_cache_entries: Annotated[int, Field(ge=0)] = 2000
@@ -50,6 +59,7 @@ class Settings(BaseSettings):
             v = v.strip()
             if v.startswith("["):
                 import json
+
                 return json.loads(v)
             return [t.strip() for t in v.split(",") if t.strip()]
         return v
@@ -63,8 +73,9 @@ class Settings(BaseSettings):
         return v
 
     @classmethod
-    def settings_customise_sources(cls, settings_cls, init_settings, env_settings, dotenv_settings,
-                                   file_secret_settings):
+    def settings_customise_sources(
+        cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+    ):
         sources = [init_settings, env_settings]
         cfg = os.environ.get("TSUYA_CONFIG")
         if cfg:
@@ -85,6 +96,7 @@ class Settings(BaseSettings):
     def env(self) -> dict[str, str]:
         """These settings as `TSUYA_*` variables, for the worker processes `serve` starts."""
         import json
+
         out = {}
         for k, v in self.model_dump().items():
             if v is None:

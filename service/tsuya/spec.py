@@ -5,14 +5,22 @@ A job is JSON (see jobs/*.json and docs/job.schema.json, written by
 it. Every error names the field (a dotted path such as `highlights[0].footprint`) and
 the reason.
 """
+
 from __future__ import annotations
 
 import json
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import (BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator,
-                      model_validator)
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .errors import SpecError
 from .method.angles import relative
@@ -32,6 +40,7 @@ class Strict(BaseModel):
 
 
 # ---------------------------------------------------------------- key file
+
 
 class Angles(Strict):
     """A direction as the paper's angles: start at +Z, rotate about X (rx), then Y (ry).
@@ -68,16 +77,23 @@ class KeyFile(Strict):
     def path(self, fixed: tuple[float, float]) -> HighlightPath:
         """The interpolated highlight path; raises ValueError on conflicting keys."""
         rel = [relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in self.keys]
-        return HighlightPath(dry=[r[1] for r in rel], u=[k.u for k in self.keys],
-                             drx=[r[0] for r in rel], v=[k.v for k in self.keys],
-                             mode=self.interpolation, v_range=self.v_range, fixed=fixed,
-                             labels=[f"keys[{i}]" for i in range(len(self.keys))])
+        return HighlightPath(
+            dry=[r[1] for r in rel],
+            u=[k.u for k in self.keys],
+            drx=[r[0] for r in rel],
+            v=[k.v for k in self.keys],
+            mode=self.interpolation,
+            v_range=self.v_range,
+            fixed=fixed,
+            labels=[f"keys[{i}]" for i in range(len(self.keys))],
+        )
 
 
 assert set(MODES) == {"step", "linear", "smooth"}
 
 
 # ---------------------------------------------------------------- job spec
+
 
 class MeshSpec(Strict):
     path: str = Field(description="mesh file: OBJ, PLY, STL, OFF, glTF, GLB, VRM")
@@ -88,7 +104,9 @@ class FaceMask(Strict):
     """Faces that carry the highlight: mesh part names and/or face index ranges [a, b)."""
 
     groups: list[str] = Field(default_factory=list)
-    ranges: list[tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]] = Field(default_factory=list)
+    ranges: list[tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]] = Field(
+        default_factory=list
+    )
 
 
 class TextureMask(Strict):
@@ -111,12 +129,18 @@ class HighlightLayer(Strict):
 
     name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
-    footprint: tuple[Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)],
-                     Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)]] = (0.15, 0.1)
-    position: tuple[Finite, Finite] = Field((0.5, 0.5), description="(u, v) used when there are no keys")
+    footprint: tuple[
+        Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)],
+        Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)],
+    ] = (0.15, 0.1)
+    position: tuple[Finite, Finite] = Field(
+        (0.5, 0.5), description="(u, v) used when there are no keys"
+    )
     keys: str | KeyFile | None = Field(None, description="key file path, or the key file inline")
     center: Literal["auto"] | tuple[Finite, Finite, Finite] = Field(
-        "auto", description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces")
+        "auto",
+        description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces",
+    )
     gamma: Unit = 1.0
     intensity: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 1.0
     lookup: Literal["reflect", "normal"] = "reflect"
@@ -131,7 +155,8 @@ class CelSpec(Strict):
     lit: Color3 = (1.0, 1.0, 1.0)
     shade: Color3 = (0.55, 0.55, 0.7)
     base: Literal["auto", "color", "vertex", "texture"] = Field(
-        "auto", description="base colour source; auto = texture, else vertex colours, else color")
+        "auto", description="base colour source; auto = texture, else vertex colours, else color"
+    )
     color: Color3 = (1.0, 1.0, 1.0)
 
 
@@ -139,7 +164,8 @@ class CameraSpec(Strict):
     rx: Finite = 0.0
     ry: Finite = 0.0
     vector: tuple[Finite, Finite, Finite] | None = Field(
-        None, description="view vector V (target toward camera) instead of rx, ry")
+        None, description="view vector V (target toward camera) instead of rx, ry"
+    )
     distance: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | Literal["auto"] = "auto"
     target: Literal["auto"] | tuple[Finite, Finite, Finite] = "auto"
     projection: Literal["perspective", "orthographic"] = "perspective"
@@ -152,7 +178,8 @@ class LightSpec(Strict):
     rx: Finite = -30.0
     ry: Finite = 30.0
     vector: tuple[Finite, Finite, Finite] | None = Field(
-        None, description="light vector L (toward the light) instead of rx, ry")
+        None, description="light vector L (toward the light) instead of rx, ry"
+    )
 
 
 class Still(Strict):
@@ -204,14 +231,19 @@ class EnvSpec(Strict):
 
     mode: Literal["cube", "direct"] = "cube"
     face_size: Annotated[int, Field(ge=8, le=4096)] | Literal["auto"] = Field(
-        "auto", description="cube face size in texels, or auto (from tolerance and the error model)")
+        "auto", description="cube face size in texels, or auto (from tolerance and the error model)"
+    )
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
-        0.02, description="auto face size: the largest predicted 99.9th-percentile error of "
-                          "interior pixels against the float64 reference (linear RGBA units)")
+        0.02,
+        description="auto face size: the largest predicted 99.9th-percentile error of "
+        "interior pixels against the float64 reference (linear RGBA units)",
+    )
     mipmaps: StrictBool | Literal["auto"] = Field(
-        "auto", description="build and sample the cube's mipmaps; auto: only when the face is "
-                            "larger than the shading resolution (short side), where the lookup "
-                            "minifies it")
+        "auto",
+        description="build and sample the cube's mipmaps; auto: only when the face is "
+        "larger than the shading resolution (short side), where the lookup "
+        "minifies it",
+    )
 
 
 class AASpec(Strict):
@@ -256,7 +288,9 @@ class JobSpec(Strict):
     version: Literal[1] = SPEC_VERSION
     name: str = Field("job", pattern=r"^[A-Za-z0-9_.-]+$")
     mesh: MeshSpec
-    resolution: tuple[Annotated[int, Field(ge=1, le=8192)], Annotated[int, Field(ge=1, le=8192)]] = (512, 512)
+    resolution: tuple[
+        Annotated[int, Field(ge=1, le=8192)], Annotated[int, Field(ge=1, le=8192)]
+    ] = (512, 512)
     camera: CameraSpec = CameraSpec()
     light: LightSpec = LightSpec()
     sequence: Sequence = Still()
@@ -273,23 +307,32 @@ class JobSpec(Strict):
         # model-level ValueError with an empty location. It passes through model_validate.
         for i, n in enumerate(names):
             if n in names[:i]:
-                raise SpecError(f"highlights[{i}].name",
-                                f"{n!r} is used twice (also highlights[{names.index(n)}].name)")
+                raise SpecError(
+                    f"highlights[{i}].name",
+                    f"{n!r} is used twice (also highlights[{names.index(n)}].name)",
+                )
         if self.outputs.exr is None and self.outputs.png is None:
             raise SpecError("outputs", "ask for exr, png or both")
         return self
 
     def frame_count(self) -> int:
         s = self.sequence
-        return 1 if isinstance(s, Still) else len(s.frames) if isinstance(s, FrameList) else s.frames
+        return (
+            1 if isinstance(s, Still) else len(s.frames) if isinstance(s, FrameList) else s.frames
+        )
 
 
 # ---------------------------------------------------------------- loading
 
+
 def _loc(err) -> str:
     out, parts = "", list(err["loc"])
     for i, part in enumerate(parts):
-        if i > 0 and parts[i - 1] == "sequence" and part in ("still", "turntable", "light_sweep", "frames"):
+        if (
+            i > 0
+            and parts[i - 1] == "sequence"
+            and part in ("still", "turntable", "light_sweep", "frames")
+        ):
             continue  # the union's discriminator tag is not a field
         if isinstance(part, str) and (part[:1].isupper() or "[" in part or part in _TYPE_TAGS):
             continue  # a union member's type name (`str`, `KeyFile`, `tuple[...]`) is not a field
@@ -318,7 +361,9 @@ def _read_json(path: Path, field: str):
     except (OSError, UnicodeDecodeError) as e:
         raise SpecError(field, f"cannot read {path}: {e}") from None
     try:
-        return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not allowed")))
+        return json.loads(
+            text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not allowed"))
+        )
     except ValueError as e:
         raise SpecError(field, f"not valid JSON ({e})") from None
 
@@ -374,11 +419,18 @@ class Job:
                 kf = h.keys
             self.keys.append(kf)
             self.paths.append(key_path(h, kf, f))
-        self.backgrounds = [resolve_path(self.base, h.background.image, f"highlights[{i}].background.image")
-                            if h.background.image else None for i, h in enumerate(sp.highlights)]
-        self.mask_textures = [resolve_path(self.base, h.mask.texture, f"highlights[{i}].mask.texture")
-                              if isinstance(h.mask, TextureMask) else None
-                              for i, h in enumerate(sp.highlights)]
+        self.backgrounds = [
+            resolve_path(self.base, h.background.image, f"highlights[{i}].background.image")
+            if h.background.image
+            else None
+            for i, h in enumerate(sp.highlights)
+        ]
+        self.mask_textures = [
+            resolve_path(self.base, h.mask.texture, f"highlights[{i}].mask.texture")
+            if isinstance(h.mask, TextureMask)
+            else None
+            for i, h in enumerate(sp.highlights)
+        ]
 
     def out_dir(self, override: str | Path | None = None) -> Path:
         """Output folder: the override (CLI --out) or outputs.dir under the spec folder."""
@@ -390,7 +442,10 @@ class Job:
 def parse_spec(data: dict, base: Path) -> Job:
     """Validate a spec dict (paths relative to `base`)."""
     if isinstance(data, dict) and "version" in data and data["version"] != SPEC_VERSION:
-        raise SpecError("version", f"unsupported spec version {data['version']!r} (this Tsuya reads {SPEC_VERSION})")
+        raise SpecError(
+            "version",
+            f"unsupported spec version {data['version']!r} (this Tsuya reads {SPEC_VERSION})",
+        )
     try:
         spec = JobSpec.model_validate(data)
     except ValidationError as e:

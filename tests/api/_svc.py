@@ -1,5 +1,6 @@
 """Helpers for the service tests. Real servers on loopback: `tsuya serve` / `tsuya worker` subprocesses, redis-server,
 driven by httpx. Every process a test starts is stopped by the test (by its pid)."""
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,12 @@ class Proc:
 
     def start(self):
         self.fh = open(self.log, "ab")
-        self.p = subprocess.Popen([sys.executable, "-m", "tsuya.cli", *self.args],
-                                  env={**os.environ, **self.env}, stdout=self.fh, stderr=subprocess.STDOUT)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "tsuya.cli", *self.args],
+            env={**os.environ, **self.env},
+            stdout=self.fh,
+            stderr=subprocess.STDOUT,
+        )
         return self
 
     def signal(self, sig):
@@ -55,10 +60,19 @@ class Proc:
 class Server(Proc):
     def __init__(self, storage: Path, port: int | None = None, **settings):
         self.storage, self.port = storage, port or free_port()
-        env = {"TSUYA_STORAGE": str(storage), "TSUYA_PORT": str(self.port), "TSUYA_HOST": "127.0.0.1",
-               "TSUYA_LEASE_SECONDS": "3", "TSUYA_POLL_SECONDS": "0.05"}
-        env.update({f"TSUYA_{k.upper()}": (json.dumps(v) if isinstance(v, list) else str(v))
-                    for k, v in settings.items()})
+        env = {
+            "TSUYA_STORAGE": str(storage),
+            "TSUYA_PORT": str(self.port),
+            "TSUYA_HOST": "127.0.0.1",
+            "TSUYA_LEASE_SECONDS": "3",
+            "TSUYA_POLL_SECONDS": "0.05",
+        }
+        env.update(
+            {
+                f"TSUYA_{k.upper()}": (json.dumps(v) if isinstance(v, list) else str(v))
+                for k, v in settings.items()
+            }
+        )
         storage.mkdir(parents=True, exist_ok=True)
         super().__init__(["serve"], env, storage / "serve.log")
         self.url = f"http://127.0.0.1:{self.port}"
@@ -68,7 +82,9 @@ class Server(Proc):
         t0 = time.monotonic()
         while time.monotonic() - t0 < timeout:
             if self.p.poll() is not None:
-                raise RuntimeError(f"tsuya serve exited {self.p.returncode}:\n{self.log.read_text()[-3000:]}")
+                raise RuntimeError(
+                    f"tsuya serve exited {self.p.returncode}:\n{self.log.read_text()[-3000:]}"
+                )
             try:
                 if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
                     return self
@@ -80,7 +96,7 @@ class Server(Proc):
     def stop(self, timeout=15):
         super().stop(timeout)
         left = workers_of(self.storage, timeout=15)
-        for pid in left:   # don't leave them behind, but fail: a worker must exit with its serve
+        for pid in left:  # don't leave them behind, but fail: a worker must exit with its serve
             os.kill(pid, signal.SIGKILL)
         assert not left, f"worker processes {left} outlived tsuya serve"
 
@@ -97,24 +113,48 @@ def upload(c: httpx.Client, path: Path, name: str | None = None) -> str:
 
 
 def upload_all(c: httpx.Client, assets: dict[str, Path]) -> dict[str, str]:
-    return {n: upload(c, assets[n]) for n in ("head.glb", "hair_band.png", "sparkle.png", "hair_band.json")}
+    return {
+        n: upload(c, assets[n])
+        for n in ("head.glb", "hair_band.png", "sparkle.png", "hair_band.json")
+    }
 
 
 def make_spec(h: dict[str, str], frames: int = 8, res: int = 96, name: str = "tt", **extra) -> dict:
-    spec = {"name": name, "mesh": {"path": f"sha256:{h['head.glb']}"}, "resolution": [res, res],
-            "camera": {"rx": -10},
-            "sequence": {"kind": "turntable", "frames": frames, "start": -60, "degrees": 120} if frames > 1
-            else {"kind": "still"},
-            "highlights": [{"name": "hair_band", "texture": f"sha256:{h['hair_band.png']}", "footprint": [0.55, 0.12],
-                            "keys": f"sha256:{h['hair_band.json']}", "gamma": 0.9, "mask": {"groups": ["hair"]}},
-                           {"name": "sparkle", "texture": f"sha256:{h['sparkle.png']}", "footprint": [0.1, 0.14],
-                            "gamma": 0.0, "lookup": "normal", "mask": {"groups": ["eyes"]}}],
-            "env": {"mode": "cube", "face_size": 64}}
+    spec = {
+        "name": name,
+        "mesh": {"path": f"sha256:{h['head.glb']}"},
+        "resolution": [res, res],
+        "camera": {"rx": -10},
+        "sequence": {"kind": "turntable", "frames": frames, "start": -60, "degrees": 120}
+        if frames > 1
+        else {"kind": "still"},
+        "highlights": [
+            {
+                "name": "hair_band",
+                "texture": f"sha256:{h['hair_band.png']}",
+                "footprint": [0.55, 0.12],
+                "keys": f"sha256:{h['hair_band.json']}",
+                "gamma": 0.9,
+                "mask": {"groups": ["hair"]},
+            },
+            {
+                "name": "sparkle",
+                "texture": f"sha256:{h['sparkle.png']}",
+                "footprint": [0.1, 0.14],
+                "gamma": 0.0,
+                "lookup": "normal",
+                "mask": {"groups": ["eyes"]},
+            },
+        ],
+        "env": {"mode": "cube", "face_size": 64},
+    }
     spec.update(extra)
     return spec
 
 
-def wait_state(c: httpx.Client, job_id: str, states=("done", "failed", "cancelled"), timeout=120) -> dict:
+def wait_state(
+    c: httpx.Client, job_id: str, states=("done", "failed", "cancelled"), timeout=120
+) -> dict:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         j = c.get(f"/v1/jobs/{job_id}").json()
@@ -144,8 +184,6 @@ def check_frames(out: Path, manifest: dict, name: str, numbers: list[int]) -> No
         assert hashlib.sha256(px.tobytes()).hexdigest() == r["pixel_sha256"]["png"], r["frame"]
 
 
-
-
 def workers_of(storage: Path, timeout: float = 0.0) -> list[int]:
     """pids of live `tsuya worker` processes on `storage`, after waiting up to `timeout` s for none."""
     want = f"TSUYA_STORAGE={storage}".encode()
@@ -156,8 +194,9 @@ def workers_of(storage: Path, timeout: float = 0.0) -> list[int]:
             if not d.name.isdigit():
                 continue
             try:
-                if b"tsuya.cli\0worker" in (d / "cmdline").read_bytes() and \
-                        want in (d / "environ").read_bytes().split(b"\0"):
+                if b"tsuya.cli\0worker" in (d / "cmdline").read_bytes() and want in (
+                    d / "environ"
+                ).read_bytes().split(b"\0"):
                     if (d / "stat").read_text().split(") ")[1][0] != "Z":
                         pids.append(int(d.name))
             except OSError:

@@ -1,4 +1,5 @@
 """Fixtures of the service tests: the demo assets, a redis-server on loopback."""
+
 from __future__ import annotations
 
 import shutil
@@ -26,15 +27,36 @@ def assets(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def redis_url(tmp_path_factory):
-    exe = shutil.which("redis-server") or ("/usr/bin/redis-server" if Path("/usr/bin/redis-server").exists() else None)
+    exe = shutil.which("redis-server") or (
+        "/usr/bin/redis-server" if Path("/usr/bin/redis-server").exists() else None
+    )
     if exe is None:
-        pytest.skip("redis-server is not installed (Debian package redis-server): scale-out tests need it")
+        pytest.skip(
+            "redis-server is not installed (Debian package redis-server): scale-out tests need it"
+        )
     port = free_port()
     d = tmp_path_factory.mktemp("redis")
-    p = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-                          "--dir", str(d), "--protected-mode", "yes"], stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [
+            exe,
+            "--port",
+            str(port),
+            "--bind",
+            "127.0.0.1",
+            "--save",
+            "",
+            "--appendonly",
+            "no",
+            "--dir",
+            str(d),
+            "--protected-mode",
+            "yes",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     import redis
+
     r = redis.Redis(port=port)
     for _ in range(100):
         try:

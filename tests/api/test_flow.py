@@ -1,6 +1,7 @@
 """The whole flow against a real `tsuya serve` (tokens configured): upload, submit,
 follow SSE, download, cancel, idempotency, auth, listing, and every bad input with its
 exact status and message."""
+
 from __future__ import annotations
 
 import io
@@ -17,13 +18,20 @@ from PIL import Image
 
 from _svc import TOKEN_A, TOKEN_B, Server, check_frames, make_spec, upload_all, wait_state
 
-LIMITS = dict(max_upload_bytes=1_000_000, max_image_pixels=1_000_000, max_triangles=50_000,
-              max_resolution=1024, max_frames=200)
+LIMITS = dict(
+    max_upload_bytes=1_000_000,
+    max_image_pixels=1_000_000,
+    max_triangles=50_000,
+    max_resolution=1024,
+    max_frames=200,
+)
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    s = Server(tmp_path_factory.mktemp("flow"), tokens=[TOKEN_A, TOKEN_B], workers=1, **LIMITS).start()
+    s = Server(
+        tmp_path_factory.mktemp("flow"), tokens=[TOKEN_A, TOKEN_B], workers=1, **LIMITS
+    ).start()
     yield s
     s.stop()
 
@@ -63,7 +71,9 @@ def test_upload_is_content_addressed(a, assets, hashes):
 
 
 def test_full_flow(server, a, hashes):
-    r = a.post("/v1/jobs", json={"spec": make_spec(hashes, frames=8), "chunk_size": 3, "animation": "webp"})
+    r = a.post(
+        "/v1/jobs", json={"spec": make_spec(hashes, frames=8), "chunk_size": 3, "animation": "webp"}
+    )
     assert r.status_code == 202, r.text
     job = r.json()
     assert r.headers["location"] == f"/v1/jobs/{job['id']}"
@@ -82,7 +92,9 @@ def test_full_flow(server, a, hashes):
     exr = a.get(f"/v1/jobs/{job['id']}/frames/1", params={"format": "exr"})
     assert exr.status_code == 200 and exr.content[:4] == b"\x76\x2f\x31\x01"
     r = a.get(f"/v1/jobs/{job['id']}/frames/9")
-    assert r.status_code == 404 and r.json()["detail"] == "frame: 9 is not a frame of this job (1-8)"
+    assert (
+        r.status_code == 404 and r.json()["detail"] == "frame: 9 is not a frame of this job (1-8)"
+    )
     arts = a.get(f"/v1/jobs/{job['id']}/artifacts").json()
     assert set(arts["links"]) == {"manifest", "zip", "animation"}
     man = a.get(arts["links"]["manifest"]).json()
@@ -90,19 +102,28 @@ def test_full_flow(server, a, hashes):
     assert man["renderer"]["GL_RENDERER"]
     z = zipfile.ZipFile(io.BytesIO(a.get(arts["links"]["zip"]).content))
     names = sorted(z.namelist())
-    assert names == sorted(["manifest.json", "animation.webp"] + [f"frame.{n:04d}.{e}" for n in range(1, 9)
-                                                                  for e in ("png", "exr")])
+    assert names == sorted(
+        ["manifest.json", "animation.webp"]
+        + [f"frame.{n:04d}.{e}" for n in range(1, 9) for e in ("png", "exr")]
+    )
     anim = Image.open(io.BytesIO(a.get(arts["links"]["animation"]).content))
     assert anim.format == "WEBP" and getattr(anim, "n_frames", 1) == 8
     check_frames(server.storage / "jobs" / job["id"] / "out", man, "frame", list(range(1, 9)))
 
 
 def test_multipart_one_shot(a, assets):
-    spec = {"name": "mp", "resolution": [64, 64],
-            "highlights": [{"texture": "hair_band.png", "keys": "hair_band.json", "mask": {"groups": ["hair"]}}]}
-    files = [("mesh", ("head.glb", open(assets["head.glb"], "rb"))),
-             ("texture", ("hair_band.png", open(assets["hair_band.png"], "rb"))),
-             ("keys", ("hair_band.json", open(assets["hair_band.json"], "rb")))]
+    spec = {
+        "name": "mp",
+        "resolution": [64, 64],
+        "highlights": [
+            {"texture": "hair_band.png", "keys": "hair_band.json", "mask": {"groups": ["hair"]}}
+        ],
+    }
+    files = [
+        ("mesh", ("head.glb", open(assets["head.glb"], "rb"))),
+        ("texture", ("hair_band.png", open(assets["hair_band.png"], "rb"))),
+        ("keys", ("hair_band.json", open(assets["hair_band.json"], "rb"))),
+    ]
     r = a.post("/v1/jobs", data={"spec": json.dumps(spec)}, files=files)
     assert r.status_code == 202, r.text
     j = wait_state(a, r.json()["id"])
@@ -120,7 +141,7 @@ def test_idempotency(a, server, hashes):
     r3 = a.post("/v1/jobs", json=other, headers={"Idempotency-Key": "k-1"})
     assert r3.status_code == 422
     assert r3.json()["detail"] == "Idempotency-Key: already used with a different request body"
-    with server.client(TOKEN_B) as b:   # keys are per token
+    with server.client(TOKEN_B) as b:  # keys are per token
         r4 = b.post("/v1/jobs", json=body, headers={"Idempotency-Key": "k-1"})
     assert r4.status_code == 202 and r4.json()["id"] != r1.json()["id"]
     wait_state(a, r1.json()["id"])
@@ -129,7 +150,10 @@ def test_idempotency(a, server, hashes):
 def test_auth(server, a, hashes):
     with server.client() as anon:
         r = anon.get("/v1/jobs")
-        assert r.status_code == 401 and r.json()["detail"] == "Authorization: a bearer token is required"
+        assert (
+            r.status_code == 401
+            and r.json()["detail"] == "Authorization: a bearer token is required"
+        )
         assert r.headers["www-authenticate"] == "Bearer"
         assert anon.get("/healthz").status_code == 200
     with server.client("token-not-known") as bad:
@@ -141,13 +165,18 @@ def test_auth(server, a, hashes):
             r = b.get(f"/v1/jobs/{job['id']}{path}")
             assert r.status_code == 404 and r.json()["detail"] == f"job: no job {job['id']!r}", path
         assert b.post(f"/v1/jobs/{job['id']}/cancel").status_code == 404
-        assert job["id"] not in [j["id"] for j in b.get("/v1/jobs", params={"limit": 100}).json()["jobs"]]
+        assert job["id"] not in [
+            j["id"] for j in b.get("/v1/jobs", params={"limit": 100}).json()["jobs"]
+        ]
     assert job["id"] in [j["id"] for j in a.get("/v1/jobs", params={"limit": 100}).json()["jobs"]]
     wait_state(a, job["id"])
 
 
 def test_cancel(a, hashes):
-    r = a.post("/v1/jobs", json={"spec": make_spec(hashes, frames=120, res=128, name="long"), "chunk_size": 2})
+    r = a.post(
+        "/v1/jobs",
+        json={"spec": make_spec(hashes, frames=120, res=128, name="long"), "chunk_size": 2},
+    )
     jid = r.json()["id"]
     t0 = time.monotonic()
     while a.get(f"/v1/jobs/{jid}").json()["frames"]["done"] < 2:
@@ -173,24 +202,33 @@ def test_failing_render_fails_the_job(a, hashes):
     jid = a.post("/v1/jobs", json={"spec": spec}).json()["id"]
     j = wait_state(a, jid, timeout=60)
     assert j["state"] == "failed"
-    assert j["error"] == "highlights[0].mask.groups: no part 'nope' in the mesh; it has: eyes, hair, head"
+    assert (
+        j["error"]
+        == "highlights[0].mask.groups: no part 'nope' in the mesh; it has: eyes, hair, head"
+    )
 
 
 def test_listing_paging(server, hashes):
     with server.client(TOKEN_B) as b:
-        ids = [b.post("/v1/jobs", json={"spec": make_spec(hashes, frames=1, name=f"p{i}")}).json()["id"]
-               for i in range(3)]
+        ids = [
+            b.post("/v1/jobs", json={"spec": make_spec(hashes, frames=1, name=f"p{i}")}).json()[
+                "id"
+            ]
+            for i in range(3)
+        ]
         for jid in ids:
             wait_state(b, jid)
         seen, cursor = [], None
         while True:
-            r = b.get("/v1/jobs", params={"limit": 2, **({"cursor": cursor} if cursor else {})}).json()
+            r = b.get(
+                "/v1/jobs", params={"limit": 2, **({"cursor": cursor} if cursor else {})}
+            ).json()
             seen += [j["id"] for j in r["jobs"]]
             cursor = r["next_cursor"]
             if not cursor:
                 break
         assert set(ids) <= set(seen) and len(seen) == len(set(seen))
-        assert seen.index(ids[2]) < seen.index(ids[0])   # newest first
+        assert seen.index(ids[2]) < seen.index(ids[0])  # newest first
         done = b.get("/v1/jobs", params={"state": "done", "limit": 100}).json()["jobs"]
         assert all(j["state"] == "done" for j in done) and set(ids) <= {j["id"] for j in done}
         assert b.get("/v1/jobs", params={"state": "sleeping"}).status_code == 422
@@ -198,13 +236,20 @@ def test_listing_paging(server, hashes):
 
 # ---------------------------------------------------------------- bad input
 
+
 def _png_bomb(w=50_000, h=50_000) -> bytes:
     """A tiny PNG whose header claims w x h pixels."""
+
     def chunk(t, d):
         return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
+
     raw = zlib.compress(b"\x00" * (w + 1) * 4)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
-            + chunk(b"IDAT", raw) + chunk(b"IEND", b""))
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+        + chunk(b"IDAT", raw)
+        + chunk(b"IEND", b"")
+    )
 
 
 def _png(w, h) -> bytes:
@@ -218,33 +263,62 @@ def _big_grid(nx=250, ny=120) -> bytes:
     xs, ys = np.meshgrid(np.arange(nx + 1, dtype=np.float32), np.arange(ny + 1, dtype=np.float32))
     verts = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size, np.float32)], 1)
     i = (np.arange(ny)[:, None] * (nx + 1) + np.arange(nx)[None, :]).ravel()
-    tris = np.concatenate([np.stack([i, i + 1, i + nx + 2], 1), np.stack([i, i + nx + 2, i + nx + 1], 1)])
-    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\nproperty float x\n"
-            f"property float y\nproperty float z\nelement face {len(tris)}\n"
-            "property list uchar ushort vertex_indices\nend_header\n").encode()
+    tris = np.concatenate(
+        [np.stack([i, i + 1, i + nx + 2], 1), np.stack([i, i + nx + 2, i + nx + 1], 1)]
+    )
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\nproperty float x\n"
+        f"property float y\nproperty float z\nelement face {len(tris)}\n"
+        "property list uchar ushort vertex_indices\nend_header\n"
+    ).encode()
     faces = np.zeros(len(tris), dtype=[("n", "u1"), ("i", "<u2", 3)])
     faces["n"], faces["i"] = 3, tris
     return head + verts.astype("<f4").tobytes() + faces.tobytes()
 
 
 UPLOADS = [
-    ("nan.obj", b"v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n", 422,
-     "file: part 'nan.obj': 1 of 3 vertices have non-finite positions (NaN or inf)"),
-    ("lines.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\n", 422,
-     "file: no triangles: the file holds 3 points/vertices but no triangle faces"),
-    ("model.fbx", b"Kaydara FBX Binary", 415,
-     "file: unsupported format (.fbx) for 'model.fbx'; meshes: obj, ply, stl, off, gltf, glb, vrm; "
-     "images: png, jpg, jpeg, exr, tif, tiff, webp, hdr, tga, bmp; key files: json"),
-    ("big.png", _png(1100, 1000), 422,
-     "file: image big.png is 1100x1000 = 1100000 pixels, over the limit of 1000000 pixels"),
-    ("bomb.png", _png_bomb(), 422,
-     "file: cannot read image bomb.png: png header claims a 2384 MB image from a 274 byte file; "
-     "probably a corrupt or malicious header"),
+    (
+        "nan.obj",
+        b"v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n",
+        422,
+        "file: part 'nan.obj': 1 of 3 vertices have non-finite positions (NaN or inf)",
+    ),
+    (
+        "lines.obj",
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\n",
+        422,
+        "file: no triangles: the file holds 3 points/vertices but no triangle faces",
+    ),
+    (
+        "model.fbx",
+        b"Kaydara FBX Binary",
+        415,
+        "file: unsupported format (.fbx) for 'model.fbx'; meshes: obj, ply, stl, off, gltf, glb, vrm; "
+        "images: png, jpg, jpeg, exr, tif, tiff, webp, hdr, tga, bmp; key files: json",
+    ),
+    (
+        "big.png",
+        _png(1100, 1000),
+        422,
+        "file: image big.png is 1100x1000 = 1100000 pixels, over the limit of 1000000 pixels",
+    ),
+    (
+        "bomb.png",
+        _png_bomb(),
+        422,
+        "file: cannot read image bomb.png: png header claims a 2384 MB image from a 274 byte file; "
+        "probably a corrupt or malicious header",
+    ),
     ("empty.png", b"", 422, "file: 'empty.png' is empty"),
     ("keys.json", b'{"version": 1, "keys": [{"u": 0.5}]}', 422, None),
     ("grid.ply", _big_grid(), 422, "file: 60000 triangles is more than the limit of 50000"),
     ("huge.png", b"\0" * 1_500_000, 413, "file: over the upload limit of 1000000 bytes"),
-    ("huger.png", b"\0" * 3_000_000, 413, "payload: 3000*** bytes is over the limit of 2048576 bytes"),
+    (
+        "huger.png",
+        b"\0" * 3_000_000,
+        413,
+        "payload: 3000*** bytes is over the limit of 2048576 bytes",
+    ),
 ]
 
 
@@ -252,7 +326,7 @@ UPLOADS = [
 def test_bad_upload(a, name, data, status, detail):
     r = a.post("/v1/assets", files={"file": (name, data)})
     assert r.status_code == status, r.text
-    if detail and "***" in detail:   # the multipart framing's length varies with the boundary
+    if detail and "***" in detail:  # the multipart framing's length varies with the boundary
         head, tail = detail.split("***")
         assert r.json()["detail"].startswith(head) and r.json()["detail"].endswith(tail), r.json()
     elif detail is None:
@@ -267,19 +341,50 @@ def _bad_specs(h):
 
     def case(label, status, detail, **mutate):
         out.append((label, mutate, status, detail))
-    case("unknown-asset", 422, f"mesh.path: unknown asset sha256:{z}; upload it to /v1/assets first",
-         mesh={"path": f"sha256:{z}"})
-    case("wrong-kind", 422, f"mesh.path: asset sha256:{h['sparkle.png']} is a image file, not a mesh file",
-         mesh={"path": f"sha256:{h['sparkle.png']}"})
-    case("escape", 422, "mesh.path: path '../../../etc/passwd' escapes the job folder",
-         mesh={"path": "../../../etc/passwd"})
-    case("absolute", 422, "mesh.path: path '/etc/passwd' escapes the job folder", mesh={"path": "/etc/passwd"})
+
+    case(
+        "unknown-asset",
+        422,
+        f"mesh.path: unknown asset sha256:{z}; upload it to /v1/assets first",
+        mesh={"path": f"sha256:{z}"},
+    )
+    case(
+        "wrong-kind",
+        422,
+        f"mesh.path: asset sha256:{h['sparkle.png']} is a image file, not a mesh file",
+        mesh={"path": f"sha256:{h['sparkle.png']}"},
+    )
+    case(
+        "escape",
+        422,
+        "mesh.path: path '../../../etc/passwd' escapes the job folder",
+        mesh={"path": "../../../etc/passwd"},
+    )
+    case(
+        "absolute",
+        422,
+        "mesh.path: path '/etc/passwd' escapes the job folder",
+        mesh={"path": "/etc/passwd"},
+    )
     case("missing-file", 422, "mesh.path: file not found: 'head.glb'", mesh={"path": "head.glb"})
-    case("resolution", 422, "resolution: 2048x2048 is over the limit of 1024 pixels per side",
-         resolution=[2048, 2048])
-    case("frames", 422, "sequence.frames: 500 frames is over the limit of 200",
-         sequence={"kind": "turntable", "frames": 500})
-    case("bad-field", 422, "resolution[0]: Input should be greater than or equal to 1", resolution=[0, 64])
+    case(
+        "resolution",
+        422,
+        "resolution: 2048x2048 is over the limit of 1024 pixels per side",
+        resolution=[2048, 2048],
+    )
+    case(
+        "frames",
+        422,
+        "sequence.frames: 500 frames is over the limit of 200",
+        sequence={"kind": "turntable", "frames": 500},
+    )
+    case(
+        "bad-field",
+        422,
+        "resolution[0]: Input should be greater than or equal to 1",
+        resolution=[0, 64],
+    )
     case("unknown-field", 422, "colour: Extra inputs are not permitted", colour=1)
     return out
 
@@ -289,8 +394,20 @@ def bad_specs(hashes):
     return {c[0]: c for c in _bad_specs(hashes)}
 
 
-@pytest.mark.parametrize("label", ["unknown-asset", "wrong-kind", "escape", "absolute", "missing-file",
-                                   "resolution", "frames", "bad-field", "unknown-field"])
+@pytest.mark.parametrize(
+    "label",
+    [
+        "unknown-asset",
+        "wrong-kind",
+        "escape",
+        "absolute",
+        "missing-file",
+        "resolution",
+        "frames",
+        "bad-field",
+        "unknown-field",
+    ],
+)
 def test_bad_spec(a, hashes, bad_specs, label):
     _, mutate, status, detail = bad_specs[label]
     spec = make_spec(hashes, frames=2)
@@ -304,12 +421,21 @@ def test_bad_request_bodies(a, hashes):
     r = a.post("/v1/jobs", content=b"{not json", headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.json()["detail"].startswith("body: not valid JSON")
     r = a.post("/v1/jobs", json=[1, 2])
-    assert r.status_code == 422 and r.json()["detail"] == "body: must be a JSON object with 'spec', got list"
+    assert (
+        r.status_code == 422
+        and r.json()["detail"] == "body: must be a JSON object with 'spec', got list"
+    )
     r = a.post("/v1/jobs", json={"spec": make_spec(hashes), "chunk_size": 0})
-    assert r.status_code == 422 and r.json()["detail"] == "chunk_size: Input should be greater than or equal to 1"
+    assert (
+        r.status_code == 422
+        and r.json()["detail"] == "chunk_size: Input should be greater than or equal to 1"
+    )
     r = a.post("/v1/jobs", data={"chunk_size": "2"}, files={"x": ("a.txt", b"x")})
     assert r.status_code == 422
-    assert r.json()["detail"] == "spec: a multipart job needs a 'spec' field holding the job spec as JSON"
+    assert (
+        r.json()["detail"]
+        == "spec: a multipart job needs a 'spec' field holding the job spec as JSON"
+    )
 
 
 def test_preview(a, hashes):
@@ -326,7 +452,10 @@ def test_preview(a, hashes):
     w = a.post("/v1/preview", json={**body, "format": "webp"})
     assert w.status_code == 200 and Image.open(io.BytesIO(w.content)).format == "WEBP"
     r = a.post("/v1/preview", json={"spec": make_spec(hashes, frames=1, res=600)})
-    assert r.status_code == 422 and r.json()["detail"] == "resolution: 600x600 is over the limit of 512 pixels per side"
+    assert (
+        r.status_code == 422
+        and r.json()["detail"] == "resolution: 600x600 is over the limit of 512 pixels per side"
+    )
     r = a.post("/v1/preview", json={**body, "frame": 3})
     assert r.status_code == 422
     assert r.json()["detail"] == "frame: 3 is not a frame index of the sequence's 1 frames (0-0)"
@@ -338,8 +467,12 @@ def test_health_ready_metrics(server):
         rz = c.get("/readyz").json()
         assert rz["ready"] is True and "llvmpipe" in rz["renderer"] or rz["renderer"]
         m = c.get("/metrics").text
-        for name in ("tsuya_jobs{state=\"done\"}", "tsuya_queue_depth", "tsuya_frame_seconds_count",
-                     "tsuya_preview_seconds_bucket"):
+        for name in (
+            'tsuya_jobs{state="done"}',
+            "tsuya_queue_depth",
+            "tsuya_frame_seconds_count",
+            "tsuya_preview_seconds_bucket",
+        ):
             assert name in m, name
         assert c.get("/openapi.json").json()["paths"]["/v1/jobs"]["post"]
 

@@ -2,6 +2,7 @@
 
 (Driven through each operation's hypothesis strategy inside one test: schemathesis'
 lazy `from_fixture` loader does not run under pytest 9.)"""
+
 from __future__ import annotations
 
 import schemathesis
@@ -9,8 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import not_a_server_error
 
 
-EXAMPLES = 15   # per operation
-
+EXAMPLES = 15  # per operation
 
 
 def test_no_server_errors(server):
@@ -21,8 +21,13 @@ def test_no_server_errors(server):
         ops += 1
 
         @given(case=op.as_strategy())
-        @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck),
-                  derandomize=True, database=None)
+        @settings(
+            max_examples=EXAMPLES,
+            deadline=None,
+            suppress_health_check=list(HealthCheck),
+            derandomize=True,
+            database=None,
+        )
         def run(case):
             case.call_and_validate(checks=[not_a_server_error], timeout=30)
 
@@ -33,6 +38,7 @@ def test_no_server_errors(server):
     assert ops >= 12
     assert not failures, "\n\n".join(failures)
     import httpx
+
     sent, by_status = 0, {}
     for line in httpx.get(server.url + "/metrics").text.splitlines():
         if line.startswith("tsuya_http_request_seconds_count"):

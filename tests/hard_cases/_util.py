@@ -1,5 +1,6 @@
 """Helpers of the hard-case suite: bench scenes (tsuya.bench.scenes) rendered through the
 runner, measured against the float64 reference (tsuya.bench.measure)."""
+
 from __future__ import annotations
 
 import copy
@@ -12,8 +13,16 @@ from tsuya.io.images import read_pixels_raw
 
 
 def sphere_spec(folder: Path, res=96, env=None, aa=None, frames=1, **kw) -> dict:
-    return scenes.job_spec(folder, "sphere", res, env or {"mode": "cube", "face_size": 256},
-                           aa or {"mode": "none"}, frames, level=5, **kw)
+    return scenes.job_spec(
+        folder,
+        "sphere",
+        res,
+        env or {"mode": "cube", "face_size": 256},
+        aa or {"mode": "none"},
+        frames,
+        level=5,
+        **kw,
+    )
 
 
 def fixed_position(spec: dict, position, footprint=None, **layer) -> dict:
@@ -28,7 +37,9 @@ def fixed_position(spec: dict, position, footprint=None, **layer) -> dict:
     return s
 
 
-def render_and_measure(renderer, folder: Path, spec: dict, scene="sphere", ss=3) -> tuple[dict, dict]:
+def render_and_measure(
+    renderer, folder: Path, spec: dict, scene="sphere", ss=3
+) -> tuple[dict, dict]:
     r = measure.run_job(renderer, folder, spec)
     return r, measure.errors(folder, r, scene, ss)
 

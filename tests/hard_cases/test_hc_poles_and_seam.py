@@ -5,6 +5,7 @@ error against the float64 reference bounded (interior pixels, linear RGBA).
 Measured on llvmpipe (Mesa 22.3.6), 96², reference 3x3 samples per pixel: see the
 bounds below; each is the measurement with a margin of about 1.5x.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,7 +41,9 @@ def test_highlight_on_a_pole(renderer, tmp_path, env, v):
     assert all_finite(tmp_path, r["manifest"])
     assert e["finite"]
     rmse, p = POLE_BOUND[env["mode"]]
-    print(f"pole v={v} {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f} max {e['max_int']:.4f}")
+    print(
+        f"pole v={v} {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f} max {e['max_int']:.4f}"
+    )
     assert e["rmse_int"] <= rmse and e["p999_int"] <= p, e
 
 
@@ -50,8 +53,10 @@ def test_seam_straddle_while_orbiting_through_180(renderer, tmp_path, env):
     # on u = 0.25 / 0.75 ... place it instead on the seam with keys that follow Δry one to
     # one: u = 0.5 + Δry/360 puts it at u = 0/1 exactly when Δry passes ±180.
     spec = sphere_spec(tmp_path, env=env, frames=9)
-    keys = [{"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": d}, "u": 0.5 + d / 360.0, "v": 0.5}
-            for d in (-180.0, -90.0, 0.0, 90.0)]
+    keys = [
+        {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": d}, "u": 0.5 + d / 360.0, "v": 0.5}
+        for d in (-180.0, -90.0, 0.0, 90.0)
+    ]
     spec["highlights"][0]["keys"] = {"interpolation": "linear", "keys": keys}
     spec["highlights"][0]["footprint"] = [0.35, 0.35]
     # light at ry 80: Δry = 80 - ry_V passes -180 at ry_V = 260; orbit 252..268 in 2° steps
@@ -69,7 +74,9 @@ def test_seam_straddle_while_orbiting_through_180(renderer, tmp_path, env):
     # frame 0 is at Δry = -172 (the footprint straddles u = 0/1): bounded error
     assert abs(abs(drys[0]) - 180) < 10
     rmse, p = SEAM_BOUND[env["mode"]]
-    print(f"seam {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f} max {e['max_int']:.4f}")
+    print(
+        f"seam {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f} max {e['max_int']:.4f}"
+    )
     assert e["rmse_int"] <= rmse and e["p999_int"] <= p, e
 
 
@@ -100,7 +107,9 @@ def test_gamma_0_and_1_bounded_against_the_reference(renderer, tmp_path, gamma):
 
 
 @pytest.mark.parametrize("env", ENVS, ids=ENV_IDS)
-@pytest.mark.parametrize("fp", [(0.004, 0.004), (1.0, 1.0), (1.0, 0.01)], ids=["tiny", "whole", "thin_band"])
+@pytest.mark.parametrize(
+    "fp", [(0.004, 0.004), (1.0, 1.0), (1.0, 0.01)], ids=["tiny", "whole", "thin_band"]
+)
 def test_extreme_footprints_bounded(renderer, tmp_path, env, fp):
     spec = fixed_position(sphere_spec(tmp_path, env=env), (0.45, 0.5), footprint=fp)
     r, e = render_and_measure(renderer, tmp_path, spec)

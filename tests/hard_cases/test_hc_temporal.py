@@ -14,6 +14,7 @@ Asserted: every frame-to-frame centroid jump <= 1.5 (r_px / 2) Δθ + 0.1 px (th
 for point sampling of the highlight's edge at aa none). The measured worst ratio is
 printed (run with -s) and in docs/benchmarks.md.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,20 +30,26 @@ FRAMES = 360
 
 
 def centroid(a: np.ndarray) -> np.ndarray:
-    ys, xs = np.mgrid[0:a.shape[0], 0:a.shape[1]]
+    ys, xs = np.mgrid[0 : a.shape[0], 0 : a.shape[1]]
     s = a.sum()
     return np.array([(a * xs).sum() / s, (a * ys).sum() / s])
 
 
-@pytest.mark.parametrize("env", [{"mode": "cube", "face_size": 128}, {"mode": "direct"}], ids=["cube128", "direct"])
+@pytest.mark.parametrize(
+    "env", [{"mode": "cube", "face_size": 128}, {"mode": "direct"}], ids=["cube128", "direct"]
+)
 def test_centroid_path_has_no_jumps(renderer, tmp_path, env):
     spec = sphere_spec(tmp_path, res=RES, env=env, frames=FRAMES)
     spec["sequence"] = {"kind": "turntable", "frames": FRAMES, "start": 0.0, "degrees": 360.0}
     h = spec["highlights"][0]
     h["footprint"] = [0.1, 0.1]
-    h["background"] = {"color": [0, 0, 0, 0]}          # the highlight AOV is the highlight alone
-    spec["outputs"] = {"dir": "out", "name": "f", "exr": {"aovs": ["highlight"], "compression": "none"},
-                       "png": None}
+    h["background"] = {"color": [0, 0, 0, 0]}  # the highlight AOV is the highlight alone
+    spec["outputs"] = {
+        "dir": "out",
+        "name": "f",
+        "exr": {"aovs": ["highlight"], "compression": "none"},
+        "png": None,
+    }
     r = measure.run_job(renderer, tmp_path, spec)
     m = r["manifest"]
     assert r["rebuilds"] == (FRAMES if env["mode"] == "cube" else 0)
@@ -57,14 +64,21 @@ def test_centroid_path_has_no_jumps(renderer, tmp_path, env):
     jumps = np.linalg.norm(np.diff(np.vstack([cents, cents[:1]]), axis=0), axis=1)
     dtheta = np.arccos(np.clip(np.sum(dirs * np.roll(dirs, -1, axis=0), axis=1), -1, 1))
     # sphere radius on screen (perspective, fov 30, distance 5)
-    r_px = np.tan(np.arcsin(1.0 / scenes.CAMERA_DISTANCE)) / np.tan(np.radians(scenes.FOV / 2)) * RES / 2
+    r_px = (
+        np.tan(np.arcsin(1.0 / scenes.CAMERA_DISTANCE))
+        / np.tan(np.radians(scenes.FOV / 2))
+        * RES
+        / 2
+    )
     predicted = 0.5 * r_px * dtheta
     bound = 1.5 * predicted + 0.1
     worst = int(np.argmax(jumps / bound))
-    print(f"\n{env['mode']}: r_px {r_px:.1f}; jumps median {np.median(jumps):.3f} px, max {jumps.max():.3f} px "
-          f"(frame {int(np.argmax(jumps))}); predicted max {predicted.max():.3f} px; "
-          f"worst jump / bound {jumps[worst] / bound[worst]:.2f} at frame {worst} "
-          f"(jump {jumps[worst]:.3f}, predicted {predicted[worst]:.3f})")
+    print(
+        f"\n{env['mode']}: r_px {r_px:.1f}; jumps median {np.median(jumps):.3f} px, max {jumps.max():.3f} px "
+        f"(frame {int(np.argmax(jumps))}); predicted max {predicted.max():.3f} px; "
+        f"worst jump / bound {jumps[worst] / bound[worst]:.2f} at frame {worst} "
+        f"(jump {jumps[worst]:.3f}, predicted {predicted[worst]:.3f})"
+    )
     assert np.all(jumps <= bound), (worst, jumps[worst], bound[worst])
     # and the path really moves: the keyed motion is not hidden by a frozen highlight
     assert jumps.sum() > 0.5 * predicted.sum()

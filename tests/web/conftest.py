@@ -1,4 +1,5 @@
 """Fixtures of the key editor tests: a real `tsuya serve` on loopback, headless Chromium."""
+
 from __future__ import annotations
 
 import os
@@ -13,8 +14,16 @@ import httpx
 import pytest
 
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def free_port() -> int:
@@ -30,18 +39,29 @@ class Service:
         self.storage = storage
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "TSUYA_STORAGE": str(storage), "TSUYA_PORT": str(self.port),
-               "TSUYA_HOST": "127.0.0.1", "TSUYA_WORKERS": "0"}
+        env = {
+            **os.environ,
+            "TSUYA_STORAGE": str(storage),
+            "TSUYA_PORT": str(self.port),
+            "TSUYA_HOST": "127.0.0.1",
+            "TSUYA_WORKERS": "0",
+        }
         env.pop("TSUYA_TOKENS", None)
         storage.mkdir(parents=True, exist_ok=True)
         self.log = open(storage / "serve.log", "ab")
-        self.p = subprocess.Popen([sys.executable, "-m", "tsuya.cli", "serve"], env=env,
-                                  stdout=self.log, stderr=subprocess.STDOUT)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "tsuya.cli", "serve"],
+            env=env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60:
             if self.p.poll() is not None:
-                raise RuntimeError(f"tsuya serve exited {self.p.returncode}: "
-                                   f"{(storage / 'serve.log').read_text()[-2000:]}")
+                raise RuntimeError(
+                    f"tsuya serve exited {self.p.returncode}: "
+                    f"{(storage / 'serve.log').read_text()[-2000:]}"
+                )
             try:
                 if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
                     return

@@ -9,6 +9,7 @@ the saved keys renders the editor's preview for the same angles.
 
 Set TSUYA_UPDATE_DOCS=1 to write the editor's screenshot to docs/key_editor.png.
 """
+
 from __future__ import annotations
 
 import base64
@@ -30,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # Identical pipeline (same spec, same build, same shader variant, same GL): the batch
 # frame equals the editor's preview. The tolerance only allows for a 1-level rounding
 # difference in a handful of pixels, should the driver ever reorder a computation.
-BATCH_TOL_MAX = 1          # 8-bit levels
+BATCH_TOL_MAX = 1  # 8-bit levels
 BATCH_TOL_FRACTION = 1e-3  # of pixels allowed to differ at all
 
 
@@ -59,8 +60,10 @@ def drag(page, a, b, steps=16, path=None) -> list[tuple[float, float]]:
     """Drag on the lat-long panel from (u, v) a to b (or along `path`), one render per
     step; returns per step (server render + PNG ms, round trip ms: pointer move -> the
     new preview shown on the page, as the test sees it)."""
-    pts = path or [(a[0] + (b[0] - a[0]) * k / steps, a[1] + (b[1] - a[1]) * k / steps)
-                   for k in range(1, steps + 1)]
+    pts = path or [
+        (a[0] + (b[0] - a[0]) * k / steps, a[1] + (b[1] - a[1]) * k / steps)
+        for k in range(1, steps + 1)
+    ]
     page.mouse.move(*canvas_xy(page, *a))
     page.mouse.down()
     times = []
@@ -68,7 +71,9 @@ def drag(page, a, b, steps=16, path=None) -> list[tuple[float, float]]:
         t0 = time.perf_counter()
         page.mouse.move(*canvas_xy(page, *p))
         page.wait_for_function("window.tsuya.settled()")
-        times.append((page.evaluate("window.tsuya.frame.total_ms"), (time.perf_counter() - t0) * 1e3))
+        times.append(
+            (page.evaluate("window.tsuya.frame.total_ms"), (time.perf_counter() - t0) * 1e3)
+        )
     page.mouse.up()
     idle(page)
     return times
@@ -103,7 +108,7 @@ class Batch:
                 shutil.copyfile(f, d / f.name)
         st = EditorState.model_validate(payload).as_state()
         ov = st.pop("override", None)
-        if ov is not None:   # an explicit dragged position is the layer's fixed position, no keys
+        if ov is not None:  # an explicit dragged position is the layer's fixed position, no keys
             st["layers"][ov["layer"]].update(position=[ov["u"] % 1.0, ov["v"]], keys=[])
         outputs = {"name": "b", "png": {"bits": 8}, "exr": {"aovs": list(aovs)} if aovs else None}
         spec = scene_spec(self.scene, st, sequence=sequence, outputs=outputs)
@@ -179,7 +184,10 @@ def test_editor_walkthrough(page, service, tmp_path):
         for a, b in ((before, b0), (after, b1)):
             d = np.abs(a.astype(int) - b.astype(int))
             diffs.append({"max": int(d.max()), "differing": float((d > 0).mean())})
-            assert d.max() <= BATCH_TOL_MAX and (d > 0).mean() <= BATCH_TOL_FRACTION, (d.max(), (d > 0).mean())
+            assert d.max() <= BATCH_TOL_MAX and (d > 0).mean() <= BATCH_TOL_FRACTION, (
+                d.max(),
+                (d > 0).mean(),
+            )
 
         # ------------------------------------------------ two keys at different light angles
         page.click("#add-key")
@@ -188,7 +196,7 @@ def test_editor_walkthrough(page, service, tmp_path):
         # v follows Δrx: a second key at the same Δrx would have to keep v, so tilt the light too
         set_number(page, "#light-rx-num", -45)
         set_number(page, "#light-ry-num", -40)
-        assert state(page)["override"] is None                   # angles changed: the keyed position
+        assert state(page)["override"] is None  # angles changed: the keyed position
         p = page.evaluate("window.tsuya.frame.positions[0]")
         times += drag(page, tuple(p), (0.42, 0.27))
         page.click("#add-key")
@@ -200,13 +208,13 @@ def test_editor_walkthrough(page, service, tmp_path):
         # select, delete, undo; a conflicting key is refused without losing anything
         page.click("#keys-table tbody tr:nth-child(1) td:first-child")
         page.wait_for_function("window.tsuya.state.selectedKey === 0")
-        assert state(page)["light"] == {"rx": -30, "ry": 30}      # selecting a key shows its angles
+        assert state(page)["light"] == {"rx": -30, "ry": 30}  # selecting a key shows its angles
         page.click("#delete-key")
         page.wait_for_function("window.tsuya.state.layers[0].keys.length === 1")
         page.click("#undo")
         page.wait_for_function("window.tsuya.state.layers[0].keys.length === 2")
         idle(page)
-        set_number(page, "#view-rx-num", 0)      # key 1's light, view ry 0 -> key 1's Δry, another u
+        set_number(page, "#view-rx-num", 0)  # key 1's light, view ry 0 -> key 1's Δry, another u
         drag(page, tuple(page.evaluate("window.tsuya.frame.positions[0]")), (0.7, 0.3), steps=3)
         page.click("#add-key")
         page.wait_for_function("document.querySelector('#message').textContent.includes('refused')")
@@ -239,11 +247,13 @@ def test_editor_walkthrough(page, service, tmp_path):
             us.append(page.evaluate("window.tsuya.frame.positions[0][0]"))
         # smooth (monotone) between the keys: u goes from key 2's u (at ry -40) to key 1's (at 30)
         k1, k2 = keys
-        i_lo, i_hi = 2, 9   # ry = -40 and 30
-        assert us[i_lo] == pytest.approx(k2["u"], abs=1e-6) and us[i_hi] == pytest.approx(k1["u"], abs=1e-6)
-        seg = np.array(us[i_lo:i_hi + 1])
+        i_lo, i_hi = 2, 9  # ry = -40 and 30
+        assert us[i_lo] == pytest.approx(k2["u"], abs=1e-6) and us[i_hi] == pytest.approx(
+            k1["u"], abs=1e-6
+        )
+        seg = np.array(us[i_lo : i_hi + 1])
         assert np.all(np.diff(seg) >= -1e-9), us
-        frame_i = 5      # light ry = -10, between the keys
+        frame_i = 5  # light ry = -10, between the keys
         page.fill("#scrub", str(frame_i))
         idle(page)
         scrub_png, scrub_payload = preview(page), page.evaluate("window.tsuya.payload()")
@@ -258,19 +268,41 @@ def test_editor_walkthrough(page, service, tmp_path):
         kf = KeyFile.model_validate_json(saved.read_text())
         assert kf.version == 1 and kf.interpolation == "smooth" and tuple(kf.v_range) == (0.22, 0.4)
         assert len(kf.keys) == 2
-        assert (kf.keys[0].view.rx, kf.keys[0].view.ry, kf.keys[0].light.rx, kf.keys[0].light.ry) == (-10, 0, -30, 30)
-        assert (kf.keys[1].view.rx, kf.keys[1].view.ry, kf.keys[1].light.rx, kf.keys[1].light.ry) == (-10, 0, -45, -40)
+        assert (
+            kf.keys[0].view.rx,
+            kf.keys[0].view.ry,
+            kf.keys[0].light.rx,
+            kf.keys[0].light.ry,
+        ) == (-10, 0, -30, 30)
+        assert (
+            kf.keys[1].view.rx,
+            kf.keys[1].view.ry,
+            kf.keys[1].light.rx,
+            kf.keys[1].light.ry,
+        ) == (-10, 0, -45, -40)
         assert abs(kf.keys[0].u - 0.60) < 0.01 and abs(kf.keys[0].v - 0.37) < 0.01
         assert abs(kf.keys[1].u - 0.42) < 0.01 and abs(kf.keys[1].v - 0.27) < 0.01
         assert kf.model_dump(mode="json")["keys"] == keys
 
         # ------------------------------------------------ the batch render of the saved keys
-        seq = {"kind": "light_sweep", "axis": "ry", "start": -60, "degrees": 120, "frames": 13, "endpoint": True}
+        seq = {
+            "kind": "light_sweep",
+            "axis": "ry",
+            "start": -60,
+            "degrees": 120,
+            "frames": 13,
+            "endpoint": True,
+        }
         bpng, _, rec = batch.render(scrub_payload, sequence=seq, frame=frame_i, keys=saved)
-        assert rec["light"] == [-30, -10] and rec["highlights"]["hair_band"] == pytest.approx(scrub_frame["positions"][0])
+        assert rec["light"] == [-30, -10] and rec["highlights"]["hair_band"] == pytest.approx(
+            scrub_frame["positions"][0]
+        )
         d = np.abs(bpng.astype(int) - scrub_png.astype(int))
         diffs.append({"max": int(d.max()), "differing": float((d > 0).mean())})
-        assert d.max() <= BATCH_TOL_MAX and (d > 0).mean() <= BATCH_TOL_FRACTION, (d.max(), (d > 0).mean())
+        assert d.max() <= BATCH_TOL_MAX and (d > 0).mean() <= BATCH_TOL_FRACTION, (
+            d.max(),
+            (d > 0).mean(),
+        )
     finally:
         batch.close()
 
@@ -284,14 +316,25 @@ def test_editor_walkthrough(page, service, tmp_path):
 
     # ------------------------------------------------ the live update time at 384²
     c = page.evaluate("window.tsuya.frame.positions[0]")
-    circle = [(c[0] + 0.08 * np.sin(t), c[1] + 0.04 * np.cos(t) - 0.04) for t in np.linspace(0, 2 * np.pi, 41)[1:]]
+    circle = [
+        (c[0] + 0.08 * np.sin(t), c[1] + 0.04 * np.cos(t) - 0.04)
+        for t in np.linspace(0, 2 * np.pi, 41)[1:]
+    ]
     times += drag(page, tuple(c), None, path=circle)
     page.click("#revert-pos")
     idle(page)
     server, rt = np.array(times).T
-    q = lambda x: {"n": int(len(x)), "p50": round(float(np.percentile(x, 50)), 1),
-                   "p95": round(float(np.percentile(x, 95)), 1), "max": round(float(x.max()), 1)}
-    report = {"server_render_png_ms": q(server), "drag_step_roundtrip_ms": q(rt), "batch_vs_preview": diffs}
+    q = lambda x: {
+        "n": int(len(x)),
+        "p50": round(float(np.percentile(x, 50)), 1),
+        "p95": round(float(np.percentile(x, 95)), 1),
+        "max": round(float(x.max()), 1),
+    }
+    report = {
+        "server_render_png_ms": q(server),
+        "drag_step_roundtrip_ms": q(rt),
+        "batch_vs_preview": diffs,
+    }
     print("\nlive update at 384² while dragging:", json.dumps(report))
     (tmp_path / "latency.json").write_text(json.dumps(report))
     assert report["server_render_png_ms"]["p50"] <= 100, report
@@ -324,7 +367,9 @@ def test_bad_uploads_are_named(page, service, tmp_path):
     page.set_input_files("#up-mesh", str(tmp_path / "head.glb"))
     page.set_input_files("#up-keys", str(tmp_path / "bad_keys.json"))
     page.click("#upload")
-    page.wait_for_function("document.querySelector('#message').textContent.includes('keys.interpolation')")
+    page.wait_for_function(
+        "document.querySelector('#message').textContent.includes('keys.interpolation')"
+    )
 
     page.set_input_files("#up-keys", [])
     page.click("#upload")
@@ -332,6 +377,8 @@ def test_bad_uploads_are_named(page, service, tmp_path):
     assert "files loaded" in page.inner_text("#message")
     assert page.evaluate("window.tsuya.scene.groups") == ["eyes", "hair", "head"]
 
-    r = httpx.post(service.url + "/ui/api/scenes", files={"mesh": ("m.txt", b"x"), "texture": ("t.png", b"y")})
+    r = httpx.post(
+        service.url + "/ui/api/scenes", files={"mesh": ("m.txt", b"x"), "texture": ("t.png", b"y")}
+    )
     assert r.status_code == 415 and r.json()["field"] == "mesh"
     assert not page.errors, page.errors

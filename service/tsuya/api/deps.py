@@ -1,4 +1,5 @@
 """FastAPI dependencies: the app's state and bearer-token auth."""
+
 from __future__ import annotations
 
 import hashlib
@@ -27,10 +28,14 @@ def auth(request: Request) -> str:
     h = request.headers.get("authorization", "")
     scheme, _, cred = h.partition(" ")
     if scheme.lower() != "bearer" or not cred.strip():
-        raise HTTPException(401, "Authorization: a bearer token is required",
-                            headers={"WWW-Authenticate": "Bearer"})
+        raise HTTPException(
+            401, "Authorization: a bearer token is required", headers={"WWW-Authenticate": "Bearer"}
+        )
     cred = cred.strip()
     if not any(hmac.compare_digest(cred.encode(), t.encode()) for t in tokens):
-        raise HTTPException(401, "Authorization: unknown token",
-                            headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
+        raise HTTPException(
+            401,
+            "Authorization: unknown token",
+            headers={"WWW-Authenticate": 'Bearer error="invalid_token"'},
+        )
     return owner_of(cred)

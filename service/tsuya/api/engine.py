@@ -10,6 +10,7 @@ runner writes temporary files and renames them; a chunk renders into its own fol
 and its frames are renamed into the job's output folder), so a chunk rendered twice
 still leaves each frame once, whole.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -68,6 +69,7 @@ class IdempotencyMismatch(TsuyaError):
 
 # ================================================================ assets
 
+
 def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
     """(kind, ext) of an upload from its file name."""
     ext = Path(filename or "").suffix.lower().lstrip(".")
@@ -78,8 +80,11 @@ def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
     if ext in KEYS_EXT:
         return "keys", ext
     shown = f".{ext}" if ext else "no extension"
-    raise Unsupported(field, f"unsupported format ({shown}) for {filename!r}; meshes: "
-                             f"{', '.join(MESH_EXT)}; images: {', '.join(IMAGE_EXT)}; key files: json")
+    raise Unsupported(
+        field,
+        f"unsupported format ({shown}) for {filename!r}; meshes: "
+        f"{', '.join(MESH_EXT)}; images: {', '.join(IMAGE_EXT)}; key files: json",
+    )
 
 
 def asset_path(settings: Settings, sha: str, ext: str) -> Path:
@@ -107,19 +112,25 @@ def check_asset(path: Path, kind: str, settings: Settings, field: str, filename:
     try:
         if kind == "mesh":
             from ..io.meshes import load_mesh
+
             load_mesh(path, field=field, max_triangles=settings.max_triangles)
         elif kind == "image":
             from ..io.images import read_image
+
             read_image(path, field=field, max_pixels=settings.max_image_pixels)
         else:
             from ..spec import load_keys
+
             load_keys(path, field)
     except TsuyaError as e:
-        raise type(e)(e.field, e.reason.replace(str(path), filename).replace(path.name, filename)) from None
+        raise type(e)(
+            e.field, e.reason.replace(str(path), filename).replace(path.name, filename)
+        ) from None
 
 
-def ingest_asset(settings: Settings, store: Store, stream, filename: str | None,
-                 field: str = "file") -> tuple[dict, bool]:
+def ingest_asset(
+    settings: Settings, store: Store, stream, filename: str | None, field: str = "file"
+) -> tuple[dict, bool]:
     """Store an upload by its sha256 after checking it. Returns (asset, created)."""
     kind, ext = asset_kind(filename, field)
     tmpdir = settings.storage / "assets" / "tmp"
@@ -134,7 +145,8 @@ def ingest_asset(settings: Settings, store: Store, stream, filename: str | None,
             return dict(row), False
         if size == 0:
             raise (MeshError if kind == "mesh" else ImageError if kind == "image" else SpecError)(
-                field, f"{filename!r} is empty")
+                field, f"{filename!r} is empty"
+            )
         check_asset(tmp, kind, settings, field, filename or "")
         final = asset_path(settings, sha, ext)
         final.parent.mkdir(parents=True, exist_ok=True)
@@ -147,6 +159,7 @@ def ingest_asset(settings: Settings, store: Store, stream, filename: str | None,
 
 
 # ================================================================ specs
+
 
 def _path_fields(data: dict):
     """(field, container, key, kind) of each path in a raw spec dict."""
@@ -189,7 +202,9 @@ def canonical_spec(data, names: dict[str, str] | None = None) -> dict:
 
 
 def digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    return hashlib.sha256(
+        json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
 
 
 def materialise(settings: Settings, store: Store, data: dict, folder: Path):
@@ -223,8 +238,12 @@ def materialise(settings: Settings, store: Store, data: dict, folder: Path):
     try:
         job = parse_spec(data, folder)
     except TsuyaError as e:
-        raise type(e)(e.field, e.reason.replace(f" (looked in {folder.resolve()})", "")
-                      .replace(f" {folder.resolve()}", "")) from None
+        raise type(e)(
+            e.field,
+            e.reason.replace(f" (looked in {folder.resolve()})", "").replace(
+                f" {folder.resolve()}", ""
+            ),
+        ) from None
     return job, data
 
 
@@ -254,12 +273,21 @@ def make_queue(settings: Settings):
     """The Huey instance: SqliteHuey in the storage folder, or RedisHuey."""
     if settings.redis_url:
         from huey import RedisHuey
-        h = RedisHuey(settings.queue_name, url=settings.redis_url, results=False, blocking=True,
-                      read_timeout=1)
+
+        h = RedisHuey(
+            settings.queue_name,
+            url=settings.redis_url,
+            results=False,
+            blocking=True,
+            read_timeout=1,
+        )
     else:
         from huey import SqliteHuey
+
         settings.storage.mkdir(parents=True, exist_ok=True)
-        h = SqliteHuey(settings.queue_name, filename=str(settings.queue_path), results=False, timeout=60)
+        h = SqliteHuey(
+            settings.queue_name, filename=str(settings.queue_path), results=False, timeout=60
+        )
     task = h.task(name="render_chunk", retries=0)(render_chunk)
     h.render_chunk = task
     return h
@@ -269,9 +297,18 @@ def job_dir(settings: Settings, job_id: str) -> Path:
     return settings.storage / "jobs" / job_id
 
 
-def submit(settings: Settings, store: Store, queue, owner: str, data, *, names=None,
-           idem_key: str | None = None, chunk_size: int | None = None,
-           animation: str | None = None) -> tuple[dict, bool]:
+def submit(
+    settings: Settings,
+    store: Store,
+    queue,
+    owner: str,
+    data,
+    *,
+    names=None,
+    idem_key: str | None = None,
+    chunk_size: int | None = None,
+    animation: str | None = None,
+) -> tuple[dict, bool]:
     """Validate and enqueue a job. Returns (job row, created)."""
     spec = canonical_spec(data, names)
     cs = chunk_size or settings.chunk_size
@@ -286,10 +323,14 @@ def submit(settings: Settings, store: Store, queue, owner: str, data, *, names=N
         old = store.job_by_idem(owner, idem_key)
         if old is not None:
             if old["request_hash"] != req_hash:
-                raise IdempotencyMismatch("Idempotency-Key", "already used with a different request body")
+                raise IdempotencyMismatch(
+                    "Idempotency-Key", "already used with a different request body"
+                )
             return dict(old), False
     if store.active_jobs() >= settings.max_active_jobs:
-        raise QueueFull("queue", f"{settings.max_active_jobs} jobs are queued or running; retry later")
+        raise QueueFull(
+            "queue", f"{settings.max_active_jobs} jobs are queued or running; retry later"
+        )
     job_id = uuid.uuid4().hex
     folder = job_dir(settings, job_id)
     try:
@@ -298,15 +339,29 @@ def submit(settings: Settings, store: Store, queue, owner: str, data, *, names=N
         n = job.spec.frame_count()
         chunks = [list(range(i, min(i + cs, n))) for i in range(0, n, cs)]
         import sqlite3
+
         try:
-            store.insert_job({"id": job_id, "owner": owner, "name": job.spec.name, "spec": json.dumps(mat),
-                              "request_hash": req_hash, "idem_key": idem_key, "frames_total": n,
-                              "chunk_size": cs, "animation": animation}, chunks)
-        except sqlite3.IntegrityError:   # the same Idempotency-Key raced in
+            store.insert_job(
+                {
+                    "id": job_id,
+                    "owner": owner,
+                    "name": job.spec.name,
+                    "spec": json.dumps(mat),
+                    "request_hash": req_hash,
+                    "idem_key": idem_key,
+                    "frames_total": n,
+                    "chunk_size": cs,
+                    "animation": animation,
+                },
+                chunks,
+            )
+        except sqlite3.IntegrityError:  # the same Idempotency-Key raced in
             shutil.rmtree(folder, ignore_errors=True)
             old = store.job_by_idem(owner, idem_key)
             if old is None or old["request_hash"] != req_hash:
-                raise IdempotencyMismatch("Idempotency-Key", "already used with a different request body")
+                raise IdempotencyMismatch(
+                    "Idempotency-Key", "already used with a different request body"
+                )
             return dict(old), False
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
@@ -319,22 +374,32 @@ def submit(settings: Settings, store: Store, queue, owner: str, data, *, names=N
 def cancel(store: Store, job_id: str) -> bool:
     now = time.time()
     with store.tx() as c:
-        n = c.execute("UPDATE jobs SET state='cancelled', finished=? WHERE id=? AND state IN ('queued','running')",
-                      (now, job_id)).rowcount
+        n = c.execute(
+            "UPDATE jobs SET state='cancelled', finished=? WHERE id=? AND state IN ('queued','running')",
+            (now, job_id),
+        ).rowcount
         if n:
-            c.execute("UPDATE chunks SET state='cancelled', lease_until=NULL WHERE job_id=? "
-                      "AND state IN ('queued','running')", (job_id,))
+            c.execute(
+                "UPDATE chunks SET state='cancelled', lease_until=NULL WHERE job_id=? "
+                "AND state IN ('queued','running')",
+                (job_id,),
+            )
     return bool(n)
 
 
 def fail(store: Store, job_id: str, message: str) -> bool:
     now = time.time()
     with store.tx() as c:
-        n = c.execute("UPDATE jobs SET state='failed', error=?, finished=? WHERE id=? AND state IN ('queued','running')",
-                      (message, now, job_id)).rowcount
+        n = c.execute(
+            "UPDATE jobs SET state='failed', error=?, finished=? WHERE id=? AND state IN ('queued','running')",
+            (message, now, job_id),
+        ).rowcount
         if n:
-            c.execute("UPDATE chunks SET state='cancelled', lease_until=NULL WHERE job_id=? "
-                      "AND state IN ('queued','running')", (job_id,))
+            c.execute(
+                "UPDATE chunks SET state='cancelled', lease_until=NULL WHERE job_id=? "
+                "AND state IN ('queued','running')",
+                (job_id,),
+            )
     if n:
         log.warning("job %s failed: %s", job_id, message)
     return bool(n)
@@ -354,16 +419,24 @@ def finalize(settings: Settings, store: Store, job_id: str) -> bool:
     manifest = dict(parts[0])
     frames = {r["frame"]: r for p in parts for r in p["frames"]}
     manifest["frames"] = [frames[k] for k in sorted(frames)]
-    manifest["last_run"] = {"frames": len(frames), "chunks": len(parts),
-                            "seconds": round(sum(p["last_run"]["seconds"] for p in parts), 3),
-                            "cube_rebuilds": sum(p["last_run"]["cube_rebuilds"] for p in parts)}
-    manifest["service"] = {"job_id": job_id, "chunk_size": row["chunk_size"],
-                           "workers": sorted({c["worker"] for c in chunks if c["worker"]})}
+    manifest["last_run"] = {
+        "frames": len(frames),
+        "chunks": len(parts),
+        "seconds": round(sum(p["last_run"]["seconds"] for p in parts), 3),
+        "cube_rebuilds": sum(p["last_run"]["cube_rebuilds"] for p in parts),
+    }
+    manifest["service"] = {
+        "job_id": job_id,
+        "chunk_size": row["chunk_size"],
+        "workers": sorted({c["worker"] for c in chunks if c["worker"]}),
+    }
     if row["animation"]:
         manifest["animation"] = _animation(out, manifest, row["animation"])
     write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
-    n = store.x("UPDATE jobs SET state='done', finished=? WHERE id=? AND state='running'",
-                (time.time(), job_id)).rowcount
+    n = store.x(
+        "UPDATE jobs SET state='done', finished=? WHERE id=? AND state='running'",
+        (time.time(), job_id),
+    ).rowcount
     return bool(n)
 
 
@@ -383,7 +456,9 @@ def _animation(out: Path, manifest: dict, kind: str) -> str | None:
     buf = io.BytesIO()
     fmt = "WEBP" if kind == "webp" else "PNG"
     extra = {"lossless": False, "quality": 85} if kind == "webp" else {}
-    imgs[0].save(buf, format=fmt, save_all=True, append_images=imgs[1:], duration=1000 // 24, loop=0, **extra)
+    imgs[0].save(
+        buf, format=fmt, save_all=True, append_images=imgs[1:], duration=1000 // 24, loop=0, **extra
+    )
     write_bytes(out / name, buf.getvalue())
     return name
 
@@ -393,22 +468,32 @@ def reap(settings: Settings, store: Store, queue) -> int:
     max_attempts); finish jobs whose every chunk is done. Returns chunks requeued."""
     now = time.time()
     n = 0
-    for r in store.x("SELECT job_id, idx, attempts, frames FROM chunks WHERE state='running' AND lease_until<?",
-                     (now,)).fetchall():
+    for r in store.x(
+        "SELECT job_id, idx, attempts, frames FROM chunks WHERE state='running' AND lease_until<?",
+        (now,),
+    ).fetchall():
         if r["attempts"] >= settings.max_attempts:
             fr = json.loads(r["frames"])
-            fail(store, r["job_id"], f"chunk {r['idx']} (frames {fr[0]}-{fr[-1]} by index): its worker was "
-                                     f"lost {r['attempts']} times")
+            fail(
+                store,
+                r["job_id"],
+                f"chunk {r['idx']} (frames {fr[0]}-{fr[-1]} by index): its worker was "
+                f"lost {r['attempts']} times",
+            )
             continue
-        c = store.x("UPDATE chunks SET state='queued', lease_until=NULL, worker=NULL, progress=0 "
-                    "WHERE job_id=? AND idx=? AND state='running' AND lease_until<?",
-                    (r["job_id"], r["idx"], now)).rowcount
+        c = store.x(
+            "UPDATE chunks SET state='queued', lease_until=NULL, worker=NULL, progress=0 "
+            "WHERE job_id=? AND idx=? AND state='running' AND lease_until<?",
+            (r["job_id"], r["idx"], now),
+        ).rowcount
         if c:
             log.warning("job %s chunk %d: lease expired, requeued", r["job_id"], r["idx"])
             queue.render_chunk(r["job_id"], r["idx"])
             n += 1
     for r in store.x("SELECT id FROM jobs WHERE state='running'").fetchall():
-        left = store.x("SELECT COUNT(*) FROM chunks WHERE job_id=? AND state!='done'", (r["id"],)).fetchone()[0]
+        left = store.x(
+            "SELECT COUNT(*) FROM chunks WHERE job_id=? AND state!='done'", (r["id"],)
+        ).fetchone()[0]
         if left == 0:
             try:
                 finalize(settings, store, r["id"])
@@ -425,12 +510,14 @@ def start_reaper(settings: Settings, queue, stop: threading.Event) -> threading.
                 reap(settings, store, queue)
             except Exception:
                 log.exception("reaper")
+
     t = threading.Thread(target=loop, name="tsuya-reaper", daemon=True)
     t.start()
     return t
 
 
 # ================================================================ workers
+
 
 class _Stop(Exception):
     pass
@@ -446,8 +533,10 @@ class Worker:
         self.name = f"{socket.gethostname()}:{os.getpid()}"
         self.renderer = None
         self.jobs_seen: set[str] = set()
-        self.stopping = threading.Event()   # for the helper threads; set only outside signal handlers
-        self._signalled = False               # set by the signal handler (no locks there)
+        self.stopping = (
+            threading.Event()
+        )  # for the helper threads; set only outside signal handlers
+        self._signalled = False  # set by the signal handler (no locks there)
         self.current: tuple[str, int] | None = None
         self._lock = threading.Lock()
 
@@ -456,8 +545,10 @@ class Worker:
         with self._lock:
             cur = self.current
         if cur:
-            store.x("UPDATE chunks SET lease_until=? WHERE job_id=? AND idx=? AND worker=? AND state='running'",
-                    (time.time() + self.settings.lease_seconds, cur[0], cur[1], self.name))
+            store.x(
+                "UPDATE chunks SET lease_until=? WHERE job_id=? AND idx=? AND worker=? AND state='running'",
+                (time.time() + self.settings.lease_seconds, cur[0], cur[1], self.name),
+            )
 
     def _heartbeat(self):
         store = Store(self.settings.db_path)
@@ -471,17 +562,24 @@ class Worker:
     def run_chunk(self, job_id: str, idx: int) -> None:
         st, s = self.store, self.settings
         now = time.time()
-        claimed = st.x("UPDATE chunks SET state='running', attempts=attempts+1, lease_until=?, worker=?, "
-                       "progress=0, started=? WHERE job_id=? AND idx=? AND state='queued'",
-                       (now + s.lease_seconds, self.name, now, job_id, idx)).rowcount
+        claimed = st.x(
+            "UPDATE chunks SET state='running', attempts=attempts+1, lease_until=?, worker=?, "
+            "progress=0, started=? WHERE job_id=? AND idx=? AND state='queued'",
+            (now + s.lease_seconds, self.name, now, job_id, idx),
+        ).rowcount
         if not claimed:
             return  # done, cancelled, or taken by another worker: a duplicate message
         row = st.job(job_id)
         if row is None or row["state"] not in ACTIVE:
-            st.x("UPDATE chunks SET state='cancelled' WHERE job_id=? AND idx=? AND worker=?", (job_id, idx, self.name))
+            st.x(
+                "UPDATE chunks SET state='cancelled' WHERE job_id=? AND idx=? AND worker=?",
+                (job_id, idx, self.name),
+            )
             return
-        st.x("UPDATE jobs SET state='running', started=COALESCE(started, ?) WHERE id=? AND state='queued'",
-             (now, job_id))
+        st.x(
+            "UPDATE jobs SET state='running', started=COALESCE(started, ?) WHERE id=? AND state='queued'",
+            (now, job_id),
+        )
         chunk = st.x("SELECT * FROM chunks WHERE job_id=? AND idx=?", (job_id, idx)).fetchone()
         frames = json.loads(chunk["frames"])
         folder = job_dir(s, job_id)
@@ -498,8 +596,11 @@ class Worker:
             shutil.rmtree(work, ignore_errors=True)
 
             def progress(k, total):
-                n = st.x("UPDATE chunks SET progress=?, lease_until=? WHERE job_id=? AND idx=? AND worker=? "
-                         "AND state='running'", (k, time.time() + s.lease_seconds, job_id, idx, self.name)).rowcount
+                n = st.x(
+                    "UPDATE chunks SET progress=?, lease_until=? WHERE job_id=? AND idx=? AND worker=? "
+                    "AND state='running'",
+                    (k, time.time() + s.lease_seconds, job_id, idx, self.name),
+                ).rowcount
                 if not n:
                     raise _Stop()  # cancelled, or the lease went to another worker
 
@@ -509,8 +610,14 @@ class Worker:
                 r = st.x("SELECT state FROM jobs WHERE id=?", (job_id,)).fetchone()
                 return r is None or r["state"] not in ACTIVE
 
-            manifest = render_job(job, frames=frames, out_dir=work, renderer=self.renderer,
-                                  progress=progress, cancelled=cancelled)
+            manifest = render_job(
+                job,
+                frames=frames,
+                out_dir=work,
+                renderer=self.renderer,
+                progress=progress,
+                cancelled=cancelled,
+            )
             out = folder / "out"
             out.mkdir(parents=True, exist_ok=True)
             for rec in manifest["frames"]:
@@ -519,15 +626,19 @@ class Worker:
             (folder / "parts").mkdir(exist_ok=True)
             write_bytes(folder / "parts" / f"{idx}.json", json.dumps(manifest).encode())
             seconds = time.perf_counter() - t0
-            st.x("UPDATE chunks SET state='done', finished=?, seconds=?, progress=?, lease_until=NULL, worker=? "
-                 "WHERE job_id=? AND idx=? AND state IN ('queued','running')",
-                 (time.time(), seconds, len(frames), self.name, job_id, idx))
+            st.x(
+                "UPDATE chunks SET state='done', finished=?, seconds=?, progress=?, lease_until=NULL, worker=? "
+                "WHERE job_id=? AND idx=? AND state IN ('queued','running')",
+                (time.time(), seconds, len(frames), self.name, job_id, idx),
+            )
             finalize(s, st, job_id)
         except (Cancelled, _Stop):
             if self.stop_requested():  # shutting down: hand the chunk back, this try not counted
-                n = st.x("UPDATE chunks SET state='queued', attempts=attempts-1, lease_until=NULL, worker=NULL, "
-                         "progress=0 WHERE job_id=? AND idx=? AND worker=? AND state='running'",
-                         (job_id, idx, self.name)).rowcount
+                n = st.x(
+                    "UPDATE chunks SET state='queued', attempts=attempts-1, lease_until=NULL, worker=NULL, "
+                    "progress=0 WHERE job_id=? AND idx=? AND worker=? AND state='running'",
+                    (job_id, idx, self.name),
+                ).rowcount
                 if n:
                     self.queue.render_chunk(job_id, idx)
         except TsuyaError as e:  # bad input or the renderer's own error: deterministic, no retry
@@ -537,9 +648,11 @@ class Worker:
             if chunk["attempts"] >= s.max_attempts:
                 fail(st, job_id, f"chunk {idx}: {type(e).__name__}: {e}")
             else:
-                n = st.x("UPDATE chunks SET state='queued', lease_until=NULL, worker=NULL, progress=0 "
-                         "WHERE job_id=? AND idx=? AND worker=? AND state='running'",
-                         (job_id, idx, self.name)).rowcount
+                n = st.x(
+                    "UPDATE chunks SET state='queued', lease_until=NULL, worker=NULL, progress=0 "
+                    "WHERE job_id=? AND idx=? AND worker=? AND state='running'",
+                    (job_id, idx, self.name),
+                ).rowcount
                 if n:
                     self.queue.render_chunk(job_id, idx)
         finally:
@@ -557,14 +670,22 @@ class Worker:
         from ..runner import Renderer
 
         _WORKER = self
-        def on_signal(*_):  # a flag only: Event.set here could deadlock with an Event.wait it interrupted
+
+        def on_signal(
+            *_,
+        ):  # a flag only: Event.set here could deadlock with an Event.wait it interrupted
             self._signalled = True
+
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, on_signal)
         self.renderer = Renderer()
         info = self.renderer.info
-        log.warning("tsuya worker %s: GL_RENDERER %s (%s)", self.name,
-                    info.get("GL_RENDERER") if isinstance(info, dict) else info, self.renderer.fingerprint)
+        log.warning(
+            "tsuya worker %s: GL_RENDERER %s (%s)",
+            self.name,
+            info.get("GL_RENDERER") if isinstance(info, dict) else info,
+            self.renderer.fingerprint,
+        )
         threading.Thread(target=self._heartbeat, name="tsuya-heartbeat", daemon=True).start()
         reaper = start_reaper(self.settings, self.queue, self.stopping)
         blocking = bool(getattr(self.queue.storage, "blocking", False))
@@ -588,7 +709,9 @@ class Worker:
                 finally:
                     self.queue.ack(task)
                 if len(self.jobs_seen) >= self.settings.recycle_after:
-                    log.warning("tsuya worker %s: recycled after %d jobs", self.name, len(self.jobs_seen))
+                    log.warning(
+                        "tsuya worker %s: recycled after %d jobs", self.name, len(self.jobs_seen)
+                    )
                     code = 75
                     break
         finally:
@@ -599,13 +722,17 @@ class Worker:
 
 
 def run_worker(settings: Settings) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.WARNING,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
     Store(settings.db_path)
     return Worker(settings, make_queue(settings)).run()
 
 
 # ================================================================ previews
+
 
 class Previewer:
     """Synchronous one-frame renders in the API process, on one warm GL context of its own
@@ -626,6 +753,7 @@ class Previewer:
     def _start(self):
         from ..live import LiveRenderer
         from ..runner import Renderer
+
         try:
             self.renderer = Renderer()
             self.live = LiveRenderer(self.renderer, max_triangles=self.settings.max_triangles)
@@ -663,7 +791,9 @@ class Previewer:
         frames = job_frames(job.spec)
         if not 0 <= frame < len(frames):
             n = len(frames)
-            raise SpecError("frame", f"{frame} is not a frame index of the sequence's {n} frames (0-{n - 1})")
+            raise SpecError(
+                "frame", f"{frame} is not a frame index of the sequence's {n} frames (0-{n - 1})"
+            )
         pixels, _ = self.pool.submit(self.live.frame, job, frames[frame]).result()
         data_out = encode_png(pixels, fmt)
         if self.settings.preview_cache_entries > 0:

@@ -1,12 +1,12 @@
 """/metrics (Prometheus). Job, chunk and frame figures are read from the job table at
 scrape time (workers are other processes, maybe other machines); request and preview
 timings are this API process's own."""
+
 from __future__ import annotations
 
 from prometheus_client import CollectorRegistry, Histogram, generate_latest
 from prometheus_client.core import GaugeMetricFamily, SummaryMetricFamily, CounterMetricFamily
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
-
 
 
 class _TableCollector:
@@ -20,18 +20,24 @@ class _TableCollector:
             jobs.add_metric([s], n)
         yield jobs
         cc = st.store.chunk_counts()
-        chunks = GaugeMetricFamily("tsuya_chunks", "frame chunks (tasks) by state", labels=["state"])
+        chunks = GaugeMetricFamily(
+            "tsuya_chunks", "frame chunks (tasks) by state", labels=["state"]
+        )
         for s in ("queued", "running", "done", "cancelled"):
             chunks.add_metric([s], cc.get(s, 0))
         yield chunks
-        yield GaugeMetricFamily("tsuya_queue_depth", "chunks waiting for a worker", value=cc.get("queued", 0))
+        yield GaugeMetricFamily(
+            "tsuya_queue_depth", "chunks waiting for a worker", value=cc.get("queued", 0)
+        )
         try:
             pending = st.queue.pending_count()
         except Exception:
             pending = float("nan")
         yield GaugeMetricFamily("tsuya_huey_pending", "messages in the Huey queue", value=pending)
         n, secs = st.store.frame_stats()
-        s = SummaryMetricFamily("tsuya_frame_seconds", "render time per frame (chunk time / frames)")
+        s = SummaryMetricFamily(
+            "tsuya_frame_seconds", "render time per frame (chunk time / frames)"
+        )
         s.add_metric([], count_value=n, sum_value=secs)
         yield s
         yield CounterMetricFamily("tsuya_frames_rendered", "frames of finished chunks", value=n)
@@ -41,11 +47,20 @@ class Metrics:
     def __init__(self, state):
         self.registry = CollectorRegistry()
         self.registry.register(_TableCollector(state))
-        self.http = Histogram("tsuya_http_request_seconds", "HTTP requests", ["method", "route", "status"],
-                              registry=self.registry, buckets=(.005, .01, .025, .05, .1, .25, .5, 1, 2.5, 5, 10))
-        self.previews = Histogram("tsuya_preview_seconds", "POST /v1/preview latency", ["cache"],
-                                  registry=self.registry,
-                                  buckets=(.002, .005, .01, .025, .05, .1, .25, .5, 1, 2.5, 5))
+        self.http = Histogram(
+            "tsuya_http_request_seconds",
+            "HTTP requests",
+            ["method", "route", "status"],
+            registry=self.registry,
+            buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
+        )
+        self.previews = Histogram(
+            "tsuya_preview_seconds",
+            "POST /v1/preview latency",
+            ["cache"],
+            registry=self.registry,
+            buckets=(0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5),
+        )
 
     def request(self, method, route, status, seconds):
         self.http.labels(method, route, str(status)).observe(seconds)

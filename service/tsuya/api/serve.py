@@ -1,4 +1,5 @@
 """`tsuya serve` (the API plus embedded worker processes) and `tsuya worker`."""
+
 from __future__ import annotations
 
 import ctypes
@@ -32,8 +33,9 @@ class Supervisor:
 
     def _spawn(self) -> subprocess.Popen:
         env = {**os.environ, **self.settings.env()}
-        return subprocess.Popen([sys.executable, "-m", "tsuya.cli", "worker"], env=env,
-                                preexec_fn=_die_with_parent)
+        return subprocess.Popen(
+            [sys.executable, "-m", "tsuya.cli", "worker"], env=env, preexec_fn=_die_with_parent
+        )
 
     def start(self):
         self.procs = [self._spawn() for _ in range(self.n)]
@@ -63,14 +65,21 @@ def serve(settings: Settings) -> int:
 
     from .app import create_app
 
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
     settings.storage.mkdir(parents=True, exist_ok=True)
     app = create_app(settings)
     sup = Supervisor(settings, settings.workers)
     sup.start()
     try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning",
-                    timeout_graceful_shutdown=5)
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="warning",
+            timeout_graceful_shutdown=5,
+        )
     finally:
         sup.shutdown()
     return 0

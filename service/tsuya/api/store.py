@@ -11,6 +11,7 @@ Tables:
 Job states: queued, running, done, failed, cancelled. Chunk states: queued, running,
 done, cancelled.
 """
+
 from __future__ import annotations
 
 import json
@@ -55,7 +56,9 @@ class Store:
     def conn(self) -> sqlite3.Connection:
         c = getattr(self._local, "c", None)
         if c is None:
-            c = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
+            c = sqlite3.connect(
+                self.path, timeout=60, isolation_level=None, check_same_thread=False
+            )
             c.row_factory = sqlite3.Row
             c.execute("PRAGMA journal_mode=WAL")
             c.execute("PRAGMA synchronous=NORMAL")
@@ -75,8 +78,10 @@ class Store:
         return self.x("SELECT * FROM assets WHERE sha256=?", (sha,)).fetchone()
 
     def add_asset(self, sha: str, kind: str, ext: str, size: int, filename: str | None) -> bool:
-        cur = self.x("INSERT OR IGNORE INTO assets VALUES (?,?,?,?,?,?)",
-                     (sha, kind, ext, size, filename, time.time()))
+        cur = self.x(
+            "INSERT OR IGNORE INTO assets VALUES (?,?,?,?,?,?)",
+            (sha, kind, ext, size, filename, time.time()),
+        )
         return cur.rowcount == 1
 
     # ---------------------------------------------------------------- jobs
@@ -91,12 +96,27 @@ class Store:
 
     def insert_job(self, row: dict, chunks: list[list[int]]) -> None:
         with self.tx() as c:
-            c.execute("INSERT INTO jobs (id, owner, state, name, spec, request_hash, idem_key, frames_total,"
-                      " chunk_size, animation, created) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                      (row["id"], row["owner"], "queued", row["name"], row["spec"], row["request_hash"],
-                       row["idem_key"], row["frames_total"], row["chunk_size"], row["animation"], time.time()))
-            c.executemany("INSERT INTO chunks (job_id, idx, frames, state) VALUES (?,?,?,'queued')",
-                          [(row["id"], i, json.dumps(f)) for i, f in enumerate(chunks)])
+            c.execute(
+                "INSERT INTO jobs (id, owner, state, name, spec, request_hash, idem_key, frames_total,"
+                " chunk_size, animation, created) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (
+                    row["id"],
+                    row["owner"],
+                    "queued",
+                    row["name"],
+                    row["spec"],
+                    row["request_hash"],
+                    row["idem_key"],
+                    row["frames_total"],
+                    row["chunk_size"],
+                    row["animation"],
+                    time.time(),
+                ),
+            )
+            c.executemany(
+                "INSERT INTO chunks (job_id, idx, frames, state) VALUES (?,?,?,'queued')",
+                [(row["id"], i, json.dumps(f)) for i, f in enumerate(chunks)],
+            )
 
     def list_jobs(self, owner: str | None, state: str | None, limit: int, before: int | None):
         sql, args = "SELECT * FROM jobs WHERE 1=1", []
@@ -118,9 +138,17 @@ class Store:
         return self.x("SELECT * FROM chunks WHERE job_id=? ORDER BY idx", (job_id,)).fetchall()
 
     def frames_done(self, job_id: str) -> int:
-        rows = self.x("SELECT state, frames, progress FROM chunks WHERE job_id=?", (job_id,)).fetchall()
-        return sum(len(json.loads(r["frames"])) if r["state"] == "done" else
-                   r["progress"] if r["state"] == "running" else 0 for r in rows)
+        rows = self.x(
+            "SELECT state, frames, progress FROM chunks WHERE job_id=?", (job_id,)
+        ).fetchall()
+        return sum(
+            len(json.loads(r["frames"]))
+            if r["state"] == "done"
+            else r["progress"]
+            if r["state"] == "running"
+            else 0
+            for r in rows
+        )
 
     def counts_by_state(self) -> dict[str, int]:
         out = {s: 0 for s in JOB_STATES}
@@ -129,11 +157,16 @@ class Store:
         return out
 
     def chunk_counts(self) -> dict[str, int]:
-        return {r["state"]: r["n"] for r in self.x("SELECT state, COUNT(*) n FROM chunks GROUP BY state")}
+        return {
+            r["state"]: r["n"]
+            for r in self.x("SELECT state, COUNT(*) n FROM chunks GROUP BY state")
+        }
 
     def frame_stats(self) -> tuple[int, float]:
-        r = self.x("SELECT COALESCE(SUM(json_array_length(frames)),0) n, COALESCE(SUM(seconds),0) s "
-                   "FROM chunks WHERE state='done'").fetchone()
+        r = self.x(
+            "SELECT COALESCE(SUM(json_array_length(frames)),0) n, COALESCE(SUM(seconds),0) s "
+            "FROM chunks WHERE state='done'"
+        ).fetchone()
         return int(r["n"]), float(r["s"])
 
 

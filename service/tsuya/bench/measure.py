@@ -11,6 +11,7 @@ all RGBA channels, linear premultiplied (EXR) and in 8-bit steps (PNG), for inte
 pixels (fully covered, not next to a partly covered one) and silhouette pixels (the
 rest of the pixels either image covers).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -58,20 +59,33 @@ def run_job(renderer, folder: Path, spec: dict, out: str = "out") -> dict:
     stamps, enc = [], []
     with encode_timer(enc):
         t0 = time.perf_counter()
-        m = _runner.render_job(job, out_dir=folder / out, renderer=renderer,
-                               progress=lambda k, n: stamps.append(time.perf_counter()))
+        m = _runner.render_job(
+            job,
+            out_dir=folder / out,
+            renderer=renderer,
+            progress=lambda k, n: stamps.append(time.perf_counter()),
+        )
         total = time.perf_counter() - t0
     fr = m["frames"]
     n = len(fr)
     med = lambda key: statistics.median(r["timings_ms"][key] for r in fr[1:] or fr)
     steady = ((stamps[-1] - stamps[0]) / (n - 1) * 1e3) if n > 1 else total * 1e3
-    return {"job": job, "manifest": m, "frames": n,
-            "env_ms": med("env"), "draw_ms": med("draw"), "readback_ms": med("readback"),
-            "encode_ms": statistics.median(enc[1:] or enc), "frame_ms": steady,
-            "total_s": total, "rebuilds": m["last_run"]["cube_rebuilds"]}
+    return {
+        "job": job,
+        "manifest": m,
+        "frames": n,
+        "env_ms": med("env"),
+        "draw_ms": med("draw"),
+        "readback_ms": med("readback"),
+        "encode_ms": statistics.median(enc[1:] or enc),
+        "frame_ms": steady,
+        "total_s": total,
+        "rebuilds": m["last_run"]["cube_rebuilds"],
+    }
 
 
 # ------------------------------------------------------------------ reference
+
 
 def reference_frame(job) -> tuple[Frame, object]:
     """The float64 Frame of the job's frame 0 and the camera (exactly the runner's)."""
@@ -83,14 +97,28 @@ def reference_frame(job) -> tuple[Frame, object]:
     layers = []
     for i, h in enumerate(sp.highlights):
         hl = read_image(job.textures[i], field="hl").astype(np.float64)
-        bg = (read_image(job.backgrounds[i], field="bg").astype(np.float64) * h.background.intensity
-              if job.backgrounds[i] else np.asarray(h.background.color, np.float64))
+        bg = (
+            read_image(job.backgrounds[i], field="bg").astype(np.float64) * h.background.intensity
+            if job.backgrounds[i]
+            else np.asarray(h.background.color, np.float64)
+        )
         env = Environment(hl, tuple(h.footprint), job.paths[i].at(drx, dry), bg)
-        center = (mesh.positions.min(0) + mesh.positions.max(0)) / 2 if h.center == "auto" else np.asarray(h.center)
-        layers.append(Layer(env, np.asarray(center, np.float64), h.gamma, h.intensity, h.lookup, h.space))
+        center = (
+            (mesh.positions.min(0) + mesh.positions.max(0)) / 2
+            if h.center == "auto"
+            else np.asarray(h.center)
+        )
+        layers.append(
+            Layer(env, np.asarray(center, np.float64), h.gamma, h.intensity, h.lookup, h.space)
+        )
     c = sp.cel
-    frame = Frame(cam, direction(*f.light), Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade)),
-                  base_color=tuple(c.color), layers=layers)
+    frame = Frame(
+        cam,
+        direction(*f.light),
+        Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade)),
+        base_color=tuple(c.color),
+        layers=layers,
+    )
     return frame, mesh
 
 
@@ -115,8 +143,16 @@ _REF_CACHE: dict = {}
 def reference(job, scene: str, ss: int) -> dict:
     """The reference images of the job's frame 0 (cached by everything they depend on)."""
     sp = job.spec
-    key = (scene, tuple(sp.resolution), sp.highlights[0].footprint, sp.highlights[0].gamma, ss,
-           sp.camera.model_dump_json(), sp.sequence.model_dump_json(), sp.mesh.path if scene != "sphere" else "")
+    key = (
+        scene,
+        tuple(sp.resolution),
+        sp.highlights[0].footprint,
+        sp.highlights[0].gamma,
+        ss,
+        sp.camera.model_dump_json(),
+        sp.sequence.model_dump_json(),
+        sp.mesh.path if scene != "sphere" else "",
+    )
     if key not in _REF_CACHE:
         frame, mesh = reference_frame(job)
         if scene == "sphere":
@@ -141,7 +177,7 @@ def over_black8(premul: np.ndarray) -> np.ndarray:
 def _stats(d: np.ndarray) -> tuple[float, float, float]:
     if d.size == 0:
         return 0.0, 0.0, 0.0
-    return float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 99.9)), float(d.max())
+    return float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99.9)), float(d.max())
 
 
 def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") -> dict:
@@ -175,7 +211,9 @@ def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") ->
     if png_name:
         png, _ = read_pixels_raw(folder / out / png_name)
         png = png.astype(np.float64)
-        got8 = over_black8(np.concatenate([srgb_decode(png[..., :3]) * png[..., 3:4], png[..., 3:4]], -1))
+        got8 = over_black8(
+            np.concatenate([srgb_decode(png[..., :3]) * png[..., 3:4], png[..., 3:4]], -1)
+        )
         want8 = over_black8(ref["beauty"])
         cover = (ref["coverage"] > 0) | (got8[..., 3] > 0)
         d8 = np.abs(got8 - want8)

@@ -5,6 +5,7 @@ with a trivial shader, read back and encoded exactly as Tsuya encodes: half EXR 
 pyrender runs in a child process: its EGL platform shares the process's default EGL
 display with tsuya, and OffscreenRenderer.delete() terminates that display.
 """
+
 from __future__ import annotations
 
 import json
@@ -56,20 +57,27 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
     fbo = ctx.framebuffer([t_half, t_png], depth)
     out = folder / "floor"
     out.mkdir(exist_ok=True)
-    pool = [FrameArrays({"beauty": np.empty((h, w, 4), np.float16)}, np.empty((h, w, 4), np.uint8))
-            for _ in range(2)]
+    pool = [
+        FrameArrays({"beauty": np.empty((h, w, 4), np.float16)}, np.empty((h, w, 4), np.uint8))
+        for _ in range(2)
+    ]
     inflight = [None, None]
     stamps, draw, enc = [], [], []
     finish = finisher(ctx)
 
     def write(arrays, base):
         t = time.perf_counter()
-        r = _runner._write_frame(arrays, ["beauty"], base, {"Software": "tsuya bench floor"}, True, "zip", png_pool)
+        r = _runner._write_frame(
+            arrays, ["beauty"], base, {"Software": "tsuya bench floor"}, True, "zip", png_pool
+        )
         enc.append((time.perf_counter() - t) * 1e3)
         return r
 
     try:
-        with ThreadPoolExecutor(max_workers=1) as writer, ThreadPoolExecutor(max_workers=1) as png_pool:
+        with (
+            ThreadPoolExecutor(max_workers=1) as writer,
+            ThreadPoolExecutor(max_workers=1) as png_pool,
+        ):
             for k, f in enumerate(job_frames(sp)):
                 slot = k % 2
                 if inflight[slot] is not None:
@@ -83,7 +91,7 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
                 ctx.enable(moderngl.DEPTH_TEST)
                 fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
                 vao.render(moderngl.TRIANGLES)
-                finish()   # as the renderer waits: without the GIL, so the writer runs
+                finish()  # as the renderer waits: without the GIL, so the writer runs
                 fbo.read_into(pool[slot].exr["beauty"], attachment=0, components=4, dtype="f2")
                 fbo.read_into(pool[slot].png, attachment=1, components=4, dtype="f1")
                 draw.append((time.perf_counter() - t0) * 1e3)
@@ -97,9 +105,12 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
         for o in (vao, fbo, depth, t_half, t_png, vbo, ibo, prog):
             o.release()
     n = len(stamps)
-    return {"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3 if n > 1 else draw[0] + enc[0],
-            "draw_ms": float(np.median(draw[1:] or draw)), "encode_ms": float(np.median(enc[1:] or enc)),
-            "frames": n}
+    return {
+        "frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3 if n > 1 else draw[0] + enc[0],
+        "draw_ms": float(np.median(draw[1:] or draw)),
+        "encode_ms": float(np.median(enc[1:] or enc)),
+        "frames": n,
+    }
 
 
 PYRENDER_CHILD = r"""
@@ -163,15 +174,27 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
     out = folder / "pyrender"
     out.mkdir(exist_ok=True)
     np.savez(folder / "pyrender_mesh.npz", v=mesh.positions, f=mesh.faces, n=mesh.normals)
-    args = {"mesh": str(folder / "pyrender_mesh.npz"), "res": list(sp.resolution), "fov": sp.camera.fov,
-            "near": cam.near, "far": cam.far, "poses": poses, "light_pose": light_pose.tolist(),
-            "out": str(out)}
+    args = {
+        "mesh": str(folder / "pyrender_mesh.npz"),
+        "res": list(sp.resolution),
+        "fov": sp.camera.fov,
+        "near": cam.near,
+        "far": cam.far,
+        "poses": poses,
+        "light_pose": light_pose.tolist(),
+        "out": str(out),
+    }
     (folder / "pyrender_args.json").write_text(json.dumps(args))
     (folder / "pyrender_child.py").write_text(PYRENDER_CHILD)
     env = dict(os.environ, PYOPENGL_PLATFORM="egl")
     try:
-        p = subprocess.run([sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],
-                           capture_output=True, text=True, timeout=timeout, env=env)
+        p = subprocess.run(
+            [sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env=env,
+        )
     except subprocess.TimeoutExpired:
         return None
     if p.returncode != 0:

@@ -1,20 +1,54 @@
 """The bench report: Markdown, CSV and a time-against-error plot with the Pareto front."""
+
 from __future__ import annotations
 
 import csv
 import json
 from pathlib import Path
 
-COLUMNS = ["group", "scene", "triangles", "res", "env", "face_size", "aa", "frames", "frame_ms", "fps",
-           "env_ms", "draw_ms", "readback_ms", "encode_ms", "cube_rebuilds",
-           "rmse_int", "p999_int", "max_int", "rmse_sil", "p999_sil", "max_sil",
-           "rmse8_int", "p999_8_int", "max8_int", "rmse8_sil", "p999_8_sil", "max8_sil",
-           "interior_px", "ref_ss", "peer", "round", "p95_ms", "rss_mb_after", "rss_growth_mb"]
+COLUMNS = [
+    "group",
+    "scene",
+    "triangles",
+    "res",
+    "env",
+    "face_size",
+    "aa",
+    "frames",
+    "frame_ms",
+    "fps",
+    "env_ms",
+    "draw_ms",
+    "readback_ms",
+    "encode_ms",
+    "cube_rebuilds",
+    "rmse_int",
+    "p999_int",
+    "max_int",
+    "rmse_sil",
+    "p999_sil",
+    "max_sil",
+    "rmse8_int",
+    "p999_8_int",
+    "max8_int",
+    "rmse8_sil",
+    "p999_8_sil",
+    "max8_sil",
+    "interior_px",
+    "ref_ss",
+    "peer",
+    "round",
+    "p95_ms",
+    "rss_mb_after",
+    "rss_growth_mb",
+]
 
 
 def pareto(rows: list[dict], x="frame_ms", y="p999_int") -> set[int]:
     """Indices (into rows) of the points no other point beats on both x and y."""
-    pts = [(r[x], r[y], i) for i, r in enumerate(rows) if r.get(x) is not None and r.get(y) is not None]
+    pts = [
+        (r[x], r[y], i) for i, r in enumerate(rows) if r.get(x) is not None and r.get(y) is not None
+    ]
     front, best = set(), float("inf")
     for xv, yv, i in sorted(pts):
         if yv < best:
@@ -38,18 +72,56 @@ def _table(rows, cols, heads, fmt):
     return "\n".join(out)
 
 
-ERR_FMT = {"p999_int": 4, "rmse_int": 5, "max_int": 3, "rmse_sil": 4, "p999_sil": 3, "p999_8_int": 1,
-           "max8_int": 1, "p999_8_sil": 1, "rmse8_int": 2}
-SPEED_COLS = ["triangles", "res", "env", "aa", "frame_ms", "fps", "env_ms", "draw_ms", "readback_ms", "encode_ms"]
+ERR_FMT = {
+    "p999_int": 4,
+    "rmse_int": 5,
+    "max_int": 3,
+    "rmse_sil": 4,
+    "p999_sil": 3,
+    "p999_8_int": 1,
+    "max8_int": 1,
+    "p999_8_sil": 1,
+    "rmse8_int": 2,
+}
+SPEED_COLS = [
+    "triangles",
+    "res",
+    "env",
+    "aa",
+    "frame_ms",
+    "fps",
+    "env_ms",
+    "draw_ms",
+    "readback_ms",
+    "encode_ms",
+]
 SPEED_HEADS = ["tris", "res", "env", "AA", "ms/frame", "fps", "env", "draw", "readback", "encode"]
-ERR_COLS = ["rmse_int", "p999_int", "max_int", "rmse_sil", "p999_sil", "p999_8_int", "max8_int", "p999_8_sil"]
-ERR_HEADS = ["RMSE int", "p99.9 int", "max int", "RMSE sil", "p99.9 sil", "p99.9 int (8-bit)",
-             "max int (8-bit)", "p99.9 sil (8-bit)"]
+ERR_COLS = [
+    "rmse_int",
+    "p999_int",
+    "max_int",
+    "rmse_sil",
+    "p999_sil",
+    "p999_8_int",
+    "max8_int",
+    "p999_8_sil",
+]
+ERR_HEADS = [
+    "RMSE int",
+    "p99.9 int",
+    "max int",
+    "RMSE sil",
+    "p99.9 sil",
+    "p99.9 int (8-bit)",
+    "max int (8-bit)",
+    "p99.9 sil (8-bit)",
+]
 
 
 def plot(path: Path, rows: list[dict]) -> bool:
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
@@ -61,17 +133,39 @@ def plot(path: Path, rows: list[dict]) -> bool:
         pts = [r for r in sweep if r["aa"] == aa]
         if not pts:
             continue
-        ax.scatter([r["frame_ms"] for r in pts], [r["p999_int"] for r in pts], marker=mk, s=40,
-                   label=f"AA {aa}", alpha=0.8)
+        ax.scatter(
+            [r["frame_ms"] for r in pts],
+            [r["p999_int"] for r in pts],
+            marker=mk,
+            s=40,
+            label=f"AA {aa}",
+            alpha=0.8,
+        )
         for r in pts:
-            ax.annotate(r["env"].replace("cube", "c"), (r["frame_ms"], r["p999_int"]), fontsize=7,
-                        xytext=(3, 3), textcoords="offset points")
+            ax.annotate(
+                r["env"].replace("cube", "c"),
+                (r["frame_ms"], r["p999_int"]),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
     front = sorted((sweep[i] for i in pareto(sweep)), key=lambda r: r["frame_ms"])
     if front:
-        ax.step([r["frame_ms"] for r in front], [r["p999_int"] for r in front], where="post",
-                color="crimson", lw=1.5, label="Pareto front")
-        ax.scatter([r["frame_ms"] for r in front], [r["p999_int"] for r in front], s=120,
-                   facecolors="none", edgecolors="crimson")
+        ax.step(
+            [r["frame_ms"] for r in front],
+            [r["p999_int"] for r in front],
+            where="post",
+            color="crimson",
+            lw=1.5,
+            label="Pareto front",
+        )
+        ax.scatter(
+            [r["frame_ms"] for r in front],
+            [r["p999_int"] for r in front],
+            s=120,
+            facecolors="none",
+            edgecolors="crimson",
+        )
     res = sweep[0]["res"] if sweep else "?"
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -165,117 +259,204 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
     m = result["machine"]
     rows = result["rows"]
     gl = m["gl"]
-    L = [f"# Benchmarks{' (quick)' if result['quick'] else ''}", "",
-         f"Generated by `tsuya bench{' --quick' if result['quick'] else ''}` on {m['date']} in "
-         f"{result['seconds']:.0f} s. **Machine:** {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
-         f"{m['os']}. **GL:** `{gl.get('GL_RENDERER')}`, `{gl.get('GL_VERSION')}` ({gl.get('backend')}), "
-         f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.", "",
-         "Every row renders a turntable job through the real runner (`render_job`: cube rebuilt "
-         "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
-         "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
-         "wall time per frame (the first frame, which compiles shaders and uploads, is excluded); "
-         "env / draw / readback / encode are per-frame medians of the parts (encode runs in the "
-         "writer thread, overlapped with the next frame's render, so the parts add up to more "
-         "than ms/frame). Errors are of frame 0's files against the float64 reference "
-         "(`method.reference`: the analytic sphere, or ray casting for the head mesh, "
-         "`ref_ss`² samples per pixel): |Δ| over all RGBA channels, linear premultiplied from "
-         "the EXR, and in 8-bit sRGB steps (the PNG over black); **int** = interior pixels (fully "
-         "covered, not next to a partly covered one), **sil** = silhouette (the other covered "
-         "pixels). Run-to-run noise of the times is ±15-30 %: compare ratios within one run.", ""]
+    L = [
+        f"# Benchmarks{' (quick)' if result['quick'] else ''}",
+        "",
+        f"Generated by `tsuya bench{' --quick' if result['quick'] else ''}` on {m['date']} in "
+        f"{result['seconds']:.0f} s. **Machine:** {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
+        f"{m['os']}. **GL:** `{gl.get('GL_RENDERER')}`, `{gl.get('GL_VERSION')}` ({gl.get('backend')}), "
+        f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.",
+        "",
+        "Every row renders a turntable job through the real runner (`render_job`: cube rebuilt "
+        "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
+        "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
+        "wall time per frame (the first frame, which compiles shaders and uploads, is excluded); "
+        "env / draw / readback / encode are per-frame medians of the parts (encode runs in the "
+        "writer thread, overlapped with the next frame's render, so the parts add up to more "
+        "than ms/frame). Errors are of frame 0's files against the float64 reference "
+        "(`method.reference`: the analytic sphere, or ray casting for the head mesh, "
+        "`ref_ss`² samples per pixel): |Δ| over all RGBA channels, linear premultiplied from "
+        "the EXR, and in 8-bit sRGB steps (the PNG over black); **int** = interior pixels (fully "
+        "covered, not next to a partly covered one), **sil** = silhouette (the other covered "
+        "pixels). Run-to-run noise of the times is ±15-30 %: compare ratios within one run.",
+        "",
+    ]
     prs = _group(rows, "peers")
-    pe = {k: _median_row([r for r in prs if r.get("peer") == k]) for k in ("tsuya", "floor", "pyrender")}
+    pe = {
+        k: _median_row([r for r in prs if r.get("peer") == k])
+        for k in ("tsuya", "floor", "pyrender")
+    }
     if pe.get("tsuya"):
         t = pe["tsuya"]
         n_rounds = len({r.get("round", 0) for r in prs})
-        L += ["## Peers, same mesh, resolution and camera path", "",
-              f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
-              "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
-              "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
-              "(half + RGBA8) and encodes it exactly as Tsuya does (the runner's `_write_frame`, writer "
-              "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "
-              "readback), PNG with the same writer settings, one frame after another, in a child process. "
-              f"The three ran in {n_rounds} interleaved round(s); the table shows each one's median round.", "",
-              "| renderer | ms/frame | fps | draw | encode |", "|---|---|---|---|---|"]
+        L += [
+            "## Peers, same mesh, resolution and camera path",
+            "",
+            f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
+            "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
+            "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
+            "(half + RGBA8) and encodes it exactly as Tsuya does (the runner's `_write_frame`, writer "
+            "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "
+            "readback), PNG with the same writer settings, one frame after another, in a child process. "
+            f"The three ran in {n_rounds} interleaved round(s); the table shows each one's median round.",
+            "",
+            "| renderer | ms/frame | fps | draw | encode |",
+            "|---|---|---|---|---|",
+        ]
         for k in ("tsuya", "floor", "pyrender"):
             if pe.get(k):
                 r = pe[k]
-                L.append(f"| {k} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_f(r.get('draw_ms'))} | "
-                         f"{_f(r.get('encode_ms'))} |")
+                L.append(
+                    f"| {k} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_f(r.get('draw_ms'))} | "
+                    f"{_f(r.get('encode_ms'))} |"
+                )
         L.append("")
 
         def per_round(other, f):
             by = {r.get("round", 0): r for r in prs if r.get("peer") == other}
-            xs = [f(r, by[r.get("round", 0)]) for r in prs if r.get("peer") == "tsuya" and r.get("round", 0) in by]
+            xs = [
+                f(r, by[r.get("round", 0)])
+                for r in prs
+                if r.get("peer") == "tsuya" and r.get("round", 0) in by
+            ]
             return f" (rounds: {', '.join(f'{x:.2f}' for x in xs)})" if len(xs) > 1 else ""
 
         if pe.get("floor"):
-            L.append(f"- Tsuya / floor frame time: **{t['frame_ms'] / pe['floor']['frame_ms']:.2f}×** "
-                     "(target ≤ 1.3×)" + per_round("floor", lambda a, b: a["frame_ms"] / b["frame_ms"]))
+            L.append(
+                f"- Tsuya / floor frame time: **{t['frame_ms'] / pe['floor']['frame_ms']:.2f}×** "
+                "(target ≤ 1.3×)" + per_round("floor", lambda a, b: a["frame_ms"] / b["frame_ms"])
+            )
         if pe.get("pyrender"):
-            L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pe['pyrender']['fps']:.2f}×** (target ≥ 3×)"
-                     + per_round("pyrender", lambda a, b: a["fps"] / b["fps"]))
+            L.append(
+                f"- Tsuya fps / pyrender fps: **{t['fps'] / pe['pyrender']['fps']:.2f}×** (target ≥ 3×)"
+                + per_round("pyrender", lambda a, b: a["fps"] / b["fps"])
+            )
         else:
             L.append("- pyrender: not installed or failed, no ratio")
         L.append("")
     for pv in _group(rows, "preview"):
-        L += ["## Warm preview (256², cached mesh)", "",
-              f"The service's preview path in process (`live.LiveRenderer.frame` + `live.encode_png`, "
-              f"what `POST /v1/preview` runs; the HTTP layer is measured under load by "
-              f"tests/api/test_load.py): the {pv['triangles']}-triangle sphere, face size {pv['env']}, "
-              f"{pv['frames']} requests with new angles each, the first (build, {pv['first_ms']:.0f} ms) "
-              f"excluded. From request to PNG bytes: **p50 {pv['frame_ms']:.1f} ms**, p95 "
-              f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).", ""]
+        L += [
+            "## Warm preview (256², cached mesh)",
+            "",
+            f"The service's preview path in process (`live.LiveRenderer.frame` + `live.encode_png`, "
+            f"what `POST /v1/preview` runs; the HTTP layer is measured under load by "
+            f"tests/api/test_load.py): the {pv['triangles']}-triangle sphere, face size {pv['env']}, "
+            f"{pv['frames']} requests with new angles each, the first (build, {pv['first_ms']:.0f} ms) "
+            f"excluded. From request to PNG bytes: **p50 {pv['frame_ms']:.1f} ms**, p95 "
+            f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).",
+            "",
+        ]
     sweep = _group(rows, "sweep")
     if sweep:
         front = pareto(sweep)
         if has_plot:
             L += [f"![time against error]({name}.png)", ""]
-        L += [f"## Sphere sweep ({sweep[0]['res']}², {sweep[0]['triangles']} triangles)", "",
-              "Pareto-optimal rows (no other row is both faster and more accurate) are marked ★.", "",
-              _table([dict(r, env=("★ " if i in front else "") + r["env"]) for i, r in enumerate(sweep)],
-                     SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT), ""]
-    for g, title in (("tess", "Tessellation (512², cube 256, AA none)"),
-                     ("res", "Resolution"),
-                     ("head", "Head mesh (bumpy hair cap, γ 0.9; ray-cast reference)"),
-                     ("auto", "Automatic face size (default `face_size: auto`, tolerance 0.02)"),
-                     ("verify", "Automatic face size verified on scenes it was not fitted on")):
+        L += [
+            f"## Sphere sweep ({sweep[0]['res']}², {sweep[0]['triangles']} triangles)",
+            "",
+            "Pareto-optimal rows (no other row is both faster and more accurate) are marked ★.",
+            "",
+            _table(
+                [dict(r, env=("★ " if i in front else "") + r["env"]) for i, r in enumerate(sweep)],
+                SPEED_COLS + ERR_COLS,
+                SPEED_HEADS + ERR_HEADS,
+                ERR_FMT,
+            ),
+            "",
+        ]
+    for g, title in (
+        ("tess", "Tessellation (512², cube 256, AA none)"),
+        ("res", "Resolution"),
+        ("head", "Head mesh (bumpy hair cap, γ 0.9; ray-cast reference)"),
+        ("auto", "Automatic face size (default `face_size: auto`, tolerance 0.02)"),
+        ("verify", "Automatic face size verified on scenes it was not fitted on"),
+    ):
         gr = _group(rows, g)
         if gr:
-            L += [f"## {title}", "", _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT), ""]
+            L += [
+                f"## {title}",
+                "",
+                _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT),
+                "",
+            ]
     if result.get("model"):
         mod = result["model"]
         c = mod["coefficients"]
         fr = mod["fit_ratio_predicted_over_measured"]
-        L += ["## Cube-size error model", "",
-              f"`{mod['model']}` with a = {c['a']}, b = {c['b']}, α = {c['alpha']}, β = {c['beta']} "
-              f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
-              f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
-              f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/cube_model.json`; "
-              "`face_size: auto` picks the smallest power of two from 32 up to the shading resolution "
-              "(the faces sampled without mipmaps; the fit uses only those) whose prediction is within "
-              "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
-              "discretisation term alone is within it. The fit is scaled so that no fit point lies above "
-              "its prediction.", ""]
+        L += [
+            "## Cube-size error model",
+            "",
+            f"`{mod['model']}` with a = {c['a']}, b = {c['b']}, α = {c['alpha']}, β = {c['beta']} "
+            f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
+            f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
+            f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/cube_model.json`; "
+            "`face_size: auto` picks the smallest power of two from 32 up to the shading resolution "
+            "(the faces sampled without mipmaps; the fit uses only those) whose prediction is within "
+            "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
+            "discretisation term alone is within it. The fit is scaled so that no fit point lies above "
+            "its prediction.",
+            "",
+        ]
         if result.get("verify"):
-            L += ["| scene | res | AA | footprint | tolerance | chosen S | predicted p99.9 | measured p99.9 |",
-                  "|---|---|---|---|---|---|---|---|"]
+            L += [
+                "| scene | res | AA | footprint | tolerance | chosen S | predicted p99.9 | measured p99.9 |",
+                "|---|---|---|---|---|---|---|---|",
+            ]
             for v in result["verify"]:
-                L.append(f"| {v['scene']} | {v['res']} | {v['aa']} | {v['footprint']} | {v['tolerance']} | "
-                         f"{v['face_size']} | {v['predicted']:.4f} | {v['measured']:.4f} |")
+                L.append(
+                    f"| {v['scene']} | {v['res']} | {v['aa']} | {v['footprint']} | {v['tolerance']} | "
+                    f"{v['face_size']} | {v['predicted']:.4f} | {v['measured']:.4f} |"
+                )
             L.append("")
-            L.append("\nWhere the measured error is above the prediction (the head mesh at AA none), the scene's own error without any cube is as large: its direct lookup measures p99.9 0.067 at 512² (head table), aliasing of the bumpy cap, which no face size removes. `tests/test_bench.py` checks, on the head mesh and a supersampled flat-footprint sphere, that the chosen size measures at most 1.25 × max(tolerance, the direct lookup's error) and that half the size is predicted to miss.\n")
+            L.append(
+                "\nWhere the measured error is above the prediction (the head mesh at AA none), the scene's own error without any cube is as large: its direct lookup measures p99.9 0.067 at 512² (head table), aliasing of the bumpy cap, which no face size removes. `tests/test_bench.py` checks, on the head mesh and a supersampled flat-footprint sphere, that the chosen size measures at most 1.25 × max(tolerance, the direct lookup's error) and that half the size is predicted to miss.\n"
+            )
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:
-        L += ["## Scaling (cube 256, AA none, no error measured)", "",
-              _table(sc, ["group", "triangles", "res", "frames", "frame_ms", "fps", "draw_ms", "encode_ms",
-                          "rss_mb_after", "rss_growth_mb"],
-                     ["sweep", "tris", "res", "frames", "ms/frame", "fps", "draw", "encode", "RSS MB after",
-                      "RSS growth MB"], {}), ""]
+        L += [
+            "## Scaling (cube 256, AA none, no error measured)",
+            "",
+            _table(
+                sc,
+                [
+                    "group",
+                    "triangles",
+                    "res",
+                    "frames",
+                    "frame_ms",
+                    "fps",
+                    "draw_ms",
+                    "encode_ms",
+                    "rss_mb_after",
+                    "rss_growth_mb",
+                ],
+                [
+                    "sweep",
+                    "tris",
+                    "res",
+                    "frames",
+                    "ms/frame",
+                    "fps",
+                    "draw",
+                    "encode",
+                    "RSS MB after",
+                    "RSS growth MB",
+                ],
+                {},
+            ),
+            "",
+        ]
     if not result["quick"]:
         L += [PROFILE_NOTES]
-    L += ["## Tolerances checked by `tsuya bench --quick` (tests/test_bench.py)", "",
-          f"Interior pixels, linear RGBA (RMSE, p99.9); cube faces ≥ {TOLERANCE_MIN_FACE}. Speed is reported, "
-          "never asserted.", "", "| env | AA | RMSE | p99.9 |", "|---|---|---|---|"]
+    L += [
+        "## Tolerances checked by `tsuya bench --quick` (tests/test_bench.py)",
+        "",
+        f"Interior pixels, linear RGBA (RMSE, p99.9); cube faces ≥ {TOLERANCE_MIN_FACE}. Speed is reported, "
+        "never asserted.",
+        "",
+        "| env | AA | RMSE | p99.9 |",
+        "|---|---|---|---|",
+    ]
     for (mode, aa), (r_, p_) in TOLERANCES.items():
         L.append(f"| {mode} (sphere) | {aa} | {r_} | {p_} |")
     for aa, (r_, p_) in TOLERANCES_HEAD.items():

@@ -4,6 +4,7 @@ Every row renders a job through the real runner (tsuya.runner.render_job) on one
 context and measures frame 0's files against the float64 reference. `--quick` is the CI
 smoke run (256², a few settings, under a minute); the full run takes several minutes.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,12 @@ from ..cubesize import MODEL_FILE, CubeModel, SIZES
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
 # From the measured full run with a margin of about 1.5x (docs/benchmarks.md).
 TOLERANCES = {
-    ("cube", "none"): (0.006, 0.070), ("cube", "msaa"): (0.006, 0.070), ("cube", "ssaa"): (0.004, 0.050),
-    ("direct", "none"): (0.004, 0.040), ("direct", "msaa"): (0.004, 0.040), ("direct", "ssaa"): (0.002, 0.020),
+    ("cube", "none"): (0.006, 0.070),
+    ("cube", "msaa"): (0.006, 0.070),
+    ("cube", "ssaa"): (0.004, 0.050),
+    ("direct", "none"): (0.004, 0.040),
+    ("direct", "msaa"): (0.004, 0.040),
+    ("direct", "ssaa"): (0.002, 0.020),
 }
 # the head mesh: its bumpy cap and part boundaries alias at aa none whatever the lookup
 # (direct measured p99.9 0.067 at 512², 0.099 at 256²)
@@ -35,7 +40,9 @@ TOLERANCES_HEAD = {"none": (0.013, 0.15), "msaa": (0.013, 0.15), "ssaa": (0.008,
 # cube faces below 64 add their own discretisation on top: not held to the table above
 TOLERANCE_MIN_FACE = 64
 
-ENVS = [{"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)] + [{"mode": "direct"}]
+ENVS = [{"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)] + [
+    {"mode": "direct"}
+]
 AAS = [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}]
 
 
@@ -63,28 +70,61 @@ class Bench:
         shutil.rmtree(self.work, ignore_errors=True)
 
     # -------------------------------------------------------------- one row
-    def row(self, group: str, scene: str, res: int, env: dict, aa: dict, frames: int, level: int = 6,
-            ss: int | None = 3, footprint=(0.3, 0.3), **extra) -> dict:
+    def row(
+        self,
+        group: str,
+        scene: str,
+        res: int,
+        env: dict,
+        aa: dict,
+        frames: int,
+        level: int = 6,
+        ss: int | None = 3,
+        footprint=(0.3, 0.3),
+        **extra,
+    ) -> dict:
         folder = self.work / scene
-        spec = scenes.job_spec(folder, scene, res, env, aa, frames, level=level, footprint=footprint)
+        spec = scenes.job_spec(
+            folder, scene, res, env, aa, frames, level=level, footprint=footprint
+        )
         shutil.rmtree(folder / "out", ignore_errors=True)
         r = measure.run_job(self.renderer, folder, spec)
         m = r["manifest"]
-        row = {"group": group, "scene": scene, "triangles": m["mesh"]["faces"], "res": res,
-               "env": _env_name(env) if env.get("face_size") != "auto" else f"auto{m['env']['face_size']}",
-               "face_size": m["env"].get("face_size"), "aa": _aa_name(aa), "frames": r["frames"],
-               **{k: round(r[k], 3) for k in ("env_ms", "draw_ms", "readback_ms", "encode_ms", "frame_ms")},
-               "fps": round(1e3 / r["frame_ms"], 2), "cube_rebuilds": r["rebuilds"],
-               "footprint": min(footprint), **extra}
+        row = {
+            "group": group,
+            "scene": scene,
+            "triangles": m["mesh"]["faces"],
+            "res": res,
+            "env": _env_name(env)
+            if env.get("face_size") != "auto"
+            else f"auto{m['env']['face_size']}",
+            "face_size": m["env"].get("face_size"),
+            "aa": _aa_name(aa),
+            "frames": r["frames"],
+            **{
+                k: round(r[k], 3)
+                for k in ("env_ms", "draw_ms", "readback_ms", "encode_ms", "frame_ms")
+            },
+            "fps": round(1e3 / r["frame_ms"], 2),
+            "cube_rebuilds": r["rebuilds"],
+            "footprint": min(footprint),
+            **extra,
+        }
         if ss:
             t = time.perf_counter()
-            row.update({k: (round(v, 6) if isinstance(v, float) else v)
-                        for k, v in measure.errors(folder, r, scene, ss).items()})
+            row.update(
+                {
+                    k: (round(v, 6) if isinstance(v, float) else v)
+                    for k, v in measure.errors(folder, r, scene, ss).items()
+                }
+            )
             row["ref_ss"] = ss
             row["error_s"] = round(time.perf_counter() - t, 2)
         self.rows.append(row)
-        self.log(f"  {group:<8} {scene:<6} {row['triangles']:>7} {res:>5} {row['env']:<9} {row['aa']:<6} "
-                 f"{row['frame_ms']:8.1f} ms/frame  p99.9 {row.get('p999_int', float('nan')):.4f}")
+        self.log(
+            f"  {group:<8} {scene:<6} {row['triangles']:>7} {res:>5} {row['env']:<9} {row['aa']:<6} "
+            f"{row['frame_ms']:8.1f} ms/frame  p99.9 {row.get('p999_int', float('nan')):.4f}"
+        )
         return row
 
     # -------------------------------------------------------------- sweeps
@@ -109,12 +149,21 @@ class Bench:
                     self.row("res", "sphere", r_, env, aa, n, level=6, ss=ss)
         self.log("head mesh (ray-cast reference)")
         hres = 256 if q else 512
-        for env in ([ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]):
-            for aa in ([AAS[0]] if q else [AAS[0], AAS[2]]):
+        for env in [ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]:
+            for aa in [AAS[0]] if q else [AAS[0], AAS[2]]:
                 self.row("head", "head", hres, env, aa, nf, ss=3 if q else 3)
         self.log("auto face size")
         for scene, r_ in (("sphere", res), ("head", hres)):
-            self.row("auto", scene, r_, {"mode": "cube", "face_size": "auto"}, AAS[0], nf, level=level, ss=3)
+            self.row(
+                "auto",
+                scene,
+                r_,
+                {"mode": "cube", "face_size": "auto"},
+                AAS[0],
+                nf,
+                level=level,
+                ss=3,
+            )
 
     def peers(self):
         """Tsuya, the floor and pyrender on one job, in interleaved rounds (3, or 1 when
@@ -122,25 +171,61 @@ class Bench:
         q = self.quick
         res, level, nf = (256, 5, 6) if q else (1024, 6, 16)
         rounds = 1 if q else 3
-        self.log(f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG), {rounds} rounds")
+        self.log(
+            f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG), {rounds} rounds"
+        )
         folder = self.work / "peers"
         spec = scenes.job_spec(folder, "sphere", res, ENVS[3], AAS[0], nf, level=level)
         for k in range(rounds):
-            ts = self.row("peers", "sphere", res, ENVS[3], AAS[0], nf, level=level, ss=None, peer="tsuya",
-                          round=k)
-            base = {"group": "peers", "scene": "sphere", "triangles": ts["triangles"], "res": res, "aa": "-",
-                    "round": k}
+            ts = self.row(
+                "peers",
+                "sphere",
+                res,
+                ENVS[3],
+                AAS[0],
+                nf,
+                level=level,
+                ss=None,
+                peer="tsuya",
+                round=k,
+            )
+            base = {
+                "group": "peers",
+                "scene": "sphere",
+                "triangles": ts["triangles"],
+                "res": res,
+                "aa": "-",
+                "round": k,
+            }
             fl = peers.floor_run(self.renderer, folder, spec)
-            self.rows.append({**base, "env": "floor", "peer": "floor", "frames": fl["frames"],
-                              "frame_ms": round(fl["frame_ms"], 3), "draw_ms": round(fl["draw_ms"], 3),
-                              "encode_ms": round(fl["encode_ms"], 3), "fps": round(1e3 / fl["frame_ms"], 2)})
+            self.rows.append(
+                {
+                    **base,
+                    "env": "floor",
+                    "peer": "floor",
+                    "frames": fl["frames"],
+                    "frame_ms": round(fl["frame_ms"], 3),
+                    "draw_ms": round(fl["draw_ms"], 3),
+                    "encode_ms": round(fl["encode_ms"], 3),
+                    "fps": round(1e3 / fl["frame_ms"], 2),
+                }
+            )
             self.log(f"  floor {fl['frame_ms']:.1f} ms/frame")
             pr = peers.pyrender_run(folder, spec)
             if pr:
-                self.rows.append({**base, "env": "pyrender", "aa": "msaa4", "peer": "pyrender",
-                                  "frames": pr["frames"], "frame_ms": round(pr["frame_ms"], 3),
-                                  "draw_ms": round(pr["draw_ms"], 3), "encode_ms": round(pr["encode_ms"], 3),
-                                  "fps": round(1e3 / pr["frame_ms"], 2)})
+                self.rows.append(
+                    {
+                        **base,
+                        "env": "pyrender",
+                        "aa": "msaa4",
+                        "peer": "pyrender",
+                        "frames": pr["frames"],
+                        "frame_ms": round(pr["frame_ms"], 3),
+                        "draw_ms": round(pr["draw_ms"], 3),
+                        "encode_ms": round(pr["encode_ms"], 3),
+                        "fps": round(1e3 / pr["frame_ms"], 2),
+                    }
+                )
                 self.log(f"  pyrender {pr['frame_ms']:.1f} ms/frame")
 
     def preview(self):
@@ -153,24 +238,45 @@ class Bench:
         n = 10 if self.quick else 60
         self.log(f"preview: 256², {n} requests")
         folder = self.work / "preview"
-        spec = scenes.job_spec(folder, "sphere", 256, {"mode": "cube", "face_size": "auto"}, AAS[0], 1,
-                               level=6, exr=False)
+        spec = scenes.job_spec(
+            folder,
+            "sphere",
+            256,
+            {"mode": "cube", "face_size": "auto"},
+            AAS[0],
+            1,
+            level=6,
+            exr=False,
+        )
         job = parse_spec(spec, folder)
         live = LiveRenderer(self.renderer)
         ms = []
         try:
             for k in range(n + 1):
                 t = time.perf_counter()
-                png, info = live.frame(job, FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0)))
+                png, info = live.frame(
+                    job, FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0))
+                )
                 encode_png(png)
                 ms.append((time.perf_counter() - t) * 1e3)
         finally:
             live.release()
         warm = np.array(ms[1:])
-        self.rows.append({"group": "preview", "scene": "sphere", "triangles": 20 * 4 ** 6,   # the level-6 icosphere
-                          "res": 256, "env": f"auto{info['face_size']}", "aa": "none", "frames": n,
-                          "frame_ms": round(float(np.median(warm)), 3), "fps": round(1e3 / float(np.median(warm)), 2),
-                          "p95_ms": round(float(np.percentile(warm, 95)), 3), "first_ms": round(ms[0], 1)})
+        self.rows.append(
+            {
+                "group": "preview",
+                "scene": "sphere",
+                "triangles": 20 * 4**6,  # the level-6 icosphere
+                "res": 256,
+                "env": f"auto{info['face_size']}",
+                "aa": "none",
+                "frames": n,
+                "frame_ms": round(float(np.median(warm)), 3),
+                "fps": round(1e3 / float(np.median(warm)), 2),
+                "p95_ms": round(float(np.percentile(warm, 95)), 3),
+                "first_ms": round(ms[0], 1),
+            }
+        )
         self.log(f"  preview p50 {np.median(warm):.1f} ms, p95 {np.percentile(warm, 95):.1f} ms")
 
     def scaling(self):
@@ -183,7 +289,9 @@ class Bench:
         for lv in (3, 5, 7, 8):
             self.row("tris", "sphere", 1024, ENVS[3], AAS[0], 4, level=lv, ss=None)
         for r_ in (256, 4096):
-            self.row("scale_res", "sphere", r_, ENVS[3], AAS[0], 3 if r_ > 2048 else 6, level=6, ss=None)
+            self.row(
+                "scale_res", "sphere", r_, ENVS[3], AAS[0], 3 if r_ > 2048 else 6, level=6, ss=None
+            )
 
     # -------------------------------------------------------------- cube-size model
     def fit_model(self) -> dict:
@@ -192,12 +300,20 @@ class Bench:
         pts = []
         for fp in (0.15, 0.3):
             for n in (128, 256, 512, 1024):
-                for s in (s for s in SIZES[:6] if s <= n):   # the sizes auto chooses from
-                    r = self.row("fit", "sphere", n, {"mode": "cube", "face_size": s}, AAS[0], 1, level=6,
-                                 ss=3 if n <= 512 else 2, footprint=(fp, fp))
+                for s in (s for s in SIZES[:6] if s <= n):  # the sizes auto chooses from
+                    r = self.row(
+                        "fit",
+                        "sphere",
+                        n,
+                        {"mode": "cube", "face_size": s},
+                        AAS[0],
+                        1,
+                        level=6,
+                        ss=3 if n <= 512 else 2,
+                        footprint=(fp, fp),
+                    )
                     pts.append((s, n, fp, r["p999_int"]))
         return fit_points(np.array(pts, float))
-
 
     def verify_model(self, model: dict):
         """Auto choices on scenes the model was not fitted on: the head mesh, SSAA, footprints."""
@@ -206,17 +322,37 @@ class Bench:
         self.log("auto face size, verified off the fit scene")
         m = CubeModel(**model["coefficients"])
         out = []
-        for scene, res, aa, fp, tol in (("head", 512, AAS[0], (0.3, 0.3), 0.03),
-                                        ("head", 512, AAS[2], (0.2, 0.2), 0.02),
-                                        ("sphere", 384, AAS[2], (0.5, 0.25), 0.02),
-                                        ("head", 1024, AAS[0], (0.15, 0.15), 0.02)):
+        for scene, res, aa, fp, tol in (
+            ("head", 512, AAS[0], (0.3, 0.3), 0.03),
+            ("head", 512, AAS[2], (0.2, 0.2), 0.02),
+            ("sphere", 384, AAS[2], (0.5, 0.25), 0.02),
+            ("head", 1024, AAS[0], (0.15, 0.15), 0.02),
+        ):
             k = 2 if aa["mode"] == "ssaa" else 1
             ch = choose_face_size(res * k, [min(fp)], tol, m)
-            r = self.row("verify", scene, res, {"mode": "cube", "face_size": ch["face_size"]}, aa, 1,
-                         ss=3 if res <= 512 else 2, footprint=fp)
-            out.append({"scene": scene, "res": res, "aa": _aa_name(aa), "footprint": fp, "tolerance": tol,
-                        "face_size": ch["face_size"], "predicted": ch["predicted_p999"],
-                        "measured": r["p999_int"], "met_predicted": ch["met"]})
+            r = self.row(
+                "verify",
+                scene,
+                res,
+                {"mode": "cube", "face_size": ch["face_size"]},
+                aa,
+                1,
+                ss=3 if res <= 512 else 2,
+                footprint=fp,
+            )
+            out.append(
+                {
+                    "scene": scene,
+                    "res": res,
+                    "aa": _aa_name(aa),
+                    "footprint": fp,
+                    "tolerance": tol,
+                    "face_size": ch["face_size"],
+                    "predicted": ch["predicted_p999"],
+                    "measured": r["p999_int"],
+                    "met_predicted": ch["met"],
+                }
+            )
         return out
 
 
@@ -230,27 +366,40 @@ def fit_points(P: np.ndarray) -> dict:
         m = CubeModel(*np.exp(c[:2]), c[2], c[3])
         return [np.log(m.predict(s, n, w)) - np.log(e) for s, n, w, e in P]
 
-    sol = least_squares(resid, x0=[np.log(9.0), np.log(12.0), 1.5, 0.3],
-                        bounds=([-10, -10, 0.1, 0.0], [10, 10, 4.0, 2.0]))
+    sol = least_squares(
+        resid,
+        x0=[np.log(9.0), np.log(12.0), 1.5, 0.3],
+        bounds=([-10, -10, 0.1, 0.0], [10, 10, 4.0, 2.0]),
+    )
     a, b = np.exp(sol.x[:2])
     # scaled up to bound every fit point: the tolerance is a bound, not a typical error
     m = CubeModel(a, b, sol.x[2], sol.x[3])
     k = max(e / m.predict(s, n, w) for s, n, w, e in P)
-    coef = {"a": round(float(a * k), 4), "b": round(float(b * k), 4), "alpha": round(float(sol.x[2]), 4),
-            "beta": round(float(sol.x[3]), 4)}
+    coef = {
+        "a": round(float(a * k), 4),
+        "b": round(float(b * k), 4),
+        "alpha": round(float(sol.x[2]), 4),
+        "beta": round(float(sol.x[3]), 4),
+    }
     m = CubeModel(**coef)
     rel = [m.predict(s, n, w) / e for s, n, w, e in P]
-    return {"model": "p999 = sqrt((a/n)^2 + (b * S^-alpha * w^-beta)^2)", "coefficients": coef,
-            "fitted_on": f"sphere scene (level 6, distance {scenes.CAMERA_DISTANCE}, fov {scenes.FOV}), "
-                         f"aa none, n 128-1024, S 32-1024, w 0.15/0.3; {len(P)} points",
-            "fit_ratio_predicted_over_measured": {"min": round(min(rel), 3), "max": round(max(rel), 3),
-                                                  "median": round(float(np.median(rel)), 3)}}
+    return {
+        "model": "p999 = sqrt((a/n)^2 + (b * S^-alpha * w^-beta)^2)",
+        "coefficients": coef,
+        "fitted_on": f"sphere scene (level 6, distance {scenes.CAMERA_DISTANCE}, fov {scenes.FOV}), "
+        f"aa none, n 128-1024, S 32-1024, w 0.15/0.3; {len(P)} points",
+        "fit_ratio_predicted_over_measured": {
+            "min": round(min(rel), 3),
+            "max": round(max(rel), 3),
+            "median": round(float(np.median(rel)), 3),
+        },
+    }
 
 
 def _rss_mb() -> float:
     try:
         with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
     except OSError:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
@@ -264,13 +413,21 @@ def machine(renderer) -> dict:
                 break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "os": platform.platform(), "gl": renderer.info, "fingerprint": renderer.fingerprint,
-            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "unset"),
-            "date": time.strftime("%Y-%m-%d %H:%M")}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "os": platform.platform(),
+        "gl": renderer.info,
+        "fingerprint": renderer.fingerprint,
+        "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "unset"),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
 
 
-def run(out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print) -> dict:
+def run(
+    out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print
+) -> dict:
     """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
     from . import report
 
@@ -287,14 +444,21 @@ def run(out: Path, quick: bool = False, fit: bool = False, scaling: bool | None 
             model = b.fit_model()
             (MODEL_FILE).write_text(json.dumps(model, indent=1) + "\n")
             from ..cubesize import load_model
+
             load_model.cache_clear()
             verify = b.verify_model(model)
         if scaling if scaling is not None else not quick:
             b.scaling()
         elapsed = time.perf_counter() - t0
-        result = {"machine": info, "quick": quick, "rows": b.rows, "model": model, "verify": verify,
-                  "tolerances": {f"{k[0]}/{k[1]}": v for k, v in TOLERANCES.items()},
-                  "seconds": round(elapsed, 1)}
+        result = {
+            "machine": info,
+            "quick": quick,
+            "rows": b.rows,
+            "model": model,
+            "verify": verify,
+            "tolerances": {f"{k[0]}/{k[1]}": v for k, v in TOLERANCES.items()},
+            "seconds": round(elapsed, 1),
+        }
         report.write(out, result)
         return result
     finally:
@@ -313,8 +477,10 @@ def check_tolerances(rows: list[dict]) -> list[str]:
         aa = r["aa"].rstrip("0123456789")
         tr, tp = TOLERANCES_HEAD[aa] if r["scene"] == "head" else TOLERANCES[(mode, aa)]
         if r["rmse_int"] > tr or r["p999_int"] > tp or not r.get("finite", True):
-            bad.append(f"{r['group']} {r['scene']} {r['res']} {r['env']} {r['aa']}: rmse {r['rmse_int']} "
-                       f"(tol {tr}), p99.9 {r['p999_int']} (tol {tp})")
+            bad.append(
+                f"{r['group']} {r['scene']} {r['res']} {r['env']} {r['aa']}: rmse {r['rmse_int']} "
+                f"(tol {tr}), p99.9 {r['p999_int']} (tol {tp})"
+            )
     return bad
 
 

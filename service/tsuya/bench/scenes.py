@@ -9,6 +9,7 @@ One highlight layer (a soft ellipse with a notch, float EXR) over a lat-long gra
 background (float EXR); inline keys move it with Δry, so the dynamic cube is rebuilt
 every frame of a turntable, as in the full method.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,7 +19,7 @@ import trimesh
 
 from ..io.images import write_exr
 
-CAMERA_DISTANCE = 5.0   # the sphere covers about half the frame at fov 30
+CAMERA_DISTANCE = 5.0  # the sphere covers about half the frame at fov 30
 FOV = 30.0
 
 
@@ -45,7 +46,10 @@ def gradient_background(h: int = 64, w: int = 128) -> np.ndarray:
 def write_obj(path: Path, v: np.ndarray, f: np.ndarray, vn: np.ndarray) -> Path:
     lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in np.asarray(v, np.float64).tolist()]
     lines += [f"vn {x!r} {y!r} {z!r}" for x, y, z in np.asarray(vn, np.float64).tolist()]
-    lines += [f"f {a + 1}//{a + 1} {b + 1}//{b + 1} {c + 1}//{c + 1}" for a, b, c in np.asarray(f).tolist()]
+    lines += [
+        f"f {a + 1}//{a + 1} {b + 1}//{b + 1} {c + 1}//{c + 1}"
+        for a, b, c in np.asarray(f).tolist()
+    ]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -61,7 +65,11 @@ def head_mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from ..demo import head_scene
 
     m = trimesh.util.concatenate(list(head_scene().geometry.values()))
-    return np.asarray(m.vertices, np.float64), np.asarray(m.faces), np.asarray(m.vertex_normals, np.float64)
+    return (
+        np.asarray(m.vertices, np.float64),
+        np.asarray(m.faces),
+        np.asarray(m.vertex_normals, np.float64),
+    )
 
 
 def write_assets(folder: Path) -> Path:
@@ -84,14 +92,31 @@ def keys(footprint_u: float = 0.3) -> dict:
     """u follows Δry (a quarter turn of u per half turn of Δry), v a little with Δrx."""
     ks = []
     for dry in (-180.0, -90.0, 0.0, 90.0):
-        ks.append({"view": {"rx": 0.0, "ry": 0.0}, "light": {"rx": 0.0, "ry": dry},
-                   "u": 0.5 + dry / 720.0, "v": 0.5})
+        ks.append(
+            {
+                "view": {"rx": 0.0, "ry": 0.0},
+                "light": {"rx": 0.0, "ry": dry},
+                "u": 0.5 + dry / 720.0,
+                "v": 0.5,
+            }
+        )
     return {"interpolation": "linear", "v_range": [0.3, 0.7], "keys": ks}
 
 
-def job_spec(folder: Path, scene: str, res: int, env: dict, aa: dict, frames: int,
-             level: int = 6, footprint=(0.3, 0.3), degrees_per_frame: float = 3.0,
-             exr: bool = True, png: bool = True, gamma: float | None = None) -> dict:
+def job_spec(
+    folder: Path,
+    scene: str,
+    res: int,
+    env: dict,
+    aa: dict,
+    frames: int,
+    level: int = 6,
+    footprint=(0.3, 0.3),
+    degrees_per_frame: float = 3.0,
+    exr: bool = True,
+    png: bool = True,
+    gamma: float | None = None,
+) -> dict:
     """The bench job: a turntable of `frames` frames, `degrees_per_frame` apart."""
     write_assets(folder)
     mesh = mesh_file(folder, scene, level)
@@ -99,15 +124,33 @@ def job_spec(folder: Path, scene: str, res: int, env: dict, aa: dict, frames: in
     if scene == "sphere":
         cam["distance"] = CAMERA_DISTANCE
     return {
-        "name": "bench", "mesh": {"path": mesh}, "resolution": [res, res],
-        "camera": cam, "light": {"rx": -10.0, "ry": 80.0},
-        "sequence": {"kind": "turntable", "frames": frames, "start": 20.0,
-                     "degrees": degrees_per_frame * frames},
+        "name": "bench",
+        "mesh": {"path": mesh},
+        "resolution": [res, res],
+        "camera": cam,
+        "light": {"rx": -10.0, "ry": 80.0},
+        "sequence": {
+            "kind": "turntable",
+            "frames": frames,
+            "start": 20.0,
+            "degrees": degrees_per_frame * frames,
+        },
         "cel": {"threshold": 0.0, "softness": 0.05, "base": "color", "color": [1.0, 1.0, 1.0]},
-        "highlights": [{"texture": "hl.exr", "footprint": list(footprint), "keys": keys(),
-                        "gamma": (1.0 if scene == "sphere" else 0.9) if gamma is None else gamma,
-                        "background": {"image": "bg.exr"}}],
-        "env": env, "aa": aa,
-        "outputs": {"dir": "out", "name": "f", "exr": {"aovs": []} if exr else None,
-                    "png": {"bits": 8} if png else None},
+        "highlights": [
+            {
+                "texture": "hl.exr",
+                "footprint": list(footprint),
+                "keys": keys(),
+                "gamma": (1.0 if scene == "sphere" else 0.9) if gamma is None else gamma,
+                "background": {"image": "bg.exr"},
+            }
+        ],
+        "env": env,
+        "aa": aa,
+        "outputs": {
+            "dir": "out",
+            "name": "f",
+            "exr": {"aovs": []} if exr else None,
+            "png": {"bits": 8} if png else None,
+        },
     }

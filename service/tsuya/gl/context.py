@@ -42,6 +42,7 @@ context is *not* current any more (moderngl calls then fail, e.g. "cannot create
 texture"). To switch back to a context after creating another, call
 ``make_current(ctx)`` (no ``with``).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -149,7 +150,11 @@ class _OSMesaLoader:
         lib.OSMesaGetProcAddress.argtypes = [ctypes.c_char_p]
         lib.OSMesaMakeCurrent.restype = ctypes.c_ubyte
         lib.OSMesaMakeCurrent.argtypes = [
-            ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_int,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_uint,
+            ctypes.c_int,
+            ctypes.c_int,
         ]
         lib.OSMesaDestroyContext.restype = None
         lib.OSMesaDestroyContext.argtypes = [ctypes.c_void_p]
@@ -158,15 +163,25 @@ class _OSMesaLoader:
         how = ""
         if hasattr(lib, "OSMesaCreateContextAttribs"):
             lib.OSMesaCreateContextAttribs.restype = ctypes.c_void_p
-            lib.OSMesaCreateContextAttribs.argtypes = [ctypes.POINTER(ctypes.c_int), ctypes.c_void_p]
+            lib.OSMesaCreateContextAttribs.argtypes = [
+                ctypes.POINTER(ctypes.c_int),
+                ctypes.c_void_p,
+            ]
             attribs = (ctypes.c_int * 15)(
-                _OSMESA_FORMAT, _OSMESA_RGBA,
-                _OSMESA_DEPTH_BITS, 24,
-                _OSMESA_STENCIL_BITS, 8,
-                _OSMESA_ACCUM_BITS, 0,
-                _OSMESA_PROFILE, _OSMESA_CORE_PROFILE,
-                _OSMESA_CONTEXT_MAJOR_VERSION, 4,
-                _OSMESA_CONTEXT_MINOR_VERSION, 5,
+                _OSMESA_FORMAT,
+                _OSMESA_RGBA,
+                _OSMESA_DEPTH_BITS,
+                24,
+                _OSMESA_STENCIL_BITS,
+                8,
+                _OSMESA_ACCUM_BITS,
+                0,
+                _OSMESA_PROFILE,
+                _OSMESA_CORE_PROFILE,
+                _OSMESA_CONTEXT_MAJOR_VERSION,
+                4,
+                _OSMESA_CONTEXT_MINOR_VERSION,
+                5,
                 0,
             )
             handle = lib.OSMesaCreateContextAttribs(attribs, None)
@@ -174,7 +189,11 @@ class _OSMesaLoader:
         if not handle and hasattr(lib, "OSMesaCreateContextExt"):
             lib.OSMesaCreateContextExt.restype = ctypes.c_void_p
             lib.OSMesaCreateContextExt.argtypes = [
-                ctypes.c_uint, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_void_p,
+                ctypes.c_uint,
+                ctypes.c_int,
+                ctypes.c_int,
+                ctypes.c_int,
+                ctypes.c_void_p,
             ]
             handle = lib.OSMesaCreateContextExt(_OSMESA_RGBA, 24, 8, 0, None)
             how = "OSMesaCreateContextExt"
@@ -189,8 +208,11 @@ class _OSMesaLoader:
 
     def make_current(self) -> None:
         ok = self.lib.OSMesaMakeCurrent(
-            self.handle, ctypes.cast(self.buffer, ctypes.c_void_p),
-            _GL_UNSIGNED_BYTE, self.width, self.height,
+            self.handle,
+            ctypes.cast(self.buffer, ctypes.c_void_p),
+            _GL_UNSIGNED_BYTE,
+            self.width,
+            self.height,
         )
         if not ok:
             raise RuntimeError("OSMesaMakeCurrent failed")

@@ -10,6 +10,7 @@ Closedness is a property of the mesh, found once per loaded mesh
 sphere lies wholly beyond the near plane, so the eye is outside every piece and the near
 plane cuts none open.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -9,6 +9,7 @@ When only the keyed position moved, Env changed only where the highlight was or 
 those texels (a conservative box per face, found by projecting the two footprints onto
 the faces) are re-rendered under a scissor and written back; the rest of the cube stays.
 """
+
 from __future__ import annotations
 
 import moderngl
@@ -19,7 +20,7 @@ from .context import finisher
 from .programs import Programs
 
 _MAX_GRID = 96  # most samples per side of a footprint when projecting it onto the faces
-_MARGIN = 3      # texels added around each face box (bilinear and mip footprints)
+_MARGIN = 3  # texels added around each face box (bilinear and mip footprints)
 
 
 def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -27,8 +28,11 @@ def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     by the OpenGL cube map convention (shaders/cube_face.frag inverts it)."""
     x, y, z = d[:, 0], d[:, 1], d[:, 2]
     ax, ay, az = np.abs(x), np.abs(y), np.abs(z)
-    face = np.where((ax >= ay) & (ax >= az), np.where(x > 0, 0, 1),
-                    np.where(ay >= az, np.where(y > 0, 2, 3), np.where(z > 0, 4, 5)))
+    face = np.where(
+        (ax >= ay) & (ax >= az),
+        np.where(x > 0, 0, 1),
+        np.where(ay >= az, np.where(y > 0, 2, 3), np.where(z > 0, 4, 5)),
+    )
     ma = np.choose(face, [ax, ax, ay, ay, az, az])
     sc = np.choose(face, [-z, z, x, x, x, -x])
     tc = np.choose(face, [-y, -y, z, -z, -y, -y])
@@ -45,7 +49,7 @@ def footprint_boxes(rect, pad, size: int) -> dict[int, tuple[int, int, int, int]
     u, v, w, h = rect
     # The padded texture spans s in [-ox/sx, (1 - ox)/sx]: a footprint 1/sx times wider, centred.
     ws, hs = w / pad[0], h / pad[1]
-    texel = 90.0 / size                                   # degrees per texel, at most
+    texel = 90.0 / size  # degrees per texel, at most
     nu = int(np.clip(np.ceil(ws * 360.0 / texel), 8, _MAX_GRID)) + 1
     nv = int(np.clip(np.ceil(hs * 180.0 / texel), 8, _MAX_GRID)) + 1
     step = max(ws * 360.0 / (nu - 1), hs * 180.0 / (nv - 1))
@@ -69,8 +73,14 @@ def footprint_boxes(rect, pad, size: int) -> dict[int, tuple[int, int, int, int]
 class LayerEnv:
     """One highlight layer's environment textures on the GPU (highlight, background)."""
 
-    def __init__(self, hl_tex: moderngl.Texture, pad: tuple, bg_tex: moderngl.Texture,
-                 footprint: tuple[float, float], bg_scale: float):
+    def __init__(
+        self,
+        hl_tex: moderngl.Texture,
+        pad: tuple,
+        bg_tex: moderngl.Texture,
+        footprint: tuple[float, float],
+        bg_scale: float,
+    ):
         self.hl_tex, self.pad, self.bg_tex = hl_tex, pad, bg_tex
         self.footprint = footprint
         self.bg_scale = bg_scale
@@ -86,13 +96,22 @@ class LayerEnv:
 class CubeBuilder:
     """Renders Env into a cube map per layer; skips layers whose position did not change."""
 
-    def __init__(self, ctx: moderngl.Context, programs: Programs, size: int, layers: int,
-                 mipmaps: bool = True):
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        programs: Programs,
+        size: int,
+        layers: int,
+        mipmaps: bool = True,
+    ):
         self.ctx = ctx
         self.size = size
         self.mipmaps = mipmaps
-        self._filter = ((moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR) if mipmaps
-                        else (moderngl.LINEAR, moderngl.LINEAR))
+        self._filter = (
+            (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            if mipmaps
+            else (moderngl.LINEAR, moderngl.LINEAR)
+        )
         self._finish = finisher(ctx)
         self.prog = programs.get("fullscreen.vert", "cube_face.frag")
         self.vao = ctx.vertex_array(self.prog, [])
@@ -105,10 +124,10 @@ class CubeBuilder:
             cube.filter = self._filter
             self.cubes.append(cube)
         self._built: list[tuple | None] = [None] * layers
-        self._boxes: list[dict | None] = [None] * layers   # face boxes of each cube's highlight
+        self._boxes: list[dict | None] = [None] * layers  # face boxes of each cube's highlight
         self.rebuilds = 0
-        self.texels = 0          # texels the last update rendered (6 S^2 for a full one)
-        self.partial = True      # update only what the moved highlight touches
+        self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
+        self.partial = True  # update only what the moved highlight touches
 
     def update(self, i: int, env: LayerEnv, position: tuple[float, float]) -> bool:
         """Make cube i show `env` at `position`; False if it already did."""
@@ -119,7 +138,7 @@ class CubeBuilder:
         full = (0, 0, self.size, self.size)
         here = footprint_boxes(env.rect(key[1:]), env.pad, self.size) if self.partial else None
         if old is not None and old[0] == key[0] and self.partial:
-            boxes = dict(self._boxes[i])   # where the highlight was
+            boxes = dict(self._boxes[i])  # where the highlight was
             for f, b in here.items():
                 a = boxes.get(f, b)
                 boxes[f] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
@@ -142,7 +161,7 @@ class CubeBuilder:
             self.fbo.scissor = box
             p["u_face"] = face
             self.vao.render(moderngl.TRIANGLES, vertices=3)
-            self._finish()   # wait without the GIL; read_into would hold it while waiting
+            self._finish()  # wait without the GIL; read_into would hold it while waiting
             self.fbo.read_into(self.buffer, viewport=box, components=4, dtype="f2")
             self.cubes[i].write(face, self.buffer, viewport=box)
         self.fbo.scissor = None
@@ -155,6 +174,6 @@ class CubeBuilder:
         return True
 
     def release(self):
-        self.ctx.detect_framebuffer(0).use()   # see FrameRenderer.release
+        self.ctx.detect_framebuffer(0).use()  # see FrameRenderer.release
         for obj in [self.vao, self.fbo, self.face_tex, self.buffer, *self.cubes]:
             obj.release()

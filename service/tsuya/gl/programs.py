@@ -4,6 +4,7 @@
 resolved (recursively, with a cycle guard). `#line` directives number each file so a
 compile error names the file and line it came from.
 """
+
 from __future__ import annotations
 
 import importlib.resources
@@ -47,16 +48,21 @@ def preprocess(name: str, defines: dict[str, object] | None = None) -> tuple[str
                 out.append(line)
         return "\n".join(out)
 
-    head = [VERSION] + [f"#define {k} {'' if v is True else v}".rstrip()
-                        for k, v in (defines or {}).items() if v is not False and v is not None]
+    head = [VERSION] + [
+        f"#define {k} {'' if v is True else v}".rstrip()
+        for k, v in (defines or {}).items()
+        if v is not False and v is not None
+    ]
     return "\n".join(head) + "\n" + expand(name, ()), files
 
 
 def _named(message: str, files: list[str]) -> str:
     """Rewrite Mesa's `0:12(3)` error positions as `file.glsl:12`."""
+
     def sub(m):
         i = int(m.group(1))
         return f"{files[i]}:{m.group(2)}" if i < len(files) else m.group(0)
+
     return _ERR_LINE.sub(sub, message)
 
 
@@ -67,7 +73,9 @@ class Programs:
         self.ctx = ctx
         self._cache: dict[tuple, moderngl.Program] = {}
 
-    def get(self, vert: str, frag: str, defines: dict[str, object] | None = None) -> moderngl.Program:
+    def get(
+        self, vert: str, frag: str, defines: dict[str, object] | None = None
+    ) -> moderngl.Program:
         """The program for these files and defines, compiled on first use."""
         key = (vert, frag, tuple(sorted((defines or {}).items(), key=lambda kv: kv[0])))
         prog = self._cache.get(key)
@@ -77,8 +85,11 @@ class Programs:
             try:
                 prog = self.ctx.program(vertex_shader=vs, fragment_shader=fs)
             except moderngl.Error as e:
-                raise RenderError("shaders", f"{vert} + {frag} failed to compile: "
-                                  + _named(str(e), ffiles if "fragment" in str(e).lower() else vfiles)) from None
+                raise RenderError(
+                    "shaders",
+                    f"{vert} + {frag} failed to compile: "
+                    + _named(str(e), ffiles if "fragment" in str(e).lower() else vfiles),
+                ) from None
             self._cache[key] = prog
         return prog
 

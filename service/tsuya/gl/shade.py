@@ -6,6 +6,7 @@ no pseudo-normal attribute for a layer with gamma = 0), and per frame: updates t
 maps whose layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back
 into caller-owned, preallocated numpy arrays.
 """
+
 from __future__ import annotations
 
 import time
@@ -32,13 +33,13 @@ class GpuLayer:
     """A highlight layer's per-job data as the GPU pass needs it."""
 
     env: LayerEnv
-    center: np.ndarray              # O, (3,) float64 mesh coordinates
+    center: np.ndarray  # O, (3,) float64 mesh coordinates
     gamma: float
     intensity: float
-    lookup: str                     # "reflect" | "normal"
-    space: str                      # "view" | "world"
-    face_mask: np.ndarray | None = None     # (m,) bool
-    mask_image: np.ndarray | None = None    # (H, W, 1) float32, sampled with mesh UVs
+    lookup: str  # "reflect" | "normal"
+    space: str  # "view" | "world"
+    face_mask: np.ndarray | None = None  # (m,) bool
+    mask_image: np.ndarray | None = None  # (H, W, 1) float32, sampled with mesh UVs
 
 
 @dataclass
@@ -47,7 +48,7 @@ class Targets:
 
     width: int
     height: int
-    aa: str = "none"            # "none" | "msaa" | "ssaa"
+    aa: str = "none"  # "none" | "msaa" | "ssaa"
     samples: int = 1
     aovs: tuple[str, ...] = ()
     exr: bool = True
@@ -60,27 +61,40 @@ class Timings:
     draw_ms: float = 0.0
     readback_ms: float = 0.0
     cube_rebuilds: int = 0
-    culled: bool = False      # back faces were culled (a closed mesh seen from outside)
+    culled: bool = False  # back faces were culled (a closed mesh seen from outside)
 
 
 @dataclass
 class FrameArrays:
     """Preallocated readback arrays for one frame (row 0 = image top)."""
 
-    exr: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (H, W, C)
+    exr: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (H, W, C)
     png: np.ndarray | None = None
 
 
 class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
-    cube_choice: dict | None = None   # how an automatic face size was chosen (runner sets it)
-    cull_closed = True                # cull back faces of a closed mesh seen from outside
+    cube_choice: dict | None = None  # how an automatic face size was chosen (runner sets it)
+    cull_closed = True  # cull back faces of a closed mesh seen from outside
 
-    def __init__(self, ctx: moderngl.Context, programs: Programs, mesh, origin: np.ndarray,
-                 radius: float, layers: list[GpuLayer], cel: Cel, base: str, base_color,
-                 env_mode: str, face_size: int, targets: Targets, projection: str,
-                 mipmaps: bool | None = None):
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        programs: Programs,
+        mesh,
+        origin: np.ndarray,
+        radius: float,
+        layers: list[GpuLayer],
+        cel: Cel,
+        base: str,
+        base_color,
+        env_mode: str,
+        face_size: int,
+        targets: Targets,
+        projection: str,
+        mipmaps: bool | None = None,
+    ):
         self.ctx, self.programs = ctx, programs
         self.layers, self.cel, self.targets = layers, cel, targets
         self.env_mode = env_mode
@@ -125,12 +139,15 @@ class FrameRenderer:
         self.png_in_shade = t.aa == "none" and bool(t.png_bits)
         self.base = base
         d: dict[str, object] = {
-            "NUM_LAYERS": len(L), "NUM_PSEUDO": n_pseudo,
+            "NUM_LAYERS": len(L),
+            "NUM_PSEUDO": n_pseudo,
             "NUM_TARGETS": len(self.target_names) + self.png_in_shade,
             "TARGET_PNG": len(self.target_names) if self.png_in_shade else None,
-            "ENV_CUBE": self.env_mode == "cube", "ENV_DIRECT": self.env_mode == "direct",
+            "ENV_CUBE": self.env_mode == "cube",
+            "ENV_DIRECT": self.env_mode == "direct",
             "PERSPECTIVE": projection == "perspective",
-            "BASE_TEXTURE": base == "texture", "BASE_VERTEX": base == "vertex",
+            "BASE_TEXTURE": base == "texture",
+            "BASE_VERTEX": base == "vertex",
             "MASK_FACES": any(x.face_mask is not None for x in L),
             "MASK_TEXTURE": any(x.mask_image is not None for x in L),
         }
@@ -156,9 +173,11 @@ class FrameRenderer:
     def _upload_mesh(self, mesh, radius):
         ctx, L = self.ctx, self.layers
         pos = (np.asarray(mesh.positions, dtype=np.float64) - self.origin).astype(np.float32)
-        content = [(self._buffer(pos), "3f", "in_pos"),
-                   (self._buffer(mesh.normals.astype(np.float32)), "3f", "in_normal")]
-        if (self.base == "texture" or any(x.mask_image is not None for x in L)):
+        content = [
+            (self._buffer(pos), "3f", "in_pos"),
+            (self._buffer(mesh.normals.astype(np.float32)), "3f", "in_normal"),
+        ]
+        if self.base == "texture" or any(x.mask_image is not None for x in L):
             content.append((self._buffer(mesh.uvs.astype(np.float32)), "2f", "in_uv"))
         if self.base == "vertex":
             content.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
@@ -199,7 +218,9 @@ class FrameRenderer:
         if self.defines["MASK_TEXTURE"]:
             self.mask_texs = []
             for lay in L:
-                img = lay.mask_image if lay.mask_image is not None else np.ones((1, 1, 1), np.float32)
+                img = (
+                    lay.mask_image if lay.mask_image is not None else np.ones((1, 1, 1), np.float32)
+                )
                 tex = self._texture(textures.upload(ctx, img))
                 tex.repeat_x = tex.repeat_y = True
                 self.mask_texs.append(tex)
@@ -210,8 +231,10 @@ class FrameRenderer:
         ms = t.samples if t.aa == "msaa" else 0
         self.shade_size = (t.width * k, t.height * k)
         fmt = lambda n: "f4" if n in DATA_AOVS or (n == "beauty" and self._beauty_f4) else "f2"
-        self.shade_texs = [self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
-                           for n in self.target_names]
+        self.shade_texs = [
+            self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
+            for n in self.target_names
+        ]
         png_dtype = "f1" if t.png_bits == 8 else "f4"
         attachments = list(self.shade_texs)
         if self.png_in_shade:
@@ -227,18 +250,25 @@ class FrameRenderer:
         if aa:
             outs = []
             if aa and t.exr:
-                self.res_texs = [self._texture(ctx.texture((t.width, t.height), AOV_COMPONENTS[n], dtype=fmt(n)))
-                                 for n in self.target_names]
+                self.res_texs = [
+                    self._texture(ctx.texture((t.width, t.height), AOV_COMPONENTS[n], dtype=fmt(n)))
+                    for n in self.target_names
+                ]
                 outs += self.res_texs
             if t.png_bits:
                 self.png_tex = self._texture(ctx.texture((t.width, t.height), 4, dtype=png_dtype))
                 outs.append(self.png_tex)
-            d = {"NUM_SRC": len(self.target_names),
-                 "SRC_IS_DATA": "bool[](" + ",".join("true" if n in DATA_AOVS else "false"
-                                                    for n in self.target_names) + ")",
-                 "MSAA": ms if ms else None, "SSAA": k if k > 1 else None,
-                 "RESOLVE_TARGETS": bool(aa and t.exr), "PNG_OUT": bool(t.png_bits),
-                 "PNG_LOCATION": len(self.target_names) if (aa and t.exr) else 0}
+            d = {
+                "NUM_SRC": len(self.target_names),
+                "SRC_IS_DATA": "bool[]("
+                + ",".join("true" if n in DATA_AOVS else "false" for n in self.target_names)
+                + ")",
+                "MSAA": ms if ms else None,
+                "SSAA": k if k > 1 else None,
+                "RESOLVE_TARGETS": bool(aa and t.exr),
+                "PNG_OUT": bool(t.png_bits),
+                "PNG_LOCATION": len(self.target_names) if (aa and t.exr) else 0,
+            }
             self.resolve = self.programs.get("fullscreen.vert", "resolve.frag", d)
             self.resolve_vao = ctx.vertex_array(self.resolve, [])
             self._objs.append(self.resolve_vao)
@@ -261,10 +291,16 @@ class FrameRenderer:
         out = FrameArrays()
         if t.exr:
             for n in self.target_names:
-                dt = np.float32 if n in DATA_AOVS or (n == "beauty" and self._beauty_f4) else np.float16
+                dt = (
+                    np.float32
+                    if n in DATA_AOVS or (n == "beauty" and self._beauty_f4)
+                    else np.float16
+                )
                 out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS[n]), dtype=dt)
         if t.png_bits:
-            out.png = np.empty((t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32)
+            out.png = np.empty(
+                (t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32
+            )
         return out
 
     # ------------------------------------------------------------ per frame
@@ -279,8 +315,13 @@ class FrameRenderer:
             else:
                 u.value = value
 
-    def render(self, camera: Camera, light_world: np.ndarray,
-               positions: list[tuple[float, float]], out: FrameArrays) -> Timings:
+    def render(
+        self,
+        camera: Camera,
+        light_world: np.ndarray,
+        positions: list[tuple[float, float]],
+        out: FrameArrays,
+    ) -> Timings:
         """Draw one frame into `out`. positions: each layer's (u, v) this frame."""
         ctx, L = self.ctx, self.layers
         tm = Timings()
@@ -326,7 +367,10 @@ class FrameRenderer:
                     lay.env.bg_tex.use(u + 2 * i + 1)
                 self._set("u_hl", np.arange(u, u + 2 * len(L), 2, dtype=np.int32))
                 self._set("u_bg", np.arange(u + 1, u + 2 * len(L), 2, dtype=np.int32))
-                self._set("u_rect", np.array([lay.env.rect(positions[i]) for i, lay in enumerate(L)], np.float32))
+                self._set(
+                    "u_rect",
+                    np.array([lay.env.rect(positions[i]) for i, lay in enumerate(L)], np.float32),
+                )
                 self._set("u_pad", np.array([lay.env.pad for lay in L], np.float32))
                 self._set("u_bg_scale", np.array([lay.env.bg_scale for lay in L], np.float32))
                 u += 2 * len(L)
@@ -340,9 +384,11 @@ class FrameRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         self.shade_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        tm.culled = self.cull_closed and self.closed and culling.outside(view, self.radius, camera.near)
+        tm.culled = (
+            self.cull_closed and self.closed and culling.outside(view, self.radius, camera.near)
+        )
         if tm.culled:
-            ctx.front_face = "cw"   # the y-flipped projection winds outward faces clockwise
+            ctx.front_face = "cw"  # the y-flipped projection winds outward faces clockwise
             ctx.enable(moderngl.CULL_FACE)
         for first, count, bits in self.draws:
             if self.defines["MASK_FACES"]:
@@ -361,18 +407,26 @@ class FrameRenderer:
             ctx.viewport = (0, 0, self.targets.width, self.targets.height)
             ctx.disable(moderngl.DEPTH_TEST)
             self.resolve_vao.render(moderngl.TRIANGLES, vertices=3)
-        self._finish()   # waits without the GIL: the writer thread runs meanwhile
+        self._finish()  # waits without the GIL: the writer thread runs meanwhile
         t2 = time.perf_counter()
         tm.draw_ms = (t2 - t1) * 1e3
 
         if out.exr:
             for j, name in enumerate(self.target_names):
                 arr = out.exr[name]
-                self.read_fbo.read_into(arr, attachment=j, components=arr.shape[2],
-                                        dtype="f4" if arr.dtype == np.float32 else "f2")
+                self.read_fbo.read_into(
+                    arr,
+                    attachment=j,
+                    components=arr.shape[2],
+                    dtype="f4" if arr.dtype == np.float32 else "f2",
+                )
         if out.png is not None:
-            self.png_fbo.read_into(out.png, attachment=self.png_attachment, components=4,
-                                   dtype="f1" if out.png.dtype == np.uint8 else "f4")
+            self.png_fbo.read_into(
+                out.png,
+                attachment=self.png_attachment,
+                components=4,
+                dtype="f1" if out.png.dtype == np.uint8 else "f4",
+            )
         tm.readback_ms = (time.perf_counter() - t2) * 1e3
         self.timings = tm
         return tm

@@ -4,6 +4,7 @@ Images arrive as (H, W, C) float32 linear arrays with row 0 at the top (io.image
 GL's row 0 is the bottom, so rows are flipped here and nowhere else. Values beyond the
 half-float range are clamped to +-65504 (never Inf).
 """
+
 from __future__ import annotations
 
 import moderngl
@@ -18,8 +19,9 @@ def to_half(img: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.clip(img, -HALF_MAX, HALF_MAX)[::-1]).astype(np.float16)
 
 
-def upload(ctx: moderngl.Context, img: np.ndarray, repeat_x: bool = False,
-           mipmaps: bool = True) -> moderngl.Texture:
+def upload(
+    ctx: moderngl.Context, img: np.ndarray, repeat_x: bool = False, mipmaps: bool = True
+) -> moderngl.Texture:
     """A half-float texture of img (H, W, C), C in 1..4."""
     h, w, c = img.shape
     tex = ctx.texture((w, h), c, to_half(img).tobytes(), dtype="f2")
@@ -38,7 +40,7 @@ def upload_highlight(ctx: moderngl.Context, img: np.ndarray) -> tuple[moderngl.T
     mapping unpadded (s, t) to padded texture coordinates."""
     h, w = img.shape[:2]
     padded = np.zeros((h + 2 * HL_PAD, w + 2 * HL_PAD, 4), dtype=np.float32)
-    padded[HL_PAD:HL_PAD + h, HL_PAD:HL_PAD + w] = img
+    padded[HL_PAD : HL_PAD + h, HL_PAD : HL_PAD + w] = img
     pw, ph = w + 2 * HL_PAD, h + 2 * HL_PAD
     return upload(ctx, padded), (w / pw, h / ph, HL_PAD / pw, HL_PAD / ph)
 

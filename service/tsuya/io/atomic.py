@@ -1,5 +1,6 @@
 """Atomic file writes: a temporary file in the target's folder, fsync, then rename, so a
 reader sees the old file or the new one, never half of one."""
+
 from __future__ import annotations
 
 import os

@@ -16,6 +16,7 @@ failure the temporary file is removed and the target is left untouched.
 
 ``read_pixels_raw`` reads any image as stored (for tests and comparisons).
 """
+
 from __future__ import annotations
 
 import os
@@ -79,9 +80,7 @@ def srgb_decode(x) -> np.ndarray:
     arr = _as_float(x)
     out_dtype = arr.dtype
     v = arr.astype(np.float64, copy=False)
-    lin = np.where(
-        v <= 0.04045, v / 12.92, np.power((np.maximum(v, 0.04045) + 0.055) / 1.055, 2.4)
-    )
+    lin = np.where(v <= 0.04045, v / 12.92, np.power((np.maximum(v, 0.04045) + 0.055) / 1.055, 2.4))
     return lin.astype(out_dtype, copy=False)
 
 
@@ -181,7 +180,9 @@ def read_image(
     Every failure raises ImageError(field, reason).
     """
     if colorspace not in ("auto", "srgb", "linear"):
-        raise ImageError(field, f"unknown colorspace {colorspace!r}; use 'auto', 'srgb' or 'linear'")
+        raise ImageError(
+            field, f"unknown colorspace {colorspace!r}; use 'auto', 'srgb' or 'linear'"
+        )
     path = Path(path)
     inp = _open_input(path, field)
     try:
@@ -350,7 +351,9 @@ def _apply_metadata(spec: oiio.ImageSpec, metadata: dict | None, field: str, *, 
         if isinstance(value, np.generic):
             value = value.item()
         if not isinstance(value, (str, int, float)):
-            raise RenderError(field, f"metadata {key!r} must be str, int or float, got {type(value).__name__}")
+            raise RenderError(
+                field, f"metadata {key!r} must be str, int or float, got {type(value).__name__}"
+            )
         if strings_only:
             value = str(value)
         elif isinstance(value, float) and not np.isfinite(value):
@@ -426,13 +429,20 @@ def write_exr(
         if special.any():
             nan = int(np.count_nonzero(special & ((bits & 0x03FF) != 0)))
             if nan:
-                raise RenderError(field, f"pixels contain {nan} NaN values; refusing to write {Path(path).name}")
+                raise RenderError(
+                    field, f"pixels contain {nan} NaN values; refusing to write {Path(path).name}"
+                )
             arr = np.clip(arr, -HALF_MAX, HALF_MAX)
     elif np.issubdtype(arr.dtype, np.floating) and np.isnan(arr).any():
-        raise RenderError(field, f"pixels contain {int(np.isnan(arr).sum())} NaN values; refusing to write {Path(path).name}")
+        raise RenderError(
+            field,
+            f"pixels contain {int(np.isnan(arr).sum())} NaN values; refusing to write {Path(path).name}",
+        )
 
     if half.all():
-        data = arr if arr.dtype == np.float16 else np.clip(arr, -HALF_MAX, HALF_MAX).astype(np.float16)
+        data = (
+            arr if arr.dtype == np.float16 else np.clip(arr, -HALF_MAX, HALF_MAX).astype(np.float16)
+        )
         spec = oiio.ImageSpec(w, h, c, "half")
     else:
         data = np.array(arr, dtype=np.float32, copy=True)
@@ -451,7 +461,9 @@ def write_exr(
     _atomic_write(Path(path), field, lambda tmp: _write_with(tmp, spec, data, field))
 
 
-def write_png(path, pixels: np.ndarray, metadata: dict | None = None, *, field: str = "output") -> None:
+def write_png(
+    path, pixels: np.ndarray, metadata: dict | None = None, *, field: str = "output"
+) -> None:
     """Write (H, W, C) uint8 or uint16 `pixels` (C = 1..4) as PNG, atomically.
 
     8 or 16 bit by dtype; values are written exactly as given (alpha is straight,

@@ -46,6 +46,7 @@ neighbour's normal (or +Z): output normals are always finite unit vectors.
 Vertices no face references are dropped (per part, order kept); everything else is
 kept as stored (``process=False``: no merging, so UV seams survive).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -106,6 +107,7 @@ class MeshData:
 
 # ----------------------------------------------------------------------------- topology
 
+
 def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     """True if every connected piece of the mesh is a closed surface, consistently wound
     and enclosing positive volume (outward normals by the right-hand rule).
@@ -128,13 +130,14 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     # closed and consistently wound: each directed edge once, and its reverse once
     if (np.diff(edges) == 0).any() or not np.array_equal(edges, np.sort(b * n + a)):
         return False
-    _, label = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n)),
-                                    directed=False)
+    _, label = connected_components(
+        coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n)), directed=False
+    )
     q = q - (q.min(axis=0) + q.max(axis=0)) / 2.0
     v0, v1, v2 = q[f[:, 0]], q[f[:, 1]], q[f[:, 2]]
     vol = np.einsum("ij,ij->i", v0, np.cross(v1, v2)) / 6.0
     piece = label[f[:, 0]]
-    per_piece = np.bincount(piece, weights=vol)[np.unique(piece)]   # pieces that have faces
+    per_piece = np.bincount(piece, weights=vol)[np.unique(piece)]  # pieces that have faces
     scale = float(np.ptp(q, axis=0).max()) ** 3
     return bool((per_piece > 1e-9 * scale).all())
 
@@ -152,6 +155,7 @@ def _merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------- colour
+
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """Exact sRGB EOTF on values in [0, 1] (any shape), float64 out."""
@@ -208,6 +212,7 @@ def _image_key(image) -> str:
 
 
 # ----------------------------------------------------------------------------- parts
+
 
 @dataclass
 class _Part:
@@ -300,12 +305,18 @@ def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
         n = len(verts)
         if faces.min() < 0 or faces.max() >= n:
             bad = int(((faces < 0) | (faces >= n)).any(axis=1).sum())
-            raise MeshError(field, f"part {gname!r}: {bad} faces index vertices out of "
-                                   f"range (the part has {n} vertices)")
+            raise MeshError(
+                field,
+                f"part {gname!r}: {bad} faces index vertices out of "
+                f"range (the part has {n} vertices)",
+            )
         bad_pos = ~np.isfinite(verts).all(axis=1)
         if bad_pos.any():
-            raise MeshError(field, f"part {gname!r}: {int(bad_pos.sum())} of {n} vertices "
-                                   "have non-finite positions (NaN or inf)")
+            raise MeshError(
+                field,
+                f"part {gname!r}: {int(bad_pos.sum())} of {n} vertices "
+                "have non-finite positions (NaN or inf)",
+            )
         if stored is not None:
             stored = np.asarray(stored, dtype=np.float64)
             if stored.shape != (n, 3):
@@ -336,16 +347,16 @@ def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
             if np.linalg.det(lin) < 0:  # mirroring: keep winding consistent with normals
                 faces = faces[:, ::-1].copy()
             if not np.isfinite(verts).all():
-                raise MeshError(field, f"part {gname!r}: node transform gives non-finite "
-                                       "positions")
+                raise MeshError(field, f"part {gname!r}: node transform gives non-finite positions")
         name = gname if gname not in used else str(node)
         k = 1
         while name in used:
             name = f"{node}#{k}"
             k += 1
         used.add(name)
-        parts.append(_Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff,
-                           factor, colors))
+        parts.append(
+            _Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff, factor, colors)
+        )
     if not parts:
         what = f"{n_points} points/vertices but no" if n_points else "no"
         raise MeshError(field, f"no triangles: the file holds {what} triangle faces")
@@ -353,6 +364,7 @@ def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
 
 
 # ----------------------------------------------------------------------------- normals
+
 
 def _face_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m, 3) float64 area-weighted (unnormalised, |n| = 2 * area) face normals."""
@@ -404,7 +416,7 @@ def _compute_normals(pos: np.ndarray, faces: np.ndarray, fn: np.ndarray) -> np.n
         donor = np.zeros((n, 3))
         fsum = (acc[faces] * fok[..., None]).sum(axis=1)  # (m, 3)
         for k in range(3):
-            np.add.at(donor, faces[:, k], np.where(fok[:, k:k + 1], 0.0, fsum))
+            np.add.at(donor, faces[:, k], np.where(fok[:, k : k + 1], 0.0, fsum))
         dl = np.linalg.norm(donor, axis=1)
         new = ~ok & (dl > 1e-12)
         if not new.any():
@@ -433,8 +445,7 @@ def _final_normals(part: _Part, mode: str, computed: np.ndarray, fn: np.ndarray)
     touched = np.zeros(n, dtype=bool)
     for k in range(3):
         idx = faces[good_face, k]
-        d = np.einsum("ij,ij->i", np.where(valid[idx][:, None], stored[idx], 0.0),
-                      fnu[good_face])
+        d = np.einsum("ij,ij->i", np.where(valid[idx][:, None], stored[idx], 0.0), fnu[good_face])
         np.logical_or.at(agree, idx, d > _OPPOSED_DOT)
         touched[idx] = True
     valid &= agree | ~touched
@@ -444,6 +455,7 @@ def _final_normals(part: _Part, mode: str, computed: np.ndarray, fn: np.ndarray)
 
 
 # ----------------------------------------------------------------------------- textures
+
 
 def _block_image(part: _Part, bake_factor: bool) -> np.ndarray:
     img = _image_to_linear_premul(part.image)
@@ -477,6 +489,7 @@ def _merge_visuals(parts: list[_Part]):
     extra_colors: per-part (n_i, 4) colour multipliers when factors had to go into vertex
     colours (no texture anywhere, factors differ), else None.
     """
+
     def fkey(p):
         return None if p.factor is None else tuple(np.round(p.factor, 6).tolist())
 
@@ -489,12 +502,19 @@ def _merge_visuals(parts: list[_Part]):
     textured = [p for p in parts if p.image is not None]
 
     if not textured:
-        uvs = (np.concatenate([p.uv for p in parts]).astype(np.float32)
-               if all(p.uv is not None for p in parts) else None)
+        uvs = (
+            np.concatenate([p.uv for p in parts]).astype(np.float32)
+            if all(p.uv is not None for p in parts)
+            else None
+        )
         if one_factor:
             return uvs, None, common, None
-        extra = [np.tile(p.factor if p.factor is not None else np.ones(4, np.float32),
-                         (len(p.positions), 1)) for p in parts]
+        extra = [
+            np.tile(
+                p.factor if p.factor is not None else np.ones(4, np.float32), (len(p.positions), 1)
+            )
+            for p in parts
+        ]
         return uvs, None, None, extra
 
     keys = {_image_key(p.image) for p in textured}
@@ -510,12 +530,18 @@ def _merge_visuals(parts: list[_Part]):
     part_block: list[tuple] = []
     for p in parts:
         if p.image is not None:
-            key = ("tex", _image_key(p.image), fkey(p) if bake else None, p.alpha_mode,
-                   p.alpha_cutoff)
+            key = (
+                "tex",
+                _image_key(p.image),
+                fkey(p) if bake else None,
+                p.alpha_mode,
+                p.alpha_cutoff,
+            )
         else:
             key = ("solid", fkey(p))
-        b = blocks.setdefault(key, {"parts": [], "lo": np.array([np.inf, np.inf]),
-                                    "hi": np.array([-np.inf, -np.inf])})
+        b = blocks.setdefault(
+            key, {"parts": [], "lo": np.array([np.inf, np.inf]), "hi": np.array([-np.inf, -np.inf])}
+        )
         b["parts"].append(p)
         if p.image is not None:
             b["lo"] = np.minimum(b["lo"], p.uv.min(axis=0))
@@ -535,8 +561,11 @@ def _merge_visuals(parts: list[_Part]):
         lo = np.floor(b["lo"] + 1e-6)
         hi = np.ceil(b["hi"] - 1e-6)
         n_t = np.maximum(hi - lo, 1).astype(int)
-        if (n_t[0] * n_t[1] > _MAX_TILES or n_t[0] * w > _MAX_ATLAS_SIDE
-                or n_t[1] * h > _MAX_ATLAS_SIDE):
+        if (
+            n_t[0] * n_t[1] > _MAX_TILES
+            or n_t[0] * w > _MAX_ATLAS_SIDE
+            or n_t[1] * h > _MAX_ATLAS_SIDE
+        ):
             lo, n_t = None, np.array([1, 1])  # too many repeats: wrap UVs (lossy)
         else:
             img = np.tile(img, (n_t[1], n_t[0], 1))
@@ -546,8 +575,9 @@ def _merge_visuals(parts: list[_Part]):
     # --- shelf packing, tallest first
     pad = _ATLAS_PAD
     order = sorted(blocks, key=lambda k: -blocks[k]["img"].shape[0])
-    sizes = {k: (blocks[k]["img"].shape[1] + 2 * pad, blocks[k]["img"].shape[0] + 2 * pad)
-             for k in order}
+    sizes = {
+        k: (blocks[k]["img"].shape[1] + 2 * pad, blocks[k]["img"].shape[0] + 2 * pad) for k in order
+    }
     area = sum(w * h for w, h in sizes.values())
     width = max(max(w for w, _ in sizes.values()), int(np.ceil(np.sqrt(area))))
     x = y = shelf_h = 0
@@ -560,15 +590,17 @@ def _merge_visuals(parts: list[_Part]):
         shelf_h = max(shelf_h, h)
     height = y + shelf_h
     if width > _MAX_ATLAS_SIDE or height > _MAX_ATLAS_SIDE:
-        raise MeshError("mesh.textures", f"packing the part textures needs a {width}x{height} "
-                                         f"atlas (limit {_MAX_ATLAS_SIDE})")
+        raise MeshError(
+            "mesh.textures",
+            f"packing the part textures needs a {width}x{height} atlas (limit {_MAX_ATLAS_SIDE})",
+        )
     atlas = np.zeros((height, width, 4), np.float32)
     for k in order:
         b = blocks[k]
         bx, by = b["xy"]
         img = b["img"]
         padded = np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
-        atlas[by - pad:by - pad + padded.shape[0], bx - pad:bx - pad + padded.shape[1]] = padded
+        atlas[by - pad : by - pad + padded.shape[0], bx - pad : bx - pad + padded.shape[1]] = padded
 
     uv_out = []
     for p, key in zip(parts, part_block):
@@ -592,17 +624,27 @@ def _merge_visuals(parts: list[_Part]):
 
 # ----------------------------------------------------------------------------- loader
 
+
 def _resolve_type(path: Path, file_type: str | None, field: str) -> str:
     ft = (file_type or path.suffix.lstrip(".")).lower().lstrip(".")
     if ft not in SUPPORTED_FORMATS:
         shown = f".{ft}" if ft else "(no extension)"
-        raise MeshError(field, f"unsupported mesh format {shown} for {path.name}; "
-                               f"supported: {', '.join(SUPPORTED_FORMATS)}")
+        raise MeshError(
+            field,
+            f"unsupported mesh format {shown} for {path.name}; "
+            f"supported: {', '.join(SUPPORTED_FORMATS)}",
+        )
     return _FILE_TYPE_ALIASES.get(ft, ft)
 
 
-def load_mesh(path, *, field: str = "mesh.path", file_type: str | None = None,
-              normals: str = "auto", max_triangles: int = 5_000_000) -> MeshData:
+def load_mesh(
+    path,
+    *,
+    field: str = "mesh.path",
+    file_type: str | None = None,
+    normals: str = "auto",
+    max_triangles: int = 5_000_000,
+) -> MeshData:
     """Load a mesh file into one flat `MeshData` (see the module docstring).
 
     path: OBJ/PLY/STL/OFF/glTF/GLB/VRM file; file_type overrides the extension;
@@ -661,6 +703,14 @@ def load_mesh(path, *, field: str = "mesh.path", file_type: str | None = None,
             cl.append(c)
         colors = np.concatenate(cl).astype(np.float32)
 
-    return MeshData(positions=positions, normals=nrm, faces=faces, colors=colors, uvs=uvs,
-                    base_texture=tex, base_color=base_color, groups=groups,
-                    source=str(path))
+    return MeshData(
+        positions=positions,
+        normals=nrm,
+        faces=faces,
+        colors=colors,
+        uvs=uvs,
+        base_texture=tex,
+        base_color=base_color,
+        groups=groups,
+        source=str(path),
+    )

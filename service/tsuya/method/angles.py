@@ -4,6 +4,7 @@
 start at +Z, rotate about X, then about Y. rx > 0 tilts the direction toward -Y.
 All angles are degrees; vectors are float64.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,8 +48,9 @@ def rotation(rx: float, ry: float) -> np.ndarray:
 
 def direction(rx, ry) -> np.ndarray:
     """Unit vector(s) `dir(rx, ry)`; broadcasts, shape (..., 3) float64."""
-    rx, ry = np.broadcast_arrays(np.radians(np.asarray(rx, dtype=np.float64)),
-                                 np.radians(np.asarray(ry, dtype=np.float64)))
+    rx, ry = np.broadcast_arrays(
+        np.radians(np.asarray(rx, dtype=np.float64)), np.radians(np.asarray(ry, dtype=np.float64))
+    )
     return np.stack([np.cos(rx) * np.sin(ry), -np.sin(rx), np.cos(rx) * np.cos(ry)], axis=-1)
 
 

@@ -6,6 +6,7 @@ dir(rx, ry)` with camera-to-world rotation `Ry(ry) Rx(rx)` (looking down its -Z)
 (target toward camera) is `dir(rx, ry)` and its up vector stays continuous through the
 poles.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -22,13 +23,13 @@ class Camera:
 
     rx: float
     ry: float
-    target: np.ndarray          # (3,) float64 world
+    target: np.ndarray  # (3,) float64 world
     distance: float
     width: int
     height: int
-    projection: str = "perspective"   # or "orthographic"
-    fov: float = 30.0                 # vertical field of view, degrees (perspective)
-    ortho_height: float = 2.0         # full view height in world units (orthographic)
+    projection: str = "perspective"  # or "orthographic"
+    fov: float = 30.0  # vertical field of view, degrees (perspective)
+    ortho_height: float = 2.0  # full view height in world units (orthographic)
     near: float = 0.01
     far: float = 100.0
 
@@ -120,12 +121,12 @@ class Layer:
     """One highlight layer at one frame: its environment and how it maps onto the mesh."""
 
     env: Environment
-    center: np.ndarray           # O, (3,) float64 world
+    center: np.ndarray  # O, (3,) float64 world
     gamma: float = 1.0
     intensity: float = 1.0
-    lookup: str = "reflect"      # or "normal" (lit-sphere / matcap)
-    space: str = "view"          # environment space: "view" or "world"
-    face_mask: np.ndarray | None = None   # (m,) bool, faces that carry the highlight
+    lookup: str = "reflect"  # or "normal" (lit-sphere / matcap)
+    space: str = "view"  # environment space: "view" or "world"
+    face_mask: np.ndarray | None = None  # (m,) bool, faces that carry the highlight
 
 
 @dataclass
@@ -133,7 +134,7 @@ class Frame:
     """Everything the shading of one frame depends on, apart from the geometry."""
 
     camera: Camera
-    light: np.ndarray            # L, (3,) unit world vector toward the light
+    light: np.ndarray  # L, (3,) unit world vector toward the light
     cel: Cel
     base_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
     layers: list[Layer] = field(default_factory=list)

@@ -7,6 +7,7 @@ monotone cubic Hermite with Fritsch-Carlson/Butland tangents, the PCHIP rule: no
 overshoot). u is periodic in value (taken modulo 1; the closing segment goes to
 `u_first + round(u_last - u_first)`); v is clamped to `v_range`.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -16,7 +17,7 @@ import numpy as np
 from .angles import wrap
 
 MODES = ("step", "linear", "smooth")
-ANGLE_EPS = 1e-9   # degrees: keys closer than this are at the same angle
+ANGLE_EPS = 1e-9  # degrees: keys closer than this are at the same angle
 VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
 
 
@@ -36,9 +37,16 @@ class Curve:
     labels: (n,) names for error messages (e.g. "keys[3]").
     """
 
-    def __init__(self, x: Sequence[float], y: Sequence[float], mode: str = "smooth",
-                 periodic_value: bool = False, labels: Sequence[str] | None = None,
-                 angle_name: str = "angle", value_name: str = "value"):
+    def __init__(
+        self,
+        x: Sequence[float],
+        y: Sequence[float],
+        mode: str = "smooth",
+        periodic_value: bool = False,
+        labels: Sequence[str] | None = None,
+        angle_name: str = "angle",
+        value_name: str = "value",
+    ):
         if mode not in MODES:
             raise ValueError(f"interpolation must be one of {', '.join(MODES)}, not {mode!r}")
         x = np.asarray(x, dtype=np.float64).reshape(-1)
@@ -69,7 +77,8 @@ class Curve:
                     raise KeyConflict(
                         f"{labels[first]} and {labels[i]} are both at {angle_name}={x[first]:g} "
                         f"but set {value_name}={y[first]:g} and {value_name}={y[i]:g}",
-                        (labels[first], labels[i]))
+                        (labels[first], labels[i]),
+                    )
                 keep[i] = False
             else:
                 first = i
@@ -80,7 +89,9 @@ class Curve:
                 raise KeyConflict(
                     f"{labels[0]} and {labels[last]} are both at {angle_name}={x[0]:g} "
                     f"(angles are taken modulo 360) but set {value_name}={y[0]:g} and "
-                    f"{value_name}={y[last]:g}", (labels[0], labels[last]))
+                    f"{value_name}={y[last]:g}",
+                    (labels[0], labels[last]),
+                )
             keep[last] = False
         return x[keep], y[keep]
 
@@ -98,8 +109,11 @@ class Curve:
             w1, w2 = 2.0 * h + h_prev, h + 2.0 * h_prev
             same = d_prev * d > 0.0
             with np.errstate(divide="ignore", invalid="ignore"):
-                m = np.where(same, (w1 + w2) / (w1 / np.where(same, d_prev, 1.0)
-                                                 + w2 / np.where(same, d, 1.0)), 0.0)
+                m = np.where(
+                    same,
+                    (w1 + w2) / (w1 / np.where(same, d_prev, 1.0) + w2 / np.where(same, d, 1.0)),
+                    0.0,
+                )
             self.m = np.append(m, m[0])
         self.h, self.d = h, d
 
@@ -122,8 +136,12 @@ class Curve:
                 out = self.Y[i] + s * (self.Y[i + 1] - self.Y[i])
             else:
                 s2, s3 = s * s, s * s * s
-                out = ((2 * s3 - 3 * s2 + 1) * self.Y[i] + (s3 - 2 * s2 + s) * self.h[i] * self.m[i]
-                       + (-2 * s3 + 3 * s2) * self.Y[i + 1] + (s3 - s2) * self.h[i] * self.m[i + 1])
+                out = (
+                    (2 * s3 - 3 * s2 + 1) * self.Y[i]
+                    + (s3 - 2 * s2 + s) * self.h[i] * self.m[i]
+                    + (-2 * s3 + 3 * s2) * self.Y[i + 1]
+                    + (s3 - s2) * self.h[i] * self.m[i + 1]
+                )
         return out if np.ndim(out) else float(out)
 
 
@@ -134,19 +152,29 @@ class HighlightPath:
     No keys: `fixed`. One key: constant. v is clamped to v_range; u is modulo 1.
     """
 
-    def __init__(self, dry, u, drx, v, mode: str = "smooth",
-                 v_range: tuple[float, float] = (0.0, 1.0),
-                 fixed: tuple[float, float] = (0.5, 0.5), labels: Sequence[str] | None = None):
+    def __init__(
+        self,
+        dry,
+        u,
+        drx,
+        v,
+        mode: str = "smooth",
+        v_range: tuple[float, float] = (0.0, 1.0),
+        fixed: tuple[float, float] = (0.5, 0.5),
+        labels: Sequence[str] | None = None,
+    ):
         self.fixed = (float(fixed[0]), float(fixed[1]))
         self.v_range = (float(v_range[0]), float(v_range[1]))
         if not self.v_range[0] <= self.v_range[1]:
             raise ValueError(f"v_range must be ordered, got {v_range}")
         self.n = len(np.atleast_1d(u)) if np.size(u) else 0
         if self.n:
-            self.u_curve = Curve(dry, u, mode, periodic_value=True, labels=labels,
-                                 angle_name="dry", value_name="u")
-            self.v_curve = Curve(drx, v, mode, periodic_value=False, labels=labels,
-                                 angle_name="drx", value_name="v")
+            self.u_curve = Curve(
+                dry, u, mode, periodic_value=True, labels=labels, angle_name="dry", value_name="u"
+            )
+            self.v_curve = Curve(
+                drx, v, mode, periodic_value=False, labels=labels, angle_name="drx", value_name="v"
+            )
 
     def at(self, drx, dry):
         """(u, v) at relative rotation (drx, dry) in degrees; arrays broadcast."""

@@ -7,6 +7,7 @@ top-left of the image as stored (row 0 on top), texel centres at (i + 0.5) / W.
 `s = (u' - u - round(u' - u)) / w + 0.5`, `t = (v' - v) / h + 0.5`; colours are
 linear and premultiplied. The GL shaders in shaders/latlong.glsl mirror this module.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -4,6 +4,7 @@
 |p - O| tiny (p at O) or the blend nearly zero (N* close to -N with gamma near 0.5).
 The GL shader (shaders/shade.frag) applies the same thresholds.
 """
+
 from __future__ import annotations
 
 import numpy as np

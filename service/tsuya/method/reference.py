@@ -35,6 +35,7 @@ float64 against that triangle.
 
 Not modelled: near/far clipping (every hit in front of the eye counts).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -63,8 +64,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0, n, 1.0)
 
 
-def shade(frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_scale: float,
-          origin=None) -> dict[str, np.ndarray]:
+def shade(
+    frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_scale: float, origin=None
+) -> dict[str, np.ndarray]:
     """Shade k hit samples; the per-sample formulas shared by both renderers.
 
     p_world (k, 3): hit points in world space, or their offsets from `origin` when it is
@@ -82,7 +84,7 @@ def shade(frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_sca
     (zeros without layers).
     """
     cam = frame.camera
-    rot = cam.rot                       # camera-to-world; R_wc = rot.T
+    rot = cam.rot  # camera-to-world; R_wc = rot.T
     p = np.asarray(p_world, dtype=np.float64).reshape(-1, 3)
     n = _unit(np.asarray(n_world, dtype=np.float64).reshape(-1, 3))
     d = _unit(np.asarray(ray_dir, dtype=np.float64).reshape(-1, 3))
@@ -95,7 +97,7 @@ def shade(frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_sca
         ng = np.where((np.sum(ng * d, axis=-1) > 0)[:, None], -ng, ng)
         n = np.where((np.sum(n * ng, axis=-1) < 0)[:, None], -n, n)
 
-    N = n @ rot                         # (R_wc n^T)^T
+    N = n @ rot  # (R_wc n^T)^T
     if cam.projection == "perspective":
         I = _unit(d @ rot)
     else:
@@ -125,7 +127,7 @@ def shade(frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_sca
         if layer.space == "view":
             dv = Rv
         elif layer.space == "world":
-            dv = Rv @ rot.T             # (rot Rv^T)^T
+            dv = Rv @ rot.T  # (rot Rv^T)^T
         else:
             raise ValueError(f"layer space must be 'view' or 'world', not {layer.space!r}")
         h = layer.env.at(dv) * float(layer.intensity)
@@ -138,11 +140,19 @@ def shade(frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_sca
         if li == 0:
             Nb0, R0 = Nb, dv
     beauty = over(hl, diffuse)
-    return {"beauty": beauty, "diffuse": diffuse, "highlight": hl, "N": N, "Nb": Nb0,
-            "I": I, "R": R0}
+    return {
+        "beauty": beauty,
+        "diffuse": diffuse,
+        "highlight": hl,
+        "N": N,
+        "Nb": Nb0,
+        "I": I,
+        "R": R0,
+    }
 
 
 # --- hit functions: (o_rel (k,3), d (k,3)) -> dict(hit, t, p, n, ng, face_id) ------------
+
 
 def _sphere_hits(radius: float):
     r = float(radius)
@@ -150,10 +160,10 @@ def _sphere_hits(radius: float):
     def hits(oc, d):
         b = np.sum(oc * d, axis=-1)
         perp = oc - b[:, None] * d
-        disc = r * r - np.sum(perp * perp, axis=-1)      # = b^2 - c, without cancellation
+        disc = r * r - np.sum(perp * perp, axis=-1)  # = b^2 - c, without cancellation
         c = np.sum(oc * oc, axis=-1) - r * r
         sq = np.sqrt(np.maximum(disc, 0.0))
-        q = -(b + np.copysign(sq, b))                      # roots of t^2 + 2bt + c: q, c/q
+        q = -(b + np.copysign(sq, b))  # roots of t^2 + 2bt + c: q, c/q
         with np.errstate(divide="ignore", invalid="ignore"):
             t1 = q
             t2 = np.where(q != 0.0, c / np.where(q != 0.0, q, 1.0), 0.0)
@@ -178,7 +188,7 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
     except ImportError:  # pragma: no cover - embree is a test dependency
         from trimesh.ray.ray_triangle import RayMeshIntersector
     inter = RayMeshIntersector(mesh)
-    tri_all = vertices[faces]                                   # (m, 3, 3) float64
+    tri_all = vertices[faces]  # (m, 3, 3) float64
     ng_all = np.cross(tri_all[:, 1] - tri_all[:, 0], tri_all[:, 2] - tri_all[:, 0])
 
     def hits(o, d):
@@ -204,7 +214,7 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
                 bary = points_to_barycentric(tri, ph)
                 nn = np.einsum("ki,kij->kj", bary, vnormals[faces[f]])
                 nlen = np.linalg.norm(nn, axis=-1)
-                nn = np.where((nlen > 1e-12)[:, None], nn, g)   # degenerate normals: face normal
+                nn = np.where((nlen > 1e-12)[:, None], nn, g)  # degenerate normals: face normal
                 fid[idx], t[idx], p[idx], n[idx], ng[idx] = f, tt, ph, _unit(nn), g
         return {"hit": fid >= 0, "t": t, "p": p, "n": n, "ng": ng, "face_id": fid}
 
@@ -213,17 +223,24 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
 
 # --- the driver -------------------------------------------------------------------------
 
+
 def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
     """Trace and shade flat pixel coordinates x, y (k,), in CHUNK slices."""
     cam = frame.camera
-    cam0 = replace(cam, target=np.zeros(3))    # rays relative to the target: exact offsets
+    cam0 = replace(cam, target=np.zeros(3))  # rays relative to the target: exact offsets
     shift = np.asarray(cam.target, dtype=np.float64) - origin
     R_wc = cam.rot.T
     k = x.shape[0]
-    out = {"beauty": np.zeros((k, 4)), "diffuse": np.zeros((k, 4)),
-           "highlight": np.zeros((k, 4)), "N": np.zeros((k, 3)), "Nb": np.zeros((k, 3)),
-           "Z": np.zeros(k), "face_id": np.full(k, -1, dtype=np.int64),
-           "hit": np.zeros(k, dtype=bool)}
+    out = {
+        "beauty": np.zeros((k, 4)),
+        "diffuse": np.zeros((k, 4)),
+        "highlight": np.zeros((k, 4)),
+        "N": np.zeros((k, 3)),
+        "Nb": np.zeros((k, 3)),
+        "Z": np.zeros(k),
+        "face_id": np.full(k, -1, dtype=np.int64),
+        "hit": np.zeros(k, dtype=bool),
+    }
     for a in range(0, k, CHUNK):
         b = min(k, a + CHUNK)
         o0, d = cam0.rays(x[a:b], y[a:b])
@@ -234,10 +251,16 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
         out["hit"][a:b] = hit
         if idx.size == 0:
             continue
-        sh = shade(frame, hr["p"][idx], hr["n"][idx],
-                   None if hr["ng"] is None else hr["ng"][idx], d[idx],
-                   None if hr["face_id"] is None else hr["face_id"][idx],
-                   radius_scale, origin=origin)
+        sh = shade(
+            frame,
+            hr["p"][idx],
+            hr["n"][idx],
+            None if hr["ng"] is None else hr["ng"][idx],
+            d[idx],
+            None if hr["face_id"] is None else hr["face_id"][idx],
+            radius_scale,
+            origin=origin,
+        )
         gi = a + idx
         for key in ("beauty", "diffuse", "highlight", "N", "Nb"):
             out[key][gi] = sh[key]
@@ -256,13 +279,19 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
     cam = frame.camera
     W, H = int(cam.width), int(cam.height)
     origin = np.asarray(origin, dtype=np.float64)
-    res = {"beauty": np.zeros((H, W, 4)), "diffuse": np.zeros((H, W, 4)),
-           "highlight": np.zeros((H, W, 4)), "coverage": np.zeros((H, W)),
-           "N": np.zeros((H, W, 3)), "Nb": np.zeros((H, W, 3)), "Z": np.zeros((H, W)),
-           "face_id": np.full((H, W), -1, dtype=np.int64)}
+    res = {
+        "beauty": np.zeros((H, W, 4)),
+        "diffuse": np.zeros((H, W, 4)),
+        "highlight": np.zeros((H, W, 4)),
+        "coverage": np.zeros((H, W)),
+        "N": np.zeros((H, W, 3)),
+        "Nb": np.zeros((H, W, 3)),
+        "Z": np.zeros((H, W)),
+        "face_id": np.full((H, W), -1, dtype=np.int64),
+    }
     offs = (np.arange(ss) + 0.5) / ss
     oy, ox = np.meshgrid(offs, offs, indexing="ij")
-    ox, oy = ox.reshape(-1), oy.reshape(-1)          # (ss*ss,), row-major sub-grid
+    ox, oy = ox.reshape(-1), oy.reshape(-1)  # (ss*ss,), row-major sub-grid
     n_sub = ss * ss
     centre_sub = (ss // 2) * ss + ss // 2 if ss % 2 == 1 else None
     rows = max(1, CHUNK // max(1, W * n_sub))
@@ -278,14 +307,18 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
             res[key][y0:y1] = o[key].reshape(shp + (4,)).mean(axis=2)
         res["coverage"][y0:y1] = o["hit"].reshape(shp).mean(axis=2)
         if centre_sub is not None:
-            c = {key: o[key].reshape(shp + o[key].shape[1:])[:, :, centre_sub]
-                 for key in ("N", "Nb", "Z", "face_id")}
+            c = {
+                key: o[key].reshape(shp + o[key].shape[1:])[:, :, centre_sub]
+                for key in ("N", "Nb", "Z", "face_id")
+            }
         else:
             Xc = np.broadcast_to(px[None, :] + 0.5, (y1 - y0, W))
             Yc = np.broadcast_to(py[:, None] + 0.5, (y1 - y0, W))
             oc = _trace(frame, Xc.reshape(-1), Yc.reshape(-1), hit_fn, origin, radius_scale)
-            c = {key: oc[key].reshape((y1 - y0, W) + oc[key].shape[1:])
-                 for key in ("N", "Nb", "Z", "face_id")}
+            c = {
+                key: oc[key].reshape((y1 - y0, W) + oc[key].shape[1:])
+                for key in ("N", "Nb", "Z", "face_id")
+            }
         for key, v in c.items():
             res[key][y0:y1] = v
     return res
@@ -305,8 +338,9 @@ def render_sphere(frame: Frame, sphere: Sphere, ss: int = 2) -> dict[str, np.nda
     return _render(frame, ss, _sphere_hits(sphere.radius), c, float(sphere.radius))
 
 
-def render_mesh(frame: Frame, positions, normals, faces, ss: int = 2,
-                radius_scale: float | None = None) -> dict[str, np.ndarray]:
+def render_mesh(
+    frame: Frame, positions, normals, faces, ss: int = 2, radius_scale: float | None = None
+) -> dict[str, np.ndarray]:
     """Reference render of a triangle mesh with vertex normals (two-sided).
 
     positions (n, 3) world, normals (n, 3) vertex normals, faces (m, 3) int.
@@ -323,8 +357,10 @@ def render_mesh(frame: Frame, positions, normals, faces, ss: int = 2,
         radius_scale = 0.5 * float(np.linalg.norm(hi - lo))
     for layer in frame.layers:
         if layer.face_mask is not None and np.size(layer.face_mask) != len(fcs):
-            raise ValueError(f"a layer's face_mask has {np.size(layer.face_mask)} entries "
-                             f"but the mesh has {len(fcs)} faces")
+            raise ValueError(
+                f"a layer's face_mask has {np.size(layer.face_mask)} entries "
+                f"but the mesh has {len(fcs)} faces"
+            )
     origin = 0.5 * (lo + hi)
     hit_fn = _mesh_hits(pos - origin, nrm, fcs)
     return _render(frame, ss, hit_fn, origin, float(radius_scale))

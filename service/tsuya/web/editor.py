@@ -15,6 +15,7 @@ key of everything that `build` depends on (mesh, textures, gamma, O, footprint, 
 resolution, anti-aliasing, env); angles and (u, v) positions are per-frame arguments.
 GL runs on one thread of its own (a context is current on one thread).
 """
+
 from __future__ import annotations
 
 import io
@@ -36,58 +37,114 @@ from ..errors import ImageError, MeshError, SpecError, TsuyaError
 from ..io.atomic import write_bytes
 
 SCENE_RE = re.compile(r"^[0-9a-f]{32}$")
-MAX_LIVE = 4          # built renderers kept (one per recently used scene)
+MAX_LIVE = 4  # built renderers kept (one per recently used scene)
 
 # The project's sample keys (jobs/keys/*.json), so the demo starts with something to see.
 DEMO_KEYS = [
-    {"version": 1, "interpolation": "smooth", "v_range": [0.22, 0.4], "keys": [
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": -90}, "u": 0.44, "v": 0.30},
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 0}, "u": 0.50, "v": 0.30},
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 90}, "u": 0.56, "v": 0.30},
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 180}, "u": 0.50, "v": 0.30},
-        {"view": {"rx": -20, "ry": 0}, "light": {"rx": -30, "ry": 45}, "u": 0.53, "v": 0.26},
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": 10, "ry": 0}, "u": 0.50, "v": 0.36}]},
-    {"version": 1, "interpolation": "linear", "v_range": [0.3, 0.5], "keys": [
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -20, "ry": -60}, "u": 0.47, "v": 0.42},
-        {"view": {"rx": 0, "ry": 0}, "light": {"rx": -20, "ry": 60}, "u": 0.53, "v": 0.42}]},
+    {
+        "version": 1,
+        "interpolation": "smooth",
+        "v_range": [0.22, 0.4],
+        "keys": [
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": -90}, "u": 0.44, "v": 0.30},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 0}, "u": 0.50, "v": 0.30},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 90}, "u": 0.56, "v": 0.30},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -30, "ry": 180}, "u": 0.50, "v": 0.30},
+            {"view": {"rx": -20, "ry": 0}, "light": {"rx": -30, "ry": 45}, "u": 0.53, "v": 0.26},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": 10, "ry": 0}, "u": 0.50, "v": 0.36},
+        ],
+    },
+    {
+        "version": 1,
+        "interpolation": "linear",
+        "v_range": [0.3, 0.5],
+        "keys": [
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -20, "ry": -60}, "u": 0.47, "v": 0.42},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": -20, "ry": 60}, "u": 0.53, "v": 0.42},
+        ],
+    },
 ]
 
 DEMO_CEL = {"threshold": 0.05, "softness": 0.04, "lit": [1.0, 1.0, 1.0], "shade": [0.55, 0.5, 0.72]}
 
 
-def _layer(name, texture, *, footprint, gamma, keys=None, intensity=1.0, lookup="reflect",
-           mask=None, background=None, position=(0.5, 0.5)) -> dict:
+def _layer(
+    name,
+    texture,
+    *,
+    footprint,
+    gamma,
+    keys=None,
+    intensity=1.0,
+    lookup="reflect",
+    mask=None,
+    background=None,
+    position=(0.5, 0.5),
+) -> dict:
     kf = keys or {"version": 1, "interpolation": "smooth", "v_range": [0.0, 1.0], "keys": []}
-    return {"name": name, "texture": texture, "background": background, "mask": mask,
-            "lookup": lookup, "footprint": list(footprint), "gamma": gamma, "intensity": intensity,
-            "center": "auto", "position": list(position),
-            "interpolation": kf["interpolation"], "v_range": list(kf["v_range"]), "keys": kf["keys"]}
+    return {
+        "name": name,
+        "texture": texture,
+        "background": background,
+        "mask": mask,
+        "lookup": lookup,
+        "footprint": list(footprint),
+        "gamma": gamma,
+        "intensity": intensity,
+        "center": "auto",
+        "position": list(position),
+        "interpolation": kf["interpolation"],
+        "v_range": list(kf["v_range"]),
+        "keys": kf["keys"],
+    }
 
 
 # ================================================================ the request -> a job spec
 
+
 def _keyfile(layer: dict) -> dict:
-    return {"version": 1, "interpolation": layer.get("interpolation", "smooth"),
-            "v_range": layer.get("v_range", [0.0, 1.0]), "keys": layer.get("keys", [])}
+    return {
+        "version": 1,
+        "interpolation": layer.get("interpolation", "smooth"),
+        "v_range": layer.get("v_range", [0.0, 1.0]),
+        "keys": layer.get("keys", []),
+    }
 
 
-def scene_spec(scene: dict, state: dict, *, sequence: dict | None = None, name: str = "editor",
-               outputs: dict | None = None) -> dict:
+def scene_spec(
+    scene: dict,
+    state: dict,
+    *,
+    sequence: dict | None = None,
+    name: str = "editor",
+    outputs: dict | None = None,
+) -> dict:
     """The job spec of the page's state on this scene (paths relative to the scene folder).
 
     `state`: view, light, resolution, aa, env and per layer gamma, center, footprint,
     intensity, interpolation, v_range, keys, position (see routes.RenderRequest)."""
     layers = state.get("layers") or []
     if len(layers) != len(scene["layers"]):
-        raise SpecError("layers", f"this scene has {len(scene['layers'])} highlight layer(s); "
-                                  f"the request sent {len(layers)}")
+        raise SpecError(
+            "layers",
+            f"this scene has {len(scene['layers'])} highlight layer(s); "
+            f"the request sent {len(layers)}",
+        )
     hl = []
     for sl, pl in zip(scene["layers"], layers):
-        h = {"name": sl["name"], "texture": sl["texture"], "footprint": pl["footprint"],
-             "position": pl["position"], "keys": _keyfile(pl), "center": pl["center"],
-             "gamma": pl["gamma"], "intensity": pl["intensity"], "lookup": sl["lookup"]}
+        h = {
+            "name": sl["name"],
+            "texture": sl["texture"],
+            "footprint": pl["footprint"],
+            "position": pl["position"],
+            "keys": _keyfile(pl),
+            "center": pl["center"],
+            "gamma": pl["gamma"],
+            "intensity": pl["intensity"],
+            "lookup": sl["lookup"],
+        }
         mask = sl.get("mask")
-        if pl.get("mask_groups") is not None:   # the page's choice of parts; [] = the whole mesh
+        if pl.get("mask_groups") is not None:  # the page's choice of parts; [] = the whole mesh
             mask = {"groups": list(pl["mask_groups"])} if pl["mask_groups"] else None
         if mask:
             h["mask"] = mask
@@ -96,13 +153,20 @@ def scene_spec(scene: dict, state: dict, *, sequence: dict | None = None, name: 
         hl.append(h)
     r = int(state.get("resolution", 384))
     env = state.get("env") or {"mode": "cube", "face_size": "auto"}
-    return {"version": 1, "name": name, "mesh": {"path": scene["mesh"]}, "resolution": [r, r],
-            "camera": {"rx": state["view"]["rx"], "ry": state["view"]["ry"], "fov": 30},
-            "light": {"rx": state["light"]["rx"], "ry": state["light"]["ry"]},
-            "sequence": sequence or {"kind": "still"},
-            "cel": scene.get("cel") or {}, "highlights": hl, "env": env,
-            "aa": {"mode": state.get("aa", "none"), "samples": 2},
-            "outputs": outputs or {"name": "preview", "exr": None, "png": {"bits": 8}}}
+    return {
+        "version": 1,
+        "name": name,
+        "mesh": {"path": scene["mesh"]},
+        "resolution": [r, r],
+        "camera": {"rx": state["view"]["rx"], "ry": state["view"]["ry"], "fov": 30},
+        "light": {"rx": state["light"]["rx"], "ry": state["light"]["ry"]},
+        "sequence": sequence or {"kind": "still"},
+        "cel": scene.get("cel") or {},
+        "highlights": hl,
+        "env": env,
+        "aa": {"mode": state.get("aa", "none"), "samples": 2},
+        "outputs": outputs or {"name": "preview", "exr": None, "png": {"bits": 8}},
+    }
 
 
 def curves(layer: dict, samples: int = 361) -> dict:
@@ -129,8 +193,13 @@ def curves(layer: dict, samples: int = 361) -> dict:
     for k in kf.keys:
         drx, dry = relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry))
         ks.append({"drx": drx, "dry": dry, "u": k.u, "v": k.v})
-    return {"angles": a.round(6).tolist(), "u": np.asarray(u).round(6).tolist(),
-            "v": np.asarray(v).round(6).tolist(), "keys": ks, "n": path.n}
+    return {
+        "angles": a.round(6).tolist(),
+        "u": np.asarray(u).round(6).tolist(),
+        "v": np.asarray(v).round(6).tolist(),
+        "keys": ks,
+        "n": path.n,
+    }
 
 
 def validate_keyfile(data: Any, field: str = "keys") -> dict:
@@ -141,8 +210,10 @@ def validate_keyfile(data: Any, field: str = "keys") -> dict:
     from ..method.keys import KeyConflict
 
     if isinstance(data, dict) and "version" in data and data["version"] != KEYS_VERSION:
-        raise SpecError(f"{field}.version", f"unsupported key file version {data['version']!r} "
-                                            f"(this Tsuya reads {KEYS_VERSION})")
+        raise SpecError(
+            f"{field}.version",
+            f"unsupported key file version {data['version']!r} (this Tsuya reads {KEYS_VERSION})",
+        )
     try:
         kf = KeyFile.model_validate(data)
     except ValidationError as e:
@@ -156,6 +227,7 @@ def validate_keyfile(data: Any, field: str = "keys") -> dict:
 
 # ================================================================ the engine
 
+
 class Editor:
     def __init__(self, settings):
         self.settings = settings
@@ -165,7 +237,7 @@ class Editor:
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
         self.renderer = None
         self.error: str | None = None
-        self.live = None   # a tsuya.live.LiveRenderer, made on the GL thread
+        self.live = None  # a tsuya.live.LiveRenderer, made on the GL thread
         self._demo_lock = threading.Lock()
         self.stats: list[float] = []
 
@@ -182,7 +254,9 @@ class Editor:
         try:
             sc = json.loads(p.read_text())
         except (OSError, ValueError):
-            raise NotFound("scene", f"no scene {sid!r} (it may have been removed; load it again)") from None
+            raise NotFound(
+                "scene", f"no scene {sid!r} (it may have been removed; load it again)"
+            ) from None
         if sc.get("owner") != owner:
             raise NotFound("scene", f"no scene {sid!r}")
         return sc
@@ -217,15 +291,40 @@ class Editor:
                 os.link(src / n, folder / n)
             except OSError:
                 shutil.copyfile(src / n, folder / n)
-        sc = {"id": sid, "owner": owner, "kind": "demo", "name": "demo", "created": time.time(),
-              "mesh": "head.glb", "groups": ["head", "hair", "eyes"], "cel": DEMO_CEL,
-              "view": {"rx": -10.0, "ry": 0.0}, "light": {"rx": -30.0, "ry": 30.0},
-              "layers": [_layer("hair_band", "hair_band.png", footprint=(0.55, 0.12), gamma=0.9,
-                                intensity=0.9, mask={"groups": ["hair"]}, keys=DEMO_KEYS[0],
-                                position=(0.5, 0.3)),
-                         _layer("sparkle", "sparkle.png", footprint=(0.1, 0.14), gamma=0.0,
-                                lookup="normal", mask={"groups": ["eyes"]}, keys=DEMO_KEYS[1],
-                                position=(0.5, 0.42))]}
+        sc = {
+            "id": sid,
+            "owner": owner,
+            "kind": "demo",
+            "name": "demo",
+            "created": time.time(),
+            "mesh": "head.glb",
+            "groups": ["head", "hair", "eyes"],
+            "cel": DEMO_CEL,
+            "view": {"rx": -10.0, "ry": 0.0},
+            "light": {"rx": -30.0, "ry": 30.0},
+            "layers": [
+                _layer(
+                    "hair_band",
+                    "hair_band.png",
+                    footprint=(0.55, 0.12),
+                    gamma=0.9,
+                    intensity=0.9,
+                    mask={"groups": ["hair"]},
+                    keys=DEMO_KEYS[0],
+                    position=(0.5, 0.3),
+                ),
+                _layer(
+                    "sparkle",
+                    "sparkle.png",
+                    footprint=(0.1, 0.14),
+                    gamma=0.0,
+                    lookup="normal",
+                    mask={"groups": ["eyes"]},
+                    keys=DEMO_KEYS[1],
+                    position=(0.5, 0.42),
+                ),
+            ],
+        }
         return self._save_scene(folder, sc)
 
     def create_upload(self, owner: str, files: dict[str, tuple[Any, str | None]]) -> dict:
@@ -247,15 +346,25 @@ class Editor:
                     raise SpecError(field, f"unknown upload field; use {', '.join(want)}")
                 kind, ext = asset_kind(filename, field)
                 if kind != want[field]:
-                    raise Unsupported(field, f"{filename!r} is a {kind} file; {field} takes a {want[field]} file")
+                    raise Unsupported(
+                        field, f"{filename!r} is a {kind} file; {field} takes a {want[field]} file"
+                    )
                 name = f"{field}.{ext}"
                 _, size = copy_limited(stream, folder / name, self.settings.max_upload_bytes, field)
                 if size == 0:
-                    err = MeshError if kind == "mesh" else ImageError if kind == "image" else SpecError
+                    err = (
+                        MeshError
+                        if kind == "mesh"
+                        else ImageError
+                        if kind == "image"
+                        else SpecError
+                    )
                     raise err(field, f"{filename!r} is empty")
                 check_asset(folder / name, kind, self.settings, field, filename or name)
                 names[field] = (name, filename)
-            mesh = load_mesh(folder / names["mesh"][0], field="mesh", max_triangles=self.settings.max_triangles)
+            mesh = load_mesh(
+                folder / names["mesh"][0], field="mesh", max_triangles=self.settings.max_triangles
+            )
             keys = None
             if "keys" in names:
                 keys = validate_keyfile(json.loads((folder / names["keys"][0]).read_text()), "keys")
@@ -263,14 +372,30 @@ class Editor:
             lname = re.sub(r"[^A-Za-z0-9_]", "_", stem) or "highlight"
             if not re.match(r"^[A-Za-z_]", lname):
                 lname = "h_" + lname
-            sc = {"id": sid, "owner": owner, "kind": "upload", "created": time.time(),
-                  "name": Path(names["mesh"][1] or "mesh").stem, "mesh": names["mesh"][0],
-                  "files": {f: n[1] for f, n in names.items()},
-                  "groups": sorted(mesh.groups), "cel": {},
-                  "view": {"rx": 0.0, "ry": 0.0}, "light": {"rx": -30.0, "ry": 30.0},
-                  "layers": [_layer(lname, names["texture"][0], footprint=(0.3, 0.12), gamma=1.0,
-                                    keys=keys, background=names.get("background", (None,))[0],
-                                    position=(0.5, 0.35))]}
+            sc = {
+                "id": sid,
+                "owner": owner,
+                "kind": "upload",
+                "created": time.time(),
+                "name": Path(names["mesh"][1] or "mesh").stem,
+                "mesh": names["mesh"][0],
+                "files": {f: n[1] for f, n in names.items()},
+                "groups": sorted(mesh.groups),
+                "cel": {},
+                "view": {"rx": 0.0, "ry": 0.0},
+                "light": {"rx": -30.0, "ry": 30.0},
+                "layers": [
+                    _layer(
+                        lname,
+                        names["texture"][0],
+                        footprint=(0.3, 0.12),
+                        gamma=1.0,
+                        keys=keys,
+                        background=names.get("background", (None,))[0],
+                        position=(0.5, 0.35),
+                    )
+                ],
+            }
             return self._save_scene(folder, sc)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
@@ -306,19 +431,23 @@ class Editor:
         if self.renderer is None:
             from ..live import LiveRenderer
             from ..runner import Renderer
+
             try:
                 self.renderer = Renderer()
             except TsuyaError as e:
                 self.error = str(e)
                 raise
-            self.live = LiveRenderer(self.renderer, max_scenes=MAX_LIVE,
-                                     max_triangles=self.settings.max_triangles)
+            self.live = LiveRenderer(
+                self.renderer, max_scenes=MAX_LIVE, max_triangles=self.settings.max_triangles
+            )
 
     def render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
         """One frame of the page's state: (PNG bytes, info)."""
         try:
             return self._render(sc, state)
-        except TsuyaError as e:   # name the layer as the page shows it: highlights[0].gamma -> hair_band.gamma
+        except (
+            TsuyaError
+        ) as e:  # name the layer as the page shows it: highlights[0].gamma -> hair_band.gamma
             m = re.match(r"^highlights\[(\d+)\]\.?(.*)$", e.field or "")
             if m and int(m.group(1)) < len(sc["layers"]):
                 name = sc["layers"][int(m.group(1))]["name"]
@@ -339,6 +468,7 @@ class Editor:
         arr, info = self._gl(self._render_gl, job, state, override)
         t1 = time.perf_counter()
         from ..live import encode_png
+
         data = encode_png(arr)
         ms = (time.perf_counter() - t0) * 1e3
         info.update(total_ms=round(ms, 2), encode_ms=round((time.perf_counter() - t1) * 1e3, 2))
@@ -368,6 +498,7 @@ class Editor:
             if self.renderer is not None:
                 self.renderer.release()
                 self.renderer = None
+
         try:
             self.pool.submit(_release).result(timeout=10)
         except Exception:

@@ -17,6 +17,7 @@ handler to `{"detail": "FIELD: REASON", "field", "reason"}` with 4xx codes.
   POST /ui/api/keyfile                       the validated, versioned key file (download)
   POST /ui/api/scenes/{id}/jobspec           the job spec for POST /v1/jobs (assets stored)
 """
+
 from __future__ import annotations
 
 import json
@@ -36,9 +37,13 @@ from ..errors import SpecError
 from .editor import Editor, scene_spec
 
 STATIC = Path(__file__).resolve().parent / "static"
-STATIC_TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8",
-                ".html": "text/html; charset=utf-8", ".svg": "image/svg+xml", ".png": "image/png"}
-
+STATIC_TYPES = {
+    ".js": "text/javascript; charset=utf-8",
+    ".css": "text/css; charset=utf-8",
+    ".html": "text/html; charset=utf-8",
+    ".svg": "image/svg+xml",
+    ".png": "image/png",
+}
 
 
 class AnglesIn(BaseModel):
@@ -119,27 +124,48 @@ TAGS = ["editor"]
 
 @router.get("/ui", response_class=HTMLResponse, include_in_schema=False)
 def page():
-    return HTMLResponse((STATIC / "index.html").read_text(encoding="utf-8"),
-                        headers={"Cache-Control": "no-cache"})
+    return HTMLResponse(
+        (STATIC / "index.html").read_text(encoding="utf-8"), headers={"Cache-Control": "no-cache"}
+    )
 
 
 @router.get("/ui/static/{name}", include_in_schema=False)
 def static(name: str):
     p = STATIC / name
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or p.suffix not in STATIC_TYPES or not p.is_file():
-        return JSONResponse({"detail": f"name: no static file {name!r}", "field": "name",
-                             "reason": f"no static file {name!r}"}, status_code=404)
-    return Response(p.read_bytes(), media_type=STATIC_TYPES[p.suffix], headers={"Cache-Control": "no-cache"})
+    if (
+        not re.fullmatch(r"[A-Za-z0-9_.-]+", name)
+        or p.suffix not in STATIC_TYPES
+        or not p.is_file()
+    ):
+        return JSONResponse(
+            {
+                "detail": f"name: no static file {name!r}",
+                "field": "name",
+                "reason": f"no static file {name!r}",
+            },
+            status_code=404,
+        )
+    return Response(
+        p.read_bytes(), media_type=STATIC_TYPES[p.suffix], headers={"Cache-Control": "no-cache"}
+    )
 
 
 @router.get(f"{api}/info", tags=TAGS)
 def info(request: Request):
     st = request.app.state.tsuya
-    jobs = any(getattr(r, "path", None) == "/v1/jobs" and "POST" in getattr(r, "methods", ())
-               for r in request.app.routes)
+    jobs = any(
+        getattr(r, "path", None) == "/v1/jobs" and "POST" in getattr(r, "methods", ())
+        for r in request.app.routes
+    )
     from .. import __version__
-    return {"version": __version__, "auth": bool(st.settings.tokens), "jobs": jobs,
-            "max_resolution": 1024, "max_upload_bytes": st.settings.max_upload_bytes}
+
+    return {
+        "version": __version__,
+        "auth": bool(st.settings.tokens),
+        "jobs": jobs,
+        "max_resolution": 1024,
+        "max_upload_bytes": st.settings.max_upload_bytes,
+    }
 
 
 @router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
@@ -147,13 +173,33 @@ def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer))
     return JSONResponse(_editor(request).create_demo(owner), status_code=201)
 
 
-@router.post(f"{api}/scenes", tags=TAGS, status_code=201, openapi_extra={"requestBody": {
-    "required": True, "content": {"multipart/form-data": {"schema": {
-        "type": "object", "required": ["mesh", "texture"], "properties": {
-            f: {"type": "string", "format": "binary"} for f in ("mesh", "texture", "keys", "background")}}}}}})
+@router.post(
+    f"{api}/scenes",
+    tags=TAGS,
+    status_code=201,
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "required": ["mesh", "texture"],
+                        "properties": {
+                            f: {"type": "string", "format": "binary"}
+                            for f in ("mesh", "texture", "keys", "background")
+                        },
+                    }
+                }
+            },
+        }
+    },
+)
 async def upload_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
     if not request.headers.get("content-type", "").startswith("multipart/form-data"):
-        raise SpecError("body", "send the files as multipart/form-data: mesh, texture[, keys][, background]")
+        raise SpecError(
+            "body", "send the files as multipart/form-data: mesh, texture[, keys][, background]"
+        )
     try:
         form = await request.form(max_files=8, max_fields=8)
     except Exception as e:  # malformed multipart
@@ -176,40 +222,66 @@ def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends
     return _editor(request).scene(sid, owner)
 
 
-@router.get(f"{api}/scenes/{{sid}}/images/{{name}}", tags=TAGS, response_class=Response,
-            responses={200: {"content": {"image/png": {}}}})
-def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+@router.get(
+    f"{api}/scenes/{{sid}}/images/{{name}}",
+    tags=TAGS,
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def scene_image(
+    sid: str, name: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
+):
     from ..api.engine import NotFound
+
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background")) if x}
     if name not in allowed:
         raise NotFound("name", f"the scene has no image {name!r}")
-    return Response(ed.image_png(sc, name), media_type="image/png",
-                    headers={"Cache-Control": "private, max-age=3600"})
+    return Response(
+        ed.image_png(sc, name),
+        media_type="image/png",
+        headers={"Cache-Control": "private, max-age=3600"},
+    )
 
 
-@router.post(f"{api}/scenes/{{sid}}/render", tags=TAGS, response_class=Response,
-             responses={200: {"content": {"image/png": {}}}})
-def render(sid: str, req: EditorState, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+@router.post(
+    f"{api}/scenes/{{sid}}/render",
+    tags=TAGS,
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def render(
+    sid: str, req: EditorState, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
+):
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     data, inf = ed.render(sc, req.as_state())
-    return Response(data, media_type="image/png", headers={
-        "Cache-Control": "no-store", "X-Tsuya-Frame": json.dumps(inf, separators=(",", ":")),
-        "X-Tsuya-Ms": str(inf["total_ms"])})
+    return Response(
+        data,
+        media_type="image/png",
+        headers={
+            "Cache-Control": "no-store",
+            "X-Tsuya-Frame": json.dumps(inf, separators=(",", ":")),
+            "X-Tsuya-Ms": str(inf["total_ms"]),
+        },
+    )
 
 
 @router.post(f"{api}/curves", tags=TAGS)
 def key_curves(req: CurvesRequest, owner: str = Depends(auth), _t=Depends(bearer)):
     from .editor import curves
+
     return curves(req.layer.model_dump(mode="json"), req.samples)
 
 
 @router.post(f"{api}/keyfile", tags=TAGS)
-async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth), _t=Depends(bearer)):
+async def keyfile(
+    request: Request, name: str = "keys", owner: str = Depends(auth), _t=Depends(bearer)
+):
     """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
     from .editor import validate_keyfile
+
     body = await request.body()
     if len(body) > 8 * 1024 * 1024:
         raise SpecError("keys", "over 8 MiB")
@@ -219,12 +291,17 @@ async def keyfile(request: Request, name: str = "keys", owner: str = Depends(aut
         raise SpecError("keys", f"not valid JSON ({e})") from None
     kf = validate_keyfile(data, "keys")
     fname = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "keys"
-    return Response(json.dumps(kf, indent=1) + "\n", media_type="application/json",
-                    headers={"Content-Disposition": f'attachment; filename="{fname}.json"'})
+    return Response(
+        json.dumps(kf, indent=1) + "\n",
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="{fname}.json"'},
+    )
 
 
 @router.post(f"{api}/scenes/{{sid}}/jobspec", tags=TAGS)
-def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+def jobspec(
+    sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
+):
     """The page's state as a job spec for POST /v1/jobs: the scene's files are stored as
     service assets (content-addressed) and referenced by `sha256:HEX`, keys inline."""
     from ..api import engine
@@ -234,10 +311,13 @@ def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depend
     sc = ed.scene(sid, owner)
     st = request.app.state.tsuya
     outputs = {"name": req.name, "png": {"bits": 8}, "exr": {"aovs": []} if req.exr else None}
-    spec = scene_spec(sc, req.state.as_state(), sequence=req.sequence, name=req.name, outputs=outputs)
+    spec = scene_spec(
+        sc, req.state.as_state(), sequence=req.sequence, name=req.name, outputs=outputs
+    )
     folder = ed.scene_dir(sid)
-    job = parse_spec(spec, folder)     # the spec's own checks, against the scene's files
+    job = parse_spec(spec, folder)  # the spec's own checks, against the scene's files
     from ..api.engine import check_limits
+
     check_limits(st.settings, job)
     refs: dict[str, str] = {}
 
@@ -252,5 +332,7 @@ def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depend
     for i, h in enumerate(spec["highlights"]):
         h["texture"] = ref(h["texture"], f"highlights[{i}].texture")
         if h.get("background", {}).get("image"):
-            h["background"]["image"] = ref(h["background"]["image"], f"highlights[{i}].background.image")
+            h["background"]["image"] = ref(
+                h["background"]["image"], f"highlights[{i}].background.image"
+            )
     return {"spec": spec, "frames": job.spec.frame_count()}
