@@ -6,17 +6,17 @@ Run with `pytest tests/test_accuracy.py -s` to see the measured error table.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
 import trimesh
 from scipy.ndimage import binary_dilation
 
+from tsuya.bench import scenes as bench_scenes
 from tsuya.gl import textures
 from tsuya.gl.envmap import LayerEnv
 from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
-from tsuya.bench import scenes as bench_scenes
 from tsuya.io.meshes import MeshData
 from tsuya.method.angles import direction
 from tsuya.method.frame import Camera, Cel, Frame, Layer
@@ -96,7 +96,7 @@ def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
 # --- scene plumbing ---------------------------------------------------------------------
 
 
-@lru_cache(maxsize=None)
+@cache
 def icosphere(subdivisions: int) -> MeshData:
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
     pos = np.asarray(ico.vertices, np.float64)
@@ -241,7 +241,7 @@ def scene_layer(name):
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def sphere_reference(name):
     s = SCENES[name]
     return render_sphere(

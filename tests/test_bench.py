@@ -11,9 +11,9 @@ import json
 import pytest
 
 from tsuya.bench import measure, scenes
-from tsuya.cubesize import choose_face_size, load_model
 from tsuya.bench.run import TOLERANCES, check_tolerances
 from tsuya.cli import main
+from tsuya.cubesize import choose_face_size, load_model
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_quick_report_exists(quick):
     out, res = quick
     md = (out / "bench-quick.md").read_text()
     assert (out / "bench-quick.png").stat().st_size > 10_000
-    rows = list(csv.DictReader(open(out / "bench-quick.csv")))
+    rows = list(csv.DictReader((out / "bench-quick.csv").read_text().splitlines()))
     assert len(rows) == len(res["rows"]) >= 10
     assert res["seconds"] < 60 * 2  # reported; the budget is one minute on this machine
     # the machine and GL renderer are named; both peers and the ratios are there

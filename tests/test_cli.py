@@ -12,8 +12,8 @@ import pytest
 import trimesh
 
 from tsuya.io.images import read_pixels_raw, write_png
-from tsuya.spec import HighlightLayer, json_schema, key_path, keys_schema, load_keys
 from tsuya.method.angles import relative
+from tsuya.spec import HighlightLayer, json_schema, key_path, keys_schema, load_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 _SCRIPT = Path(sys.executable).with_name("tsuya")

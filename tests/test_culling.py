@@ -72,7 +72,7 @@ def test_outside_means_the_bounding_sphere_is_beyond_the_near_plane():
 
 def _frames(renderer, folder, spec, cull, n=3):
     job = parse_spec(spec, folder)
-    fr, fitted, mesh = R.build(job, renderer)
+    fr, fitted, _mesh = R.build(job, renderer)
     fr.cull_closed = cull
     out = []
     try:

@@ -8,9 +8,8 @@ import pytest
 
 from tsuya.demo import band_texture, sparkle_texture
 from tsuya.gl import textures
-from tsuya.gl.envmap import CubeBuilder, LayerEnv, face_coords
+from tsuya.gl.envmap import CubeBuilder, LayerEnv, face_coords, footprint_boxes
 from tsuya.method.latlong import from_latlong
-from tsuya.gl.envmap import footprint_boxes
 
 S = 64
 

@@ -5,7 +5,9 @@ checked and run end to end with `openjd`."""
 
 from __future__ import annotations
 
+import functools
 import json
+import operator
 import os
 import re
 import shutil
@@ -65,7 +67,7 @@ def test_frame_ranges_and_chunks():
     frames = list(range(10))
     for n in (1, 2, 3, 4, 7, 10, 13):
         chunks = [chunk_frames(frames, k, n) for k in range(1, n + 1)]
-        assert sum(chunks, []) == frames  # each frame once, in order
+        assert functools.reduce(operator.iadd, chunks, []) == frames  # each frame once, in order
         sizes = [len(c) for c in chunks]
         assert max(sizes) - min(sizes) <= 1
         for c in chunks:  # contiguous

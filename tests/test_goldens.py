@@ -56,6 +56,7 @@ def tsuya(*args) -> subprocess.CompletedProcess:
 @pytest.fixture
 def ball_job(tmp_path) -> Path:
     import trimesh
+
     from tsuya.io.images import write_png
 
     trimesh.creation.icosphere(subdivisions=2).export(tmp_path / "ball.obj")

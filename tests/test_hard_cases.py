@@ -19,7 +19,6 @@ from tsuya.io.images import HALF_MAX, read_pixels_raw, write_exr, write_png
 from tsuya.runner import render_job
 from tsuya.spec import parse_spec
 
-
 # ------------------------------------------------------------------ helpers
 
 
@@ -79,7 +78,7 @@ def all_outputs(out: Path, manifest: dict) -> dict[str, tuple[np.ndarray, dict]]
     """Every file of every frame, read back with OIIO; asserts all finite."""
     read = {}
     for rec in manifest["frames"]:
-        for kind, name in rec["files"].items():
+        for _kind, name in rec["files"].items():
             px, info = read_pixels_raw(out / name)
             bad = int(np.count_nonzero(~np.isfinite(px)))
             assert (name, bad) == (name, 0)
@@ -131,7 +130,7 @@ def plane_job(tmp_path, gamma, center):
     ids=["O_on_vertex", "O_in_front_gamma_half"],
 )
 def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, center):
-    m, files = render(renderer, tmp_path, plane_job(tmp_path, gamma, center), out="deg")
+    _m, files = render(renderer, tmp_path, plane_job(tmp_path, gamma, center), out="deg")
     _, ref = render(renderer, tmp_path, plane_job(tmp_path, 0.0, center), out="ref")
     px, ref_px = files["frame.0001.exr"], ref["frame.0001.exr"]
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)

@@ -302,7 +302,7 @@ def test_missing_file(tmp_path):
 def test_unreadable_file(tmp_path):
     out = tmp_path / "bad.glb"
     out.write_bytes(b"this is not a glb file")
-    with pytest.raises(MeshError, match="cannot read bad.glb"):
+    with pytest.raises(MeshError, match=r"cannot read bad\.glb"):
         load_mesh(out)
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tsuya.errors import RenderError
 from tsuya.pictures import assemble, contact_sheet, key_map, missing_frames
 from tsuya.runner import render_job
 from tsuya.spec import parse_spec
-from tsuya.errors import RenderError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +32,7 @@ def test_contact_sheet_and_key_map_of_the_sample_jobs(name, renderer, tmp_path):
     job = small(name, 5)
     out = tmp_path / "out"
     m = render_job(job, frames=[0, 1, 2, 3], out_dir=out, renderer=renderer)
-    with pytest.raises(RenderError, match="1 frames missing .*: 5"):
+    with pytest.raises(RenderError, match=r"1 frames missing .*: 5"):
         assemble(job, out)
     assert missing_frames(job, m, out) == [5]
     sheet = np.asarray(Image.open(contact_sheet(m, out, tmp_path / "sheet.png", thumb=64)))

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 import tracemalloc
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +15,6 @@ from tsuya.method.frame import Camera, Cel, Frame, Layer
 from tsuya.method.latlong import Environment, to_latlong
 from tsuya.method.normals import reflect
 from tsuya.method.reference import Sphere, render_mesh, render_sphere, shade
-
 
 # --- helpers ----------------------------------------------------------------------------
 

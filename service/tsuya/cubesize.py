@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 MODEL_FILE = Path(__file__).with_name("cube_model.json")
@@ -53,7 +53,7 @@ class CubeModel:
         return self.a / max(float(n), 1.0)
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_model(path: str | None = None) -> CubeModel:
     data = json.loads(Path(path or MODEL_FILE).read_text())
     c = data["coefficients"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .io.images import write_png, srgb_encode
+from .io.images import srgb_encode, write_png
 
 SKIN = (0.93, 0.62, 0.50)
 HAIR = (0.10, 0.07, 0.22)

@@ -13,27 +13,28 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from . import __version__
 from .cubesize import choose_face_size
 from .errors import SpecError
+from .gl import textures
 from .gl.context import create_context, fingerprint, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
-from .gl import textures
 from .io.atomic import write_bytes
 from .io.images import read_image, write_exr, write_png
 from .io.meshes import MeshData, load_mesh
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
-from .sequence import FrameAngles, frames as job_frames
+from .sequence import FrameAngles
+from .sequence import frames as job_frames
 from .spec import FaceMask, Job, TextureMask
 
 CHANNELS = {
@@ -459,8 +460,8 @@ def render_job(
                     "fingerprint": renderer.fingerprint,
                     "mesh": {
                         "path": str(job.mesh_path),
-                        "vertices": int(len(mesh.positions)),
-                        "faces": int(len(mesh.faces)),
+                        "vertices": len(mesh.positions),
+                        "faces": len(mesh.faces),
                         "closed": fr.closed,
                     },
                     "env": _env_record(sp, fr),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import (
     BaseModel,
@@ -219,7 +219,7 @@ class FrameList(Strict):
     frames: list[FrameAngles] = Field(min_length=1, max_length=100_000)
 
 
-Sequence = Annotated[Union[Still, Turntable, LightSweep, FrameList], Field(discriminator="kind")]
+Sequence = Annotated[Still | Turntable | LightSweep | FrameList, Field(discriminator="kind")]
 
 
 class EnvSpec(Strict):

@@ -32,7 +32,7 @@ class Proc:
         self.p: subprocess.Popen | None = None
 
     def start(self):
-        self.fh = open(self.log, "ab")
+        self.fh = open(self.log, "ab")  # noqa: SIM115 (lives as long as the process)
         self.p = subprocess.Popen(
             [sys.executable, "-m", "tsuya.cli", *self.args],
             env={**os.environ, **self.env},
@@ -194,11 +194,12 @@ def workers_of(storage: Path, timeout: float = 0.0) -> list[int]:
             if not d.name.isdigit():
                 continue
             try:
-                if b"tsuya.cli\0worker" in (d / "cmdline").read_bytes() and want in (
-                    d / "environ"
-                ).read_bytes().split(b"\0"):
-                    if (d / "stat").read_text().split(") ")[1][0] != "Z":
-                        pids.append(int(d.name))
+                if (
+                    b"tsuya.cli\0worker" in (d / "cmdline").read_bytes()
+                    and want in (d / "environ").read_bytes().split(b"\0")
+                    and (d / "stat").read_text().split(") ")[1][0] != "Z"
+                ):
+                    pids.append(int(d.name))
             except OSError:
                 continue
         if not pids or time.monotonic() - t0 >= timeout:

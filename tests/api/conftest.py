@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from _svc import Server, free_port
 
 

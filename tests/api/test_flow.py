@@ -14,9 +14,8 @@ import zlib
 import httpx
 import numpy as np
 import pytest
-from PIL import Image
-
 from _svc import TOKEN_A, TOKEN_B, Server, check_frames, make_spec, upload_all, wait_state
+from PIL import Image
 
 LIMITS = dict(
     max_upload_bytes=1_000_000,
@@ -120,9 +119,9 @@ def test_multipart_one_shot(a, assets):
         ],
     }
     files = [
-        ("mesh", ("head.glb", open(assets["head.glb"], "rb"))),
-        ("texture", ("hair_band.png", open(assets["hair_band.png"], "rb"))),
-        ("keys", ("hair_band.json", open(assets["hair_band.json"], "rb"))),
+        ("mesh", ("head.glb", assets["head.glb"].read_bytes())),
+        ("texture", ("hair_band.png", assets["hair_band.png"].read_bytes())),
+        ("keys", ("hair_band.json", assets["hair_band.json"].read_bytes())),
     ]
     r = a.post("/v1/jobs", data={"spec": json.dumps(spec)}, files=files)
     assert r.status_code == 202, r.text
@@ -465,7 +464,7 @@ def test_health_ready_metrics(server):
     with server.client() as c:
         assert c.get("/healthz").json()["ok"] is True
         rz = c.get("/readyz").json()
-        assert rz["ready"] is True and "llvmpipe" in rz["renderer"] or rz["renderer"]
+        assert (rz["ready"] is True and "llvmpipe" in rz["renderer"]) or rz["renderer"]
         m = c.get("/metrics").text
         for name in (
             'tsuya_jobs{state="done"}',

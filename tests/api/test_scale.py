@@ -8,7 +8,6 @@ import signal
 import sqlite3
 import time
 
-
 from _svc import Proc, Server, check_frames, make_spec, upload_all, wait_state
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-
 from ._util import all_finite, fixed_position, render_and_measure, sphere_spec
 
 ENVS = [{"mode": "cube", "face_size": 256}, {"mode": "direct"}]
@@ -100,7 +99,7 @@ def test_gamma_0_and_1_bounded_against_the_reference(renderer, tmp_path, gamma):
     # O off centre, so gamma 1 (pure pseudo normal) and 0 (pure model normal) differ
     spec = sphere_spec(tmp_path, gamma=gamma)
     spec["highlights"][0]["center"] = [0.2, -0.1, 0.3]
-    r, e = render_and_measure(renderer, tmp_path, spec)
+    _r, e = render_and_measure(renderer, tmp_path, spec)
     assert e["finite"]
     print(f"gamma {gamma}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f}")
     assert e["rmse_int"] <= 0.008 and e["p999_int"] <= 0.10, e
@@ -112,7 +111,7 @@ def test_gamma_0_and_1_bounded_against_the_reference(renderer, tmp_path, gamma):
 )
 def test_extreme_footprints_bounded(renderer, tmp_path, env, fp):
     spec = fixed_position(sphere_spec(tmp_path, env=env), (0.45, 0.5), footprint=fp)
-    r, e = render_and_measure(renderer, tmp_path, spec)
+    _r, e = render_and_measure(renderer, tmp_path, spec)
     assert e["finite"]
     print(f"footprint {fp} {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f}")
     # measured worst: the thin band (1.0 x 0.01) in direct mode, RMSE 0.0137 / p99.9 0.176

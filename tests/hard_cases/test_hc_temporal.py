@@ -20,10 +20,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tsuya.bench import measure, scenes
 from tsuya.method.latlong import from_latlong
 
 from ._util import exr_channels, sphere_spec
-from tsuya.bench import measure, scenes
 
 RES = 96
 FRAMES = 360

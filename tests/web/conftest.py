@@ -48,7 +48,7 @@ class Service:
         }
         env.pop("TSUYA_TOKENS", None)
         storage.mkdir(parents=True, exist_ok=True)
-        self.log = open(storage / "serve.log", "ab")
+        self.log = open(storage / "serve.log", "ab")  # noqa: SIM115 (lives as long as the process)
         self.p = subprocess.Popen(
             [sys.executable, "-m", "tsuya.cli", "serve"],
             env=env,

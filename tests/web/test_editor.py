@@ -95,8 +95,8 @@ class Batch:
         self.n = 0
 
     def render(self, payload: dict, *, sequence=None, frame=0, keys: Path | None = None, aovs=()):
-        from tsuya.runner import render_job
         from tsuya.io.images import read_pixels_raw
+        from tsuya.runner import render_job
         from tsuya.web.editor import scene_spec
         from tsuya.web.routes import EditorState
 
@@ -325,7 +325,7 @@ def test_editor_walkthrough(page, service, tmp_path):
     idle(page)
     server, rt = np.array(times).T
     q = lambda x: {
-        "n": int(len(x)),
+        "n": len(x),
         "p50": round(float(np.percentile(x, 50)), 1),
         "p95": round(float(np.percentile(x, 95)), 1),
         "max": round(float(x.max()), 1),

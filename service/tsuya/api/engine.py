@@ -191,7 +191,7 @@ def canonical_spec(data, names: dict[str, str] | None = None) -> dict:
     if not isinstance(data, dict):
         raise SpecError("spec", f"must be a JSON object, got {type(data).__name__}")
     data = json.loads(json.dumps(data))
-    for field, box, key, _kind in _path_fields(data):
+    for _field, box, key, _kind in _path_fields(data):
         v = box[key]
         m = SHA_RE.match(v)
         if m:
@@ -259,7 +259,7 @@ def check_limits(settings: Settings, job, side: int | None = None) -> None:
 
 # ================================================================ queue
 
-_WORKER: "Worker | None" = None
+_WORKER: Worker | None = None
 
 
 def render_chunk(job_id: str, idx: int) -> None:
@@ -361,7 +361,7 @@ def submit(
             if old is None or old["request_hash"] != req_hash:
                 raise IdempotencyMismatch(
                     "Idempotency-Key", "already used with a different request body"
-                )
+                ) from None
             return dict(old), False
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)

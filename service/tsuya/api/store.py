@@ -151,7 +151,7 @@ class Store:
         )
 
     def counts_by_state(self) -> dict[str, int]:
-        out = {s: 0 for s in JOB_STATES}
+        out = dict.fromkeys(JOB_STATES, 0)
         for r in self.x("SELECT state, COUNT(*) n FROM jobs GROUP BY state"):
             out[r["state"]] = r["n"]
         return out

@@ -50,7 +50,7 @@ def pareto(rows: list[dict], x="frame_ms", y="p999_int") -> set[int]:
         (r[x], r[y], i) for i, r in enumerate(rows) if r.get(x) is not None and r.get(y) is not None
     ]
     front, best = set(), float("inf")
-    for xv, yv, i in sorted(pts):
+    for _xv, yv, i in sorted(pts):
         if yv < best:
             front.add(i)
             best = yv
@@ -254,7 +254,7 @@ def _group(rows, g):
 
 
 def markdown(result: dict, name: str, has_plot: bool) -> str:
-    from .run import TOLERANCES, TOLERANCES_HEAD, TOLERANCE_MIN_FACE
+    from .run import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
     m = result["machine"]
     rows = result["rows"]

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import measure, peers, scenes
+from ..cubesize import MODEL_FILE, SIZES, CubeModel
 from ..spec import parse_spec
-from ..cubesize import MODEL_FILE, CubeModel, SIZES
+from . import measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -151,7 +151,7 @@ class Bench:
         hres = 256 if q else 512
         for env in [ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]:
             for aa in [AAS[0]] if q else [AAS[0], AAS[2]]:
-                self.row("head", "head", hres, env, aa, nf, ss=3 if q else 3)
+                self.row("head", "head", hres, env, aa, nf, ss=3)
         self.log("auto face size")
         for scene, r_ in (("sphere", res), ("head", hres)):
             self.row(
@@ -407,7 +407,7 @@ def _rss_mb() -> float:
 def machine(renderer) -> dict:
     cpu = platform.processor() or ""
     try:
-        for line in open("/proc/cpuinfo"):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break

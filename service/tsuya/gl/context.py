@@ -55,15 +55,15 @@ import moderngl
 from tsuya.errors import RenderError
 
 __all__ = [
-    "GL_TEXTURE_CUBE_MAP_SEAMLESS",
     "BACKENDS",
-    "create_context",
-    "renderer_info",
-    "fingerprint",
+    "GL_TEXTURE_CUBE_MAP_SEAMLESS",
     "check_gl_error",
+    "create_context",
+    "fingerprint",
+    "finisher",
     "gl_is_enabled",
     "make_current",
-    "finisher",
+    "renderer_info",
 ]
 
 GL_TEXTURE_CUBE_MAP_SEAMLESS = 0x884F

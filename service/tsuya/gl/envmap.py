@@ -143,7 +143,7 @@ class CubeBuilder:
                 a = boxes.get(f, b)
                 boxes[f] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
         else:
-            boxes = {f: full for f in range(6)}
+            boxes = dict.fromkeys(range(6), full)
         self._boxes[i] = here
         p = self.prog
         env.hl_tex.use(0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib.resources
 import re
-from functools import lru_cache
+from functools import cache
 
 import moderngl
 
@@ -20,7 +20,7 @@ _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.M)
 _ERR_LINE = re.compile(r"(\d+):(\d+)\((\d+)\)")
 
 
-@lru_cache(maxsize=None)
+@cache
 def read_shader(name: str) -> str:
     """Text of one file of the shaders folder."""
     try:

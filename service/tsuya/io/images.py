@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import os
 import secrets
+from collections.abc import Callable
+from functools import cache
 from pathlib import Path
-from typing import Callable
-
-from functools import lru_cache
 
 import numpy as np
 import OpenImageIO as oiio
@@ -32,13 +31,13 @@ import OpenImageIO as oiio
 from tsuya.errors import ImageError, RenderError
 
 __all__ = [
-    "srgb_encode",
-    "srgb_decode",
+    "HALF_MAX",
     "read_image",
     "read_pixels_raw",
+    "srgb_decode",
+    "srgb_encode",
     "write_exr",
     "write_png",
-    "HALF_MAX",
 ]
 
 HALF_MAX = 65504.0
@@ -63,7 +62,7 @@ def _as_float(x) -> np.ndarray:
     return arr.astype(np.float64)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _lut(basetype: str, srgb: bool) -> np.ndarray:
     """float32 value of every code of an integer type: normalized, or sRGB-decoded."""
     x = np.arange(int(_INT_TYPES[basetype]) + 1, dtype=np.float64) / _INT_TYPES[basetype]

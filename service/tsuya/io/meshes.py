@@ -51,7 +51,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from functools import cached_property
 from pathlib import Path
 

@@ -183,8 +183,8 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
 
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
     try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
         import embreex  # noqa: F401  (trimesh's embree wrapper needs it)
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
     except ImportError:  # pragma: no cover - embree is a test dependency
         from trimesh.ray.ray_triangle import RayMeshIntersector
     inter = RayMeshIntersector(mesh)

@@ -175,7 +175,7 @@ def curves(layer: dict, samples: int = 361) -> dict:
     from pydantic import ValidationError
 
     from ..method.angles import relative
-    from ..spec import KeyFile, _raise_validation, key_path, HighlightLayer
+    from ..spec import HighlightLayer, KeyFile, _raise_validation, key_path
 
     try:
         kf = KeyFile.model_validate(_keyfile(layer))
@@ -206,8 +206,8 @@ def validate_keyfile(data: Any, field: str = "keys") -> dict:
     """A key file as `spec.KeyFile` reads it (the versioned JSON); conflicts named."""
     from pydantic import ValidationError
 
-    from ..spec import KEYS_VERSION, KeyFile, _raise_validation
     from ..method.keys import KeyConflict
+    from ..spec import KEYS_VERSION, KeyFile, _raise_validation
 
     if isinstance(data, dict) and "version" in data and data["version"] != KEYS_VERSION:
         raise SpecError(
