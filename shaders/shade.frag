@@ -54,8 +54,8 @@ uniform sampler2D u_mask_tex[NUM_LAYERS];
 #endif
 #endif
 
-const float PSEUDO_MIN = 1e-6;  // |p - O| / r below this has no direction
-const float BLEND_MIN = 1e-3;   // |gamma N* + (1 - gamma) N| below this has no direction
+// PSEUDO_MIN (|p - O| / r below this has no direction) and BLEND_MIN (|gamma N* +
+// (1 - gamma) N| below this has no direction) are defined from tsuya.constants.
 
 layout(location = 0) out vec4 o_target[NUM_TARGETS];
 
@@ -136,8 +136,8 @@ void main() {
         hl = premul_over(h, hl);
     }
 #endif
-    // Half-float targets hold at most 65504: clamp, so no Inf reaches an EXR.
-    const vec4 HMAX = vec4(65504.0);
+    // Half-float targets hold at most HALF_MAX: clamp, so no Inf reaches an EXR.
+    const vec4 HMAX = vec4(HALF_MAX);
     vec4 beauty = premul_over(hl, diffuse);
     o_target[0] = clamp(beauty, -HMAX, HMAX);
 #ifdef TARGET_DIFFUSE

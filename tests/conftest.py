@@ -50,16 +50,17 @@ class FailureDir:
     def save(self, name: str, img: np.ndarray, scale: float = 1.0) -> Path:
         from PIL import Image
 
+        from tsuya.io.color import to_srgb8
+
         a = np.asarray(img, dtype=np.float64)
         if a.ndim == 2:
             a = a[..., None]
-        a = np.clip(a[..., :3] * scale, 0.0, 1.0)
+        a = a[..., :3] * scale
         if a.shape[2] == 1:
             a = np.repeat(a, 3, axis=2)
-        enc = np.where(a <= 0.0031308, 12.92 * a, 1.055 * a ** (1 / 2.4) - 0.055)
         self.path.mkdir(parents=True, exist_ok=True)
         p = self.path / f"{name}.png"
-        Image.fromarray(np.round(enc * 255).astype(np.uint8)).save(p)
+        Image.fromarray(to_srgb8(a)).save(p)
         return p
 
     def save_diff(

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from tests.support.paths import DOCS, ROOT
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.method.angles import relative
 from tsuya.spec import HighlightLayer, json_schema, key_path, keys_schema, load_keys
 
-ROOT = Path(__file__).resolve().parents[1]
 _SCRIPT = Path(sys.executable).with_name("tsuya")
 TSUYA = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "tsuya.cli"]
 
@@ -250,7 +250,7 @@ def test_schema_writes_json_schemas(tmp_path):
 def test_committed_schemas_match_the_code():
     """docs/*.schema.json are what users read: they must be what the code validates
     (regenerate with `tsuya schema --out docs`)."""
-    docs = Path(__file__).resolve().parents[1] / "docs"
+    docs = DOCS
     assert json.loads((docs / "job.schema.json").read_text()) == json_schema()
     assert json.loads((docs / "keys.schema.json").read_text()) == keys_schema()
 

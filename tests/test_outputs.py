@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from tsuya.io.images import read_pixels_raw, srgb_encode, write_exr, write_png
+from tsuya.io.color import srgb_encode
+from tsuya.io.images import read_pixels_raw, write_exr, write_png
 from tsuya.runner import CHANNELS, Renderer, render_job
 from tsuya.spec import parse_spec
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.paths import ROOT
 from tsuya.demo import make_demo_assets
 from tsuya.errors import SpecError
 from tsuya.method.keys import HighlightPath
@@ -25,7 +26,7 @@ from tsuya.spec import (
     parse_spec,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = ROOT
 JOBS = REPO / "jobs"
 
 

@@ -12,6 +12,7 @@ import os
 import sys
 from pathlib import Path
 
+from .constants import COMPARE_FAIL, COMPARE_WARN
 from .errors import TsuyaError
 
 
@@ -47,7 +48,7 @@ def _cmd_render(a) -> int:
         f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]"
     )
     if a.check:
-        from . import goldens
+        from .farm import goldens
 
         numbers = [first + i for i in picked]
         if a.update:
@@ -87,7 +88,7 @@ def _progress(a, name: str, picked: list[int], first: int):
 
 
 def _cmd_compare(a) -> int:
-    from . import compare as cmp
+    from .farm import compare as cmp
 
     th = cmp.Thresholds(
         fail=a.fail,
@@ -116,7 +117,7 @@ def _cmd_compare(a) -> int:
 
 
 def _cmd_assemble(a) -> int:
-    from .pictures import assemble
+    from .farm.pictures import assemble
     from .spec import load_job
 
     for p in assemble(load_job(a.job), a.out, require_complete=not a.pictures_only):
@@ -251,11 +252,11 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("a", help="image, folder, or sequence pattern (name.####.exr, name.%%04d.png)")
     c.add_argument("b", help="image, folder, or sequence pattern")
     for opt, default, what in (
-        ("fail", 1e-6, "failure absolute difference threshold"),
+        ("fail", COMPARE_FAIL, "failure absolute difference threshold"),
         ("failrelative", 0.0, "failure relative threshold"),
         ("failpercent", 0.0, "allow this percentage of pixels to fail"),
         ("hardfail", float("inf"), "fail if any one value exceeds this error"),
-        ("warn", 1e-6, "warning absolute difference threshold"),
+        ("warn", COMPARE_WARN, "warning absolute difference threshold"),
         ("warnrelative", 0.0, "warning relative threshold"),
         ("warnpercent", 0.0, "allow this percentage of pixels to warn"),
         ("hardwarn", float("inf"), "warn if any one value exceeds this error"),

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+from .constants import FOOTPRINT_MIN
+
 MODEL_FILE = Path(__file__).with_name("cube_model.json")
 MIN_FACE, MAX_FACE = 32, 2048
 SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
@@ -43,11 +45,15 @@ class CubeModel:
 
     def predict(self, face: float, n: float, footprint: float) -> float:
         floor = self.a / max(float(n), 1.0)
-        disc = self.b * float(face) ** -self.alpha * max(float(footprint), 1e-4) ** -self.beta
+        disc = (
+            self.b * float(face) ** -self.alpha * max(float(footprint), FOOTPRINT_MIN) ** -self.beta
+        )
         return float((floor * floor + disc * disc) ** 0.5)
 
     def discretisation(self, face: float, footprint: float) -> float:
-        return self.b * float(face) ** -self.alpha * max(float(footprint), 1e-4) ** -self.beta
+        return (
+            self.b * float(face) ** -self.alpha * max(float(footprint), FOOTPRINT_MIN) ** -self.beta
+        )
 
     def floor(self, n: float) -> float:
         return self.a / max(float(n), 1.0)

@@ -7,11 +7,8 @@ life of a worker and pass it to every job.
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -21,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .constants import NEAR_MIN_REL
 from .cubesize import choose_face_size
 from .errors import SpecError
 from .gl import textures
@@ -28,7 +26,7 @@ from .gl.context import create_context, fingerprint, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
-from .io.atomic import write_bytes
+from .io import manifest as manifest_io
 from .io.images import read_image, write_exr, write_png
 from .io.meshes import MeshData, load_mesh
 from .method.angles import direction, relative
@@ -91,7 +89,7 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     else:
         dist = float(c.distance)
     ortho_h = (2.0 * r * max(1.0, h / w)) if c.ortho_height == "auto" else float(c.ortho_height)
-    near = max(dist - 1.5 * r, dist * 1e-4)
+    near = max(dist - 1.5 * r, dist * NEAR_MIN_REL)
     far = dist + 1.5 * r
     return Camera(
         rx=f.view[0],
@@ -447,33 +445,29 @@ def render_job(
         elapsed = time.perf_counter() - t_start
         for r in records:
             r["fingerprint"] = renderer.fingerprint
-        # Chunks of one job may run at once into one folder (a farm): read-merge-write the
-        # manifest under an exclusive lock on the folder, so no chunk loses another's frames.
-        with _folder_lock(out):
-            manifest = _merge_manifest(
-                out / "manifest.json",
-                {
-                    "tsuya": __version__,
-                    "job": json.loads(spec_json),
-                    "job_file_base": str(job.base),
-                    "renderer": renderer.info,
-                    "fingerprint": renderer.fingerprint,
-                    "mesh": {
-                        "path": str(job.mesh_path),
-                        "vertices": len(mesh.positions),
-                        "faces": len(mesh.faces),
-                        "closed": fr.closed,
-                    },
-                    "env": _env_record(sp, fr),
-                    "frames": records,
+        manifest = manifest_io.update(
+            out,
+            {
+                "tsuya": __version__,
+                "job": json.loads(spec_json),
+                "job_file_base": str(job.base),
+                "renderer": renderer.info,
+                "fingerprint": renderer.fingerprint,
+                "mesh": {
+                    "path": str(job.mesh_path),
+                    "vertices": len(mesh.positions),
+                    "faces": len(mesh.faces),
+                    "closed": fr.closed,
                 },
-            )
-            manifest["last_run"] = {
+                "env": _env_record(sp, fr),
+                "frames": records,
+            },
+            {
                 "frames": len(records),
                 "seconds": round(elapsed, 3),
                 "cube_rebuilds": sum(r["cube_rebuilds"] for r in records),
-            }
-            write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
+            },
+        )
         return manifest
     finally:
         fr.release()
@@ -493,38 +487,3 @@ def _env_record(sp, fr) -> dict:
     if fr.cube_choice:
         rec["face_size_auto"] = fr.cube_choice
     return rec
-
-
-@contextlib.contextmanager
-def _folder_lock(folder: Path):
-    """An exclusive flock on the output folder itself (no lock file is left behind)."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)  # closing releases the lock
-
-
-def _merge_manifest(path: Path, new: dict) -> dict:
-    """Keep frames of an earlier run of the same job that this run did not redo.
-
-    Each frame record carries the fingerprint of the renderer that made it, so chunks
-    rendered on different workers merge too; `fingerprints` lists them all (one entry when
-    the whole sequence came from one renderer) and `fingerprint` is this run's."""
-    try:
-        old = json.loads(path.read_text())
-    except (FileNotFoundError, ValueError):
-        old = None
-    if old is not None and old.get("job") == new["job"]:
-        done = {r["frame"] for r in new["frames"]}
-        kept = [
-            dict(r, fingerprint=r.get("fingerprint", old.get("fingerprint")))
-            for r in old.get("frames", [])
-            if r["frame"] not in done
-        ]
-        new["frames"] = sorted(kept + new["frames"], key=lambda r: r["frame"])
-    new["fingerprints"] = sorted(
-        {r["fingerprint"] for r in new["frames"] if r.get("fingerprint")} or {new["fingerprint"]}
-    )
-    return new

@@ -8,7 +8,9 @@ import time
 from pathlib import Path
 
 import pytest
-from _svc import Server, free_port
+
+from tests.support.paths import JOBS
+from tests.support.service import Server, free_port
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +20,7 @@ def assets(tmp_path_factory) -> dict[str, Path]:
 
     d = tmp_path_factory.mktemp("assets")
     make_demo_assets(d)
-    keys = Path(__file__).resolve().parents[2] / "jobs" / "keys"
+    keys = JOBS / "keys"
     for k in ("hair_band.json", "sparkle.json"):
         shutil.copy(keys / k, d / k)
     return {p.name: p for p in d.iterdir()}

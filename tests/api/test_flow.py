@@ -14,8 +14,17 @@ import zlib
 import httpx
 import numpy as np
 import pytest
-from _svc import TOKEN_A, TOKEN_B, Server, check_frames, make_spec, upload_all, wait_state
 from PIL import Image
+
+from tests.support.service import (
+    TOKEN_A,
+    TOKEN_B,
+    Server,
+    check_frames,
+    make_spec,
+    upload_all,
+    wait_state,
+)
 
 LIMITS = dict(
     max_upload_bytes=1_000_000,

@@ -8,7 +8,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from _svc import make_spec, upload_all, wait_state
+
+from tests.support.service import make_spec, upload_all, wait_state
 
 JOBS, FRAMES, MISSES, HITS, CLIENTS = 6, 24, 12, 48, 4
 

@@ -8,7 +8,7 @@ import signal
 import sqlite3
 import time
 
-from _svc import Proc, Server, check_frames, make_spec, upload_all, wait_state
+from tests.support.service import Proc, Server, check_frames, make_spec, upload_all, wait_state
 
 
 def _running_chunks(storage, job_id):

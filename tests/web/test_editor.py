@@ -25,9 +25,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tests.support.paths import ROOT
 from tsuya.spec import KeyFile, parse_spec
 
-ROOT = Path(__file__).resolve().parents[2]
 # Identical pipeline (same spec, same build, same shader variant, same GL): the batch
 # frame equals the editor's preview. The tolerance only allows for a 1-level rounding
 # difference in a handful of pixels, should the driver ever reorder a computation.

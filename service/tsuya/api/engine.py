@@ -30,6 +30,7 @@ import uuid
 from pathlib import Path
 
 from ..errors import ImageError, MeshError, SpecError, TsuyaError
+from ..io import manifest as manifest_io
 from ..io.atomic import write_bytes
 from ..settings import Settings
 from .store import ACTIVE, Store
@@ -416,11 +417,10 @@ def finalize(settings: Settings, store: Store, job_id: str) -> bool:
     folder = job_dir(settings, job_id)
     out = folder / "out"
     parts = [json.loads((folder / "parts" / f"{c['idx']}.json").read_text()) for c in chunks]
-    manifest = dict(parts[0])
-    frames = {r["frame"]: r for p in parts for r in p["frames"]}
-    manifest["frames"] = [frames[k] for k in sorted(frames)]
+    manifest = dict(parts[0], frames=manifest_io.merge_frames(*(p["frames"] for p in parts)))
+    manifest["fingerprints"] = manifest_io.fingerprints(manifest)
     manifest["last_run"] = {
-        "frames": len(frames),
+        "frames": len(manifest["frames"]),
         "chunks": len(parts),
         "seconds": round(sum(p["last_run"]["seconds"] for p in parts), 3),
         "cube_rebuilds": sum(p["last_run"]["cube_rebuilds"] for p in parts),
@@ -432,7 +432,7 @@ def finalize(settings: Settings, store: Store, job_id: str) -> bool:
     }
     if row["animation"]:
         manifest["animation"] = _animation(out, manifest, row["animation"])
-    write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
+    manifest_io.write(out, manifest)
     n = store.x(
         "UPDATE jobs SET state='done', finished=? WHERE id=? AND state='running'",
         (time.time(), job_id),

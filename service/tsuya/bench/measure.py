@@ -24,7 +24,8 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from .. import runner as _runner
-from ..io.images import read_image, read_pixels_raw, srgb_decode, srgb_encode
+from ..io.color import srgb_decode, srgb_encode
+from ..io.images import read_image, read_pixels_raw
 from ..io.meshes import load_mesh
 from ..method.angles import direction, relative
 from ..method.frame import Cel, Frame, Layer

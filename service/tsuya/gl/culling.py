@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..constants import CULL_NEAR_REL
+
 
 def outside(view: np.ndarray, radius: float, near: float) -> bool:
     """True if a bounding sphere of `radius` about the view's origin lies wholly beyond
     the near plane (view: the (4, 4) origin-relative view matrix; the camera looks down -z)."""
     depth = -float(view[2, 3])
-    return bool(depth - float(radius) > float(near) * (1.0 + 1e-6))
+    return bool(depth - float(radius) > float(near) * (1.0 + CULL_NEAR_REL))

@@ -13,6 +13,7 @@ from functools import cache
 
 import moderngl
 
+from ..constants import SHADER_DEFINES
 from ..errors import RenderError
 
 VERSION = "#version 450 core"
@@ -49,11 +50,16 @@ def preprocess(name: str, defines: dict[str, object] | None = None) -> tuple[str
         return "\n".join(out)
 
     head = [VERSION] + [
-        f"#define {k} {'' if v is True else v}".rstrip()
-        for k, v in (defines or {}).items()
+        f"#define {k} {'' if v is True else _glsl(v)}".rstrip()
+        for k, v in {**SHADER_DEFINES, **(defines or {})}.items()
         if v is not False and v is not None
     ]
     return "\n".join(head) + "\n" + expand(name, ()), files
+
+
+def _glsl(v) -> str:
+    """A define's value as GLSL: floats always with a point or exponent (1e-06, 65504.0)."""
+    return repr(float(v)) if isinstance(v, float) else str(v)
 
 
 def _named(message: str, files: list[str]) -> str:

@@ -10,7 +10,8 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-HALF_MAX = 65504.0
+from ..constants import HALF_MAX
+
 HL_PAD = 1  # transparent texels around a highlight texture (see shaders/latlong.glsl)
 
 

@@ -28,19 +28,18 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
+from tsuya.constants import HALF_MAX
 from tsuya.errors import ImageError, RenderError
+from tsuya.io.color import srgb_decode
 
 __all__ = [
     "HALF_MAX",
     "read_image",
     "read_pixels_raw",
-    "srgb_decode",
-    "srgb_encode",
     "write_exr",
     "write_png",
 ]
 
-HALF_MAX = 65504.0
 
 # PNG writer settings: zlib level 1 and the fixed "Up" filter (libpng
 # PNG_FILTER_UP = 0x20; OIIO passes "png:filter" straight to png_set_filter).
@@ -52,52 +51,11 @@ _INT_TYPES = {"uint8": 255.0, "uint16": 65535.0}
 _FLOAT_BASETYPES = {"half", "float", "double"}
 
 
-# ----------------------------------------------------------------- sRGB curves
-
-
-def _as_float(x) -> np.ndarray:
-    arr = np.asarray(x)
-    if np.issubdtype(arr.dtype, np.floating):
-        return arr
-    return arr.astype(np.float64)
-
-
 @cache
 def _lut(basetype: str, srgb: bool) -> np.ndarray:
     """float32 value of every code of an integer type: normalized, or sRGB-decoded."""
     x = np.arange(int(_INT_TYPES[basetype]) + 1, dtype=np.float64) / _INT_TYPES[basetype]
     return (srgb_decode(x) if srgb else x).astype(np.float32)
-
-
-def srgb_decode(x) -> np.ndarray:
-    """sRGB-encoded -> linear, exact piecewise IEC 61966-2-1 curve.
-
-    Computed in float64; the result has the input's float dtype (float64 for
-    integer or other inputs). Values <= 0.04045 (negatives included) use the
-    linear segment x / 12.92. Any shape.
-    """
-    arr = _as_float(x)
-    out_dtype = arr.dtype
-    v = arr.astype(np.float64, copy=False)
-    lin = np.where(v <= 0.04045, v / 12.92, np.power((np.maximum(v, 0.04045) + 0.055) / 1.055, 2.4))
-    return lin.astype(out_dtype, copy=False)
-
-
-def srgb_encode(x) -> np.ndarray:
-    """Linear -> sRGB-encoded, exact piecewise IEC 61966-2-1 curve.
-
-    Computed in float64; the result has the input's float dtype (float64 for
-    integer or other inputs). Values <= 0.0031308 use 12.92 * x. Any shape.
-    """
-    arr = _as_float(x)
-    out_dtype = arr.dtype
-    v = arr.astype(np.float64, copy=False)
-    enc = np.where(
-        v <= 0.0031308,
-        v * 12.92,
-        1.055 * np.power(np.maximum(v, 0.0031308), 1.0 / 2.4) - 0.055,
-    )
-    return enc.astype(out_dtype, copy=False)
 
 
 # ---------------------------------------------------------------------- reading

@@ -60,7 +60,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from tsuya.constants import AREA_MIN, NORMAL_MIN, UV_SNAP, VOLUME_REL
 from tsuya.errors import MeshError
+from tsuya.io.color import decode_lut
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 _FILE_TYPE_ALIASES = {"vrm": "glb"}
@@ -140,7 +142,7 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     piece = label[f[:, 0]]
     per_piece = np.bincount(piece, weights=vol)[np.unique(piece)]  # pieces that have faces
     scale = float(np.ptp(q, axis=0).max()) ** 3
-    return bool((per_piece > 1e-9 * scale).all())
+    return bool((per_piece > VOLUME_REL * scale).all())
 
 
 def _merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -158,13 +160,7 @@ def _merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # ----------------------------------------------------------------------------- colour
 
 
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """Exact sRGB EOTF on values in [0, 1] (any shape), float64 out."""
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-_SRGB_LUT = srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)
+_SRGB_LUT = decode_lut(256)
 
 
 def _rgba_uint8_to_linear(rgba: np.ndarray, srgb: bool) -> np.ndarray:
@@ -406,7 +402,7 @@ def _compute_normals(pos: np.ndarray, faces: np.ndarray, fn: np.ndarray) -> np.n
     for k in range(3):
         np.add.at(acc, faces[:, k], wfn)
     length = np.linalg.norm(acc, axis=1)
-    ok = np.isfinite(length) & (length > 1e-300)
+    ok = np.isfinite(length) & (length > AREA_MIN)
     acc[ok] /= length[ok][:, None]
     acc[~ok] = 0.0
     # vertices with no usable area: borrow from face neighbours, a few rings
@@ -419,7 +415,7 @@ def _compute_normals(pos: np.ndarray, faces: np.ndarray, fn: np.ndarray) -> np.n
         for k in range(3):
             np.add.at(donor, faces[:, k], np.where(fok[:, k : k + 1], 0.0, fsum))
         dl = np.linalg.norm(donor, axis=1)
-        new = ~ok & (dl > 1e-12)
+        new = ~ok & (dl > NORMAL_MIN)
         if not new.any():
             break
         acc[new] = donor[new] / dl[new][:, None]
@@ -433,12 +429,12 @@ def _final_normals(part: _Part, mode: str, computed: np.ndarray, fn: np.ndarray)
         return computed
     stored = part.normals.copy()
     length = np.linalg.norm(stored, axis=1)
-    valid = np.isfinite(stored).all(axis=1) & np.isfinite(length) & (length > 1e-12)
+    valid = np.isfinite(stored).all(axis=1) & np.isfinite(length) & (length > NORMAL_MIN)
     stored[valid] /= length[valid][:, None]
     # stored normal against every non-degenerate adjacent face -> invalid
     faces = part.faces
     fl = np.linalg.norm(fn, axis=1)
-    good_face = fl > 1e-300
+    good_face = fl > AREA_MIN
     fnu = np.zeros_like(fn)
     fnu[good_face] = fn[good_face] / fl[good_face][:, None]
     n = len(stored)
@@ -559,8 +555,8 @@ def _merge_visuals(parts: list[_Part]):
             continue
         img = _block_image(p0, bake_factor=bake)
         h, w = img.shape[:2]
-        lo = np.floor(b["lo"] + 1e-6)
-        hi = np.ceil(b["hi"] - 1e-6)
+        lo = np.floor(b["lo"] + UV_SNAP)
+        hi = np.ceil(b["hi"] - UV_SNAP)
         n_t = np.maximum(hi - lo, 1).astype(int)
         if (
             n_t[0] * n_t[1] > _MAX_TILES

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-POLE_EPS = 1e-9
+from ..constants import POLE_EPS
 
 
 def wrap(a):

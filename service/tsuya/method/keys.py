@@ -14,11 +14,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..constants import ANGLE_EPS, VALUE_EPS
 from .angles import wrap
 
 MODES = ("step", "linear", "smooth")
-ANGLE_EPS = 1e-9  # degrees: keys closer than this are at the same angle
-VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
 
 
 class KeyConflict(ValueError):

@@ -2,17 +2,14 @@
 
 `Nb = normalize(gamma N* + (1 - gamma) N)`. Degenerate cases fall back to N:
 |p - O| tiny (p at O) or the blend nearly zero (N* close to -N with gamma near 0.5).
-The GL shader (shaders/shade.frag) applies the same thresholds.
+The GL shader (shaders/shade.frag) applies the same thresholds (tsuya.constants).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-# |p - O| below this, in units of the mesh radius, has no direction.
-PSEUDO_MIN = 1e-6
-# |gamma N* + (1 - gamma) N| below this has no reliable direction.
-BLEND_MIN = 1e-3
+from ..constants import BLEND_MIN, PSEUDO_MIN
 
 
 def pseudo_offsets(positions: np.ndarray, center, radius: float) -> np.ndarray:

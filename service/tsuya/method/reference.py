@@ -42,6 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..constants import NORMAL_MIN
 from . import normals as _normals
 from .frame import Frame
 from .latlong import over
@@ -214,7 +215,9 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
                 bary = points_to_barycentric(tri, ph)
                 nn = np.einsum("ki,kij->kj", bary, vnormals[faces[f]])
                 nlen = np.linalg.norm(nn, axis=-1)
-                nn = np.where((nlen > 1e-12)[:, None], nn, g)  # degenerate normals: face normal
+                nn = np.where(
+                    (nlen > NORMAL_MIN)[:, None], nn, g
+                )  # degenerate normals: face normal
                 fid[idx], t[idx], p[idx], n[idx], ng[idx] = f, tt, ph, _unit(nn), g
         return {"hit": fid >= 0, "t": t, "p": p, "n": n, "ng": ng, "face_id": fid}
 

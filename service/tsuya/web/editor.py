@@ -405,7 +405,8 @@ class Editor:
         """A scene image as an 8-bit sRGB straight-alpha PNG, for the lat-long panel."""
         from PIL import Image
 
-        from ..io.images import read_image, srgb_encode
+        from ..io.color import srgb_encode
+        from ..io.images import read_image
 
         p = self.scene_dir(sc["id"]) / name
         cache = p.with_name(f".{p.name}.preview.png")

@@ -23,7 +23,7 @@ import pytest
 
 
 def _as_job(job, base=None):
-    from .spec import Job, load_job, parse_spec
+    from ..spec import Job, load_job, parse_spec
 
     if isinstance(job, Job):
         return job
@@ -41,8 +41,8 @@ def assert_matches_golden(
 ):
     """Render `job` and assert that it matches the goldens in `golden_dir` (or, with
     `update`, rewrite them). Returns the goldens report (None after an update)."""
+    from ..runner import render_job
     from . import goldens
-    from .runner import render_job
 
     j = _as_job(job, base)
     with tempfile.TemporaryDirectory(prefix="tsuya-golden-") as tmp:
@@ -76,7 +76,7 @@ def pytest_addoption(parser):
 @pytest.fixture(scope="session")
 def tsuya_renderer():
     """One warm tsuya Renderer (GL context) for the test session."""
-    from .runner import Renderer
+    from ..runner import Renderer
 
     r = Renderer()
     yield r
@@ -89,7 +89,7 @@ def tsuya_golden(request, tsuya_renderer):
     update = request.config.getoption("--tsuya-update-goldens")
 
     def check(job, golden_dir, frames=None, base=None):
-        from .gl.context import make_current
+        from ..gl.context import make_current
 
         make_current(tsuya_renderer.ctx)
         return assert_matches_golden(

@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import COMPARE_FAIL, COMPARE_WARN, HALF_MAX
+
 PASS, WARN, FAIL, MISMATCH, FILE_ERROR = 0, 1, 2, 3, 4
 VERDICTS = {
     PASS: "PASS",
@@ -66,12 +68,12 @@ class CompareFileError(Exception):
 class Thresholds:
     """idiff's options, with idiff's defaults."""
 
-    fail: float = 1e-6
+    fail: float = COMPARE_FAIL
     failrelative: float = 0.0
     failpercent: float = 0.0
     hardfail: float = math.inf
     allowfailures: int = 0
-    warn: float = 1e-6
+    warn: float = COMPARE_WARN
     warnrelative: float = 0.0
     warnpercent: float = 0.0
     hardwarn: float = math.inf
@@ -357,13 +359,13 @@ def flip_error(ia: Image, ib: Image) -> float:
 def write_diff(path: Path, ia: Image, ib: Image, scale: float = 1.0) -> None:
     """|a - b| x scale: an EXR keeps every channel (float); a PNG shows the RGB channels
     (or the largest error over all channels, grey), 8 bit, clipped to 0..1."""
-    from .io.images import write_exr, write_png
+    from ..io.images import write_exr, write_png
 
     a, b = ia.pixels, ib.pixels
     if a.shape != b.shape:
         shape = tuple(max(x, y) for x, y in zip(a.shape, b.shape))
         a, b = _pad(a, shape), _pad(b, shape)
-    d = np.nan_to_num(np.abs(a - b) * np.float32(scale), nan=0.0, posinf=65504.0)
+    d = np.nan_to_num(np.abs(a - b) * np.float32(scale), nan=0.0, posinf=HALF_MAX)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".exr":

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsuya import compare as cmp
+from tsuya.farm import compare as cmp
 from tsuya.io.images import read_pixels_raw, write_exr, write_png
 
 _SCRIPT = Path(sys.executable).with_name("tsuya")

@@ -12,10 +12,12 @@ import pytest
 import trimesh
 from PIL import Image
 
+from tests.support.paths import SHARED_ASSETS
 from tsuya.errors import MeshError
-from tsuya.io.meshes import MeshData, _image_to_linear_premul, load_mesh, srgb_to_linear
+from tsuya.io.color import srgb_decode
+from tsuya.io.meshes import MeshData, _image_to_linear_premul, load_mesh
 
-ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
+ASSETS = SHARED_ASSETS
 
 
 def asset(rel: str) -> Path:
@@ -162,7 +164,7 @@ def test_spot_with_texture_via_obj_mtl(tmp_path):
     np.testing.assert_allclose(m.base_texture, expected, atol=1e-6)
     # exact sRGB EOTF on a texel
     raw = np.asarray(img.convert("RGBA"))[10, 20, :3] / 255.0
-    np.testing.assert_allclose(m.base_texture[10, 20, :3], srgb_to_linear(raw), atol=1e-6)
+    np.testing.assert_allclose(m.base_texture[10, 20, :3], srgb_decode(raw), atol=1e-6)
     assert m.base_color is None  # Kd is ignored when a map is present
 
 

@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from scipy.ndimage import binary_erosion
 
+from tests.support.paths import SHARED_ASSETS
 from tsuya import runner as R
 from tsuya.bench import scenes
 from tsuya.gl.culling import outside
@@ -154,11 +155,10 @@ def test_vertex_merge_matches_numpy_unique():
 def test_real_meshes_of_shared_assets():
     """spot and the vertex-coloured box are closed; Suzanne, the Utah teapot and Godette's
     VRM each have edges that only one face uses (or one used twice the same way)."""
-    from pathlib import Path
 
     from tsuya.io.meshes import load_mesh
 
-    assets = Path(__file__).resolve().parents[2] / "shared" / "assets"
+    assets = SHARED_ASSETS
     want = {
         "spot/spot.obj": True,
         "suzanne/suzanne.obj": False,

@@ -31,8 +31,8 @@ import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ..errors import SpecError
 from . import compare as cmp
-from .errors import SpecError
 
 DEFAULT_THRESHOLDS = cmp.Thresholds(
     fail=0.05, failpercent=1.0, hardfail=0.75, warn=0.01, warnpercent=5.0

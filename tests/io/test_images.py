@@ -11,6 +11,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
+from tests.support.paths import SHARED_ASSETS
 from tsuya.errors import ImageError, RenderError
 from tsuya.io import images
 from tsuya.io.images import (
@@ -22,7 +23,7 @@ from tsuya.io.images import (
     write_png,
 )
 
-ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
+ASSETS = SHARED_ASSETS
 VENICE = ASSETS / "env" / "venice_sunset_1k.hdr"
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import RenderError, SpecError
-from .method.angles import relative
-from .sequence import frames as job_frames
-from .spec import Job
+from ..errors import RenderError, SpecError
+from ..method.angles import relative
+from ..sequence import frames as job_frames
+from ..spec import Job
 
 SHEET = "contact_sheet.png"
 KEYMAP = "keymap.png"
@@ -28,13 +28,14 @@ KEYMAP = "keymap.png"
 
 def _thumb(out: Path, rec: dict) -> np.ndarray:
     """The frame as 8-bit sRGB RGB over a dark grey, from its PNG or its EXR beauty."""
-    from .io.images import read_image, srgb_encode
+    from ..io.color import to_srgb8
+    from ..io.images import read_image
 
     files = rec.get("files", {})
     name = files.get("png") or files.get("exr")
     img = read_image(out / name, field="frame")  # linear, premultiplied RGBA
     rgb = img[..., :3] + 0.02 * (1.0 - img[..., 3:4])  # over a dark grey
-    return np.round(np.clip(srgb_encode(np.clip(rgb, 0.0, 1.0)), 0, 1) * 255).astype(np.uint8)
+    return to_srgb8(rgb)
 
 
 def contact_sheet(

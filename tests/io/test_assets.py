@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.paths import SHARED_ASSETS
 from tsuya.io.images import read_pixels_raw
 from tsuya.io.meshes import load_mesh
 from tsuya.runner import render_job
 from tsuya.spec import parse_spec
 
-ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
+ASSETS = SHARED_ASSETS
 TEXTURE = "suzanne/suzanne_preview.png"
 
 GODETTE = "godette_vrm/Godette_vrm_v4.vrm"

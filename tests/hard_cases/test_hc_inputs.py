@@ -397,7 +397,7 @@ def test_sixteen_bit_png_highlight(renderer, tmp_path):
     write_png(tmp_path / "h.png", np.full((4, 4, 4), [value, value, value, 65535], np.uint16))
     _, files = render(renderer, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
-    from tsuya.io.images import srgb_decode
+    from tsuya.io.color import srgb_decode
 
     want = float(srgb_decode(value / 65535.0))
     np.testing.assert_allclose(px[32, 32, :3], want, rtol=2e-3)

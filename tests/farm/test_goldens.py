@@ -14,12 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsuya import goldens
-from tsuya.pytest_plugin import assert_matches_golden
+from tests.support.paths import GOLDENS, ROOT
+from tsuya.farm import goldens
+from tsuya.farm.pytest_plugin import assert_matches_golden
 from tsuya.spec import parse_spec
 
-ROOT = Path(__file__).resolve().parents[1]
-GOLDENS = Path(__file__).parent / "goldens"
 BIN = Path(sys.executable).parent
 TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya.cli"]
 # the sample jobs at 96 x 96 (cube faces 64), a few frames each: 0-based frame indices

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.paths import ROOT
 from tsuya.errors import SpecError
 from tsuya.sequence import chunk_frames, parse_chunk, parse_frame_ranges
 
-ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya.cli"]
 OPENJD = shutil.which("openjd", path=str(BIN)) or shutil.which("openjd")

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .io.images import srgb_encode, write_png
+from ..io.color import srgb_encode
+from ..io.images import write_png
 
 SKIN = (0.93, 0.62, 0.50)
 HAIR = (0.10, 0.07, 0.22)

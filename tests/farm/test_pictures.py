@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from tests.support.paths import ROOT
 from tsuya.errors import RenderError
-from tsuya.pictures import assemble, contact_sheet, key_map, missing_frames
+from tsuya.farm.pictures import assemble, contact_sheet, key_map, missing_frames
 from tsuya.runner import render_job
 from tsuya.spec import parse_spec
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def small(name: str, frames: int):

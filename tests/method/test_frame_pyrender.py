@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from tests.support.paths import SHARED_ASSETS
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import load_mesh
 from tsuya.method.angles import direction, rotation
@@ -31,7 +32,7 @@ if importlib.util.find_spec("pyrender") is None or importlib.util.find_spec("Ope
     pytest.skip("pyrender / PyOpenGL not installed", allow_module_level=True)
 
 W, H = 128, 96
-SUZANNE = Path(__file__).resolve().parents[2] / "shared" / "assets" / "suzanne" / "suzanne.obj"
+SUZANNE = SHARED_ASSETS / "suzanne" / "suzanne.obj"
 
 # Measured on llvmpipe, every case below, both meshes: IoU = 1.0 (identical masks) and
 # interior depth error <= 1.2e-6 of the camera distance. Asserted with margin:
