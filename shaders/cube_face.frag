@@ -1,4 +1,5 @@
-// Renders one face of the dynamic cube map: Env at each texel's direction.
+// Renders one face of the dynamic cube map: Env at each texel's direction, filtered over
+// the texel's footprint (latlong.glsl). POLE_TEXELS comes from tsuya.constants.
 #include "latlong.glsl"
 
 uniform int u_face;        // 0..5: +X, -X, +Y, -Y, +Z, -Z
@@ -6,7 +7,6 @@ uniform float u_size;      // face size in texels
 uniform sampler2D u_hl;
 uniform sampler2D u_bg;
 uniform vec4 u_rect;
-uniform vec4 u_pad;
 uniform float u_bg_scale;
 
 out vec4 o_color;
@@ -24,7 +24,25 @@ vec3 face_dir(int face, vec2 st) {
 
 void main() {
     // Framebuffer row 0 is copied to the face's row 0 (t = 0), so st = FragCoord / size.
-    vec3 d = face_dir(u_face, gl_FragCoord.xy / u_size);
-    vec2 uv = to_latlong(d);
-    o_color = env_eval(u_hl, u_bg, u_rect, u_pad, u_bg_scale, uv, latlong_derivs(uv));
+    vec2 st = gl_FragCoord.xy / u_size;
+    vec3 d = face_dir(u_face, st);
+    // face_dir is affine in st: one texel's steps are exact differences
+    vec3 dx = face_dir(u_face, st + vec2(1.0 / u_size, 0.0)) - d;
+    vec3 dy = face_dir(u_face, st + vec2(0.0, 1.0 / u_size)) - d;
+    vec2 texels_off = abs(st * 2.0 - 1.0) * (0.5 * u_size);  // from the face centre
+    if ((u_face == 2 || u_face == 3) && max(texels_off.x, texels_off.y) < POLE_TEXELS) {
+        // Near a pole u' turns a whole circle within the texel: a footprint linear in
+        // (u', v') cannot stand for it, so the texel is averaged from 4 x 4 parts.
+        vec4 acc = vec4(0.0);
+        for (int j = 0; j < 4; ++j)
+            for (int i = 0; i < 4; ++i) {
+                vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
+                acc += env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(di),
+                                latlong_jacobian(di, 0.25 * dx, 0.25 * dy));
+            }
+        o_color = acc / 16.0;
+    } else {
+        o_color = env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d),
+                           latlong_jacobian(d, dx, dy));
+    }
 }

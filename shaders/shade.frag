@@ -43,7 +43,6 @@ uniform samplerCube u_cube[NUM_LAYERS];
 uniform sampler2D u_hl[NUM_LAYERS];
 uniform sampler2D u_bg[NUM_LAYERS];
 uniform vec4 u_rect[NUM_LAYERS];
-uniform vec4 u_pad[NUM_LAYERS];
 uniform float u_bg_scale[NUM_LAYERS];
 #endif
 #ifdef MASK_FACES
@@ -120,16 +119,15 @@ void main() {
 #endif
         // Derivatives are taken here, in uniform control flow, so the lookup can be
         // skipped where the mask is zero (for face masks the branch is uniform per draw).
-#ifdef ENV_CUBE
         vec3 dRx = dFdx(R);
         vec3 dRy = dFdy(R);
         vec4 h = vec4(0.0);
+#ifdef ENV_CUBE
         if (m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
 #else
-        vec2 uv = to_latlong(R);
-        vec4 duv = latlong_derivs(uv);
-        vec4 h = vec4(0.0);
-        if (m > 0.0) h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, duv);
+        // the pixel's footprint in (u', v') from dR in closed form (exact at seam and poles)
+        mat2 J = latlong_jacobian(R, dRx, dRy);
+        if (m > 0.0) h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_bg_scale[i], to_latlong(R), J);
 #endif
         h *= m;
         h.a = min(h.a, 1.0);

@@ -10,17 +10,19 @@ from functools import cache
 
 import numpy as np
 import pytest
-import trimesh
 from scipy.ndimage import binary_dilation
 
+from tests.support.sphere import (
+    camera,
+    errors,
+    gl_render,
+    icosphere,
+    interior,
+    ref_frame,
+)
 from tsuya.bench import scenes as bench_scenes
-from tsuya.gl import textures
-from tsuya.gl.envmap import LayerEnv
-from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
-from tsuya.io.meshes import MeshData
-from tsuya.method.angles import direction
-from tsuya.method.frame import Camera, Cel, Frame, Layer
-from tsuya.method.latlong import Environment, from_latlong, to_latlong
+from tsuya.method.frame import Cel
+from tsuya.method.latlong import from_latlong, to_latlong
 from tsuya.method.reference import Sphere, render_mesh, render_sphere
 
 # Tolerances on |GL - reference| over interior pixels, all RGBA channels (linear,
@@ -57,8 +59,6 @@ TOLERANCES = {
 
 W = 128  # sphere scene resolution (square)
 SS = 4  # reference sub-samples per pixel side
-CEL = Cel(threshold=0.0, softness=0.05)
-LIGHT = direction(-10.0, 80.0)  # from the side (right, a little up)
 TABLE: list[tuple] = []  # (scene, mode, face size, aa, rmse, p99.9, max)
 
 
@@ -91,118 +91,6 @@ def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
     img[..., 3] = 1.0
     img[: h // 2, : w // 2] = (1.0, 0.0, 0.0, 1.0)
     return img
-
-
-# --- scene plumbing ---------------------------------------------------------------------
-
-
-@cache
-def icosphere(subdivisions: int) -> MeshData:
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
-    pos = np.asarray(ico.vertices, np.float64)
-    pos /= np.linalg.norm(pos, axis=1, keepdims=True)
-    return MeshData(
-        pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32), None, None, None, None
-    )
-
-
-def camera(rx, ry, w=W, projection="perspective", distance=4.0) -> Camera:
-    return Camera(
-        rx, ry, np.zeros(3), distance, w, w, projection=projection, fov=35.0, ortho_height=2.2
-    )
-
-
-def gl_render(
-    renderer,
-    layers_spec,
-    cam,
-    mode,
-    face_size=256,
-    aa="none",
-    cel=CEL,
-    mesh=None,
-    aovs=(),
-    light=LIGHT,
-):
-    """Render one frame. layers_spec: dicts with hl, bg, footprint, position, center,
-    gamma, lookup, space, face_mask. Returns FrameArrays.exr as float64 arrays."""
-    ctx = renderer.ctx
-    mesh = mesh or icosphere(5)
-    gl_layers = []
-    for s in layers_spec:
-        hl_tex, pad = textures.upload_highlight(ctx, s["hl"])
-        bg = s["bg"]
-        bg_tex = (
-            textures.upload(ctx, bg, repeat_x=True)
-            if np.ndim(bg) == 3
-            else textures.constant(ctx, bg)
-        )
-        env = LayerEnv(hl_tex, pad, bg_tex, tuple(s["footprint"]), 1.0)
-        gl_layers.append(
-            GpuLayer(
-                env,
-                np.asarray(s.get("center", np.zeros(3)), np.float64),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                s.get("space", "view"),
-                s.get("face_mask"),
-            )
-        )
-    t = Targets(cam.width, cam.height, aa=aa, samples=2, aovs=tuple(aovs), png_bits=None)
-    fr = FrameRenderer(
-        ctx,
-        renderer.programs,
-        mesh,
-        np.zeros(3),
-        1.0,
-        gl_layers,
-        cel,
-        "color",
-        (1.0, 1.0, 1.0),
-        mode,
-        face_size,
-        t,
-        cam.projection,
-    )
-    try:
-        arrays = fr.new_arrays()
-        fr.render(cam, light, [s["position"] for s in layers_spec], arrays)
-        return {k: v.astype(np.float64) for k, v in arrays.exr.items()}
-    finally:
-        fr.release()
-
-
-def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
-    layers = [
-        Layer(
-            Environment(
-                s["hl"].astype(np.float64),
-                tuple(s["footprint"]),
-                tuple(s["position"]),
-                np.asarray(s["bg"], np.float64),
-            ),
-            np.asarray(s.get("center", np.zeros(3)), np.float64),
-            s.get("gamma", 1.0),
-            1.0,
-            s.get("lookup", "reflect"),
-            s.get("space", "view"),
-            s.get("face_mask"),
-        )
-        for s in layers_spec
-    ]
-    return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
-
-
-def interior(coverage: np.ndarray) -> np.ndarray:
-    """Fully covered pixels not adjacent (8-neighbourhood) to a partly covered one."""
-    full = coverage >= 1.0
-    return full & ~binary_dilation(~full, np.ones((3, 3), bool))
-
-
-def errors(got, ref, mask):
-    d = np.abs(got - ref)[mask]
-    return float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99.9)), float(d.max())
 
 
 # --- 1. the sphere scene ------------------------------------------------------------------

@@ -29,6 +29,10 @@ UV_SNAP = 1e-6  # UV ranges within this of an integer snap to it (atlas tiling)
 NEAR_MIN_REL = 1e-4  # the near plane stays at least this fraction of the distance away
 CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the near plane
 
+# ---- environment filtering (shaders/latlong.glsl)
+MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
+POLE_TEXELS = 3.0  # cube texels this close to a pole are averaged from 4 x 4 parts
+
 # ---- cube size model (cubesize.py)
 FOOTPRINT_MIN = 1e-4  # footprints below this (lat-long units) count as this small
 
@@ -40,4 +44,6 @@ SHADER_DEFINES = {
     "PSEUDO_MIN": PSEUDO_MIN,
     "BLEND_MIN": BLEND_MIN,
     "HALF_MAX": HALF_MAX,
+    "MAX_ANISO": MAX_ANISO,
+    "POLE_TEXELS": POLE_TEXELS,
 }

@@ -203,13 +203,13 @@ def build(
     layers = []
     try:
         for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
-            hl_tex, pad = textures.upload_highlight(ctx, hl_img)
+            hl_tex = textures.upload_highlight(ctx, hl_img)
             bg_tex = (
                 textures.upload(ctx, bg_img, repeat_x=True)
                 if bg_img is not None
                 else textures.constant(ctx, h.background.color)
             )
-            env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
+            env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity)
             layers.append(
                 GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
             )

@@ -25,9 +25,9 @@ def _faces(cb: CubeBuilder) -> np.ndarray:
 def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
     ctx = renderer.ctx
     img = band_texture() if tex == "band" else sparkle_texture()
-    hl, pad = textures.upload_highlight(ctx, img)
+    hl = textures.upload_highlight(ctx, img)
     bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
-    env = LayerEnv(hl, pad, bg, footprint, 1.0)
+    env = LayerEnv(hl, bg, footprint, 1.0)
     partial = CubeBuilder(ctx, renderer.programs, S, 1)
     full = CubeBuilder(ctx, renderer.programs, S, 1)
     full.partial = False
@@ -75,8 +75,8 @@ def test_face_coords_invert_the_gl_convention():
 
 
 def test_footprint_boxes_cover_every_sample_of_the_footprint():
-    rect, pad = (0.97, 0.45, 0.2, 0.3), (0.9, 0.9, 0.05, 0.05)
-    boxes = footprint_boxes(rect, pad, 128)
+    rect = (0.97, 0.45, 0.2, 0.3)
+    boxes = footprint_boxes(rect, 128)
     u = (rng := np.random.default_rng(3)).uniform(rect[0] - 0.1, rect[0] + 0.1, 2000)
     v = rng.uniform(rect[1] - 0.15, rect[1] + 0.15, 2000)
     face, s, t = face_coords(from_latlong(u, v))

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from tsuya.method.angles import direction
-from tsuya.method.latlong import Environment, bilinear, from_latlong, over, to_latlong
+from tsuya.method.latlong import (
+    Environment,
+    bilinear,
+    from_latlong,
+    highlight,
+    over,
+    to_latlong,
+)
 
 SEED = 4242
 CLEAR = np.zeros(4)
@@ -159,42 +166,52 @@ def test_bilinear_background_wraps_horizontally_and_clamps_vertically():
     # s = 0 is halfway between the last and first texel centres when wrapping.
     np.testing.assert_allclose(bilinear(img, np.array(0.0), np.array(0.25), True), 0.5)
     np.testing.assert_allclose(bilinear(img, np.array(1.0), np.array(0.25), True), 0.5)
-    # Without wrap the outside is transparent: half of texel 0.
-    np.testing.assert_allclose(bilinear(img, np.array(0.0), np.array(0.25), False), 0.5)
-    # Vertically the wrapped (background) sampler clamps: t = 0 reads row 0 fully.
+    # Without wrap it clamps: s = 0 reads texel 0 fully.
+    np.testing.assert_allclose(bilinear(img, np.array(0.0), np.array(0.25), False), 1.0)
+    # Vertically both clamp: t = 0 reads row 0 fully.
     img2 = np.zeros((2, 4, 4))
     img2[0] = 1.0
     np.testing.assert_allclose(bilinear(img2, np.array(0.6), np.array(0.0), True), 1.0)
-    np.testing.assert_allclose(bilinear(img2, np.array(0.6), np.array(0.0), False), 0.5)
+    np.testing.assert_allclose(bilinear(img2, np.array(0.6), np.array(0.0), False), 1.0)
 
 
-def test_highlight_transparent_outside_beyond_half_a_texel():
+def test_highlight_clamped_inside_transparent_outside():
+    """METHOD.md: H is transparent outside [0, 1]^2 only; inside it is clamped bilinear,
+    so the half texel between the last texel centre and the edge is the edge texel."""
     hl = np.ones((4, 4, 4))  # opaque white everywhere, premultiplied
-    n = 4
-    half = 0.5 / n
     eps = 1e-9
-    outside = [
-        (-half - eps, 0.5),
-        (1 + half + eps, 0.5),
-        (0.5, -half - eps),
-        (0.5, 1 + half + eps),
-        (-0.7, 0.5),
-        (0.5, 3.0),
-        (-half - eps, -half - eps),
-    ]
+    outside = [(-eps, 0.5), (1 + eps, 0.5), (0.5, -eps), (0.5, 1 + eps), (-0.7, 0.5), (0.5, 3.0)]
     for s, t in outside:
-        np.testing.assert_array_equal(bilinear(hl, np.array(s), np.array(t), False), 0.0)
-    # Within half a texel it fades; inside the texel centres it is fully opaque.
-    assert 0.0 < bilinear(hl, np.array(-half + 0.01), np.array(0.5), False)[3] < 0.1
-    np.testing.assert_allclose(bilinear(hl, np.array(0.0), np.array(0.5), False), 0.5)
-    np.testing.assert_allclose(bilinear(hl, np.array(half), np.array(0.5), False), 1.0)
-    # Through the environment: beyond half a texel of the footprint, the background only.
+        np.testing.assert_array_equal(highlight(hl, np.array(s), np.array(t)), 0.0)
+    for s, t in [(0.0, 0.5), (1.0, 0.5), (0.5, 0.0), (0.5, 1.0), (0.0, 0.0), (0.01, 0.99)]:
+        np.testing.assert_array_equal(highlight(hl, np.array(s), np.array(t)), 1.0)
+    # an asymmetric texture: the edge half texel holds the edge texel's value exactly
+    ramp = np.zeros((1, 4, 4))
+    ramp[0, :, 3] = [0.1, 0.2, 0.3, 0.4]
+    np.testing.assert_allclose(highlight(ramp, np.array(0.05), np.array(0.5))[3], 0.1)
+    np.testing.assert_allclose(highlight(ramp, np.array(0.99), np.array(0.5))[3], 0.4)
+    # a 1x1 texture is flat over the whole footprint (no tent)
+    one = np.array([[[0.9, 0.1, 0.2, 1.0]]])
+    s, t = np.meshgrid(np.linspace(0.0, 1.0, 21), np.linspace(0.0, 1.0, 21))
+    np.testing.assert_allclose(highlight(one, s, t), np.broadcast_to(one[0, 0], s.shape + (4,)))
+    # Through the environment: outside the footprint, the background only.
     bg = np.array([0.1, 0.2, 0.3, 1.0])
     env = Environment(highlight=hl, footprint=(0.2, 0.2), position=(0.5, 0.5), background=bg)
-    du = 0.1 + half * 0.2 + 1e-9
-    np.testing.assert_array_equal(env.at_latlong(0.5 + du, 0.5), bg)
-    np.testing.assert_array_equal(env.at_latlong(0.5, 0.5 - du), bg)
+    np.testing.assert_array_equal(env.at_latlong(0.5 + 0.1 + 1e-9, 0.5), bg)
+    np.testing.assert_array_equal(env.at_latlong(0.5, 0.5 - 0.1 - 1e-9), bg)
+    np.testing.assert_allclose(env.at_latlong(0.5 + 0.1 - 1e-9, 0.5), 1.0)
     np.testing.assert_allclose(env.at_latlong(0.5, 0.5), [1.0, 1.0, 1.0, 1.0])
+
+
+def test_full_width_footprint_closes_without_a_seam():
+    """w = 1: the footprint's two edges meet at du = +-0.5, where H reads its first and
+    last columns; a texture whose edge columns are equal shows no seam there."""
+    band = np.zeros((8, 16, 4))
+    band[2:6] = 0.8  # a horizontal band, the same in every column
+    env = Environment(highlight=band, footprint=(1.0, 0.2), position=(0.3, 0.5), background=CLEAR)
+    up = 0.3 + np.array([-0.5, -0.5 + 1e-9, -0.25, 0.0, 0.25, 0.5 - 1e-9, 0.5])
+    got = env.at_latlong(up % 1.0, np.full(up.shape, 0.5))
+    np.testing.assert_allclose(got, 0.8, atol=1e-12)
 
 
 # ----------------------------------------------------------------- compositing

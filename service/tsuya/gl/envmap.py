@@ -39,23 +39,21 @@ def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return face, (sc / ma + 1.0) / 2.0, (tc / ma + 1.0) / 2.0
 
 
-def footprint_boxes(rect, pad, size: int) -> dict[int, tuple[int, int, int, int]]:
+def footprint_boxes(rect, size: int) -> dict[int, tuple[int, int, int, int]]:
     """Per face, the texel box (x0, y0, x1, y1) that a highlight at `rect` (u, v, w, h)
-    can touch, with its transparent border (`pad` as in LayerEnv).
+    can touch.
 
     The footprint is sampled on a grid at most about a texel apart (up to _MAX_GRID per
     side); each box grows by twice the grid spacing (the most a face's extent can lie
     between two samples, where the footprint crosses onto another face) plus a margin."""
     u, v, w, h = rect
-    # The padded texture spans s in [-ox/sx, (1 - ox)/sx]: a footprint 1/sx times wider, centred.
-    ws, hs = w / pad[0], h / pad[1]
     texel = 90.0 / size  # degrees per texel, at most
-    nu = int(np.clip(np.ceil(ws * 360.0 / texel), 8, _MAX_GRID)) + 1
-    nv = int(np.clip(np.ceil(hs * 180.0 / texel), 8, _MAX_GRID)) + 1
-    step = max(ws * 360.0 / (nu - 1), hs * 180.0 / (nv - 1))
+    nu = int(np.clip(np.ceil(w * 360.0 / texel), 8, _MAX_GRID)) + 1
+    nv = int(np.clip(np.ceil(h * 180.0 / texel), 8, _MAX_GRID)) + 1
+    step = max(w * 360.0 / (nu - 1), h * 180.0 / (nv - 1))
     margin = int(np.ceil(2.0 * step / texel)) + _MARGIN
-    uu = np.linspace(u - ws / 2, u + ws / 2, nu)
-    vv = np.clip(np.linspace(v - hs / 2, v + hs / 2, nv), 0.0, 1.0)
+    uu = np.linspace(u - w / 2, u + w / 2, nu)
+    vv = np.clip(np.linspace(v - h / 2, v + h / 2, nv), 0.0, 1.0)
     U, V = np.meshgrid(uu, vv)
     face, s, t = face_coords(from_latlong(U.ravel(), V.ravel()))
     boxes = {}
@@ -76,12 +74,11 @@ class LayerEnv:
     def __init__(
         self,
         hl_tex: moderngl.Texture,
-        pad: tuple,
         bg_tex: moderngl.Texture,
         footprint: tuple[float, float],
         bg_scale: float,
     ):
-        self.hl_tex, self.pad, self.bg_tex = hl_tex, pad, bg_tex
+        self.hl_tex, self.bg_tex = hl_tex, bg_tex
         self.footprint = footprint
         self.bg_scale = bg_scale
 
@@ -136,7 +133,7 @@ class CubeBuilder:
         if old == key:
             return False
         full = (0, 0, self.size, self.size)
-        here = footprint_boxes(env.rect(key[1:]), env.pad, self.size) if self.partial else None
+        here = footprint_boxes(env.rect(key[1:]), self.size) if self.partial else None
         if old is not None and old[0] == key[0] and self.partial:
             boxes = dict(self._boxes[i])  # where the highlight was
             for f, b in here.items():
@@ -152,7 +149,6 @@ class CubeBuilder:
         p["u_bg"] = 1
         p["u_size"] = float(self.size)
         p["u_rect"] = env.rect(position)
-        p["u_pad"] = env.pad
         p["u_bg_scale"] = env.bg_scale
         self.fbo.use()
         self.ctx.viewport = full

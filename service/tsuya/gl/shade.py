@@ -371,7 +371,6 @@ class FrameRenderer:
                     "u_rect",
                     np.array([lay.env.rect(positions[i]) for i, lay in enumerate(L)], np.float32),
                 )
-                self._set("u_pad", np.array([lay.env.pad for lay in L], np.float32))
                 self._set("u_bg_scale", np.array([lay.env.bg_scale for lay in L], np.float32))
                 u += 2 * len(L)
             if self.defines["MASK_TEXTURE"]:

@@ -12,8 +12,6 @@ import numpy as np
 
 from ..constants import HALF_MAX
 
-HL_PAD = 1  # transparent texels around a highlight texture (see shaders/latlong.glsl)
-
 
 def to_half(img: np.ndarray) -> np.ndarray:
     """float16 copy, clamped to the half range, rows flipped for GL."""
@@ -36,14 +34,11 @@ def upload(
     return tex
 
 
-def upload_highlight(ctx: moderngl.Context, img: np.ndarray) -> tuple[moderngl.Texture, tuple]:
-    """Highlight texture with a transparent border, and its pad transform (sx, sy, ox, oy)
-    mapping unpadded (s, t) to padded texture coordinates."""
-    h, w = img.shape[:2]
-    padded = np.zeros((h + 2 * HL_PAD, w + 2 * HL_PAD, 4), dtype=np.float32)
-    padded[HL_PAD : HL_PAD + h, HL_PAD : HL_PAD + w] = img
-    pw, ph = w + 2 * HL_PAD, h + 2 * HL_PAD
-    return upload(ctx, padded), (w / pw, h / ph, HL_PAD / pw, HL_PAD / ph)
+def upload_highlight(ctx: moderngl.Context, img: np.ndarray) -> moderngl.Texture:
+    """The highlight texture H, mipmapped and clamped to its edge texels: METHOD.md makes H
+    clamped bilinear inside [0, 1]^2 and transparent outside, and shaders/latlong.glsl
+    applies the outside (as the footprint's coverage of each pixel)."""
+    return upload(ctx, img)
 
 
 def constant(ctx: moderngl.Context, rgba) -> moderngl.Texture:

@@ -4,8 +4,9 @@ A direction d maps to `u' = 0.5 + atan2(d.x, d.z) / 2pi`, `v' = acos(d.y) / pi`
 (v' = 0 straight up; (0.5, 0.5) faces +Z). Image coordinates have their origin at the
 top-left of the image as stored (row 0 on top), texel centres at (i + 0.5) / W.
 `Env(u', v') = H(s, t) over B(u', v')` with
-`s = (u' - u - round(u' - u)) / w + 0.5`, `t = (v' - v) / h + 0.5`; colours are
-linear and premultiplied. The GL shaders in shaders/latlong.glsl mirror this module.
+`s = (u' - u - round(u' - u)) / w + 0.5`, `t = (v' - v) / h + 0.5`; H is clamped
+bilinear inside [0, 1]^2 and transparent outside (so a footprint a whole turn wide,
+w = 1, closes on itself with no seam); colours are linear and premultiplied. The GL shaders in shaders/latlong.glsl mirror this module.
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ def from_latlong(u, v) -> np.ndarray:
 def bilinear(img: np.ndarray, s: np.ndarray, t: np.ndarray, wrap_s: bool) -> np.ndarray:
     """Bilinear sample of img (H, W, C) at top-left-origin coordinates (s, t).
 
-    wrap_s: repeat horizontally (a lat-long background); otherwise texels outside the
-    image are transparent (zero), as for the highlight texture. Vertically the
-    background clamps to the edge row (the poles). Returns (..., C) float64.
+    wrap_s: repeat horizontally (a lat-long background); otherwise clamp to the edge
+    column. Vertically the image clamps to its edge row (the background's poles, the
+    highlight's top and bottom). Returns (..., C) float64.
     """
     img = np.asarray(img, dtype=np.float64)
     H, W = img.shape[:2]
@@ -51,14 +52,21 @@ def bilinear(img: np.ndarray, s: np.ndarray, t: np.ndarray, wrap_s: bool) -> np.
     y0 = y0.astype(np.int64)
 
     def fetch(ix, iy):
-        if wrap_s:
-            return img[np.clip(iy, 0, H - 1), np.mod(ix, W)]
-        inside = ((ix >= 0) & (ix < W) & (iy >= 0) & (iy < H))[..., None]
-        return np.where(inside, img[np.clip(iy, 0, H - 1), np.clip(ix, 0, W - 1)], 0.0)
+        ix = np.mod(ix, W) if wrap_s else np.clip(ix, 0, W - 1)
+        return img[np.clip(iy, 0, H - 1), ix]
 
     top = fetch(x0, y0) * (1 - fx) + fetch(x0 + 1, y0) * fx
     bottom = fetch(x0, y0 + 1) * (1 - fx) + fetch(x0 + 1, y0 + 1) * fx
     return top * (1 - fy) + bottom * fy
+
+
+def highlight(img: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """H(s, t) of the highlight image (h, w, 4): clamped bilinear inside [0, 1]^2 (edges
+    included), transparent outside. Returns (..., 4) float64."""
+    s = np.asarray(s, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    inside = (s >= 0.0) & (s <= 1.0) & (t >= 0.0) & (t <= 1.0)
+    return bilinear(img, s, t, wrap_s=False) * inside[..., None]
 
 
 def over(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -94,7 +102,7 @@ class Environment:
         up = np.asarray(up, dtype=np.float64)
         vp = np.asarray(vp, dtype=np.float64)
         s, t = self.highlight_coords(up, vp)
-        hl = bilinear(self.highlight, s, t, wrap_s=False)
+        hl = highlight(self.highlight, s, t)
         bg = np.asarray(self.background, dtype=np.float64)
         if bg.ndim == 1:
             bg = np.broadcast_to(bg, up.shape + (4,))
