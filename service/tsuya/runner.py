@@ -68,7 +68,9 @@ class Fit:
 
 
 def fit(mesh: MeshData) -> Fit:
-    """Bounding-sphere fit of the mesh (bbox centre, half the diagonal)."""
+    """Bounding-sphere fit of the mesh (bbox centre, half the diagonal) over what is
+    drawn: `MeshData.bounds` leaves out unused vertices and those only degenerate faces
+    use, so they cannot move the camera."""
     lo, hi = mesh.bounds()
     r = 0.5 * float(np.linalg.norm(hi - lo))
     return Fit((lo + hi) / 2.0, r if r > 0 else 1.0)
@@ -189,12 +191,7 @@ def build(
             else None
         )
         if h.center == "auto":
-            pts = (
-                mesh.positions[np.unique(mesh.faces[face_mask])]
-                if face_mask is not None
-                else mesh.positions
-            )
-            center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+            center = mesh.bounds(face_mask).mean(axis=0)
         else:
             center = np.asarray(h.center, dtype=np.float64)
         prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))

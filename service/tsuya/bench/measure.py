@@ -104,11 +104,7 @@ def reference_frame(job) -> tuple[Frame, object]:
             else np.asarray(h.background.color, np.float64)
         )
         env = Environment(hl, tuple(h.footprint), job.paths[i].at(drx, dry), bg)
-        center = (
-            (mesh.positions.min(0) + mesh.positions.max(0)) / 2
-            if h.center == "auto"
-            else np.asarray(h.center)
-        )
+        center = mesh.bounds().mean(axis=0) if h.center == "auto" else np.asarray(h.center)
         layers.append(
             Layer(env, np.asarray(center, np.float64), h.gamma, h.intensity, h.lookup, h.space)
         )

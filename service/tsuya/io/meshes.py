@@ -60,7 +60,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from tsuya.constants import AREA_MIN, NORMAL_MIN, UV_SNAP, VOLUME_REL
+from tsuya.constants import AREA_MIN, AREA_REL, NORMAL_MIN, UV_SNAP, VOLUME_REL
 from tsuya.errors import MeshError
 from tsuya.io.color import decode_lut
 
@@ -97,9 +97,23 @@ class MeshData:
     groups: dict[str, np.ndarray] = dc_field(default_factory=dict)
     source: str = ""
 
-    def bounds(self) -> np.ndarray:
-        """(2, 3) float64: min and max corner of the positions."""
-        return np.stack([self.positions.min(axis=0), self.positions.max(axis=0)])
+    def bounds(self, face_mask: np.ndarray | None = None) -> np.ndarray:
+        """(2, 3) float64: min and max corner of the vertices that faces with area use
+        (of the faces in `face_mask`, (m,) bool, when given). Unused vertices and those
+        only degenerate faces use are not drawn, so they do not count; without any face
+        with area, all the positions (or the masked faces' vertices)."""
+        f = np.asarray(self.faces, dtype=np.int64).reshape(-1, 3)
+        if face_mask is not None:
+            f = f[np.asarray(face_mask, dtype=bool)]
+        p = self.positions[f]  # (k, 3, 3)
+        e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+        longest = np.max(np.sum((p - np.roll(p, 1, axis=1)) ** 2, axis=-1), axis=-1)
+        area2 = np.linalg.norm(np.cross(e1, e2), axis=-1)
+        used = f[area2 > AREA_REL * longest]
+        pts = self.positions[np.unique(used)] if len(used) else self.positions[np.unique(f)]
+        if len(pts) == 0:
+            pts = self.positions
+        return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
     @cached_property
     def closed(self) -> bool:
