@@ -69,33 +69,31 @@ vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec
 }
 
 // One layer's environment at uv, filtered over the footprint J (columns: d(u', v')/dx and
-// /dy). rect: highlight centre (u, v) and footprint (w, h) in lat-long units. The footprint
-// is split along its principal axes (in H's texels) into boxes about a texel across, at
-// most MAX_ANISO of them, each filtered by its own size: one mip level for the whole
-// footprint blurs a long, thin footprint (near a pole, at grazing angles) across its
-// short axis, and trilinear filtering blurs more than the box the reference averages.
+// /dy, a pixel's or a texel's two edges). rect: highlight centre (u, v) and footprint
+// (w, h) in lat-long units. A footprint longer than a texel of H along an edge is split
+// along that edge into boxes about a texel long (at most MAX_ANISO boxes in all), each
+// filtered by its own size: one mip level for the whole footprint blurs a long, thin
+// footprint (near a pole, at grazing angles) across its short side, and trilinear
+// filtering blurs more than the box the reference averages. The boxes follow the
+// footprint's own edges, so a sheared footprint is split as it lies.
 vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, mat2 J) {
     vec2 texels = vec2(textureSize(hl, 0)) / rect.zw;  // H's texels per unit of u', v'
-    vec2 a = J[0] * texels;
-    vec2 b = J[1] * texels;
-    // principal axes of the footprint in texels: eigenvectors of a a^T + b b^T
-    float A = a.x * a.x + b.x * b.x;
-    float B = a.x * a.y + b.x * b.y;
-    float C = a.y * a.y + b.y * b.y;
-    float lmax = 0.5 * (A + C + sqrt((A - C) * (A - C) + 4.0 * B * B));
-    vec2 e1 = abs(B) > 1e-30 * (A + C) ? normalize(vec2(B, lmax - A))
-        : (A >= C ? vec2(1.0, 0.0) : vec2(0.0, 1.0));
-    vec2 e2 = vec2(-e1.y, e1.x);
-    float len = abs(dot(a, e1)) + abs(dot(b, e1));
-    float wid = abs(dot(a, e2)) + abs(dot(b, e2));
-    float m = clamp(ceil(wid), 1.0, floor(sqrt(MAX_ANISO)));
-    float n = clamp(ceil(len / max(wid / m, 1.0)), 1.0, floor(MAX_ANISO / m));
-    if (n * m == 1.0) return env_box(hl, bg, rect, bg_scale, uv, J[0], J[1]);
-    vec2 major = e1 * (len / n) / texels;  // one box along each axis, in u', v'
-    vec2 minor = e2 * (wid / m) / texels;
+    float nx = ceil(length(J[0] * texels));
+    float ny = ceil(length(J[1] * texels));
+    const float SIDE = floor(sqrt(MAX_ANISO));
+    if (nx * ny > MAX_ANISO) {
+        if (nx <= SIDE) ny = floor(MAX_ANISO / nx);
+        else if (ny <= SIDE) nx = floor(MAX_ANISO / ny);
+        else nx = ny = SIDE;
+    }
+    nx = max(nx, 1.0);
+    ny = max(ny, 1.0);
+    if (nx * ny == 1.0) return env_box(hl, bg, rect, bg_scale, uv, J[0], J[1]);
+    vec2 ex = J[0] / nx;  // one box's edges, in u', v'
+    vec2 ey = J[1] / ny;
     vec4 acc = vec4(0.0);
-    for (float j = 0.5 - 0.5 * m; j < 0.5 * m; j += 1.0)
-        for (float i = 0.5 - 0.5 * n; i < 0.5 * n; i += 1.0)
-            acc += env_box(hl, bg, rect, bg_scale, uv + major * i + minor * j, major, minor);
-    return acc / (n * m);
+    for (float j = 0.5 - 0.5 * ny; j < 0.5 * ny; j += 1.0)
+        for (float i = 0.5 - 0.5 * nx; i < 0.5 * nx; i += 1.0)
+            acc += env_box(hl, bg, rect, bg_scale, uv + ex * i + ey * j, ex, ey);
+    return acc / (nx * ny);
 }

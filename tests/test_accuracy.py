@@ -40,7 +40,7 @@ from tsuya.method.reference import Sphere, render_mesh, render_sphere
 # The bounds below are these with a margin of ~1.3-2x (the mipmapped rows set them). The
 # cube path's larger error where the face exceeds the shading resolution is its mip chain:
 # box mips of an already magnified highlight blur its soft edge more than the reference's
-# box filter, which is why mips are used only there (cubesize.needs_mipmaps).
+# box filter, which is why mips are used only there (quality.choose.needs_mipmaps).
 # aa none: the cel terminator, the highlight edge and the background seam are point sampled.
 TOLERANCES = {
     # (mode, aa): (rmse, p99.9)

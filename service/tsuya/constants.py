@@ -34,8 +34,8 @@ CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the n
 MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
 POLE_TEXELS = 3.0  # cube texels this close to a pole are averaged from 4 x 4 parts
 
-# ---- cube size model (cubesize.py)
-FOOTPRINT_MIN = 1e-4  # footprints below this (lat-long units) count as this small
+# ---- automatic settings (quality/)
+TOLERANCE = 3.0 / 255.0  # env.tolerance's default: p99.9 of a highlight's error, linear
 
 # ---- image compare (farm/compare.py, idiff's defaults)
 COMPARE_FAIL = 1e-6

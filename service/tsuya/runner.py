@@ -19,7 +19,6 @@ import numpy as np
 
 from . import __version__
 from .constants import NEAR_MIN_REL
-from .cubesize import choose_face_size
 from .errors import SpecError
 from .gl import textures
 from .gl.context import create_context, fingerprint, renderer_info
@@ -31,6 +30,8 @@ from .io.images import read_image, write_exr, write_png
 from .io.meshes import MeshData, load_mesh
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
+from .quality import choose as quality_choose
+from .quality import scene as quality_scene
 from .sequence import FrameAngles
 from .sequence import frames as job_frames
 from .spec import FaceMask, Job, TextureMask
@@ -169,17 +170,12 @@ class _Images:
         return self._cache[path]
 
 
-def build(
-    job: Job, renderer: Renderer, mesh: MeshData | None = None
-) -> tuple[FrameRenderer, Fit, MeshData]:
-    """Everything that is per job on the GPU: mesh, textures, program, targets."""
-    sp = job.spec
-    mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
-    fitted = fit(mesh)
+def prepare_layers(job: Job, mesh: MeshData) -> list[tuple]:
+    """Per layer, read and checked: (layer spec, highlight image, background image or
+    None, face mask or None, mask image or None, pseudo-normal centre O)."""
     images = _Images()
-    # Everything that can reject the input is checked before anything goes to the GPU.
     prepared = []
-    for i, h in enumerate(sp.highlights):
+    for i, h in enumerate(job.spec.highlights):
         f = f"highlights[{i}]"
         hl_img = images.get(job.textures[i], f"{f}.texture")
         bg = job.backgrounds[i]
@@ -195,6 +191,18 @@ def build(
         else:
             center = np.asarray(h.center, dtype=np.float64)
         prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))
+    return prepared
+
+
+def build(
+    job: Job, renderer: Renderer, mesh: MeshData | None = None
+) -> tuple[FrameRenderer, Fit, MeshData]:
+    """Everything that is per job on the GPU: mesh, textures, program, targets."""
+    sp = job.spec
+    mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
+    fitted = fit(mesh)
+    # Everything that can reject the input is checked before anything goes to the GPU.
+    prepared = prepare_layers(job, mesh)
     base = _base_mode(job, mesh)
     ctx = renderer.ctx
     layers = []
@@ -210,29 +218,24 @@ def build(
             layers.append(
                 GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
             )
-        return _frame_renderer(job, renderer, mesh, fitted, layers, base)
+        settings = choose_settings(job, mesh, fitted, prepared)
+        return _frame_renderer(job, renderer, mesh, fitted, layers, base, settings)
     except BaseException:
         for lay in layers:
             lay.env.release()
         raise
 
 
-def _frame_renderer(job, renderer, mesh, fitted, layers, base):
+def _frame_renderer(job, renderer, mesh, fitted, layers, base, settings: Settings):
     sp = job.spec
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
-    aa = sp.aa
-    samples = (
-        aa.samples
-        if aa.samples is not None
-        else (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
-    )
     out = sp.outputs
     targets = Targets(
         width=sp.resolution[0],
         height=sp.resolution[1],
-        aa=aa.mode,
-        samples=samples,
+        aa=settings.aa,
+        samples=settings.samples,
         aovs=tuple(out.exr.aovs) if out.exr else (),
         exr=out.exr is not None,
         png_bits=out.png.bits if out.png else None,
@@ -246,7 +249,6 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base):
         if mesh.base_color is not None
         else (1.0, 1.0, 1.0)
     )
-    face_size, choice = cube_face_size(job)
     fr = FrameRenderer(
         renderer.ctx,
         renderer.programs,
@@ -257,27 +259,98 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base):
         cel,
         base,
         base_color,
-        sp.env.mode,
-        face_size,
+        settings.mode,
+        settings.face_size or quality_choose.MIN_FACE,
         targets,
         sp.camera.projection,
         mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps,
     )
-    fr.cube_choice = choice
+    fr.settings = settings
     return fr, fitted, mesh
 
 
-def cube_face_size(job: Job) -> tuple[int, dict | None]:
-    """The cube face size and, for `face_size: "auto"`, how it was chosen (the error model
-    of tsuya.cubesize, fitted by `tsuya bench`, from the shading resolution and the smallest footprint)."""
-    env = job.spec.env
-    if env.face_size != "auto":
-        return int(env.face_size), None
+@dataclass
+class Settings:
+    """How a job is rendered where its spec said `auto`: env mode, cube face size (cube
+    mode), anti-aliasing and its samples; `auto` is the error model's record of the
+    choice (None when nothing was automatic)."""
+
+    mode: str
+    face_size: int | None
+    aa: str
+    samples: int
+    auto: dict | None = None
+
+
+def model_scene(job: Job, mesh: MeshData, fitted: Fit, prepared) -> tuple[list, object, bool]:
+    """What the error model reads of the job (tsuya.quality.scene): its layers (textures,
+    footprints, lookups, the mesh's curvature under each, keyed positions) and cameras over
+    a sample of its frames, and whether the highlights move (the cube rebuilt each frame)."""
+    all_frames = job_frames(job.spec)
+    picked = [all_frames[i] for i in quality_scene.frame_sample(len(all_frames))]
+    cameras = [make_camera(job, f, fitted) for f in picked]
+    rel = [relative(f.view, f.light) for f in picked]
+    layers = []
+    for i, (h, hl_img, bg_img, face_mask, _mask_img, center) in enumerate(prepared):
+        kappa = quality_scene.lookup_curvature(
+            mesh.positions, mesh.normals, mesh.faces, center, h.gamma, face_mask
+        )
+        bg = None if bg_img is None else bg_img * np.float32(h.background.intensity)
+        positions = [job.paths[i].at(drx, dry) for drx, dry in rel]
+        layers.append(
+            quality_scene.layer_scene(
+                h.name, hl_img, bg, h.footprint, h.intensity, h.lookup, h.space, kappa, positions
+            )
+        )
+    view = quality_scene.view_scene(cameras, fitted.radius)
+    moving = len(all_frames) > 1 and any(np.ptp(lay.positions, axis=0).max() > 0 for lay in layers)
+    return layers, view, moving
+
+
+def choose_settings(job: Job, mesh: MeshData, fitted: Fit, prepared) -> Settings:
+    """Resolve `env.mode`, `env.face_size` and `aa.mode` where they are `auto`: the
+    cheapest setting whose predicted error (tsuya.quality, from the layers' textures,
+    footprints, lookups, the mesh's curvature and every frame's camera and keyed position)
+    is within `env.tolerance`. prepared: build's per-layer (layer spec, highlight image,
+    background image, face mask, mask image, centre)."""
     sp = job.spec
-    k = (sp.aa.samples or 2) if sp.aa.mode == "ssaa" else 1
-    n = min(sp.resolution) * k
-    choice = choose_face_size(n, [min(h.footprint) for h in sp.highlights], env.tolerance)
-    return choice["face_size"], {"auto": True, **choice}
+    env, aa = sp.env, sp.aa
+    fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    automatic = (
+        env.mode == "auto"
+        or aa.mode == "auto"
+        or (env.mode != "direct" and env.face_size == "auto")
+    )
+    if not automatic:
+        face = int(env.face_size) if env.mode == "cube" else None
+        return Settings(env.mode, face, aa.mode, fixed_samples)
+    if not prepared:  # no highlight: nothing for the environment or the model to do
+        mode = "direct" if env.mode == "auto" else env.mode
+        face = (
+            None
+            if mode == "direct"
+            else (quality_choose.MIN_FACE if env.face_size == "auto" else int(env.face_size))
+        )
+        k = "none" if aa.mode == "auto" else aa.mode
+        return Settings(mode, face, k, 1 if aa.mode == "auto" else fixed_samples)
+    layers, view, moving = model_scene(job, mesh, fitted, prepared)
+    w, hgt = sp.resolution
+    options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
+    s, record = quality_choose.choose(layers, view, options, env.tolerance, w, hgt, moving)
+    record["auto"] = [
+        k
+        for k, on in (
+            ("env.mode", env.mode == "auto"),
+            ("env.face_size", env.mode != "direct" and env.face_size == "auto"),
+            ("aa.mode", aa.mode == "auto"),
+        )
+        if on
+    ]
+    if aa.mode == "auto":
+        aa_mode, samples = ("ssaa", s.ssaa) if s.ssaa > 1 else ("none", 1)
+    else:
+        aa_mode, samples = aa.mode, fixed_samples
+    return Settings(s.mode, s.face_size, aa_mode, samples, record)
 
 
 def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[str], list[str]]:
@@ -473,14 +546,15 @@ def render_job(
 
 
 def _env_record(sp, fr) -> dict:
-    """The manifest's `env`: mode, the face size used and, when automatic, how it was chosen."""
-    if sp.env.mode != "cube":
-        return {"mode": sp.env.mode, "face_size": None}
+    """The manifest's `env`: the env mode, face size, mipmaps and anti-aliasing used and,
+    where any was automatic, how they were chosen (`auto`: the model's record)."""
+    st = fr.settings
     rec = {
-        "mode": "cube",
+        "mode": st.mode,
         "face_size": fr.cubes.size if fr.cubes is not None else None,
         "mipmaps": fr.cubes.mipmaps if fr.cubes is not None else None,
+        "aa": {"mode": st.aa, "samples": st.samples},
     }
-    if fr.cube_choice:
-        rec["face_size_auto"] = fr.cube_choice
+    if st.auto:
+        rec["auto"] = st.auto
     return rec

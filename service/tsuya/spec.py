@@ -22,6 +22,7 @@ from pydantic import (
     model_validator,
 )
 
+from .constants import TOLERANCE
 from .errors import SpecError
 from .method.angles import relative
 from .method.keys import MODES, HighlightPath, KeyConflict
@@ -225,18 +226,23 @@ Sequence = Annotated[Still | Turntable | LightSweep | FrameList, Field(discrimin
 class EnvSpec(Strict):
     """How the environment reaches the shading: the paper's dynamic cube map, or direct.
 
-    `face_size: "auto"` picks the smallest cube face whose predicted error (the error
-    model fitted by `tsuya bench`, from the shading resolution and the highlight
-    footprint) is within `tolerance`; the choice is written to the manifest."""
+    `auto` (the default for `mode`, `face_size` and `aa.mode`) lets the error model
+    (tsuya.quality, fitted by `tsuya bench --fit-model`) choose the cheapest settings
+    whose predicted error is within `tolerance` for this scene (its textures, footprints,
+    lookup, space, camera and frames); the choice, the predicted error and the term that
+    decided it are written to the manifest (`env.auto`). Fixed fields are kept as given."""
 
-    mode: Literal["cube", "direct"] = "cube"
+    mode: Literal["auto", "cube", "direct"] = Field(
+        "auto", description="cube (the paper's dynamic cube map), direct, or auto"
+    )
     face_size: Annotated[int, Field(ge=8, le=4096)] | Literal["auto"] = Field(
         "auto", description="cube face size in texels, or auto (from tolerance and the error model)"
     )
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
-        0.02,
-        description="auto face size: the largest predicted 99.9th-percentile error of "
-        "interior pixels against the float64 reference (linear RGBA units)",
+        TOLERANCE,
+        description="automatic settings: the largest predicted 99.9th-percentile error, "
+        "against the float64 reference, of the interior pixels a highlight touches "
+        "(linear RGBA units; the default is 3/255)",
     )
     mipmaps: StrictBool | Literal["auto"] = Field(
         "auto",
@@ -248,13 +254,17 @@ class EnvSpec(Strict):
 
 class AASpec(Strict):
     """Anti-aliasing. msaa: `samples` per pixel (default 4); ssaa: `samples` is the factor
-    per side (default 2, so 2x2), the frame shaded at that multiple and box-filtered."""
+    per side (default 2, so 2x2), the frame shaded at that multiple and box-filtered;
+    auto (the default): no anti-aliasing or SSAA 2 or 4, as the error model needs for the
+    highlights (see `env`)."""
 
-    mode: Literal["none", "msaa", "ssaa"] = "none"
+    mode: Literal["auto", "none", "msaa", "ssaa"] = "auto"
     samples: Annotated[int, Field(ge=1, le=16)] | None = None
 
     @model_validator(mode="after")
     def _samples_fit_mode(self):
+        if self.mode == "auto" and self.samples is not None:
+            raise ValueError("samples are chosen with mode auto: leave samples out")
         if self.mode == "msaa" and self.samples not in (None, 2, 4, 8):
             raise ValueError(f"msaa samples must be 2, 4 or 8, not {self.samples}")
         if self.mode == "ssaa" and self.samples is not None and self.samples > 4:

@@ -1,7 +1,6 @@
 """`tsuya bench --quick`: the report is produced with both peers, and the measured errors
 are within the bench's stated tolerances (tsuya.bench.run.TOLERANCES). Speed is reported,
-never asserted. And the automatic cube size, fitted on the sphere scene, verified on
-scenes it was not fitted on."""
+never asserted. The automatic settings' held-out rows are in the report."""
 
 from __future__ import annotations
 
@@ -10,10 +9,8 @@ import json
 
 import pytest
 
-from tsuya.bench import measure, scenes
 from tsuya.bench.run import TOLERANCES, check_tolerances
 from tsuya.cli import main
-from tsuya.cubesize import choose_face_size, load_model
 
 
 @pytest.fixture(scope="module")
@@ -54,73 +51,23 @@ def test_quick_errors_within_tolerances(quick):
     assert {("cube", "none"), ("direct", "ssaa")} <= set(TOLERANCES)
 
 
-def test_auto_face_size_in_the_manifest(quick):
+def test_defaults_in_the_manifest(quick):
     _, res = quick
     auto = [r for r in res["rows"] if r["group"] == "auto"]
-    assert auto and all(
-        r["env"].startswith("auto") and r["face_size"] in (32, 64, 128, 256, 512, 1024, 2048)
-        for r in auto
-    )
+    assert {r["scene"] for r in auto} == {"sphere", "head"}
+    for r in auto:
+        assert r["env"].startswith("auto ") and r["aa"].startswith("auto ")
+        assert r["env"] == "auto direct" or r["face_size"] in (32, 64, 128, 256, 512, 1024, 2048)
 
 
-def test_model_choices_are_monotone():
-    m = load_model()
-    # a tighter tolerance never picks a smaller face; a larger image never a smaller one
-    sizes = [
-        choose_face_size(512, [0.3], t)["face_size"] for t in (0.2, 0.1, 0.05, 0.03, 0.02, 0.01)
-    ]
-    assert sizes == sorted(sizes)
-    # where the floor a/n is above the tolerance, the choice says so
-    low = choose_face_size(32, [0.3], 0.02)
-    assert not low["met"] and low["floor"] > 0.02
-    # no face larger than the shading resolution (it would need mipmaps, which blur)
-    assert all(
-        choose_face_size(n, [0.05], 0.001)["face_size"] <= max(n, 32) for n in (16, 100, 128, 300)
-    )
-    assert choose_face_size(2048, [0.3], 0.02)["met"]
-    assert m.predict(64, 512, 0.3) > m.predict(256, 512, 0.3) > m.floor(512)
-
-
-# Scenes the model was not fitted on (the fit: the sphere, aa none, footprint 0.15/0.3):
-# the bumpy head mesh with its ray-cast reference, a supersampled sphere with a flat
-# footprint. The measured error of the chosen size must meet the tolerance (within the
-# fit's spread: 25 %).
-@pytest.mark.parametrize(
-    "scene, res, aa, fp, tol",
-    [
-        ("head", 256, {"mode": "none"}, (0.25, 0.25), 0.06),
-        ("sphere", 192, {"mode": "ssaa", "samples": 2}, (0.5, 0.2), 0.04),
-    ],
-    ids=["head256", "sphere_ssaa_flat"],
-)
-def test_auto_face_size_meets_tolerance_off_the_fit_scene(
-    renderer, tmp_path, scene, res, aa, fp, tol
-):
-    spec = scenes.job_spec(
-        tmp_path,
-        scene,
-        res,
-        {"mode": "cube", "face_size": "auto", "tolerance": tol},
-        aa,
-        1,
-        level=5,
-        footprint=fp,
-    )
-    r = measure.run_job(renderer, tmp_path, spec)
-    choice = r["manifest"]["env"]["face_size_auto"]
-    assert choice["tolerance"] == tol and choice["face_size"] == r["manifest"]["env"]["face_size"]
-    assert choice["met"]
-    e = measure.errors(tmp_path, r, scene, ss=3)
-    # the same scene without a cube (direct lookup): its own error (geometry, aliasing) is a
-    # floor no face size removes; the cube may not add more than the tolerance allows
-    spec["env"] = {"mode": "direct"}
-    e_direct = measure.errors(tmp_path, measure.run_job(renderer, tmp_path, spec), scene, ss=3)
-    print(
-        f"{scene} {res} {aa['mode']}: face {choice['face_size']} predicted {choice['predicted_p999']:.4f} "
-        f"measured {e['p999_int']:.4f}, direct {e_direct['p999_int']:.4f} (tol {tol})"
-    )
-    assert e["p999_int"] <= 1.25 * max(tol, e_direct["p999_int"])
-    # and the size is not wasteful: half of it is predicted to miss the tolerance (or is below 32)
-    half = choice["face_size"] // 2
-    if half >= 32:
-        assert load_model().predict(half, choice["shading_resolution"], min(fp)) > tol
+def test_quick_report_has_the_verification(quick):
+    out, res = quick
+    md = (out / "bench-quick.md").read_text()
+    ver = res["verify"]
+    assert {r["case"] for r in ver} == {"glyph", "band_full"}
+    assert {r["setting"] for r in ver} == {"auto", "today"}
+    for r in ver:
+        if r["setting"] == "auto":
+            assert r["predicted"] > 0 and r["p999_hl"] <= r["tolerance"], r
+    assert "Held-out verification" in md and "Where the model is loose" in md
+    assert (out / "accuracy.png").stat().st_size > 10_000

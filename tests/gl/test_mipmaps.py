@@ -1,5 +1,5 @@
 """The cube's mip chain is built only where the lookup minifies the cube
-(cubesize.needs_mipmaps: face larger than the shading resolution). Both choices are
+(quality.choose.needs_mipmaps: face larger than the shading resolution). Both choices are
 measured against the float64 reference on a sharp, checkered highlight (the hard case
 for sampling without mips): the automatic one must have the lower RMSE. (Minified, the
 mip chain wins on RMSE, by averaging the aliasing, but not on p99.9: its blur is the
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tsuya.bench import measure, scenes
-from tsuya.cubesize import needs_mipmaps
 from tsuya.io.images import write_exr
+from tsuya.quality.choose import needs_mipmaps
 from tsuya.spec import SpecError, parse_spec
 
 

@@ -9,7 +9,8 @@ Error: frame 0's files (half EXR beauty and 8-bit PNG) against the float64 refer
 the same camera, light and keyed position: RMSE, 99.9th percentile and max of |Δ| over
 all RGBA channels, linear premultiplied (EXR) and in 8-bit steps (PNG), for interior
 pixels (fully covered, not next to a partly covered one) and silhouette pixels (the
-rest of the pixels either image covers).
+rest of the pixels either image covers), and for the interior pixels a highlight
+touches (`*_hl`: what `env.tolerance` bounds).
 """
 
 from __future__ import annotations
@@ -138,17 +139,16 @@ _REF_CACHE: dict = {}
 
 
 def reference(job, scene: str, ss: int) -> dict:
-    """The reference images of the job's frame 0 (cached by everything they depend on)."""
+    """The reference images of the job's frame 0 (cached by everything they depend on:
+    the spec less how GL renders it, and the bytes of its texture files)."""
     sp = job.spec
+    files = [*job.textures, *(b for b in job.backgrounds if b)]
     key = (
         scene,
-        tuple(sp.resolution),
-        sp.highlights[0].footprint,
-        sp.highlights[0].gamma,
         ss,
-        sp.camera.model_dump_json(),
-        sp.sequence.model_dump_json(),
-        sp.mesh.path if scene != "sphere" else "",
+        sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}),
+        tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files),
+        str(job.mesh_path),
     )
     if key not in _REF_CACHE:
         frame, mesh = reference_frame(job)
@@ -204,6 +204,14 @@ def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") ->
         d = np.abs(got - ref["beauty"])
         for name, m in (("int", inner), ("sil", sil)):
             res[f"rmse_{name}"], res[f"p999_{name}"], res[f"max_{name}"] = _stats(d[m])
+        # the interior pixels a highlight touches, in either image: what env.tolerance
+        # bounds (GL's highlight is wherever its beauty leaves the reference's diffuse)
+        shown = (ref["highlight"][..., 3] > 1e-4) | (
+            np.abs(got - ref["diffuse"]).max(axis=-1) > 1e-3
+        )
+        hl = inner & binary_dilation(shown, np.ones((3, 3), bool))
+        res["rmse_hl"], res["p999_hl"], res["max_hl"] = _stats(d[hl])
+        res["hl_px"] = int(hl.sum())
         res["finite"] = bool(np.isfinite(got).all())
     if png_name:
         png, _ = read_pixels_raw(folder / out / png_name)

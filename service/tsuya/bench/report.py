@@ -238,8 +238,13 @@ def write(out: Path, result: dict) -> None:
         for r in rows:
             w.writerow(r)
     has_plot = plot(out / f"{name}.png", rows)
+    from . import accuracy_report
+
+    has_acc = bool(result.get("verify")) and accuracy_report.plot(
+        out / "accuracy.png", result["verify"]
+    )
     (out / f"{name}.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
-    (out / f"{name}.md").write_text(markdown(result, name, has_plot))
+    (out / f"{name}.md").write_text(markdown(result, name, has_plot, has_acc))
 
 
 def _median_row(rows: list[dict]) -> dict | None:
@@ -253,7 +258,7 @@ def _group(rows, g):
     return [r for r in rows if r["group"] == g]
 
 
-def markdown(result: dict, name: str, has_plot: bool) -> str:
+def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False) -> str:
     from .run import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
     m = result["machine"]
@@ -368,8 +373,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
         ("tess", "Tessellation (512², cube 256, AA none)"),
         ("res", "Resolution"),
         ("head", "Head mesh (bumpy hair cap, γ 0.9; ray-cast reference)"),
-        ("auto", "Automatic face size (default `face_size: auto`, tolerance 0.02)"),
-        ("verify", "Automatic face size verified on scenes it was not fitted on"),
+        ("auto", "The defaults on the bench scenes (`env` and `aa` auto)"),
     ):
         gr = _group(rows, g)
         if gr:
@@ -379,38 +383,9 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
                 _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT),
                 "",
             ]
-    if result.get("model"):
-        mod = result["model"]
-        c = mod["coefficients"]
-        fr = mod["fit_ratio_predicted_over_measured"]
-        L += [
-            "## Cube-size error model",
-            "",
-            f"`{mod['model']}` with a = {c['a']}, b = {c['b']}, α = {c['alpha']}, β = {c['beta']} "
-            f"(S face size, n shading resolution of the short side, w the smallest footprint side). "
-            f"Fitted on: {mod['fitted_on']}. Predicted / measured over the fit points: median "
-            f"{fr['median']}, range {fr['min']}–{fr['max']}. Stored in `service/tsuya/cube_model.json`; "
-            "`face_size: auto` picks the smallest power of two from 32 up to the shading resolution "
-            "(the faces sampled without mipmaps; the fit uses only those) whose prediction is within "
-            "`env.tolerance`, or, where the a/n floor is above the tolerance, the smallest size whose "
-            "discretisation term alone is within it. The fit is scaled so that no fit point lies above "
-            "its prediction.",
-            "",
-        ]
-        if result.get("verify"):
-            L += [
-                "| scene | res | AA | footprint | tolerance | chosen S | predicted p99.9 | measured p99.9 |",
-                "|---|---|---|---|---|---|---|---|",
-            ]
-            for v in result["verify"]:
-                L.append(
-                    f"| {v['scene']} | {v['res']} | {v['aa']} | {v['footprint']} | {v['tolerance']} | "
-                    f"{v['face_size']} | {v['predicted']:.4f} | {v['measured']:.4f} |"
-                )
-            L.append("")
-            L.append(
-                "\nWhere the measured error is above the prediction (the head mesh at AA none), the scene's own error without any cube is as large: its direct lookup measures p99.9 0.067 at 512² (head table), aliasing of the bumpy cap, which no face size removes. `tests/test_bench.py` checks, on the head mesh and a supersampled flat-footprint sphere, that the chosen size measures at most 1.25 × max(tolerance, the direct lookup's error) and that half the size is predicted to miss.\n"
-            )
+    from . import accuracy_report
+
+    L += accuracy_report.markdown(result, has_acc_plot)
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:
         L += [

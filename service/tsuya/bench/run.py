@@ -1,4 +1,5 @@
-"""`tsuya bench`: the sweep, the peers, the cube-size fit, the report.
+"""`tsuya bench`: the sweep, the peers, the error model's fit and held-out verification,
+the report.
 
 Every row renders a job through the real runner (tsuya.runner.render_job) on one warm
 context and measures frame 0's files against the float64 reference. `--quick` is the CI
@@ -19,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cubesize import MODEL_FILE, SIZES, CubeModel
+from ..quality.model import MODEL_FILE, Coefficients
+from ..quality.model import load as load_model
 from ..spec import parse_spec
-from . import measure, peers, scenes
+from . import accuracy, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -52,6 +54,19 @@ def _aa_name(aa):
 
 def _env_name(env):
     return f"cube{env['face_size']}" if env["mode"] == "cube" else env["mode"]
+
+
+def _resolved_env(m_env: dict) -> str:
+    """The env a row used, from its manifest; `auto ` in front where the model chose."""
+    name = f"cube{m_env['face_size']}" if m_env["mode"] == "cube" else m_env["mode"]
+    auto = m_env.get("auto", {}).get("auto", [])
+    return ("auto " if any(a.startswith("env.") for a in auto) else "") + name
+
+
+def _resolved_aa(m_env: dict) -> str:
+    aa = m_env["aa"]
+    name = aa["mode"] + (str(aa["samples"]) if aa["mode"] != "none" else "")
+    return ("auto " if "aa.mode" in m_env.get("auto", {}).get("auto", []) else "") + name
 
 
 class Bench:
@@ -95,11 +110,9 @@ class Bench:
             "scene": scene,
             "triangles": m["mesh"]["faces"],
             "res": res,
-            "env": _env_name(env)
-            if env.get("face_size") != "auto"
-            else f"auto{m['env']['face_size']}",
+            "env": _resolved_env(m["env"]),
             "face_size": m["env"].get("face_size"),
-            "aa": _aa_name(aa),
+            "aa": _resolved_aa(m["env"]),
             "frames": r["frames"],
             **{
                 k: round(r[k], 3)
@@ -152,18 +165,9 @@ class Bench:
         for env in [ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]:
             for aa in [AAS[0]] if q else [AAS[0], AAS[2]]:
                 self.row("head", "head", hres, env, aa, nf, ss=3)
-        self.log("auto face size")
+        self.log("defaults (env and AA auto, tolerance default)")
         for scene, r_ in (("sphere", res), ("head", hres)):
-            self.row(
-                "auto",
-                scene,
-                r_,
-                {"mode": "cube", "face_size": "auto"},
-                AAS[0],
-                nf,
-                level=level,
-                ss=3,
-            )
+            self.row("auto", scene, r_, {"mode": "auto"}, {"mode": "auto"}, nf, level=level, ss=3)
 
     def peers(self):
         """Tsuya, the floor and pyrender on one job, in interleaved rounds (3, or 1 when
@@ -293,107 +297,38 @@ class Bench:
                 "scale_res", "sphere", r_, ENVS[3], AAS[0], 3 if r_ > 2048 else 6, level=6, ss=None
             )
 
-    # -------------------------------------------------------------- cube-size model
-    def fit_model(self) -> dict:
-        """Fit err(S, n, w) on the sphere scene: p99.9 interior vs the reference, aa none."""
-        self.log("cube-size model fit (sphere, aa none)")
-        pts = []
-        for fp in (0.15, 0.3):
-            for n in (128, 256, 512, 1024):
-                for s in (s for s in SIZES[:6] if s <= n):  # the sizes auto chooses from
-                    r = self.row(
-                        "fit",
-                        "sphere",
-                        n,
-                        {"mode": "cube", "face_size": s},
-                        AAS[0],
-                        1,
-                        level=6,
-                        ss=3 if n <= 512 else 2,
-                        footprint=(fp, fp),
-                    )
-                    pts.append((s, n, fp, r["p999_int"]))
-        return fit_points(np.array(pts, float))
+    # -------------------------------------------------------------- error model
+    def fit_model(self) -> tuple[dict, list[dict]]:
+        """Measure the fit cases over the settings grid and fit quality.model to them."""
+        self.log(f"error model fit: {len(accuracy.FIT_CASES)} scenes")
+        rows, scenes_ = [], {}
+        for case in accuracy.FIT_CASES:
+            folder = self.work / "fit" / case.name
+            for env, aa in accuracy.settings_grid(case):
+                rows.append(accuracy.measure_case(self.renderer, folder, case, env, aa))
+            scenes_[case.name] = accuracy.case_scene(folder, case)
+            self.log(f"  fit {case.name}: {len(rows)} rows")
+        model = accuracy.fit(rows, scenes_)
+        coef = Coefficients(**model["coefficients"])
+        for r, p in zip(rows, accuracy.predicted(rows, scenes_, coef)):
+            r["predicted"] = round(float(p), 3)
+        return model, rows
 
-    def verify_model(self, model: dict):
-        """Auto choices on scenes the model was not fitted on: the head mesh, SSAA, footprints."""
-        from ..cubesize import choose_face_size
-
-        self.log("auto face size, verified off the fit scene")
-        m = CubeModel(**model["coefficients"])
-        out = []
-        for scene, res, aa, fp, tol in (
-            ("head", 512, AAS[0], (0.3, 0.3), 0.03),
-            ("head", 512, AAS[2], (0.2, 0.2), 0.02),
-            ("sphere", 384, AAS[2], (0.5, 0.25), 0.02),
-            ("head", 1024, AAS[0], (0.15, 0.15), 0.02),
-        ):
-            k = 2 if aa["mode"] == "ssaa" else 1
-            ch = choose_face_size(res * k, [min(fp)], tol, m)
-            r = self.row(
-                "verify",
-                scene,
-                res,
-                {"mode": "cube", "face_size": ch["face_size"]},
-                aa,
-                1,
-                ss=3 if res <= 512 else 2,
-                footprint=fp,
-            )
-            out.append(
-                {
-                    "scene": scene,
-                    "res": res,
-                    "aa": _aa_name(aa),
-                    "footprint": fp,
-                    "tolerance": tol,
-                    "face_size": ch["face_size"],
-                    "predicted": ch["predicted_p999"],
-                    "measured": r["p999_int"],
-                    "met_predicted": ch["met"],
-                }
-            )
-        return out
-
-
-def fit_points(P: np.ndarray) -> dict:
-    """Least squares in log error over points (S, n, w, p99.9), beta held in [0, 2] (a
-    smaller footprint never needs a coarser cube), then scaled so that no fit point is
-    above its prediction."""
-    from scipy.optimize import least_squares
-
-    def resid(c):
-        m = CubeModel(*np.exp(c[:2]), c[2], c[3])
-        return [np.log(m.predict(s, n, w)) - np.log(e) for s, n, w, e in P]
-
-    sol = least_squares(
-        resid,
-        x0=[np.log(9.0), np.log(12.0), 1.5, 0.3],
-        bounds=([-10, -10, 0.1, 0.0], [10, 10, 4.0, 2.0]),
-    )
-    a, b = np.exp(sol.x[:2])
-    # scaled up to bound every fit point: the tolerance is a bound, not a typical error
-    m = CubeModel(a, b, sol.x[2], sol.x[3])
-    k = max(e / m.predict(s, n, w) for s, n, w, e in P)
-    coef = {
-        "a": round(float(a * k), 4),
-        "b": round(float(b * k), 4),
-        "alpha": round(float(sol.x[2]), 4),
-        "beta": round(float(sol.x[3]), 4),
-    }
-    m = CubeModel(**coef)
-    rel = [m.predict(s, n, w) / e for s, n, w, e in P]
-    return {
-        "model": "p999 = sqrt((a/n)^2 + (b * S^-alpha * w^-beta)^2)",
-        "coefficients": coef,
-        "fitted_on": f"sphere scene (level 6, distance {scenes.CAMERA_DISTANCE}, fov {scenes.FOV}), "
-        f"aa none, n 128-1024, S 32-1024, w 0.15/0.3; {len(P)} points",
-        "fit_ratio_predicted_over_measured": {
-            "min": round(min(rel), 3),
-            "max": round(max(rel), 3),
-            "median": round(float(np.median(rel)), 3),
-        },
-    }
+    def verify(self) -> list[dict]:
+        """The automatic settings on the held-out cases (quick: two of them)."""
+        cases = accuracy.VERIFY_CASES
+        if self.quick:
+            cases = [c for c in cases if c.name in ("glyph", "band_full")]
+        tols = (None,) if self.quick else (None, 1.5 / 255, 8.0 / 255)
+        self.log(f"held-out verification: {len(cases)} scenes")
+        return accuracy.verify(
+            self.renderer,
+            self.work / "verify",
+            cases,
+            tols,
+            frames=3 if self.quick else 6,
+            log=self.log,
+        )
 
 
 def _rss_mb() -> float:
@@ -439,14 +374,14 @@ def run(
         b.sweep()
         b.peers()
         b.preview()
-        model = verify = None
+        fit_rows = None
         if fit:
-            model = b.fit_model()
-            (MODEL_FILE).write_text(json.dumps(model, indent=1) + "\n")
-            from ..cubesize import load_model
-
+            model, fit_rows = b.fit_model()
+            stored = json.loads(MODEL_FILE.read_text())
+            MODEL_FILE.write_text(json.dumps({**stored, **model}, indent=1) + "\n")
             load_model.cache_clear()
-            verify = b.verify_model(model)
+        model = json.loads(MODEL_FILE.read_text())
+        verify = b.verify()
         if scaling if scaling is not None else not quick:
             b.scaling()
         elapsed = time.perf_counter() - t0
@@ -455,6 +390,7 @@ def run(
             "quick": quick,
             "rows": b.rows,
             "model": model,
+            "fit_rows": fit_rows,
             "verify": verify,
             "tolerances": {f"{k[0]}/{k[1]}": v for k, v in TOLERANCES.items()},
             "seconds": round(elapsed, 1),
@@ -471,10 +407,10 @@ def check_tolerances(rows: list[dict]) -> list[str]:
     for r in rows:
         if "p999_int" not in r or r["group"] in ("fit", "tess"):
             continue
-        mode = "cube" if r["env"].startswith(("cube", "auto")) else "direct"
+        mode = "cube" if r["env"].removeprefix("auto ").startswith("cube") else "direct"
         if mode == "cube" and (r.get("face_size") or 0) < TOLERANCE_MIN_FACE:
             continue
-        aa = r["aa"].rstrip("0123456789")
+        aa = r["aa"].removeprefix("auto ").rstrip("0123456789")
         tr, tp = TOLERANCES_HEAD[aa] if r["scene"] == "head" else TOLERANCES[(mode, aa)]
         if r["rmse_int"] > tr or r["p999_int"] > tp or not r.get("finite", True):
             bad.append(

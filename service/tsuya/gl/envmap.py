@@ -3,7 +3,7 @@
 moderngl cannot attach a cube face to a framebuffer, so each face is rendered into a 2D
 half-float target, copied into a GL buffer with `read_into` and from there into the face
 with `cube.write` (the copy stays on the GPU). Then mipmaps, where the lookup minifies
-the cube (cubesize.needs_mipmaps); sampled seamlessly.
+the cube (quality.choose.needs_mipmaps); sampled seamlessly.
 
 When only the keyed position moved, Env changed only where the highlight was or now is:
 those texels (a conservative box per face, found by projecting the two footprints onto

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import moderngl
 import numpy as np
 
-from ..cubesize import needs_mipmaps
 from ..method.frame import Camera, Cel
 from ..method.normals import pseudo_offsets
+from ..quality.choose import needs_mipmaps
 from . import culling, textures
 from .context import finisher
 from .envmap import CubeBuilder, LayerEnv
@@ -75,7 +75,7 @@ class FrameArrays:
 class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
-    cube_choice: dict | None = None  # how an automatic face size was chosen (runner sets it)
+    settings = None  # how the runner resolved env mode, face size and AA (runner.Settings)
     cull_closed = True  # cull back faces of a closed mesh seen from outside
 
     def __init__(

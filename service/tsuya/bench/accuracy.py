@@ -1,0 +1,422 @@
+"""The error model's fit and its held-out verification: highlight textures and scenes on
+the analytic sphere, rendered through the runner and measured against the float64
+reference (bench.measure).
+
+Two sets, kept apart. FIT_CASES (soft and sharp blobs, rings, noise, the hair band, an
+opaque square, a gradient background) fit the coefficients of quality.model over a grid
+of settings; VERIFY_CASES (a glyph, a checker, a one-pixel line, a tiny sparkle, a
+full-width band, highlights on both poles and on the seam; reflect and normal lookup,
+view and world space, both projections) are never fitted on: the automatic settings are
+chosen for them and measured. The metric is env.tolerance's: p99.9 of |GL - reference|
+over the interior pixels a highlight touches (linear premultiplied RGBA).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..io.images import write_exr
+from . import measure, scenes
+
+FLAT_CEL = {"threshold": 0.0, "softness": 0.5, "lit": [0.2, 0.2, 0.25], "shade": [0.2, 0.2, 0.25]}
+
+
+# ---------------------------------------------------------------- textures
+
+
+def _premul(a: np.ndarray, rgb=(1.0, 0.95, 0.85)) -> np.ndarray:
+    a = np.clip(a, 0.0, 1.0).astype(np.float32)
+    return np.concatenate([a[..., None] * np.asarray(rgb, np.float32), a[..., None]], -1)
+
+
+def _grid(n: int, m: int | None = None):
+    m = m or n
+    y, x = np.mgrid[0:n, 0:m]
+    return (x + 0.5) / m * 2 - 1, (y + 0.5) / n * 2 - 1  # [-1, 1], y down
+
+
+def gauss(n: int = 64) -> np.ndarray:
+    x, y = _grid(n)
+    return _premul(np.exp(-(x * x + y * y) / (2 * 0.3**2)))
+
+
+def disc(n: int = 64) -> np.ndarray:
+    """A disc with a one-texel edge."""
+    x, y = _grid(n)
+    return _premul((0.8 - np.hypot(x, y)) * n / 2 + 0.5)
+
+
+def rings(n: int = 128) -> np.ndarray:
+    x, y = _grid(n)
+    r = np.hypot(x, y)
+    return _premul((0.5 + 0.5 * np.cos(2 * np.pi * 5 * r)) * (r < 0.9))
+
+
+def noise(n: int = 64, seed: int = 5) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter
+
+    g = gaussian_filter(np.random.default_rng(seed).normal(size=(n, n)), 1.5)
+    g = 0.5 + g / (4 * g.std())
+    x, y = _grid(n)
+    return _premul(g * np.clip((0.95 - np.hypot(x, y)) * 8, 0, 1), (0.9, 0.9, 1.0))
+
+
+def square(n: int = 8) -> np.ndarray:
+    """Opaque to its border: the footprint's edge is a step."""
+    return np.broadcast_to(np.float32([0.9, 0.8, 0.6, 1.0]), (n, n, 4)).copy()
+
+
+def glyph(n: int = 64, letter: str = "G") -> np.ndarray:
+    """A sharp letter, drawn 4x larger and box-filtered down: anti-aliased edges a texel wide."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    big = Image.new("L", (4 * n, 4 * n), 0)
+    font = ImageFont.load_default(size=int(3.4 * n))
+    ImageDraw.Draw(big).text((2 * n, 2 * n), letter, fill=255, font=font, anchor="mm")
+    a = np.asarray(big, np.float32).reshape(n, 4, n, 4).mean(axis=(1, 3)) / 255.0
+    return _premul(a, (1.0, 1.0, 1.0))
+
+
+def checker(n: int = 128, m: int = 256) -> np.ndarray:
+    """A hard-edged ellipse, checkered inside (8-texel squares)."""
+    x, y = _grid(n, m)
+    yy, xx = np.mgrid[0:n, 0:m]
+    a = (np.hypot(x, y) < 0.9).astype(np.float32)
+    a[(xx // 8 + yy // 8) % 2 == 0] *= 0.3
+    return _premul(a)
+
+
+def line(n: int = 64) -> np.ndarray:
+    """One row lit: a line one texel high."""
+    a = np.zeros((n, n), np.float32)
+    a[n // 2, 4:-4] = 1.0
+    return _premul(a, (1.0, 1.0, 1.0))
+
+
+def band_full(n: int = 32, m: int = 128) -> np.ndarray:
+    """A band the same in every column (for w = 1: its edges meet with no seam), soft at
+    the top, a texel sharp at the bottom, with a thin line inside."""
+    t = (np.arange(n) + 0.5) / n
+    a = np.clip((t - 0.2) / 0.15, 0, 1) * (t < 0.75)
+    a = np.where(np.abs(t - 0.5) < 0.5 / n, 0.4, a)
+    return _premul(np.broadcast_to(a[:, None], (n, m)), (1.0, 0.95, 1.0))
+
+
+def sparkle() -> np.ndarray:
+    from ..demo import sparkle_texture
+
+    return sparkle_texture()
+
+
+def hair_band() -> np.ndarray:
+    from ..demo import band_texture
+
+    return band_texture()
+
+
+TEXTURES = {
+    "ellipse": scenes.ellipse_texture,
+    "gauss": gauss,
+    "disc": disc,
+    "rings": rings,
+    "noise": noise,
+    "square": square,
+    "hair_band": hair_band,
+    "glyph": glyph,
+    "checker": checker,
+    "line": line,
+    "band_full": band_full,
+    "sparkle": sparkle,
+}
+
+
+# ---------------------------------------------------------------- cases
+
+
+@dataclass(frozen=True)
+class Case:
+    """One highlight on the analytic sphere, a still."""
+
+    name: str
+    texture: str
+    footprint: tuple[float, float]
+    position: tuple[float, float] = (0.5, 0.5)
+    lookup: str = "reflect"
+    space: str = "view"
+    projection: str = "perspective"
+    view: tuple[float, float] = (-10.0, 20.0)  # camera rx, ry
+    background: bool = False  # the bench's gradient background behind it
+    res: int = 128
+    ss: int = 8  # reference samples per pixel side
+
+
+FIT_CASES = [
+    Case("ellipse", "ellipse", (0.3, 0.3)),
+    Case("ellipse_normal_ortho", "ellipse", (0.2, 0.2), lookup="normal", projection="orthographic"),
+    Case("gauss", "gauss", (0.25, 0.25), background=True),
+    Case("gauss_world", "gauss", (0.3, 0.2), (0.62, 0.4), space="world", view=(5.0, 30.0)),
+    Case("disc", "disc", (0.15, 0.15), (0.55, 0.45)),
+    Case("disc_normal", "disc", (0.3, 0.3), lookup="normal"),
+    Case("disc_rim", "disc", (0.2, 0.2), (0.22, 0.5)),
+    Case("rings_ortho", "rings", (0.25, 0.25), projection="orthographic"),
+    Case("rings_normal", "rings", (0.4, 0.4), lookup="normal", space="world", view=(-20.0, -15.0)),
+    Case("noise", "noise", (0.3, 0.3), (0.45, 0.55)),
+    Case("noise_small", "noise", (0.05, 0.05), lookup="normal"),
+    Case("square", "square", (0.2, 0.2), (0.52, 0.48)),
+    Case("square_normal", "square", (0.3, 0.15), lookup="normal", projection="orthographic"),
+    Case("hair_band", "hair_band", (0.55, 0.12), (0.5, 0.42)),
+    Case(
+        "hair_band_world", "hair_band", (0.55, 0.12), (0.4, 0.45), space="world", view=(0.0, 35.0)
+    ),
+    Case("ellipse_pole", "ellipse", (1.0, 0.3), (0.37, 1.0), view=(0.0, 20.0)),
+    Case("res256", "disc", (0.2, 0.2), res=256, ss=6),
+]
+
+VERIFY_CASES = [
+    Case("glyph", "glyph", (0.25, 0.25)),
+    Case("glyph_normal_ortho", "glyph", (0.3, 0.3), lookup="normal", projection="orthographic"),
+    Case("checker_world", "checker", (0.3, 0.3), (0.6, 0.45), space="world", view=(-10.0, 25.0)),
+    Case(
+        "checker_normal_ortho", "checker", (0.35, 0.3), lookup="normal", projection="orthographic"
+    ),
+    Case("line_ortho", "line", (0.3, 0.3), (0.48, 0.52), projection="orthographic"),
+    Case("line_normal_world", "line", (0.25, 0.25), (0.55, 0.5), lookup="normal", space="world"),
+    Case("sparkle", "sparkle", (0.0035, 0.0035), lookup="normal", view=(0.0, 0.0), ss=16),
+    Case("sparkle_reflect_ortho", "sparkle", (0.0035, 0.0035), projection="orthographic", ss=16),
+    Case("band_full", "band_full", (1.0, 0.2), (0.0, 0.45)),
+    Case(
+        "band_full_world",
+        "band_full",
+        (1.0, 0.25),
+        (0.2, 0.5),
+        lookup="normal",
+        space="world",
+        projection="orthographic",
+    ),
+    Case("south_pole", "glyph", (1.0, 0.3), (0.37, 1.0), view=(0.0, 20.0)),
+    Case(
+        "north_pole_ortho",
+        "glyph",
+        (1.0, 0.3),
+        (0.37, 0.0),
+        view=(0.0, 20.0),
+        projection="orthographic",
+    ),
+    Case(
+        "seam_world",
+        "checker",
+        (0.3, 0.3),
+        (0.0, 0.5),
+        lookup="normal",
+        space="world",
+        view=(0.0, 180.0),
+    ),
+    Case("seam_reflect", "glyph", (0.3, 0.3), (0.0, 0.5), space="world", view=(5.0, 180.0)),
+]
+
+
+def case_spec(
+    folder: Path, case: Case, env: dict, aa: dict, tolerance: float | None = None, frames: int = 1
+) -> dict:
+    """The job of one case (its texture written into `folder`). frames > 1: a turntable a
+    degree a frame whose keys move the highlight a little (so the cube is rebuilt every
+    frame, as in a keyed sequence), frame 0 at the case's own camera and position."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scenes.write_assets(folder)
+    tex = folder / f"{case.texture}.exr"
+    if not tex.exists():
+        write_exr(tex, TEXTURES[case.texture](), list("RGBA"), ["float"] * 4)
+    env = dict(env)
+    if tolerance is not None:
+        env["tolerance"] = tolerance
+    cam = {"rx": case.view[0], "ry": case.view[1], "fov": scenes.FOV, "projection": case.projection}
+    if case.projection == "perspective":
+        cam["distance"] = scenes.CAMERA_DISTANCE
+    layer = {
+        "texture": tex.name,
+        "footprint": list(case.footprint),
+        "position": list(case.position),
+        "gamma": 1.0,
+        "lookup": case.lookup,
+        "space": case.space,
+    }
+    if case.background:
+        layer["background"] = {"image": "bg.exr"}
+    sequence = {"kind": "still"}
+    if frames > 1:
+        sequence = {"kind": "turntable", "frames": frames, "start": case.view[1], "degrees": frames}
+        # the default light (rx -30, ry 30): frame 0's relative rotation, then a degree less a frame
+        dry0 = (30.0 - case.view[1] + 180.0) % 360.0 - 180.0
+        u, v = case.position
+        layer["keys"] = {
+            "interpolation": "linear",
+            "keys": [
+                {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": dry0}, "u": u, "v": v},
+                {
+                    "view": {"rx": 0, "ry": 0},
+                    "light": {"rx": 0, "ry": dry0 - 20},
+                    "u": u + 0.01,
+                    "v": v,
+                },
+            ],
+        }
+    return {
+        "name": "accuracy",
+        "mesh": {"path": scenes.mesh_file(folder, "sphere", 6)},
+        "resolution": [case.res, case.res],
+        "camera": cam,
+        "cel": {**FLAT_CEL, "base": "color"},
+        "highlights": [layer],
+        "sequence": sequence,
+        "env": env,
+        "aa": aa,
+        "outputs": {"dir": "out", "name": "f", "exr": {"aovs": []}, "png": None},
+    }
+
+
+def measure_case(
+    renderer, folder: Path, case: Case, env: dict, aa: dict, tolerance=None, frames: int = 1
+) -> dict:
+    """Render the case with these settings; its errors (x 255: steps of 8 bits, linear),
+    the settings used, the frame time (frames > 1: steady state) and, for automatic
+    settings, what the model predicted."""
+    spec = case_spec(folder, case, env, aa, tolerance, frames)
+    r = measure.run_job(renderer, folder, spec)
+    e = measure.errors(folder, r, "sphere", case.ss)
+    m = r["manifest"]["env"]
+    row = {
+        "case": case.name,
+        "texture": case.texture,
+        "mode": m["mode"],
+        "face_size": m.get("face_size"),
+        "ssaa": m["aa"]["samples"] if m["aa"]["mode"] == "ssaa" else 1,
+        "frame_ms": round(r["frame_ms"], 2),
+        "draw_ms": round(r["draw_ms"], 2),
+        "env_ms": round(r["env_ms"], 2),
+        **{
+            k: round(e[k] * 255.0, 3)
+            for k in ("p999_hl", "max_hl", "rmse_int", "max_int", "p999_int")
+        },
+        "hl_px": e["hl_px"],
+    }
+    if "auto" in m:
+        row["predicted"] = round(m["auto"]["predicted_p999"] * 255.0, 3)
+        row["tolerance"] = round(m["auto"]["tolerance"] * 255.0, 3)
+        row["deciding"] = m["auto"].get("deciding", {}).get("term")
+    return row
+
+
+# ---------------------------------------------------------------- fit
+
+
+def settings_grid(case: Case) -> list[tuple[dict, dict]]:
+    """The (env, aa) settings each fit case is measured at: cube faces 32 .. 512 no larger
+    than the shading resolution, and the direct lookup, each at SSAA 1, 2 and 4."""
+    out = []
+    for k in (1, 2, 4):
+        aa = {"mode": "ssaa", "samples": k} if k > 1 else {"mode": "none"}
+        out += [
+            ({"mode": "cube", "face_size": s}, aa)
+            for s in (32, 64, 128, 256, 512)
+            if s <= k * case.res
+        ]
+        out.append(({"mode": "direct"}, aa))
+    return out
+
+
+def case_scene(folder: Path, case: Case):
+    """The error model's view of the case (runner.model_scene): (layers, view, moving)."""
+    from .. import runner
+    from ..spec import parse_spec
+
+    job = parse_spec(case_spec(folder, case, {"mode": "auto"}, {"mode": "auto"}), folder)
+    mesh = measure._cached_mesh(str(job.mesh_path))
+    return runner.model_scene(job, mesh, runner.fit(mesh), runner.prepare_layers(job, mesh))
+
+
+def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:
+    """The model's prediction (x 255) for each measured row under coefficients coef."""
+    from ..quality.model import Settings, predict
+
+    out = []
+    for r in rows:
+        layers, view, _ = scenes_[r["case"]]
+        s = Settings(r["mode"], r["face_size"], r["ssaa"])
+        out.append(max(predict(lay, view, s, coef).error for lay in layers) * 255.0)
+    return np.array(out)
+
+
+FLOOR = 0.25  # /255: measured errors below this are the floor's, not the terms'
+
+
+def fit(rows: list[dict], scenes_: dict) -> dict:
+    """Fit quality.model's coefficients to measured rows: least squares on log(predicted /
+    measured) over (a1, phi_cube, phi_mip) with the floor a0 at FLOOR, then a0 and a1
+    scaled so that no row lies above its prediction (the tolerance is a bound)."""
+    from scipy.optimize import least_squares
+
+    from ..quality.model import Coefficients
+
+    meas = np.array([max(r["p999_hl"], FLOOR) for r in rows])
+
+    def coef(x, scale=1.0):
+        return Coefficients(
+            FLOOR / 255.0 * scale,
+            float(np.exp(x[0])) * scale,
+            float(np.exp(x[1])),
+            float(np.exp(x[2])),
+        )
+
+    sol = least_squares(
+        lambda x: np.log(predicted(rows, scenes_, coef(x))) - np.log(meas),
+        x0=[np.log(0.3), 0.0, 0.0],
+        bounds=(
+            [np.log(1e-3), np.log(0.25), np.log(0.25)],
+            [np.log(10.0), np.log(4.0), np.log(4.0)],
+        ),
+        diff_step=0.05,
+    )
+    pred = predicted(rows, scenes_, coef(sol.x))
+    scale = float(np.max(meas / pred))
+    c = coef(sol.x, scale)
+    ratio = predicted(rows, scenes_, c) / meas
+    return {
+        "coefficients": {k: round(v, 6) for k, v in c.as_dict().items()},
+        "fitted_on": f"{len({r['case'] for r in rows})} scenes ({', '.join(sorted({r['texture'] for r in rows}))}), "
+        f"{len(rows)} settings: cube 32-512 and direct at SSAA 1, 2, 4",
+        "fit_ratio_predicted_over_measured": {
+            "min": round(float(ratio.min()), 3),
+            "median": round(float(np.median(ratio)), 3),
+            "p90": round(float(np.percentile(ratio, 90)), 3),
+            "max": round(float(ratio.max()), 3),
+        },
+        "scale": round(scale, 4),
+    }
+
+
+# ---------------------------------------------------------------- held-out verification
+
+TODAY = ({"mode": "cube", "face_size": 128}, {"mode": "none"})  # what the old defaults picked
+
+
+def verify(renderer, folder: Path, cases=None, tolerances=(None,), frames: int = 6, log=print):
+    """The automatic settings on the held-out cases, at each tolerance (None: the default),
+    and today's defaults beside them. Returns rows (see measure_case) with `setting`:
+    "auto" or "today"."""
+    rows = []
+    for case in cases or VERIFY_CASES:
+        f = folder / case.name
+        for tol in tolerances:
+            r = measure_case(renderer, f, case, {"mode": "auto"}, {"mode": "auto"}, tol, frames)
+            rows.append({**r, "setting": "auto"})
+            log(
+                f"  verify {case.name:<22} tol {r['tolerance']:5.2f}  {r['mode']:<6} {r['face_size'] or '-':>4} "
+                f"k{r['ssaa']}  predicted {r['predicted']:6.2f}  measured {r['p999_hl']:6.2f}  "
+                f"max {r['max_int']:5.2f}  {r['frame_ms']:7.1f} ms"
+            )
+        r = measure_case(renderer, f, case, *TODAY, None, frames)
+        rows.append({**r, "setting": "today"})
+    return rows

@@ -1,0 +1,195 @@
+"""The bench report's accuracy part: the error model's fit, the held-out verification
+(predicted against measured, where the model is loose) and what the automatic defaults
+cost against today's (speed against error, with each case's Pareto front)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .report import pareto
+
+
+def _setting(r: dict) -> str:
+    env = f"cube {r['face_size']}" if r["mode"] == "cube" else "direct"
+    return env + (f", SSAA {r['ssaa']}" if r["ssaa"] > 1 else "")
+
+
+def _case(name: str):
+    from .accuracy import FIT_CASES, VERIFY_CASES
+
+    return next(c for c in FIT_CASES + VERIFY_CASES if c.name == name)
+
+
+def markdown(result: dict, has_plot: bool) -> list[str]:
+    """The accuracy sections of the report (lines of Markdown)."""
+    from ..constants import TOLERANCE
+
+    L: list[str] = []
+    mod = result.get("model")
+    if mod:
+        c = mod["coefficients"]
+        fr = mod.get("fit_ratio_predicted_over_measured", {})
+        L += [
+            "## Error model (`env: auto`, `aa: auto`)",
+            "",
+            "`tsuya.quality` predicts, for a scene and a setting (env mode, cube face size, "
+            "SSAA factor), the p99.9 of |GL − reference| over the interior pixels a highlight "
+            "touches: `a0 + a1 · (E_s + E_t)`, where E along each texture axis is the "
+            "texture's own detail (`quality.sharpness`, measured once per texture: the largest "
+            "difference between K point lookups, each blurred by b texels, and the box the "
+            "reference averages, over σ texels) read at the pixel's footprint σ. σ comes from "
+            "the scene: the mesh's lookup curvature times the world size of a pixel, ×2 for "
+            "`reflect`, ×1/cos θ toward the silhouette, the view ray's turn in perspective, the "
+            "lat-long stretch 1/sin θ′ near a pole, the footprint (w, h), for every frame's keyed "
+            "position (and camera, in world space), at the worst point across the footprint. K "
+            "is the SSAA factor (times the boxes a direct lookup splits its footprint into), b "
+            "the cube texel (`phi_cube` · 2/S rad) or the mip level (`phi_mip`). "
+            f"Coefficients: a0 = {c['a0']:.5f}, a1 = {c['a1']:.4f}, phi_cube = {c['phi_cube']:.3f}, "
+            f"phi_mip = {c['phi_mip']:.3f}. Fitted on: {mod.get('fitted_on', '?')}; the fit is "
+            "scaled so that no fit point lies above its prediction"
+            + (
+                f" (predicted / measured over the fit points: min {fr['min']}, median "
+                f"{fr['median']}, 90th percentile {fr['p90']}, max {fr['max']})."
+                if fr
+                else "."
+            )
+            + " The chooser takes the cheapest setting (frame time from `quality/model.json`'s "
+            "cost) predicted within `env.tolerance` (default "
+            f"{TOLERANCE * 255:.1f}/255), else the most accurate; the manifest's `env.auto` "
+            "records the choice, the prediction and the term that decided it.",
+            "",
+        ]
+    fit_rows = result.get("fit_rows")
+    if fit_rows:
+        by = {}
+        for r in fit_rows:
+            by.setdefault(r["case"], []).append(r["predicted"] / max(r["p999_hl"], 0.25))
+        L += [
+            "### Fit points (predicted / measured, per scene over its settings grid)",
+            "",
+            "| scene | texture | settings | min | median | max |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, ratios in by.items():
+            ratios = sorted(ratios)
+            L.append(
+                f"| {name} | {_case(name).texture} | {len(ratios)} | {ratios[0]:.2f} | "
+                f"{ratios[len(ratios) // 2]:.2f} | {ratios[-1]:.2f} |"
+            )
+        L.append("")
+    ver = result.get("verify")
+    if ver:
+        L += _verification(ver, has_plot)
+    return L
+
+
+def _verification(ver: list[dict], has_plot: bool) -> list[str]:
+    L = [
+        "## Held-out verification: the automatic settings on scenes the model never saw",
+        "",
+        "Each case is the analytic sphere (γ 1, a uniform diffuse, so the error is the "
+        "highlight's) at 128², a 6-frame keyed sequence (the cube rebuilt every frame), "
+        "measured on frame 0 against the float64 reference (8×8 samples per pixel, 16×16 for "
+        "the sparkle). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
+        "highlight touches (what `env.tolerance` bounds), **max** and **RMSE** over all "
+        "interior pixels. *today*: the old defaults (cube 128, what the old model chose for "
+        "all of these, no AA). ★: on the case's Pareto front (no other row of the case both "
+        "faster and more accurate).",
+        "",
+        "| case | lookup, space, projection | tolerance | setting | predicted | p99.9 | max | RMSE | within | decided by | ms/frame | × today |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    cases: dict[str, list[dict]] = {}
+    for r in ver:
+        cases.setdefault(r["case"], []).append(r)
+    loose = []
+    for name, rs in cases.items():
+        c = _case(name)
+        front = pareto(rs, x="frame_ms", y="p999_hl")
+        today = next((r for r in rs if r["setting"] == "today"), None)
+        for i, r in enumerate(rs):
+            auto = r["setting"] == "auto"
+            within = (
+                "yes" if auto and r["p999_hl"] <= r["tolerance"] else ("**no**" if auto else "")
+            )
+            x_today = f"{r['frame_ms'] / today['frame_ms']:.2f}" if today and auto else ""
+            L.append(
+                f"| {name} | {c.lookup}, {c.space}, {c.projection[:5]} | "
+                f"{r['tolerance']:.2f} | {'★ ' if i in front else ''}{'auto: ' if auto else 'today: '}{_setting(r)} | "
+                f"{r.get('predicted', float('nan')):.2f} | {r['p999_hl']:.2f} | {r['max_int']:.2f} | "
+                f"{r['rmse_int']:.3f} | {within} | {r.get('deciding') or ''} | {r['frame_ms']:.1f} | {x_today} |"
+            )
+            if auto and r["p999_hl"] > 0:
+                loose.append((r["predicted"] / r["p999_hl"], name, r))
+    L.append("")
+    if has_plot:
+        L += ["![accuracy: time against error](accuracy.png)", ""]
+    if loose:
+        loose.sort(key=lambda t: t[0])
+        med = loose[len(loose) // 2][0]
+        L += [
+            "### Where the model is loose",
+            "",
+            f"Predicted / measured over the automatic rows: median {med:.1f}, from "
+            f"{loose[0][0]:.1f} ({loose[0][1]}) to {loose[-1][0]:.1f} ({loose[-1][1]}). The "
+            "loosest rows, and why:",
+            "",
+        ]
+        for ratio, name, r in loose[::-1][:5]:
+            L.append(
+                f"- **{name}** ({_setting(r)}): predicted {r['predicted']:.2f}, measured "
+                f"{r['p999_hl']:.2f} (×{ratio:.1f}); decided by `{r.get('deciding')}`."
+            )
+        L += [
+            "",
+            "The detail tables are maxima over every position of the texture and the "
+            "footprint is taken at its worst point across the highlight and over the frames, "
+            "so the prediction is the error of the worst texel seen at the worst angle: a "
+            "highlight whose sharpest texels never face the silhouette, or a point-like "
+            "feature (whose 2-D error is below the sum of its two axes), measures well under "
+            "it. Where no setting is predicted within the tolerance the most accurate one is "
+            "taken, and a loose model then costs time, not accuracy.",
+            "",
+        ]
+    return L
+
+
+def plot(path: Path, ver: list[dict]) -> bool:
+    """Frame time against p99.9 for every verification row, today's and auto's."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
+    for setting, mk in (("today", "x"), ("auto", "o")):
+        pts = [r for r in ver if r["setting"] == setting]
+        ax.scatter(
+            [r["frame_ms"] for r in pts],
+            [max(r["p999_hl"], 0.05) for r in pts],
+            marker=mk,
+            label=setting,
+            alpha=0.8,
+        )
+    by = {}
+    for r in ver:
+        by.setdefault(r["case"], []).append(r)
+    for rs in by.values():
+        rs = sorted(rs, key=lambda r: r["frame_ms"])
+        ax.plot(
+            [r["frame_ms"] for r in rs], [max(r["p999_hl"], 0.05) for r in rs], lw=0.5, color="grey"
+        )
+    ax.axhline(4.0, color="crimson", lw=1, ls="--", label="4/255")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("frame time, ms (128², steady state)")
+    ax.set_ylabel("p99.9 of the highlight's error, 1/255 (linear)")
+    ax.set_title("Held-out cases: automatic settings against today's defaults")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return True

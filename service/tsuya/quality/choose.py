@@ -1,0 +1,136 @@
+"""Automatic settings: the cheapest env mode, cube face size and supersampling whose
+predicted error (quality.model) is within the job's tolerance.
+
+Each setting the job leaves `auto` is chosen; the others are taken as given. Face sizes
+run from 32 to the shading resolution (the short side times the SSAA factor): a larger
+face is minified and needs its mip chain, which blurs more than its texels gain
+(`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
+does nothing for a highlight's interior). Where nothing meets the tolerance, the setting
+with the smallest predicted error is taken (the cheaper of equals) and `met` says so.
+
+Costs are the frame time a setting adds on this machine, from the bench's measurements
+(model.json "cost"): shaded pixels, the direct lookup's extra work per pixel, the cube's
+texels rebuilt each frame the highlight moves.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from .model import (
+    MODEL_FILE,
+    Coefficients,
+    LayerScene,
+    Settings,
+    ViewScene,
+    footprints,
+    load,
+    predict,
+)
+
+SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
+SSAA = (1, 2, 4)
+MIN_FACE = SIZES[0]
+
+
+def needs_mipmaps(face_size: int, n: int) -> bool:
+    """Whether a cube of `face_size` needs its mip chain at shading resolution `n` (short
+    side, pixels). A face no larger than the frame is looked up at about a texel per pixel
+    or coarser, and its texels already hold Env filtered over their own footprint
+    (cube_face.frag): box mips on top blur what the reference filters per pixel. A larger
+    face is minified and aliases without them."""
+    return int(face_size) > int(n)
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Frame time per setting: ns per shaded pixel, ns more per pixel and layer for the
+    direct lookup (for the cube lookup), ns per cube texel rebuilt, ms per rebuild."""
+
+    px_ns: float
+    direct_px_ns: float
+    cube_px_ns: float
+    texel_ns: float
+    rebuild_ms: float
+
+    def ms(self, s: Settings, width: int, height: int, layers: int, moving: bool) -> float:
+        px = width * height * s.ssaa * s.ssaa
+        t = px * (
+            self.px_ns + layers * (self.direct_px_ns if s.mode == "direct" else self.cube_px_ns)
+        )
+        if s.mode == "cube" and moving:
+            t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
+        return t * 1e-6
+
+
+def load_cost(path=None) -> Cost:
+    return Cost(**json.loads((path or MODEL_FILE).read_text())["cost"])
+
+
+def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Settings]:
+    """Every setting the job allows: `auto` fields range, fixed ones stay."""
+    modes = ("cube", "direct") if mode == "auto" else (mode,)
+    if aa_mode == "auto":
+        ks = SSAA
+    elif aa_mode == "ssaa":
+        ks = (aa_samples or 2,)
+    else:
+        ks = (1,)  # none, or MSAA (one shading sample per pixel)
+    out = []
+    for m in modes:
+        for k in ks:
+            if m == "direct":
+                out.append(Settings("direct", None, k))
+            elif face_size != "auto":
+                out.append(Settings("cube", int(face_size), k))
+            else:
+                sizes = [s for s in SIZES if s <= k * short] or [MIN_FACE]
+                out += [Settings("cube", s, k) for s in sizes]
+    return out
+
+
+def choose(
+    layers: list[LayerScene],
+    view: ViewScene,
+    options: list[Settings],
+    tolerance: float,
+    width: int,
+    height: int,
+    moving: bool,
+    coef: Coefficients | None = None,
+    cost: Cost | None = None,
+) -> tuple[Settings, dict]:
+    """The cheapest of `options` predicted within `tolerance` for every layer (or the most
+    accurate). Returns it and the record the manifest keeps: predicted error, the term
+    and layer that decided it, the estimated frame time, how many settings were weighed."""
+    coef = coef or load()
+    cost = cost or load_cost()
+    fps = [footprints(lay, view) for lay in layers]
+    rows = []
+    for s in options:
+        preds = [(lay.name, predict(lay, view, s, coef, fp)) for lay, fp in zip(layers, fps)]
+        worst = max(preds, key=lambda p: p[1].error, default=(None, None))
+        err = worst[1].error if worst[1] is not None else 0.0
+        rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving)))
+    ok = [r for r in rows if r[1] <= tolerance]
+    pick = min(ok, key=lambda r: r[3]) if ok else min(rows, key=lambda r: (round(r[1], 6), r[3]))
+    s, err, (name, pred), ms = pick
+    record = {
+        "mode": s.mode,
+        "face_size": s.face_size,
+        "ssaa": s.ssaa,
+        "predicted_p999": round(err, 6),
+        "tolerance": float(tolerance),
+        "met": bool(ok),
+        "estimated_ms": round(ms, 2),
+        "candidates": len(rows),
+    }
+    if pred is not None:
+        record["deciding"] = {
+            "layer": name,
+            "term": pred.deciding,
+            "frame_sample": pred.frame,
+            "terms": {k: round(v, 6) for k, v in pred.terms.items()},
+        }
+    return s, record

@@ -1,0 +1,85 @@
+"""quality.sharpness: a texture's detail tables against direct computations on the
+continuous (bilinear) image, and the cases whose answer is known exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import uniform_filter1d
+
+from tsuya.quality import sharpness as S
+
+
+def _line(values) -> np.ndarray:
+    """A 1-row texture whose s axis is `values` (all four channels)."""
+    v = np.asarray(values, np.float32)
+    return np.repeat(v[None, :, None], 4, axis=2)
+
+
+def test_constant_texture_has_no_detail():
+    d = S.detail(np.full((8, 8, 4), 0.7, np.float32), "background")
+    assert np.abs(d.s.err).max() < 1e-6 and np.abs(d.t.err).max() < 1e-6
+    assert d.s.step == d.t.step == 0.0
+    # as a highlight its border is a step of 0.7 to transparent, kept apart
+    h = S.detail(np.full((8, 8, 4), 0.7, np.float32))
+    assert h.s.step == pytest.approx(0.7) and h.t.step == pytest.approx(0.7)
+    assert np.abs(h.s.err).max() < 1e-6
+
+
+def test_unit_step_errs_half_with_one_point_and_halves_with_each_doubling():
+    # the step-to-transparent of an opaque highlight's border, scale-free
+    for k, want in ((1, 0.5), (2, 0.25), (4, 0.125)):
+        assert float(S.step_err(k, 0.0, 3.0)) == pytest.approx(want, abs=0.02)
+    # a blur as wide as the box cannot match the box (three boxes are smoother than one)
+    assert 0.05 < float(S.step_err(1, 1.0, 1.0)) < 0.5
+
+
+def test_point_error_against_a_direct_computation():
+    """K = 1, r = 0: max |f(x) - box_sigma f(x)| over the bilinear image, computed here at
+    64 samples per texel, against the table."""
+    rng = np.random.default_rng(1)
+    vals = rng.uniform(size=40)
+    d = S.detail(_line(vals), "background")
+    U = 64
+    x = (np.arange(40 * U) + 0.5) / U - 0.5
+    f = np.interp(x, np.arange(40), vals, period=40)
+    for sigma in (1.0, 2.0, 4.0):
+        n = int(sigma * U) | 1
+        want = np.abs(f - uniform_filter1d(f, n, mode="wrap")).max()
+        got = float(d.s.at(1, 0.0, sigma))
+        assert got == pytest.approx(want, rel=0.12), sigma
+
+
+def test_more_points_and_matching_blur_err_less():
+    rng = np.random.default_rng(2)
+    d = S.detail(rng.uniform(size=(16, 16, 4)).astype(np.float32))
+    for sigma in (1.0, 4.0):
+        e = [float(d.s.at(k, 0.0, sigma)) for k in (1, 2, 4, 8, 16)]
+        assert np.all(np.diff(e) <= 0), e
+        assert e[-1] < 0.25 * e[0]
+    # one point: a blur about half the box (three boxes of b have the spread of a box
+    # of ~1.7 b) gets nearer the box than none does, a much wider one gets far from it
+    point, half, wide = (float(d.s.at(1, r * 4.0, 4.0)) for r in (0.0, 0.5, 4.0))
+    assert half < point and wide > half
+
+
+def test_sharper_textures_have_more_detail_and_the_scale_matters():
+    yy, xx = np.mgrid[0:64, 0:64]
+    r = np.hypot(xx + 0.5 - 32, yy + 0.5 - 32) / 32
+    soft = np.repeat(np.exp(-(r**2) / 0.1)[..., None], 4, -1).astype(np.float32)
+    hard = np.repeat((r < 0.6)[..., None], 4, -1).astype(np.float32)
+    ds, dh = S.detail(soft), S.detail(hard)
+    for sigma in (0.5, 2.0, 8.0):
+        assert float(dh.s.at(1, 0, sigma)) > 2 * float(ds.s.at(1, 0, sigma))
+    # below a texel the error of a one-texel edge shrinks with the box
+    assert float(dh.s.at(1, 0, 0.1)) < 0.3 * float(dh.s.at(1, 0, 1.0))
+
+
+def test_whole_turn_wraps_and_cache():
+    band = np.zeros((8, 16, 4), np.float32)
+    band[:, :8] = 1.0  # the left half lit: a step inside, and one where the edges meet
+    a = S.detail(band)
+    b = S.detail(band, whole_turn=True)
+    assert a.s.step == 1.0 and b.s.step == 0.0  # a whole turn has no border in s
+    assert float(b.s.at(1, 0, 1.0)) > 0.3  # ... but its edges meet in a step
+    assert S.detail(band, whole_turn=True) is b  # cached by the texture's bytes
