@@ -1,5 +1,6 @@
 // Renders one face of the dynamic cube map: Env at each texel's direction, filtered over
-// the texel's footprint (latlong.glsl). POLE_TEXELS comes from tsuya.constants.
+// the texel's footprint (latlong.glsl). POLE_TEXELS and CUBE_TAP_TEXELS come from
+// tsuya.constants.
 #include "latlong.glsl"
 
 uniform int u_face;        // 0..5: +X, -X, +Y, -Y, +Z, -Z
@@ -38,11 +39,11 @@ void main() {
             for (int i = 0; i < 4; ++i) {
                 vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
                 acc += env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(di),
-                                latlong_jacobian(di, 0.25 * dx, 0.25 * dy));
+                                latlong_jacobian(di, 0.25 * dx, 0.25 * dy), CUBE_TAP_TEXELS);
             }
         o_color = acc / 16.0;
     } else {
         o_color = env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d),
-                           latlong_jacobian(d, dx, dy));
+                           latlong_jacobian(d, dx, dy), CUBE_TAP_TEXELS);
     }
 }

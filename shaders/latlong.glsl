@@ -45,10 +45,9 @@ float inside(float x, vec2 w, float lo, float hi) {
     return cdf2(hi - x, w) - cdf2(lo - x, w);
 }
 
-// One box footprint (edges gx, gy in u', v') of Env centred at uv: H's coverage of the box
-// (its footprint is [-w/2, w/2] in u' - u, periodic, and [0, 1] in t) times H filtered
-// over the box, over B.
-vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec2 gx, vec2 gy) {
+// H's coverage of the box footprint (edges gx, gy in u', v') centred at uv: H's footprint
+// is [-w/2, w/2] in u' - u (periodic) and [0, 1] in t. Returns (coverage, s, t).
+vec3 rect_cover(vec4 rect, vec2 uv, vec2 gx, vec2 gy) {
     float du = uv.x - rect.x;
     du -= round(du);
     vec2 st = vec2(du / rect.z + 0.5, (uv.y - rect.y) / rect.w + 0.5);
@@ -58,11 +57,18 @@ vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec
     float cover = rect.z >= 1.0 ? 1.0 : min(inside(du, wu, -hw, hw)
         + inside(du, wu, 1.0 - hw, 1.0 + hw) + inside(du, wu, -1.0 - hw, -1.0 + hw), 1.0);
     cover *= inside(st.y, abs(vec2(gx.y, gy.y)) / rect.w, 0.0, 1.0);
+    return vec3(cover, st);
+}
+
+// One box footprint (edges gx, gy in u', v') of Env centred at uv: H's coverage of the box
+// times H filtered over the box, over B.
+vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec2 gx, vec2 gy) {
+    vec3 c = rect_cover(rect, uv, gx, gy);
     vec4 h = vec4(0.0);
-    if (cover > 0.0) {
+    if (c.x > 0.0) {
         vec2 hx = gx / rect.zw;
         vec2 hy = gy / rect.zw;
-        h = cover * textureGrad(hl, vec2(st.x, 1.0 - st.y), vec2(hx.x, -hx.y), vec2(hy.x, -hy.y));
+        h = c.x * textureGrad(hl, vec2(c.y, 1.0 - c.z), vec2(hx.x, -hx.y), vec2(hy.x, -hy.y));
     }
     vec4 b = textureGrad(bg, vec2(uv.x, 1.0 - uv.y), vec2(gx.x, -gx.y), vec2(gy.x, -gy.y));
     return h + (1.0 - h.a) * (b * bg_scale);
@@ -70,16 +76,24 @@ vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec
 
 // One layer's environment at uv, filtered over the footprint J (columns: d(u', v')/dx and
 // /dy, a pixel's or a texel's two edges). rect: highlight centre (u, v) and footprint
-// (w, h) in lat-long units. A footprint longer than a texel of H along an edge is split
-// along that edge into boxes about a texel long (at most MAX_ANISO boxes in all), each
+// (w, h) in lat-long units. A footprint longer than `tap` texels of H along an edge is
+// split along that edge into boxes that long (at most MAX_ANISO boxes in all), each
 // filtered by its own size: one mip level for the whole footprint blurs a long, thin
 // footprint (near a pole, at grazing angles) across its short side, and trilinear
 // filtering blurs more than the box the reference averages. The boxes follow the
-// footprint's own edges, so a sheared footprint is split as it lies.
-vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, mat2 J) {
+// footprint's own edges, so a sheared footprint is split as it lies. A background image
+// is split by its texels as well (its poles are the same problem).
+vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, mat2 J, float tap) {
     vec2 texels = vec2(textureSize(hl, 0)) / rect.zw;  // H's texels per unit of u', v'
-    float nx = ceil(length(J[0] * texels));
-    float ny = ceil(length(J[1] * texels));
+    float nx = ceil(length(J[0] * texels) / tap);
+    float ny = ceil(length(J[1] * texels) / tap);
+    // a background image (not a constant) is split by its own texels too
+    vec2 bg_texels = vec2(textureSize(bg, 0));
+    bool bg_image = bg_scale > 0.0 && bg_texels.x * bg_texels.y > 1.0;
+    if (bg_image) {
+        nx = max(nx, ceil(length(J[0] * bg_texels) / tap));
+        ny = max(ny, ceil(length(J[1] * bg_texels) / tap));
+    }
     const float SIDE = floor(sqrt(MAX_ANISO));
     if (nx * ny > MAX_ANISO) {
         if (nx <= SIDE) ny = floor(MAX_ANISO / nx);
@@ -88,7 +102,9 @@ vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, ma
     }
     nx = max(nx, 1.0);
     ny = max(ny, 1.0);
-    if (nx * ny == 1.0) return env_box(hl, bg, rect, bg_scale, uv, J[0], J[1]);
+    // one box where it is one, or where only a constant background is in the footprint
+    if (nx * ny == 1.0 || (!bg_image && rect_cover(rect, uv, J[0], J[1]).x == 0.0))
+        return env_box(hl, bg, rect, bg_scale, uv, J[0], J[1]);
     vec2 ex = J[0] / nx;  // one box's edges, in u', v'
     vec2 ey = J[1] / ny;
     vec4 acc = vec4(0.0);

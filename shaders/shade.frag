@@ -127,7 +127,8 @@ void main() {
 #else
         // the pixel's footprint in (u', v') from dR in closed form (exact at seam and poles)
         mat2 J = latlong_jacobian(R, dRx, dRy);
-        if (m > 0.0) h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_bg_scale[i], to_latlong(R), J);
+        if (m > 0.0)
+            h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_bg_scale[i], to_latlong(R), J, TAP_TEXELS);
 #endif
         h *= m;
         h.a = min(h.a, 1.0);

@@ -20,7 +20,9 @@ from tests.support.sphere import (
     interior,
     ref_frame,
 )
+from tsuya.bench import accuracy as bench_accuracy
 from tsuya.bench import scenes as bench_scenes
+from tsuya.constants import TOLERANCE
 from tsuya.method.frame import Cel
 from tsuya.method.latlong import from_latlong, to_latlong
 from tsuya.method.reference import Sphere, render_mesh, render_sphere
@@ -394,3 +396,38 @@ def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     diff_lower = np.abs(ref_no_mask["beauty"] - ref["beauty"])[lower].max()
     assert diff_lower > 0.2, "the scene must put layer 1's F where the mask hides it"
     assert np.abs(got - ref["beauty"])[lower].max() < 0.1
+
+
+# --- 6. the defaults on held-out highlights (bench.accuracy.VERIFY_CASES) ------------------
+
+GOAL_RMSE, GOAL_MAX = 0.5, 4.0  # /255, linear, interior pixels: what the defaults promise
+
+
+@pytest.mark.parametrize("case", bench_accuracy.VERIFY_CASES, ids=lambda c: c.name)
+def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, case):
+    """The error model never saw these textures and scenes (a glyph, a checker, a
+    one-pixel line, a 0.0035-wide sparkle, a full-width band, both poles, the seam; reflect
+    and normal, view and world, both projections). At the defaults (env and AA auto,
+    tolerance 3/255) the highlight's p99.9 must be within the tolerance, and every interior
+    pixel within RMSE 0.5/255 and max 4/255 of the float64 reference."""
+    r = bench_accuracy.measure_case(renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
+    TABLE.append(
+        (
+            case.name,
+            r["mode"],
+            r["face_size"] or 0,
+            f"ssaa{r['ssaa']}",
+            r["rmse_int"] / 255,
+            r["p999_hl"] / 255,
+            r["max_int"] / 255,
+        )
+    )
+    print(
+        f"{case.name}: {r['mode']} {r['face_size'] or '-'} ssaa {r['ssaa']}: predicted "
+        f"{r['predicted']:.2f}, measured p99.9 {r['p999_hl']:.2f}, max {r['max_int']:.2f}, "
+        f"rmse {r['rmse_int']:.3f} (/255; decided by {r['deciding']})"
+    )
+    assert r["tolerance"] == pytest.approx(TOLERANCE * 255, abs=1e-3)
+    assert r["hl_px"] > 0
+    assert r["p999_hl"] <= r["tolerance"], r
+    assert r["rmse_int"] <= GOAL_RMSE and r["max_int"] <= GOAL_MAX, r

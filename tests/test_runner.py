@@ -8,12 +8,13 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import MeshData, load_mesh
 from tsuya.runner import fit, render_job
-from tsuya.spec import parse_spec
+from tsuya.spec import SpecError, parse_spec
 
 
 def _obj(path: Path, v: np.ndarray, f: np.ndarray) -> Path:
@@ -84,3 +85,67 @@ def test_degenerate_faces_do_not_move_a_turntable(renderer, tmp_path):
     for a, b in zip(frames["clean"], frames["dirty"]):
         assert a[..., 3].sum() > 500  # the sphere is in the picture
         np.testing.assert_array_equal(a, b)
+
+
+def _ball_job(folder: Path, **over) -> dict:
+    _obj(folder / "ball.obj", *(lambda m: (m.vertices, m.faces))(trimesh.creation.icosphere(3)))
+    yy, xx = np.mgrid[0:16, 0:16]
+    disc = np.zeros((16, 16, 4), np.uint8)
+    disc[np.hypot(xx - 7.5, yy - 7.5) < 6] = 255
+    write_png(folder / "disc.png", disc)
+    spec = {
+        "mesh": {"path": "ball.obj"},
+        "resolution": [64, 64],
+        "highlights": [{"name": "disc", "texture": "disc.png", "footprint": [0.3, 0.3]}],
+        "outputs": {"dir": "out", "exr": None, "png": {"bits": 8}},
+    }
+    spec.update(over)
+    return spec
+
+
+def test_defaults_are_chosen_by_the_error_model_and_recorded(renderer, tmp_path):
+    m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), renderer=renderer)
+    env = m["env"]
+    auto = env["auto"]
+    assert auto["auto"] == ["env.mode", "env.face_size", "aa.mode"]
+    assert env["mode"] == auto["mode"] in ("cube", "direct")
+    assert env["face_size"] == auto["face_size"]
+    assert env["aa"]["samples"] == auto["ssaa"]
+    assert env["aa"]["mode"] == ("ssaa" if auto["ssaa"] > 1 else "none")
+    assert auto["tolerance"] == m["job"]["env"]["tolerance"]
+    assert auto["met"] == (auto["predicted_p999"] <= auto["tolerance"])
+    assert auto["deciding"]["layer"] == "disc" and auto["deciding"]["term"] in (
+        "sampling",
+        "cube",
+        "mip",
+        "border",
+        "floor",
+    )
+    # a looser tolerance never costs more
+    loose = _ball_job(tmp_path, env={"tolerance": 0.2})
+    m2 = render_job(parse_spec(loose, tmp_path), renderer=renderer)
+    assert m2["env"]["auto"]["estimated_ms"] <= auto["estimated_ms"]
+
+
+def test_fixed_settings_are_kept(renderer, tmp_path):
+    spec = _ball_job(
+        tmp_path, env={"mode": "cube", "face_size": 64}, aa={"mode": "ssaa", "samples": 2}
+    )
+    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    assert m["env"] == {
+        "mode": "cube",
+        "face_size": 64,
+        "mipmaps": False,
+        "aa": {"mode": "ssaa", "samples": 2},
+    }
+    # one field left auto: only it is chosen
+    spec = _ball_job(tmp_path, env={"mode": "cube"}, aa={"mode": "none"})
+    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    assert m["env"]["auto"]["auto"] == ["env.face_size"]
+    assert m["env"]["aa"] == {"mode": "none", "samples": 1} and m["env"]["mode"] == "cube"
+
+
+def test_auto_aa_takes_no_samples(tmp_path):
+    with pytest.raises(SpecError) as e:
+        parse_spec(_ball_job(tmp_path, aa={"mode": "auto", "samples": 2}), tmp_path)
+    assert e.value.field == "aa" and "samples" in e.value.reason

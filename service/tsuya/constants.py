@@ -32,6 +32,8 @@ CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the n
 
 # ---- environment filtering (shaders/latlong.glsl)
 MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
+TAP_TEXELS = 0.25  # ... each this long (texels of the highlight) along its edges: a pixel's
+CUBE_TAP_TEXELS = 1.0  # ... and a cube texel's (bilinear filtering blurs it again anyway)
 POLE_TEXELS = 3.0  # cube texels this close to a pole are averaged from 4 x 4 parts
 
 # ---- automatic settings (quality/)
@@ -46,5 +48,7 @@ SHADER_DEFINES = {
     "BLEND_MIN": BLEND_MIN,
     "HALF_MAX": HALF_MAX,
     "MAX_ANISO": MAX_ANISO,
+    "TAP_TEXELS": TAP_TEXELS,
+    "CUBE_TAP_TEXELS": CUBE_TAP_TEXELS,
     "POLE_TEXELS": POLE_TEXELS,
 }

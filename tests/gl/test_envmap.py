@@ -83,3 +83,53 @@ def test_footprint_boxes_cover_every_sample_of_the_footprint():
     for f, x, y in zip(face, s * 128, t * 128):
         x0, y0, x1, y1 = boxes[int(f)]
         assert x0 <= x <= x1 and y0 <= y <= y1
+
+
+@pytest.mark.parametrize("v,face", [(0.0, 2), (1.0, 3)], ids=["north", "south"])
+def test_cube_texels_at_a_pole_hold_the_texels_mean(renderer, v, face):
+    """Each cube texel holds Env averaged over the texel (what bilinear lookups of it then
+    interpolate). At a pole a whole row of the highlight meets in one point: a footprint
+    linear in (u', v') and one mip level for it (the old cube_face.frag) put the texels
+    there up to 44/255 off; the closed-form derivatives, the footprint's split and the
+    4 x 4 parts of the pole texels keep them within a few 1/255."""
+    from tsuya.bench.scenes import ellipse_texture
+    from tsuya.method.latlong import Environment
+
+    S, hl = 128, ellipse_texture()
+    fp, pos = (1.0, 0.3), (0.37, v)
+    ctx = renderer.ctx
+    env = LayerEnv(
+        textures.upload_highlight(ctx, hl), textures.constant(ctx, (0, 0, 0, 0)), fp, 1.0
+    )
+    cb = CubeBuilder(ctx, renderer.programs, S, 1, mipmaps=False)
+    try:
+        cb.update(0, env, pos)
+        got = np.frombuffer(cb.cubes[0].read(face), np.float16).reshape(S, S, 4).astype(float)
+    finally:
+        cb.release()
+        env.release()
+    E = Environment(hl.astype(np.float64), fp, pos, np.zeros(4))
+    n = 16  # samples per texel side
+    r = 12  # texels each way around the pole
+    iy, ix = np.mgrid[S // 2 - r : S // 2 + r, S // 2 - r : S // 2 + r]
+    mean = np.zeros(iy.shape + (4,))
+    for oy in (np.arange(n) + 0.5) / n:
+        for ox in (np.arange(n) + 0.5) / n:
+            c = np.stack([(ix + ox) / S, (iy + oy) / S], -1) * 2 - 1
+            y = np.ones_like(c[..., 0])
+            d = (
+                np.stack([c[..., 0], y, c[..., 1]], -1)
+                if face == 2
+                else np.stack([c[..., 0], -y, -c[..., 1]], -1)
+            )  # face_dir of +Y, -Y (shaders/cube_face.frag)
+            mean += E.at(d)
+    mean /= n * n
+    err = np.abs(got[S // 2 - r : S // 2 + r, S // 2 - r : S // 2 + r] - mean).max(axis=-1)
+    assert mean[..., 3].max() > 0.5  # the highlight is there
+    print(
+        f"pole {v}: max {err.max() * 255:.2f}/255, at the four pole texels "
+        f"{err[r - 1 : r + 1, r - 1 : r + 1].max() * 255:.2f}/255"
+    )
+    # measured 2.2/255 and 0.3/255 (llvmpipe, Mesa 22.3.6)
+    assert err.max() <= 5.0 / 255.0
+    assert err[r - 1 : r + 1, r - 1 : r + 1].max() <= 2.0 / 255.0

@@ -1,9 +1,9 @@
-"""Reflection vectors straight up and down (the lat-long poles), and a footprint that
-straddles u = 0/1 while the camera orbits through Δry = ±180: finite output, and the
-error against the float64 reference bounded (interior pixels, linear RGBA).
+"""Reflection vectors straight up and down (the lat-long poles): the error against the
+float64 reference converges with supersampling in both env modes. A footprint that
+straddles u = 0/1 while the camera orbits through Δry = ±180: finite output, bounded
+error (interior pixels, linear RGBA).
 
-Measured on llvmpipe (Mesa 22.3.6), 96², reference 3x3 samples per pixel: see the
-bounds below; each is the measurement with a margin of about 1.5x.
+Measured on llvmpipe (Mesa 22.3.6); each bound is the measurement with a margin.
 """
 
 from __future__ import annotations
@@ -16,34 +16,83 @@ from ._util import all_finite, fixed_position, render_and_measure, sphere_spec
 ENVS = [{"mode": "cube", "face_size": 256}, {"mode": "direct"}]
 ENV_IDS = ["cube256", "direct"]
 
-# (RMSE, p99.9) bounds, interior pixels.
-# Poles, measured (RMSE / p99.9): north cube 0.0052 / 0.087, direct 0.0032 / 0.052; south
-# cube 0.040 / 0.32, direct 0.040 / 0.33. The south case is a real limit, not a bug: at
-# the pole the highlight's whole width (footprint 1.0) converges into one pixel, and the
-# top half of the texture (t < 0.5, read around the south pole) has its coloured notch:
-# GL's isotropic mip level (from the lat-long derivatives, which blow up at the pole; the
-# cube faces are built with the same lookup) averages the notch in, the reference's 3x3
-# samples per pixel point-sample it. Both are finite and bounded; neither converges there.
-POLE_BOUND = {"cube": (0.06, 0.45), "direct": (0.06, 0.45)}
 SEAM_BOUND = {"cube": (0.010, 0.10), "direct": (0.010, 0.10)}
 
+# A wide band centred on a pole: every direction near straight up (or down) reads it; the
+# sphere seen from the front reflects straight up (down) at the normal halfway between V
+# and +Y (-Y), so the pole is on screen with u' taking every value around it. The texture
+# (the bench's ellipse, with its notch in the top-left third) is not uniform along a row,
+# so the pole, where a whole row of it meets in one point, is a hard case for filtering.
+POLE_RES = 128
+# |GL - reference| bounds (max, linear RGBA) at SSAA 4 (cube face 512 = the shading
+# resolution), measured (llvmpipe, Mesa 22.3.6) with a margin of about 1.5-2x: beyond 3 px
+# of the pole cube 1.5/255, direct 0.7/255; within 3 px 1.7/255 and 1.2/255. Before the
+# closed-form derivatives, the footprint split and the pole texels' 4x4 parts, the cube
+# did not converge (cube 128: 22 -> 5.2 -> 5.2/255 beyond 3 px at SSAA 1, 2, 4, and 7.5 ->
+# 10.6 -> 12.6/255 at the pole) and the direct lookup went 32 -> 10 -> 1.8/255.
+POLE_BOUND = {"cube": (3.0 / 255, 3.5 / 255), "direct": (1.5 / 255, 2.5 / 255)}
 
-@pytest.mark.parametrize("env", ENVS, ids=ENV_IDS)
+
+@pytest.fixture(scope="module")
+def pole_refs():
+    from tests.support.sphere import FLAT, camera, ref_sphere
+    from tsuya.bench.scenes import ellipse_texture
+
+    cam = camera(0.0, 0.0, w=POLE_RES)
+    out = {}
+    for v in (0.0, 1.0):
+        layer = dict(
+            hl=ellipse_texture(),
+            bg=np.zeros(4, np.float32),
+            footprint=(1.0, 0.3),
+            position=(0.37, v),
+        )
+        out[v] = (layer, cam, ref_sphere([layer], cam, 8, cel=FLAT))
+    return out
+
+
+def _pixels_from_pole(ref, cam, v) -> np.ndarray:
+    """Each pixel's angular distance from the pole its lookup nears, in pixels."""
+    from tsuya.method.normals import reflect
+
+    n = cam.width
+    ys, xs = np.mgrid[0:n, 0:n] + 0.5
+    _, d = cam.rays(xs.ravel(), ys.ravel())
+    R = reflect((d @ cam.rot).reshape(n, n, 3), ref["Nb"])
+    ang = np.arccos(np.clip((-1.0 if v == 1.0 else 1.0) * R[..., 1], -1, 1))
+    gy, gx = np.gradient(ang)
+    return ang / np.median(np.hypot(gx, gy)[ang < 0.3])
+
+
+@pytest.mark.parametrize("mode", ["cube", "direct"])
 @pytest.mark.parametrize("v", [0.0, 1.0], ids=["north", "south"])
-def test_highlight_on_a_pole(renderer, tmp_path, env, v):
-    # A wide band centred on the pole: every direction near straight up (or down) reads
-    # it. The sphere seen from the front reflects straight up at the normal halfway between
-    # V and +Y, so the pole is on screen, with u' taking every value around it.
-    spec = fixed_position(sphere_spec(tmp_path, env=env), (0.37, v), footprint=(1.0, 0.3))
-    spec["camera"]["rx"] = 0.0
-    r, e = render_and_measure(renderer, tmp_path, spec)
-    assert all_finite(tmp_path, r["manifest"])
-    assert e["finite"]
-    rmse, p = POLE_BOUND[env["mode"]]
-    print(
-        f"pole v={v} {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f} max {e['max_int']:.4f}"
-    )
-    assert e["rmse_int"] <= rmse and e["p999_int"] <= p, e
+def test_poles_converge_with_supersampling(renderer, pole_refs, failure_dir, mode, v):
+    from tests.support.sphere import FLAT, gl_render, icosphere, interior
+
+    layer, cam, ref = pole_refs[v]
+    dist = _pixels_from_pole(ref, cam, v)
+    mask = interior(ref["coverage"])
+    near, far = mask & (dist < 3), mask & (dist >= 3)
+    assert near.sum() > 5 and far.sum() > 1000  # the pole is on screen, in the interior
+    errs = []
+    for k in (1, 2, 4):
+        aa = "ssaa" if k > 1 else "none"
+        got = gl_render(
+            renderer, [layer], cam, mode, POLE_RES * k, aa, cel=FLAT, mesh=icosphere(6), samples=k
+        )["beauty"]
+        d = np.abs(got - ref["beauty"]).max(axis=-1)
+        errs.append((float(d[far].max()), float(d[near].max())))
+        print(
+            f"pole v={v} {mode} ssaa {k}: beyond 3 px {errs[-1][0] * 255:.2f}/255, "
+            f"within {errs[-1][1] * 255:.2f}/255"
+        )
+    far_b, near_b = POLE_BOUND[mode]
+    try:
+        assert errs[2][0] < errs[0][0] and errs[2][1] < errs[0][1]  # it converges ...
+        assert errs[2][0] <= far_b and errs[2][1] <= near_b  # ... to the reference
+    except AssertionError:
+        failure_dir.save_diff(f"pole_{v}", ref["beauty"] * mask[..., None], got * mask[..., None])
+        raise
 
 
 @pytest.mark.parametrize("env", ENVS, ids=ENV_IDS)

@@ -10,6 +10,14 @@ from scipy.ndimage import uniform_filter1d
 from tsuya.quality import sharpness as S
 
 
+def _peak(axis: S.AxisDetail, k, b, sigma) -> float:
+    """The largest error over every block of the texture (the tables are per block)."""
+    bo, bp = axis.err.shape[3:]
+    c = lambda n: (np.arange(n) + 0.5) / n
+    across, along = np.meshgrid(c(bo), c(bp), indexing="ij")
+    return float(axis.at(k, b, sigma, across, along).max())
+
+
 def _line(values) -> np.ndarray:
     """A 1-row texture whose s axis is `values` (all four channels)."""
     v = np.asarray(values, np.float32)
@@ -19,11 +27,14 @@ def _line(values) -> np.ndarray:
 def test_constant_texture_has_no_detail():
     d = S.detail(np.full((8, 8, 4), 0.7, np.float32), "background")
     assert np.abs(d.s.err).max() < 1e-6 and np.abs(d.t.err).max() < 1e-6
-    assert d.s.step == d.t.step == 0.0
+    assert d.s.step.max() == d.t.step.max() == 0.0
     # as a highlight its border is a step of 0.7 to transparent, kept apart
     h = S.detail(np.full((8, 8, 4), 0.7, np.float32))
-    assert h.s.step == pytest.approx(0.7) and h.t.step == pytest.approx(0.7)
+    np.testing.assert_allclose(h.s.step, 0.7)
+    np.testing.assert_allclose(h.t.step, 0.7)
     assert np.abs(h.s.err).max() < 1e-6
+    # ... and seen at the border's blocks only
+    assert h.s.step_at(0.5, 0.01) == pytest.approx(0.7) and h.s.step_at(0.5, 0.5) == 0.0
 
 
 def test_unit_step_errs_half_with_one_point_and_halves_with_each_doubling():
@@ -46,7 +57,7 @@ def test_point_error_against_a_direct_computation():
     for sigma in (1.0, 2.0, 4.0):
         n = int(sigma * U) | 1
         want = np.abs(f - uniform_filter1d(f, n, mode="wrap")).max()
-        got = float(d.s.at(1, 0.0, sigma))
+        got = _peak(d.s, 1, 0.0, sigma)
         assert got == pytest.approx(want, rel=0.12), sigma
 
 
@@ -54,12 +65,12 @@ def test_more_points_and_matching_blur_err_less():
     rng = np.random.default_rng(2)
     d = S.detail(rng.uniform(size=(16, 16, 4)).astype(np.float32))
     for sigma in (1.0, 4.0):
-        e = [float(d.s.at(k, 0.0, sigma)) for k in (1, 2, 4, 8, 16)]
+        e = [_peak(d.s, k, 0.0, sigma) for k in (1, 2, 4, 8, 16)]
         assert np.all(np.diff(e) <= 0), e
         assert e[-1] < 0.25 * e[0]
     # one point: a blur about half the box (three boxes of b have the spread of a box
     # of ~1.7 b) gets nearer the box than none does, a much wider one gets far from it
-    point, half, wide = (float(d.s.at(1, r * 4.0, 4.0)) for r in (0.0, 0.5, 4.0))
+    point, half, wide = (_peak(d.s, 1, r * 4.0, 4.0) for r in (0.0, 0.5, 4.0))
     assert half < point and wide > half
 
 
@@ -70,9 +81,13 @@ def test_sharper_textures_have_more_detail_and_the_scale_matters():
     hard = np.repeat((r < 0.6)[..., None], 4, -1).astype(np.float32)
     ds, dh = S.detail(soft), S.detail(hard)
     for sigma in (0.5, 2.0, 8.0):
-        assert float(dh.s.at(1, 0, sigma)) > 2 * float(ds.s.at(1, 0, sigma))
+        assert _peak(dh.s, 1, 0, sigma) > 2 * _peak(ds.s, 1, 0, sigma)
     # below a texel the error of a one-texel edge shrinks with the box
-    assert float(dh.s.at(1, 0, 0.1)) < 0.3 * float(dh.s.at(1, 0, 1.0))
+    assert _peak(dh.s, 1, 0, 0.1) < 0.3 * _peak(dh.s, 1, 0, 1.0)
+    # and the detail is where the edge is: none in the hard disc's flat middle and corners
+    mid = lambda a, x, y: float(a.at(1, 0, 1.0, y, x))
+    assert mid(dh.s, 0.5, 0.5) < 1e-6 and mid(dh.s, 0.02, 0.02) < 1e-6
+    assert mid(dh.s, 0.2, 0.5) > 0.05  # the edge at r = 0.6 crosses s = 0.2 at t = 0.5
 
 
 def test_whole_turn_wraps_and_cache():
@@ -80,6 +95,6 @@ def test_whole_turn_wraps_and_cache():
     band[:, :8] = 1.0  # the left half lit: a step inside, and one where the edges meet
     a = S.detail(band)
     b = S.detail(band, whole_turn=True)
-    assert a.s.step == 1.0 and b.s.step == 0.0  # a whole turn has no border in s
-    assert float(b.s.at(1, 0, 1.0)) > 0.3  # ... but its edges meet in a step
+    assert a.s.step.max() == 1.0 and b.s.step.max() == 0.0  # a whole turn has no border in s
+    assert float(b.s.at(1, 0, 1.0, 0.5, 0.99)) > 0.3  # ... but its edges meet in a step
     assert S.detail(band, whole_turn=True) is b  # cached by the texture's bytes

@@ -165,8 +165,8 @@ FIT_CASES = [
     Case("rings_normal", "rings", (0.4, 0.4), lookup="normal", space="world", view=(-20.0, -15.0)),
     Case("noise", "noise", (0.3, 0.3), (0.45, 0.55)),
     Case("noise_small", "noise", (0.05, 0.05), lookup="normal"),
-    Case("square", "square", (0.2, 0.2), (0.52, 0.48)),
-    Case("square_normal", "square", (0.3, 0.15), lookup="normal", projection="orthographic"),
+    Case("square", "square", (0.2, 0.2), (0.52, 0.48), ss=24),  # a step: resolve it
+    Case("square_normal", "square", (0.3, 0.15), lookup="normal", projection="orthographic", ss=24),
     Case("hair_band", "hair_band", (0.55, 0.12), (0.5, 0.42)),
     Case(
         "hair_band_world", "hair_band", (0.55, 0.12), (0.4, 0.45), space="world", view=(0.0, 35.0)
@@ -350,50 +350,58 @@ def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:
 
 
 FLOOR = 0.25  # /255: measured errors below this are the floor's, not the terms'
+UNDER = 3.0  # the fit weighs a prediction under the measurement this much more than over
 
 
 def fit(rows: list[dict], scenes_: dict) -> dict:
     """Fit quality.model's coefficients to measured rows: least squares on log(predicted /
-    measured) over (a1, phi_cube, phi_mip) with the floor a0 at FLOOR, then a0 and a1
-    scaled so that no row lies above its prediction (the tolerance is a bound)."""
+    measured) over (a_cube, a_direct, a_border, phi_cube, phi_mip), a prediction under the
+    measurement weighing UNDER times more than one over it, the floor a0 at FLOOR; then
+    each mode's coefficients scaled so that none of its rows lies above its prediction
+    (the tolerance is a bound)."""
     from scipy.optimize import least_squares
 
     from ..quality.model import Coefficients
 
     meas = np.array([max(r["p999_hl"], FLOOR) for r in rows])
+    cube = np.array([r["mode"] == "cube" for r in rows])
 
-    def coef(x, scale=1.0):
-        return Coefficients(
-            FLOOR / 255.0 * scale,
-            float(np.exp(x[0])) * scale,
-            float(np.exp(x[1])),
-            float(np.exp(x[2])),
-        )
+    def coef(x, sc=1.0, sd=1.0):
+        ac, ad, ab, pc, pm = (float(v) for v in np.exp(x))
+        return Coefficients(FLOOR / 255.0 * max(sc, sd), ac * sc, ad * sd, ab * max(sc, sd), pc, pm)
 
-    sol = least_squares(
-        lambda x: np.log(predicted(rows, scenes_, coef(x))) - np.log(meas),
-        x0=[np.log(0.3), 0.0, 0.0],
-        bounds=(
-            [np.log(1e-3), np.log(0.25), np.log(0.25)],
-            [np.log(10.0), np.log(4.0), np.log(4.0)],
-        ),
-        diff_step=0.05,
-    )
-    pred = predicted(rows, scenes_, coef(sol.x))
-    scale = float(np.max(meas / pred))
-    c = coef(sol.x, scale)
+    def resid(x):
+        r = np.log(predicted(rows, scenes_, coef(x))) - np.log(meas)
+        return np.where(r < 0.0, UNDER * r, r)
+
+    lo, hi = np.log([1e-3, 1e-3, 1e-3, 0.25, 0.25]), np.log([10.0, 10.0, 10.0, 4.0, 4.0])
+    x0 = np.log([0.5, 0.5, 0.5, 1.4, 1.2])
+    sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)
+    under = meas / predicted(rows, scenes_, coef(sol.x))
+    # scale each mode's detail term until its rows are bounded (the shared floor and
+    # border terms by the larger of the two), then check every row
+    sc, sd = float(under[cube].max()), float(under[~cube].max())
+    c = coef(sol.x, sc, sd)
     ratio = predicted(rows, scenes_, c) / meas
+    if ratio.min() < 1.0:
+        c = coef(sol.x, sc / ratio.min(), sd / ratio.min())
+        ratio = predicted(rows, scenes_, c) / meas
+    stats = lambda r: {
+        "min": round(float(r.min()), 3),
+        "median": round(float(np.median(r)), 3),
+        "p90": round(float(np.percentile(r, 90)), 3),
+        "max": round(float(r.max()), 3),
+    }
     return {
         "coefficients": {k: round(v, 6) for k, v in c.as_dict().items()},
-        "fitted_on": f"{len({r['case'] for r in rows})} scenes ({', '.join(sorted({r['texture'] for r in rows}))}), "
-        f"{len(rows)} settings: cube 32-512 and direct at SSAA 1, 2, 4",
+        "fitted_on": f"{len({r['case'] for r in rows})} scenes "
+        f"({', '.join(sorted({r['texture'] for r in rows}))}), {len(rows)} settings: "
+        "cube 32-512 and direct at SSAA 1, 2, 4",
         "fit_ratio_predicted_over_measured": {
-            "min": round(float(ratio.min()), 3),
-            "median": round(float(np.median(ratio)), 3),
-            "p90": round(float(np.percentile(ratio, 90)), 3),
-            "max": round(float(ratio.max()), 3),
+            **stats(ratio),
+            "cube": stats(ratio[cube]),
+            "direct": stats(ratio[~cube]),
         },
-        "scale": round(scale, 4),
     }
 
 

@@ -24,6 +24,7 @@ from .model import (
     LayerScene,
     Settings,
     ViewScene,
+    direct_taps,
     footprints,
     load,
     predict,
@@ -46,21 +47,27 @@ def needs_mipmaps(face_size: int, n: int) -> bool:
 @dataclass(frozen=True)
 class Cost:
     """Frame time per setting: ns per shaded pixel, ns more per pixel and layer for the
-    direct lookup (for the cube lookup), ns per cube texel rebuilt, ms per rebuild."""
+    direct lookup (for the cube lookup), ns per further box a direct lookup splits into,
+    ns per cube texel rebuilt, ms per rebuild."""
 
     px_ns: float
     direct_px_ns: float
     cube_px_ns: float
+    tap_ns: float
     texel_ns: float
     rebuild_ms: float
 
-    def ms(self, s: Settings, width: int, height: int, layers: int, moving: bool) -> float:
+    def ms(
+        self, s: Settings, width: int, height: int, layers: int, moving: bool, taps: float = 0.0
+    ) -> float:
+        """taps: the direct lookup's further boxes per pixel, summed over the layers."""
         px = width * height * s.ssaa * s.ssaa
-        t = px * (
-            self.px_ns + layers * (self.direct_px_ns if s.mode == "direct" else self.cube_px_ns)
-        )
-        if s.mode == "cube" and moving:
-            t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
+        if s.mode == "direct":
+            t = px * (self.px_ns + layers * self.direct_px_ns + taps * self.tap_ns)
+        else:
+            t = px * (self.px_ns + layers * self.cube_px_ns)
+            if moving:
+                t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
         return t * 1e-6
 
 
@@ -112,7 +119,10 @@ def choose(
         preds = [(lay.name, predict(lay, view, s, coef, fp)) for lay, fp in zip(layers, fps)]
         worst = max(preds, key=lambda p: p[1].error, default=(None, None))
         err = worst[1].error if worst[1] is not None else 0.0
-        rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving)))
+        taps = 0.0
+        if s.mode == "direct":
+            taps = sum(direct_taps(lay, view, fp, s.ssaa) for lay, fp in zip(layers, fps))
+        rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving, taps)))
     ok = [r for r in rows if r[1] <= tolerance]
     pick = min(ok, key=lambda r: r[3]) if ok else min(rows, key=lambda r: (round(r[1], 6), r[3]))
     s, err, (name, pred), ms = pick

@@ -32,35 +32,42 @@ prediction.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 
-from ..method.latlong import from_latlong
+from ..constants import MAX_ANISO, TAP_TEXELS
+from ..method.latlong import from_latlong, to_latlong
 from .sharpness import Detail, step_err
 
 MODEL_FILE = Path(__file__).with_name("model.json")
-COVER_REL = 0.02  # the direct lookup's coverage of a border step, off by this much of it
+COVER_REL = 0.01  # the direct lookup's coverage of a border step, off by this much of it
 GRID = 9  # points across the footprint, each way
 TERMS = ("total", "floor", "sampling", "cube", "mip", "border")
 
 
 @dataclass(frozen=True)
 class Coefficients:
-    """a0: the floor (half floats, the mesh against the analytic surface); a1: the
-    texture's detail to the error; phi_cube, phi_mip: blur widths of a cube texel and of
-    a mip level, in units of their size."""
+    """a0: the floor (half floats, the mesh against the analytic surface); a_cube,
+    a_direct: the texture's detail to the error, through the cube or the direct lookup;
+    a_border: the border's step to the error; phi_cube, phi_mip: blur widths of a cube
+    texel and of a mip level, in units of their size."""
 
     a0: float
-    a1: float
+    a_cube: float
+    a_direct: float
+    a_border: float
     phi_cube: float
     phi_mip: float
     fitted_on: str = ""
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("a0", "a1", "phi_cube", "phi_mip")}
+        return {
+            k: getattr(self, k)
+            for k in ("a0", "a_cube", "a_direct", "a_border", "phi_cube", "phi_mip")
+        }
 
 
 @cache
@@ -129,33 +136,32 @@ class Prediction:
 @dataclass(frozen=True)
 class Footprints:
     """The pixel footprints the model reads, for every frame and point: frame index (n,),
-    the footprint's extent along u' and v' in radians and sin of the polar angle (n,),
-    for the highlight's points and (None without a background image) the background's."""
+    the footprint's extent along u' and v' in radians, sin of the polar angle and the
+    texture coordinates (s, t) there (n,), for the highlight's points and (None without
+    a background image) the background's."""
 
     frame: np.ndarray
     ext_u: np.ndarray
     ext_v: np.ndarray
     sin_p: np.ndarray
+    s: np.ndarray  # where in the texture, [0, 1]
+    t: np.ndarray
     background: Footprints | None = None
 
 
 def footprints(layer: LayerScene, view: ViewScene) -> Footprints:
     """The layer's footprints over its frames (they do not depend on the settings)."""
     parts = []
-    for dirs in (None, _SPHERE) if layer.background is not None else (None,):
-        cols = [[], [], [], []]
+    for bg in (False, True) if layer.background is not None else (False,):
+        cols = [[], [], [], [], [], []]
         for f in range(len(layer.positions)):
-            ext_u, ext_v, sin_p = _footprints(layer, view, f, dirs)
-            for col, v in zip(cols, (np.full(ext_u.shape, f), ext_u, ext_v, sin_p)):
+            got = _footprints(layer, view, f, bg)
+            for col, v in zip(cols, (np.full(got[0].shape, f), *got)):
                 col.append(v)
         parts.append(Footprints(*(np.concatenate(c) for c in cols)))
-    return Footprints(
-        parts[0].frame,
-        parts[0].ext_u,
-        parts[0].ext_v,
-        parts[0].sin_p,
-        parts[1] if len(parts) > 1 else None,
-    )
+    if len(parts) > 1:
+        parts[0] = replace(parts[0], background=parts[1])
+    return parts[0]
 
 
 def predict(
@@ -174,7 +180,7 @@ def predict(
         if det is None or f is None or f.frame.size == 0:
             parts.append(None)
             continue
-        t = _terms(det, size, f.ext_u, f.ext_v, f.sin_p, s, c)
+        t = _terms(det, size, f, s, c)
         best = np.full(n_frames, -1)  # each frame's worst point
         tot = t["total"]
         order = np.lexsort((tot, f.frame))  # by frame, then total: last of a frame is its worst
@@ -200,61 +206,124 @@ def predict(
     return Prediction(terms["total"], terms, frame)
 
 
-def _footprints(layer: LayerScene, view: ViewScene, f: int, dirs: np.ndarray | None = None):
-    """At frame f, over a grid across the layer's footprint (or the directions `dirs`,
-    (n, 3) in the layer's space): the pixel's lookup footprint along u' and v', in
-    radians, and sin of the polar angle, for the points interior pixels can show.
-    Returns (ext_u, ext_v, sin_polar) arrays, empty where none is visible."""
-    if dirs is None:
+def _footprints(layer: LayerScene, view: ViewScene, f: int, background: bool = False):
+    """At frame f, over a grid across the layer's footprint and the interior's rim where it
+    crosses it (or, for the background, every part of the sphere in view): the pixel's
+    lookup footprint along u' and v' in radians, and sin of the polar angle, for the
+    points interior pixels can show. Returns (ext_u, ext_v, sin_polar, s, t), empty where
+    none is visible."""
+    rot = view.rotations[min(f, len(view.rotations) - 1)]
+    # interior pixels stop about two pixels inside the silhouette
+    rim = max(1.0 - 2.0 / max(view.radius_px, 2.0), 0.0)
+    cos_min = np.sqrt(1.0 - rim * rim)
+    seen = _seen_directions(layer.lookup, cos_min)
+    if layer.space == "world":
+        seen = seen @ rot.T
+    if background:
+        dirs = seen
+    else:
         u, v = layer.positions[f]
         w, h = layer.footprint
         uu, vv = np.meshgrid(
             u + w * np.linspace(-0.5, 0.5, GRID),
             np.clip(v + h * np.linspace(-0.5, 0.5, GRID), 0, 1),
         )
-        dirs = from_latlong(uu.ravel(), vv.ravel())
-    rot = view.rotations[min(f, len(view.rotations) - 1)]
+        su, sv = to_latlong(seen)
+        du = su - u
+        du -= np.round(du)
+        inside = (np.abs(du) <= w / 2) & (np.abs(sv - v) <= h / 2)
+        dirs = np.concatenate([from_latlong(uu.ravel(), vv.ravel()), seen[inside]])
     d_view = dirs @ rot if layer.space == "world" else dirs  # (rot.T d)^T
     z = np.array([0.0, 0.0, 1.0])
     if layer.lookup == "reflect":
         n = d_view + z  # the normal that reflects the view ray (0, 0, -1) into d
-        nl = np.linalg.norm(n, axis=-1)
-        cos_t = np.where(nl > 1e-9, n[:, 2] / np.maximum(nl, 1e-9), 0.0)
+        n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
     else:
-        cos_t = d_view[:, 2]
-    # interior pixels stop about two pixels inside the silhouette
-    rim = max(1.0 - 2.0 / max(view.radius_px, 2.0), 0.0)
-    cos_min = np.sqrt(1.0 - rim * rim)
-    ok = cos_t >= cos_min
+        n = d_view
+    ok = n[:, 2] >= cos_min * (1.0 - 1e-9)
     if not ok.any():
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    d_view, cos_t, dirs = d_view[ok], cos_t[ok], dirs[ok]
-    base = layer.kappa * view.world_per_px  # the normal's turn per pixel, facing the camera
-    ray = view.ray_per_px if layer.lookup == "reflect" else 0.0
-    k = 2.0 if layer.lookup == "reflect" else 1.0
-    radial = k * base / cos_t + ray
-    tangential = (k * base * cos_t if layer.lookup == "reflect" else base) + ray
-    # the screen's radial and tangential directions at d, in the layer's space
-    r_hat = z - d_view[:, 2:3] * d_view
-    rl = np.linalg.norm(r_hat, axis=-1, keepdims=True)
-    r_hat = np.where(rl > 1e-9, r_hat / np.maximum(rl, 1e-9), [1.0, 0.0, 0.0])
-    t_hat = np.cross(d_view, r_hat)
+        return (np.zeros(0),) * 5
+    n, dirs = n[ok], dirs[ok]
+    # a pixel's step along the screen's x and y turns the normal (a sphere of curvature
+    # kappa seen from the front: its screen position is n.xy / kappa)
+    base = layer.kappa * view.world_per_px
+    nz = n[:, 2:3]
+    dn = [base * (e - (n[:, i : i + 1] / nz) * z) for i, e in enumerate(np.eye(3)[:2])]
+    if layer.lookup == "reflect":
+        # R = I - 2 (n . I) n with I = (0, 0, -1): dR = 2 (dn_z n + n_z dn), and in
+        # perspective the view ray turns by ray_per_px a pixel: dR = dI - 2 (n . dI) n
+        jac = [2.0 * (d[:, 2:3] * n + nz * d) for d in dn]
+        if view.ray_per_px:
+            for i, e in enumerate(np.eye(3)[:2]):
+                di = view.ray_per_px * e
+                jac[i] = jac[i] + di - 2.0 * (n @ di)[:, None] * n
+    else:
+        jac = dn
     if layer.space == "world":
-        r_hat, t_hat = r_hat @ rot.T, t_hat @ rot.T
+        jac = [j @ rot.T for j in jac]
     sin_p = np.hypot(dirs[:, 0], dirs[:, 2])
-    e_u = (
-        np.stack([dirs[:, 2], np.zeros(len(dirs)), -dirs[:, 0]], -1)
-        / np.maximum(sin_p, 1e-9)[:, None]
-    )
-    e_v = (
-        np.stack([dirs[:, 1] * dirs[:, 0], -(sin_p**2), dirs[:, 1] * dirs[:, 2]], -1)
-        / np.maximum(sin_p, 1e-9)[:, None]
-    )
+    inv = 1.0 / np.maximum(sin_p, 1e-9)[:, None]
+    e_u = np.stack([dirs[:, 2], np.zeros(len(dirs)), -dirs[:, 0]], -1) * inv
+    e_v = np.stack([dirs[:, 1] * dirs[:, 0], -(sin_p**2), dirs[:, 1] * dirs[:, 2]], -1) * inv
     pole = sin_p < 1e-9
     e_u[pole], e_v[pole] = [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]
-    ext_u = radial * np.abs(np.sum(r_hat * e_u, -1)) + tangential * np.abs(np.sum(t_hat * e_u, -1))
-    ext_v = radial * np.abs(np.sum(r_hat * e_v, -1)) + tangential * np.abs(np.sum(t_hat * e_v, -1))
-    return ext_u, ext_v, sin_p
+    # the pixel square's extent along u' and v' (radians): its two edges projected
+    ext_u = sum(np.abs(np.sum(j * e_u, -1)) for j in jac)
+    ext_v = sum(np.abs(np.sum(j * e_v, -1)) for j in jac)
+    # where in the texture: the background spans the lat-long image, the highlight its rect
+    up, vp = to_latlong(dirs)
+    if background:
+        return ext_u, ext_v, sin_p, up, vp
+    (u, v), (w, h) = layer.positions[f], layer.footprint
+    du = up - u
+    return ext_u, ext_v, sin_p, (du - np.round(du)) / w + 0.5, (vp - v) / h + 0.5
+
+
+@cache
+def _seen_directions_cached(lookup: str, cos_min: float) -> np.ndarray:
+    # normals facing the camera on rings out to the interior's rim (view space), and the
+    # directions they look up
+    cos = np.unique(np.concatenate([[1.0], np.linspace(1.0, cos_min, 7)[1:]]))
+    az = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    c, a = np.meshgrid(cos, az)
+    sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+    n = np.stack([sn * np.cos(a), sn * np.sin(a), c], -1).reshape(-1, 3)
+    if lookup == "reflect":
+        return 2.0 * n[:, 2:3] * n - np.array([0.0, 0.0, 1.0])  # reflect((0, 0, -1), n)
+    return n
+
+
+def _seen_directions(lookup: str, cos_min: float) -> np.ndarray:
+    """Directions (n, 3) the lookup takes over the interior, in view space."""
+    return _seen_directions_cached(lookup, round(float(cos_min), 6))
+
+
+def direct_taps(layer: LayerScene, view: ViewScene, fp: Footprints, ssaa: int) -> float:
+    """The direct lookup's boxes per shaded pixel, averaged over the frame: the share of
+    the frame the highlight covers times the boxes each of its points splits into (the
+    rest of the frame takes one), less the one every pixel takes anyway."""
+    if fp.frame.size == 0:
+        return 0.0
+    sig_s, sig_t = _to_texels(layer.detail, layer.footprint, fp.ext_u, fp.ext_v, fp.sin_p)
+    n_s, n_t = _splits(sig_s / ssaa, sig_t / ssaa)
+    return float(np.median(n_s * n_t) - 1.0) * _screen_share(layer, view)
+
+
+def _screen_share(layer: LayerScene, view: ViewScene) -> float:
+    """The share of the sphere's pixels whose lookup lands in the footprint, over frames."""
+    rng = np.random.default_rng(0)
+    r, a = np.sqrt(rng.uniform(size=256)), rng.uniform(0, 2 * np.pi, 256)
+    n = np.stack([r * np.cos(a), r * np.sin(a), np.sqrt(1 - r * r)], -1)
+    d = 2.0 * n[:, 2:3] * n - [0.0, 0.0, 1.0] if layer.lookup == "reflect" else n
+    share = []
+    for f in range(len(layer.positions)):
+        rot = view.rotations[min(f, len(view.rotations) - 1)]
+        up, vp = to_latlong(d @ rot.T if layer.space == "world" else d)
+        (u, v), (w, h) = layer.positions[f], layer.footprint
+        du = up - u
+        du -= np.round(du)
+        share.append(np.mean((np.abs(du) <= w / 2) & (np.abs(vp - v) <= h / 2)))
+    return float(np.mean(share))
 
 
 def _to_texels(detail: Detail, footprint, ext_u, ext_v, sin_p):
@@ -265,44 +334,58 @@ def _to_texels(detail: Detail, footprint, ext_u, ext_v, sin_p):
     return turns * w_tex / w, ext_v / np.pi * h_tex / h
 
 
-def _terms(detail: Detail, footprint, ext_u, ext_v, sin_p, s: Settings, c: Coefficients):
+def _splits(rho_s: np.ndarray, rho_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How many boxes the direct lookup splits a footprint rho_s x rho_t texels into along
+    each side (env_eval in shaders/latlong.glsl)."""
+    side = np.floor(np.sqrt(MAX_ANISO))
+    nx = np.ceil(np.maximum(rho_s, 1e-9) / TAP_TEXELS)
+    ny = np.ceil(np.maximum(rho_t, 1e-9) / TAP_TEXELS)
+    over = nx * ny > MAX_ANISO
+    nx2 = np.where(nx <= side, nx, np.where(ny <= side, np.floor(MAX_ANISO / ny), side))
+    ny2 = np.where(nx <= side, np.floor(MAX_ANISO / nx), np.where(ny <= side, ny, side))
+    return np.maximum(np.where(over, nx2, nx), 1.0), np.maximum(np.where(over, ny2, ny), 1.0)
+
+
+def _terms(detail: Detail, footprint, fp: Footprints, s: Settings, c: Coefficients):
     """At each point (arrays): the error ("total") and, apart, what the points alone
     ("sampling"), the lookup's blur alone ("cube" or "mip") and the border's step
     ("border") would make of it."""
+    ext_u, ext_v, sin_p, ps, pt = fp.ext_u, fp.ext_v, fp.sin_p, fp.s, fp.t
     sig_s, sig_t = _to_texels(detail, footprint, ext_u, ext_v, sin_p)
+    # a footprint that holds a pole holds a whole turn of u' (a whole row of H)
+    ring = 0.5 * np.maximum(ext_u, ext_v) >= np.arcsin(np.clip(sin_p, 0.0, 1.0))
+    sig_s = np.where(ring, detail.shape[1] / footprint[0], sig_s)
     k = float(s.ssaa)
     if s.mode == "cube":
         tau = 2.0 / float(s.face_size)  # a cube texel, radians (its largest, at a face centre)
         tau_u, tau_v = np.full_like(ext_u, tau), np.full_like(ext_v, tau)
         b_s, b_t = (c.phi_cube * x for x in _to_texels(detail, footprint, tau_u, tau_v, sin_p))
-        k_s = k_t = k
+        # the texels at a pole are averaged from 4 x 4 parts, each split further: many
+        # points around the ring, no blur along it
+        k_s = np.where(ring, 16.0 * k, k)
+        k_t = np.full_like(k_s, k)
+        b_s = np.where(ring, 0.0, b_s)
         blur, cover = "cube", 1.0
     else:
-        # direct: each of the k x k points splits its footprint into boxes of about a
-        # texel (at most 4 across its short axis, 16 in all: shaders/latlong.glsl);
-        # boxes still wider than a texel are read from a mip level that wide
-        rho_s, rho_t = sig_s / k, sig_t / k
-        lo, hi = np.minimum(rho_s, rho_t), np.maximum(rho_s, rho_t)
-        m = np.clip(np.ceil(lo), 1.0, 4.0)
-        n = np.clip(np.ceil(hi / np.maximum(lo / m, 1.0)), 1.0, np.floor(16.0 / m))
-        n_s = np.where(rho_s >= rho_t, n, m)
-        n_t = np.where(rho_s >= rho_t, m, n)
-        box_s, box_t = rho_s / n_s, rho_t / n_t
-        b_s = c.phi_mip * np.where(box_s > 1.0, box_s, 0.0)
-        b_t = c.phi_mip * np.where(box_t > 1.0, box_t, 0.0)
+        # direct: each of the k x k points splits its footprint along its edges into boxes
+        # TAP_TEXELS long, at most MAX_ANISO in all (shaders/latlong.glsl); boxes still
+        # longer than a texel are read from a mip level as long as their longer side (the
+        # mip level is isotropic: it blurs the short side as much)
+        n_s, n_t = _splits(sig_s / k, sig_t / k)
+        box = np.maximum(sig_s / (k * n_s), sig_t / (k * n_t))
+        b_s = b_t = c.phi_mip * np.where(box > 1.0, box, 0.0)
         k_s, k_t = k * n_s, k * n_t
         blur, cover = "mip", 0.0  # the direct lookup filters the border's step itself
     ds, dt = detail.s, detail.t
-    total = ds.at(k_s, b_s, sig_s) + dt.at(k_t, b_t, sig_t)
-    border = cover * (ds.step * step_err(k_s, b_s, sig_s) + dt.step * step_err(k_t, b_t, sig_t))
-    border = border + (1.0 - cover) * COVER_REL * (ds.step + dt.step)
+    at_s = lambda kk, bb: ds.at(kk, bb, sig_s, pt, ps)  # the s axis: across is t
+    at_t = lambda kk, bb: dt.at(kk, bb, sig_t, ps, pt)
+    step_s, step_t = ds.step_at(pt, ps), dt.step_at(ps, pt)
+    border = cover * (step_s * step_err(k_s, b_s, sig_s) + step_t * step_err(k_t, b_t, sig_t))
+    border = border + (1.0 - cover) * COVER_REL * (step_s + step_t)
+    a = c.a_cube if s.mode == "cube" else c.a_direct
     return {
-        "total": c.a1 * (total + border),
-        "sampling": c.a1 * (ds.at(k_s, 0.0, sig_s) + dt.at(k_t, 0.0, sig_t)),
-        blur: c.a1 * (ds.at(16.0, b_s, sig_s) + dt.at(16.0, b_t, sig_t)),
-        "border": c.a1 * border,
+        "total": a * (at_s(k_s, b_s) + at_t(k_t, b_t)) + c.a_border * border,
+        "sampling": a * (at_s(k_s, 0.0) + at_t(k_t, 0.0)),
+        blur: a * (at_s(16.0, b_s) + at_t(16.0, b_t)),
+        "border": c.a_border * border,
     }
-
-
-_SPHERE = from_latlong(*np.meshgrid(np.linspace(0, 1, 25)[:-1], np.linspace(0.02, 0.98, 13)))
-_SPHERE = _SPHERE.reshape(-1, 3)

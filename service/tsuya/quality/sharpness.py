@@ -24,13 +24,14 @@ from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import map_coordinates, uniform_filter1d
+from scipy.ndimage import map_coordinates, maximum_filter, uniform_filter1d
 
 SCALES = 2.0 ** np.arange(-1, 15)  # 1/2 .. 16384 texels
 KS = (1, 2, 4, 8, 16)  # points per axis
 RATIOS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # a lookup's blur, in units of the box
 BLUR_BOXES = 3  # a blur of width b: b-wide boxes, three times (a texel, then bilinear)
-MAX_LINES = 24  # rows (columns) looked at: the ones that change most
+BLOCKS = 8  # the tables are kept per block of the texture, BLOCKS x BLOCKS of them
+LINES_PER_BLOCK = 4  # rows (columns) looked at in each block: the ones that change most
 EDGES = ("zero", "wrap_step", "periodic", "clamp")
 _CACHE: OrderedDict[tuple, Detail] = OrderedDict()
 _CACHE_SIZE = 32
@@ -38,22 +39,39 @@ _CACHE_SIZE = 32
 
 @dataclass(frozen=True)
 class AxisDetail:
-    """One axis: err (len(KS), len(RATIOS), len(SCALES)) of the texture clamped at its
-    border, and `step`, the largest jump from its border texels to transparent (0 where
-    the axis wraps)."""
+    """One axis: err (len(KS), len(RATIOS), len(SCALES), Bo, Bp) of the texture clamped at
+    its border, per block (Bo across the axis, Bp along it; each block's value is its own
+    and its neighbours' largest, so a point anywhere in a block may read it), and `step`
+    (Bo,): the largest jump from the border texels to transparent (0 where the axis wraps)."""
 
     err: np.ndarray
-    step: float
+    step: np.ndarray
 
-    def at(self, k, b, sigma) -> np.ndarray:
+    def at(self, k, b, sigma, across=0.5, along=0.5) -> np.ndarray:
         """The error of k points (k >= 1) of lookups blurred by b texels across boxes of
-        sigma texels; arrays, broadcast."""
-        k, b, sigma = np.broadcast_arrays(
+        sigma texels, at the texture position (across, along) in [0, 1] (t and s for the
+        s axis); arrays, broadcast."""
+        k, b, sigma, across, along = np.broadcast_arrays(
             np.maximum(np.asarray(k, float), 1.0),
             np.maximum(np.asarray(b, float), 0.0),
             np.maximum(np.asarray(sigma, float), 1e-12),
+            np.asarray(across, float),
+            np.asarray(along, float),
         )
-        return _lookup(self.err, k, b / sigma, sigma)
+        bo, bp = self.err.shape[3:]
+        return _lookup(self.err, k, b / sigma, sigma, _block(across, bo), _block(along, bp))
+
+    def step_at(self, across=0.5, along=0.5) -> np.ndarray:
+        """The border's step at a texture position: its block's, at the border's blocks."""
+        across, along = np.broadcast_arrays(np.asarray(across, float), np.asarray(along, float))
+        bp = self.err.shape[4]
+        i = _block(along, bp)
+        edge = (i == 0) | (i == bp - 1)
+        return np.where(edge, self.step[_block(across, len(self.step))], 0.0)
+
+
+def _block(x: np.ndarray, n: int) -> np.ndarray:
+    return np.clip(np.floor(np.asarray(x, float) * n), 0, n - 1).astype(int)
 
 
 @dataclass(frozen=True)
@@ -71,19 +89,23 @@ def step_err(k, b, sigma) -> np.ndarray:
     k, b, sigma = np.broadcast_arrays(
         np.maximum(np.asarray(k, float), 1.0), np.asarray(b, float), np.asarray(sigma, float)
     )
-    return _lookup(_STEP, k, np.maximum(b, 0.0) / np.maximum(sigma, 1e-12), np.ones(k.shape))
+    zero = np.zeros(k.shape, int)
+    r = np.maximum(b, 0.0) / np.maximum(sigma, 1e-12)
+    return _lookup(_STEP, k, r, np.ones(k.shape), zero, zero)
 
 
-def _lookup(table, k, r, sigma) -> np.ndarray:
-    """table (K, R, S) at fractional positions, trilinear: log2 k, r (linear in RATIOS,
-    held beyond the last), log2 sigma (linear in sigma below the grid: the kinks' error
-    shrinks with the box; held above it)."""
+def _lookup(table, k, r, sigma, bo, bp) -> np.ndarray:
+    """table (K, R, S, Bo, Bp) at fractional positions, trilinear: log2 k, r (linear in
+    RATIOS, held beyond the last), log2 sigma (linear in sigma below the grid: the kinks'
+    error shrinks with the box; held above it); blocks bo, bp exact."""
     ls = np.log2(sigma)
     coords = np.stack(
         [
             np.clip(np.log2(k), 0.0, len(KS) - 1.0).ravel(),
             np.interp(r, RATIOS, np.arange(len(RATIOS))).ravel(),
             np.clip(ls - np.log2(SCALES[0]), 0.0, len(SCALES) - 1.0).ravel(),
+            np.asarray(bo, float).ravel(),
+            np.asarray(bp, float).ravel(),
         ]
     )
     out = map_coordinates(table, coords, order=1, mode="nearest").reshape(np.shape(sigma))
@@ -117,27 +139,39 @@ def detail(img: np.ndarray, kind: str = "highlight", whole_turn: bool = False) -
 
 
 def _axis(img: np.ndarray, edge: str) -> AxisDetail:
-    """The table along axis 1 of img (lines, L, C)."""
+    """The table along axis 1 of img (lines, L, C), per block."""
     if edge not in EDGES:
         raise ValueError(f"edge must be one of {EDGES}, not {edge!r}")
     n, L, C = img.shape
-    lines = np.unique(img.reshape(n, -1), axis=0).reshape(-1, L, C)  # repeats add nothing
-    # the border's step to transparent is kept apart; the table sees the texture clamped
-    step = float(np.abs(lines[:, [0, -1]]).max()) if edge == "zero" else 0.0
-    edge = "clamp" if edge == "zero" else edge
-    f1 = np.swapaxes(lines, 1, 2).reshape(-1, L)
-    if len(f1) > MAX_LINES:
-        # the lines that change most: largest kinks (second differences) and range
-        d2 = np.abs(np.diff(f1, 2, axis=1)).max(axis=1) if L > 2 else np.zeros(len(f1))
-        rng = np.ptp(f1, axis=1)
-        keep = np.union1d(np.argsort(d2)[-MAX_LINES // 2 :], np.argsort(rng)[-MAX_LINES // 2 :])
-        f1 = f1[keep]
-    return AxisDetail(_table(np.ascontiguousarray(f1, dtype=np.float32), edge), step)
+    bo, bp = min(BLOCKS, n), min(BLOCKS, L)
+    rows, tags, step = [], [], np.zeros(bo)
+    for j in range(bo):
+        block = img[j * n // bo : (j + 1) * n // bo]
+        # the border's step to transparent is kept apart; the table sees the texture clamped
+        if edge == "zero":
+            step[j] = float(np.abs(block[:, [0, -1]]).max())
+        lines = np.unique(block.reshape(len(block), -1), axis=0).reshape(-1, L, C)
+        f = np.swapaxes(lines, 1, 2).reshape(-1, L)  # a row per line and channel
+        if len(f) > LINES_PER_BLOCK:
+            # the rows that change most: the largest kinks (second differences) and range
+            d2 = np.abs(np.diff(f, 2, axis=1)).max(axis=1) if L > 2 else np.zeros(len(f))
+            half = LINES_PER_BLOCK // 2
+            keep = np.union1d(np.argsort(d2)[-half:], np.argsort(np.ptp(f, axis=1))[-half:])
+            f = f[keep]
+        rows.append(f)
+        tags += [j] * len(f)
+    f1 = np.ascontiguousarray(np.concatenate(rows), dtype=np.float32)
+    err = _table(f1, "clamp" if edge == "zero" else edge, np.array(tags), bo, bp)
+    # a point anywhere in a block may see its neighbours' detail within its footprint
+    err = maximum_filter(err, size=(1, 1, 1, 3, 3), mode="nearest")
+    return AxisDetail(err, step)
 
 
-def _table(f1: np.ndarray, edge: str) -> np.ndarray:
+def _table(f1: np.ndarray, edge: str, tags=None, bo: int = 1, bp: int = 1) -> np.ndarray:
+    """err (K, R, S, bo, bp) of the rows f1 (rows, L); tags: each row's block across."""
     L = f1.shape[1]
-    err = np.zeros((len(KS), len(RATIOS), len(SCALES)))
+    tags = np.zeros(len(f1), int) if tags is None else tags
+    err = np.zeros((len(KS), len(RATIOS), len(SCALES), bo, bp))
     top = max(2.0 * L, SCALES[0])  # beyond a couple of periods nothing changes
     levels: dict[float, list[int]] = {}
     for i, sc in enumerate(SCALES):
@@ -146,6 +180,11 @@ def _table(f1: np.ndarray, edge: str) -> np.ndarray:
     for U, idx in levels.items():
         pad = int(np.ceil((BLUR_BOXES * RATIOS[-1] + 1.0) * SCALES[idx[-1]] * U)) + 2
         f, a, b = _samples(f1, U, edge, pad)
+        # the texel position of each sample, and so its block along
+        x = (np.arange(f.shape[1]) - pad + 0.5) / U
+        along = np.clip(np.floor(x * bp / L), 0, bp - 1).astype(int)[a:b]
+        starts = np.r_[0, np.flatnonzero(np.diff(along)) + 1]
+        present = along[starts]
         boxes: dict[tuple[int, int], np.ndarray] = {}
 
         def box(width: float, times: int = 1, U=U, f=f, boxes=boxes) -> np.ndarray:
@@ -157,6 +196,16 @@ def _table(f1: np.ndarray, edge: str) -> np.ndarray:
                 prev = box(width, times - 1)
                 boxes[size, times] = uniform_filter1d(prev, size, axis=1, mode="nearest")
             return boxes[size, times]
+
+        def peak(d: np.ndarray, a=a, b=b, starts=starts, present=present) -> np.ndarray:
+            """(bo, bp) largest |d| per block."""
+            m = np.maximum.reduceat(np.abs(d[:, a:b]), starts, axis=1)  # (rows, blocks present)
+            out = np.zeros((bo, bp))
+            for j in range(bo):
+                sel = tags == j
+                if sel.any():
+                    out[j, present] = m[sel].max(axis=0)
+            return out
 
         for i in idx:
             sc = SCALES[i]
@@ -170,16 +219,16 @@ def _table(f1: np.ndarray, edge: str) -> np.ndarray:
                         # too few samples to place K points apart: the points' own error
                         # (the texel grid's kinks) falls as 1 / K^2 towards the blur's
                         if blur is None:
-                            blur = _peak(uniform_filter1d(g, N, axis=1, mode="nearest") - ref, a, b)
+                            blur = peak(uniform_filter1d(g, N, axis=1, mode="nearest") - ref)
                         prev = err[jk - 1, jr, i]
-                        err[jk, jr, i] = blur + max(prev - blur, 0.0) / 4.0
+                        err[jk, jr, i] = blur + np.maximum(prev - blur, 0.0) / 4.0
                         continue
                     # K points at the centres of K equal parts of the box's window
                     offs = Counter(-(N // 2) + int((q + 0.5) * N / K) for q in range(K))
                     comb = np.zeros_like(g)
                     for o, c in offs.items():
                         comb += _shift(g, o) * np.float32(c / K)
-                    err[jk, jr, i] = _peak(comb - ref, a, b)
+                    err[jk, jr, i] = peak(comb - ref)
     last = max(i for i, sc in enumerate(SCALES) if sc <= top)
     err[:, :, last + 1 :] = err[:, :, last : last + 1]
     return err
@@ -243,10 +292,6 @@ def _shift(f: np.ndarray, o: int) -> np.ndarray:
         out[:, -o:] = f[:, :o]
         out[:, :-o] = f[:, :1]
     return out
-
-
-def _peak(d: np.ndarray, a: int, b: int) -> float:
-    return float(np.abs(d[:, a:b]).max()) if b > a else 0.0
 
 
 def _step_table() -> np.ndarray:

@@ -1,0 +1,79 @@
+"""quality.choose: the candidates a job allows and the cheapest within the tolerance."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from tests.quality.test_model import COEF, SHARP, SOFT, _layer, _view
+from tsuya.quality import choose as C
+from tsuya.quality.model import Settings, predict
+
+COST = C.Cost(
+    px_ns=70.0, direct_px_ns=45.0, cube_px_ns=5.0, tap_ns=12.0, texel_ns=9.0, rebuild_ms=3.0
+)
+
+
+def test_candidates_follow_the_fixed_fields():
+    all_ = C.candidates("auto", "auto", "auto", None, 128)
+    assert {s.mode for s in all_} == {"cube", "direct"} and {s.ssaa for s in all_} == {1, 2, 4}
+    # faces up to the shading resolution only (larger ones would need mips)
+    assert all(s.face_size <= 128 * s.ssaa for s in all_ if s.mode == "cube")
+    assert max(s.face_size for s in all_ if s.mode == "cube") == 512
+    assert all(s.face_size is None for s in all_ if s.mode == "direct")
+    fixed = C.candidates("cube", 256, "ssaa", 2, 128)
+    assert fixed == [Settings("cube", 256, 2)]
+    assert C.candidates("direct", "auto", "msaa", 4, 128) == [Settings("direct", None, 1)]
+    assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 100)} == {32, 64}
+
+
+def test_cost_order():
+    ms = lambda *s, moving=True: COST.ms(Settings(*s), 512, 512, 1, moving)
+    assert ms("cube", 64, 1) < ms("cube", 256, 1) < ms("cube", 64, 2)
+    assert ms("cube", 128, 1) < ms("direct", None, 1) < ms("direct", None, 2)
+    assert ms("cube", 512, 1, moving=False) < ms("cube", 512, 1)  # rebuilt only if it moves
+
+
+def _choose(layers, tol, options=None):
+    opts = options or C.candidates("auto", "auto", "auto", None, 128)
+    return C.choose(layers, _view("perspective"), opts, tol, 128, 128, True, COEF, COST)
+
+
+def test_the_cheapest_within_the_tolerance():
+    lay = _layer(SHARP, lookup="reflect")
+    view = _view("perspective")
+    opts = C.candidates("auto", "auto", "auto", None, 128)
+    errs = {s: predict(lay, view, s, COEF).error for s in opts}
+    tol = sorted(errs.values())[len(errs) // 3]  # a third of the settings meet it
+    s, rec = _choose([lay], tol)
+    assert errs[s] <= tol and rec["met"] and rec["predicted_p999"] == round(errs[s], 6)
+    cheaper = [o for o in opts if COST.ms(o, 128, 128, 1, True) < COST.ms(s, 128, 128, 1, True)]
+    assert all(errs[o] > tol for o in cheaper)
+    assert rec["candidates"] == len(opts) and rec["deciding"]["layer"] == "hl"
+    assert rec["deciding"]["term"] in ("sampling", "cube", "mip", "border", "floor")
+    # nothing within: the most accurate, and it says so
+    s, rec = _choose([lay], min(errs.values()) / 2)
+    assert not rec["met"] and errs[s] == min(errs.values())
+
+
+def test_a_smooth_texture_gets_no_supersampling_and_the_worst_layer_decides():
+    soft = _layer(SOFT, lookup="reflect")
+    s, rec = _choose([soft], 0.02)
+    assert s.ssaa == 1 and rec["met"]
+    sharp = _layer(SHARP, lookup="reflect", footprint=(0.3, 0.3))
+    sharp = dataclasses.replace(sharp, name="sharp")
+    _, rec2 = _choose([soft, sharp], 0.02)
+    assert rec2["deciding"]["layer"] == "sharp"
+    assert rec2["estimated_ms"] >= rec["estimated_ms"]
+
+
+def test_a_tiny_footprint_needs_the_direct_lookup():
+    # 0.0035 of a turn: no cube face up to 512 has texels that small
+    sparkle = _layer(SHARP, footprint=(0.0035, 0.0035))
+    opts = C.candidates("auto", "auto", "none", None, 128)
+    s, _ = C.choose([sparkle], _view(), opts, 0.03, 128, 128, True, COEF, COST)
+    assert s.mode == "direct"
+    cube_best = min(predict(sparkle, _view(), o, COEF).error for o in opts if o.mode == "cube")
+    assert predict(sparkle, _view(), s, COEF).error < cube_best
+    assert np.isfinite(cube_best)
