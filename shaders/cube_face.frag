@@ -1,6 +1,7 @@
 // Renders one face of the dynamic cube map: Env at each texel's direction, filtered over
-// the texel's footprint (latlong.glsl). POLE_TEXELS and CUBE_TAP_TEXELS come from
-// tsuya.constants.
+// the texel's footprint (latlong.glsl). FACE_PASS (gl/envmap.py draws each where it is
+// needed): 0 one box per texel, 1 the footprint split into boxes, 2 the pole texels in
+// 4 x 4 parts. CUBE_TAP_TEXELS comes from tsuya.constants.
 #include "latlong.glsl"
 
 uniform int u_face;        // 0..5: +X, -X, +Y, -Y, +Z, -Z
@@ -30,20 +31,24 @@ void main() {
     // face_dir is affine in st: one texel's steps are exact differences
     vec3 dx = face_dir(u_face, st + vec2(1.0 / u_size, 0.0)) - d;
     vec3 dy = face_dir(u_face, st + vec2(0.0, 1.0 / u_size)) - d;
-    vec2 texels_off = abs(st * 2.0 - 1.0) * (0.5 * u_size);  // from the face centre
-    if ((u_face == 2 || u_face == 3) && max(texels_off.x, texels_off.y) < POLE_TEXELS) {
-        // Near a pole u' turns a whole circle within the texel: a footprint linear in
-        // (u', v') cannot stand for it, so the texel is averaged from 4 x 4 parts.
-        vec4 acc = vec4(0.0);
-        for (int j = 0; j < 4; ++j)
-            for (int i = 0; i < 4; ++i) {
-                vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
-                acc += env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(di),
-                                latlong_jacobian(di, 0.25 * dx, 0.25 * dy), CUBE_TAP_TEXELS);
-            }
-        o_color = acc / 16.0;
-    } else {
-        o_color = env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d),
-                           latlong_jacobian(d, dx, dy), CUBE_TAP_TEXELS);
-    }
+#if FACE_PASS == 0
+    // most texels: one box (no loop: llvmpipe pays for a loop's bookkeeping even once)
+    mat2 J = latlong_jacobian(d, dx, dy);
+    o_color = env_box(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d), J[0], J[1]);
+#elif FACE_PASS == 1
+    // where a texel is longer than CUBE_TAP_TEXELS of the highlight or the background
+    o_color = env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d),
+                       latlong_jacobian(d, dx, dy), CUBE_TAP_TEXELS);
+#else
+    // at a pole u' turns a whole circle within the texel: a footprint linear in (u', v')
+    // cannot stand for it, so the texel is averaged from 4 x 4 parts
+    vec4 acc = vec4(0.0);
+    for (int j = 0; j < 4; ++j)
+        for (int i = 0; i < 4; ++i) {
+            vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
+            acc += env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(di),
+                            latlong_jacobian(di, 0.25 * dx, 0.25 * dy), CUBE_TAP_TEXELS);
+        }
+    o_color = acc / 16.0;
+#endif
 }

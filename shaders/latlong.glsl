@@ -28,16 +28,17 @@ mat2 latlong_jacobian(vec3 d, vec3 dx, vec3 dy) {
 
 // The pixel's footprint, a parallelogram with edges gx, gy, projects onto each axis of
 // (u', v') as the sum of two uniform distributions of widths |gx| and |gy|: its share
-// left of x is F(x) below (the trapezoid's CDF), exact for straight edges.
+// left of x is F(x) below (the trapezoid's CDF), exact for straight edges. (No branches
+// here nor below but selects: llvmpipe runs both sides of a branch.)
 float cdf2(float x, vec2 w) {
     w = max(w, vec2(1e-3 * (w.x + w.y) + 1e-12));
     float p = 0.5 * (w.x + w.y);
     float q = 0.5 * abs(w.x - w.y);
-    if (x >= p) return 1.0;
-    if (x <= -p) return 0.0;
-    vec3 r = max(vec3(x + p, x + q, x - q), 0.0);
+    float xc = clamp(x, -p, p);
+    vec3 r = max(vec3(xc + p, xc + q, xc - q), 0.0);
     r *= r;
-    return clamp((r.x - r.y - r.z) / (2.0 * w.x * w.y), 0.0, 1.0);
+    float f = clamp((r.x - r.y - r.z) / (2.0 * w.x * w.y), 0.0, 1.0);
+    return x >= p ? 1.0 : f;
 }
 
 // Share of the footprint centred at x (widths w) inside [lo, hi].
@@ -54,8 +55,9 @@ vec3 rect_cover(vec4 rect, vec2 uv, vec2 gx, vec2 gy) {
     // a footprint a whole turn wide covers the fraction w of it
     vec2 wu = min(abs(vec2(gx.x, gy.x)), vec2(0.5));
     float hw = 0.5 * rect.z;
-    float cover = rect.z >= 1.0 ? 1.0 : min(inside(du, wu, -hw, hw)
-        + inside(du, wu, 1.0 - hw, 1.0 + hw) + inside(du, wu, -1.0 - hw, -1.0 + hw), 1.0);
+    float cu = inside(du, wu, -hw, hw) + inside(du, wu, 1.0 - hw, 1.0 + hw)
+        + inside(du, wu, -1.0 - hw, -1.0 + hw);
+    float cover = rect.z >= 1.0 ? 1.0 : min(cu, 1.0);
     cover *= inside(st.y, abs(vec2(gx.y, gy.y)) / rect.w, 0.0, 1.0);
     return vec3(cover, st);
 }
@@ -64,12 +66,9 @@ vec3 rect_cover(vec4 rect, vec2 uv, vec2 gx, vec2 gy) {
 // times H filtered over the box, over B.
 vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec2 gx, vec2 gy) {
     vec3 c = rect_cover(rect, uv, gx, gy);
-    vec4 h = vec4(0.0);
-    if (c.x > 0.0) {
-        vec2 hx = gx / rect.zw;
-        vec2 hy = gy / rect.zw;
-        h = c.x * textureGrad(hl, vec2(c.y, 1.0 - c.z), vec2(hx.x, -hx.y), vec2(hy.x, -hy.y));
-    }
+    vec2 hx = gx / rect.zw;
+    vec2 hy = gy / rect.zw;
+    vec4 h = c.x * textureGrad(hl, vec2(c.y, 1.0 - c.z), vec2(hx.x, -hx.y), vec2(hy.x, -hy.y));
     vec4 b = textureGrad(bg, vec2(uv.x, 1.0 - uv.y), vec2(gx.x, -gx.y), vec2(gy.x, -gy.y));
     return h + (1.0 - h.a) * (b * bg_scale);
 }
@@ -82,29 +81,27 @@ vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec
 // footprint (near a pole, at grazing angles) across its short side, and trilinear
 // filtering blurs more than the box the reference averages. The boxes follow the
 // footprint's own edges, so a sheared footprint is split as it lies. A background image
-// is split by its texels as well (its poles are the same problem).
+// is split by its texels as well (its poles are the same problem); where H cannot be in
+// the footprint, only the background's texels count.
 vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, mat2 J, float tap) {
     vec2 texels = vec2(textureSize(hl, 0)) / rect.zw;  // H's texels per unit of u', v'
-    float nx = ceil(length(J[0] * texels) / tap);
-    float ny = ceil(length(J[1] * texels) / tap);
-    // a background image (not a constant) is split by its own texels too
+    vec2 reach = abs(J[0]) + abs(J[1]);  // the footprint's extent in u', v'
+    float du = uv.x - rect.x;
+    du -= round(du);
+    bool near = (rect.z >= 1.0 || abs(du) <= 0.5 * rect.z + reach.x)
+        && abs(uv.y - rect.y) <= 0.5 * rect.w + reach.y;
+    float nx = near ? ceil(length(J[0] * texels) / tap) : 1.0;
+    float ny = near ? ceil(length(J[1] * texels) / tap) : 1.0;
     vec2 bg_texels = vec2(textureSize(bg, 0));
     bool bg_image = bg_scale > 0.0 && bg_texels.x * bg_texels.y > 1.0;
-    if (bg_image) {
-        nx = max(nx, ceil(length(J[0] * bg_texels) / tap));
-        ny = max(ny, ceil(length(J[1] * bg_texels) / tap));
-    }
+    nx = bg_image ? max(nx, ceil(length(J[0] * bg_texels) / tap)) : nx;
+    ny = bg_image ? max(ny, ceil(length(J[1] * bg_texels) / tap)) : ny;
     const float SIDE = floor(sqrt(MAX_ANISO));
-    if (nx * ny > MAX_ANISO) {
-        if (nx <= SIDE) ny = floor(MAX_ANISO / nx);
-        else if (ny <= SIDE) nx = floor(MAX_ANISO / ny);
-        else nx = ny = SIDE;
-    }
-    nx = max(nx, 1.0);
-    ny = max(ny, 1.0);
-    // one box where it is one, or where only a constant background is in the footprint
-    if (nx * ny == 1.0 || (!bg_image && rect_cover(rect, uv, J[0], J[1]).x == 0.0))
-        return env_box(hl, bg, rect, bg_scale, uv, J[0], J[1]);
+    bool over = nx * ny > MAX_ANISO;
+    float cx = nx <= SIDE ? nx : (ny <= SIDE ? floor(MAX_ANISO / ny) : SIDE);
+    float cy = nx <= SIDE ? floor(MAX_ANISO / nx) : (ny <= SIDE ? ny : SIDE);
+    nx = max(over ? cx : nx, 1.0);
+    ny = max(over ? cy : ny, 1.0);
     vec2 ex = J[0] / nx;  // one box's edges, in u', v'
     vec2 ey = J[1] / ny;
     vec4 acc = vec4(0.0);

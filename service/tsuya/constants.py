@@ -34,7 +34,7 @@ CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the n
 MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
 TAP_TEXELS = 0.25  # ... each this long (texels of the highlight) along its edges: a pixel's
 CUBE_TAP_TEXELS = 1.0  # ... and a cube texel's (bilinear filtering blurs it again anyway)
-POLE_TEXELS = 3.0  # cube texels this close to a pole are averaged from 4 x 4 parts
+POLE_TEXELS = 3  # cube texels this close to a pole are averaged from 4 x 4 parts (gl/envmap.py)
 
 # ---- automatic settings (quality/)
 TOLERANCE = 3.0 / 255.0  # env.tolerance's default: p99.9 of a highlight's error, linear
@@ -50,5 +50,4 @@ SHADER_DEFINES = {
     "MAX_ANISO": MAX_ANISO,
     "TAP_TEXELS": TAP_TEXELS,
     "CUBE_TAP_TEXELS": CUBE_TAP_TEXELS,
-    "POLE_TEXELS": POLE_TEXELS,
 }

@@ -5,6 +5,11 @@ half-float target, copied into a GL buffer with `read_into` and from there into 
 with `cube.write` (the copy stays on the GPU). Then mipmaps, where the lookup minifies
 the cube (quality.choose.needs_mipmaps); sampled seamlessly.
 
+Each face is drawn in up to three passes (cube_face.frag's FACE_PASS): one box per
+texel, then the footprint split into boxes where a texel is longer than a texel of the
+highlight or the background (`split_boxes`: around the poles, or where the texture is
+finer than the cube), then the pole texels in 4 x 4 parts (`pole_boxes`).
+
 When only the keyed position moved, Env changed only where the highlight was or now is:
 those texels (a conservative box per face, found by projecting the two footprints onto
 the faces) are re-rendered under a scissor and written back; the rest of the cube stays.
@@ -15,6 +20,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
+from ..constants import CUBE_TAP_TEXELS, POLE_TEXELS
 from ..method.latlong import from_latlong
 from .context import finisher
 from .programs import Programs
@@ -48,6 +54,12 @@ def footprint_boxes(rect, size: int) -> dict[int, tuple[int, int, int, int]]:
     between two samples, where the footprint crosses onto another face) plus a margin."""
     u, v, w, h = rect
     texel = 90.0 / size  # degrees per texel, at most
+    # a texel near a pole spans more of u' (1 / sin of the polar angle): the footprint's
+    # coverage of a texel reaches that much further around
+    lo, hi = np.clip([v - h / 2, v + h / 2], 0.0, 1.0)
+    sin_min = 0.0 if lo <= 0.0 or hi >= 1.0 else min(np.sin(np.pi * lo), np.sin(np.pi * hi))
+    reach = np.radians(2.0 * texel) / (2.0 * np.pi * max(sin_min, np.radians(texel)))
+    w = min(w + 2.0 * reach, 1.0)
     nu = int(np.clip(np.ceil(w * 360.0 / texel), 8, _MAX_GRID)) + 1
     nv = int(np.clip(np.ceil(h * 180.0 / texel), 8, _MAX_GRID)) + 1
     step = max(w * 360.0 / (nu - 1), h * 180.0 / (nv - 1))
@@ -66,6 +78,71 @@ def footprint_boxes(rect, size: int) -> dict[int, tuple[int, int, int, int]]:
             y1 = min(size, int(np.ceil(t[m].max() * size)) + margin)
             boxes[f] = (x0, y0, x1, y1)
     return boxes
+
+
+Box = tuple[int, int, int, int]  # x0, y0, x1, y1 texels of a face
+
+
+def split_boxes(rect, size: int, hl_size, bg_size, bg_scale: float) -> dict[int, list[Box]]:
+    """Per face, the texel boxes whose texels are longer than CUBE_TAP_TEXELS texels of the
+    highlight (of `hl_size` (w, h) texels over `rect` (u, v, w, h)) or of a background
+    image (`bg_size`, over the whole lat-long): there a texel's footprint is split into
+    boxes (cube_face.frag, FACE_PASS 1); elsewhere one box is the texel's mean. A texel
+    spans up to 2 / size radians; a texture's texel along u' shrinks as sin(polar angle)
+    toward the poles, so the split is needed in caps around them, or everywhere the
+    texture is finer than the cube."""
+    tau = 2.0 / size
+    _, v, w, h = rect
+    full = {f: [(0, 0, size, size)] for f in range(6)}
+    out: dict[int, list[Box]] = {f: [] for f in range(6)}
+
+    def cap(lim: float) -> float | None:
+        """Angular radius of the caps where sin(polar angle) < lim (None: everywhere)."""
+        return (
+            None if lim >= np.sin(np.radians(40.0)) else float(np.arcsin(lim)) if lim > 0 else 0.0
+        )
+
+    caps = []
+    W, H = hl_size
+    lim_hl = tau * W / (2 * np.pi * w * CUBE_TAP_TEXELS)
+    lo, hi = v - h / 2, v + h / 2
+    sin_min = 0.0 if lo <= 0.0 or hi >= 1.0 else min(np.sin(np.pi * lo), np.sin(np.pi * hi))
+    if tau * H / (np.pi * h) > CUBE_TAP_TEXELS or sin_min < lim_hl:
+        for f, b in footprint_boxes(rect, size).items():
+            out[f].append(b)
+    if bg_size is not None and bg_scale > 0.0 and bg_size[0] * bg_size[1] > 1:
+        Wb, Hb = bg_size
+        radius = cap(tau * Wb / (2 * np.pi * CUBE_TAP_TEXELS))
+        if radius is None or tau * Hb / np.pi > CUBE_TAP_TEXELS:
+            return full
+        caps.append(radius)
+    for radius in caps:
+        half = int(np.ceil(size / 2 * np.tan(radius))) + _MARGIN
+        b = (size // 2 - half, size // 2 - half, size // 2 + half, size // 2 + half)
+        b = tuple(int(np.clip(x, 0, size)) for x in b)
+        out[2].append(b)
+        out[3].append(b)
+    return out
+
+
+def pole_boxes(rect, size: int, bg_image: bool) -> dict[int, Box]:
+    """The texels at each pole the highlight or a background image reaches (faces +Y and
+    -Y: their centres), averaged from 4 x 4 parts (cube_face.frag, FACE_PASS 2)."""
+    _, v, _, h = rect
+    c, r = size // 2, POLE_TEXELS
+    box = (max(c - r, 0), max(c - r, 0), min(c + r, size), min(c + r, size))
+    reach = (POLE_TEXELS + 1) * 2.0 / size / np.pi  # the pole texels' reach in v'
+    out = {}
+    if bg_image or v - h / 2 <= reach:
+        out[2] = box
+    if bg_image or v + h / 2 >= 1.0 - reach:
+        out[3] = box
+    return out
+
+
+def _meet(a: Box, b: Box) -> Box | None:
+    x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+    return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
 
 
 class LayerEnv:
@@ -110,8 +187,11 @@ class CubeBuilder:
             else (moderngl.LINEAR, moderngl.LINEAR)
         )
         self._finish = finisher(ctx)
-        self.prog = programs.get("fullscreen.vert", "cube_face.frag")
-        self.vao = ctx.vertex_array(self.prog, [])
+        # one box per texel, the split footprint, the pole texels (cube_face.frag)
+        self.progs = [
+            programs.get("fullscreen.vert", "cube_face.frag", {"FACE_PASS": k}) for k in range(3)
+        ]
+        self.vaos = [ctx.vertex_array(p, []) for p in self.progs]
         self.face_tex = ctx.texture((size, size), 4, dtype="f2")
         self.fbo = ctx.framebuffer(color_attachments=[self.face_tex])
         self.buffer = ctx.buffer(reserve=size * size * 4 * 2)
@@ -142,24 +222,39 @@ class CubeBuilder:
         else:
             boxes = dict.fromkeys(range(6), full)
         self._boxes[i] = here
-        p = self.prog
+        rect = env.rect(position)
+        bg_size = env.bg_tex.size
+        bg_image = env.bg_scale > 0.0 and bg_size[0] * bg_size[1] > 1
+        splits = split_boxes(rect, self.size, env.hl_tex.size, bg_size, env.bg_scale)
+        poles = pole_boxes(rect, self.size, bg_image)
         env.hl_tex.use(0)
         env.bg_tex.use(1)
-        p["u_hl"] = 0
-        p["u_bg"] = 1
-        p["u_size"] = float(self.size)
-        p["u_rect"] = env.rect(position)
-        p["u_bg_scale"] = env.bg_scale
+        for p in self.progs:
+            for name, value in (
+                ("u_hl", 0),
+                ("u_bg", 1),
+                ("u_size", float(self.size)),
+                ("u_rect", rect),
+                ("u_bg_scale", env.bg_scale),
+            ):
+                if name in p:
+                    p[name] = value
         self.fbo.use()
         self.ctx.viewport = full
-        for face, (x0, y0, x1, y1) in sorted(boxes.items()):
-            box = (x0, y0, x1 - x0, y1 - y0)
-            self.fbo.scissor = box
-            p["u_face"] = face
-            self.vao.render(moderngl.TRIANGLES, vertices=3)
+        for face, box in sorted(boxes.items()):
+            passes = [(0, box)]
+            passes += [(1, m) for b in splits[face] if (m := _meet(box, b))]
+            if face in poles and (m := _meet(box, poles[face])):
+                passes.append((2, m))
+            for k, (x0, y0, x1, y1) in passes:
+                self.fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+                self.progs[k]["u_face"] = face
+                self.vaos[k].render(moderngl.TRIANGLES, vertices=3)
             self._finish()  # wait without the GIL; read_into would hold it while waiting
-            self.fbo.read_into(self.buffer, viewport=box, components=4, dtype="f2")
-            self.cubes[i].write(face, self.buffer, viewport=box)
+            x0, y0, x1, y1 = box
+            vp = (x0, y0, x1 - x0, y1 - y0)
+            self.fbo.read_into(self.buffer, viewport=vp, components=4, dtype="f2")
+            self.cubes[i].write(face, self.buffer, viewport=vp)
         self.fbo.scissor = None
         if self.mipmaps:
             self.cubes[i].build_mipmaps()
@@ -171,5 +266,5 @@ class CubeBuilder:
 
     def release(self):
         self.ctx.detect_framebuffer(0).use()  # see FrameRenderer.release
-        for obj in [self.vao, self.fbo, self.face_tex, self.buffer, *self.cubes]:
+        for obj in [*self.vaos, self.fbo, self.face_tex, self.buffer, *self.cubes]:
             obj.release()
