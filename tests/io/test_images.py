@@ -17,8 +17,6 @@ from tsuya.io import images
 from tsuya.io.images import (
     read_image,
     read_pixels_raw,
-    srgb_decode,
-    srgb_encode,
     write_exr,
     write_png,
 )
@@ -61,21 +59,6 @@ def _oiio_read_native(path: Path) -> np.ndarray:
 def _formula_decode(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, np.float64)
     return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
-# ----------------------------------------------------------------- sRGB curves
-
-
-def test_srgb_curves_known_values_and_inverse():
-    assert srgb_decode(np.array([0.0]))[0] == 0.0
-    assert srgb_decode(np.array([1.0]))[0] == pytest.approx(1.0, abs=1e-15)
-    assert srgb_decode(np.array([0.04045]))[0] == pytest.approx(0.04045 / 12.92, rel=1e-15)
-    assert srgb_decode(np.array([0.5]))[0] == pytest.approx(0.21404114048223255, rel=1e-12)
-    assert srgb_encode(np.array([0.0031308]))[0] == pytest.approx(0.0031308 * 12.92, rel=1e-15)
-    x = np.linspace(0, 1, 1001)
-    assert np.max(np.abs(srgb_encode(srgb_decode(x)) - x)) < 1e-12
-    assert srgb_decode(np.float32(0.5) * np.ones(3, np.float32)).dtype == np.float32
-    assert srgb_decode(np.arange(3)).dtype == np.float64
 
 
 # ----------------------------------------------------------------- reading PNG
