@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 python3-venv \
-                redis-server openimageio-tools chromium
+                redis-server postgresql openimageio-tools chromium
 
 .PHONY: setup system demo test bench schema clean serve
 

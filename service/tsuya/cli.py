@@ -189,23 +189,25 @@ def _cmd_demo(a) -> int:
 
 
 def _service_settings(a):
+    from . import logs
     from .settings import load_settings
 
-    over = {k: getattr(a, k, None) for k in ("storage", "host", "port", "workers", "redis_url")}
-    s = load_settings(a.config, **over)
+    logs.setup(a.log_level, a.log_format)
+    keys = ("storage", "host", "port", "workers", "redis_url", "database_url", "work_dir")
+    s = load_settings(a.config, **{k: getattr(a, k, None) for k in keys})
     for k, v in s.env().items():  # so a recycled worker (re-exec) and spawned workers get the same
         os.environ[k] = v
     return s
 
 
 def _cmd_serve(a) -> int:
-    from .api.serve import serve
+    from .server import serve
 
-    return serve(_service_settings(a))
+    return serve(_service_settings(a), ["--log-level", a.log_level, "--log-format", a.log_format])
 
 
 def _cmd_worker(a) -> int:
-    from .api.serve import worker
+    from .server import worker
 
     return worker(_service_settings(a))
 
@@ -367,6 +369,19 @@ def main(argv: list[str] | None = None) -> int:
             metavar="URL",
             help="Redis URL for the queue (default: SQLite in the storage folder)",
         )
+        w.add_argument(
+            "--database-url",
+            metavar="URL",
+            help="postgresql://USER@HOST:PORT/DB for the job table (TSUYA_DATABASE_URL; "
+            "default: SQLite in the storage folder)",
+        )
+        w.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
+        w.add_argument("--log-format", choices=("text", "json"), default="text")
+        if name == "worker":
+            w.add_argument(
+                "--work-dir",
+                help="this host's scratch folder for chunks in progress (default STORAGE/work)",
+            )
         if name == "serve":
             w.add_argument("--host", help="bind address (default 127.0.0.1)")
             w.add_argument("--port", type=int, help="port (default 8600)")

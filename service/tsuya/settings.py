@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict, TomlConfigSettingsSource
@@ -18,39 +18,72 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict, TomlCo
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="TSUYA_", extra="forbid", validate_default=True)
 
-    # where everything lives: assets/, jobs/, previews/, tsuya.sqlite (job table), queue.sqlite
+    # ------------------------------------------------------------ where things live
+    # shared storage (every host): assets/, jobs/ (inputs, outputs), previews/, and with
+    # SQLite the job table tsuya.sqlite and the queue queue.sqlite
     storage: Path = Path("tsuya-data")
+    # this host's own scratch folder for chunks being rendered (default STORAGE/work);
+    # only finished frames are moved into the shared storage
+    work_dir: Path | None = None
+    # None: the job table is SQLite in the storage folder (one machine); else a
+    # postgresql://user@host:port/db URL (the job table on a database server)
+    database_url: str | None = None
+    redis_url: str | None = None  # None: SqliteHuey in storage; else RedisHuey
+    queue_name: str = "tsuya"
+
+    # ------------------------------------------------------------ the HTTP server
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=0, le=65535)] = 8600
     workers: Annotated[int, Field(ge=0, le=64)] = 1  # embedded `tsuya worker` processes of `serve`
-    redis_url: str | None = None  # None: SqliteHuey in storage; else RedisHuey
-    queue_name: str = "tsuya"
     tokens: Annotated[list[str], NoDecode] = Field(
         default_factory=list
-    )  # bearer tokens; empty = auth off
+    )  # bearer tokens; with none, auth is off (allowed on a loopback address only)
+    # "auto": tokens are required when bound to a non-loopback address; "off": allow no
+    # tokens there anyway (logged loudly at start)
+    auth: Literal["auto", "off"] = "auto"
+    metrics_token: str | None = None  # when set, GET /metrics needs it as a bearer token
+    header_timeout: Annotated[float, Field(gt=0, le=600)] = 10.0  # request line + headers
+    body_timeout: Annotated[float, Field(gt=0, le=3600)] = 60.0  # the whole request body
+    idle_timeout: Annotated[float, Field(gt=0, le=600)] = 5.0  # keep-alive between requests
+    max_connections: Annotated[int, Field(ge=1)] = 1000  # past it: 503
 
+    # ------------------------------------------------------------ jobs
     chunk_size: Annotated[int, Field(ge=1, le=10_000)] = 4  # frames per task
     lease_seconds: Annotated[float, Field(gt=0.5, le=3600)] = (
         30.0  # a running chunk's lease; renewed while it runs
     )
     max_attempts: Annotated[int, Field(ge=1, le=20)] = (
-        3  # tries of a chunk (lost workers, unexpected errors)
+        3  # tries of a chunk (lost workers, unexpected errors, full disks)
     )
+    retry_base_seconds: Annotated[float, Field(ge=0, le=600)] = 2.0  # backoff: base * 2^(n-1)
+    retry_max_seconds: Annotated[float, Field(ge=0, le=3600)] = 60.0  # ... capped, with jitter
     recycle_after: Annotated[int, Field(ge=1)] = (
         200  # a worker process restarts after this many jobs
     )
     poll_seconds: Annotated[float, Field(gt=0, le=10)] = 0.1  # SqliteHuey dequeue poll
 
+    # ------------------------------------------------------------ limits
     max_upload_bytes: Annotated[int, Field(ge=1)] = 64 * 1024 * 1024
-    max_spec_bytes: Annotated[int, Field(ge=1)] = 1024 * 1024
+    max_unpacked_bytes: Annotated[int, Field(ge=1)] = 256 * 1024 * 1024  # a zip asset's files
+    max_zip_entries: Annotated[int, Field(ge=1)] = 256
+    max_spec_bytes: Annotated[int, Field(ge=1)] = 1024 * 1024  # a JSON body
+    max_json_depth: Annotated[int, Field(ge=4, le=1000)] = 32
     max_image_pixels: Annotated[int, Field(ge=1)] = 4096 * 4096
     max_triangles: Annotated[int, Field(ge=1)] = 2_000_000
     max_resolution: Annotated[int, Field(ge=1, le=8192)] = 4096  # per side
     max_frames: Annotated[int, Field(ge=1)] = 2000
     max_active_jobs: Annotated[int, Field(ge=1)] = 200  # queued + running jobs; past it 429
+    max_active_jobs_per_token: Annotated[int, Field(ge=1)] | None = None  # else no own bound
+    max_stored_bytes_per_token: Annotated[int, Field(ge=1)] | None = None  # assets a token holds
     retry_after_seconds: Annotated[int, Field(ge=1)] = 10
     preview_max_side: Annotated[int, Field(ge=16, le=512)] = 512
     preview_cache_entries: Annotated[int, Field(ge=0)] = 2000
+    preview_cache_bytes: Annotated[int, Field(ge=0)] = 256 * 1024 * 1024
+
+    # ------------------------------------------------------------ retention
+    job_ttl_days: Annotated[float, Field(gt=0)] | None = None  # finished jobs deleted after
+    asset_ttl_days: Annotated[float, Field(gt=0)] | None = None  # assets unused for this long
+    sweep_seconds: Annotated[float, Field(gt=0, le=86400)] = 600.0  # how often retention runs
 
     @field_validator("tokens", mode="before")
     @classmethod
@@ -72,6 +105,13 @@ class Settings(BaseSettings):
                 raise ValueError("each token must be at least 8 characters")
         return v
 
+    @field_validator("database_url")
+    @classmethod
+    def _database_url(cls, v):
+        if v is not None and not v.startswith(("postgresql://", "postgres://")):
+            raise ValueError("must be a postgresql://USER@HOST:PORT/DB URL (or unset: SQLite)")
+        return v
+
     @classmethod
     def settings_customise_sources(
         cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
@@ -88,6 +128,22 @@ class Settings(BaseSettings):
     @property
     def db_path(self) -> Path:
         return self.storage / "tsuya.sqlite"
+
+    @property
+    def work_path(self) -> Path:
+        return self.work_dir if self.work_dir is not None else self.storage / "work"
+
+    @property
+    def loopback(self) -> bool:
+        """Whether the server is bound to a loopback address only."""
+        import ipaddress
+
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
 
     @property
     def queue_path(self) -> Path:
@@ -111,4 +167,6 @@ def load_settings(config: str | Path | None = None, **overrides) -> Settings:
         os.environ["TSUYA_CONFIG"] = str(config)
     s = Settings(**{k: v for k, v in overrides.items() if v is not None})
     s.storage = s.storage.resolve()
+    if s.work_dir is not None:
+        s.work_dir = s.work_dir.resolve()
     return s

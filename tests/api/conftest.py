@@ -1,16 +1,15 @@
-"""Fixtures of the service tests: the demo assets, a redis-server on loopback."""
+"""Fixtures of the service tests: the demo assets, redis-server and PostgreSQL on loopback
+(started here, stopped here), a one-worker `tsuya serve`."""
 
 from __future__ import annotations
 
 import shutil
-import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
 from tests.support.paths import JOBS
-from tests.support.service import Server, free_port
+from tests.support.service import PostgresServer, RedisServer, Server
 
 
 @pytest.fixture(scope="session")
@@ -26,48 +25,52 @@ def assets(tmp_path_factory) -> dict[str, Path]:
     return {p.name: p for p in d.iterdir()}
 
 
+@pytest.fixture
+def redis_server(tmp_path):
+    """A redis-server of the test's own (it may kill and restart it)."""
+    try:
+        r = RedisServer(tmp_path / "redis").start()
+    except FileNotFoundError as e:
+        pytest.skip(f"{e} is not installed: the scale-out tests need it")
+    yield r
+    r.stop()
+
+
 @pytest.fixture(scope="session")
 def redis_url(tmp_path_factory):
-    exe = shutil.which("redis-server") or (
-        "/usr/bin/redis-server" if Path("/usr/bin/redis-server").exists() else None
-    )
-    if exe is None:
-        pytest.skip(
-            "redis-server is not installed (Debian package redis-server): scale-out tests need it"
-        )
-    port = free_port()
-    d = tmp_path_factory.mktemp("redis")
-    p = subprocess.Popen(
-        [
-            exe,
-            "--port",
-            str(port),
-            "--bind",
-            "127.0.0.1",
-            "--save",
-            "",
-            "--appendonly",
-            "no",
-            "--dir",
-            str(d),
-            "--protected-mode",
-            "yes",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    import redis
+    try:
+        r = RedisServer(tmp_path_factory.mktemp("redis")).start()
+    except FileNotFoundError as e:
+        pytest.skip(f"{e} is not installed: the scale-out tests need it")
+    yield r.url
+    r.stop()
 
-    r = redis.Redis(port=port)
-    for _ in range(100):
-        try:
-            r.ping()
-            break
-        except redis.ConnectionError:
-            time.sleep(0.05)
-    yield f"redis://127.0.0.1:{port}/0"
-    p.terminate()
-    p.wait(10)
+
+@pytest.fixture(scope="session")
+def postgres():
+    """A PostgreSQL server for the session; each user takes a database of its own."""
+    try:
+        pg = PostgresServer()
+    except FileNotFoundError as e:
+        pytest.skip(f"{e} is not installed: the PostgreSQL tests need it")
+    pg.start()
+    yield pg
+    pg.stop()
+    pg.remove()
+
+
+@pytest.fixture
+def pg_url(postgres, request):
+    """A fresh database on the session's PostgreSQL server."""
+    import re
+
+    import psycopg
+
+    name = "t_" + re.sub(r"[^a-z0-9]", "_", request.node.name.lower())[:40]
+    with psycopg.connect(postgres.url, autocommit=True) as c:
+        c.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+        c.execute(f"CREATE DATABASE {name}")
+    yield postgres.url.rsplit("/", 1)[0] + "/" + name
 
 
 @pytest.fixture(scope="module")

@@ -55,6 +55,14 @@ def hashes(a, assets):
     return upload_all(a, assets)
 
 
+@pytest.fixture(scope="module")
+def b(server, assets):
+    """Token B, holding the same demo assets (uploaded by itself: assets are per token)."""
+    with server.client(TOKEN_B) as c:
+        upload_all(c, assets)
+        yield c
+
+
 def sse(c: httpx.Client, job_id: str, timeout=120) -> list[tuple[str, dict]]:
     events, ev = [], None
     with c.stream("GET", f"/v1/jobs/{job_id}/events", timeout=timeout) as r:
@@ -139,7 +147,7 @@ def test_multipart_one_shot(a, assets):
     assert a.get(f"/v1/jobs/{j['id']}/frames/1").status_code == 200
 
 
-def test_idempotency(a, server, hashes):
+def test_idempotency(a, b, hashes):
     body = {"spec": make_spec(hashes, frames=1, name="idem")}
     r1 = a.post("/v1/jobs", json=body, headers={"Idempotency-Key": "k-1"})
     r2 = a.post("/v1/jobs", json=body, headers={"Idempotency-Key": "k-1"})
@@ -149,8 +157,7 @@ def test_idempotency(a, server, hashes):
     r3 = a.post("/v1/jobs", json=other, headers={"Idempotency-Key": "k-1"})
     assert r3.status_code == 422
     assert r3.json()["detail"] == "Idempotency-Key: already used with a different request body"
-    with server.client(TOKEN_B) as b:  # keys are per token
-        r4 = b.post("/v1/jobs", json=body, headers={"Idempotency-Key": "k-1"})
+    r4 = b.post("/v1/jobs", json=body, headers={"Idempotency-Key": "k-1"})  # keys are per token
     assert r4.status_code == 202 and r4.json()["id"] != r1.json()["id"]
     wait_state(a, r1.json()["id"])
 
@@ -216,8 +223,8 @@ def test_failing_render_fails_the_job(a, hashes):
     )
 
 
-def test_listing_paging(server, hashes):
-    with server.client(TOKEN_B) as b:
+def test_listing_paging(b, hashes):
+    if True:
         ids = [
             b.post("/v1/jobs", json={"spec": make_spec(hashes, frames=1, name=f"p{i}")}).json()[
                 "id"
@@ -301,7 +308,8 @@ UPLOADS = [
         "model.fbx",
         b"Kaydara FBX Binary",
         415,
-        "file: unsupported format (.fbx) for 'model.fbx'; meshes: obj, ply, stl, off, gltf, glb, vrm; "
+        "file: unsupported format (.fbx) for 'model.fbx'; meshes: obj, ply, stl, off, gltf, glb, vrm, "
+        "or a zip of a mesh and its files; "
         "images: png, jpg, jpeg, exr, tif, tiff, webp, hdr, tga, bmp; key files: json",
     ),
     (
@@ -325,7 +333,7 @@ UPLOADS = [
         "huger.png",
         b"\0" * 3_000_000,
         413,
-        "payload: 3000*** bytes is over the limit of 2048576 bytes",
+        "body: 3000*** bytes is over the limit of 2048576 bytes",
     ),
 ]
 

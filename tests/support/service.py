@@ -1,13 +1,17 @@
-"""Helpers for the service tests. Real servers on loopback: `tsuya serve` / `tsuya worker` subprocesses, redis-server,
-driven by httpx. Every process a test starts is stopped by the test (by its pid)."""
+"""Helpers for the service tests. Real servers on loopback: `tsuya serve` / `tsuya worker`
+subprocesses, redis-server and PostgreSQL (Debian's packages, started here on free ports
+in temporary folders), driven by httpx. Every process a test starts is stopped by the test
+(by its pid)."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -52,7 +56,18 @@ class Proc:
         self.fh.close()
 
 
+def settings_env(**settings) -> dict[str, str]:
+    """Settings as the `TSUYA_*` variables the service reads."""
+    return {
+        f"TSUYA_{k.upper()}": (json.dumps(v) if isinstance(v, list) else str(v))
+        for k, v in settings.items()
+        if v is not None
+    }
+
+
 class Server(Proc):
+    """`tsuya serve` on a free loopback port (short leases and polls, for tests)."""
+
     def __init__(self, storage: Path, port: int | None = None, **settings):
         self.storage, self.port = storage, port or free_port()
         env = {
@@ -61,13 +76,12 @@ class Server(Proc):
             "TSUYA_HOST": "127.0.0.1",
             "TSUYA_LEASE_SECONDS": "3",
             "TSUYA_POLL_SECONDS": "0.05",
+            "TSUYA_RETRY_BASE_SECONDS": "0.2",
+            "TSUYA_RETRY_MAX_SECONDS": "1",
+            "TSUYA_TOKENS": "[]",
+            "TSUYA_CONFIG": "",
         }
-        env.update(
-            {
-                f"TSUYA_{k.upper()}": (json.dumps(v) if isinstance(v, list) else str(v))
-                for k, v in settings.items()
-            }
-        )
+        env.update(settings_env(**settings))
         storage.mkdir(parents=True, exist_ok=True)
         super().__init__(["serve"], env, storage / "serve.log")
         self.url = f"http://127.0.0.1:{self.port}"
@@ -98,6 +112,221 @@ class Server(Proc):
     def client(self, token: str | None = None, **kw) -> httpx.Client:
         h = {"Authorization": f"Bearer {token}"} if token else {}
         return httpx.Client(base_url=self.url, headers=h, timeout=kw.pop("timeout", 60), **kw)
+
+    def worker(self, log_name: str, *args: str, **settings) -> Proc:
+        """A `tsuya worker` with this server's settings (plus `settings`), not started."""
+        env = {**self.env, **settings_env(**settings)}
+        return Proc(["worker", *args], env, self.storage / log_name)
+
+
+# ================================================================ backing servers
+
+
+class RedisServer:
+    """redis-server on a free loopback port, no persistence (a SIGKILL loses everything)."""
+
+    def __init__(self, folder: Path):
+        exe = shutil.which("redis-server") or "/usr/bin/redis-server"
+        if not Path(exe).exists():
+            raise FileNotFoundError("redis-server (Debian package redis-server)")
+        self.exe, self.folder, self.port = exe, folder, free_port()
+        self.url = f"redis://127.0.0.1:{self.port}/0"
+        self.p: subprocess.Popen | None = None
+
+    def start(self) -> RedisServer:
+        import redis
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.p = subprocess.Popen(
+            [
+                self.exe,
+                "--port",
+                str(self.port),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+                "--dir",
+                str(self.folder),
+                "--protected-mode",
+                "yes",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        r = redis.Redis(port=self.port)
+        for _ in range(200):
+            try:
+                r.ping()
+                return self
+            except redis.ConnectionError:
+                time.sleep(0.05)
+        raise RuntimeError("redis-server did not start")
+
+    def kill(self) -> None:
+        """SIGKILL: the queue's messages are gone."""
+        if self.p and self.p.poll() is None:
+            os.kill(self.p.pid, signal.SIGKILL)
+            self.p.wait(10)
+
+    def stop(self) -> None:
+        if self.p and self.p.poll() is None:
+            self.p.terminate()
+            self.p.wait(10)
+
+
+PG_BIN = Path("/usr/lib/postgresql/15/bin")
+
+
+class PostgresServer:
+    """PostgreSQL 15 (Debian's `postgresql`) on a free loopback port: `initdb` in a temporary
+    folder owned by the `postgres` user (the server refuses to run as root), started with
+    `runuser -u postgres --`, trust auth on loopback, database `tsuya`."""
+
+    def __init__(self):
+        if not (PG_BIN / "initdb").exists():
+            raise FileNotFoundError(f"{PG_BIN}/initdb (Debian package postgresql)")
+        self.root = Path(tempfile.mkdtemp(prefix="tsuya-pg-"))
+        self.data = self.root / "data"
+        self.port = free_port()
+        self.url = f"postgresql://postgres@127.0.0.1:{self.port}/tsuya"
+        self.p: subprocess.Popen | None = None
+        self.log = self.root / "postgres.log"
+        shutil.chown(self.root, "postgres", "postgres")
+        self._as_pg(
+            [
+                str(PG_BIN / "initdb"),
+                "-D",
+                str(self.data),
+                "-U",
+                "postgres",
+                "--auth=trust",
+                "-E",
+                "UTF8",
+                "--no-sync",
+            ],
+        )
+
+    def _as_pg(self, args, **kw):
+        return subprocess.run(
+            ["runuser", "-u", "postgres", "--", *args],
+            check=True,
+            capture_output=True,
+            timeout=kw.pop("timeout", 120),
+            **kw,
+        )
+
+    def start(self) -> PostgresServer:
+        import psycopg
+
+        self.fh = open(self.log, "ab")  # noqa: SIM115 (lives as long as the server)
+        self.p = subprocess.Popen(
+            [
+                "runuser",
+                "-u",
+                "postgres",
+                "--",
+                str(PG_BIN / "postgres"),
+                "-D",
+                str(self.data),
+                "-p",
+                str(self.port),
+                "-c",
+                "listen_addresses=127.0.0.1",
+                "-c",
+                f"unix_socket_directories={self.root}",
+                "-c",
+                "fsync=off",
+                "-c",
+                "max_connections=300",
+                "-c",
+                "shared_buffers=32MB",
+            ],
+            stdout=self.fh,
+            stderr=subprocess.STDOUT,
+        )
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60:
+            if self.p.poll() is not None:
+                raise RuntimeError(f"postgres exited: {self.log.read_text()[-2000:]}")
+            try:
+                with psycopg.connect(
+                    f"postgresql://postgres@127.0.0.1:{self.port}/postgres",
+                    autocommit=True,
+                    connect_timeout=2,
+                ) as c:
+                    if not c.execute("SELECT 1 FROM pg_database WHERE datname='tsuya'").fetchone():
+                        c.execute("CREATE DATABASE tsuya")
+                return self
+            except psycopg.OperationalError:
+                time.sleep(0.2)
+        raise RuntimeError(f"postgres not ready in 60 s: {self.log.read_text()[-2000:]}")
+
+    def postmaster_pid(self) -> int | None:
+        try:
+            return int((self.data / "postmaster.pid").read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def kill(self) -> None:
+        """SIGKILL the postmaster (its backends then exit); the next start recovers."""
+        pid = self.postmaster_pid()
+        if pid:
+            backends = _children(pid)
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            _wait_gone([pid, *backends])
+        if self.p is not None:
+            self.p.wait(15)
+        self.fh.close()
+
+    def stop(self) -> None:
+        pid = self.postmaster_pid()
+        if self.p is not None and self.p.poll() is None and pid:
+            os.kill(pid, signal.SIGINT)  # fast shutdown
+            try:
+                self.p.wait(30)
+            except subprocess.TimeoutExpired:
+                os.kill(pid, signal.SIGKILL)
+                self.p.wait(10)
+        if self.p is not None:
+            self.fh.close()
+
+    def remove(self) -> None:
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / "stat").read_text().rsplit(") ", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+            except (OSError, ValueError, IndexError):
+                continue
+    return out
+
+
+def _wait_gone(pids: list[int], timeout: float = 15) -> None:
+    """Wait until none of `pids` is alive (a new postmaster refuses to start while the old
+    one's backends hold its shared memory)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        live = []
+        for pid in pids:
+            try:
+                if Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1][0] != "Z":
+                    live.append(pid)
+            except (OSError, IndexError):
+                pass
+        if not live:
+            return
+        time.sleep(0.05)
 
 
 def upload(c: httpx.Client, path: Path, name: str | None = None) -> str:

@@ -8,12 +8,20 @@ from prometheus_client import CollectorRegistry, Histogram, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, SummaryMetricFamily
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
+from ..errors import TsuyaError
+
 
 class _TableCollector:
     def __init__(self, state):
         self.state = state
 
     def collect(self):
+        try:
+            yield from self._collect()
+        except TsuyaError:  # the job table is down: no table figures this scrape
+            return
+
+    def _collect(self):
         st = self.state
         jobs = GaugeMetricFamily("tsuya_jobs", "jobs by state", labels=["state"])
         for s, n in st.store.counts_by_state().items():

@@ -229,12 +229,17 @@ def validate_keyfile(data: Any, field: str = "keys") -> dict:
 
 
 class Editor:
-    def __init__(self, settings):
+    def __init__(self, settings, gl=None):
         self.settings = settings
         self.root = Path(settings.storage) / "ui"
         self.scenes_dir = self.root / "scenes"
         self.scenes_dir.mkdir(parents=True, exist_ok=True)
-        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
+        self.gl = gl  # the process's GLThread (tsuya.gl_thread); None: one of its own
+        self.pool = (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
+            if gl is None
+            else None
+        )
         self.renderer = None
         self.error: str | None = None
         self.live = None  # a tsuya.live.LiveRenderer, made on the GL thread
@@ -246,7 +251,7 @@ class Editor:
         return self.scenes_dir / sid
 
     def scene(self, sid: str, owner: str) -> dict:
-        from ..api.engine import NotFound
+        from ..errors import NotFound
 
         if not SCENE_RE.match(sid or ""):
             raise NotFound("scene", f"no scene {sid!r}")
@@ -331,8 +336,10 @@ class Editor:
         """files: field -> (binary stream, filename). mesh and texture are required; keys
         and background optional. Each is checked by the renderer's own loaders; an error
         names its field."""
-        from ..api.engine import Unsupported, asset_kind, check_asset, copy_limited
+        from ..errors import Unsupported
         from ..io.meshes import load_mesh
+        from ..io.uploads import asset_kind, copy_limited
+        from ..io.uploads import check_file as check_asset
 
         want = {"mesh": "mesh", "texture": "image", "keys": "keys", "background": "image"}
         for f in ("mesh", "texture"):
@@ -426,9 +433,18 @@ class Editor:
 
     # ------------------------------------------------------------ rendering
     def _gl(self, fn, *args):
+        if self.gl is not None:
+            return self.gl.call(lambda _live: fn(*args))
         return self.pool.submit(fn, *args).result()
 
     def _ensure_renderer(self):
+        if self.gl is not None:  # the shared GL thread's renderers
+            from ..errors import RenderError
+
+            if not self.gl.ready:
+                raise RenderError("renderer", f"no GL context: {self.gl.error}")
+            self.renderer, self.live = self.gl.renderer, self.gl.live
+            return
         if self.renderer is None:
             from ..live import LiveRenderer
             from ..runner import Renderer
@@ -493,6 +509,9 @@ class Editor:
         return self.live.frame(job, FrameAngles(0, view, light), positions)
 
     def close(self):
+        if self.gl is not None:  # the shared GL thread is the server's to close
+            return
+
         def _release():
             if self.live is not None:
                 self.live.release()

@@ -1,9 +1,10 @@
 """The key editor's routes: GET /ui (the page) and a small JSON API under /ui/api/.
 
-Conventions are the service's (tsuya.api.app): bearer auth when tokens are configured
-(`deps.auth`; a scene is visible only to the token that made it), domain errors
-(`SpecError`, `MeshError`, ... from the renderer's own loaders) mapped by the app's
-handler to `{"detail": "FIELD: REASON", "field", "reason"}` with 4xx codes.
+Conventions are the service's (tsuya.server mounts this router beside the API's): bearer
+auth when tokens are configured (the app state's `auth`; a scene is visible only to the
+token that made it), domain errors (`SpecError`, `MeshError`, ... from the renderer's own
+loaders) mapped by the app's handler to `{"detail": "FIELD: REASON", "field", "reason"}`
+with 4xx codes. Frames are drawn on the API process's one GL thread (`state.gl`).
 
   GET  /ui                                   the editor page (static HTML + JS + CSS)
   GET  /ui/static/{name}                     its script and style sheet
@@ -32,8 +33,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from ..api.deps import auth, bearer
-from ..errors import SpecError
+from ..errors import NotFound, SpecError
 from .editor import Editor, scene_spec
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -99,13 +99,18 @@ class JobSpecRequest(BaseModel):
 _EDITOR_LOCK = threading.Lock()
 
 
+def auth(request: Request) -> str:
+    """The caller's owner id, by the service's own bearer-token check."""
+    return request.app.state.tsuya.auth(request)
+
+
 def _editor(request: Request) -> Editor:
-    """The app's editor engine (one GL context on its own thread), made on first use."""
+    """The app's editor engine (on the process's GL thread), made on first use."""
     app = request.app
     with _EDITOR_LOCK:
         ed = getattr(app.state, "tsuya_editor", None)
         if ed is None:
-            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings)
+            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings, app.state.tsuya.gl)
     return ed
 
 
@@ -169,7 +174,7 @@ def info(request: Request):
 
 
 @router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
-def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+def demo_scene(request: Request, owner: str = Depends(auth)):
     return JSONResponse(_editor(request).create_demo(owner), status_code=201)
 
 
@@ -195,7 +200,7 @@ def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer))
         }
     },
 )
-async def upload_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+async def upload_scene(request: Request, owner: str = Depends(auth)):
     if not request.headers.get("content-type", "").startswith("multipart/form-data"):
         raise SpecError(
             "body", "send the files as multipart/form-data: mesh, texture[, keys][, background]"
@@ -218,7 +223,7 @@ async def upload_scene(request: Request, owner: str = Depends(auth), _t=Depends(
 
 
 @router.get(f"{api}/scenes/{{sid}}", tags=TAGS)
-def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+def get_scene(sid: str, request: Request, owner: str = Depends(auth)):
     return _editor(request).scene(sid, owner)
 
 
@@ -228,11 +233,7 @@ def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def scene_image(
-    sid: str, name: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
-    from ..api.engine import NotFound
-
+def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth)):
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background")) if x}
@@ -251,9 +252,7 @@ def scene_image(
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def render(
-    sid: str, req: EditorState, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
+def render(sid: str, req: EditorState, request: Request, owner: str = Depends(auth)):
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     data, inf = ed.render(sc, req.as_state())
@@ -269,16 +268,14 @@ def render(
 
 
 @router.post(f"{api}/curves", tags=TAGS)
-def key_curves(req: CurvesRequest, owner: str = Depends(auth), _t=Depends(bearer)):
+def key_curves(req: CurvesRequest, owner: str = Depends(auth)):
     from .editor import curves
 
     return curves(req.layer.model_dump(mode="json"), req.samples)
 
 
 @router.post(f"{api}/keyfile", tags=TAGS)
-async def keyfile(
-    request: Request, name: str = "keys", owner: str = Depends(auth), _t=Depends(bearer)
-):
+async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth)):
     """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
     from .editor import validate_keyfile
 
@@ -299,12 +296,10 @@ async def keyfile(
 
 
 @router.post(f"{api}/scenes/{{sid}}/jobspec", tags=TAGS)
-def jobspec(
-    sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
+def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
     """The page's state as a job spec for POST /v1/jobs: the scene's files are stored as
     service assets (content-addressed) and referenced by `sha256:HEX`, keys inline."""
-    from ..api import engine
+    from ..jobs.submit import check_limits
     from ..spec import parse_spec
 
     ed = _editor(request)
@@ -316,15 +311,13 @@ def jobspec(
     )
     folder = ed.scene_dir(sid)
     job = parse_spec(spec, folder)  # the spec's own checks, against the scene's files
-    from ..api.engine import check_limits
-
     check_limits(st.settings, job)
     refs: dict[str, str] = {}
 
     def ref(name: str, field: str) -> str:
         if name not in refs:
             with open(folder / name, "rb") as fh:
-                row, _ = engine.ingest_asset(st.settings, st.store, fh, name, field)
+                row, _ = st.assets.ingest(owner, fh, name, field)
             refs[name] = f"sha256:{row['sha256']}"
         return refs[name]
 

@@ -1,0 +1,127 @@
+"""A job's outputs: GET /v1/jobs/{id}/frames/{n}, /artifacts, /artifacts/{name}."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import threading
+import zipfile
+from pathlib import Path
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import FileResponse
+
+from ..errors import Conflict, NotFound
+from ..jobs.submit import job_dir
+from .deps import JobId, Owner, auth, state
+from .jobs import own_job
+from .schemas import ERRORS
+
+router = APIRouter(prefix="/v1/jobs", tags=["artifacts"], dependencies=[Depends(auth)])
+_ZIP_LOCK = threading.Lock()
+
+
+@router.get(
+    "/{job_id}/frames/{n}",
+    response_class=FileResponse,
+    responses={200: {"content": {"image/png": {}, "image/x-exr": {}}}, **ERRORS},
+)
+def frame(
+    job_id: JobId,
+    n: int,
+    request: Request,
+    owner: Owner,
+    format: Literal["png", "exr"] | None = None,
+):
+    st = state(request)
+    row = own_job(st, job_id, owner)
+    outs = json.loads(row["spec"]).get("outputs") or {}
+    first = outs.get("first_frame", 1)
+    name = outs.get("name", "frame")
+    if not first <= n < first + row["frames_total"]:
+        raise NotFound(
+            "frame", f"{n} is not a frame of this job ({first}-{first + row['frames_total'] - 1})"
+        )
+    has_png = outs.get("png", {}) is not None
+    fmt = format or ("png" if has_png else "exr")
+    p = job_dir(st.settings, job_id) / "out" / f"{name}.{n:04d}.{fmt}"
+    if not p.is_file():
+        if (fmt == "png" and not has_png) or (fmt == "exr" and outs.get("exr", {}) is None):
+            raise NotFound("format", f"this job writes no {fmt} frames")
+        raise Conflict("frame", f"{n} is not rendered yet (job is {row['state']})")
+    return FileResponse(
+        p, media_type="image/png" if fmt == "png" else "image/x-exr", filename=p.name
+    )
+
+
+@router.get("/{job_id}/artifacts", responses=ERRORS)
+def artifacts(job_id: JobId, request: Request, owner: Owner):
+    st = state(request)
+    row = own_job(st, job_id, owner)
+    out = job_dir(st.settings, job_id) / "out"
+    files = (
+        sorted(
+            p.name
+            for p in out.glob("*")
+            if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp")
+        )
+        if out.is_dir()
+        else []
+    )
+    base = f"/v1/jobs/{job_id}/artifacts"
+    links = {}
+    if row["state"] == "done":
+        links = {"manifest": f"{base}/manifest.json", "zip": f"{base}/frames.zip"}
+        for f in files:
+            if f.startswith("animation."):
+                links["animation"] = f"{base}/{f}"
+    return {
+        "state": row["state"],
+        "files": [f for f in files if f != "manifest.json"],
+        "links": links,
+    }
+
+
+@router.get("/{job_id}/artifacts/{name}", response_class=FileResponse, responses=ERRORS)
+def artifact(
+    job_id: JobId,
+    name: Literal["manifest.json", "frames.zip", "animation.webp", "animation.apng"],
+    request: Request,
+    owner: Owner,
+):
+    st = state(request)
+    row = own_job(st, job_id, owner)
+    if row["state"] != "done":
+        raise Conflict("state", f"job {job_id} is {row['state']}; artifacts come when it is done")
+    folder = job_dir(st.settings, job_id)
+    if name == "frames.zip":
+        p = folder / "frames.zip"
+        with _ZIP_LOCK:
+            if not p.is_file():
+                _make_zip(folder / "out", p)
+        return FileResponse(p, media_type="application/zip", filename=f"{row['name']}.zip")
+    p = folder / "out" / name
+    if not p.is_file():
+        raise NotFound("artifact", f"this job has no {name}")
+    media = {
+        "manifest.json": "application/json",
+        "animation.webp": "image/webp",
+        "animation.apng": "image/apng",
+    }[name]
+    return FileResponse(p, media_type=media)
+
+
+def _make_zip(out: Path, dst: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=".frames.", suffix=".zip.tmp", dir=dst.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
+            for p in sorted(out.iterdir()):
+                if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp"):
+                    z.write(p, p.name)
+        os.replace(tmp, dst)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -1,0 +1,249 @@
+"""/v1/jobs: submit (JSON or multipart), list, get, cancel, delete, and progress as
+server-sent events (from the process's one change feed)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Header, Query, Request
+from fastapi.responses import JSONResponse, Response, StreamingResponse
+from starlette.concurrency import run_in_threadpool
+
+from ..errors import Conflict, NotFound, SpecError
+from ..jobs import submit as jobs
+from .bodies import parse_json
+from .deps import JobId, Owner, auth, state
+from .schemas import ERRORS, MULTIPART_DOC, JobRequest
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(auth)])
+
+KEEPALIVE = 10.0
+
+
+def job_json(row: dict, running: tuple[int, int] = (0, 0)) -> dict:
+    """A job as the API shows it, from its row and its running chunks' (count, frames)."""
+    jid = row["id"]
+    now = time.time()
+    spec = json.loads(row["spec"])
+    first = (spec.get("outputs") or {}).get("first_frame", 1)
+    return {
+        "id": jid,
+        "name": row["name"],
+        "state": row["state"],
+        "frames": {
+            "done": row["frames_done"] + (running[1] if row["state"] == "running" else 0),
+            "total": row["frames_total"],
+            "first": first,
+        },
+        "chunks": {
+            "total": row["chunks_total"],
+            "done": row["chunks_done"],
+            "running": running[0] if row["state"] == "running" else 0,
+            "size": row["chunk_size"],
+            "retries": row["retries"],
+        },
+        "created": row["created"],
+        "started": row["started"],
+        "finished": row["finished"],
+        "timings": {
+            "queued_s": round((row["started"] or row["finished"] or now) - row["created"], 3),
+            "wall_s": round((row["finished"] or now) - row["created"], 3),
+            "render_s": round(row["render_s"], 3),
+        },
+        "error": row["error"],
+        "links": {
+            "self": f"/v1/jobs/{jid}",
+            "events": f"/v1/jobs/{jid}/events",
+            "cancel": f"/v1/jobs/{jid}/cancel",
+            "frame": f"/v1/jobs/{jid}/frames/{{n}}",
+            "artifacts": f"/v1/jobs/{jid}/artifacts",
+        },
+    }
+
+
+def snapshot(st, job_id: str) -> dict | None:
+    row = st.store.job(job_id)
+    if row is None:
+        return None
+    return job_json(row, st.store.running([job_id]).get(job_id, (0, 0)))
+
+
+def own_job(st, job_id: str, owner: str) -> dict:
+    row = st.store.job(job_id)
+    if row is None or row["owner"] != owner:
+        raise NotFound("job", f"no job {job_id!r}")
+    return row
+
+
+async def _multipart(st, request: Request, owner: str):
+    try:
+        form = await request.form(max_files=16, max_fields=16)
+    except Exception as e:  # malformed multipart (the body limit is the middleware's)
+        raise SpecError("body", f"cannot read the multipart form ({type(e).__name__})") from None
+    raw = form.get("spec")
+    if not isinstance(raw, str):
+        raise SpecError("spec", "a multipart job needs a 'spec' field holding the job spec as JSON")
+    data = parse_json(raw, st.settings.max_json_depth, "spec")
+    if not isinstance(data, dict):
+        raise SpecError("spec", f"must be a JSON object, got {type(data).__name__}")
+    opts = {}
+    for k in ("chunk_size", "animation"):
+        v = form.get(k)
+        if isinstance(v, str) and v:
+            opts[k] = v
+    req = _validate({"spec": data, **opts})
+    names: dict[str, str] = {}
+    for key, v in form.multi_items():
+        if isinstance(v, str):
+            continue
+        row, _ = await run_in_threadpool(st.assets.ingest, owner, v.file, v.filename, key)
+        names[v.filename or key] = row["sha256"]
+        names[key] = row["sha256"]
+    if "mesh" in names and "mesh" not in data:
+        data["mesh"] = {"path": f"sha256:{names['mesh']}"}
+    return req, data, names
+
+
+def _validate(obj) -> JobRequest:
+    if not isinstance(obj, dict):
+        raise SpecError("body", f"must be a JSON object with 'spec', got {type(obj).__name__}")
+    from pydantic import ValidationError
+
+    try:
+        return JobRequest.model_validate(obj)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "body"
+        raise SpecError(loc, err["msg"]) from None
+
+
+@router.post("", status_code=202, openapi_extra=MULTIPART_DOC, responses=ERRORS)
+async def submit(
+    request: Request, owner: Owner, idempotency_key: str | None = Header(None, max_length=200)
+):
+    """A job: 202 with its Location. Chunks are dispatched from the job table, so a job
+    accepted while the queue is down runs when it is back."""
+    st = state(request)
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    names: dict[str, str] = {}
+    if ctype == "multipart/form-data":
+        req, data, names = await _multipart(st, request, owner)
+    else:
+        if ctype != "application/json":
+            from ..errors import Unsupported
+
+            raise Unsupported(
+                "Content-Type",
+                f"send application/json or multipart/form-data, not {ctype or 'no type'}",
+            )
+        req = _validate(parse_json(await request.body(), st.settings.max_json_depth))
+        data = req.spec
+    row, created = await run_in_threadpool(
+        jobs.submit,
+        st.settings,
+        st.store,
+        st.assets,
+        owner,
+        data,
+        names=names,
+        idem_key=idempotency_key,
+        chunk_size=req.chunk_size,
+        animation=req.animation,
+    )
+    if created:
+        st.wake()
+    body = job_json(row)
+    body["replayed"] = not created
+    return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{row['id']}"})
+
+
+@router.get("", responses=ERRORS)
+def list_jobs(
+    request: Request,
+    owner: Owner,
+    state_: Literal["queued", "running", "done", "failed", "cancelled"] | None = Query(
+        None, alias="state"
+    ),
+    limit: int = Query(20, ge=1, le=100),
+    cursor: str | None = Query(None, pattern=r"^[0-9]{1,18}$"),
+):
+    st = state(request)
+    rows, nxt = st.store.list_jobs(owner, state_, limit, int(cursor) if cursor else None)
+    run = st.store.running([r["id"] for r in rows if r["state"] == "running"])
+    return {
+        "jobs": [job_json(r, run.get(r["id"], (0, 0))) for r in rows],
+        "next_cursor": str(nxt) if nxt else None,
+    }
+
+
+@router.get("/{job_id}", responses=ERRORS)
+def get_job(job_id: JobId, request: Request, owner: Owner):
+    st = state(request)
+    row = own_job(st, job_id, owner)
+    return job_json(row, st.store.running([job_id]).get(job_id, (0, 0)))
+
+
+@router.post("/{job_id}/cancel", status_code=202, responses=ERRORS)
+def cancel(job_id: JobId, request: Request, owner: Owner):
+    """Cooperative: running chunks stop after the frame in flight."""
+    st = state(request)
+    own_job(st, job_id, owner)
+    if not st.store.cancel_job(job_id):
+        raise Conflict("state", f"job {job_id} is already {st.store.job(job_id)['state']}")
+    return JSONResponse(snapshot(st, job_id), status_code=202)
+
+
+@router.delete("/{job_id}", status_code=204, responses=ERRORS)
+def delete(job_id: JobId, request: Request, owner: Owner):
+    """Remove an ended job and its files (409 while it is queued or running: cancel it)."""
+    st = state(request)
+    row = own_job(st, job_id, owner)
+    if not jobs.delete(st.settings, st.store, job_id):
+        raise Conflict("state", f"job {job_id} is {row['state']}; cancel it before deleting it")
+    return Response(status_code=204)
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}}, **ERRORS},
+)
+async def events(job_id: JobId, request: Request, owner: Owner):
+    """`progress` events, then one of `done`, `failed`, `cancelled` (or `deleted`)."""
+    st = state(request)
+    await run_in_threadpool(own_job, st, job_id, owner)
+    watch = st.feed.watch(job_id)
+
+    async def stream():
+        last, n = None, 0
+        try:
+            while True:
+                ev = watch.event
+                if watch.version >= 0:
+                    body = watch.snapshot
+                    if body is None:
+                        yield "event: deleted\ndata: {}\n\n"
+                        return
+                    key = (body["state"], body["frames"]["done"], body["chunks"]["done"])
+                    if key != last:
+                        last, n = key, n + 1
+                        end = body["state"] in ("done", "failed", "cancelled")
+                        kind = body["state"] if end else "progress"
+                        yield f"id: {n}\nevent: {kind}\ndata: {json.dumps(body)}\n\n"
+                        if end:
+                            return
+                try:
+                    await asyncio.wait_for(ev.wait(), KEEPALIVE)
+                except asyncio.TimeoutError:
+                    yield ": keep-alive\n\n"
+        finally:
+            st.feed.unwatch(job_id)
+
+    return StreamingResponse(
+        stream(),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

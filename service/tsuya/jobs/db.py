@@ -1,0 +1,286 @@
+"""The job table's two databases behind one small interface: SQLite in the storage folder
+(the embedded default, one machine) and PostgreSQL (`database_url`, several machines).
+
+SQL is written once with `?` placeholders; `Database.one/all/run` run a statement in
+autocommit mode, `with db.tx() as t:` runs several in one transaction (SQLite: BEGIN
+IMMEDIATE, so writers are serialised; PostgreSQL: READ COMMITTED with row locks, and
+`t.lock(name)` for the few checks that must see every writer, such as the active-job
+bound). Each thread has its own connection. A database that cannot be reached raises
+`Unavailable` (HTTP 503), never a driver error.
+"""
+
+from __future__ import annotations
+
+import re
+import sqlite3
+import threading
+import zlib
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..errors import Unavailable
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS assets (
+  sha256 TEXT PRIMARY KEY, kind TEXT NOT NULL, ext TEXT NOT NULL, size BIGINT NOT NULL,
+  entry TEXT, created DOUBLE PRECISION NOT NULL);
+CREATE TABLE IF NOT EXISTS asset_owners (
+  owner TEXT NOT NULL, sha256 TEXT NOT NULL, filename TEXT, size BIGINT NOT NULL,
+  created DOUBLE PRECISION NOT NULL, last_used DOUBLE PRECISION NOT NULL,
+  PRIMARY KEY (owner, sha256));
+CREATE INDEX IF NOT EXISTS asset_owners_sha ON asset_owners(sha256);
+CREATE TABLE IF NOT EXISTS jobs (
+  seq {serial}, id TEXT UNIQUE NOT NULL, owner TEXT NOT NULL,
+  state TEXT NOT NULL, name TEXT NOT NULL, spec TEXT NOT NULL, request_hash TEXT NOT NULL,
+  idem_key TEXT, frames_total INTEGER NOT NULL, chunk_size INTEGER NOT NULL,
+  animation TEXT, created DOUBLE PRECISION NOT NULL, started DOUBLE PRECISION,
+  finished DOUBLE PRECISION, error TEXT, version BIGINT NOT NULL DEFAULT 0,
+  chunks_total INTEGER NOT NULL, chunks_done INTEGER NOT NULL DEFAULT 0,
+  frames_done INTEGER NOT NULL DEFAULT 0, retries INTEGER NOT NULL DEFAULT 0,
+  render_s DOUBLE PRECISION NOT NULL DEFAULT 0);
+CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idem_key) WHERE idem_key IS NOT NULL;
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
+CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, seq);
+CREATE TABLE IF NOT EXISTS job_assets (
+  job_id TEXT NOT NULL, sha256 TEXT NOT NULL, PRIMARY KEY (job_id, sha256));
+CREATE INDEX IF NOT EXISTS job_assets_sha ON job_assets(sha256);
+CREATE TABLE IF NOT EXISTS chunks (
+  job_id TEXT NOT NULL, idx INTEGER NOT NULL, frames TEXT NOT NULL, nframes INTEGER NOT NULL,
+  state TEXT NOT NULL, attempt INTEGER NOT NULL DEFAULT 1,
+  failures INTEGER NOT NULL DEFAULT 0, lease_until DOUBLE PRECISION, worker TEXT,
+  progress INTEGER NOT NULL DEFAULT 0, started DOUBLE PRECISION, finished DOUBLE PRECISION,
+  seconds DOUBLE PRECISION, sent_at DOUBLE PRECISION, not_before DOUBLE PRECISION NOT NULL DEFAULT 0,
+  error TEXT, PRIMARY KEY (job_id, idx));
+CREATE INDEX IF NOT EXISTS chunks_state ON chunks(state, sent_at);
+CREATE INDEX IF NOT EXISTS chunks_job_state ON chunks(job_id, state);
+CREATE TABLE IF NOT EXISTS leaders (
+  name TEXT PRIMARY KEY, holder TEXT NOT NULL, until DOUBLE PRECISION NOT NULL);
+"""
+
+
+class Tx:
+    """Statements on one connection (inside a transaction, or autocommit)."""
+
+    def __init__(self, db: Database, conn):
+        self.db, self.conn = db, conn
+
+    def run(self, sql: str, args=()) -> int:
+        """Execute; the number of rows changed."""
+        return self.db._run(self.conn, sql, args).rowcount
+
+    def one(self, sql: str, args=()) -> dict | None:
+        r = self.db._run(self.conn, sql, args).fetchone()
+        return None if r is None else dict(r)
+
+    def all(self, sql: str, args=()) -> list[dict]:
+        return [dict(r) for r in self.db._run(self.conn, sql, args).fetchall()]
+
+    def many(self, sql: str, rows) -> None:
+        self.db._many(self.conn, sql, rows)
+
+    def lock(self, name: str) -> None:
+        """Serialise this transaction with every other that locks `name` (PostgreSQL; SQLite
+        transactions are serialised already)."""
+        self.db._lock(self.conn, name)
+
+    def notify(self, job_id: str) -> None:
+        """Tell listeners that a job changed, when this transaction commits."""
+        self.db._notify(self.conn, job_id)
+
+
+class Database:
+    """Base: per-thread connections, `one/all/run` in autocommit, `tx()`."""
+
+    kind = "?"
+    skip_locked = ""  # suffix of a SELECT that claims rows
+
+    def __init__(self):
+        self._local = threading.local()
+
+    def _connect(self):
+        raise NotImplementedError
+
+    def _conn(self):
+        c = getattr(self._local, "c", None)
+        if c is None:
+            c = self._local.c = self._connect()
+        return c
+
+    def _drop(self):
+        c = getattr(self._local, "c", None)
+        self._local.c = None
+        if c is not None:
+            try:
+                c.close()
+            except Exception:
+                pass
+
+    def run(self, sql: str, args=()) -> int:
+        with self._errors():
+            return Tx(self, self._conn()).run(sql, args)
+
+    def one(self, sql: str, args=()) -> dict | None:
+        with self._errors():
+            return Tx(self, self._conn()).one(sql, args)
+
+    def all(self, sql: str, args=()) -> list[dict]:
+        with self._errors():
+            return Tx(self, self._conn()).all(sql, args)
+
+    def ping(self) -> None:
+        """Raises Unavailable when the database cannot answer."""
+        self.one("SELECT 1 AS ok")
+
+    def close(self) -> None:
+        self._drop()
+
+
+class SqliteDatabase(Database):
+    kind = "sqlite"
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self._errors():
+            self._conn().executescript(_SCHEMA.format(serial="INTEGER PRIMARY KEY AUTOINCREMENT"))
+
+    def _connect(self):
+        c = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
+        c.row_factory = sqlite3.Row
+        c.execute("PRAGMA journal_mode=WAL")
+        c.execute("PRAGMA synchronous=NORMAL")
+        c.execute("PRAGMA busy_timeout=60000")
+        return c
+
+    def _run(self, conn, sql, args):
+        return conn.execute(sql, args)
+
+    def _many(self, conn, sql, rows):
+        conn.executemany(sql, rows)
+
+    def _lock(self, conn, name):
+        pass
+
+    def _notify(self, conn, job_id):
+        pass
+
+    @contextmanager
+    def _errors(self):
+        try:
+            yield
+        except sqlite3.OperationalError as e:
+            if "locked" in str(e) or "unable to open" in str(e) or "disk I/O" in str(e):
+                raise Unavailable("database", f"the job table is unavailable ({e})") from None
+            raise
+
+    @contextmanager
+    def tx(self):
+        with self._errors():
+            c = self._conn()
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                yield Tx(self, c)
+            except BaseException:
+                c.execute("ROLLBACK")
+                raise
+            c.execute("COMMIT")
+
+
+_QMARK = re.compile(r"\?")
+
+
+class PostgresDatabase(Database):
+    kind = "postgresql"
+    skip_locked = " FOR UPDATE SKIP LOCKED"
+    CHANNEL = "tsuya_jobs"
+
+    def __init__(self, url: str, connect_timeout: float = 5.0):
+        super().__init__()
+        import psycopg  # noqa: F401 (fail here, at start, when the extra is missing)
+
+        self.url = url
+        self.connect_timeout = connect_timeout
+        self._sql: dict[str, str] = {}
+        with self.tx() as t:
+            t.lock("schema")
+            for stmt in _SCHEMA.format(serial="BIGSERIAL PRIMARY KEY").split(";"):
+                if stmt.strip():
+                    t.conn.execute(stmt)
+
+    def connect(self, autocommit: bool = True):
+        """A new connection of its own (the change feed LISTENs on one)."""
+        import psycopg
+        from psycopg.rows import dict_row
+
+        try:
+            return psycopg.connect(
+                self.url,
+                autocommit=autocommit,
+                row_factory=dict_row,
+                connect_timeout=max(1, int(self.connect_timeout)),
+            )
+        except psycopg.OperationalError as e:
+            raise Unavailable("database", f"cannot reach PostgreSQL ({_first_line(e)})") from None
+
+    def _connect(self):
+        return self.connect()
+
+    def _q(self, sql: str) -> str:
+        out = self._sql.get(sql)
+        if out is None:
+            out = self._sql[sql] = _QMARK.sub("%s", sql.replace("%", "%%"))
+        return out
+
+    def _run(self, conn, sql, args):
+        return conn.execute(self._q(sql), tuple(args))
+
+    def _many(self, conn, sql, rows):
+        with conn.cursor() as cur:
+            cur.executemany(self._q(sql), list(rows))
+
+    def _lock(self, conn, name):
+        conn.execute("SELECT pg_advisory_xact_lock(%s)", (zlib.crc32(name.encode()),))
+
+    def _notify(self, conn, job_id):
+        conn.execute("SELECT pg_notify(%s, %s)", (self.CHANNEL, job_id))
+
+    @contextmanager
+    def _errors(self):
+        import psycopg
+
+        try:
+            yield
+        except (psycopg.OperationalError, psycopg.InterfaceError) as e:
+            self._drop()  # the next call reconnects
+            raise Unavailable("database", f"cannot reach PostgreSQL ({_first_line(e)})") from None
+
+    @contextmanager
+    def tx(self):
+        with self._errors():
+            c = self._conn()
+            with c.transaction():
+                yield Tx(self, c)
+
+
+def _first_line(e: Exception) -> str:
+    s = str(e).strip().splitlines()
+    return s[0] if s else type(e).__name__
+
+
+def open_database(settings) -> Database:
+    """The job table named by the settings: PostgreSQL at `database_url`, else SQLite."""
+    if settings.database_url:
+        return PostgresDatabase(settings.database_url)
+    return SqliteDatabase(settings.db_path)
+
+
+def is_integrity_error(e: BaseException) -> bool:
+    """A unique-key violation, from either database."""
+    if isinstance(e, sqlite3.IntegrityError):
+        return True
+    try:
+        import psycopg
+    except ImportError:
+        return False
+    return isinstance(e, psycopg.errors.UniqueViolation)
