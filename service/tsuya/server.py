@@ -52,6 +52,7 @@ class State:
         self.loop = None  # tsuya.jobs.loop.Loop
         self.metrics = Metrics(self)
         self.auth = authenticate  # for the editor's routes (web does not import api)
+        self.jobs_enabled = True  # POST /v1/jobs is mounted (the editor offers to submit)
 
     def wake(self) -> None:
         """Dispatch now (a job was just written)."""

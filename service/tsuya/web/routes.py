@@ -158,10 +158,7 @@ def static(name: str):
 @router.get(f"{api}/info", tags=TAGS)
 def info(request: Request):
     st = request.app.state.tsuya
-    jobs = any(
-        getattr(r, "path", None) == "/v1/jobs" and "POST" in getattr(r, "methods", ())
-        for r in request.app.routes
-    )
+    jobs = bool(getattr(st, "jobs_enabled", False))  # the server mounted POST /v1/jobs
     from .. import __version__
 
     return {
