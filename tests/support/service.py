@@ -381,11 +381,15 @@ def wait_state(
 ) -> dict:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        j = c.get(f"/v1/jobs/{job_id}").json()
+        r = c.get(f"/v1/jobs/{job_id}")
+        if r.status_code == 503:  # the job table's database is down for now
+            time.sleep(0.2)
+            continue
+        j = r.json()
         if j["state"] in states:
             return j
         time.sleep(0.1)
-    raise AssertionError(f"job {job_id} not in {states} after {timeout} s: {j}")
+    raise AssertionError(f"job {job_id} not in {states} after {timeout} s: {r.text}")
 
 
 def check_frames(out: Path, manifest: dict, name: str, numbers: list[int]) -> None:
