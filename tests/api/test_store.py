@@ -112,6 +112,7 @@ def test_cancel_and_fail_end_the_job_once(store):
 def test_sent_marks_each_chunk_once_and_counts_waiting(store):
     j = job(store, chunks=[(i,) for i in range(5)])
     batch = store.unsent()
+    assert [b[0] for b in batch] == [j] * 5
     assert store.mark_sent(batch) == batch and store.mark_sent(batch) == []
     assert store.unsent() == []
     n, oldest = store.waiting(time.time() + 1, 2)
