@@ -8,6 +8,11 @@ uniform sampler2D u_bg;
 uniform vec4 u_rect;
 uniform vec4 u_pad;
 uniform float u_bg_scale;
+#ifdef FOOTPRINT_SHAPE
+uniform vec4 u_shape;      // the keys' rotation (cos, sin) and opacity (latlong.glsl)
+#else
+const vec4 u_shape = vec4(1.0, 0.0, 1.0, 0.0);
+#endif
 
 out vec4 o_color;
 
@@ -26,5 +31,5 @@ void main() {
     // Framebuffer row 0 is copied to the face's row 0 (t = 0), so st = FragCoord / size.
     vec3 d = face_dir(u_face, gl_FragCoord.xy / u_size);
     vec2 uv = to_latlong(d);
-    o_color = env_eval(u_hl, u_bg, u_rect, u_pad, u_bg_scale, uv, latlong_derivs(uv));
+    o_color = env_eval(u_hl, u_bg, u_rect, u_pad, u_bg_scale, uv, latlong_derivs(uv), u_shape);
 }

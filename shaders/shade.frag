@@ -4,6 +4,9 @@
 // MASK_TEXTURE, the per-layer constant arrays LAYER_*, and the target index of each
 // AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and
 // TARGET_PNG when the PNG is encoded in this pass (no anti-aliasing).
+// Proxies, footprint shape and lookup AOVs (each absent unless a job uses it):
+// PROXY_CAPSULE with LAYER_CAPSULE (bool array), FOOTPRINT_SHAPE, LOOKUP_AOVS with
+// TARGET_LOOKUP_k / LOOKUP_k (k < 3: a target and the vec4 of lk[] components it holds).
 #include "latlong.glsl"
 #include "color.glsl"
 
@@ -52,6 +55,29 @@ uniform uint u_mask_bits;   // bit i: the faces of this draw carry layer i
 #ifdef MASK_TEXTURE
 uniform sampler2D u_mask_tex[NUM_LAYERS];
 #endif
+// ---- proxies and footprint shape (method/proxies.py, method/latlong.py)
+#ifdef PROXY_CAPSULE
+const bool LAYER_IS_CAPSULE[NUM_LAYERS] = LAYER_CAPSULE;
+uniform vec4 u_capsule[NUM_LAYERS];  // unit segment axis, segment length (v_po units)
+#endif
+#if defined(FOOTPRINT_SHAPE) && defined(ENV_DIRECT)
+uniform vec4 u_shape[NUM_LAYERS];    // the keys' rotation (cos, sin) and opacity
+#define LAYER_SHAPE(i) u_shape[i]
+#else
+#define LAYER_SHAPE(i) vec4(1.0, 0.0, 1.0, 0.0)
+#endif
+
+// The layer's mask: its face bit (per draw) times its mask texture.
+float layer_mask(int i) {
+    float m = 1.0;
+#ifdef MASK_FACES
+    m *= float((u_mask_bits >> uint(i)) & 1u);
+#endif
+#ifdef MASK_TEXTURE
+    m *= texture(u_mask_tex[i], v_uv).r;
+#endif
+    return m;
+}
 #endif
 
 // PSEUDO_MIN (|p - O| / r below this has no direction) and BLEND_MIN (|gamma N* +
@@ -92,6 +118,9 @@ void main() {
 
     vec4 hl = vec4(0.0);
     vec3 nb0 = N;
+#ifdef LOOKUP_AOVS
+    vec3 lk[NUM_LAYERS];  // per layer: (u', v') of R, mask
+#endif
 #if NUM_LAYERS > 0
     for (int i = 0; i < NUM_LAYERS; ++i) {
         vec3 Nb = N;
@@ -99,6 +128,11 @@ void main() {
 #if NUM_PSEUDO > 0
         if (slot >= 0) {
             vec3 po = v_po[slot];
+#ifdef PROXY_CAPSULE
+            // Capsule: v_po is p - a; less the closest point of the segment, per fragment.
+            if (LAYER_IS_CAPSULE[i])
+                po -= clamp(dot(po, u_capsule[i].xyz), 0.0, u_capsule[i].w) * u_capsule[i].xyz;
+#endif
             float l2 = dot(po, po);
             if (l2 > PSEUDO_MIN * PSEUDO_MIN) {
                 vec3 ns = u_view_rot * (po * inversesqrt(l2));
@@ -111,12 +145,10 @@ void main() {
         if (i == 0) nb0 = Nb;
         vec3 R = LAYER_IS_REFLECT[i] ? reflect(I, Nb) : Nb;
         if (LAYER_IS_WORLD[i]) R = u_cam_rot * R;
-        float m = u_intensity[i];
-#ifdef MASK_FACES
-        m *= float((u_mask_bits >> uint(i)) & 1u);
-#endif
-#ifdef MASK_TEXTURE
-        m *= texture(u_mask_tex[i], v_uv).r;
+        float mask = layer_mask(i);
+        float m = u_intensity[i] * mask;
+#ifdef LOOKUP_AOVS
+        lk[i] = vec3(to_latlong(R), mask);
 #endif
         // Derivatives are taken here, in uniform control flow, so the lookup can be
         // skipped where the mask is zero (for face masks the branch is uniform per draw).
@@ -129,7 +161,9 @@ void main() {
         vec2 uv = to_latlong(R);
         vec4 duv = latlong_derivs(uv);
         vec4 h = vec4(0.0);
-        if (m > 0.0) h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, duv);
+        if (m > 0.0)
+            h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_pad[i], u_bg_scale[i], uv, duv,
+                         LAYER_SHAPE(i));
 #endif
         h *= m;
         h.a = min(h.a, 1.0);
@@ -154,6 +188,15 @@ void main() {
 #endif
 #ifdef TARGET_Z
     o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0);
+#endif
+#ifdef TARGET_LOOKUP_0
+    o_target[TARGET_LOOKUP_0] = LOOKUP_0;
+#endif
+#ifdef TARGET_LOOKUP_1
+    o_target[TARGET_LOOKUP_1] = LOOKUP_1;
+#endif
+#ifdef TARGET_LOOKUP_2
+    o_target[TARGET_LOOKUP_2] = LOOKUP_2;
 #endif
 #ifdef TARGET_PNG
     // Without anti-aliasing a covered pixel has alpha 1, so premultiplied is straight:

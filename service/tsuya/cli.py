@@ -141,19 +141,11 @@ def _cmd_keys(a) -> int:
     else:
         rel = [relative((a.view[0], a.view[1]), (a.light[0], a.light[1]))]
     for drx, dry in rel:
-        u, v = path.at(drx, dry)
-        print(
-            json.dumps(
-                {
-                    "drx": drx,
-                    "dry": dry,
-                    "u": round(u, 9),
-                    "v": round(v, 9),
-                    "interpolation": kf.interpolation,
-                    "keys": len(kf.keys),
-                }
-            )
-        )
+        pl = path.placement(drx, dry)
+        out = {"drx": drx, "dry": dry, "u": round(pl.u, 9), "v": round(pl.v, 9)}
+        if path.shaped:
+            out.update(pl.record())
+        print(json.dumps({**out, "interpolation": kf.interpolation, "keys": len(kf.keys)}))
     return 0
 
 

@@ -11,10 +11,27 @@ from __future__ import annotations
 PSEUDO_MIN = 1e-6  # |p - O| / r below this has no direction: fall back to N
 BLEND_MIN = 1e-3  # |gamma N* + (1 - gamma) N| below this has no direction: fall back to N
 
+# ---- proxy shapes (method/proxies.py)
+# A masked region is "nearly flat" when its smallest area-weighted spread (PCA standard
+# deviation) is at most this fraction of the middle one: a disc gives 0, a spherical cap
+# of half-angle 20 degrees about 0.10, a hemisphere 0.5, a closed sphere 1. Godette's
+# irises measure 0.021.
+PROXY_FLAT_RATIO = 0.1
+# A flat region's proxy curves behind it: an eyeball (sphere) or cylinder of radius this
+# many times the region's half extent, so its rim tilts by atan(1 / 2) = 26.6 degrees (a
+# human iris spans about 30 degrees of its eyeball).
+PROXY_FLAT_CURVE = 2.0
+PROXY_AREA_REL = 1e-12  # a region whose area is below this times its extent squared has none
+AXES_ORTHO_TOL = 1e-3  # given ellipsoid axes: |cos| between two of them at most this
+
 # ---- angles and keys (method/angles.py, method/keys.py)
 POLE_EPS = 1e-9  # |d.y| within this of 1 is a pole: ry is undefined there
 ANGLE_EPS = 1e-9  # degrees: keys closer than this are at the same angle
 VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
+# Key `scale` factors (footprint w, h) are checked and clamped to this range: above zero,
+# so a footprint never vanishes (s = du / w), and wide enough for any footprint (0 to 1]
+# to reach the whole lat-long; the scaled footprint is then capped at 1 (one turn).
+KEY_SCALE_RANGE = (1e-2, 1e2)
 
 # ---- half float (EXR, GL targets and textures)
 HALF_MAX = 65504.0  # the largest finite half: values beyond are clamped, never Inf

@@ -13,6 +13,7 @@ import io
 import json
 import time
 from collections import OrderedDict
+from dataclasses import replace
 
 import numpy as np
 
@@ -94,14 +95,17 @@ class LiveRenderer:
         b, rebuilt = self._get(job)
         t1 = time.perf_counter()
         drx, dry = relative(f.view, f.light)
-        keyed = [p.at(drx, dry) for p in job.paths]
-        if positions is not None:
-            keyed = [k if o is None else o for k, o in zip(keyed, positions)]
+        keyed = [p.placement(drx, dry) for p in job.paths]
+        if positions is not None:  # an override moves the highlight; the keyed shape stays
+            keyed = [
+                k if o is None else replace(k, u=float(o[0]), v=float(o[1]))
+                for k, o in zip(keyed, positions)
+            ]
         camera = runner.make_camera(job, f, b.fitted)
         tm = b.fr.render(camera, direction(*f.light), keyed, b.arrays)
         png = b.arrays.png.copy()
         return png, {
-            "positions": [[float(u), float(v)] for u, v in keyed],
+            "positions": [[float(k.u), float(k.v)] for k in keyed],
             "relative": [drx, dry],
             "rebuilt": rebuilt,
             "build_ms": round((t1 - t0) * 1e3, 2),

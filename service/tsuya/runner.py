@@ -25,12 +25,13 @@ from .gl import textures
 from .gl.context import create_context, fingerprint, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
-from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
+from .gl.shade import FrameArrays, FrameRenderer, GpuLayer, Targets, is_data
 from .io import manifest as manifest_io
 from .io.images import read_image, write_exr, write_png
 from .io.meshes import MeshData, load_mesh
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
+from .method.proxies import fit_proxy
 from .sequence import FrameAngles
 from .sequence import frames as job_frames
 from .spec import FaceMask, Job, TextureMask
@@ -188,21 +189,17 @@ def build(
             if isinstance(h.mask, TextureMask)
             else None
         )
-        if h.center == "auto":
-            pts = (
-                mesh.positions[np.unique(mesh.faces[face_mask])]
-                if face_mask is not None
-                else mesh.positions
-            )
-            center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
-        else:
-            center = np.asarray(h.center, dtype=np.float64)
-        prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))
+        spec, sub = h.proxy_spec()
+        # bones: the VRM humanoid's rest pose, where the mesh loader provides them.
+        field = f"{f}.{sub}" if sub else f
+        bones = getattr(mesh, "bones", None)
+        proxy = fit_proxy(mesh.positions, mesh.faces, face_mask, spec, bones, mesh.normals, field)
+        prepared.append((h, hl_img, bg_img, face_mask, mask_img, proxy))
     base = _base_mode(job, mesh)
     ctx = renderer.ctx
     layers = []
     try:
-        for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
+        for (h, hl_img, bg_img, face_mask, mask_img, proxy), path in zip(prepared, job.paths):
             hl_tex, pad = textures.upload_highlight(ctx, hl_img)
             bg_tex = (
                 textures.upload(ctx, bg_img, repeat_x=True)
@@ -211,7 +208,18 @@ def build(
             )
             env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
             layers.append(
-                GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
+                GpuLayer(
+                    env,
+                    proxy,
+                    h.gamma,
+                    h.intensity,
+                    h.lookup,
+                    h.space,
+                    face_mask,
+                    mask_img,
+                    shaped=path.turns,
+                    name=h.name,
+                )
             )
         return _frame_renderer(job, renderer, mesh, fitted, layers, base)
     except BaseException:
@@ -284,14 +292,16 @@ def cube_face_size(job: Job) -> tuple[int, dict | None]:
 
 
 def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[str], list[str]]:
-    """(H, W, C) pixels, channel names and formats of an EXR frame."""
+    """(H, W, C) pixels, channel names and formats of an EXR frame. A layer AOV
+    (`<layer>.u`, `.v`, `.mask`) is one float channel of that name."""
     chans, fmts, parts = [], [], []
     for n in names:
         a = arrays.exr[n]
-        k = len(CHANNELS[n])
+        names_n = CHANNELS.get(n, [n])
+        k = len(names_n)
         parts.append(a[..., :k])
-        chans += CHANNELS[n]
-        fmts += ["float" if n in DATA_AOVS else "half"] * k
+        chans += names_n
+        fmts += ["float" if is_data(n) else "half"] * k
     dt = np.float16 if all(f == "half" for f in fmts) else np.float32
     if len(parts) == 1 and parts[0].dtype == dt and parts[0].flags.c_contiguous:
         return parts[0], chans, fmts  # beauty alone: the readback array itself, no copy
@@ -372,7 +382,7 @@ def render_job(
     t_start = time.perf_counter()
     fr, fitted, mesh = build(job, renderer)
     try:
-        names = fr.target_names
+        names = fr.exr_names
         spec_json = sp.model_dump_json()
         # Two readback slots: the writer thread encodes one frame while the next renders.
         pool = [fr.new_arrays(), fr.new_arrays()]
@@ -398,10 +408,11 @@ def render_job(
                     finish(slot)
                     camera = make_camera(job, f, fitted)
                     drx, dry = relative(f.view, f.light)
-                    positions = [path.at(drx, dry) for path in job.paths]
-                    tm = fr.render(camera, direction(*f.light), positions, pool[slot])
+                    places = [path.placement(drx, dry) for path in job.paths]
+                    tm = fr.render(camera, direction(*f.light), places, pool[slot])
                     number = sp.outputs.first_frame + f.index
-                    hl = {h.name: list(positions[i]) for i, h in enumerate(sp.highlights)}
+                    hl = {h.name: list(places[i].position) for i, h in enumerate(sp.highlights)}
+                    shapes = {h.name: places[i].record() for i, h in enumerate(sp.highlights)}
                     meta = {
                         "tsuya:job": spec_json,
                         "tsuya:renderer": renderer.fingerprint,
@@ -411,12 +422,15 @@ def render_job(
                         "tsuya:highlights": json.dumps(hl),
                         "Software": f"tsuya {__version__}",
                     }
+                    if any(p.shaped for p in job.paths):
+                        meta["tsuya:shapes"] = json.dumps(shapes)
                     rec = {
                         "frame": number,
                         "view": list(f.view),
                         "light": list(f.light),
                         "relative": [drx, dry],
                         "highlights": hl,
+                        "shapes": shapes,
                         "timings_ms": {
                             "env": round(tm.env_ms, 3),
                             "draw": round(tm.draw_ms, 3),
@@ -460,6 +474,7 @@ def render_job(
                     "closed": fr.closed,
                 },
                 "env": _env_record(sp, fr),
+                "proxies": {lay.name: lay.pseudo.record() for lay in fr.layers},
                 "frames": records,
             },
             {

@@ -9,6 +9,7 @@ the reason.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -22,6 +23,7 @@ from pydantic import (
     model_validator,
 )
 
+from .constants import KEY_SCALE_RANGE
 from .errors import SpecError
 from .method.angles import relative
 from .method.keys import MODES, HighlightPath, KeyConflict
@@ -33,6 +35,9 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Color3 = tuple[Finite, Finite, Finite]
 Color4 = tuple[Finite, Finite, Finite, Finite]
+KeyScale = Annotated[
+    float, Field(ge=KEY_SCALE_RANGE[0], le=KEY_SCALE_RANGE[1], allow_inf_nan=False)
+]
 
 
 class Strict(BaseModel):
@@ -57,6 +62,17 @@ class Key(Strict):
     light: Angles
     u: Finite = Field(description="highlight centre, lat-long x (may pass 1 to cross the edge)")
     v: Finite = Field(description="highlight centre, lat-long y (0 top)")
+    # Footprint shape: each is optional; a channel is interpolated over the keys that set
+    # it (none: the default). See KeyFile.shape_by for the angle they follow.
+    scale: tuple[KeyScale, KeyScale] | None = Field(
+        None, description="footprint [w, h] factors (clamped to KEY_SCALE_RANGE); default [1, 1]"
+    )
+    rotation: Finite | None = Field(
+        None,
+        description="footprint rotation, degrees, counter-clockwise as the lat-long image "
+        "is displayed (periodic, like u); default 0",
+    )
+    opacity: Unit | None = Field(None, description="highlight opacity in [0, 1]; default 1")
 
 
 class KeyFile(Strict):
@@ -65,6 +81,11 @@ class KeyFile(Strict):
     version: Literal[1] = KEYS_VERSION
     interpolation: Literal["step", "linear", "smooth"] = "smooth"
     v_range: tuple[Unit, Unit] = (0.0, 1.0)
+    shape_by: Literal["dry", "drx"] = Field(
+        "dry",
+        description="the relative rotation that the keys' scale, rotation and opacity "
+        "follow: dry (as u does; a turntable or a light going round) or drx (as v does)",
+    )
     keys: list[Key] = Field(default_factory=list, max_length=100_000)
 
     @field_validator("v_range")
@@ -77,6 +98,16 @@ class KeyFile(Strict):
     def path(self, fixed: tuple[float, float]) -> HighlightPath:
         """The interpolated highlight path; raises ValueError on conflicting keys."""
         rel = [relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in self.keys]
+        labels = [f"keys[{i}]" for i in range(len(self.keys))]
+        by = 1 if self.shape_by == "dry" else 0
+
+        def channel(name):
+            ks = [i for i, k in enumerate(self.keys) if getattr(k, name) is not None]
+            if not ks:
+                return None
+            vals = [getattr(self.keys[i], name) for i in ks]
+            return [rel[i][by] for i in ks], vals, [labels[i] for i in ks]
+
         return HighlightPath(
             dry=[r[1] for r in rel],
             u=[k.u for k in self.keys],
@@ -85,7 +116,11 @@ class KeyFile(Strict):
             mode=self.interpolation,
             v_range=self.v_range,
             fixed=fixed,
-            labels=[f"keys[{i}]" for i in range(len(self.keys))],
+            labels=labels,
+            shape_by=self.shape_by,
+            scale=channel("scale"),
+            rotation=channel("rotation"),
+            opacity=channel("opacity"),
         )
 
 
@@ -124,8 +159,48 @@ class Background(Strict):
     intensity: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
 
 
+Point = tuple[Finite, Finite, Finite]
+BoneName = Annotated[str, Field(min_length=1, max_length=200, description="a humanoid bone")]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class SphereProxy(Strict):
+    """The paper's pseudo normals N* = normalize(p - O). center `auto`: the bounding-box
+    centre of the masked faces, or, for a nearly flat region (an iris, a decal), an
+    eyeball behind it (tsuya.method.proxies)."""
+
+    kind: Literal["sphere"]
+    center: Literal["auto"] | Point | BoneName = "auto"
+
+
+class EllipsoidProxy(Strict):
+    """N* is the ellipsoid's normal (the gradient of its quadric). Parts left `auto` are
+    fitted by PCA of the masked faces (axes by decreasing extent; radii the half extents)."""
+
+    kind: Literal["ellipsoid"]
+    center: Literal["auto"] | Point | BoneName = "auto"
+    radii: Literal["auto"] | tuple[Positive, Positive, Positive] = "auto"
+    axes: Literal["auto"] | tuple[Point, Point, Point] = Field(
+        "auto", description="three perpendicular directions, radius i along axis i"
+    )
+
+
+class CapsuleProxy(Strict):
+    """N* = p minus its closest point on the segment (ponytails, twin tails, strands).
+    segment `auto`: along the masked faces' longest PCA axis (behind a flat hair card)."""
+
+    kind: Literal["capsule"]
+    segment: Literal["auto"] | tuple[Point | BoneName, Point | BoneName] = "auto"
+    radius: Literal["auto"] | Positive = Field(
+        "auto", description="with segment auto: where the caps begin (flat: the curvature)"
+    )
+
+
+ProxySpec = Annotated[SphereProxy | EllipsoidProxy | CapsuleProxy, Field(discriminator="kind")]
+
+
 class HighlightLayer(Strict):
-    """One painted highlight: its texture, footprint, keys, pseudo-normal centre and mask."""
+    """One painted highlight: its texture, footprint, keys, pseudo-normal proxy and mask."""
 
     name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
@@ -137,16 +212,32 @@ class HighlightLayer(Strict):
         (0.5, 0.5), description="(u, v) used when there are no keys"
     )
     keys: str | KeyFile | None = Field(None, description="key file path, or the key file inline")
-    center: Literal["auto"] | tuple[Finite, Finite, Finite] = Field(
+    center: Literal["auto"] | Point | BoneName = Field(
         "auto",
-        description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces",
+        description="pseudo-normal centre O in mesh coordinates or a bone name; auto = bbox "
+        "centre of the masked faces (an eyeball behind a flat region); short for "
+        'proxy {"kind": "sphere", "center": ...}',
     )
+    proxy: ProxySpec | None = Field(None, description="pseudo-normal proxy shape")
     gamma: Unit = 1.0
     intensity: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 1.0
     lookup: Literal["reflect", "normal"] = "reflect"
     space: Literal["view", "world"] = "view"
     mask: FaceMask | TextureMask | None = None
     background: Background = Background()
+
+    @model_validator(mode="after")
+    def _one_centre(self):
+        if self.proxy is not None and self.center != "auto":
+            raise ValueError("give the centre in proxy (center is short for a sphere proxy)")
+        return self
+
+    def proxy_spec(self) -> tuple[dict, str]:
+        """The proxy as a mapping for method.proxies.fit_proxy, and the field its parts
+        are named under ("proxy", or "" when `center` stands for a sphere)."""
+        if self.proxy is None:
+            return {"kind": "sphere", "center": self.center}, ""
+        return self.proxy.model_dump(), "proxy"
 
 
 class CelSpec(Strict):
@@ -263,11 +354,26 @@ class AASpec(Strict):
 
 
 AOVS = ("diffuse", "highlight", "N", "Nb", "Z")
+LAYER_AOVS = ("u", "v", "mask")  # per layer, named <layer>.u etc. (see gl.shade)
 
 
 class ExrOut(Strict):
-    aovs: list[Literal["diffuse", "highlight", "N", "Nb", "Z"]] = Field(default_factory=list)
+    aovs: list[str] = Field(
+        default_factory=list,
+        description="extra EXR passes: diffuse, highlight, N, Nb, Z, and per layer "
+        "`<layer>.u`, `<layer>.v` (the lat-long lookup of R) and `<layer>.mask` (float)",
+    )
     compression: Literal["zip", "piz", "none"] = "zip"
+
+    @field_validator("aovs")
+    @classmethod
+    def _known(cls, aovs):
+        for a in aovs:
+            if a not in AOVS and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*\.(u|v|mask)", a):
+                raise ValueError(
+                    f"unknown AOV {a!r}: use {', '.join(AOVS)} or <layer>.u, <layer>.v, <layer>.mask"
+                )
+        return aovs
 
 
 class PngOut(Strict):
@@ -313,6 +419,13 @@ class JobSpec(Strict):
                 )
         if self.outputs.exr is None and self.outputs.png is None:
             raise SpecError("outputs", "ask for exr, png or both")
+        for i, a in enumerate(self.outputs.exr.aovs if self.outputs.exr else []):
+            layer = a.rsplit(".", 1)[0] if "." in a else None
+            if layer is not None and layer not in names:
+                raise SpecError(
+                    f"outputs.exr.aovs[{i}]",
+                    f"no highlight layer {layer!r} (layers: {', '.join(names) or 'none'})",
+                )
         return self
 
     def frame_count(self) -> int:

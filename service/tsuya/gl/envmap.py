@@ -5,9 +5,10 @@ half-float target, copied into a GL buffer with `read_into` and from there into 
 with `cube.write` (the copy stays on the GPU). Then mipmaps, where the lookup minifies
 the cube (cubesize.needs_mipmaps); sampled seamlessly.
 
-When only the keyed position moved, Env changed only where the highlight was or now is:
+When only the keyed placement moved, Env changed only where the highlight was or now is:
 those texels (a conservative box per face, found by projecting the two footprints onto
-the faces) are re-rendered under a scissor and written back; the rest of the cube stays.
+the faces, turned by the keys' rotation) are re-rendered under a scissor and written
+back; the rest of the cube stays.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
+from ..method.keys import Placement, placement_of
 from ..method.latlong import from_latlong
 from .context import finisher
 from .programs import Programs
@@ -39,13 +41,17 @@ def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return face, (sc / ma + 1.0) / 2.0, (tc / ma + 1.0) / 2.0
 
 
-def footprint_boxes(rect, pad, size: int) -> dict[int, tuple[int, int, int, int]]:
+def footprint_boxes(
+    rect, pad, size: int, rotation: float = 0.0
+) -> dict[int, tuple[int, int, int, int]]:
     """Per face, the texel box (x0, y0, x1, y1) that a highlight at `rect` (u, v, w, h)
-    can touch, with its transparent border (`pad` as in LayerEnv).
+    turned by `rotation` degrees (method.latlong) can touch, with its transparent border
+    (`pad` as in LayerEnv).
 
     The footprint is sampled on a grid at most about a texel apart (up to _MAX_GRID per
     side); each box grows by twice the grid spacing (the most a face's extent can lie
-    between two samples, where the footprint crosses onto another face) plus a margin."""
+    between two samples, where the footprint crosses onto another face) plus a margin.
+    A rotation keeps the spacing (it turns the plane where u' and v' degrees are equal)."""
     u, v, w, h = rect
     # The padded texture spans s in [-ox/sx, (1 - ox)/sx]: a footprint 1/sx times wider, centred.
     ws, hs = w / pad[0], h / pad[1]
@@ -54,9 +60,17 @@ def footprint_boxes(rect, pad, size: int) -> dict[int, tuple[int, int, int, int]
     nv = int(np.clip(np.ceil(hs * 180.0 / texel), 8, _MAX_GRID)) + 1
     step = max(ws * 360.0 / (nu - 1), hs * 180.0 / (nv - 1))
     margin = int(np.ceil(2.0 * step / texel)) + _MARGIN
-    uu = np.linspace(u - ws / 2, u + ws / 2, nu)
-    vv = np.clip(np.linspace(v - hs / 2, v + hs / 2, nv), 0.0, 1.0)
-    U, V = np.meshgrid(uu, vv)
+    if rotation == 0.0:
+        uu = np.linspace(u - ws / 2, u + ws / 2, nu)
+        vv = np.clip(np.linspace(v - hs / 2, v + hs / 2, nv), 0.0, 1.0)
+        U, V = np.meshgrid(uu, vv)
+    else:
+        # Texture-frame offsets (xt = 2 du, yt = dv) turned back into lat-long offsets.
+        XT, YT = np.meshgrid(np.linspace(-ws, ws, nu), np.linspace(-hs / 2, hs / 2, nv))
+        r = np.radians(rotation)
+        c, sn = np.cos(r), np.sin(r)
+        U = u + (c * XT + sn * YT) / 2.0
+        V = np.clip(v - sn * XT + c * YT, 0.0, 1.0)
     face, s, t = face_coords(from_latlong(U.ravel(), V.ravel()))
     boxes = {}
     for f in range(6):
@@ -85,8 +99,19 @@ class LayerEnv:
         self.footprint = footprint
         self.bg_scale = bg_scale
 
-    def rect(self, position: tuple[float, float]) -> tuple[float, float, float, float]:
-        return (position[0], position[1], self.footprint[0], self.footprint[1])
+    def rect(self, position) -> tuple[float, float, float, float]:
+        """(u, v, w, h) of a Placement (or a (u, v) pair): w, h the scaled footprint."""
+        pl = placement_of(position)
+        w, h = pl.footprint(self.footprint)
+        return (pl.u, pl.v, w, h)
+
+    @staticmethod
+    def shape(position) -> tuple[float, float, float, float]:
+        """(cos, sin) of a Placement's rotation and its opacity: the `u_shape` uniform of
+        the shaped-footprint shaders (FOOTPRINT_SHAPE)."""
+        pl = placement_of(position)
+        r = np.radians(pl.rotation)
+        return (float(np.cos(r)), float(np.sin(r)), float(pl.opacity), 0.0)
 
     def release(self):
         self.hl_tex.release()
@@ -103,8 +128,10 @@ class CubeBuilder:
         size: int,
         layers: int,
         mipmaps: bool = True,
+        shaped: bool = False,
     ):
         self.ctx = ctx
+        self.shaped = shaped  # rotation and opacity keys: the FOOTPRINT_SHAPE variant
         self.size = size
         self.mipmaps = mipmaps
         self._filter = (
@@ -113,7 +140,9 @@ class CubeBuilder:
             else (moderngl.LINEAR, moderngl.LINEAR)
         )
         self._finish = finisher(ctx)
-        self.prog = programs.get("fullscreen.vert", "cube_face.frag")
+        self.prog = programs.get(
+            "fullscreen.vert", "cube_face.frag", {"FOOTPRINT_SHAPE": True} if shaped else None
+        )
         self.vao = ctx.vertex_array(self.prog, [])
         self.face_tex = ctx.texture((size, size), 4, dtype="f2")
         self.fbo = ctx.framebuffer(color_attachments=[self.face_tex])
@@ -129,14 +158,20 @@ class CubeBuilder:
         self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
         self.partial = True  # update only what the moved highlight touches
 
-    def update(self, i: int, env: LayerEnv, position: tuple[float, float]) -> bool:
-        """Make cube i show `env` at `position`; False if it already did."""
-        key = (id(env), float(position[0]), float(position[1]))
+    def update(self, i: int, env: LayerEnv, position: Placement | tuple[float, float]) -> bool:
+        """Make cube i show `env` at `position` (a Placement or (u, v)); False if it
+        already did."""
+        pl = placement_of(position)
+        if pl.turned and not self.shaped:
+            raise ValueError("a rotated or faded footprint needs a CubeBuilder(shaped=True)")
+        key = (id(env), pl)
         old = self._built[i]
         if old == key:
             return False
         full = (0, 0, self.size, self.size)
-        here = footprint_boxes(env.rect(key[1:]), env.pad, self.size) if self.partial else None
+        here = (
+            footprint_boxes(env.rect(pl), env.pad, self.size, pl.rotation) if self.partial else None
+        )
         if old is not None and old[0] == key[0] and self.partial:
             boxes = dict(self._boxes[i])  # where the highlight was
             for f, b in here.items():
@@ -151,7 +186,9 @@ class CubeBuilder:
         p["u_hl"] = 0
         p["u_bg"] = 1
         p["u_size"] = float(self.size)
-        p["u_rect"] = env.rect(position)
+        p["u_rect"] = env.rect(pl)
+        if self.shaped:
+            p["u_shape"] = env.shape(pl)
         p["u_pad"] = env.pad
         p["u_bg_scale"] = env.bg_scale
         self.fbo.use()

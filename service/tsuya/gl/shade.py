@@ -2,9 +2,14 @@
 
 `FrameRenderer` uploads the mesh and textures once per job, compiles the one shader
 variant the job needs (no AOV target that was not asked for, no cube pass in direct mode,
-no pseudo-normal attribute for a layer with gamma = 0), and per frame: updates the cube
-maps whose layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back
-into caller-owned, preallocated numpy arrays.
+no pseudo-normal attribute for a layer with gamma = 0, no capsule, footprint-shape or
+lookup-AOV code unless a layer uses it), and per frame: updates the cube maps whose
+layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back into
+caller-owned, preallocated numpy arrays.
+
+Per-layer lookup AOVs (`<layer>.u`, `<layer>.v`, `<layer>.mask`, float) are packed four
+to a float RGBA target (`lookup0`, `lookup1`, ...); `FrameArrays.exr` holds a view of
+each in its own name.
 """
 
 from __future__ import annotations
@@ -16,8 +21,10 @@ import moderngl
 import numpy as np
 
 from ..cubesize import needs_mipmaps
+from ..errors import SpecError
 from ..method.frame import Camera, Cel
-from ..method.normals import pseudo_offsets
+from ..method.keys import Placement, placement_of
+from ..method.proxies import CapsuleProxy, Proxy, as_proxy, gl_capsule, gl_offsets
 from . import culling, textures
 from .context import finisher
 from .envmap import CubeBuilder, LayerEnv
@@ -26,6 +33,13 @@ from .programs import Programs
 COLOR_AOVS = ("diffuse", "highlight")
 DATA_AOVS = ("N", "Nb", "Z")
 AOV_COMPONENTS = {"beauty": 4, "diffuse": 4, "highlight": 4, "N": 4, "Nb": 4, "Z": 1}
+LAYER_AOVS = ("u", "v", "mask")  # `<layer>.u` ...: the lat-long lookup of R and the mask
+_LOOKUP_COMPONENT = {"u": "x", "v": "y", "mask": "z"}  # in the shader's lk[i]
+
+
+def is_data(name: str) -> bool:
+    """A data target or AOV (float, one sample per pixel, never averaged)."""
+    return name in DATA_AOVS or name.startswith("lookup") or "." in name
 
 
 @dataclass
@@ -33,13 +47,19 @@ class GpuLayer:
     """A highlight layer's per-job data as the GPU pass needs it."""
 
     env: LayerEnv
-    center: np.ndarray  # O, (3,) float64 mesh coordinates
+    center: np.ndarray | Proxy  # the pseudo-normal proxy, or O (3,) float64 for a sphere
     gamma: float
     intensity: float
     lookup: str  # "reflect" | "normal"
     space: str  # "view" | "world"
     face_mask: np.ndarray | None = None  # (m,) bool
     mask_image: np.ndarray | None = None  # (H, W, 1) float32, sampled with mesh UVs
+    shaped: bool = False  # its keys rotate or fade the footprint (FOOTPRINT_SHAPE)
+    name: str = "highlight"  # names its lookup AOVs (`<name>.u` ...)
+
+    @property
+    def pseudo(self) -> Proxy:
+        return as_proxy(self.center)
 
 
 @dataclass
@@ -112,7 +132,9 @@ class FrameRenderer:
             if env_mode == "cube" and layers:
                 if mipmaps is None:
                     mipmaps = needs_mipmaps(face_size, min(self.shade_size))
-                self.cubes = CubeBuilder(ctx, programs, face_size, len(layers), mipmaps)
+                self.cubes = CubeBuilder(
+                    ctx, programs, face_size, len(layers), mipmaps, self.shaped
+                )
         except BaseException:
             self._release_own()  # the layers' textures stay the caller's to release
             raise
@@ -134,7 +156,11 @@ class FrameRenderer:
         for name in ("diffuse", "highlight", "N", "Nb", "Z"):
             if t.exr and name in t.aovs:
                 self.aov_index[name] = 1 + len(self.aov_index)
+        self.exr_names = ["beauty", *self.aov_index]
+        lookups = self._lookup_targets()
         self.target_names = ["beauty", *self.aov_index]
+        self.shaped = any(x.shaped for x in L)
+        capsule = [isinstance(x.pseudo, CapsuleProxy) and x.gamma > 0.0 for x in L]
         # Without anti-aliasing the frame pass encodes the PNG itself (no resolve pass).
         self.png_in_shade = t.aa == "none" and bool(t.png_bits)
         self.base = base
@@ -150,16 +176,57 @@ class FrameRenderer:
             "BASE_VERTEX": base == "vertex",
             "MASK_FACES": any(x.face_mask is not None for x in L),
             "MASK_TEXTURE": any(x.mask_image is not None for x in L),
+            "PROXY_CAPSULE": any(capsule),
+            "FOOTPRINT_SHAPE": self.shaped and self.env_mode == "direct",
+            "LOOKUP_AOVS": bool(lookups),
         }
         if L:
             b = lambda xs: "bool[](" + ",".join("true" if x else "false" for x in xs) + ")"
             d["LAYER_REFLECT"] = b([x.lookup == "reflect" for x in L])
             d["LAYER_WORLD"] = b([x.space == "world" for x in L])
             d["LAYER_PSLOT"] = "int[](" + ",".join(str(s) for s in self.pslot) + ")"
+            if any(capsule):
+                d["LAYER_CAPSULE"] = b(capsule)
         for name, idx in self.aov_index.items():
-            d["TARGET_" + name.upper()] = idx
+            if name.startswith("lookup"):
+                k = name.removeprefix("lookup")
+                d["TARGET_LOOKUP_" + k] = idx
+                d["LOOKUP_" + k] = lookups[name]
+            else:
+                d["TARGET_" + name.upper()] = idx
+        limit = int(self.ctx.info["GL_MAX_DRAW_BUFFERS"])
+        if d["NUM_TARGETS"] > limit:
+            raise SpecError(
+                "outputs.exr.aovs",
+                f"{d['NUM_TARGETS']} render targets needed (beauty, AOVs, layer AOVs packed "
+                f"four to a target{', PNG' if self.png_in_shade else ''}), but this GPU "
+                f"draws to at most {limit}: ask for fewer AOVs",
+            )
         self.defines = d
         self.prog = self.programs.get("shade.vert", "shade.frag", d)
+
+    def _lookup_targets(self) -> dict[str, str]:
+        """Pack the layer AOVs asked for (in layer order, then u, v, mask) four to a target:
+        adds `lookupK` targets to aov_index and their names to exr_names; returns each
+        target's GLSL vec4 of lk[] components. self.lookup_slots: AOV -> (target, channel)."""
+        t, L = self.targets, self.layers
+        want = [
+            (f"{lay.name}.{w}", i, w)
+            for i, lay in enumerate(L)
+            for w in LAYER_AOVS
+            if t.exr and f"{lay.name}.{w}" in t.aovs
+        ]
+        self.lookup_slots: dict[str, tuple[str, int]] = {}
+        out = {}
+        for k in range(0, len(want), 4):
+            tname = f"lookup{k // 4}"
+            self.aov_index[tname] = 1 + len(self.aov_index)
+            parts = [f"lk[{i}].{_LOOKUP_COMPONENT[w]}" for _, i, w in want[k : k + 4]]
+            out[tname] = "vec4(" + ",".join(parts + ["0.0"] * (4 - len(parts))) + ")"
+            for c, (n, _, _) in enumerate(want[k : k + 4]):
+                self.lookup_slots[n] = (tname, c)
+                self.exr_names.append(n)
+        return out
 
     def _buffer(self, data: np.ndarray) -> moderngl.Buffer:
         buf = self.ctx.buffer(np.ascontiguousarray(data).tobytes())
@@ -183,7 +250,7 @@ class FrameRenderer:
             content.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
         for i, lay in enumerate(L):
             if self.pslot[i] >= 0:
-                po = pseudo_offsets(mesh.positions, lay.center, radius)
+                po = gl_offsets(lay.pseudo, mesh.positions, radius)
                 content.append((self._buffer(po), "3f", f"in_po{self.pslot[i]}"))
         faces = np.asarray(mesh.faces, dtype=np.uint32)
         self.n_faces = len(faces)
@@ -230,9 +297,10 @@ class FrameRenderer:
         k = t.samples if t.aa == "ssaa" else 1
         ms = t.samples if t.aa == "msaa" else 0
         self.shade_size = (t.width * k, t.height * k)
-        fmt = lambda n: "f4" if n in DATA_AOVS or (n == "beauty" and self._beauty_f4) else "f2"
+        fmt = lambda n: "f4" if is_data(n) or (n == "beauty" and self._beauty_f4) else "f2"
+        comps = lambda n: AOV_COMPONENTS.get(n, 4)  # lookupK: four packed channels
         self.shade_texs = [
-            self._texture(ctx.texture(self.shade_size, AOV_COMPONENTS[n], samples=ms, dtype=fmt(n)))
+            self._texture(ctx.texture(self.shade_size, comps(n), samples=ms, dtype=fmt(n)))
             for n in self.target_names
         ]
         png_dtype = "f1" if t.png_bits == 8 else "f4"
@@ -251,7 +319,7 @@ class FrameRenderer:
             outs = []
             if aa and t.exr:
                 self.res_texs = [
-                    self._texture(ctx.texture((t.width, t.height), AOV_COMPONENTS[n], dtype=fmt(n)))
+                    self._texture(ctx.texture((t.width, t.height), comps(n), dtype=fmt(n)))
                     for n in self.target_names
                 ]
                 outs += self.res_texs
@@ -261,7 +329,7 @@ class FrameRenderer:
             d = {
                 "NUM_SRC": len(self.target_names),
                 "SRC_IS_DATA": "bool[]("
-                + ",".join("true" if n in DATA_AOVS else "false" for n in self.target_names)
+                + ",".join("true" if is_data(n) else "false" for n in self.target_names)
                 + ")",
                 "MSAA": ms if ms else None,
                 "SSAA": k if k > 1 else None,
@@ -291,12 +359,10 @@ class FrameRenderer:
         out = FrameArrays()
         if t.exr:
             for n in self.target_names:
-                dt = (
-                    np.float32
-                    if n in DATA_AOVS or (n == "beauty" and self._beauty_f4)
-                    else np.float16
-                )
-                out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS[n]), dtype=dt)
+                dt = np.float32 if is_data(n) or (n == "beauty" and self._beauty_f4) else np.float16
+                out.exr[n] = np.empty((t.height, t.width, AOV_COMPONENTS.get(n, 4)), dtype=dt)
+            for n, (tname, c) in self.lookup_slots.items():
+                out.exr[n] = out.exr[tname][..., c : c + 1]  # a view: filled by the readback
         if t.png_bits:
             out.png = np.empty(
                 (t.height, t.width, 4), dtype=np.uint8 if t.png_bits == 8 else np.float32
@@ -319,16 +385,23 @@ class FrameRenderer:
         self,
         camera: Camera,
         light_world: np.ndarray,
-        positions: list[tuple[float, float]],
+        positions: list[Placement | tuple[float, float]],
         out: FrameArrays,
     ) -> Timings:
-        """Draw one frame into `out`. positions: each layer's (u, v) this frame."""
+        """Draw one frame into `out`. positions: each layer's Placement (or plain (u, v))
+        this frame."""
         ctx, L = self.ctx, self.layers
+        places = [placement_of(p) for p in positions]
+        for i, pl in enumerate(places):
+            if pl.turned and not L[i].shaped:
+                raise ValueError(
+                    f"layer {i} was built without a shaped footprint (GpuLayer.shaped)"
+                )
         tm = Timings()
         t0 = time.perf_counter()
         if self.cubes is not None:
             for i, lay in enumerate(L):
-                if self.cubes.update(i, lay.env, positions[i]):
+                if self.cubes.update(i, lay.env, places[i]):
                     tm.cube_rebuilds += 1
         t1 = time.perf_counter()
         tm.env_ms = (t1 - t0) * 1e3
@@ -355,6 +428,14 @@ class FrameRenderer:
         if L:
             self._set("u_gamma", np.array([x.gamma for x in L], np.float32))
             self._set("u_intensity", np.array([x.intensity for x in L], np.float32))
+            if self.defines["PROXY_CAPSULE"]:
+                caps = [
+                    gl_capsule(x.pseudo, self.radius)
+                    if isinstance(x.pseudo, CapsuleProxy)
+                    else (0.0, 0.0, 0.0, 0.0)
+                    for x in L
+                ]
+                self._set("u_capsule", np.array(caps, np.float32))
             u = self.layer_units
             if self.cubes is not None:
                 for i in range(len(L)):
@@ -369,8 +450,10 @@ class FrameRenderer:
                 self._set("u_bg", np.arange(u + 1, u + 2 * len(L), 2, dtype=np.int32))
                 self._set(
                     "u_rect",
-                    np.array([lay.env.rect(positions[i]) for i, lay in enumerate(L)], np.float32),
+                    np.array([lay.env.rect(places[i]) for i, lay in enumerate(L)], np.float32),
                 )
+                if self.defines["FOOTPRINT_SHAPE"]:
+                    self._set("u_shape", np.array([LayerEnv.shape(p) for p in places], np.float32))
                 self._set("u_pad", np.array([lay.env.pad for lay in L], np.float32))
                 self._set("u_bg_scale", np.array([lay.env.bg_scale for lay in L], np.float32))
                 u += 2 * len(L)

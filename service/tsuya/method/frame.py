@@ -15,6 +15,7 @@ import numpy as np
 
 from .angles import direction, rotation
 from .latlong import Environment
+from .proxies import Proxy
 
 
 @dataclass
@@ -121,7 +122,7 @@ class Layer:
     """One highlight layer at one frame: its environment and how it maps onto the mesh."""
 
     env: Environment
-    center: np.ndarray  # O, (3,) float64 world
+    center: np.ndarray | Proxy  # the pseudo-normal proxy, or O (3,) float64 world: a sphere
     gamma: float = 1.0
     intensity: float = 1.0
     lookup: str = "reflect"  # or "normal" (lit-sphere / matcap)

@@ -6,15 +6,22 @@ Modes: `step` (hold the last key, cyclically), `linear`, `smooth` (periodic
 monotone cubic Hermite with Fritsch-Carlson/Butland tangents, the PCHIP rule: no
 overshoot). u is periodic in value (taken modulo 1; the closing segment goes to
 `u_first + round(u_last - u_first)`); v is clamped to `v_range`.
+
+Keys may also shape the footprint (`Placement`): `scale` (w, h factors) and `opacity`
+are clamped like v (to KEY_SCALE_RANGE and [0, 1]); `rotation` (degrees) is periodic like
+u (period 360, the closing segment the shorter way round). Each follows one relative
+angle (`shape_by`: "dry", as u does, or "drx") over the keys that set it; a channel no
+key sets keeps its default (scale 1, rotation 0, opacity 1).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import ANGLE_EPS, VALUE_EPS
+from ..constants import ANGLE_EPS, KEY_SCALE_RANGE, VALUE_EPS
 from .angles import wrap
 
 MODES = ("step", "linear", "smooth")
@@ -32,8 +39,8 @@ class Curve:
     """One periodic key curve y(angle).
 
     x: (n,) key angles in degrees (any range; taken modulo 360).
-    y: (n,) key values. periodic_value: y is a position modulo 1 (u).
-    labels: (n,) names for error messages (e.g. "keys[3]").
+    y: (n,) key values. periodic_value: y is periodic with period `period` (u: 1,
+    rotation: 360 degrees). labels: (n,) names for error messages (e.g. "keys[3]").
     """
 
     def __init__(
@@ -45,6 +52,7 @@ class Curve:
         labels: Sequence[str] | None = None,
         angle_name: str = "angle",
         value_name: str = "value",
+        period: float = 1.0,
     ):
         if mode not in MODES:
             raise ValueError(f"interpolation must be one of {', '.join(MODES)}, not {mode!r}")
@@ -61,6 +69,7 @@ class Curve:
         labels = [labels[i] for i in order]
         self.mode = mode
         self.periodic_value = periodic_value
+        self.period = float(period)
         self.x, self.y = self._merge(x, y, labels, angle_name, value_name)
         self._prepare()
 
@@ -98,7 +107,10 @@ class Curve:
         n = len(self.x)
         if n < 2:
             return
-        close = self.y[0] + (np.round(self.y[-1] - self.y[0]) if self.periodic_value else 0.0)
+        P = self.period
+        close = self.y[0] + (
+            P * np.round((self.y[-1] - self.y[0]) / P) if self.periodic_value else 0.0
+        )
         self.X = np.append(self.x, self.x[0] + 360.0)
         self.Y = np.append(self.y, close)
         h = np.diff(self.X)
@@ -144,11 +156,57 @@ class Curve:
         return out if np.ndim(out) else float(out)
 
 
+@dataclass(frozen=True)
+class Placement:
+    """Where and how a highlight sits on the lat-long at one frame.
+
+    (u, v): footprint centre; scale: (w, h) factors of the layer's footprint; rotation:
+    degrees, counter-clockwise as the lat-long image is displayed (row 0 on top), about
+    (u, v) in the plane where a degree of u' and of v' are the same length; opacity:
+    multiplies the highlight (premultiplied RGBA)."""
+
+    u: float
+    v: float
+    scale: tuple[float, float] = (1.0, 1.0)
+    rotation: float = 0.0
+    opacity: float = 1.0
+
+    @property
+    def position(self) -> tuple[float, float]:
+        return (self.u, self.v)
+
+    @property
+    def turned(self) -> bool:
+        """Rotated or faded: the lookup needs the shaped footprint code (scale alone only
+        changes the footprint's size)."""
+        return self.rotation != 0.0 or self.opacity != 1.0
+
+    def footprint(self, base: tuple[float, float]) -> tuple[float, float]:
+        """The layer's footprint `base` (w, h) times the scale, at most 1 (one turn)."""
+        return (min(base[0] * self.scale[0], 1.0), min(base[1] * self.scale[1], 1.0))
+
+    def record(self) -> dict:
+        """The manifest's per-frame shape of a layer."""
+        return {
+            "scale": [float(self.scale[0]), float(self.scale[1])],
+            "rotation": float(self.rotation),
+            "opacity": float(self.opacity),
+        }
+
+
+def placement_of(p) -> Placement:
+    """A Placement from a Placement or a plain (u, v) pair."""
+    return p if isinstance(p, Placement) else Placement(float(p[0]), float(p[1]))
+
+
 class HighlightPath:
     """Highlight position (u, v) as a function of the relative rotation (drx, dry).
 
     Keys: dry (n,), u (n,), drx (n,), v (n,), all from the same key records.
     No keys: `fixed`. One key: constant. v is clamped to v_range; u is modulo 1.
+    scale, rotation, opacity: None (no key sets it) or (angles (k,), values, labels (k,))
+    over the keys that set it, the angles being the `shape_by` relative rotation;
+    scale values are (k, 2). See `placement`.
     """
 
     def __init__(
@@ -161,7 +219,14 @@ class HighlightPath:
         v_range: tuple[float, float] = (0.0, 1.0),
         fixed: tuple[float, float] = (0.5, 0.5),
         labels: Sequence[str] | None = None,
+        shape_by: str = "dry",
+        scale=None,
+        rotation=None,
+        opacity=None,
     ):
+        if shape_by not in ("dry", "drx"):
+            raise ValueError(f"shape_by must be 'dry' or 'drx', not {shape_by!r}")
+        self.shape_by = shape_by
         self.fixed = (float(fixed[0]), float(fixed[1]))
         self.v_range = (float(v_range[0]), float(v_range[1]))
         if not self.v_range[0] <= self.v_range[1]:
@@ -174,6 +239,27 @@ class HighlightPath:
             self.v_curve = Curve(
                 drx, v, mode, periodic_value=False, labels=labels, angle_name="drx", value_name="v"
             )
+        self.shaped = any(c is not None for c in (scale, rotation, opacity))
+        curve = lambda keys, values, periodic, name, period=1.0: Curve(
+            keys[0], values, mode, periodic, keys[2], shape_by, name, period
+        )
+        self.scale_curves = None
+        if scale is not None:
+            sv = np.asarray(scale[1], dtype=np.float64).reshape(-1, 2)
+            self.scale_curves = (
+                curve(scale, sv[:, 0], False, "scale w"),
+                curve(scale, sv[:, 1], False, "scale h"),
+            )
+        # Rotation is periodic in value like u (period 360): the closing segment goes the
+        # shorter way round, and a key may write 370 to pass over 360.
+        self.rotation_curve = (
+            curve(rotation, rotation[1], True, "rotation", 360.0) if rotation is not None else None
+        )
+        self.opacity_curve = (
+            curve(opacity, opacity[1], False, "opacity") if opacity is not None else None
+        )
+        # Keys rotate or fade the footprint (the GL lookup needs the shaped variant).
+        self.turns = rotation is not None or opacity is not None
 
     def at(self, drx, dry):
         """(u, v) at relative rotation (drx, dry) in degrees; arrays broadcast."""
@@ -188,3 +274,24 @@ class HighlightPath:
         if np.ndim(u) == 0:
             return float(u), float(v)
         return u, v
+
+    def placement(self, drx: float, dry: float) -> Placement:
+        """The Placement at relative rotation (drx, dry) in degrees (scalars).
+
+        scale is clamped to KEY_SCALE_RANGE, opacity to [0, 1], rotation wrapped to
+        [-180, 180)."""
+        u, v = self.at(drx, dry)
+        if not self.shaped:
+            return Placement(u, v)
+        a = float(dry if self.shape_by == "dry" else drx)
+        scale = (1.0, 1.0)
+        if self.scale_curves is not None:
+            lo, hi = KEY_SCALE_RANGE
+            scale = tuple(float(np.clip(c(a), lo, hi)) for c in self.scale_curves)
+        rotation = 0.0
+        if self.rotation_curve is not None:
+            rotation = float(wrap(self.rotation_curve(a)))
+        opacity = 1.0
+        if self.opacity_curve is not None:
+            opacity = float(np.clip(self.opacity_curve(a), 0.0, 1.0))
+        return Placement(u, v, scale, rotation, opacity)

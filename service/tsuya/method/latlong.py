@@ -6,6 +6,13 @@ top-left of the image as stored (row 0 on top), texel centres at (i + 0.5) / W.
 `Env(u', v') = H(s, t) over B(u', v')` with
 `s = (u' - u - round(u' - u)) / w + 0.5`, `t = (v' - v) / h + 0.5`; colours are
 linear and premultiplied. The GL shaders in shaders/latlong.glsl mirror this module.
+
+A shaped footprint (keys' rotation and opacity, `Environment.rotation`/`opacity`): the
+offset from the centre is taken in the plane where a degree of u' and of v' have the same
+length, `(x, y) = (2 du, dv)` with du wrapped as above, turned by -rotation into the
+texture's frame (rotation counter-clockwise as the image is displayed, row 0 on top):
+`xt = x cos r - y sin r`, `yt = x sin r + y cos r`, then `s = xt / 2w + 0.5`,
+`t = yt / h + 0.5`; the highlight is multiplied by the opacity. Scale keys act on (w, h).
 """
 
 from __future__ import annotations
@@ -79,14 +86,23 @@ class Environment:
     footprint: tuple[float, float]
     position: tuple[float, float]
     background: np.ndarray
+    rotation: float = 0.0  # degrees, counter-clockwise as displayed (see the module doc)
+    opacity: float = 1.0
 
     def highlight_coords(self, up, vp):
         """(s, t) of the highlight texture at lat-long (u', v'), with the horizontal wrap."""
         u, v = self.position
         w, h = self.footprint
         du = up - u
-        s = (du - np.round(du)) / w + 0.5
-        t = (vp - v) / h + 0.5
+        du = du - np.round(du)
+        dv = vp - v
+        if self.rotation != 0.0:
+            r = np.radians(self.rotation)
+            c, sn = np.cos(r), np.sin(r)
+            x = 2.0 * du
+            return (c * x - sn * dv) / (2.0 * w) + 0.5, (sn * x + c * dv) / h + 0.5
+        s = du / w + 0.5
+        t = dv / h + 0.5
         return s, t
 
     def at_latlong(self, up, vp) -> np.ndarray:
@@ -95,6 +111,8 @@ class Environment:
         vp = np.asarray(vp, dtype=np.float64)
         s, t = self.highlight_coords(up, vp)
         hl = bilinear(self.highlight, s, t, wrap_s=False)
+        if self.opacity != 1.0:
+            hl = hl * float(self.opacity)
         bg = np.asarray(self.background, dtype=np.float64)
         if bg.ndim == 1:
             bg = np.broadcast_to(bg, up.shape + (4,))

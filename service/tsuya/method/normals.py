@@ -1,8 +1,11 @@
-"""Pseudo normals `N* = normalize(p - O)` and their blend with the model normal.
+"""Pseudo normals `N* = normalize(g(p))` and their blend with the model normal.
 
+g(p) is a proxy's vector (method/proxies.py: `p - O` for the paper's sphere; the GL
+pass uploads it per vertex with `proxies.gl_offsets`).
 `Nb = normalize(gamma N* + (1 - gamma) N)`. Degenerate cases fall back to N:
-|p - O| tiny (p at O) or the blend nearly zero (N* close to -N with gamma near 0.5).
-The GL shader (shaders/shade.frag) applies the same thresholds (tsuya.constants).
+|g(p)| tiny (p at O, or on a capsule's segment) or the blend nearly zero (N* close to -N
+with gamma near 0.5). The GL shader (shaders/shade.frag) applies the same thresholds
+(tsuya.constants).
 """
 
 from __future__ import annotations
@@ -10,17 +13,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import BLEND_MIN, PSEUDO_MIN
-
-
-def pseudo_offsets(positions: np.ndarray, center, radius: float) -> np.ndarray:
-    """(n, 3) float32 `(p - O) / radius`, formed in float64 before the cast.
-
-    Dividing by the mesh radius keeps the vector near unit scale whatever the
-    mesh's size or distance from the origin; its direction is all that is used.
-    """
-    p = np.asarray(positions, dtype=np.float64)
-    o = np.asarray(center, dtype=np.float64)
-    return ((p - o) / float(radius)).astype(np.float32)
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:

@@ -19,7 +19,8 @@ Per hit sample (see `shade`):
 - Cel diffuse: `t = dot(N, R_wc L)`, `s = cel.weight(t)`,
   `diffuse = (shade + (lit - shade) s) base`, alpha 1.
 - Each layer, in list order, each composited OVER the ones before:
-  `Nb = normals.blend(N, R_wc (p - O) / radius_scale, gamma)`;
+  `Nb = normals.blend(N, R_wc g(p) / radius_scale, gamma)`, g(p) the layer's proxy vector
+  (method.proxies, exact at the hit point; `p - O` when `layer.center` is a point O);
   `Rv = reflect(I, Nb)` ("reflect") or `Nb` ("normal"); `d = Rv` ("view") or
   `camera.rot Rv` ("world"); `h = env.at(d) * mask * intensity` with its alpha clamped to
   at most 1; `hl = h over hl` from hl = 0.
@@ -45,11 +46,14 @@ import numpy as np
 from ..constants import NORMAL_MIN
 from . import normals as _normals
 from .frame import Frame
-from .latlong import over
+from .latlong import over, to_latlong
+from .proxies import as_proxy
 
 # Sub-samples (rays) traced and shaded at a time; bounds the working memory
 # (roughly 1.5 kB per sample at the peak, so ~100 MB).
 CHUNK = 1 << 16
+# Data taken from the pixel-centre ray only (never averaged).
+CENTRE_KEYS = ("N", "Nb", "Z", "face_id", "uv", "mask")
 
 
 @dataclass
@@ -82,7 +86,8 @@ def shade(
     RGBA; "N" (k, 3) view-space model normal after the two-sided flip; "Nb" (k, 3) layer
     0's blended normal (N without layers); "I" (k, 3) view-space eye-to-point direction;
     "R" (k, 3) layer 0's environment lookup direction in the environment's space
-    (zeros without layers).
+    (zeros without layers); "uv" (k, L, 2) each layer's lat-long lookup (u', v') of its R;
+    "mask" (k, L) each layer's face mask (1 without one).
     """
     cam = frame.camera
     rot = cam.rot  # camera-to-world; R_wc = rot.T
@@ -115,9 +120,11 @@ def shade(
 
     hl = np.zeros((k, 4))
     Nb0, R0 = N, np.zeros((k, 3))
+    uv = np.zeros((k, len(frame.layers), 2))
+    masks = np.ones((k, len(frame.layers)))
     fid = None if face_id is None else np.asarray(face_id, dtype=np.int64).reshape(-1)
     for li, layer in enumerate(frame.layers):
-        po = (p + (origin - np.asarray(layer.center, dtype=np.float64))) / float(radius_scale)
+        po = as_proxy(layer.center).vector(p, origin) / float(radius_scale)
         Nb = _normals.blend(N, po @ rot, layer.gamma)
         if layer.lookup == "reflect":
             Rv = _normals.reflect(I, Nb)
@@ -131,11 +138,13 @@ def shade(
             dv = Rv @ rot.T  # (rot Rv^T)^T
         else:
             raise ValueError(f"layer space must be 'view' or 'world', not {layer.space!r}")
+        uv[:, li, 0], uv[:, li, 1] = to_latlong(dv)
         h = layer.env.at(dv) * float(layer.intensity)
         if layer.face_mask is not None and fid is not None:
             mask = np.asarray(layer.face_mask, dtype=bool).reshape(-1)
             m = np.where(fid >= 0, mask[np.clip(fid, 0, len(mask) - 1)], True)
             h = h * m[:, None]
+            masks[:, li] = m
         h[:, 3] = np.minimum(h[:, 3], 1.0)
         hl = over(h, hl)
         if li == 0:
@@ -149,6 +158,8 @@ def shade(
         "Nb": Nb0,
         "I": I,
         "R": R0,
+        "uv": uv,
+        "mask": masks,
     }
 
 
@@ -234,7 +245,10 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
     shift = np.asarray(cam.target, dtype=np.float64) - origin
     R_wc = cam.rot.T
     k = x.shape[0]
+    nl = len(frame.layers)
     out = {
+        "uv": np.zeros((k, nl, 2)),
+        "mask": np.zeros((k, nl)),
         "beauty": np.zeros((k, 4)),
         "diffuse": np.zeros((k, 4)),
         "highlight": np.zeros((k, 4)),
@@ -265,7 +279,7 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
             origin=origin,
         )
         gi = a + idx
-        for key in ("beauty", "diffuse", "highlight", "N", "Nb"):
+        for key in ("beauty", "diffuse", "highlight", "N", "Nb", "uv", "mask"):
             out[key][gi] = sh[key]
         # View depth: eye-relative point, (o0 - eye0) is exactly 0 in perspective.
         rel = (o0[idx] - cam0.position) + hr["t"][idx, None] * d[idx]
@@ -291,6 +305,8 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
         "Nb": np.zeros((H, W, 3)),
         "Z": np.zeros((H, W)),
         "face_id": np.full((H, W), -1, dtype=np.int64),
+        "uv": np.zeros((H, W, len(frame.layers), 2)),
+        "mask": np.zeros((H, W, len(frame.layers))),
     }
     offs = (np.arange(ss) + 0.5) / ss
     oy, ox = np.meshgrid(offs, offs, indexing="ij")
@@ -311,17 +327,13 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
         res["coverage"][y0:y1] = o["hit"].reshape(shp).mean(axis=2)
         if centre_sub is not None:
             c = {
-                key: o[key].reshape(shp + o[key].shape[1:])[:, :, centre_sub]
-                for key in ("N", "Nb", "Z", "face_id")
+                key: o[key].reshape(shp + o[key].shape[1:])[:, :, centre_sub] for key in CENTRE_KEYS
             }
         else:
             Xc = np.broadcast_to(px[None, :] + 0.5, (y1 - y0, W))
             Yc = np.broadcast_to(py[:, None] + 0.5, (y1 - y0, W))
             oc = _trace(frame, Xc.reshape(-1), Yc.reshape(-1), hit_fn, origin, radius_scale)
-            c = {
-                key: oc[key].reshape((y1 - y0, W) + oc[key].shape[1:])
-                for key in ("N", "Nb", "Z", "face_id")
-            }
+            c = {key: oc[key].reshape((y1 - y0, W) + oc[key].shape[1:]) for key in CENTRE_KEYS}
         for key, v in c.items():
             res[key][y0:y1] = v
     return res
@@ -335,7 +347,9 @@ def render_sphere(frame: Frame, sphere: Sphere, ss: int = 2) -> dict[str, np.nda
     ss*ss samples (misses count as 0, so their alpha is the coverage); "coverage" (H, W);
     and, from the pixel-centre ray only: "N", "Nb" (H, W, 3) view space (0 where missed),
     "Z" (H, W) positive view depth (0 where missed), "face_id" (H, W) int64 (-1: the
-    sphere has no faces). Pseudo normals use radius_scale = sphere.radius.
+    sphere has no faces), "uv" (H, W, L, 2) each layer's lat-long lookup (u', v') of R
+    and "mask" (H, W, L) its face mask (0 where missed). Pseudo normals use
+    radius_scale = sphere.radius.
     """
     c = np.asarray(sphere.center, dtype=np.float64)
     return _render(frame, ss, _sphere_hits(sphere.radius), c, float(sphere.radius))
