@@ -393,3 +393,71 @@ def test_json_schema():
     assert set(JobSpec.model_fields) == set(props)
     ks = keys_schema()
     assert {"keys", "interpolation", "v_range", "version"} <= set(ks["properties"])
+
+
+# ----------------------------------------------------------------- proxies, shape keys, AOVs
+
+
+@pytest.mark.parametrize(
+    "proxy,center,field,reason",
+    [
+        ({"kind": "cone"}, "auto", "highlights[0].proxy", "'sphere', 'ellipsoid', 'capsule'"),
+        ({"kind": "ellipsoid", "radii": [1, 0, 1]}, "auto", "highlights[0].proxy.radii[1]", "0"),
+        ({"kind": "capsule", "radius": -1}, "auto", "highlights[0].proxy.radius", "0"),
+        ({"kind": "capsule", "segment": [[0, 0, 0]]}, "auto", "highlights[0].proxy.segment[1]", ""),
+        ({"kind": "sphere"}, [0, 1, 0], "highlights[0]", "give the centre in proxy"),
+    ],
+)
+def test_bad_proxies_name_the_field(turntable, job_dir, proxy, center, field, reason):
+    turntable["highlights"][0]["proxy"] = proxy
+    turntable["highlights"][0]["center"] = center
+    e = _err(turntable, job_dir)
+    assert e.field == field and reason in e.reason
+
+
+def test_proxies_and_bone_names_validate(turntable, job_dir):
+    turntable["highlights"][0]["proxy"] = {"kind": "capsule", "segment": ["neck", [0, 1, 2]]}
+    turntable["highlights"][1]["center"] = "leftEye"
+    job = parse_spec(turntable, job_dir)
+    assert job.spec.highlights[0].proxy_spec() == (
+        {"kind": "capsule", "segment": ("neck", (0.0, 1.0, 2.0)), "radius": "auto"},
+        "proxy",
+    )
+    assert job.spec.highlights[1].proxy_spec() == ({"kind": "sphere", "center": "leftEye"}, "")
+
+
+def test_shape_keys_validate_and_interpolate(turntable, job_dir):
+    k0 = {**_key(0, -60, 0.4), "scale": [2.0, 0.5], "rotation": 30.0, "opacity": 0.25}
+    k1 = {**_key(0, 60, 0.6), "rotation": 90.0}
+    turntable["highlights"][1]["keys"] = {"interpolation": "linear", "keys": [k0, k1]}
+    job = parse_spec(turntable, job_dir)
+    pl = job.paths[1].placement(-30.0, 0.0)  # dry 0: halfway
+    assert pl.rotation == pytest.approx(60.0) and pl.scale == (2.0, 0.5) and pl.opacity == 0.25
+    assert job.paths[1].turns and not job.paths[0].shaped
+
+
+@pytest.mark.parametrize(
+    "extra,field",
+    [
+        ({"scale": [0.0, 1.0]}, "highlights[1].keys.keys[0].scale[0]"),
+        ({"scale": [1.0, 1e3]}, "highlights[1].keys.keys[0].scale[1]"),
+        ({"opacity": 1.5}, "highlights[1].keys.keys[0].opacity"),
+        ({"rotation": "left"}, "highlights[1].keys.keys[0].rotation"),
+    ],
+)
+def test_bad_shape_keys_name_the_field(turntable, job_dir, extra, field):
+    _write_keys(job_dir / "keys" / "bad.json", [{**_key(0, 10, 0.5), **extra}])
+    turntable["highlights"][1]["keys"] = "keys/bad.json"
+    e = _err(turntable, job_dir)
+    assert e.field == field
+
+
+def test_layer_aovs_name_a_layer(turntable, job_dir):
+    turntable["outputs"]["exr"]["aovs"] = ["N", "hair_band.u", "sparkle.mask"]
+    assert parse_spec(turntable, job_dir).spec.outputs.exr.aovs[1] == "hair_band.u"
+    turntable["outputs"]["exr"]["aovs"] = ["N", "hair.u"]
+    e = _err(turntable, job_dir)
+    assert e.field == "outputs.exr.aovs[1]" and "hair_band, sparkle" in e.reason
+    turntable["outputs"]["exr"]["aovs"] = ["hair_band.w"]
+    e = _err(turntable, job_dir)
+    assert e.field == "outputs.exr.aovs" and "<layer>.u" in e.reason

@@ -179,7 +179,7 @@ class EllipsoidProxy(Strict):
 
     kind: Literal["ellipsoid"]
     center: Literal["auto"] | Point | BoneName = "auto"
-    radii: Literal["auto"] | tuple[Positive, Positive, Positive] = "auto"
+    radii: tuple[Positive, Positive, Positive] | Literal["auto"] = "auto"
     axes: Literal["auto"] | tuple[Point, Point, Point] = Field(
         "auto", description="three perpendicular directions, radius i along axis i"
     )
@@ -191,7 +191,7 @@ class CapsuleProxy(Strict):
 
     kind: Literal["capsule"]
     segment: Literal["auto"] | tuple[Point | BoneName, Point | BoneName] = "auto"
-    radius: Literal["auto"] | Positive = Field(
+    radius: Positive | Literal["auto"] = Field(
         "auto", description="with segment auto: where the caps begin (flat: the curvature)"
     )
 
@@ -441,18 +441,20 @@ class JobSpec(Strict):
 def _loc(err) -> str:
     out, parts = "", list(err["loc"])
     for i, part in enumerate(parts):
-        if (
-            i > 0
-            and parts[i - 1] == "sequence"
-            and part in ("still", "turntable", "light_sweep", "frames")
-        ):
+        if i > 0 and part in _UNION_TAGS.get(parts[i - 1], ()):
             continue  # the union's discriminator tag is not a field
-        if isinstance(part, str) and (part[:1].isupper() or "[" in part or part in _TYPE_TAGS):
+        if isinstance(part, str) and (
+            part[:1].isupper() or "[" in part or "-" in part or part in _TYPE_TAGS
+        ):
             continue  # a union member's type name (`str`, `KeyFile`, `tuple[...]`) is not a field
         out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
     return out
 
 
+_UNION_TAGS = {
+    "sequence": ("still", "turntable", "light_sweep", "frames"),
+    "proxy": ("sphere", "ellipsoid", "capsule"),
+}
 _TYPE_TAGS = {"str", "int", "float", "bool", "list", "dict", "tuple", "literal", "none"}
 
 

@@ -420,3 +420,90 @@ def test_bad_mode_and_length_mismatch():
         Curve([0.0], [0.5], mode="cubic")
     with pytest.raises(ValueError):
         Curve([0.0, 1.0], [0.5])
+
+
+# ----------------------------------------------------------------- footprint shape channels
+
+
+def _shaped(mode="linear", **channels):
+    """A path with u, v keys at dry -90 / 90 and the given shape channels."""
+    return HighlightPath([-90.0, 90.0], [0.4, 0.6], [0.0, 10.0], [0.5, 0.5], mode, **channels)
+
+
+def test_keys_without_shape_channels_place_as_before():
+    p = _path([-90.0, 90.0], [0.4, 0.6])
+    assert not p.shaped and not p.turns
+    for dry in (-120.0, -90.0, 0.0, 45.0, 179.0):
+        pl = p.placement(0.0, dry)
+        assert (pl.u, pl.v) == p.at(0.0, dry)
+        assert (pl.scale, pl.rotation, pl.opacity) == ((1.0, 1.0), 0.0, 1.0)
+        assert not pl.turned and pl.footprint((0.3, 0.1)) == (0.3, 0.1)
+
+
+@pytest.mark.parametrize("mode", ["step", "linear", "smooth"])
+def test_scale_and_opacity_follow_dry_and_stay_in_range(mode):
+    p = _shaped(
+        mode,
+        scale=([-90.0, 0.0, 90.0], [[1.0, 2.0], [0.5, 0.01], [100.0, 1.0]], ["k0", "k1", "k2"]),
+        opacity=([-90.0, 90.0], [0.0, 1.0], ["k0", "k2"]),
+    )
+    assert p.shaped and p.turns
+    pl = p.placement(33.0, -90.0)  # drx is not what they follow
+    assert pl.scale == (1.0, 2.0) and pl.opacity == 0.0
+    assert p.placement(0.0, 0.0).scale == pytest.approx((0.5, 0.01))
+    for dry in np.linspace(-180.0, 180.0, 721):
+        pl = p.placement(0.0, float(dry))
+        assert min(pl.scale) >= 0.01 and max(pl.scale) <= 100.0
+        assert 0.0 <= pl.opacity <= 1.0
+    if mode == "linear":
+        assert p.placement(0.0, 0.0).opacity == pytest.approx(0.5)
+        assert p.placement(0.0, 45.0).scale == pytest.approx((50.25, 0.505))
+
+
+def test_scaled_footprint_is_capped_at_one_turn():
+    p = _shaped(scale=([0.0], [[20.0, 0.5]], ["k0"]))
+    pl = p.placement(0.0, 12.0)
+    assert pl.footprint((0.2, 0.1)) == (1.0, pytest.approx(0.05))
+    assert not pl.turned  # scale alone changes only the footprint's size
+
+
+@pytest.mark.parametrize("mode", ["linear", "smooth"])
+def test_rotation_is_periodic_like_u(mode):
+    """As u: consecutive keys interpolate the values as written, the closing segment goes
+    the shorter way round, the result is wrapped to [-180, 180)."""
+    p = _shaped(mode, rotation=([-90.0, 90.0], [170.0, 190.0], ["k0", "k1"]))
+    assert p.turns
+    assert abs(abs(p.placement(0.0, 0.0).rotation) - 180.0) < 1e-9  # 180, wrapped
+    rots = np.array([p.placement(0.0, float(a)).rotation for a in np.linspace(-180, 180, 361)])
+    assert np.all((rots >= -180.0) & (rots < 180.0))
+    assert np.all(np.abs(np.abs(rots) - 180.0) <= 10.0 + 1e-9)  # never far from 180
+    # written 170 -> -170: the segment between the keys goes through 0, as written ...
+    q = _shaped(mode, rotation=([-90.0, 90.0], [170.0, -170.0], ["k0", "k1"]))
+    assert abs(q.placement(0.0, 0.0).rotation) < 1e-9
+    # ... and the closing one (90 -> 270) the short way, through 180
+    assert abs(abs(q.placement(0.0, 180.0).rotation) - 180.0) < 1e-9
+    back = [abs(q.placement(0.0, float(a)).rotation) for a in np.linspace(90, 270, 37)]
+    assert min(back) >= 170.0 - 1e-9
+
+
+def test_shape_channels_use_only_the_keys_that_set_them():
+    # only one key has an opacity: constant; no key has a rotation: 0
+    p = _shaped(opacity=([90.0], [0.25], ["keys[1]"]))
+    for dry in (-170.0, -90.0, 0.0, 90.0):
+        pl = p.placement(0.0, dry)
+        assert pl.opacity == 0.25 and pl.rotation == 0.0 and pl.scale == (1.0, 1.0)
+
+
+def test_shape_by_drx():
+    p = _shaped(shape_by="drx", opacity=([-40.0, 40.0], [0.2, 0.6], ["k0", "k1"]))
+    assert p.placement(0.0, 77.0).opacity == pytest.approx(0.4)
+    assert p.placement(-40.0, -150.0).opacity == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="shape_by"):
+        _shaped(shape_by="ry")
+
+
+def test_shape_conflict_names_both_keys():
+    with pytest.raises(KeyConflict) as e:
+        _shaped(rotation=([10.0, 10.0], [5.0, 15.0], ["keys[2]", "keys[5]"]))
+    assert e.value.labels == ("keys[2]", "keys[5]")
+    assert "rotation=5" in str(e.value) and "rotation=15" in str(e.value)

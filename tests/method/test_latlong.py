@@ -258,3 +258,75 @@ def test_image_background_and_composite():
         env.at_latlong(0.25 + (s - 0.5) * 0.1, 0.75), a + (1 - a[3]) * b, atol=1e-12
     )
     assert 0.0 < a[3] < 1.0
+
+
+# ----------------------------------------------------------------- shaped footprints
+
+
+def _letter():
+    """(5, 4, 4) asymmetric premultiplied texture: a bar on top and a stem on the left."""
+    img = np.zeros((5, 4, 4))
+    img[0, :] = 1.0
+    img[:, 0] = 1.0
+    return img
+
+
+def _forward(pos, fp, rot, s, t):
+    """Lat-long (u', v') of texture point (s, t) for a footprint turned counter-clockwise
+    (as displayed) by rot degrees: the inverse of highlight_coords, written out."""
+    xt, yt = (s - 0.5) * 2.0 * fp[0], (t - 0.5) * fp[1]
+    r = np.radians(rot)
+    x = xt * np.cos(r) + yt * np.sin(r)
+    y = -xt * np.sin(r) + yt * np.cos(r)
+    return np.mod(pos[0] + x / 2.0, 1.0), pos[1] + y
+
+
+@pytest.mark.parametrize(
+    "pos,rot",
+    [((0.5, 0.5), 30.0), ((0.99, 0.45), 63.0), ((0.01, 0.5), -140.0), ((0.3, 0.04), 75.0)],
+    ids=["centre", "seam_right", "seam_left", "near_pole"],
+)
+def test_rotated_footprint_round_trip_across_seam_and_pole(pos, rot):
+    fp = (0.08, 0.12)
+    env = Environment(_letter(), fp, pos, CLEAR, rotation=rot)
+    rng = np.random.default_rng(SEED + 7)
+    s, t = rng.uniform(0, 1, (2, 500))
+    up, vp = _forward(pos, fp, rot, s, t)
+    keep = (vp >= 0.0) & (vp <= 1.0)  # beyond a pole the footprint is not on the sphere
+    assert keep.sum() > 100
+    s2, t2 = env.highlight_coords(up[keep], vp[keep])
+    np.testing.assert_allclose(s2, s[keep], atol=1e-9)
+    np.testing.assert_allclose(t2, t[keep], atol=1e-9)
+    if pos[0] > 0.9 or pos[0] < 0.1:  # the turned footprint does reach over the seam
+        assert (up[keep] < 0.5).any() and (up[keep] > 0.5).any()
+
+
+def test_rotation_turns_counter_clockwise_as_displayed():
+    env = Environment(_letter(), (0.1, 0.2), (0.5, 0.5), CLEAR, rotation=90.0)
+    # Unturned, the bar is on top (t = 0.1) and the stem on the left (s = 0.125). Turned 90
+    # degrees counter-clockwise the top goes left and the left goes down: the bar's centre
+    # (0.4 h above the middle = 0.08 v-units) lands 0.08 / 2 left in u', the stem's
+    # (0.375 of 2w = 0.075 left) 0.075 below in v', the empty right side 0.075 above.
+    bar = env.at_latlong(0.5 - 0.04, 0.5)
+    stem = env.at_latlong(0.5, 0.5 + 0.075)
+    empty = env.at_latlong(0.5, 0.5 - 0.075)
+    assert bar[3] > 1 - 1e-12 and stem[3] > 1 - 1e-12 and empty[3] == 0.0
+    unturned = Environment(_letter(), (0.1, 0.2), (0.5, 0.5), CLEAR)
+    assert unturned.at_latlong(0.5, 0.5 - 0.08)[3] > 1 - 1e-12  # the bar, on top
+    assert unturned.at_latlong(0.5 - 0.0375, 0.5)[3] > 1 - 1e-12  # the stem, on the left
+    # 180 degrees is the texture flipped both ways
+    e180 = Environment(_letter(), (0.1, 0.2), (0.5, 0.5), CLEAR, rotation=180.0)
+    e0 = Environment(_letter()[::-1, ::-1], (0.1, 0.2), (0.5, 0.5), CLEAR)
+    u, v = np.meshgrid(np.linspace(0.46, 0.54, 41), np.linspace(0.41, 0.59, 37))
+    np.testing.assert_allclose(e180.at_latlong(u, v), e0.at_latlong(u, v), atol=1e-12)
+
+
+def test_opacity_fades_the_highlight_not_the_background():
+    bg = np.array([0.0, 0.2, 0.0, 0.5])
+    hl = _blob(9)
+    full = Environment(hl, (0.1, 0.1), (0.5, 0.5), bg)
+    half = Environment(hl, (0.1, 0.1), (0.5, 0.5), bg, opacity=0.25)
+    u, v = np.meshgrid(np.linspace(0.4, 0.6, 23), np.linspace(0.4, 0.6, 21))
+    h = bilinear(hl, *full.highlight_coords(u, v), wrap_s=False)
+    np.testing.assert_allclose(half.at_latlong(u, v), over(0.25 * h, bg), atol=1e-15)
+    np.testing.assert_allclose(half.at_latlong(0.9, 0.5), bg)  # outside: the background
