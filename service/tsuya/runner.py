@@ -287,7 +287,9 @@ def cube_face_size(job: Job) -> tuple[int, dict | None]:
     sp = job.spec
     k = (sp.aa.samples or 2) if sp.aa.mode == "ssaa" else 1
     n = min(sp.resolution) * k
-    choice = choose_face_size(n, [min(h.footprint) for h in sp.highlights], env.tolerance)
+    # the smallest footprint each layer reaches: its keys may scale it down
+    smallest = [min(h.footprint) * p.min_scale() for h, p in zip(sp.highlights, job.paths)]
+    choice = choose_face_size(n, smallest, env.tolerance)
     return choice["face_size"], {"auto": True, **choice}
 
 

@@ -9,6 +9,7 @@ import pytest
 from tsuya.demo import band_texture, sparkle_texture
 from tsuya.gl import textures
 from tsuya.gl.envmap import CubeBuilder, LayerEnv, face_coords, footprint_boxes
+from tsuya.method.keys import Placement
 from tsuya.method.latlong import from_latlong
 
 S = 64
@@ -83,3 +84,79 @@ def test_footprint_boxes_cover_every_sample_of_the_footprint():
     for f, x, y in zip(face, s * 128, t * 128):
         x0, y0, x1, y1 = boxes[int(f)]
         assert x0 <= x <= x1 and y0 <= y <= y1
+
+
+@pytest.mark.parametrize("footprint", [(0.3, 0.1), (0.05, 0.4)])
+def test_partial_updates_of_turned_footprints_equal_full_rebuilds(renderer, footprint):
+    """Keys that turn, scale and fade the footprint: the face boxes cover the turned
+    footprint, across the seam and over both poles."""
+    ctx = renderer.ctx
+    hl, pad = textures.upload_highlight(ctx, band_texture())
+    bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
+    env = LayerEnv(hl, pad, bg, footprint, 1.0)
+    partial = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
+    full = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
+    full.partial = False
+    rng = np.random.default_rng(11)
+    path = [
+        Placement(0.5, 0.5),
+        Placement(0.5, 0.5, rotation=30.0),
+        Placement(0.5, 0.5, rotation=90.0, scale=(1.5, 0.7)),
+        Placement(0.99, 0.4, rotation=60.0),  # across the seam
+        Placement(0.01, 0.4, rotation=-120.0, opacity=0.5),
+        Placement(0.3, 0.03, rotation=45.0),  # over the north pole
+        Placement(0.31, 0.97, rotation=-80.0, scale=(2.0, 1.2)),  # and the south
+    ]
+    walk = np.cumsum(rng.normal(0.0, 0.03, (12, 2)), axis=0) + (0.95, 0.1)
+    turns = np.cumsum(rng.normal(0.0, 25.0, 12))
+    path += [
+        Placement(float(a % 1.0), float(np.clip(b, 0, 1)), rotation=float(r))
+        for (a, b), r in zip(walk, turns)
+    ]
+    small = []
+    try:
+        for pl in path:
+            partial.update(0, env, pl)
+            full.update(0, env, pl)
+            np.testing.assert_array_equal(_faces(partial), _faces(full), err_msg=f"at {pl}")
+            small.append(partial.texels < 6 * S * S)
+        # the turned highlight is really there: a turn changes the cube
+        before = _faces(full)
+        full.update(0, env, Placement(0.5, 0.5, rotation=45.0))
+        assert np.any(_faces(full) != before)
+    finally:
+        partial.release()
+        full.release()
+        env.release()
+    assert sum(small) >= len(path) // 2  # most updates stay partial
+
+
+def test_turned_footprint_boxes_cover_every_sample():
+    rect, pad = (0.98, 0.06, 0.25, 0.15), (0.9, 0.9, 0.05, 0.05)
+    for rot in (20.0, 90.0, -135.0):
+        boxes = footprint_boxes(rect, pad, 128, rot)
+        rng = np.random.default_rng(5)
+        s, t = rng.uniform(-0.05, 1.05, (2, 3000))  # the padded texture's extent
+        xt, yt = (s - 0.5) * 2.0 * rect[2], (t - 0.5) * rect[3]
+        r = np.radians(rot)
+        u = np.mod(rect[0] + (xt * np.cos(r) + yt * np.sin(r)) / 2.0, 1.0)
+        v = rect[1] - xt * np.sin(r) + yt * np.cos(r)
+        keep = (v >= 0.0) & (v <= 1.0)
+        face, fs, ft = face_coords(from_latlong(u[keep], v[keep]))
+        for f, x, y in zip(face, fs * 128, ft * 128):
+            x0, y0, x1, y1 = boxes[int(f)]
+            assert x0 <= x <= x1 and y0 <= y <= y1, (rot, f)
+
+
+def test_an_unshaped_cube_builder_refuses_a_turned_placement(renderer):
+    ctx = renderer.ctx
+    hl, pad = textures.upload_highlight(ctx, band_texture())
+    env = LayerEnv(hl, pad, textures.constant(ctx, (0, 0, 0, 0)), (0.2, 0.1), 1.0)
+    cb = CubeBuilder(ctx, renderer.programs, 16, 1)
+    try:
+        assert cb.update(0, env, Placement(0.5, 0.5, scale=(2.0, 1.0)))  # scale is fine
+        with pytest.raises(ValueError, match="shaped"):
+            cb.update(0, env, Placement(0.5, 0.5, rotation=10.0))
+    finally:
+        cb.release()
+        env.release()

@@ -507,3 +507,12 @@ def test_shape_conflict_names_both_keys():
         _shaped(rotation=([10.0, 10.0], [5.0, 15.0], ["keys[2]", "keys[5]"]))
     assert e.value.labels == ("keys[2]", "keys[5]")
     assert "rotation=5" in str(e.value) and "rotation=15" in str(e.value)
+
+
+def test_min_scale_is_the_smallest_factor_reached():
+    assert _path([0.0], [0.5]).min_scale() == 1.0
+    p = _shaped("smooth", scale=([-90.0, 0.0, 90.0], [[1.0, 2.0], [0.5, 0.8], [3.0, 0.3]],
+                                 ["k0", "k1", "k2"]))  # fmt: skip
+    assert p.min_scale() == 0.3
+    reached = min(min(p.placement(0.0, float(a)).scale) for a in np.linspace(-180, 180, 1441))
+    assert reached == pytest.approx(0.3)

@@ -275,6 +275,14 @@ class HighlightPath:
             return float(u), float(v)
         return u, v
 
+    def min_scale(self) -> float:
+        """The smallest footprint factor the path reaches (the smaller of w and h): the
+        keys' own smallest, since no mode overshoots the keys; 1 without scale keys."""
+        if self.scale_curves is None:
+            return 1.0
+        lo, hi = KEY_SCALE_RANGE
+        return float(np.clip(min(c.y.min() for c in self.scale_curves), lo, hi))
+
     def placement(self, drx: float, dry: float) -> Placement:
         """The Placement at relative rotation (drx, dry) in degrees (scalars).
 
