@@ -305,6 +305,31 @@ def test_lookup_aovs_equal_the_reference_lookup_and_mask(renderer, failure_dir):
     assert np.all(got["a.u"][ref["coverage"] == 0] == 0.0)
 
 
+def test_a_compositor_replaces_the_highlight_from_the_aovs(renderer, failure_dir):
+    """The README's recipe: h = Env'(u, v) * mask * intensity from the layer's passes,
+    over `diffuse`, gives the beauty a re-render with the highlight moved (and turned)
+    gives. Differences: the recipe samples Env' bilinearly at one point per pixel where GL
+    filters it over the pixel's footprint (mip level from the derivatives). Measured RMSE
+    / p99.9 0.0023 / 0.034: the size of GL's own error against the reference at aa none
+    (tests/test_accuracy.py, direct: 0.0024 / 0.028)."""
+    mesh = icosphere(4)
+    upper = mesh.positions[mesh.faces].mean(axis=1)[:, 1] > -0.2
+    layer = dict(hl=HL, footprint=(0.3, 0.3), place=(0.48, 0.5), face_mask=upper, name="a")
+    cam = camera(-5.0, 10.0, w=96)
+    aovs = ("diffuse", "a.u", "a.v", "a.mask")
+    first, _ = gl_frame(renderer, mesh, [layer], cam, "direct", aovs=aovs)
+    moved = Placement(0.53, 0.46, (1.0, 1.0), 30.0, 1.0)
+    again, _ = gl_frame(renderer, mesh, [{**layer, "place": moved}], cam, "direct", aovs=aovs)
+    env = ref_frame([{**layer, "place": moved}], cam).layers[0].env
+    u, v, mask = (first[f"a.{c}"][..., 0] for c in ("u", "v", "mask"))
+    h = env.at_latlong(u, v) * mask[..., None]
+    h[..., 3] = np.minimum(h[..., 3], 1.0)
+    beauty = h + (1.0 - h[..., 3:4]) * first["diffuse"]
+    m = interior(first["beauty"][..., 3]) & (np.minimum(u, 1 - u) > 0.02)
+    assert np.abs(again["beauty"] - first["beauty"])[m].max() > 0.3  # it did move
+    check("recomposited", beauty, again["beauty"], m, (0.0035, 0.05), failure_dir)
+
+
 def test_lookup_aovs_only_when_asked_and_the_plain_variant_is_unchanged(renderer):
     """A job that uses no proxy, shape or lookup AOV compiles the same program as before
     (none of the new defines), and an ellipsoid proxy uses the sphere's program."""
