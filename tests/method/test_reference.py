@@ -398,3 +398,27 @@ def test_large_render_is_chunked():
     assert peak - out_bytes < 512 * 2**20
     expect = np.pi * 0.64 / (2.0 / H) ** 2
     assert abs(res["coverage"].sum() - expect) / expect < 0.002
+
+
+# --- proxies ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["ellipsoid", "capsule"])
+def test_proxy_pseudo_normals_are_exact_at_the_hit_points(kind):
+    """gamma 1: each pixel-centre Nb is the proxy's normal at the exact hit point (on the
+    unit sphere, p = N in world space), and not the sphere's own."""
+    from tsuya.method.proxies import CapsuleProxy, EllipsoidProxy
+
+    proxy = (
+        EllipsoidProxy(np.array([0.1, 0.0, -0.1]), np.array([1.5, 0.6, 0.3]), np.eye(3)[[2, 0, 1]])
+        if kind == "ellipsoid"
+        else CapsuleProxy(np.array([-0.2, -0.3, 0.0]), np.array([0.3, 0.4, 0.1]), 0.5)
+    )
+    cam = camera(rx=-20.0, ry=35.0)
+    out = render_sphere(frame(cam, [Layer(env(), proxy, gamma=1.0)]), UNIT, ss=1)
+    hit = out["coverage"] > 0
+    n_world = out["N"][hit] @ cam.rot.T
+    g = proxy.vector(n_world)
+    want = (g / np.linalg.norm(g, axis=-1, keepdims=True)) @ cam.rot
+    np.testing.assert_allclose(out["Nb"][hit], want, atol=1e-12)
+    assert np.degrees(np.arccos(np.clip(np.sum(want * out["N"][hit], -1), -1, 1))).max() > 20
