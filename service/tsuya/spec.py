@@ -20,6 +20,7 @@ from pydantic import (
     StrictBool,
     ValidationError,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -44,6 +45,21 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class Additions(Strict):
+    """A model with fields added after its format's version 1: left at their defaults they
+    are left out of dumps, so version-1 files, manifests and goldens round-trip unchanged."""
+
+    _added: tuple[str, ...] = ()
+
+    @model_serializer(mode="wrap")
+    def _without_unused_additions(self, handler):
+        d = handler(self)
+        for name in self._added:
+            if name in d and getattr(self, name) == type(self).model_fields[name].default:
+                del d[name]
+        return d
+
+
 # ---------------------------------------------------------------- key file
 
 
@@ -55,8 +71,10 @@ class Angles(Strict):
     ry: Finite = 0.0
 
 
-class Key(Strict):
+class Key(Additions):
     """One key as the user recorded it: what they saw and where they put the highlight."""
+
+    _added = ("scale", "rotation", "opacity")
 
     view: Angles
     light: Angles
@@ -75,8 +93,10 @@ class Key(Strict):
     opacity: Unit | None = Field(None, description="highlight opacity in [0, 1]; default 1")
 
 
-class KeyFile(Strict):
+class KeyFile(Additions):
     """A key file: keys plus how to interpolate them. Versioned JSON."""
+
+    _added = ("shape_by",)
 
     version: Literal[1] = KEYS_VERSION
     interpolation: Literal["step", "linear", "smooth"] = "smooth"
@@ -199,8 +219,10 @@ class CapsuleProxy(Strict):
 ProxySpec = Annotated[SphereProxy | EllipsoidProxy | CapsuleProxy, Field(discriminator="kind")]
 
 
-class HighlightLayer(Strict):
+class HighlightLayer(Additions):
     """One painted highlight: its texture, footprint, keys, pseudo-normal proxy and mask."""
+
+    _added = ("proxy",)
 
     name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
