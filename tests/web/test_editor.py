@@ -337,7 +337,9 @@ def test_editor_walkthrough(page, service, tmp_path):
     }
     print("\nlive update at 384² while dragging:", json.dumps(report))
     (tmp_path / "latency.json").write_text(json.dumps(report))
-    assert report["server_render_png_ms"]["p50"] <= 100, report
+    # Speed is the bench's to report (`tsuya bench`: the live preview row). Here only a
+    # pathology is caught: a drag that rebuilt the scene per step would cost seconds.
+    assert report["server_render_png_ms"]["p50"] <= 1000, report
 
     # ------------------------------------------------ the screenshot for the README
     page.set_viewport_size({"width": 1480, "height": 820})
