@@ -1,15 +1,18 @@
 // The frame pass: cel diffuse + highlight layers, per METHOD.md "Shading, per fragment".
 // Defines (set by service/tsuya/gl/shade.py): NUM_LAYERS, NUM_PSEUDO, NUM_TARGETS,
-// ENV_CUBE | ENV_DIRECT, PERSPECTIVE, BASE_TEXTURE | BASE_VERTEX, MASK_FACES,
-// MASK_TEXTURE, the per-layer constant arrays LAYER_*, and the target index of each
-// AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and
-// TARGET_PNG when the PNG is encoded in this pass (no anti-aliasing).
+// ENV_CUBE | ENV_DIRECT, PERSPECTIVE, MASK_FACES, MASK_TEXTURE, the material defines of
+// cel.glsl (MAT_TEXTURE, BASE_VERTEX, CEL_LINEAR, SHADE_TEXTURE), ALPHA_MASK (some
+// material cuts at u_cutoff), ALPHA_BLEND (some material blends: u_blend), the per-layer
+// constant arrays LAYER_*, and the target index of each AOV asked for (TARGET_DIFFUSE,
+// TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and TARGET_PNG when the PNG is encoded
+// in this pass (no anti-aliasing, no blending).
 #include "latlong.glsl"
 #include "color.glsl"
+#include "cel.glsl"
 
 in vec3 v_pos;
 in vec3 v_normal;
-#if defined(BASE_TEXTURE) || defined(MASK_TEXTURE)
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
 in vec2 v_uv;
 #endif
 #ifdef BASE_VERTEX
@@ -22,13 +25,11 @@ in vec3 v_po[NUM_PSEUDO];
 uniform mat3 u_view_rot;     // world -> view
 uniform mat3 u_cam_rot;      // view -> world
 uniform vec3 u_light;        // L in view space
-uniform float u_threshold;
-uniform float u_softness;
-uniform vec3 u_lit;
-uniform vec3 u_shade;
-uniform vec3 u_base_color;
-#ifdef BASE_TEXTURE
-uniform sampler2D u_base_tex;
+#ifdef ALPHA_MASK
+uniform float u_cutoff;      // this draw's material: cut where alpha < u_cutoff (-1: never)
+#endif
+#ifdef ALPHA_BLEND
+uniform bool u_blend;        // this draw's material blends with its alpha
 #endif
 
 #if NUM_LAYERS > 0
@@ -76,19 +77,18 @@ void main() {
     // Two-sided: a normal pointing away from its visible face is flipped.
     if (dot(N, ng) < 0.0) N = -N;
 
-    // Cel diffuse.
-    float t = dot(N, u_light);
-    float s = u_softness > 0.0
-        ? smoothstep(u_threshold - 0.5 * u_softness, u_threshold + 0.5 * u_softness, t)
-        : float(t > u_threshold);
-#ifdef BASE_TEXTURE
-    vec3 base = texture(u_base_tex, v_uv).rgb * u_base_color;
-#elif defined(BASE_VERTEX)
-    vec3 base = v_color.rgb * u_base_color;
+    // Base colour, alpha and cel diffuse of this draw's material (cel.glsl).
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
+    vec2 uv = v_uv;
 #else
-    vec3 base = u_base_color;
+    vec2 uv = vec2(0.0);
 #endif
-    vec4 diffuse = vec4(mix(u_shade, u_lit, s) * base, 1.0);
+#ifdef BASE_VERTEX
+    vec4 base = material_base(uv, v_color);
+#else
+    vec4 base = material_base(uv, vec4(1.0));
+#endif
+    vec4 diffuse = vec4(cel_diffuse(dot(N, u_light), base.rgb, uv), 1.0);
 
     vec4 hl = vec4(0.0);
     vec3 nb0 = N;
@@ -136,9 +136,25 @@ void main() {
         hl = premul_over(h, hl);
     }
 #endif
+#ifdef ALPHA_MASK
+    // After every derivative above (they need the whole quad): glTF MASK.
+    if (base.a < u_cutoff) discard;
+#endif
+    vec4 beauty = premul_over(hl, diffuse);
+#ifdef ALPHA_BLEND
+    // glTF BLEND: the surface, its highlight over its diffuse, goes over what is behind
+    // with the base alpha (premultiplied; the blend state is ONE, ONE_MINUS_SRC_ALPHA).
+    // Data targets get 0, which that blend leaves as they were.
+    float a = u_blend ? clamp(base.a, 0.0, 1.0) : 1.0;
+    beauty *= a;
+    diffuse *= a;
+    hl *= a;
+    float data = u_blend ? 0.0 : 1.0;
+#else
+    const float data = 1.0;
+#endif
     // Half-float targets hold at most HALF_MAX: clamp, so no Inf reaches an EXR.
     const vec4 HMAX = vec4(HALF_MAX);
-    vec4 beauty = premul_over(hl, diffuse);
     o_target[0] = clamp(beauty, -HMAX, HMAX);
 #ifdef TARGET_DIFFUSE
     o_target[TARGET_DIFFUSE] = clamp(diffuse, -HMAX, HMAX);
@@ -147,13 +163,13 @@ void main() {
     o_target[TARGET_HIGHLIGHT] = clamp(hl, -HMAX, HMAX);
 #endif
 #ifdef TARGET_N
-    o_target[TARGET_N] = vec4(N, 1.0);
+    o_target[TARGET_N] = vec4(N, 1.0) * data;
 #endif
 #ifdef TARGET_NB
-    o_target[TARGET_NB] = vec4(nb0, 1.0);
+    o_target[TARGET_NB] = vec4(nb0, 1.0) * data;
 #endif
 #ifdef TARGET_Z
-    o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0);
+    o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0) * data;
 #endif
 #ifdef TARGET_PNG
     // Without anti-aliasing a covered pixel has alpha 1, so premultiplied is straight:

@@ -2,10 +2,7 @@
 // float64 on the CPU), pseudo-normal offsets (p - O) / r per layer likewise.
 in vec3 in_pos;
 in vec3 in_normal;
-#ifdef BASE_TEXTURE
-in vec2 in_uv;
-out vec2 v_uv;
-#elif defined(MASK_TEXTURE)
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
 in vec2 in_uv;
 out vec2 v_uv;
 #endif
@@ -40,7 +37,7 @@ void main() {
     vec4 p = u_modelview * vec4(in_pos, 1.0);
     v_pos = p.xyz;
     v_normal = u_view_rot * in_normal;
-#if defined(BASE_TEXTURE) || defined(MASK_TEXTURE)
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
     v_uv = in_uv;
 #endif
 #ifdef BASE_VERTEX

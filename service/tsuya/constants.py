@@ -29,6 +29,14 @@ UV_SNAP = 1e-6  # UV ranges within this of an integer snap to it (atlas tiling)
 NEAR_MIN_REL = 1e-4  # the near plane stays at least this fraction of the distance away
 CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the near plane
 
+# ---- framing (framing.py): meshes without humanoid bones
+FRAME_HEAD_TOP = 0.15  # `head` frames the top 15 % of the height
+FRAME_BUST_TOP = 0.30  # `bust` frames the top 30 %
+FRAME_SHOULDER = 1.6  # `bust` is at least this times the shoulder (upper-arm) span wide
+
+# ---- materials (io/materials.py, shaders/shade.frag, method/reference.py)
+RAMP_MIN = 1e-5  # a linear cel ramp narrower than this is a step (MToon's EPS_COL)
+
 # ---- cube size model (cubesize.py)
 FOOTPRINT_MIN = 1e-4  # footprints below this (lat-long units) count as this small
 
@@ -40,4 +48,5 @@ SHADER_DEFINES = {
     "PSEUDO_MIN": PSEUDO_MIN,
     "BLEND_MIN": BLEND_MIN,
     "HALF_MAX": HALF_MAX,
+    "RAMP_MIN": RAMP_MIN,
 }

@@ -12,7 +12,6 @@ import json
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,20 +19,22 @@ import numpy as np
 from . import __version__
 from .constants import NEAR_MIN_REL
 from .cubesize import choose_face_size
-from .errors import SpecError
+from .framing import Fit
+from .framing import fit as frame_fit
 from .gl import textures
 from .gl.context import create_context, fingerprint, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
 from .io import manifest as manifest_io
-from .io.images import read_image, write_exr, write_png
-from .io.meshes import MeshData, load_mesh
+from .io.images import write_exr, write_png
+from .io.meshes import MeshData
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
+from .scene import Scene, build_scene
 from .sequence import FrameAngles
 from .sequence import frames as job_frames
-from .spec import FaceMask, Job, TextureMask
+from .spec import Job
 
 CHANNELS = {
     "beauty": ["R", "G", "B", "A"],
@@ -59,29 +60,24 @@ class Renderer:
         self.ctx.release()
 
 
-@dataclass
-class Fit:
-    """Where the camera looks and how far it stands: from the mesh bounds."""
-
-    target: np.ndarray
-    radius: float
-
-
-def fit(mesh: MeshData) -> Fit:
-    """Bounding-sphere fit of the mesh (bbox centre, half the diagonal)."""
-    lo, hi = mesh.bounds()
-    r = 0.5 * float(np.linalg.norm(hi - lo))
-    return Fit((lo + hi) / 2.0, r if r > 0 else 1.0)
+def fit(mesh: MeshData, frame: str = "full") -> Fit:
+    """The camera framing of a mesh (framing.fit): by default the bounding sphere (bbox
+    centre, half the diagonal)."""
+    return frame_fit(mesh, frame)
 
 
 def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
-    """The frame's camera: angles from the frame, distance and target from the spec or the fit."""
+    """The frame's camera: angles from the frame, distance and target from the spec or the
+    fit. The near and far planes hold the whole mesh (`Fit.bound`), not only what is framed."""
     c = job.spec.camera
     w, h = job.spec.resolution
     target = fitted.target if c.target == "auto" else np.asarray(c.target, dtype=np.float64)
     r = fitted.radius * c.fit_margin
+    bound = fitted.bound * c.fit_margin
     if c.target != "auto":
-        r += float(np.linalg.norm(target - fitted.target))
+        off = float(np.linalg.norm(target - fitted.target))
+        r += off
+        bound += off
     half = np.radians(c.fov) / 2.0
     half_min = min(half, np.arctan(np.tan(half) * w / h))
     if c.distance == "auto":
@@ -89,8 +85,8 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     else:
         dist = float(c.distance)
     ortho_h = (2.0 * r * max(1.0, h / w)) if c.ortho_height == "auto" else float(c.ortho_height)
-    near = max(dist - 1.5 * r, dist * NEAR_MIN_REL)
-    far = dist + 1.5 * r
+    near = max(dist - 1.5 * bound, dist * NEAR_MIN_REL)
+    far = dist + 1.5 * bound
     return Camera(
         rx=f.view[0],
         ry=f.view[1],
@@ -106,121 +102,53 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     )
 
 
-def _base_mode(job: Job, mesh: MeshData) -> str:
-    want = job.spec.cel.base
-    has_tex = mesh.base_texture is not None and mesh.uvs is not None
-    if want == "auto":
-        return "texture" if has_tex else "vertex" if mesh.colors is not None else "color"
-    if want == "texture" and not has_tex:
-        raise SpecError(
-            "cel.base", f"'texture' asked for, but {mesh.source} has no base texture with UVs"
-        )
-    if want == "vertex" and mesh.colors is None:
-        raise SpecError("cel.base", f"'vertex' asked for, but {mesh.source} has no vertex colours")
-    return want
-
-
-def _face_mask(mask: FaceMask, mesh: MeshData, field: str) -> np.ndarray:
-    m = np.zeros(len(mesh.faces), dtype=bool)
-    for g in mask.groups:
-        if g not in mesh.groups:
-            raise SpecError(
-                f"{field}.groups",
-                f"no part {g!r} in the mesh; it has: {', '.join(sorted(mesh.groups)) or 'none'}",
-            )
-        m[mesh.groups[g]] = True
-    for j, (a, b) in enumerate(mask.ranges):
-        if not a < b <= len(mesh.faces):
-            raise SpecError(
-                f"{field}.ranges[{j}]",
-                f"[{a}, {b}) is not a range of the mesh's {len(mesh.faces)} faces",
-            )
-        m[a:b] = True
-    if not m.any():
-        raise SpecError(field, "the mask selects no faces")
-    return m
-
-
-def _mask_image(mask: TextureMask, path: Path, field: str, mesh: MeshData) -> np.ndarray:
-    if mesh.uvs is None:
-        raise SpecError(field, f"a texture mask needs UVs, and {mesh.source} has none")
-    img = read_image(path, field=f"{field}.texture", colorspace="linear")
-    ch = {
-        "alpha": img[..., 3],
-        "r": img[..., 0],
-        "g": img[..., 1],
-        "b": img[..., 2],
-        "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32),
-    }[mask.channel]
-    return np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
-
-
-class _Images:
-    """Images read once per job, by path."""
-
-    def __init__(self):
-        self._cache: dict[Path, np.ndarray] = {}
-
-    def get(self, path: Path, field: str) -> np.ndarray:
-        if path not in self._cache:
-            self._cache[path] = read_image(path, field=field)
-        return self._cache[path]
-
-
 def build(
-    job: Job, renderer: Renderer, mesh: MeshData | None = None
+    job: Job, renderer: Renderer, mesh: MeshData | None = None, scene: Scene | None = None
 ) -> tuple[FrameRenderer, Fit, MeshData]:
-    """Everything that is per job on the GPU: mesh, textures, program, targets."""
-    sp = job.spec
-    mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
-    fitted = fit(mesh)
-    images = _Images()
-    # Everything that can reject the input is checked before anything goes to the GPU.
-    prepared = []
-    for i, h in enumerate(sp.highlights):
-        f = f"highlights[{i}]"
-        hl_img = images.get(job.textures[i], f"{f}.texture")
-        bg = job.backgrounds[i]
-        bg_img = images.get(bg, f"{f}.background.image") if bg else None
-        face_mask = _face_mask(h.mask, mesh, f"{f}.mask") if isinstance(h.mask, FaceMask) else None
-        mask_img = (
-            _mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
-            if isinstance(h.mask, TextureMask)
-            else None
-        )
-        if h.center == "auto":
-            pts = (
-                mesh.positions[np.unique(mesh.faces[face_mask])]
-                if face_mask is not None
-                else mesh.positions
-            )
-            center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
-        else:
-            center = np.asarray(h.center, dtype=np.float64)
-        prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))
-    base = _base_mode(job, mesh)
+    """Everything that is per job on the GPU: mesh, textures, program, targets, from the
+    job's resolved scene (scene.build_scene: every check runs there, before the GPU)."""
+    scene = scene or build_scene(job, mesh)
+    fr = upload(scene, renderer)
+    return fr, scene.fit, scene.mesh
+
+
+def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
+    """A `FrameRenderer` for a resolved scene (`fr.scene` is the scene)."""
     ctx = renderer.ctx
     layers = []
     try:
-        for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
-            hl_tex, pad = textures.upload_highlight(ctx, hl_img)
+        for sl in scene.layers:
+            h = sl.spec
+            hl_tex, pad = textures.upload_highlight(ctx, sl.highlight)
             bg_tex = (
-                textures.upload(ctx, bg_img, repeat_x=True)
-                if bg_img is not None
+                textures.upload(ctx, sl.background, repeat_x=True)
+                if sl.background is not None
                 else textures.constant(ctx, h.background.color)
             )
             env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
             layers.append(
-                GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
+                GpuLayer(
+                    env,
+                    sl.center,
+                    h.gamma,
+                    h.intensity,
+                    h.lookup,
+                    h.space,
+                    sl.face_mask,
+                    sl.mask_image,
+                )
             )
-        return _frame_renderer(job, renderer, mesh, fitted, layers, base)
+        fr = _frame_renderer(scene, renderer, layers)
+        fr.scene = scene
+        return fr
     except BaseException:
         for lay in layers:
             lay.env.release()
         raise
 
 
-def _frame_renderer(job, renderer, mesh, fitted, layers, base):
+def _frame_renderer(scene: Scene, renderer: Renderer, layers) -> FrameRenderer:
+    job, mesh, fitted = scene.job, scene.mesh, scene.fit
     sp = job.spec
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
@@ -240,34 +168,26 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base):
         exr=out.exr is not None,
         png_bits=out.png.bits if out.png else None,
     )
-    # u_base_color multiplies every base source: the material factor for textures and vertex
-    # colours (io.meshes: albedo = base_color * colors * texture), the spec's colour otherwise.
-    base_color = (
-        c.color
-        if base == "color"
-        else tuple(mesh.base_color[:3])
-        if mesh.base_color is not None
-        else (1.0, 1.0, 1.0)
-    )
     face_size, choice = cube_face_size(job)
     fr = FrameRenderer(
         renderer.ctx,
         renderer.programs,
         mesh,
         fitted.target,
-        fitted.radius,
+        fitted.bound,
         layers,
         cel,
-        base,
-        base_color,
+        scene.base,
+        (1.0, 1.0, 1.0),
         sp.env.mode,
         face_size,
         targets,
         sp.camera.projection,
         mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps,
+        shading=scene.shading,
     )
     fr.cube_choice = choice
-    return fr, fitted, mesh
+    return fr
 
 
 def cube_face_size(job: Job) -> tuple[int, dict | None]:
@@ -370,7 +290,7 @@ def render_job(
     out = job.out_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    fr, fitted, mesh = build(job, renderer)
+    fr, fitted, _ = build(job, renderer)
     try:
         names = fr.target_names
         spec_json = sp.model_dump_json()
@@ -453,12 +373,7 @@ def render_job(
                 "job_file_base": str(job.base),
                 "renderer": renderer.info,
                 "fingerprint": renderer.fingerprint,
-                "mesh": {
-                    "path": str(job.mesh_path),
-                    "vertices": len(mesh.positions),
-                    "faces": len(mesh.faces),
-                    "closed": fr.closed,
-                },
+                "mesh": {**fr.scene.record(), "closed": fr.closed},
                 "env": _env_record(sp, fr),
                 "frames": records,
             },

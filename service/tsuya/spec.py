@@ -1,9 +1,11 @@
 """The job spec and key file (pydantic): the one place input is checked.
 
 A job is JSON (see jobs/*.json and docs/job.schema.json, written by
-`tsuya schema`). Relative paths resolve against the spec's folder and may not escape
-it. Every error names the field (a dotted path such as `highlights[0].footprint`) and
-the reason.
+`tsuya schema`). Relative paths resolve against the spec's folder. A job read from a file
+by the CLI or Python (`load_job`) may name files anywhere (absolute paths, `..`: an
+avatar in an asset library); `parse_spec`, which the service uses, keeps them inside the
+job's folder unless told otherwise (`sandbox=False`). Every error names the field (a
+dotted path such as `highlights[0].footprint`) and the reason.
 """
 
 from __future__ import annotations
@@ -98,22 +100,54 @@ assert set(MODES) == {"step", "linear", "smooth"}
 class MeshSpec(Strict):
     path: str = Field(description="mesh file: OBJ, PLY, STL, OFF, glTF, GLB, VRM")
     normals: Literal["auto", "recompute"] = "auto"
-
-
-class FaceMask(Strict):
-    """Faces that carry the highlight: mesh part names and/or face index ranges [a, b)."""
-
-    groups: list[str] = Field(default_factory=list)
-    ranges: list[tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]] = Field(
-        default_factory=list
+    turn: Literal["auto"] | Finite = Field(
+        "auto",
+        description="degrees about +Y that turn the mesh's face toward +Z (where the camera "
+        "at ry = 0 stands); auto: 180 for VRM 0.x, which faces -Z, else 0",
     )
 
 
-class TextureMask(Strict):
-    """A mask texture sampled with the mesh UVs; its luminance (or alpha) gates the highlight."""
+FaceRange = tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]
 
-    texture: str
+
+class FaceSelect(Strict):
+    """Faces by material name, part name (mesh/primitive, as `tsuya inspect` lists them),
+    piece id (connected pieces, from `tsuya inspect`) and face index range [a, b): the
+    union of all that is given."""
+
+    materials: list[str] = Field(default_factory=list)
+    parts: list[str] = Field(default_factory=list)
+    groups: list[str] = Field(default_factory=list, description="the old name of parts")
+    pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+    ranges: list[FaceRange] = Field(default_factory=list)
+
+    def selects_faces(self) -> bool:
+        return bool(self.materials or self.parts or self.groups or self.pieces or self.ranges)
+
+
+class Mask(FaceSelect):
+    """Which part of the mesh carries the highlight: the union of the faces selected by
+    materials, parts, pieces and ranges, less the faces `exclude` selects, times a mask
+    texture (sampled with the mesh's own UVs; its luminance or a channel gates the
+    highlight) where one is given. A texture alone masks the whole mesh; `exclude` alone
+    removes its faces from the whole mesh."""
+
+    texture: str | None = None
     channel: Literal["luminance", "alpha", "r", "g", "b"] = "luminance"
+    exclude: FaceSelect | None = None
+
+    @model_validator(mode="after")
+    def _selects_something(self):
+        if not (self.selects_faces() or self.texture or self.exclude):
+            raise ValueError(
+                "the mask selects nothing: give materials, parts, pieces, ranges, "
+                "texture or exclude"
+            )
+        return self
+
+
+# the names the mask kinds had before they were one model
+FaceMask = TextureMask = Mask
 
 
 class Background(Strict):
@@ -137,15 +171,17 @@ class HighlightLayer(Strict):
         (0.5, 0.5), description="(u, v) used when there are no keys"
     )
     keys: str | KeyFile | None = Field(None, description="key file path, or the key file inline")
-    center: Literal["auto"] | tuple[Finite, Finite, Finite] = Field(
+    center: Literal["auto"] | tuple[Finite, Finite, Finite] | str = Field(
         "auto",
-        description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces",
+        description="pseudo-normal centre O: a point in mesh coordinates (after the mesh's "
+        "turn), a humanoid bone name (its rest position, e.g. 'head'), or auto = bbox "
+        "centre of the masked faces",
     )
     gamma: Unit = 1.0
     intensity: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 1.0
     lookup: Literal["reflect", "normal"] = "reflect"
     space: Literal["view", "world"] = "view"
-    mask: FaceMask | TextureMask | None = None
+    mask: Mask | None = None
     background: Background = Background()
 
 
@@ -155,12 +191,45 @@ class CelSpec(Strict):
     lit: Color3 = (1.0, 1.0, 1.0)
     shade: Color3 = (0.55, 0.55, 0.7)
     base: Literal["auto", "color", "vertex", "texture"] = Field(
-        "auto", description="base colour source; auto = texture, else vertex colours, else color"
+        "auto",
+        description="base colour source; auto = each material's colour and texture (and "
+        "the vertex colours, as glTF multiplies them), texture / vertex = only those, "
+        "color = `color`",
     )
     color: Color3 = (1.0, 1.0, 1.0)
+    source: Literal["auto", "material", "job"] = Field(
+        "auto",
+        description="where the cel parameters come from: material = each MToon "
+        "material's lit and shade colours and its shading shift and toony (materials "
+        "without MToon use this job's), job = this job's threshold, softness, lit and "
+        "shade for every material; auto = material for a mesh with MToon materials (VRM)",
+    )
+
+
+class OutlineSpec(Strict):
+    """An inverted-hull outline on every opaque and alpha-cut material (in place of the
+    file's MToon outlines): the hull is the mesh pushed out along its normals."""
+
+    width: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        description="screen: a fraction of half the view height (MToon 1.0's "
+        "screenCoordinates); world: mesh units"
+    )
+    mode: Literal["screen", "world"] = "screen"
+    color: Color3 = (0.0, 0.0, 0.0)
+    lighting_mix: Unit = Field(
+        0.0, description="0: the flat colour; 1: the colour times the material's cel diffuse"
+    )
 
 
 class CameraSpec(Strict):
+    """Angles, distance and target. `frame` says what the automatic target and distance
+    frame: from the humanoid bones where the mesh has them, else from its bounds."""
+
+    frame: Literal["auto", "full", "bust", "head"] = Field(
+        "auto",
+        description="full = the whole mesh; bust = head and shoulders; head = the head; "
+        "auto = bust for a humanoid (VRM), full otherwise",
+    )
     rx: Finite = 0.0
     ry: Finite = 0.0
     vector: tuple[Finite, Finite, Finite] | None = Field(
@@ -295,6 +364,11 @@ class JobSpec(Strict):
     light: LightSpec = LightSpec()
     sequence: Sequence = Still()
     cel: CelSpec = CelSpec()
+    outline: Literal["file", "none"] | OutlineSpec = Field(
+        "file",
+        description="file = the outlines the file's MToon materials ask for; none = no "
+        "outlines; an outline object = that outline on every material",
+    )
     highlights: list[HighlightLayer] = Field(default_factory=list, max_length=4)
     env: EnvSpec = EnvSpec()
     aa: AASpec = AASpec()
@@ -368,11 +442,14 @@ def _read_json(path: Path, field: str):
         raise SpecError(field, f"not valid JSON ({e})") from None
 
 
-def resolve_path(base: Path, rel: str, field: str, must_exist: bool = True) -> Path:
-    """`rel` against the spec folder `base`; it may not escape it."""
+def resolve_path(
+    base: Path, rel: str, field: str, must_exist: bool = True, sandbox: bool = True
+) -> Path:
+    """`rel` against the spec folder `base` (an absolute `rel` stands as it is). With
+    `sandbox` the result may not leave `base`."""
     base = base.resolve()
     p = (base / rel).resolve()
-    if p != base and base not in p.parents:
+    if sandbox and p != base and base not in p.parents:
         raise SpecError(field, f"path {rel!r} escapes the job folder {base}")
     if must_exist and not p.is_file():
         raise SpecError(field, f"file not found: {rel!r} (looked in {base})")
@@ -402,32 +479,37 @@ def key_path(layer: HighlightLayer, keys: KeyFile | None, field: str) -> Highlig
 class Job:
     """A validated spec with its paths resolved and its key files read."""
 
-    def __init__(self, spec: JobSpec, base: Path):
+    def __init__(self, spec: JobSpec, base: Path, sandbox: bool = True):
         self.spec = spec
         self.base = base.resolve()
+        self.sandbox = sandbox
         sp = spec
-        self.mesh_path = resolve_path(self.base, sp.mesh.path, "mesh.path")
+
+        def resolve(rel, field, must_exist=True):
+            return resolve_path(self.base, rel, field, must_exist, sandbox)
+
+        self.mesh_path = resolve(sp.mesh.path, "mesh.path")
         self.keys: list[KeyFile | None] = []
         self.paths = []
         self.textures = []
         for i, h in enumerate(sp.highlights):
             f = f"highlights[{i}]"
-            self.textures.append(resolve_path(self.base, h.texture, f"{f}.texture"))
+            self.textures.append(resolve(h.texture, f"{f}.texture"))
             if isinstance(h.keys, str):
-                kf = load_keys(resolve_path(self.base, h.keys, f"{f}.keys"), f"{f}.keys")
+                kf = load_keys(resolve(h.keys, f"{f}.keys"), f"{f}.keys")
             else:
                 kf = h.keys
             self.keys.append(kf)
             self.paths.append(key_path(h, kf, f))
         self.backgrounds = [
-            resolve_path(self.base, h.background.image, f"highlights[{i}].background.image")
+            resolve(h.background.image, f"highlights[{i}].background.image")
             if h.background.image
             else None
             for i, h in enumerate(sp.highlights)
         ]
         self.mask_textures = [
-            resolve_path(self.base, h.mask.texture, f"highlights[{i}].mask.texture")
-            if isinstance(h.mask, TextureMask)
+            resolve(h.mask.texture, f"highlights[{i}].mask.texture")
+            if h.mask is not None and h.mask.texture
             else None
             for i, h in enumerate(sp.highlights)
         ]
@@ -436,11 +518,14 @@ class Job:
         """Output folder: the override (CLI --out) or outputs.dir under the spec folder."""
         if override is not None:
             return Path(override).resolve()
-        return resolve_path(self.base, self.spec.outputs.dir, "outputs.dir", must_exist=False)
+        return resolve_path(
+            self.base, self.spec.outputs.dir, "outputs.dir", must_exist=False, sandbox=self.sandbox
+        )
 
 
-def parse_spec(data: dict, base: Path) -> Job:
-    """Validate a spec dict (paths relative to `base`)."""
+def parse_spec(data: dict, base: Path, sandbox: bool = True) -> Job:
+    """Validate a spec dict (paths relative to `base`). With `sandbox` (the default: the
+    service's door) every path must stay inside `base`."""
     if isinstance(data, dict) and "version" in data and data["version"] != SPEC_VERSION:
         raise SpecError(
             "version",
@@ -450,13 +535,14 @@ def parse_spec(data: dict, base: Path) -> Job:
         spec = JobSpec.model_validate(data)
     except ValidationError as e:
         _raise_validation(e)
-    return Job(spec, base)
+    return Job(spec, base, sandbox)
 
 
 def load_job(path: str | Path) -> Job:
-    """Read, validate and resolve a job file."""
+    """Read, validate and resolve a job file (the CLI's and Python's door: its paths may
+    lead anywhere, absolute or relative with `..`)."""
     path = Path(path)
-    return parse_spec(_read_json(path, "job"), path.parent)
+    return parse_spec(_read_json(path, "job"), path.parent, sandbox=False)
 
 
 def json_schema() -> dict:

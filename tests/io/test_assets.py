@@ -58,7 +58,7 @@ def job(rel: str, camera=(0.0, 0.0), layer=None, **top) -> dict:
     d = {
         "mesh": {"path": rel},
         "resolution": [128, 128],
-        "camera": {"rx": camera[0], "ry": camera[1]},
+        "camera": {"rx": camera[0], "ry": camera[1], "frame": "full"},
         "highlights": [lay],
         "outputs": {"exr": {"aovs": ["highlight", "N"]}, "png": None},
     }
@@ -96,15 +96,22 @@ def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
     face = mesh.groups["FaceMesh"]
     assert len(face) == 742
     # an opaque white background: wherever the mask lets the layer through, highlight.A = 1
+    # (no outlines: the outline hull carries no highlight)
     layer = {"footprint": [1.0, 1.0], "background": {"color": [1.0, 1.0, 1.0, 1.0]}}
     _, masked = render(
-        renderer, tmp_path / "face", job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}})
+        renderer,
+        tmp_path / "face",
+        job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}}, outline="none"),
     )
-    _, whole = render(renderer, tmp_path / "all", job(rel, layer=layer))
+    _, whole = render(renderer, tmp_path / "all", job(rel, layer=layer, outline="none"))
     _, ranged = render(
         renderer,
         tmp_path / "range",
-        job(rel, layer={**layer, "mask": {"ranges": [[int(face.min()), int(face.max()) + 1]]}}),
+        job(
+            rel,
+            layer={**layer, "mask": {"ranges": [[int(face.min()), int(face.max()) + 1]]}},
+            outline="none",
+        ),
     )
     body = whole["A"] > 0.5
     hl = masked["highlight.A"] > 0.5

@@ -2,9 +2,24 @@
 
 `FrameRenderer` uploads the mesh and textures once per job, compiles the one shader
 variant the job needs (no AOV target that was not asked for, no cube pass in direct mode,
-no pseudo-normal attribute for a layer with gamma = 0), and per frame: updates the cube
-maps whose layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back
-into caller-owned, preallocated numpy arrays.
+no pseudo-normal attribute for a layer with gamma = 0, no alpha test, blending, MToon
+ramp or outline pass that no material uses), and per frame: updates the cube maps whose
+layer moved, draws, resolves (anti-aliasing, PNG encoding) and reads back into
+caller-owned, preallocated numpy arrays.
+
+Draws, per frame, in the order glTF viewers and UniVRM use:
+
+1. the OPAQUE and MASK materials (one draw per material and face-mask class; MASK cuts
+   in the shader), back faces culled for single-sided materials (glTF `doubleSided`
+   false) and, for a closed mesh seen from outside, for opaque ones too (gl/culling.py);
+2. the outlines: MToon's inverted hull (shaders/outline.*), front faces culled;
+3. the BLEND materials, blended premultiplied over the rest: by render order
+   (io/materials.py: transparentWithZWrite first, then the render queue), then each part
+   back to front by the view depth of its bounding-box centre (as Unity and three.js sort
+   transparent objects); depth written only for transparentWithZWrite.
+
+Each material's parameters are uniforms set per draw (shaders/cel.glsl); its textures are
+its own (straight alpha, the sampler's wrap and filters), sampled with the file's UVs.
 """
 
 from __future__ import annotations
@@ -17,6 +32,7 @@ import numpy as np
 
 from ..cubesize import needs_mipmaps
 from ..method.frame import Camera, Cel
+from ..method.material import MaterialShade, Texture
 from ..method.normals import pseudo_offsets
 from . import culling, textures
 from .context import finisher
@@ -72,6 +88,48 @@ class FrameArrays:
     png: np.ndarray | None = None
 
 
+def legacy_shading(mesh, cel: Cel, base: str, base_color) -> list[MaterialShade]:
+    """The shading of a mesh drawn with one job-wide cel and base source, as the frame
+    pass did before materials: `base_color` multiplies every base source; "texture"
+    samples the material's texture or, for a MeshData made by hand, the atlas."""
+    mats, _ = mesh.material_table()
+    out = []
+    for m in mats:
+        tex = None
+        if base == "texture":
+            if m.base_texture is not None and mesh.uv0 is not None:
+                t = mesh.textures[m.base_texture]
+                tex = Texture(t.pixels, t.wrap, t.nearest)
+            elif mesh.base_texture is not None:
+                a = mesh.base_texture[..., 3:4]
+                straight = mesh.base_texture.copy()
+                straight[..., :3] = np.where(a > 0, straight[..., :3] / np.where(a > 0, a, 1), 0)
+                straight[..., 3] = 1.0
+                tex = Texture(straight)
+        out.append(
+            MaterialShade(
+                cel=cel,
+                factor=(*[float(c) for c in base_color], 1.0),
+                use_texture=tex is not None,
+                use_vertex=base == "vertex",
+                texture=tex,
+            )
+        )
+    return out
+
+
+@dataclass
+class _Draw:
+    """A run of faces drawn in one call: first face, count, material, face-mask bits,
+    blend object (part) index or -1."""
+
+    first: int
+    count: int
+    material: int
+    bits: int
+    obj: int = -1
+
+
 class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
@@ -94,9 +152,13 @@ class FrameRenderer:
         targets: Targets,
         projection: str,
         mipmaps: bool | None = None,
+        shading: list[MaterialShade] | None = None,
     ):
         self.ctx, self.programs = ctx, programs
         self.layers, self.cel, self.targets = layers, cel, targets
+        self.shading = (
+            shading if shading is not None else legacy_shading(mesh, cel, base, base_color)
+        )
         self.env_mode = env_mode
         self.origin = np.asarray(origin, dtype=np.float64)
         self.radius = float(radius)
@@ -135,9 +197,14 @@ class FrameRenderer:
             if t.exr and name in t.aovs:
                 self.aov_index[name] = 1 + len(self.aov_index)
         self.target_names = ["beauty", *self.aov_index]
-        # Without anti-aliasing the frame pass encodes the PNG itself (no resolve pass).
-        self.png_in_shade = t.aa == "none" and bool(t.png_bits)
+        sh = self.shading
+        self.has_blend = any(m.alpha_mode == "BLEND" for m in sh)
+        # Without anti-aliasing (and blending) the frame pass encodes the PNG itself.
+        self.png_in_shade = t.aa == "none" and bool(t.png_bits) and not self.has_blend
         self.base = base
+        mat_tex = any(
+            m.texture is not None and (m.use_texture or m.alpha_mode != "OPAQUE") for m in sh
+        )
         d: dict[str, object] = {
             "NUM_LAYERS": len(L),
             "NUM_PSEUDO": n_pseudo,
@@ -146,8 +213,14 @@ class FrameRenderer:
             "ENV_CUBE": self.env_mode == "cube",
             "ENV_DIRECT": self.env_mode == "direct",
             "PERSPECTIVE": projection == "perspective",
-            "BASE_TEXTURE": base == "texture",
-            "BASE_VERTEX": base == "vertex",
+            "MAT_TEXTURE": mat_tex,
+            "BASE_VERTEX": any(m.use_vertex for m in sh) and mesh.colors is not None,
+            "CEL_LINEAR": any(m.cel.ramp == "linear" for m in sh),
+            "SHADE_TEXTURE": any(
+                m.shade_from == "texture" and m.shade_texture is not None for m in sh
+            ),
+            "ALPHA_MASK": any(m.alpha_mode == "MASK" for m in sh),
+            "ALPHA_BLEND": self.has_blend,
             "MASK_FACES": any(x.face_mask is not None for x in L),
             "MASK_TEXTURE": any(x.mask_image is not None for x in L),
         }
@@ -160,6 +233,23 @@ class FrameRenderer:
             d["TARGET_" + name.upper()] = idx
         self.defines = d
         self.prog = self.programs.get("shade.vert", "shade.frag", d)
+        self.outline_prog = None
+        if any(m.outline is not None for m in sh):
+            od = {
+                k: v
+                for k, v in d.items()
+                if k.startswith("TARGET_")
+                or k
+                in (
+                    "NUM_TARGETS",
+                    "MAT_TEXTURE",
+                    "BASE_VERTEX",
+                    "CEL_LINEAR",
+                    "SHADE_TEXTURE",
+                    "ALPHA_MASK",
+                )
+            }
+            self.outline_prog = self.programs.get("outline.vert", "outline.frag", od)
 
     def _buffer(self, data: np.ndarray) -> moderngl.Buffer:
         buf = self.ctx.buffer(np.ascontiguousarray(data).tobytes())
@@ -171,49 +261,46 @@ class FrameRenderer:
         return tex
 
     def _upload_mesh(self, mesh, radius):
-        ctx, L = self.ctx, self.layers
+        ctx, L, d = self.ctx, self.layers, self.defines
         pos = (np.asarray(mesh.positions, dtype=np.float64) - self.origin).astype(np.float32)
-        content = [
+        common = [
             (self._buffer(pos), "3f", "in_pos"),
             (self._buffer(mesh.normals.astype(np.float32)), "3f", "in_normal"),
         ]
-        if self.base == "texture" or any(x.mask_image is not None for x in L):
-            content.append((self._buffer(mesh.uvs.astype(np.float32)), "2f", "in_uv"))
-        if self.base == "vertex":
-            content.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
+        if d["MAT_TEXTURE"] or d["MASK_TEXTURE"]:
+            uv = mesh.uv0 if mesh.uv0 is not None else mesh.uvs
+            common.append((self._buffer(uv.astype(np.float32)), "2f", "in_uv"))
+        if d["BASE_VERTEX"]:
+            common.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
+        content = list(common)
         for i, lay in enumerate(L):
             if self.pslot[i] >= 0:
                 po = pseudo_offsets(mesh.positions, lay.center, radius)
                 content.append((self._buffer(po), "3f", f"in_po{self.pslot[i]}"))
         faces = np.asarray(mesh.faces, dtype=np.uint32)
         self.n_faces = len(faces)
-        # Face masks: faces are sorted by which layers they carry and drawn in one call per
-        # class with the class's bits as a uniform (no per-fragment mask lookup).
-        self.draws = [(0, self.n_faces, 0)]
-        if self.defines["MASK_FACES"]:
-            bits = np.zeros(self.n_faces, dtype=np.int64)
-            for i, lay in enumerate(L):
-                m = lay.face_mask if lay.face_mask is not None else np.ones(self.n_faces, bool)
-                bits |= m.astype(np.int64) << i
-            order = np.argsort(bits, kind="stable")
-            faces, bits = faces[order], bits[order]
-            starts = np.flatnonzero(np.diff(bits, prepend=-1))
-            ends = np.append(starts[1:], self.n_faces)
-            self.draws = [(int(a), int(b - a), int(bits[a])) for a, b in zip(starts, ends)]
+        faces = self._sort_draws(mesh, faces)
         ibo = self._buffer(faces)
         self.vao = ctx.vertex_array(self.prog, content, ibo, index_element_size=4, skip_errors=True)
         self._objs.append(self.vao)
+        if self.outline_prog is not None:
+            self.outline_vao = ctx.vertex_array(
+                self.outline_prog, common, ibo, index_element_size=4, skip_errors=True
+            )
+            self._objs.append(self.outline_vao)
 
+        # Material textures (straight alpha, their sampler's wrap and filter), a white
+        # texel where a material has none: units 0 (base) and 1 (shade).
         self.units: dict[str, int] = {}
         unit = 0
-        if self.base == "texture":
-            straight = mesh.base_texture.copy()
-            a = straight[..., 3:4]
-            straight[..., :3] = np.where(a > 0, straight[..., :3] / np.where(a > 0, a, 1), 0)
-            self.base_tex = self._texture(textures.upload(ctx, straight[..., :3]))
-            self.base_tex.repeat_x = self.base_tex.repeat_y = True
+        self._mat_tex: dict[int, moderngl.Texture] = {}
+        if d["MAT_TEXTURE"]:
             self.units["u_base_tex"] = unit
             unit += 1
+        if d["SHADE_TEXTURE"]:
+            self.units["u_shade_tex"] = unit
+            unit += 1
+        self.white = self._texture(textures.constant(ctx, (1.0, 1.0, 1.0, 1.0))) if unit else None
         self.layer_units = unit
         if self.defines["MASK_TEXTURE"]:
             self.mask_texs = []
@@ -224,6 +311,114 @@ class FrameRenderer:
                 tex = self._texture(textures.upload(ctx, img))
                 tex.repeat_x = tex.repeat_y = True
                 self.mask_texs.append(tex)
+
+    def _sort_draws(self, mesh, faces: np.ndarray) -> np.ndarray:
+        """Sort the faces into draws (see the module docstring); returns the sorted faces.
+
+        Opaque and alpha-cut faces first, by material, then by face-mask class (the class's
+        bits are a uniform: no per-fragment mask lookup); then the blended ones by render
+        order, part and mask class. Each blended part is one back-to-front sort unit."""
+        L, sh = self.layers, self.shading
+        n = self.n_faces
+        _, face_mat = mesh.material_table()
+        face_mat = np.asarray(face_mat, dtype=np.int64)
+        bits = np.zeros(n, dtype=np.int64)
+        if self.defines["MASK_FACES"]:
+            for i, lay in enumerate(L):
+                m = lay.face_mask if lay.face_mask is not None else np.ones(n, bool)
+                bits |= m.astype(np.int64) << i
+        blend_m = np.array([m.alpha_mode == "BLEND" for m in sh], bool)[face_mat]
+        order_m = np.array([m.render_order for m in sh], np.int64)
+        part = np.full(n, -1, np.int64)
+        for j, idx in enumerate(mesh.groups.values()):
+            part[idx] = j
+        obj_key = np.where(blend_m, part, -1)
+        keys = (bits, face_mat, obj_key, np.where(blend_m, order_m[face_mat], 0), blend_m)
+        order = np.lexsort(keys)
+        faces = faces[order]
+        cols = np.stack([blend_m[order], face_mat[order], obj_key[order], bits[order]], 1)
+        starts = np.flatnonzero(np.any(np.diff(cols, axis=0, prepend=-2) != 0, axis=1))
+        ends = np.append(starts[1:], n)
+        self.draws: list[_Draw] = []
+        self.blend_objs: list[tuple[int, np.ndarray, list[_Draw]]] = []
+        objs: dict[tuple, tuple] = {}
+        pos = np.asarray(mesh.positions, dtype=np.float64) - self.origin
+        for a, b in zip(starts, ends):
+            dr = _Draw(int(a), int(b - a), int(cols[a, 1]), int(cols[a, 3]))
+            if not cols[a, 0]:
+                self.draws.append(dr)
+                continue
+            key = (int(order_m[dr.material]), int(cols[a, 2]), dr.material)
+            if key not in objs:
+                objs[key] = (key[0], [], [])
+            objs[key][1].append(faces[a:b])
+            objs[key][2].append(dr)
+        for rorder, fl, drs in objs.values():
+            v = pos[np.unique(np.concatenate(fl))]
+            centre = (v.min(axis=0) + v.max(axis=0)) / 2.0
+            self.blend_objs.append((rorder, centre, drs))
+        # outlines: each outlined opaque material's faces (contiguous: sorted by material)
+        self.outline_draws: list[_Draw] = []
+        for mi, m in enumerate(sh):
+            if m.outline is None or m.alpha_mode == "BLEND":
+                continue
+            runs = [dr for dr in self.draws if dr.material == mi]
+            if runs:
+                first = min(r.first for r in runs)
+                self.outline_draws.append(_Draw(first, sum(r.count for r in runs), mi, 0))
+        return faces
+
+    def _texture_for(self, tex: Texture | None) -> moderngl.Texture:
+        """The GL texture of a material texture (uploaded once), or the white texel."""
+        if tex is None:
+            return self.white
+        key = id(tex.pixels)
+        if key not in self._mat_tex:
+            mip = getattr(tex, "mipmaps", True)
+            t = self._texture(textures.upload(self.ctx, tex.pixels, mipmaps=mip))
+            t.repeat_x = tex.wrap[0] != "clamp"
+            t.repeat_y = tex.wrap[1] != "clamp"
+            if tex.nearest:  # glTF magFilter NEAREST (pixel art, palettes)
+                t.filter = (t.filter[0], moderngl.NEAREST)
+            self._mat_tex[key] = t
+        return self._mat_tex[key]
+
+    def _use_material(self, prog, mi: int):
+        """Set material `mi`'s uniforms and bind its textures."""
+        m = self.shading[mi]
+        c = m.cel
+
+        def put(name, value):
+            if name in prog:
+                prog[name].value = value
+
+        put("u_factor", tuple(float(x) for x in m.factor))
+        put("u_use_tex", 1.0 if m.use_texture and m.texture is not None else 0.0)
+        put("u_use_vertex", 1.0 if m.use_vertex else 0.0)
+        put("u_threshold", float(c.threshold))
+        put("u_softness", float(c.softness))
+        put("u_lit", tuple(float(x) for x in c.lit))
+        put("u_shade", tuple(float(x) for x in c.shade))
+        put("u_shade_mode", {"base": 0, "flat": 1, "texture": 2}[m.shade_from])
+        put("u_linear", c.ramp == "linear")
+        put("u_cutoff", float(m.alpha_cutoff) if m.alpha_mode == "MASK" else -1.0)
+        put("u_blend", m.alpha_mode == "BLEND")
+        if "u_base_tex" in self.units:
+            self._texture_for(m.texture).use(self.units["u_base_tex"])
+        if "u_shade_tex" in self.units:
+            st = m.shade_texture if m.shade_from == "texture" else None
+            self._texture_for(st).use(self.units["u_shade_tex"])
+
+    def _cull(self, back: bool, front: bool = False):
+        """Cull back faces, front faces or none. The y-flipped projection winds outward
+        faces clockwise on screen."""
+        ctx = self.ctx
+        if back or front:
+            ctx.front_face = "cw"
+            ctx.cull_face = "front" if front else "back"
+            ctx.enable(moderngl.CULL_FACE)
+        else:
+            ctx.disable(moderngl.CULL_FACE)
 
     def _make_targets(self):
         ctx, t = self.ctx, self.targets
@@ -247,7 +442,7 @@ class FrameRenderer:
         self.read_fbo = self.png_fbo = self.shade_fbo
         self.png_attachment = len(self.target_names)
         self.resolve = None
-        if aa:
+        if aa or (t.png_bits and not self.png_in_shade):
             outs = []
             if aa and t.exr:
                 self.res_texs = [
@@ -275,8 +470,8 @@ class FrameRenderer:
             self.resolve_fbo = ctx.framebuffer(outs)
             self._objs.append(self.resolve_fbo)
             self.png_fbo = self.resolve_fbo
-            self.png_attachment = len(self.target_names) if t.exr else 0
-            if t.exr:
+            self.png_attachment = len(self.target_names) if (aa and t.exr) else 0
+            if aa and t.exr:
                 self.read_fbo = self.resolve_fbo
 
     @property
@@ -342,16 +537,8 @@ class FrameRenderer:
         self._set("u_view_rot", f4(rot.T))
         self._set("u_cam_rot", f4(rot))
         self._set("u_light", tuple(rot.T @ np.asarray(light_world, dtype=np.float64)))
-        c = self.cel
-        self._set("u_threshold", c.threshold)
-        self._set("u_softness", c.softness)
-        self._set("u_lit", tuple(c.lit))
-        self._set("u_shade", tuple(c.shade))
-        self._set("u_base_color", self.base_color)
         for name, unit in self.units.items():
             self._set(name, unit)
-        if self.base == "texture":
-            self.base_tex.use(self.units["u_base_tex"])
         if L:
             self._set("u_gamma", np.array([x.gamma for x in L], np.float32))
             self._set("u_intensity", np.array([x.intensity for x in L], np.float32))
@@ -387,16 +574,20 @@ class FrameRenderer:
         tm.culled = (
             self.cull_closed and self.closed and culling.outside(view, self.radius, camera.near)
         )
-        if tm.culled:
-            ctx.front_face = "cw"  # the y-flipped projection winds outward faces clockwise
-            ctx.enable(moderngl.CULL_FACE)
-        for first, count, bits in self.draws:
-            if self.defines["MASK_FACES"]:
-                self.prog["u_mask_bits"].value = bits
-            self.vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
-        if tm.culled:
-            ctx.disable(moderngl.CULL_FACE)
-            ctx.front_face = "ccw"
+        self._draw_surfaces(self.draws, tm.culled)
+        if self.outline_draws:
+            self._draw_outlines(camera, view, proj, rot, light_world)
+        if self.blend_objs:
+            # back to front within each render order: the farthest (most negative z) first
+            depth = lambda o: float((view[:3, :3] @ o[1] + view[:3, 3])[2])
+            objs = sorted(self.blend_objs, key=lambda o: (o[0], depth(o)))
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
+            self._draw_surfaces([dr for o in objs for dr in o[2]], False, blend=True)
+            ctx.disable(moderngl.BLEND)
+            self.shade_fbo.depth_mask = True
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.front_face = "ccw"
         if self.resolve is not None:
             for j, tex in enumerate(self.shade_texs):
                 tex.use(j)
@@ -430,6 +621,50 @@ class FrameRenderer:
         tm.readback_ms = (time.perf_counter() - t2) * 1e3
         self.timings = tm
         return tm
+
+    def _draw_surfaces(self, draws: list[_Draw], culled: bool, blend: bool = False):
+        """The frame pass's draws: each with its material's uniforms and culling; blended
+        ones write depth only for transparentWithZWrite."""
+        cur = None
+        mask_faces = self.defines["MASK_FACES"]
+        for dr in draws:
+            m = self.shading[dr.material]
+            if dr.material != cur:
+                self._use_material(self.prog, dr.material)
+                self._cull(back=not m.double_sided or (culled and m.alpha_mode == "OPAQUE"))
+                if blend:
+                    self.shade_fbo.depth_mask = bool(m.z_write)
+                cur = dr.material
+            if mask_faces:
+                self.prog["u_mask_bits"].value = dr.bits
+            self.vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
+
+    def _draw_outlines(self, camera: Camera, view, proj, rot, light_world):
+        """MToon's inverted hulls (shaders/outline.*), front faces culled."""
+        op = self.outline_prog
+        f4 = lambda m: tuple(np.asarray(m, dtype=np.float64).T.reshape(-1))
+
+        def put(name, value):
+            if name in op:
+                op[name].value = value
+
+        put("u_modelview", f4(view))
+        put("u_proj", f4(proj))
+        put("u_view_rot", f4(rot.T))
+        put("u_light", tuple(rot.T @ np.asarray(light_world, dtype=np.float64)))
+        put("u_aspect_hw", camera.height / camera.width)
+        for name, unit in self.units.items():
+            put(name, unit)
+        self._cull(back=False, front=True)
+        for dr in self.outline_draws:
+            ol = self.shading[dr.material].outline
+            self._use_material(op, dr.material)
+            put("u_ol_mode", {"world": 0, "1.0": 1, "0.x": 2}[ol.rule])
+            put("u_ol_width", float(ol.width))
+            put("u_ol_max_dist", float(min(ol.max_distance, 1e30)))
+            put("u_ol_color", tuple(float(c) for c in ol.color))
+            put("u_ol_mix", float(ol.lighting_mix))
+            self.outline_vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
 
     def release(self):
         """Release every GL object this renderer made (the programs stay cached)."""

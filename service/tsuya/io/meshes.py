@@ -45,11 +45,28 @@ neighbour's normal (or +Z): output normals are always finite unit vectors.
 
 Vertices no face references are dropped (per part, order kept); everything else is
 kept as stored (``process=False``: no merging, so UV seams survive).
+
+Beside that flat list, for the frame pass (which draws per material, not from the atlas):
+
+* ``materials`` and ``face_material``: each part's `io.materials.Material` (glTF: the
+  primitive's material with its alpha mode, culling, unlit flag and MToon parameters;
+  other formats: one two-sided material per part) and each face's index into it;
+* ``uv0``: the file's own TEXCOORD_0 (OpenGL convention) with the material's
+  KHR_texture_transform applied, which the per-material ``textures`` are sampled with;
+* ``turn``, ``bones``, ``vrm``: the degrees about +Y the mesh was turned so that its
+  face looks along +Z (VRM 0.x faces -Z; `io.vrm`), the humanoid bones in the rest pose
+  (turned likewise) and the VRM version and meta.
+
+For glTF files the glTF document is read beside trimesh (io/gltf.py): each mesh is tagged
+in a copy of its JSON (`extras.tsuya_mesh`) before trimesh reads it, so every geometry
+trimesh returns is matched to its primitive and material exactly.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
+import json
 import os
 from dataclasses import dataclass
 from dataclasses import field as dc_field
@@ -62,7 +79,16 @@ from scipy.sparse.csgraph import connected_components
 
 from tsuya.constants import AREA_MIN, NORMAL_MIN, UV_SNAP, VOLUME_REL
 from tsuya.errors import MeshError
+from tsuya.io import vrm as vrm_io
 from tsuya.io.color import decode_lut
+from tsuya.io.gltf import GltfDocument, join_glb, read_document, split_glb
+from tsuya.io.materials import (
+    GltfMaterials,
+    Material,
+    TextureData,
+    apply_texture_transform,
+    pil_to_linear,
+)
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 _FILE_TYPE_ALIASES = {"vrm": "glb"}
@@ -85,6 +111,12 @@ class MeshData:
     (OpenGL: (0, 0) = bottom-left of the image) or None; base_texture (H, W, 4)
     float32 linear premultiplied, row 0 = top, or None; base_color (4,) float32
     linear or None; groups: part name -> (k,) int64 face indices; source: path.
+
+    materials: the parts' materials; face_material (m,) int32 index into them (None: one
+    default material); uv0 (n, 2) float32 TEXCOORD_0 with the texture transform (OpenGL
+    convention) or None; textures: what materials index; turn: degrees about +Y applied
+    at load; bones: humanoid bone -> (3,) float64 rest position (turned); vrm: VrmInfo
+    or None.
     """
 
     positions: np.ndarray
@@ -96,10 +128,38 @@ class MeshData:
     base_color: np.ndarray | None
     groups: dict[str, np.ndarray] = dc_field(default_factory=dict)
     source: str = ""
+    materials: list[Material] = dc_field(default_factory=list)
+    face_material: np.ndarray | None = None
+    uv0: np.ndarray | None = None
+    textures: list[TextureData] = dc_field(default_factory=list)
+    turn: float = 0.0
+    bones: dict[str, np.ndarray] = dc_field(default_factory=dict)
+    vrm: vrm_io.VrmInfo | None = None
 
     def bounds(self) -> np.ndarray:
         """(2, 3) float64: min and max corner of the positions."""
         return np.stack([self.positions.min(axis=0), self.positions.max(axis=0)])
+
+    def material_table(self) -> tuple[list[Material], np.ndarray]:
+        """(materials, (m,) int32 face -> material): one two-sided default material for a
+        mesh built without any (tests, procedural meshes)."""
+        if self.materials and self.face_material is not None:
+            return self.materials, self.face_material
+        return [Material("(default)")], np.zeros(len(self.faces), np.int32)
+
+    def part_of_face(self) -> np.ndarray:
+        """(m,) object array: the part name of every face."""
+        out = np.empty(len(self.faces), dtype=object)
+        for name, idx in self.groups.items():
+            out[idx] = name
+        return out
+
+    @cached_property
+    def pieces(self):
+        """The connected pieces (`io.pieces.Pieces`), found once per mesh."""
+        from tsuya.io.pieces import find_pieces
+
+        return find_pieces(self)
 
     @cached_property
     def closed(self) -> bool:
@@ -223,6 +283,7 @@ class _Part:
     alpha_cutoff: float
     factor: np.ndarray | None  # (4,) float32 linear
     colors: np.ndarray | None  # (n, 4) float32 linear
+    material: int = 0  # index into the mesh's materials
 
 
 def _material_info(visual, n: int):
@@ -281,7 +342,66 @@ def _vertex_colors(geom, file_type: str) -> np.ndarray | None:
     return None
 
 
-def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
+class _FileMaterials:
+    """One two-sided material per part of a mesh that is not glTF (OBJ, PLY, ...)."""
+
+    def __init__(self):
+        self.materials: list[Material] = []
+        self.textures: list[TextureData] = []
+        self._tex: dict[str, int] = {}
+
+    def for_part(self, name: str, geom, uv, image, factor) -> int:
+        tex = None
+        if image is not None:
+            key = _image_key(image)
+            if key not in self._tex:
+                self._tex[key] = len(self.textures)
+                self.textures.append(TextureData(pil_to_linear(image), name=name))
+            tex = self._tex[key]
+        mat_name = getattr(getattr(geom.visual, "material", None), "name", None) or name
+        f = tuple(float(x) for x in factor) if factor is not None else (1.0, 1.0, 1.0, 1.0)
+        self.materials.append(Material(str(mat_name), base_factor=f, base_texture=tex))
+        return len(self.materials) - 1
+
+    def transform(self, index: int):
+        return None
+
+
+class _PrimitiveMaterials:
+    """glTF: each trimesh geometry's primitive (from the `extras.tsuya_mesh` tag) and its
+    material, read through `io.materials.GltfMaterials`."""
+
+    _MODES = (0, 1, 4, 5)  # POINTS, LINES, TRIANGLES, TRIANGLE_STRIP: what trimesh keeps
+
+    def __init__(self, doc: GltfDocument, scene, gm: GltfMaterials):
+        self.gm = gm
+        self.materials, self.textures = gm.materials, gm.textures
+        meshes = doc.list("meshes")
+        seen: dict[int, int] = {}
+        self.prim: dict[str, dict] = {}
+        for gname, geom in scene.geometry.items():
+            i = (getattr(geom, "metadata", None) or {}).get("tsuya_mesh")
+            if not isinstance(i, int) or not 0 <= i < len(meshes):
+                raise MeshError(
+                    doc.field, f"{doc.path.name}: geometry {gname!r} matches no glTF mesh"
+                )
+            prims = [p for p in meshes[i].get("primitives", []) if p.get("mode", 4) in self._MODES]
+            k = seen.get(i, 0)
+            seen[i] = k + 1
+            if k >= len(prims):
+                raise MeshError(
+                    doc.field, f"{doc.path.name}: mesh {i} has fewer primitives than trimesh read"
+                )
+            self.prim[gname] = prims[k]
+
+    def for_part(self, gname: str, geom, uv, image, factor) -> int:
+        return self.gm.index(self.prim[gname].get("material"))
+
+    def transform(self, index: int):
+        return self.materials[index].texture_transform
+
+
+def _collect_parts(scene, field: str, file_type: str, mats) -> list[_Part]:
     import trimesh
 
     parts: list[_Part] = []
@@ -320,6 +440,9 @@ def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
                 stored = None
         uv, image, alpha_mode, cutoff, factor = _material_info(geom.visual, n)
         colors = _vertex_colors(geom, file_type)
+        mat = mats.for_part(gname, geom, uv, image, factor)
+        if uv is not None:
+            uv = apply_texture_transform(uv, mats.transform(mat))
 
         # drop unreferenced vertices, keeping order
         ref = np.unique(faces)
@@ -352,7 +475,7 @@ def _collect_parts(scene, field: str, file_type: str) -> list[_Part]:
             k += 1
         used.add(name)
         parts.append(
-            _Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff, factor, colors)
+            _Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff, factor, colors, mat)
         )
     if not parts:
         what = f"{n_points} points/vertices but no" if n_points else "no"
@@ -634,6 +757,43 @@ def _resolve_type(path: Path, file_type: str | None, field: str) -> str:
     return _FILE_TYPE_ALIASES.get(ft, ft)
 
 
+def _read_scene(path: Path, ft: str, field: str):
+    """(trimesh Scene, glTF document or None). glTF files go through trimesh with each
+    mesh tagged `extras.tsuya_mesh = index` in a copy of the JSON."""
+    import trimesh
+
+    doc = None
+    try:
+        if ft not in ("gltf", "glb"):
+            return trimesh.load(str(path), file_type=ft, force="scene", process=False), None
+        doc = read_document(path, ft, field)
+        tagged = json_copy = dict(doc.json)
+        json_copy["meshes"] = [
+            {
+                **m,
+                "extras": {
+                    **(m.get("extras") if isinstance(m.get("extras"), dict) else {}),
+                    "tsuya_mesh": i,
+                },
+            }
+            for i, m in enumerate(doc.list("meshes"))
+        ]
+        if ft == "glb":
+            data = join_glb(tagged, split_glb(path.read_bytes(), path.name, field)[1])
+        else:
+            data = json.dumps(tagged).encode("utf-8")
+        resolver = trimesh.resolvers.FilePathResolver(str(path))
+        scene = trimesh.load(
+            io.BytesIO(data), file_type=ft, resolver=resolver, force="scene", process=False
+        )
+        return scene, doc
+    except MeshError:
+        raise
+    except Exception as exc:  # trimesh raises anything from ValueError to KeyError
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise MeshError(field, f"cannot read {path.name} as {ft}: {reason[:300]}") from exc
+
+
 def load_mesh(
     path,
     *,
@@ -641,16 +801,17 @@ def load_mesh(
     file_type: str | None = None,
     normals: str = "auto",
     max_triangles: int = 5_000_000,
+    turn: float | str = "auto",
 ) -> MeshData:
     """Load a mesh file into one flat `MeshData` (see the module docstring).
 
     path: OBJ/PLY/STL/OFF/glTF/GLB/VRM file; file_type overrides the extension;
-    normals: "auto" (file normals where valid) or "recompute"; raises MeshError(field,
+    normals: "auto" (file normals where valid) or "recompute"; turn: degrees about +Y,
+    or "auto" (180 for VRM 0.x, which faces -Z; 0 otherwise); raises MeshError(field,
     reason) for missing/unreadable files, no triangles, non-finite positions,
-    out-of-range faces and more than max_triangles triangles.
+    out-of-range faces, more than max_triangles triangles, broken materials (an alpha
+    cutoff outside [0, 1], a texture that is not there) and broken humanoid bones.
     """
-    import trimesh
-
     if normals not in ("auto", "recompute"):
         raise MeshError("mesh.normals", f"must be 'auto' or 'recompute', got {normals!r}")
     path = Path(os.fspath(path))
@@ -659,15 +820,13 @@ def load_mesh(
     if not path.is_file():
         raise MeshError(field, f"not a file: {path}")
     ft = _resolve_type(path, file_type, field)
-    try:
-        scene = trimesh.load(str(path), file_type=ft, force="scene", process=False)
-    except MeshError:
-        raise
-    except Exception as exc:  # trimesh raises anything from ValueError to KeyError
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise MeshError(field, f"cannot read {path.name} as {ft}: {reason[:300]}") from exc
-
-    parts = _collect_parts(scene, field, ft)
+    scene, doc = _read_scene(path, ft, field)
+    vrm_version = vrm_io.version(doc) if doc is not None else None
+    if doc is not None:
+        mats = _PrimitiveMaterials(doc, scene, GltfMaterials(doc, vrm_version))
+    else:
+        mats = _FileMaterials()
+    parts = _collect_parts(scene, field, ft, mats)
     total = sum(len(p.faces) for p in parts)
     if total > max_triangles:
         raise MeshError(field, f"{total} triangles is more than the limit of {max_triangles}")
@@ -683,11 +842,28 @@ def load_mesh(
         groups[p.name] = np.arange(f_off, f_off + len(p.faces), dtype=np.int64)
         v_off += len(p.positions)
         f_off += len(p.faces)
-    positions = np.ascontiguousarray(np.concatenate(pos_list), dtype=np.float64)
+    deg = vrm_io.facing_turn(vrm_version) if turn == "auto" else float(turn)
+    positions = np.ascontiguousarray(vrm_io.turn_y(np.concatenate(pos_list), deg), dtype=np.float64)
     faces = np.concatenate(face_list).astype(np.uint32)
-    nrm = np.concatenate(nrm_list)
+    nrm = vrm_io.turn_y(np.concatenate(nrm_list), deg)
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     nrm = nrm.astype(np.float32)
+    face_material = np.concatenate([np.full(len(p.faces), p.material, np.int32) for p in parts])
+    uv0 = None
+    if any(p.uv is not None for p in parts):
+        uv0 = np.concatenate(
+            [p.uv if p.uv is not None else np.zeros((len(p.positions), 2)) for p in parts]
+        ).astype(np.float32)
+    bones: dict[str, np.ndarray] = {}
+    info = None
+    if vrm_version is not None:
+        world = doc.node_world()
+        bones = {
+            b: vrm_io.turn_y(p[None], deg)[0]
+            for b, p in vrm_io.bone_positions(doc, vrm_version, world).items()
+        }
+        meta, raw = vrm_io.meta(doc, vrm_version)
+        info = vrm_io.VrmInfo(vrm_version, meta, raw)
 
     uvs, tex, base_color, extra = _merge_visuals(parts)
     colors = None
@@ -710,4 +886,11 @@ def load_mesh(
         base_color=base_color,
         groups=groups,
         source=str(path),
+        materials=list(mats.materials),
+        face_material=face_material,
+        uv0=uv0,
+        textures=list(mats.textures),
+        turn=deg,
+        bones=bones,
+        vrm=info,
     )

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..constants import RAMP_MIN
 from .angles import direction, rotation
 from .latlong import Environment
 
@@ -99,21 +100,25 @@ class Camera:
 
 @dataclass
 class Cel:
-    """Cel diffuse: lit where dot(N, L) > threshold, smoothstep of width `softness`."""
+    """Cel diffuse: lit where dot(N, L) > threshold, over a ramp of width `softness`:
+    a smoothstep (the job's cel) or linear (MToon's `linearstep`, ramp="linear"); a
+    ramp narrower than RAMP_MIN (linear) or 0 (smooth) is a step."""
 
     threshold: float = 0.0
     softness: float = 0.02
     lit: tuple[float, float, float] = (1.0, 1.0, 1.0)
     shade: tuple[float, float, float] = (0.55, 0.55, 0.7)
+    ramp: str = "smooth"
 
     def weight(self, t):
         """Lit weight s in [0, 1] of t = dot(N, L) (numpy, float64)."""
         t = np.asarray(t, dtype=np.float64)
-        if self.softness <= 0.0:
+        step = RAMP_MIN if self.ramp == "linear" else 0.0
+        if self.softness <= step:
             return (t > self.threshold).astype(np.float64)
         e0 = self.threshold - self.softness / 2.0
         x = np.clip((t - e0) / self.softness, 0.0, 1.0)
-        return x * x * (3.0 - 2.0 * x)
+        return x if self.ramp == "linear" else x * x * (3.0 - 2.0 * x)
 
 
 @dataclass

@@ -1,0 +1,354 @@
+"""One resolved scene: what every frame of a job shares, built once, in one place.
+
+`build_scene` loads (or takes) the mesh and resolves everything the job says about it:
+the framing, the base colour source, the shading of each material (`cel.source`,
+`outline`), and each highlight layer's textures, mask and pseudo-normal centre. Every
+check that can reject the input runs here, before anything reaches the GPU, and errors
+name the field. The runner (`runner.build`), the previews and editor (`tsuya.live`) and
+`tsuya inspect` use it; the GPU side (gl/shade.py) only uploads what it holds.
+
+Masks (`spec.Mask`): the union of the faces selected by materials, parts (`groups` is the
+old name), pieces (io/pieces.py) and face ranges, less `exclude`, times the mask texture
+where one is given (sampled with the mesh's own UVs, `MeshData.uv0`).
+
+Picking: `Scene.piece_at` answers which piece a pixel shows by casting the pixel's ray
+(the camera math of method/frame.py) through the mesh on the CPU, with the frame pass's
+rules: alpha-cut texels and the back faces of single-sided materials let the ray through.
+A ray cast needs no GL context and no extra render target, and the service can answer
+a click from any thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SpecError
+from .framing import Fit
+from .framing import fit as frame_fit
+from .io.images import read_image
+from .io.materials import Material, TextureData
+from .io.meshes import MeshData, load_mesh
+from .method.frame import Camera, Cel
+from .method.material import MaterialShade, Outline, Texture
+from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec
+
+
+@dataclass
+class SceneLayer:
+    """A highlight layer resolved against the mesh. highlight, background: (H, W, 4)
+    float32 linear premultiplied images (background None: the constant colour);
+    face_mask (m,) bool or None (every face); mask_image (H, W, 1) float32 or None;
+    center (3,) float64, and what it came from ("auto", "point", "bone:<name>")."""
+
+    spec: HighlightLayer
+    field: str
+    highlight: np.ndarray
+    background: np.ndarray | None
+    face_mask: np.ndarray | None
+    mask_image: np.ndarray | None
+    center: np.ndarray
+    center_from: str
+
+
+@dataclass
+class Scene:
+    """A job resolved against its mesh (see the module docstring). shading: one
+    `MaterialShade` per mesh material (the index is the material's); cel_source:
+    "material" or "job"; base: the resolved `cel.base`."""
+
+    job: Job
+    mesh: MeshData
+    fit: Fit
+    base: str
+    cel_source: str
+    shading: list[MaterialShade]
+    layers: list[SceneLayer]
+    materials: list[Material] = field(default_factory=list)
+
+    @property
+    def bones(self) -> dict[str, np.ndarray]:
+        """Humanoid bone name -> (3,) float64 rest position (after the mesh's turn)."""
+        return self.mesh.bones
+
+    @property
+    def has_outlines(self) -> bool:
+        return any(s.outline is not None for s in self.shading)
+
+    def record(self) -> dict:
+        """The manifest's `mesh` entry: the file, its size, the turn, the VRM version and
+        meta, the framing and the cel source."""
+        m = self.mesh
+        rec = {
+            "path": str(self.job.mesh_path),
+            "vertices": len(m.positions),
+            "faces": len(m.faces),
+            "turn": {
+                "degrees": m.turn,
+                "axis": "+Y",
+                "why": _turn_reason(m, self.job.spec.mesh.turn),
+            },
+            "framing": self.fit.record(),
+            "cel_source": self.cel_source,
+            "outlines": sorted(
+                {self.materials[i].name for i, s in enumerate(self.shading) if s.outline}
+            ),
+        }
+        if m.vrm is not None:
+            rec["vrm"] = {"version": m.vrm.version, "meta": m.vrm.meta}
+        return rec
+
+    def piece_at(self, camera: Camera, x, y) -> np.ndarray:
+        """Piece ids (int64, -1 where nothing) under pixel coordinates x, y (x right, y
+        down from the top-left, pixel centres at +0.5) for `camera`."""
+        from .method.reference import first_surface
+
+        o, d = camera.rays(np.asarray(x, np.float64), np.asarray(y, np.float64))
+        shape = np.shape(o)[:-1]
+        face = first_surface(self.mesh, self.shading, o.reshape(-1, 3), d.reshape(-1, 3))
+        ids = np.where(face >= 0, self.mesh.pieces.face_piece[np.maximum(face, 0)], -1)
+        return ids.reshape(shape).astype(np.int64)
+
+
+def _turn_reason(mesh: MeshData, asked) -> str:
+    if asked != "auto":
+        return "mesh.turn"
+    if mesh.vrm is not None and mesh.vrm.version == "0.x":
+        return "VRM 0.x faces -Z"
+    return "faces +Z (VRM 1.0 / glTF)" if mesh.vrm is not None or mesh.materials else "as stored"
+
+
+class Images:
+    """Images read once per scene, by path."""
+
+    def __init__(self):
+        self._cache: dict[Path, np.ndarray] = {}
+
+    def get(self, path: Path, field: str) -> np.ndarray:
+        if path not in self._cache:
+            self._cache[path] = read_image(path, field=field)
+        return self._cache[path]
+
+
+# ---------------------------------------------------------------- masks
+
+
+def _names_or_none(names) -> str:
+    return ", ".join(sorted(names)) or "none"
+
+
+def select_faces(sel: FaceSelect, mesh: MeshData, field: str) -> np.ndarray:
+    """(m,) bool: the union of the faces `sel` names; unknown names and ids are errors
+    that list the valid ones."""
+    m = np.zeros(len(mesh.faces), dtype=bool)
+    materials, face_mat = mesh.material_table()
+    names = [mt.name for mt in materials]
+    for j, n in enumerate(sel.materials):
+        hit = [i for i, mn in enumerate(names) if mn == n]
+        if not hit:
+            raise SpecError(
+                f"{field}.materials[{j}]",
+                f"no material {n!r} in the mesh; it has: {_names_or_none(set(names))}",
+            )
+        m |= np.isin(face_mat, hit)
+    for key, values in (("parts", sel.parts), ("groups", sel.groups)):
+        for j, g in enumerate(values):
+            if g not in mesh.groups:
+                raise SpecError(
+                    f"{field}.{key}" if key == "groups" else f"{field}.{key}[{j}]",
+                    f"no part {g!r} in the mesh; it has: {_names_or_none(mesh.groups)}",
+                )
+            m[mesh.groups[g]] = True
+    if sel.pieces:
+        n_p = len(mesh.pieces.pieces)
+        for j, p in enumerate(sel.pieces):
+            if p >= n_p:
+                raise SpecError(
+                    f"{field}.pieces[{j}]",
+                    f"no piece {p}: the mesh has pieces 0..{n_p - 1} (see `tsuya inspect`)",
+                )
+        m |= mesh.pieces.faces_of(sel.pieces)
+    for j, (a, b) in enumerate(sel.ranges):
+        if not a < b <= len(mesh.faces):
+            raise SpecError(
+                f"{field}.ranges[{j}]",
+                f"[{a}, {b}) is not a range of the mesh's {len(mesh.faces)} faces",
+            )
+        m[a:b] = True
+    return m
+
+
+def layer_face_mask(mask: Mask, mesh: MeshData, field: str) -> np.ndarray | None:
+    """(m,) bool faces carrying the layer, or None when only a texture masks it."""
+    if not mask.selects_faces() and mask.exclude is None:
+        return None
+    m = select_faces(mask, mesh, field) if mask.selects_faces() else np.ones(len(mesh.faces), bool)
+    if mask.exclude is not None:
+        m &= ~select_faces(mask.exclude, mesh, f"{field}.exclude")
+    if not m.any():
+        raise SpecError(field, "the mask selects no faces")
+    return m
+
+
+def mask_image(mask: Mask, path: Path, field: str, mesh: MeshData) -> np.ndarray:
+    """(H, W, 1) float32 in [0, 1]: the mask texture's chosen channel."""
+    if mesh.uv0 is None:
+        raise SpecError(field, f"a texture mask needs UVs, and {mesh.source} has none")
+    img = read_image(path, field=f"{field}.texture", colorspace="linear")
+    ch = {
+        "alpha": img[..., 3],
+        "r": img[..., 0],
+        "g": img[..., 1],
+        "b": img[..., 2],
+        "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32),
+    }[mask.channel]
+    return np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
+
+
+def resolve_point(value, mesh: MeshData, field: str) -> tuple[np.ndarray, str] | None:
+    """A spec point: [x, y, z] or a humanoid bone name -> ((3,) float64, how), None for
+    "auto". Unknown bones are errors listing the mesh's bones."""
+    if value == "auto":
+        return None
+    if isinstance(value, str):
+        if value not in mesh.bones:
+            have = _names_or_none(mesh.bones) if mesh.bones else "none (not a humanoid)"
+            raise SpecError(field, f"no bone {value!r}; the mesh's humanoid bones: {have}")
+        return np.array(mesh.bones[value], dtype=np.float64), f"bone:{value}"
+    return np.asarray(value, dtype=np.float64), "point"
+
+
+# ---------------------------------------------------------------- materials
+
+
+def _texture(textures: list[TextureData], i: int | None) -> Texture | None:
+    if i is None:
+        return None
+    t = textures[i]
+    return Texture(t.pixels, t.wrap, t.nearest, t.mipmaps)
+
+
+def _base_mode(want: str, mesh: MeshData) -> str:
+    has_tex = mesh.uv0 is not None and any(m.base_texture is not None for m in mesh.materials)
+    if want == "texture" and not has_tex:
+        raise SpecError(
+            "cel.base", f"'texture' asked for, but {mesh.source} has no base texture with UVs"
+        )
+    if want == "vertex" and mesh.colors is None:
+        raise SpecError("cel.base", f"'vertex' asked for, but {mesh.source} has no vertex colours")
+    return want
+
+
+def material_shading(
+    mat: Material, mesh: MeshData, cel: CelSpec, base: str, source: str, outline
+) -> MaterialShade:
+    """A material's `MaterialShade` under the job's cel, base source and outline."""
+    has_uv = mesh.uv0 is not None
+    tex = _texture(mesh.textures, mat.base_texture) if has_uv else None
+    factor = tuple(mat.base_factor)
+    if base == "color":
+        factor = (*cel.color, factor[3])
+    use_texture = tex is not None and base in ("auto", "texture")
+    use_vertex = mesh.colors is not None and (
+        base == "vertex" or (base == "auto" and mat.mtoon is None)
+    )
+    job_cel = Cel(cel.threshold, cel.softness, tuple(cel.lit), tuple(cel.shade))
+    shade_from, shade_tex = "base", None
+    if source == "material" and mat.mtoon is not None:
+        lo, hi = mat.mtoon.ramp
+        c = Cel((lo + hi) / 2.0, hi - lo, (1.0, 1.0, 1.0), mat.mtoon.shade_color, "linear")
+        shade_tex = _texture(mesh.textures, mat.mtoon.shade_texture) if has_uv else None
+        shade_from = "texture" if shade_tex is not None else "flat"
+    elif mat.unlit:
+        c = Cel(0.0, 0.0, (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    else:
+        c = job_cel
+    ol = None
+    if isinstance(outline, OutlineSpec):
+        if mat.alpha_mode != "BLEND":
+            rule = "world" if outline.mode == "world" else "1.0"
+            ol = Outline(
+                outline.mode, rule, outline.width, tuple(outline.color), outline.lighting_mix
+            )
+    elif outline == "file" and mat.mtoon is not None:
+        mt = mat.mtoon
+        if mt.outline_mode != "none" and mt.outline_width > 0:
+            rule = "world" if mt.outline_mode == "world" else mt.outline_rule
+            ol = Outline(
+                mt.outline_mode,
+                rule,
+                mt.outline_width,
+                mt.outline_color,
+                mt.outline_lighting_mix,
+                mt.outline_max_distance,
+            )
+    return MaterialShade(
+        cel=c,
+        factor=factor,
+        use_texture=use_texture,
+        use_vertex=use_vertex,
+        texture=tex,
+        shade_from=shade_from,
+        shade_texture=shade_tex,
+        alpha_mode=mat.alpha_mode,
+        alpha_cutoff=mat.alpha_cutoff,
+        double_sided=mat.double_sided,
+        outline=ol,
+        z_write=mat.z_write,
+        render_order=mat.render_order,
+    )
+
+
+# ---------------------------------------------------------------- the scene
+
+
+def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
+    """The job's mesh as its spec asks (normals, turn)."""
+    m = job.spec.mesh
+    return load_mesh(
+        job.mesh_path,
+        field="mesh.path",
+        normals=m.normals,
+        max_triangles=max_triangles,
+        turn=m.turn,
+    )
+
+
+def build_scene(job: Job, mesh: MeshData | None = None, images: Images | None = None) -> Scene:
+    """Resolve `job` against its mesh (loaded here unless given). Raises SpecError /
+    MeshError / ImageError naming the field; touches no GPU state."""
+    sp = job.spec
+    mesh = mesh or load_job_mesh(job)
+    images = images or Images()
+    fitted = frame_fit(mesh, sp.camera.frame)
+    base = _base_mode(sp.cel.base, mesh)
+    materials, _ = mesh.material_table()
+    has_mtoon = any(m.mtoon is not None for m in materials)
+    source = sp.cel.source if sp.cel.source != "auto" else ("material" if has_mtoon else "job")
+    shading = [material_shading(m, mesh, sp.cel, base, source, sp.outline) for m in materials]
+    layers = []
+    for i, h in enumerate(sp.highlights):
+        f = f"highlights[{i}]"
+        hl_img = images.get(job.textures[i], f"{f}.texture")
+        bg = job.backgrounds[i]
+        bg_img = images.get(bg, f"{f}.background.image") if bg else None
+        face_mask = layer_face_mask(h.mask, mesh, f"{f}.mask") if h.mask is not None else None
+        m_img = (
+            mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
+            if h.mask is not None and h.mask.texture
+            else None
+        )
+        point = resolve_point(h.center, mesh, f"{f}.center")
+        if point is None:
+            pts = (
+                mesh.positions[np.unique(mesh.faces[face_mask])]
+                if face_mask is not None
+                else mesh.positions
+            )
+            center, how = (pts.min(axis=0) + pts.max(axis=0)) / 2.0, "auto"
+        else:
+            center, how = point
+        layers.append(SceneLayer(h, f, hl_img, bg_img, face_mask, m_img, center, how))
+    return Scene(job, mesh, fitted, base, source, shading, layers, list(materials))
