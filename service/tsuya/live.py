@@ -1,7 +1,8 @@
 """Single frames on a warm context, fast: the service's previews and the key editor.
 
-A `LiveRenderer` keeps the `FrameRenderer`s it built (mesh uploaded, textures, program,
-targets) in a small LRU keyed by what `runner.build` depends on, so a frame of a scene it
+A `LiveRenderer` keeps the `FrameRenderer`s it built from each job's resolved scene
+(tsuya.scene: mesh uploaded, textures, program, targets) in a small LRU keyed by what
+`runner.build` depends on, so a frame of a scene it
 has seen costs one draw and one readback: camera, light, keys and highlight positions are
 per-frame parameters. Frames go through the same `FrameRenderer.render` as the batch
 runner, so a preview is the batch output. Call it from the one thread that owns the context.
@@ -17,8 +18,8 @@ from collections import OrderedDict
 import numpy as np
 
 from . import runner
-from .io.meshes import load_mesh
 from .method.angles import direction, relative
+from .scene import load_job_mesh
 from .sequence import FrameAngles
 from .spec import Job
 
@@ -62,15 +63,10 @@ class LiveRenderer:
         if b is not None:
             self._built.move_to_end(key)
             return b, False
-        mkey = (str(job.mesh_path), job.spec.mesh.normals)
+        mkey = (str(job.mesh_path), job.spec.mesh.normals, job.spec.mesh.turn)
         mesh = self._meshes.get(mkey)
         if mesh is None:
-            mesh = load_mesh(
-                job.mesh_path,
-                field="mesh.path",
-                normals=job.spec.mesh.normals,
-                max_triangles=self.max_triangles,
-            )
+            mesh = load_job_mesh(job, max_triangles=self.max_triangles)
             self._meshes[mkey] = mesh
         self._meshes.move_to_end(mkey)
         while len(self._meshes) > self.max_scenes:
@@ -111,6 +107,14 @@ class LiveRenderer:
             "cube_rebuilds": tm.cube_rebuilds,
             "face_size": b.fr.cubes.size if b.fr.cubes is not None else None,
         }
+
+    def piece_at(self, job: Job, f: FrameAngles, x: float, y: float) -> int:
+        """The piece id (io/pieces.py; -1: none) the job's frame shows at pixel (x, y)
+        (x right, y down from the top-left; pixel centres at +0.5), for click-to-pick.
+        A ray cast on the job's resolved scene (`Scene.piece_at`): no draw."""
+        b, _ = self._get(job)
+        camera = runner.make_camera(job, f, b.fitted)
+        return int(b.fr.scene.piece_at(camera, np.array([x]), np.array([y]))[0])
 
     def release(self):
         """Release every built renderer (not the context)."""

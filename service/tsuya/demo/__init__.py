@@ -1,5 +1,6 @@
 """The project's own demo assets, made by code: a character head with a hair cap and
-eyes, a hair-band highlight (the anime "angel ring") and an eye sparkle.
+eyes, a hair-band highlight (the anime "angel ring"), an eye sparkle, and a small
+VRoid-like avatar in VRM 0.x and 1.0 (demo/avatar.py).
 
 `tsuya demo` writes them to jobs/assets/, where jobs/turntable.json and
 jobs/light_sweep.json find them. Nothing here depends on files from outside the project.
@@ -96,7 +97,10 @@ def _png(path: Path, premul: np.ndarray) -> None:
 
 
 def make_demo_assets(out: Path) -> list[Path]:
-    """Write head.glb, hair_band.png and sparkle.png into `out`; returns their paths."""
+    """Write head.glb, hair_band.png, sparkle.png and the demo avatar (demo/avatar.py,
+    avatar_vrm0.vrm and avatar_vrm1.vrm) into `out`; returns their paths."""
+    from .avatar import make_avatar_assets
+
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "head.glb", out / "hair_band.png", out / "sparkle.png"]
     tmp = paths[0].with_name(".head.glb.tmp")
@@ -104,4 +108,4 @@ def make_demo_assets(out: Path) -> list[Path]:
     tmp.replace(paths[0])
     _png(paths[1], band_texture())
     _png(paths[2], sparkle_texture())
-    return paths
+    return paths + make_avatar_assets(out)

@@ -34,18 +34,34 @@ the first triangle hit; the hit distance, point and barycentrics are then recomp
 float64 against that triangle.
 
 Not modelled: near/far clipping (every hit in front of the eye counts).
+
+Materials (`render_mesh(..., surface=Surface(...))`, method/material.py): each face's
+material gives its base colour (factor, texture, vertex colour), alpha and cel diffuse.
+A ray walks ALL its hits front to back (trimesh's embree `multiple_hits`, each hit
+recomputed in float64): the back face of a single-sided material and a MASK texel with
+alpha < cutoff let it through; a BLEND hit is composited with its alpha (every target its
+own premultiplied "over", as the frame pass's blending does) and the ray goes on; the
+first OPAQUE or MASK hit ends it and gives the data AOVs (N, Nb, Z, face_id). Outlines:
+the hull of method/outline.py for this camera is traced with the mesh; only its back faces
+count, coloured `outline.color * mix(1, cel diffuse, lighting_mix)`. This is the exact,
+order-independent answer; the frame pass sorts blended parts back to front, which agrees
+with it wherever blended parts do not interleave in depth.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
 from ..constants import NORMAL_MIN
+from . import material as _material
 from . import normals as _normals
 from .frame import Frame
 from .latlong import over
+from .material import MaterialShade
+from .outline import hull as _hull
 
 # Sub-samples (rays) traced and shaded at a time; bounds the working memory
 # (roughly 1.5 kB per sample at the peak, so ~100 MB).
@@ -66,7 +82,15 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def shade(
-    frame: Frame, p_world, n_world, ng_world, ray_dir, face_id, radius_scale: float, origin=None
+    frame: Frame,
+    p_world,
+    n_world,
+    ng_world,
+    ray_dir,
+    face_id,
+    radius_scale: float,
+    origin=None,
+    diffuse_fn=None,
 ) -> dict[str, np.ndarray]:
     """Shade k hit samples; the per-sample formulas shared by both renderers.
 
@@ -76,7 +100,9 @@ def shade(
     (k, 3) or None: geometric (face) normals of any orientation, for the two-sided rule;
     None: no flip (the sphere). ray_dir (k, 3): world ray directions (normalised here).
     face_id (k,) int or None: the face hit, for layer face masks (None or a negative id:
-    mask 1). radius_scale: the length that (p - O) is divided by.
+    mask 1). radius_scale: the length that (p - O) is divided by. diffuse_fn: None (the
+    frame's cel and base colour) or a function of the (k,) dot(N, L) giving the (k, 3) cel
+    diffuse (a material's, method/material.py).
 
     Returns per-sample arrays: "beauty", "diffuse", "highlight" (k, 4) premultiplied
     RGBA; "N" (k, 3) view-space model normal after the two-sided flip; "Nb" (k, 3) layer
@@ -105,12 +131,15 @@ def shade(
         I = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (k, 3)).copy()
 
     L = rot.T @ np.asarray(frame.light, dtype=np.float64)
-    s = frame.cel.weight(N @ L)[:, None]
-    lit = np.asarray(frame.cel.lit, dtype=np.float64)
-    shd = np.asarray(frame.cel.shade, dtype=np.float64)
-    base = np.asarray(frame.base_color, dtype=np.float64)
     diffuse = np.empty((k, 4))
-    diffuse[:, :3] = (shd + (lit - shd) * s) * base
+    if diffuse_fn is None:
+        s = frame.cel.weight(N @ L)[:, None]
+        lit = np.asarray(frame.cel.lit, dtype=np.float64)
+        shd = np.asarray(frame.cel.shade, dtype=np.float64)
+        base = np.asarray(frame.base_color, dtype=np.float64)
+        diffuse[:, :3] = (shd + (lit - shd) * s) * base
+    else:
+        diffuse[:, :3] = diffuse_fn(N @ L)
     diffuse[:, 3] = 1.0
 
     hl = np.zeros((k, 4))
@@ -234,6 +263,7 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
     shift = np.asarray(cam.target, dtype=np.float64) - origin
     R_wc = cam.rot.T
     k = x.shape[0]
+    surface = hit_fn if isinstance(hit_fn, _SurfaceTracer) else None
     out = {
         "beauty": np.zeros((k, 4)),
         "diffuse": np.zeros((k, 4)),
@@ -248,6 +278,10 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
         b = min(k, a + CHUNK)
         o0, d = cam0.rays(x[a:b], y[a:b])
         o = o0 + shift
+        if surface is not None:
+            for key, v in surface.trace(frame, o, d, o0, cam0, origin, radius_scale).items():
+                out[key][a:b] = v
+            continue
         hr = hit_fn(o, d)
         hit = hr["hit"]
         idx = np.flatnonzero(hit)
@@ -341,14 +375,235 @@ def render_sphere(frame: Frame, sphere: Sphere, ss: int = 2) -> dict[str, np.nda
     return _render(frame, ss, _sphere_hits(sphere.radius), c, float(sphere.radius))
 
 
+@dataclass
+class Surface:
+    """A mesh's materials for the reference: materials (MaterialShade each),
+    face_material (m,) int, uvs (n, 2) OpenGL UVs or None, colors (n, 4) linear vertex
+    colours or None."""
+
+    materials: list[MaterialShade]
+    face_material: np.ndarray
+    uvs: np.ndarray | None = None
+    colors: np.ndarray | None = None
+
+
+class _SurfaceTracer:
+    """Rays through a mesh with materials and outlines (see the module docstring).
+    Geometry is relative to `origin`; the hull is built for `frame.camera`."""
+
+    def __init__(self, vertices, vnormals, faces, surface: Surface, frame: Frame | None, origin):
+        import trimesh
+
+        self.mats = surface.materials
+        fm = np.asarray(surface.face_material, dtype=np.int64).reshape(-1)
+        self.uvs = None if surface.uvs is None else np.asarray(surface.uvs, np.float64)
+        self.colors = None if surface.colors is None else np.asarray(surface.colors, np.float64)
+        self.n_faces, self.n_vertices = len(faces), len(vertices)
+        verts, fcs, nrm = [vertices], [faces], [vnormals]
+        self.face_mat, self.is_hull = [fm], [np.zeros(len(faces), bool)]
+        n = len(vertices)
+        for mi, m in enumerate(self.mats):
+            if m.outline is None or frame is None or m.alpha_mode == "BLEND":
+                continue
+            sel = np.flatnonzero(fm == mi)
+            if not len(sel):
+                continue
+            cam = frame.camera
+            hv = _hull(vertices + origin, vnormals, m.outline, cam) - origin
+            verts.append(hv)
+            nrm.append(vnormals)
+            fcs.append(faces[sel] + n)
+            self.face_mat.append(np.full(len(sel), mi))
+            self.is_hull.append(np.ones(len(sel), bool))
+            n += len(vertices)
+        self.vertices = np.concatenate(verts)
+        self.vnormals = np.concatenate(nrm)
+        self.faces = np.concatenate(fcs)
+        self.face_mat = np.concatenate(self.face_mat)
+        self.is_hull = np.concatenate(self.is_hull)
+        self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False)
+        try:
+            import embreex  # noqa: F401
+            from trimesh.ray.ray_pyembree import RayMeshIntersector
+        except ImportError:  # pragma: no cover - embree is a test dependency
+            from trimesh.ray.ray_triangle import RayMeshIntersector
+        self.inter = RayMeshIntersector(self.mesh)
+        tri = self.vertices[self.faces]
+        self.tri = tri
+        self.ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+    def _all_hits(self, o, d):
+        """Every hit, float64: (ray, face, t, bary (h, 3)), sorted by ray then t."""
+        from trimesh.triangles import points_to_barycentric
+
+        if len(o) == 0:
+            return (np.zeros(0, np.int64),) * 2 + (np.zeros(0), np.zeros((0, 3)))
+        f, r = self.inter.intersects_id(o, d, multiple_hits=True, max_hits=64)
+        f, r = np.asarray(f, np.int64), np.asarray(r, np.int64)
+        g = self.ng[f]
+        denom = np.sum(d[r] * g, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.sum((self.tri[f, 0] - o[r]) * g, axis=-1) / denom
+        ok = np.isfinite(t) & (t > 0.0)
+        f, r, t = f[ok], r[ok], t[ok]
+        order = np.lexsort((t, r))
+        f, r, t = f[order], r[order], t[order]
+        # a face hit twice on one ray (embree's offset steps): keep the first
+        keep = np.ones(len(f), bool)
+        keep[1:] = ~((r[1:] == r[:-1]) & (f[1:] == f[:-1]))
+        f, r, t = f[keep], r[keep], t[keep]
+        p = o[r] + t[:, None] * d[r]
+        bary = points_to_barycentric(self.tri[f], p) if len(f) else np.zeros((0, 3))
+        return r, f, t, bary
+
+    def _classify(self, r, f, bary, d):
+        """Per hit: 0 skipped, 1 blended, 2 opaque; its alpha; uv and colour."""
+        src = self.faces[f] % self.n_vertices  # a hull vertex is its mesh vertex, pushed
+        uv = None if self.uvs is None else np.einsum("hi,hij->hj", bary, self.uvs[src])
+        col = None if self.colors is None else np.einsum("hi,hij->hj", bary, self.colors[src])
+        facing = np.sum(self.ng[f] * d[r], axis=-1)  # > 0: a back face (seen from behind)
+        kind = np.zeros(len(f), np.int8)
+        alpha = np.ones(len(f))
+        mat = self.face_mat[f]
+        for mi, m in enumerate(self.mats):
+            sel = np.flatnonzero(mat == mi)
+            if not len(sel):
+                continue
+            _, a = _material.base_and_alpha(
+                m, None if uv is None else uv[sel], None if col is None else col[sel]
+            )
+            hull = self.is_hull[f[sel]]
+            vis = np.where(hull, facing[sel] > 0, m.double_sided | (facing[sel] <= 0))
+            if m.alpha_mode == "MASK":
+                vis &= a >= m.alpha_cutoff
+            alpha[sel] = np.clip(a, 0.0, 1.0) if m.alpha_mode == "BLEND" else 1.0
+            kind[sel] = np.where(vis, 1 if m.alpha_mode == "BLEND" else 2, 0)
+        return kind, alpha, uv, col
+
+    def trace(self, frame, o, d, o0, cam0, origin, radius_scale) -> dict[str, np.ndarray]:
+        k = len(o)
+        r, f, t, bary = self._all_hits(o, d)
+        kind, alpha, uv, col = self._classify(r, f, bary, d)
+        # contributing hits: visible ones up to and including each ray's first opaque
+        vis = kind > 0
+        r, f, t, bary, kind, alpha = r[vis], f[vis], t[vis], bary[vis], kind[vis], alpha[vis]
+        uv = None if uv is None else uv[vis]
+        col = None if col is None else col[vis]
+        opaque_rank = np.where(kind == 2, np.arange(len(r)), len(r) + 1)
+        first_opaque = np.full(k, len(r) + 1)
+        np.minimum.at(first_opaque, r, opaque_rank)
+        keep = np.arange(len(r)) <= first_opaque[r]
+        r, f, t, bary, kind, alpha = r[keep], f[keep], t[keep], bary[keep], kind[keep], alpha[keep]
+        uv = None if uv is None else uv[keep]
+        col = None if col is None else col[keep]
+        p = o[r] + t[:, None] * d[r]
+        n = np.einsum("hi,hij->hj", bary, self.vnormals[self.faces[f]])
+        nl = np.linalg.norm(n, axis=-1)
+        n = np.where((nl > NORMAL_MIN)[:, None], n, self.ng[f])
+        shaded = {key: np.zeros((len(r), 4)) for key in ("beauty", "diffuse", "highlight")}
+        nv = np.zeros((len(r), 3))
+        nb = np.zeros((len(r), 3))
+        mat = self.face_mat[f]
+        hull = self.is_hull[f]
+        R_wc = frame.camera.rot.T
+        L = R_wc @ np.asarray(frame.light, dtype=np.float64)
+        for mi, m in enumerate(self.mats):
+            for is_h in (False, True):
+                sel = np.flatnonzero((mat == mi) & (hull == is_h))
+                if not len(sel):
+                    continue
+                u_s = None if uv is None else uv[sel]
+                base, _ = _material.base_and_alpha(m, u_s, None if col is None else col[sel])
+                if is_h:
+                    nn = _unit(n[sel]) @ R_wc.T
+                    dif = _material.diffuse(m, nn @ L, base, u_s)
+                    ol = m.outline
+                    c = np.asarray(ol.color, np.float64) * (1.0 + (dif - 1.0) * ol.lighting_mix)
+                    rgba = np.concatenate([c, np.ones((len(sel), 1))], axis=1)
+                    shaded["beauty"][sel] = rgba
+                    shaded["diffuse"][sel] = rgba
+                    nv[sel] = nb[sel] = nn
+                    continue
+                fn = partial(_material.diffuse, m, base=base, uv=u_s)
+                sh = shade(
+                    frame, p[sel], n[sel], self.ng[f[sel]], d[r[sel]],
+                    np.where(f[sel] < self.n_faces, f[sel], -1),
+                    radius_scale, origin=origin, diffuse_fn=fn,
+                )  # fmt: skip
+                for key in ("beauty", "diffuse", "highlight"):
+                    shaded[key][sel] = sh[key]
+                nv[sel], nb[sel] = sh["N"], sh["Nb"]
+        out = {key: np.zeros((k, 4)) for key in ("beauty", "diffuse", "highlight")}
+        # front to back, each target its own premultiplied "over"
+        rank = np.arange(len(r)) - np.searchsorted(r, r)
+        for level in range(int(rank.max()) + 1 if len(rank) else 0):
+            sel = np.flatnonzero(rank == level)
+            rr = r[sel]
+            for key in out:
+                c = shaded[key][sel] * alpha[sel, None]
+                out[key][rr] += (1.0 - out[key][rr, 3:4]) * c
+        res = {**out, "hit": np.zeros(k, bool)}
+        res["hit"][r] = True
+        last = kind == 2
+        rr = r[last]
+        res["N"], res["Nb"] = np.zeros((k, 3)), np.zeros((k, 3))
+        res["N"][rr], res["Nb"][rr] = nv[last], nb[last]
+        res["face_id"] = np.full(k, -1, np.int64)
+        res["face_id"][rr] = np.where(f[last] < self.n_faces, f[last], -1)
+        z = np.zeros(k)
+        rel = (o0[rr] - cam0.position) + t[last, None] * d[rr]
+        z[rr] = -(rel @ R_wc.T)[:, 2]
+        res["Z"] = z
+        return res
+
+
+def first_surface(mesh, shading: list[MaterialShade], o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(k,) int64: the face of a MeshData each ray (world origins o, directions d, (k, 3))
+    meets first where the frame pass would draw it (alpha-cut texels and the back faces
+    of single-sided materials let the ray through; a blended surface stops it), -1 where
+    none. For picking (scene.Scene.piece_at)."""
+    pos = np.asarray(mesh.positions, dtype=np.float64)
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    origin = 0.5 * (lo + hi)
+    _, face_mat = mesh.material_table()
+    surface = Surface(shading, face_mat, mesh.uv0, mesh.colors)
+    tr = _SurfaceTracer(
+        pos - origin,
+        mesh.normals.astype(np.float64),
+        mesh.faces.astype(np.int64),
+        surface,
+        None,
+        origin,
+    )
+    o = np.asarray(o, np.float64) - origin
+    d = _unit(np.asarray(d, np.float64))
+    r, f, _, bary = tr._all_hits(o, d)
+    kind, _, _, _ = tr._classify(r, f, bary, d)
+    out = np.full(len(o), -1, np.int64)
+    vis = kind > 0
+    r, f = r[vis], f[vis]
+    first = np.ones(len(r), bool)
+    first[1:] = r[1:] != r[:-1]
+    out[r[first]] = f[first]
+    return out
+
+
 def render_mesh(
-    frame: Frame, positions, normals, faces, ss: int = 2, radius_scale: float | None = None
+    frame: Frame,
+    positions,
+    normals,
+    faces,
+    ss: int = 2,
+    radius_scale: float | None = None,
+    surface: Surface | None = None,
 ) -> dict[str, np.ndarray]:
     """Reference render of a triangle mesh with vertex normals (two-sided).
 
     positions (n, 3) world, normals (n, 3) vertex normals, faces (m, 3) int.
     ss: sub-samples per pixel SIDE (ss * ss stratified samples per pixel).
     radius_scale: what p - O is divided by; default half the bounding-box diagonal.
+    surface: the faces' materials (see the module docstring); None: the frame's cel and
+    base colour everywhere, two-sided, opaque.
     Returns the same dict as `render_sphere`; "face_id" is the face under the pixel
     centre (-1 where missed). Layer face masks, (m,) bool, apply per face.
     """
@@ -365,5 +620,8 @@ def render_mesh(
                 f"but the mesh has {len(fcs)} faces"
             )
     origin = 0.5 * (lo + hi)
-    hit_fn = _mesh_hits(pos - origin, nrm, fcs)
+    if surface is not None:
+        hit_fn = _SurfaceTracer(pos - origin, nrm, fcs, surface, frame, origin)
+    else:
+        hit_fn = _mesh_hits(pos - origin, nrm, fcs)
     return _render(frame, ss, hit_fn, origin, float(radius_scale))

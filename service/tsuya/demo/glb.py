@@ -1,0 +1,130 @@
+"""A small glTF 2.0 binary (GLB) writer: what the demo avatar and the tests need to write
+files the way avatar tools do (primitives with their own materials, embedded PNG
+textures, samplers, a node tree, extensions), which trimesh's exporter does not.
+
+Positions, normals and UVs are float32 accessors (POSITION with min/max, as the spec
+requires); indices uint32. UVs are given in the OpenGL convention (v = 0 at the bottom of
+the image) and written in glTF's (v = 0 at the top).
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from ..io.gltf import join_glb
+
+
+class GlbBuilder:
+    """Accumulates a glTF document and its binary buffer; `write(path)` saves the GLB."""
+
+    def __init__(self, generator: str = "tsuya demo"):
+        self.doc: dict = {
+            "asset": {"version": "2.0", "generator": generator},
+            "scene": 0,
+            "scenes": [{"nodes": []}],
+            "nodes": [],
+            "meshes": [],
+            "materials": [],
+            "accessors": [],
+            "bufferViews": [],
+            "buffers": [{"byteLength": 0}],
+        }
+        self._bin = bytearray()
+
+    def _view(self, data: bytes, target: int | None = None) -> int:
+        while len(self._bin) % 4:
+            self._bin.append(0)
+        v = {"buffer": 0, "byteOffset": len(self._bin), "byteLength": len(data)}
+        if target is not None:
+            v["target"] = target
+        self._bin += data
+        self.doc["bufferViews"].append(v)
+        return len(self.doc["bufferViews"]) - 1
+
+    def _accessor(self, arr: np.ndarray, kind: str, component: int, target: int) -> int:
+        view = self._view(np.ascontiguousarray(arr).tobytes(), target)
+        acc = {"bufferView": view, "componentType": component, "count": len(arr), "type": kind}
+        if kind == "VEC3":
+            acc["min"] = arr.min(axis=0).tolist()
+            acc["max"] = arr.max(axis=0).tolist()
+        self.doc["accessors"].append(acc)
+        return len(self.doc["accessors"]) - 1
+
+    def primitive(self, positions, normals, faces, material: int, uvs=None) -> dict:
+        """A triangle primitive dict (accessors written); uvs in the OpenGL convention."""
+        attrs = {
+            "POSITION": self._accessor(np.asarray(positions, np.float32), "VEC3", 5126, 34962),
+            "NORMAL": self._accessor(np.asarray(normals, np.float32), "VEC3", 5126, 34962),
+        }
+        if uvs is not None:
+            uv = np.asarray(uvs, np.float32).copy()
+            uv[:, 1] = 1.0 - uv[:, 1]
+            attrs["TEXCOORD_0"] = self._accessor(uv, "VEC2", 5126, 34962)
+        idx = self._accessor(np.asarray(faces, np.uint32).reshape(-1), "SCALAR", 5125, 34963)
+        return {"attributes": attrs, "indices": idx, "material": material, "mode": 4}
+
+    def mesh(self, name: str, primitives: list[dict]) -> int:
+        self.doc["meshes"].append({"name": name, "primitives": primitives})
+        return len(self.doc["meshes"]) - 1
+
+    def node(
+        self,
+        name: str,
+        translation=(0.0, 0.0, 0.0),
+        mesh: int | None = None,
+        parent: int | None = None,
+    ) -> int:
+        n = {"name": name, "translation": [float(x) for x in translation]}
+        if mesh is not None:
+            n["mesh"] = mesh
+        self.doc["nodes"].append(n)
+        i = len(self.doc["nodes"]) - 1
+        if parent is None:
+            self.doc["scenes"][0]["nodes"].append(i)
+        else:
+            self.doc["nodes"][parent].setdefault("children", []).append(i)
+        return i
+
+    def material(self, m: dict) -> int:
+        self.doc["materials"].append(m)
+        return len(self.doc["materials"]) - 1
+
+    def texture(self, rgba8: np.ndarray, name: str, nearest: bool = False) -> int:
+        """An embedded PNG texture of (H, W, 4) uint8 sRGB pixels (row 0 = top)."""
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(np.asarray(rgba8, np.uint8), "RGBA").save(buf, format="PNG")
+        view = self._view(buf.getvalue())
+        d = self.doc
+        d.setdefault("images", []).append(
+            {"name": name, "bufferView": view, "mimeType": "image/png"}
+        )
+        d.setdefault("samplers", []).append(
+            {
+                "magFilter": 9728 if nearest else 9729,
+                "minFilter": 9987,
+                "wrapS": 10497,
+                "wrapT": 10497,
+            }
+        )
+        d.setdefault("textures", []).append(
+            {"source": len(d["images"]) - 1, "sampler": len(d["samplers"]) - 1}
+        )
+        return len(d["textures"]) - 1
+
+    def uses(self, *extensions: str) -> None:
+        used = self.doc.setdefault("extensionsUsed", [])
+        used += [e for e in extensions if e not in used]
+
+    def to_bytes(self) -> bytes:
+        self.doc["buffers"][0]["byteLength"] = len(self._bin)
+        return join_glb(self.doc, bytes(self._bin))
+
+    def write(self, path) -> None:
+        """Write the GLB atomically (a temporary file beside it, then renamed)."""
+        from ..io.atomic import write_bytes
+
+        write_bytes(path, self.to_bytes())
