@@ -180,6 +180,29 @@ def _cmd_bench(a) -> int:
     return 0
 
 
+def _cmd_inspect(a) -> int:
+    from .io.meshes import load_mesh
+    from .meshinfo import describe, text
+
+    mesh = load_mesh(
+        Path(a.mesh),
+        field="mesh",
+        turn="auto" if a.turn is None else a.turn,
+    )
+    info = describe(mesh)
+    if a.sheet:
+        from .sheet import write_sheet
+
+        info["sheet"] = str(write_sheet(mesh, Path(a.sheet)))
+    if a.json:
+        print(json.dumps(info, indent=1))
+    else:
+        print(text(info))
+        if a.sheet:
+            print(f"sheet: {info['sheet']}")
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .demo import make_demo_assets
 
@@ -350,7 +373,22 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)
 
-    d = sub.add_parser("demo", help="make the demo assets (head mesh, highlight textures)")
+    i = sub.add_parser(
+        "inspect",
+        help="list a mesh's parts, materials, connected pieces, bones and VRM meta "
+        "(what masks can name); --sheet draws the pieces numbered",
+    )
+    i.add_argument("mesh", help="mesh file (glTF, GLB, VRM, OBJ, ...)")
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.add_argument(
+        "--sheet", metavar="PNG", help="write front, side and back views, pieces numbered"
+    )
+    i.add_argument(
+        "--turn", type=float, metavar="DEG", help="turn about +Y (default: auto, as jobs do)"
+    )
+    i.set_defaults(fn=_cmd_inspect)
+
+    d = sub.add_parser("demo", help="make the demo assets (head, avatar, highlight textures)")
     d.add_argument("--out", default="jobs/assets", help="folder (default: jobs/assets)")
     d.set_defaults(fn=_cmd_demo)
 

@@ -1,0 +1,77 @@
+"""What is in a mesh, for a user choosing masks without code (`tsuya inspect`).
+
+`describe` lists the parts (mesh / primitive names, as masks' `parts` name them), the
+materials (name, alpha mode, textures, MToon), the connected pieces (io/pieces.py: id,
+face count, bounds, part, material: masks' `pieces`), the humanoid bones and the VRM
+version and meta (rights a farm checks before it renders). `text` formats it for a
+terminal; the piece sheet is sheet.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .io.meshes import MeshData
+
+
+def describe(mesh: MeshData) -> dict:
+    """A JSON-ready description of a loaded mesh."""
+    materials, face_mat = mesh.material_table()
+    counts = np.bincount(face_mat, minlength=len(materials))
+    parts = []
+    for name, idx in mesh.groups.items():
+        mats = sorted({materials[int(i)].name for i in np.unique(face_mat[idx])})
+        parts.append({"name": name, "faces": len(idx), "materials": mats})
+    out = {
+        "file": mesh.source,
+        "vertices": len(mesh.positions),
+        "faces": len(mesh.faces),
+        "bounds": np.round(mesh.bounds(), 6).tolist(),
+        "turn": mesh.turn,
+        "vrm": None if mesh.vrm is None else {"version": mesh.vrm.version, "meta": mesh.vrm.meta},
+        "parts": parts,
+        "materials": [
+            {**m.summary(mesh.textures), "faces": int(counts[i])} for i, m in enumerate(materials)
+        ],
+        "pieces": [p.summary() for p in mesh.pieces.pieces],
+        "bones": {b: np.round(p, 6).tolist() for b, p in mesh.bones.items()},
+    }
+    return out
+
+
+def text(info: dict) -> str:
+    """`describe`'s dict as lines for a terminal."""
+    lines = [f"{info['file']}: {info['vertices']} vertices, {info['faces']} faces"]
+    if info["turn"]:
+        lines.append(f"turned {info['turn']:g} degrees about +Y to face +Z")
+    v = info["vrm"]
+    if v is not None:
+        m = v["meta"]
+        lines.append(
+            f"VRM {v['version']}: {m.get('title')!r} by {', '.join(m.get('authors') or []) or '?'}"
+        )
+        for k in ("license", "commercial_use", "redistribution", "modification", "credit"):
+            if m.get(k) is not None:
+                lines.append(f"  {k}: {m[k]}")
+    lines.append(f"parts ({len(info['parts'])}):")
+    for p in info["parts"]:
+        lines.append(f"  {p['name']}: {p['faces']} faces, material {', '.join(p['materials'])}")
+    lines.append(f"materials ({len(info['materials'])}):")
+    for m in info["materials"]:
+        extra = [m["alpha_mode"] + (f" {m['alpha_cutoff']:g}" if "alpha_cutoff" in m else "")]
+        extra.append("double sided" if m["double_sided"] else "single sided")
+        if m["base_texture"]:
+            extra.append(f"texture {m['base_texture']}")
+        if m["unlit"]:
+            extra.append("unlit")
+        if "mtoon" in m:
+            mt = m["mtoon"]
+            extra.append(f"MToon {mt['version']}" + (", outline" if mt["outline"] else ""))
+        lines.append(f"  {m['name']}: {m['faces']} faces, {', '.join(extra)}")
+    lines.append(f"pieces ({len(info['pieces'])}): id faces part/material bounds-min bounds-max")
+    for p in info["pieces"]:
+        lo, hi = (" ".join(f"{x:.3f}" for x in c) for c in p["bounds"])
+        lines.append(f"  {p['id']:>4} {p['faces']:>6} {p['part']}/{p['material']}  [{lo}] [{hi}]")
+    if info["bones"]:
+        lines.append(f"bones ({len(info['bones'])}): " + ", ".join(info["bones"]))
+    return "\n".join(lines)
