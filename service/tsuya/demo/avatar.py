@@ -232,9 +232,9 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
         buns.append(_part(b, hair))
 
     front = HEAD_C[2] + HEAD_R * 1.02
-    cards = [
+    cards = [  # bangs, over the front edge of the cap and the forehead
         _quad_grid(
-            HEAD_C + [dx, 0.055, front - 0.004 - abs(dx) * 0.5],
+            HEAD_C + [dx, 0.05, HEAD_R * 1.16 - abs(dx) * 0.6],
             (1, 0, 0),
             (0, 1, 0),
             0.055,
@@ -256,16 +256,16 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
                 normal=(sgn, 0, 0),
             )
         )
-    lashes = [
+    lashes = [  # over the top of each eye white, in front of it
         _quad_grid(
-            HEAD_C + [sgn * 0.04, 0.027, front - 0.012],
+            HEAD_C + [sgn * 0.04, 0.03, front - 0.005],
             (1, 0, 0),
             (0, 1, 0),
-            0.05,
+            0.045,
             0.014,
             nu=2,
             nv=1,
-            bend=0.15,
+            bend=0.06,
         )
         for sgn in (1, -1)
     ]
