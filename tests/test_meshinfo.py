@@ -54,6 +54,7 @@ def test_sheet_views_number_the_pieces(demo):
 
     m = load_mesh(demo / "avatar_vrm1.vrm")
     img, ids = render_view(m, 0.0, 120, 160)
+    assert img.shape == (160, 120, 3) and img.min() >= 0.0
     seen = set(np.unique(ids[ids >= 0]).tolist())
     cards = {p.id for p in m.pieces.pieces if p.material == "HairCards"}
     assert cards & seen  # the bangs show from the front
