@@ -115,9 +115,11 @@ class Scene:
 def _turn_reason(mesh: MeshData, asked) -> str:
     if asked != "auto":
         return "mesh.turn"
-    if mesh.vrm is not None and mesh.vrm.version == "0.x":
-        return "VRM 0.x faces -Z"
-    return "faces +Z (VRM 1.0 / glTF)" if mesh.vrm is not None or mesh.materials else "as stored"
+    if mesh.vrm is not None:
+        return "VRM 0.x faces -Z" if mesh.vrm.version == "0.x" else "VRM 1.0 faces +Z"
+    if Path(mesh.source).suffix.lower() in (".gltf", ".glb"):
+        return "glTF faces +Z"
+    return "as stored"
 
 
 class Images:
