@@ -114,7 +114,8 @@ def one_error_line(r: subprocess.CompletedProcess) -> str:
     [
         ({"resolution": [0, 32]}, "resolution[0]", "greater than or equal to 1"),
         ({"mesh": {"path": "nowhere.obj"}}, "mesh.path", "file not found"),
-        ({"mesh": {"path": "../ball.obj"}}, "mesh.path", "escapes the job folder"),
+        # the CLI may name files outside the job folder (the service may not: test_scene)
+        ({"mesh": {"path": "../missing/ball.obj"}}, "mesh.path", "file not found"),
         (
             {"highlights": [{"texture": "dot.png", "gamma": 1.5}]},
             "highlights[0].gamma",
