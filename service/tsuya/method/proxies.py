@@ -267,9 +267,10 @@ def region(positions, faces, face_mask, normals, field: str) -> Region:
 
 def _bone(name: str, bones: Mapping | None, field: str) -> np.ndarray:
     if not bones:
-        raise SpecError(field, f"no bone {name!r}: the mesh has no humanoid bones")
+        raise SpecError(field, f"no bone {name!r}; the mesh has no humanoid bones")
     if name not in bones:
-        raise SpecError(field, f"no bone {name!r} in the mesh; it has: {', '.join(sorted(bones))}")
+        have = ", ".join(sorted(bones))
+        raise SpecError(field, f"no bone {name!r}; the mesh's humanoid bones: {have}")
     p = np.asarray(bones[name], dtype=np.float64).reshape(-1)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise SpecError(field, f"bone {name!r} has no finite position")
