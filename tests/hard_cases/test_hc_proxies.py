@@ -9,8 +9,13 @@ import json
 
 import numpy as np
 import pytest
+from scipy.ndimage import label
 
+from tests.support.paths import JOBS, SHARED_ASSETS
 from tsuya.errors import SpecError
+from tsuya.io.images import read_pixels_raw
+from tsuya.io.meshes import load_mesh
+from tsuya.runner import render_job
 from tsuya.method.proxies import fit_proxy
 from tsuya.spec import parse_spec
 
@@ -48,8 +53,6 @@ def test_manifest_and_exr_record_proxies_shapes_and_layer_aovs(renderer, tmp_pat
     m, files = render(renderer, tmp_path, d)
     job = parse_spec(d, tmp_path)
     # the resolved proxies, as fitted
-    from tsuya.io.meshes import load_mesh
-
     mesh = load_mesh(job.mesh_path)
     band = fit_proxy(mesh.positions, mesh.faces, None, {"kind": "capsule"}, None, mesh.normals)
     assert m["proxies"]["band"] == json.loads(json.dumps(band.record()))
@@ -109,7 +112,7 @@ def test_bone_names_need_bones(renderer, tmp_path):
     d = sphere_job(tmp_path, {"center": "head"})
     with pytest.raises(SpecError) as e:
         render(renderer, tmp_path, d)
-    assert e.value.field == "highlights[0].center" and "no humanoid bones" in e.value.reason
+    assert e.value.field == "highlights[0].center" and "not a humanoid" in e.value.reason
     d["highlights"][0] = {"texture": "h.png", "proxy": {"kind": "capsule",
                           "segment": [[0, 0, 0], "spine"]}}  # fmt: skip
     with pytest.raises(SpecError) as e:
@@ -140,3 +143,32 @@ def test_p_on_the_capsule_axis_falls_back_to_N(renderer, tmp_path):
     assert abs(off[1]) > 0.3 and abs(off[0]) < 1e-3
     cover = channel(px, "A") > 0.5
     np.testing.assert_allclose(np.linalg.norm(nb[cover], axis=1), 1.0, atol=1e-4)
+
+
+def test_godette_job_frame_1_has_a_star_in_each_eye(renderer, tmp_path):
+    """`tsuya render jobs/godette_turntable.json`, frame 1 (her face): each eye layer's
+    highlight, read through its own mask AOV, is a shaped star (not a dot, not an arc)."""
+    if not (SHARED_ASSETS / "godette_vrm" / "Godette_vrm_v4.vrm").is_file():
+        pytest.skip("shared Godette asset missing")
+    if not (JOBS / "assets" / "sparkle.png").is_file():
+        pytest.skip("demo assets missing: run `make demo` (or `tsuya demo --out jobs/assets`)")
+    d = json.loads((JOBS / "godette_turntable.json").read_text())
+    d["highlights"] = [h for h in d["highlights"] if h["name"].startswith("eye")]
+    d["outputs"]["exr"]["aovs"] = ["highlight", "eye_l.mask", "eye_r.mask"]
+    d["outputs"]["png"] = None
+    job = parse_spec(d, JOBS, sandbox=False)
+    m = render_job(job, frames=[0], out_dir=tmp_path, renderer=renderer)
+    assert m["proxies"]["eye_l"]["fit"] == "flat" and m["proxies"]["eye_r"]["fit"] == "flat"
+    px = read_pixels_raw(tmp_path / m["frames"][0]["files"]["exr"])
+    alpha = channel(px, "highlight.A")
+    for eye in ("eye_l", "eye_r"):
+        mask = channel(px, f"{eye}.mask")
+        assert mask.sum() > 200, f"the {eye} is in view"
+        ink = (alpha * mask) > 0.3
+        lab, n = label(ink)
+        assert n >= 1, f"no sparkle on {eye}"
+        big = lab == (1 + np.argmax(np.bincount(lab.ravel())[1:]))
+        ys, xs = np.nonzero(big)
+        h, w = np.ptp(ys) + 1, np.ptp(xs) + 1
+        fill = big.sum() / (h * w)
+        assert h >= 7 and w >= 7 and fill < 0.6, (eye, w, h, fill)

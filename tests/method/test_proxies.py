@@ -349,7 +349,7 @@ def test_bones_name_centres_and_segment_ends():
     assert e.value.field == "x.segment[1]"
     with pytest.raises(SpecError) as e:
         fit_proxy(p, f, None, {"kind": "sphere", "center": "head"}, None, field="x")
-    assert e.value.field == "x.center" and "no humanoid bones" in e.value.reason
+    assert e.value.field == "x.center" and "not a humanoid" in e.value.reason
 
 
 def test_given_axes_must_be_perpendicular():

@@ -267,7 +267,9 @@ def region(positions, faces, face_mask, normals, field: str) -> Region:
 
 def _bone(name: str, bones: Mapping | None, field: str) -> np.ndarray:
     if not bones:
-        raise SpecError(field, f"no bone {name!r}; the mesh has no humanoid bones")
+        raise SpecError(
+            field, f"no bone {name!r}; the mesh's humanoid bones: none (not a humanoid)"
+        )
     if name not in bones:
         have = ", ".join(sorted(bones))
         raise SpecError(field, f"no bone {name!r}; the mesh's humanoid bones: {have}")
