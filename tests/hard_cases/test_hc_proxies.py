@@ -15,8 +15,8 @@ from tests.support.paths import JOBS, SHARED_ASSETS
 from tsuya.errors import SpecError
 from tsuya.io.images import read_pixels_raw
 from tsuya.io.meshes import load_mesh
-from tsuya.runner import render_job
 from tsuya.method.proxies import fit_proxy
+from tsuya.runner import render_job
 from tsuya.spec import parse_spec
 
 from .test_hc_inputs import (
