@@ -31,6 +31,7 @@ from ..method.angles import direction, relative
 from ..method.frame import Cel, Frame, Layer
 from ..method.latlong import Environment
 from ..method.reference import Sphere, render_mesh, render_sphere
+from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import parse_spec
 
@@ -96,22 +97,20 @@ def reference_frame(job) -> tuple[Frame, object]:
     cam = _runner.make_camera(job, f, _runner.fit(mesh))
     drx, dry = relative(f.view, f.light)
     layers = []
-    for i, h in enumerate(sp.highlights):
+    # the layers' masks and proxies as the runner resolves them (scene.build_scene)
+    for i, sl in enumerate(build_scene(job, mesh).layers):
+        h = sl.spec
         hl = read_image(job.textures[i], field="hl").astype(np.float64)
         bg = (
             read_image(job.backgrounds[i], field="bg").astype(np.float64) * h.background.intensity
             if job.backgrounds[i]
             else np.asarray(h.background.color, np.float64)
         )
-        env = Environment(hl, tuple(h.footprint), job.paths[i].at(drx, dry), bg)
-        center = (
-            (mesh.positions.min(0) + mesh.positions.max(0)) / 2
-            if h.center == "auto"
-            else np.asarray(h.center)
+        pl = job.paths[i].placement(drx, dry)
+        env = Environment(
+            hl, pl.footprint(tuple(h.footprint)), pl.position, bg, pl.rotation, pl.opacity
         )
-        layers.append(
-            Layer(env, np.asarray(center, np.float64), h.gamma, h.intensity, h.lookup, h.space)
-        )
+        layers.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
     c = sp.cel
     frame = Frame(
         cam,
