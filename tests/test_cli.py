@@ -205,6 +205,25 @@ def test_keys_at_a_key_and_relative(job_dir):
     assert (out["u"], out["v"], out["keys"]) == (0.25, 0.75, 0)
 
 
+def test_keys_prints_the_footprint_shape_when_keyed(job_dir):
+    shaped = {
+        "version": 1,
+        "interpolation": "linear",
+        "keys": [
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": -60}, "u": 0.4, "v": 0.5,
+             "rotation": 30, "opacity": 0.2},
+            {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 60}, "u": 0.6, "v": 0.5,
+             "rotation": -30, "scale": [2, 0.5]},
+        ],
+    }  # fmt: skip
+    (job_dir / "shaped.json").write_text(json.dumps(shaped))
+    out = json.loads(tsuya("keys", job_dir / "shaped.json", "--relative", 0, 30).stdout)
+    assert out["u"] == pytest.approx(0.55) and out["rotation"] == pytest.approx(-15.0)
+    assert out["scale"] == [2.0, 0.5] and out["opacity"] == 0.2
+    plain = json.loads(tsuya("keys", job_dir / "keys.json", "--relative", 0, 30).stdout)
+    assert "rotation" not in plain  # files without shape keys print as before
+
+
 def test_keys_conflict_is_one_line(job_dir):
     bad = dict(
         KEYS,
