@@ -158,12 +158,13 @@ def _cmd_keys(a) -> int:
 
 
 def _cmd_schema(a) -> int:
+    from .io.atomic import write_text
     from .spec import json_schema, keys_schema
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "job.schema.json").write_text(json.dumps(json_schema(), indent=1) + "\n")
-    (out / "keys.schema.json").write_text(json.dumps(keys_schema(), indent=1) + "\n")
+    write_text(out / "job.schema.json", json.dumps(json_schema(), indent=1) + "\n")
+    write_text(out / "keys.schema.json", json.dumps(keys_schema(), indent=1) + "\n")
     print(f"wrote {out / 'job.schema.json'} and {out / 'keys.schema.json'}")
     return 0
 

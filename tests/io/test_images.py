@@ -14,14 +14,8 @@ import pytest
 from tests.support.paths import SHARED_ASSETS
 from tsuya.errors import ImageError, RenderError
 from tsuya.io import images
-from tsuya.io.images import (
-    read_image,
-    read_pixels_raw,
-    srgb_decode,
-    srgb_encode,
-    write_exr,
-    write_png,
-)
+from tsuya.io.color import srgb_decode, srgb_encode
+from tsuya.io.images import read_image, read_pixels_raw, write_exr, write_png
 
 ASSETS = SHARED_ASSETS
 VENICE = ASSETS / "env" / "venice_sunset_1k.hdr"

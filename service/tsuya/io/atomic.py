@@ -1,24 +1,71 @@
-"""Atomic file writes: a temporary file in the target's folder, fsync, then rename, so a
-reader sees the old file or the new one, never half of one."""
+"""Atomic file writes, the one writer every output goes through.
+
+A write goes to a hidden temporary file in the target's folder
+(``.NAME.<pid>.<random>.tmp.<ext>``, keeping the extension so a writer that picks its
+format by it still can), is fsynced, then renamed over the target, and the folder is
+fsynced so the rename survives a crash. A reader sees the old file or the new one, never
+half of one; on any failure the temporary file is removed and the target is untouched.
+
+The temporary file is created like any other (``open`` with mode 0o666), so the
+process's umask gives it its normal mode: 0644 under the usual umask 022, readable by
+the host user, a web server or a farm reader of a bind mount. (``tempfile.mkstemp``
+would make it 0600.)
+"""
 
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
-def write_bytes(path: str | Path, data: bytes) -> None:
-    """Write `data` to `path` atomically; on any failure the target is untouched."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def temp_path(target: Path) -> Path:
+    """A fresh hidden name beside `target`, with the same extension."""
+    return target.with_name(
+        f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{target.suffix}"
+    )
+
+
+def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
+    fd = os.open(path, flags)
     try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path to write `path`'s new content to; on leaving the block
+    without an error it is fsynced and renamed over `path`, else removed."""
+    target = Path(path)
+    tmp = temp_path(target)
+    try:
+        yield tmp
+        _fsync(tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename durable; not fatal where a folder cannot be fsynced
+        _fsync(target.parent)
+    except OSError:
+        pass
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically, with the umask's normal mode."""
+    with replacing(path) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 `text` to `path` atomically, with the umask's normal mode."""
+    write_bytes(path, text.encode("utf-8"))

@@ -10,8 +10,8 @@ Reading (``read_image``) always yields (H, W, 4) float32 in *linear* colour with
   premultiply the *encoded* values on read; we decode first and premultiply in
   linear. EXR is premultiplied by convention and is kept as is.
 
-Writing (``write_exr``, ``write_png``) is atomic: a hidden temporary file in the
-target folder (``.NAME.<pid>.<random>.tmp.<ext>``), fsync, ``os.replace``. On
+Writing (``write_exr``, ``write_png``) is atomic, through ``io.atomic`` (a hidden
+temporary file in the target folder, fsync, rename; the umask's normal mode). On
 failure the temporary file is removed and the target is left untouched.
 
 ``read_pixels_raw`` reads any image as stored (for tests and comparisons).
@@ -20,7 +20,6 @@ failure the temporary file is removed and the target is left untouched.
 from __future__ import annotations
 
 import os
-import secrets
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
@@ -30,6 +29,7 @@ import OpenImageIO as oiio
 
 from tsuya.constants import HALF_MAX
 from tsuya.errors import ImageError, RenderError
+from tsuya.io import atomic
 from tsuya.io.color import srgb_decode
 
 __all__ = [
@@ -264,39 +264,13 @@ def read_pixels_raw(path) -> tuple[np.ndarray, dict]:
 # ---------------------------------------------------------------------- writing
 
 
-def _temp_path(target: Path) -> Path:
-    suffix = target.suffix  # the real extension: OIIO picks the writer by it
-    return target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{suffix}")
-
-
 def _atomic_write(target: Path, field: str, write: Callable[[str], None]) -> None:
+    """`write(tmp)` writes the image; `io.atomic` renames it over `target`."""
     target = Path(target)
-    folder = target.parent
-    if not folder.is_dir():
-        raise RenderError(field, f"output folder does not exist: {folder}")
-    tmp = _temp_path(target)
-    try:
+    if not target.parent.is_dir():
+        raise RenderError(field, f"output folder does not exist: {target.parent}")
+    with atomic.replacing(target) as tmp:
         write(str(tmp))
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename durable; not fatal where unsupported
-        dfd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
 
 
 def _apply_metadata(spec: oiio.ImageSpec, metadata: dict | None, field: str, *, strings_only: bool):
