@@ -110,6 +110,8 @@ def _cmd_compare(a) -> int:
         flip=a.flip,
         flipfail=a.flipfail,
         diff=a.diff,
+        idiff_out=a.o,
+        absolute=a.abs,
         scale=a.scale,
         json_path=a.json,
         quiet=a.q,
@@ -292,6 +294,12 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument(
         "--diff", metavar="PATH", help="write |A - B| x scale (PNG or EXR; a folder for sequences)"
     )
+    c.add_argument(
+        "-o",
+        metavar="PATH",
+        help="as idiff: write the difference image (A - B) x scale (a folder for sequences)",
+    )
+    c.add_argument("-abs", action="store_true", help="with -o: the absolute difference, as idiff")
     c.add_argument(
         "--scale", "-scale", type=float, default=1.0, help="diff image scale (default 1)"
     )

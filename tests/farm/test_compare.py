@@ -264,7 +264,7 @@ def test_sequences_per_aov_diff_and_json(tmp_path):
     )
     assert "3 pairs: 2 PASS, 1 FAILURE -> FAILURE" in r.stdout
     assert "  highlight: FAILURE" in r.stdout
-    diff, _ = read_pixels_raw(tmp_path / "diffs" / "shot.0002.diff.png")
+    diff, _ = read_pixels_raw(tmp_path / "diffs" / "shot.0002.exr.diff.png")
     assert diff.shape == (16, 16, 3) and float(diff.max()) == 0.0  # the beauty did not change
     # only the beauty: passes; the same by %04d pattern and by folder
     assert (
@@ -328,3 +328,92 @@ def test_diff_image_and_flip(tmp_path):
     write_exr(tmp_path / "b.exr", hdr, list("RGBA"), ["half"] * 4)
     r = cmp.compare_paths(str(tmp_path / "a.exr"), str(tmp_path / "b.exr"), flip=True)
     assert r.flip is not None and 0.0 < r.flip < 1.0 and math.isfinite(r.flip)
+
+
+def test_oiio_statistics_equal_the_numpy_reference():
+    """The ImageBufAlgo.compare statistics (overall, per AOV over ROIs, per channel) equal
+    a direct numpy evaluation of idiff's rules, also for AOVs whose channels are not
+    contiguous and with relative thresholds."""
+    rng = np.random.default_rng(3)
+    names = ["R", "G", "B", "A", "Z", "diffuse.R", "highlight.R", "diffuse.G", "highlight.G"]
+    a = rng.random((20, 30, len(names))).astype(np.float32)
+    b = a + (rng.random(a.shape) < 0.05) * rng.normal(0, 0.05, a.shape).astype(np.float32)
+    ia = cmp.Image(Path("a.exr"), a, names, "openexr")
+    ib = cmp.Image(Path("b.exr"), b.astype(np.float32), names, "openexr")
+    for th in (
+        cmp.Thresholds(fail=0.02, warn=0.005, failpercent=3.0),
+        cmp.Thresholds(fail=0.01, failrelative=0.05, warn=0.001, warnrelative=0.01),
+    ):
+        r = cmp.compare_images(ia, ib, th)
+        err, of, ow = cmp._errors(a, b.astype(np.float32), th)
+        want = cmp._array_stats(err, of, ow, names, 600, th)
+        assert r.stats.nfail == want.nfail and r.stats.nwarn == want.nwarn
+        assert (r.stats.max_at, r.stats.max_channel) == (want.max_at, want.max_channel)
+        assert r.stats.max_error == pytest.approx(want.max_error, rel=1e-6)
+        assert r.stats.mean_error == pytest.approx(want.mean_error, rel=1e-5)
+        assert r.stats.rms_error == pytest.approx(want.rms_error, rel=1e-5)
+        assert set(r.per_aov) == {"beauty", "Z", "diffuse", "highlight"}
+        for g, s in r.per_aov.items():
+            idx = [i for i, n in enumerate(names) if cmp.aov_of(n) == g]
+            w = cmp._array_stats(
+                err[..., idx], of[..., idx], ow[..., idx], [names[i] for i in idx], 600, th
+            )
+            assert (s.nfail, s.nwarn, s.max_channel, s.verdict) == (
+                w.nfail,
+                w.nwarn,
+                w.max_channel,
+                w.verdict,
+            ), g
+        for j, n in enumerate(names):
+            assert r.per_channel[n].nfail == int(of[..., j].sum()), n
+    same = cmp.compare_images(ia, ia)
+    assert same.code == cmp.PASS and same.per_aov["diffuse"].max_error == 0.0
+
+
+def test_folders_skip_non_frames_and_diffs_get_distinct_names(tmp_path):
+    """Two render folders: the contact sheet and key map are not frames (skipped, and
+    said); the EXR and PNG of one frame each get their own diff image."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d, bump in ((a, 0.0), (b, 0.3)):
+        d.mkdir()
+        _frame(d, "shot", 1, bump=bump)
+        px = np.full((16, 16, 4), 255, np.uint8)
+        px[4, 4, 0] = 55 if bump else 255
+        write_png(d / "shot.0001.png", px)
+        write_png(
+            d / ("contact_sheet.png" if d == a else "keymap.png"), np.zeros((4, 4, 3), np.uint8)
+        )
+    r = tsuya("compare", a, b, "--diff", tmp_path / "diffs", "-o", tmp_path / "signed", "-abs")
+    assert r.returncode == 2, r.stdout
+    assert (
+        "skipped 2 images that are not frames (NAME.####.exr|png): contact_sheet.png, keymap.png"
+        in r.stdout
+    )
+    assert "2 pairs: 2 FAILURE -> FAILURE" in r.stdout
+    assert sorted(p.name for p in (tmp_path / "diffs").iterdir()) == [
+        "shot.0001.exr.diff.png",
+        "shot.0001.png.diff.png",
+    ]
+    d, _ = read_pixels_raw(tmp_path / "diffs" / "shot.0001.png.diff.png")
+    assert round(float(d[4, 4, 0]) * 255) == 200 and float(d[5, 5, 0]) == 0.0
+    assert (tmp_path / "signed" / "shot.0001.exr.diff.png").is_file()
+
+
+def test_idiff_o_writes_the_signed_difference_scaled(tmp_path):
+    a = np.zeros((8, 8, 4), np.float32)
+    b = a.copy()
+    a[2, 3, 0], b[5, 6, 1] = 0.25, 0.5
+    write_exr(tmp_path / "a.exr", a, list("RGBA"), ["float"] * 4)
+    write_exr(tmp_path / "b.exr", b, list("RGBA"), ["float"] * 4)
+    for extra, want_g in (([], -1.0), (["-abs"], 1.0)):
+        out = tmp_path / f"d{len(extra)}.exr"
+        r = tsuya(
+            "compare", tmp_path / "a.exr", tmp_path / "b.exr", "-o", out, "-scale", "2", *extra
+        )
+        assert r.returncode == 2, r.stdout + r.stderr
+        d, info = read_pixels_raw(out)
+        assert info["channels"] == list("RGBA")
+        assert float(d[2, 3, 0]) == pytest.approx(0.5) and float(d[5, 6, 1]) == pytest.approx(
+            want_g
+        )
+        assert float(np.abs(d).sum()) == pytest.approx(1.5)

@@ -254,6 +254,7 @@ def _group(rows, g):
 
 
 def markdown(result: dict, name: str, has_plot: bool) -> str:
+    from . import compare_speed
     from .run import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
     m = result["machine"]
@@ -446,6 +447,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
             ),
             "",
         ]
+    L += compare_speed.markdown(rows)
     if not result["quick"]:
         L += [PROFILE_NOTES]
     L += [

@@ -429,7 +429,7 @@ def run(
     out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print
 ) -> dict:
     """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
-    from . import report
+    from . import compare_speed, report
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -439,6 +439,7 @@ def run(
         b.sweep()
         b.peers()
         b.preview()
+        b.rows += compare_speed.rows(b.work, quick, log)
         model = verify = None
         if fit:
             model = b.fit_model()

@@ -1,7 +1,7 @@
 """`tsuya compare A B`: image comparison with the thresholds and exit codes of OpenImageIO's
 `idiff`, per channel and per AOV, a diff image, and NVIDIA FLIP as a perceptual metric.
 
-idiff's semantics, reproduced here (checked against idiff 2.4 in tests/test_compare.py):
+idiff's semantics, reproduced here (checked against idiff 2.4 in tests/farm/test_compare.py):
 
 * Both images are read as float: integer files normalized to 0..1 *as stored* (sRGB-encoded
   values, no colour conversion); a PNG with alpha is premultiplied the way OpenImageIO 2.4
@@ -32,7 +32,14 @@ Where this differs from idiff 2.4, on purpose:
 Beyond idiff: per-channel and per-AOV results (EXR channels `diffuse.R` ... group into
 AOVs by prefix, `R,G,B,A` are `beauty`), `--aov` to compare only some AOVs, `--diff` to
 write |a - b| x `--scale`, `--flip` for the mean FLIP error of the beauty (LDR for PNG,
-HDR for EXR) and `--flipfail` to fail above a mean FLIP.
+HDR for EXR) and `--flipfail` to fail above a mean FLIP. idiff's `-o PATH` (with `-abs`,
+`-scale`) writes its difference image.
+
+Speed: the statistics are OpenImageIO's own `ImageBufAlgo.compare` (what idiff runs),
+once over the compared channels and once per AOV over that AOV's channels (an ROI; the
+per-AOV passes are skipped for one AOV or identical images), and per channel only when
+asked (`per_channel`, the JSON report). Images holding NaN or Inf are compared in numpy
+instead, where such a value against a number counts as a failing pixel.
 """
 
 from __future__ import annotations
@@ -162,12 +169,48 @@ def _finite(x: float):
 # ----------------------------------------------------------------------------- reading
 
 
-@dataclass
 class Image:
-    path: Path
-    pixels: np.ndarray  # (H, W, C) float32, as idiff sees them
-    channels: list[str]
-    format_name: str
+    """An image as idiff sees it: an OpenImageIO buffer of float values (`buf`), and the
+    same values as an (H, W, C) float32 array (`pixels`), each made from the other on
+    first use."""
+
+    def __init__(self, path, pixels=None, channels=(), format_name="", *, buf=None):
+        self.path = Path(path)
+        self.channels = list(channels)
+        self.format_name = format_name
+        self._pixels = None if pixels is None else np.asarray(pixels, np.float32)
+        if self._pixels is not None and self._pixels.ndim == 2:
+            self._pixels = self._pixels[:, :, None]
+        self._buf = buf
+
+    @property
+    def pixels(self) -> np.ndarray:
+        if self._pixels is None:
+            px = np.asarray(self._buf.get_pixels("float"), np.float32)
+            self._pixels = px[:, :, None] if px.ndim == 2 else px
+        return self._pixels
+
+    @property
+    def buf(self):
+        if self._buf is None:
+            import OpenImageIO as oiio
+
+            self._buf = oiio.ImageBuf(np.ascontiguousarray(self._pixels))
+        return self._buf
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(height, width, channels)."""
+        if self._pixels is not None:
+            return self._pixels.shape
+        s = self._buf.spec()
+        return (s.height, s.width, s.nchannels)
+
+
+def _oiio_message(obj) -> str:
+    import OpenImageIO as oiio
+
+    return " ".join((obj.geterror() or oiio.geterror() or "unreadable").split())
 
 
 def read(path: str | Path) -> Image:
@@ -177,34 +220,34 @@ def read(path: str | Path) -> Image:
     path = Path(path)
     if not path.is_file():
         raise CompareFileError(f"cannot read {path}: file not found")
-    cfg = oiio.ImageSpec()
-    cfg.attribute("oiio:UnassociatedAlpha", 1)
-    inp = oiio.ImageInput.open(str(path), cfg)
-    if inp is None:
-        raise CompareFileError(f"cannot read {path}: {' '.join(oiio.geterror().split())}")
-    try:
-        spec = inp.spec()
-        fmt_name = inp.format_name()
-        names = list(spec.channelnames)
-        basetype = str(spec.format)
-        alpha = int(spec.alpha_channel)
-        px = inp.read_image(0, 0, 0, spec.nchannels, "float")
+    buf = oiio.ImageBuf(str(path))
+    spec = buf.spec()
+    if buf.has_error:
+        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+    fmt_name = buf.file_format_name
+    names = list(spec.channelnames)
+    alpha = int(spec.alpha_channel)
+    if fmt_name == "png" and 0 <= alpha < spec.nchannels and str(spec.format) in _INT_TOPS:
+        # OpenImageIO 2.4 (idiff) associates PNG alpha in the integer type, truncating:
+        # read the stored codes and do the same.
+        top = _INT_TOPS[str(spec.format)]
+        cfg = oiio.ImageSpec()
+        cfg.attribute("oiio:UnassociatedAlpha", 1)
+        raw = oiio.ImageBuf(str(path), 0, 0, cfg)
+        px = raw.get_pixels("float") if raw.read(0, 0, True, "float") else None
         if px is None:
-            raise CompareFileError(f"cannot read {path}: {' '.join(inp.geterror().split())}")
-        px = np.asarray(px, dtype=np.float32)
-        if px.ndim == 2:
-            px = px[:, :, None]
-        if fmt_name == "png" and 0 <= alpha < px.shape[2] and basetype in ("uint8", "uint16"):
-            # OpenImageIO 2.4 (idiff) associates PNG alpha in the integer type, truncating.
-            top = 255.0 if basetype == "uint8" else 65535.0
-            codes = np.round(px.astype(np.float64) * top)
-            a = codes[:, :, alpha : alpha + 1]
-            assoc = np.floor(codes * a / top)
-            assoc[:, :, alpha] = codes[:, :, alpha]
-            px = (assoc / top).astype(np.float32)
-    finally:
-        inp.close()
-    return Image(path, px, names, fmt_name)
+            raise CompareFileError(f"cannot read {path}: {_oiio_message(raw)}")
+        codes = np.round(np.asarray(px, np.float64) * top)
+        a = codes[:, :, alpha : alpha + 1]
+        assoc = np.floor(codes * a / top)
+        assoc[:, :, alpha] = codes[:, :, alpha]
+        return Image(path, (assoc / top).astype(np.float32), names, fmt_name)
+    if not buf.read(0, 0, True, "float"):
+        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+    return Image(path, None, names, fmt_name, buf=buf)
+
+
+_INT_TOPS = {"uint8": 255.0, "uint16": 65535.0}
 
 
 # ----------------------------------------------------------------------------- comparing
@@ -217,8 +260,77 @@ def aov_of(channel: str) -> str:
     return "beauty" if channel in ("R", "G", "B", "A", "Y") else channel
 
 
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def _verdict(nfail: int, nwarn: int, max_error: float, npels: int, th: Thresholds) -> int:
+    limit_fail = _f32(th.failpercent) / 100.0 * npels
+    limit_warn = _f32(th.warnpercent) / 100.0 * npels
+    if nfail <= th.allowfailures:
+        return PASS
+    if nfail > limit_fail or max_error > _f32(th.hardfail):
+        return FAIL
+    if nwarn > limit_warn or max_error > _f32(th.hardwarn):
+        return WARN
+    return PASS
+
+
+def _runs(idx: list[int]) -> list[tuple[int, int]]:
+    """Contiguous [begin, end) ranges of sorted channel indices."""
+    out: list[tuple[int, int]] = []
+    for i in idx:
+        if out and out[-1][1] == i:
+            out[-1] = (out[-1][0], i + 1)
+        else:
+            out.append((i, i + 1))
+    return out
+
+
+class _Pair:
+    """Two buffers compared with `ImageBufAlgo.compare` over channel subsets (ROIs)."""
+
+    def __init__(self, a: Image, b: Image, names: list[str], npels: int, th: Thresholds):
+        import OpenImageIO as oiio
+
+        self.oiio, self.a, self.b = oiio, a.buf, b.buf
+        self.names, self.npels, self.th = names, npels, th
+        self.width = max(a.shape[1], b.shape[1])
+        self.height = max(a.shape[0], b.shape[0])
+        self._subsets: dict[tuple[int, ...], tuple] = {}
+
+    def _compare(self, A, B, c0: int, c1: int):
+        th, oiio = self.th, self.oiio
+        roi = oiio.ROI(0, self.width, 0, self.height, 0, 1, c0, c1)
+        return oiio.ImageBufAlgo.compare(
+            A, B, th.fail, th.warn, th.failrelative, th.warnrelative, roi=roi
+        )
+
+    def stats(self, idx: list[int]) -> Stats:
+        """Statistics over the channels `idx` (sorted indices): one ROI where they are
+        contiguous, else over copies of just those channels."""
+        runs = _runs(idx)
+        if len(runs) == 1:
+            cr, names = self._compare(self.a, self.b, *runs[0]), self.names
+        else:
+            key = tuple(idx)
+            if key not in self._subsets:
+                ch = self.oiio.ImageBufAlgo.channels
+                self._subsets[key] = (ch(self.a, key), ch(self.b, key))
+            A, B = self._subsets[key]
+            cr, names = self._compare(A, B, 0, len(idx)), [self.names[i] for i in idx]
+        s = Stats(npels=self.npels, nfail=int(cr.nfail), nwarn=int(cr.nwarn))
+        s.max_error = float(cr.maxerror)
+        if s.max_error > 0:
+            s.max_at, s.max_channel = (int(cr.maxx), int(cr.maxy)), names[int(cr.maxc)]
+        s.mean_error, s.rms_error = float(cr.meanerror), float(cr.rms_error)
+        s.verdict = _verdict(s.nfail, s.nwarn, s.max_error, self.npels, self.th)
+        return s
+
+
 def _errors(a: np.ndarray, b: np.ndarray, th: Thresholds):
-    """Per value error, and per value over-fail / over-warn flags (idiff's compare_value)."""
+    """Per value error, and per value over-fail / over-warn flags (idiff's compare_value),
+    with a NaN or Inf against a finite value counted as failing."""
     err = np.abs(a - b).astype(np.float64)  # the subtraction in float, as idiff
     fa, fb = np.isfinite(a), np.isfinite(b)
     both = fa & fb
@@ -228,25 +340,12 @@ def _errors(a: np.ndarray, b: np.ndarray, th: Thresholds):
     with np.errstate(invalid="ignore", divide="ignore"):
         rel = np.where(both & (mean_abs > 0), err / np.where(mean_abs > 0, mean_abs, 1.0), 0.0)
     rel = np.where(both, rel, np.where(same_special, 0.0, np.inf))
-    f32 = lambda x: float(np.float32(x))
-    over_fail = (err > f32(th.fail)) & (rel > f32(th.failrelative))
-    over_warn = (err > f32(th.warn)) & (rel > f32(th.warnrelative))
+    over_fail = (err > _f32(th.fail)) & (rel > _f32(th.failrelative))
+    over_warn = (err > _f32(th.warn)) & (rel > _f32(th.warnrelative))
     return err, over_fail, over_warn
 
 
-def _verdict(nfail: int, nwarn: int, max_error: float, npels: int, th: Thresholds) -> int:
-    limit_fail = float(np.float32(th.failpercent)) / 100.0 * npels
-    limit_warn = float(np.float32(th.warnpercent)) / 100.0 * npels
-    if nfail <= th.allowfailures:
-        return PASS
-    if nfail > limit_fail or max_error > float(np.float32(th.hardfail)):
-        return FAIL
-    if nwarn > limit_warn or max_error > float(np.float32(th.hardwarn)):
-        return WARN
-    return PASS
-
-
-def _stats(err, over_fail, over_warn, names, npels, th) -> Stats:
+def _array_stats(err, over_fail, over_warn, names, npels, th) -> Stats:
     s = Stats(npels=npels)
     s.nfail = int(over_fail.any(axis=2).sum())
     s.nwarn = int(over_warn.any(axis=2).sum())
@@ -269,6 +368,25 @@ def _pad(a: np.ndarray, shape) -> np.ndarray:
     return out
 
 
+def _with_non_finite(ia: Image, ib: Image, res: Result, names, sel, groups, npels, th, per_channel):
+    """The statistics in numpy, for images holding NaN or Inf (OpenImageIO's compare only
+    records an infinite maximum there; tsuya counts such a pixel as failing)."""
+    shape = tuple(max(x, y) for x, y in zip(ia.shape, ib.shape))
+    a, b = _pad(ia.pixels, shape), _pad(ib.pixels, shape)
+    names_sel = [names[i] for i in sel]
+    err, of, ow = _errors(a[..., sel], b[..., sel], th)
+    res.stats = _array_stats(err, of, ow, names_sel, npels, th)
+    if per_channel:
+        for j, n in enumerate(names_sel):
+            k = slice(j, j + 1)
+            res.per_channel[n] = _array_stats(err[..., k], of[..., k], ow[..., k], [n], npels, th)
+    for g, idx in groups.items():
+        j = [sel.index(i) for i in idx]
+        res.per_aov[g] = _array_stats(
+            err[..., j], of[..., j], ow[..., j], [names[i] for i in idx], npels, th
+        )
+
+
 def compare_images(
     ia: Image,
     ib: Image,
@@ -277,31 +395,25 @@ def compare_images(
     pad: bool = False,
     aovs: list[str] | None = None,
     flip: bool = False,
+    per_channel: bool = True,
 ) -> Result:
-    """Compare two images already read."""
-    a, b = ia.pixels, ib.pixels
-    res = Result(
-        str(ia.path), str(ib.path), PASS, channels=list(ia.channels), size=(a.shape[1], a.shape[0])
-    )
-    npels = a.shape[0] * a.shape[1] or 1
-    if a.shape != b.shape or ia.channels != ib.channels:
+    """Compare two images already read: statistics of all (or the `aovs`') channels, per
+    AOV and (with `per_channel`) per channel, each from one `ImageBufAlgo.compare` over
+    those channels."""
+    (ha, wa, ca), (hb, wb, cb) = ia.shape, ib.shape
+    res = Result(str(ia.path), str(ib.path), PASS, channels=list(ia.channels), size=(wa, ha))
+    npels = ha * wa or 1
+    names = ia.channels
+    if (ha, wa, ca) != (hb, wb, cb) or ia.channels != ib.channels:
         if not pad:
             why = []
-            if a.shape[:2] != b.shape[:2]:
-                why.append(f"size {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
+            if (ha, wa) != (hb, wb):
+                why.append(f"size {wa}x{ha} vs {wb}x{hb}")
             if ia.channels != ib.channels:
                 why.append(f"channels {','.join(ia.channels)} vs {','.join(ib.channels)}")
             res.code, res.message = MISMATCH, "; ".join(why)
             return res
-        shape = (
-            max(a.shape[0], b.shape[0]),
-            max(a.shape[1], b.shape[1]),
-            max(a.shape[2], b.shape[2]),
-        )
-        a, b = _pad(a, shape), _pad(b, shape)
         names = ia.channels if len(ia.channels) >= len(ib.channels) else ib.channels
-    else:
-        names = ia.channels
     sel = list(range(len(names)))
     if aovs:
         sel = [i for i, n in enumerate(names) if aov_of(n) in aovs]
@@ -309,20 +421,23 @@ def compare_images(
         if missing:
             res.code, res.message = MISMATCH, f"no AOV {', '.join(missing)} in the images"
             return res
-    names_sel = [names[i] for i in sel]
-    err, of, ow = _errors(a[..., sel], b[..., sel], th)
-    res.stats = _stats(err, of, ow, names_sel, npels, th)
-    for j, n in enumerate(names_sel):
-        res.per_channel[n] = _stats(
-            err[..., j : j + 1], of[..., j : j + 1], ow[..., j : j + 1], [n], npels, th
-        )
     groups: dict[str, list[int]] = {}
-    for j, n in enumerate(names_sel):
-        groups.setdefault(aov_of(n), []).append(j)
-    for g, idx in groups.items():
-        res.per_aov[g] = _stats(
-            err[..., idx], of[..., idx], ow[..., idx], [names_sel[i] for i in idx], npels, th
-        )
+    for i in sel:
+        groups.setdefault(aov_of(names[i]), []).append(i)
+    pair = _Pair(ia, ib, names, npels, th)
+    res.stats = pair.stats(sel)
+    if not math.isfinite(res.stats.max_error):
+        _with_non_finite(ia, ib, res, names, sel, groups, npels, th, per_channel)
+    elif res.stats.max_error == 0.0:  # identical: every subset is too, no more passes
+        res.per_channel = {names[i]: Stats(npels=npels) for i in sel} if per_channel else {}
+        res.per_aov = {g: Stats(npels=npels) for g in groups}
+    else:
+        if len(groups) == 1:
+            res.per_aov = dict.fromkeys(groups, res.stats)
+        else:
+            res.per_aov = {g: pair.stats(idx) for g, idx in groups.items()}
+        if per_channel:
+            res.per_channel = {names[i]: pair.stats([i]) for i in sel}
     res.code = res.stats.verdict
     if flip:
         res.flip = flip_error(ia, ib)
@@ -356,16 +471,20 @@ def flip_error(ia: Image, ib: Image) -> float:
     return float(mean)
 
 
-def write_diff(path: Path, ia: Image, ib: Image, scale: float = 1.0) -> None:
-    """|a - b| x scale: an EXR keeps every channel (float); a PNG shows the RGB channels
-    (or the largest error over all channels, grey), 8 bit, clipped to 0..1."""
+def write_diff(
+    path: Path, ia: Image, ib: Image, scale: float = 1.0, *, signed: bool = False
+) -> None:
+    """|a - b| x scale (or, `signed`, (a - b) x scale as idiff's `-o` without `-abs`): an
+    EXR keeps every channel (float); a PNG shows the RGB channels (or the largest error
+    over all channels, grey), 8 bit, clipped to 0..1."""
     from ..io.images import write_exr, write_png
 
     a, b = ia.pixels, ib.pixels
     if a.shape != b.shape:
         shape = tuple(max(x, y) for x, y in zip(a.shape, b.shape))
         a, b = _pad(a, shape), _pad(b, shape)
-    d = np.nan_to_num(np.abs(a - b) * np.float32(scale), nan=0.0, posinf=HALF_MAX)
+    d = (a - b) if signed else np.abs(a - b)
+    d = np.nan_to_num(d * np.float32(scale), nan=0.0, posinf=HALF_MAX, neginf=-HALF_MAX)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".exr":
@@ -420,6 +539,9 @@ def _subst(pattern: str, frame: str) -> str:
     return os.path.join(d, name[: m.start()] + f"{int(frame):0{width}d}" + name[m.end() :])
 
 
+_FRAME_FILE = re.compile(r".+\.-?\d+\.(?:exr|png)\Z", re.IGNORECASE)
+
+
 def _images_in(folder: Path) -> list[str]:
     return sorted(
         p.name
@@ -428,19 +550,43 @@ def _images_in(folder: Path) -> list[str]:
     )
 
 
-def pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
+@dataclass
+class Pairs:
+    """What `tsuya compare A B` compares: image pairs (None where one side lacks it), and
+    the images of two folders left out because they are not frames."""
+
+    pairs: list[tuple[str | None, str | None]]
+    skipped: list[str] = field(default_factory=list)
+
+
+def pairs(a: str, b: str) -> Pairs:
     """The image pairs to compare: file/file, file/folder (the same name in the folder),
-    folder/folder (images of the same name; one missing on either side is a pair with None),
-    or patterns (`name.####.exr`, `name.%04d.exr`) frame by frame, also against a folder."""
+    folder/folder (images of the same name; one missing on either side is a pair with
+    None), or patterns (`name.####.exr`, `name.%04d.exr`) frame by frame, also against a
+    folder. Two folders holding frames (`NAME.####.exr|png`) compare only those: the
+    other images there (a contact sheet, a key map) are skipped and listed."""
     pa, pb = Path(a), Path(b)
     if pa.is_dir():
         if not pb.is_dir():
             raise CompareFileError(f"{a} is a folder but {b} is not")
         na, nb = _images_in(pa), _images_in(pb)
-        return [
-            (str(pa / n) if n in na else None, str(pb / n) if n in nb else None)
-            for n in sorted(set(na) | set(nb))
-        ]
+        skipped = []
+        if any(_FRAME_FILE.match(n) for n in na + nb):
+            skipped = sorted({n for n in na + nb if not _FRAME_FILE.match(n)})
+            na = [n for n in na if _FRAME_FILE.match(n)]
+            nb = [n for n in nb if _FRAME_FILE.match(n)]
+        return Pairs(
+            [
+                (str(pa / n) if n in na else None, str(pb / n) if n in nb else None)
+                for n in sorted(set(na) | set(nb))
+            ],
+            skipped,
+        )
+    return Pairs(_file_pairs(a, b))
+
+
+def _file_pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
+    pa, pb = Path(a), Path(b)
     fr = _frame_regex(a)
     if fr is not None:
         g, rx = fr
@@ -478,15 +624,23 @@ def pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
     return [(a, str(pb))]
 
 
+def _read_pair(a: str, b: str) -> tuple[Image, Image]:
+    return read(a), read(b)
+
+
 def compare_paths(a: str | None, b: str | None, th: Thresholds = Thresholds(), **kw) -> Result:
     """Compare two image files; a missing or unreadable one is a FILE ERROR result."""
+    return _compare_files(a, b, th, **kw)[0]
+
+
+def _compare_files(a, b, th, **kw) -> tuple[Result, Image | None, Image | None]:
     if a is None or b is None:
-        return Result(a or "-", b or "-", FILE_ERROR, f"no counterpart of {a or b}")
+        return Result(a or "-", b or "-", FILE_ERROR, f"no counterpart of {a or b}"), None, None
     try:
-        ia, ib = read(a), read(b)
+        ia, ib = _read_pair(a, b)
     except CompareFileError as e:
-        return Result(a, b, FILE_ERROR, str(e))
-    return compare_images(ia, ib, th, **kw)
+        return Result(a, b, FILE_ERROR, str(e)), None, None
+    return compare_images(ia, ib, th, **kw), ia, ib
 
 
 # ----------------------------------------------------------------------------- report
@@ -519,6 +673,14 @@ def format_result(r: Result, per_aov: bool = True) -> list[str]:
     return lines
 
 
+def _diff_path(dest: str | Path, a: str, many: bool) -> Path:
+    """A diff image's path: `dest`, or inside the folder `dest` (several pairs) named
+    after the image with its extension kept (`shot.0001.exr.diff.png`), so the EXR and
+    PNG of a frame get distinct diffs."""
+    dp = Path(dest)
+    return dp / f"{Path(a).name}.diff.png" if many or dp.is_dir() else dp
+
+
 def run(
     a: str,
     b: str,
@@ -529,27 +691,48 @@ def run(
     flip=False,
     flipfail=None,
     diff=None,
+    idiff_out=None,
+    absolute=False,
     scale=1.0,
     json_path=None,
     quiet=False,
     out=print,
 ) -> int:
-    """The `tsuya compare` command: compare, print, write diff images and a JSON report."""
+    """The `tsuya compare` command: compare, print, write diff images and a JSON report.
+
+    `diff`: |A - B| x scale per pair (a folder for several pairs, `NAME.EXT.diff.png`);
+    `idiff_out`: idiff's `-o`, (A - B) x scale, or |A - B| with `absolute` (`-abs`)."""
     try:
         todo = pairs(a, b)
     except CompareFileError as e:
         out(f"FILE ERROR: {e}")
         return FILE_ERROR
+    if todo.skipped:
+        out(
+            f"skipped {len(todo.skipped)} images that are not frames (NAME.####.exr|png): "
+            + ", ".join(todo.skipped)
+        )
+    if not todo.pairs:
+        out(f"FILE ERROR: no images to compare in {a} and {b}")
+        return FILE_ERROR
     results = []
-    for pa, pb in todo:
-        r = compare_paths(pa, pb, th, pad=pad, aovs=aovs, flip=flip or flipfail is not None)
+    many = len(todo.pairs) > 1
+    for pa, pb in todo.pairs:
+        r, ia, ib = _compare_files(
+            pa,
+            pb,
+            th,
+            pad=pad,
+            aovs=aovs,
+            flip=flip or flipfail is not None,
+            per_channel=json_path is not None,
+        )
         if flipfail is not None and r.flip is not None and r.flip > flipfail and r.code < FAIL:
             r.code, r.message = FAIL, f"mean FLIP {r.flip:.4g} over {flipfail}"
-        if diff and r.stats is not None:
-            dp = Path(diff)
-            if len(todo) > 1 or dp.is_dir():
-                dp = dp / (Path(pa).stem + ".diff.png")
-            write_diff(dp, read(pa), read(pb), scale)
+        if r.stats is not None:
+            for dest, signed in ((diff, False), (idiff_out, not absolute)):
+                if dest:
+                    write_diff(_diff_path(dest, pa, many), ia, ib, scale, signed=signed)
         results.append(r)
         if not quiet or r.code != PASS:
             for line in format_result(r):
@@ -565,16 +748,20 @@ def run(
             + f" -> {VERDICTS[code]}"
         )
     if json_path:
-        Path(json_path).write_text(
+        from ..io.atomic import write_text
+
+        write_text(
+            json_path,
             json.dumps(
                 {
                     "verdict": VERDICTS[code],
                     "code": code,
                     "thresholds": {k: _finite(v) for k, v in asdict(th).items()},
+                    "skipped": todo.skipped,
                     "results": [r.to_json() for r in results],
                 },
                 indent=1,
             )
-            + "\n"
+            + "\n",
         )
     return code
