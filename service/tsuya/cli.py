@@ -31,10 +31,16 @@ def _cmd_render(a) -> int:
         if not frames:
             print(f"chunk {a.chunk}: no frames (fewer frames than chunks)")
             return 0
-    if a.update and not a.check:
+    if (a.update or a.golden_scale != 1.0 or a.golden_files != "all") and not a.check:
         from .errors import SpecError
 
-        raise SpecError("update", "--update needs --check GOLDEN_DIR")
+        raise SpecError("update", "--update (and --golden-scale, --golden-files) need --check DIR")
+    if (a.golden_scale != 1.0 or a.golden_files != "all") and not a.update:
+        from .errors import SpecError
+
+        raise SpecError(
+            "golden-scale", "--golden-scale and --golden-files shape new goldens: add --update"
+        )
     picked = frames if frames is not None else list(range(n))
     progress, close = _progress(a, job.spec.name, picked, first)
     try:
@@ -52,7 +58,8 @@ def _cmd_render(a) -> int:
 
         numbers = [first + i for i in picked]
         if a.update:
-            print(f"goldens updated: {goldens.update(a.check, manifest, out)}")
+            dest = goldens.update(a.check, manifest, out, a.golden_scale, a.golden_files)
+            print(f"goldens updated: {dest}")
             return 0
         rep = goldens.check(a.check, manifest, out, frames=numbers, diff_dir=out / "golden_diff")
         for line in rep.lines():
@@ -244,6 +251,19 @@ def main(argv: list[str] | None = None) -> int:
         "--update",
         action="store_true",
         help="with --check: rewrite the goldens of this renderer fingerprint instead",
+    )
+    r.add_argument(
+        "--golden-scale",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --update: keep the goldens box-filtered to S of their size (1/k: 0.5, 0.25)",
+    )
+    r.add_argument(
+        "--golden-files",
+        choices=("all", "png", "half-exr"),
+        default="all",
+        help="with --update: keep every file (default), only the PNGs, or only the EXRs in half",
     )
     r.set_defaults(fn=_cmd_render)
 

@@ -98,6 +98,18 @@ def parse_frame_ranges(text: str, count: int, first: int) -> list[int]:
     return sorted(set(picked))
 
 
+def pick_frames(frames, count: int, first: int) -> list[int] | None:
+    """0-based indices of `frames` given as the CLI numbers them (from `first`,
+    `outputs.first_frame`): None (all), a range text (`"1-8,12"`) or numbers (`[1, 12]`)."""
+    if frames is None:
+        return None
+    if isinstance(frames, int):
+        frames = [frames]
+    if not isinstance(frames, str):
+        frames = ",".join(str(int(n)) for n in frames)
+    return parse_frame_ranges(frames, count, first)
+
+
 def parse_chunk(text: str) -> tuple[int, int]:
     """`K/N` (1-based chunk K of N) as (k, n)."""
     try:

@@ -1,8 +1,11 @@
-"""Goldens: the sample jobs (small) against tests/goldens/, `render --check/--update`,
-keyed by renderer fingerprint (exact on the same one, thresholds elsewhere), and the
-pytest plugin (`tsuya_golden` fixture, `--tsuya-update-goldens`).
+"""Goldens: the sample jobs as they are against tests/goldens/ (reduced goldens: PNG at a
+quarter size), `render --check/--update`, keyed by renderer fingerprint (exact on the
+same one, thresholds elsewhere), a changed job named field by field and still compared,
+and the pytest plugin (`tsuya_golden` fixture, `--tsuya-update-goldens`, `--tsuya-out`).
 
-Regenerate the sample goldens: `pytest tests/test_goldens.py --tsuya-update-goldens`."""
+Regenerate the sample goldens (every frame): `pytest tests/farm/test_goldens.py
+--tsuya-update-goldens`, or `tsuya render jobs/NAME.json --check tests/goldens/NAME
+--update --golden-scale 0.25 --golden-files png`."""
 
 from __future__ import annotations
 
@@ -17,35 +20,42 @@ import pytest
 from tests.support.paths import GOLDENS, ROOT
 from tsuya.farm import goldens
 from tsuya.farm.pytest_plugin import assert_matches_golden
-from tsuya.spec import parse_spec
+from tsuya.spec import load_job
 
 BIN = Path(sys.executable).parent
-TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya.cli"]
-# the sample jobs at 96 x 96 (cube faces 64), a few frames each: 0-based frame indices
-SAMPLES = {"turntable": [0, 11, 23], "light_sweep": [0, 5, 10, 15]}
+TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya"]
+# frame numbers checked on each run (an update renders and keeps every frame)
+SAMPLES = {"turntable": [1, 12, 24], "light_sweep": [1, 8, 16]}
 
 
-def small(name: str):
+def sample(name: str):
     if not (ROOT / "jobs" / "assets" / "head.glb").is_file():
         pytest.skip("demo assets missing: run `make demo` (or `tsuya demo --out jobs/assets`)")
-    d = json.loads((ROOT / "jobs" / f"{name}.json").read_text())
-    d["resolution"] = [96, 96]
-    d["env"]["face_size"] = 64
-    return parse_spec(d, ROOT / "jobs")
+    return load_job(ROOT / "jobs" / f"{name}.json")
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLES))
 def test_sample_job_matches_goldens(name, renderer, request):
-    """One line per job: render it small and assert it matches tests/goldens/NAME."""
+    """The README's `tsuya render jobs/NAME.json --check tests/goldens/NAME`, on a few frames."""
     update = request.config.getoption("--tsuya-update-goldens")
     assert_matches_golden(
-        small(name), GOLDENS / name, frames=SAMPLES[name], renderer=renderer, update=update
+        sample(name),
+        GOLDENS / name,
+        frames=None if update else SAMPLES[name],
+        renderer=renderer,
+        update=update,
+        golden_scale=0.25,
+        golden_files="png",
     )
+    meta = json.loads(next((GOLDENS / name).glob("*/golden.json")).read_text())
+    job = sample(name).spec
+    assert meta["job"] == json.loads(job.model_dump_json())  # the goldens are of the job as shipped
+    assert len(meta["frames"]) == job.frame_count() and meta["factor"] == 4
 
 
 def test_goldens_stay_small():
     total = sum(p.stat().st_size for p in GOLDENS.rglob("*") if p.is_file())
-    assert 0 < total < 400_000
+    assert 0 < total < 600_000
 
 
 def tsuya(*args) -> subprocess.CompletedProcess:
@@ -108,21 +118,87 @@ def test_render_check_and_update(ball_job, tmp_path):
     (gold / "goldens.json").write_text(json.dumps(dict(index, reference="other-renderer")))
     r = tsuya("render", ball_job, "--check", gold, "--quiet")
     assert r.returncode == 0 and "against other-renderer (thresholds): PASS" in r.stdout
-    # a changed job does not match its goldens
+    # a changed job does not match its goldens: the fields are named, the pixels compared
     job = json.loads(ball_job.read_text())
+    job["highlights"][0]["gamma"] = 0.5
+    ball_job.write_text(json.dumps(job))
+    r = tsuya("render", ball_job, "--check", gold, "--quiet")
+    assert r.returncode == 1
+    assert "(thresholds, job differs): FAILURE" in r.stdout
+    assert "(highlights[0].gamma: 1.0 -> 0.5)" in r.stdout and "--update to accept" in r.stdout
+    assert "check: pixels: 3 PASS" in r.stdout and "check: frame 2: PASS:" in r.stdout, r.stdout
     job["resolution"] = [44, 32]
     ball_job.write_text(json.dumps(job))
     r = tsuya("render", ball_job, "--check", gold, "--quiet")
-    assert r.returncode == 1 and "run --update" in r.stdout
+    assert r.returncode == 1 and "resolution[0]: 40 -> 44" in r.stdout
+    assert "check: frame 1: MISMATCH: " in r.stdout and "size 44x32 vs 40x32" in r.stdout
+
+
+def test_reduced_goldens_exact_and_thresholds(ball_job, tmp_path):
+    """--golden-scale 0.5 --golden-files png: half-size PNGs only; the exact check still
+    sees a one-step change in one full-size pixel (the recorded hashes), the thresholds
+    compare the reduced frames; a changed job still compares them, with a diff."""
+    gold = tmp_path / "g"
+    r = tsuya(
+        "render",
+        ball_job,
+        "--check",
+        gold,
+        "--update",
+        "--golden-scale",
+        "0.5",
+        "--golden-files",
+        "png",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    (key,) = [d for d in gold.iterdir() if d.is_dir()]
+    assert sorted(p.name for p in key.glob("ball.*")) == [f"ball.000{n}.png" for n in (1, 2, 3)]
+    from tsuya.io.images import read_pixels_raw
+
+    px, _ = read_pixels_raw(key / "ball.0002.png")
+    assert px.shape == (16, 20, 4)
+    meta = json.loads((key / "golden.json").read_text())
+    assert (meta["scale"], meta["factor"], meta["files"]) == (0.5, 2, "png")
+    r = tsuya("render", ball_job, "--check", gold, "--quiet")
+    assert r.returncode == 0 and "(exact): PASS" in r.stdout, r.stdout
+    # one full-size pixel one step off: the hash says so, even where the box hides it
+    meta["frames"][1]["pixel_sha256"]["png"] = "0" * 64
+    (key / "golden.json").write_text(json.dumps(meta))
+    r = tsuya("render", ball_job, "--check", gold, "--quiet")
+    assert (
+        r.returncode == 1
+        and "check: frame 2: FAILURE" in r.stdout
+        and "pixel hash differs" in r.stdout
+    )
+    # another renderer: the thresholds on the reduced frames
+    key.rename(gold / "other")
+    (gold / "goldens.json").write_text(json.dumps({"reference": "other"}))
+    r = tsuya("render", ball_job, "--check", gold, "--quiet")
+    assert r.returncode == 0 and "against other (thresholds): PASS" in r.stdout
+    job = json.loads(ball_job.read_text())
+    job["light"] = {"rx": 70, "ry": 120}
+    ball_job.write_text(json.dumps(job))
+    r = tsuya("render", ball_job, "--check", gold, "--quiet")
+    assert r.returncode == 1 and "light.rx: " in r.stdout and " -> 70" in r.stdout
+    assert "check: frame 2: FAILURE" in r.stdout
+    assert (ball_job.parent / "renders" / "golden_diff" / "ball.0002.png.diff.png").is_file()
+    # shaping goldens needs --update; a scale that is not 1/k is refused
+    r = tsuya("render", ball_job, "--check", gold, "--golden-scale", "0.5", "--quiet")
+    assert r.returncode == 2 and "add --update" in r.stderr
+    r = tsuya("render", ball_job, "--check", gold, "--update", "--golden-scale", "0.3", "--quiet")
+    assert r.returncode == 2 and r.stderr.startswith("tsuya: error: golden-scale: must be 1/k")
 
 
 def test_pytest_plugin_in_a_users_suite(ball_job, tmp_path):
-    """A user's suite: one line with the `tsuya_golden` fixture (the pytest11 entry point)."""
+    """A user's suite: one line with the `tsuya_golden` fixture (the pytest11 entry point),
+    frames numbered as the CLI numbers them; a failure keeps its renders and diffs in
+    --tsuya-out and names the flag that updates."""
     suite = tmp_path / "suite"
     suite.mkdir()
     (suite / "test_mine.py").write_text(
         "def test_ball(tsuya_golden):\n"
-        f"    tsuya_golden({str(ball_job)!r}, {str(tmp_path / 'g')!r}, frames=[0, 2])\n"
+        f"    tsuya_golden({str(ball_job)!r}, {str(tmp_path / 'g')!r}, frames=[1, 3])\n"
     )
     run = lambda *a: subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *a],
@@ -133,8 +209,31 @@ def test_pytest_plugin_in_a_users_suite(ball_job, tmp_path):
     )
     r = run()
     assert r.returncode == 1 and "no goldens in" in r.stdout
+    assert "make them with pytest --tsuya-update-goldens" in r.stdout
     r = run("--tsuya-update-goldens")
     assert r.returncode == 0, r.stdout
+    (key,) = [d for d in (tmp_path / "g").iterdir() if d.is_dir()]
+    assert sorted(p.name for p in key.glob("*.png")) == ["ball.0001.png", "ball.0003.png"]
     r = run()
     assert r.returncode == 0, r.stdout
     assert "1 passed" in r.stdout
+    # a golden one step off in one pixel: the test fails, its frames and diffs are kept
+    from tsuya.io.images import read_pixels_raw, write_png
+
+    px, _ = read_pixels_raw(key / "ball.0003.png")
+    codes = np.round(px * 255).astype(np.uint8)
+    codes[16, 20, 0] ^= 1
+    write_png(key / "ball.0003.png", codes)
+    out = tmp_path / "kept"
+    r = run("--tsuya-out", out)
+    assert r.returncode == 1 and "check: frame 3: FAILURE" in r.stdout
+    (folder,) = out.iterdir()
+    assert f"frames and diffs kept in {folder}" in r.stdout
+    assert (folder / "ball.0003.png").is_file()
+    assert (folder / "golden_diff" / "ball.0003.png.diff.png").is_file()
+    # a changed job names the pytest flag, not the CLI's
+    job = json.loads(ball_job.read_text())
+    job["highlights"][0]["gamma"] = 0.5
+    ball_job.write_text(json.dumps(job))
+    r = run("--tsuya-out", out)
+    assert r.returncode == 1 and "(pytest --tsuya-update-goldens to accept the new job)" in r.stdout

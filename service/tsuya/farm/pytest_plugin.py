@@ -3,11 +3,17 @@
 Installed with tsuya (entry point `pytest11: tsuya`), so any test suite gets:
 
 * the fixture ``tsuya_golden``: ``tsuya_golden("jobs/shot.json", "tests/goldens/shot")``
-  renders the job (all frames, or ``frames=[...]`` 0-based indices) into a temporary
-  folder and fails the test with the compare report unless it matches the goldens
-  (exact on the same renderer fingerprint, thresholds elsewhere; see `tsuya.goldens`).
-  A job may be given as a path, a `tsuya.spec.Job`, or a dict with ``base=`` its folder.
-* ``pytest --tsuya-update-goldens`` rewrites the goldens of this fingerprint instead.
+  renders the job (all frames, or ``frames=[1, 12]`` / ``frames="1-8"``, numbered as the
+  CLI numbers them, from ``outputs.first_frame``) and fails the test with the compare
+  report unless it matches the goldens (exact on the same renderer fingerprint,
+  thresholds elsewhere; see `tsuya.farm.goldens`). A job may be given as a path, a
+  `tsuya.spec.Job`, or a dict with ``base=`` its folder.
+* a failing render keeps its frames and diff images (``golden_diff/``) in
+  ``--tsuya-out DIR``/TEST (default: ``tsuya/`` under pytest's temporary base, which
+  outlives the run: pytest keeps the last three); the failure message names the folder.
+  A passing test's folder is removed.
+* ``pytest --tsuya-update-goldens`` rewrites the goldens of this fingerprint instead
+  (``golden_scale=``, ``golden_files=`` for reduced goldens, as ``render --update``).
 * the fixture ``tsuya_renderer``: one warm GL context for the session.
 * the function ``assert_matches_golden(job, golden_dir, ...)`` for use outside fixtures.
 
@@ -16,10 +22,14 @@ Importing this module imports no GL: the renderer is made on first use.
 
 from __future__ import annotations
 
+import re
+import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
+
+UPDATE_FLAG = "--tsuya-update-goldens"
 
 
 def _as_job(job, base=None):
@@ -37,28 +47,48 @@ def _as_job(job, base=None):
 
 
 def assert_matches_golden(
-    job, golden_dir, *, frames=None, base=None, out_dir=None, renderer=None, update: bool = False
+    job,
+    golden_dir,
+    *,
+    frames=None,
+    base=None,
+    out_dir=None,
+    renderer=None,
+    update: bool = False,
+    golden_scale: float = 1.0,
+    golden_files: str = "all",
 ):
-    """Render `job` and assert that it matches the goldens in `golden_dir` (or, with
-    `update`, rewrite them). Returns the goldens report (None after an update)."""
+    """Render `job` (frame numbers `frames`, as the CLI numbers them; all by default) and
+    assert that it matches the goldens in `golden_dir`, or with `update` rewrite them.
+    Frames and diffs go to `out_dir` (kept) or a temporary folder (removed). Returns the
+    goldens report (None after an update)."""
     from ..runner import render_job
+    from ..sequence import pick_frames
     from . import goldens
 
     j = _as_job(job, base)
+    n, first = j.spec.frame_count(), j.spec.outputs.first_frame
+    picked = pick_frames(frames, n, first)
     with tempfile.TemporaryDirectory(prefix="tsuya-golden-") as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp)
-        manifest = render_job(j, frames=frames, out_dir=out, renderer=renderer)
+        manifest = render_job(j, frames=picked, out_dir=out, renderer=renderer)
         if update:
-            goldens.update(golden_dir, manifest, out)
+            goldens.update(golden_dir, manifest, out, golden_scale, golden_files)
             return None
-        first = j.spec.outputs.first_frame
-        numbers = [
-            first + i for i in (frames if frames is not None else range(j.spec.frame_count()))
-        ]
-        rep = goldens.check(golden_dir, manifest, out, frames=numbers)
+        numbers = [first + i for i in (picked if picked is not None else range(n))]
+        rep = goldens.check(
+            golden_dir,
+            manifest,
+            out,
+            frames=numbers,
+            diff_dir=out / "golden_diff",
+            update_hint=f"pytest {UPDATE_FLAG}",
+        )
         if not rep.ok:
+            kept = f"\nframes and diffs kept in {out}" if out_dir is not None else ""
             pytest.fail(
-                "render does not match its goldens:\n" + "\n".join(rep.lines()), pytrace=False
+                "render does not match its goldens:\n" + "\n".join(rep.lines()) + kept,
+                pytrace=False,
             )
         return rep
 
@@ -66,10 +96,17 @@ def assert_matches_golden(
 def pytest_addoption(parser):
     group = parser.getgroup("tsuya")
     group.addoption(
-        "--tsuya-update-goldens",
+        UPDATE_FLAG,
         action="store_true",
         default=False,
         help="tsuya_golden: rewrite the goldens of this renderer fingerprint instead of checking",
+    )
+    group.addoption(
+        "--tsuya-out",
+        metavar="DIR",
+        default=None,
+        help="tsuya_golden: keep failing renders and diffs in DIR/TEST "
+        "(default: tsuya/ under pytest's temporary base)",
     )
 
 
@@ -83,17 +120,38 @@ def tsuya_renderer():
     r.release()
 
 
-@pytest.fixture
-def tsuya_golden(request, tsuya_renderer):
-    """`tsuya_golden(job, golden_dir, frames=None, base=None)`: render and assert."""
-    update = request.config.getoption("--tsuya-update-goldens")
+@pytest.fixture(scope="session")
+def _tsuya_out(request, tmp_path_factory) -> Path:
+    given = request.config.getoption("--tsuya-out")
+    return Path(given).resolve() if given else tmp_path_factory.getbasetemp() / "tsuya"
 
-    def check(job, golden_dir, frames=None, base=None):
+
+@pytest.fixture
+def tsuya_golden(request, tsuya_renderer, _tsuya_out):
+    """`tsuya_golden(job, golden_dir, frames=None, base=None, golden_scale=1.0,
+    golden_files="all")`: render and assert (or update, with --tsuya-update-goldens)."""
+    update = request.config.getoption(UPDATE_FLAG)
+    folder = _tsuya_out / re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid)[-120:]
+
+    def check(job, golden_dir, frames=None, base=None, golden_scale=1.0, golden_files="all"):
         from ..gl.context import make_current
 
         make_current(tsuya_renderer.ctx)
-        return assert_matches_golden(
-            job, golden_dir, frames=frames, base=base, renderer=tsuya_renderer, update=update
+        if folder.exists():
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+        rep = assert_matches_golden(
+            job,
+            golden_dir,
+            frames=frames,
+            base=base,
+            out_dir=folder,
+            renderer=tsuya_renderer,
+            update=update,
+            golden_scale=golden_scale,
+            golden_files=golden_files,
         )
+        shutil.rmtree(folder, ignore_errors=True)  # it passed: nothing worth keeping
+        return rep
 
     return check
