@@ -265,3 +265,148 @@ def test_an_output_folder_that_is_a_file_is_one_line_and_exit_3(job_dir):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tsuya: error: io: ")
     assert "not_a_folder" in lines[0] and "Traceback" not in r.stderr
+
+
+# ------------------------------------------------------------------ version, logs, farms
+
+
+def test_version_and_python_m():
+    r = tsuya("--version")
+    from tsuya import __version__
+
+    assert (r.returncode, r.stdout) == (0, f"tsuya {__version__}\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "tsuya", "--version", "-v"], capture_output=True, text=True
+    )
+    assert r.returncode == 0 and r.stdout.startswith(f"tsuya {__version__}\n")
+    from tsuya.runner import Renderer
+
+    rend = Renderer()
+    try:
+        assert f"renderer: {rend.fingerprint}\n" in r.stdout
+    finally:
+        rend.release()
+    r = tsuya()
+    assert r.returncode == 2 and "a command is needed" in r.stderr
+
+
+def test_log_level_and_json_logs(job_dir):
+    r = tsuya(
+        "render", job_dir / "job.json", "--quiet", "--log-level", "info", "--log-format", "json"
+    )
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(x) for x in r.stderr.splitlines()]
+    assert [x["msg"].split(":")[0] for x in recs] == ["render cli", recs[1]["msg"].split(":")[0]]
+    assert recs[0]["level"] == "info" and recs[0]["logger"] == "tsuya.cli"
+    assert recs[0]["frames"] == 3 and recs[1]["seconds"] > 0
+    # before the command too; the default level (warning) logs nothing on success
+    r = tsuya("--log-level", "info", "render", job_dir / "job.json", "--quiet")
+    assert "INFO tsuya.cli: render cli: 3 frames" in r.stderr
+    assert tsuya("render", job_dir / "job.json", "--quiet").stderr == ""
+    # debug: the one error line, and the traceback logged
+    r = tsuya("render", job_dir / "missing.json", "--log-level", "debug")
+    assert r.returncode == 2 and "tsuya: error: job: file not found" in r.stderr
+    assert "Traceback" in r.stderr and "DEBUG tsuya.cli: render failed" in r.stderr
+
+
+def test_openjd_progress_detected_or_forced(job_dir):
+    """Under Open Job Description (its session sets OPENJD_SESSION_WORKING_DIR) progress
+    is its protocol on stdout; `--progress openjd` forces it; an error is openjd_fail."""
+    env = {**__import__("os").environ, "OPENJD_SESSION_WORKING_DIR": str(job_dir)}
+    r = subprocess.run(
+        [*TSUYA, "render", str(job_dir / "job.json")], capture_output=True, text=True, env=env
+    )
+    assert r.returncode == 0 and r.stderr == ""
+    lines = r.stdout.splitlines()
+    assert lines[:3] == [
+        "openjd_status: rendering 3 frames of cli",
+        "openjd_progress: 33.3",
+        "openjd_status: frame 1/3 done (frame 1)",
+    ]
+    assert lines[5:7] == ["openjd_progress: 100.0", "openjd_status: frame 3/3 done (frame 3)"]
+    r = tsuya("render", job_dir / "job.json", "--progress", "openjd", "--frames", "2")
+    assert r.stdout.splitlines()[1:3] == [
+        "openjd_progress: 100.0",
+        "openjd_status: frame 1/1 done (frame 2)",
+    ]
+    r = subprocess.run(
+        [*TSUYA, "render", str(job_dir / "job.json"), "--frames", "9"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert r.returncode == 2
+    assert r.stdout == "openjd_fail: frames: frame 9 is outside the job's frames 1-3\n"
+
+
+BLOCKER = """
+import sys, importlib.abc
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {blocked!r}:
+            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+        return None
+sys.meta_path.insert(0, Block())
+from tsuya.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def without(modules: set[str], *args) -> subprocess.CompletedProcess:
+    """`tsuya ARGS` with `modules` impossible to import (as if their extra were missing)."""
+    return subprocess.run(
+        [sys.executable, "-c", BLOCKER.format(blocked=modules), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    "blocked, args, line, code",
+    [
+        (
+            {"matplotlib"},
+            ["assemble", "JOB"],
+            "tsuya: error: assemble needs matplotlib: pip install 'tsuya[farm]'",
+            3,
+        ),
+        (
+            {"flip_evaluator"},
+            ["compare", "A", "A", "--flip"],
+            "tsuya: error: compare --flip needs flip_evaluator: pip install 'tsuya[farm]'",
+            4,
+        ),
+        (
+            {"pydantic_settings"},
+            ["serve"],
+            "tsuya: error: serve needs pydantic_settings: pip install 'tsuya[service]'",
+            3,
+        ),
+        (
+            {"fastapi"},
+            ["worker"],
+            "tsuya: error: worker needs fastapi: pip install 'tsuya[service]'",
+            3,
+        ),
+        (
+            {"embreex", "rtree"},
+            ["bench", "--quick"],
+            "tsuya: error: bench needs embreex or rtree: pip install 'tsuya[bench]'",
+            3,
+        ),
+    ],
+)
+def test_missing_optional_package_is_one_line(job_dir, blocked, args, line, code):
+    png = job_dir / "dot.png"
+    args = [{"JOB": job_dir / "job.json", "A": png}.get(x, x) for x in args]
+    r = without(blocked, *args)
+    assert (r.returncode, r.stderr) == (code, line + "\n")
+
+
+def test_missing_package_reached_late_is_one_line_too(job_dir):
+    """A package found missing only when a command imports it (not in its up-front
+    list) still gives the one line, with compare's file-error code."""
+    r = without({"OpenImageIO"}, "compare", job_dir / "dot.png", job_dir / "dot.png")
+    assert r.returncode == 4 and r.stderr.startswith("tsuya: error: compare needs OpenImageIO")
+    assert "Traceback" not in r.stderr

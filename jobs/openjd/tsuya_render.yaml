@@ -12,8 +12,10 @@
 # keymap.png next to it.
 #
 # Exit codes: 0 done, 2 bad input (one line naming the field), 3 render failure (or, in
-# Assemble, frames missing). Progress: one `tsuya: frame K/N done (frame F)` line per frame
-# on stderr.
+# Assemble, frames missing, or a missing optional package). Under Open Job Description
+# tsuya reports through its protocol on stdout (it finds OPENJD_SESSION_WORKING_DIR in its
+# environment): `openjd_progress: PERCENT` and `openjd_status: frame K/N done (frame F)`
+# per frame, `openjd_fail: FIELD: REASON` on an error (also on stderr as `tsuya: error:`).
 specificationVersion: jobtemplate-2023-09
 extensions:
   - TASK_CHUNKING
@@ -64,8 +66,6 @@ steps:
             - "{{Task.Param.Frame}}"
             - --out
             - "{{Param.OutDir}}"
-            - --progress
-            - lines
   - name: Assemble
     dependencies:
       - dependsOn: Render

@@ -1,19 +1,68 @@
 """`tsuya`: render jobs, inspect keys, write the schemas, make the demo assets.
 
-Exit codes: 0 done, 2 bad input (spec, key file, mesh, image), 3 render failure.
-Errors print one line, `tsuya: error: FIELD: REASON`, never a traceback.
+Exit codes: 0 done, 2 bad input (spec, key file, mesh, image), 3 render failure (or a
+missing optional package; `compare` has idiff's codes, 4 for that). Errors print one
+line, `tsuya: error: FIELD: REASON`, never a traceback (`--log-level debug` logs it).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib.util
 import json
+import logging
 import os
 import sys
 from pathlib import Path
 
+from . import __version__
 from .constants import COMPARE_FAIL, COMPARE_WARN
-from .errors import TsuyaError
+from .errors import MissingDependency, TsuyaError
+
+log = logging.getLogger("tsuya.cli")
+
+# Optional packages by import name: the extra that installs them.
+EXTRAS = {
+    "matplotlib": "farm",
+    "flip_evaluator": "farm",
+    "openjd": "farm",
+    "fastapi": "service",
+    "uvicorn": "service",
+    "huey": "service",
+    "redis": "service",
+    "pydantic_settings": "service",
+    "multipart": "service",
+    "python_multipart": "service",
+    "prometheus_client": "service",
+    "starlette": "service",
+    "embreex": "bench",
+    "rtree": "bench",
+}
+# What each command needs beyond the base install (any one of a tuple will do).
+NEEDS = {
+    "assemble": ["matplotlib"],
+    "serve": ["fastapi", "uvicorn", "huey", "pydantic_settings", "multipart", "prometheus_client"],
+    "bench": ["matplotlib", ("embreex", "rtree")],
+}
+NEEDS["worker"] = NEEDS["serve"]
+# Set under Open Job Description (openjd-sessions sets it for every action it runs).
+OPENJD_ENV = "OPENJD_SESSION_WORKING_DIR"
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a broken or blocked package is not usable either
+        return False
+
+
+def _require(command: str, modules) -> None:
+    """Raise MissingDependency (one line, exit 3) for the first module not installed."""
+    for m in modules:
+        names = m if isinstance(m, tuple) else (m,)
+        if not any(_installed(n) for n in names):
+            raise MissingDependency(command, " or ".join(names), EXTRAS[names[0]])
 
 
 def _cmd_render(a) -> int:
@@ -42,6 +91,13 @@ def _cmd_render(a) -> int:
             "golden-scale", "--golden-scale and --golden-files shape new goldens: add --update"
         )
     picked = frames if frames is not None else list(range(n))
+    log.info(
+        "render %s: %d frames -> %s",
+        job.spec.name,
+        len(picked),
+        job.out_dir(a.out),
+        extra={"job": job.spec.name, "frames": len(picked)},
+    )
     progress, close = _progress(a, job.spec.name, picked, first)
     try:
         manifest = render_job(job, frames=frames, out_dir=a.out, progress=progress)
@@ -52,6 +108,12 @@ def _cmd_render(a) -> int:
     print(
         f"{run['frames']} frames in {run['seconds']:.2f} s "
         f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]"
+    )
+    log.info(
+        "rendered %d frames in %.2f s",
+        run["frames"],
+        run["seconds"],
+        extra={"seconds": run["seconds"], "fingerprint": manifest["fingerprint"]},
     )
     if a.check:
         from .farm import goldens
@@ -68,14 +130,36 @@ def _cmd_render(a) -> int:
     return 0
 
 
+def _progress_mode(a) -> str:
+    """The progress form: --quiet is none; auto is openjd under Open Job Description, a
+    bar on a terminal, else lines."""
+    mode = getattr(a, "progress", "auto")
+    if getattr(a, "quiet", False):
+        return "none"
+    if mode == "auto":
+        if os.environ.get(OPENJD_ENV):
+            return "openjd"
+        return "bar" if sys.stderr.isatty() else "lines"
+    return mode
+
+
 def _progress(a, name: str, picked: list[int], first: int):
     """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
-    frame on stderr, `tsuya: frame K/N done (frame F)`; nothing with --quiet."""
-    mode = a.progress
-    if a.quiet:
-        mode = "none"
-    elif mode == "auto":
-        mode = "bar" if sys.stderr.isatty() else "lines"
+    frame on stderr, `tsuya: frame K/N done (frame F)`; under Open Job Description its
+    `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout; nothing with
+    --quiet."""
+    mode = _progress_mode(a)
+    if mode == "openjd":
+        print(f"openjd_status: rendering {len(picked)} frames of {name}", flush=True)
+
+        def report(k, total):
+            print(f"openjd_progress: {100.0 * k / total:.1f}", flush=True)
+            print(
+                f"openjd_status: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                flush=True,
+            )
+
+        return report, lambda: None
     if mode == "bar":
         from tqdm import tqdm
 
@@ -96,6 +180,9 @@ def _progress(a, name: str, picked: list[int], first: int):
 
 def _cmd_compare(a) -> int:
     from .farm import compare as cmp
+
+    if a.flip or a.flipfail is not None:
+        _require("compare --flip", ["flip_evaluator"])
 
     th = cmp.Thresholds(
         fail=a.fail,
@@ -126,6 +213,7 @@ def _cmd_compare(a) -> int:
 
 
 def _cmd_assemble(a) -> int:
+    _require("assemble", NEEDS["assemble"])
     from .farm.pictures import assemble
     from .spec import load_job
 
@@ -179,6 +267,7 @@ def _cmd_schema(a) -> int:
 
 
 def _cmd_bench(a) -> int:
+    _require("bench", NEEDS["bench"])
     from .bench.run import run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
@@ -209,21 +298,84 @@ def _service_settings(a):
 
 
 def _cmd_serve(a) -> int:
+    _require("serve", NEEDS["serve"])
     from .api.serve import serve
 
     return serve(_service_settings(a))
 
 
 def _cmd_worker(a) -> int:
+    _require("worker", NEEDS["worker"])
     from .api.serve import worker
 
     return worker(_service_settings(a))
 
 
+def _version(verbose: bool) -> str:
+    """`tsuya --version`: the version; with -v also Python, the libraries and the renderer
+    fingerprint (this machine's GL, as every manifest records it)."""
+    lines = [f"tsuya {__version__}"]
+    if not verbose:
+        return lines[0]
+    import platform
+
+    import moderngl
+    import numpy
+    import OpenImageIO
+
+    lines.append(f"python {platform.python_version()} ({sys.executable})")
+    lines.append(
+        f"numpy {numpy.__version__}, OpenImageIO {OpenImageIO.__version__}, "
+        f"moderngl {moderngl.__version__}"
+    )
+    try:
+        from .runner import Renderer
+
+        r = Renderer()
+        lines.append(f"renderer: {r.fingerprint}")
+        lines.append(f"GL: {r.info.get('GL_VERSION', '?')} ({r.info.get('backend', '?')})")
+        r.release()
+    except TsuyaError as e:
+        lines.append(f"renderer: unavailable ({e})")
+    return "\n".join(lines)
+
+
+def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
+    """--log-level and --log-format, accepted before or after the command."""
+    d = (lambda v: v) if top else (lambda v: argparse.SUPPRESS)
+    p.add_argument(
+        "--log-level",
+        choices=("debug", "info", "warning", "error"),
+        default=d("warning"),
+        help="log level (default warning); debug also logs an error's traceback",
+    )
+    p.add_argument(
+        "--log-format",
+        choices=("text", "json"),
+        default=d("text"),
+        help="log lines on stderr as text (default) or JSON objects",
+    )
+
+
+def _missing(e: ModuleNotFoundError, cmd: str) -> MissingDependency:
+    top = (e.name or "").split(".")[0]
+    return MissingDependency(cmd or "tsuya", top or str(e), EXTRAS.get(top, "all"))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `tsuya` command."""
+    common = argparse.ArgumentParser(add_help=False)
+    _global_options(common, top=False)
     ap = argparse.ArgumentParser(prog="tsuya", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap.add_argument(
+        "--version", action="store_true", help="print the version (with -v: the renderer too)"
+    )
+    ap.add_argument("-v", "--verbose", action="store_true", help="with --version: more detail")
+    _global_options(ap, top=True)
+    sub = ap.add_subparsers(dest="cmd", metavar="COMMAND")
+    # every command also takes the global options after its name (a later definition of
+    # the same option in a command wins)
+    sub.add_parser = functools.partial(sub.add_parser, parents=[common], conflict_handler="resolve")
 
     r = sub.add_parser("render", help="render a job file to EXR/PNG frames and a manifest")
     r.add_argument("job", help="job spec (JSON)")
@@ -237,9 +389,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     r.add_argument(
         "--progress",
-        choices=("auto", "bar", "lines", "none"),
+        choices=("auto", "bar", "lines", "openjd", "none"),
         default="auto",
-        help="auto (default): a bar on a terminal, else one line per frame on stderr",
+        help="auto (default): openjd under Open Job Description, a bar on a terminal, "
+        "else one line per frame on stderr",
     )
     r.add_argument(
         "--check",
@@ -403,21 +556,39 @@ def main(argv: list[str] | None = None) -> int:
         w.set_defaults(fn=_cmd_serve if name == "serve" else _cmd_worker)
 
     a = ap.parse_args(argv)
+    if a.version:
+        print(_version(a.verbose))
+        return 0
+    if a.cmd is None:
+        ap.print_usage(sys.stderr)
+        print("tsuya: error: a command is needed (tsuya --help lists them)", file=sys.stderr)
+        return 2
+    from . import logs
+
+    logs.setup(a.log_level, a.log_format)
+    openjd = _progress_mode(a) == "openjd"
+
+    def fail(e, code: int) -> int:
+        log.debug("%s failed", a.cmd, exc_info=True)
+        print(f"tsuya: error: {e}", file=sys.stderr, flush=True)
+        if openjd:
+            print(f"openjd_fail: {e}", flush=True)
+        return code
+
     try:
         return a.fn(a)
+    except MissingDependency as e:
+        return fail(e, 4 if a.cmd == "compare" else e.exit_code)
+    except ModuleNotFoundError as e:  # an optional package a command reached for
+        return fail(_missing(e, a.cmd), 4 if a.cmd == "compare" else 3)
     except TsuyaError as e:
-        print(f"tsuya: error: {e}", file=sys.stderr)
-        return e.exit_code
+        return fail(e, e.exit_code)
     except __import__("pydantic").ValidationError as e:
-        print(
-            f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
-            file=sys.stderr,
-        )
-        return 2
+        lines = str(e).splitlines()
+        return fail(f"settings: {lines[0]} {' '.join(lines[1:3])}", 2)
     except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
         where = f" ({e.filename})" if getattr(e, "filename", None) else ""
-        print(f"tsuya: error: io: {e.strerror or e}{where}", file=sys.stderr)
-        return 3
+        return fail(f"io: {e.strerror or e}{where}", 3)
     except KeyboardInterrupt:
         print("tsuya: interrupted", file=sys.stderr)
         return 130

@@ -40,3 +40,14 @@ class RenderError(TsuyaError):
     """The GL core failed (no context, shader compile error, GL error)."""
 
     exit_code = 3
+
+
+class MissingDependency(TsuyaError):
+    """A command needs an optional package that is not installed (its extra names it)."""
+
+    exit_code = 3
+
+    def __init__(self, command: str, module: str, extra: str):
+        super().__init__(command, f"needs {module}: pip install 'tsuya[{extra}]'")
+        self.module, self.extra = module, extra
+        Exception.__init__(self, f"{command} {self.reason}")

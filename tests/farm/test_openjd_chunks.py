@@ -229,7 +229,10 @@ def test_openjd_run_end_to_end(tmp_path):
     res = json.loads(r.stdout)
     assert res["status"] == "success"
     logs = "\n".join(x.get("message", "") for x in res["logs"])
-    assert len(re.findall(r"tsuya: frame \d+/\d+ done \(frame \d+\)", logs)) == 5
+    # tsuya found it runs under OpenJD: its progress and status lines, one per frame
+    done = re.findall(r"^openjd_status: frame \d+/\d+ done \(frame (\d+)\)$", logs, re.M)
+    assert sorted(map(int, done)) == [1, 2, 3, 4, 5]
+    assert re.findall(r"^openjd_progress: ([\d.]+)$", logs, re.M).count("100.0") == 3  # 3 chunks
     m = json.loads((out / "manifest.json").read_text())
     assert [f["frame"] for f in m["frames"]] == [1, 2, 3, 4, 5]
     assert (out / "contact_sheet.png").is_file() and (out / "keymap.png").is_file()
