@@ -1,1 +1,125 @@
+"""Tsuya: anime-style painted highlights, rendered headless.
+
+The Python API (what the CLI and the service run, without either):
+
+    import tsuya
+
+    job = tsuya.load_job("jobs/turntable.json")            # or a dict, with base=FOLDER
+    manifest = tsuya.render(job, frames=[1, 12], out="/tmp/tt")   # frame numbers, as the CLI
+    png = tsuya.preview(job, frame=12, size=256)            # bytes, from a warm context
+    result = tsuya.compare("a.exr", "b.exr", fail=0.02, failpercent=0.5)
+    result.verdict, result.code, result.per_aov["highlight"].max_error
+
+Frames are numbered as the CLI numbers them and as the files are named: from
+`outputs.first_frame` (1 by default). Bad input raises `tsuya.errors.TsuyaError` (with
+`field` and `reason`). `import tsuya` imports nothing heavy: each function loads what it
+needs on first use, and `render` and `preview` share one GL context per process, kept
+warm (calls from several threads take turns).
+"""
+
+from __future__ import annotations
+
+import threading
+
 __version__ = "0.1.0"
+__all__ = ["__version__", "compare", "load_job", "preview", "render"]
+
+_lock = threading.RLock()
+_warm: dict = {}
+
+
+def load_job(job, base=None):
+    """A validated `tsuya.spec.Job` from a job file path, a spec dict (its relative paths
+    resolve against `base`, default the current folder) or a Job (returned as is)."""
+    from pathlib import Path
+
+    from .spec import Job, parse_spec
+    from .spec import load_job as _load
+
+    if isinstance(job, Job):
+        return job
+    if isinstance(job, dict):
+        return parse_spec(job, Path(base) if base is not None else Path.cwd())
+    return _load(job)
+
+
+def _renderer():
+    """The process's warm `runner.Renderer`, made current (call with `_lock` held)."""
+    from .gl.context import make_current
+    from .runner import Renderer
+
+    if "renderer" not in _warm:
+        _warm["renderer"] = Renderer()
+    make_current(_warm["renderer"].ctx)
+    return _warm["renderer"]
+
+
+def render(job, frames=None, out=None) -> dict:
+    """Render `job` (see `load_job`) to EXR/PNG frames and `manifest.json` in `out` (default
+    the spec's `outputs.dir`), as `tsuya render` does. `frames`: frame numbers (`[1, 12]`),
+    a range text (`"1-8,12"`), or None for all. Returns the merged manifest (a dict)."""
+    from .runner import render_job
+    from .sequence import pick_frames
+
+    j = load_job(job)
+    picked = pick_frames(frames, j.spec.frame_count(), j.spec.outputs.first_frame)
+    with _lock:
+        return render_job(j, frames=picked, out_dir=out, renderer=_renderer())
+
+
+def preview(job, frame=None, size=None, format: str = "png") -> bytes:
+    """One frame of `job` as PNG (8-bit) or WebP bytes, from the process's warm context
+    (`tsuya.live`: a scene seen before costs one draw). `frame`: a frame number (default
+    the first); `size`: None (the job's resolution), the longer side in pixels, or
+    (width, height). Web back-ends make thumbnails with it without running the service."""
+    from .errors import SpecError
+    from .live import LiveRenderer, encode_png
+    from .sequence import frames as job_frames
+    from .spec import parse_spec
+
+    if format not in ("png", "webp"):
+        raise SpecError("format", f"must be png or webp, got {format!r}")
+    j = load_job(job)
+    sp = j.spec
+    first, n = sp.outputs.first_frame, sp.frame_count()
+    number = first if frame is None else int(frame)
+    if not first <= number < first + n:
+        raise SpecError(
+            "frame", f"frame {number} is outside the job's frames {first}-{first + n - 1}"
+        )
+    data = sp.model_dump(mode="json")
+    if size is not None:
+        w, h = sp.resolution
+        if isinstance(size, int):
+            k = size / max(w, h)
+            size = (max(1, round(w * k)), max(1, round(h * k)))
+        data["resolution"] = [int(v) for v in size]
+    data["outputs"]["png"] = {"bits": 8}
+    if data != sp.model_dump(mode="json"):
+        j = parse_spec(data, j.base)
+    with _lock:
+        renderer = _renderer()
+        if "live" not in _warm:
+            _warm["live"] = LiveRenderer(renderer)
+        pixels, _ = _warm["live"].frame(j, job_frames(j.spec)[number - first])
+    return encode_png(pixels, format)
+
+
+def compare(a, b, *, aovs=None, pad: bool = False, flip: bool = False, **thresholds):
+    """Compare two image files (EXR or PNG) as `tsuya compare` does, with idiff's
+    thresholds as keywords (`fail`, `failrelative`, `failpercent`, `hardfail`,
+    `allowfailures`, `warn`, `warnrelative`, `warnpercent`, `hardwarn`; idiff's defaults).
+    Returns a `tsuya.farm.compare.Result`: `code` (idiff's exit code), `verdict`, `stats`,
+    `per_aov`, `per_channel`, `flip`, `to_json()`."""
+    from dataclasses import fields
+
+    from .farm import compare as cmp
+
+    known = {f.name for f in fields(cmp.Thresholds)}
+    bad = sorted(set(thresholds) - known)
+    if bad:
+        raise TypeError(
+            f"unknown threshold {', '.join(bad)}; idiff's are {', '.join(sorted(known))}"
+        )
+    th = cmp.Thresholds(**thresholds)
+    return cmp.compare_paths(str(a), str(b), th, pad=pad, aovs=aovs, flip=flip)
