@@ -54,7 +54,7 @@ def test_load_job_from_a_path_a_dict_and_a_job(job_dict, tmp_path):
     assert e.value.field == "resolution[0]"
 
 
-def test_render_numbers_frames_as_the_cli(job_dict, tmp_path, renderer):
+def test_render_numbers_frames_as_the_cli(job_dict, tmp_path):
     job = tsuya.load_job(job_dict, base=tmp_path)
     m = tsuya.render(job, frames=[2, 4], out=tmp_path / "a")
     assert [f["frame"] for f in m["frames"]] == [2, 4]
@@ -64,25 +64,12 @@ def test_render_numbers_frames_as_the_cli(job_dict, tmp_path, renderer):
     ]
     m = tsuya.render(job, frames="1-2", out=tmp_path / "a")
     assert [f["frame"] for f in m["frames"]] == [1, 2, 4] and m["last_run"]["frames"] == 2
-    cli = (
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "tsuya",
-                "render",
-                str(tmp_path / "job.json"),
-                "--frames",
-                "2",
-                "--out",
-                str(tmp_path / "cli"),
-                "--quiet",
-            ],
-            capture_output=True,
-            text=True,
-        )
-        if (tmp_path / "job.json").write_text(json.dumps(job_dict))
-        else None
+    (tmp_path / "job.json").write_text(json.dumps(job_dict))
+    cmd = [sys.executable, "-m", "tsuya", "render", str(tmp_path / "job.json")]
+    cli = subprocess.run(
+        [*cmd, "--frames", "2", "--out", str(tmp_path / "cli"), "--quiet"],
+        capture_output=True,
+        text=True,
     )
     assert cli.returncode == 0, cli.stderr
     a, _ = read_pixels_raw(tmp_path / "a" / "ball.0002.png")
