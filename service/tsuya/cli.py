@@ -271,7 +271,16 @@ def _cmd_bench(a) -> int:
     from .bench.run import run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
-    res = run(out, quick=a.quick, fit=a.fit_model, log=(lambda *x: None) if a.quiet else print)
+    model = _model_path(out) if a.fit_model else None
+    res = run(
+        out,
+        quick=a.quick,
+        fit=a.fit_model,
+        log=(lambda *x: None) if a.quiet else print,
+        **({"model_path": model} if model else {}),
+    )
+    if model:
+        print(f"cube-size model -> {model}")
     name = "bench-quick" if a.quick else "benchmarks"
     print(
         f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png"
@@ -279,10 +288,24 @@ def _cmd_bench(a) -> int:
     return 0
 
 
-def _cmd_demo(a) -> int:
-    from .demo import make_demo_assets
+def _model_path(out: Path) -> Path:
+    """Where `bench --fit-model` writes the cube-size model: into the source tree of a
+    checkout (an editable install, where the package reads it), else into the report
+    folder, never into an installed package."""
+    from .cubesize import MODEL_FILE
 
-    for p in make_demo_assets(Path(a.out)):
+    installed = any(p in ("site-packages", "dist-packages") for p in MODEL_FILE.parts)
+    return out / MODEL_FILE.name if installed else MODEL_FILE
+
+
+def _cmd_demo(a) -> int:
+    from .demo import make_demo_assets, write_sample_jobs
+
+    paths = []
+    if a.jobs:
+        paths += write_sample_jobs(Path(a.jobs))
+    out = a.out or (Path(a.jobs) / "assets" if a.jobs else Path("jobs/assets"))
+    for p in paths + make_demo_assets(Path(out)):
         print(p)
     return 0
 
@@ -527,13 +550,23 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument(
         "--fit-model",
         action="store_true",
-        help="also fit the automatic cube-size model and write it into the package",
+        help="also fit the automatic cube-size model: into the source tree of a checkout, "
+        "else into the report folder (--out)",
     )
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)
 
-    d = sub.add_parser("demo", help="make the demo assets (head mesh, highlight textures)")
-    d.add_argument("--out", default="jobs/assets", help="folder (default: jobs/assets)")
+    d = sub.add_parser(
+        "demo", help="make the demo assets (head mesh, highlight textures) and the sample jobs"
+    )
+    d.add_argument(
+        "--out", help="folder for the assets (default: jobs/assets, or JOBS/assets with --jobs)"
+    )
+    d.add_argument(
+        "--jobs",
+        metavar="DIR",
+        help="also write the sample jobs, key files and OpenJD template into DIR",
+    )
     d.set_defaults(fn=_cmd_demo)
 
     for name, helptext in (

@@ -10,7 +10,6 @@ mesh rendered by both must cover the same pixels (mask IoU) at the same view dep
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -21,6 +20,7 @@ import pytest
 import trimesh
 
 from tests.support.paths import SHARED_ASSETS
+from tsuya.bench import pyrender_peer
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import load_mesh
 from tsuya.method.angles import direction, rotation
@@ -28,8 +28,8 @@ from tsuya.runner import fit, make_camera, render_job
 from tsuya.sequence import frames as job_frames
 from tsuya.spec import parse_spec
 
-if importlib.util.find_spec("pyrender") is None or importlib.util.find_spec("OpenGL") is None:
-    pytest.skip("pyrender / PyOpenGL not installed", allow_module_level=True)
+if pyrender_peer.path() is None:  # `make setup` installs it beside the venv
+    pytest.skip("the pyrender peer is not installed (make setup)", allow_module_level=True)
 
 W, H = 128, 96
 SUZANNE = SHARED_ASSETS / "suzanne" / "suzanne.obj"
@@ -135,6 +135,7 @@ def pyrender_depths(mesh, cams, tmp_path: Path) -> np.ndarray:
         capture_output=True,
         text=True,
         timeout=300,
+        env=pyrender_peer.env(),
     )
     if r.returncode != 0 and ("ImportError" in r.stderr or "ModuleNotFoundError" in r.stderr):
         pytest.skip(f"pyrender cannot be imported: {r.stderr.splitlines()[-1]}")

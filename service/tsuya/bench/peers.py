@@ -9,7 +9,6 @@ display with tsuya, and OffscreenRenderer.delete() terminates that display.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -149,9 +148,9 @@ print(json.dumps({"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3,
 def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | None:
     """pyrender on the job's mesh, resolution and camera path (PNG out), in a child process.
     None where pyrender is not installed or fails (the report says so)."""
-    import importlib.util
+    from . import pyrender_peer
 
-    if importlib.util.find_spec("pyrender") is None:
+    if pyrender_peer.path() is None:
         return None
     from ..method.angles import rotation
 
@@ -186,7 +185,7 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
     }
     (folder / "pyrender_args.json").write_text(json.dumps(args))
     (folder / "pyrender_child.py").write_text(PYRENDER_CHILD)
-    env = dict(os.environ, PYOPENGL_PLATFORM="egl")
+    env = pyrender_peer.env()
     try:
         p = subprocess.run(
             [sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],

@@ -426,7 +426,12 @@ def machine(renderer) -> dict:
 
 
 def run(
-    out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print
+    out: Path,
+    quick: bool = False,
+    fit: bool = False,
+    scaling: bool | None = None,
+    log=print,
+    model_path: Path = MODEL_FILE,
 ) -> dict:
     """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
     from . import compare_speed, report
@@ -443,7 +448,7 @@ def run(
         model = verify = None
         if fit:
             model = b.fit_model()
-            (MODEL_FILE).write_text(json.dumps(model, indent=1) + "\n")
+            model_path.write_text(json.dumps(model, indent=1) + "\n")
             from ..cubesize import load_model
 
             load_model.cache_clear()

@@ -2,7 +2,10 @@
 eyes, a hair-band highlight (the anime "angel ring") and an eye sparkle.
 
 `tsuya demo` writes them to jobs/assets/, where jobs/turntable.json and
-jobs/light_sweep.json find them. Nothing here depends on files from outside the project.
+jobs/light_sweep.json find them; `tsuya demo --jobs DIR` writes the sample jobs, their key
+files and the OpenJD template (installed with the package as `tsuya.demo.jobs`) into DIR
+and the assets into DIR/assets, so an installed wheel has everything the README runs.
+Nothing here depends on files from outside the project.
 """
 
 from __future__ import annotations
@@ -97,11 +100,34 @@ def _png(path: Path, premul: np.ndarray) -> None:
 
 def make_demo_assets(out: Path) -> list[Path]:
     """Write head.glb, hair_band.png and sparkle.png into `out`; returns their paths."""
+    from ..io.atomic import write_bytes
+
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "head.glb", out / "hair_band.png", out / "sparkle.png"]
-    tmp = paths[0].with_name(".head.glb.tmp")
-    head_scene().export(tmp, file_type="glb")
-    tmp.replace(paths[0])
+    write_bytes(paths[0], head_scene().export(file_type="glb"))
     _png(paths[1], band_texture())
     _png(paths[2], sparkle_texture())
     return paths
+
+
+def write_sample_jobs(dest: Path) -> list[Path]:
+    """Write the packaged sample jobs (`*.json`), `keys/` and `openjd/` into `dest`;
+    returns the paths written (a file that is already the packaged one is left alone)."""
+    from importlib.resources import files
+
+    from ..io.atomic import write_bytes
+
+    root = files("tsuya.demo.jobs")
+    written = []
+    for sub, pattern in (("", ".json"), ("keys", ".json"), ("openjd", ".yaml")):
+        folder = root.joinpath(sub) if sub else root
+        for item in sorted(folder.iterdir(), key=lambda t: t.name):
+            if not item.name.endswith(pattern):
+                continue
+            target = dest / sub / item.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            data = item.read_bytes()
+            if not (target.is_file() and target.read_bytes() == data):
+                write_bytes(target, data)
+            written.append(target)
+    return written
