@@ -74,7 +74,7 @@ def test_extras_hold_what_the_commands_need():
     from tsuya.cli import EXTRAS, NEEDS
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    dist_of = {"multipart": "python-multipart", "flip_evaluator": "flip-evaluator"}
+    dist_of = {"python_multipart": "python-multipart", "flip_evaluator": "flip-evaluator"}
     dist_of.update(pydantic_settings="pydantic-settings", prometheus_client="prometheus-client")
     for modules in NEEDS.values():
         for m in modules:

@@ -42,7 +42,14 @@ EXTRAS = {
 # What each command needs beyond the base install (any one of a tuple will do).
 NEEDS = {
     "assemble": ["matplotlib"],
-    "serve": ["fastapi", "uvicorn", "huey", "pydantic_settings", "multipart", "prometheus_client"],
+    "serve": [
+        "fastapi",
+        "uvicorn",
+        "huey",
+        "pydantic_settings",
+        "python_multipart",
+        "prometheus_client",
+    ],
     "bench": ["matplotlib", ("embreex", "rtree")],
 }
 NEEDS["worker"] = NEEDS["serve"]
@@ -599,7 +606,7 @@ def main(argv: list[str] | None = None) -> int:
     from . import logs
 
     logs.setup(a.log_level, a.log_format)
-    openjd = _progress_mode(a) == "openjd"
+    openjd = bool(os.environ.get(OPENJD_ENV)) or getattr(a, "progress", None) == "openjd"
 
     def fail(e, code: int) -> int:
         log.debug("%s failed", a.cmd, exc_info=True)
