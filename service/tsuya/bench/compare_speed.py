@@ -118,6 +118,7 @@ def rows(work: Path, quick: bool = False, log=print) -> list[dict]:
         "res": size,
         "frames": rounds,
         "frame_ms": round(med(t_tsuya), 1),
+        "fps": round(1e3 / med(t_tsuya), 2),  # pairs compared per second
         "peer": "idiff",
         "idiff_ms": round(med(t_idiff), 1),
         "oiio_ms": round(med(t_oiio), 1),
