@@ -395,6 +395,12 @@ def without(modules: set[str], *args) -> subprocess.CompletedProcess:
             "tsuya: error: bench needs embreex or rtree: pip install 'tsuya[bench]'",
             3,
         ),
+        (
+            {"matplotlib"},
+            ["bench", "--quick"],
+            "tsuya: error: bench needs matplotlib: pip install 'tsuya[bench]'",
+            3,
+        ),
     ],
 )
 def test_missing_optional_package_is_one_line(job_dir, blocked, args, line, code):

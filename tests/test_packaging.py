@@ -76,10 +76,10 @@ def test_extras_hold_what_the_commands_need():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     dist_of = {"python_multipart": "python-multipart", "flip_evaluator": "flip-evaluator"}
     dist_of.update(pydantic_settings="pydantic-settings", prometheus_client="prometheus-client")
-    for modules in NEEDS.values():
+    for extra, modules in NEEDS.values():
         for m in modules:
             names = m if isinstance(m, tuple) else (m,)
-            extra = EXTRAS[names[0]]
+            assert all(EXTRAS[n] in (extra, "farm") for n in names)  # matplotlib: farm and bench
             reqs = {Requirement(r).name for r in project["optional-dependencies"][extra]}
             assert any(dist_of.get(n, n) in reqs for n in names), (names, extra)
     base = {Requirement(r).name for r in project["dependencies"]}

@@ -39,18 +39,23 @@ EXTRAS = {
     "embreex": "bench",
     "rtree": "bench",
 }
-# What each command needs beyond the base install (any one of a tuple will do).
+# What each command needs beyond the base install, and the extra that brings it (any
+# one module of a tuple will do).
 NEEDS = {
-    "assemble": ["matplotlib"],
-    "serve": [
-        "fastapi",
-        "uvicorn",
-        "huey",
-        "pydantic_settings",
-        "python_multipart",
-        "prometheus_client",
-    ],
-    "bench": ["matplotlib", ("embreex", "rtree")],
+    "assemble": ("farm", ["matplotlib"]),
+    "compare --flip": ("farm", ["flip_evaluator"]),
+    "serve": (
+        "service",
+        [
+            "fastapi",
+            "uvicorn",
+            "huey",
+            "pydantic_settings",
+            "python_multipart",
+            "prometheus_client",
+        ],
+    ),
+    "bench": ("bench", ["matplotlib", ("embreex", "rtree")]),
 }
 NEEDS["worker"] = NEEDS["serve"]
 # Set under Open Job Description (openjd-sessions sets it for every action it runs).
@@ -64,12 +69,14 @@ def _installed(module: str) -> bool:
         return False
 
 
-def _require(command: str, modules) -> None:
-    """Raise MissingDependency (one line, exit 3) for the first module not installed."""
+def _require(command: str) -> None:
+    """Raise MissingDependency (one line, exit 3) for the first module of NEEDS[command]
+    that is not installed."""
+    extra, modules = NEEDS[command]
     for m in modules:
         names = m if isinstance(m, tuple) else (m,)
         if not any(_installed(n) for n in names):
-            raise MissingDependency(command, " or ".join(names), EXTRAS[names[0]])
+            raise MissingDependency(command, " or ".join(names), extra)
 
 
 def _cmd_render(a) -> int:
@@ -189,7 +196,7 @@ def _cmd_compare(a) -> int:
     from .farm import compare as cmp
 
     if a.flip or a.flipfail is not None:
-        _require("compare --flip", ["flip_evaluator"])
+        _require("compare --flip")
 
     th = cmp.Thresholds(
         fail=a.fail,
@@ -220,7 +227,7 @@ def _cmd_compare(a) -> int:
 
 
 def _cmd_assemble(a) -> int:
-    _require("assemble", NEEDS["assemble"])
+    _require("assemble")
     from .farm.pictures import assemble
     from .spec import load_job
 
@@ -274,7 +281,7 @@ def _cmd_schema(a) -> int:
 
 
 def _cmd_bench(a) -> int:
-    _require("bench", NEEDS["bench"])
+    _require("bench")
     from .bench.run import run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
@@ -328,14 +335,14 @@ def _service_settings(a):
 
 
 def _cmd_serve(a) -> int:
-    _require("serve", NEEDS["serve"])
+    _require("serve")
     from .api.serve import serve
 
     return serve(_service_settings(a))
 
 
 def _cmd_worker(a) -> int:
-    _require("worker", NEEDS["worker"])
+    _require("worker")
     from .api.serve import worker
 
     return worker(_service_settings(a))
