@@ -22,7 +22,7 @@ from .constants import NEAR_MIN_REL
 from .cubesize import choose_face_size
 from .errors import SpecError
 from .gl import textures
-from .gl.context import create_context, fingerprint, renderer_info
+from .gl.context import create_context, fingerprint, make_current, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
@@ -364,6 +364,7 @@ def render_job(
     `Cancelled` is raised."""
     own = renderer is None
     renderer = renderer or Renderer()
+    make_current(renderer.ctx)  # another context (a second Renderer) may be current here
     sp = job.spec
     all_frames = job_frames(sp)
     picked = [all_frames[i] for i in (frames if frames is not None else range(len(all_frames)))]
