@@ -1,19 +1,82 @@
 """`tsuya`: render jobs, inspect keys, write the schemas, make the demo assets.
 
-Exit codes: 0 done, 2 bad input (spec, key file, mesh, image), 3 render failure.
-Errors print one line, `tsuya: error: FIELD: REASON`, never a traceback.
+Exit codes: 0 done, 2 bad input (spec, key file, mesh, image), 3 render failure (or a
+missing optional package; `compare` has idiff's codes, 4 for that). Errors print one
+line, `tsuya: error: FIELD: REASON`, never a traceback (`--log-level debug` logs it).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib.util
 import json
+import logging
 import os
 import sys
 from pathlib import Path
 
+from . import __version__
 from .constants import COMPARE_FAIL, COMPARE_WARN
-from .errors import TsuyaError
+from .errors import MissingDependency, TsuyaError
+
+log = logging.getLogger("tsuya.cli")
+
+# Optional packages by import name: the extra that installs them.
+EXTRAS = {
+    "matplotlib": "farm",
+    "flip_evaluator": "farm",
+    "openjd": "farm",
+    "fastapi": "service",
+    "uvicorn": "service",
+    "huey": "service",
+    "redis": "service",
+    "pydantic_settings": "service",
+    "multipart": "service",
+    "python_multipart": "service",
+    "prometheus_client": "service",
+    "starlette": "service",
+    "embreex": "bench",
+    "rtree": "bench",
+}
+# What each command needs beyond the base install, and the extra that brings it (any
+# one module of a tuple will do).
+NEEDS = {
+    "assemble": ("farm", ["matplotlib"]),
+    "compare --flip": ("farm", ["flip_evaluator"]),
+    "serve": (
+        "service",
+        [
+            "fastapi",
+            "uvicorn",
+            "huey",
+            "pydantic_settings",
+            "python_multipart",
+            "prometheus_client",
+        ],
+    ),
+    "bench": ("bench", ["matplotlib", ("embreex", "rtree")]),
+}
+NEEDS["worker"] = NEEDS["serve"]
+# Set under Open Job Description (openjd-sessions sets it for every action it runs).
+OPENJD_ENV = "OPENJD_SESSION_WORKING_DIR"
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a broken or blocked package is not usable either
+        return False
+
+
+def _require(command: str) -> None:
+    """Raise MissingDependency (one line, exit 3) for the first module of NEEDS[command]
+    that is not installed."""
+    extra, modules = NEEDS[command]
+    for m in modules:
+        names = m if isinstance(m, tuple) else (m,)
+        if not any(_installed(n) for n in names):
+            raise MissingDependency(command, " or ".join(names), extra)
 
 
 def _cmd_render(a) -> int:
@@ -31,11 +94,24 @@ def _cmd_render(a) -> int:
         if not frames:
             print(f"chunk {a.chunk}: no frames (fewer frames than chunks)")
             return 0
-    if a.update and not a.check:
+    if (a.update or a.golden_scale != 1.0 or a.golden_files != "all") and not a.check:
         from .errors import SpecError
 
-        raise SpecError("update", "--update needs --check GOLDEN_DIR")
+        raise SpecError("update", "--update (and --golden-scale, --golden-files) need --check DIR")
+    if (a.golden_scale != 1.0 or a.golden_files != "all") and not a.update:
+        from .errors import SpecError
+
+        raise SpecError(
+            "golden-scale", "--golden-scale and --golden-files shape new goldens: add --update"
+        )
     picked = frames if frames is not None else list(range(n))
+    log.info(
+        "render %s: %d frames -> %s",
+        job.spec.name,
+        len(picked),
+        job.out_dir(a.out),
+        extra={"job": job.spec.name, "frames": len(picked)},
+    )
     progress, close = _progress(a, job.spec.name, picked, first)
     try:
         manifest = render_job(job, frames=frames, out_dir=a.out, progress=progress)
@@ -47,12 +123,19 @@ def _cmd_render(a) -> int:
         f"{run['frames']} frames in {run['seconds']:.2f} s "
         f"({run['cube_rebuilds']} cube rebuilds) -> {out} [{manifest['fingerprint']}]"
     )
+    log.info(
+        "rendered %d frames in %.2f s",
+        run["frames"],
+        run["seconds"],
+        extra={"seconds": run["seconds"], "fingerprint": manifest["fingerprint"]},
+    )
     if a.check:
         from .farm import goldens
 
         numbers = [first + i for i in picked]
         if a.update:
-            print(f"goldens updated: {goldens.update(a.check, manifest, out)}")
+            dest = goldens.update(a.check, manifest, out, a.golden_scale, a.golden_files)
+            print(f"goldens updated: {dest}")
             return 0
         rep = goldens.check(a.check, manifest, out, frames=numbers, diff_dir=out / "golden_diff")
         for line in rep.lines():
@@ -61,14 +144,36 @@ def _cmd_render(a) -> int:
     return 0
 
 
+def _progress_mode(a) -> str:
+    """The progress form: --quiet is none; auto is openjd under Open Job Description, a
+    bar on a terminal, else lines."""
+    mode = getattr(a, "progress", "auto")
+    if getattr(a, "quiet", False):
+        return "none"
+    if mode == "auto":
+        if os.environ.get(OPENJD_ENV):
+            return "openjd"
+        return "bar" if sys.stderr.isatty() else "lines"
+    return mode
+
+
 def _progress(a, name: str, picked: list[int], first: int):
     """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
-    frame on stderr, `tsuya: frame K/N done (frame F)`; nothing with --quiet."""
-    mode = a.progress
-    if a.quiet:
-        mode = "none"
-    elif mode == "auto":
-        mode = "bar" if sys.stderr.isatty() else "lines"
+    frame on stderr, `tsuya: frame K/N done (frame F)`; under Open Job Description its
+    `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout; nothing with
+    --quiet."""
+    mode = _progress_mode(a)
+    if mode == "openjd":
+        print(f"openjd_status: rendering {len(picked)} frames of {name}", flush=True)
+
+        def report(k, total):
+            print(f"openjd_progress: {100.0 * k / total:.1f}", flush=True)
+            print(
+                f"openjd_status: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                flush=True,
+            )
+
+        return report, lambda: None
     if mode == "bar":
         from tqdm import tqdm
 
@@ -90,6 +195,9 @@ def _progress(a, name: str, picked: list[int], first: int):
 def _cmd_compare(a) -> int:
     from .farm import compare as cmp
 
+    if a.flip or a.flipfail is not None:
+        _require("compare --flip")
+
     th = cmp.Thresholds(
         fail=a.fail,
         failrelative=a.failrelative,
@@ -110,6 +218,8 @@ def _cmd_compare(a) -> int:
         flip=a.flip,
         flipfail=a.flipfail,
         diff=a.diff,
+        idiff_out=a.o,
+        absolute=a.abs,
         scale=a.scale,
         json_path=a.json,
         quiet=a.q,
@@ -117,6 +227,7 @@ def _cmd_compare(a) -> int:
 
 
 def _cmd_assemble(a) -> int:
+    _require("assemble")
     from .farm.pictures import assemble
     from .spec import load_job
 
@@ -150,21 +261,32 @@ def _cmd_keys(a) -> int:
 
 
 def _cmd_schema(a) -> int:
+    from .io.atomic import write_text
     from .spec import json_schema, keys_schema
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "job.schema.json").write_text(json.dumps(json_schema(), indent=1) + "\n")
-    (out / "keys.schema.json").write_text(json.dumps(keys_schema(), indent=1) + "\n")
+    write_text(out / "job.schema.json", json.dumps(json_schema(), indent=1) + "\n")
+    write_text(out / "keys.schema.json", json.dumps(keys_schema(), indent=1) + "\n")
     print(f"wrote {out / 'job.schema.json'} and {out / 'keys.schema.json'}")
     return 0
 
 
 def _cmd_bench(a) -> int:
+    _require("bench")
     from .bench.run import run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
-    res = run(out, quick=a.quick, fit=a.fit_model, log=(lambda *x: None) if a.quiet else print)
+    model = _model_path(out) if a.fit_model else None
+    res = run(
+        out,
+        quick=a.quick,
+        fit=a.fit_model,
+        log=(lambda *x: None) if a.quiet else print,
+        **({"model_path": model} if model else {}),
+    )
+    if model:
+        print(f"cube-size model -> {model}")
     name = "bench-quick" if a.quick else "benchmarks"
     print(
         f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png"
@@ -195,19 +317,31 @@ def _cmd_inspect(a) -> int:
     return 0
 
 
-def _cmd_demo(a) -> int:
-    from .demo import make_demo_assets
+def _model_path(out: Path) -> Path:
+    """Where `bench --fit-model` writes the cube-size model: into the source tree of a
+    checkout (an editable install, where the package reads it), else into the report
+    folder, never into an installed package."""
+    from .cubesize import MODEL_FILE
 
-    for p in make_demo_assets(Path(a.out)):
+    installed = any(p in ("site-packages", "dist-packages") for p in MODEL_FILE.parts)
+    return out / MODEL_FILE.name if installed else MODEL_FILE
+
+
+def _cmd_demo(a) -> int:
+    from .demo import make_demo_assets, write_sample_jobs
+
+    paths = []
+    if a.jobs:
+        paths += write_sample_jobs(Path(a.jobs))
+    out = a.out or (Path(a.jobs) / "assets" if a.jobs else Path("jobs/assets"))
+    for p in paths + make_demo_assets(Path(out)):
         print(p)
     return 0
 
 
 def _service_settings(a):
-    from . import logs
     from .settings import load_settings
 
-    logs.setup(a.log_level, a.log_format)
     keys = ("storage", "host", "port", "workers", "redis_url", "database_url", "work_dir")
     s = load_settings(a.config, **{k: getattr(a, k, None) for k in keys})
     for k, v in s.env().items():  # so a recycled worker (re-exec) and spawned workers get the same
@@ -216,21 +350,85 @@ def _service_settings(a):
 
 
 def _cmd_serve(a) -> int:
+    _require("serve")
     from .server import serve
 
     return serve(_service_settings(a), ["--log-level", a.log_level, "--log-format", a.log_format])
 
 
 def _cmd_worker(a) -> int:
+    _require("worker")
     from .server import worker
 
     return worker(_service_settings(a))
 
 
+def _version(verbose: bool) -> str:
+    """`tsuya --version`: the version; with -v also Python, the libraries and the renderer
+    fingerprint (this machine's GL, as every manifest records it)."""
+    lines = [f"tsuya {__version__}"]
+    if not verbose:
+        return lines[0]
+    import platform
+
+    import moderngl
+    import numpy
+    import OpenImageIO
+
+    lines.append(f"python {platform.python_version()} ({sys.executable})")
+    lines.append(
+        f"numpy {numpy.__version__}, OpenImageIO {OpenImageIO.__version__}, "
+        f"moderngl {moderngl.__version__}"
+    )
+    try:
+        from .runner import Renderer
+
+        r = Renderer()
+        lines.append(f"renderer: {r.fingerprint}")
+        lines.append(f"GL: {r.info.get('GL_VERSION', '?')} ({r.info.get('backend', '?')})")
+        r.release()
+    except TsuyaError as e:
+        lines.append(f"renderer: unavailable ({e})")
+    return "\n".join(lines)
+
+
+def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
+    """--log-level and --log-format, accepted before or after the command."""
+    d = (lambda v: v) if top else (lambda v: argparse.SUPPRESS)
+    p.add_argument(
+        "--log-level",
+        choices=("debug", "info", "warning", "error"),
+        default=d(None),
+        help="log level (default: info for serve and worker, else warning); debug also logs "
+        "an error's traceback",
+    )
+    p.add_argument(
+        "--log-format",
+        choices=("text", "json"),
+        default=d("text"),
+        help="log lines on stderr as text (default) or JSON objects",
+    )
+
+
+def _missing(e: ModuleNotFoundError, cmd: str) -> MissingDependency:
+    top = (e.name or "").split(".")[0]
+    return MissingDependency(cmd or "tsuya", top or str(e), EXTRAS.get(top, "all"))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `tsuya` command."""
+    common = argparse.ArgumentParser(add_help=False)
+    _global_options(common, top=False)
     ap = argparse.ArgumentParser(prog="tsuya", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap.add_argument(
+        "--version", action="store_true", help="print the version (with -v: the renderer too)"
+    )
+    ap.add_argument("-v", "--verbose", action="store_true", help="with --version: more detail")
+    _global_options(ap, top=True)
+    sub = ap.add_subparsers(dest="cmd", metavar="COMMAND")
+    # every command also takes the global options after its name (a later definition of
+    # the same option in a command wins)
+    sub.add_parser = functools.partial(sub.add_parser, parents=[common], conflict_handler="resolve")
 
     r = sub.add_parser("render", help="render a job file to EXR/PNG frames and a manifest")
     r.add_argument("job", help="job spec (JSON)")
@@ -244,9 +442,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     r.add_argument(
         "--progress",
-        choices=("auto", "bar", "lines", "none"),
+        choices=("auto", "bar", "lines", "openjd", "none"),
         default="auto",
-        help="auto (default): a bar on a terminal, else one line per frame on stderr",
+        help="auto (default): openjd under Open Job Description, a bar on a terminal, "
+        "else one line per frame on stderr",
     )
     r.add_argument(
         "--check",
@@ -258,6 +457,19 @@ def main(argv: list[str] | None = None) -> int:
         "--update",
         action="store_true",
         help="with --check: rewrite the goldens of this renderer fingerprint instead",
+    )
+    r.add_argument(
+        "--golden-scale",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --update: keep the goldens box-filtered to S of their size (1/k: 0.5, 0.25)",
+    )
+    r.add_argument(
+        "--golden-files",
+        choices=("all", "png", "half-exr"),
+        default="all",
+        help="with --update: keep every file (default), only the PNGs, or only the EXRs in half",
     )
     r.set_defaults(fn=_cmd_render)
 
@@ -308,6 +520,12 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument(
         "--diff", metavar="PATH", help="write |A - B| x scale (PNG or EXR; a folder for sequences)"
     )
+    c.add_argument(
+        "-o",
+        metavar="PATH",
+        help="as idiff: write the difference image (A - B) x scale (a folder for sequences)",
+    )
+    c.add_argument("-abs", action="store_true", help="with -o: the absolute difference, as idiff")
     c.add_argument(
         "--scale", "-scale", type=float, default=1.0, help="diff image scale (default 1)"
     )
@@ -362,7 +580,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument(
         "--fit-model",
         action="store_true",
-        help="also fit the automatic cube-size model and write it into the package",
+        help="also fit the automatic cube-size model: into the source tree of a checkout, "
+        "else into the report folder (--out)",
     )
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)
@@ -382,8 +601,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     i.set_defaults(fn=_cmd_inspect)
 
-    d = sub.add_parser("demo", help="make the demo assets (head, avatar, highlight textures)")
-    d.add_argument("--out", default="jobs/assets", help="folder (default: jobs/assets)")
+    d = sub.add_parser(
+        "demo",
+        help="make the demo assets (head, avatar, highlight textures) and the sample jobs",
+    )
+    d.add_argument(
+        "--out", help="folder for the assets (default: jobs/assets, or JOBS/assets with --jobs)"
+    )
+    d.add_argument(
+        "--jobs",
+        metavar="DIR",
+        help="also write the sample jobs, key files and OpenJD template into DIR",
+    )
     d.set_defaults(fn=_cmd_demo)
 
     for name, helptext in (
@@ -405,8 +634,6 @@ def main(argv: list[str] | None = None) -> int:
             help="postgresql://USER@HOST:PORT/DB for the job table (TSUYA_DATABASE_URL; "
             "default: SQLite in the storage folder)",
         )
-        w.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
-        w.add_argument("--log-format", choices=("text", "json"), default="text")
         if name == "worker":
             w.add_argument(
                 "--work-dir",
@@ -419,21 +646,41 @@ def main(argv: list[str] | None = None) -> int:
         w.set_defaults(fn=_cmd_serve if name == "serve" else _cmd_worker)
 
     a = ap.parse_args(argv)
+    if a.version:
+        print(_version(a.verbose))
+        return 0
+    if a.cmd is None:
+        ap.print_usage(sys.stderr)
+        print("tsuya: error: a command is needed (tsuya --help lists them)", file=sys.stderr)
+        return 2
+    from . import logs
+
+    if a.log_level is None:
+        a.log_level = "info" if a.cmd in ("serve", "worker") else "warning"
+    logs.setup(a.log_level, a.log_format)
+    openjd = bool(os.environ.get(OPENJD_ENV)) or getattr(a, "progress", None) == "openjd"
+
+    def fail(e, code: int) -> int:
+        log.debug("%s failed", a.cmd, exc_info=True)
+        print(f"tsuya: error: {e}", file=sys.stderr, flush=True)
+        if openjd:
+            print(f"openjd_fail: {e}", flush=True)
+        return code
+
     try:
         return a.fn(a)
+    except MissingDependency as e:
+        return fail(e, 4 if a.cmd == "compare" else e.exit_code)
+    except ModuleNotFoundError as e:  # an optional package a command reached for
+        return fail(_missing(e, a.cmd), 4 if a.cmd == "compare" else 3)
     except TsuyaError as e:
-        print(f"tsuya: error: {e}", file=sys.stderr)
-        return e.exit_code
+        return fail(e, e.exit_code)
     except __import__("pydantic").ValidationError as e:
-        print(
-            f"tsuya: error: settings: {str(e).splitlines()[0]} {' '.join(str(e).splitlines()[1:3])}",
-            file=sys.stderr,
-        )
-        return 2
+        lines = str(e).splitlines()
+        return fail(f"settings: {lines[0]} {' '.join(lines[1:3])}", 2)
     except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
         where = f" ({e.filename})" if getattr(e, "filename", None) else ""
-        print(f"tsuya: error: io: {e.strerror or e}{where}", file=sys.stderr)
-        return 3
+        return fail(f"io: {e.strerror or e}{where}", 3)
     except KeyboardInterrupt:
         print("tsuya: interrupted", file=sys.stderr)
         return 130

@@ -22,7 +22,7 @@ from .cubesize import choose_face_size
 from .framing import Fit
 from .framing import fit as frame_fit
 from .gl import textures
-from .gl.context import create_context, fingerprint, renderer_info
+from .gl.context import create_context, fingerprint, make_current, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
 from .gl.shade import FrameArrays, FrameRenderer, GpuLayer, Targets, is_data
@@ -290,6 +290,7 @@ def render_job(
     `Cancelled` is raised."""
     own = renderer is None
     renderer = renderer or Renderer()
+    make_current(renderer.ctx)  # another context (a second Renderer) may be current here
     sp = job.spec
     all_frames = job_frames(sp)
     picked = [all_frames[i] for i in (frames if frames is not None else range(len(all_frames)))]

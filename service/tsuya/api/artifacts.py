@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import threading
 import zipfile
 from pathlib import Path
@@ -14,6 +12,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import FileResponse
 
 from ..errors import Conflict, NotFound
+from ..io import atomic
 from ..jobs.submit import job_dir
 from .deps import JobId, Owner, auth, state
 from .jobs import own_job
@@ -114,14 +113,10 @@ def artifact(
 
 
 def _make_zip(out: Path, dst: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".frames.", suffix=".zip.tmp", dir=dst.parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
-            for p in sorted(out.iterdir()):
-                if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp"):
-                    z.write(p, p.name)
-        os.replace(tmp, dst)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with (
+        atomic.replacing(dst) as tmp,
+        zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z,
+    ):
+        for p in sorted(out.iterdir()):
+            if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp"):
+                z.write(p, p.name)

@@ -24,12 +24,12 @@ import os
 import shutil
 import signal
 import socket
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 from ..errors import TsuyaError, Unavailable
+from ..io import atomic
 from ..io.atomic import write_bytes
 from . import queue as q
 from .loop import Loop
@@ -54,17 +54,8 @@ def publish(src: Path, dst: Path) -> None:
     except OSError as e:
         if e.errno != errno.EXDEV:
             raise
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-    try:
-        with os.fdopen(fd, "wb") as out, open(src, "rb") as inp:
-            shutil.copyfileobj(inp, out, 1 << 20)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, dst)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic.replacing(dst) as tmp, open(tmp, "wb") as out, open(src, "rb") as inp:
+        shutil.copyfileobj(inp, out, 1 << 20)
 
 
 def describe(e: BaseException, settings) -> str:
