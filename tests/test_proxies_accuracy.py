@@ -429,7 +429,10 @@ def test_godette_eyes_are_flat_pieces_given_eyeballs():
         idx = np.flatnonzero(mk)
         assert len(idx) == 101 and np.isin(idx, face).all()
         piece = trimesh.Trimesh(m.positions, m.faces[idx], process=True)  # merges by position
-        assert len(piece.split(only_watertight=False)) == 1, f"the {k} eye is one piece"
+        parts = trimesh.graph.connected_components(
+            piece.face_adjacency, nodes=np.arange(len(piece.faces)), engine="scipy"
+        )
+        assert len(parts) == 1, f"the {k} eye is one piece"
         p = fit_proxy(m.positions, m.faces, mk, {"kind": "sphere"}, None, m.normals, k)
         assert p.fit == "flat"
         # behind the eye as the camera sees it, an eyeball about twice the eye's half height
