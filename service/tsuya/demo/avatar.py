@@ -6,11 +6,12 @@ triangles, 64 x 64 textures):
 - a body, head, hair cap and hair buns sharing one colour atlas (VRoid's layout), with
   MToon shade colours (the atlas as the shade texture too, as VRoid exports it) and world
   outlines;
-- hair cards (bangs, side locks): quads cut out of a strand texture, `alphaMode` MASK,
-  double sided;
+- hair cards (bangs, side locks): quads cut out of a strand texture (whole at the root,
+  where a hair band crosses the bangs), `alphaMode` MASK, double sided;
 - lashes: quads with a soft alpha, `alphaMode` BLEND, double sided;
 - separate eye meshes (EyeL, EyeR): an eye white and a FLAT iris disc (one normal), the
-  case the eye sparkle has to cope with;
+  case the eye sparkle has to cope with; each eye sits on the face facing along its
+  normal (a little outward, as anime eyes do), clear of the skin;
 - humanoid bones in a node tree (T-pose), and the meta.
 
 VRM 0.x faces -Z (the whole avatar is turned 180 degrees about +Y in that file) and keeps
@@ -41,6 +42,8 @@ LASH = (0.06, 0.03, 0.05)
 OUTLINE = (0.12, 0.05, 0.08)
 OUTLINE_WIDTH = 0.0015  # metres (world outlines)
 
+CARD_ROOT = 0.35  # the top share of a hair card that is whole (not parted into strands)
+
 # the atlas's quadrants (OpenGL UV centres): skin, cloth, hair, eye white
 ATLAS_UV = {
     "skin": (0.25, 0.75),
@@ -58,8 +61,8 @@ BONES = {
     "chest": ("spine", (0.0, 1.06, 0.0)),
     "neck": ("chest", (0.0, 1.24, 0.0)),
     "head": ("neck", (0.0, 1.32, 0.0)),
-    "leftEye": ("head", (0.04, 1.435, 0.09)),
-    "rightEye": ("head", (-0.04, 1.435, 0.09)),
+    "leftEye": ("head", (0.04, 1.426, 0.08)),
+    "rightEye": ("head", (-0.04, 1.426, 0.08)),
     "leftUpperLeg": ("hips", (0.08, 0.78, 0.0)),
     "leftLowerLeg": ("leftUpperLeg", (0.08, 0.43, 0.0)),
     "leftFoot": ("leftLowerLeg", (0.08, 0.07, 0.0)),
@@ -104,12 +107,16 @@ def atlas_texture(n: int = 64) -> np.ndarray:
 
 
 def hair_card_texture(n: int = 64) -> np.ndarray:
-    """(n, n, 4) uint8: hair strands (opaque) with gaps and pointed tips (transparent)."""
+    """(n, n, 4) uint8: a lock of hair, solid at its root (the top rows, where a hair
+    band crosses it), parting into strands (opaque) with gaps and pointed tips
+    (transparent) below."""
     x = (np.arange(n) + 0.5) / n
     y = (np.arange(n) + 0.5) / n
     X, Y = np.meshgrid(x, y)
     strand = np.abs(((X * 5.0) % 1.0) - 0.5) * 2.0  # 0 at a strand's middle
-    width = 0.8 * (1.0 - Y**3)  # strands taper toward the tips (the bottom rows)
+    # whole above CARD_ROOT, then strands taper toward the tips (the bottom rows)
+    t = np.clip((Y - CARD_ROOT) / (1.0 - CARD_ROOT), 0.0, 1.0)
+    width = np.where(Y < CARD_ROOT, 2.0, 0.85 * (1.0 - t**1.5))
     a = (strand < width).astype(np.float64)
     shade = 0.85 + 0.15 * np.cos(X * np.pi * 10.0)
     return _rgba8(np.asarray(HAIR) * shade[..., None], a)
@@ -200,6 +207,23 @@ def _disc(center, radius, normal, segments=24):
 
 HEAD_C = np.array([0.0, 1.43, 0.0])
 HEAD_R = 0.11
+HEAD_SCALE = np.array([0.95, 1.05, 1.0])  # the head's radii, in HEAD_R
+EYE_X, EYE_Y = 0.042, -0.004  # each eye's centre on the face, from HEAD_C (x: +-)
+EYE_WHITE_RADII = np.array([0.026, 0.032, 0.006])  # across, up, deep
+EYE_WHITE_OUT = 0.0015  # how far the eye white stands out of the face at its centre
+EYE_GAP = 0.0015  # iris in front of the eye white (a few steps of a 24-bit depth buffer)
+IRIS_R = 0.018
+
+
+def _face_point(x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
+    """The point of the head's front surface at (x, y) from HEAD_C, and its outward unit
+    normal: (3,), (3,) float64. Eyes sit there facing along it (a little outward and up),
+    so neither the face nor the eye white cuts into the flat iris."""
+    r = HEAD_R * HEAD_SCALE
+    z = r[2] * np.sqrt(1.0 - (x / r[0]) ** 2 - (y / r[1]) ** 2)
+    p = np.array([x, y, z])
+    n = p / r**2
+    return HEAD_C + p, n / np.linalg.norm(n)
 
 
 def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
@@ -215,7 +239,7 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
     torso.vertices *= [0.14, 0.24, 0.10]
     torso.apply_translation([0, 1.0, 0])
     head = trimesh.creation.icosphere(subdivisions=3, radius=HEAD_R)
-    head.vertices *= [0.95, 1.05, 1.0]
+    head.vertices *= HEAD_SCALE
     head.apply_translation(HEAD_C)
 
     cap = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
@@ -231,15 +255,14 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
         b.apply_translation(HEAD_C + [x, 0.085, -0.04])
         buns.append(_part(b, hair))
 
-    front = HEAD_C[2] + HEAD_R * 1.02
     cards = [  # bangs, over the front edge of the cap and the forehead
         _quad_grid(
             HEAD_C + [dx, 0.05, HEAD_R * 1.16 - abs(dx) * 0.6],
             (1, 0, 0),
             (0, 1, 0),
-            0.055,
+            0.065,
             0.075,
-            bend=0.2,
+            bend=0.12,
         )
         for dx in (-0.045, 0.0, 0.045)
     ]
@@ -256,29 +279,28 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
                 normal=(sgn, 0, 0),
             )
         )
-    lashes = [  # over the top of each eye white, in front of it
-        _quad_grid(
-            HEAD_C + [sgn * 0.04, 0.03, front - 0.005],
-            (1, 0, 0),
-            (0, 1, 0),
-            0.045,
-            0.014,
-            nu=2,
-            nv=1,
-            bend=0.06,
-        )
-        for sgn in (1, -1)
-    ]
-    eyes = {}
+    lashes, eyes = [], {}
     for name, sgn in (("EyeL", 1), ("EyeR", -1)):
-        c = HEAD_C + [sgn * 0.04, 0.005, front - 0.018]
-        w = trimesh.creation.icosphere(subdivisions=2, radius=0.021)
-        w.vertices *= [1.0, 1.25, 0.45]
-        w.apply_translation(c)
+        s, n = _face_point(sgn * EYE_X, EYE_Y)
+        right = np.cross((0.0, 1.0, 0.0), n)
+        right /= np.linalg.norm(right)
+        up = np.cross(n, right)
+        # the eye white: a shallow lens sunk into the face along its normal n, so that it
+        # shows an oval on the face; the flat iris in front of it (EYE_GAP clear of it)
+        w = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        w.vertices = (
+            s
+            + (w.vertices * EYE_WHITE_RADII) @ np.stack([right, up, n])
+            - n * (EYE_WHITE_RADII[2] - EYE_WHITE_OUT)
+        )
         eyes[name] = [
             ("EyeWhite", _part(w, white)),
-            ("Iris", _disc(c + [0, -0.002, 0.0105], 0.0145, (0, 0, 1))),
+            ("Iris", _disc(s + n * (EYE_WHITE_OUT + EYE_GAP) - up * 0.002, IRIS_R, n)),
         ]
+        # the lash along the top of the eye white, in the plane the face curves back
+        # from (a few millimetres in front of the face and the white there), bent as it is
+        top = s + up * (EYE_WHITE_RADII[1] - 0.004)
+        lashes.append(_quad_grid(top, right, up, 0.05, 0.014, nu=2, nv=1, bend=0.012))
     return {
         "Body": [("Skin", _concat(body)), ("Cloth", _part(torso, cloth))],
         "Face": [("Skin", _part(head, skin))],
