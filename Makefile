@@ -1,4 +1,4 @@
-# The README's commands. `make demo` renders the sample job; `make test` runs the tests.
+# The README's commands. `make demo` renders the sample jobs; `make test` runs the tests.
 # Both install everything first (system packages with apt when run as root, then a venv).
 PYTHON ?= python3
 VENV   := .venv
@@ -30,10 +30,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q "freetype-py>=2.3" "imageio>=2.30" "pyglet>=1.5,<2" "six>=1.16"
 	touch $(STAMP)
 
-jobs/assets/head.glb: $(STAMP) service/tsuya/demo.py
+jobs/assets/head.glb: $(STAMP) $(wildcard service/tsuya/demo/*.py)
 	$(BIN)/tsuya demo --out jobs/assets
 
+# The demo avatar (VRM) first, with its contact sheet and key map; then the head sample.
 demo: jobs/assets/head.glb
+	$(BIN)/tsuya render jobs/avatar_turntable.json
+	$(BIN)/tsuya assemble jobs/avatar_turntable.json
 	$(BIN)/tsuya render jobs/turntable.json
 
 test: jobs/assets/head.glb

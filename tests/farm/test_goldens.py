@@ -22,7 +22,7 @@ from tsuya.spec import parse_spec
 BIN = Path(sys.executable).parent
 TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya.cli"]
 # the sample jobs at 96 x 96 (cube faces 64), a few frames each: 0-based frame indices
-SAMPLES = {"turntable": [0, 11, 23], "light_sweep": [0, 5, 10, 15]}
+SAMPLES = {"turntable": [0, 11, 23], "light_sweep": [0, 5, 10, 15], "avatar_turntable": [0]}
 
 
 def small(name: str):

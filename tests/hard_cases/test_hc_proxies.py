@@ -9,14 +9,10 @@ import json
 
 import numpy as np
 import pytest
-from scipy.ndimage import label
 
-from tests.support.paths import JOBS, SHARED_ASSETS
 from tsuya.errors import SpecError
-from tsuya.io.images import read_pixels_raw
 from tsuya.io.meshes import load_mesh
 from tsuya.method.proxies import fit_proxy
-from tsuya.runner import render_job
 from tsuya.spec import parse_spec
 
 from .test_hc_inputs import (
@@ -143,32 +139,3 @@ def test_p_on_the_capsule_axis_falls_back_to_N(renderer, tmp_path):
     assert abs(off[1]) > 0.3 and abs(off[0]) < 1e-3
     cover = channel(px, "A") > 0.5
     np.testing.assert_allclose(np.linalg.norm(nb[cover], axis=1), 1.0, atol=1e-4)
-
-
-def test_godette_job_frame_1_has_a_star_in_each_eye(renderer, tmp_path):
-    """`tsuya render jobs/godette_turntable.json`, frame 1 (her face): each eye layer's
-    highlight, read through its own mask AOV, is a shaped star (not a dot, not an arc)."""
-    if not (SHARED_ASSETS / "godette_vrm" / "Godette_vrm_v4.vrm").is_file():
-        pytest.skip("shared Godette asset missing")
-    if not (JOBS / "assets" / "sparkle.png").is_file():
-        pytest.skip("demo assets missing: run `make demo` (or `tsuya demo --out jobs/assets`)")
-    d = json.loads((JOBS / "godette_turntable.json").read_text())
-    d["highlights"] = [h for h in d["highlights"] if h["name"].startswith("eye")]
-    d["outputs"]["exr"]["aovs"] = ["highlight", "eye_l.mask", "eye_r.mask"]
-    d["outputs"]["png"] = None
-    job = parse_spec(d, JOBS, sandbox=False)
-    m = render_job(job, frames=[0], out_dir=tmp_path, renderer=renderer)
-    assert m["proxies"]["eye_l"]["fit"] == "flat" and m["proxies"]["eye_r"]["fit"] == "flat"
-    px = read_pixels_raw(tmp_path / m["frames"][0]["files"]["exr"])
-    alpha = channel(px, "highlight.A")
-    for eye in ("eye_l", "eye_r"):
-        mask = channel(px, f"{eye}.mask")
-        assert mask.sum() > 200, f"the {eye} is in view"
-        ink = (alpha * mask) > 0.3
-        lab, n = label(ink)
-        assert n >= 1, f"no sparkle on {eye}"
-        big = lab == (1 + np.argmax(np.bincount(lab.ravel())[1:]))
-        ys, xs = np.nonzero(big)
-        h, w = np.ptp(ys) + 1, np.ptp(xs) + 1
-        fill = big.sum() / (h * w)
-        assert h >= 7 and w >= 7 and fill < 0.6, (eye, w, h, fill)
