@@ -124,3 +124,29 @@ def test_auto_face_size_meets_tolerance_off_the_fit_scene(
     half = choice["face_size"] // 2
     if half >= 32:
         assert load_model().predict(half, choice["shading_resolution"], min(fp)) > tol
+
+
+def test_quick_character_row(quick):
+    """The character row (bench/character.py): the avatar through the full method and its
+    two cost variants, pyrender on the same file where installed, in the report; frame 0
+    against the float64 reference within the bounds tests/gl/test_materials.py holds the
+    frame pass to (at 128² a larger share of pixels sits on an edge or a minified texel)."""
+    out, res = quick
+    rows = [r for r in res["rows"] if r["group"] == "character"]
+    peers = {r["peer"] for r in rows}
+    assert {"tsuya", "tsuya-no-outlines", "tsuya-blend-opaque"} <= peers
+    full = next(r for r in rows if r["peer"] == "tsuya")
+    no_ol = next(r for r in rows if r["peer"] == "tsuya-no-outlines")
+    assert full["outlines"] and not no_ol["outlines"]
+    assert all(
+        r["frame_ms"] > 0 and r["cube_rebuilds"] >= r["frames"]
+        for r in rows
+        if "cube_rebuilds" in r
+    )
+    acc = full["accuracy"]
+    assert acc["finite"] and acc["covered_px"] > 1000
+    assert acc["off_share"] < 0.05 and acc["rmse_rest"] < 0.006, acc
+    md = (out / "bench-quick.md").read_text()
+    assert "## Character: a VRM avatar" in md and "outlines cost" in md and "BLEND cost" in md
+    if "pyrender" in peers:
+        assert "Tsuya fps / pyrender fps" in md.split("## Character")[1]

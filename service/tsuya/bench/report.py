@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+from . import character
+
 COLUMNS = [
     "group",
     "scene",
@@ -334,6 +336,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
         else:
             L.append("- pyrender: not installed or failed, no ratio")
         L.append("")
+    L += character.markdown(rows)
     for pv in _group(rows, "preview"):
         L += [
             "## Warm preview (256², cached mesh)",

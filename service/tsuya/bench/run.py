@@ -21,7 +21,7 @@ import numpy as np
 
 from ..cubesize import MODEL_FILE, SIZES, CubeModel
 from ..spec import parse_spec
-from . import measure, peers, scenes
+from . import character, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -438,6 +438,7 @@ def run(
         info = machine(b.renderer)
         b.sweep()
         b.peers()
+        character.run(b)
         b.preview()
         model = verify = None
         if fit:

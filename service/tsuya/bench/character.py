@@ -1,0 +1,474 @@
+"""The bench's character row: a real avatar through the full method, against pyrender
+rendering the same file, with what its alpha and outlines cost and how far it is from the
+float64 reference.
+
+The avatar is Godette (the shared VRM 0.x file, `../shared/assets/godette_vrm/`, found
+beside the checkout or named by `TSUYA_BENCH_CHARACTER`), or the project's demo avatar
+where that file is absent. The job is the sample job's scene (jobs/godette_turntable.json:
+bust framing, MToon cel per material, the file's outlines, its BLEND logo, a hair band and
+a sparkle on each eye's eyeball proxy) as a turntable of a few degrees a frame whose keys
+move every layer, so the cube is rebuilt every frame; EXR half ZIP beauty + 8-bit PNG, AA
+none, cube 256. In interleaved rounds, four renderers of the same frames:
+
+- `tsuya`: that job;
+- `tsuya-no-outlines`: the same with `outline: none` (the outline pass's cost);
+- `tsuya-blend-opaque`: the same file with its BLEND materials made OPAQUE (what BLEND
+  costs: the back-to-front sort of the blended parts, their second pass, and a resolve
+  pass, since a frame with blending cannot write its PNG in the frame pass);
+- `pyrender`: `OffscreenRenderer` on the same file loaded by trimesh (its textures, its
+  own PBR shading, every material blended as pyrender does), the same cameras, PNG out,
+  in a child process (see bench/peers.py).
+
+Accuracy: frame 0 of `tsuya` (its EXR) against method/reference.py on the resolved scene
+(the materials' `Surface`: MToon cel, MASK/BLEND alpha, outline hulls, the layers' masks
+and proxies) through the same pixel centres (one sample per pixel, as GL draws at AA
+none): a pixel differs by more than 0.05 only where float32 and float64 put an edge on
+different sides; the RMSE of the other pixels is the steady error (half floats, the cube,
+mipmapped textures in GL, level 0 in the reference).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import runner as _runner
+from ..io.images import read_pixels_raw, write_exr
+from ..sequence import frames as job_frames
+from ..spec import parse_spec
+from . import measure
+
+GODETTE = Path("godette_vrm") / "Godette_vrm_v4.vrm"
+DEGREES_PER_FRAME = 3.0
+OFF = 0.05  # a pixel is "off" where some RGBA channel differs from the reference by more
+
+# Each layer: (name, texture, footprint, gamma, intensity, mask per avatar, keys: (u at
+# drys 30 and -30, v)); u follows the eyes from the front (view ry 0) to ry 60.
+LAYERS = [
+    ("hair_band", "band.exr", [0.5, 0.12], 0.85, 0.9, "hair", ((0.50, 0.47), 0.30)),
+    ("eye_l", "sparkle.exr", [0.26, 0.32], 0.0, 1.0, "eye_l", ((0.6426, 0.2756), 0.60)),
+    ("eye_r", "sparkle.exr", [0.26, 0.32], 0.0, 1.0, "eye_r", ((0.4174, 0.0764), 0.60)),
+]
+MASKS = {  # from `tsuya inspect` (see the sample jobs)
+    "godette": {
+        "hair": {"pieces": [2, 34, 35, 36]},
+        "eye_l": {"pieces": [41]},
+        "eye_r": {"pieces": [42]},
+    },
+    "demo avatar": {
+        "hair": {"materials": ["Hair", "HairCards"]},
+        "eye_l": {"pieces": [3]},
+        "eye_r": {"pieces": [1]},
+    },
+}
+VARIANTS = {
+    "tsuya": "the full method",
+    "tsuya-no-outlines": "outline: none",
+    "tsuya-blend-opaque": "its BLEND materials made OPAQUE",
+}
+
+
+def character_mesh(folder: Path) -> tuple[str, Path]:
+    """(name, path) of the bench's avatar: `TSUYA_BENCH_CHARACTER`, else Godette beside
+    the checkout, else the demo avatar (VRM 0.x) written into `folder`."""
+    named = os.environ.get("TSUYA_BENCH_CHARACTER")
+    if named:
+        return "godette" if Path(named).name == GODETTE.name else "demo avatar", Path(named)
+    for base in (Path.cwd().parent, Path(__file__).resolve().parents[3].parent):
+        p = base / "shared" / "assets" / GODETTE
+        if p.is_file():
+            return "godette", p
+    from ..demo.avatar import make_avatar_assets
+
+    return "demo avatar", make_avatar_assets(folder)[0]
+
+
+def blend_as_opaque(src: Path, dest: Path) -> Path:
+    """Copy the GLB/VRM `src` to `dest` with every BLEND material made OPAQUE (glTF
+    `alphaMode`; in VRM 0.x, where Tsuya reads them, MToon's `_ALPHABLEND_ON` keyword and
+    the transparent unlit shaders)."""
+    from ..io.gltf import split_glb
+
+    doc, bin_chunk = split_glb(src.read_bytes(), src.name, "bench")
+    for m in doc.get("materials", []):
+        if m.get("alphaMode") == "BLEND":
+            m["alphaMode"] = "OPAQUE"
+    for p in doc.get("extensions", {}).get("VRM", {}).get("materialProperties", []):
+        p.get("keywordMap", {}).pop("_ALPHABLEND_ON", None)
+        if str(p.get("shader", "")).startswith("VRM/UnlitTransparent"):
+            p["shader"] = "VRM/UnlitTexture"
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    bin_chunk += b"\0" * (-len(bin_chunk) % 4)
+    chunks = struct.pack("<II", len(js), 0x4E4F534A) + js
+    if bin_chunk:
+        chunks += struct.pack("<II", len(bin_chunk), 0x004E4942) + bin_chunk
+    dest.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
+    return dest
+
+
+def job_spec(mesh: Path, who: str, res: int, frames: int, outline: str = "file") -> dict:
+    """The character job (see the module docstring) for the avatar `who` at `mesh` (a
+    file in the job's folder)."""
+    highlights = []
+    for name, tex, fp, gamma, intensity, mask, ((u0, u1), v) in LAYERS:
+        keys = {
+            "interpolation": "linear",
+            "keys": [
+                {"view": {"rx": -5, "ry": ry}, "light": {"rx": -30, "ry": 30}, "u": u, "v": v}
+                for ry, u in ((0.0, u0), (60.0, u1))
+            ],
+        }
+        highlights.append(
+            {
+                "name": name,
+                "texture": tex,
+                "footprint": fp,
+                "gamma": gamma,
+                "intensity": intensity,
+                "keys": keys,
+                "mask": MASKS[who][mask],
+            }
+        )
+    return {
+        "name": "character",
+        "mesh": {"path": mesh.name},
+        "resolution": [res, res],
+        "camera": {"frame": "auto", "rx": -5, "fov": 30},
+        "light": {"rx": -30, "ry": 30},
+        "sequence": {
+            "kind": "turntable",
+            "frames": frames,
+            "start": 0.0,
+            "degrees": DEGREES_PER_FRAME * frames,
+        },
+        "outline": outline,
+        "highlights": highlights,
+        "env": {"mode": "cube", "face_size": 256},
+        "aa": {"mode": "none"},
+        "outputs": {"dir": "out", "name": "f", "exr": {"aovs": []}, "png": {"bits": 8}},
+    }
+
+
+def write_textures(folder: Path) -> None:
+    """The sample jobs' hair band and sparkle (tsuya demo's), as float EXR."""
+    from ..demo import band_texture, sparkle_texture
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, img in (("band.exr", band_texture()), ("sparkle.exr", sparkle_texture())):
+        if not (folder / name).exists():
+            write_exr(folder / name, img, list("RGBA"), ["float"] * 4)
+
+
+# ------------------------------------------------------------------ pyrender, same file
+
+PYRENDER_FILE_CHILD = r"""
+import json, os, sys, time
+os.environ["PYOPENGL_PLATFORM"] = "egl"
+import numpy as np, pyrender, trimesh
+from tsuya.io.images import write_png
+args = json.loads(open(sys.argv[1]).read())
+tm = trimesh.load(args["mesh"], file_type="glb", force="scene")
+scene = pyrender.Scene(ambient_light=[0.2, 0.2, 0.2])
+turn = np.array(args["turn"])
+for node in tm.graph.nodes_geometry:
+    pose, geom = tm.graph[node]
+    scene.add(pyrender.Mesh.from_trimesh(tm.geometry[geom], smooth=True), pose=turn @ pose)
+w, h = args["res"]
+cam = pyrender.PerspectiveCamera(yfov=np.radians(args["fov"]), aspectRatio=w / h,
+                                 znear=args["near"], zfar=args["far"])
+cam_node = scene.add(cam, pose=np.eye(4))
+scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.array(args["light_pose"]))
+r = pyrender.OffscreenRenderer(w, h)
+stamps, render_ms, enc_ms = [], [], []
+for k, pose in enumerate(args["poses"]):
+    scene.set_pose(cam_node, np.array(pose))
+    t0 = time.perf_counter()
+    color, depth = r.render(scene)
+    t1 = time.perf_counter()
+    write_png(os.path.join(args["out"], f"pyrender.{k + 1:04d}.png"), color)
+    t2 = time.perf_counter()
+    render_ms.append((t1 - t0) * 1e3); enc_ms.append((t2 - t1) * 1e3); stamps.append(t2)
+r.delete()
+n = len(stamps)
+print(json.dumps({"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3,
+                  "draw_ms": float(np.median(render_ms[1:])), "encode_ms": float(np.median(enc_ms[1:])),
+                  "frames": n}))
+"""
+
+
+def pyrender_file_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | None:
+    """pyrender on the job's mesh FILE (trimesh's loader: textures, materials), turned as
+    Tsuya turns it, with the job's cameras (its framing), PNG out, in a child process.
+    None where pyrender is not installed or fails (the report says so)."""
+    import importlib.util
+
+    if importlib.util.find_spec("pyrender") is None:
+        return None
+    from ..method.angles import rotation
+    from ..scene import build_scene
+
+    job = parse_spec(spec, folder)
+    scene = build_scene(job)
+    poses, cam = [], None
+    for f in job_frames(job.spec):
+        cam = _runner.make_camera(job, f, scene.fit)
+        pose = np.eye(4)
+        pose[:3, :3] = cam.rot
+        pose[:3, 3] = cam.position
+        poses.append(pose.tolist())
+    a = np.radians(scene.mesh.turn)
+    turn = np.eye(4)
+    turn[[0, 0, 2, 2], [0, 2, 0, 2]] = np.cos(a), np.sin(a), -np.sin(a), np.cos(a)
+    light_pose = np.eye(4)  # pyrender's directional light shines down -Z: +Z on L
+    light_pose[:3, :3] = rotation(*job_frames(job.spec)[0].light)
+    out = folder / "pyrender"
+    out.mkdir(exist_ok=True)
+    args = {
+        "mesh": str(job.mesh_path),
+        "turn": turn.tolist(),
+        "res": list(job.spec.resolution),
+        "fov": job.spec.camera.fov,
+        "near": cam.near,
+        "far": cam.far,
+        "poses": poses,
+        "light_pose": light_pose.tolist(),
+        "out": str(out),
+    }
+    (folder / "pyrender_args.json").write_text(json.dumps(args))
+    (folder / "pyrender_child.py").write_text(PYRENDER_FILE_CHILD)
+    env = dict(os.environ, PYOPENGL_PLATFORM="egl")
+    try:
+        p = subprocess.run(
+            [sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env=env,
+        )
+    except subprocess.TimeoutExpired:
+        return None
+    if p.returncode != 0:
+        sys.stderr.write("pyrender (character) failed: " + p.stderr[-2000:] + "\n")
+        return None
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------ accuracy
+
+
+def accuracy(out: Path, result: dict) -> dict:
+    """Frame 0's EXR beauty of a `measure.run_job` result (files in `out`) against the
+    float64 reference
+    through the same pixel centres (see the module docstring): covered pixels, the share
+    off by more than OFF, the RMSE of the rest, p99.9 and max over all covered pixels,
+    and the reference's time."""
+    from ..method.angles import direction, relative
+    from ..method.frame import Frame, Layer
+    from ..method.latlong import Environment
+    from ..method.reference import Surface, render_mesh
+    from ..scene import build_scene
+
+    job = result["job"]
+    scene = build_scene(job)
+    f = job_frames(job.spec)[0]
+    cam = _runner.make_camera(job, f, scene.fit)
+    drx, dry = relative(f.view, f.light)
+    layers = []
+    for sl, path in zip(scene.layers, job.paths):
+        h = sl.spec
+        pl = path.placement(drx, dry)
+        bg = sl.background if sl.background is not None else np.asarray(h.background.color)
+        env = Environment(
+            sl.highlight.astype(np.float64),
+            pl.footprint(tuple(h.footprint)),
+            pl.position,
+            np.asarray(bg, np.float64),
+            rotation=pl.rotation,
+            opacity=pl.opacity,
+        )
+        layers.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+    m = scene.mesh
+    _, face_mat = m.material_table()
+    t = time.perf_counter()
+    ref = render_mesh(
+        Frame(cam, direction(*f.light), scene.shading[0].cel, layers=layers),
+        m.positions,
+        m.normals,
+        m.faces,
+        ss=1,
+        radius_scale=scene.fit.bound,
+        surface=Surface(scene.shading, face_mat, m.uv0, m.colors),
+    )
+    ref_s = time.perf_counter() - t
+    rec = result["manifest"]["frames"][0]
+    px, info = read_pixels_raw(out / rec["files"]["exr"])
+    got = np.stack([px[..., info["channels"].index(c)] for c in "RGBA"], -1).astype(np.float64)
+    cover = (ref["coverage"] > 0) | (got[..., 3] > 0)
+    d = np.abs(got - ref["beauty"])[cover]
+    off = d.max(axis=1) > OFF
+    rest = d[~off]
+    return {
+        "covered_px": int(cover.sum()),
+        "off_share": float(off.mean()),
+        "rmse_rest": float(np.sqrt(np.mean(rest**2))) if rest.size else 0.0,
+        "p999": float(np.percentile(d, 99.9)),
+        "max": float(d.max()),
+        "finite": bool(np.isfinite(got).all()),
+        "reference_s": round(ref_s, 1),
+    }
+
+
+# ------------------------------------------------------------------ the row
+
+
+def run(bench) -> None:
+    """The character row into `bench.rows` (group "character"): the variants and
+    pyrender in interleaved rounds (3, or 1 when quick), then the accuracy of frame 0.
+    Full: 1024², 16 frames; quick: 128², 3 frames."""
+    q = bench.quick
+    res, nf, rounds = (128, 3, 1) if q else (1024, 16, 3)
+    folder = bench.work / "character"
+    write_textures(folder)
+    who, found = character_mesh(folder)
+    # the jobs name a copy in the bench's temporary folder (the bench's jobs keep to their
+    # folder, as the service's do), and the same bytes with BLEND made OPAQUE beside it
+    mesh = folder / "character.vrm"
+    if found != mesh:
+        shutil.copyfile(found, mesh)
+    opaque = blend_as_opaque(mesh, folder / "blend_opaque.vrm")
+    specs = {
+        "tsuya": job_spec(mesh, who, res, nf),
+        "tsuya-no-outlines": job_spec(mesh, who, res, nf, outline="none"),
+        "tsuya-blend-opaque": job_spec(opaque, who, res, nf),
+    }
+    bench.log(f"character: {who} ({found.name}) at {res}², {nf} frames, {rounds} round(s)")
+    base = {"group": "character", "scene": who, "res": res, "aa": "none"}
+    first = last = None
+    for k in range(rounds):
+        for peer, spec in specs.items():
+            shutil.rmtree(folder / f"out-{peer}", ignore_errors=True)
+            r = measure.run_job(bench.renderer, folder, spec, out=f"out-{peer}")
+            m = r["manifest"]
+            row = {
+                **base,
+                "peer": peer,
+                "round": k,
+                "triangles": m["mesh"]["faces"],
+                "env": f"cube{m['env']['face_size']}",
+                "face_size": m["env"]["face_size"],
+                "frames": r["frames"],
+                **{
+                    x: round(r[x], 3)
+                    for x in ("env_ms", "draw_ms", "readback_ms", "encode_ms", "frame_ms")
+                },
+                "fps": round(1e3 / r["frame_ms"], 2),
+                "cube_rebuilds": r["rebuilds"],
+                "outlines": m["mesh"]["outlines"],
+            }
+            if peer == "tsuya":
+                first = first or row
+                last = r
+            bench.rows.append(row)
+            bench.log(f"  {peer:<19} {r['frame_ms']:8.1f} ms/frame")
+        pr = pyrender_file_run(folder, specs["tsuya"])
+        if pr:
+            bench.rows.append(
+                {
+                    **base,
+                    "peer": "pyrender",
+                    "round": k,
+                    "triangles": first["triangles"],
+                    "env": "pyrender",
+                    "aa": "msaa4",
+                    "frames": pr["frames"],
+                    **{x: round(pr[x], 3) for x in ("frame_ms", "draw_ms", "encode_ms")},
+                    "fps": round(1e3 / pr["frame_ms"], 2),
+                }
+            )
+            bench.log(f"  {'pyrender':<19} {pr['frame_ms']:8.1f} ms/frame")
+    # the accuracy of the full method's frame 0, as the last round rendered it
+    acc = accuracy(folder / "out-tsuya", last)
+    first["accuracy"] = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in acc.items()}
+    bench.log(
+        f"  accuracy: {100 * acc['off_share']:.2f} % of pixels off by > {OFF}, "
+        f"RMSE of the rest {acc['rmse_rest']:.5f} (reference {acc['reference_s']} s)"
+    )
+
+
+def _median(rows: list[dict]) -> dict | None:
+    return sorted(rows, key=lambda r: r["frame_ms"])[(len(rows) - 1) // 2] if rows else None
+
+
+def markdown(rows: list[dict]) -> list[str]:
+    """The report's character section (empty without character rows)."""
+    ch = [r for r in rows if r["group"] == "character"]
+    if not ch:
+        return []
+    med = {p: _median([r for r in ch if r.get("peer") == p]) for p in [*VARIANTS, "pyrender"]}
+    t = med["tsuya"]
+    acc = next((r["accuracy"] for r in ch if "accuracy" in r), None)
+    n_rounds = len({r.get("round", 0) for r in ch})
+    L = [
+        "## Character: a VRM avatar, the full method against pyrender",
+        "",
+        f"{t['scene'].capitalize()}, {t['triangles']} triangles, {t['res']}², {t['frames']} frames "
+        f"of a turntable ({DEGREES_PER_FRAME:g}° a frame from her front). Tsuya: bust framing, "
+        "MToon cel per material, the file's outlines (" + ", ".join(t["outlines"]) + "), "
+        "its BLEND materials blended back to front, a hair band and two eye sparkles on "
+        "eyeball proxies (three layers, the cube rebuilt every frame), AA none, EXR half ZIP "
+        "beauty + PNG. pyrender renders the same file as trimesh loads it (textures, its own "
+        "PBR shading, 4× MSAA, colour + depth readback), PNG out, in a child process. "
+        f"{n_rounds} interleaved round(s); each row is its median round.",
+        "",
+        "| renderer | ms/frame | fps | env | draw | readback | encode |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in [*VARIANTS, "pyrender"]:
+        r = med[p]
+        if r is None:
+            continue
+        label = p if p == "pyrender" else f"{p} ({VARIANTS[p]})"
+        L.append(
+            f"| {label} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_fmt(r.get('env_ms'))} | "
+            f"{_fmt(r.get('draw_ms'))} | {_fmt(r.get('readback_ms'))} | {_fmt(r.get('encode_ms'))} |"
+        )
+    L.append("")
+    for p, what in (("tsuya-no-outlines", "outlines"), ("tsuya-blend-opaque", "BLEND")):
+        if med[p]:
+            d = t["frame_ms"] - med[p]["frame_ms"]
+            L.append(
+                f"- {what} cost {d:+.1f} ms a frame ({100 * d / med[p]['frame_ms']:+.0f} %), "
+                f"draw {t['draw_ms'] - med[p]['draw_ms']:+.1f} ms"
+            )
+    if med["pyrender"]:
+        L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / med['pyrender']['fps']:.2f}×**")
+    else:
+        L.append("- pyrender: not installed or failed, no ratio")
+    if acc:
+        L += [
+            "",
+            f"Accuracy of frame 0 against the float64 reference (method/reference.py with the "
+            f"materials' Surface, one sample per pixel through the same centres; "
+            f"{acc['reference_s']:.0f} s): of {acc['covered_px']} covered pixels "
+            f"**{100 * acc['off_share']:.2f} %** differ by more than {OFF} in some RGBA channel "
+            "(edges that float32 and float64 put on different sides; at small sizes also texels "
+            "that GL's mipmaps filter and the reference samples at level 0), the RMSE of the "
+            f"rest is "
+            f"**{acc['rmse_rest']:.5f}**; p99.9 {acc['p999']:.4f} and max {acc['max']:.3f} over "
+            "all covered pixels.",
+        ]
+    L.append("")
+    return L
+
+
+def _fmt(v) -> str:
+    return "–" if v is None else f"{v:.1f}"
