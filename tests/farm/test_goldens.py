@@ -25,7 +25,7 @@ from tsuya.spec import load_job
 BIN = Path(sys.executable).parent
 TSUYA = [str(BIN / "tsuya")] if (BIN / "tsuya").is_file() else [sys.executable, "-m", "tsuya"]
 # frame numbers checked on each run (an update renders and keeps every frame)
-SAMPLES = {"turntable": [1, 12, 24], "light_sweep": [1, 8, 16]}
+SAMPLES = {"turntable": [1, 12, 24], "light_sweep": [1, 8, 16], "avatar_turntable": [1]}
 
 
 def sample(name: str):
