@@ -24,19 +24,36 @@ from .scene import load_job_mesh
 from .sequence import FrameAngles
 from .spec import Job
 
+# per-frame camera parameters (`runner.make_camera`): not part of the build
+_PER_FRAME_CAMERA = (
+    "rx",
+    "ry",
+    "vector",
+    "distance",
+    "target",
+    "fov",
+    "ortho_height",
+    "fit_margin",
+)
+
 
 def build_key(job: Job) -> str:
-    """What `runner.build` depends on: the job less its angles, keys, positions, sequence and
-    name, plus the folder its relative paths resolve against."""
+    """What `runner.build` depends on: the job less its angles, camera placement, keys,
+    positions, sequence and name, plus the folder its relative paths resolve against and
+    what the keys decide in the build (a rotated or faded footprint's shader variant; the
+    smallest footprint, for an automatic cube face size)."""
     s = job.spec.model_dump(mode="json")
-    for k in ("camera", "light"):
-        s[k] = {kk: vv for kk, vv in s[k].items() if kk not in ("rx", "ry", "vector")}
+    s["camera"] = {k: v for k, v in s["camera"].items() if k not in _PER_FRAME_CAMERA}
+    s["light"] = {k: v for k, v in s["light"].items() if k not in ("rx", "ry", "vector")}
     for k in ("sequence", "name", "outputs"):
         s.pop(k, None)
     s["png_bits"] = job.spec.outputs.png.bits if job.spec.outputs.png else None
     for h in s["highlights"]:
         h.pop("keys", None)
         h.pop("position", None)
+    s["shaped"] = [p.turns for p in job.paths]
+    if job.spec.env.face_size == "auto":
+        s["min_scale"] = [p.min_scale() for p in job.paths]
     return json.dumps([str(job.base), s], sort_keys=True)
 
 
@@ -102,7 +119,15 @@ class LiveRenderer:
         png = b.arrays.png.copy()
         return png, {
             "positions": [[float(k.u), float(k.v)] for k in keyed],
+            "shapes": [
+                {"scale": list(k.scale), "rotation": k.rotation, "opacity": k.opacity}
+                for k in keyed
+            ],
             "relative": [drx, dry],
+            "camera": {
+                "distance": round(float(camera.distance), 6),
+                "target": np.round(camera.target, 6).tolist(),
+            },
             "rebuilt": rebuilt,
             "build_ms": round((t1 - t0) * 1e3, 2),
             "env_ms": round(tm.env_ms, 2),

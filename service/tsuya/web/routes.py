@@ -9,13 +9,17 @@ with 4xx codes. Frames are drawn on the API process's one GL thread (`state.gl`)
   GET  /ui                                   the editor page (static HTML + JS + CSS)
   GET  /ui/static/{name}                     its script and style sheet
   GET  /ui/api/info                          auth on?, can jobs be submitted?
-  POST /ui/api/scenes/demo                   a scene of the demo assets
-  POST /ui/api/scenes                        multipart mesh, texture[, keys][, background]
-  GET  /ui/api/scenes/{id}                   a scene: files, parts, the layers' starting values
+  POST /ui/api/scenes/demo?which=            a scene of the demo assets (head, avatar_vrm1/0)
+  POST /ui/api/scenes                        multipart mesh[, texture][, keys][, background]
+  GET  /ui/api/scenes/{id}                   a scene: files, mesh info (parts, materials,
+                                             pieces, bones, VRM meta), the layers' starts
+  POST /ui/api/scenes/{id}/layers            one more layer: multipart texture, or ?stock=
   GET  /ui/api/scenes/{id}/images/{name}     a layer's texture or background, as PNG
   POST /ui/api/scenes/{id}/render            one frame of the page's state -> PNG
+  POST /ui/api/scenes/{id}/pick              the piece under a pixel of that frame
   POST /ui/api/curves                        u(dry), v(drx) sampled by the renderer's code
   POST /ui/api/keyfile                       the validated, versioned key file (download)
+  POST /ui/api/scenes/{id}/save              the whole scene: job + key files + assets (zip)
   POST /ui/api/scenes/{id}/jobspec           the job spec for POST /v1/jobs (assets stored)
 """
 
@@ -26,7 +30,7 @@ import re
 import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
@@ -34,7 +38,8 @@ from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from ..errors import NotFound, SpecError
-from .editor import Editor, scene_spec
+from .editor import Editor
+from .jobspec import scene_spec
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {
@@ -51,27 +56,56 @@ class AnglesIn(BaseModel):
     ry: float = Field(0.0, allow_inf_nan=False, description="degrees")
 
 
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Point = tuple[Finite, Finite, Finite]
+
+
+class MaskState(BaseModel):
+    """The faces a layer covers: the union of these (all empty: the whole mesh)."""
+
+    materials: list[str] = Field(default_factory=list, max_length=1000)
+    parts: list[str] = Field(default_factory=list, max_length=1000)
+    pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list, max_length=100_000)
+
+
 class LayerState(BaseModel):
+    name: str | None = Field(None, description="the scene layer this is (None: by position)")
     gamma: float = Field(1.0, allow_inf_nan=False)
-    center: Literal["auto"] | tuple[float, float, float] = "auto"
+    center: Literal["auto"] | Point | Annotated[str, Field(min_length=1, max_length=200)] = "auto"
+    proxy: Literal["auto", "sphere", "ellipsoid", "capsule"] = "auto"
     footprint: tuple[float, float] = (0.15, 0.1)
     intensity: float = Field(1.0, allow_inf_nan=False)
     interpolation: str = "smooth"
     v_range: tuple[float, float] = (0.0, 1.0)
+    shape_by: Literal["dry", "drx"] = "dry"
     keys: list[dict[str, Any]] = Field(default_factory=list, max_length=10_000)
     position: tuple[float, float] = (0.5, 0.5)
-    mask_groups: list[str] | None = None
+    mask: MaskState | None = None
 
 
 class Override(BaseModel):
+    """A dragged position (and shape) of one layer, not yet keyed."""
+
     layer: int = 0
     u: float = Field(allow_inf_nan=False)
     v: float = Field(allow_inf_nan=False)
+    scale: tuple[Finite, Finite] | None = None
+    rotation: Finite | None = None
+    opacity: Finite | None = None
+
+
+class CameraIn(BaseModel):
+    frame: Literal["auto", "full", "bust", "head"] = "auto"
+    distance: Literal["auto"] | Annotated[float, Field(gt=0, allow_inf_nan=False)] = "auto"
+    target: Literal["auto"] | Point = "auto"
+    fov: float = Field(30.0, gt=0.5, lt=170.0)
 
 
 class EditorState(BaseModel):
     view: AnglesIn = AnglesIn()
     light: AnglesIn = AnglesIn(rx=-30, ry=30)
+    camera: CameraIn = CameraIn()
+    turn: Literal["auto"] | Finite = "auto"
     resolution: int = Field(384, ge=16, le=1024)
     aa: Literal["none", "msaa", "ssaa"] = "none"
     env: Literal["cube", "direct"] = "cube"
@@ -94,6 +128,12 @@ class JobSpecRequest(BaseModel):
     sequence: dict[str, Any] = Field(default_factory=lambda: {"kind": "still"})
     name: str = Field("editor", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
     exr: bool = False
+
+
+class PickRequest(BaseModel):
+    state: EditorState
+    x: float = Field(allow_inf_nan=False, description="pixel column of the frame, from the left")
+    y: float = Field(allow_inf_nan=False, description="pixel row of the frame, from the top")
 
 
 _EDITOR_LOCK = threading.Lock()
@@ -171,8 +211,32 @@ def info(request: Request):
 
 
 @router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
-def demo_scene(request: Request, owner: str = Depends(auth)):
-    return JSONResponse(_editor(request).create_demo(owner), status_code=201)
+def demo_scene(
+    request: Request,
+    which: Literal["head", "avatar_vrm1", "avatar_vrm0"] = "head",
+    owner: str = Depends(auth),
+):
+    return JSONResponse(_editor(request).create_demo(owner, which), status_code=201)
+
+
+async def _files(request: Request, fields: str) -> dict:
+    """The multipart form's files: field -> (stream, filename); errors name the field."""
+    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
+        raise SpecError("body", f"send the files as multipart/form-data: {fields}")
+    try:
+        form = await request.form(max_files=8, max_fields=8)
+    except Exception as e:  # malformed multipart
+        raise SpecError("body", f"cannot read the multipart form ({e})") from None
+    files = {}
+    for key, v in form.multi_items():
+        if isinstance(v, str):
+            if v:
+                raise SpecError(key, "expected a file, got a text field")
+            continue
+        if key in files:
+            raise SpecError(key, "given twice")
+        files[key] = (v.file, v.filename)
+    return files
 
 
 @router.post(
@@ -198,24 +262,47 @@ def demo_scene(request: Request, owner: str = Depends(auth)):
     },
 )
 async def upload_scene(request: Request, owner: str = Depends(auth)):
-    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
-        raise SpecError(
-            "body", "send the files as multipart/form-data: mesh, texture[, keys][, background]"
-        )
-    try:
-        form = await request.form(max_files=8, max_fields=8)
-    except Exception as e:  # malformed multipart
-        raise SpecError("body", f"cannot read the multipart form ({e})") from None
-    files = {}
-    for key, v in form.multi_items():
-        if isinstance(v, str):
-            if v:
-                raise SpecError(key, "expected a file, got a text field")
-            continue
-        if key in files:
-            raise SpecError(key, "given twice")
-        files[key] = (v.file, v.filename)
+    files = await _files(request, "mesh[, texture][, keys][, background]")
     sc = await run_in_threadpool(_editor(request).create_upload, owner, files)
+    return JSONResponse(sc, status_code=201)
+
+
+@router.post(
+    f"{api}/scenes/{{sid}}/layers",
+    tags=TAGS,
+    status_code=201,
+    openapi_extra={
+        "requestBody": {
+            "content": {
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "properties": {"texture": {"type": "string", "format": "binary"}},
+                    }
+                }
+            },
+        }
+    },
+)
+async def add_layer(
+    sid: str,
+    request: Request,
+    stock: Literal["hair_band", "sparkle"] | None = None,
+    owner: str = Depends(auth),
+):
+    """One more highlight layer: a stock texture (?stock=hair_band|sparkle) or an
+    uploaded one (multipart `texture`). Returns the scene."""
+    ed = _editor(request)
+    upload = None
+    if stock is None:
+        files = await _files(request, "texture (or ?stock=hair_band|sparkle)")
+        unknown = set(files) - {"texture"}
+        if unknown:
+            raise SpecError(sorted(unknown)[0], "unknown upload field; use texture")
+        if "texture" not in files:
+            raise SpecError("texture", "no file given (or name a stock texture: ?stock=)")
+        upload = files["texture"]
+    sc = await run_in_threadpool(ed.add_layer, sid, owner, stock, upload)
     return JSONResponse(sc, status_code=201)
 
 
@@ -264,9 +351,37 @@ def render(sid: str, req: EditorState, request: Request, owner: str = Depends(au
     )
 
 
+@router.post(f"{api}/scenes/{{sid}}/pick", tags=TAGS)
+def pick(sid: str, req: PickRequest, request: Request, owner: str = Depends(auth)):
+    """The piece the page's frame shows at pixel (x, y): {piece (-1: none), part,
+    material, faces}; the page toggles it in the current layer's mask."""
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    return ed.pick(sc, req.state.as_state(), req.x, req.y)
+
+
+@router.post(
+    f"{api}/scenes/{{sid}}/save",
+    tags=TAGS,
+    response_class=Response,
+    responses={200: {"content": {"application/zip": {}}}},
+)
+def save_scene(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
+    """The page's whole scene as a zip: NAME/job.json (every layer's keys inline),
+    NAME/keys/LAYER.json, NAME/assets/ (mesh and images); `tsuya render NAME/job.json`."""
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    data = ed.package(sc, req.state.as_state(), req.sequence, req.name, req.exr)
+    return Response(
+        data,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{req.name}.zip"'},
+    )
+
+
 @router.post(f"{api}/curves", tags=TAGS)
 def key_curves(req: CurvesRequest, owner: str = Depends(auth)):
-    from .editor import curves
+    from .jobspec import curves
 
     return curves(req.layer.model_dump(mode="json"), req.samples)
 
@@ -274,7 +389,7 @@ def key_curves(req: CurvesRequest, owner: str = Depends(auth)):
 @router.post(f"{api}/keyfile", tags=TAGS)
 async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth)):
     """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
-    from .editor import validate_keyfile
+    from .jobspec import validate_keyfile
 
     body = await request.body()
     if len(body) > 8 * 1024 * 1024:

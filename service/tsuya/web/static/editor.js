@@ -1,25 +1,30 @@
 // Tsuya key editor: vanilla JS, no build step. Every frame is rendered by the service's
 // own renderer (POST /ui/api/scenes/ID/render); the key curves come from the renderer's
-// interpolation code (POST /ui/api/curves). The editing state lives here and in
+// interpolation code (POST /ui/api/curves); a click on the preview asks the server which
+// piece it shows (POST /ui/api/scenes/ID/pick). The editing state lives here and in
 // localStorage (with the undo history), so a reload keeps the work in progress.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
 const LS_KEY = "tsuya.editor.v1";
 const LL = { W: 512, H: 256, M: 64 };          // lat-long panel: width, height, wrap margin
+const ANGLE_EPS = 1e-9;                         // constants.ANGLE_EPS: keys at one angle
+const SHAPE = ["scale", "rotation", "opacity"]; // a key's footprint shape channels
 const wrap = (a) => { let o = a - 360 * Math.floor((a + 180) / 360); if (o >= 180) o -= 360; if (o < -180) o += 360; return o; };
 const clamp = (x, a, b) => Math.min(b, Math.max(a, x));
 const fmt = (x, d = 3) => (Math.round(x * 10 ** d) / 10 ** d).toString();
 const clone = (x) => JSON.parse(JSON.stringify(x));
+const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
 
 let S = null;                 // the editing state (persisted)
 let scene = null;             // the scene as the server describes it
 let undoStack = [], redoStack = [], committed = null;
 let info = { auth: false, jobs: false };
 const images = {};
-let frame = null;             // the last rendered frame's info (positions, timings)
+let frame = null;             // the last rendered frame's info (positions, shapes, camera, timings)
 let curveData = null;
 let wantSeq = 0, doneSeq = 0, inflight = false, curvesInflight = 0, lastBlob = null, lastUrl = null;
+let picking = 0;
 let playTimer = null;
 const stats = { server: [], roundtrip: [] };
 
@@ -56,19 +61,50 @@ async function api(path, { method = "GET", json, body, raw = false } = {}) {
   return raw ? r : r.json();
 }
 
+function download(blob, name) {
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(blob); a.download = name;
+  document.body.appendChild(a); a.click(); a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+}
+
 // ------------------------------------------------------------------ state, history, storage
+
+function maskOf(m) {        // a scene layer's starting mask as the page keeps it
+  m = m || {};
+  return { materials: [...(m.materials || [])], parts: [...(m.parts || []), ...(m.groups || [])], pieces: [...(m.pieces || [])] };
+}
+
+function layerFromScene(l) {
+  return {
+    name: l.name, gamma: l.gamma, center: l.center, proxy: l.proxy || "auto", footprint: clone(l.footprint),
+    intensity: l.intensity, interpolation: l.interpolation, v_range: clone(l.v_range), shape_by: l.shape_by || "dry",
+    keys: clone(l.keys), position: clone(l.position), mask: maskOf(l.mask), keep_aspect: null };
+}
 
 function fromScene(sc, old) {
   return {
     sceneId: sc.id, sceneKind: sc.kind, view: clone(sc.view), light: clone(sc.light),
+    camera: clone(sc.camera || { frame: "auto", distance: "auto", target: "auto", fov: 30 }), turn: sc.turn || "auto",
     resolution: old ? old.resolution : 384, aa: old ? old.aa : "none", env: old ? old.env : "cube",
     layer: 0, override: null, selectedKey: null,
-    layers: sc.layers.map((l) => ({
-      name: l.name, gamma: l.gamma, center: l.center, footprint: clone(l.footprint), intensity: l.intensity,
-      interpolation: l.interpolation, v_range: clone(l.v_range), keys: clone(l.keys), position: clone(l.position),
-      mask_groups: null })),
+    layers: sc.layers.map(layerFromScene),
     seq: old ? clone(old.seq) : { kind: "turntable", axis: "ry", start: -60, degrees: 120, frames: 24, endpoint: true, frame: 0 },
   };
+}
+
+function normalize(st, sc) {  // a state saved by an older page: fill what it lacks
+  st.camera = st.camera || clone(sc.camera || { frame: "auto", distance: "auto", target: "auto", fov: 30 });
+  st.turn = st.turn || "auto";
+  st.layers.forEach((l, i) => {
+    const sl = sc.layers.find((x) => x.name === l.name) || sc.layers[i] || {};
+    if (!l.name) l.name = sl.name;
+    if (!l.mask) l.mask = l.mask_groups ? maskOf({ parts: l.mask_groups }) : maskOf(sl.mask);
+    delete l.mask_groups;
+    l.proxy = l.proxy || "auto"; l.shape_by = l.shape_by || "dry";
+    if (l.keep_aspect === undefined) l.keep_aspect = null;
+  });
+  return st;
 }
 
 function save() {
@@ -99,7 +135,7 @@ async function restore(snapshot, from, to) {
     try { await openScene(next.sceneId); }
     catch (e) { say(`undo: ${e.message}`, "error"); from.push(snapshot); to.pop(); return; }
   }
-  S = next;
+  S = normalize(next, scene);
   committed = JSON.stringify(S);
   save(); syncHistory(); syncUI(); refreshCurves(); requestRender();
 }
@@ -109,12 +145,14 @@ function syncHistory() { $("undo").disabled = !undoStack.length; $("redo").disab
 
 // ------------------------------------------------------------------ scenes
 
+function sceneLayer(l) { return scene.layers.find((x) => x.name === l.name) || scene.layers[0]; }
+
 function loadImage(name) {
   if (images[name]) return Promise.resolve(images[name]);
   return api(`/ui/api/scenes/${scene.id}/images/${encodeURIComponent(name)}`, { raw: true })
     .then((r) => r.blob()).then((b) => new Promise((ok) => {
       const im = new Image();
-      im.onload = () => { images[name] = im; ok(im); drawLatlong(); };
+      im.onload = () => { images[name] = im; ok(im); drawLatlong(); syncAspect(); };
       im.onerror = () => ok(null);
       im.src = URL.createObjectURL(b);
     }));
@@ -130,6 +168,15 @@ function useScene(sc) {
   scene = sc;
   for (const k of Object.keys(images)) delete images[k];
   for (const l of sc.layers) { loadImage(l.texture); if (l.background) loadImage(l.background); }
+  showSceneInfo();
+}
+
+function sceneSummary(sc) {
+  const mi = sc.mesh_info || {}, v = mi.vrm;
+  const bits = [`${sc.layers.length} highlight layer(s)`];
+  if (v) bits.unshift(`VRM ${v.version} '${v.meta.title || "untitled"}'`);
+  if (mi.pieces) bits.push(`${mi.pieces.length} pieces (click the preview to add one to a layer's mask)`);
+  return bits.join(", ");
 }
 
 async function newScene(promise, what) {
@@ -142,19 +189,36 @@ async function newScene(promise, what) {
     S = fromScene(sc, old);
     commit();
     syncUI(); refreshCurves(); requestRender();
-    say(`${what} loaded: ${sc.layers.length} highlight layer(s), parts: ${sc.groups.join(", ") || "none"}`, "ok");
+    say(`${what} loaded: ${sceneSummary(sc)}; parts: ${sc.groups.join(", ") || "none"}`, "ok");
   } catch (e) { say(`${what}: ${e.message}`, "error"); }
+}
+
+function showSceneInfo() {
+  const box = $("scene-info");
+  if (!scene) { box.innerHTML = ""; return; }
+  const mi = scene.mesh_info || {}, v = mi.vrm;
+  const file = (scene.files && scene.files.mesh) || scene.mesh;
+  const rows = [`<b>${esc(file)}</b>: ${mi.vertices ?? "?"} vertices, ${mi.faces ?? "?"} faces` +
+    (mi.turn ? `, turned ${fmt(mi.turn, 1)}° to face +Z` : "")];
+  if (v) {
+    const m = v.meta || {};
+    const yes = (x) => x === true ? "yes" : x === false ? "no" : x == null ? "–" : esc(x);
+    rows.push(`VRM ${esc(v.version)}: <b id="meta-title">${esc(m.title || "untitled")}</b> by <span id="meta-authors">${esc((m.authors || []).join(", ") || "?")}</span>`);
+    rows.push(`licence <span id="meta-license">${esc(m.license || "–")}</span> · commercial use <span id="meta-commercial">${yes(m.commercial_use)}</span>` +
+      ` · redistribution <span id="meta-redistribution">${yes(m.redistribution)}</span>` + (m.credit ? ` · credit ${esc(m.credit)}` : ""));
+  }
+  box.innerHTML = rows.map((r) => `<div>${r}</div>`).join("");
 }
 
 // ------------------------------------------------------------------ rendering
 
 function layerPayload(l) {
-  return { gamma: l.gamma, center: l.center, footprint: l.footprint, intensity: l.intensity,
-           interpolation: l.interpolation, v_range: l.v_range, keys: l.keys, position: l.position,
-           mask_groups: l.mask_groups };
+  return { name: l.name, gamma: l.gamma, center: l.center, proxy: l.proxy, footprint: l.footprint, intensity: l.intensity,
+           interpolation: l.interpolation, v_range: l.v_range, shape_by: l.shape_by, keys: l.keys, position: l.position,
+           mask: l.mask };
 }
 function renderPayload() {
-  return { view: S.view, light: S.light, resolution: S.resolution, aa: S.aa, env: S.env,
+  return { view: S.view, light: S.light, camera: S.camera, turn: S.turn, resolution: S.resolution, aa: S.aa, env: S.env,
            layers: S.layers.map(layerPayload), override: S.override };
 }
 
@@ -190,8 +254,10 @@ async function pump() {
     if (stats.server.length > 500) { stats.server.shift(); stats.roundtrip.shift(); }
     $("frame-info").textContent =
       `${S.resolution}² · server ${fmt(fi.total_ms, 1)} ms (draw ${fmt(fi.draw_ms, 1)}, env ${fmt(fi.env_ms, 1)}` +
-      `${fi.rebuilt ? `, rebuilt ${fmt(fi.build_ms, 0)}` : ""}) · round trip ${fmt(rt, 0)} ms · cube ${fi.face_size || "–"}`;
-    if ($("message").className === "render-error") say("");
+      `${fi.rebuilt ? `, rebuilt ${fmt(fi.build_ms, 0)}` : ""}) · round trip ${fmt(rt, 0)} ms · cube ${fi.face_size || "–"}` +
+      (fi.camera ? ` · distance ${fmt(fi.camera.distance, 2)}` : "");
+    if ($("message").className.includes("render-error")) say("");
+    syncShape();
   } catch (e) {
     say(`render: ${e.message}`, "render-error");
     $("message").className = "error render-error";
@@ -210,13 +276,39 @@ function currentPos() {
   return { u: l.position[0], v: l.position[1], dragged: false };
 }
 
+// The footprint shape shown: the dragged one, else the keyed one of the last frame.
+function currentShape() {
+  const keyed = (frame && frame.shapes && frame.shapes[S.layer]) || { scale: [1, 1], rotation: 0, opacity: 1 };
+  const o = S.override && S.override.layer === S.layer ? S.override : {};
+  return { scale: o.scale || keyed.scale, rotation: o.rotation ?? keyed.rotation, opacity: o.opacity ?? keyed.opacity };
+}
+
+// The shape channels a new key or a drag carries: those the layer's keys set, and those
+// the user has changed (at their current values).
+function shapeChannels() {
+  const l = S.layers[S.layer], cur = currentShape(), out = {};
+  const o = S.override && S.override.layer === S.layer ? S.override : {};
+  for (const ch of SHAPE) if (o[ch] != null || l.keys.some((k) => k[ch] != null)) out[ch] = clone(cur[ch]);
+  return out;
+}
+
 function rel() { return { drx: wrap(S.light.rx - S.view.rx), dry: wrap(S.light.ry - S.view.ry) }; }
+
+// Why a drag moves u only: Shift is held, or another key sits at this Δrx (every key of a
+// turntable does), where a different v would be refused as a conflict.
+function uOnlyReason(shift) {
+  if (shift) return "Shift held";
+  const l = S.layers[S.layer], r = rel();
+  const i = l.keys.findIndex((k, j) => j !== S.selectedKey && Math.abs(wrap(wrap(k.light.rx - k.view.rx) - r.drx)) <= ANGLE_EPS);
+  return i >= 0 ? `key ${i + 1} is at this Δrx ${fmt(r.drx, 1)}°, so v stays` : null;
+}
 
 function showPos() {
   if (!S) return;
-  const p = currentPos(), r = rel();
+  const p = currentPos(), r = rel(), why = uOnlyReason(false);
   $("pos-info").textContent = `Δrx ${fmt(r.drx, 2)}°, Δry ${fmt(r.dry, 2)}° → u ${fmt(p.u)}, v ${fmt(p.v)}` +
-    (p.dragged ? " (dragged: Add key or Update selected to keep it)" : " (from the keys)");
+    (p.dragged ? " (dragged: Add key or Update selected to keep it)" : " (from the keys)") +
+    (why ? ` · drag: u only (${why})` : " · drag: u and v (Shift: u only)");
 }
 
 // ------------------------------------------------------------------ lat-long panel
@@ -226,7 +318,7 @@ function drawLatlong() {
   const { W, H, M } = LL;
   g.fillStyle = "#20232c"; g.fillRect(0, 0, c.width, c.height);
   if (!S || !scene) return;
-  const l = S.layers[S.layer], sl = scene.layers[S.layer];
+  const l = S.layers[S.layer], sl = sceneLayer(l);
   const bg = sl.background && images[sl.background];
   if (bg) for (const k of [-1, 0, 1]) g.drawImage(bg, M + k * W, 0, W, H);
   g.strokeStyle = "rgba(255,255,255,0.10)"; g.lineWidth = 1;
@@ -238,14 +330,20 @@ function drawLatlong() {
   g.strokeStyle = "rgba(255,120,120,0.6)"; g.setLineDash([4, 4]);
   for (const v of l.v_range) { g.beginPath(); g.moveTo(0, v * H); g.lineTo(c.width, v * H); g.stroke(); }
   g.setLineDash([]);
-  // the highlight, drawn three times so that a part past one edge shows on the other
-  const p = currentPos(), tex = images[sl.texture];
-  const w = l.footprint[0] * W, h = l.footprint[1] * H;
+  // the highlight, drawn three times so that a part past one edge shows on the other;
+  // scaled, turned (counter-clockwise as shown) and faded as its keys or the drag say
+  const p = currentPos(), tex = images[sl.texture], sh = currentShape();
+  const w = Math.min(l.footprint[0] * sh.scale[0], 1) * W, h = Math.min(l.footprint[1] * sh.scale[1], 1) * H;
   for (const k of [-1, 0, 1]) {
-    const x = M + (p.u + k) * W - w / 2, y = p.v * H - h / 2;
-    if (tex) g.drawImage(tex, x, y, w, h);
+    g.save();
+    g.translate(M + (p.u + k) * W, p.v * H);
+    g.rotate(-sh.rotation * Math.PI / 180);
+    g.globalAlpha = clamp(sh.opacity, 0, 1) * 0.8 + 0.2;
+    if (tex) g.drawImage(tex, -w / 2, -h / 2, w, h);
+    g.globalAlpha = 1;
     g.strokeStyle = p.dragged ? "rgba(255,200,60,0.9)" : "rgba(120,200,255,0.8)";
-    g.strokeRect(x + 0.5, y + 0.5, w, h);
+    g.strokeRect(-w / 2 + 0.5, -h / 2 + 0.5, w, h);
+    g.restore();
   }
   // the wrap margins: the same environment continued, dimmed
   g.fillStyle = "rgba(10,10,14,0.55)";
@@ -275,12 +373,12 @@ function toUV(e) {
   const x = (e.clientX - r.left) * c.width / r.width, y = (e.clientY - r.top) * c.height / r.height;
   return { u: (x - LL.M) / LL.W, v: y / LL.H };
 }
-function dragTo(q) {
+function dragTo(q, shift) {
   const l = S.layers[S.layer];
   let u = q.u - drag.ou, v = q.v - drag.ov;
   u = ((u % 1) + 1) % 1;
-  v = clamp(v, l.v_range[0], l.v_range[1]);
-  S.override = { layer: S.layer, u, v };
+  v = uOnlyReason(shift) ? drag.v0 : clamp(v, l.v_range[0], l.v_range[1]);
+  S.override = { ...(S.override && S.override.layer === S.layer ? S.override : shapeChannels()), layer: S.layer, u, v };
   requestRender();
 }
 function setupLatlong() {
@@ -289,16 +387,37 @@ function setupLatlong() {
     if (!S || !scene) return;
     stopPlay();
     c.setPointerCapture(e.pointerId);
-    const q = toUV(e), p = currentPos(), l = S.layers[S.layer];
+    const q = toUV(e), p = currentPos(), l = S.layers[S.layer], sh = currentShape();
     let du = q.u - p.u; du -= Math.round(du);
     const dv = q.v - p.v;
-    drag = (Math.abs(du) <= l.footprint[0] / 2 && Math.abs(dv) <= l.footprint[1] / 2) ? { ou: du, ov: dv } : { ou: 0, ov: 0 };
-    dragTo(q);
+    const inside = Math.abs(du) <= l.footprint[0] * sh.scale[0] / 2 && Math.abs(dv) <= l.footprint[1] * sh.scale[1] / 2;
+    drag = inside ? { ou: du, ov: dv, v0: p.v } : { ou: 0, ov: 0, v0: p.v };
+    dragTo(q, e.shiftKey);
   });
-  c.addEventListener("pointermove", (e) => { if (drag) dragTo(toUV(e)); });
+  c.addEventListener("pointermove", (e) => { if (drag) dragTo(toUV(e), e.shiftKey); });
   const end = () => { if (drag) { drag = null; commit(); } };
   c.addEventListener("pointerup", end);
   c.addEventListener("pointercancel", end);
+}
+
+// ------------------------------------------------------------------ picking
+
+async function pickAt(e) {
+  if (!S || !scene) return;
+  const img = $("preview"), r = img.getBoundingClientRect();
+  const x = (e.clientX - r.left) * S.resolution / r.width, y = (e.clientY - r.top) * S.resolution / r.height;
+  const l = S.layers[S.layer];
+  picking++;
+  try {
+    const d = await api(`/ui/api/scenes/${scene.id}/pick`, { method: "POST", json: { state: renderPayload(), x, y } });
+    if (d.piece < 0) { say("nothing there to pick: click on the mesh", "error"); return; }
+    const had = l.mask.pieces.includes(d.piece);
+    l.mask.pieces = had ? l.mask.pieces.filter((p) => p !== d.piece) : [...l.mask.pieces, d.piece].sort((a, b) => a - b);
+    commit(); syncMask(); requestRender();
+    say(`piece ${d.piece} (${d.part} · ${d.material}, ${d.faces} faces) ${had ? "removed from" : "added to"} ${l.name}'s mask` +
+      ` (pieces: ${l.mask.pieces.join(", ") || "none"})`, "ok");
+  } catch (err) { say(`pick: ${err.message}`, "error"); }
+  finally { picking--; }
 }
 
 // ------------------------------------------------------------------ curves
@@ -365,7 +484,7 @@ async function setKeys(keys, selected, what) {
     return true;
   } catch (e) {
     const hint = / dry=/.test(e.message) ? " (u is keyed by Δry = ry_L − ry_V: keys at one Δry share u; select that key and Update it, or change ry)"
-      : / drx=/.test(e.message) ? " (v is keyed by Δrx = rx_L − rx_V: keys at one Δrx share v; keep v, or change rx)" : "";
+      : / drx=/.test(e.message) ? " (v is keyed by Δrx = rx_L − rx_V: keys at one Δrx share v; drag with Shift to keep v, or change rx)" : "";
     say(`${what.split(" ").slice(0, 2).join(" ")} refused: ${e.message}${hint}. Nothing was changed.`, "error");
     return false;
   }
@@ -373,7 +492,12 @@ async function setKeys(keys, selected, what) {
 
 function keyAtCurrent() {
   const p = currentPos();
-  return { view: { rx: S.view.rx, ry: S.view.ry }, light: { rx: S.light.rx, ry: S.light.ry }, u: +p.u.toFixed(6), v: +p.v.toFixed(6) };
+  const k = { view: { rx: S.view.rx, ry: S.view.ry }, light: { rx: S.light.rx, ry: S.light.ry }, u: +p.u.toFixed(6), v: +p.v.toFixed(6) };
+  const sh = shapeChannels();
+  if (sh.scale) k.scale = sh.scale.map((x) => +x.toFixed(6));
+  if (sh.rotation != null) k.rotation = +sh.rotation.toFixed(4);
+  if (sh.opacity != null) k.opacity = +sh.opacity.toFixed(6);
+  return k;
 }
 
 function addKey() {
@@ -433,15 +557,17 @@ function syncKeys() {
     if (i === S.selectedKey) tr.className = "selected";
     const td = (t) => { const e = document.createElement("td"); e.textContent = t; tr.appendChild(e); return e; };
     td(String(i + 1));
-    const cell = (get, set) => {
+    // blank: optional channel not keyed (shape); a number otherwise
+    const cell = (get, set, optional = false) => {
       const e = document.createElement("td"), inp = document.createElement("input");
-      inp.type = "number"; inp.step = "any"; inp.value = get();
+      inp.type = "number"; inp.step = "any"; inp.value = get() ?? "";
+      if (optional) inp.placeholder = "–";
       inp.addEventListener("click", (ev) => ev.stopPropagation());
       inp.addEventListener("change", () => {
-        const x = parseFloat(inp.value);
-        if (!Number.isFinite(x)) { say(`key ${i + 1}: not a number: ${JSON.stringify(inp.value)}`, "error"); inp.value = get(); return; }
+        const x = inp.value.trim() === "" && optional ? null : parseFloat(inp.value);
+        if (x !== null && !Number.isFinite(x)) { say(`key ${i + 1}: not a number: ${JSON.stringify(inp.value)}`, "error"); inp.value = get() ?? ""; return; }
         const keys = clone(l.keys); set(keys[i], x);
-        setKeys(keys, i, `key ${i + 1} changed`).then((ok) => { if (!ok) inp.value = get(); });
+        setKeys(keys, i, `key ${i + 1} changed`).then((ok) => { if (!ok) inp.value = get() ?? ""; });
       });
       e.appendChild(inp); tr.appendChild(e);
     };
@@ -449,6 +575,12 @@ function syncKeys() {
     cell(() => k.light.rx, (o, x) => { o.light.rx = x; }); cell(() => k.light.ry, (o, x) => { o.light.ry = x; });
     td(fmt(wrap(k.light.rx - k.view.rx), 1)); td(fmt(wrap(k.light.ry - k.view.ry), 1));
     cell(() => k.u, (o, x) => { o.u = x; }); cell(() => k.v, (o, x) => { o.v = x; });
+    const scaleSet = (j) => (o, x) => {
+      if (x === null) { delete o.scale; return; }
+      o.scale = o.scale ? [...o.scale] : [1, 1]; o.scale[j] = x;
+    };
+    cell(() => k.scale && k.scale[0], scaleSet(0), true); cell(() => k.scale && k.scale[1], scaleSet(1), true);
+    for (const ch of ["rotation", "opacity"]) cell(() => k[ch], (o, x) => { if (x === null) delete o[ch]; else o[ch] = x; }, true);
     tr.addEventListener("click", () => selectKey(i));
     tb.appendChild(tr);
   });
@@ -457,10 +589,10 @@ function syncKeys() {
 // ------------------------------------------------------------------ controls
 
 const controls = [];   // {get, set, range, num, min, max, onLive}
-function control(parent, id, label, min, max, step, get, set, { angle = false, live = null, note = "" } = {}) {
+function control(parent, id, label, min, max, step, get, set, { angle = false, live = null, note = "", free = false } = {}) {
   const row = document.createElement("div"); row.className = "ctl";
   row.innerHTML = `<label for="${id}">${label}</label><input type="range" id="${id}" min="${min}" max="${max}" step="${step}">` +
-    `<input type="number" id="${id}-num" step="${step}" ${angle ? "" : `min="${min}" max="${max}"`}>` + (note ? `<span class="small">${note}</span>` : "");
+    `<input type="number" id="${id}-num" step="${step}" ${angle || free ? "" : `min="${min}" max="${max}"`}>` + (note ? `<span class="small">${note}</span>` : "");
   parent.appendChild(row);
   const range = row.querySelector(`#${id}`), num = row.querySelector(`#${id}-num`);
   const c = { get, set, range, num, angle, min, max, label };
@@ -474,8 +606,8 @@ function control(parent, id, label, min, max, step, get, set, { angle = false, l
   num.addEventListener("change", () => {
     if (!S) return;
     const x = parseFloat(num.value);
-    if (!Number.isFinite(x) || (!angle && (x < min || x > max))) {
-      say(`${label}: must be ${angle ? "a finite number" : `between ${min} and ${max}`} (got ${JSON.stringify(num.value)})`, "error");
+    if (!Number.isFinite(x) || (!angle && !free && (x < min || x > max))) {
+      say(`${label}: must be ${angle || free ? "a finite number" : `between ${min} and ${max}`} (got ${JSON.stringify(num.value)})`, "error");
       num.value = get(); return;
     }
     set(x); range.value = angle ? wrap(x) : x;
@@ -484,18 +616,47 @@ function control(parent, id, label, min, max, step, get, set, { angle = false, l
   return c;
 }
 
+function aspectOf(l) {   // the texture's width / height, once its image is in
+  const im = scene && images[sceneLayer(l).texture];
+  return im && im.naturalHeight ? im.naturalWidth / im.naturalHeight : null;
+}
+function syncAspect() {  // a layer starts keeping its aspect if its footprint has it
+  if (!S || !scene) return;
+  for (const l of S.layers) {
+    const a = aspectOf(l);
+    if (l.keep_aspect === null && a) l.keep_aspect = Math.abs(l.footprint[0] / l.footprint[1] / (a / 2) - 1) < 0.02;
+  }
+  $("keep-aspect").checked = !!S.layers[S.layer].keep_aspect;
+}
+function setFootprint(i, x) {
+  const l = S.layers[S.layer], a = aspectOf(l);
+  l.footprint[i] = x;
+  if (l.keep_aspect && a) {   // w / h = aspect / 2 on the lat-long (u spans 360°, v 180°)
+    if (i === 0) l.footprint[1] = +clamp(2 * x / a, 0.01, 1).toFixed(4);
+    else l.footprint[0] = +clamp(x * a / 2, 0.01, 1).toFixed(4);
+    syncControls();
+  }
+}
+
+function setShape(ch, value) {   // a shape edit: the dragged state gets the channel
+  const p = currentPos();
+  const base = S.override && S.override.layer === S.layer ? S.override : { ...shapeChannels(), layer: S.layer, u: p.u, v: p.v };
+  S.override = { ...base, [ch]: value };
+}
+
 function setupControls() {
   const angleLive = () => { S.override = null; stopPlay(); };
-  const v = $("ctl-view"), li = $("ctl-light"), ly = $("ctl-layer");
+  const v = $("ctl-view"), li = $("ctl-light"), ly = $("ctl-layer"), sh = $("ctl-shape");
   control(v, "view-rx", "rx", -89, 89, 1, () => S.view.rx, (x) => { S.view.rx = x; }, { angle: true, live: angleLive });
   control(v, "view-ry", "ry", -180, 180, 1, () => S.view.ry, (x) => { S.view.ry = x; }, { angle: true, live: angleLive });
+  control(v, "fov", "fov", 5, 90, 1, () => S.camera.fov, (x) => { S.camera.fov = clamp(x, 1, 169); });
   control(li, "light-rx", "rx", -89, 89, 1, () => S.light.rx, (x) => { S.light.rx = x; }, { angle: true, live: angleLive });
   control(li, "light-ry", "ry", -180, 180, 1, () => S.light.ry, (x) => { S.light.ry = x; }, { angle: true, live: angleLive });
   const L = () => S.layers[S.layer];
   control(ly, "gamma", "γ", 0, 1, 0.01, () => L().gamma, (x) => { L().gamma = x; }, { note: "pseudo : model normal" });
   control(ly, "intensity", "intensity", 0, 4, 0.05, () => L().intensity, (x) => { L().intensity = x; });
-  control(ly, "fp-w", "footprint w", 0.01, 1, 0.01, () => L().footprint[0], (x) => { L().footprint[0] = x; });
-  control(ly, "fp-h", "footprint h", 0.01, 1, 0.01, () => L().footprint[1], (x) => { L().footprint[1] = x; });
+  control(ly, "fp-w", "footprint w", 0.01, 1, 0.01, () => L().footprint[0], (x) => setFootprint(0, x));
+  control(ly, "fp-h", "footprint h", 0.01, 1, 0.01, () => L().footprint[1], (x) => setFootprint(1, x));
   const vr = (i) => (x) => {
     const r = L().v_range; r[i] = x;
     if (r[0] > r[1]) { if (i === 0) r[1] = x; else r[0] = x; }
@@ -503,54 +664,147 @@ function setupControls() {
   };
   for (const c of [control(ly, "v-lo", "v range low", 0, 1, 0.01, () => L().v_range[0], vr(0)),
                    control(ly, "v-hi", "v range high", 0, 1, 0.01, () => L().v_range[1], vr(1))]) c.after = refreshCurves;
+  for (const c of [
+    control(sh, "scale-w", "scale w", 0.05, 4, 0.01, () => currentShape().scale[0], (x) => setShape("scale", [x, currentShape().scale[1]])),
+    control(sh, "scale-h", "scale h", 0.05, 4, 0.01, () => currentShape().scale[1], (x) => setShape("scale", [currentShape().scale[0], x])),
+    control(sh, "rotation", "rotation", -180, 180, 1, () => currentShape().rotation, (x) => setShape("rotation", x), { angle: true, note: "degrees, counter-clockwise as shown" }),
+    control(sh, "opacity", "opacity", 0, 1, 0.01, () => currentShape().opacity, (x) => setShape("opacity", x)),
+  ]) c.shape = true;
 
+  $("keep-aspect").addEventListener("change", () => {
+    const l = L(); l.keep_aspect = $("keep-aspect").checked;
+    if (l.keep_aspect) setFootprint(0, l.footprint[0]);
+    commit(); syncUI(); requestRender();
+  });
   $("interp").addEventListener("change", () => { L().interpolation = $("interp").value; commit(); refreshCurves(); requestRender(); syncKeys(); });
+  $("shape-by").addEventListener("change", () => {
+    const keys = L().keys; L().shape_by = $("shape-by").value;
+    setKeys(clone(keys), S.selectedKey, `the shape now follows ${L().shape_by === "dry" ? "Δry" : "Δrx"}`);
+  });
   $("layer").addEventListener("change", () => { S.layer = +$("layer").value; S.selectedKey = null; commit(); syncUI(); refreshCurves(); requestRender(); });
   for (const id of ["resolution", "aa", "env"]) $(id).addEventListener("change", () => {
     S[id] = id === "resolution" ? +$(id).value : $(id).value; commit(); requestRender();
   });
+  // camera framing and the turn
+  $("cam-frame").addEventListener("change", () => { S.camera.frame = $("cam-frame").value; commit(); requestRender(); });
+  $("turn").addEventListener("change", () => { const t = $("turn").value; S.turn = t === "auto" ? "auto" : +t; commit(); requestRender(); });
+  $("dist-auto").addEventListener("change", () => {
+    if ($("dist-auto").checked) S.camera.distance = "auto";
+    else S.camera.distance = +(frame && frame.camera ? frame.camera.distance : 3).toFixed(3);
+    commit(); syncUI(); requestRender();
+  });
+  $("distance").addEventListener("change", () => {
+    const x = parseFloat($("distance").value);
+    if (!(x > 0)) { say(`distance: must be a positive number (got ${JSON.stringify($("distance").value)})`, "error"); syncUI(); return; }
+    S.camera.distance = x; commit(); syncUI(); requestRender();
+  });
+  $("target-auto").addEventListener("change", () => {
+    if ($("target-auto").checked) S.camera.target = "auto";
+    else S.camera.target = (frame && frame.camera ? frame.camera.target : [0, 0, 0]).map((x) => +x.toFixed(4));
+    commit(); syncUI(); requestRender();
+  });
+  for (const a of ["x", "y", "z"]) $(`target-${a}`).addEventListener("change", () => {
+    const xs = ["x", "y", "z"].map((b) => parseFloat($(`target-${b}`).value));
+    if (!xs.every(Number.isFinite)) { say("target: give x, y and z as numbers (mesh coordinates after the turn), or tick auto", "error"); return; }
+    S.camera.target = xs; commit(); syncUI(); requestRender();
+  });
+  // proxy and centre
+  $("proxy").addEventListener("change", () => { L().proxy = $("proxy").value; commit(); syncUI(); requestRender(); });
   const centre = () => {
-    if ($("center-auto").checked) { L().center = "auto"; }
-    else {
-      const xs = ["x", "y", "z"].map((a) => parseFloat($(`center-${a}`).value));
-      if (!xs.every(Number.isFinite)) { say("O: give x, y and z as numbers (in mesh coordinates), or tick auto", "error"); return; }
+    const kind = $("center-kind").value;
+    if (kind === "auto") L().center = "auto";
+    else if (kind === "bone") {
+      if (!$("center-bone").value) { say("O: this mesh has no humanoid bones", "error"); syncUI(); return; }
+      L().center = $("center-bone").value;
+    } else {
+      const xs = ["x", "y", "z"].map((a) => parseFloat($(`center-${a}`).value || "0"));
+      if (!xs.every(Number.isFinite)) { say("O: give x, y and z as numbers (in mesh coordinates), or choose auto", "error"); return; }
       L().center = xs;
     }
     commit(); syncUI(); requestRender();
   };
-  $("center-auto").addEventListener("change", () => {
-    if (!$("center-auto").checked && L().center === "auto") {
-      for (const a of ["x", "y", "z"]) if ($(`center-${a}`).value === "") $(`center-${a}`).value = "0";
-    }
-    centre();
+  $("center-kind").addEventListener("change", centre);
+  $("center-bone").addEventListener("change", centre);
+  for (const a of ["x", "y", "z"]) $(`center-${a}`).addEventListener("change", () => { $("center-kind").value = "point"; centre(); });
+}
+
+function syncControls() {
+  for (const c of controls) {
+    const x = c.get();
+    c.num.value = +(+x).toFixed(4); c.range.value = c.angle ? wrap(x) : x;
+  }
+}
+
+function syncShape() {   // the shape controls follow the keyed shape as the frames come in
+  if (!S) return;
+  for (const c of controls) if (c.shape && document.activeElement !== c.range && document.activeElement !== c.num) {
+    const x = c.get(); c.num.value = +(+x).toFixed(4); c.range.value = c.angle ? wrap(x) : x;
+  }
+}
+
+function syncMask() {
+  const box = $("mask-box"), l = S.layers[S.layer], mi = scene ? scene.mesh_info || {} : {};
+  $("mask-layer").textContent = l.name;
+  const m = l.mask;
+  const boxes = (kind, items) => items.map((it) =>
+    `<label title="${it.faces} faces"><input type="checkbox" data-kind="${kind}" data-name="${esc(it.name)}" ${m[kind].includes(it.name) ? "checked" : ""}> ${esc(it.name)}</label>`).join(" ");
+  const pieces = mi.pieces || [];
+  const chips = m.pieces.map((id) => {
+    const p = pieces[id] || { part: "?", material: "?", faces: "?" };
+    return `<span class="chip" data-piece="${id}" title="${esc(p.part)} · ${esc(p.material)}, ${p.faces} faces">#${id} <span class="small">${esc(p.part)} · ${esc(p.material)}</span> <button data-remove="${id}" title="remove">×</button></span>`;
+  }).join(" ");
+  const none = !m.materials.length && !m.parts.length && !m.pieces.length;
+  box.innerHTML =
+    `<div class="row" id="mask-materials">materials: ${boxes("materials", mi.materials || [])}</div>` +
+    `<div class="row" id="mask-parts">parts: ${boxes("parts", (mi.parts || []).map((p) => ({ name: p.name, faces: p.faces })))}</div>` +
+    `<div class="row" id="mask-pieces">pieces: ${chips || "<span class='small'>none picked</span>"}` +
+    ` <input type="number" id="piece-add" min="0" step="1" placeholder="id" title="add a piece by id (tsuya inspect lists them)"></div>` +
+    `<div class="small" id="mask-summary">${none ? "no mask: the whole mesh carries the highlight" : "the highlight covers the union of these"}</div>`;
+  box.querySelectorAll("input[type=checkbox]").forEach((inp) => inp.addEventListener("change", () => {
+    const k = inp.dataset.kind, n = inp.dataset.name;
+    m[k] = inp.checked ? [...m[k], n] : m[k].filter((x) => x !== n);
+    commit(); syncMask(); requestRender();
+  }));
+  box.querySelectorAll("button[data-remove]").forEach((b) => b.addEventListener("click", () => {
+    m.pieces = m.pieces.filter((p) => p !== +b.dataset.remove);
+    commit(); syncMask(); requestRender();
+  }));
+  $("piece-add").addEventListener("change", () => {
+    const id = parseInt($("piece-add").value, 10);
+    if (!(id >= 0 && id < pieces.length)) { say(`piece: the mesh has pieces 0..${pieces.length - 1}`, "error"); return; }
+    if (!m.pieces.includes(id)) m.pieces = [...m.pieces, id].sort((a, b) => a - b);
+    commit(); syncMask(); requestRender();
   });
-  for (const a of ["x", "y", "z"]) $(`center-${a}`).addEventListener("change", () => { $("center-auto").checked = false; centre(); });
 }
 
 function syncUI() {
   if (!S) return;
-  for (const c of controls) {
-    const x = c.get();
-    c.num.value = +x.toFixed(4); c.range.value = c.angle ? wrap(x) : x;
-  }
+  syncControls();
   const l = S.layers[S.layer];
-  $("interp").value = l.interpolation;
+  $("interp").value = l.interpolation; $("shape-by").value = l.shape_by;
   $("resolution").value = String(S.resolution); $("aa").value = S.aa; $("env").value = S.env;
   const sel = $("layer");
-  sel.innerHTML = S.layers.map((x, i) => `<option value="${i}">${x.name}</option>`).join("");
+  sel.innerHTML = S.layers.map((x, i) => `<option value="${i}">${esc(x.name)}</option>`).join("");
   sel.value = String(S.layer);
-  $("center-auto").checked = l.center === "auto";
-  ["x", "y", "z"].forEach((a, i) => { $(`center-${a}`).value = l.center === "auto" ? "" : l.center[i]; $(`center-${a}`).disabled = false; });
-  // mask: the scene's parts
-  const box = $("mask-box"), sl = scene ? scene.layers[S.layer] : null;
-  const groups = scene ? scene.groups : [];
-  const cur = l.mask_groups !== null ? l.mask_groups : (sl && sl.mask && sl.mask.groups) || [];
-  box.innerHTML = groups.length ? "mask (parts): " + groups.map((g) =>
-    `<label><input type="checkbox" data-group="${g}" ${cur.includes(g) ? "checked" : ""}> ${g}</label>`).join(" ") + " <span class='small'>(none = whole mesh)</span>" : "";
-  box.querySelectorAll("input").forEach((inp) => inp.addEventListener("change", () => {
-    l.mask_groups = [...box.querySelectorAll("input:checked")].map((x) => x.dataset.group);
-    commit(); requestRender();
-  }));
+  $("remove-layer").disabled = S.layers.length < 2;
+  // camera
+  $("cam-frame").value = S.camera.frame; $("turn").value = String(S.turn);
+  $("dist-auto").checked = S.camera.distance === "auto";
+  $("distance").value = S.camera.distance === "auto" ? "" : S.camera.distance; $("distance").disabled = S.camera.distance === "auto";
+  $("target-auto").checked = S.camera.target === "auto";
+  ["x", "y", "z"].forEach((a, i) => { const e = $(`target-${a}`); e.value = S.camera.target === "auto" ? "" : S.camera.target[i]; e.disabled = S.camera.target === "auto"; });
+  // proxy and centre
+  $("proxy").value = l.proxy;
+  const bones = scene ? (scene.mesh_info || {}).bones || [] : [];
+  $("center-bone").innerHTML = bones.map((b) => `<option>${esc(b)}</option>`).join("");
+  const kind = l.center === "auto" ? "auto" : typeof l.center === "string" ? "bone" : "point";
+  $("center-kind").value = kind;
+  $("center-kind").querySelector("option[value=bone]").disabled = !bones.length;
+  $("center-row").hidden = !["sphere", "ellipsoid"].includes(l.proxy);
+  $("center-bone").hidden = kind !== "bone"; $("center-point").hidden = kind !== "point";
+  if (kind === "bone") $("center-bone").value = l.center;
+  ["x", "y", "z"].forEach((a, i) => { $(`center-${a}`).value = kind === "point" ? l.center[i] : ""; });
+  syncAspect(); syncMask();
   const q = S.seq;
   $("seq-kind").value = q.kind; $("seq-axis").value = q.axis; $("seq-start").value = q.start; $("seq-degrees").value = q.degrees;
   $("seq-frames").value = q.frames; $("seq-endpoint").checked = q.endpoint;
@@ -558,6 +812,37 @@ function syncUI() {
   $("scrub").max = String(q.frames - 1); $("scrub").value = String(q.frame);
   $("scrub-label").textContent = `frame ${q.frame + 1}/${q.frames}: ${q.kind === "turntable" ? "view ry" : `light ${q.axis}`} = ${fmt(seqAngle(q.frame), 2)}°`;
   syncKeys(); syncHistory(); drawLatlong(); drawCurves(); showPos();
+}
+
+// ------------------------------------------------------------------ layers
+
+async function addLayer(file) {
+  if (!S || !scene) return;
+  if (S.layers.length >= 4) return say("a job takes at most 4 highlight layers: remove one first", "error");
+  const kind = $("add-layer-kind").value;
+  let promise;
+  if (file) {
+    const fd = new FormData(); fd.append("texture", file, file.name);
+    promise = api(`/ui/api/scenes/${scene.id}/layers`, { method: "POST", body: fd });
+  } else promise = api(`/ui/api/scenes/${scene.id}/layers?stock=${kind}`, { method: "POST" });
+  try {
+    const sc = await promise;
+    const before = new Set(scene.layers.map((l) => l.name));
+    scene = sc;
+    const added = sc.layers.filter((l) => !before.has(l.name));
+    for (const l of added) { loadImage(l.texture); S.layers.push(layerFromScene(l)); }
+    S.layer = S.layers.length - 1; S.selectedKey = null; S.override = null;
+    commit(); syncUI(); refreshCurves(); requestRender();
+    say(`layer ${added.map((l) => l.name).join(", ")} added: pick its pieces by clicking the preview`, "ok");
+  } catch (e) { say(`add layer: ${e.message}`, "error"); }
+}
+
+function removeLayer() {
+  if (!S || S.layers.length < 2) return;
+  const [gone] = S.layers.splice(S.layer, 1);
+  S.layer = Math.min(S.layer, S.layers.length - 1); S.selectedKey = null; S.override = null;
+  commit(); syncUI(); refreshCurves(); requestRender();
+  say(`layer ${gone.name} left out (Undo brings it back)`, "ok");
 }
 
 // ------------------------------------------------------------------ sequence scrub
@@ -606,18 +891,18 @@ function stopPlay() { if (playTimer) { clearInterval(playTimer); playTimer = nul
 
 // ------------------------------------------------------------------ files, jobs
 
-function keyFileOf(l) { return { version: 1, interpolation: l.interpolation, v_range: l.v_range, keys: l.keys }; }
+function keyFileOf(l) {
+  const kf = { version: 1, interpolation: l.interpolation, v_range: l.v_range, keys: l.keys };
+  if (l.shape_by !== "dry") kf.shape_by = l.shape_by;
+  return kf;
+}
 
 async function saveKeys() {
   if (!S) return;
   const l = S.layers[S.layer];
   try {
     const r = await api(`/ui/api/keyfile?name=${encodeURIComponent(l.name)}`, { method: "POST", json: keyFileOf(l), raw: true });
-    const blob = await r.blob();
-    const a = document.createElement("a");
-    a.href = URL.createObjectURL(blob); a.download = `${l.name}.json`;
-    document.body.appendChild(a); a.click(); a.remove();
-    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    download(await r.blob(), `${l.name}.json`);
     say(`saved ${l.name}.json: ${l.keys.length} key(s), ${l.interpolation}, v range [${l.v_range}]`, "ok");
   } catch (e) { say(`save key file: ${e.message}`, "error"); }
 }
@@ -631,22 +916,36 @@ async function openKeys(file) {
     const r = await api("/ui/api/keyfile", { method: "POST", json: data, raw: true });
     const kf = await r.json();
     const l = S.layers[S.layer];
-    l.interpolation = kf.interpolation; l.v_range = kf.v_range; l.keys = kf.keys;
+    l.interpolation = kf.interpolation; l.v_range = kf.v_range; l.keys = kf.keys; l.shape_by = kf.shape_by || "dry";
     S.selectedKey = null; S.override = null;
     commit(); syncUI(); refreshCurves(); requestRender();
     say(`${file.name}: ${kf.keys.length} key(s) loaded into ${l.name} (Undo restores the previous keys)`, "ok");
   } catch (e) { say(`key file ${file.name}: ${e.message}; nothing was changed`, "error"); }
 }
 
+function jobName() { return $("job-name").value.trim() || "editor"; }
+
+async function saveScene() {
+  if (!S || !scene) return;
+  const name = jobName();
+  try {
+    const r = await api(`/ui/api/scenes/${scene.id}/save`, {
+      method: "POST", json: { state: { ...renderPayload(), override: null }, sequence: seqSpec(), name, exr: $("job-exr").checked }, raw: true });
+    download(await r.blob(), `${name}.zip`);
+    say(`saved ${name}.zip: ${name}/job.json with ${S.layers.length} layer(s) and their keys, keys/*.json, assets/; ` +
+      `render it with: tsuya render ${name}/job.json`, "ok");
+  } catch (e) { say(`save scene: ${e.message}`, "error"); }
+}
+
 async function submitJob() {
   if (!S || !scene) return;
-  if (!info.jobs) return say("this service has no job endpoint (/v1/jobs); save the key file instead", "error");
-  const name = $("job-name").value.trim() || "editor";
+  if (!info.jobs) return say("this service has no job endpoint (/v1/jobs); save the scene instead", "error");
+  const name = jobName();
   const st = $("job-status");
   try {
     st.textContent = "storing assets…";
     const { spec, frames } = await api(`/ui/api/scenes/${scene.id}/jobspec`, {
-      method: "POST", json: { state: { ...renderPayload(), override: null }, sequence: seqSpec(), name } });
+      method: "POST", json: { state: { ...renderPayload(), override: null }, sequence: seqSpec(), name, exr: $("job-exr").checked } });
     const job = await api("/v1/jobs", { method: "POST", json: { spec } });
     st.innerHTML = "";
     const a = document.createElement("a"); a.href = `/v1/jobs/${job.id}`; a.target = "_blank"; a.textContent = job.id.slice(0, 8);
@@ -678,23 +977,31 @@ async function pollJob(id) {
 // ------------------------------------------------------------------ start
 
 function setupButtons() {
-  $("load-demo").addEventListener("click", () => newScene(api("/ui/api/scenes/demo", { method: "POST" }), "demo"));
+  $("load-demo").addEventListener("click", () => {
+    const which = $("demo-which").value;
+    newScene(api(`/ui/api/scenes/demo?which=${which}`, { method: "POST" }), "demo");
+  });
   $("upload-form").addEventListener("submit", (e) => {
     e.preventDefault();
     const fd = new FormData();
     for (const f of ["mesh", "texture", "keys", "background"]) { const x = $(`up-${f}`).files[0]; if (x) fd.append(f, x, x.name); }
-    if (!fd.has("mesh") || !fd.has("texture")) return say("files: choose at least a mesh and a highlight texture", "error");
+    if (!fd.has("mesh")) return say("files: choose at least a mesh (a VRM, glTF, OBJ, ...)", "error");
     newScene(api("/ui/api/scenes", { method: "POST", body: fd }), "files");
   });
+  $("preview").addEventListener("click", pickAt);
   $("add-key").addEventListener("click", addKey);
   $("update-key").addEventListener("click", updateKey);
   $("delete-key").addEventListener("click", deleteKey);
   $("clear-keys").addEventListener("click", clearKeys);
-  $("revert-pos").addEventListener("click", () => { if (S && S.override) { S.override = null; commit(); requestRender(); } });
+  $("revert-pos").addEventListener("click", () => { if (S && S.override) { S.override = null; commit(); requestRender(); syncShape(); } });
+  $("add-layer").addEventListener("click", () => { if ($("add-layer-kind").value === "file") $("add-layer-file").click(); else addLayer(null); });
+  $("add-layer-file").addEventListener("change", (e) => { const f = e.target.files[0]; e.target.value = ""; if (f) addLayer(f); });
+  $("remove-layer").addEventListener("click", removeLayer);
   $("undo").addEventListener("click", undo);
   $("redo").addEventListener("click", redo);
   $("save-keys").addEventListener("click", saveKeys);
   $("open-keys").addEventListener("change", (e) => { openKeys(e.target.files[0]); e.target.value = ""; });
+  $("save-scene").addEventListener("click", saveScene);
   $("submit-job").addEventListener("click", submitJob);
   $("token").addEventListener("change", () => { sessionStorage.setItem("tsuya.token", $("token").value.trim()); start(); });
   document.addEventListener("keydown", (e) => {
@@ -711,23 +1018,24 @@ async function start() {
   if (!info.jobs) $("submit-job").title = "this service has no /v1/jobs endpoint";
   let saved = null;
   try { saved = JSON.parse(localStorage.getItem(LS_KEY) || "null"); } catch (_) { saved = null; }
-  if (!saved || !saved.state) { say("Load the demo, or your own mesh and highlight texture, to begin."); syncHistory(); return; }
+  if (!saved || !saved.state) { say("Load a demo, or your own avatar or mesh (a VRM, glTF, ...), to begin."); syncHistory(); return; }
   S = saved.state; undoStack = saved.undo || []; redoStack = saved.redo || [];
   committed = JSON.stringify(S);
   try {
     await openScene(S.sceneId);
+    S = normalize(S, scene);
     say("work in progress restored", "ok");
   } catch (e) {
     if (e.status === 401) { say("this service needs a token: enter it above", "error"); return; }
     if (S.sceneKind === "demo") {
       try {
         const sc = await api("/ui/api/scenes/demo", { method: "POST" });
-        useScene(sc); S.sceneId = sc.id; commit();
+        useScene(sc); S.sceneId = sc.id; S = normalize(S, sc); commit();
         say("the demo scene was made again; your keys are kept", "ok");
       } catch (e2) { say(`demo: ${e2.message}`, "error"); return; }
     } else {
       say(`the scene's files are no longer on the server (${e.message}). Your keys are kept: save the key file, or load the files again.`, "error");
-      syncUI(); return;
+      return;
     }
   }
   syncUI(); refreshCurves(); requestRender();
@@ -738,7 +1046,7 @@ window.tsuya = {
   get state() { return S; },
   get scene() { return scene; },
   get frame() { return frame; },
-  idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag,
+  idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag && !picking,
   settled: () => !!scene && !inflight && doneSeq === wantSeq,
   payload: () => renderPayload(),
   previewBase64: async () => {
