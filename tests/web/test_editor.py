@@ -6,135 +6,28 @@ scrub a light sweep, save the key file, submit a job. Checked: the saved key fil
 (spec.KeyFile), that the preview changed where the highlight is (pixels, against the
 batch renderer's highlight AOV), and that the batch renderer (runner.render_job) given
 the saved keys renders the editor's preview for the same angles.
-
-Set TSUYA_UPDATE_DOCS=1 to write the editor's screenshot to docs/key_editor.png.
 """
 
 from __future__ import annotations
 
-import base64
-import io
 import json
-import os
-import shutil
-import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-from PIL import Image
 
-from tests.support.paths import ROOT
-from tsuya.spec import KeyFile, parse_spec
-
-# Identical pipeline (same spec, same build, same shader variant, same GL): the batch
-# frame equals the editor's preview. The tolerance only allows for a 1-level rounding
-# difference in a handful of pixels, should the driver ever reorder a computation.
-BATCH_TOL_MAX = 1  # 8-bit levels
-BATCH_TOL_FRACTION = 1e-3  # of pixels allowed to differ at all
-
-
-def idle(page, timeout=30_000):
-    page.wait_for_function("window.tsuya.idle() && window.tsuya.frame !== null", timeout=timeout)
-
-
-def preview(page) -> np.ndarray:
-    b64 = page.evaluate("window.tsuya.previewBase64()")
-    return np.asarray(Image.open(io.BytesIO(base64.b64decode(b64))).convert("RGBA"))
-
-
-def set_number(page, sel: str, value):
-    page.fill(sel, str(value))
-    page.press(sel, "Tab")
-    idle(page)
-
-
-def canvas_xy(page, u, v):
-    box = page.locator("#latlong").bounding_box()
-    p = page.evaluate(f"window.tsuya.latlongPoint({u}, {v})")
-    return box["x"] + p["x"] * box["width"], box["y"] + p["y"] * box["height"]
-
-
-def drag(page, a, b, steps=16, path=None) -> list[tuple[float, float]]:
-    """Drag on the lat-long panel from (u, v) a to b (or along `path`), one render per
-    step; returns per step (server render + PNG ms, round trip ms: pointer move -> the
-    new preview shown on the page, as the test sees it)."""
-    pts = path or [
-        (a[0] + (b[0] - a[0]) * k / steps, a[1] + (b[1] - a[1]) * k / steps)
-        for k in range(1, steps + 1)
-    ]
-    page.mouse.move(*canvas_xy(page, *a))
-    page.mouse.down()
-    times = []
-    for p in pts:
-        t0 = time.perf_counter()
-        page.mouse.move(*canvas_xy(page, *p))
-        page.wait_for_function("window.tsuya.settled()")
-        times.append(
-            (page.evaluate("window.tsuya.frame.total_ms"), (time.perf_counter() - t0) * 1e3)
-        )
-    page.mouse.up()
-    idle(page)
-    return times
-
-
-def state(page) -> dict:
-    return page.evaluate("JSON.parse(JSON.stringify(window.tsuya.state))")
-
-
-class Batch:
-    """The batch path: a job folder with the scene's files, runner.render_job."""
-
-    def __init__(self, service, scene: dict, tmp: Path):
-        from tsuya.runner import Renderer
-
-        self.src = service.storage / "ui" / "scenes" / scene["id"]
-        self.scene, self.tmp = scene, tmp
-        self.renderer = Renderer()
-        self.n = 0
-
-    def render(self, payload: dict, *, sequence=None, frame=0, keys: Path | None = None, aovs=()):
-        from tsuya.io.images import read_pixels_raw
-        from tsuya.runner import render_job
-        from tsuya.web.editor import scene_spec
-        from tsuya.web.routes import EditorState
-
-        self.n += 1
-        d = self.tmp / f"job{self.n}"
-        d.mkdir()
-        for f in self.src.iterdir():
-            if f.is_file() and not f.name.startswith("."):
-                shutil.copyfile(f, d / f.name)
-        st = EditorState.model_validate(payload).as_state()
-        ov = st.pop("override", None)
-        if ov is not None:  # an explicit dragged position is the layer's fixed position, no keys
-            st["layers"][ov["layer"]].update(position=[ov["u"] % 1.0, ov["v"]], keys=[])
-        outputs = {"name": "b", "png": {"bits": 8}, "exr": {"aovs": list(aovs)} if aovs else None}
-        spec = scene_spec(self.scene, st, sequence=sequence, outputs=outputs)
-        if keys is not None:
-            shutil.copyfile(keys, d / "keys.json")
-            spec["highlights"][0]["keys"] = "keys.json"
-        job = parse_spec(spec, d)
-        m = render_job(job, frames=[frame], out_dir=d / "out", renderer=self.renderer)
-        rec = m["frames"][0]
-        png = np.asarray(Image.open(d / "out" / rec["files"]["png"]).convert("RGBA"))
-        hl = None
-        if aovs:
-            px, info = read_pixels_raw(d / "out" / rec["files"]["exr"])
-            hl = px[..., info["channels"].index("highlight.A")]
-        return png, hl, rec
-
-    def close(self):
-        self.renderer.release()
-
-
-def dilate(m: np.ndarray, r: int) -> np.ndarray:
-    out = m.copy()
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            out |= np.roll(np.roll(m, dy, 0), dx, 1)
-    return out
+from tests.web.support import (
+    BATCH_TOL_FRACTION,
+    BATCH_TOL_MAX,
+    Batch,
+    dilate,
+    drag,
+    idle,
+    preview,
+    set_number,
+    state,
+)
+from tsuya.spec import KeyFile
 
 
 def test_editor_walkthrough(page, service, tmp_path):
@@ -341,14 +234,6 @@ def test_editor_walkthrough(page, service, tmp_path):
     # pathology is caught: a drag that rebuilt the scene per step would cost seconds.
     assert report["server_render_png_ms"]["p50"] <= 1000, report
 
-    # ------------------------------------------------ the screenshot for the README
-    page.set_viewport_size({"width": 1480, "height": 820})
-    page.fill("#scrub", "4")
-    idle(page)
-    shot = tmp_path / "key_editor.png"
-    page.screenshot(path=str(shot))
-    if os.environ.get("TSUYA_UPDATE_DOCS"):
-        shutil.copyfile(shot, ROOT / "docs" / "key_editor.png")
     assert not page.errors, page.errors
 
 

@@ -294,12 +294,14 @@ function shapeChannels() {
 
 function rel() { return { drx: wrap(S.light.rx - S.view.rx), dry: wrap(S.light.ry - S.view.ry) }; }
 
-// Why a drag moves u only: Shift is held, or another key sits at this Δrx (every key of a
-// turntable does), where a different v would be refused as a conflict.
+// Why a drag moves u only: Shift is held, or a key sits at this Δrx (every key of a
+// turntable does), where a different v would be refused as a conflict; not the key at
+// exactly these angles, which Add key or Update would change rather than add to.
 function uOnlyReason(shift) {
   if (shift) return "Shift held";
   const l = S.layers[S.layer], r = rel();
-  const i = l.keys.findIndex((k, j) => j !== S.selectedKey && Math.abs(wrap(wrap(k.light.rx - k.view.rx) - r.drx)) <= ANGLE_EPS);
+  const here = (k) => k.view.rx === S.view.rx && k.view.ry === S.view.ry && k.light.rx === S.light.rx && k.light.ry === S.light.ry;
+  const i = l.keys.findIndex((k) => !here(k) && Math.abs(wrap(wrap(k.light.rx - k.view.rx) - r.drx)) <= ANGLE_EPS);
   return i >= 0 ? `key ${i + 1} is at this Δrx ${fmt(r.drx, 1)}°, so v stays` : null;
 }
 
