@@ -73,7 +73,8 @@ class Editor:
         """The saved scene (package.py): a zip with the job, key files and assets."""
         from . import package
 
-        return package.build(self.scene_dir(sc["id"]), sc, state, sequence, name, exr)
+        folder = self.scene_dir(sc["id"])
+        return self._named(sc, state, lambda: package.build(folder, sc, state, sequence, name, exr))
 
     # ------------------------------------------------------------ rendering
     def _gl(self, fn, *args):

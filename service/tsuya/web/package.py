@@ -5,8 +5,9 @@
     NAME/assets/...          the mesh (under its uploaded name) and the layers' images
 
 The job is written by `jobspec.scene_spec` (the code every preview runs through) and
-checked before it is handed out: unpacked into a temporary folder and read back by
-`spec.load_job` and `spec.load_keys`, exactly as the CLI will read it.
+checked before it is handed out: unpacked into a temporary folder, read back by
+`spec.load_job` and `spec.load_keys` and resolved by `scene.build_scene` (masks, proxy
+fits, textures), exactly as the CLI will read it; only the GPU upload is left.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def asset_names(scene: dict) -> dict[str, str]:
 def build(folder: Path, scene: dict, state: dict, sequence: dict, name: str, exr: bool) -> bytes:
     """The zip of the page's state on `scene` (files in `folder`). Raises the spec's own
     errors (field and reason) when the job or a key file would not load."""
+    from ..scene import build_scene
     from ..spec import load_job, load_keys
 
     state = {**state, "override": None}
@@ -69,7 +71,7 @@ def build(folder: Path, scene: dict, state: dict, sequence: dict, name: str, exr
                 (root / dst).hardlink_to(folder / src)
             except OSError:
                 shutil.copyfile(folder / src, root / dst)
-        load_job(root / "job.json")  # as `tsuya render` reads it
+        build_scene(load_job(root / "job.json"))  # as `tsuya render` reads and builds it
         for layer in keyfiles:
             load_keys(root / "keys" / f"{layer}.json", f"keys/{layer}.json")
         buf = Path(tmp) / "scene.zip"
