@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+from . import editor_live
+
 COLUMNS = [
     "group",
     "scene",
@@ -346,6 +348,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
             f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).",
             "",
         ]
+    L += editor_live.markdown(rows)
     sweep = _group(rows, "sweep")
     if sweep:
         front = pareto(sweep)

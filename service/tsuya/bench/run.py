@@ -21,7 +21,7 @@ import numpy as np
 
 from ..cubesize import MODEL_FILE, SIZES, CubeModel
 from ..spec import parse_spec
-from . import measure, peers, scenes
+from . import editor_live, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -439,6 +439,7 @@ def run(
         b.sweep()
         b.peers()
         b.preview()
+        editor_live.measure(b)
         model = verify = None
         if fit:
             model = b.fit_model()
