@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from . import character
+from . import character, editor_live
 
 COLUMNS = [
     "group",
@@ -350,6 +350,7 @@ def markdown(result: dict, name: str, has_plot: bool) -> str:
             f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).",
             "",
         ]
+    L += editor_live.markdown(rows)
     sweep = _group(rows, "sweep")
     if sweep:
         front = pareto(sweep)

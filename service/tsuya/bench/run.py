@@ -21,7 +21,7 @@ import numpy as np
 
 from ..cubesize import MODEL_FILE, SIZES, CubeModel
 from ..spec import parse_spec
-from . import character, measure, peers, scenes
+from . import character, editor_live, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -445,6 +445,7 @@ def run(
         b.peers()
         character.run(b)
         b.preview()
+        editor_live.measure(b)
         b.rows += compare_speed.rows(b.work, quick, log)
         model = verify = None
         if fit:
