@@ -10,6 +10,11 @@ uniform sampler2D u_hl;
 uniform sampler2D u_bg;
 uniform vec4 u_rect;
 uniform float u_bg_scale;
+#ifdef FOOTPRINT_SHAPE
+uniform vec4 u_shape;      // the keys' rotation (cos, sin) and opacity (latlong.glsl)
+#else
+const vec4 u_shape = vec4(1.0, 0.0, 1.0, 0.0);
+#endif
 
 out vec4 o_color;
 
@@ -34,10 +39,10 @@ void main() {
 #if FACE_PASS == 0
     // most texels: one box (no loop: llvmpipe pays for a loop's bookkeeping even once)
     mat2 J = latlong_jacobian(d, dx, dy);
-    o_color = env_box(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d), J[0], J[1]);
+    o_color = env_box(u_hl, u_bg, u_rect, u_shape, u_bg_scale, to_latlong(d), J[0], J[1]);
 #elif FACE_PASS == 1
     // where a texel is longer than CUBE_TAP_TEXELS of the highlight or the background
-    o_color = env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(d),
+    o_color = env_eval(u_hl, u_bg, u_rect, u_shape, u_bg_scale, to_latlong(d),
                        latlong_jacobian(d, dx, dy), CUBE_TAP_TEXELS);
 #else
     // at a pole u' turns a whole circle within the texel: a footprint linear in (u', v')
@@ -46,7 +51,7 @@ void main() {
     for (int j = 0; j < 4; ++j)
         for (int i = 0; i < 4; ++i) {
             vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
-            acc += env_eval(u_hl, u_bg, u_rect, u_bg_scale, to_latlong(di),
+            acc += env_eval(u_hl, u_bg, u_rect, u_shape, u_bg_scale, to_latlong(di),
                             latlong_jacobian(di, 0.25 * dx, 0.25 * dy), CUBE_TAP_TEXELS);
         }
     o_color = acc / 16.0;

@@ -46,12 +46,32 @@ float inside(float x, vec2 w, float lo, float hi) {
     return cdf2(hi - x, w) - cdf2(lo - x, w);
 }
 
+// (s, t) offset of a (u', v') offset d in H's frame (d / (w, h) unshaped). With
+// FOOTPRINT_SHAPE the keys' rotation turns the footprint in the plane where u' and v'
+// degrees are equal (method/latlong.py Environment.highlight_coords); shape is (cos, sin)
+// of that rotation and the keys' opacity, vec4(1, 0, 1, 0) where nothing is keyed.
+vec2 to_st(vec2 d, vec4 rect, vec4 shape) {
+#ifdef FOOTPRINT_SHAPE
+    mat2 turn = mat2(shape.x, shape.y, -shape.y, shape.x);  // [[c, -s], [s, c]]
+    return turn * vec2(2.0 * d.x, d.y) / vec2(2.0 * rect.z, rect.w);
+#else
+    return d / rect.zw;
+#endif
+}
+
 // H's coverage of the box footprint (edges gx, gy in u', v') centred at uv: H's footprint
 // is [-w/2, w/2] in u' - u (periodic) and [0, 1] in t. Returns (coverage, s, t).
-vec3 rect_cover(vec4 rect, vec2 uv, vec2 gx, vec2 gy) {
+vec3 rect_cover(vec4 rect, vec4 shape, vec2 uv, vec2 gx, vec2 gy) {
     float du = uv.x - rect.x;
     du -= round(du);
-    vec2 st = vec2(du / rect.z + 0.5, (uv.y - rect.y) / rect.w + 0.5);
+    vec2 st = to_st(vec2(du, uv.y - rect.y), rect, shape) + 0.5;
+#ifdef FOOTPRINT_SHAPE
+    // a turned footprint: the box's edges in (s, t), H inside [0, 1]^2, times the opacity
+    vec2 sx = abs(to_st(gx, rect, shape));
+    vec2 sy = abs(to_st(gy, rect, shape));
+    float cover = inside(st.x, vec2(sx.x, sy.x), 0.0, 1.0)
+        * inside(st.y, vec2(sx.y, sy.y), 0.0, 1.0) * shape.z;
+#else
     // a footprint a whole turn wide covers the fraction w of it
     vec2 wu = min(abs(vec2(gx.x, gy.x)), vec2(0.5));
     float hw = 0.5 * rect.z;
@@ -59,15 +79,17 @@ vec3 rect_cover(vec4 rect, vec2 uv, vec2 gx, vec2 gy) {
         + inside(du, wu, -1.0 - hw, -1.0 + hw);
     float cover = rect.z >= 1.0 ? 1.0 : min(cu, 1.0);
     cover *= inside(st.y, abs(vec2(gx.y, gy.y)) / rect.w, 0.0, 1.0);
+#endif
     return vec3(cover, st);
 }
 
 // One box footprint (edges gx, gy in u', v') of Env centred at uv: H's coverage of the box
 // times H filtered over the box, over B.
-vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec2 gx, vec2 gy) {
-    vec3 c = rect_cover(rect, uv, gx, gy);
-    vec2 hx = gx / rect.zw;
-    vec2 hy = gy / rect.zw;
+vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, vec4 shape, float bg_scale, vec2 uv,
+             vec2 gx, vec2 gy) {
+    vec3 c = rect_cover(rect, shape, uv, gx, gy);
+    vec2 hx = to_st(gx, rect, shape);
+    vec2 hy = to_st(gy, rect, shape);
     vec4 h = c.x * textureGrad(hl, vec2(c.y, 1.0 - c.z), vec2(hx.x, -hx.y), vec2(hy.x, -hy.y));
     vec4 b = textureGrad(bg, vec2(uv.x, 1.0 - uv.y), vec2(gx.x, -gx.y), vec2(gy.x, -gy.y));
     return h + (1.0 - h.a) * (b * bg_scale);
@@ -83,15 +105,19 @@ vec4 env_box(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, vec
 // footprint's own edges, so a sheared footprint is split as it lies. A background image
 // is split by its texels as well (its poles are the same problem); where H cannot be in
 // the footprint, only the background's texels count.
-vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, mat2 J, float tap) {
-    vec2 texels = vec2(textureSize(hl, 0)) / rect.zw;  // H's texels per unit of u', v'
+vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, vec4 shape, float bg_scale, vec2 uv,
+              mat2 J, float tap) {
+    vec2 size = vec2(textureSize(hl, 0));
     vec2 reach = abs(J[0]) + abs(J[1]);  // the footprint's extent in u', v'
+    // H's half extent in u', v' (of its bounding box where the keys turn it)
+    vec2 half_rect = vec2(0.5 * (abs(shape.x) * rect.z + abs(shape.y) * 0.5 * rect.w),
+                          abs(shape.y) * rect.z + abs(shape.x) * 0.5 * rect.w);
     float du = uv.x - rect.x;
     du -= round(du);
-    bool near = (rect.z >= 1.0 || abs(du) <= 0.5 * rect.z + reach.x)
-        && abs(uv.y - rect.y) <= 0.5 * rect.w + reach.y;
-    float nx = near ? ceil(length(J[0] * texels) / tap) : 1.0;
-    float ny = near ? ceil(length(J[1] * texels) / tap) : 1.0;
+    bool near = (rect.z >= 1.0 || abs(du) <= half_rect.x + reach.x)
+        && abs(uv.y - rect.y) <= half_rect.y + reach.y;
+    float nx = near ? ceil(length(to_st(J[0], rect, shape) * size) / tap) : 1.0;
+    float ny = near ? ceil(length(to_st(J[1], rect, shape) * size) / tap) : 1.0;
     vec2 bg_texels = vec2(textureSize(bg, 0));
     bool bg_image = bg_scale > 0.0 && bg_texels.x * bg_texels.y > 1.0;
     nx = bg_image ? max(nx, ceil(length(J[0] * bg_texels) / tap)) : nx;
@@ -107,6 +133,6 @@ vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, float bg_scale, vec2 uv, ma
     vec4 acc = vec4(0.0);
     for (float j = 0.5 - 0.5 * ny; j < 0.5 * ny; j += 1.0)
         for (float i = 0.5 - 0.5 * nx; i < 0.5 * nx; i += 1.0)
-            acc += env_box(hl, bg, rect, bg_scale, uv + ex * i + ey * j, ex, ey);
+            acc += env_box(hl, bg, rect, shape, bg_scale, uv + ex * i + ey * j, ex, ey);
     return acc / (nx * ny);
 }

@@ -1,15 +1,21 @@
 // The frame pass: cel diffuse + highlight layers, per METHOD.md "Shading, per fragment".
 // Defines (set by service/tsuya/gl/shade.py): NUM_LAYERS, NUM_PSEUDO, NUM_TARGETS,
-// ENV_CUBE | ENV_DIRECT, PERSPECTIVE, BASE_TEXTURE | BASE_VERTEX, MASK_FACES,
-// MASK_TEXTURE, the per-layer constant arrays LAYER_*, and the target index of each
-// AOV asked for (TARGET_DIFFUSE, TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and
-// TARGET_PNG when the PNG is encoded in this pass (no anti-aliasing).
+// ENV_CUBE | ENV_DIRECT, PERSPECTIVE, MASK_FACES, MASK_TEXTURE, the material defines of
+// cel.glsl (MAT_TEXTURE, BASE_VERTEX, CEL_LINEAR, SHADE_TEXTURE), ALPHA_MASK (some
+// material cuts at u_cutoff), ALPHA_BLEND (some material blends: u_blend), the per-layer
+// constant arrays LAYER_*, and the target index of each AOV asked for (TARGET_DIFFUSE,
+// TARGET_HIGHLIGHT, TARGET_N, TARGET_NB, TARGET_Z), and TARGET_PNG when the PNG is encoded
+// in this pass (no anti-aliasing, no blending).
+// Proxies, footprint shape and lookup AOVs (each absent unless a job uses it):
+// PROXY_CAPSULE with LAYER_CAPSULE (bool array), FOOTPRINT_SHAPE, LOOKUP_AOVS with
+// TARGET_LOOKUP_k / LOOKUP_k (k < 3: a target and the vec4 of lk[] components it holds).
 #include "latlong.glsl"
 #include "color.glsl"
+#include "cel.glsl"
 
 in vec3 v_pos;
 in vec3 v_normal;
-#if defined(BASE_TEXTURE) || defined(MASK_TEXTURE)
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
 in vec2 v_uv;
 #endif
 #ifdef BASE_VERTEX
@@ -22,13 +28,11 @@ in vec3 v_po[NUM_PSEUDO];
 uniform mat3 u_view_rot;     // world -> view
 uniform mat3 u_cam_rot;      // view -> world
 uniform vec3 u_light;        // L in view space
-uniform float u_threshold;
-uniform float u_softness;
-uniform vec3 u_lit;
-uniform vec3 u_shade;
-uniform vec3 u_base_color;
-#ifdef BASE_TEXTURE
-uniform sampler2D u_base_tex;
+#ifdef ALPHA_MASK
+uniform float u_cutoff;      // this draw's material: cut where alpha < u_cutoff (-1: never)
+#endif
+#ifdef ALPHA_BLEND
+uniform bool u_blend;        // this draw's material blends with its alpha
 #endif
 
 #if NUM_LAYERS > 0
@@ -51,6 +55,29 @@ uniform uint u_mask_bits;   // bit i: the faces of this draw carry layer i
 #ifdef MASK_TEXTURE
 uniform sampler2D u_mask_tex[NUM_LAYERS];
 #endif
+// ---- proxies and footprint shape (method/proxies.py, method/latlong.py)
+#ifdef PROXY_CAPSULE
+const bool LAYER_IS_CAPSULE[NUM_LAYERS] = LAYER_CAPSULE;
+uniform vec4 u_capsule[NUM_LAYERS];  // unit segment axis, segment length (v_po units)
+#endif
+#if defined(FOOTPRINT_SHAPE) && defined(ENV_DIRECT)
+uniform vec4 u_shape[NUM_LAYERS];    // the keys' rotation (cos, sin) and opacity
+#define LAYER_SHAPE(i) u_shape[i]
+#else
+#define LAYER_SHAPE(i) vec4(1.0, 0.0, 1.0, 0.0)
+#endif
+
+// The layer's mask: its face bit (per draw) times its mask texture.
+float layer_mask(int i) {
+    float m = 1.0;
+#ifdef MASK_FACES
+    m *= float((u_mask_bits >> uint(i)) & 1u);
+#endif
+#ifdef MASK_TEXTURE
+    m *= texture(u_mask_tex[i], v_uv).r;
+#endif
+    return m;
+}
 #endif
 
 // PSEUDO_MIN (|p - O| / r below this has no direction) and BLEND_MIN (|gamma N* +
@@ -75,22 +102,24 @@ void main() {
     // Two-sided: a normal pointing away from its visible face is flipped.
     if (dot(N, ng) < 0.0) N = -N;
 
-    // Cel diffuse.
-    float t = dot(N, u_light);
-    float s = u_softness > 0.0
-        ? smoothstep(u_threshold - 0.5 * u_softness, u_threshold + 0.5 * u_softness, t)
-        : float(t > u_threshold);
-#ifdef BASE_TEXTURE
-    vec3 base = texture(u_base_tex, v_uv).rgb * u_base_color;
-#elif defined(BASE_VERTEX)
-    vec3 base = v_color.rgb * u_base_color;
+    // Base colour, alpha and cel diffuse of this draw's material (cel.glsl).
+#if defined(MAT_TEXTURE) || defined(MASK_TEXTURE)
+    vec2 uv = v_uv;
 #else
-    vec3 base = u_base_color;
+    vec2 uv = vec2(0.0);
 #endif
-    vec4 diffuse = vec4(mix(u_shade, u_lit, s) * base, 1.0);
+#ifdef BASE_VERTEX
+    vec4 base = material_base(uv, v_color);
+#else
+    vec4 base = material_base(uv, vec4(1.0));
+#endif
+    vec4 diffuse = vec4(cel_diffuse(dot(N, u_light), base.rgb, uv), 1.0);
 
     vec4 hl = vec4(0.0);
     vec3 nb0 = N;
+#ifdef LOOKUP_AOVS
+    vec3 lk[NUM_LAYERS];  // per layer: (u', v') of R, mask
+#endif
 #if NUM_LAYERS > 0
     for (int i = 0; i < NUM_LAYERS; ++i) {
         vec3 Nb = N;
@@ -98,6 +127,11 @@ void main() {
 #if NUM_PSEUDO > 0
         if (slot >= 0) {
             vec3 po = v_po[slot];
+#ifdef PROXY_CAPSULE
+            // Capsule: v_po is p - a; less the closest point of the segment, per fragment.
+            if (LAYER_IS_CAPSULE[i])
+                po -= clamp(dot(po, u_capsule[i].xyz), 0.0, u_capsule[i].w) * u_capsule[i].xyz;
+#endif
             float l2 = dot(po, po);
             if (l2 > PSEUDO_MIN * PSEUDO_MIN) {
                 vec3 ns = u_view_rot * (po * inversesqrt(l2));
@@ -110,12 +144,10 @@ void main() {
         if (i == 0) nb0 = Nb;
         vec3 R = LAYER_IS_REFLECT[i] ? reflect(I, Nb) : Nb;
         if (LAYER_IS_WORLD[i]) R = u_cam_rot * R;
-        float m = u_intensity[i];
-#ifdef MASK_FACES
-        m *= float((u_mask_bits >> uint(i)) & 1u);
-#endif
-#ifdef MASK_TEXTURE
-        m *= texture(u_mask_tex[i], v_uv).r;
+        float mask = layer_mask(i);
+        float m = u_intensity[i] * mask;
+#ifdef LOOKUP_AOVS
+        lk[i] = vec3(to_latlong(R), mask);
 #endif
         // Derivatives are taken here, in uniform control flow, so the lookup can be
         // skipped where the mask is zero (for face masks the branch is uniform per draw).
@@ -128,16 +160,33 @@ void main() {
         // the pixel's footprint in (u', v') from dR in closed form (exact at seam and poles)
         mat2 J = latlong_jacobian(R, dRx, dRy);
         if (m > 0.0)
-            h = env_eval(u_hl[i], u_bg[i], u_rect[i], u_bg_scale[i], to_latlong(R), J, TAP_TEXELS);
+            h = env_eval(u_hl[i], u_bg[i], u_rect[i], LAYER_SHAPE(i), u_bg_scale[i],
+                         to_latlong(R), J, TAP_TEXELS);
 #endif
         h *= m;
         h.a = min(h.a, 1.0);
         hl = premul_over(h, hl);
     }
 #endif
+#ifdef ALPHA_MASK
+    // After every derivative above (they need the whole quad): glTF MASK.
+    if (base.a < u_cutoff) discard;
+#endif
+    vec4 beauty = premul_over(hl, diffuse);
+#ifdef ALPHA_BLEND
+    // glTF BLEND: the surface, its highlight over its diffuse, goes over what is behind
+    // with the base alpha (premultiplied; the blend state is ONE, ONE_MINUS_SRC_ALPHA).
+    // Data targets get 0, which that blend leaves as they were.
+    float a = u_blend ? clamp(base.a, 0.0, 1.0) : 1.0;
+    beauty *= a;
+    diffuse *= a;
+    hl *= a;
+    float data = u_blend ? 0.0 : 1.0;
+#else
+    const float data = 1.0;
+#endif
     // Half-float targets hold at most HALF_MAX: clamp, so no Inf reaches an EXR.
     const vec4 HMAX = vec4(HALF_MAX);
-    vec4 beauty = premul_over(hl, diffuse);
     o_target[0] = clamp(beauty, -HMAX, HMAX);
 #ifdef TARGET_DIFFUSE
     o_target[TARGET_DIFFUSE] = clamp(diffuse, -HMAX, HMAX);
@@ -146,13 +195,22 @@ void main() {
     o_target[TARGET_HIGHLIGHT] = clamp(hl, -HMAX, HMAX);
 #endif
 #ifdef TARGET_N
-    o_target[TARGET_N] = vec4(N, 1.0);
+    o_target[TARGET_N] = vec4(N, 1.0) * data;
 #endif
 #ifdef TARGET_NB
-    o_target[TARGET_NB] = vec4(nb0, 1.0);
+    o_target[TARGET_NB] = vec4(nb0, 1.0) * data;
 #endif
 #ifdef TARGET_Z
-    o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0);
+    o_target[TARGET_Z] = vec4(-p.z, 0.0, 0.0, 1.0) * data;
+#endif
+#ifdef TARGET_LOOKUP_0
+    o_target[TARGET_LOOKUP_0] = LOOKUP_0 * data;
+#endif
+#ifdef TARGET_LOOKUP_1
+    o_target[TARGET_LOOKUP_1] = LOOKUP_1 * data;
+#endif
+#ifdef TARGET_LOOKUP_2
+    o_target[TARGET_LOOKUP_2] = LOOKUP_2 * data;
 #endif
 #ifdef TARGET_PNG
     // Without anti-aliasing a covered pixel has alpha 1, so premultiplied is straight:

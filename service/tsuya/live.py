@@ -1,7 +1,8 @@
 """Single frames on a warm context, fast: the service's previews and the key editor.
 
-A `LiveRenderer` keeps the `FrameRenderer`s it built (mesh uploaded, textures, program,
-targets) in a small LRU keyed by what `runner.build` depends on, so a frame of a scene it
+A `LiveRenderer` keeps the `FrameRenderer`s it built from each job's resolved scene
+(tsuya.scene: mesh uploaded, textures, program, targets) in a small LRU keyed by what
+`runner.build` depends on, so a frame of a scene it
 has seen costs one draw and one readback: camera, light, keys and highlight positions are
 per-frame parameters. Frames go through the same `FrameRenderer.render` as the batch
 runner, so a preview is the batch output. Call it from the one thread that owns the context.
@@ -13,28 +14,46 @@ import io
 import json
 import time
 from collections import OrderedDict
+from dataclasses import replace
 
 import numpy as np
 
 from . import runner
-from .io.meshes import load_mesh
 from .method.angles import direction, relative
+from .scene import load_job_mesh
 from .sequence import FrameAngles
 from .spec import Job
 
+# per-frame camera parameters (`runner.make_camera`): not part of the build
+_PER_FRAME_CAMERA = (
+    "rx",
+    "ry",
+    "vector",
+    "distance",
+    "target",
+    "fov",
+    "ortho_height",
+    "fit_margin",
+)
+
 
 def build_key(job: Job) -> str:
-    """What `runner.build` depends on: the job less its angles, keys, positions, sequence and
-    name, plus the folder its relative paths resolve against."""
+    """What `runner.build` depends on: the job less its angles, camera placement, keys,
+    positions, sequence and name, plus the folder its relative paths resolve against and
+    what the keys decide in the build (a rotated or faded footprint's shader variant; the
+    smallest footprint, for an automatic cube face size)."""
     s = job.spec.model_dump(mode="json")
-    for k in ("camera", "light"):
-        s[k] = {kk: vv for kk, vv in s[k].items() if kk not in ("rx", "ry", "vector")}
+    s["camera"] = {k: v for k, v in s["camera"].items() if k not in _PER_FRAME_CAMERA}
+    s["light"] = {k: v for k, v in s["light"].items() if k not in ("rx", "ry", "vector")}
     for k in ("sequence", "name", "outputs"):
         s.pop(k, None)
     s["png_bits"] = job.spec.outputs.png.bits if job.spec.outputs.png else None
     for h in s["highlights"]:
         h.pop("keys", None)
         h.pop("position", None)
+    s["shaped"] = [p.turns for p in job.paths]
+    if job.spec.env.face_size == "auto":
+        s["min_scale"] = [p.min_scale() for p in job.paths]
     return json.dumps([str(job.base), s], sort_keys=True)
 
 
@@ -62,15 +81,10 @@ class LiveRenderer:
         if b is not None:
             self._built.move_to_end(key)
             return b, False
-        mkey = (str(job.mesh_path), job.spec.mesh.normals)
+        mkey = (str(job.mesh_path), job.spec.mesh.normals, job.spec.mesh.turn)
         mesh = self._meshes.get(mkey)
         if mesh is None:
-            mesh = load_mesh(
-                job.mesh_path,
-                field="mesh.path",
-                normals=job.spec.mesh.normals,
-                max_triangles=self.max_triangles,
-            )
+            mesh = load_job_mesh(job, max_triangles=self.max_triangles)
             self._meshes[mkey] = mesh
         self._meshes.move_to_end(mkey)
         while len(self._meshes) > self.max_scenes:
@@ -94,15 +108,26 @@ class LiveRenderer:
         b, rebuilt = self._get(job)
         t1 = time.perf_counter()
         drx, dry = relative(f.view, f.light)
-        keyed = [p.at(drx, dry) for p in job.paths]
-        if positions is not None:
-            keyed = [k if o is None else o for k, o in zip(keyed, positions)]
+        keyed = [p.placement(drx, dry) for p in job.paths]
+        if positions is not None:  # an override moves the highlight; the keyed shape stays
+            keyed = [
+                k if o is None else replace(k, u=float(o[0]), v=float(o[1]))
+                for k, o in zip(keyed, positions)
+            ]
         camera = runner.make_camera(job, f, b.fitted)
         tm = b.fr.render(camera, direction(*f.light), keyed, b.arrays)
         png = b.arrays.png.copy()
         return png, {
-            "positions": [[float(u), float(v)] for u, v in keyed],
+            "positions": [[float(k.u), float(k.v)] for k in keyed],
+            "shapes": [
+                {"scale": list(k.scale), "rotation": k.rotation, "opacity": k.opacity}
+                for k in keyed
+            ],
             "relative": [drx, dry],
+            "camera": {
+                "distance": round(float(camera.distance), 6),
+                "target": np.round(camera.target, 6).tolist(),
+            },
             "rebuilt": rebuilt,
             "build_ms": round((t1 - t0) * 1e3, 2),
             "env_ms": round(tm.env_ms, 2),
@@ -111,6 +136,14 @@ class LiveRenderer:
             "cube_rebuilds": tm.cube_rebuilds,
             "face_size": b.fr.cubes.size if b.fr.cubes is not None else None,
         }
+
+    def piece_at(self, job: Job, f: FrameAngles, x: float, y: float) -> int:
+        """The piece id (io/pieces.py; -1: none) the job's frame shows at pixel (x, y)
+        (x right, y down from the top-left; pixel centres at +0.5), for click-to-pick.
+        A ray cast on the job's resolved scene (`Scene.piece_at`): no draw."""
+        b, _ = self._get(job)
+        camera = runner.make_camera(job, f, b.fitted)
+        return int(b.fr.scene.piece_at(camera, np.array([x]), np.array([y]))[0])
 
     def release(self):
         """Release every built renderer (not the context)."""

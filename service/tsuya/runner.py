@@ -19,22 +19,24 @@ import numpy as np
 
 from . import __version__
 from .constants import NEAR_MIN_REL
-from .errors import SpecError
+from .framing import Fit
+from .framing import fit as frame_fit
 from .gl import textures
-from .gl.context import create_context, fingerprint, renderer_info
+from .gl.context import create_context, fingerprint, make_current, renderer_info
 from .gl.envmap import LayerEnv
 from .gl.programs import Programs
-from .gl.shade import DATA_AOVS, FrameArrays, FrameRenderer, GpuLayer, Targets
+from .gl.shade import FrameArrays, FrameRenderer, GpuLayer, Targets, is_data
 from .io import manifest as manifest_io
-from .io.images import read_image, write_exr, write_png
-from .io.meshes import MeshData, load_mesh
+from .io.images import write_exr, write_png
+from .io.meshes import MeshData
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
 from .quality import choose as quality_choose
 from .quality import scene as quality_scene
+from .scene import Scene, build_scene
 from .sequence import FrameAngles
 from .sequence import frames as job_frames
-from .spec import FaceMask, Job, TextureMask
+from .spec import Job
 
 CHANNELS = {
     "beauty": ["R", "G", "B", "A"],
@@ -60,31 +62,24 @@ class Renderer:
         self.ctx.release()
 
 
-@dataclass
-class Fit:
-    """Where the camera looks and how far it stands: from the mesh bounds."""
-
-    target: np.ndarray
-    radius: float
-
-
-def fit(mesh: MeshData) -> Fit:
-    """Bounding-sphere fit of the mesh (bbox centre, half the diagonal) over what is
-    drawn: `MeshData.bounds` leaves out unused vertices and those only degenerate faces
-    use, so they cannot move the camera."""
-    lo, hi = mesh.bounds()
-    r = 0.5 * float(np.linalg.norm(hi - lo))
-    return Fit((lo + hi) / 2.0, r if r > 0 else 1.0)
+def fit(mesh: MeshData, frame: str = "full") -> Fit:
+    """The camera framing of a mesh (framing.fit): by default the bounding sphere (bbox
+    centre, half the diagonal)."""
+    return frame_fit(mesh, frame)
 
 
 def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
-    """The frame's camera: angles from the frame, distance and target from the spec or the fit."""
+    """The frame's camera: angles from the frame, distance and target from the spec or the
+    fit. The near and far planes hold the whole mesh (`Fit.bound`), not only what is framed."""
     c = job.spec.camera
     w, h = job.spec.resolution
     target = fitted.target if c.target == "auto" else np.asarray(c.target, dtype=np.float64)
     r = fitted.radius * c.fit_margin
+    bound = fitted.bound * c.fit_margin
     if c.target != "auto":
-        r += float(np.linalg.norm(target - fitted.target))
+        off = float(np.linalg.norm(target - fitted.target))
+        r += off
+        bound += off
     half = np.radians(c.fov) / 2.0
     half_min = min(half, np.arctan(np.tan(half) * w / h))
     if c.distance == "auto":
@@ -92,8 +87,8 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     else:
         dist = float(c.distance)
     ortho_h = (2.0 * r * max(1.0, h / w)) if c.ortho_height == "auto" else float(c.ortho_height)
-    near = max(dist - 1.5 * r, dist * NEAR_MIN_REL)
-    far = dist + 1.5 * r
+    near = max(dist - 1.5 * bound, dist * NEAR_MIN_REL)
+    far = dist + 1.5 * bound
     return Camera(
         rx=f.view[0],
         ry=f.view[1],
@@ -109,124 +104,55 @@ def make_camera(job: Job, f: FrameAngles, fitted: Fit) -> Camera:
     )
 
 
-def _base_mode(job: Job, mesh: MeshData) -> str:
-    want = job.spec.cel.base
-    has_tex = mesh.base_texture is not None and mesh.uvs is not None
-    if want == "auto":
-        return "texture" if has_tex else "vertex" if mesh.colors is not None else "color"
-    if want == "texture" and not has_tex:
-        raise SpecError(
-            "cel.base", f"'texture' asked for, but {mesh.source} has no base texture with UVs"
-        )
-    if want == "vertex" and mesh.colors is None:
-        raise SpecError("cel.base", f"'vertex' asked for, but {mesh.source} has no vertex colours")
-    return want
-
-
-def _face_mask(mask: FaceMask, mesh: MeshData, field: str) -> np.ndarray:
-    m = np.zeros(len(mesh.faces), dtype=bool)
-    for g in mask.groups:
-        if g not in mesh.groups:
-            raise SpecError(
-                f"{field}.groups",
-                f"no part {g!r} in the mesh; it has: {', '.join(sorted(mesh.groups)) or 'none'}",
-            )
-        m[mesh.groups[g]] = True
-    for j, (a, b) in enumerate(mask.ranges):
-        if not a < b <= len(mesh.faces):
-            raise SpecError(
-                f"{field}.ranges[{j}]",
-                f"[{a}, {b}) is not a range of the mesh's {len(mesh.faces)} faces",
-            )
-        m[a:b] = True
-    if not m.any():
-        raise SpecError(field, "the mask selects no faces")
-    return m
-
-
-def _mask_image(mask: TextureMask, path: Path, field: str, mesh: MeshData) -> np.ndarray:
-    if mesh.uvs is None:
-        raise SpecError(field, f"a texture mask needs UVs, and {mesh.source} has none")
-    img = read_image(path, field=f"{field}.texture", colorspace="linear")
-    ch = {
-        "alpha": img[..., 3],
-        "r": img[..., 0],
-        "g": img[..., 1],
-        "b": img[..., 2],
-        "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32),
-    }[mask.channel]
-    return np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
-
-
-class _Images:
-    """Images read once per job, by path."""
-
-    def __init__(self):
-        self._cache: dict[Path, np.ndarray] = {}
-
-    def get(self, path: Path, field: str) -> np.ndarray:
-        if path not in self._cache:
-            self._cache[path] = read_image(path, field=field)
-        return self._cache[path]
-
-
-def prepare_layers(job: Job, mesh: MeshData) -> list[tuple]:
-    """Per layer, read and checked: (layer spec, highlight image, background image or
-    None, face mask or None, mask image or None, pseudo-normal centre O)."""
-    images = _Images()
-    prepared = []
-    for i, h in enumerate(job.spec.highlights):
-        f = f"highlights[{i}]"
-        hl_img = images.get(job.textures[i], f"{f}.texture")
-        bg = job.backgrounds[i]
-        bg_img = images.get(bg, f"{f}.background.image") if bg else None
-        face_mask = _face_mask(h.mask, mesh, f"{f}.mask") if isinstance(h.mask, FaceMask) else None
-        mask_img = (
-            _mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
-            if isinstance(h.mask, TextureMask)
-            else None
-        )
-        if h.center == "auto":
-            center = mesh.bounds(face_mask).mean(axis=0)
-        else:
-            center = np.asarray(h.center, dtype=np.float64)
-        prepared.append((h, hl_img, bg_img, face_mask, mask_img, center))
-    return prepared
-
-
 def build(
-    job: Job, renderer: Renderer, mesh: MeshData | None = None
+    job: Job, renderer: Renderer, mesh: MeshData | None = None, scene: Scene | None = None
 ) -> tuple[FrameRenderer, Fit, MeshData]:
-    """Everything that is per job on the GPU: mesh, textures, program, targets."""
-    sp = job.spec
-    mesh = mesh or load_mesh(job.mesh_path, field="mesh.path", normals=sp.mesh.normals)
-    fitted = fit(mesh)
-    # Everything that can reject the input is checked before anything goes to the GPU.
-    prepared = prepare_layers(job, mesh)
-    base = _base_mode(job, mesh)
+    """Everything that is per job on the GPU: mesh, textures, program, targets, from the
+    job's resolved scene (scene.build_scene: every check runs there, before the GPU)."""
+    scene = scene or build_scene(job, mesh)
+    fr = upload(scene, renderer)
+    return fr, scene.fit, scene.mesh
+
+
+def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
+    """A `FrameRenderer` for a resolved scene (`fr.scene` is the scene)."""
     ctx = renderer.ctx
     layers = []
     try:
-        for h, hl_img, bg_img, face_mask, mask_img, center in prepared:
-            hl_tex = textures.upload_highlight(ctx, hl_img)
+        for sl, path in zip(scene.layers, scene.job.paths):
+            h = sl.spec
+            hl_tex = textures.upload_highlight(ctx, sl.highlight)
             bg_tex = (
-                textures.upload(ctx, bg_img, repeat_x=True)
-                if bg_img is not None
+                textures.upload(ctx, sl.background, repeat_x=True)
+                if sl.background is not None
                 else textures.constant(ctx, h.background.color)
             )
             env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity)
             layers.append(
-                GpuLayer(env, center, h.gamma, h.intensity, h.lookup, h.space, face_mask, mask_img)
+                GpuLayer(
+                    env,
+                    sl.proxy,
+                    h.gamma,
+                    h.intensity,
+                    h.lookup,
+                    h.space,
+                    sl.face_mask,
+                    sl.mask_image,
+                    shaped=path.turns,
+                    name=h.name,
+                )
             )
-        settings = choose_settings(job, mesh, fitted, prepared)
-        return _frame_renderer(job, renderer, mesh, fitted, layers, base, settings)
+        fr = _frame_renderer(scene, renderer, layers, choose_settings(scene))
+        fr.scene = scene
+        return fr
     except BaseException:
         for lay in layers:
             lay.env.release()
         raise
 
 
-def _frame_renderer(job, renderer, mesh, fitted, layers, base, settings: Settings):
+def _frame_renderer(scene: Scene, renderer: Renderer, layers, settings: Settings) -> FrameRenderer:
+    job, mesh, fitted = scene.job, scene.mesh, scene.fit
     sp = job.spec
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
@@ -240,33 +166,25 @@ def _frame_renderer(job, renderer, mesh, fitted, layers, base, settings: Setting
         exr=out.exr is not None,
         png_bits=out.png.bits if out.png else None,
     )
-    # u_base_color multiplies every base source: the material factor for textures and vertex
-    # colours (io.meshes: albedo = base_color * colors * texture), the spec's colour otherwise.
-    base_color = (
-        c.color
-        if base == "color"
-        else tuple(mesh.base_color[:3])
-        if mesh.base_color is not None
-        else (1.0, 1.0, 1.0)
-    )
     fr = FrameRenderer(
         renderer.ctx,
         renderer.programs,
         mesh,
         fitted.target,
-        fitted.radius,
+        fitted.bound,
         layers,
         cel,
-        base,
-        base_color,
+        scene.base,
+        (1.0, 1.0, 1.0),
         settings.mode,
         settings.face_size or quality_choose.MIN_FACE,
         targets,
         sp.camera.projection,
         mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps,
+        shading=scene.shading,
     )
     fr.settings = settings
-    return fr, fitted, mesh
+    return fr
 
 
 @dataclass
@@ -282,24 +200,38 @@ class Settings:
     auto: dict | None = None
 
 
-def model_scene(job: Job, mesh: MeshData, fitted: Fit, prepared) -> tuple[list, object, bool]:
-    """What the error model reads of the job (tsuya.quality.scene): its layers (textures,
-    footprints, lookups, the mesh's curvature under each, keyed positions) and cameras over
-    a sample of its frames, and whether the highlights move (the cube rebuilt each frame)."""
+def model_scene(scene: Scene) -> tuple[list, object, bool]:
+    """What the error model reads of a resolved scene (tsuya.quality.scene): its layers
+    (textures, footprints at their keys' smallest scale, lookups, the curvature of the
+    lookup normal under each, keyed positions) and cameras over a sample of its frames,
+    and whether the highlights move (the cube rebuilt each frame)."""
+    job, mesh, fitted = scene.job, scene.mesh, scene.fit
     all_frames = job_frames(job.spec)
     picked = [all_frames[i] for i in quality_scene.frame_sample(len(all_frames))]
     cameras = [make_camera(job, f, fitted) for f in picked]
     rel = [relative(f.view, f.light) for f in picked]
     layers = []
-    for i, (h, hl_img, bg_img, face_mask, _mask_img, center) in enumerate(prepared):
+    for i, sl in enumerate(scene.layers):
+        h = sl.spec
         kappa = quality_scene.lookup_curvature(
-            mesh.positions, mesh.normals, mesh.faces, center, h.gamma, face_mask
+            mesh.positions, mesh.normals, mesh.faces, sl.center, h.gamma, sl.face_mask, sl.proxy
         )
-        bg = None if bg_img is None else bg_img * np.float32(h.background.intensity)
-        positions = [job.paths[i].at(drx, dry) for drx, dry in rel]
+        bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
+        path = job.paths[i]
+        positions = [path.at(drx, dry) for drx, dry in rel]
+        k = path.min_scale()  # scale keys shrink the footprint: the sharpest it gets
+        footprint = (min(h.footprint[0] * k, 1.0), min(h.footprint[1] * k, 1.0))
         layers.append(
             quality_scene.layer_scene(
-                h.name, hl_img, bg, h.footprint, h.intensity, h.lookup, h.space, kappa, positions
+                h.name,
+                sl.highlight,
+                bg,
+                footprint,
+                h.intensity,
+                h.lookup,
+                h.space,
+                kappa,
+                positions,
             )
         )
     view = quality_scene.view_scene(cameras, fitted.radius)
@@ -307,13 +239,12 @@ def model_scene(job: Job, mesh: MeshData, fitted: Fit, prepared) -> tuple[list, 
     return layers, view, moving
 
 
-def choose_settings(job: Job, mesh: MeshData, fitted: Fit, prepared) -> Settings:
+def choose_settings(scene: Scene) -> Settings:
     """Resolve `env.mode`, `env.face_size` and `aa.mode` where they are `auto`: the
     cheapest setting whose predicted error (tsuya.quality, from the layers' textures,
     footprints, lookups, the mesh's curvature and every frame's camera and keyed position)
-    is within `env.tolerance`. prepared: build's per-layer (layer spec, highlight image,
-    background image, face mask, mask image, centre)."""
-    sp = job.spec
+    is within `env.tolerance`."""
+    sp = scene.job.spec
     env, aa = sp.env, sp.aa
     fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
     automatic = (
@@ -324,7 +255,7 @@ def choose_settings(job: Job, mesh: MeshData, fitted: Fit, prepared) -> Settings
     if not automatic:
         face = int(env.face_size) if env.mode == "cube" else None
         return Settings(env.mode, face, aa.mode, fixed_samples)
-    if not prepared:  # no highlight: nothing for the environment or the model to do
+    if not scene.layers:  # no highlight: nothing for the environment or the model to do
         mode = "direct" if env.mode == "auto" else env.mode
         face = (
             None
@@ -333,7 +264,7 @@ def choose_settings(job: Job, mesh: MeshData, fitted: Fit, prepared) -> Settings
         )
         k = "none" if aa.mode == "auto" else aa.mode
         return Settings(mode, face, k, 1 if aa.mode == "auto" else fixed_samples)
-    layers, view, moving = model_scene(job, mesh, fitted, prepared)
+    layers, view, moving = model_scene(scene)
     w, hgt = sp.resolution
     options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
     s, record = quality_choose.choose(layers, view, options, env.tolerance, w, hgt, moving)
@@ -354,14 +285,16 @@ def choose_settings(job: Job, mesh: MeshData, fitted: Fit, prepared) -> Settings
 
 
 def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[str], list[str]]:
-    """(H, W, C) pixels, channel names and formats of an EXR frame."""
+    """(H, W, C) pixels, channel names and formats of an EXR frame. A layer AOV
+    (`<layer>.u`, `.v`, `.mask`) is one float channel of that name."""
     chans, fmts, parts = [], [], []
     for n in names:
         a = arrays.exr[n]
-        k = len(CHANNELS[n])
+        names_n = CHANNELS.get(n, [n])
+        k = len(names_n)
         parts.append(a[..., :k])
-        chans += CHANNELS[n]
-        fmts += ["float" if n in DATA_AOVS else "half"] * k
+        chans += names_n
+        fmts += ["float" if is_data(n) else "half"] * k
     dt = np.float16 if all(f == "half" for f in fmts) else np.float32
     if len(parts) == 1 and parts[0].dtype == dt and parts[0].flags.c_contiguous:
         return parts[0], chans, fmts  # beauty alone: the readback array itself, no copy
@@ -434,15 +367,16 @@ def render_job(
     `Cancelled` is raised."""
     own = renderer is None
     renderer = renderer or Renderer()
+    make_current(renderer.ctx)  # another context (a second Renderer) may be current here
     sp = job.spec
     all_frames = job_frames(sp)
     picked = [all_frames[i] for i in (frames if frames is not None else range(len(all_frames)))]
     out = job.out_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    fr, fitted, mesh = build(job, renderer)
+    fr, fitted, _ = build(job, renderer)
     try:
-        names = fr.target_names
+        names = fr.exr_names
         spec_json = sp.model_dump_json()
         # Two readback slots: the writer thread encodes one frame while the next renders.
         pool = [fr.new_arrays(), fr.new_arrays()]
@@ -468,10 +402,11 @@ def render_job(
                     finish(slot)
                     camera = make_camera(job, f, fitted)
                     drx, dry = relative(f.view, f.light)
-                    positions = [path.at(drx, dry) for path in job.paths]
-                    tm = fr.render(camera, direction(*f.light), positions, pool[slot])
+                    places = [path.placement(drx, dry) for path in job.paths]
+                    tm = fr.render(camera, direction(*f.light), places, pool[slot])
                     number = sp.outputs.first_frame + f.index
-                    hl = {h.name: list(positions[i]) for i, h in enumerate(sp.highlights)}
+                    hl = {h.name: list(places[i].position) for i, h in enumerate(sp.highlights)}
+                    shapes = {h.name: places[i].record() for i, h in enumerate(sp.highlights)}
                     meta = {
                         "tsuya:job": spec_json,
                         "tsuya:renderer": renderer.fingerprint,
@@ -481,12 +416,15 @@ def render_job(
                         "tsuya:highlights": json.dumps(hl),
                         "Software": f"tsuya {__version__}",
                     }
+                    if any(p.shaped for p in job.paths):
+                        meta["tsuya:shapes"] = json.dumps(shapes)
                     rec = {
                         "frame": number,
                         "view": list(f.view),
                         "light": list(f.light),
                         "relative": [drx, dry],
                         "highlights": hl,
+                        "shapes": shapes,
                         "timings_ms": {
                             "env": round(tm.env_ms, 3),
                             "draw": round(tm.draw_ms, 3),
@@ -523,13 +461,9 @@ def render_job(
                 "job_file_base": str(job.base),
                 "renderer": renderer.info,
                 "fingerprint": renderer.fingerprint,
-                "mesh": {
-                    "path": str(job.mesh_path),
-                    "vertices": len(mesh.positions),
-                    "faces": len(mesh.faces),
-                    "closed": fr.closed,
-                },
+                "mesh": {**fr.scene.record(), "closed": fr.closed},
                 "env": _env_record(sp, fr),
+                "proxies": {lay.name: lay.pseudo.record() for lay in fr.layers},
                 "frames": records,
             },
             {

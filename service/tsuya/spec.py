@@ -1,14 +1,17 @@
 """The job spec and key file (pydantic): the one place input is checked.
 
 A job is JSON (see jobs/*.json and docs/job.schema.json, written by
-`tsuya schema`). Relative paths resolve against the spec's folder and may not escape
-it. Every error names the field (a dotted path such as `highlights[0].footprint`) and
-the reason.
+`tsuya schema`). Relative paths resolve against the spec's folder. A job read from a file
+by the CLI or Python (`load_job`) may name files anywhere (absolute paths, `..`: an
+avatar in an asset library); `parse_spec`, which the service uses, keeps them inside the
+job's folder unless told otherwise (`sandbox=False`). Every error names the field (a
+dotted path such as `highlights[0].footprint`) and the reason.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -19,10 +22,11 @@ from pydantic import (
     StrictBool,
     ValidationError,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
-from .constants import TOLERANCE
+from .constants import KEY_SCALE_RANGE, TOLERANCE
 from .errors import SpecError
 from .method.angles import relative
 from .method.keys import MODES, HighlightPath, KeyConflict
@@ -34,10 +38,28 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Color3 = tuple[Finite, Finite, Finite]
 Color4 = tuple[Finite, Finite, Finite, Finite]
+KeyScale = Annotated[
+    float, Field(ge=KEY_SCALE_RANGE[0], le=KEY_SCALE_RANGE[1], allow_inf_nan=False)
+]
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Additions(Strict):
+    """A model with fields added after its format's version 1: left at their defaults they
+    are left out of dumps, so version-1 files, manifests and goldens round-trip unchanged."""
+
+    _added: tuple[str, ...] = ()
+
+    @model_serializer(mode="wrap")
+    def _without_unused_additions(self, handler):
+        d = handler(self)
+        for name in self._added:
+            if name in d and getattr(self, name) == type(self).model_fields[name].default:
+                del d[name]
+        return d
 
 
 # ---------------------------------------------------------------- key file
@@ -51,21 +73,41 @@ class Angles(Strict):
     ry: Finite = 0.0
 
 
-class Key(Strict):
+class Key(Additions):
     """One key as the user recorded it: what they saw and where they put the highlight."""
+
+    _added = ("scale", "rotation", "opacity")
 
     view: Angles
     light: Angles
     u: Finite = Field(description="highlight centre, lat-long x (may pass 1 to cross the edge)")
     v: Finite = Field(description="highlight centre, lat-long y (0 top)")
+    # Footprint shape: each is optional; a channel is interpolated over the keys that set
+    # it (none: the default). See KeyFile.shape_by for the angle they follow.
+    scale: tuple[KeyScale, KeyScale] | None = Field(
+        None, description="footprint [w, h] factors (clamped to KEY_SCALE_RANGE); default [1, 1]"
+    )
+    rotation: Finite | None = Field(
+        None,
+        description="footprint rotation, degrees, counter-clockwise as the lat-long image "
+        "is displayed (periodic, like u); default 0",
+    )
+    opacity: Unit | None = Field(None, description="highlight opacity in [0, 1]; default 1")
 
 
-class KeyFile(Strict):
+class KeyFile(Additions):
     """A key file: keys plus how to interpolate them. Versioned JSON."""
+
+    _added = ("shape_by",)
 
     version: Literal[1] = KEYS_VERSION
     interpolation: Literal["step", "linear", "smooth"] = "smooth"
     v_range: tuple[Unit, Unit] = (0.0, 1.0)
+    shape_by: Literal["dry", "drx"] = Field(
+        "dry",
+        description="the relative rotation that the keys' scale, rotation and opacity "
+        "follow: dry (as u does; a turntable or a light going round) or drx (as v does)",
+    )
     keys: list[Key] = Field(default_factory=list, max_length=100_000)
 
     @field_validator("v_range")
@@ -78,6 +120,16 @@ class KeyFile(Strict):
     def path(self, fixed: tuple[float, float]) -> HighlightPath:
         """The interpolated highlight path; raises ValueError on conflicting keys."""
         rel = [relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in self.keys]
+        labels = [f"keys[{i}]" for i in range(len(self.keys))]
+        by = 1 if self.shape_by == "dry" else 0
+
+        def channel(name):
+            ks = [i for i, k in enumerate(self.keys) if getattr(k, name) is not None]
+            if not ks:
+                return None
+            vals = [getattr(self.keys[i], name) for i in ks]
+            return [rel[i][by] for i in ks], vals, [labels[i] for i in ks]
+
         return HighlightPath(
             dry=[r[1] for r in rel],
             u=[k.u for k in self.keys],
@@ -86,7 +138,11 @@ class KeyFile(Strict):
             mode=self.interpolation,
             v_range=self.v_range,
             fixed=fixed,
-            labels=[f"keys[{i}]" for i in range(len(self.keys))],
+            labels=labels,
+            shape_by=self.shape_by,
+            scale=channel("scale"),
+            rotation=channel("rotation"),
+            opacity=channel("opacity"),
         )
 
 
@@ -99,22 +155,54 @@ assert set(MODES) == {"step", "linear", "smooth"}
 class MeshSpec(Strict):
     path: str = Field(description="mesh file: OBJ, PLY, STL, OFF, glTF, GLB, VRM")
     normals: Literal["auto", "recompute"] = "auto"
-
-
-class FaceMask(Strict):
-    """Faces that carry the highlight: mesh part names and/or face index ranges [a, b)."""
-
-    groups: list[str] = Field(default_factory=list)
-    ranges: list[tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]] = Field(
-        default_factory=list
+    turn: Literal["auto"] | Finite = Field(
+        "auto",
+        description="degrees about +Y that turn the mesh's face toward +Z (where the camera "
+        "at ry = 0 stands); auto: 180 for VRM 0.x, which faces -Z, else 0",
     )
 
 
-class TextureMask(Strict):
-    """A mask texture sampled with the mesh UVs; its luminance (or alpha) gates the highlight."""
+FaceRange = tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]
 
-    texture: str
+
+class FaceSelect(Strict):
+    """Faces by material name, part name (mesh/primitive, as `tsuya inspect` lists them),
+    piece id (connected pieces, from `tsuya inspect`) and face index range [a, b): the
+    union of all that is given."""
+
+    materials: list[str] = Field(default_factory=list)
+    parts: list[str] = Field(default_factory=list)
+    groups: list[str] = Field(default_factory=list, description="the old name of parts")
+    pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+    ranges: list[FaceRange] = Field(default_factory=list)
+
+    def selects_faces(self) -> bool:
+        return bool(self.materials or self.parts or self.groups or self.pieces or self.ranges)
+
+
+class Mask(FaceSelect):
+    """Which part of the mesh carries the highlight: the union of the faces selected by
+    materials, parts, pieces and ranges, less the faces `exclude` selects, times a mask
+    texture (sampled with the mesh's own UVs; its luminance or a channel gates the
+    highlight) where one is given. A texture alone masks the whole mesh; `exclude` alone
+    removes its faces from the whole mesh."""
+
+    texture: str | None = None
     channel: Literal["luminance", "alpha", "r", "g", "b"] = "luminance"
+    exclude: FaceSelect | None = None
+
+    @model_validator(mode="after")
+    def _selects_something(self):
+        if not (self.selects_faces() or self.texture or self.exclude):
+            raise ValueError(
+                "the mask selects nothing: give materials, parts, pieces, ranges, "
+                "texture or exclude"
+            )
+        return self
+
+
+# the names the mask kinds had before they were one model
+FaceMask = TextureMask = Mask
 
 
 class Background(Strict):
@@ -125,8 +213,50 @@ class Background(Strict):
     intensity: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
 
 
-class HighlightLayer(Strict):
-    """One painted highlight: its texture, footprint, keys, pseudo-normal centre and mask."""
+Point = tuple[Finite, Finite, Finite]
+BoneName = Annotated[str, Field(min_length=1, max_length=200, description="a humanoid bone")]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class SphereProxy(Strict):
+    """The paper's pseudo normals N* = normalize(p - O). center `auto`: the bounding-box
+    centre of the masked faces, or, for a nearly flat region (an iris, a decal), an
+    eyeball behind it (tsuya.method.proxies)."""
+
+    kind: Literal["sphere"]
+    center: Literal["auto"] | Point | BoneName = "auto"
+
+
+class EllipsoidProxy(Strict):
+    """N* is the ellipsoid's normal (the gradient of its quadric). Parts left `auto` are
+    fitted by PCA of the masked faces (axes by decreasing extent; radii the half extents)."""
+
+    kind: Literal["ellipsoid"]
+    center: Literal["auto"] | Point | BoneName = "auto"
+    radii: tuple[Positive, Positive, Positive] | Literal["auto"] = "auto"
+    axes: Literal["auto"] | tuple[Point, Point, Point] = Field(
+        "auto", description="three perpendicular directions, radius i along axis i"
+    )
+
+
+class CapsuleProxy(Strict):
+    """N* = p minus its closest point on the segment (ponytails, twin tails, strands).
+    segment `auto`: along the masked faces' longest PCA axis (behind a flat hair card)."""
+
+    kind: Literal["capsule"]
+    segment: Literal["auto"] | tuple[Point | BoneName, Point | BoneName] = "auto"
+    radius: Positive | Literal["auto"] = Field(
+        "auto", description="with segment auto: where the caps begin (flat: the curvature)"
+    )
+
+
+ProxySpec = Annotated[SphereProxy | EllipsoidProxy | CapsuleProxy, Field(discriminator="kind")]
+
+
+class HighlightLayer(Additions):
+    """One painted highlight: its texture, footprint, keys, pseudo-normal proxy and mask."""
+
+    _added = ("proxy",)
 
     name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
@@ -138,16 +268,33 @@ class HighlightLayer(Strict):
         (0.5, 0.5), description="(u, v) used when there are no keys"
     )
     keys: str | KeyFile | None = Field(None, description="key file path, or the key file inline")
-    center: Literal["auto"] | tuple[Finite, Finite, Finite] = Field(
+    center: Literal["auto"] | Point | BoneName = Field(
         "auto",
-        description="pseudo-normal centre O in mesh coordinates; auto = bbox centre of the masked faces",
+        description="pseudo-normal centre O: a point in mesh coordinates (after the mesh's "
+        "turn), a humanoid bone name (its rest position, e.g. 'head'), or auto = bbox "
+        "centre of the masked faces (an eyeball behind a flat region); short for "
+        'proxy {"kind": "sphere", "center": ...}',
     )
+    proxy: ProxySpec | None = Field(None, description="pseudo-normal proxy shape")
     gamma: Unit = 1.0
     intensity: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 1.0
     lookup: Literal["reflect", "normal"] = "reflect"
     space: Literal["view", "world"] = "view"
-    mask: FaceMask | TextureMask | None = None
+    mask: Mask | None = None
     background: Background = Background()
+
+    @model_validator(mode="after")
+    def _one_centre(self):
+        if self.proxy is not None and self.center != "auto":
+            raise ValueError("give the centre in proxy (center is short for a sphere proxy)")
+        return self
+
+    def proxy_spec(self) -> tuple[dict, str]:
+        """The proxy as a mapping for method.proxies.fit_proxy, and the field its parts
+        are named under ("proxy", or "" when `center` stands for a sphere)."""
+        if self.proxy is None:
+            return {"kind": "sphere", "center": self.center}, ""
+        return self.proxy.model_dump(), "proxy"
 
 
 class CelSpec(Strict):
@@ -156,12 +303,45 @@ class CelSpec(Strict):
     lit: Color3 = (1.0, 1.0, 1.0)
     shade: Color3 = (0.55, 0.55, 0.7)
     base: Literal["auto", "color", "vertex", "texture"] = Field(
-        "auto", description="base colour source; auto = texture, else vertex colours, else color"
+        "auto",
+        description="base colour source; auto = each material's colour and texture (and "
+        "the vertex colours, as glTF multiplies them), texture / vertex = only those, "
+        "color = `color`",
     )
     color: Color3 = (1.0, 1.0, 1.0)
+    source: Literal["auto", "material", "job"] = Field(
+        "auto",
+        description="where the cel parameters come from: material = each MToon "
+        "material's lit and shade colours and its shading shift and toony (materials "
+        "without MToon use this job's), job = this job's threshold, softness, lit and "
+        "shade for every material; auto = material for a mesh with MToon materials (VRM)",
+    )
+
+
+class OutlineSpec(Strict):
+    """An inverted-hull outline on every opaque and alpha-cut material (in place of the
+    file's MToon outlines): the hull is the mesh pushed out along its normals."""
+
+    width: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        description="screen: a fraction of half the view height (MToon 1.0's "
+        "screenCoordinates); world: mesh units"
+    )
+    mode: Literal["screen", "world"] = "screen"
+    color: Color3 = (0.0, 0.0, 0.0)
+    lighting_mix: Unit = Field(
+        0.0, description="0: the flat colour; 1: the colour times the material's cel diffuse"
+    )
 
 
 class CameraSpec(Strict):
+    """Angles, distance and target. `frame` says what the automatic target and distance
+    frame: from the humanoid bones where the mesh has them, else from its bounds."""
+
+    frame: Literal["auto", "full", "bust", "head"] = Field(
+        "auto",
+        description="full = the whole mesh; bust = head and shoulders; head = the head; "
+        "auto = bust for a humanoid (VRM), full otherwise",
+    )
     rx: Finite = 0.0
     ry: Finite = 0.0
     vector: tuple[Finite, Finite, Finite] | None = Field(
@@ -273,11 +453,26 @@ class AASpec(Strict):
 
 
 AOVS = ("diffuse", "highlight", "N", "Nb", "Z")
+LAYER_AOVS = ("u", "v", "mask")  # per layer, named <layer>.u etc. (see gl.shade)
 
 
 class ExrOut(Strict):
-    aovs: list[Literal["diffuse", "highlight", "N", "Nb", "Z"]] = Field(default_factory=list)
+    aovs: list[str] = Field(
+        default_factory=list,
+        description="extra EXR passes: diffuse, highlight, N, Nb, Z, and per layer "
+        "`<layer>.u`, `<layer>.v` (the lat-long lookup of R) and `<layer>.mask` (float)",
+    )
     compression: Literal["zip", "piz", "none"] = "zip"
+
+    @field_validator("aovs")
+    @classmethod
+    def _known(cls, aovs):
+        for a in aovs:
+            if a not in AOVS and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*\.(u|v|mask)", a):
+                raise ValueError(
+                    f"unknown AOV {a!r}: use {', '.join(AOVS)} or <layer>.u, <layer>.v, <layer>.mask"
+                )
+        return aovs
 
 
 class PngOut(Strict):
@@ -305,6 +500,11 @@ class JobSpec(Strict):
     light: LightSpec = LightSpec()
     sequence: Sequence = Still()
     cel: CelSpec = CelSpec()
+    outline: Literal["file", "none"] | OutlineSpec = Field(
+        "file",
+        description="file = the outlines the file's MToon materials ask for; none = no "
+        "outlines; an outline object = that outline on every material",
+    )
     highlights: list[HighlightLayer] = Field(default_factory=list, max_length=4)
     env: EnvSpec = EnvSpec()
     aa: AASpec = AASpec()
@@ -323,6 +523,13 @@ class JobSpec(Strict):
                 )
         if self.outputs.exr is None and self.outputs.png is None:
             raise SpecError("outputs", "ask for exr, png or both")
+        for i, a in enumerate(self.outputs.exr.aovs if self.outputs.exr else []):
+            layer = a.rsplit(".", 1)[0] if "." in a else None
+            if layer is not None and layer not in names:
+                raise SpecError(
+                    f"outputs.exr.aovs[{i}]",
+                    f"no highlight layer {layer!r} (layers: {', '.join(names) or 'none'})",
+                )
         return self
 
     def frame_count(self) -> int:
@@ -338,18 +545,20 @@ class JobSpec(Strict):
 def _loc(err) -> str:
     out, parts = "", list(err["loc"])
     for i, part in enumerate(parts):
-        if (
-            i > 0
-            and parts[i - 1] == "sequence"
-            and part in ("still", "turntable", "light_sweep", "frames")
-        ):
+        if i > 0 and part in _UNION_TAGS.get(parts[i - 1], ()):
             continue  # the union's discriminator tag is not a field
-        if isinstance(part, str) and (part[:1].isupper() or "[" in part or part in _TYPE_TAGS):
+        if isinstance(part, str) and (
+            part[:1].isupper() or "[" in part or "-" in part or part in _TYPE_TAGS
+        ):
             continue  # a union member's type name (`str`, `KeyFile`, `tuple[...]`) is not a field
         out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
     return out
 
 
+_UNION_TAGS = {
+    "sequence": ("still", "turntable", "light_sweep", "frames"),
+    "proxy": ("sphere", "ellipsoid", "capsule"),
+}
 _TYPE_TAGS = {"str", "int", "float", "bool", "list", "dict", "tuple", "literal", "none"}
 
 
@@ -378,11 +587,14 @@ def _read_json(path: Path, field: str):
         raise SpecError(field, f"not valid JSON ({e})") from None
 
 
-def resolve_path(base: Path, rel: str, field: str, must_exist: bool = True) -> Path:
-    """`rel` against the spec folder `base`; it may not escape it."""
+def resolve_path(
+    base: Path, rel: str, field: str, must_exist: bool = True, sandbox: bool = True
+) -> Path:
+    """`rel` against the spec folder `base` (an absolute `rel` stands as it is). With
+    `sandbox` the result may not leave `base`."""
     base = base.resolve()
     p = (base / rel).resolve()
-    if p != base and base not in p.parents:
+    if sandbox and p != base and base not in p.parents:
         raise SpecError(field, f"path {rel!r} escapes the job folder {base}")
     if must_exist and not p.is_file():
         raise SpecError(field, f"file not found: {rel!r} (looked in {base})")
@@ -412,32 +624,37 @@ def key_path(layer: HighlightLayer, keys: KeyFile | None, field: str) -> Highlig
 class Job:
     """A validated spec with its paths resolved and its key files read."""
 
-    def __init__(self, spec: JobSpec, base: Path):
+    def __init__(self, spec: JobSpec, base: Path, sandbox: bool = True):
         self.spec = spec
         self.base = base.resolve()
+        self.sandbox = sandbox
         sp = spec
-        self.mesh_path = resolve_path(self.base, sp.mesh.path, "mesh.path")
+
+        def resolve(rel, field, must_exist=True):
+            return resolve_path(self.base, rel, field, must_exist, sandbox)
+
+        self.mesh_path = resolve(sp.mesh.path, "mesh.path")
         self.keys: list[KeyFile | None] = []
         self.paths = []
         self.textures = []
         for i, h in enumerate(sp.highlights):
             f = f"highlights[{i}]"
-            self.textures.append(resolve_path(self.base, h.texture, f"{f}.texture"))
+            self.textures.append(resolve(h.texture, f"{f}.texture"))
             if isinstance(h.keys, str):
-                kf = load_keys(resolve_path(self.base, h.keys, f"{f}.keys"), f"{f}.keys")
+                kf = load_keys(resolve(h.keys, f"{f}.keys"), f"{f}.keys")
             else:
                 kf = h.keys
             self.keys.append(kf)
             self.paths.append(key_path(h, kf, f))
         self.backgrounds = [
-            resolve_path(self.base, h.background.image, f"highlights[{i}].background.image")
+            resolve(h.background.image, f"highlights[{i}].background.image")
             if h.background.image
             else None
             for i, h in enumerate(sp.highlights)
         ]
         self.mask_textures = [
-            resolve_path(self.base, h.mask.texture, f"highlights[{i}].mask.texture")
-            if isinstance(h.mask, TextureMask)
+            resolve(h.mask.texture, f"highlights[{i}].mask.texture")
+            if h.mask is not None and h.mask.texture
             else None
             for i, h in enumerate(sp.highlights)
         ]
@@ -446,11 +663,14 @@ class Job:
         """Output folder: the override (CLI --out) or outputs.dir under the spec folder."""
         if override is not None:
             return Path(override).resolve()
-        return resolve_path(self.base, self.spec.outputs.dir, "outputs.dir", must_exist=False)
+        return resolve_path(
+            self.base, self.spec.outputs.dir, "outputs.dir", must_exist=False, sandbox=self.sandbox
+        )
 
 
-def parse_spec(data: dict, base: Path) -> Job:
-    """Validate a spec dict (paths relative to `base`)."""
+def parse_spec(data: dict, base: Path, sandbox: bool = True) -> Job:
+    """Validate a spec dict (paths relative to `base`). With `sandbox` (the default: the
+    service's door) every path must stay inside `base`."""
     if isinstance(data, dict) and "version" in data and data["version"] != SPEC_VERSION:
         raise SpecError(
             "version",
@@ -460,13 +680,14 @@ def parse_spec(data: dict, base: Path) -> Job:
         spec = JobSpec.model_validate(data)
     except ValidationError as e:
         _raise_validation(e)
-    return Job(spec, base)
+    return Job(spec, base, sandbox)
 
 
 def load_job(path: str | Path) -> Job:
-    """Read, validate and resolve a job file."""
+    """Read, validate and resolve a job file (the CLI's and Python's door: its paths may
+    lead anywhere, absolute or relative with `..`)."""
     path = Path(path)
-    return parse_spec(_read_json(path, "job"), path.parent)
+    return parse_spec(_read_json(path, "job"), path.parent, sandbox=False)
 
 
 def json_schema() -> dict:

@@ -52,9 +52,16 @@ def test_the_cheapest_within_the_tolerance():
     assert all(errs[o] > tol for o in cheaper)
     assert rec["candidates"] == len(opts) and rec["deciding"]["layer"] == "hl"
     assert rec["deciding"]["term"] in ("sampling", "cube", "mip", "border", "floor")
-    # nothing within: the most accurate, and it says so
+    # nothing within: the direct lookup's most accurate, and it says so
     s, rec = _choose([lay], min(errs.values()) / 2)
-    assert not rec["met"] and errs[s] == min(errs.values())
+    direct = {o: e for o, e in errs.items() if o.mode == "direct"}
+    assert not rec["met"] and rec["fallback"] == "direct"
+    assert s.mode == "direct" and errs[s] == min(direct.values())
+    # a job that fixes the cube: the most accurate cube
+    cube = C.candidates("cube", "auto", "auto", None, 128)
+    s, rec = _choose([lay], min(errs.values()) / 2, cube)
+    assert s.mode == "cube" and rec["fallback"] == "most accurate"
+    assert errs[s] == min(errs[o] for o in cube)
 
 
 def test_a_smooth_texture_gets_no_supersampling_and_the_worst_layer_decides():

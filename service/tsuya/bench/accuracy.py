@@ -185,7 +185,16 @@ VERIFY_CASES = [
     Case("line_ortho", "line", (0.3, 0.3), (0.48, 0.52), projection="orthographic"),
     Case("line_normal_world", "line", (0.25, 0.25), (0.55, 0.5), lookup="normal", space="world"),
     Case("sparkle", "sparkle", (0.0035, 0.0035), lookup="normal", view=(0.0, 0.0), ss=16),
-    Case("sparkle_reflect_ortho", "sparkle", (0.0035, 0.0035), projection="orthographic", ss=16),
+    # off the image centre: there the sparkle (a third of a pixel) sits on a pixel corner,
+    # between the reference's symmetric samples, which all miss its arms
+    Case(
+        "sparkle_reflect_ortho",
+        "sparkle",
+        (0.0035, 0.0035),
+        (0.503, 0.497),
+        projection="orthographic",
+        ss=16,
+    ),
     Case("band_full", "band_full", (1.0, 0.2), (0.0, 0.45)),
     Case(
         "band_full_world",
@@ -330,11 +339,12 @@ def settings_grid(case: Case) -> list[tuple[dict, dict]]:
 def case_scene(folder: Path, case: Case):
     """The error model's view of the case (runner.model_scene): (layers, view, moving)."""
     from .. import runner
+    from ..scene import build_scene
     from ..spec import parse_spec
 
     job = parse_spec(case_spec(folder, case, {"mode": "auto"}, {"mode": "auto"}), folder)
     mesh = measure._cached_mesh(str(job.mesh_path))
-    return runner.model_scene(job, mesh, runner.fit(mesh), runner.prepare_layers(job, mesh))
+    return runner.model_scene(build_scene(job, mesh))
 
 
 def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:

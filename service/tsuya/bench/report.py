@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+from . import character, editor_live
+
 COLUMNS = [
     "group",
     "scene",
@@ -259,6 +261,7 @@ def _group(rows, g):
 
 
 def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False) -> str:
+    from . import compare_speed
     from .run import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
     m = result["machine"]
@@ -339,6 +342,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         else:
             L.append("- pyrender: not installed or failed, no ratio")
         L.append("")
+    L += character.markdown(rows)
     for pv in _group(rows, "preview"):
         L += [
             "## Warm preview (256², cached mesh)",
@@ -351,6 +355,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).",
             "",
         ]
+    L += editor_live.markdown(rows)
     sweep = _group(rows, "sweep")
     if sweep:
         front = pareto(sweep)
@@ -421,6 +426,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             ),
             "",
         ]
+    L += compare_speed.markdown(rows)
     if not result["quick"]:
         L += [PROFILE_NOTES]
     L += [

@@ -23,7 +23,7 @@ import numpy as np
 from ..quality.model import MODEL_FILE, Coefficients
 from ..quality.model import load as load_model
 from ..spec import parse_spec
-from . import accuracy, measure, peers, scenes
+from . import accuracy, character, editor_live, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -361,10 +361,15 @@ def machine(renderer) -> dict:
 
 
 def run(
-    out: Path, quick: bool = False, fit: bool = False, scaling: bool | None = None, log=print
+    out: Path,
+    quick: bool = False,
+    fit: bool = False,
+    scaling: bool | None = None,
+    log=print,
+    model_path: Path = MODEL_FILE,
 ) -> dict:
     """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
-    from . import report
+    from . import compare_speed, report
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -373,14 +378,17 @@ def run(
         info = machine(b.renderer)
         b.sweep()
         b.peers()
+        character.run(b)
         b.preview()
+        editor_live.measure(b)
+        b.rows += compare_speed.rows(b.work, quick, log)
         fit_rows = None
         if fit:
             model, fit_rows = b.fit_model()
             stored = json.loads(MODEL_FILE.read_text())
-            MODEL_FILE.write_text(json.dumps({**stored, **model}, indent=1) + "\n")
+            model_path.write_text(json.dumps({**stored, **model}, indent=1) + "\n")
             load_model.cache_clear()
-        model = json.loads(MODEL_FILE.read_text())
+        model = json.loads(model_path.read_text())
         verify = b.verify()
         if scaling if scaling is not None else not quick:
             b.scaling()

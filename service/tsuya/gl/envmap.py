@@ -10,9 +10,10 @@ texel, then the footprint split into boxes where a texel is longer than a texel 
 highlight or the background (`split_boxes`: around the poles, or where the texture is
 finer than the cube), then the pole texels in 4 x 4 parts (`pole_boxes`).
 
-When only the keyed position moved, Env changed only where the highlight was or now is:
+When only the keyed placement moved, Env changed only where the highlight was or now is:
 those texels (a conservative box per face, found by projecting the two footprints onto
-the faces) are re-rendered under a scissor and written back; the rest of the cube stays.
+the faces, turned by the keys' rotation) are re-rendered under a scissor and written
+back; the rest of the cube stays.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import moderngl
 import numpy as np
 
 from ..constants import CUBE_TAP_TEXELS, POLE_TEXELS
+from ..method.keys import Placement, placement_of
 from ..method.latlong import from_latlong
 from .context import finisher
 from .programs import Programs
@@ -45,28 +47,50 @@ def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return face, (sc / ma + 1.0) / 2.0, (tc / ma + 1.0) / 2.0
 
 
-def footprint_boxes(rect, size: int) -> dict[int, tuple[int, int, int, int]]:
+def turned_extent(w: float, h: float, rotation: float) -> tuple[float, float]:
+    """(width in u', height in v') of the box around a (w, h) footprint turned by
+    `rotation` degrees in the plane where u' and v' degrees are equal (method.latlong)."""
+    if rotation == 0.0:
+        return w, h
+    r = np.radians(rotation)
+    c, sn = abs(np.cos(r)), abs(np.sin(r))
+    return c * w + sn * h / 2.0, 2.0 * sn * w + c * h
+
+
+def footprint_boxes(rect, size: int, rotation: float = 0.0) -> dict[int, tuple[int, int, int, int]]:
     """Per face, the texel box (x0, y0, x1, y1) that a highlight at `rect` (u, v, w, h)
-    can touch.
+    turned by `rotation` degrees (method.latlong) can touch.
 
     The footprint is sampled on a grid at most about a texel apart (up to _MAX_GRID per
     side); each box grows by twice the grid spacing (the most a face's extent can lie
-    between two samples, where the footprint crosses onto another face) plus a margin."""
+    between two samples, where the footprint crosses onto another face) plus a margin.
+    A rotation keeps the spacing (it turns the plane where u' and v' degrees are equal)."""
     u, v, w, h = rect
     texel = 90.0 / size  # degrees per texel, at most
     # a texel near a pole spans more of u' (1 / sin of the polar angle): the footprint's
     # coverage of a texel reaches that much further around
-    lo, hi = np.clip([v - h / 2, v + h / 2], 0.0, 1.0)
+    hb = turned_extent(w, h, rotation)[1]
+    lo, hi = np.clip([v - hb / 2, v + hb / 2], 0.0, 1.0)
     sin_min = 0.0 if lo <= 0.0 or hi >= 1.0 else min(np.sin(np.pi * lo), np.sin(np.pi * hi))
     reach = np.radians(2.0 * texel) / (2.0 * np.pi * max(sin_min, np.radians(texel)))
+    if rotation != 0.0:
+        h = h + 4.0 * reach  # turned, the reach along u' may lie along either axis
     w = min(w + 2.0 * reach, 1.0)
     nu = int(np.clip(np.ceil(w * 360.0 / texel), 8, _MAX_GRID)) + 1
     nv = int(np.clip(np.ceil(h * 180.0 / texel), 8, _MAX_GRID)) + 1
     step = max(w * 360.0 / (nu - 1), h * 180.0 / (nv - 1))
     margin = int(np.ceil(2.0 * step / texel)) + _MARGIN
-    uu = np.linspace(u - w / 2, u + w / 2, nu)
-    vv = np.clip(np.linspace(v - h / 2, v + h / 2, nv), 0.0, 1.0)
-    U, V = np.meshgrid(uu, vv)
+    if rotation == 0.0:
+        uu = np.linspace(u - w / 2, u + w / 2, nu)
+        vv = np.clip(np.linspace(v - h / 2, v + h / 2, nv), 0.0, 1.0)
+        U, V = np.meshgrid(uu, vv)
+    else:
+        # Texture-frame offsets (xt = 2 du, yt = dv) turned back into lat-long offsets.
+        XT, YT = np.meshgrid(np.linspace(-w, w, nu), np.linspace(-h / 2, h / 2, nv))
+        r = np.radians(rotation)
+        c, sn = np.cos(r), np.sin(r)
+        U = u + (c * XT + sn * YT) / 2.0
+        V = np.clip(v - sn * XT + c * YT, 0.0, 1.0)
     face, s, t = face_coords(from_latlong(U.ravel(), V.ravel()))
     boxes = {}
     for f in range(6):
@@ -83,14 +107,17 @@ def footprint_boxes(rect, size: int) -> dict[int, tuple[int, int, int, int]]:
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 texels of a face
 
 
-def split_boxes(rect, size: int, hl_size, bg_size, bg_scale: float) -> dict[int, list[Box]]:
+def split_boxes(
+    rect, size: int, hl_size, bg_size, bg_scale: float, rotation: float = 0.0
+) -> dict[int, list[Box]]:
     """Per face, the texel boxes whose texels are longer than CUBE_TAP_TEXELS texels of the
     highlight (of `hl_size` (w, h) texels over `rect` (u, v, w, h)) or of a background
     image (`bg_size`, over the whole lat-long): there a texel's footprint is split into
     boxes (cube_face.frag, FACE_PASS 1); elsewhere one box is the texel's mean. A texel
     spans up to 2 / size radians; a texture's texel along u' shrinks as sin(polar angle)
     toward the poles, so the split is needed in caps around them, or everywhere the
-    texture is finer than the cube."""
+    texture is finer than the cube. A footprint turned by `rotation` degrees is bounded by
+    its box, its texels measured along u' and v'."""
     tau = 2.0 / size
     _, v, w, h = rect
     full = {f: [(0, 0, size, size)] for f in range(6)}
@@ -104,11 +131,16 @@ def split_boxes(rect, size: int, hl_size, bg_size, bg_scale: float) -> dict[int,
 
     caps = []
     W, H = hl_size
-    lim_hl = tau * W / (2 * np.pi * w * CUBE_TAP_TEXELS)
-    lo, hi = v - h / 2, v + h / 2
+    r = np.radians(rotation)
+    c, sn = abs(np.cos(r)), abs(np.sin(r))
+    per_u = np.hypot(c * W / w, 2.0 * sn * H / h)  # H's texels per unit of u'
+    per_v = np.hypot(sn * W / (2.0 * w), c * H / h)  # and of v'
+    lim_hl = tau * per_u / (2 * np.pi * CUBE_TAP_TEXELS)
+    hb = turned_extent(w, h, rotation)[1]
+    lo, hi = v - hb / 2, v + hb / 2
     sin_min = 0.0 if lo <= 0.0 or hi >= 1.0 else min(np.sin(np.pi * lo), np.sin(np.pi * hi))
-    if tau * H / (np.pi * h) > CUBE_TAP_TEXELS or sin_min < lim_hl:
-        for f, b in footprint_boxes(rect, size).items():
+    if tau * per_v / np.pi > CUBE_TAP_TEXELS or sin_min < lim_hl:
+        for f, b in footprint_boxes(rect, size, rotation).items():
             out[f].append(b)
     if bg_size is not None and bg_scale > 0.0 and bg_size[0] * bg_size[1] > 1:
         Wb, Hb = bg_size
@@ -125,10 +157,12 @@ def split_boxes(rect, size: int, hl_size, bg_size, bg_scale: float) -> dict[int,
     return out
 
 
-def pole_boxes(rect, size: int, bg_image: bool) -> dict[int, Box]:
-    """The texels at each pole the highlight or a background image reaches (faces +Y and
-    -Y: their centres), averaged from 4 x 4 parts (cube_face.frag, FACE_PASS 2)."""
-    _, v, _, h = rect
+def pole_boxes(rect, size: int, bg_image: bool, rotation: float = 0.0) -> dict[int, Box]:
+    """The texels at each pole the highlight (turned by `rotation` degrees) or a background
+    image reaches (faces +Y and -Y: their centres), averaged from 4 x 4 parts
+    (cube_face.frag, FACE_PASS 2)."""
+    _, v, w, h = rect
+    h = turned_extent(w, h, rotation)[1]
     c, r = size // 2, POLE_TEXELS
     box = (max(c - r, 0), max(c - r, 0), min(c + r, size), min(c + r, size))
     reach = (POLE_TEXELS + 1) * 2.0 / size / np.pi  # the pole texels' reach in v'
@@ -159,8 +193,19 @@ class LayerEnv:
         self.footprint = footprint
         self.bg_scale = bg_scale
 
-    def rect(self, position: tuple[float, float]) -> tuple[float, float, float, float]:
-        return (position[0], position[1], self.footprint[0], self.footprint[1])
+    def rect(self, position) -> tuple[float, float, float, float]:
+        """(u, v, w, h) of a Placement (or a (u, v) pair): w, h the scaled footprint."""
+        pl = placement_of(position)
+        w, h = pl.footprint(self.footprint)
+        return (pl.u, pl.v, w, h)
+
+    @staticmethod
+    def shape(position) -> tuple[float, float, float, float]:
+        """(cos, sin) of a Placement's rotation and its opacity: the `u_shape` uniform of
+        the shaped-footprint shaders (FOOTPRINT_SHAPE)."""
+        pl = placement_of(position)
+        r = np.radians(pl.rotation)
+        return (float(np.cos(r)), float(np.sin(r)), float(pl.opacity), 0.0)
 
     def release(self):
         self.hl_tex.release()
@@ -177,8 +222,10 @@ class CubeBuilder:
         size: int,
         layers: int,
         mipmaps: bool = True,
+        shaped: bool = False,
     ):
         self.ctx = ctx
+        self.shaped = shaped  # rotation and opacity keys: the FOOTPRINT_SHAPE variant
         self.size = size
         self.mipmaps = mipmaps
         self._filter = (
@@ -189,7 +236,10 @@ class CubeBuilder:
         self._finish = finisher(ctx)
         # one box per texel, the split footprint, the pole texels (cube_face.frag)
         self.progs = [
-            programs.get("fullscreen.vert", "cube_face.frag", {"FACE_PASS": k}) for k in range(3)
+            programs.get(
+                "fullscreen.vert", "cube_face.frag", {"FACE_PASS": k, "FOOTPRINT_SHAPE": shaped}
+            )
+            for k in range(3)
         ]
         self.vaos = [ctx.vertex_array(p, []) for p in self.progs]
         self.face_tex = ctx.texture((size, size), 4, dtype="f2")
@@ -206,14 +256,18 @@ class CubeBuilder:
         self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
         self.partial = True  # update only what the moved highlight touches
 
-    def update(self, i: int, env: LayerEnv, position: tuple[float, float]) -> bool:
-        """Make cube i show `env` at `position`; False if it already did."""
-        key = (id(env), float(position[0]), float(position[1]))
+    def update(self, i: int, env: LayerEnv, position: Placement | tuple[float, float]) -> bool:
+        """Make cube i show `env` at `position` (a Placement or (u, v)); False if it
+        already did."""
+        pl = placement_of(position)
+        if pl.turned and not self.shaped:
+            raise ValueError("a rotated or faded footprint needs a CubeBuilder(shaped=True)")
+        key = (id(env), pl)
         old = self._built[i]
         if old == key:
             return False
         full = (0, 0, self.size, self.size)
-        here = footprint_boxes(env.rect(key[1:]), self.size) if self.partial else None
+        here = footprint_boxes(env.rect(pl), self.size, pl.rotation) if self.partial else None
         if old is not None and old[0] == key[0] and self.partial:
             boxes = dict(self._boxes[i])  # where the highlight was
             for f, b in here.items():
@@ -222,11 +276,11 @@ class CubeBuilder:
         else:
             boxes = dict.fromkeys(range(6), full)
         self._boxes[i] = here
-        rect = env.rect(position)
+        rect = env.rect(pl)
         bg_size = env.bg_tex.size
         bg_image = env.bg_scale > 0.0 and bg_size[0] * bg_size[1] > 1
-        splits = split_boxes(rect, self.size, env.hl_tex.size, bg_size, env.bg_scale)
-        poles = pole_boxes(rect, self.size, bg_image)
+        splits = split_boxes(rect, self.size, env.hl_tex.size, bg_size, env.bg_scale, pl.rotation)
+        poles = pole_boxes(rect, self.size, bg_image, pl.rotation)
         env.hl_tex.use(0)
         env.bg_tex.use(1)
         for p in self.progs:
@@ -236,6 +290,7 @@ class CubeBuilder:
                 ("u_size", float(self.size)),
                 ("u_rect", rect),
                 ("u_bg_scale", env.bg_scale),
+                ("u_shape", env.shape(pl)),
             ):
                 if name in p:
                     p[name] = value

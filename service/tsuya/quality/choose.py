@@ -6,7 +6,11 @@ run from 32 to the shading resolution (the short side times the SSAA factor): a 
 face is minified and needs its mip chain, which blurs more than its texels gain
 (`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
 does nothing for a highlight's interior). Where nothing meets the tolerance, the setting
-with the smallest predicted error is taken (the cheaper of equals) and `met` says so.
+with the smallest predicted error is taken (the cheaper of equals) and `met` says so;
+then the direct lookup wherever the job allows it (`fallback`): the model is loosest
+where it has nothing to offer (a highlight on a pole, a sparkle smaller than a cube
+texel), and there the direct lookup with supersampling converges where a cube of any
+size keeps its texels' blur.
 
 Costs are the frame time a setting adds on this machine, from the bench's measurements
 (model.json "cost"): shaded pixels, the direct lookup's extra work per pixel, the cube's
@@ -124,7 +128,8 @@ def choose(
             taps = sum(direct_taps(lay, view, fp, s.ssaa) for lay, fp in zip(layers, fps))
         rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving, taps)))
     ok = [r for r in rows if r[1] <= tolerance]
-    pick = min(ok, key=lambda r: r[3]) if ok else min(rows, key=lambda r: (round(r[1], 6), r[3]))
+    pool = ok or [r for r in rows if r[0].mode == "direct"] or rows
+    pick = min(pool, key=lambda r: r[3]) if ok else min(pool, key=lambda r: (round(r[1], 6), r[3]))
     s, err, (name, pred), ms = pick
     record = {
         "mode": s.mode,
@@ -133,6 +138,7 @@ def choose(
         "predicted_p999": round(err, 6),
         "tolerance": float(tolerance),
         "met": bool(ok),
+        "fallback": None if ok else ("direct" if s.mode == "direct" else "most accurate"),
         "estimated_ms": round(ms, 2),
         "candidates": len(rows),
     }

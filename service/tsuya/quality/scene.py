@@ -19,10 +19,13 @@ def frame_sample(n: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, MAX_FRAMES)).astype(int))
 
 
-def lookup_curvature(positions, normals, faces, center, gamma: float, face_mask=None) -> float:
+def lookup_curvature(
+    positions, normals, faces, center, gamma: float, face_mask=None, proxy=None
+) -> float:
     """Radians the blended lookup normal turns per world unit along the surface: the 99th
     percentile over the edges of the faces that carry the layer. A sphere around O with
-    gamma 1 (or its own normals) gives 1 / radius."""
+    gamma 1 (or its own normals) gives 1 / radius. proxy: the layer's pseudo-normal proxy
+    (method.proxies; its `vector` is p - O), else the pseudo normals point from center."""
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if face_mask is not None:
         f = f[np.asarray(face_mask, dtype=bool)]
@@ -34,7 +37,10 @@ def lookup_curvature(positions, normals, faces, center, gamma: float, face_mask=
     n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     used = np.unique(e)
     nb = np.zeros_like(p)
-    nb[used] = blend(n[used], p[used] - np.asarray(center, dtype=np.float64), gamma)
+    offsets = (
+        proxy.vector(p[used]) if proxy is not None else p[used] - np.asarray(center, np.float64)
+    )
+    nb[used] = blend(n[used], offsets, gamma)
     dp = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
     chord = np.linalg.norm(nb[e[:, 0]] - nb[e[:, 1]], axis=1)
     angle = 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))

@@ -1,20 +1,25 @@
 """The key editor's routes: GET /ui (the page) and a small JSON API under /ui/api/.
 
-Conventions are the service's (tsuya.api.app): bearer auth when tokens are configured
-(`deps.auth`; a scene is visible only to the token that made it), domain errors
-(`SpecError`, `MeshError`, ... from the renderer's own loaders) mapped by the app's
-handler to `{"detail": "FIELD: REASON", "field", "reason"}` with 4xx codes.
+Conventions are the service's (tsuya.server mounts this router beside the API's): bearer
+auth when tokens are configured (the app state's `auth`; a scene is visible only to the
+token that made it), domain errors (`SpecError`, `MeshError`, ... from the renderer's own
+loaders) mapped by the app's handler to `{"detail": "FIELD: REASON", "field", "reason"}`
+with 4xx codes. Frames are drawn on the API process's one GL thread (`state.gl`).
 
   GET  /ui                                   the editor page (static HTML + JS + CSS)
   GET  /ui/static/{name}                     its script and style sheet
   GET  /ui/api/info                          auth on?, can jobs be submitted?
-  POST /ui/api/scenes/demo                   a scene of the demo assets
-  POST /ui/api/scenes                        multipart mesh, texture[, keys][, background]
-  GET  /ui/api/scenes/{id}                   a scene: files, parts, the layers' starting values
+  POST /ui/api/scenes/demo?which=            a scene of the demo assets (head, avatar_vrm1/0)
+  POST /ui/api/scenes                        multipart mesh[, texture][, keys][, background]
+  GET  /ui/api/scenes/{id}                   a scene: files, mesh info (parts, materials,
+                                             pieces, bones, VRM meta), the layers' starts
+  POST /ui/api/scenes/{id}/layers            one more layer: multipart texture, or ?stock=
   GET  /ui/api/scenes/{id}/images/{name}     a layer's texture or background, as PNG
   POST /ui/api/scenes/{id}/render            one frame of the page's state -> PNG
+  POST /ui/api/scenes/{id}/pick              the piece under a pixel of that frame
   POST /ui/api/curves                        u(dry), v(drx) sampled by the renderer's code
   POST /ui/api/keyfile                       the validated, versioned key file (download)
+  POST /ui/api/scenes/{id}/save              the whole scene: job + key files + assets (zip)
   POST /ui/api/scenes/{id}/jobspec           the job spec for POST /v1/jobs (assets stored)
 """
 
@@ -25,16 +30,16 @@ import re
 import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from ..api.deps import auth, bearer
-from ..errors import SpecError
-from .editor import Editor, scene_spec
+from ..errors import NotFound, SpecError
+from .editor import Editor
+from .jobspec import scene_spec
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {
@@ -51,27 +56,56 @@ class AnglesIn(BaseModel):
     ry: float = Field(0.0, allow_inf_nan=False, description="degrees")
 
 
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Point = tuple[Finite, Finite, Finite]
+
+
+class MaskState(BaseModel):
+    """The faces a layer covers: the union of these (all empty: the whole mesh)."""
+
+    materials: list[str] = Field(default_factory=list, max_length=1000)
+    parts: list[str] = Field(default_factory=list, max_length=1000)
+    pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list, max_length=100_000)
+
+
 class LayerState(BaseModel):
+    name: str | None = Field(None, description="the scene layer this is (None: by position)")
     gamma: float = Field(1.0, allow_inf_nan=False)
-    center: Literal["auto"] | tuple[float, float, float] = "auto"
+    center: Literal["auto"] | Point | Annotated[str, Field(min_length=1, max_length=200)] = "auto"
+    proxy: Literal["auto", "sphere", "ellipsoid", "capsule"] = "auto"
     footprint: tuple[float, float] = (0.15, 0.1)
     intensity: float = Field(1.0, allow_inf_nan=False)
     interpolation: str = "smooth"
     v_range: tuple[float, float] = (0.0, 1.0)
+    shape_by: Literal["dry", "drx"] = "dry"
     keys: list[dict[str, Any]] = Field(default_factory=list, max_length=10_000)
     position: tuple[float, float] = (0.5, 0.5)
-    mask_groups: list[str] | None = None
+    mask: MaskState | None = None
 
 
 class Override(BaseModel):
+    """A dragged position (and shape) of one layer, not yet keyed."""
+
     layer: int = 0
     u: float = Field(allow_inf_nan=False)
     v: float = Field(allow_inf_nan=False)
+    scale: tuple[Finite, Finite] | None = None
+    rotation: Finite | None = None
+    opacity: Finite | None = None
+
+
+class CameraIn(BaseModel):
+    frame: Literal["auto", "full", "bust", "head"] = "auto"
+    distance: Literal["auto"] | Annotated[float, Field(gt=0, allow_inf_nan=False)] = "auto"
+    target: Literal["auto"] | Point = "auto"
+    fov: float = Field(30.0, gt=0.5, lt=170.0)
 
 
 class EditorState(BaseModel):
     view: AnglesIn = AnglesIn()
     light: AnglesIn = AnglesIn(rx=-30, ry=30)
+    camera: CameraIn = CameraIn()
+    turn: Literal["auto"] | Finite = "auto"
     resolution: int = Field(384, ge=16, le=1024)
     aa: Literal["none", "msaa", "ssaa"] = "none"
     env: Literal["cube", "direct"] = "cube"
@@ -96,16 +130,27 @@ class JobSpecRequest(BaseModel):
     exr: bool = False
 
 
+class PickRequest(BaseModel):
+    state: EditorState
+    x: float = Field(allow_inf_nan=False, description="pixel column of the frame, from the left")
+    y: float = Field(allow_inf_nan=False, description="pixel row of the frame, from the top")
+
+
 _EDITOR_LOCK = threading.Lock()
 
 
+def auth(request: Request) -> str:
+    """The caller's owner id, by the service's own bearer-token check."""
+    return request.app.state.tsuya.auth(request)
+
+
 def _editor(request: Request) -> Editor:
-    """The app's editor engine (one GL context on its own thread), made on first use."""
+    """The app's editor engine (on the process's GL thread), made on first use."""
     app = request.app
     with _EDITOR_LOCK:
         ed = getattr(app.state, "tsuya_editor", None)
         if ed is None:
-            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings)
+            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings, app.state.tsuya.gl)
     return ed
 
 
@@ -153,10 +198,7 @@ def static(name: str):
 @router.get(f"{api}/info", tags=TAGS)
 def info(request: Request):
     st = request.app.state.tsuya
-    jobs = any(
-        getattr(r, "path", None) == "/v1/jobs" and "POST" in getattr(r, "methods", ())
-        for r in request.app.routes
-    )
+    jobs = bool(getattr(st, "jobs_enabled", False))  # the server mounted POST /v1/jobs
     from .. import __version__
 
     return {
@@ -169,8 +211,32 @@ def info(request: Request):
 
 
 @router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
-def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
-    return JSONResponse(_editor(request).create_demo(owner), status_code=201)
+def demo_scene(
+    request: Request,
+    which: Literal["head", "avatar_vrm1", "avatar_vrm0"] = "head",
+    owner: str = Depends(auth),
+):
+    return JSONResponse(_editor(request).create_demo(owner, which), status_code=201)
+
+
+async def _files(request: Request, fields: str) -> dict:
+    """The multipart form's files: field -> (stream, filename); errors name the field."""
+    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
+        raise SpecError("body", f"send the files as multipart/form-data: {fields}")
+    try:
+        form = await request.form(max_files=8, max_fields=8)
+    except Exception as e:  # malformed multipart
+        raise SpecError("body", f"cannot read the multipart form ({e})") from None
+    files = {}
+    for key, v in form.multi_items():
+        if isinstance(v, str):
+            if v:
+                raise SpecError(key, "expected a file, got a text field")
+            continue
+        if key in files:
+            raise SpecError(key, "given twice")
+        files[key] = (v.file, v.filename)
+    return files
 
 
 @router.post(
@@ -195,30 +261,53 @@ def demo_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer))
         }
     },
 )
-async def upload_scene(request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
-    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
-        raise SpecError(
-            "body", "send the files as multipart/form-data: mesh, texture[, keys][, background]"
-        )
-    try:
-        form = await request.form(max_files=8, max_fields=8)
-    except Exception as e:  # malformed multipart
-        raise SpecError("body", f"cannot read the multipart form ({e})") from None
-    files = {}
-    for key, v in form.multi_items():
-        if isinstance(v, str):
-            if v:
-                raise SpecError(key, "expected a file, got a text field")
-            continue
-        if key in files:
-            raise SpecError(key, "given twice")
-        files[key] = (v.file, v.filename)
+async def upload_scene(request: Request, owner: str = Depends(auth)):
+    files = await _files(request, "mesh[, texture][, keys][, background]")
     sc = await run_in_threadpool(_editor(request).create_upload, owner, files)
     return JSONResponse(sc, status_code=201)
 
 
+@router.post(
+    f"{api}/scenes/{{sid}}/layers",
+    tags=TAGS,
+    status_code=201,
+    openapi_extra={
+        "requestBody": {
+            "content": {
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "properties": {"texture": {"type": "string", "format": "binary"}},
+                    }
+                }
+            },
+        }
+    },
+)
+async def add_layer(
+    sid: str,
+    request: Request,
+    stock: Literal["hair_band", "sparkle"] | None = None,
+    owner: str = Depends(auth),
+):
+    """One more highlight layer: a stock texture (?stock=hair_band|sparkle) or an
+    uploaded one (multipart `texture`). Returns the scene."""
+    ed = _editor(request)
+    upload = None
+    if stock is None:
+        files = await _files(request, "texture (or ?stock=hair_band|sparkle)")
+        unknown = set(files) - {"texture"}
+        if unknown:
+            raise SpecError(sorted(unknown)[0], "unknown upload field; use texture")
+        if "texture" not in files:
+            raise SpecError("texture", "no file given (or name a stock texture: ?stock=)")
+        upload = files["texture"]
+    sc = await run_in_threadpool(ed.add_layer, sid, owner, stock, upload)
+    return JSONResponse(sc, status_code=201)
+
+
 @router.get(f"{api}/scenes/{{sid}}", tags=TAGS)
-def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)):
+def get_scene(sid: str, request: Request, owner: str = Depends(auth)):
     return _editor(request).scene(sid, owner)
 
 
@@ -228,11 +317,7 @@ def get_scene(sid: str, request: Request, owner: str = Depends(auth), _t=Depends
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def scene_image(
-    sid: str, name: str, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
-    from ..api.engine import NotFound
-
+def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth)):
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background")) if x}
@@ -251,9 +336,7 @@ def scene_image(
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def render(
-    sid: str, req: EditorState, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
+def render(sid: str, req: EditorState, request: Request, owner: str = Depends(auth)):
     ed = _editor(request)
     sc = ed.scene(sid, owner)
     data, inf = ed.render(sc, req.as_state())
@@ -268,19 +351,45 @@ def render(
     )
 
 
+@router.post(f"{api}/scenes/{{sid}}/pick", tags=TAGS)
+def pick(sid: str, req: PickRequest, request: Request, owner: str = Depends(auth)):
+    """The piece the page's frame shows at pixel (x, y): {piece (-1: none), part,
+    material, faces}; the page toggles it in the current layer's mask."""
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    return ed.pick(sc, req.state.as_state(), req.x, req.y)
+
+
+@router.post(
+    f"{api}/scenes/{{sid}}/save",
+    tags=TAGS,
+    response_class=Response,
+    responses={200: {"content": {"application/zip": {}}}},
+)
+def save_scene(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
+    """The page's whole scene as a zip: NAME/job.json (every layer's keys inline),
+    NAME/keys/LAYER.json, NAME/assets/ (mesh and images); `tsuya render NAME/job.json`."""
+    ed = _editor(request)
+    sc = ed.scene(sid, owner)
+    data = ed.package(sc, req.state.as_state(), req.sequence, req.name, req.exr)
+    return Response(
+        data,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{req.name}.zip"'},
+    )
+
+
 @router.post(f"{api}/curves", tags=TAGS)
-def key_curves(req: CurvesRequest, owner: str = Depends(auth), _t=Depends(bearer)):
-    from .editor import curves
+def key_curves(req: CurvesRequest, owner: str = Depends(auth)):
+    from .jobspec import curves
 
     return curves(req.layer.model_dump(mode="json"), req.samples)
 
 
 @router.post(f"{api}/keyfile", tags=TAGS)
-async def keyfile(
-    request: Request, name: str = "keys", owner: str = Depends(auth), _t=Depends(bearer)
-):
+async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth)):
     """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
-    from .editor import validate_keyfile
+    from .jobspec import validate_keyfile
 
     body = await request.body()
     if len(body) > 8 * 1024 * 1024:
@@ -299,12 +408,10 @@ async def keyfile(
 
 
 @router.post(f"{api}/scenes/{{sid}}/jobspec", tags=TAGS)
-def jobspec(
-    sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth), _t=Depends(bearer)
-):
+def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
     """The page's state as a job spec for POST /v1/jobs: the scene's files are stored as
     service assets (content-addressed) and referenced by `sha256:HEX`, keys inline."""
-    from ..api import engine
+    from ..jobs.submit import check_limits
     from ..spec import parse_spec
 
     ed = _editor(request)
@@ -316,15 +423,13 @@ def jobspec(
     )
     folder = ed.scene_dir(sid)
     job = parse_spec(spec, folder)  # the spec's own checks, against the scene's files
-    from ..api.engine import check_limits
-
     check_limits(st.settings, job)
     refs: dict[str, str] = {}
 
     def ref(name: str, field: str) -> str:
         if name not in refs:
             with open(folder / name, "rb") as fh:
-                row, _ = engine.ingest_asset(st.settings, st.store, fh, name, field)
+                row, _ = st.assets.ingest(owner, fh, name, field)
             refs[name] = f"sha256:{row['sha256']}"
         return refs[name]
 
