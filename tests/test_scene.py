@@ -144,6 +144,7 @@ def test_piece_at_a_pixel(demo, renderer):
     d = spec()
     d["camera"] = {"frame": "head"}
     d["resolution"] = [96, 96]
+    d["aa"] = {"mode": "none"}  # pixel centres, as the editor previews (auto may supersample)
     d["outputs"] = {"png": {"bits": 8}, "exr": None}
     job = parse_spec(d, demo)
     live = LiveRenderer(renderer)
