@@ -10,17 +10,21 @@ from functools import cache
 
 import numpy as np
 import pytest
-import trimesh
 from scipy.ndimage import binary_dilation
 
+from tests.support.sphere import (
+    camera,
+    errors,
+    gl_render,
+    icosphere,
+    interior,
+    ref_frame,
+)
+from tsuya.bench import accuracy as bench_accuracy
 from tsuya.bench import scenes as bench_scenes
-from tsuya.gl import textures
-from tsuya.gl.envmap import LayerEnv
-from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
-from tsuya.io.meshes import MeshData
-from tsuya.method.angles import direction
-from tsuya.method.frame import Camera, Cel, Frame, Layer
-from tsuya.method.latlong import Environment, from_latlong, to_latlong
+from tsuya.constants import TOLERANCE
+from tsuya.method.frame import Cel
+from tsuya.method.latlong import from_latlong, to_latlong
 from tsuya.method.reference import Sphere, render_mesh, render_sphere
 
 # Tolerances on |GL - reference| over interior pixels, all RGBA channels (linear,
@@ -38,7 +42,7 @@ from tsuya.method.reference import Sphere, render_mesh, render_sphere
 # The bounds below are these with a margin of ~1.3-2x (the mipmapped rows set them). The
 # cube path's larger error where the face exceeds the shading resolution is its mip chain:
 # box mips of an already magnified highlight blur its soft edge more than the reference's
-# box filter, which is why mips are used only there (cubesize.needs_mipmaps).
+# box filter, which is why mips are used only there (quality.choose.needs_mipmaps).
 # aa none: the cel terminator, the highlight edge and the background seam are point sampled.
 TOLERANCES = {
     # (mode, aa): (rmse, p99.9)
@@ -57,8 +61,6 @@ TOLERANCES = {
 
 W = 128  # sphere scene resolution (square)
 SS = 4  # reference sub-samples per pixel side
-CEL = Cel(threshold=0.0, softness=0.05)
-LIGHT = direction(-10.0, 80.0)  # from the side (right, a little up)
 TABLE: list[tuple] = []  # (scene, mode, face size, aa, rmse, p99.9, max)
 
 
@@ -91,118 +93,6 @@ def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
     img[..., 3] = 1.0
     img[: h // 2, : w // 2] = (1.0, 0.0, 0.0, 1.0)
     return img
-
-
-# --- scene plumbing ---------------------------------------------------------------------
-
-
-@cache
-def icosphere(subdivisions: int) -> MeshData:
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
-    pos = np.asarray(ico.vertices, np.float64)
-    pos /= np.linalg.norm(pos, axis=1, keepdims=True)
-    return MeshData(
-        pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32), None, None, None, None
-    )
-
-
-def camera(rx, ry, w=W, projection="perspective", distance=4.0) -> Camera:
-    return Camera(
-        rx, ry, np.zeros(3), distance, w, w, projection=projection, fov=35.0, ortho_height=2.2
-    )
-
-
-def gl_render(
-    renderer,
-    layers_spec,
-    cam,
-    mode,
-    face_size=256,
-    aa="none",
-    cel=CEL,
-    mesh=None,
-    aovs=(),
-    light=LIGHT,
-):
-    """Render one frame. layers_spec: dicts with hl, bg, footprint, position, center,
-    gamma, lookup, space, face_mask. Returns FrameArrays.exr as float64 arrays."""
-    ctx = renderer.ctx
-    mesh = mesh or icosphere(5)
-    gl_layers = []
-    for s in layers_spec:
-        hl_tex, pad = textures.upload_highlight(ctx, s["hl"])
-        bg = s["bg"]
-        bg_tex = (
-            textures.upload(ctx, bg, repeat_x=True)
-            if np.ndim(bg) == 3
-            else textures.constant(ctx, bg)
-        )
-        env = LayerEnv(hl_tex, pad, bg_tex, tuple(s["footprint"]), 1.0)
-        gl_layers.append(
-            GpuLayer(
-                env,
-                np.asarray(s.get("center", np.zeros(3)), np.float64),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                s.get("space", "view"),
-                s.get("face_mask"),
-            )
-        )
-    t = Targets(cam.width, cam.height, aa=aa, samples=2, aovs=tuple(aovs), png_bits=None)
-    fr = FrameRenderer(
-        ctx,
-        renderer.programs,
-        mesh,
-        np.zeros(3),
-        1.0,
-        gl_layers,
-        cel,
-        "color",
-        (1.0, 1.0, 1.0),
-        mode,
-        face_size,
-        t,
-        cam.projection,
-    )
-    try:
-        arrays = fr.new_arrays()
-        fr.render(cam, light, [s["position"] for s in layers_spec], arrays)
-        return {k: v.astype(np.float64) for k, v in arrays.exr.items()}
-    finally:
-        fr.release()
-
-
-def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
-    layers = [
-        Layer(
-            Environment(
-                s["hl"].astype(np.float64),
-                tuple(s["footprint"]),
-                tuple(s["position"]),
-                np.asarray(s["bg"], np.float64),
-            ),
-            np.asarray(s.get("center", np.zeros(3)), np.float64),
-            s.get("gamma", 1.0),
-            1.0,
-            s.get("lookup", "reflect"),
-            s.get("space", "view"),
-            s.get("face_mask"),
-        )
-        for s in layers_spec
-    ]
-    return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
-
-
-def interior(coverage: np.ndarray) -> np.ndarray:
-    """Fully covered pixels not adjacent (8-neighbourhood) to a partly covered one."""
-    full = coverage >= 1.0
-    return full & ~binary_dilation(~full, np.ones((3, 3), bool))
-
-
-def errors(got, ref, mask):
-    d = np.abs(got - ref)[mask]
-    return float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99.9)), float(d.max())
 
 
 # --- 1. the sphere scene ------------------------------------------------------------------
@@ -506,3 +396,38 @@ def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     diff_lower = np.abs(ref_no_mask["beauty"] - ref["beauty"])[lower].max()
     assert diff_lower > 0.2, "the scene must put layer 1's F where the mask hides it"
     assert np.abs(got - ref["beauty"])[lower].max() < 0.1
+
+
+# --- 6. the defaults on held-out highlights (bench.accuracy.VERIFY_CASES) ------------------
+
+GOAL_RMSE, GOAL_MAX = 0.5, 4.0  # /255, linear, interior pixels: what the defaults promise
+
+
+@pytest.mark.parametrize("case", bench_accuracy.VERIFY_CASES, ids=lambda c: c.name)
+def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, case):
+    """The error model never saw these textures and scenes (a glyph, a checker, a
+    one-pixel line, a 0.0035-wide sparkle, a full-width band, both poles, the seam; reflect
+    and normal, view and world, both projections). At the defaults (env and AA auto,
+    tolerance 3/255) the highlight's p99.9 must be within the tolerance, and every interior
+    pixel within RMSE 0.5/255 and max 4/255 of the float64 reference."""
+    r = bench_accuracy.measure_case(renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
+    TABLE.append(
+        (
+            case.name,
+            r["mode"],
+            r["face_size"] or 0,
+            f"ssaa{r['ssaa']}",
+            r["rmse_int"] / 255,
+            r["p999_hl"] / 255,
+            r["max_int"] / 255,
+        )
+    )
+    print(
+        f"{case.name}: {r['mode']} {r['face_size'] or '-'} ssaa {r['ssaa']}: predicted "
+        f"{r['predicted']:.2f}, measured p99.9 {r['p999_hl']:.2f}, max {r['max_int']:.2f}, "
+        f"rmse {r['rmse_int']:.3f} (/255; decided by {r['deciding']})"
+    )
+    assert r["tolerance"] == pytest.approx(TOLERANCE * 255, abs=1e-3)
+    assert r["hl_px"] > 0
+    assert r["p999_hl"] <= r["tolerance"], r
+    assert r["rmse_int"] <= GOAL_RMSE and r["max_int"] <= GOAL_MAX, r

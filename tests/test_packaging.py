@@ -58,7 +58,7 @@ def test_wheel_contents_and_metadata(wheel):
         "tsuya/demo/jobs/openjd/tsuya_render.yaml",
         "tsuya/shaders/shade.frag",
         "tsuya/web/static/index.html",
-        "tsuya/cube_model.json",
+        "tsuya/quality/model.json",
         "tsuya/__main__.py",
     ):
         assert f in names, f
@@ -114,9 +114,10 @@ def test_demo_writes_the_sample_jobs_and_assets(tmp_path):
 
 
 def test_fit_model_never_writes_into_an_installed_package(tmp_path, monkeypatch):
-    from tsuya import cli, cubesize
+    from tsuya import cli
+    from tsuya.quality import model as quality_model
 
-    assert cli._model_path(tmp_path) == cubesize.MODEL_FILE  # a checkout: the source tree
-    installed = Path("/usr/lib/python3/site-packages/tsuya/cube_model.json")
-    monkeypatch.setattr(cubesize, "MODEL_FILE", installed)
-    assert cli._model_path(tmp_path) == tmp_path / "cube_model.json"
+    assert cli._model_path(tmp_path) == quality_model.MODEL_FILE  # a checkout: the source tree
+    installed = Path("/usr/lib/python3/site-packages/tsuya/quality/model.json")
+    monkeypatch.setattr(quality_model, "MODEL_FILE", installed)
+    assert cli._model_path(tmp_path) == tmp_path / "model.json"

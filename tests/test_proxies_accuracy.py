@@ -17,7 +17,8 @@ import trimesh
 from scipy.ndimage import binary_dilation, binary_erosion, label
 
 from tests.support.paths import SHARED_ASSETS
-from tests.test_accuracy import BG, CEL, HL, LIGHT, camera, errors, icosphere, interior, letter_f
+from tests.support.sphere import CEL, LIGHT, camera, errors, icosphere, interior
+from tests.test_accuracy import BG, HL, letter_f
 from tsuya.demo import sparkle_texture
 from tsuya.errors import SpecError
 from tsuya.gl import textures
@@ -60,14 +61,14 @@ def gl_frame(
     ctx = renderer.ctx
     gl_layers = []
     for s in layers:
-        tex, pad = textures.upload_highlight(ctx, s["hl"])
+        tex = textures.upload_highlight(ctx, s["hl"])
         bg = s.get("bg", CLEAR)
         bg_tex = (
             textures.upload(ctx, bg, repeat_x=True)
             if np.ndim(bg) == 3
             else textures.constant(ctx, bg)
         )
-        env = LayerEnv(tex, pad, bg_tex, tuple(s["footprint"]), 1.0)
+        env = LayerEnv(tex, bg_tex, tuple(s["footprint"]), 1.0)
         gl_layers.append(
             GpuLayer(
                 env,

@@ -318,10 +318,10 @@ def _cmd_inspect(a) -> int:
 
 
 def _model_path(out: Path) -> Path:
-    """Where `bench --fit-model` writes the cube-size model: into the source tree of a
+    """Where `bench --fit-model` writes the error model (tsuya.quality): into the source tree of a
     checkout (an editable install, where the package reads it), else into the report
     folder, never into an installed package."""
-    from .cubesize import MODEL_FILE
+    from .quality.model import MODEL_FILE
 
     installed = any(p in ("site-packages", "dist-packages") for p in MODEL_FILE.parts)
     return out / MODEL_FILE.name if installed else MODEL_FILE

@@ -39,6 +39,7 @@ HALF_MAX = 65504.0  # the largest finite half: values beyond are clamped, never 
 # ---- geometry (io/meshes.py, method/reference.py)
 NORMAL_MIN = 1e-12  # a stored or interpolated normal shorter than this is invalid
 AREA_MIN = 1e-300  # a face normal (|n| = 2 area) at or below this has no area
+AREA_REL = 1e-12  # ... nor, for the bounds, one below this times its longest edge squared
 VOLUME_REL = 1e-9  # a closed piece encloses volume above this times its bbox side cubed
 UV_SNAP = 1e-6  # UV ranges within this of an integer snap to it (atlas tiling)
 
@@ -54,8 +55,14 @@ FRAME_SHOULDER = 1.6  # `bust` is at least this times the shoulder (upper-arm) s
 # ---- materials (io/materials.py, shaders/shade.frag, method/reference.py)
 RAMP_MIN = 1e-5  # a linear cel ramp narrower than this is a step (MToon's EPS_COL)
 
-# ---- cube size model (cubesize.py)
-FOOTPRINT_MIN = 1e-4  # footprints below this (lat-long units) count as this small
+# ---- environment filtering (shaders/latlong.glsl)
+MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
+TAP_TEXELS = 0.25  # ... each this long (texels of the highlight) along its edges: a pixel's
+CUBE_TAP_TEXELS = 1.0  # ... and a cube texel's (bilinear filtering blurs it again anyway)
+POLE_TEXELS = 3  # cube texels this close to a pole are averaged from 4 x 4 parts (gl/envmap.py)
+
+# ---- automatic settings (quality/)
+TOLERANCE = 3.0 / 255.0  # env.tolerance's default: p99.9 of a highlight's error, linear
 
 # ---- image compare (farm/compare.py, idiff's defaults)
 COMPARE_FAIL = 1e-6
@@ -65,5 +72,8 @@ SHADER_DEFINES = {
     "PSEUDO_MIN": PSEUDO_MIN,
     "BLEND_MIN": BLEND_MIN,
     "HALF_MAX": HALF_MAX,
+    "MAX_ANISO": MAX_ANISO,
+    "TAP_TEXELS": TAP_TEXELS,
+    "CUBE_TAP_TEXELS": CUBE_TAP_TEXELS,
     "RAMP_MIN": RAMP_MIN,
 }

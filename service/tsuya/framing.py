@@ -57,8 +57,10 @@ def _sphere(pts: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def fit(mesh, frame: str = "full") -> Fit:
-    """The framing `frame` ("auto", "full", "bust", "head") of a MeshData."""
-    pos = np.asarray(mesh.positions, dtype=np.float64)
+    """The framing `frame` ("auto", "full", "bust", "head") of a MeshData, over what is
+    drawn (`MeshData.drawn_positions`: unused vertices and those only degenerate faces use
+    cannot move the camera)."""
+    pos = np.asarray(mesh.drawn_positions(), dtype=np.float64)
     humanoid = "head" in mesh.bones and "hips" in mesh.bones
     if frame == "auto":
         frame = "bust" if humanoid else "full"

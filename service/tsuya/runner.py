@@ -12,13 +12,13 @@ import json
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .constants import NEAR_MIN_REL
-from .cubesize import choose_face_size
 from .framing import Fit
 from .framing import fit as frame_fit
 from .gl import textures
@@ -31,6 +31,8 @@ from .io.images import write_exr, write_png
 from .io.meshes import MeshData
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
+from .quality import choose as quality_choose
+from .quality import scene as quality_scene
 from .scene import Scene, build_scene
 from .sequence import FrameAngles
 from .sequence import frames as job_frames
@@ -119,13 +121,13 @@ def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
     try:
         for sl, path in zip(scene.layers, scene.job.paths):
             h = sl.spec
-            hl_tex, pad = textures.upload_highlight(ctx, sl.highlight)
+            hl_tex = textures.upload_highlight(ctx, sl.highlight)
             bg_tex = (
                 textures.upload(ctx, sl.background, repeat_x=True)
                 if sl.background is not None
                 else textures.constant(ctx, h.background.color)
             )
-            env = LayerEnv(hl_tex, pad, bg_tex, tuple(h.footprint), h.background.intensity)
+            env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity)
             layers.append(
                 GpuLayer(
                     env,
@@ -140,7 +142,7 @@ def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
                     name=h.name,
                 )
             )
-        fr = _frame_renderer(scene, renderer, layers)
+        fr = _frame_renderer(scene, renderer, layers, choose_settings(scene))
         fr.scene = scene
         return fr
     except BaseException:
@@ -149,28 +151,21 @@ def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
         raise
 
 
-def _frame_renderer(scene: Scene, renderer: Renderer, layers) -> FrameRenderer:
+def _frame_renderer(scene: Scene, renderer: Renderer, layers, settings: Settings) -> FrameRenderer:
     job, mesh, fitted = scene.job, scene.mesh, scene.fit
     sp = job.spec
     c = sp.cel
     cel = Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade))
-    aa = sp.aa
-    samples = (
-        aa.samples
-        if aa.samples is not None
-        else (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
-    )
     out = sp.outputs
     targets = Targets(
         width=sp.resolution[0],
         height=sp.resolution[1],
-        aa=aa.mode,
-        samples=samples,
+        aa=settings.aa,
+        samples=settings.samples,
         aovs=tuple(out.exr.aovs) if out.exr else (),
         exr=out.exr is not None,
         png_bits=out.png.bits if out.png else None,
     )
-    face_size, choice = cube_face_size(job)
     fr = FrameRenderer(
         renderer.ctx,
         renderer.programs,
@@ -181,30 +176,112 @@ def _frame_renderer(scene: Scene, renderer: Renderer, layers) -> FrameRenderer:
         cel,
         scene.base,
         (1.0, 1.0, 1.0),
-        sp.env.mode,
-        face_size,
+        settings.mode,
+        settings.face_size or quality_choose.MIN_FACE,
         targets,
         sp.camera.projection,
         mipmaps=None if sp.env.mipmaps == "auto" else sp.env.mipmaps,
         shading=scene.shading,
     )
-    fr.cube_choice = choice
+    fr.settings = settings
     return fr
 
 
-def cube_face_size(job: Job) -> tuple[int, dict | None]:
-    """The cube face size and, for `face_size: "auto"`, how it was chosen (the error model
-    of tsuya.cubesize, fitted by `tsuya bench`, from the shading resolution and the smallest footprint)."""
-    env = job.spec.env
-    if env.face_size != "auto":
-        return int(env.face_size), None
-    sp = job.spec
-    k = (sp.aa.samples or 2) if sp.aa.mode == "ssaa" else 1
-    n = min(sp.resolution) * k
-    # the smallest footprint each layer reaches: its keys may scale it down
-    smallest = [min(h.footprint) * p.min_scale() for h, p in zip(sp.highlights, job.paths)]
-    choice = choose_face_size(n, smallest, env.tolerance)
-    return choice["face_size"], {"auto": True, **choice}
+@dataclass
+class Settings:
+    """How a job is rendered where its spec said `auto`: env mode, cube face size (cube
+    mode), anti-aliasing and its samples; `auto` is the error model's record of the
+    choice (None when nothing was automatic)."""
+
+    mode: str
+    face_size: int | None
+    aa: str
+    samples: int
+    auto: dict | None = None
+
+
+def model_scene(scene: Scene) -> tuple[list, object, bool]:
+    """What the error model reads of a resolved scene (tsuya.quality.scene): its layers
+    (textures, footprints at their keys' smallest scale, lookups, the curvature of the
+    lookup normal under each, keyed positions) and cameras over a sample of its frames,
+    and whether the highlights move (the cube rebuilt each frame)."""
+    job, mesh, fitted = scene.job, scene.mesh, scene.fit
+    all_frames = job_frames(job.spec)
+    picked = [all_frames[i] for i in quality_scene.frame_sample(len(all_frames))]
+    cameras = [make_camera(job, f, fitted) for f in picked]
+    rel = [relative(f.view, f.light) for f in picked]
+    layers = []
+    for i, sl in enumerate(scene.layers):
+        h = sl.spec
+        kappa = quality_scene.lookup_curvature(
+            mesh.positions, mesh.normals, mesh.faces, sl.center, h.gamma, sl.face_mask, sl.proxy
+        )
+        bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
+        path = job.paths[i]
+        positions = [path.at(drx, dry) for drx, dry in rel]
+        k = path.min_scale()  # scale keys shrink the footprint: the sharpest it gets
+        footprint = (min(h.footprint[0] * k, 1.0), min(h.footprint[1] * k, 1.0))
+        layers.append(
+            quality_scene.layer_scene(
+                h.name,
+                sl.highlight,
+                bg,
+                footprint,
+                h.intensity,
+                h.lookup,
+                h.space,
+                kappa,
+                positions,
+            )
+        )
+    view = quality_scene.view_scene(cameras, fitted.radius)
+    moving = len(all_frames) > 1 and any(np.ptp(lay.positions, axis=0).max() > 0 for lay in layers)
+    return layers, view, moving
+
+
+def choose_settings(scene: Scene) -> Settings:
+    """Resolve `env.mode`, `env.face_size` and `aa.mode` where they are `auto`: the
+    cheapest setting whose predicted error (tsuya.quality, from the layers' textures,
+    footprints, lookups, the mesh's curvature and every frame's camera and keyed position)
+    is within `env.tolerance`."""
+    sp = scene.job.spec
+    env, aa = sp.env, sp.aa
+    fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    automatic = (
+        env.mode == "auto"
+        or aa.mode == "auto"
+        or (env.mode != "direct" and env.face_size == "auto")
+    )
+    if not automatic:
+        face = int(env.face_size) if env.mode == "cube" else None
+        return Settings(env.mode, face, aa.mode, fixed_samples)
+    if not scene.layers:  # no highlight: nothing for the environment or the model to do
+        mode = "direct" if env.mode == "auto" else env.mode
+        face = (
+            None
+            if mode == "direct"
+            else (quality_choose.MIN_FACE if env.face_size == "auto" else int(env.face_size))
+        )
+        k = "none" if aa.mode == "auto" else aa.mode
+        return Settings(mode, face, k, 1 if aa.mode == "auto" else fixed_samples)
+    layers, view, moving = model_scene(scene)
+    w, hgt = sp.resolution
+    options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
+    s, record = quality_choose.choose(layers, view, options, env.tolerance, w, hgt, moving)
+    record["auto"] = [
+        k
+        for k, on in (
+            ("env.mode", env.mode == "auto"),
+            ("env.face_size", env.mode != "direct" and env.face_size == "auto"),
+            ("aa.mode", aa.mode == "auto"),
+        )
+        if on
+    ]
+    if aa.mode == "auto":
+        aa_mode, samples = ("ssaa", s.ssaa) if s.ssaa > 1 else ("none", 1)
+    else:
+        aa_mode, samples = aa.mode, fixed_samples
+    return Settings(s.mode, s.face_size, aa_mode, samples, record)
 
 
 def exr_pixels(arrays: FrameArrays, names: list[str]) -> tuple[np.ndarray, list[str], list[str]]:
@@ -403,14 +480,15 @@ def render_job(
 
 
 def _env_record(sp, fr) -> dict:
-    """The manifest's `env`: mode, the face size used and, when automatic, how it was chosen."""
-    if sp.env.mode != "cube":
-        return {"mode": sp.env.mode, "face_size": None}
+    """The manifest's `env`: the env mode, face size, mipmaps and anti-aliasing used and,
+    where any was automatic, how they were chosen (`auto`: the model's record)."""
+    st = fr.settings
     rec = {
-        "mode": "cube",
+        "mode": st.mode,
         "face_size": fr.cubes.size if fr.cubes is not None else None,
         "mipmaps": fr.cubes.mipmaps if fr.cubes is not None else None,
+        "aa": {"mode": st.aa, "samples": st.samples},
     }
-    if fr.cube_choice:
-        rec["face_size_auto"] = fr.cube_choice
+    if st.auto:
+        rec["auto"] = st.auto
     return rec

@@ -26,9 +26,9 @@ def _faces(cb: CubeBuilder) -> np.ndarray:
 def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
     ctx = renderer.ctx
     img = band_texture() if tex == "band" else sparkle_texture()
-    hl, pad = textures.upload_highlight(ctx, img)
+    hl = textures.upload_highlight(ctx, img)
     bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
-    env = LayerEnv(hl, pad, bg, footprint, 1.0)
+    env = LayerEnv(hl, bg, footprint, 1.0)
     partial = CubeBuilder(ctx, renderer.programs, S, 1)
     full = CubeBuilder(ctx, renderer.programs, S, 1)
     full.partial = False
@@ -76,8 +76,8 @@ def test_face_coords_invert_the_gl_convention():
 
 
 def test_footprint_boxes_cover_every_sample_of_the_footprint():
-    rect, pad = (0.97, 0.45, 0.2, 0.3), (0.9, 0.9, 0.05, 0.05)
-    boxes = footprint_boxes(rect, pad, 128)
+    rect = (0.97, 0.45, 0.2, 0.3)
+    boxes = footprint_boxes(rect, 128)
     u = (rng := np.random.default_rng(3)).uniform(rect[0] - 0.1, rect[0] + 0.1, 2000)
     v = rng.uniform(rect[1] - 0.15, rect[1] + 0.15, 2000)
     face, s, t = face_coords(from_latlong(u, v))
@@ -86,14 +86,64 @@ def test_footprint_boxes_cover_every_sample_of_the_footprint():
         assert x0 <= x <= x1 and y0 <= y <= y1
 
 
+@pytest.mark.parametrize("v,face", [(0.0, 2), (1.0, 3)], ids=["north", "south"])
+def test_cube_texels_at_a_pole_hold_the_texels_mean(renderer, v, face):
+    """Each cube texel holds Env averaged over the texel (what bilinear lookups of it then
+    interpolate). At a pole a whole row of the highlight meets in one point: a footprint
+    linear in (u', v') and one mip level for it (the old cube_face.frag) put the texels
+    there up to 44/255 off; the closed-form derivatives, the footprint's split and the
+    4 x 4 parts of the pole texels keep them within a few 1/255."""
+    from tsuya.bench.scenes import ellipse_texture
+    from tsuya.method.latlong import Environment
+
+    S, hl = 128, ellipse_texture()
+    fp, pos = (1.0, 0.3), (0.37, v)
+    ctx = renderer.ctx
+    env = LayerEnv(
+        textures.upload_highlight(ctx, hl), textures.constant(ctx, (0, 0, 0, 0)), fp, 1.0
+    )
+    cb = CubeBuilder(ctx, renderer.programs, S, 1, mipmaps=False)
+    try:
+        cb.update(0, env, pos)
+        got = np.frombuffer(cb.cubes[0].read(face), np.float16).reshape(S, S, 4).astype(float)
+    finally:
+        cb.release()
+        env.release()
+    E = Environment(hl.astype(np.float64), fp, pos, np.zeros(4))
+    n = 16  # samples per texel side
+    r = 12  # texels each way around the pole
+    iy, ix = np.mgrid[S // 2 - r : S // 2 + r, S // 2 - r : S // 2 + r]
+    mean = np.zeros(iy.shape + (4,))
+    for oy in (np.arange(n) + 0.5) / n:
+        for ox in (np.arange(n) + 0.5) / n:
+            c = np.stack([(ix + ox) / S, (iy + oy) / S], -1) * 2 - 1
+            y = np.ones_like(c[..., 0])
+            d = (
+                np.stack([c[..., 0], y, c[..., 1]], -1)
+                if face == 2
+                else np.stack([c[..., 0], -y, -c[..., 1]], -1)
+            )  # face_dir of +Y, -Y (shaders/cube_face.frag)
+            mean += E.at(d)
+    mean /= n * n
+    err = np.abs(got[S // 2 - r : S // 2 + r, S // 2 - r : S // 2 + r] - mean).max(axis=-1)
+    assert mean[..., 3].max() > 0.5  # the highlight is there
+    print(
+        f"pole {v}: max {err.max() * 255:.2f}/255, at the four pole texels "
+        f"{err[r - 1 : r + 1, r - 1 : r + 1].max() * 255:.2f}/255"
+    )
+    # measured 2.2/255 and 0.3/255 (llvmpipe, Mesa 22.3.6)
+    assert err.max() <= 5.0 / 255.0
+    assert err[r - 1 : r + 1, r - 1 : r + 1].max() <= 2.0 / 255.0
+
+
 @pytest.mark.parametrize("footprint", [(0.3, 0.1), (0.05, 0.4)])
 def test_partial_updates_of_turned_footprints_equal_full_rebuilds(renderer, footprint):
     """Keys that turn, scale and fade the footprint: the face boxes cover the turned
     footprint, across the seam and over both poles."""
     ctx = renderer.ctx
-    hl, pad = textures.upload_highlight(ctx, band_texture())
+    hl = textures.upload_highlight(ctx, band_texture())
     bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
-    env = LayerEnv(hl, pad, bg, footprint, 1.0)
+    env = LayerEnv(hl, bg, footprint, 1.0)
     partial = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
     full = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
     full.partial = False
@@ -132,11 +182,11 @@ def test_partial_updates_of_turned_footprints_equal_full_rebuilds(renderer, foot
 
 
 def test_turned_footprint_boxes_cover_every_sample():
-    rect, pad = (0.98, 0.06, 0.25, 0.15), (0.9, 0.9, 0.05, 0.05)
+    rect = (0.98, 0.06, 0.25, 0.15)
     for rot in (20.0, 90.0, -135.0):
-        boxes = footprint_boxes(rect, pad, 128, rot)
+        boxes = footprint_boxes(rect, 128, rot)
         rng = np.random.default_rng(5)
-        s, t = rng.uniform(-0.05, 1.05, (2, 3000))  # the padded texture's extent
+        s, t = rng.uniform(0.0, 1.0, (2, 3000))  # the texture's extent
         xt, yt = (s - 0.5) * 2.0 * rect[2], (t - 0.5) * rect[3]
         r = np.radians(rot)
         u = np.mod(rect[0] + (xt * np.cos(r) + yt * np.sin(r)) / 2.0, 1.0)
@@ -150,8 +200,8 @@ def test_turned_footprint_boxes_cover_every_sample():
 
 def test_an_unshaped_cube_builder_refuses_a_turned_placement(renderer):
     ctx = renderer.ctx
-    hl, pad = textures.upload_highlight(ctx, band_texture())
-    env = LayerEnv(hl, pad, textures.constant(ctx, (0, 0, 0, 0)), (0.2, 0.1), 1.0)
+    hl = textures.upload_highlight(ctx, band_texture())
+    env = LayerEnv(hl, textures.constant(ctx, (0, 0, 0, 0)), (0.2, 0.1), 1.0)
     cb = CubeBuilder(ctx, renderer.programs, 16, 1)
     try:
         assert cb.update(0, env, Placement(0.5, 0.5, scale=(2.0, 1.0)))  # scale is fine

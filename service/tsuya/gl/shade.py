@@ -35,12 +35,12 @@ from dataclasses import dataclass, field
 import moderngl
 import numpy as np
 
-from ..cubesize import needs_mipmaps
 from ..errors import SpecError
 from ..method.frame import Camera, Cel
 from ..method.keys import Placement, placement_of
 from ..method.material import MaterialShade, Texture
 from ..method.proxies import CapsuleProxy, Proxy, as_proxy, gl_capsule, gl_offsets
+from ..quality.choose import needs_mipmaps
 from . import culling, textures
 from .context import finisher
 from .envmap import CubeBuilder, LayerEnv
@@ -153,7 +153,7 @@ class _Draw:
 class FrameRenderer:
     """Renders frames of one mesh with fixed layers and targets on a warm context."""
 
-    cube_choice: dict | None = None  # how an automatic face size was chosen (runner sets it)
+    settings = None  # how the runner resolved env mode, face size and AA (runner.Settings)
     cull_closed = True  # cull back faces of a closed mesh seen from outside
 
     def __init__(
@@ -641,7 +641,6 @@ class FrameRenderer:
                 )
                 if self.defines["FOOTPRINT_SHAPE"]:
                     self._set("u_shape", np.array([LayerEnv.shape(p) for p in places], np.float32))
-                self._set("u_pad", np.array([lay.env.pad for lay in L], np.float32))
                 self._set("u_bg_scale", np.array([lay.env.bg_scale for lay in L], np.float32))
                 u += 2 * len(L)
             if self.defines["MASK_TEXTURE"]:

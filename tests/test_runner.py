@@ -1,0 +1,151 @@
+"""runner.fit: the camera's `distance: auto` framing counts only what is drawn. Vertices
+no face uses, and those that only zero-area faces use, must not move the camera (they
+used to shift the highlight by +-3.4 px between the frames of a turntable)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from tsuya.io.images import read_pixels_raw, write_png
+from tsuya.io.meshes import MeshData, load_mesh
+from tsuya.runner import fit, render_job
+from tsuya.spec import SpecError, parse_spec
+
+
+def _obj(path: Path, v: np.ndarray, f: np.ndarray) -> Path:
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in np.asarray(v, np.float64).tolist()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(f).tolist()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _meshes(folder: Path) -> tuple[Path, Path]:
+    """An icosphere, and the same with junk: a vertex no face uses, a far vertex used only
+    by a face that repeats it, and three far collinear vertices making a sliver of no area."""
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    n = len(v)
+    junk_v = np.array([[-20.0, 5.0, 0.0], [9.0, 0.0, 0.0], [0, 7, 0], [0, 8, 1], [0, 9, 2]])
+    junk_f = np.array([[n + 1, n + 1, 0], [n + 2, n + 3, n + 4]])
+    clean = _obj(folder / "clean.obj", v, f)
+    dirty = _obj(folder / "dirty.obj", np.vstack([v, junk_v]), np.vstack([f, junk_f]))
+    return clean, dirty
+
+
+def test_bounds_ignore_unused_and_degenerate_only_vertices(tmp_path):
+    clean, dirty = (load_mesh(p) for p in _meshes(tmp_path))
+    assert len(dirty.positions) > len(clean.positions)  # the junk is really loaded
+    assert np.abs(dirty.positions).max() == 9.0
+    np.testing.assert_array_equal(dirty.bounds(), clean.bounds())
+    # a vertex no face uses (the loader drops them; MeshData built by hand may have one)
+    unused = MeshData(
+        np.vstack([clean.positions, [[-20.0, 5.0, 0.0]]]),
+        np.vstack([clean.normals, [[0.0, 0.0, 1.0]]]).astype(np.float32),
+        clean.faces,
+        None,
+        None,
+        None,
+        None,
+    )
+    np.testing.assert_array_equal(unused.bounds(), clean.bounds())
+    a, b = fit(clean), fit(dirty)
+    np.testing.assert_array_equal(a.target, b.target)
+    assert a.radius == b.radius
+    # a face mask: only its faces' vertices
+    upper = np.zeros(len(dirty.faces), bool)
+    upper[np.flatnonzero(dirty.positions[dirty.faces][:, :, 1].min(axis=1) > 0.5)] = True
+    upper[-2:] = True  # the degenerate faces, masked in, still do not count
+    lo, hi = dirty.bounds(upper)
+    assert lo[1] > 0.5 and hi[1] <= 1.0 + 1e-9
+
+
+def test_degenerate_faces_do_not_move_a_turntable(renderer, tmp_path):
+    clean, dirty = _meshes(tmp_path)
+    write_png(tmp_path / "dot.png", np.full((8, 8, 4), 255, np.uint8))
+    frames = {}
+    for p in (clean, dirty):
+        spec = {
+            "mesh": {"path": p.name},
+            "resolution": [64, 64],
+            "highlights": [{"texture": "dot.png", "footprint": [0.2, 0.2]}],
+            "sequence": {"kind": "turntable", "frames": 3, "degrees": 90},
+            "env": {"mode": "direct"},
+            "aa": {"mode": "none"},
+            "outputs": {"dir": f"out_{p.stem}", "exr": None, "png": {"bits": 8}},
+        }
+        (tmp_path / f"{p.stem}.json").write_text(json.dumps(spec))
+        m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+        out = tmp_path / f"out_{p.stem}"
+        frames[p.stem] = [read_pixels_raw(out / r["files"]["png"])[0] for r in m["frames"]]
+    for a, b in zip(frames["clean"], frames["dirty"]):
+        assert a[..., 3].sum() > 500  # the sphere is in the picture
+        np.testing.assert_array_equal(a, b)
+
+
+def _ball_job(folder: Path, **over) -> dict:
+    _obj(folder / "ball.obj", *(lambda m: (m.vertices, m.faces))(trimesh.creation.icosphere(3)))
+    yy, xx = np.mgrid[0:16, 0:16]
+    disc = np.zeros((16, 16, 4), np.uint8)
+    disc[np.hypot(xx - 7.5, yy - 7.5) < 6] = 255
+    write_png(folder / "disc.png", disc)
+    spec = {
+        "mesh": {"path": "ball.obj"},
+        "resolution": [64, 64],
+        "highlights": [{"name": "disc", "texture": "disc.png", "footprint": [0.3, 0.3]}],
+        "outputs": {"dir": "out", "exr": None, "png": {"bits": 8}},
+    }
+    spec.update(over)
+    return spec
+
+
+def test_defaults_are_chosen_by_the_error_model_and_recorded(renderer, tmp_path):
+    m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), renderer=renderer)
+    env = m["env"]
+    auto = env["auto"]
+    assert auto["auto"] == ["env.mode", "env.face_size", "aa.mode"]
+    assert env["mode"] == auto["mode"] in ("cube", "direct")
+    assert env["face_size"] == auto["face_size"]
+    assert env["aa"]["samples"] == auto["ssaa"]
+    assert env["aa"]["mode"] == ("ssaa" if auto["ssaa"] > 1 else "none")
+    assert auto["tolerance"] == m["job"]["env"]["tolerance"]
+    assert auto["met"] == (auto["predicted_p999"] <= auto["tolerance"])
+    assert auto["deciding"]["layer"] == "disc" and auto["deciding"]["term"] in (
+        "sampling",
+        "cube",
+        "mip",
+        "border",
+        "floor",
+    )
+    # a looser tolerance never costs more
+    loose = _ball_job(tmp_path, env={"tolerance": 0.2})
+    m2 = render_job(parse_spec(loose, tmp_path), renderer=renderer)
+    assert m2["env"]["auto"]["estimated_ms"] <= auto["estimated_ms"]
+
+
+def test_fixed_settings_are_kept(renderer, tmp_path):
+    spec = _ball_job(
+        tmp_path, env={"mode": "cube", "face_size": 64}, aa={"mode": "ssaa", "samples": 2}
+    )
+    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    assert m["env"] == {
+        "mode": "cube",
+        "face_size": 64,
+        "mipmaps": False,
+        "aa": {"mode": "ssaa", "samples": 2},
+    }
+    # one field left auto: only it is chosen
+    spec = _ball_job(tmp_path, env={"mode": "cube"}, aa={"mode": "none"})
+    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    assert m["env"]["auto"]["auto"] == ["env.face_size"]
+    assert m["env"]["aa"] == {"mode": "none", "samples": 1} and m["env"]["mode"] == "cube"
+
+
+def test_auto_aa_takes_no_samples(tmp_path):
+    with pytest.raises(SpecError) as e:
+        parse_spec(_ball_job(tmp_path, aa={"mode": "auto", "samples": 2}), tmp_path)
+    assert e.value.field == "aa" and "samples" in e.value.reason
