@@ -17,18 +17,24 @@ import trimesh
 from scipy.ndimage import binary_dilation, binary_erosion, label
 
 from tests.support.paths import SHARED_ASSETS
-from tests.support.sphere import CEL, LIGHT, camera, errors, icosphere, interior
+from tests.support.sphere import (
+    CEL,
+    LIGHT,
+    camera,
+    errors,
+    gl_render,
+    icosphere,
+    interior,
+    ref_frame,
+)
 from tests.test_accuracy import BG, HL, letter_f
 from tsuya.demo import sparkle_texture
 from tsuya.errors import SpecError
-from tsuya.gl import textures
-from tsuya.gl.envmap import LayerEnv
-from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
 from tsuya.io.meshes import MeshData, load_mesh
 from tsuya.method.angles import direction
-from tsuya.method.frame import Camera, Cel, Frame, Layer
-from tsuya.method.keys import HighlightPath, Placement, placement_of
-from tsuya.method.latlong import Environment, to_latlong
+from tsuya.method.frame import Camera, Cel
+from tsuya.method.keys import HighlightPath, Placement
+from tsuya.method.latlong import to_latlong
 from tsuya.method.normals import reflect
 from tsuya.method.proxies import CapsuleProxy, EllipsoidProxy, SphereProxy, fit_proxy, region
 from tsuya.method.reference import Sphere, render_mesh, render_sphere
@@ -55,72 +61,12 @@ def gl_frame(
     radius: float = 1.0,
     aa: str = "none",
 ):
-    """One GL frame. layers: dicts with hl, bg, footprint, place (Placement or (u, v)),
-    center (a Proxy or a point), gamma, lookup, face_mask, mask_image, name. Returns the
-    FrameArrays.exr images as float64 and the renderer's defines."""
-    ctx = renderer.ctx
-    gl_layers = []
-    for s in layers:
-        tex = textures.upload_highlight(ctx, s["hl"])
-        bg = s.get("bg", CLEAR)
-        bg_tex = (
-            textures.upload(ctx, bg, repeat_x=True)
-            if np.ndim(bg) == 3
-            else textures.constant(ctx, bg)
-        )
-        env = LayerEnv(tex, bg_tex, tuple(s["footprint"]), 1.0)
-        gl_layers.append(
-            GpuLayer(
-                env,
-                s.get("center", np.zeros(3)),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                "view",
-                s.get("face_mask"),
-                s.get("mask_image"),
-                shaped=placement_of(s["place"]).turned,
-                name=s.get("name", "highlight"),
-            )
-        )
-    t = Targets(cam.width, cam.height, aa=aa, samples=2, aovs=tuple(aovs), png_bits=None)
-    o = np.zeros(3) if origin is None else origin
-    fr = FrameRenderer(
-        ctx, renderer.programs, mesh, o, radius, gl_layers, cel, base, (1.0, 1.0, 1.0), mode,
-        face_size, t, cam.projection,
+    """One GL frame (support.sphere.gl_render) of `mesh`: the FrameArrays.exr images as
+    float64 and the renderer's defines."""
+    return gl_render(
+        renderer, layers, cam, mode, face_size, aa, cel, mesh, aovs, light,
+        base=base, origin=origin, radius=radius, defines=True,
     )  # fmt: skip
-    try:
-        arrays = fr.new_arrays()
-        fr.render(cam, light, [s["place"] for s in layers], arrays)
-        return {k: v.astype(np.float64) for k, v in arrays.exr.items()}, dict(fr.defines)
-    finally:
-        fr.release()
-
-
-def ref_frame(layers: list[dict], cam: Camera, cel: Cel = CEL, light=LIGHT) -> Frame:
-    out = []
-    for s in layers:
-        pl = placement_of(s["place"])
-        env = Environment(
-            np.asarray(s["hl"], np.float64),
-            pl.footprint(tuple(s["footprint"])),
-            pl.position,
-            np.asarray(s.get("bg", CLEAR), np.float64),
-            rotation=pl.rotation,
-            opacity=pl.opacity,
-        )
-        out.append(
-            Layer(
-                env,
-                s.get("center", np.zeros(3)),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                "view",
-                s.get("face_mask"),
-            )
-        )
-    return Frame(cam, np.asarray(light, np.float64), cel, layers=out)
 
 
 def check(name, got, want, mask, bound, failure_dir):

@@ -104,6 +104,33 @@ class Scene:
             rec["vrm"] = {"version": m.vrm.version, "meta": m.vrm.meta}
         return rec
 
+    def reference_layers(self, places) -> list:
+        """The float64 reference's layers (method.frame.Layer) at `places` (one Placement
+        per layer), as the runner uploads them: the highlight, the background image times
+        its intensity (or its colour), the footprint scaled by the keys, their rotation
+        and opacity, the proxy and the face mask."""
+        from .method.frame import Layer
+        from .method.latlong import Environment
+
+        out = []
+        for sl, pl in zip(self.layers, places):
+            h = sl.spec
+            bg = (
+                np.asarray(sl.background, np.float64) * h.background.intensity
+                if sl.background is not None
+                else np.asarray(h.background.color, np.float64)
+            )
+            env = Environment(
+                np.asarray(sl.highlight, np.float64),
+                pl.footprint(tuple(h.footprint)),
+                pl.position,
+                bg,
+                rotation=pl.rotation,
+                opacity=pl.opacity,
+            )
+            out.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+        return out
+
     def piece_at(self, camera: Camera, x, y) -> np.ndarray:
         """Piece ids (int64, -1 where nothing) under pixel coordinates x, y (x right, y
         down from the top-left, pixel centres at +0.5) for `camera`."""

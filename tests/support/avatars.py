@@ -38,8 +38,7 @@ def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool =
     model)."""
     from tsuya import runner
     from tsuya.method.angles import direction, relative
-    from tsuya.method.frame import Frame, Layer
-    from tsuya.method.latlong import Environment
+    from tsuya.method.frame import Frame
     from tsuya.method.reference import Surface, render_mesh
     from tsuya.scene import build_scene
     from tsuya.sequence import frames as job_frames
@@ -61,19 +60,7 @@ def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool =
         gl = {k: v.astype(np.float64) for k, v in arrays.exr.items()}
     finally:
         fr.release()
-    layers = []
-    for sl, pos in zip(scene.layers, positions):
-        h = sl.spec
-        bg = sl.background if sl.background is not None else np.asarray(h.background.color)
-        env = Environment(
-            sl.highlight.astype(np.float64),
-            pos.footprint(tuple(h.footprint)),
-            pos.position,
-            np.asarray(bg, np.float64),
-            rotation=pos.rotation,
-            opacity=pos.opacity,
-        )
-        layers.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+    layers = scene.reference_layers(positions)
     m = scene.mesh
     _, fm = m.material_table()
     ref = render_mesh(

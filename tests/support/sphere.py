@@ -15,6 +15,7 @@ from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
 from tsuya.io.meshes import MeshData
 from tsuya.method.angles import direction
 from tsuya.method.frame import Camera, Cel, Frame, Layer
+from tsuya.method.keys import placement_of
 from tsuya.method.latlong import Environment
 from tsuya.method.reference import Sphere, render_sphere
 
@@ -41,6 +42,16 @@ def camera(rx, ry, w=128, projection="perspective", distance=4.0) -> Camera:
     )
 
 
+def _place(s: dict):
+    """A layer dict's placement: `place` (a Placement or (u, v)) or `position`."""
+    return placement_of(s["place"] if "place" in s else s["position"])
+
+
+def _center(s: dict):
+    c = s.get("center", np.zeros(3))
+    return c if hasattr(c, "vector") else np.asarray(c, np.float64)  # a Proxy or a point
+
+
 def gl_render(
     renderer,
     layers_spec,
@@ -53,15 +64,21 @@ def gl_render(
     aovs=(),
     light=LIGHT,
     samples=2,
+    base="color",
+    origin=None,
+    radius=1.0,
+    defines=False,
 ):
-    """Render one frame. layers_spec: dicts with hl, bg, footprint, position, center,
-    gamma, lookup, space, face_mask. Returns FrameArrays.exr as float64 arrays."""
+    """Render one frame. layers_spec: dicts with hl, bg (default clear), footprint, place
+    (a Placement or (u, v); or position), center (a Proxy or a point), gamma, lookup,
+    space, face_mask, mask_image, name. Returns FrameArrays.exr as float64 arrays (and the
+    renderer's defines with `defines`)."""
     ctx = renderer.ctx
     mesh = mesh or icosphere(5)
     gl_layers = []
     for s in layers_spec:
         hl_tex = textures.upload_highlight(ctx, s["hl"])
-        bg = s["bg"]
+        bg = s.get("bg", np.zeros(4))
         bg_tex = (
             textures.upload(ctx, bg, repeat_x=True)
             if np.ndim(bg) == 3
@@ -71,7 +88,49 @@ def gl_render(
         gl_layers.append(
             GpuLayer(
                 env,
-                np.asarray(s.get("center", np.zeros(3)), np.float64),
+                _center(s),
+                s.get("gamma", 1.0),
+                1.0,
+                s.get("lookup", "reflect"),
+                s.get("space", "view"),
+                s.get("face_mask"),
+                s.get("mask_image"),
+                shaped=_place(s).turned,
+                name=s.get("name", "highlight"),
+            )
+        )
+    t = Targets(cam.width, cam.height, aa=aa, samples=samples, aovs=tuple(aovs), png_bits=None)
+    o = np.zeros(3) if origin is None else origin
+    fr = FrameRenderer(
+        ctx, renderer.programs, mesh, o, radius, gl_layers, cel, base, (1.0, 1.0, 1.0), mode,
+        face_size, t, cam.projection,
+    )  # fmt: skip
+    try:
+        arrays = fr.new_arrays()
+        fr.render(cam, light, [_place(s) for s in layers_spec], arrays)
+        exr = {k: v.astype(np.float64) for k, v in arrays.exr.items()}
+        return (exr, dict(fr.defines)) if defines else exr
+    finally:
+        fr.release()
+
+
+def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
+    """The float64 Frame of the same layers (see gl_render)."""
+    layers = []
+    for s in layers_spec:
+        pl = _place(s)
+        env = Environment(
+            np.asarray(s["hl"], np.float64),
+            pl.footprint(tuple(s["footprint"])),
+            pl.position,
+            np.asarray(s.get("bg", np.zeros(4)), np.float64),
+            rotation=pl.rotation,
+            opacity=pl.opacity,
+        )
+        layers.append(
+            Layer(
+                env,
+                _center(s),
                 s.get("gamma", 1.0),
                 1.0,
                 s.get("lookup", "reflect"),
@@ -79,48 +138,6 @@ def gl_render(
                 s.get("face_mask"),
             )
         )
-    t = Targets(cam.width, cam.height, aa=aa, samples=samples, aovs=tuple(aovs), png_bits=None)
-    fr = FrameRenderer(
-        ctx,
-        renderer.programs,
-        mesh,
-        np.zeros(3),
-        1.0,
-        gl_layers,
-        cel,
-        "color",
-        (1.0, 1.0, 1.0),
-        mode,
-        face_size,
-        t,
-        cam.projection,
-    )
-    try:
-        arrays = fr.new_arrays()
-        fr.render(cam, light, [s["position"] for s in layers_spec], arrays)
-        return {k: v.astype(np.float64) for k, v in arrays.exr.items()}
-    finally:
-        fr.release()
-
-
-def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
-    layers = [
-        Layer(
-            Environment(
-                s["hl"].astype(np.float64),
-                tuple(s["footprint"]),
-                tuple(s["position"]),
-                np.asarray(s["bg"], np.float64),
-            ),
-            np.asarray(s.get("center", np.zeros(3)), np.float64),
-            s.get("gamma", 1.0),
-            1.0,
-            s.get("lookup", "reflect"),
-            s.get("space", "view"),
-            s.get("face_mask"),
-        )
-        for s in layers_spec
-    ]
     return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
 
 

@@ -14,6 +14,11 @@ def _setting(r: dict) -> str:
     return env + (f", SSAA {r['ssaa']}" if r["ssaa"] > 1 else "")
 
 
+def tol_of(r: dict) -> str:
+    """The row's tolerance (1/255), blank for a fixed setting (no tolerance asked)."""
+    return f"{r['tolerance']:.2f}" if r.get("tolerance") is not None else ""
+
+
 def _case(name: str):
     from .accuracy import FIT_CASES, VERIFY_CASES
 
@@ -122,7 +127,7 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
             x_today = f"{r['frame_ms'] / today['frame_ms']:.2f}" if today and auto else ""
             L.append(
                 f"| {name} | {c.lookup}, {c.space}, {c.projection[:5]} | "
-                f"{r['tolerance']:.2f} | {'★ ' if i in front else ''}{'auto: ' if auto else 'today: '}{_setting(r)} | "
+                f"{tol_of(r)} | {'★ ' if i in front else ''}{'auto: ' if auto else 'today: '}{_setting(r)} | "
                 f"{r.get('predicted', float('nan')):.2f} | {r['p999_hl']:.2f} | {r['max_int']:.2f} | "
                 f"{r['rmse_int']:.3f} | {within} | {r.get('deciding') or ''} | {r['frame_ms']:.1f} | {x_today} |"
             )

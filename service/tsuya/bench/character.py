@@ -33,8 +33,6 @@ import json
 import os
 import shutil
 import struct
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -170,48 +168,14 @@ def write_textures(folder: Path) -> None:
 
 # ------------------------------------------------------------------ pyrender, same file
 
-PYRENDER_FILE_CHILD = r"""
-import json, os, sys, time
-os.environ["PYOPENGL_PLATFORM"] = "egl"
-import numpy as np, pyrender, trimesh
-from tsuya.io.images import write_png
-args = json.loads(open(sys.argv[1]).read())
-tm = trimesh.load(args["mesh"], file_type="glb", force="scene")
-scene = pyrender.Scene(ambient_light=[0.2, 0.2, 0.2])
-turn = np.array(args["turn"])
-for node in tm.graph.nodes_geometry:
-    pose, geom = tm.graph[node]
-    scene.add(pyrender.Mesh.from_trimesh(tm.geometry[geom], smooth=True), pose=turn @ pose)
-w, h = args["res"]
-cam = pyrender.PerspectiveCamera(yfov=np.radians(args["fov"]), aspectRatio=w / h,
-                                 znear=args["near"], zfar=args["far"])
-cam_node = scene.add(cam, pose=np.eye(4))
-scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.array(args["light_pose"]))
-r = pyrender.OffscreenRenderer(w, h)
-stamps, render_ms, enc_ms = [], [], []
-for k, pose in enumerate(args["poses"]):
-    scene.set_pose(cam_node, np.array(pose))
-    t0 = time.perf_counter()
-    color, depth = r.render(scene)
-    t1 = time.perf_counter()
-    write_png(os.path.join(args["out"], f"pyrender.{k + 1:04d}.png"), color)
-    t2 = time.perf_counter()
-    render_ms.append((t1 - t0) * 1e3); enc_ms.append((t2 - t1) * 1e3); stamps.append(t2)
-r.delete()
-n = len(stamps)
-print(json.dumps({"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3,
-                  "draw_ms": float(np.median(render_ms[1:])), "encode_ms": float(np.median(enc_ms[1:])),
-                  "frames": n}))
-"""
-
 
 def pyrender_file_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | None:
     """pyrender on the job's mesh FILE (trimesh's loader: textures, materials), turned as
     Tsuya turns it, with the job's cameras (its framing), PNG out, in a child process.
     None where pyrender is not installed or fails (the report says so)."""
-    import importlib.util
+    from . import peers, pyrender_peer
 
-    if importlib.util.find_spec("pyrender") is None:
+    if pyrender_peer.path() is None:
         return None
     from ..method.angles import rotation
     from ..scene import build_scene
@@ -243,23 +207,7 @@ def pyrender_file_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict 
         "light_pose": light_pose.tolist(),
         "out": str(out),
     }
-    (folder / "pyrender_args.json").write_text(json.dumps(args))
-    (folder / "pyrender_child.py").write_text(PYRENDER_FILE_CHILD)
-    env = dict(os.environ, PYOPENGL_PLATFORM="egl")
-    try:
-        p = subprocess.run(
-            [sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            env=env,
-        )
-    except subprocess.TimeoutExpired:
-        return None
-    if p.returncode != 0:
-        sys.stderr.write("pyrender (character) failed: " + p.stderr[-2000:] + "\n")
-        return None
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    return peers.run_child(folder, args, timeout)
 
 
 # ------------------------------------------------------------------ accuracy
@@ -272,8 +220,7 @@ def accuracy(out: Path, result: dict) -> dict:
     off by more than OFF, the RMSE of the rest, p99.9 and max over all covered pixels,
     and the reference's time."""
     from ..method.angles import direction, relative
-    from ..method.frame import Frame, Layer
-    from ..method.latlong import Environment
+    from ..method.frame import Frame
     from ..method.reference import Surface, render_mesh
     from ..scene import build_scene
 
@@ -282,20 +229,7 @@ def accuracy(out: Path, result: dict) -> dict:
     f = job_frames(job.spec)[0]
     cam = _runner.make_camera(job, f, scene.fit)
     drx, dry = relative(f.view, f.light)
-    layers = []
-    for sl, path in zip(scene.layers, job.paths):
-        h = sl.spec
-        pl = path.placement(drx, dry)
-        bg = sl.background if sl.background is not None else np.asarray(h.background.color)
-        env = Environment(
-            sl.highlight.astype(np.float64),
-            pl.footprint(tuple(h.footprint)),
-            pl.position,
-            np.asarray(bg, np.float64),
-            rotation=pl.rotation,
-            opacity=pl.opacity,
-        )
-        layers.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+    layers = scene.reference_layers([p.placement(drx, dry) for p in job.paths])
     m = scene.mesh
     _, face_mat = m.material_table()
     t = time.perf_counter()

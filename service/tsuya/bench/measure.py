@@ -26,11 +26,10 @@ from scipy.ndimage import binary_dilation
 
 from .. import runner as _runner
 from ..io.color import srgb_decode, srgb_encode
-from ..io.images import read_image, read_pixels_raw
+from ..io.images import read_pixels_raw
 from ..io.meshes import load_mesh
 from ..method.angles import direction, relative
-from ..method.frame import Cel, Frame, Layer
-from ..method.latlong import Environment
+from ..method.frame import Cel, Frame
 from ..method.reference import Sphere, render_mesh, render_sphere
 from ..scene import build_scene
 from ..sequence import frames as job_frames
@@ -97,21 +96,8 @@ def reference_frame(job) -> tuple[Frame, object]:
     f = job_frames(sp)[0]
     cam = _runner.make_camera(job, f, _runner.fit(mesh))
     drx, dry = relative(f.view, f.light)
-    layers = []
-    # the layers' masks and proxies as the runner resolves them (scene.build_scene)
-    for i, sl in enumerate(build_scene(job, mesh).layers):
-        h = sl.spec
-        hl = read_image(job.textures[i], field="hl").astype(np.float64)
-        bg = (
-            read_image(job.backgrounds[i], field="bg").astype(np.float64) * h.background.intensity
-            if job.backgrounds[i]
-            else np.asarray(h.background.color, np.float64)
-        )
-        pl = job.paths[i].placement(drx, dry)
-        env = Environment(
-            hl, pl.footprint(tuple(h.footprint)), pl.position, bg, pl.rotation, pl.opacity
-        )
-        layers.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+    # the layers' masks, proxies and textures as the runner resolves them (scene.build_scene)
+    layers = build_scene(job, mesh).reference_layers([p.placement(drx, dry) for p in job.paths])
     c = sp.cel
     frame = Frame(
         cam,

@@ -24,6 +24,7 @@ from ..gl.shade import FrameArrays
 from ..io.meshes import load_mesh
 from ..sequence import frames as job_frames
 from ..spec import parse_spec
+from . import pyrender_peer
 
 FLOOR_VS = """#version 450 core
 in vec3 in_pos;
@@ -118,10 +119,17 @@ os.environ["PYOPENGL_PLATFORM"] = "egl"
 import numpy as np, pyrender, trimesh
 from tsuya.io.images import write_png
 args = json.loads(open(sys.argv[1]).read())
-m = np.load(args["mesh"])
-tm = trimesh.Trimesh(m["v"], m["f"], vertex_normals=m["n"], process=False)
 scene = pyrender.Scene(ambient_light=[0.2, 0.2, 0.2])
-scene.add(pyrender.Mesh.from_trimesh(tm, smooth=True))
+if args["mesh"].endswith(".npz"):  # the mesh as Tsuya loaded it
+    m = np.load(args["mesh"])
+    tm = trimesh.Trimesh(m["v"], m["f"], vertex_normals=m["n"], process=False)
+    scene.add(pyrender.Mesh.from_trimesh(tm, smooth=True))
+else:  # the file through trimesh's loader (textures, materials), turned as Tsuya turns it
+    tm = trimesh.load(args["mesh"], file_type="glb", force="scene")
+    turn = np.array(args["turn"])
+    for node in tm.graph.nodes_geometry:
+        pose, geom = tm.graph[node]
+        scene.add(pyrender.Mesh.from_trimesh(tm.geometry[geom], smooth=True), pose=turn @ pose)
 w, h = args["res"]
 cam = pyrender.PerspectiveCamera(yfov=np.radians(args["fov"]), aspectRatio=w / h,
                                  znear=args["near"], zfar=args["far"])
@@ -148,7 +156,6 @@ print(json.dumps({"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3,
 def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | None:
     """pyrender on the job's mesh, resolution and camera path (PNG out), in a child process.
     None where pyrender is not installed or fails (the report says so)."""
-    from . import pyrender_peer
 
     if pyrender_peer.path() is None:
         return None
@@ -183,16 +190,22 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
         "light_pose": light_pose.tolist(),
         "out": str(out),
     }
+    return run_child(folder, args, timeout)
+
+
+def run_child(folder: Path, args: dict, timeout: float) -> dict | None:
+    """PYRENDER_CHILD with `args` (mesh: an .npz of Tsuya's arrays or a mesh file with its
+    `turn`; res, fov, near, far, poses, light_pose, out) in the peer's environment: its
+    timings, or None where it fails or times out."""
     (folder / "pyrender_args.json").write_text(json.dumps(args))
     (folder / "pyrender_child.py").write_text(PYRENDER_CHILD)
-    env = pyrender_peer.env()
     try:
         p = subprocess.run(
             [sys.executable, str(folder / "pyrender_child.py"), str(folder / "pyrender_args.json")],
             capture_output=True,
             text=True,
             timeout=timeout,
-            env=env,
+            env=pyrender_peer.env(),
         )
     except subprocess.TimeoutExpired:
         return None

@@ -97,19 +97,27 @@ def step_err(k, b, sigma) -> np.ndarray:
 def _lookup(table, k, r, sigma, bo, bp) -> np.ndarray:
     """table (K, R, S, Bo, Bp) at fractional positions, trilinear: log2 k, r (linear in
     RATIOS, held beyond the last), log2 sigma (linear in sigma below the grid: the kinks'
-    error shrinks with the box; held above it); blocks bo, bp exact."""
+    error shrinks with the box; held above it); blocks bo, bp exact (integers). The eight
+    corners are gathered directly (scipy's map_coordinates would weigh 32 of a 5-D grid)."""
+    shape = np.shape(sigma)
     ls = np.log2(sigma)
-    coords = np.stack(
-        [
-            np.clip(np.log2(k), 0.0, len(KS) - 1.0).ravel(),
-            np.interp(r, RATIOS, np.arange(len(RATIOS))).ravel(),
-            np.clip(ls - np.log2(SCALES[0]), 0.0, len(SCALES) - 1.0).ravel(),
-            np.asarray(bo, float).ravel(),
-            np.asarray(bp, float).ravel(),
-        ]
-    )
-    out = map_coordinates(table, coords, order=1, mode="nearest").reshape(np.shape(sigma))
-    return out * np.exp2(np.minimum(ls - np.log2(SCALES[0]), 0.0))
+    pos = [
+        np.clip(np.log2(k), 0.0, len(KS) - 1.0),
+        np.interp(r, RATIOS, np.arange(len(RATIOS))),
+        np.clip(ls - np.log2(SCALES[0]), 0.0, len(SCALES) - 1.0),
+    ]
+    pos = [np.broadcast_to(x, shape).ravel() for x in pos]
+    lo = [np.minimum(np.floor(x).astype(np.intp), n - 2) for x, n in zip(pos, table.shape)]
+    fr = [x - i for x, i in zip(pos, lo)]
+    bo = np.broadcast_to(np.asarray(bo, np.intp), shape).ravel()
+    bp = np.broadcast_to(np.asarray(bp, np.intp), shape).ravel()
+    out = np.zeros(bo.shape)
+    for corner in np.ndindex(2, 2, 2):
+        w = np.ones(bo.shape)
+        for f, c in zip(fr, corner):
+            w = w * (f if c else 1.0 - f)
+        out += w * table[lo[0] + corner[0], lo[1] + corner[1], lo[2] + corner[2], bo, bp]
+    return out.reshape(shape) * np.exp2(np.minimum(ls - np.log2(SCALES[0]), 0.0))
 
 
 def detail(img: np.ndarray, kind: str = "highlight", whole_turn: bool = False) -> Detail:
