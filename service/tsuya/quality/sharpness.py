@@ -24,7 +24,7 @@ from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import map_coordinates, maximum_filter, uniform_filter1d
+from scipy.ndimage import maximum_filter, uniform_filter1d
 
 SCALES = 2.0 ** np.arange(-1, 15)  # 1/2 .. 16384 texels
 KS = (1, 2, 4, 8, 16)  # points per axis
