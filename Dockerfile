@@ -28,11 +28,13 @@ RUN apt-get update -qq \
  && rm -rf /var/lib/apt/lists/*
 # The dependencies: their own layer, rebuilt only when the lock changes. No .pyc files
 # (they would be a sixth of the image; Python writes them under PYTHONPYCACHEPREFIX in
-# /tmp on first use), no test folders.
+# /tmp on first use), no test folders, no C and Cython sources shipped beside the built
+# extensions (fontTools and scipy: ~9 MB).
 COPY docker/requirements.lock docker/build-constraints.txt /tmp/
 RUN python3 -m venv /opt/tsuya/venv \
  && /opt/tsuya/venv/bin/pip install --no-cache-dir --no-compile --require-hashes -r /tmp/requirements.lock \
- && find /opt/tsuya/venv/lib -depth -type d \( -name tests -o -name __pycache__ \) -exec rm -rf {} +
+ && find /opt/tsuya/venv/lib -depth -type d \( -name tests -o -name __pycache__ \) -exec rm -rf {} + \
+ && find /opt/tsuya/venv/lib -type f \( -name '*.c' -o -name '*.pyx' -o -name '*.pxd' \) -delete
 # The code: tsuya alone (its dependencies are in), then the sample jobs and demo assets;
 # pip and setuptools leave the venv.
 WORKDIR /src

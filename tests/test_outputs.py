@@ -58,6 +58,7 @@ def sphere_spec(**over) -> dict:
             "degrees": 60,
             "endpoint": True,
         },
+        "env": {"mode": "cube", "face_size": 64},  # the paper's cube (auto may pick direct)
         "aa": {"mode": "msaa", "samples": 4},
         "outputs": {"exr": {"aovs": ["Z", "N", "diffuse", "Nb", "highlight"]}, "png": {"bits": 8}},
     }

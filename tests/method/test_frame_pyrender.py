@@ -198,6 +198,7 @@ def test_mask_and_depth_match_pyrender(renderer, scene_dir, mesh_name, tmp_path)
             "resolution": [W, H],
             "sequence": frames,
             "camera": {"projection": proj, "fov": 40.0},
+            "aa": {"mode": "none"},  # depth at pixel centres, as pyrender's
             "highlights": [{"texture": texture}],
             "outputs": {"exr": {"aovs": ["Z"]}, "png": None},
         }
