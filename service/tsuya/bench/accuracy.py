@@ -150,7 +150,10 @@ class Case:
     view: tuple[float, float] = (-10.0, 20.0)  # camera rx, ry
     background: bool = False  # the bench's gradient background behind it
     res: int = 128
-    ss: int = 8  # reference samples per pixel side
+    # reference samples per pixel side: 8 x 8 leave about 1.5/255 of the reference's own
+    # sampling error on a sharp edge (glyph at direct SSAA 4 measured 1.61, 1.11 and 0.95
+    # against 8, 16 and 24), as much as the renderer's; 16 x 16 leave a third of that
+    ss: int = 16
 
 
 FIT_CASES = [
@@ -184,7 +187,7 @@ VERIFY_CASES = [
     ),
     Case("line_ortho", "line", (0.3, 0.3), (0.48, 0.52), projection="orthographic"),
     Case("line_normal_world", "line", (0.25, 0.25), (0.55, 0.5), lookup="normal", space="world"),
-    Case("sparkle", "sparkle", (0.0035, 0.0035), lookup="normal", view=(0.0, 0.0), ss=16),
+    Case("sparkle", "sparkle", (0.0035, 0.0035), lookup="normal", view=(0.0, 0.0)),
     # off the image centre: there the sparkle (a third of a pixel) sits on a pixel corner,
     # between the reference's symmetric samples, which all miss its arms
     Case(
@@ -193,7 +196,6 @@ VERIFY_CASES = [
         (0.0035, 0.0035),
         (0.503, 0.497),
         projection="orthographic",
-        ss=16,
     ),
     Case("band_full", "band_full", (1.0, 0.2), (0.0, 0.45)),
     Case(

@@ -101,8 +101,9 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
         "",
         "Each case is the analytic sphere (γ 1, a uniform diffuse, so the error is the "
         "highlight's) at 128², a 6-frame keyed sequence (the cube rebuilt every frame), "
-        "measured on frame 0 against the float64 reference (8×8 samples per pixel, 16×16 for "
-        "the sparkle). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
+        "measured on frame 0 against the float64 reference (16×16 samples per pixel: at 8×8 "
+        "the reference's own sampling error on a sharp edge is about 1.5/255; the model was "
+        "fitted against 8×8, so its fit carries that too). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
         "highlight touches (what `env.tolerance` bounds), **max** and **RMSE** over all "
         "interior pixels. *today*: the old defaults (cube 128, what the old model chose for "
         "all of these, no AA). ★: on the case's Pareto front (no other row of the case both "
