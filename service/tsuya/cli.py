@@ -580,8 +580,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument(
         "--fit-model",
         action="store_true",
-        help="also fit the error model behind the auto settings (tsuya.quality): into the source tree of a checkout, "
-        "else into the report folder (--out)",
+        help="also fit the error model behind the auto settings (tsuya.quality): into the "
+        "source tree of a checkout, else into the report folder (--out)",
     )
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)

@@ -41,7 +41,8 @@ def build_key(job: Job) -> str:
     """What `runner.build` depends on: the job less its angles, camera placement, keys,
     positions, sequence and name, plus the folder its relative paths resolve against and
     what the keys decide in the build (a rotated or faded footprint's shader variant; the
-    smallest footprint, for an automatic cube face size)."""
+    smallest footprint, for automatic settings; the positions and angles are not keyed, so
+    the automatic choice is the one made when the scene was built)."""
     s = job.spec.model_dump(mode="json")
     s["camera"] = {k: v for k, v in s["camera"].items() if k not in _PER_FRAME_CAMERA}
     s["light"] = {k: v for k, v in s["light"].items() if k not in ("rx", "ry", "vector")}
@@ -52,7 +53,7 @@ def build_key(job: Job) -> str:
         h.pop("keys", None)
         h.pop("position", None)
     s["shaped"] = [p.turns for p in job.paths]
-    if job.spec.env.face_size == "auto":
+    if runner.is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
         s["min_scale"] = [p.min_scale() for p in job.paths]
     return json.dumps([str(job.base), s], sort_keys=True)
 

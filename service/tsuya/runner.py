@@ -31,6 +31,7 @@ from .io.images import write_exr, write_png
 from .io.meshes import MeshData
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
+from .method.keys import Placement
 from .quality import choose as quality_choose
 from .quality import scene as quality_scene
 from .scene import Scene, build_scene
@@ -220,7 +221,7 @@ def model_scene(scene: Scene) -> tuple[list, object, bool]:
         path = job.paths[i]
         positions = [path.at(drx, dry) for drx, dry in rel]
         k = path.min_scale()  # scale keys shrink the footprint: the sharpest it gets
-        footprint = (min(h.footprint[0] * k, 1.0), min(h.footprint[1] * k, 1.0))
+        footprint = Placement(0.0, 0.0, (k, k)).footprint(tuple(h.footprint))
         layers.append(
             quality_scene.layer_scene(
                 h.name,
@@ -239,6 +240,16 @@ def model_scene(scene: Scene) -> tuple[list, object, bool]:
     return layers, view, moving
 
 
+def is_automatic(sp) -> bool:
+    """Whether a job spec leaves any of env.mode, env.face_size (cube) or aa.mode `auto`."""
+    env = sp.env
+    return (
+        env.mode == "auto"
+        or sp.aa.mode == "auto"
+        or (env.mode != "direct" and env.face_size == "auto")
+    )
+
+
 def choose_settings(scene: Scene) -> Settings:
     """Resolve `env.mode`, `env.face_size` and `aa.mode` where they are `auto`: the
     cheapest setting whose predicted error (tsuya.quality, from the layers' textures,
@@ -247,12 +258,7 @@ def choose_settings(scene: Scene) -> Settings:
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
-    automatic = (
-        env.mode == "auto"
-        or aa.mode == "auto"
-        or (env.mode != "direct" and env.face_size == "auto")
-    )
-    if not automatic:
+    if not is_automatic(sp):
         face = int(env.face_size) if env.mode == "cube" else None
         return Settings(env.mode, face, aa.mode, fixed_samples)
     if not scene.layers:  # no highlight: nothing for the environment or the model to do
