@@ -406,10 +406,11 @@ GOAL_RMSE, GOAL_MAX = 0.5, 4.0  # /255, linear, interior pixels: what the defaul
 @pytest.mark.parametrize("case", bench_accuracy.VERIFY_CASES, ids=lambda c: c.name)
 def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, case):
     """The error model never saw these textures and scenes (a glyph, a checker, a
-    one-pixel line, a 0.0035-wide sparkle, a full-width band, both poles, the seam; reflect
-    and normal, view and world, both projections). At the defaults (env and AA auto,
-    tolerance 3/255) the highlight's p99.9 must be within the tolerance, and every interior
-    pixel within RMSE 0.5/255 and max 4/255 of the float64 reference."""
+    one-pixel line, a 0.0035-wide sparkle, a full-width band, both poles, the seam, a
+    smooth bump at 256 and 512 px; reflect and normal, view and world, both projections).
+    At the defaults (env and AA auto, tolerance 3/255) the highlight's p99.9 must be within
+    the tolerance, and every interior pixel within RMSE 0.5/255 and max 4/255 of the
+    float64 reference. The smooth bump needs no supersampling: it gets the cube without."""
     r = bench_accuracy.measure_case(renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
     TABLE.append(
         (
@@ -431,3 +432,5 @@ def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, 
     assert r["hl_px"] > 0
     assert r["p999_hl"] <= r["tolerance"], r
     assert r["rmse_int"] <= GOAL_RMSE and r["max_int"] <= GOAL_MAX, r
+    if case.texture == "bump":
+        assert (r["mode"], r["ssaa"]) == ("cube", 1), r

@@ -422,7 +422,8 @@ class EnvSpec(Strict):
         TOLERANCE,
         description="automatic settings: the largest predicted 99.9th-percentile error, "
         "against the float64 reference, of the interior pixels a highlight touches "
-        "(linear RGBA units; the default is 3/255)",
+        "(linear RGBA units; the default is 3/255; the model is a bound up to 12/255, and a "
+        "looser tolerance is taken as 12/255)",
     )
     mipmaps: StrictBool | Literal["auto"] = Field(
         "auto",

@@ -8,7 +8,7 @@ import numpy as np
 
 from tests.quality.test_model import COEF, SHARP, SOFT, _layer, _view
 from tsuya.quality import choose as C
-from tsuya.quality.model import Settings, predict
+from tsuya.quality.model import CAP, Settings, predict
 
 COST = C.Cost(
     px_ns=70.0, direct_px_ns=45.0, cube_px_ns=5.0, tap_ns=12.0, texel_ns=9.0, rebuild_ms=3.0
@@ -26,6 +26,19 @@ def test_candidates_follow_the_fixed_fields():
     assert fixed == [Settings("cube", 256, 2)]
     assert C.candidates("direct", "auto", "msaa", 4, 128) == [Settings("direct", None, 1)]
     assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 100)} == {32, 64}
+
+
+def test_faces_start_at_a_quarter_of_the_frame():
+    assert [C.min_face(n) for n in (64, 128, 200, 256, 384, 512, 1024, 4096)] == [
+        32, 32, 64, 64, 128, 128, 256, 1024,
+    ]  # fmt: skip
+    for n in (256, 512, 1024):
+        faces = {s.face_size for s in C.candidates("cube", "auto", "auto", None, n)}
+        assert min(faces) == n // 4 and max(faces) == min(4 * n, C.SIZES[-1])
+    # a fixed face is taken as given, however small
+    assert C.candidates("cube", 32, "none", None, 1024) == [Settings("cube", 32, 1)]
+    # a frame too small for any face keeps the smallest
+    assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 16)} == {32}
 
 
 def test_cost_order():
@@ -73,6 +86,18 @@ def test_a_smooth_texture_gets_no_supersampling_and_the_worst_layer_decides():
     _, rec2 = _choose([soft, sharp], 0.02)
     assert rec2["deciding"]["layer"] == "sharp"
     assert rec2["estimated_ms"] >= rec["estimated_ms"]
+
+
+def test_a_tolerance_above_the_cap_is_the_cap():
+    # the model is a bound only up to CAP: a looser tolerance chooses as CAP does
+    lay = _layer(SHARP, lookup="reflect")
+    opts = C.candidates("auto", "auto", "auto", None, 128)
+    errs = {s: predict(lay, _view("perspective"), s, COEF).error for s in opts}
+    assert any(e > CAP for e in errs.values())
+    s_cap, _ = _choose([lay], CAP)
+    s_big, rec_big = _choose([lay], 0.5)
+    assert s_big == s_cap and errs[s_big] <= CAP and rec_big["met"]
+    assert rec_big["tolerance"] == 0.5  # the record keeps what the job asked
 
 
 def test_a_tiny_footprint_needs_the_direct_lookup():

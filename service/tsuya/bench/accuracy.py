@@ -5,8 +5,8 @@ reference (bench.measure).
 Two sets, kept apart. FIT_CASES (soft and sharp blobs, rings, noise, the hair band, an
 opaque square, a gradient background) fit the coefficients of quality.model over a grid
 of settings; VERIFY_CASES (a glyph, a checker, a one-pixel line, a tiny sparkle, a
-full-width band, highlights on both poles and on the seam; reflect and normal lookup,
-view and world space, both projections) are never fitted on: the automatic settings are
+full-width band, highlights on both poles and on the seam, a smooth bump at 256 and
+512 px; reflect and normal lookup, view and world space, both projections) are never fitted on: the automatic settings are
 chosen for them and measured. The metric is env.tolerance's: p99.9 of |GL - reference|
 over the interior pixels a highlight touches (linear premultiplied RGBA).
 """
@@ -105,6 +105,13 @@ def band_full(n: int = 32, m: int = 128) -> np.ndarray:
     return _premul(np.broadcast_to(a[:, None], (n, m)), (1.0, 0.95, 1.0))
 
 
+def bump(n: int = 64) -> np.ndarray:
+    """A smooth raised-cosine bump (no edge: it and its slope fall to 0 at its rim)."""
+    x, y = _grid(n)
+    r = np.hypot(x, y)
+    return _premul(np.where(r < 1.0, np.cos(0.5 * np.pi * np.minimum(r, 1.0)) ** 2, 0.0))
+
+
 def sparkle() -> np.ndarray:
     from ..demo import sparkle_texture
 
@@ -130,6 +137,7 @@ TEXTURES = {
     "line": line,
     "band_full": band_full,
     "sparkle": sparkle,
+    "bump": bump,
 }
 
 
@@ -154,6 +162,7 @@ class Case:
     # sampling error on a sharp edge (glyph at direct SSAA 4 measured 1.61, 1.11 and 0.95
     # against 8, 16 and 24), as much as the renderer's; 16 x 16 leave a third of that
     ss: int = 16
+    level: int = 6  # the sphere mesh's subdivisions (7: its facets stay under the floor at 1024 px)
 
 
 FIT_CASES = [
@@ -176,6 +185,12 @@ FIT_CASES = [
     ),
     Case("ellipse_pole", "ellipse", (1.0, 0.3), (0.37, 1.0), view=(0.0, 20.0)),
     Case("res256", "disc", (0.2, 0.2), res=256, ss=6),
+    # frames as large as users render: the pixel's footprint shrinks, the cube's texel not
+    Case("disc_512", "disc", (0.2, 0.2), (0.55, 0.45), res=512, ss=8),
+    Case("gauss_512", "gauss", (0.3, 0.3), res=512, ss=4),
+    Case("gauss_512_normal", "gauss", (0.3, 0.25), lookup="normal", res=512, ss=4),
+    Case("ellipse_512_world", "ellipse", (0.3, 0.3), (0.6, 0.45), space="world", res=512, ss=4),
+    Case("noise_1024", "noise", (0.3, 0.3), (0.45, 0.55), lookup="normal", res=1024, ss=3, level=7),
 ]
 
 VERIFY_CASES = [
@@ -226,6 +241,18 @@ VERIFY_CASES = [
         view=(0.0, 180.0),
     ),
     Case("seam_reflect", "glyph", (0.3, 0.3), (0.0, 0.5), space="world", view=(5.0, 180.0)),
+    # smooth: nothing to anti-alias, so no SSAA and about today's cost
+    Case("bump_256", "bump", (0.3, 0.3), (0.52, 0.48), res=256),
+    Case(
+        "bump_512_world",
+        "bump",
+        (0.35, 0.3),
+        (0.55, 0.5),
+        lookup="normal",
+        space="world",
+        res=512,
+        ss=8,  # smooth, at 16x the pixels of 128²: 8 x 8 samples
+    ),
 ]
 
 
@@ -276,7 +303,7 @@ def case_spec(
         }
     return {
         "name": "accuracy",
-        "mesh": {"path": scenes.mesh_file(folder, "sphere", 6)},
+        "mesh": {"path": scenes.mesh_file(folder, "sphere", case.level)},
         "resolution": [case.res, case.res],
         "camera": cam,
         "cel": {**FLAT_CEL, "base": "color"},
@@ -324,15 +351,16 @@ def measure_case(
 
 
 def settings_grid(case: Case) -> list[tuple[dict, dict]]:
-    """The (env, aa) settings each fit case is measured at: cube faces 32 .. 512 no larger
-    than the shading resolution, and the direct lookup, each at SSAA 1, 2 and 4."""
+    """The (env, aa) settings each fit case is measured at: cube faces 32 .. 512 that
+    `auto` may take (quality.choose.min_face up to the shading resolution), and the
+    direct lookup, each at SSAA 1, 2 and 4."""
     out = []
     for k in (1, 2, 4):
         aa = {"mode": "ssaa", "samples": k} if k > 1 else {"mode": "none"}
         out += [
             ({"mode": "cube", "face_size": s}, aa)
             for s in (32, 64, 128, 256, 512)
-            if s <= k * case.res
+            if usable(case.res, s, k)
         ]
         out.append(({"mode": "direct"}, aa))
     return out
@@ -361,43 +389,71 @@ def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:
     return np.array(out)
 
 
+def usable(res: int, face_size: int | None, ssaa: int) -> bool:
+    """Whether `auto` may take this setting on a res x res frame (the fit sees no other)."""
+    from ..quality.choose import min_face
+
+    return face_size is None or min_face(res) <= face_size <= ssaa * res
+
+
 FLOOR = 0.25  # /255: measured errors below this are the floor's, not the terms'
 UNDER = 3.0  # the fit weighs a prediction under the measurement this much more than over
+AT_FLOOR = 1.2  # a row within this factor of its scene's best is at the scene's floor
 
 
 def fit(rows: list[dict], scenes_: dict) -> dict:
-    """Fit quality.model's coefficients to measured rows: least squares on log(predicted /
+    """Fit quality.model's coefficients to the measured rows `auto` may take (`usable`):
+    least squares on log(predicted /
     measured) over (a_cube, a_direct, a_border, phi_cube, phi_mip), a prediction under the
     measurement weighing UNDER times more than one over it, the floor a0 at FLOOR; then
     each mode's coefficients scaled so that none of its rows lies above its prediction
-    (the tolerance is a bound)."""
+    (the tolerance is a bound), but for rows at their scene's own floor (within AT_FLOOR
+    of the best any setting of it measured: what no setting changes, the model's terms
+    do not hold). Both see errors only up to the model's CAP
+    (quality.model): no setting predicted above it is ever chosen, so how far above does
+    not matter, and rows far above (a 32-texel cube on a sharp texture) do not set the
+    scale of the rows that decide."""
     from scipy.optimize import least_squares
 
-    from ..quality.model import Coefficients
+    from ..quality.model import CAP, Coefficients
 
-    meas = np.array([max(r["p999_hl"], FLOOR) for r in rows])
+    res_of = {c.name: c.res for c in FIT_CASES}
+    rows = [r for r in rows if usable(res_of[r["case"]], r["face_size"], r["ssaa"])]
+    cap = CAP * 255.0
+    meas = np.minimum([max(r["p999_hl"], FLOOR) for r in rows], cap)
     cube = np.array([r["mode"] == "cube" for r in rows])
+    best: dict[str, float] = {}
+    for r in rows:
+        best[r["case"]] = min(best.get(r["case"], np.inf), r["p999_hl"])
+    bounded = np.array([r["p999_hl"] > AT_FLOOR * best[r["case"]] for r in rows])
 
     def coef(x, sc=1.0, sd=1.0):
         ac, ad, ab, pc, pm = (float(v) for v in np.exp(x))
         return Coefficients(FLOOR / 255.0 * max(sc, sd), ac * sc, ad * sd, ab * max(sc, sd), pc, pm)
 
+    def capped(c):
+        return np.minimum(predicted(rows, scenes_, c), cap)
+
     def resid(x):
-        r = np.log(predicted(rows, scenes_, coef(x))) - np.log(meas)
+        r = np.log(capped(coef(x))) - np.log(meas)
         return np.where(r < 0.0, UNDER * r, r)
 
     lo, hi = np.log([1e-3, 1e-3, 1e-3, 0.25, 0.25]), np.log([10.0, 10.0, 10.0, 4.0, 4.0])
     x0 = np.log([0.5, 0.5, 0.5, 1.4, 1.2])
     sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)
-    under = meas / predicted(rows, scenes_, coef(sol.x))
+    under = np.where(bounded, meas / predicted(rows, scenes_, coef(sol.x)), 0.0)
     # scale each mode's detail term until its rows are bounded (the shared floor and
     # border terms by the larger of the two), then check every row
     sc, sd = float(under[cube].max()), float(under[~cube].max())
     c = coef(sol.x, sc, sd)
-    ratio = predicted(rows, scenes_, c) / meas
-    if ratio.min() < 1.0:
-        c = coef(sol.x, sc / ratio.min(), sd / ratio.min())
-        ratio = predicted(rows, scenes_, c) / meas
+    ratio = capped(c) / meas
+    if ratio[bounded].min() < 1.0:
+        low = ratio[bounded].min()
+        c = coef(sol.x, sc / low, sd / low)
+        ratio = capped(c) / meas
+    res = {res_of[r["case"]] for r in rows}
+    quoted = bounded & (meas < cap)  # the ratios quoted: rows the bound is for
+    ratio, cube = ratio[quoted], cube[quoted]
     stats = lambda r: {
         "min": round(float(r.min()), 3),
         "median": round(float(np.median(r)), 3),
@@ -407,8 +463,8 @@ def fit(rows: list[dict], scenes_: dict) -> dict:
     return {
         "coefficients": {k: round(v, 6) for k, v in c.as_dict().items()},
         "fitted_on": f"{len({r['case'] for r in rows})} scenes "
-        f"({', '.join(sorted({r['texture'] for r in rows}))}), {len(rows)} settings: "
-        "cube 32-512 and direct at SSAA 1, 2, 4",
+        f"({', '.join(sorted({r['texture'] for r in rows}))}) at {min(res)}-{max(res)} px, "
+        f"{len(rows)} settings: the cube faces auto may take (32-512) and direct, at SSAA 1, 2, 4",
         "fit_ratio_predicted_over_measured": {
             **stats(ratio),
             "cube": stats(ratio[cube]),

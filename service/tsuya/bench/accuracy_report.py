@@ -28,6 +28,8 @@ def _case(name: str):
 def markdown(result: dict, has_plot: bool) -> list[str]:
     """The accuracy sections of the report (lines of Markdown)."""
     from ..constants import TOLERANCE
+    from ..quality.model import CAP
+    from .accuracy import AT_FLOOR
 
     L: list[str] = []
     mod = result.get("model")
@@ -57,7 +59,12 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
             + ", ".join(f"{k} = {v:.4g}" for k, v in c.items())
             + f". Fitted on: {mod.get('fitted_on', '?')}, in log space with an under-"
             "prediction weighed 3× an over-prediction, then each mode's coefficient scaled "
-            "until no fit point lies above its prediction"
+            f"until no fit point under the model's cap ({CAP * 255:.0f}/255: a looser "
+            "tolerance is taken as the cap) lies above its prediction, but for points at their "
+            f"scene's own floor (within {AT_FLOOR}× of the best any setting of it measured: "
+            "what no setting changes); only the settings `auto` may take are fitted (cube "
+            "faces from a quarter of the frame's short side: below that a texel spans several "
+            "pixels and its blur is the whole error)"
             + (
                 f" (predicted / measured over the fit points: min {fr['min']}, median "
                 f"{fr['median']}, 90th percentile {fr['p90']}, max {fr['max']}; cube median "
@@ -100,10 +107,11 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
         "## Held-out verification: the automatic settings on scenes the model never saw",
         "",
         "Each case is the analytic sphere (γ 1, a uniform diffuse, so the error is the "
-        "highlight's) at 128², a 6-frame keyed sequence (the cube rebuilt every frame), "
-        "measured on frame 0 against the float64 reference (16×16 samples per pixel: at 8×8 "
-        "the reference's own sampling error on a sharp edge is about 1.5/255; the model was "
-        "fitted against 8×8, so its fit carries that too). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
+        "highlight's) at 128² (the smooth bumps at 256² and 512²), a 6-frame keyed sequence "
+        "(the cube rebuilt every frame), "
+        "measured on frame 0 against the float64 reference (16×16 samples per pixel, 8×8 "
+        "for the smooth 512² bump: at 8×8 the reference's own sampling error on a sharp edge "
+        "is about 1.5/255). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
         "highlight touches (what `env.tolerance` bounds), **max** and **RMSE** over all "
         "interior pixels. *today*: the old defaults (cube 128, what the old model chose for "
         "all of these, no AA). ★: on the case's Pareto front (no other row of the case both "
@@ -115,7 +123,7 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
     cases: dict[str, list[dict]] = {}
     for r in ver:
         cases.setdefault(r["case"], []).append(r)
-    loose = []
+    loose, seen = [], set()
     for name, rs in cases.items():
         c = _case(name)
         front = pareto(rs, x="frame_ms", y="p999_hl")
@@ -132,7 +140,8 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
                 f"{r.get('predicted', float('nan')):.2f} | {r['p999_hl']:.2f} | {r['max_int']:.2f} | "
                 f"{r['rmse_int']:.3f} | {within} | {r.get('deciding') or ''} | {r['frame_ms']:.1f} | {x_today} |"
             )
-            if auto and r["p999_hl"] > 0:
+            if auto and r["p999_hl"] > 0 and (name, _setting(r)) not in seen:
+                seen.add((name, _setting(r)))  # one row per case and setting
                 loose.append((r["predicted"] / r["p999_hl"], name, r))
     L.append("")
     if has_plot:

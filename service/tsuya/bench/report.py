@@ -275,6 +275,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         f"{m['os']}. **GL:** `{gl.get('GL_RENDERER')}`, `{gl.get('GL_VERSION')}` ({gl.get('backend')}), "
         f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.",
         "",
+        *([result["note"], ""] if result.get("note") else []),
         "Every row renders a turntable job through the real runner (`render_job`: cube rebuilt "
         "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
         "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "

@@ -2,7 +2,8 @@
 predicted error (quality.model) is within the job's tolerance.
 
 Each setting the job leaves `auto` is chosen; the others are taken as given. Face sizes
-run from 32 to the shading resolution (the short side times the SSAA factor): a larger
+run from a quarter of the short side (`min_face`, at least 32) to the shading resolution
+(the short side times the SSAA factor): a larger
 face is minified and needs its mip chain, which blurs more than its texels gain
 (`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
 does nothing for a highlight's interior). Where nothing meets the tolerance, the direct
@@ -23,6 +24,7 @@ import json
 from dataclasses import dataclass
 
 from .model import (
+    CAP,
     MODEL_FILE,
     Coefficients,
     LayerScene,
@@ -37,6 +39,15 @@ from .model import (
 SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
 SSAA = (1, 2, 4)
 MIN_FACE = SIZES[0]
+
+
+def min_face(short: int) -> int:
+    """The smallest face `auto` takes for a frame whose short side is `short` pixels: a
+    quarter of it (a power of two, at least MIN_FACE). Below that a cube texel spans
+    several pixels, its blur is the whole error and the model is no bound there (a 32
+    face on a smooth 512 px frame measured above its prediction); the rebuild it saves is
+    under a millisecond."""
+    return next((s for s in SIZES if s >= short / 4), SIZES[-1])
 
 
 def needs_mipmaps(face_size: int, n: int) -> bool:
@@ -96,7 +107,8 @@ def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> li
             elif face_size != "auto":
                 out.append(Settings("cube", int(face_size), k))
             else:
-                sizes = [s for s in SIZES if s <= k * short] or [MIN_FACE]
+                sizes = [s for s in SIZES if min_face(short) <= s <= k * short]
+                sizes = sizes or [min(min_face(short), max(MIN_FACE, k * short))]
                 out += [Settings("cube", s, k) for s in sizes]
     return out
 
@@ -114,7 +126,8 @@ def choose(
 ) -> tuple[Settings, dict]:
     """The cheapest of `options` predicted within `tolerance` for every layer (or the most
     accurate). Returns it and the record the manifest keeps: predicted error, the term
-    and layer that decided it, the estimated frame time, how many settings were weighed."""
+    and layer that decided it, the estimated frame time, how many settings were weighed.
+    A tolerance above the model's CAP is taken as CAP."""
     coef = coef or load()
     cost = cost or load_cost()
     fps = [footprints(lay, view) for lay in layers]
@@ -127,7 +140,7 @@ def choose(
         if s.mode == "direct":
             taps = sum(direct_taps(lay, view, fp, s.ssaa) for lay, fp in zip(layers, fps))
         rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving, taps)))
-    ok = [r for r in rows if r[1] <= tolerance]
+    ok = [r for r in rows if r[1] <= min(tolerance, CAP)]  # above CAP the model bounds nothing
     pool = ok or [r for r in rows if r[0].mode == "direct"] or rows
     pick = min(pool, key=lambda r: r[3]) if ok else min(pool, key=lambda r: (round(r[1], 6), r[3]))
     s, err, (name, pred), ms = pick

@@ -25,8 +25,8 @@ direction at polar angle theta' is stretched 1 / sin(theta') in u' (the poles), 
 the footprint (w, h) turns radians into texels. Every frame's position (and, in world
 space, camera) is looked at, over a grid of points across the footprint; the worst
 point counts. The coefficients are fitted by `tsuya bench --fit-model`
-(quality/model.json): the fit scales them until no fit point lies above its
-prediction.
+(quality/model.json) on the settings `auto` may take: the fit scales them until no fit
+point below CAP lies above its prediction.
 """
 
 from __future__ import annotations
@@ -45,6 +45,9 @@ from .sharpness import Detail, step_err
 MODEL_FILE = Path(__file__).with_name("model.json")
 COVER_REL = 0.01  # the direct lookup's coverage of a border step, off by this much of it
 GRID = 9  # points across the footprint, each way
+# the largest p99.9 the model is a bound for (linear): it is fitted as a bound below this
+# only, and a tolerance above it is taken as this (quality.choose)
+CAP = 12.0 / 255.0
 TERMS = ("total", "floor", "sampling", "cube", "mip", "border")
 
 
