@@ -52,6 +52,15 @@ def _center(s: dict):
     return c if hasattr(c, "vector") else np.asarray(c, np.float64)  # a Proxy or a point
 
 
+def _layer_args(s: dict) -> tuple:
+    """What GpuLayer and Layer share, in their order after the environment: centre, gamma,
+    intensity, lookup, space, face mask."""
+    return (
+        _center(s), s.get("gamma", 1.0), 1.0, s.get("lookup", "reflect"),
+        s.get("space", "view"), s.get("face_mask"),
+    )  # fmt: skip
+
+
 def gl_render(
     renderer,
     layers_spec,
@@ -88,12 +97,7 @@ def gl_render(
         gl_layers.append(
             GpuLayer(
                 env,
-                _center(s),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                s.get("space", "view"),
-                s.get("face_mask"),
+                *_layer_args(s),
                 s.get("mask_image"),
                 shaped=_place(s).turned,
                 name=s.get("name", "highlight"),
@@ -127,17 +131,7 @@ def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
             rotation=pl.rotation,
             opacity=pl.opacity,
         )
-        layers.append(
-            Layer(
-                env,
-                _center(s),
-                s.get("gamma", 1.0),
-                1.0,
-                s.get("lookup", "reflect"),
-                s.get("space", "view"),
-                s.get("face_mask"),
-            )
-        )
+        layers.append(Layer(env, *_layer_args(s)))
     return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
 
 

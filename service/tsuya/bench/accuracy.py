@@ -5,9 +5,9 @@ reference (bench.measure).
 Two sets, kept apart. FIT_CASES (soft and sharp blobs, rings, noise, the hair band, an
 opaque square, a gradient background) fit the coefficients of quality.model over a grid
 of settings; VERIFY_CASES (a glyph, a checker, a one-pixel line, a tiny sparkle, a
-full-width band, highlights on both poles and on the seam, a smooth bump at 256 and
-512 px; reflect and normal lookup, view and world space, both projections) are never fitted on: the automatic settings are
-chosen for them and measured. The metric is env.tolerance's: p99.9 of |GL - reference|
+full-width band, highlights on both poles and on the seam, a smooth bump at 256 and 512
+px; reflect and normal lookup, view and world space, both projections) are never fitted
+on: the automatic settings are chosen for them and measured. The metric is env.tolerance's: p99.9 of |GL - reference|
 over the interior pixels a highlight touches (linear premultiplied RGBA).
 """
 
@@ -352,8 +352,7 @@ def measure_case(
 
 def settings_grid(case: Case) -> list[tuple[dict, dict]]:
     """The (env, aa) settings each fit case is measured at: cube faces 32 .. 512 that
-    `auto` may take (quality.choose.min_face up to the shading resolution), and the
-    direct lookup, each at SSAA 1, 2 and 4."""
+    `auto` may take (`usable`), and the direct lookup, each at SSAA 1, 2 and 4."""
     out = []
     for k in (1, 2, 4):
         aa = {"mode": "ssaa", "samples": k} if k > 1 else {"mode": "none"}
@@ -391,9 +390,9 @@ def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:
 
 def usable(res: int, face_size: int | None, ssaa: int) -> bool:
     """Whether `auto` may take this setting on a res x res frame (the fit sees no other)."""
-    from ..quality.choose import min_face
+    from ..quality.choose import auto_faces
 
-    return face_size is None or min_face(res) <= face_size <= ssaa * res
+    return face_size is None or face_size in auto_faces(res, ssaa)
 
 
 FLOOR = 0.25  # /255: measured errors below this are the floor's, not the terms'
@@ -403,16 +402,15 @@ AT_FLOOR = 1.2  # a row within this factor of its scene's best is at the scene's
 
 def fit(rows: list[dict], scenes_: dict) -> dict:
     """Fit quality.model's coefficients to the measured rows `auto` may take (`usable`):
-    least squares on log(predicted /
-    measured) over (a_cube, a_direct, a_border, phi_cube, phi_mip), a prediction under the
-    measurement weighing UNDER times more than one over it, the floor a0 at FLOOR; then
-    each mode's coefficients scaled so that none of its rows lies above its prediction
-    (the tolerance is a bound), but for rows at their scene's own floor (within AT_FLOOR
-    of the best any setting of it measured: what no setting changes, the model's terms
-    do not hold). Both see errors only up to the model's CAP
-    (quality.model): no setting predicted above it is ever chosen, so how far above does
-    not matter, and rows far above (a 32-texel cube on a sharp texture) do not set the
-    scale of the rows that decide."""
+    least squares on log(predicted / measured) over (a_cube, a_direct, a_border,
+    phi_cube, phi_mip), a prediction under the measurement weighing UNDER times more than
+    one over it, the floor a0 at FLOOR; then each mode's coefficients scaled so that none
+    of its rows lies above its prediction (the tolerance is a bound), but for rows at
+    their scene's own floor (within AT_FLOOR of the best any setting of it measured: what
+    no setting changes, the model's terms do not hold). Both see errors only up to the
+    model's CAP (quality.model): no setting predicted above it is ever chosen, so how far
+    above does not matter, and rows far above (a 32-texel cube on a sharp texture) do not
+    set the scale of the rows that decide."""
     from scipy.optimize import least_squares
 
     from ..quality.model import CAP, Coefficients

@@ -156,7 +156,6 @@ print(json.dumps({"frame_ms": (stamps[-1] - stamps[0]) / (n - 1) * 1e3,
 def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | None:
     """pyrender on the job's mesh, resolution and camera path (PNG out), in a child process.
     None where pyrender is not installed or fails (the report says so)."""
-
     if pyrender_peer.path() is None:
         return None
     from ..method.angles import rotation

@@ -3,9 +3,8 @@ predicted error (quality.model) is within the job's tolerance.
 
 Each setting the job leaves `auto` is chosen; the others are taken as given. Face sizes
 run from a quarter of the short side (`min_face`, at least 32) to the shading resolution
-(the short side times the SSAA factor): a larger
-face is minified and needs its mip chain, which blurs more than its texels gain
-(`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
+(the short side times the SSAA factor; `auto_faces`): a larger face is minified and needs
+its mip chain, which blurs more than its texels gain (`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
 does nothing for a highlight's interior). Where nothing meets the tolerance, the direct
 lookup with the smallest predicted error is taken wherever the job allows the direct
 lookup (else the most accurate of what it allows; the cheaper of equals), and `met` and
@@ -48,6 +47,11 @@ def min_face(short: int) -> int:
     face on a smooth 512 px frame measured above its prediction); the rebuild it saves is
     under a millisecond."""
     return next((s for s in SIZES if s >= short / 4), SIZES[-1])
+
+
+def auto_faces(short: int, ssaa: int) -> list[int]:
+    """The face sizes `auto` weighs at SSAA `ssaa` on a frame of short side `short`."""
+    return [s for s in SIZES if min_face(short) <= s <= ssaa * short] or [MIN_FACE]
 
 
 def needs_mipmaps(face_size: int, n: int) -> bool:
@@ -107,9 +111,7 @@ def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> li
             elif face_size != "auto":
                 out.append(Settings("cube", int(face_size), k))
             else:
-                sizes = [s for s in SIZES if min_face(short) <= s <= k * short]
-                sizes = sizes or [min(min_face(short), max(MIN_FACE, k * short))]
-                out += [Settings("cube", s, k) for s in sizes]
+                out += [Settings("cube", s, k) for s in auto_faces(short, k)]
     return out
 
 
