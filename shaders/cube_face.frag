@@ -1,7 +1,7 @@
 // Renders one face of the dynamic cube map: Env at each texel's direction, filtered over
 // the texel's footprint (latlong.glsl). FACE_PASS (gl/envmap.py draws each where it is
 // needed): 0 one box per texel, 1 the footprint split into boxes, 2 the pole texels in
-// 4 x 4 parts. CUBE_TAP_TEXELS comes from tsuya.constants.
+// POLE_SPLIT x POLE_SPLIT parts. CUBE_TAP_TEXELS comes from tsuya.constants.
 #include "latlong.glsl"
 
 uniform int u_face;        // 0..5: +X, -X, +Y, -Y, +Z, -Z
@@ -45,15 +45,9 @@ void main() {
     o_color = env_eval(u_hl, u_bg, u_rect, u_shape, u_bg_scale, to_latlong(d),
                        latlong_jacobian(d, dx, dy), CUBE_TAP_TEXELS);
 #else
-    // at a pole u' turns a whole circle within the texel: a footprint linear in (u', v')
-    // cannot stand for it, so the texel is averaged from 4 x 4 parts
-    vec4 acc = vec4(0.0);
-    for (int j = 0; j < 4; ++j)
-        for (int i = 0; i < 4; ++i) {
-            vec3 di = d + (float(i) - 1.5) * 0.25 * dx + (float(j) - 1.5) * 0.25 * dy;
-            acc += env_eval(u_hl, u_bg, u_rect, u_shape, u_bg_scale, to_latlong(di),
-                            latlong_jacobian(di, 0.25 * dx, 0.25 * dy), CUBE_TAP_TEXELS);
-        }
-    o_color = acc / 16.0;
+    // the pole texels: a footprint linear in (u', v') cannot stand for a texel that u'
+    // turns a whole circle in, so it is averaged from POLE_SPLIT x POLE_SPLIT parts
+    o_color = env_eval_parts(u_hl, u_bg, u_rect, u_shape, u_bg_scale, d, dx, dy,
+                             CUBE_TAP_TEXELS, POLE_SPLIT);
 #endif
 }

@@ -3,14 +3,16 @@
 // Mirrors service/tsuya/method/latlong.py: H is clamped bilinear inside [0, 1]^2 and
 // transparent outside. Image coordinates (s, t) have their origin at the top-left of the
 // image as stored; textures were flipped on upload (GL row 0 = the image's bottom row),
-// hence the `1 - t` below. MAX_ANISO comes from tsuya.constants.
+// hence the `1 - t` below. MAX_ANISO, POLE_SPLIT and POLE_REACH come from tsuya.constants.
 
 const float PI = 3.14159265358979323846;
 
-// (u', v') of a direction: u' = 0.5 + atan2(x, z) / 2pi, v' = acos(y) / pi.
+// (u', v') of a direction: u' = 0.5 + atan2(x, z) / 2pi, v' = acos(y) / pi, the latter
+// as atan2(|(x, z)|, y): Mesa's acos is a polynomial off by up to 1.6e-4 rad (llvmpipe,
+// measured), which moved the texture's edges along v' by 2/255 of a pixel's value, and
+// acos of a float near +-1 resolves angles no finer than 3e-4 rad at the poles.
 vec2 to_latlong(vec3 d) {
-    d = normalize(d);
-    return vec2(0.5 + atan(d.x, d.z) / (2.0 * PI), acos(clamp(d.y, -1.0, 1.0)) / PI);
+    return vec2(0.5 + atan(d.x, d.z) / (2.0 * PI), atan(length(d.xz), d.y) / PI);
 }
 
 // Derivatives of (u', v') from the derivatives dx, dy of the direction d (of any length),
@@ -135,4 +137,29 @@ vec4 env_eval(sampler2D hl, sampler2D bg, vec4 rect, vec4 shape, float bg_scale,
         for (float i = 0.5 - 0.5 * nx; i < 0.5 * nx; i += 1.0)
             acc += env_box(hl, bg, rect, shape, bg_scale, uv + ex * i + ey * j, ex, ey);
     return acc / (nx * ny);
+}
+
+// Env over the footprint of direction d (edges dx, dy, any length) split into n x n parts
+// in direction space, each filtered by env_eval with its own footprint in (u', v'). Near a
+// pole u' turns up to a whole circle across the footprint, which one footprint linear in
+// (u', v') cannot stand for: its parts, each its own linearisation, converge to it.
+vec4 env_eval_parts(sampler2D hl, sampler2D bg, vec4 rect, vec4 shape, float bg_scale,
+                    vec3 d, vec3 dx, vec3 dy, float tap, float n) {
+    vec4 acc = vec4(0.0);
+    for (float j = 0.5 - 0.5 * n; j < 0.5 * n; j += 1.0)
+        for (float i = 0.5 - 0.5 * n; i < 0.5 * n; i += 1.0) {
+            vec3 di = d + (i / n) * dx + (j / n) * dy;
+            acc += env_eval(hl, bg, rect, shape, bg_scale, to_latlong(di),
+                            latlong_jacobian(di, dx / n, dy / n), tap);
+        }
+    return acc / (n * n);
+}
+
+// The parts a side env_eval_parts takes for the footprint (d, dx, dy): POLE_SPLIT where a
+// pole lies within POLE_REACH footprints of d and d is nearer it than the equator (a
+// footprint stretched by a discontinuity of the normals is not split), else 1.
+float pole_parts(vec3 d, vec3 dx, vec3 dy) {
+    float rho = length(d.xz);
+    bool near = rho < POLE_REACH * (length(dx) + length(dy)) && rho < abs(d.y);
+    return near ? POLE_SPLIT : 1.0;
 }

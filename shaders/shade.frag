@@ -157,11 +157,11 @@ void main() {
 #ifdef ENV_CUBE
         if (m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
 #else
-        // the pixel's footprint in (u', v') from dR in closed form (exact at seam and poles)
-        mat2 J = latlong_jacobian(R, dRx, dRy);
+        // the pixel's footprint in (u', v') from dR in closed form (exact at the seam), in
+        // parts near a pole (latlong.glsl)
         if (m > 0.0)
-            h = env_eval(u_hl[i], u_bg[i], u_rect[i], LAYER_SHAPE(i), u_bg_scale[i],
-                         to_latlong(R), J, TAP_TEXELS);
+            h = env_eval_parts(u_hl[i], u_bg[i], u_rect[i], LAYER_SHAPE(i), u_bg_scale[i],
+                               R, dRx, dRy, TAP_TEXELS, pole_parts(R, dRx, dRy));
 #endif
         h *= m;
         h.a = min(h.a, 1.0);

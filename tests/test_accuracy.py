@@ -434,3 +434,26 @@ def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, 
     assert r["rmse_int"] <= GOAL_RMSE and r["max_int"] <= GOAL_MAX, r
     if case.texture == "bump":
         assert (r["mode"], r["ssaa"]) == ("cube", 1), r
+
+
+TIGHT = 1.5 / 255  # the report's tight tolerance
+HARD = ("south_pole", "north_pole_ortho", "seam_world", "seam_reflect")
+
+
+@pytest.mark.parametrize("name", HARD)
+def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(renderer, tmp_path, name):
+    """At env.tolerance 1.5/255, where the error model is loosest (a glyph on each pole,
+    a checker and a glyph on the u' = 0/1 seam), `auto` still measures within it: the
+    direct lookup's pole parts (latlong.glsl env_eval_parts) and v' by atan2 (not Mesa's
+    acos) took these rows from 1.61 and 1.74/255 to under 1/255 at direct SSAA 4."""
+    case = next(c for c in bench_accuracy.VERIFY_CASES if c.name == name)
+    r = bench_accuracy.measure_case(
+        renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"}, tolerance=TIGHT
+    )
+    print(
+        f"{name} at 1.5/255: {r['mode']} ssaa {r['ssaa']}: predicted {r['predicted']:.2f}, "
+        f"measured p99.9 {r['p999_hl']:.2f}, max {r['max_hl']:.2f} (/255)"
+    )
+    assert r["tolerance"] == pytest.approx(1.5, abs=1e-3)
+    assert r["hl_px"] > 0
+    assert r["p999_hl"] <= r["tolerance"], r

@@ -59,7 +59,14 @@ RAMP_MIN = 1e-5  # a linear cel ramp narrower than this is a step (MToon's EPS_C
 MAX_ANISO = 16.0  # a footprint is split into at most this many boxes
 TAP_TEXELS = 0.25  # ... each this long (texels of the highlight) along its edges: a pixel's
 CUBE_TAP_TEXELS = 1.0  # ... and a cube texel's (bilinear filtering blurs it again anyway)
-POLE_TEXELS = 3  # cube texels this close to a pole are averaged from 4 x 4 parts (gl/envmap.py)
+POLE_TEXELS = 3  # cube texels this close to a pole are averaged from parts (gl/envmap.py)
+# A footprint (a pixel's in direct mode, a pole texel's in the cube) is split into
+# POLE_SPLIT x POLE_SPLIT parts in direction space, each its own footprint in (u', v'),
+# where a pole lies within POLE_REACH footprints of its centre (and nearer it than the
+# equator): there u' turns too fast across it for one linear footprint (a glyph on the
+# south pole, direct SSAA 4: 1.6/255 at the pole pixel in one footprint, 0.74 in parts)
+POLE_SPLIT = 4.0
+POLE_REACH = 3.0
 
 # ---- automatic settings (quality/)
 TOLERANCE = 3.0 / 255.0  # env.tolerance's default: p99.9 of a highlight's error, linear
@@ -75,5 +82,7 @@ SHADER_DEFINES = {
     "MAX_ANISO": MAX_ANISO,
     "TAP_TEXELS": TAP_TEXELS,
     "CUBE_TAP_TEXELS": CUBE_TAP_TEXELS,
+    "POLE_SPLIT": POLE_SPLIT,
+    "POLE_REACH": POLE_REACH,
     "RAMP_MIN": RAMP_MIN,
 }

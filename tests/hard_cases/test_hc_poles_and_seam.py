@@ -25,12 +25,19 @@ SEAM_BOUND = {"cube": (0.010, 0.10), "direct": (0.010, 0.10)}
 # so the pole, where a whole row of it meets in one point, is a hard case for filtering.
 POLE_RES = 128
 # |GL - reference| bounds (max, linear RGBA) at SSAA 4 (cube face 512 = the shading
-# resolution), measured (llvmpipe, Mesa 22.3.6) with a margin of about 1.5-2x: beyond 3 px
-# of the pole cube 1.5/255, direct 0.7/255; within 3 px 1.7/255 and 1.2/255. Before the
+# resolution), measured (llvmpipe, Mesa 22.3.6) with a margin of about 1.5-3x: beyond 3 px
+# of the pole cube 1.3/255, direct 0.38/255; within 3 px 3.9/255 and 0.32/255. Before the
 # closed-form derivatives, the footprint split and the pole texels' 4x4 parts, the cube
 # did not converge (cube 128: 22 -> 5.2 -> 5.2/255 beyond 3 px at SSAA 1, 2, 4, and 7.5 ->
-# 10.6 -> 12.6/255 at the pole) and the direct lookup went 32 -> 10 -> 1.8/255.
-POLE_BOUND = {"cube": (3.0 / 255, 3.5 / 255), "direct": (1.5 / 255, 2.5 / 255)}
+# 10.6 -> 12.6/255 at the pole) and the direct lookup went 32 -> 10 -> 1.8/255; before the
+# direct lookup's pole parts (latlong.glsl env_eval_parts) it kept 1.6/255 at the pole.
+# The cube keeps more at the pole: its texel there holds the ring's mean, and bilinear
+# filtering spreads it over the texels around, whose own values differ along the ring
+# (15.5 -> 5.9 -> 3.9/255 at SSAA 1, 2, 4); `auto` takes the direct lookup there.
+POLE_BOUND = {"cube": (2.5 / 255, 6.0 / 255), "direct": (1.0 / 255, 1.0 / 255)}
+# reference samples per pixel side: at 8 x 8 the reference itself is off by 2.1/255
+# within 3 px of the pole (against 32 x 32), at 16 x 16 by 0.13/255
+POLE_SS = 16
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +54,7 @@ def pole_refs():
             footprint=(1.0, 0.3),
             position=(0.37, v),
         )
-        out[v] = (layer, cam, ref_sphere([layer], cam, 8, cel=FLAT))
+        out[v] = (layer, cam, ref_sphere([layer], cam, POLE_SS, cel=FLAT))
     return out
 
 

@@ -170,11 +170,12 @@ class Bench:
             self.row("auto", scene, r_, {"mode": "auto"}, {"mode": "auto"}, nf, level=level, ss=3)
 
     def peers(self):
-        """Tsuya, the floor and pyrender on one job, in interleaved rounds (3, or 1 when
-        quick): each row carries its round, the report quotes medians and each round's ratios."""
+        """Tsuya, the floor and pyrender on one job, in interleaved rounds (5, or 1 when
+        quick): each row carries its round, the report quotes medians and each round's ratios
+        (on two cores a round's ratio to the floor ranged 1.02-1.56 within one run)."""
         q = self.quick
         res, level, nf = (256, 5, 6) if q else (1024, 6, 16)
-        rounds = 1 if q else 3
+        rounds = 1 if q else 5
         self.log(
             f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG), {rounds} rounds"
         )

@@ -9,7 +9,8 @@ the interior pixels the layer's highlight touches, as a bound:
 - sampling: the pixel is shaded at k x k points (SSAA k, or 1) where the reference
   averages its whole footprint: the texture's `point` detail (quality.sharpness) at the
   pixel's footprint sigma, in texels along s and t; in direct mode each point's lookup
-  is itself split into boxes of about a texel, which count as more points;
+  is itself split into boxes of about a texel (near a pole into POLE_SPLIT x POLE_SPLIT
+  parts first), which count as more points;
 - filtering: the lookup's own blur on top of the pixel's box: the cube's texels (face
   size S: 2 / S radians, times phi_cube for the texel's box and the bilinear tent), or in
   direct mode the mip level beyond the split (phi_mip); the texture's `blur` detail;
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import MAX_ANISO, TAP_TEXELS
+from ..constants import MAX_ANISO, POLE_REACH, POLE_SPLIT, TAP_TEXELS
 from ..method.latlong import from_latlong, to_latlong
 from .sharpness import Detail, step_err
 
@@ -373,11 +374,17 @@ def _terms(detail: Detail, footprint, fp: Footprints, s: Settings, c: Coefficien
         # direct: each of the k x k points splits its footprint along its edges into boxes
         # TAP_TEXELS long, at most MAX_ANISO in all (shaders/latlong.glsl); boxes still
         # longer than a texel are read from a mip level as long as their longer side (the
-        # mip level is isotropic: it blurs the short side as much)
-        n_s, n_t = _splits(sig_s / k, sig_t / k)
-        box = np.maximum(sig_s / (k * n_s), sig_t / (k * n_t))
-        b_s = b_t = c.phi_mip * np.where(box > 1.0, box, 0.0)
-        k_s, k_t = k * n_s, k * n_t
+        # mip level is isotropic: it blurs the short side as much). Within POLE_REACH
+        # footprints of a pole each point is first split into POLE_SPLIT x POLE_SPLIT
+        # parts; along the ring a part on the pole averages what the reference averages
+        # (and it is 1 / (k POLE_SPLIT)^2 of the pixel: its long box's blur across is left out)
+        near = (sin_p < POLE_REACH * (ext_u + ext_v)) & (sin_p < np.sqrt(0.5))
+        kp = k * np.where(near, POLE_SPLIT, 1.0)
+        n_s, n_t = _splits(sig_s / kp, sig_t / kp)
+        box = np.maximum(sig_s / (kp * n_s), sig_t / (kp * n_t))
+        b_t = c.phi_mip * np.where(box > 1.0, box, 0.0)
+        b_s = np.where(ring, 0.0, b_t)
+        k_s, k_t = kp * n_s, kp * n_t
         blur, cover = "mip", 0.0  # the direct lookup filters the border's step itself
     ds, dt = detail.s, detail.t
     at_s = lambda kk, bb: ds.at(kk, bb, sig_s, pt, ps)  # the s axis: across is t
