@@ -70,6 +70,9 @@ POLE_REACH = 3.0
 
 # ---- automatic settings (quality/)
 TOLERANCE = 3.0 / 255.0  # env.tolerance's default: p99.9 of a highlight's error, linear
+# the largest p99.9 the error model is a bound for: it is fitted as a bound below this
+# only, and a looser tolerance is taken as this (quality.choose)
+TOLERANCE_CAP = 12.0 / 255.0
 
 # ---- image compare (farm/compare.py, idiff's defaults)
 COMPARE_FAIL = 1e-6

@@ -26,7 +26,7 @@ from pydantic import (
     model_validator,
 )
 
-from .constants import KEY_SCALE_RANGE, TOLERANCE
+from .constants import KEY_SCALE_RANGE, TOLERANCE, TOLERANCE_CAP
 from .errors import SpecError
 from .method.angles import relative
 from .method.keys import MODES, HighlightPath, KeyConflict
@@ -422,8 +422,9 @@ class EnvSpec(Strict):
         TOLERANCE,
         description="automatic settings: the largest predicted 99.9th-percentile error, "
         "against the float64 reference, of the interior pixels a highlight touches "
-        "(linear RGBA units; the default is 3/255; the model is a bound up to 12/255, and a "
-        "looser tolerance is taken as 12/255)",
+        f"(linear RGBA units; the default is {TOLERANCE * 255:.0f}/255; the model is a bound up "
+        f"to {TOLERANCE_CAP * 255:.0f}/255, and a looser tolerance is taken as "
+        f"{TOLERANCE_CAP * 255:.0f}/255)",
     )
     mipmaps: StrictBool | Literal["auto"] = Field(
         "auto",

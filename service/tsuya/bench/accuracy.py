@@ -7,8 +7,9 @@ opaque square, a gradient background) fit the coefficients of quality.model over
 of settings; VERIFY_CASES (a glyph, a checker, a one-pixel line, a tiny sparkle, a
 full-width band, highlights on both poles and on the seam, a smooth bump at 256 and 512
 px; reflect and normal lookup, view and world space, both projections) are never fitted
-on: the automatic settings are chosen for them and measured. The metric is env.tolerance's: p99.9 of |GL - reference|
-over the interior pixels a highlight touches (linear premultiplied RGBA).
+on: the automatic settings are chosen for them and measured. The metric is
+env.tolerance's: p99.9 of |GL - reference| over the interior pixels a highlight touches
+(linear premultiplied RGBA).
 """
 
 from __future__ import annotations

@@ -55,8 +55,9 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
             "position (and camera, in world space), at the worst of a grid across the "
             "footprint and the interior's rim. K is the SSAA factor, times the boxes a direct "
             "lookup splits its footprint into (and near a pole the parts it splits the "
-            "pixel into first, as the cube's pole texels are); b the cube texel (`phi_cube` · 2/S rad) or the "
-            "mip level read beyond the split (`phi_mip`). Coefficients: "
+            "pixel into first, as the cube's pole texels are); b the cube texel "
+            "(`phi_cube` · 2/S rad) or the mip level read beyond the split (`phi_mip`). "
+            "Coefficients: "
             + ", ".join(f"{k} = {v:.4g}" for k, v in c.items())
             + f". Fitted on: {mod.get('fitted_on', '?')}, in log space with an under-"
             "prediction weighed 3× an over-prediction, then each mode's coefficient scaled "

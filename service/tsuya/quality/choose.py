@@ -4,13 +4,14 @@ predicted error (quality.model) is within the job's tolerance.
 Each setting the job leaves `auto` is chosen; the others are taken as given. Face sizes
 run from a quarter of the short side (`min_face`, at least 32) to the shading resolution
 (the short side times the SSAA factor; `auto_faces`): a larger face is minified and needs
-its mip chain, which blurs more than its texels gain (`needs_mipmaps`). Supersampling is 1, 2 or 4 per side (MSAA shades once per pixel: it
-does nothing for a highlight's interior). Where nothing meets the tolerance, the direct
-lookup with the smallest predicted error is taken wherever the job allows the direct
-lookup (else the most accurate of what it allows; the cheaper of equals), and `met` and
-`fallback` say so: the model is loosest where it has nothing to offer (a highlight on a
-pole, a sparkle smaller than a cube texel), and there the direct lookup with
-supersampling converges where a cube of any size keeps its texels' blur.
+its mip chain, which blurs more than its texels gain (`needs_mipmaps`). Supersampling is
+1, 2 or 4 per side (MSAA shades once per pixel: it does nothing for a highlight's
+interior). Where nothing meets the tolerance, the direct lookup with the smallest
+predicted error is taken wherever the job allows the direct lookup (else the most
+accurate of what it allows; the cheaper of equals), and `met` and `fallback` say so: the
+model is loosest where it has nothing to offer (a highlight on a pole, a sparkle smaller
+than a cube texel), and there the direct lookup with supersampling converges where a
+cube of any size keeps its texels' blur.
 
 Costs are the frame time a setting adds on this machine, from the bench's measurements
 (model.json "cost"): shaded pixels, the direct lookup's extra work per pixel, the cube's

@@ -39,16 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import MAX_ANISO, POLE_REACH, POLE_SPLIT, TAP_TEXELS
+from ..constants import MAX_ANISO, POLE_REACH, POLE_SPLIT, TAP_TEXELS, TOLERANCE_CAP
 from ..method.latlong import from_latlong, to_latlong
 from .sharpness import Detail, step_err
 
 MODEL_FILE = Path(__file__).with_name("model.json")
 COVER_REL = 0.01  # the direct lookup's coverage of a border step, off by this much of it
 GRID = 9  # points across the footprint, each way
-# the largest p99.9 the model is a bound for (linear): it is fitted as a bound below this
-# only, and a tolerance above it is taken as this (quality.choose)
-CAP = 12.0 / 255.0
+CAP = TOLERANCE_CAP  # the largest p99.9 the model is a bound for (constants)
 TERMS = ("total", "floor", "sampling", "cube", "mip", "border")
 
 
@@ -364,9 +362,9 @@ def _terms(detail: Detail, footprint, fp: Footprints, s: Settings, c: Coefficien
         tau = 2.0 / float(s.face_size)  # a cube texel, radians (its largest, at a face centre)
         tau_u, tau_v = np.full_like(ext_u, tau), np.full_like(ext_v, tau)
         b_s, b_t = (c.phi_cube * x for x in _to_texels(detail, footprint, tau_u, tau_v, sin_p))
-        # the texels at a pole are averaged from 4 x 4 parts, each split further: many
-        # points around the ring, no blur along it
-        k_s = np.where(ring, 16.0 * k, k)
+        # the texels at a pole are averaged from POLE_SPLIT x POLE_SPLIT parts, each split
+        # further: many points around the ring, no blur along it
+        k_s = np.where(ring, POLE_SPLIT**2 * k, k)
         k_t = np.full_like(k_s, k)
         b_s = np.where(ring, 0.0, b_s)
         blur, cover = "cube", 1.0
