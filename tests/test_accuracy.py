@@ -457,3 +457,35 @@ def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(renderer, tmp_pa
     assert r["tolerance"] == pytest.approx(1.5, abs=1e-3)
     assert r["hl_px"] > 0
     assert r["p999_hl"] <= r["tolerance"], r
+
+
+# --- 7. the cel terminator under `aa: auto` (quality.cel) ---------------------------------
+
+
+@pytest.mark.parametrize("softness", [0.004, 0.02], ids=["narrow", "ramp"])
+def test_auto_antialiases_a_sharp_cel_terminator(renderer, tmp_path, softness):
+    """A sphere lit from the side with a ramp under a pixel (0.004) or about one (0.02)
+    wide on screen, no highlight (bench.cel_fit's scene, at 256 px, which the fit does
+    not use for these widths): `aa: auto` supersamples, the cel term decides, and the
+    interior measures within the prediction and the default tolerance against 16 x 16
+    reference samples. Without SSAA the same scene is over the tolerance."""
+    from tsuya.bench import cel_fit
+    from tsuya.bench import measure as bench_measure
+
+    case = cel_fit.CelCase("cel", softness, 256)
+    for aa in ({"mode": "auto"}, {"mode": "none"}):
+        folder = tmp_path / aa["mode"]
+        spec = cel_fit.cel_spec(folder, case, aa)
+        run = bench_measure.run_job(renderer, folder, spec)
+        e = bench_measure.errors(folder, run, "sphere", case.ss)
+        env = run["manifest"]["env"]
+        print(
+            f"softness {softness} aa {aa['mode']}: {env['aa']}, p99.9 {e['p999_int'] * 255:.2f}/255"
+        )
+        if aa["mode"] == "auto":
+            auto = env["auto"]
+            assert env["aa"]["mode"] == "ssaa" and auto["met"]
+            assert (auto["deciding"]["layer"], auto["deciding"]["term"]) == ("diffuse", "cel")
+            assert e["p999_int"] <= auto["predicted_p999"] <= TOLERANCE
+        else:
+            assert e["p999_int"] > TOLERANCE

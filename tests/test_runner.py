@@ -13,7 +13,8 @@ import trimesh
 
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import MeshData, load_mesh
-from tsuya.runner import fit, render_job
+from tsuya.runner import choose_settings, fit, render_job
+from tsuya.scene import build_scene
 from tsuya.spec import SpecError, parse_spec
 
 
@@ -120,11 +121,41 @@ def test_defaults_are_chosen_by_the_error_model_and_recorded(renderer, tmp_path)
         "mip",
         "border",
         "floor",
+        "cel",
     )
     # a looser tolerance never costs more
     loose = _ball_job(tmp_path, env={"tolerance": 0.2})
     m2 = render_job(parse_spec(loose, tmp_path), renderer=renderer)
     assert m2["env"]["auto"]["estimated_ms"] <= auto["estimated_ms"]
+
+
+def test_without_a_highlight_auto_antialiases_the_cel_step(renderer, tmp_path):
+    """No layer: the environment is never looked up, but a cel step still aliases, and
+    `aa: auto` supersamples it (the diffuse decides); a flat cel needs nothing."""
+    step = _ball_job(tmp_path, highlights=[], cel={"softness": 0.0})
+    m = render_job(parse_spec(step, tmp_path), renderer=renderer)
+    auto = m["env"]["auto"]
+    assert m["env"]["aa"]["mode"] == "ssaa" and m["env"]["aa"]["samples"] == auto["ssaa"] > 1
+    assert auto["deciding"]["layer"] == "diffuse" and auto["deciding"]["term"] == "cel"
+    assert m["env"]["mode"] == "direct"  # nothing to build a cube for
+    flat = _ball_job(tmp_path, highlights=[], cel={"shade": [1.0, 1.0, 1.0]})
+    m2 = render_job(parse_spec(flat, tmp_path), renderer=renderer)
+    assert m2["env"]["aa"] == {"mode": "none", "samples": 1}
+    assert m2["env"]["auto"]["predicted_p999"] == 0.0  # nothing in it can alias
+    assert "deciding" not in m2["env"]["auto"]
+
+
+def test_an_opaque_background_hides_the_cel_step_from_the_model(renderer, tmp_path):
+    """The diffuse under an opaque environment never shows: its terminator is no error."""
+    terms = {}
+    for alpha in (0.0, 1.0):
+        layer = {"name": "disc", "texture": "disc.png", "footprint": [0.3, 0.3]}
+        layer["background"] = {"color": [0.1, 0.1, 0.1, alpha]}
+        spec = _ball_job(tmp_path, highlights=[layer], cel={"softness": 0.0})
+        job = parse_spec(spec, tmp_path)
+        terms[alpha] = choose_settings(build_scene(job)).auto["deciding"]["terms"]
+    assert terms[0.0]["cel"] > 0.0
+    assert "cel" not in terms[1.0]
 
 
 def test_fixed_settings_are_kept(renderer, tmp_path):

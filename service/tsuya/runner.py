@@ -12,7 +12,7 @@ import json
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,7 @@ from .io.meshes import MeshData
 from .method.angles import direction, relative
 from .method.frame import Camera, Cel
 from .method.keys import Placement
+from .quality import cel as quality_cel
 from .quality import choose as quality_choose
 from .quality import scene as quality_scene
 from .scene import Scene, build_scene
@@ -201,15 +202,20 @@ class Settings:
     auto: dict | None = None
 
 
+def _model_frames(scene: Scene):
+    """The job's frames, the sample of them the error model looks at, and their cameras."""
+    all_frames = job_frames(scene.job.spec)
+    picked = [all_frames[i] for i in quality_scene.frame_sample(len(all_frames))]
+    return all_frames, picked, [make_camera(scene.job, f, scene.fit) for f in picked]
+
+
 def model_scene(scene: Scene) -> tuple[list, object, bool]:
     """What the error model reads of a resolved scene (tsuya.quality.scene): its layers
     (textures, footprints at their keys' smallest scale, lookups, the curvature of the
     lookup normal under each, keyed positions) and cameras over a sample of its frames,
     and whether the highlights move (the cube rebuilt each frame)."""
     job, mesh, fitted = scene.job, scene.mesh, scene.fit
-    all_frames = job_frames(job.spec)
-    picked = [all_frames[i] for i in quality_scene.frame_sample(len(all_frames))]
-    cameras = [make_camera(job, f, fitted) for f in picked]
+    all_frames, picked, cameras = _model_frames(scene)
     rel = [relative(f.view, f.light) for f in picked]
     layers = []
     for i, sl in enumerate(scene.layers):
@@ -240,6 +246,34 @@ def model_scene(scene: Scene) -> tuple[list, object, bool]:
     return layers, view, moving
 
 
+def diffuse_scene(scene: Scene):
+    """The cel terminators the error model reads of a resolved scene
+    (tsuya.quality.cel.diffuse_scene) over the same sample of frames, or None where no
+    material's lit and shade differ."""
+    mesh, fitted = scene.mesh, scene.fit
+    _, picked, cameras = _model_frames(scene)
+    _, face_material = mesh.material_table()
+    radius_px = quality_scene.view_scene(cameras[:1], fitted.radius).radius_px
+    visible = 1.0  # what the layers' environments leave of the diffuse wherever it is
+    for sl in scene.layers:
+        if sl.face_mask is None and sl.mask_image is None:
+            bg = sl.spec.background
+            a = float(sl.background[..., 3].min()) if sl.background is not None else bg.color[3]
+            visible *= 1.0 - min(1.0, a * bg.intensity * sl.spec.intensity)
+    return quality_cel.diffuse_scene(
+        mesh.positions,
+        mesh.normals,
+        mesh.faces,
+        face_material,
+        scene.shading,
+        cameras,
+        np.array([direction(*f.light) for f in picked]),
+        radius_px,
+        closed=mesh.closed,
+        visible=visible,
+    )
+
+
 def is_automatic(sp) -> bool:
     """Whether a job spec leaves any of env.mode, env.face_size (cube) or aa.mode `auto`."""
     env = sp.env
@@ -261,19 +295,17 @@ def choose_settings(scene: Scene) -> Settings:
     if not is_automatic(sp):
         face = int(env.face_size) if env.mode == "cube" else None
         return Settings(env.mode, face, aa.mode, fixed_samples)
-    if not scene.layers:  # no highlight: nothing for the environment or the model to do
-        mode = "direct" if env.mode == "auto" else env.mode
-        face = (
-            None
-            if mode == "direct"
-            else (quality_choose.MIN_FACE if env.face_size == "auto" else int(env.face_size))
-        )
-        k = "none" if aa.mode == "auto" else aa.mode
-        return Settings(mode, face, k, 1 if aa.mode == "auto" else fixed_samples)
     layers, view, moving = model_scene(scene)
     w, hgt = sp.resolution
     options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
-    s, record = quality_choose.choose(layers, view, options, env.tolerance, w, hgt, moving)
+    if not scene.layers:  # no highlight: the environment is never looked up
+        mode = "direct" if env.mode == "auto" else env.mode
+        face = quality_choose.MIN_FACE if env.face_size == "auto" else env.face_size
+        face = None if mode == "direct" else int(face)
+        options = list(dict.fromkeys(replace(o, mode=mode, face_size=face) for o in options))
+    s, record = quality_choose.choose(
+        layers, view, options, env.tolerance, w, hgt, moving, diffuse=diffuse_scene(scene)
+    )
     record["auto"] = [
         k
         for k, on in (

@@ -409,7 +409,7 @@ class EnvSpec(Strict):
     `auto` (the default for `mode`, `face_size` and `aa.mode`) lets the error model
     (tsuya.quality, fitted by `tsuya bench --fit-model`) choose the cheapest settings
     whose predicted error is within `tolerance` for this scene (its textures, footprints,
-    lookup, space, camera and frames); the choice, the predicted error and the term that
+    lookup, space, camera and frames, and the cel terminators' width on screen); the choice, the predicted error and the term that
     decided it are written to the manifest (`env.auto`). Fixed fields are kept as given."""
 
     mode: Literal["auto", "cube", "direct"] = Field(
@@ -421,7 +421,8 @@ class EnvSpec(Strict):
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         TOLERANCE,
         description="automatic settings: the largest predicted 99.9th-percentile error, "
-        "against the float64 reference, of the interior pixels a highlight touches "
+        "against the float64 reference, of the interior pixels a highlight touches, with "
+        "the cel terminator's aliasing under it "
         f"(linear RGBA units; the default is {TOLERANCE * 255:.0f}/255; the model is a bound up "
         f"to {TOLERANCE_CAP * 255:.0f}/255, and a looser tolerance is taken as "
         f"{TOLERANCE_CAP * 255:.0f}/255)",

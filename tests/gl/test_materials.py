@@ -55,6 +55,9 @@ def job(mesh, base, camera=None, **top):
         "resolution": [128, 128],
         "camera": camera or {"frame": "head"},
         "light": {"rx": -20, "ry": 40},
+        # one sample per pixel, as the reference takes (`aa: auto` would supersample the
+        # avatars' cel steps)
+        "aa": {"mode": "none"},
         "outputs": {"exr": {"aovs": ["diffuse", "highlight", "N"]}, "png": None},
     }
     d.update(top)

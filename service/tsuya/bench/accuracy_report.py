@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from . import cel_fit
 from .report import pareto
 
 
@@ -42,7 +43,8 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
             "`tsuya.quality` predicts, for a scene and a setting (env mode, cube face size, "
             "SSAA factor), the p99.9 of |GL − reference| over the interior pixels a highlight "
             "touches (all of them where the layer has a background image): `a0 + a · (E_s + "
-            "E_t) + a_border · B`. E along each texture axis is the texture's own detail "
+            "E_t) + a_border · B`, plus the cel terminator's term where a material's lit and "
+            "shade differ (below). E along each texture axis is the texture's own detail "
             "(`quality.sharpness`, measured once per texture and block of it: the largest "
             "difference between K point lookups, each blurred by b texels, and the box the "
             "reference averages, over σ texels), read where the footprint lies in the texture "
@@ -98,6 +100,13 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
                 f"{ratios[len(ratios) // 2]:.2f} | {ratios[-1]:.2f} |"
             )
         L.append("")
+    if mod and mod.get("cel_fit"):
+        fit_c = mod["cel_fit"]
+        cel = {
+            "a_cel": mod["coefficients"]["a_cel"],
+            "ratio": fit_c["ratio_predicted_over_measured"],
+        }
+        L += cel_fit.markdown(cel, fit_c["rows"])
     ver = result.get("verify")
     if ver:
         L += _verification(ver, has_plot)

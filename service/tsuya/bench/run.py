@@ -23,7 +23,7 @@ import numpy as np
 from ..quality.model import MODEL_FILE, Coefficients
 from ..quality.model import load as load_model
 from ..spec import parse_spec
-from . import accuracy, character, editor_live, measure, peers, scenes
+from . import accuracy, cel_fit, character, editor_live, measure, peers, scenes
 
 # Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
 # and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
@@ -165,9 +165,18 @@ class Bench:
         for env in [ENVS[3]] if q else [ENVS[1], ENVS[3], ENVS[5], ENVS[6]]:
             for aa in [AAS[0]] if q else [AAS[0], AAS[2]]:
                 self.row("head", "head", hres, env, aa, nf, ss=3)
+
+    def defaults(self):
+        """The bench's sphere and head at the defaults (env and AA auto), with the model of
+        this run (after --fit-model's fit)."""
+        q = self.quick
+        res, level, nf = (256, 5, 3) if q else (512, 6, 6)
         self.log("defaults (env and AA auto, tolerance default)")
-        for scene, r_ in (("sphere", res), ("head", hres)):
-            self.row("auto", scene, r_, {"mode": "auto"}, {"mode": "auto"}, nf, level=level, ss=3)
+        for scene in ("sphere", "head"):
+            # the head's cel terminator is a step at 512²: 3 x 3 reference samples would
+            # carry more of its aliasing than SSAA 4 leaves
+            ss = 8 if scene == "head" and not q else 3
+            self.row("auto", scene, res, {"mode": "auto"}, {"mode": "auto"}, nf, level=level, ss=ss)
 
     def peers(self):
         """Tsuya, the floor and pyrender on one job, in interleaved rounds (5, or 1 when
@@ -313,6 +322,10 @@ class Bench:
         coef = Coefficients(**model["coefficients"])
         for r, p in zip(rows, accuracy.predicted(rows, scenes_, coef)):
             r["predicted"] = round(float(p), 3)
+        self.log(f"cel terminator fit: {len(cel_fit.CEL_CASES)} scenes")
+        cel, cel_rows = cel_fit.run(self.renderer, self.work / "cel", coef.a0, self.log)
+        model["coefficients"]["a_cel"] = cel["a_cel"]
+        model["cel_fit"] = {"ratio_predicted_over_measured": cel["ratio"], "rows": cel_rows}
         return model, rows
 
     def verify(self) -> list[dict]:
@@ -390,6 +403,7 @@ def run(
             model_path.write_text(json.dumps({**stored, **model}, indent=1) + "\n")
             load_model.cache_clear()
         model = json.loads(model_path.read_text())
+        b.defaults()
         verify = b.verify()
         if scaling if scaling is not None else not quick:
             b.scaling()

@@ -13,9 +13,9 @@ model is loosest where it has nothing to offer (a highlight on a pole, a sparkle
 than a cube texel), and there the direct lookup with supersampling converges where a
 cube of any size keeps its texels' blur.
 
-Costs are the frame time a setting adds on this machine, from the bench's measurements
-(model.json "cost"): shaded pixels, the direct lookup's extra work per pixel, the cube's
-texels rebuilt each frame the highlight moves.
+Costs are the frame time a setting adds on this machine (model.json "cost", set by hand
+from the bench's measurements): shaded pixels, the direct lookup's extra work per pixel
+and per further box, the cube's texels rebuilt each frame the highlight moves.
 """
 
 from __future__ import annotations
@@ -23,11 +23,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
+from .cel import DiffuseScene, cel_error
 from .model import (
     CAP,
     MODEL_FILE,
     Coefficients,
     LayerScene,
+    Prediction,
     Settings,
     ViewScene,
     direct_taps,
@@ -126,11 +128,13 @@ def choose(
     moving: bool,
     coef: Coefficients | None = None,
     cost: Cost | None = None,
+    diffuse: DiffuseScene | None = None,
 ) -> tuple[Settings, dict]:
-    """The cheapest of `options` predicted within `tolerance` for every layer (or the most
-    accurate). Returns it and the record the manifest keeps: predicted error, the term
-    and layer that decided it, the estimated frame time, how many settings were weighed.
-    A tolerance above the model's CAP is taken as CAP."""
+    """The cheapest of `options` predicted within `tolerance` for every layer, with the
+    cel terminators' error (`diffuse`, quality.cel) on top (or the most accurate). Returns
+    it and the record the manifest keeps: predicted error, the term and layer that
+    decided it, the estimated frame time, how many settings were weighed. A tolerance
+    above the model's CAP is taken as CAP."""
     coef = coef or load()
     cost = cost or load_cost()
     fps = [footprints(lay, view) for lay in layers]
@@ -138,6 +142,9 @@ def choose(
     for s in options:
         preds = [(lay.name, predict(lay, view, s, coef, fp)) for lay, fp in zip(layers, fps)]
         worst = max(preds, key=lambda p: p[1].error, default=(None, None))
+        cel, cel_frame = cel_error(diffuse, s.ssaa, coef.a_cel)
+        if cel > 0.0:
+            worst = _with_cel(worst, cel, cel_frame, coef)
         err = worst[1].error if worst[1] is not None else 0.0
         taps = 0.0
         if s.mode == "direct":
@@ -166,3 +173,14 @@ def choose(
             "terms": {k: round(v, 6) for k, v in pred.terms.items()},
         }
     return s, record
+
+
+def _with_cel(worst, cel: float, frame: int, coef: Coefficients):
+    """The worst layer's (name, Prediction) with the cel terminators' error added (the
+    diffuse is under every highlight); ("diffuse", ...) where there is no layer."""
+    name, pred = worst
+    if pred is None:
+        terms = {"total": coef.a0 + cel, "floor": coef.a0, "cel": cel}
+        return "diffuse", Prediction(coef.a0 + cel, terms, frame)
+    terms = {**pred.terms, "total": pred.error + cel, "cel": cel}
+    return name, Prediction(pred.error + cel, terms, pred.frame)

@@ -55,7 +55,8 @@ class Coefficients:
     """a0: the floor (half floats, the mesh against the analytic surface); a_cube,
     a_direct: the texture's detail to the error, through the cube or the direct lookup;
     a_border: the border's step to the error; phi_cube, phi_mip: blur widths of a cube
-    texel and of a mip level, in units of their size."""
+    texel and of a mip level, in units of their size; a_cel: the cel terminator's
+    `ramp_error` to the error (quality.cel)."""
 
     a0: float
     a_cube: float
@@ -63,12 +64,13 @@ class Coefficients:
     a_border: float
     phi_cube: float
     phi_mip: float
+    a_cel: float = 1.0
     fitted_on: str = ""
 
     def as_dict(self) -> dict:
         return {
             k: getattr(self, k)
-            for k in ("a0", "a_cube", "a_direct", "a_border", "phi_cube", "phi_mip")
+            for k in ("a0", "a_cube", "a_direct", "a_border", "phi_cube", "phi_mip", "a_cel")
         }
 
 
