@@ -166,6 +166,11 @@ def test_real_meshes_of_shared_assets():
         "godette_vrm/Godette_vrm_v4.vrm": False,
         "boxvertexcolors/BoxVertexColors.gltf": True,
     }
+    missing = [rel for rel in want if not (assets / rel).is_file()]
+    if missing:
+        pytest.skip(
+            f"shared asset missing: {assets / missing[0]} (no ../shared beside the checkout)"
+        )
     got = {}
     for rel in want:
         m = load_mesh(assets / rel)
