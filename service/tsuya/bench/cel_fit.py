@@ -55,15 +55,15 @@ def measure_cel(renderer, folder: Path, case: CelCase, k: int) -> dict:
     from .. import runner
     from ..quality.cel import cel_error
     from ..scene import build_scene
-    from ..spec import parse_spec
 
     aa = {"mode": "ssaa", "samples": k} if k > 1 else {"mode": "none"}
     spec = cel_spec(folder, case, aa)
     shutil.rmtree(folder / "out", ignore_errors=True)
     r = measure.run_job(renderer, folder, spec)
     e = measure.errors(folder, r, "sphere", case.ss)
-    job = parse_spec(spec, folder)
-    term, _ = cel_error(runner.diffuse_scene(build_scene(job)), k, 1.0)
+    job = r["job"]  # as rendered; its mesh loaded once (measure's cache)
+    scene = build_scene(job, measure._cached_mesh(str(job.mesh_path)))
+    term, _ = cel_error(runner.diffuse_scene(scene), k, 1.0)
     return {
         "case": case.name,
         "softness": case.softness,

@@ -111,11 +111,15 @@ class Cel:
     shade: tuple[float, float, float] = (0.55, 0.55, 0.7)
     ramp: str = "smooth"
 
+    @property
+    def is_step(self) -> bool:
+        """Whether the ramp is too narrow to be one: the lit weight steps at the threshold."""
+        return self.softness <= (RAMP_MIN if self.ramp == "linear" else 0.0)
+
     def weight(self, t):
         """Lit weight s in [0, 1] of t = dot(N, L) (numpy, float64)."""
         t = np.asarray(t, dtype=np.float64)
-        step = RAMP_MIN if self.ramp == "linear" else 0.0
-        if self.softness <= step:
+        if self.is_step:
             return (t > self.threshold).astype(np.float64)
         e0 = self.threshold - self.softness / 2.0
         x = np.clip((t - e0) / self.softness, 0.0, 1.0)

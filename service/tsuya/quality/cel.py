@@ -26,8 +26,6 @@ from functools import cache
 
 import numpy as np
 
-from ..constants import RAMP_MIN
-
 RAMPS = np.array([0.0, 0.125, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0])
 SHARE = 1e-3  # the p99.9's share of the frame: a terminator shorter than this is not seen
 EDGE_ON = 1e-9  # a face whose screen area (px²) is below this has no screen gradient
@@ -135,11 +133,7 @@ def diffuse_scene(
     f, mat = f[lit], mat[lit]
     two_sided = np.array([s.double_sided for s in shading])[mat]
     thr = np.array([s.cel.threshold for s in shading])[mat]
-    soft = np.array([s.cel.softness for s in shading])[mat]
-    step = np.array(
-        [s.cel.softness <= (RAMP_MIN if s.cel.ramp == "linear" else 0.0) for s in shading]
-    )[mat]
-    soft = np.where(step, 0.0, soft)
+    soft = np.array([0.0 if s.cel.is_step else s.cel.softness for s in shading])[mat]
     rim = max(1.0 - 2.0 / max(radius_px, 2.0), 0.0)
     cos_min = np.sqrt(1.0 - rim * rim)
     ng = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
