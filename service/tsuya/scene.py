@@ -31,6 +31,7 @@ from .framing import fit as frame_fit
 from .io.images import read_image
 from .io.materials import Material, TextureData
 from .io.meshes import MeshData, load_mesh
+from .io.references import References
 from .method.frame import Camera, Cel
 from .method.material import MaterialShade, Outline, Texture
 from .method.proxies import Proxy, fit_proxy
@@ -336,7 +337,8 @@ def material_shading(
 
 
 def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
-    """The job's mesh as its spec asks (normals, turn)."""
+    """The job's mesh as its spec asks (normals, turn). A sandboxed job (the service's) reads
+    the files its mesh names only inside the job's folder."""
     m = job.spec.mesh
     return load_mesh(
         job.mesh_path,
@@ -344,6 +346,7 @@ def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
         normals=m.normals,
         max_triangles=max_triangles,
         turn=m.turn,
+        refs=References(job.mesh_path, root=job.base, field="mesh.path") if job.sandbox else None,
     )
 
 

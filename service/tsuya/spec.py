@@ -10,7 +10,6 @@ dotted path such as `highlights[0].footprint`) and the reason.
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from typing import Annotated, Literal
@@ -33,6 +32,7 @@ from .method.keys import MODES, HighlightPath, KeyConflict
 
 SPEC_VERSION = 1
 KEYS_VERSION = 1
+NAME_MAX = 100  # characters of a job, output or layer name (file names are built from them)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -258,7 +258,7 @@ class HighlightLayer(Additions):
 
     _added = ("proxy",)
 
-    name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
+    name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_length=NAME_MAX)
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
     footprint: tuple[
         Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)],
@@ -484,7 +484,7 @@ class PngOut(Strict):
 
 class Outputs(Strict):
     dir: str = "out"
-    name: str = Field("frame", pattern=r"^[A-Za-z0-9_.-]+$")
+    name: str = Field("frame", pattern=r"^[A-Za-z0-9_.-]+$", max_length=NAME_MAX)
     exr: ExrOut | None = ExrOut()
     png: PngOut | None = PngOut()
     first_frame: Annotated[int, Field(ge=0)] = 1
@@ -494,7 +494,7 @@ class JobSpec(Strict):
     """A render job: mesh, highlight layers, camera, light, sequence, outputs."""
 
     version: Literal[1] = SPEC_VERSION
-    name: str = Field("job", pattern=r"^[A-Za-z0-9_.-]+$")
+    name: str = Field("job", pattern=r"^[A-Za-z0-9_.-]+$", max_length=NAME_MAX)
     mesh: MeshSpec
     resolution: tuple[
         Annotated[int, Field(ge=1, le=8192)], Annotated[int, Field(ge=1, le=8192)]
@@ -582,12 +582,9 @@ def _read_json(path: Path, field: str):
         raise SpecError(field, f"file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SpecError(field, f"cannot read {path}: {e}") from None
-    try:
-        return json.loads(
-            text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not allowed"))
-        )
-    except ValueError as e:
-        raise SpecError(field, f"not valid JSON ({e})") from None
+    from .io.jsondoc import loads
+
+    return loads(text, field)
 
 
 def resolve_path(

@@ -15,17 +15,26 @@ would make it 0600.)
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+_TEMP = re.compile(r"^\..+\.[0-9]+\.[0-9a-f]{8}\.tmp(\.[^.]*)?$")
+
 
 def temp_path(target: Path) -> Path:
-    """A fresh hidden name beside `target`, with the same extension."""
+    """A fresh hidden name beside `target`, with the same extension. Every temporary file
+    and folder the service writes is named so (the sweeper finds them by `is_temporary`)."""
     return target.with_name(
         f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{target.suffix}"
     )
+
+
+def is_temporary(name: str) -> bool:
+    """Whether `name` is one `temp_path` makes (a write a kill may have interrupted)."""
+    return bool(_TEMP.match(name))
 
 
 def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:

@@ -13,19 +13,18 @@ files beside it. Every failure is a MeshError naming the field and the JSON path
 
 from __future__ import annotations
 
-import base64
-import binascii
 import io
 import json
 import struct
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
 
 from ..errors import MeshError
+from .jsondoc import loads
+from .references import References
 
 GLB_MAGIC = b"glTF"
 _CHUNK_JSON = 0x4E4F534A
@@ -40,6 +39,7 @@ class GltfDocument:
     buffers: list[bytes]
     path: Path
     field: str = "mesh.path"
+    refs: References | None = None  # how its files are read (None: beside it, anywhere)
     _images: dict = dc_field(default_factory=dict, repr=False)
 
     def list(self, key: str) -> list:
@@ -92,15 +92,18 @@ class GltfDocument:
         if "bufferView" in im:
             data = self.buffer_view(im["bufferView"])
         elif "uri" in im:
-            data = _read_uri(im["uri"], self.path, self.field, where)
+            data = _read_uri(im["uri"], self.path, self.field, where, self.refs)
         else:
             raise MeshError(self.field, f"{self.path.name}: {where} has neither uri nor bufferView")
         try:
             img = Image.open(io.BytesIO(data))
             img.load()
         except Exception as exc:
+            from PIL import UnidentifiedImageError
+
+            kind = "an unknown format" if isinstance(exc, UnidentifiedImageError) else "damaged"
             raise MeshError(
-                self.field, f"{self.path.name}: {where} is not a readable image ({exc})"
+                self.field, f"{self.path.name}: {where} is not a readable image ({kind})"
             ) from None
         self._images[index] = img
         return img
@@ -169,19 +172,10 @@ def node_matrix(node: dict) -> np.ndarray:
     return m
 
 
-def _read_uri(uri: str, path: Path, field: str, where: str) -> bytes:
-    if uri.startswith("data:"):
-        try:
-            return base64.b64decode(uri.split(",", 1)[1])
-        except (IndexError, binascii.Error, ValueError):
-            raise MeshError(field, f"{path.name}: {where} has a broken data URI") from None
-    p = path.parent / unquote(uri)
-    try:
-        return p.read_bytes()
-    except OSError as e:
-        raise MeshError(
-            field, f"{path.name}: {where} names {uri!r}, which cannot be read ({e.strerror})"
-        ) from None
+def _read_uri(uri, path: Path, field: str, where: str, refs: References | None) -> bytes:
+    if not isinstance(uri, str):
+        raise MeshError(field, f"{path.name}: {where}.uri is not a string")
+    return (refs or References(path, field=field)).read(uri)
 
 
 def split_glb(data: bytes, name: str, field: str) -> tuple[dict, bytes]:
@@ -207,10 +201,7 @@ def split_glb(data: bytes, name: str, field: str) -> tuple[dict, bytes]:
 
 
 def _parse_json(raw: bytes, name: str, field: str) -> dict:
-    try:
-        doc = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as e:
-        raise MeshError(field, f"{name}: the glTF JSON is not valid ({e})") from None
+    doc = loads(raw, field, name, MeshError)
     if not isinstance(doc, dict):
         raise MeshError(field, f"{name}: the glTF JSON is not an object")
     return doc
@@ -227,8 +218,11 @@ def join_glb(doc: dict, bin_chunk: bytes) -> bytes:
     return struct.pack("<4sII", GLB_MAGIC, 2, 12 + len(chunks)) + chunks
 
 
-def read_document(path: Path, file_type: str, field: str = "mesh.path") -> GltfDocument:
-    """Parse a .gltf / .glb / .vrm file's document and buffers (not the geometry)."""
+def read_document(
+    path: Path, file_type: str, field: str = "mesh.path", refs: References | None = None
+) -> GltfDocument:
+    """Parse a .gltf / .glb / .vrm file's document and buffers (not the geometry); the files
+    it names are read through `refs` (default: beside it, anywhere)."""
     data = path.read_bytes()
     if file_type == "glb":
         doc, bin_chunk = split_glb(data, path.name, field)
@@ -236,10 +230,12 @@ def read_document(path: Path, file_type: str, field: str = "mesh.path") -> GltfD
         doc, bin_chunk = _parse_json(data, path.name, field), b""
     buffers = []
     for i, b in enumerate(doc.get("buffers", []) or []):
+        if not isinstance(b, dict):
+            raise MeshError(field, f"{path.name}: buffers[{i}] is not an object")
         if "uri" in b:
-            buffers.append(_read_uri(b["uri"], path, field, f"buffers[{i}]"))
+            buffers.append(_read_uri(b["uri"], path, field, f"buffers[{i}]", refs))
         elif i == 0:
             buffers.append(bin_chunk)  # the GLB-stored buffer
         else:
             raise MeshError(field, f"{path.name}: buffers[{i}] has no uri")
-    return GltfDocument(doc, buffers, path, field)
+    return GltfDocument(doc, buffers, path, field, refs)

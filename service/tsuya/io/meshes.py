@@ -89,6 +89,7 @@ from tsuya.io.materials import (
     apply_texture_transform,
     pil_to_linear,
 )
+from tsuya.io.references import References
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 _FILE_TYPE_ALIASES = {"vrm": "glb"}
@@ -774,16 +775,22 @@ def _resolve_type(path: Path, file_type: str | None, field: str) -> str:
     return _FILE_TYPE_ALIASES.get(ft, ft)
 
 
-def _read_scene(path: Path, ft: str, field: str):
+def _read_scene(path: Path, ft: str, field: str, refs: References):
     """(trimesh Scene, glTF document or None). glTF files go through trimesh with each
-    mesh tagged `extras.tsuya_mesh = index` in a copy of the JSON."""
+    mesh tagged `extras.tsuya_mesh = index` in a copy of the JSON. Every file the mesh
+    names is read through `refs`."""
     import trimesh
 
     doc = None
     try:
         if ft not in ("gltf", "glb"):
-            return trimesh.load(str(path), file_type=ft, force="scene", process=False), None
-        doc = read_document(path, ft, field)
+            with open(path, "rb") as fh:
+                scene = trimesh.load(
+                    fh, file_type=ft, resolver=refs.resolver(), force="scene", process=False
+                )
+            refs.check()
+            return scene, None
+        doc = read_document(path, ft, field, refs)
         tagged = json_copy = dict(doc.json)
         json_copy["meshes"] = [
             {
@@ -799,14 +806,15 @@ def _read_scene(path: Path, ft: str, field: str):
             data = join_glb(tagged, split_glb(path.read_bytes(), path.name, field)[1])
         else:
             data = json.dumps(tagged).encode("utf-8")
-        resolver = trimesh.resolvers.FilePathResolver(str(path))
         scene = trimesh.load(
-            io.BytesIO(data), file_type=ft, resolver=resolver, force="scene", process=False
+            io.BytesIO(data), file_type=ft, resolver=refs.resolver(), force="scene", process=False
         )
+        refs.check()
         return scene, doc
     except MeshError:
         raise
     except Exception as exc:  # trimesh raises anything from ValueError to KeyError
+        refs.check()  # a refusal it turned into an error of its own
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise MeshError(field, f"cannot read {path.name} as {ft}: {reason[:300]}") from exc
 
@@ -819,12 +827,15 @@ def load_mesh(
     normals: str = "auto",
     max_triangles: int = 5_000_000,
     turn: float | str = "auto",
+    refs: References | None = None,
 ) -> MeshData:
     """Load a mesh file into one flat `MeshData` (see the module docstring).
 
     path: OBJ/PLY/STL/OFF/glTF/GLB/VRM file; file_type overrides the extension;
     normals: "auto" (file normals where valid) or "recompute"; turn: degrees about +Y,
-    or "auto" (180 for VRM 0.x, which faces -Z; 0 otherwise); raises MeshError(field,
+    or "auto" (180 for VRM 0.x, which faces -Z; 0 otherwise); refs: how the files it
+    names are read (default: beside it, anywhere; `References(root=...)` confines them to a
+    folder, as the service does for uploads); raises MeshError(field,
     reason) for missing/unreadable files, no triangles, non-finite positions,
     out-of-range faces, more than max_triangles triangles, broken materials (an alpha
     cutoff outside [0, 1], a texture that is not there) and broken humanoid bones.
@@ -837,7 +848,7 @@ def load_mesh(
     if not path.is_file():
         raise MeshError(field, f"not a file: {path}")
     ft = _resolve_type(path, file_type, field)
-    scene, doc = _read_scene(path, ft, field)
+    scene, doc = _read_scene(path, ft, field, refs or References(path, field=field))
     vrm_version = vrm_io.version(doc) if doc is not None else None
     if doc is not None:
         mats = _PrimitiveMaterials(doc, scene, GltfMaterials(doc, vrm_version))

@@ -2,25 +2,33 @@
 a bounded copy, the format check by the renderer's own loaders, and zip archives of
 multi-file meshes (an OBJ with its MTL and textures, a .gltf with its .bin and images).
 
+An upload is checked in a folder of its own, its asset's folder (a zip unpacked there, a
+lone file alone there), and a mesh's references (mtllib, map_Kd, a PLY's texture file, a
+glTF buffer or image uri) are confined to it (`references.References`): one that leads
+outside is refused before anything outside is read, one the upload lacks as missing.
+
 A zip is refused, with the entry named, when an entry would land outside the folder it is
-unpacked into (absolute names, `..`, links: "zip-slip"), when it would unpack to more than
-`max_unpacked_bytes` or holds more than `max_zip_entries` entries (declared sizes are not
-trusted: bytes are counted as they are unpacked), when it holds no mesh or several, and
-when the mesh references a file (mtllib, map_Kd, a buffer or image uri) the zip lacks.
-Error messages name the file as the user uploaded it, never a server path.
+unpacked into (absolute names, `..`, links: "zip-slip"), when a name is both a file and a
+folder of another entry, when it would unpack to more than `max_unpacked_bytes` or holds
+more than `max_zip_entries` entries (declared sizes are not trusted: bytes are counted as
+they are unpacked), when an entry is damaged or its header lies, and when it holds no mesh
+or several. Error messages name the file as the user uploaded it, never a server path.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 import stat
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
-from urllib.parse import unquote
 
 from ..errors import ImageError, MeshError, SpecError, TooLarge, TsuyaError, Unsupported
+from .atomic import is_temporary
+from .references import References
+
+LONE_HINT = " (upload a mesh with the files it names as one zip)"
 
 MESH_EXT = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 ARCHIVE_EXT = ("zip",)
@@ -75,15 +83,32 @@ def _scrub(e: TsuyaError, folder: Path, shown: str) -> TsuyaError:
 
 
 def check_file(
-    path: Path, kind: str, settings, field: str, filename: str, root: Path | None = None
+    path: Path,
+    kind: str,
+    settings,
+    field: str,
+    filename: str,
+    folder: Path | None = None,
+    zipped: bool = False,
 ) -> None:
     """The format check, by the loaders the renderer itself uses; the error names `field`
-    and the file as uploaded (`root`: the folder a zip was unpacked into)."""
+    and the file as uploaded. `folder`: the asset's own folder, which a mesh's references
+    may not leave: the zip's (`zipped`: `path` is its mesh, `filename` the zip's name) or
+    the lone file's (it alone in there)."""
     try:
         if kind == "mesh":
             from .meshes import load_mesh
 
-            load_mesh(path, field=field, max_triangles=settings.max_triangles)
+            lone = folder is not None and not zipped
+            refs = References(
+                path,
+                root=folder,
+                field=field,
+                label=filename,
+                lone=lone,
+                hint=LONE_HINT if lone else "",
+            )
+            load_mesh(path, field=field, max_triangles=settings.max_triangles, refs=refs)
         elif kind == "image":
             from .images import read_image
 
@@ -93,9 +118,9 @@ def check_file(
 
             load_keys(path, field)
     except TsuyaError as e:
-        if root is not None:
-            raise _scrub(e, root, filename) from None
-        e = _scrub(e, path.parent, filename)
+        e = _scrub(e, folder if folder is not None else path.parent, filename)
+        if zipped:  # names relative to the zip's folder, as the user made it
+            raise e from None
         raise type(e)(e.field, e.reason.replace(path.name, filename)) from None
 
 
@@ -120,6 +145,10 @@ def _entry_name(info: zipfile.ZipInfo, shown: str, field: str) -> PurePosixPath 
     )
     if bad:
         raise MeshError(field, f"{shown}: entry {name!r} would unpack outside the archive's folder")
+    if any(is_temporary(part) for part in name.split("/")):
+        raise MeshError(
+            field, f"{shown}: entry {name!r} has a name kept for the service's temporary files"
+        )
     if stat.S_ISLNK(mode):
         raise MeshError(field, f"{shown}: entry {name!r} is a symbolic link; links are not taken")
     if info.flag_bits & 0x1:
@@ -137,8 +166,8 @@ def unpack_zip(path: Path, dest: Path, settings, field: str, shown: str) -> str:
     relative path. Every refusal names the entry."""
     try:
         z = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as e:
-        raise MeshError(field, f"{shown} is not a readable zip file ({e})") from None
+    except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError, EOFError):
+        raise MeshError(field, f"{shown} is not a readable zip file") from None
     with z:
         infos = z.infolist()
         if len(infos) > settings.max_zip_entries:
@@ -159,6 +188,13 @@ def unpack_zip(path: Path, dest: Path, settings, field: str, shown: str) -> str:
             raise TooLarge(
                 field, f"{shown} unpacks to {declared} bytes, over the limit of {limit} bytes"
             )
+        for p in entries:
+            for parent in p.parents:
+                if parent in entries:
+                    raise MeshError(
+                        field,
+                        f"{shown}: entry {str(parent)!r} is a file and also a folder of {str(p)!r}",
+                    )
         meshes = sorted(str(p) for p in entries if p.suffix.lower().lstrip(".") in MESH_EXT)
         if not meshes:
             raise MeshError(field, f"{shown} holds no mesh file ({', '.join(MESH_EXT)})")
@@ -171,83 +207,23 @@ def unpack_zip(path: Path, dest: Path, settings, field: str, shown: str) -> str:
         for p, info in entries.items():
             out = dest.joinpath(*p.parts)
             out.parent.mkdir(parents=True, exist_ok=True)
-            with z.open(info) as src, open(out, "wb") as fh:
-                while True:
-                    block = src.read(1 << 20)
-                    if not block:
-                        break
-                    total += len(block)
-                    if total > limit:  # the declared sizes lied: a zip bomb
-                        raise TooLarge(
-                            field,
-                            f"{shown}: entry {str(p)!r} unpacks past the limit of {limit} bytes",
-                        )
-                    fh.write(block)
-    mesh = meshes[0]
-    check_references(dest, mesh, field, shown)
-    return mesh
-
-
-def _obj_refs(folder: Path, rel: str) -> list[tuple[str, str]]:
-    """(referenced file, by which file) for an OBJ: its MTL libraries and their maps."""
-    out = []
-    base = PurePosixPath(rel).parent
-    for line in (folder / rel).read_text(errors="replace").splitlines():
-        s = line.strip()
-        if s.startswith("mtllib "):
-            for name in s[7:].split():
-                out.append((str(base / name), rel))
-    for mtl, _ in list(out):
-        p = folder / mtl
-        if not p.is_file():
-            continue
-        mbase = PurePosixPath(mtl).parent
-        for line in p.read_text(errors="replace").splitlines():
-            s = line.strip().split()
-            if (
-                s
-                and (
-                    s[0].lower().startswith("map_")
-                    or s[0].lower() in ("bump", "disp", "decal", "norm", "refl")
-                )
-                and len(s) > 1
-            ):
-                out.append((str(mbase / s[-1].replace("\\", "/")), mtl))
-    return out
-
-
-def _gltf_refs(folder: Path, rel: str) -> list[tuple[str, str]]:
-    try:
-        data = json.loads((folder / rel).read_text())
-    except ValueError:
-        return []  # the loader names the problem
-    base = PurePosixPath(rel).parent
-    out = []
-    for key in ("buffers", "images"):
-        for item in data.get(key) or []:
-            uri = item.get("uri") if isinstance(item, dict) else None
-            if isinstance(uri, str) and not uri.startswith("data:"):
-                out.append((str(base / unquote(uri)), rel))
-    return out
-
-
-def check_references(folder: Path, mesh: str, field: str, shown: str) -> None:
-    """MeshError naming the first file the mesh references that is not in `folder`, or
-    that would resolve outside it."""
-    ext = PurePosixPath(mesh).suffix.lower()
-    refs = (
-        _obj_refs(folder, mesh)
-        if ext == ".obj"
-        else _gltf_refs(folder, mesh)
-        if ext == ".gltf"
-        else []
-    )
-    root = folder.resolve()
-    for ref, by in refs:
-        p = (folder / ref).resolve()
-        if root not in p.parents and p != root:
-            raise MeshError(field, f"{shown}: {by} references {ref!r}, outside the archive")
-        if not p.is_file():
-            raise MeshError(
-                field, f"{shown}: {by} references {ref!r}, which the upload does not hold"
-            )
+            try:
+                with z.open(info) as src, open(out, "wb") as fh:
+                    while True:
+                        block = src.read(1 << 20)
+                        if not block:
+                            break
+                        total += len(block)
+                        if total > limit:  # the declared sizes lied: a zip bomb
+                            raise TooLarge(
+                                field,
+                                f"{shown}: entry {str(p)!r} unpacks past the limit of "
+                                f"{limit} bytes",
+                            )
+                        fh.write(block)
+            except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, ValueError):
+                raise MeshError(
+                    field,
+                    f"{shown}: entry {str(p)!r} is damaged, or its header does not match its data",
+                ) from None
+    return meshes[0]

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import NotFound, SpecError
-from ..io import uploads
+from ..io import atomic, uploads
 from .store import Store
 
 
@@ -34,13 +34,13 @@ class Assets:
 
     # ------------------------------------------------------------ upload
     def ingest(self, owner: str, stream, filename: str | None, field: str = "file"):
-        """Store an upload for `owner` after checking it: (asset row, created for them)."""
+        """Store an upload for `owner` after checking it: (asset row, created for them). It
+        is checked in a folder of its own (`uploads`: a mesh may name only files in there)."""
         kind, ext = uploads.asset_kind(filename, field)
         self.tmp.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(suffix=f".{ext}", dir=self.tmp)
-        os.close(fd)
-        tmp, unpack = Path(name), None
+        work = Path(tempfile.mkdtemp(suffix=".d", dir=self.tmp))
         try:
+            tmp = work / f"upload.{ext}"
             sha, size = uploads.copy_limited(stream, tmp, self.settings.max_upload_bytes, field)
             blob = self.store.blob(sha)
             entry = blob["entry"] if blob else None
@@ -48,19 +48,18 @@ class Assets:
                 if size == 0:
                     raise uploads.empty_error(kind, field, filename)
                 shown = filename or f"the {field}"
-                if ext in uploads.ARCHIVE_EXT:
-                    unpack = Path(tempfile.mkdtemp(suffix=".d", dir=self.tmp))
-                    entry = uploads.unpack_zip(tmp, unpack, self.settings, field, shown)
-                    uploads.check_file(
-                        unpack / entry, kind, self.settings, field, shown, root=unpack
-                    )
-                else:
-                    uploads.check_file(tmp, kind, self.settings, field, shown)
                 final = self.path(sha, ext)
                 final.parent.mkdir(parents=True, exist_ok=True)
-                if unpack is not None and not self.unpacked(sha).is_dir():
-                    os.replace(unpack, self.unpacked(sha))
-                    unpack = None
+                if ext in uploads.ARCHIVE_EXT:
+                    unpack = work / "files"
+                    entry = uploads.unpack_zip(tmp, unpack, self.settings, field, shown)
+                    uploads.check_file(
+                        unpack / entry, kind, self.settings, field, shown, unpack, zipped=True
+                    )
+                    if not self.unpacked(sha).is_dir():
+                        os.replace(unpack, self.unpacked(sha))
+                else:
+                    uploads.check_file(tmp, kind, self.settings, field, shown, work)
                 os.replace(tmp, final)
             created = self.store.own_asset(
                 owner,
@@ -74,10 +73,7 @@ class Assets:
             )
             return self.store.asset(owner, sha), created
         finally:
-            if tmp.exists():
-                tmp.unlink()
-            if unpack is not None:
-                shutil.rmtree(unpack, ignore_errors=True)
+            shutil.rmtree(work, ignore_errors=True)
 
     def get(self, owner: str, sha: str) -> dict:
         row = self.store.asset(owner, sha)
@@ -139,7 +135,6 @@ def _link(src: Path, dst: Path) -> None:
         os.link(src, dst)
     except FileExistsError:
         pass
-    except OSError:
-        tmp = dst.with_name(f".{dst.name}.tmp")
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
+    except OSError:  # another file system: a copy, written atomically
+        with atomic.replacing(dst) as tmp:
+            shutil.copyfile(src, tmp)

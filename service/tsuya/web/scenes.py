@@ -20,7 +20,6 @@ import json
 import os
 import re
 import shutil
-import tempfile
 import threading
 import time
 import uuid
@@ -30,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import NotFound, SpecError, TsuyaError, Unsupported
-from ..io.atomic import write_bytes
+from ..io.atomic import temp_path, write_bytes
+from ..io.jsondoc import loads
 
 SCENE_RE = re.compile(r"^[0-9a-f]{32}$")
 MAX_SCENE_LAYERS = 8  # layers a scene may hold (a job takes at most 4 of them)
@@ -169,15 +169,38 @@ def _link(src: Path, dst: Path) -> None:
 
 
 class SceneStore:
-    """Scenes under `root` (STORAGE/ui): made, read (by their owner only) and grown."""
+    """Scenes under `root` (STORAGE/ui): made, read (by their owner only) and grown. With
+    `table` (the service's `jobs.store.Store`) each scene's bytes count against its owner's
+    `max_stored_bytes_per_token`, and its last use is recorded for retention
+    (`asset_ttl_days`, the sweeper's)."""
 
-    def __init__(self, root: Path, settings):
+    TOUCH_EVERY = 60.0  # seconds between records of a scene's use
+
+    def __init__(self, root: Path, settings, table=None):
         self.root = Path(root)
         self.settings = settings
+        self.table = table
         self.scenes_dir = self.root / "scenes"
         self.scenes_dir.mkdir(parents=True, exist_ok=True)
         self._demo_lock = threading.Lock()
         self._write_lock = threading.Lock()
+        self._touched: dict[str, float] = {}
+
+    def _charge(self, sid: str, owner: str) -> None:
+        """Record the scene's bytes for its owner: TooLarge past the quota."""
+        if self.table is None:
+            return
+        size = sum(p.stat().st_size for p in self.folder(sid).rglob("*") if p.is_file())
+        self.table.own_scene(owner, sid, size, self.settings.max_stored_bytes_per_token)
+        self._touched[sid] = time.monotonic()
+
+    def _touch(self, sid: str) -> None:
+        if self.table is None:
+            return
+        now = time.monotonic()
+        if now - self._touched.get(sid, -1e9) >= self.TOUCH_EVERY:
+            self._touched[sid] = now
+            self.table.touch_scene(sid)
 
     def folder(self, sid: str) -> Path:
         return self.scenes_dir / sid
@@ -193,6 +216,7 @@ class SceneStore:
             ) from None
         if sc.get("owner") != owner:
             raise NotFound("scene", f"no scene {sid!r}")
+        self._touch(sid)
         return sc
 
     def _save(self, sc: dict) -> dict:
@@ -232,7 +256,8 @@ class SceneStore:
         d = self.root / "demo-assets"
         with self._demo_lock:
             if not (d / "avatar_vrm0.vrm").is_file():
-                tmp = Path(tempfile.mkdtemp(prefix=".demo-", dir=self.root))
+                tmp = temp_path(d)  # (a name the sweeper knows, should this be killed)
+                tmp.mkdir(parents=True)
                 make_demo_assets(tmp)
                 shutil.rmtree(d, ignore_errors=True)
                 os.replace(tmp, d)
@@ -241,12 +266,20 @@ class SceneStore:
     def create_demo(self, owner: str, which: str = "head") -> dict:
         """A scene of the demo head (hair band and sparkle, keyed) or of the demo avatar
         (`avatar_vrm1`, `avatar_vrm0`: a hair band on its hair and a sparkle in each eye)."""
-        from ..io.meshes import load_mesh
 
         if which not in DEMOS:
             raise SpecError("demo", f"no demo {which!r}: use {', '.join(DEMOS)}")
         src = self.demo_assets()
         sid, folder = self._new()
+        try:
+            return self._demo(sid, folder, src, owner, which)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+
+    def _demo(self, sid: str, folder: Path, src: Path, owner: str, which: str) -> dict:
+        from ..io.meshes import load_mesh
+
         mesh_file = "head.glb" if which == "head" else f"{which}.vrm"
         for n in (mesh_file, "hair_band.png", "sparkle.png"):
             _link(src / n, folder / n)
@@ -274,6 +307,7 @@ class SceneStore:
                     self._stock_layer(folder, "sparkle", "eye_r", {"parts": ["EyeR_1"]}),
                 ],
             )  # fmt: skip
+        self._charge(sid, owner)
         return self._save(sc)
 
     def _stock_layer(self, folder: Path, stock: str, name: str, mask=None) -> dict:
@@ -302,10 +336,15 @@ class SceneStore:
         return name
 
     def _load_upload(self, path: Path, filename: str):
+        """The uploaded mesh, its references confined to the scene's folder."""
         from ..io.meshes import load_mesh
+        from ..io.references import References
 
+        refs = References(path, root=path.parent, field="mesh", label=filename, lone=True)
         try:
-            return load_mesh(path, field="mesh", max_triangles=self.settings.max_triangles)
+            return load_mesh(
+                path, field="mesh", max_triangles=self.settings.max_triangles, refs=refs
+            )
         except TsuyaError as e:
             shown = e.reason.replace(str(path), filename).replace(path.name, filename)
             raise type(e)(e.field, shown) from None
@@ -331,7 +370,8 @@ class SceneStore:
             mesh = self._load_upload(folder / names["mesh"][0], names["mesh"][1] or "mesh")
             keys = None
             if "keys" in names:
-                keys = validate_keyfile(json.loads((folder / names["keys"][0]).read_text()), "keys")
+                raw = (folder / names["keys"][0]).read_bytes()
+                keys = validate_keyfile(loads(raw, "keys"), "keys")
             background = names.get("background", (None,))[0]
             if "texture" in names:
                 tex, fn = names["texture"]
@@ -372,6 +412,7 @@ class SceneStore:
                 layers=layers,
             )
             sc["files"] = {f: n[1] for f, n in names.items()}
+            self._charge(sid, owner)
             return self._save(sc)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
@@ -387,26 +428,37 @@ class SceneStore:
             if len(sc["layers"]) >= MAX_SCENE_LAYERS:
                 raise SpecError("layers", f"a scene holds at most {MAX_SCENE_LAYERS} layers")
             folder = self.folder(sid)
-            taken = {lay["name"] for lay in sc["layers"]}
-            if upload is not None:
-                stream, fn = upload
-                n = len(sc["layers"])
-                tex = self._store(folder, f"texture{n}", stream, fn, "image")
-                fp = aspect_footprint(*_image_size(folder / tex))
-                layer = layer_start(
-                    _layer_name(Path(fn or "highlight").stem, taken), tex, footprint=fp,
-                    position=(0.5, 0.35),
-                )  # fmt: skip
-                sc.setdefault("files", {})[f"texture{n}"] = fn
-            else:
-                if stock not in STOCK:
-                    raise SpecError("stock", f"no stock texture {stock!r}: use {', '.join(STOCK)}")
-                st = STOCK[stock]
-                if not (folder / st["texture"]).is_file():
-                    _link(self.demo_assets() / st["texture"], folder / st["texture"])
-                layer = self._stock_layer(folder, stock, _layer_name(stock, taken))
-            sc["layers"].append(layer)
-            return self._save(sc)
+            before = set(folder.iterdir())
+            try:
+                return self._add_layer(sc, folder, stock, upload)
+            except BaseException:  # a bad file, or over the quota: the scene stays as it was
+                for p in set(folder.iterdir()) - before:
+                    p.unlink(missing_ok=True)
+                raise
+
+    def _add_layer(self, sc: dict, folder: Path, stock, upload) -> dict:
+        """`add_layer`'s work (its caller removes the new files if this fails)."""
+        taken = {lay["name"] for lay in sc["layers"]}
+        if upload is not None:
+            stream, fn = upload
+            n = len(sc["layers"])
+            tex = self._store(folder, f"texture{n}", stream, fn, "image")
+            fp = aspect_footprint(*_image_size(folder / tex))
+            layer = layer_start(
+                _layer_name(Path(fn or "highlight").stem, taken), tex, footprint=fp,
+                position=(0.5, 0.35),
+            )  # fmt: skip
+            sc.setdefault("files", {})[f"texture{n}"] = fn
+        else:
+            if stock not in STOCK:
+                raise SpecError("stock", f"no stock texture {stock!r}: use {', '.join(STOCK)}")
+            st = STOCK[stock]
+            if not (folder / st["texture"]).is_file():
+                _link(self.demo_assets() / st["texture"], folder / st["texture"])
+            layer = self._stock_layer(folder, stock, _layer_name(stock, taken))
+        self._charge(sc["id"], sc["owner"])
+        sc["layers"].append(layer)
+        return self._save(sc)
 
     # ------------------------------------------------------------ images
     def image_png(self, sc: dict, name: str) -> bytes:
@@ -429,5 +481,5 @@ class SceneStore:
         buf = io.BytesIO()
         im.save(buf, "PNG")
         data = buf.getvalue()
-        cache.write_bytes(data)
+        write_bytes(cache, data)
         return data
