@@ -12,7 +12,7 @@ PEER   := $(VENV)/peers/pyrender
 PYRENDER_PEER := pyrender==0.1.45 PyOpenGL==3.1.10 PyOpenGL-accelerate==3.1.10 \
                  "networkx>=3.0" "freetype-py>=2.3" "imageio>=2.30" "pyglet>=1.5,<2" "six>=1.16"
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 python3-venv \
-                redis-server postgresql openimageio-tools chromium
+                redis-server postgresql openimageio-tools chromium iproute2
 # The fast tests: what the floors leg runs on the lowest allowed versions.
 FAST_TESTS := tests/method tests/io tests/gl tests/farm tests/test_cli.py tests/test_api.py \
               tests/test_spec.py tests/test_outputs.py tests/api/test_flow.py

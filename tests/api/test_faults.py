@@ -11,7 +11,7 @@ import pytest
 
 from tests.support import faults
 
-CLEAN = {"lost": 0, "duplicated": 0, "corrupt": 0, "tmp_files": 0}
+CLEAN = faults.CLEAN
 
 
 def _clean(r):

@@ -1,6 +1,9 @@
-"""Two worker "hosts": `tsuya worker` processes with work folders of their own that reach the
-API only through Redis (the queue), PostgreSQL (the job table) and the shared storage. Both
-render; only finished frames reach the shared output folder; every frame is there once."""
+"""Two worker hosts for real: `tsuya worker` processes in network namespaces of their own
+(a veth link each, their own loopback), with work folders of their own, that reach the
+API's side only through Redis (the queue), PostgreSQL (the job table) and the shared
+storage. Both render; one host is killed mid-job (every process on it SIGKILLed, its link
+down); both jobs complete with every frame once and whole, and no host leaves work in the
+shared storage."""
 
 from __future__ import annotations
 
@@ -8,54 +11,27 @@ import shutil
 
 import pytest
 
-from tests.support.faults import tally
-from tests.support.service import Server, make_spec, upload_all, wait_state
+from tests.support import faults
+from tests.support.netns import Hosts
 
 
-def test_two_worker_hosts_on_postgres_and_redis(tmp_path, assets, redis_server, pg_url):
-    storage = tmp_path / "shared"
-    api = Server(storage, workers=0, redis_url=redis_server.url, database_url=pg_url).start()
-    hosts = [tmp_path / f"host{i}" for i in range(2)]
-    workers = [
-        api.worker(f"worker{i}.log", "--work-dir", str(h / "work")).start()
-        for i, h in enumerate(hosts)
-    ]
-    try:
-        with api.client() as c:
-            assert c.get("/readyz").json()["database"] == "postgresql"
-            h = upload_all(c, assets)
-            ids = [
-                c.post(
-                    "/v1/jobs",
-                    json={"spec": make_spec(h, frames=12, res=64, name=f"m{i}"), "chunk_size": 1},
-                ).json()["id"]
-                for i in range(2)
-            ]
-            jobs = [wait_state(c, j, timeout=180) for j in ids]
-            assert [j["state"] for j in jobs] == ["done", "done"], jobs
-            assert tally(storage, c, ids, 12) == {
-                "lost": 0,
-                "duplicated": 0,
-                "corrupt": 0,
-                "tmp_files": 0,
-            }
-            who = set()
-            for jid in ids:
-                man = c.get(f"/v1/jobs/{jid}/artifacts/manifest.json").json()
-                who |= set(man["service"]["workers"])
-            assert len(who) == 2, who  # both hosts rendered
-    finally:
-        for w in workers:
-            w.stop()
-        api.stop()
-    # nothing rendered in the shared storage, and no work left behind on either host
-    assert not (storage / "work").exists()
-    for h in hosts:
-        assert list((h / "work").iterdir()) == []
-    assert not (storage / "tsuya.sqlite").exists()  # the job table lives on the server
-
-
-@pytest.fixture(autouse=True)
-def _need_servers():
+@pytest.fixture
+def hosts():
     if shutil.which("redis-server") is None:
         pytest.skip("redis-server is not installed")
+    why = Hosts.allowed()
+    if why:
+        pytest.skip(f"two worker hosts need network namespaces: {why}")
+    h = Hosts(2).up()
+    yield h
+    h.down()
+
+
+def test_a_worker_host_killed(tmp_path, assets, hosts):
+    r = faults.host_killed(tmp_path, assets, hosts)
+    print("\nHOSTS", r)
+    assert not r["loopback_reached"], r  # the hosts are apart
+    assert r["processes_killed"] >= 1 and r["done"] == 2 and r["retries"] >= 1, r
+    assert {k: r[k] for k in faults.CLEAN} == faults.CLEAN, r
+    assert r["hosts_rendered"] == 2, r
+    assert not r["shared_work_left"] and r["host_work_left"] == 0, r

@@ -115,13 +115,14 @@ def test_sent_marks_each_chunk_once_and_counts_waiting(store):
     assert [b[0] for b in batch] == [j] * 5
     assert store.mark_sent(batch) == batch and store.mark_sent(batch) == []
     assert store.unsent() == []
-    n, oldest = store.waiting(time.time() + 1, 2)
+    n, oldest = store.waiting(-1.0, 2)  # sent more than -1 s ago: all of them
     assert n == 5 and oldest == batch[:2]
+    assert store.waiting(60.0, 2) == (0, [])
     store.unmark_sent(batch[3:])
     assert store.unsent() == batch[3:]
-    # re-sending: only chunks marked at or before the given time
-    assert store.mark_sent(batch[:2], old=time.time() - 60) == []
-    assert store.mark_sent(batch[:2], old=time.time() + 1) == batch[:2]
+    # re-sending: only chunks marked at least the given seconds ago
+    assert store.mark_sent(batch[:2], older=60.0) == []
+    assert store.mark_sent(batch[:2], older=-1.0) == batch[:2]
 
 
 def test_claim_race_has_one_winner(store):
@@ -207,3 +208,139 @@ def test_backoff_grows_with_jitter_and_a_cap():
     assert all(15.0 <= x <= 30.0 for x in d[4:])
     assert len({round(backoff(3, 2.0, 30.0, rng), 6) for _ in range(10)}) > 1  # jitter
     assert backoff(0, 2.0, 30.0) == 0.0
+
+
+def test_a_stale_finish_leaves_no_trace(store, monkeypatch):
+    """Worker A is paused inside its finish, right after the transaction's first statement;
+    meanwhile the reaper requeues the chunk, B claims it and B finishes it. Whatever the
+    database, the chunk ends done exactly once, the other chunk stays queued and the job
+    is not reported complete."""
+    from tsuya.jobs import db as dbmod
+
+    j = job(store)
+    assert store.claim(j, 0, 1, "A", 30) is not None
+    paused, release = threading.Event(), threading.Event()
+    a_thread: list[threading.Thread] = []
+
+    def pausing(orig):
+        def run(self, sql, args=()):
+            out = orig(self, sql, args)
+            if a_thread and threading.current_thread() is a_thread[0] and not paused.is_set():
+                paused.set()
+                release.wait(10)
+            return out
+
+        return run
+
+    monkeypatch.setattr(dbmod.Tx, "run", pausing(dbmod.Tx.run))
+    monkeypatch.setattr(dbmod.Tx, "one", pausing(dbmod.Tx.one))
+    results = {}
+
+    def a():
+        results["A"] = store.finish(j, 0, 1, "A", 1.0)
+
+    def others():
+        results["requeue"] = store.requeue(j, 0, 1, delay=0, error="lost")
+        results["claim"] = store.claim(j, 0, 2, "B", 30) is not None
+        results["B"] = store.finish(j, 0, 2, "B", 1.0) if results["claim"] else (False, False)
+
+    t = threading.Thread(target=a)
+    a_thread.append(t)
+    t.start()
+    assert paused.wait(10)
+    o = threading.Thread(target=others)
+    o.start()
+    o.join(2.0)  # as far as they get while A holds its place (a lock may hold them)
+    release.set()
+    t.join(30)
+    o.join(30)
+    assert not t.is_alive() and not o.is_alive()
+    wins = [k for k in ("A", "B") if results.get(k, (False, False))[0]]
+    assert len(wins) == 1, results
+    assert results[wins[0]] == (True, False), results  # chunk 1 is not done: not the last
+    row = store.job(j)
+    assert (row["chunks_done"], row["frames_done"]) == (1, 2), row
+    assert store.chunk(j, 1)["state"] == "queued" and store.chunk(j, 0)["state"] == "done"
+    assert store.finishing() == []
+
+
+def test_leases_use_the_database_clock(store, monkeypatch):
+    """The table's times come from the database: a process whose own clock runs 60 s ahead
+    or behind neither sees other leases as expired, nor makes its own longer or shorter,
+    nor takes the leader's role early."""
+    j = job(store)
+    real = time.time
+    for i, skew in enumerate((60.0, -60.0)):
+        monkeypatch.setattr(time, "time", lambda s=skew: real() + s)
+        assert store.claim(j, i, 1, f"w{i}", 5.0) is not None
+        lease = store.chunk(j, i)["lease_until"]
+        assert abs(lease - (real() + 5.0)) < 2.0, (skew, lease - real())
+        assert store.expired() == []
+        monkeypatch.setattr(time, "time", real)
+    assert store.lead("dispatch", "p1", 5.0)
+    monkeypatch.setattr(time, "time", lambda: real() + 60.0)
+    assert not store.lead("dispatch", "p2", 5.0)
+
+
+def test_the_sweeper_finds_every_temporary_name(tmp_path):
+    """Hour-old temporary files, as `io.atomic` and the asset links name them, go; fresh ones
+    and real files stay."""
+    import os
+
+    from tsuya.io.atomic import temp_path
+    from tsuya.jobs.assets import Assets
+    from tsuya.jobs.reaper import sweep
+    from tsuya.settings import Settings
+
+    s = Settings(storage=tmp_path / "st")
+    st = Store(SqliteDatabase(s.db_path))
+    jd = s.storage / "jobs" / uuid.uuid4().hex
+    old, fresh, keep = [], [], []
+    for folder, name in (
+        (jd / "out", "frame.0001.png"),
+        (jd / "parts", "0.json"),
+        (s.storage / "previews", "abc.png"),
+        (jd / "input", "x.glb"),
+        (s.storage / "ui" / "demo-assets", "hair_band.png"),
+    ):
+        folder.mkdir(parents=True, exist_ok=True)
+        real = folder / name
+        real.write_bytes(b"x")
+        keep.append(real)
+        for lst in (old, fresh):
+            p = temp_path(real)
+            p.write_bytes(b"x")
+            lst.append(p)
+    hour_ago = time.time() - 3600
+    for p in old + keep:
+        os.utime(p, (hour_ago, hour_ago))
+    st.insert_job(
+        {
+            "id": jd.name,
+            "owner": "o",
+            "name": "n",
+            "spec": "{}",
+            "request_hash": "h",
+            "idem_key": None,
+            "frames_total": 1,
+            "chunk_size": 1,
+            "animation": None,
+        },
+        [[0]],
+        [],
+        10,
+    )
+    sweep(s, st, Assets(s, st))
+    assert [p for p in old if p.exists()] == []
+    assert all(p.exists() for p in fresh + keep)
+
+
+def test_an_unreachable_database_names_no_host_or_port():
+    from tests.support.ports import free_port
+    from tsuya.errors import Unavailable
+
+    port = free_port()
+    with pytest.raises(Unavailable) as e:
+        PostgresDatabase(f"postgresql://postgres@127.0.0.1:{port}/nothing", connect_timeout=1)
+    assert "127.0.0.1" not in str(e.value) and str(port) not in str(e.value), str(e.value)
+    assert e.value.field == "database"

@@ -6,9 +6,11 @@ scenario starts, it stops."""
 from __future__ import annotations
 
 import hashlib
+import os
 import signal
 import sqlite3
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -24,6 +26,8 @@ from tests.support.service import (
     upload_all,
     wait_state,
 )
+
+CLEAN = {"lost": 0, "duplicated": 0, "corrupt": 0, "tmp_files": 0}
 
 
 def tally(storage: Path, c: httpx.Client, job_ids: list[str], frames_each: int) -> dict:
@@ -264,3 +268,162 @@ def disk_full(tmp: Path, assets, size="300k", frames=24) -> dict:
         if mnt is not None:
             subprocess.run(["umount", str(mnt)], check=False)
         api.stop()
+
+
+# ================================================================ clocks and hosts
+
+SKEW_SITE = """import os, time
+_skew = float(os.environ.get("TSUYA_TEST_CLOCK_SKEW") or 0)
+if _skew:
+    _real = time.time
+    time.time = lambda: _real() + _skew
+"""
+
+
+def _pg_chunks(pg_url: str, ids: list[str]) -> list[tuple]:
+    import psycopg
+
+    with psycopg.connect(pg_url) as c:
+        return c.execute(
+            "SELECT job_id, idx, state, attempt, worker FROM chunks WHERE job_id = ANY(%s) "
+            "ORDER BY job_id, idx",
+            (ids,),
+        ).fetchall()
+
+
+def _holders(rows, procs, state: str) -> set[int]:
+    """Which of `procs` (by pid, as worker names end) hold chunks of `rows` in `state`."""
+    pids = {int(r[4].rsplit(":", 1)[1]) for r in rows if r[2] == state and r[4]}
+    return {i for i, p in enumerate(procs) if p.p.pid in pids}
+
+
+def skewed_clocks(tmp: Path, assets, pg_url: str, redis_url: str, lease=3.0) -> dict:
+    """Two workers, their clocks 60 s ahead and 60 s behind (their Python time source
+    shifted, as on a host whose clock is wrong), on PostgreSQL and Redis: a 12-chunk job
+    (steals show as retries), then the one ahead SIGKILLed holding a chunk of a 40-chunk job
+    (seconds until its chunk is requeued, against the lease)."""
+    site = tmp / "skew"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(SKEW_SITE)
+    path = os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])
+    storage = tmp / "shared"
+    api = Server(
+        storage, workers=0, redis_url=redis_url, database_url=pg_url, lease_seconds=lease
+    ).start()
+    ws = []
+    for skew in (60, -60):
+        w = api.worker(f"w{skew}.log", "--work-dir", str(tmp / f"work{skew}"))
+        w.env = {**w.env, "PYTHONPATH": path, "TSUYA_TEST_CLOCK_SKEW": str(skew)}
+        ws.append(w.start())
+    try:
+        with api.client() as c:
+            h = upload_all(c, assets)
+            (first,) = _submit(c, h, 1, 12, 1, res=48, name="a")
+            (j1,) = _finish(c, [first])
+            out = {"fault": "worker clocks +60 s and -60 s", "jobs": 2, "frames": 52}
+            out["steals"] = j1["chunks"]["retries"]
+            out["hosts_rendered"] = len(
+                c.get(f"/v1/jobs/{first}/artifacts/manifest.json").json()["service"]["workers"]
+            )
+            (second,) = _submit(c, h, 1, 40, 1, res=96, name="b")
+            t0, held = time.monotonic(), None
+            while held is None:
+                assert time.monotonic() - t0 < 60, "the worker ahead took no chunk"
+                rows = _pg_chunks(pg_url, [second])
+                held = next(
+                    (r for r in rows if r[2] == "running" and 0 in _holders([r], ws, "running")),
+                    None,
+                )
+                time.sleep(0.02)
+            ws[0].signal(signal.SIGKILL)
+            t_kill = time.monotonic()
+            ws[0].p.wait(10)
+            while _pg_chunks(pg_url, [second])[held[1]][3] == held[3]:
+                assert time.monotonic() - t_kill < 90, "the dead worker's chunk was not requeued"
+                time.sleep(0.05)
+            out["lease_s"] = lease
+            out["requeued_after_s"] = round(time.monotonic() - t_kill, 1)
+            (j2,) = _finish(c, [second])
+            out["recover_s"] = round(time.monotonic() - t_kill, 1)
+            out["retries"] = j2["chunks"]["retries"]
+            out |= _sum(tally(storage, c, [first], 12), tally(storage, c, [second], 40))
+            out["done"] = int(j1["state"] == "done") + int(j2["state"] == "done")
+            return out
+    finally:
+        for w in ws:
+            w.stop()
+        api.stop()
+
+
+def _sum(a: dict, b: dict) -> dict:
+    return {k: a[k] + b[k] for k in a}
+
+
+def host_killed(tmp: Path, assets, hosts, frames=16) -> dict:
+    """Two worker hosts (`tests.support.netns.Hosts`: network namespaces, a veth link each,
+    work folders of their own) against one PostgreSQL and one Redis; host 0 killed (every
+    process on it, its link down) once both have finished chunks and it holds one."""
+    listen = ["127.0.0.1", hosts.here(0), hosts.here(1)]
+    pg = PostgresServer(listen=listen, trust=f"10.{hosts.a}.0.0/16")
+    pg.start()
+    redis = RedisServer(tmp / "redis", listen=listen).start()
+    storage = tmp / "shared"
+    api = Server(storage, workers=0, redis_url=redis.url, database_url=pg.url).start()
+    ws = []
+    try:
+        for i in range(2):
+            w = api.worker(
+                f"host{i}.log",
+                "--work-dir",
+                str(tmp / f"host{i}" / "work"),
+                database_url=pg.url_at(hosts.here(i)),
+                redis_url=redis.url_at(hosts.here(i)),
+            )
+            w.prefix = hosts.prefix(i)
+            ws.append(w.start())
+        # a host reaches the servers over its link only: its own loopback has nothing
+        probe = subprocess.run(
+            [*hosts.prefix(0), sys.executable, "-c",
+             f"import socket; socket.create_connection(('127.0.0.1', {pg.port}), timeout=2)"],
+            capture_output=True,
+        )  # fmt: skip
+        with api.client() as c:
+            h = upload_all(c, assets)
+            ids = _submit(c, h, 2, frames, 1, name="m")
+            t0 = time.monotonic()
+            while True:
+                rows = _pg_chunks(pg.url, ids)
+                if _holders(rows, ws, "done") == {0, 1} and 0 in _holders(rows, ws, "running"):
+                    break
+                assert time.monotonic() - t0 < 90, "the two hosts did not both render"
+                time.sleep(0.02)
+            killed = hosts.kill(0)
+            t_fault = time.monotonic()
+            done = _finish(c, ids)
+            out = {
+                "fault": "a worker host killed (network namespaces, PostgreSQL, Redis)",
+                "jobs": 2,
+                "frames": 2 * frames,
+                "loopback_reached": probe.returncode == 0,
+                "processes_killed": len(killed),
+            }
+            out |= tally(storage, c, ids, frames)
+            out["done"] = sum(j["state"] == "done" for j in done)
+            out["retries"] = sum(j["chunks"]["retries"] for j in done)
+            out["recover_s"] = round(time.monotonic() - t_fault, 1)
+            who = set()
+            for jid in ids:
+                who |= set(
+                    c.get(f"/v1/jobs/{jid}/artifacts/manifest.json").json()["service"]["workers"]
+                )
+            out["hosts_rendered"] = len(who)
+    finally:
+        for w in ws:
+            w.stop()
+        api.stop()
+        redis.stop()
+        pg.stop()
+        pg.remove()
+    out["shared_work_left"] = (storage / "work").exists()
+    out["host_work_left"] = len(list((tmp / "host1" / "work").iterdir()))
+    return out

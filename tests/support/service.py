@@ -28,12 +28,13 @@ class Proc:
 
     def __init__(self, args: list[str], env: dict, log: Path):
         self.args, self.env, self.log = args, env, log
+        self.prefix: list[str] = []  # e.g. `ip netns exec NAME`: run it on another "host"
         self.p: subprocess.Popen | None = None
 
     def start(self):
         self.fh = open(self.log, "ab")  # noqa: SIM115 (lives as long as the process)
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "tsuya.cli", *self.args],
+            [*self.prefix, sys.executable, "-m", "tsuya.cli", *self.args],
             env={**os.environ, **self.env},
             stdout=self.fh,
             stderr=subprocess.STDOUT,
@@ -125,13 +126,17 @@ class Server(Proc):
 class RedisServer:
     """redis-server on a free loopback port, no persistence (a SIGKILL loses everything)."""
 
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, listen=("127.0.0.1",)):
         exe = shutil.which("redis-server") or "/usr/bin/redis-server"
         if not Path(exe).exists():
             raise FileNotFoundError("redis-server (Debian package redis-server)")
         self.exe, self.folder, self.port = exe, folder, free_port()
-        self.url = f"redis://127.0.0.1:{self.port}/0"
+        self.listen = list(listen)
+        self.url = self.url_at("127.0.0.1")
         self.p: subprocess.Popen | None = None
+
+    def url_at(self, host: str) -> str:
+        return f"redis://{host}:{self.port}/0"
 
     def start(self) -> RedisServer:
         import redis
@@ -143,7 +148,7 @@ class RedisServer:
                 "--port",
                 str(self.port),
                 "--bind",
-                "127.0.0.1",
+                *self.listen,
                 "--save",
                 "",
                 "--appendonly",
@@ -151,7 +156,7 @@ class RedisServer:
                 "--dir",
                 str(self.folder),
                 "--protected-mode",
-                "yes",
+                "yes" if self.listen == ["127.0.0.1"] else "no",
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -185,13 +190,16 @@ class PostgresServer:
     folder owned by the `postgres` user (the server refuses to run as root), started with
     `runuser -u postgres --`, trust auth on loopback, database `tsuya`."""
 
-    def __init__(self):
+    def __init__(self, listen=("127.0.0.1",), trust: str | None = None):
+        """`listen`: the addresses it listens on; `trust`: a further network (CIDR) whose
+        clients it lets in without a password, as it does loopback's."""
         if not (PG_BIN / "initdb").exists():
             raise FileNotFoundError(f"{PG_BIN}/initdb (Debian package postgresql)")
         self.root = Path(tempfile.mkdtemp(prefix="tsuya-pg-"))
         self.data = self.root / "data"
         self.port = free_port()
-        self.url = f"postgresql://postgres@127.0.0.1:{self.port}/tsuya"
+        self.listen = ",".join(listen)
+        self.url = self.url_at("127.0.0.1")
         self.p: subprocess.Popen | None = None
         self.log = self.root / "postgres.log"
         shutil.chown(self.root, "postgres", "postgres")
@@ -208,6 +216,12 @@ class PostgresServer:
                 "--no-sync",
             ],
         )
+        if trust:
+            with open(self.data / "pg_hba.conf", "a") as fh:
+                fh.write(f"host all all {trust} trust\n")
+
+    def url_at(self, host: str) -> str:
+        return f"postgresql://postgres@{host}:{self.port}/tsuya"
 
     def _as_pg(self, args, **kw):
         return subprocess.run(
@@ -234,7 +248,7 @@ class PostgresServer:
                 "-p",
                 str(self.port),
                 "-c",
-                "listen_addresses=127.0.0.1",
+                f"listen_addresses={self.listen}",
                 "-c",
                 f"unix_socket_directories={self.root}",
                 "-c",

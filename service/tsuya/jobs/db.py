@@ -1,7 +1,9 @@
 """The job table's two databases behind one small interface: SQLite in the storage folder
 (the embedded default, one machine) and PostgreSQL (`database_url`, several machines).
 
-SQL is written once with `?` placeholders; `Database.one/all/run` run a statement in
+SQL is written once with `?` placeholders and `NOW` for the database's clock in seconds
+since the epoch (PostgreSQL: `now()`, the server's clock, the same for every host;
+SQLite: the one machine's clock, read by SQLite); `Database.one/all/run` run a statement in
 autocommit mode, `with db.tx() as t:` runs several in one transaction (SQLite: BEGIN
 IMMEDIATE, so writers are serialised; PostgreSQL: READ COMMITTED with row locks, and
 `t.lock(name)` for the few checks that must see every writer, such as the active-job
@@ -11,6 +13,7 @@ bound). Each thread has its own connection. A database that cannot be reached ra
 
 from __future__ import annotations
 
+import logging
 import re
 import sqlite3
 import threading
@@ -19,6 +22,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import Unavailable
+
+log = logging.getLogger("tsuya.db")
+UNREACHABLE = "the job table cannot be reached now; retry later"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS assets (
@@ -55,7 +61,13 @@ CREATE INDEX IF NOT EXISTS chunks_state ON chunks(state, sent_at);
 CREATE INDEX IF NOT EXISTS chunks_job_state ON chunks(job_id, state);
 CREATE TABLE IF NOT EXISTS leaders (
   name TEXT PRIMARY KEY, holder TEXT NOT NULL, until DOUBLE PRECISION NOT NULL);
+CREATE TABLE IF NOT EXISTS scenes (
+  id TEXT PRIMARY KEY, owner TEXT NOT NULL, size BIGINT NOT NULL,
+  created DOUBLE PRECISION NOT NULL, last_used DOUBLE PRECISION NOT NULL);
+CREATE INDEX IF NOT EXISTS scenes_owner ON scenes(owner);
 """
+
+_NOW = re.compile(r"\bNOW\b")
 
 
 class Tx:
@@ -93,6 +105,7 @@ class Database:
 
     kind = "?"
     skip_locked = ""  # suffix of a SELECT that claims rows
+    now_sql = ""  # what `NOW` stands for: the database's clock, seconds since the epoch
 
     def __init__(self):
         self._local = threading.local()
@@ -131,12 +144,21 @@ class Database:
         """Raises Unavailable when the database cannot answer."""
         self.one("SELECT 1 AS ok")
 
+    def now(self) -> float:
+        """The database's clock (seconds since the epoch): the one time leases, reaping and
+        leadership are measured by."""
+        return float(self.one("SELECT NOW AS now")["now"])
+
+    def _sql(self, sql: str) -> str:
+        return _NOW.sub(self.now_sql, sql) if "NOW" in sql else sql
+
     def close(self) -> None:
         self._drop()
 
 
 class SqliteDatabase(Database):
     kind = "sqlite"
+    now_sql = "((julianday('now') - 2440587.5) * 86400.0)"
 
     def __init__(self, path: Path):
         super().__init__()
@@ -154,10 +176,10 @@ class SqliteDatabase(Database):
         return c
 
     def _run(self, conn, sql, args):
-        return conn.execute(sql, args)
+        return conn.execute(self._sql(sql), args)
 
     def _many(self, conn, sql, rows):
-        conn.executemany(sql, rows)
+        conn.executemany(self._sql(sql), rows)
 
     def _lock(self, conn, name):
         pass
@@ -171,7 +193,8 @@ class SqliteDatabase(Database):
             yield
         except sqlite3.OperationalError as e:
             if "locked" in str(e) or "unable to open" in str(e) or "disk I/O" in str(e):
-                raise Unavailable("database", f"the job table is unavailable ({e})") from None
+                log.warning("SQLite: %s", e)
+                raise Unavailable("database", UNREACHABLE) from None
             raise
 
     @contextmanager
@@ -193,6 +216,7 @@ _QMARK = re.compile(r"\?")
 class PostgresDatabase(Database):
     kind = "postgresql"
     skip_locked = " FOR UPDATE SKIP LOCKED"
+    now_sql = "CAST(EXTRACT(EPOCH FROM now()) AS DOUBLE PRECISION)"
     CHANNEL = "tsuya_jobs"
 
     def __init__(self, url: str, connect_timeout: float = 5.0):
@@ -201,7 +225,7 @@ class PostgresDatabase(Database):
 
         self.url = url
         self.connect_timeout = connect_timeout
-        self._sql: dict[str, str] = {}
+        self._cache: dict[str, str] = {}
         with self.tx() as t:
             t.lock("schema")
             for stmt in _SCHEMA.format(serial="BIGSERIAL PRIMARY KEY").split(";"):
@@ -221,15 +245,16 @@ class PostgresDatabase(Database):
                 connect_timeout=max(1, int(self.connect_timeout)),
             )
         except psycopg.OperationalError as e:
-            raise Unavailable("database", f"cannot reach PostgreSQL ({_first_line(e)})") from None
+            log.warning("cannot reach PostgreSQL: %s", _first_line(e))
+            raise Unavailable("database", UNREACHABLE) from None
 
     def _connect(self):
         return self.connect()
 
     def _q(self, sql: str) -> str:
-        out = self._sql.get(sql)
+        out = self._cache.get(sql)
         if out is None:
-            out = self._sql[sql] = _QMARK.sub("%s", sql.replace("%", "%%"))
+            out = self._cache[sql] = _QMARK.sub("%s", self._sql(sql).replace("%", "%%"))
         return out
 
     def _run(self, conn, sql, args):
@@ -253,7 +278,8 @@ class PostgresDatabase(Database):
             yield
         except (psycopg.OperationalError, psycopg.InterfaceError) as e:
             self._drop()  # the next call reconnects
-            raise Unavailable("database", f"cannot reach PostgreSQL ({_first_line(e)})") from None
+            log.warning("PostgreSQL: %s", _first_line(e))
+            raise Unavailable("database", UNREACHABLE) from None
 
     @contextmanager
     def tx(self):

@@ -14,7 +14,6 @@ in step:
 from __future__ import annotations
 
 import logging
-import time
 
 from ..errors import Unavailable
 from . import queue as q
@@ -54,15 +53,14 @@ class Dispatcher:
 
     def resend_lost(self, grace: float = GRACE) -> int:
         """Re-send as many queued chunks as the queue is short of messages; returns how many."""
-        before = time.time() - grace
-        waiting, _ = self.store.waiting(before, 0)
+        waiting, _ = self.store.waiting(grace, 0)
         if waiting == 0:
             return 0
         short = waiting - q.pending(self.queue)
         if short <= 0:
             return 0
-        _, oldest = self.store.waiting(before, short)
-        marked = self.store.mark_sent(oldest, old=before)
+        _, oldest = self.store.waiting(grace, short)
+        marked = self.store.mark_sent(oldest, older=grace)
         if marked:
             log.warning(
                 "the queue is short of %d messages (%d chunks waiting); re-sending %d",

@@ -3,6 +3,15 @@ named method here, a conditional UPDATE (compare-and-set) inside a transaction, 
 number of workers on any number of hosts, a restarted API and the reaper can race on a row
 and exactly one wins.
 
+Every transition is conditional on the attempt that owns the chunk (its `attempt`, its
+`worker`, its state), and what a transition counts (a job's chunks done, its retries) is
+changed only when that update changed the row: a worker whose lease ran out while it was
+paused finds, when it finishes, that its update matches nothing, and leaves no trace.
+
+Time is the database's (`NOW` in the SQL, see `db`): leases, backoffs, the dispatcher's
+re-sends, leadership and retention are all measured by one clock, so a host whose own
+clock is wrong neither steals live chunks nor keeps a dead worker's for longer.
+
 A chunk (a task of `chunk_size` frames) moves
 
     queued --claim--> running --finish--> done
@@ -25,7 +34,6 @@ a job costs the same for 4 chunks or 4000.
 from __future__ import annotations
 
 import json
-import time
 
 from ..errors import Conflict, NotFound, QueueFull, TooLarge
 from .db import Database, Tx, is_integrity_error, open_database
@@ -48,6 +56,10 @@ class Store:
 
     def ping(self) -> None:
         self.db.ping()
+
+    def now(self) -> float:
+        """The database's clock, seconds since the epoch."""
+        return self.db.now()
 
     def _bump(self, t: Tx, job_id: str, sets: str = "", args=()) -> None:
         t.run(f"UPDATE jobs SET version=version+1{sets} WHERE id=?", (*args, job_id))
@@ -78,48 +90,54 @@ class Store:
     ) -> bool:
         """Record that `owner` holds the stored bytes `sha` (adding the blob's row if it is
         new). Returns whether the owner is new to it. TooLarge past the owner's quota."""
-        now = time.time()
         with self.db.tx() as t:
             t.lock("assets:" + owner)
             if t.one("SELECT 1 AS x FROM asset_owners WHERE owner=? AND sha256=?", (owner, sha)):
                 t.run(
-                    "UPDATE asset_owners SET last_used=? WHERE owner=? AND sha256=?",
-                    (now, owner, sha),
+                    "UPDATE asset_owners SET last_used=NOW WHERE owner=? AND sha256=?",
+                    (owner, sha),
                 )
                 return False
-            if quota is not None:
-                held = self.stored_bytes(owner, t)
-                if held + size > quota:
-                    raise TooLarge(
-                        "quota",
-                        f"storing {size} more bytes would exceed this token's quota of "
-                        f"{quota} bytes ({held} held); delete assets first",
-                    )
+            self._check_quota(t, owner, size, quota)
             t.run(
-                "INSERT INTO assets (sha256, kind, ext, size, entry, created) VALUES (?,?,?,?,?,?) "
-                "ON CONFLICT (sha256) DO NOTHING",
-                (sha, kind, ext, size, entry, now),
+                "INSERT INTO assets (sha256, kind, ext, size, entry, created) "
+                "VALUES (?,?,?,?,?,NOW) ON CONFLICT (sha256) DO NOTHING",
+                (sha, kind, ext, size, entry),
             )
             t.run(
                 "INSERT INTO asset_owners (owner, sha256, filename, size, created, last_used) "
-                "VALUES (?,?,?,?,?,?)",
-                (owner, sha, filename, size, now, now),
+                "VALUES (?,?,?,?,NOW,NOW)",
+                (owner, sha, filename, size),
             )
             return True
 
+    def _check_quota(self, t: Tx, owner: str, more: int, quota: int | None) -> None:
+        """TooLarge if `owner` storing `more` bytes would pass `quota` (inside the owner's lock)."""
+        if quota is None:
+            return
+        held = self.stored_bytes(owner, t)
+        if held + more > quota:
+            raise TooLarge(
+                "quota",
+                f"storing {more} more bytes would exceed this token's quota of "
+                f"{quota} bytes ({held} held); delete assets or editor scenes first",
+            )
+
     def stored_bytes(self, owner: str, t: Tx | None = None) -> int:
+        """The bytes `owner` holds: its assets and its editor scenes."""
         r = (t or self.db).one(
-            "SELECT COALESCE(SUM(size), 0) AS n FROM asset_owners WHERE owner=?", (owner,)
+            "SELECT (SELECT COALESCE(SUM(size), 0) FROM asset_owners WHERE owner=?) "
+            "+ (SELECT COALESCE(SUM(size), 0) FROM scenes WHERE owner=?) AS n",
+            (owner, owner),
         )
         return int(r["n"])
 
     def touch_assets(self, owner: str, shas) -> None:
-        now = time.time()
         with self.db.tx() as t:
             for sha in shas:
                 t.run(
-                    "UPDATE asset_owners SET last_used=? WHERE owner=? AND sha256=?",
-                    (now, owner, sha),
+                    "UPDATE asset_owners SET last_used=NOW WHERE owner=? AND sha256=?",
+                    (owner, sha),
                 )
 
     def disown_asset(self, owner: str, sha: str) -> None:
@@ -142,13 +160,13 @@ class Store:
                 )
             t.run("DELETE FROM asset_owners WHERE owner=? AND sha256=?", (owner, sha))
 
-    def unused_assets(self, before: float, limit: int = 1000) -> list[dict]:
-        """(owner, sha256) held but not used since `before`, and not by a live job."""
+    def unused_assets(self, age: float, limit: int = 1000) -> list[dict]:
+        """(owner, sha256) held but not used for `age` seconds, and not by a live job."""
         return self.db.all(
-            "SELECT o.owner, o.sha256 FROM asset_owners o WHERE o.last_used < ? AND NOT EXISTS ("
-            "SELECT 1 FROM job_assets ja JOIN jobs j ON j.id=ja.job_id WHERE ja.sha256=o.sha256 "
-            "AND j.owner=o.owner AND j.state IN ('queued','running')) LIMIT ?",
-            (before, limit),
+            "SELECT o.owner, o.sha256 FROM asset_owners o WHERE o.last_used < NOW - ? AND NOT "
+            "EXISTS (SELECT 1 FROM job_assets ja JOIN jobs j ON j.id=ja.job_id WHERE "
+            "ja.sha256=o.sha256 AND j.owner=o.owner AND j.state IN ('queued','running')) LIMIT ?",
+            (age, limit),
         )
 
     def unowned_blobs(self, limit: int = 1000) -> list[dict]:
@@ -157,6 +175,41 @@ class Store:
             "(SELECT 1 FROM asset_owners o WHERE o.sha256=a.sha256) LIMIT ?",
             (limit,),
         )
+
+    # ================================================================ editor scenes
+    def own_scene(self, owner: str, sid: str, size: int, quota: int | None = None) -> None:
+        """Record (or re-size) `owner`'s editor scene `sid` of `size` bytes; TooLarge past the
+        owner's quota (assets and scenes together)."""
+        with self.db.tx() as t:
+            t.lock("assets:" + owner)
+            old = t.one("SELECT size FROM scenes WHERE id=? AND owner=?", (sid, owner))
+            self._check_quota(t, owner, size - (int(old["size"]) if old else 0), quota)
+            if old:
+                t.run("UPDATE scenes SET size=?, last_used=NOW WHERE id=?", (size, sid))
+            else:
+                t.run(
+                    "INSERT INTO scenes (id, owner, size, created, last_used) "
+                    "VALUES (?,?,?,NOW,NOW)",
+                    (sid, owner, size),
+                )
+
+    def touch_scene(self, sid: str) -> None:
+        self.db.run("UPDATE scenes SET last_used=NOW WHERE id=?", (sid,))
+
+    def scene_ids(self, ids: list[str]) -> set[str]:
+        """Those of `ids` that are scenes in the table."""
+        if not ids:
+            return set()
+        marks = ",".join("?" * len(ids))
+        return {r["id"] for r in self.db.all(f"SELECT id FROM scenes WHERE id IN ({marks})", ids)}
+
+    def unused_scenes(self, age: float, limit: int = 1000) -> list[str]:
+        """Editor scenes not used for `age` seconds."""
+        rows = self.db.all("SELECT id FROM scenes WHERE last_used < NOW - ? LIMIT ?", (age, limit))
+        return [r["id"] for r in rows]
+
+    def drop_scene(self, sid: str) -> None:
+        self.db.run("DELETE FROM scenes WHERE id=?", (sid,))
 
     def drop_blob(self, sha: str) -> bool:
         """Forget the stored bytes `sha` if nobody holds them (the caller removes the file)."""
@@ -178,7 +231,6 @@ class Store:
         """Add a queued job and its chunks, if the active-job bounds allow it (checked and
         inserted in one serialised transaction). QueueFull past a bound; False when the
         owner's Idempotency-Key is taken (the caller replays that job)."""
-        now = time.time()
         try:
             with self.db.tx() as t:
                 t.lock("active-jobs")
@@ -200,7 +252,7 @@ class Store:
                 t.run(
                     "INSERT INTO jobs (id, owner, state, name, spec, request_hash, idem_key, "
                     "frames_total, chunk_size, animation, created, chunks_total) "
-                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,NOW,?)",
                     (
                         row["id"],
                         row["owner"],
@@ -212,7 +264,6 @@ class Store:
                         row["frames_total"],
                         row["chunk_size"],
                         row["animation"],
-                        now,
                         len(chunks),
                     ),
                 )
@@ -232,14 +283,17 @@ class Store:
         return True
 
     def job(self, job_id: str) -> dict | None:
-        return self.db.one("SELECT * FROM jobs WHERE id=?", (job_id,))
+        """The job's row, with `db_now`: the database's clock as it was read."""
+        return self.db.one("SELECT *, NOW AS db_now FROM jobs WHERE id=?", (job_id,))
 
     def job_by_idem(self, owner: str, key: str) -> dict | None:
-        return self.db.one("SELECT * FROM jobs WHERE owner=? AND idem_key=?", (owner, key))
+        return self.db.one(
+            "SELECT *, NOW AS db_now FROM jobs WHERE owner=? AND idem_key=?", (owner, key)
+        )
 
     def list_jobs(self, owner: str | None, state: str | None, limit: int, before: int | None):
         """(rows newest first, the cursor of the next page or None)."""
-        sql, args = "SELECT * FROM jobs WHERE 1=1", []
+        sql, args = "SELECT *, NOW AS db_now FROM jobs WHERE 1=1", []
         if owner is not None:
             sql += " AND owner=?"
             args.append(owner)
@@ -284,7 +338,6 @@ class Store:
     def claim(self, job_id: str, idx: int, attempt: int, worker: str, lease: float) -> dict | None:
         """queued -> running for `worker`, if `attempt` is the chunk's current one. Returns the
         chunk with its job's `spec`, or None (a duplicate or stale message: drop it)."""
-        now = time.time()
         with self.db.tx() as t:
             c = t.one(
                 "SELECT * FROM chunks WHERE job_id=? AND idx=? AND state='queued' AND attempt=?"
@@ -300,17 +353,13 @@ class Store:
                     (job_id, idx),
                 )
                 return None
-            t.run(
-                "UPDATE chunks SET state='running', lease_until=?, worker=?, progress=0, started=? "
-                "WHERE job_id=? AND idx=?",
-                (now + lease, worker, now, job_id, idx),
-            )
-            self._bump(
-                t,
-                job_id,
-                ", state='running', started=COALESCE(started, ?)",
-                (now,),
-            )
+            if not t.run(
+                "UPDATE chunks SET state='running', lease_until=NOW+?, worker=?, progress=0, "
+                "started=NOW WHERE job_id=? AND idx=? AND state='queued' AND attempt=?",
+                (lease, worker, job_id, idx, attempt),
+            ):
+                return None
+            self._bump(t, job_id, ", state='running', started=COALESCE(started, NOW)")
         return {**c, "state": "running", "worker": worker, "spec": job["spec"]}
 
     def renew(
@@ -324,14 +373,14 @@ class Store:
     ) -> bool:
         """Extend `worker`'s lease (and record frames done). False: the chunk is no longer
         this worker's (cancelled, or its lease ran out and it was requeued)."""
-        args = (time.time() + lease, job_id, idx, attempt, worker)
+        args = (lease, job_id, idx, attempt, worker)
         where = "WHERE job_id=? AND idx=? AND attempt=? AND worker=? AND state='running'"
         if progress is None:
-            return self.db.run(f"UPDATE chunks SET lease_until=? {where}", args) == 1
+            return self.db.run(f"UPDATE chunks SET lease_until=NOW+? {where}", args) == 1
         with self.db.tx() as t:
             n = t.run(
-                f"UPDATE chunks SET lease_until=?, progress=? {where}",
-                (args[0], progress, *args[1:]),
+                f"UPDATE chunks SET lease_until=NOW+?, progress=? {where}",
+                (lease, progress, *args[1:]),
             )
             if n:
                 self._bump(t, job_id)
@@ -340,21 +389,18 @@ class Store:
     def finish(
         self, job_id: str, idx: int, attempt: int, worker: str, seconds: float
     ) -> tuple[bool, bool]:
-        """running -> done. Returns (this call finished it, every chunk of the job is done)."""
-        now = time.time()
+        """running -> done, if this is still `worker`'s `attempt` (one conditional update: a
+        worker that lost the chunk while paused changes nothing). Returns (this call finished
+        it, every chunk of the job is done)."""
         with self.db.tx() as t:
-            c = t.one(
-                "SELECT nframes FROM chunks WHERE job_id=? AND idx=? AND attempt=? AND worker=? "
+            if not t.run(
+                "UPDATE chunks SET state='done', finished=NOW, seconds=?, progress=nframes, "
+                "lease_until=NULL WHERE job_id=? AND idx=? AND attempt=? AND worker=? "
                 "AND state='running'",
-                (job_id, idx, attempt, worker),
-            )
-            if c is None:
+                (seconds, job_id, idx, attempt, worker),
+            ):
                 return False, False
-            t.run(
-                "UPDATE chunks SET state='done', finished=?, seconds=?, progress=nframes, "
-                "lease_until=NULL WHERE job_id=? AND idx=?",
-                (now, seconds, job_id, idx),
-            )
+            c = t.one("SELECT nframes FROM chunks WHERE job_id=? AND idx=?", (job_id, idx))
             self._bump(
                 t,
                 job_id,
@@ -374,17 +420,22 @@ class Store:
         delay: float = 0.0,
         failed: bool = True,
         error: str | None = None,
+        expired: bool = False,
     ) -> bool:
         """running -> queued as the next attempt, dispatched after `delay` seconds. `failed`
-        counts it against max_attempts (a hand-back at shutdown does not)."""
-        args = [time.time() + delay, int(failed), error, job_id, idx, attempt]
+        counts it against max_attempts (a hand-back at shutdown does not). `worker`: only
+        that worker's; `expired`: only if its lease has run out (the reaper: a lease renewed
+        since it looked is left alone)."""
+        args = [delay, int(failed), error, job_id, idx, attempt]
         extra = ""
         if worker is not None:
             extra, args = " AND worker=?", [*args, worker]
+        if expired:
+            extra += " AND lease_until < NOW"
         with self.db.tx() as t:
             n = t.run(
                 "UPDATE chunks SET state='queued', attempt=attempt+1, lease_until=NULL, worker=NULL, "
-                "progress=0, sent_at=NULL, not_before=?, failures=failures+?, error=? "
+                "progress=0, sent_at=NULL, not_before=NOW+?, failures=failures+?, error=? "
                 f"WHERE job_id=? AND idx=? AND attempt=? AND state='running'{extra}",
                 args,
             )
@@ -392,22 +443,21 @@ class Store:
                 self._bump(t, job_id, ", retries=retries+?", (int(failed),))
         return n == 1
 
-    def expired(self, now: float | None = None) -> list[dict]:
-        """Running chunks whose lease ran out (their worker is gone or stuck)."""
+    def expired(self) -> list[dict]:
+        """Running chunks whose lease ran out, by the database's clock (their worker is gone
+        or stuck)."""
         return self.db.all(
             "SELECT job_id, idx, attempt, failures, frames, worker FROM chunks "
-            "WHERE state='running' AND lease_until < ?",
-            (time.time() if now is None else now,),
+            "WHERE state='running' AND lease_until < NOW"
         )
 
     # ================================================================ job transitions
     def _end(self, job_id: str, state: str, error: str | None) -> bool:
-        now = time.time()
         with self.db.tx() as t:
             n = t.run(
-                "UPDATE jobs SET state=?, error=?, finished=?, version=version+1 "
+                "UPDATE jobs SET state=?, error=?, finished=NOW, version=version+1 "
                 "WHERE id=? AND state IN ('queued','running')",
-                (state, error, now, job_id),
+                (state, error, job_id),
             )
             if n:
                 t.run(
@@ -430,9 +480,9 @@ class Store:
         """running -> done, once every chunk is done (after the manifests were merged)."""
         with self.db.tx() as t:
             n = t.run(
-                "UPDATE jobs SET state='done', finished=?, version=version+1 "
+                "UPDATE jobs SET state='done', finished=NOW, version=version+1 "
                 "WHERE id=? AND state='running' AND chunks_done >= chunks_total",
-                (time.time(), job_id),
+                (job_id,),
             )
             if n:
                 t.notify(job_id)
@@ -459,13 +509,14 @@ class Store:
                 t.notify(job_id)
         return n == 1
 
-    def ended_before(self, t: float, limit: int = 1000) -> list[str]:
+    def ended_before(self, age: float, limit: int = 1000) -> list[str]:
+        """Jobs that ended more than `age` seconds ago."""
         return [
             r["id"]
             for r in self.db.all(
-                "SELECT id FROM jobs WHERE state IN ('done','failed','cancelled') AND finished < ? "
-                "LIMIT ?",
-                (t, limit),
+                "SELECT id FROM jobs WHERE state IN ('done','failed','cancelled') "
+                "AND finished < NOW - ? LIMIT ?",
+                (age, limit),
             )
         ]
 
@@ -479,23 +530,23 @@ class Store:
         oldest job first: (job id, idx, attempt)."""
         rows = self.db.all(
             "SELECT c.job_id, c.idx, c.attempt FROM chunks c JOIN jobs j ON j.id=c.job_id "
-            "WHERE c.state='queued' AND c.sent_at IS NULL AND c.not_before <= ? "
+            "WHERE c.state='queued' AND c.sent_at IS NULL AND c.not_before <= NOW "
             "AND j.state IN ('queued','running') ORDER BY j.seq, c.idx LIMIT ?",
-            (time.time(), limit),
+            (limit,),
         )
         return [(r["job_id"], r["idx"], r["attempt"]) for r in rows]
 
-    def mark_sent(self, chunks: list[tuple[str, int, int]], old: float | None = None) -> list:
+    def mark_sent(self, chunks: list[tuple[str, int, int]], older: float | None = None) -> list:
         """Record that the chunks' messages are being sent; returns those this caller may
         send (each chunk goes to one sender: another dispatcher may have marked it first).
-        `old`: re-sending chunks marked at that time or before."""
-        now, out = time.time(), []
-        cond = "sent_at IS NULL" if old is None else "sent_at <= ?"
+        `older`: re-sending chunks marked at least that many seconds ago."""
+        out = []
+        cond = "sent_at IS NULL" if older is None else "sent_at <= NOW - ?"
         with self.db.tx() as t:
             for job_id, idx, attempt in chunks:
-                args = (now, job_id, idx, attempt) + (() if old is None else (old,))
+                args = (job_id, idx, attempt) + (() if older is None else (older,))
                 if t.run(
-                    "UPDATE chunks SET sent_at=? WHERE job_id=? AND idx=? AND attempt=? "
+                    "UPDATE chunks SET sent_at=NOW WHERE job_id=? AND idx=? AND attempt=? "
                     f"AND state='queued' AND {cond}",
                     args,
                 ):
@@ -512,18 +563,19 @@ class Store:
                     (job_id, idx, attempt),
                 )
 
-    def waiting(self, before: float, limit: int) -> tuple[int, list[tuple[str, int, int]]]:
-        """(queued chunks whose message was sent before `before`, the `limit` oldest of them)."""
+    def waiting(self, older: float, limit: int) -> tuple[int, list[tuple[str, int, int]]]:
+        """(queued chunks whose message was sent more than `older` seconds ago, the `limit`
+        oldest of them)."""
         n = self.db.one(
             "SELECT COUNT(*) AS n FROM chunks WHERE state='queued' AND sent_at IS NOT NULL "
-            "AND sent_at < ?",
-            (before,),
+            "AND sent_at < NOW - ?",
+            (older,),
         )["n"]
         rows = (
             self.db.all(
                 "SELECT job_id, idx, attempt FROM chunks WHERE state='queued' AND sent_at IS NOT NULL "
-                "AND sent_at < ? ORDER BY sent_at LIMIT ?",
-                (before, limit),
+                "AND sent_at < NOW - ? ORDER BY sent_at LIMIT ?",
+                (older, limit),
             )
             if limit > 0
             else []
@@ -531,24 +583,22 @@ class Store:
         return int(n), [(r["job_id"], r["idx"], r["attempt"]) for r in rows]
 
     def lead(self, name: str, holder: str, seconds: float) -> bool:
-        """Take or keep the lease on a singleton role (the dispatcher, the sweeper)."""
-        now = time.time()
+        """Take or keep the lease on a singleton role (the dispatcher, the sweeper), for
+        `seconds` by the database's clock."""
         with self.db.tx() as t:
             t.lock("leader:" + name)
-            r = t.one("SELECT holder, until FROM leaders WHERE name=?", (name,))
-            if r is None:
-                t.run(
-                    "INSERT INTO leaders (name, holder, until) VALUES (?,?,?)",
-                    (name, holder, now + seconds),
-                )
+            if t.run(
+                "UPDATE leaders SET holder=?, until=NOW+? WHERE name=? AND (holder=? OR until < NOW)",
+                (holder, seconds, name, holder),
+            ):
                 return True
-            if r["holder"] == holder or r["until"] < now:
-                t.run(
-                    "UPDATE leaders SET holder=?, until=? WHERE name=?",
-                    (holder, now + seconds, name),
-                )
-                return True
-            return False
+            if t.one("SELECT 1 AS x FROM leaders WHERE name=?", (name,)):
+                return False
+            t.run(
+                "INSERT INTO leaders (name, holder, until) VALUES (?,?,NOW+?)",
+                (name, holder, seconds),
+            )
+            return True
 
     # ================================================================ metrics
     def counts_by_state(self) -> dict[str, int]:

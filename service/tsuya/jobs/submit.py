@@ -3,8 +3,14 @@ job's own folder and checked by `spec.parse_spec`), the job written to the table
 deleted, and finalised (the chunk manifests merged) once every chunk is done.
 
     STORAGE/jobs/ID/input/    the spec's assets, linked
+    STORAGE/jobs/ID/staged/   IDX.ATTEMPT/: an attempt's frames and manifest part, copied
+                              from the worker's host before it finishes the chunk
     STORAGE/jobs/ID/out/      frames, manifest.json, the animation
     STORAGE/jobs/ID/parts/    one manifest per finished chunk
+
+An attempt's outputs reach out/ and parts/ only once its `Store.finish` has won
+(`promote`: renames within the shared storage), so an attempt that lost its chunk leaves
+nothing there.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import hashlib
 import io
 import json
 import logging
+import os
 import re
 import shutil
 import uuid
@@ -20,7 +27,7 @@ from pathlib import Path
 
 from ..errors import IdempotencyMismatch, SpecError, TsuyaError
 from ..io import manifest as manifest_io
-from ..io.atomic import write_bytes
+from ..io.atomic import is_temporary, write_bytes
 from ..io.uploads import CONTROL
 from .assets import Assets
 from .store import Store
@@ -31,8 +38,34 @@ SHA_RE = re.compile(r"^(?:sha256:)?([0-9a-f]{64})$")
 ANIMATIONS = ("webp", "apng")
 
 
+PART = "part.json"  # an attempt's manifest part, in its staged folder
+
+
 def job_dir(settings, job_id: str) -> Path:
     return settings.storage / "jobs" / job_id
+
+
+def staged_dir(settings, job_id: str, idx: int, attempt: int) -> Path:
+    """Where an attempt of a chunk puts its outputs before it finishes the chunk."""
+    return job_dir(settings, job_id) / "staged" / f"{idx}.{attempt}"
+
+
+def promote(settings, job_id: str, idx: int, attempt: int) -> None:
+    """Move a finished attempt's staged frames into out/ and its manifest part into parts/
+    (renames within one file system). Idempotent: what another process moved is skipped."""
+    stage = staged_dir(settings, job_id, idx, attempt)
+    if not stage.is_dir():
+        return
+    folder = job_dir(settings, job_id)
+    for p in sorted(stage.iterdir()):
+        if is_temporary(p.name):
+            continue
+        dst = folder / "parts" / f"{idx}.json" if p.name == PART else folder / "out" / p.name
+        try:
+            os.replace(p, dst)
+        except FileNotFoundError:  # moved by another process, or the job was deleted
+            pass
+    shutil.rmtree(stage, ignore_errors=True)
 
 
 def path_fields(data: dict):
@@ -228,6 +261,8 @@ def finalize(settings, store: Store, job_id: str) -> bool:
 def _merge(settings, store: Store, row: dict) -> None:
     job_id = row["id"]
     chunks = store.chunks(job_id)
+    for c in chunks:  # a worker that died between its finish and its promote
+        promote(settings, job_id, c["idx"], c["attempt"])
     folder = job_dir(settings, job_id)
     out = folder / "out"
     parts = [json.loads((folder / "parts" / f"{c['idx']}.json").read_text()) for c in chunks]

@@ -3,11 +3,13 @@ heartbeat and the background loop (`loop.Loop`).
 
 A message `(job, idx, attempt)` is claimed in the table (`Store.claim`; a stale or repeated
 one is dropped). The chunk renders into this host's own work folder (`work_dir`); its
-finished frames are then moved into the job's output folder in the shared storage, each
-one atomically (a rename, or a copy to a temporary file there and a rename), and its
-manifest part written; `Store.finish` marks it done, and the last chunk's worker merges the
-job's manifest. A chunk rendered twice (a worker presumed lost, then back) leaves each frame
-once, whole.
+finished frames and manifest part are then moved into the attempt's staged folder in the
+shared storage, each one atomically (a rename, or a copy to a temporary file there and a
+rename); `Store.finish` marks the chunk done if this attempt still owns it, and only then
+are the staged files renamed into the job's output folder (`submit.promote`); the last
+chunk's worker merges the job's manifest. A worker presumed lost and then back finds its
+finish refused and removes what it staged: each frame is written once, whole, by the
+attempt that finished.
 
 Failures: a spec or render error (`TsuyaError`) fails the job at once (it would fail again);
 anything else (a full disk, a GL crash) requeues the chunk after a backoff with jitter, and
@@ -36,7 +38,7 @@ from .loop import Loop
 from .reaper import frames_label, work_folder
 from .retry import backoff
 from .store import ACTIVE, Store
-from .submit import finalize, job_dir, scrub
+from .submit import PART, finalize, job_dir, promote, scrub, staged_dir
 
 log = logging.getLogger("tsuya.worker")
 
@@ -148,15 +150,20 @@ class Worker:
                 progress=progress,
                 cancelled=cancelled,
             )
-            out = folder / "out"
-            if not out.is_dir():
+            if not (folder / "out").is_dir():
                 raise _Stop()  # the job was deleted
+            stage = staged_dir(s, job_id, idx, attempt)
+            stage.mkdir(parents=True, exist_ok=True)
             for rec in manifest["frames"]:
                 for fname in rec["files"].values():
-                    publish(work / fname, out / fname)
-            write_bytes(folder / "parts" / f"{idx}.json", json.dumps(manifest).encode())
+                    publish(work / fname, stage / fname)
+            write_bytes(stage / PART, json.dumps(manifest).encode())
             done, last = st.finish(job_id, idx, attempt, self.name, time.perf_counter() - t0)
-            if done and last:
+            if not done:  # the chunk went to another attempt meanwhile: leave no trace
+                shutil.rmtree(stage, ignore_errors=True)
+                return
+            promote(s, job_id, idx, attempt)
+            if last:
                 finalize(s, st, job_id)
         except (_Stop, Cancelled):
             if self.stop_requested():  # shutting down: hand the chunk back, this try not counted
