@@ -268,7 +268,13 @@ def _cmd_schema(a) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "job.schema.json", json.dumps(json_schema(), indent=1) + "\n")
     write_text(out / "keys.schema.json", json.dumps(keys_schema(), indent=1) + "\n")
-    print(f"wrote {out / 'job.schema.json'} and {out / 'keys.schema.json'}")
+    wrote = [out / "job.schema.json", out / "keys.schema.json"]
+    if _installed("fastapi"):  # the service's HTTP API, with the service extra
+        from .server import service_schema
+
+        write_text(out / "openapi.json", json.dumps(service_schema(), indent=1) + "\n")
+        wrote.append(out / "openapi.json")
+    print("wrote " + ", ".join(str(p) for p in wrote))
     return 0
 
 
@@ -351,14 +357,14 @@ def _service_settings(a):
 
 def _cmd_serve(a) -> int:
     _require("serve")
-    from .server import serve
+    from .supervisor import serve
 
     return serve(_service_settings(a), ["--log-level", a.log_level, "--log-format", a.log_format])
 
 
 def _cmd_worker(a) -> int:
     _require("worker")
-    from .server import worker
+    from .supervisor import worker
 
     return worker(_service_settings(a))
 
@@ -570,7 +576,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     k.set_defaults(fn=_cmd_keys)
 
-    s = sub.add_parser("schema", help="write the JSON Schemas of the job spec and key file")
+    s = sub.add_parser(
+        "schema",
+        help="write the JSON Schemas of the job spec and key file (and the service's OpenAPI)",
+    )
     s.add_argument("--out", default="docs", help="folder (default: docs)")
     s.set_defaults(fn=_cmd_schema)
 

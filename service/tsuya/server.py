@@ -1,19 +1,14 @@
-"""The composition root of the service: `create_app` builds the FastAPI app from the API's
-routers and the key editor's, around one shared state (settings, job table, queue, assets,
-the GL thread, the change feed, the preview cache); `serve` runs it with uvicorn and keeps
-the embedded worker processes going; `worker` runs one worker. `api` and `web` do not import
-each other: both are mounted here.
-"""
+"""The composition root of the service's app: `create_app` builds the FastAPI app from the
+API's routers and the key editor's around the process's services (`jobs.services.Services`:
+settings, job table, queue, assets; in the lifespan the GL engine, previews, the editor,
+the change feed, the background loop). `api` and `web` do not import each other: both are
+mounted here, and both reach the services through typed dependencies (`api.deps`,
+`web.deps`). The processes (serve, worker) are `supervisor`'s."""
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import os
-import signal
-import subprocess
-import sys
-import threading
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
@@ -21,225 +16,109 @@ from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 
 from . import __version__
-from .errors import SpecError
 
 log = logging.getLogger("tsuya.server")
 
 
-class State:
-    """What every route reaches through `request.app.state.tsuya`."""
+def _engine(settings):
+    """The process's one GL context, on a thread of its own (previews and the editor)."""
+    from .gl_thread import GLThread
 
-    def __init__(self, settings, *, previews: bool = True):
-        from .api.deps import authenticate
-        from .api.metrics import Metrics
-        from .api.preview import PreviewCache
-        from .jobs import queue as q
-        from .jobs.assets import Assets
-        from .jobs.store import Store
-
-        self.settings = settings
-        self.store = Store.open(settings)
-        self.queue = q.make_queue(settings)
-        self.assets = Assets(settings, self.store)
-        self.previews = PreviewCache(
-            settings.storage / "previews",
-            settings.preview_cache_entries,
-            settings.preview_cache_bytes,
-        )
-        self.want_gl = previews
-        self.gl = None  # tsuya.gl_thread.GLThread, made in the lifespan
-        self.feed = None  # tsuya.jobs.feed.Feed, made in the lifespan
-        self.loop = None  # tsuya.jobs.loop.Loop
-        self.metrics = Metrics(self)
-        self.auth = authenticate  # for the editor's routes (web does not import api)
-        self.jobs_enabled = True  # POST /v1/jobs is mounted (the editor offers to submit)
-
-    def wake(self) -> None:
-        """Dispatch now (a job was just written)."""
-        if self.loop is not None:
-            self.loop.wake.set()
+    return GLThread(settings.max_triangles)
 
 
 def create_app(settings, *, previews: bool = True) -> FastAPI:
-    from .api import artifacts, assets, health, jobs, preview
+    """The app. `previews=False`: no GL engine (previews, the editor's frames and /readyz
+    answer 503)."""
+    from .api import jobs
+    from .api.fairness import Admission, TokenLimits
     from .api.handlers import install
+    from .api.metrics import Metrics
     from .api.middleware import BodyGuard, RequestContext
-    from .gl_thread import GLThread
+    from .jobs import queue as q
+    from .jobs.assets import Assets
     from .jobs.feed import Feed
     from .jobs.loop import Loop
-    from .web import router as editor
+    from .jobs.previews import Previews
+    from .jobs.services import Services
+    from .jobs.store import Store
+    from .web.editor import Editor
 
-    st = State(settings, previews=previews)
+    store = Store.open(settings)
+    sv = Services(settings, store, q.make_queue(settings), Assets(settings, store))
 
     @asynccontextmanager
     async def lifespan(app):
-        if st.want_gl:
-            st.gl = await run_in_threadpool(GLThread, settings.max_triangles)
-            if not st.gl.ready:
-                log.error("no GL context: %s; previews and the editor are off", st.gl.error)
-        st.feed = Feed(st.store, lambda job_id: jobs.snapshot(st, job_id))
-        st.feed.start()
+        if previews:
+            sv.engine = await run_in_threadpool(_engine, settings)
+            if not sv.engine.ready:
+                log.error("no GL context: %s; previews and the editor are off", sv.engine.error)
+        sv.previews = Previews(settings, sv.assets, sv.engine)
+        sv.editor = Editor(settings, sv.engine, store=store, assets=sv.assets)
+        sv.feed = Feed(store, lambda job_id: jobs.snapshot(store, job_id))
+        sv.feed.start()
         name = f"api:{os.uname().nodename}:{os.getpid()}"
-        st.loop = Loop(settings, st.store, st.queue, name).start()
+        sv.loop = Loop(settings, store, sv.queue, name).start()
         yield
-        st.loop.close()
-        await st.feed.close()
-        if st.gl is not None:
-            await run_in_threadpool(st.gl.close)
+        sv.loop.close()
+        await sv.feed.close()
+        await run_in_threadpool(sv.editor.close)
+        if sv.engine is not None:
+            await run_in_threadpool(sv.engine.close)
 
-    app = FastAPI(
-        title="Tsuya",
-        version=__version__,
-        lifespan=lifespan,
-        description="Anime-style painted highlights, rendered headless: assets, jobs, previews.",
+    app = _app(lifespan)
+    app.state.services = sv
+    app.state.metrics = Metrics(sv)
+    app.state.limits = TokenLimits(
+        {"requests": settings.connections_per_token, "streams": settings.streams_per_token}
     )
-    app.state.tsuya = st
     install(app, settings.retry_after_seconds)
-    for r in (health.router, assets.router, jobs.router, artifacts.router, preview.router):
-        app.include_router(r)
-    app.include_router(editor)  # the key editor: GET /ui, /ui/api/
     app.add_middleware(BodyGuard, settings=settings)
-    app.add_middleware(RequestContext, metrics=st.metrics)
+    app.add_middleware(Admission, settings=settings, limits=app.state.limits)
+    app.add_middleware(RequestContext, metrics=app.state.metrics)
 
     def openapi():
         if app.openapi_schema is None:
-            from .api.schemas import JobRequest
-
-            schema = get_openapi(title=app.title, version=app.version, routes=app.routes)
-            comps = schema.setdefault("components", {}).setdefault("schemas", {})
-            comps.setdefault(
-                "JobRequest",
-                JobRequest.model_json_schema(ref_template="#/components/schemas/{model}"),
-            )
-            app.openapi_schema = schema
+            app.openapi_schema = openapi_schema(app)
         return app.openapi_schema
 
     app.openapi = openapi
     return app
 
 
-# ================================================================ processes
+def _app(lifespan=None) -> FastAPI:
+    """The FastAPI app with the API's routers and the editor's mounted."""
+    from .api import artifacts, assets, health, jobs, preview
+    from .web import router as editor
 
-
-def _die_with_parent():  # preexec_fn: SIGTERM when the parent (serve) dies, however it dies
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
-class Supervisor:
-    """Keeps `n` `tsuya worker` processes running; one that exits (recycled, crashed) is replaced."""
-
-    def __init__(self, settings, n: int, args: list[str]):
-        self.settings, self.n, self.args = settings, n, args
-        self.procs: list[subprocess.Popen] = []
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, name="tsuya-supervisor", daemon=True)
-
-    def _spawn(self) -> subprocess.Popen:
-        env = {**os.environ, **self.settings.env()}
-        return subprocess.Popen(
-            [sys.executable, "-m", "tsuya.cli", "worker", *self.args],
-            env=env,
-            preexec_fn=_die_with_parent,
-        )
-
-    def start(self):
-        self.procs = [self._spawn() for _ in range(self.n)]
-        self.thread.start()
-
-    def _loop(self):
-        while not self.stop.wait(0.5):
-            for i, p in enumerate(self.procs):
-                if p.poll() is not None and not self.stop.is_set():
-                    log.warning("worker %d exited (%s); starting another", p.pid, p.returncode)
-                    self.procs[i] = self._spawn()
-
-    def shutdown(self, timeout: float = 20.0):
-        self.stop.set()
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
-
-def check_auth(settings) -> None:
-    """Tokens are required on a non-loopback address unless `auth = "off"` (said loudly)."""
-    if settings.tokens or settings.loopback:
-        return
-    if settings.auth == "off":
-        log.warning(
-            "AUTH IS OFF: tsuya serve on %s answers anyone who can reach it (TSUYA_AUTH=off); "
-            "set TSUYA_TOKENS to require bearer tokens",
-            settings.host,
-        )
-        return
-    raise SpecError(
-        "tokens",
-        f"serving on {settings.host}, a non-loopback address, needs bearer tokens "
-        "(TSUYA_TOKENS=tok1,tok2); set TSUYA_AUTH=off to serve without them",
+    app = FastAPI(
+        title="Tsuya",
+        version=__version__,
+        lifespan=lifespan,
+        description="Anime-style painted highlights, rendered headless: assets, jobs, previews. "
+        "Frames are numbered as the job's files are, from `outputs.first_frame` (1 by default).",
     )
+    for r in (health.router, assets.router, jobs.router, artifacts.router, preview.router):
+        app.include_router(r)
+    app.include_router(editor)  # the key editor: GET /ui, /ui/api/
+    return app
 
 
-def serve(settings, log_args: list[str] | None = None) -> int:
-    """`tsuya serve`: the API (uvicorn, with the connection limits of `api.http`) and the
-    embedded workers."""
-    import uvicorn
+def service_schema() -> dict:
+    """The service's OpenAPI document, without starting anything (`tsuya schema`)."""
+    return openapi_schema(_app())
 
-    from .api.http import protocol
 
-    check_auth(settings)
-    settings.storage.mkdir(parents=True, exist_ok=True)
-    app = create_app(settings)
-    sup = Supervisor(settings, settings.workers, log_args or [])
-    sup.start()
-    config = uvicorn.Config(
-        app,
-        host=settings.host,
-        port=settings.port,
-        http=protocol(settings.header_timeout),
-        log_config=None,
-        log_level="warning",
-        access_log=False,
-        timeout_keep_alive=max(1, round(settings.idle_timeout)),
-        timeout_graceful_shutdown=5,
-        limit_concurrency=settings.max_connections,
+def openapi_schema(app: FastAPI) -> dict:
+    """The app's OpenAPI document (served at /openapi.json; `tsuya schema` writes it to
+    docs/openapi.json)."""
+    from .api.schemas import JobRequest
+
+    schema = get_openapi(
+        title=app.title, version=app.version, description=app.description, routes=app.routes
     )
-
-    class Server(uvicorn.Server):
-        async def startup(self, sockets=None):
-            await super().startup(sockets)
-            if self.started:
-                log.warning(
-                    "tsuya %s listening on http://%s:%d (job table %s, queue %s, "
-                    "%d embedded workers, auth %s)",
-                    __version__,
-                    settings.host,
-                    settings.port,
-                    "postgresql" if settings.database_url else "sqlite",
-                    "redis" if settings.redis_url else "sqlite",
-                    settings.workers,
-                    "on" if settings.tokens else "off",
-                )
-
-    server = Server(config)
-    try:
-        server.run()
-    finally:
-        sup.shutdown()
-    return 0
-
-
-def worker(settings) -> int:
-    """`tsuya worker`: one render worker (re-executes itself when recycled)."""
-    from .jobs.worker import run_worker
-
-    code = run_worker(settings)
-    if code == 75:  # recycled: a fresh process, a fresh GL context
-        os.execv(sys.executable, [sys.executable, "-m", "tsuya.cli", "worker", *sys.argv[2:]])
-    return code
+    comps = schema.setdefault("components", {}).setdefault("schemas", {})
+    comps.setdefault(
+        "JobRequest", JobRequest.model_json_schema(ref_template="#/components/schemas/{model}")
+    )
+    return schema

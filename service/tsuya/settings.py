@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict, TomlConfigSettingsSource
 
 
@@ -45,7 +45,11 @@ class Settings(BaseSettings):
     header_timeout: Annotated[float, Field(gt=0, le=600)] = 10.0  # request line + headers
     body_timeout: Annotated[float, Field(gt=0, le=3600)] = 60.0  # the whole request body
     idle_timeout: Annotated[float, Field(gt=0, le=600)] = 5.0  # keep-alive between requests
-    max_connections: Annotated[int, Field(ge=1)] = 1000  # past it: 503
+    max_connections: Annotated[int, Field(ge=1)] = 1000  # open connections; past it: 503
+    # fair shares (429 past them): requests in flight per token (default a quarter of
+    # max_connections) and event streams open per token (default half of that)
+    max_connections_per_token: Annotated[int, Field(ge=1)] | None = None
+    max_streams_per_token: Annotated[int, Field(ge=1)] | None = None
 
     # ------------------------------------------------------------ jobs
     chunk_size: Annotated[int, Field(ge=1, le=10_000)] = 4  # frames per task
@@ -111,6 +115,34 @@ class Settings(BaseSettings):
         if v is not None and not v.startswith(("postgresql://", "postgres://")):
             raise ValueError("must be a postgresql://USER@HOST:PORT/DB URL (or unset: SQLite)")
         return v
+
+    @model_validator(mode="after")
+    def _shares_below_the_bound(self):
+        if self.connections_per_token > self.max_connections:
+            raise ValueError(
+                f"max_connections_per_token ({self.connections_per_token}) must not exceed "
+                f"max_connections ({self.max_connections})"
+            )
+        if self.streams_per_token > self.connections_per_token:
+            raise ValueError(
+                f"max_streams_per_token ({self.streams_per_token}) must not exceed the "
+                f"requests a token may have in flight ({self.connections_per_token})"
+            )
+        return self
+
+    @property
+    def connections_per_token(self) -> int:
+        """Requests one token may have in flight."""
+        if self.max_connections_per_token is not None:
+            return self.max_connections_per_token
+        return max(1, self.max_connections // 4)
+
+    @property
+    def streams_per_token(self) -> int:
+        """Event streams one token may hold open."""
+        if self.max_streams_per_token is not None:
+            return self.max_streams_per_token
+        return max(1, self.connections_per_token // 2)
 
     @classmethod
     def settings_customise_sources(

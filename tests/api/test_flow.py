@@ -474,7 +474,31 @@ def test_preview(a, hashes):
     )
     r = a.post("/v1/preview", json={**body, "frame": 3})
     assert r.status_code == 422
-    assert r.json()["detail"] == "frame: 3 is not a frame index of the sequence's 1 frames (0-0)"
+    assert r.json()["detail"] == "frame: 3 is not a frame of this sequence (1-1)"
+
+
+def test_preview_frames_are_numbered_as_the_files_are(a, hashes):
+    """`frame` is a frame number, from `outputs.first_frame`, as GET .../frames/{n} and
+    the files name them: the preview of frame 12 is the job's frame 12."""
+    spec = make_spec(hashes, frames=4, res=64, name="num", outputs={"first_frame": 10})
+    job = a.post("/v1/jobs", json={"spec": spec}).json()
+    assert job["frames"]["first"] == 10
+    assert wait_state(a, job["id"])["state"] == "done"
+    batch = np.asarray(Image.open(io.BytesIO(a.get(f"/v1/jobs/{job['id']}/frames/12").content)))
+    pv = a.post("/v1/preview", json={"spec": spec, "frame": 12})
+    assert pv.status_code == 200, pv.text
+    got = np.asarray(Image.open(io.BytesIO(pv.content)))
+    assert got.shape == batch.shape
+    assert np.abs(got.astype(int) - batch.astype(int)).max() <= 1  # 8-bit rounding
+    first = a.post("/v1/preview", json={"spec": spec})  # no frame: the first, 10
+    assert (
+        first.headers["etag"]
+        == a.post("/v1/preview", json={"spec": spec, "frame": 10}).headers["etag"]
+    )
+    assert not np.array_equal(np.asarray(Image.open(io.BytesIO(first.content))), got)
+    r = a.post("/v1/preview", json={"spec": spec, "frame": 9})
+    assert r.status_code == 422
+    assert r.json()["detail"] == "frame: 9 is not a frame of this sequence (10-13)"
 
 
 def test_health_ready_metrics(server):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import meshfiles
 from tests.support.paths import SHARED_ASSETS
 from tests.support.service import TOKEN_A, TOKEN_B, Server, make_spec, upload, upload_all
 
@@ -445,3 +446,183 @@ def test_zip_slip_and_bombs_are_refused(a):
 
 def test_upload_helper_still_content_addresses(a, assets):
     assert upload(a, Path(assets["sparkle.png"]), "again.png")
+
+
+# ---------------------------------------------------------------- the trust boundary
+# An uploaded mesh may name only its own files (or data: URIs): every reference that
+# leaves its folder is refused at upload, before anything outside is read, with a
+# message that does not say whether the outside file exists.
+
+OUTSIDE = "outside the asset's own folder"
+
+
+def _asset(c, name, data):
+    return c.post("/v1/assets", files={"file": (name, data)})
+
+
+def test_gltf_image_outside_the_upload_is_refused(a, assets):
+    ref = str(assets["sparkle.png"])  # a readable file on the server
+    r = _asset(a, "abs.gltf", meshfiles.gltf_triangle(image_uri=ref))
+    assert r.status_code == 422, r.text
+    assert r.json() == {
+        "detail": f"file: abs.gltf references {ref!r}, {OUTSIDE}",
+        "field": "file",
+        "reason": f"abs.gltf references {ref!r}, {OUTSIDE}",
+    }
+    r = _asset(a, "buf.gltf", meshfiles.gltf_triangle(buffer_uri=ref))
+    assert r.status_code == 422 and OUTSIDE in r.json()["reason"], r.text
+    assert "allow_anywhere" not in r.text  # no library's hint
+
+
+def test_another_tokens_stored_texture_cannot_be_named(a, b, assets):
+    sha = upload(a, Path(assets["sparkle.png"]), "mine.png")
+    for ref in (f"../../assets/{sha[:2]}/{sha}.png", f"../{sha[:2]}/{sha}.png"):
+        r = _asset(b, "steal.gltf", meshfiles.gltf_triangle(image_uri=ref))
+        assert r.status_code == 422 and r.json()["reason"] == (
+            f"steal.gltf references {ref!r}, {OUTSIDE}"
+        ), r.text
+    # nor through the editor's uploads
+    r = b.post(
+        "/ui/api/scenes",
+        files={
+            "mesh": (
+                "steal.gltf",
+                meshfiles.gltf_triangle(image_uri=f"../../../assets/{sha[:2]}/{sha}.png"),
+            )
+        },
+    )
+    assert r.status_code == 422 and OUTSIDE in r.json()["reason"], r.text
+
+
+def test_no_existence_oracle(a):
+    reasons = []
+    for ref in ("/etc/shadow", "/no/such/file.png", "../../../../../etc/passwd", "file:///etc/x"):
+        r = _asset(a, "probe.gltf", meshfiles.gltf_triangle(image_uri=ref))
+        assert r.status_code == 422, r.text
+        reasons.append(r.json()["reason"].replace(repr(ref), "REF"))
+    assert len(set(reasons)) == 1, reasons
+    assert reasons[0] == f"probe.gltf references REF, {OUTSIDE}"
+
+
+def test_obj_and_ply_references_outside_the_upload_are_refused(a, assets, tmp_path):
+    mtl = tmp_path / "outside.mtl"
+    mtl.write_bytes(meshfiles.mtl_with_map(str(assets["sparkle.png"])))
+    r = _asset(a, "abs.obj", meshfiles.obj_with_mtllib(str(mtl)))
+    assert r.status_code == 422 and r.json()["reason"] == (
+        f"abs.obj references {str(mtl)!r}, {OUTSIDE}"
+    ), r.text
+    r = _asset(a, "tex.ply", meshfiles.ply_with_texture(str(assets["sparkle.png"])))
+    assert r.status_code == 422 and OUTSIDE in r.json()["reason"], r.text
+    # in a zip: the material library is the upload's own, its map is not
+    z = meshfiles.zip_of(
+        {
+            "m.obj": meshfiles.obj_with_mtllib("m.mtl"),
+            "m.mtl": meshfiles.mtl_with_map(str(assets["sparkle.png"])),
+        }
+    )
+    r = _asset(a, "m.zip", z)
+    assert r.status_code == 422 and r.json()["reason"] == (
+        f"m.zip: m.mtl references {str(assets['sparkle.png'])!r}, {OUTSIDE}"
+    ), r.text
+    # a lone OBJ that names a material library it was not uploaded with
+    r = _asset(a, "lone.obj", meshfiles.obj_with_mtllib("lone.mtl"))
+    assert r.status_code == 422 and r.json()["reason"] == (
+        "lone.obj references 'lone.mtl', which the upload does not hold "
+        "(upload a mesh with the files it names as one zip)"
+    ), r.text
+
+
+def test_references_inside_the_upload_still_work(a):
+    png = meshfiles.png_bytes((0, 255, 0, 255))
+    r = _asset(
+        a, "ok.gltf", meshfiles.gltf_triangle(image_uri=meshfiles.data_uri(png, "image/png"))
+    )
+    assert r.status_code == 201, r.text
+    z = meshfiles.zip_of(
+        {"m/m.gltf": meshfiles.gltf_triangle(image_uri="tex/t%20x.png"), "m/tex/t x.png": png}
+    )
+    r = _asset(a, "ok.zip", z)
+    assert r.status_code == 201 and r.json()["entry"] == "m/m.gltf", r.text
+
+
+# ---------------------------------------------------------------- no 500 from input
+
+DEEP = b"[" * 10_000 + b"]" * 10_000
+
+
+def test_deep_json_in_files_is_422(a):
+    r = _asset(a, "deep.json", DEEP)
+    assert r.status_code == 422 and r.json()["field"] == "file", r.text
+    assert "nested" in r.json()["reason"]
+    r = _asset(a, "deep.zip", meshfiles.zip_of({"m.gltf": DEEP}))
+    assert r.status_code == 422 and "nested" in r.json()["reason"], r.text
+    r = _asset(a, "deep.gltf", DEEP)
+    assert r.status_code == 422 and "nested" in r.json()["reason"], r.text
+    r = a.post(
+        "/ui/api/scenes",
+        files={"mesh": ("t.obj", meshfiles.OBJ_BODY), "keys": ("k.json", DEEP)},
+    )
+    assert r.status_code == 422 and r.json()["field"] == "keys", r.text
+
+
+def test_zip_name_clashes_and_lying_headers_are_422(a):
+    for files in (
+        {"a": b"x", "a/m.obj": meshfiles.OBJ_BODY},
+        {"a/m.obj": meshfiles.OBJ_BODY, "a": b"x"},
+    ):
+        r = _asset(a, "clash.zip", meshfiles.zip_of(files))
+        assert r.status_code == 422 and r.json()["reason"] == (
+            "clash.zip: entry 'a' is a file and also a folder of 'a/m.obj'"
+        ), r.text
+    r = _asset(a, "liar.zip", meshfiles.lying_zip())
+    assert r.status_code == 422, r.text
+    assert r.json()["reason"].startswith("liar.zip: entry 'm.obj' is damaged"), r.text
+
+
+def test_an_error_leaves_the_connection_usable(server):
+    """Two requests on one keep-alive connection, the first refused: the second is answered."""
+    body = b'--XX\r\nContent-Disposition: form-data; name="file"; filename="a.zip"\r\n\r\nPK\r\n--XX--\r\n'
+    first = (
+        _head(
+            "/v1/assets",
+            "multipart/form-data; boundary=XX",
+            f"Content-Length: {len(body)}\r\n\r\n".encode(),
+        )
+        + body
+    )
+    second = b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n"
+    r = raw(server, first + second, read_timeout=3)
+    statuses = [int(x.split(b" ", 2)[1]) for x in r.split(b"HTTP/1.1")[1:]]
+    assert statuses == [422, 200], r[:600]
+
+
+# ---------------------------------------------------------------- quiet errors
+
+
+def test_messages_carry_no_repr_or_path(a, server):
+    z = meshfiles.zip_of({"m.gltf": meshfiles.gltf_triangle(image_uri="x.png"), "x.png": b"no"})
+    r = _asset(a, "bad.zip", z)
+    assert r.status_code == 422, r.text
+    assert "0x" not in r.text and "BytesIO" not in r.text and "<" not in r.text, r.text
+    assert str(server.storage) not in r.text
+
+
+def test_h11_errors_have_the_one_shape(server):
+    r = raw(server, b"NOT HTTP AT ALL\r\n\r\n")
+    assert _status(r) == 400, r[:300]
+    assert set(_json(r)) == SHAPE and b"connection: close" in r.lower(), r[:300]
+
+
+def test_get_bodies_are_bounded(server):
+    r = raw(server, b"GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: 99999999\r\n\r\n")
+    assert _status(r) == 413 and _json(r)["field"] == "body", r[:300]
+    chunked = [f"{16384:x}\r\n".encode() + b"x" * 16384 + b"\r\n"] * 200
+    r = raw(
+        server, b"GET /healthz HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n", chunked
+    )
+    assert _status(r) == 413, r[:300]
+
+
+def test_names_have_a_length_cap(a, ha):
+    r = a.post("/v1/jobs", json={"spec": make_spec(ha, frames=1, name="n" * 10_000)})
+    assert r.status_code == 422 and r.json()["field"] == "name", r.text[:300]

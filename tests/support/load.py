@@ -145,6 +145,59 @@ def submissions_and_previews(
         s.stop()
 
 
+def coalesced_previews(tmp: Path, assets, previews=200, distinct=40, clients=10) -> dict:
+    """`clients` threads, each sending `previews / clients` previews in the same order over
+    its half of `distinct` specs (64², the camera turned), so identical previews arrive
+    together: latencies (p50, p95) and the renders made (responses marked `miss`)."""
+    s = Server(tmp / "previews", workers=0).start()
+    try:
+        with s.client() as c:
+            h = upload_all(c, assets)
+        per = previews // clients
+        groups = max(1, distinct // per)
+
+        def client(k):
+            out = []
+            with s.client() as c:
+                for j in range(per):
+                    i = (k % groups) * per + j
+                    spec = make_spec(h, frames=1, res=64, name="pv", camera={"ry": i * 9.0})
+                    t0 = time.perf_counter()
+                    r = c.post("/v1/preview", json={"spec": spec})
+                    out.append(
+                        (r.status_code, time.perf_counter() - t0, r.headers.get("x-tsuya-cache"))
+                    )
+            return out
+
+        with ThreadPoolExecutor(clients) as ex:
+            res = [x for rows in ex.map(client, range(clients)) for x in rows]
+        ok = [(t, k) for code, t, k in res if code == 200]
+        return {
+            "previews": len(res),
+            "distinct": distinct,
+            "clients": clients,
+            "renders": sum(k == "miss" for _, k in ok),
+            "errors": len(res) - len(ok),
+            "all": pct95([t for t, _ in ok]),
+            "by_cache": {
+                kind: pct95([t for t, k in ok if k == kind]) for kind in sorted({k for _, k in ok})
+            },
+        }
+    finally:
+        s.stop()
+
+
+def pct95(xs) -> dict:
+    a = np.asarray(xs, dtype=float) * 1000.0
+    if a.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(a.size),
+        "p50_ms": round(float(np.percentile(a, 50)), 1),
+        "p95_ms": round(float(np.percentile(a, 95)), 1),
+    }
+
+
 def memory(tmp: Path, assets, jobs=1000) -> dict:
     """The API process's RSS while `jobs` one-frame jobs are submitted (workers=0: the table
     and the API's own state grow, nothing renders), read every 100 jobs."""

@@ -8,15 +8,15 @@ import zipfile
 from pathlib import Path
 from typing import Literal
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends
 from fastapi.responses import FileResponse
 
 from ..errors import Conflict, NotFound
 from ..io import atomic
 from ..jobs.submit import job_dir
-from .deps import JobId, Owner, auth, state
+from .deps import JobId, Owner, SettingsDep, StoreDep, auth
 from .jobs import own_job
-from .schemas import ERRORS
+from .schemas import ERRORS, Artifacts
 
 router = APIRouter(prefix="/v1/jobs", tags=["artifacts"], dependencies=[Depends(auth)])
 _ZIP_LOCK = threading.Lock()
@@ -30,12 +30,13 @@ _ZIP_LOCK = threading.Lock()
 def frame(
     job_id: JobId,
     n: int,
-    request: Request,
     owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
     format: Literal["png", "exr"] | None = None,
 ):
-    st = state(request)
-    row = own_job(st, job_id, owner)
+    """Frame number `n` (numbered as the files are: from `outputs.first_frame`)."""
+    row = own_job(store, job_id, owner)
     outs = json.loads(row["spec"]).get("outputs") or {}
     first = outs.get("first_frame", 1)
     name = outs.get("name", "frame")
@@ -45,7 +46,7 @@ def frame(
         )
     has_png = outs.get("png", {}) is not None
     fmt = format or ("png" if has_png else "exr")
-    p = job_dir(st.settings, job_id) / "out" / f"{name}.{n:04d}.{fmt}"
+    p = job_dir(settings, job_id) / "out" / f"{name}.{n:04d}.{fmt}"
     if not p.is_file():
         if (fmt == "png" and not has_png) or (fmt == "exr" and outs.get("exr", {}) is None):
             raise NotFound("format", f"this job writes no {fmt} frames")
@@ -55,20 +56,17 @@ def frame(
     )
 
 
-@router.get("/{job_id}/artifacts", responses=ERRORS)
-def artifacts(job_id: JobId, request: Request, owner: Owner):
-    st = state(request)
-    row = own_job(st, job_id, owner)
-    out = job_dir(st.settings, job_id) / "out"
-    files = (
-        sorted(
-            p.name
-            for p in out.glob("*")
-            if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp")
-        )
-        if out.is_dir()
-        else []
-    )
+def _outputs(out: Path) -> list[Path]:
+    """The finished files in a job's output folder (no hidden or temporary ones)."""
+    if not out.is_dir():
+        return []
+    return sorted(p for p in out.iterdir() if p.is_file() and not p.name.startswith("."))
+
+
+@router.get("/{job_id}/artifacts", response_model=Artifacts, responses=ERRORS)
+def artifacts(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep) -> Artifacts:
+    row = own_job(store, job_id, owner)
+    files = [p.name for p in _outputs(job_dir(settings, job_id) / "out")]
     base = f"/v1/jobs/{job_id}/artifacts"
     links = {}
     if row["state"] == "done":
@@ -76,25 +74,23 @@ def artifacts(job_id: JobId, request: Request, owner: Owner):
         for f in files:
             if f.startswith("animation."):
                 links["animation"] = f"{base}/{f}"
-    return {
-        "state": row["state"],
-        "files": [f for f in files if f != "manifest.json"],
-        "links": links,
-    }
+    return Artifacts(
+        state=row["state"], files=[f for f in files if f != "manifest.json"], links=links
+    )
 
 
 @router.get("/{job_id}/artifacts/{name}", response_class=FileResponse, responses=ERRORS)
 def artifact(
     job_id: JobId,
     name: Literal["manifest.json", "frames.zip", "animation.webp", "animation.apng"],
-    request: Request,
     owner: Owner,
+    store: StoreDep,
+    settings: SettingsDep,
 ):
-    st = state(request)
-    row = own_job(st, job_id, owner)
+    row = own_job(store, job_id, owner)
     if row["state"] != "done":
         raise Conflict("state", f"job {job_id} is {row['state']}; artifacts come when it is done")
-    folder = job_dir(st.settings, job_id)
+    folder = job_dir(settings, job_id)
     if name == "frames.zip":
         p = folder / "frames.zip"
         with _ZIP_LOCK:
@@ -117,6 +113,5 @@ def _make_zip(out: Path, dst: Path) -> None:
         atomic.replacing(dst) as tmp,
         zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z,
     ):
-        for p in sorted(out.iterdir()):
-            if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp"):
-                z.write(p, p.name)
+        for p in _outputs(out):
+            z.write(p, p.name)

@@ -3,11 +3,11 @@ that uploaded it: other tokens get 404."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request, UploadFile
+from fastapi import APIRouter, Depends, UploadFile
 from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from .deps import Owner, Sha, auth, multipart_body, state
+from .deps import AssetsDep, Owner, Sha, auth, multipart_body
 from .schemas import ERRORS, Asset
 
 router = APIRouter(prefix="/v1/assets", tags=["assets"], dependencies=[Depends(auth)])
@@ -17,16 +17,16 @@ def _sha(s: str) -> str:
     return s.removeprefix("sha256:")
 
 
-def _body(row: dict, created: bool) -> dict:
-    return {
-        "sha256": row["sha256"],
-        "kind": row["kind"],
-        "ext": row["ext"],
-        "size": row["size"],
-        "filename": row["filename"],
-        "entry": row["entry"],
-        "created": created,
-    }
+def _body(row: dict, created: bool) -> Asset:
+    return Asset(
+        sha256=row["sha256"],
+        kind=row["kind"],
+        ext=row["ext"],
+        size=row["size"],
+        filename=row["filename"],
+        entry=row["entry"],
+        created=created,
+    )
 
 
 @router.post(
@@ -36,28 +36,25 @@ def _body(row: dict, created: bool) -> dict:
     responses={200: {"model": Asset}, **ERRORS},
     dependencies=[Depends(multipart_body)],
 )
-async def upload(request: Request, file: UploadFile, owner: Owner):
+async def upload(file: UploadFile, owner: Owner, assets: AssetsDep):
     """A mesh (or a zip of a mesh with its MTL, textures, .bin), an image or a key file;
     checked by the renderer's own loaders. 201 when new to this token, 200 when it holds
     these bytes already."""
-    st = state(request)
-    row, created = await run_in_threadpool(
-        st.assets.ingest, owner, file.file, file.filename, "file"
-    )
+    row, created = await run_in_threadpool(assets.ingest, owner, file.file, file.filename, "file")
     return JSONResponse(
-        _body(row, created),
+        _body(row, created).model_dump(mode="json"),
         status_code=201 if created else 200,
         headers={"Location": f"/v1/assets/{row['sha256']}"},
     )
 
 
 @router.get("/{sha256}", response_model=Asset, responses=ERRORS)
-def get(sha256: Sha, request: Request, owner: Owner):
-    return _body(state(request).assets.get(owner, _sha(sha256)), False)
+def get(sha256: Sha, owner: Owner, assets: AssetsDep) -> Asset:
+    return _body(assets.get(owner, _sha(sha256)), False)
 
 
 @router.delete("/{sha256}", status_code=204, responses=ERRORS)
-def delete(sha256: Sha, request: Request, owner: Owner):
+def delete(sha256: Sha, owner: Owner, assets: AssetsDep):
     """Forget the asset for this token (409 while one of its live jobs uses it)."""
-    state(request).assets.delete(owner, _sha(sha256))
+    assets.delete(owner, _sha(sha256))
     return Response(status_code=204)

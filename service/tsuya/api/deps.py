@@ -1,16 +1,29 @@
-"""FastAPI dependencies: the app's state, bearer-token auth, and the few checks a route
-declares rather than codes (a JSON body, an id of the right shape)."""
+"""FastAPI dependencies, declared once: the process's services as typed aliases (`StoreDep`,
+`AssetsDep`, `QueueDep`, `EngineDep`, `PreviewsDep`, ...; FastAPI's full-stack template's
+`Annotated[..., Depends(...)]` style), bearer-token auth (routers declare `auth` once,
+routes read `Owner`), and the few checks a route declares rather than codes (a JSON body,
+an id of the right shape)."""
 
 from __future__ import annotations
 
-import hashlib
 import hmac
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPBearer
 
-from ..errors import Unauthorized, Unsupported
+from ..errors import Unauthorized, Unavailable, Unsupported
+from ..gl_thread import GLThread
+from ..jobs.assets import Assets
+from ..jobs.feed import Feed
+from ..jobs.owners import bearer as _bearer
+from ..jobs.owners import owner_for
+from ..jobs.previews import Previews
+from ..jobs.services import Services
+from ..jobs.store import Store
+from ..settings import Settings
+from .fairness import TokenLimits
+from .metrics import Metrics
 
 bearer = HTTPBearer(auto_error=False, description="required once the service has tokens configured")
 
@@ -18,43 +31,68 @@ JOB_ID = r"^[0-9a-f]{32}$"
 SHA = r"^(sha256:)?[0-9a-f]{64}$"
 
 
-def state(request: Request):
-    return request.app.state.tsuya
+def get_services(request: Request) -> Services:
+    return request.app.state.services
 
 
-def owner_of(token: str) -> str:
-    """An owner id: a digest of the token (tokens are never stored)."""
-    return "t:" + hashlib.sha256(token.encode()).hexdigest()[:24]
+ServicesDep = Annotated[Services, Depends(get_services)]
 
 
-def _token(request: Request) -> str | None:
-    h = request.headers.get("authorization", "")
-    scheme, _, cred = h.partition(" ")
-    if scheme.lower() != "bearer" or not cred.strip():
-        return None
-    return cred.strip()
+def get_settings(s: ServicesDep) -> Settings:
+    return s.settings
 
 
-def authenticate(request: Request) -> str:
-    """The caller's owner id ('public' when no tokens are configured); Unauthorized else."""
-    tokens = request.app.state.tsuya.settings.tokens
-    if not tokens:
-        return "public"
-    cred = _token(request)
-    if cred is None:
-        e = Unauthorized("Authorization", "a bearer token is required")
-        e.headers = {"WWW-Authenticate": "Bearer"}
-        raise e
-    if not any(hmac.compare_digest(cred.encode(), t.encode()) for t in tokens):
-        e = Unauthorized("Authorization", "unknown token")
-        e.headers = {"WWW-Authenticate": 'Bearer error="invalid_token"'}
-        raise e
-    return owner_of(cred)
+def get_store(s: ServicesDep) -> Store:
+    return s.store
 
 
-def auth(request: Request, _doc=Depends(bearer)) -> str:
+def get_assets(s: ServicesDep) -> Assets:
+    return s.assets
+
+
+def get_queue(s: ServicesDep) -> Any:
+    return s.queue
+
+
+def get_engine(s: ServicesDep) -> GLThread | None:
+    """The process's GL engine (None until the lifespan made it, or where there is none)."""
+    return s.engine
+
+
+def get_previews(s: ServicesDep) -> Previews:
+    if s.previews is None:
+        raise Unavailable("renderer", "previews are not running on this server")
+    return s.previews
+
+
+def get_feed(s: ServicesDep) -> Feed:
+    if s.feed is None:
+        raise Unavailable("events", "the change feed is not running")
+    return s.feed
+
+
+def get_metrics(request: Request) -> Metrics:
+    return request.app.state.metrics
+
+
+def get_limits(request: Request) -> TokenLimits:
+    return request.app.state.limits
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StoreDep = Annotated[Store, Depends(get_store)]
+AssetsDep = Annotated[Assets, Depends(get_assets)]
+QueueDep = Annotated[Any, Depends(get_queue)]
+EngineDep = Annotated[GLThread | None, Depends(get_engine)]
+PreviewsDep = Annotated[Previews, Depends(get_previews)]
+FeedDep = Annotated[Feed, Depends(get_feed)]
+MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+LimitsDep = Annotated[TokenLimits, Depends(get_limits)]
+
+
+def auth(request: Request, settings: SettingsDep, _doc=Depends(bearer)) -> str:
     """Routers declare this once; routes read the result with `Owner`."""
-    request.state.owner = authenticate(request)
+    request.state.owner = owner_for(settings.tokens, request.headers.get("authorization"))
     return request.state.owner
 
 
@@ -67,21 +105,25 @@ JobId = Annotated[str, Path(pattern=JOB_ID, description="a job id (32 hex digits
 Sha = Annotated[str, Path(pattern=SHA, description="sha256:HEX or HEX")]
 
 
-def metrics_auth(request: Request) -> None:
+def metrics_auth(request: Request, settings: SettingsDep) -> None:
     """GET /metrics: the metrics token when one is set."""
-    want = request.app.state.tsuya.settings.metrics_token
+    want = settings.metrics_token
     if want is None:
         return
-    cred = _token(request)
+    cred = _bearer(request.headers.get("authorization"))
     if cred is None or not hmac.compare_digest(cred.encode(), want.encode()):
         e = Unauthorized("Authorization", "the metrics token is required")
         e.headers = {"WWW-Authenticate": "Bearer"}
         raise e
 
 
+def _ctype(request: Request) -> str:
+    return request.headers.get("content-type", "").split(";")[0].strip().lower()
+
+
 def json_body(request: Request) -> None:
     """A route that takes only JSON: 415 for any other body."""
-    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    ctype = _ctype(request)
     if ctype != "application/json":
         raise Unsupported(
             "Content-Type", f"send the body as application/json, not {ctype or 'no type'}"
@@ -90,7 +132,7 @@ def json_body(request: Request) -> None:
 
 def multipart_body(request: Request) -> None:
     """A route that takes only files: 415 for any other body."""
-    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    ctype = _ctype(request)
     if ctype != "multipart/form-data":
         raise Unsupported(
             "Content-Type", f"send the file as multipart/form-data, not {ctype or 'no type'}"

@@ -1,7 +1,8 @@
 """Every error the service answers, in the one shape {"detail": "FIELD: REASON", "field",
 "reason"}: domain errors (`tsuya.errors`, each with its status), request validation (422,
-the first error's location as the field), Starlette's own (404 for an unknown path, 405),
-and anything unexpected (500, logged, with no detail of the server in the body)."""
+the first error's location as the field), Starlette's own (404 for an unknown path, 405).
+Anything unexpected is `middleware.RequestContext`'s (500); the connection's own errors
+(a malformed request, too many connections) are `http`'s, in the same shape."""
 
 from __future__ import annotations
 
@@ -63,8 +64,3 @@ def install(app: FastAPI, retry_after: int) -> None:
             413: "the body is over the limit",
         }.get(e.status_code, str(e.detail))
         return error_response(e.status_code, field, reason, getattr(e, "headers", None))
-
-    @app.exception_handler(Exception)
-    async def _unexpected(request: Request, e: Exception):
-        log.exception("%s %s", request.method, request.url.path)
-        return error_response(500, "server", f"internal error ({type(e).__name__})")

@@ -3,14 +3,14 @@ queue), /metrics (Prometheus; the metrics token when one is set)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from ..errors import TsuyaError
 from ..jobs import queue as q
-from .deps import metrics_auth, state
+from .deps import EngineDep, MetricsDep, QueueDep, SettingsDep, StoreDep, metrics_auth
 from .handlers import error_response
 from .schemas import Error
 
@@ -23,26 +23,24 @@ def healthz():
 
 
 @router.get("/readyz", responses={503: {"model": Error}})
-async def readyz(request: Request):
-    st = state(request)
-    gl = st.gl
-    if gl is None or not gl.ready:
-        return error_response(503, "renderer", (gl.error if gl else None) or "no GL context")
+async def readyz(engine: EngineDep, store: StoreDep, queue: QueueDep, settings: SettingsDep):
+    if engine is None or not engine.ready:
+        return error_response(503, "renderer", "no GL context on this server")
     try:
-        await run_in_threadpool(st.store.ping)
-        await run_in_threadpool(q.ping, st.queue)
+        await run_in_threadpool(store.ping)
+        await run_in_threadpool(q.ping, queue)
     except TsuyaError as e:
         return error_response(503, e.field, e.reason, {"Retry-After": "5"})
     return {
         "ready": True,
-        "renderer": gl.renderer.info.get("GL_RENDERER"),
-        "fingerprint": gl.renderer.fingerprint,
-        "database": st.store.db.kind,
-        "queue": "redis" if st.settings.redis_url else "sqlite",
+        "renderer": engine.renderer.info.get("GL_RENDERER"),
+        "fingerprint": engine.renderer.fingerprint,
+        "database": store.db.kind,
+        "queue": "redis" if settings.redis_url else "sqlite",
     }
 
 
 @router.get("/metrics", response_class=Response, dependencies=[Depends(metrics_auth)])
-def metrics(request: Request):
-    body, ctype = state(request).metrics.render()
+def metrics(m: MetricsDep):
+    body, ctype = m.render()
     return Response(body, media_type=ctype)

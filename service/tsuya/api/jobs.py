@@ -1,5 +1,6 @@
 """/v1/jobs: submit (JSON or multipart), list, get, cancel, delete, and progress as
-server-sent events (from the process's one change feed)."""
+server-sent events (from the process's one change feed; each stream one of the token's
+`streams`)."""
 
 from __future__ import annotations
 
@@ -10,83 +11,109 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
+from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from ..errors import Conflict, NotFound, SpecError
+from ..errors import Conflict, NotFound, SpecError, Unsupported
 from ..jobs import submit as jobs
+from ..jobs.store import Store
 from .bodies import parse_json
-from .deps import JobId, Owner, auth, state
-from .schemas import ERRORS, MULTIPART_DOC, JobRequest
+from .deps import (
+    FeedDep,
+    JobId,
+    LimitsDep,
+    Owner,
+    ServicesDep,
+    SettingsDep,
+    StoreDep,
+    auth,
+)
+from .schemas import ERRORS, MULTIPART_DOC, Job, JobList, JobRequest, SubmittedJob
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(auth)])
 
 KEEPALIVE = 10.0
 
 
-def job_json(row: dict, running: tuple[int, int] = (0, 0)) -> dict:
+def view(row: dict, running: tuple[int, int] = (0, 0)) -> Job:
     """A job as the API shows it, from its row and its running chunks' (count, frames)."""
     jid = row["id"]
-    now = time.time()
+    now = row.get("db_now") or time.time()
     spec = json.loads(row["spec"])
     first = (spec.get("outputs") or {}).get("first_frame", 1)
-    return {
-        "id": jid,
-        "name": row["name"],
-        "state": row["state"],
-        "frames": {
-            "done": row["frames_done"] + (running[1] if row["state"] == "running" else 0),
+    live = row["state"] == "running"
+    return Job(
+        id=jid,
+        name=row["name"],
+        state=row["state"],
+        frames={
+            "done": row["frames_done"] + (running[1] if live else 0),
             "total": row["frames_total"],
             "first": first,
         },
-        "chunks": {
+        chunks={
             "total": row["chunks_total"],
             "done": row["chunks_done"],
-            "running": running[0] if row["state"] == "running" else 0,
+            "running": running[0] if live else 0,
             "size": row["chunk_size"],
             "retries": row["retries"],
         },
-        "created": row["created"],
-        "started": row["started"],
-        "finished": row["finished"],
-        "timings": {
+        created=row["created"],
+        started=row["started"],
+        finished=row["finished"],
+        timings={
             "queued_s": round((row["started"] or row["finished"] or now) - row["created"], 3),
             "wall_s": round((row["finished"] or now) - row["created"], 3),
             "render_s": round(row["render_s"], 3),
         },
-        "error": row["error"],
-        "links": {
+        error=row["error"],
+        links={
             "self": f"/v1/jobs/{jid}",
             "events": f"/v1/jobs/{jid}/events",
             "cancel": f"/v1/jobs/{jid}/cancel",
             "frame": f"/v1/jobs/{jid}/frames/{{n}}",
             "artifacts": f"/v1/jobs/{jid}/artifacts",
         },
-    }
+    )
 
 
-def snapshot(st, job_id: str) -> dict | None:
-    row = st.store.job(job_id)
+def snapshot(store: Store, job_id: str) -> dict | None:
+    """The job as its event streams send it (None: it is gone)."""
+    row = store.job(job_id)
     if row is None:
         return None
-    return job_json(row, st.store.running([job_id]).get(job_id, (0, 0)))
+    return view(row, store.running([job_id]).get(job_id, (0, 0))).model_dump(
+        mode="json", by_alias=True
+    )
 
 
-def own_job(st, job_id: str, owner: str) -> dict:
-    row = st.store.job(job_id)
+def own_job(store: Store, job_id: str, owner: str) -> dict:
+    row = store.job(job_id)
     if row is None or row["owner"] != owner:
         raise NotFound("job", f"no job {job_id!r}")
     return row
 
 
-async def _multipart(st, request: Request, owner: str):
+def _validate(obj) -> JobRequest:
+    if not isinstance(obj, dict):
+        raise SpecError("body", f"must be a JSON object with 'spec', got {type(obj).__name__}")
+    try:
+        return JobRequest.model_validate(obj)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "body"
+        raise SpecError(loc, err["msg"]) from None
+
+
+async def _multipart(request: Request, settings, assets, owner: str):
     try:
         form = await request.form(max_files=16, max_fields=16)
-    except Exception as e:  # malformed multipart (the body limit is the middleware's)
-        raise SpecError("body", f"cannot read the multipart form ({type(e).__name__})") from None
+    except Exception:  # malformed multipart (the body limit is the middleware's)
+        raise SpecError("body", "cannot read the multipart form (malformed)") from None
     raw = form.get("spec")
     if not isinstance(raw, str):
         raise SpecError("spec", "a multipart job needs a 'spec' field holding the job spec as JSON")
-    data = parse_json(raw, st.settings.max_json_depth, "spec")
+    data = parse_json(raw, settings.max_json_depth, "spec")
     if not isinstance(data, dict):
         raise SpecError("spec", f"must be a JSON object, got {type(data).__name__}")
     opts = {}
@@ -99,7 +126,7 @@ async def _multipart(st, request: Request, owner: str):
     for key, v in form.multi_items():
         if isinstance(v, str):
             continue
-        row, _ = await run_in_threadpool(st.assets.ingest, owner, v.file, v.filename, key)
+        row, _ = await run_in_threadpool(assets.ingest, owner, v.file, v.filename, key)
         names[v.filename or key] = row["sha256"]
         names[key] = row["sha256"]
     if "mesh" in names and "mesh" not in data:
@@ -107,45 +134,39 @@ async def _multipart(st, request: Request, owner: str):
     return req, data, names
 
 
-def _validate(obj) -> JobRequest:
-    if not isinstance(obj, dict):
-        raise SpecError("body", f"must be a JSON object with 'spec', got {type(obj).__name__}")
-    from pydantic import ValidationError
-
-    try:
-        return JobRequest.model_validate(obj)
-    except ValidationError as e:
-        err = e.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "body"
-        raise SpecError(loc, err["msg"]) from None
-
-
-@router.post("", status_code=202, openapi_extra=MULTIPART_DOC, responses=ERRORS)
+@router.post(
+    "",
+    status_code=202,
+    response_model=SubmittedJob,
+    openapi_extra=MULTIPART_DOC,
+    responses=ERRORS,
+)
 async def submit(
-    request: Request, owner: Owner, idempotency_key: str | None = Header(None, max_length=200)
+    request: Request,
+    owner: Owner,
+    services: ServicesDep,
+    idempotency_key: str | None = Header(None, max_length=200),
 ):
     """A job: 202 with its Location. Chunks are dispatched from the job table, so a job
     accepted while the queue is down runs when it is back."""
-    st = state(request)
+    s = services
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     names: dict[str, str] = {}
     if ctype == "multipart/form-data":
-        req, data, names = await _multipart(st, request, owner)
-    else:
-        if ctype != "application/json":
-            from ..errors import Unsupported
-
-            raise Unsupported(
-                "Content-Type",
-                f"send application/json or multipart/form-data, not {ctype or 'no type'}",
-            )
-        req = _validate(parse_json(await request.body(), st.settings.max_json_depth))
+        req, data, names = await _multipart(request, s.settings, s.assets, owner)
+    elif ctype == "application/json":
+        req = _validate(parse_json(await request.body(), s.settings.max_json_depth))
         data = req.spec
+    else:
+        raise Unsupported(
+            "Content-Type",
+            f"send application/json or multipart/form-data, not {ctype or 'no type'}",
+        )
     row, created = await run_in_threadpool(
         jobs.submit,
-        st.settings,
-        st.store,
-        st.assets,
+        s.settings,
+        s.store,
+        s.assets,
         owner,
         data,
         names=names,
@@ -154,56 +175,70 @@ async def submit(
         animation=req.animation,
     )
     if created:
-        st.wake()
-    body = job_json(row)
-    body["replayed"] = not created
-    return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{row['id']}"})
+        s.wake()
+    body = SubmittedJob(**view(row).model_dump(by_alias=True), replayed=not created)
+    return JSONResponse(
+        body.model_dump(mode="json", by_alias=True),
+        status_code=202,
+        headers={"Location": f"/v1/jobs/{row['id']}"},
+    )
 
 
-@router.get("", responses=ERRORS)
+@router.get("", response_model=JobList, responses=ERRORS)
 def list_jobs(
-    request: Request,
     owner: Owner,
+    store: StoreDep,
     state_: Literal["queued", "running", "done", "failed", "cancelled"] | None = Query(
         None, alias="state"
     ),
     limit: int = Query(20, ge=1, le=100),
     cursor: str | None = Query(None, pattern=r"^[0-9]{1,18}$"),
-):
-    st = state(request)
-    rows, nxt = st.store.list_jobs(owner, state_, limit, int(cursor) if cursor else None)
-    run = st.store.running([r["id"] for r in rows if r["state"] == "running"])
-    return {
-        "jobs": [job_json(r, run.get(r["id"], (0, 0))) for r in rows],
-        "next_cursor": str(nxt) if nxt else None,
-    }
+) -> JobList:
+    rows, nxt = store.list_jobs(owner, state_, limit, int(cursor) if cursor else None)
+    run = store.running([r["id"] for r in rows if r["state"] == "running"])
+    return JobList(
+        jobs=[view(r, run.get(r["id"], (0, 0))) for r in rows],
+        next_cursor=str(nxt) if nxt else None,
+    )
 
 
-@router.get("/{job_id}", responses=ERRORS)
-def get_job(job_id: JobId, request: Request, owner: Owner):
-    st = state(request)
-    row = own_job(st, job_id, owner)
-    return job_json(row, st.store.running([job_id]).get(job_id, (0, 0)))
+@router.get("/{job_id}", response_model=Job, responses=ERRORS)
+def get_job(job_id: JobId, owner: Owner, store: StoreDep) -> Job:
+    row = own_job(store, job_id, owner)
+    return view(row, store.running([job_id]).get(job_id, (0, 0)))
 
 
-@router.post("/{job_id}/cancel", status_code=202, responses=ERRORS)
-def cancel(job_id: JobId, request: Request, owner: Owner):
+@router.post("/{job_id}/cancel", status_code=202, response_model=Job, responses=ERRORS)
+def cancel(job_id: JobId, owner: Owner, store: StoreDep) -> Job:
     """Cooperative: running chunks stop after the frame in flight."""
-    st = state(request)
-    own_job(st, job_id, owner)
-    if not st.store.cancel_job(job_id):
-        raise Conflict("state", f"job {job_id} is already {st.store.job(job_id)['state']}")
-    return JSONResponse(snapshot(st, job_id), status_code=202)
+    own_job(store, job_id, owner)
+    if not store.cancel_job(job_id):
+        raise Conflict("state", f"job {job_id} is already {store.job(job_id)['state']}")
+    return view(store.job(job_id), store.running([job_id]).get(job_id, (0, 0)))
 
 
 @router.delete("/{job_id}", status_code=204, responses=ERRORS)
-def delete(job_id: JobId, request: Request, owner: Owner):
+def delete(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep):
     """Remove an ended job and its files (409 while it is queued or running: cancel it)."""
-    st = state(request)
-    row = own_job(st, job_id, owner)
-    if not jobs.delete(st.settings, st.store, job_id):
+    row = own_job(store, job_id, owner)
+    if not jobs.delete(settings, store, job_id):
         raise Conflict("state", f"job {job_id} is {row['state']}; cancel it before deleting it")
     return Response(status_code=204)
+
+
+class _Stream(StreamingResponse):
+    """A stream that gives back what it holds however it ends (a client gone before the
+    first byte included)."""
+
+    def __init__(self, content, release, **kw):
+        super().__init__(content, **kw)
+        self._release = release
+
+    async def __call__(self, scope, receive, send):
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self._release()
 
 
 @router.get(
@@ -211,39 +246,46 @@ def delete(job_id: JobId, request: Request, owner: Owner):
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {}}}, **ERRORS},
 )
-async def events(job_id: JobId, request: Request, owner: Owner):
-    """`progress` events, then one of `done`, `failed`, `cancelled` (or `deleted`)."""
-    st = state(request)
-    await run_in_threadpool(own_job, st, job_id, owner)
-    watch = st.feed.watch(job_id)
+async def events(job_id: JobId, owner: Owner, store: StoreDep, feed: FeedDep, limits: LimitsDep):
+    """`progress` events, then one of `done`, `failed`, `cancelled` (or `deleted`). Each
+    stream is one of the token's `max_streams_per_token` (429 past it)."""
+    await run_in_threadpool(own_job, store, job_id, owner)
+    limits.enter(owner, "streams")
+    try:
+        watch = feed.watch(job_id)
+    except BaseException:
+        limits.leave(owner, "streams")
+        raise
+
+    def release():
+        feed.unwatch(job_id)
+        limits.leave(owner, "streams")
 
     async def stream():
         last, n = None, 0
-        try:
-            while True:
-                ev = watch.event
-                if watch.version >= 0:
-                    body = watch.snapshot
-                    if body is None:
-                        yield "event: deleted\ndata: {}\n\n"
+        while True:
+            ev = watch.event
+            if watch.version >= 0:
+                body = watch.snapshot
+                if body is None:
+                    yield "event: deleted\ndata: {}\n\n"
+                    return
+                key = (body["state"], body["frames"]["done"], body["chunks"]["done"])
+                if key != last:
+                    last, n = key, n + 1
+                    end = body["state"] in ("done", "failed", "cancelled")
+                    kind = body["state"] if end else "progress"
+                    yield f"id: {n}\nevent: {kind}\ndata: {json.dumps(body)}\n\n"
+                    if end:
                         return
-                    key = (body["state"], body["frames"]["done"], body["chunks"]["done"])
-                    if key != last:
-                        last, n = key, n + 1
-                        end = body["state"] in ("done", "failed", "cancelled")
-                        kind = body["state"] if end else "progress"
-                        yield f"id: {n}\nevent: {kind}\ndata: {json.dumps(body)}\n\n"
-                        if end:
-                            return
-                try:
-                    await asyncio.wait_for(ev.wait(), KEEPALIVE)
-                except asyncio.TimeoutError:
-                    yield ": keep-alive\n\n"
-        finally:
-            st.feed.unwatch(job_id)
+            try:
+                await asyncio.wait_for(ev.wait(), KEEPALIVE)
+            except asyncio.TimeoutError:
+                yield ": keep-alive\n\n"
 
-    return StreamingResponse(
+    return _Stream(
         stream(),
+        release,
         media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
     )

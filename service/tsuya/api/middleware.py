@@ -2,9 +2,13 @@
 
 `RequestContext`: a request id per request (a client's `X-Request-ID` if it is sane, else a
 new one), set in `logs.request_id` for every log line of the request and sent back; one
-access-log line per request; the request metrics.
+access-log line per request; the request metrics; and the last word on anything
+unexpected: logged with its traceback, answered 500 in the one error shape with
+`Connection: close` and nothing of the server in it (Starlette's own handler would answer
+and then re-raise, and uvicorn would drop the keep-alive connection without a word).
 
 `BodyGuard`: limits that hold however the body comes (Content-Length or chunked):
+- GET, HEAD, OPTIONS and DELETE take no body: one declared or sent gets 413 at once;
 - a body needs Content-Type application/json or multipart/form-data (else 415);
 - bytes are counted as they arrive: past the limit (`max_spec_bytes` for JSON,
   `max_upload_bytes` plus framing for multipart) the request gets 413 and nothing more is
@@ -30,8 +34,10 @@ from .bodies import parse_json
 from .handlers import error_response
 
 access = logging.getLogger("tsuya.access")
+log = logging.getLogger("tsuya.api")
 RID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
 FRAMING = 1024 * 1024  # multipart boundaries and part headers
+NO_BODY = ("GET", "HEAD", "OPTIONS", "DELETE")
 
 
 class RequestContext:
@@ -44,7 +50,7 @@ class RequestContext:
         given = _header(scope, b"x-request-id")
         rid = given if given and RID.match(given) else uuid.uuid4().hex[:16]
         token = request_id.set(rid)
-        status = [500]
+        status: list[int | None] = [None]
 
         async def send_with_id(msg):
             if msg["type"] == "http.response.start":
@@ -55,21 +61,31 @@ class RequestContext:
         t0 = time.perf_counter()
         try:
             await self.app(scope, receive, send_with_id)
+        except Exception:
+            log.exception("%s %s", scope["method"], scope["path"][:200])
+            if status[0] is None:
+                status[0] = 500
+                r = error_response(
+                    500,
+                    "server",
+                    f"internal error; the operator can find it by the request id {rid}",
+                    {"Connection": "close"},
+                )
+                await r(scope, receive, send_with_id)
         finally:
             dt = time.perf_counter() - t0
             route = scope.get("route")
+            code = status[0] or 499  # the client went away before an answer
             access.info(
                 "%s %s %d %.1f ms",
                 scope["method"],
                 scope["path"][:200],
-                status[0],
+                code,
                 dt * 1e3,
-                extra={"status": status[0], "ms": round(dt * 1e3, 2)},
+                extra={"status": code, "ms": round(dt * 1e3, 2)},
             )
             if self.metrics is not None:
-                self.metrics.request(
-                    scope["method"], getattr(route, "path", "other"), status[0], dt
-                )
+                self.metrics.request(scope["method"], getattr(route, "path", "other"), code, dt)
             request_id.reset(token)
 
 
@@ -90,9 +106,15 @@ class BodyGuard:
         self.app, self.s = app, settings
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
+        if scope["type"] != "http":
             return await self.app(scope, receive, send)
         try:
+            if scope["method"] in NO_BODY:
+                clen = _header(scope, b"content-length")
+                chunked = "chunked" in (_header(scope, b"transfer-encoding") or "").lower()
+                if chunked or (clen is not None and clen.strip() not in ("", "0")):
+                    raise _Abort(TooLarge("body", f"a {scope['method']} request takes no body"))
+                return await self.app(scope, receive, send)
             await self._guard(scope, receive, send)
         except _Abort as a:
             await _respond(send, a.error)

@@ -18,6 +18,7 @@ thread of its own (a context is current on one thread).
 
 from __future__ import annotations
 
+import json
 import re
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -25,21 +26,29 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SpecError, TsuyaError
+from ..errors import NotFound, SpecError, TsuyaError
+from ..io.jsondoc import loads
 from .jobspec import scene_spec
 from .scenes import SceneStore
 
 MAX_LIVE = 4  # built renderers kept (one per recently used scene)
+MAX_KEYFILE = 8 * 1024 * 1024  # bytes of a key file the page sends back
 
 __all__ = ["Editor", "scene_spec"]
 
 
 class Editor:
-    def __init__(self, settings, gl=None):
+    """The editor of a service process. `gl`: the process's GL engine (`gl_thread.GLThread`;
+    None: one of its own, as the bench runs it); `store` (the job table) charges scenes to
+    their owners' storage quota and records their use; `assets` stores a scene's files as
+    service assets for the jobs it submits."""
+
+    def __init__(self, settings, gl=None, store=None, assets=None):
         self.settings = settings
         self.root = Path(settings.storage) / "ui"
-        self.store = SceneStore(self.root, settings)
-        self.gl = gl  # the process's GLThread (tsuya.gl_thread); None: one of its own
+        self.store = SceneStore(self.root, settings, table=store)
+        self.assets = assets
+        self.gl = gl
         self.pool = (
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
             if gl is None
@@ -67,7 +76,66 @@ class Editor:
         return self.store.add_layer(sid, owner, stock, upload)
 
     def image_png(self, sc: dict, name: str) -> bytes:
+        """A layer's texture or background as PNG; NotFound for a name the scene lacks."""
+        allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background"))}
+        if name not in allowed - {None}:
+            raise NotFound("name", f"the scene has no image {name!r}")
         return self.store.image_png(sc, name)
+
+    def info(self, jobs: bool) -> dict:
+        """What the page needs to know of the server (`jobs`: POST /v1/jobs is served)."""
+        from .. import __version__
+
+        return {
+            "version": __version__,
+            "auth": bool(self.settings.tokens),
+            "jobs": jobs,
+            "max_resolution": 1024,
+            "max_upload_bytes": self.settings.max_upload_bytes,
+        }
+
+    @staticmethod
+    def keyfile(raw: bytes, name: str) -> tuple[str, str]:
+        """A key file (JSON) checked as the renderer reads it: (its text, a file name)."""
+        from .jobspec import validate_keyfile
+
+        if len(raw) > MAX_KEYFILE:
+            raise SpecError("keys", f"over {MAX_KEYFILE // (1024 * 1024)} MiB")
+        kf = validate_keyfile(loads(raw, "keys"), "keys")
+        fname = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "keys"
+        return json.dumps(kf, indent=1) + "\n", f"{fname}.json"
+
+    def jobspec(self, sc: dict, state: dict, sequence: dict, name: str, exr: bool) -> dict:
+        """The page's state as a job spec for POST /v1/jobs: checked by the spec's own rules
+        against the scene's files, which are then stored as the owner's service assets
+        (content-addressed) and referenced by `sha256:HEX`; keys inline. -> {spec, frames}."""
+        from ..jobs.submit import check_limits
+        from ..spec import parse_spec
+
+        outputs = {"name": name, "png": {"bits": 8}, "exr": {"aovs": []} if exr else None}
+        spec = scene_spec(sc, state, sequence=sequence, name=name, outputs=outputs)
+        folder = self.scene_dir(sc["id"])
+        job = self._named(sc, state, lambda: parse_spec(spec, folder))
+        check_limits(self.settings, job)
+        if self.assets is None:
+            raise SpecError("jobs", "this server does not take jobs")
+        refs: dict[str, str] = {}
+
+        def ref(file: str, field: str) -> str:
+            if file not in refs:
+                with open(folder / file, "rb") as fh:
+                    row, _ = self.assets.ingest(sc["owner"], fh, file, field)
+                refs[file] = f"sha256:{row['sha256']}"
+            return refs[file]
+
+        spec["mesh"]["path"] = ref(spec["mesh"]["path"], "mesh.path")
+        for i, h in enumerate(spec["highlights"]):
+            h["texture"] = ref(h["texture"], f"highlights[{i}].texture")
+            if h.get("background", {}).get("image"):
+                h["background"]["image"] = ref(
+                    h["background"]["image"], f"highlights[{i}].background.image"
+                )
+        return {"spec": spec, "frames": job.spec.frame_count()}
 
     def package(self, sc: dict, state: dict, sequence: dict, name: str, exr: bool) -> bytes:
         """The saved scene (package.py): a zip with the job, key files and assets."""

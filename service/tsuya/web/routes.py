@@ -1,10 +1,12 @@
 """The key editor's routes: GET /ui (the page) and a small JSON API under /ui/api/.
 
 Conventions are the service's (tsuya.server mounts this router beside the API's): bearer
-auth when tokens are configured (the app state's `auth`; a scene is visible only to the
-token that made it), domain errors (`SpecError`, `MeshError`, ... from the renderer's own
+auth when tokens are configured (`deps.OwnerDep`; a scene is visible only to the token
+that made it), domain errors (`SpecError`, `MeshError`, ... from the renderer's own
 loaders) mapped by the app's handler to `{"detail": "FIELD: REASON", "field", "reason"}`
-with 4xx codes. Frames are drawn on the API process's one GL thread (`state.gl`).
+with 4xx codes. The routes only read the request and answer: the work is the editor's
+(`editor.Editor`, reached as `deps.EditorDep`), its frames drawn on the API process's one
+GL engine.
 
   GET  /ui                                   the editor page (static HTML + JS + CSS)
   GET  /ui/static/{name}                     its script and style sheet
@@ -27,19 +29,16 @@ from __future__ import annotations
 
 import json
 import re
-import threading
-from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from ..errors import NotFound, SpecError
-from .editor import Editor
-from .jobspec import scene_spec
+from ..errors import SpecError
+from .deps import EditorDep, OwnerDep, ServicesDep
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {
@@ -136,33 +135,7 @@ class PickRequest(BaseModel):
     y: float = Field(allow_inf_nan=False, description="pixel row of the frame, from the top")
 
 
-_EDITOR_LOCK = threading.Lock()
-
-
-def auth(request: Request) -> str:
-    """The caller's owner id, by the service's own bearer-token check."""
-    return request.app.state.tsuya.auth(request)
-
-
-def _editor(request: Request) -> Editor:
-    """The app's editor engine (on the process's GL thread), made on first use."""
-    app = request.app
-    with _EDITOR_LOCK:
-        ed = getattr(app.state, "tsuya_editor", None)
-        if ed is None:
-            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings, app.state.tsuya.gl)
-    return ed
-
-
-@asynccontextmanager
-async def _lifespan(app):
-    yield
-    ed = getattr(app.state, "tsuya_editor", None)
-    if ed is not None:
-        await run_in_threadpool(ed.close)
-
-
-router = APIRouter(lifespan=_lifespan)
+router = APIRouter()
 api = "/ui/api"
 TAGS = ["editor"]
 
@@ -196,27 +169,17 @@ def static(name: str):
 
 
 @router.get(f"{api}/info", tags=TAGS)
-def info(request: Request):
-    st = request.app.state.tsuya
-    jobs = bool(getattr(st, "jobs_enabled", False))  # the server mounted POST /v1/jobs
-    from .. import __version__
-
-    return {
-        "version": __version__,
-        "auth": bool(st.settings.tokens),
-        "jobs": jobs,
-        "max_resolution": 1024,
-        "max_upload_bytes": st.settings.max_upload_bytes,
-    }
+def info(ed: EditorDep, services: ServicesDep):
+    return ed.info(services.jobs_enabled)
 
 
 @router.post(f"{api}/scenes/demo", tags=TAGS, status_code=201)
 def demo_scene(
-    request: Request,
+    ed: EditorDep,
+    owner: OwnerDep,
     which: Literal["head", "avatar_vrm1", "avatar_vrm0"] = "head",
-    owner: str = Depends(auth),
 ):
-    return JSONResponse(_editor(request).create_demo(owner, which), status_code=201)
+    return JSONResponse(ed.create_demo(owner, which), status_code=201)
 
 
 async def _files(request: Request, fields: str) -> dict:
@@ -225,8 +188,8 @@ async def _files(request: Request, fields: str) -> dict:
         raise SpecError("body", f"send the files as multipart/form-data: {fields}")
     try:
         form = await request.form(max_files=8, max_fields=8)
-    except Exception as e:  # malformed multipart
-        raise SpecError("body", f"cannot read the multipart form ({e})") from None
+    except Exception:  # malformed multipart
+        raise SpecError("body", "cannot read the multipart form (malformed)") from None
     files = {}
     for key, v in form.multi_items():
         if isinstance(v, str):
@@ -261,9 +224,9 @@ async def _files(request: Request, fields: str) -> dict:
         }
     },
 )
-async def upload_scene(request: Request, owner: str = Depends(auth)):
+async def upload_scene(request: Request, ed: EditorDep, owner: OwnerDep):
     files = await _files(request, "mesh[, texture][, keys][, background]")
-    sc = await run_in_threadpool(_editor(request).create_upload, owner, files)
+    sc = await run_in_threadpool(ed.create_upload, owner, files)
     return JSONResponse(sc, status_code=201)
 
 
@@ -287,12 +250,12 @@ async def upload_scene(request: Request, owner: str = Depends(auth)):
 async def add_layer(
     sid: str,
     request: Request,
+    ed: EditorDep,
+    owner: OwnerDep,
     stock: Literal["hair_band", "sparkle"] | None = None,
-    owner: str = Depends(auth),
 ):
     """One more highlight layer: a stock texture (?stock=hair_band|sparkle) or an
     uploaded one (multipart `texture`). Returns the scene."""
-    ed = _editor(request)
     upload = None
     if stock is None:
         files = await _files(request, "texture (or ?stock=hair_band|sparkle)")
@@ -307,8 +270,8 @@ async def add_layer(
 
 
 @router.get(f"{api}/scenes/{{sid}}", tags=TAGS)
-def get_scene(sid: str, request: Request, owner: str = Depends(auth)):
-    return _editor(request).scene(sid, owner)
+def get_scene(sid: str, ed: EditorDep, owner: OwnerDep):
+    return ed.scene(sid, owner)
 
 
 @router.get(
@@ -317,14 +280,9 @@ def get_scene(sid: str, request: Request, owner: str = Depends(auth)):
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth)):
-    ed = _editor(request)
-    sc = ed.scene(sid, owner)
-    allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background")) if x}
-    if name not in allowed:
-        raise NotFound("name", f"the scene has no image {name!r}")
+def scene_image(sid: str, name: str, ed: EditorDep, owner: OwnerDep):
     return Response(
-        ed.image_png(sc, name),
+        ed.image_png(ed.scene(sid, owner), name),
         media_type="image/png",
         headers={"Cache-Control": "private, max-age=3600"},
     )
@@ -336,10 +294,8 @@ def scene_image(sid: str, name: str, request: Request, owner: str = Depends(auth
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def render(sid: str, req: EditorState, request: Request, owner: str = Depends(auth)):
-    ed = _editor(request)
-    sc = ed.scene(sid, owner)
-    data, inf = ed.render(sc, req.as_state())
+def render(sid: str, req: EditorState, ed: EditorDep, owner: OwnerDep):
+    data, inf = ed.render(ed.scene(sid, owner), req.as_state())
     return Response(
         data,
         media_type="image/png",
@@ -352,12 +308,10 @@ def render(sid: str, req: EditorState, request: Request, owner: str = Depends(au
 
 
 @router.post(f"{api}/scenes/{{sid}}/pick", tags=TAGS)
-def pick(sid: str, req: PickRequest, request: Request, owner: str = Depends(auth)):
+def pick(sid: str, req: PickRequest, ed: EditorDep, owner: OwnerDep):
     """The piece the page's frame shows at pixel (x, y): {piece (-1: none), part,
     material, faces}; the page toggles it in the current layer's mask."""
-    ed = _editor(request)
-    sc = ed.scene(sid, owner)
-    return ed.pick(sc, req.state.as_state(), req.x, req.y)
+    return ed.pick(ed.scene(sid, owner), req.state.as_state(), req.x, req.y)
 
 
 @router.post(
@@ -366,12 +320,10 @@ def pick(sid: str, req: PickRequest, request: Request, owner: str = Depends(auth
     response_class=Response,
     responses={200: {"content": {"application/zip": {}}}},
 )
-def save_scene(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
+def save_scene(sid: str, req: JobSpecRequest, ed: EditorDep, owner: OwnerDep):
     """The page's whole scene as a zip: NAME/job.json (every layer's keys inline),
     NAME/keys/LAYER.json, NAME/assets/ (mesh and images); `tsuya render NAME/job.json`."""
-    ed = _editor(request)
-    sc = ed.scene(sid, owner)
-    data = ed.package(sc, req.state.as_state(), req.sequence, req.name, req.exr)
+    data = ed.package(ed.scene(sid, owner), req.state.as_state(), req.sequence, req.name, req.exr)
     return Response(
         data,
         media_type="application/zip",
@@ -380,64 +332,25 @@ def save_scene(sid: str, req: JobSpecRequest, request: Request, owner: str = Dep
 
 
 @router.post(f"{api}/curves", tags=TAGS)
-def key_curves(req: CurvesRequest, owner: str = Depends(auth)):
+def key_curves(req: CurvesRequest, owner: OwnerDep):
     from .jobspec import curves
 
     return curves(req.layer.model_dump(mode="json"), req.samples)
 
 
 @router.post(f"{api}/keyfile", tags=TAGS)
-async def keyfile(request: Request, name: str = "keys", owner: str = Depends(auth)):
+async def keyfile(request: Request, ed: EditorDep, owner: OwnerDep, name: str = "keys"):
     """Checks a key file (JSON body) as the renderer reads it and hands it back as a download."""
-    from .jobspec import validate_keyfile
-
-    body = await request.body()
-    if len(body) > 8 * 1024 * 1024:
-        raise SpecError("keys", "over 8 MiB")
-    try:
-        data = json.loads(body)
-    except ValueError as e:
-        raise SpecError("keys", f"not valid JSON ({e})") from None
-    kf = validate_keyfile(data, "keys")
-    fname = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:64] or "keys"
+    text, fname = ed.keyfile(await request.body(), name)
     return Response(
-        json.dumps(kf, indent=1) + "\n",
+        text,
         media_type="application/json",
-        headers={"Content-Disposition": f'attachment; filename="{fname}.json"'},
+        headers={"Content-Disposition": f'attachment; filename="{fname}"'},
     )
 
 
 @router.post(f"{api}/scenes/{{sid}}/jobspec", tags=TAGS)
-def jobspec(sid: str, req: JobSpecRequest, request: Request, owner: str = Depends(auth)):
+def jobspec(sid: str, req: JobSpecRequest, ed: EditorDep, owner: OwnerDep):
     """The page's state as a job spec for POST /v1/jobs: the scene's files are stored as
     service assets (content-addressed) and referenced by `sha256:HEX`, keys inline."""
-    from ..jobs.submit import check_limits
-    from ..spec import parse_spec
-
-    ed = _editor(request)
-    sc = ed.scene(sid, owner)
-    st = request.app.state.tsuya
-    outputs = {"name": req.name, "png": {"bits": 8}, "exr": {"aovs": []} if req.exr else None}
-    spec = scene_spec(
-        sc, req.state.as_state(), sequence=req.sequence, name=req.name, outputs=outputs
-    )
-    folder = ed.scene_dir(sid)
-    job = parse_spec(spec, folder)  # the spec's own checks, against the scene's files
-    check_limits(st.settings, job)
-    refs: dict[str, str] = {}
-
-    def ref(name: str, field: str) -> str:
-        if name not in refs:
-            with open(folder / name, "rb") as fh:
-                row, _ = st.assets.ingest(owner, fh, name, field)
-            refs[name] = f"sha256:{row['sha256']}"
-        return refs[name]
-
-    spec["mesh"]["path"] = ref(spec["mesh"]["path"], "mesh.path")
-    for i, h in enumerate(spec["highlights"]):
-        h["texture"] = ref(h["texture"], f"highlights[{i}].texture")
-        if h.get("background", {}).get("image"):
-            h["background"]["image"] = ref(
-                h["background"]["image"], f"highlights[{i}].background.image"
-            )
-    return {"spec": spec, "frames": job.spec.frame_count()}
+    return ed.jobspec(ed.scene(sid, owner), req.state.as_state(), req.sequence, req.name, req.exr)
