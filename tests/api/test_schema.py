@@ -5,6 +5,8 @@ lazy `from_fixture` loader does not run under pytest 9.)"""
 
 from __future__ import annotations
 
+import json
+
 import httpx
 import schemathesis
 from hypothesis import HealthCheck, given, settings
@@ -72,3 +74,73 @@ def test_no_server_errors(server):
             sent += float(line.rsplit(" ", 1)[1])
     print(f"schemathesis: {ops} operations, {sent:.0f} requests, by status {by_status}")
     assert sent >= 5 * ops and not any(s.startswith("5") for s in by_status)
+
+
+FILE_EXAMPLES = 100  # per operation that takes files
+
+
+def _file_operations(schema: dict) -> list[tuple[str, list[str]]]:
+    """(path, its file fields) of every POST whose multipart body takes files."""
+    out = []
+    for path, ops in schema["paths"].items():
+        body = (ops.get("post") or {}).get("requestBody") or {}
+        form = body.get("content", {}).get("multipart/form-data", {}).get("schema", {})
+        if "$ref" in form:
+            form = schema["components"]["schemas"][form["$ref"].rsplit("/", 1)[1]]
+        files = [k for k, v in form.get("properties", {}).items() if v.get("format") == "binary"]
+        if files:
+            out.append((path, files))
+    return out
+
+
+def _fuzz_uploads(c: httpx.Client, url: str, fields: list[str], failures: list, codes: dict):
+    from hypothesis import strategies as st
+
+    from tests.support.uploads import JSON, UPLOADS
+
+    specs = st.one_of(
+        JSON.map(json.dumps),
+        st.just(json.dumps({"resolution": [16, 16], "sequence": {"kind": "still"}})),
+    )
+
+    @given(files=st.dictionaries(st.sampled_from(fields), UPLOADS, min_size=1), spec=specs)
+    @settings(
+        max_examples=FILE_EXAMPLES,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        derandomize=True,
+        database=None,
+    )
+    def run(files, spec):
+        data = {"spec": spec} if url == "/v1/jobs" else None
+        names = {k: (n, len(b)) for k, (n, b) in files.items()}
+        try:
+            r = c.post(url, files=files, data=data)
+        except httpx.TransportError as e:  # the server dropped the connection
+            failures.append(f"POST {url} {names}: no answer ({type(e).__name__})")
+            return
+        codes[r.status_code] = codes.get(r.status_code, 0) + 1
+        if r.status_code >= 500 or (
+            r.status_code >= 400 and set(r.json()) != {"detail", "field", "reason"}
+        ):
+            failures.append(f"POST {url} {names}: {r.status_code} {r.text[:300]}")
+
+    run()
+
+
+def test_no_server_errors_from_uploads(server):
+    """The schema's every file-taking operation, sent uploads built by a strategy (key
+    files, glTFs, OBJs, PLYs, zips: deep, referencing outside, clashing, lying, damaged):
+    each answered below 500, errors in the one shape."""
+    schema = httpx.get(server.url + "/openapi.json").json()
+    ops = _file_operations(schema)
+    assert {p for p, _ in ops} >= {"/v1/assets", "/v1/jobs", "/ui/api/scenes"}, ops
+    failures, codes = [], {}
+    with httpx.Client(base_url=server.url, timeout=60) as c:
+        sid = c.post("/ui/api/scenes/demo").json()["id"]
+        for path, fields in ops:
+            _fuzz_uploads(c, path.replace("{sid}", sid), fields, failures, codes)
+    print(f"uploads: {len(ops)} operations, by status {dict(sorted(codes.items()))}")
+    assert not failures, "\n".join(failures[:20])
+    assert sum(codes.values()) >= FILE_EXAMPLES * len(ops)
+    assert sum(n for s, n in codes.items() if s < 300) > 0  # some uploads were taken
