@@ -273,6 +273,10 @@ def test_committed_schemas_match_the_code():
     docs = DOCS
     assert json.loads((docs / "job.schema.json").read_text()) == json_schema()
     assert json.loads((docs / "keys.schema.json").read_text()) == keys_schema()
+    pytest.importorskip("fastapi")
+    from tsuya.server import service_schema
+
+    assert json.loads((docs / "openapi.json").read_text()) == service_schema()
 
 
 def test_an_output_folder_that_is_a_file_is_one_line_and_exit_3(job_dir):
