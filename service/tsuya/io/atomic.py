@@ -14,9 +14,11 @@ would make it 0600.)
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import secrets
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -65,6 +67,20 @@ def replacing(path: str | Path) -> Iterator[Path]:
         _fsync(target.parent)
     except OSError:
         pass
+
+
+def move(src: str | Path, dst: str | Path) -> None:
+    """Move `src` to `dst` atomically: a rename on one file system, else a copy to a
+    temporary file beside `dst`, fsynced and renamed over it, and `src` removed."""
+    try:
+        os.replace(src, dst)
+        return
+    except OSError as e:
+        if e.errno != errno.EXDEV:
+            raise
+    with replacing(dst) as tmp, open(tmp, "wb") as out, open(src, "rb") as inp:
+        shutil.copyfileobj(inp, out, 1 << 20)
+    os.unlink(src)
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:

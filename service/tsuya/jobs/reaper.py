@@ -30,7 +30,7 @@ from ..io.atomic import is_temporary
 from .assets import Assets
 from .retry import backoff
 from .store import Store
-from .submit import delete, finalize
+from .submit import STAGED, delete, finalize
 
 log = logging.getLogger("tsuya.reaper")
 
@@ -153,15 +153,15 @@ def clean_tmp(settings, older_than: float) -> int:
 
 
 def clean_staged(settings, store: Store, older_than: float) -> int:
-    """Remove chunks' staged outputs (jobs/ID/staged/IDX.ATTEMPT) whose attempt is no longer
-    the chunk's (a worker that lost its lease staged them), older than `older_than` s."""
+    """Remove chunks' staged outputs (jobs/ID/out/.chunk.IDX.ATTEMPT) whose attempt is no
+    longer the chunk's (a worker that lost its lease staged them), older than `older_than` s."""
     older = time.time() - older_than
     n = 0
-    for d in (settings.storage / "jobs").glob("*/staged/*"):
-        idx, _, attempt = d.name.partition(".")
+    for d in (settings.storage / "jobs").glob(f"*/out/{STAGED}*"):
+        idx, _, attempt = d.name.removeprefix(STAGED).partition(".")
         if not (idx.isdigit() and attempt.isdigit()) or not _stale(d, older):
             continue
-        c = store.chunk(d.parent.parent.name, int(idx))
+        c = store.chunk(d.parent.parent.name, int(idx))  # jobs/ID/out/.chunk.IDX.ATTEMPT
         if c is None or c["attempt"] != int(attempt):
             shutil.rmtree(d, ignore_errors=True)
             n += 1

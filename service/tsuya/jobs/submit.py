@@ -3,14 +3,15 @@ job's own folder and checked by `spec.parse_spec`), the job written to the table
 deleted, and finalised (the chunk manifests merged) once every chunk is done.
 
     STORAGE/jobs/ID/input/    the spec's assets, linked
-    STORAGE/jobs/ID/staged/   IDX.ATTEMPT/: an attempt's frames and manifest part, copied
-                              from the worker's host before it finishes the chunk
     STORAGE/jobs/ID/out/      frames, manifest.json, the animation
+    STORAGE/jobs/ID/out/.chunk.IDX.ATTEMPT/
+                              an attempt's frames and manifest part, moved there from the
+                              worker's host before it finishes the chunk
     STORAGE/jobs/ID/parts/    one manifest per finished chunk
 
-An attempt's outputs reach out/ and parts/ only once its `Store.finish` has won
-(`promote`: renames within the shared storage), so an attempt that lost its chunk leaves
-nothing there.
+An attempt's outputs take their names in out/ and parts/ only once its `Store.finish` has
+won (`promote`: renames, on out/'s own file system), so an attempt that lost its chunk
+leaves nothing there.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import hashlib
 import io
 import json
 import logging
-import os
 import re
 import shutil
 import uuid
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ..errors import IdempotencyMismatch, SpecError, TsuyaError
 from ..io import manifest as manifest_io
-from ..io.atomic import is_temporary, write_bytes
+from ..io.atomic import is_temporary, move, write_bytes
 from ..io.uploads import CONTROL
 from .assets import Assets
 from .store import Store
@@ -45,14 +45,19 @@ def job_dir(settings, job_id: str) -> Path:
     return settings.storage / "jobs" / job_id
 
 
+STAGED = ".chunk."  # the prefix of a staged attempt's folder in out/ (hidden)
+
+
 def staged_dir(settings, job_id: str, idx: int, attempt: int) -> Path:
-    """Where an attempt of a chunk puts its outputs before it finishes the chunk."""
-    return job_dir(settings, job_id) / "staged" / f"{idx}.{attempt}"
+    """Where an attempt of a chunk puts its outputs before it finishes the chunk: hidden in
+    the output folder, on its file system, so that promoting them is a rename."""
+    return job_dir(settings, job_id) / "out" / f"{STAGED}{idx}.{attempt}"
 
 
 def promote(settings, job_id: str, idx: int, attempt: int) -> None:
     """Move a finished attempt's staged frames into out/ and its manifest part into parts/
-    (renames within one file system). Idempotent: what another process moved is skipped."""
+    (renames; a copy where parts/ is another file system). Idempotent: what another
+    process moved is skipped."""
     stage = staged_dir(settings, job_id, idx, attempt)
     if not stage.is_dir():
         return
@@ -62,7 +67,7 @@ def promote(settings, job_id: str, idx: int, attempt: int) -> None:
             continue
         dst = folder / "parts" / f"{idx}.json" if p.name == PART else folder / "out" / p.name
         try:
-            os.replace(p, dst)
+            move(p, dst)
         except FileNotFoundError:  # moved by another process, or the job was deleted
             pass
     shutil.rmtree(stage, ignore_errors=True)

@@ -28,7 +28,6 @@ import signal
 import socket
 import threading
 import time
-from pathlib import Path
 
 from ..errors import TsuyaError, Unavailable
 from ..io import atomic
@@ -45,19 +44,6 @@ log = logging.getLogger("tsuya.worker")
 
 class _Stop(Exception):
     """The chunk is no longer this worker's (cancelled, or its lease went elsewhere)."""
-
-
-def publish(src: Path, dst: Path) -> None:
-    """Move a finished file into the shared storage, atomically: a rename on the same file
-    system, else a copy to a temporary file beside `dst`, fsync, and a rename."""
-    try:
-        os.replace(src, dst)
-        return
-    except OSError as e:
-        if e.errno != errno.EXDEV:
-            raise
-    with atomic.replacing(dst) as tmp, open(tmp, "wb") as out, open(src, "rb") as inp:
-        shutil.copyfileobj(inp, out, 1 << 20)
 
 
 def describe(e: BaseException, settings) -> str:
@@ -117,6 +103,7 @@ class Worker:
         frames = json.loads(chunk["frames"])
         folder = job_dir(s, job_id)
         work = work_folder(s, job_id, idx, attempt, self.name)
+        stage, finished = staged_dir(s, job_id, idx, attempt), False
         with self._lock:
             self.current = (job_id, idx, attempt)
         self.jobs_seen.add(job_id)
@@ -152,16 +139,15 @@ class Worker:
             )
             if not (folder / "out").is_dir():
                 raise _Stop()  # the job was deleted
-            stage = staged_dir(s, job_id, idx, attempt)
             stage.mkdir(parents=True, exist_ok=True)
             for rec in manifest["frames"]:
                 for fname in rec["files"].values():
-                    publish(work / fname, stage / fname)
+                    atomic.move(work / fname, stage / fname)
             write_bytes(stage / PART, json.dumps(manifest).encode())
             done, last = st.finish(job_id, idx, attempt, self.name, time.perf_counter() - t0)
             if not done:  # the chunk went to another attempt meanwhile: leave no trace
-                shutil.rmtree(stage, ignore_errors=True)
                 return
+            finished = True  # what is staged is the chunk's now (the finaliser promotes it)
             promote(s, job_id, idx, attempt)
             if last:
                 finalize(s, st, job_id)
@@ -195,6 +181,8 @@ class Worker:
             with self._lock:
                 self.current = None
             shutil.rmtree(work, ignore_errors=True)
+            if not finished:
+                shutil.rmtree(stage, ignore_errors=True)
 
     # -------------------------------------------------------------- the process
     def run(self) -> int:
