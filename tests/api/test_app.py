@@ -57,3 +57,16 @@ def test_an_unexpected_error_is_500_in_the_one_shape_and_closes(tmp_path, caplog
     assert "secret" not in msgs[1]["body"].decode() and "KeyError" not in body["reason"]
     assert headers[b"x-request-id"].decode() in body["reason"]  # what the operator greps for
     assert any("secret" in r.exc_text for r in caplog.records if r.exc_text)  # logged in full
+
+
+def test_fair_shares_default_below_the_bound_and_fail_fast(tmp_path):
+    import pydantic
+    import pytest
+
+    s = Settings(storage=tmp_path, max_connections=20)
+    assert (s.connections_per_token, s.streams_per_token) == (5, 2)
+    assert Settings(storage=tmp_path).connections_per_token == 250
+    with pytest.raises(pydantic.ValidationError, match="max_connections_per_token"):
+        Settings(storage=tmp_path, max_connections=20, max_connections_per_token=30)
+    with pytest.raises(pydantic.ValidationError, match="max_streams_per_token"):
+        Settings(storage=tmp_path, max_connections_per_token=4, max_streams_per_token=5)

@@ -16,14 +16,15 @@ import numpy as np
 from tests.support.service import Server, make_spec, upload_all
 
 
-def pct(xs) -> dict:
+def pct(xs, high: int = 99) -> dict:
+    """n, the median and the `high` percentile (ms) of seconds `xs`."""
     a = np.asarray(xs, dtype=float) * 1000.0
     if a.size == 0:
         return {"n": 0}
     return {
         "n": int(a.size),
         "p50_ms": round(float(np.percentile(a, 50)), 1),
-        "p99_ms": round(float(np.percentile(a, 99)), 1),
+        f"p{high}_ms": round(float(np.percentile(a, high)), 1),
     }
 
 
@@ -178,24 +179,14 @@ def coalesced_previews(tmp: Path, assets, previews=200, distinct=40, clients=10)
             "clients": clients,
             "renders": sum(k == "miss" for _, k in ok),
             "errors": len(res) - len(ok),
-            "all": pct95([t for t, _ in ok]),
+            "all": pct([t for t, _ in ok], 95),
             "by_cache": {
-                kind: pct95([t for t, k in ok if k == kind]) for kind in sorted({k for _, k in ok})
+                kind: pct([t for t, k in ok if k == kind], 95)
+                for kind in sorted({k for _, k in ok})
             },
         }
     finally:
         s.stop()
-
-
-def pct95(xs) -> dict:
-    a = np.asarray(xs, dtype=float) * 1000.0
-    if a.size == 0:
-        return {"n": 0}
-    return {
-        "n": int(a.size),
-        "p50_ms": round(float(np.percentile(a, 50)), 1),
-        "p95_ms": round(float(np.percentile(a, 95)), 1),
-    }
 
 
 def memory(tmp: Path, assets, jobs=1000) -> dict:

@@ -62,10 +62,6 @@ class References:
         if self.root is not None:
             self._base = posixpath.normpath(self.folder.resolve().relative_to(self.root).as_posix())
 
-    @property
-    def confined(self) -> bool:
-        return self.root is not None
-
     def _name(self, by: str | None) -> str:
         if by is not None:
             return by
