@@ -21,8 +21,9 @@ import time
 from pathlib import Path
 
 from tests.support import faults, load
+from tests.support.netns import Hosts
 from tests.support.paths import DOCS, JOBS
-from tests.support.service import PostgresServer
+from tests.support.service import PostgresServer, RedisServer
 
 BEGIN, END = "<!-- figures -->", "<!-- /figures -->"
 
@@ -39,27 +40,36 @@ def _assets(d: Path) -> dict[str, Path]:
 def measure(quick: bool) -> dict:
     root = Path(tempfile.mkdtemp(prefix="tsuya-report-"))
     assets = _assets(root / "assets")
-    out: dict = {"faults": []}
+    out: dict = {"faults": [], "load_average": [round(os.getloadavg()[0], 1)]}
     pg = PostgresServer()
     pg.start()
+    redis = RedisServer(root / "redis").start()
+    scenarios = [
+        lambda t: faults.api_killed_mid_job(t, assets),
+        lambda t: faults.api_killed_mid_enqueue(t, assets),
+        lambda t: faults.worker_killed(t, assets),
+        lambda t: faults.redis_killed(t, assets),
+        lambda t: faults.postgres_killed(t, assets, pg),
+        lambda t: faults.disk_full(t, assets),
+        lambda t: faults.skewed_clocks(t, assets, _database(pg, "skew"), redis.url),
+    ]
+    why = Hosts.allowed()
+    if why is None:
+        scenarios.append(_on_hosts(assets))
+    else:
+        print(f"the host scenario is left out: {why}")
     try:
-        for i, fn in enumerate(
-            [
-                lambda t: faults.api_killed_mid_job(t, assets),
-                lambda t: faults.api_killed_mid_enqueue(t, assets),
-                lambda t: faults.worker_killed(t, assets),
-                lambda t: faults.redis_killed(t, assets),
-                lambda t: faults.postgres_killed(t, assets, pg),
-                lambda t: faults.disk_full(t, assets),
-            ]
-        ):
+        for i, fn in enumerate(scenarios):
             t = root / f"f{i}"
             t.mkdir()
             out["faults"].append(fn(t))
             print(json.dumps(out["faults"][-1]))
     finally:
+        redis.stop()
         pg.stop()
         pg.remove()
+    out["previews"] = load.coalesced_previews(root / "previews", assets)
+    print(json.dumps(out["previews"]))
     out["load"] = load.submissions_and_previews(
         root / "load", assets, jobs=20 if quick else 50, previews=40 if quick else 200
     )
@@ -71,14 +81,52 @@ def measure(quick: bool) -> dict:
     )
     print(json.dumps(out["fanout"]))
     shutil.rmtree(root, ignore_errors=True)
+    out["load_average"].append(round(os.getloadavg()[0], 1))
     return out
 
 
+def _database(pg: PostgresServer, name: str) -> str:
+    """A fresh database of its own on `pg`."""
+    import psycopg
+
+    with psycopg.connect(pg.url, autocommit=True) as c:
+        c.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+        c.execute(f"CREATE DATABASE {name}")
+    return pg.url.rsplit("/", 1)[0] + "/" + name
+
+
+def _on_hosts(assets):
+    def run(t):
+        h = Hosts(2).up()
+        try:
+            return faults.host_killed(t, assets, h)
+        finally:
+            h.down()
+
+    return run
+
+
+def _extra(f: dict) -> str:
+    """What a fault row says beyond its counts."""
+    if "sent_before_kill" in f:
+        return f" ({f['sent_before_kill']} of {f['frames']} messages sent)"
+    if "steals" in f:
+        return (
+            f" ({f['steals']} chunks stolen; the dead one's chunk requeued after "
+            f"{f['requeued_after_s']} s, lease {f['lease_s']:g} s)"
+        )
+    if "hosts_rendered" in f:
+        return f" ({f['hosts_rendered']} hosts rendered; {f['retries']} chunk(s) run again)"
+    return ""
+
+
 def tables(m: dict) -> str:
+    load = m.get("load_average")
+    busy = f", load average {load[0]} at the start and {load[1]} at the end" if load else ""
     lines = [
         f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores "
-        "(a shared machine: other work ran beside it; rerun alone for figures to quote), Mesa "
-        "llvmpipe, loopback only.",
+        f"(a shared machine: other work ran beside it{busy}; rerun alone for figures to "
+        "quote), Mesa llvmpipe, loopback only.",
         "",
         "**Faults** (each is a test in `tests/api/test_faults.py`):",
         "",
@@ -92,11 +140,7 @@ def tables(m: dict) -> str:
                 f'| {f["tmp_files"]} | job `{f["state"]}`: "{f["error"]}" | fails in {f["fail_s"]} s |'
             )
         else:
-            extra = (
-                f" ({f['sent_before_kill']} of {f['frames']} messages sent)"
-                if "sent_before_kill" in f
-                else ""
-            )
+            extra = _extra(f)
             lines.append(
                 f"| {f['fault']}{extra} | {f['jobs']} | {f['frames']} | {f['lost']} | {f['duplicated']} "
                 f"| {f['corrupt']} | {f['tmp_files']} | {f['done']}/{f['jobs']} done | {f['recover_s']} s |"
@@ -117,6 +161,21 @@ def tables(m: dict) -> str:
         f"| POST /v1/preview, cache hit | {ld['preview_hit']['n']} | {ld['preview_hit'].get('p50_ms')} ms "
         f"| {ld['preview_hit'].get('p99_ms')} ms |",
     ]
+    pv = m["previews"]
+    lines += [
+        "",
+        f"**Previews** ({pv['previews']} previews of 64², {pv['distinct']} distinct specs, from "
+        f"{pv['clients']} clients, each going through its specs in the same order, so identical "
+        f"previews arrive together; `serve --workers 0`): {pv['renders']} renders "
+        f"(at most {pv['distinct']}: identical previews in flight share one), "
+        f"{pv['errors']} errors.",
+        "",
+        "| previews | n | p50 | p95 |",
+        "|---|---|---|---|",
+        f"| all | {pv['all']['n']} | {pv['all'].get('p50_ms')} ms | {pv['all'].get('p95_ms')} ms |",
+    ]
+    for kind, row in pv["by_cache"].items():
+        lines.append(f"| {kind} | {row['n']} | {row.get('p50_ms')} ms | {row.get('p95_ms')} ms |")
     mem = m["memory"]
     lines += [
         "",
