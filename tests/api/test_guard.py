@@ -626,3 +626,18 @@ def test_get_bodies_are_bounded(server):
 def test_names_have_a_length_cap(a, ha):
     r = a.post("/v1/jobs", json={"spec": make_spec(ha, frames=1, name="n" * 10_000)})
     assert r.status_code == 422 and r.json()["field"] == "name", r.text[:300]
+
+
+def test_an_answer_before_the_body_closes_instead_of_draining(server):
+    """A job refused before its body is read (no token: 401) says Connection: close, so
+    the server does not go on reading what the client sends (32 MB offered, chunked)."""
+    first = b'--XX\r\nContent-Disposition: form-data; name="file"; filename="a.png"\r\n\r\n'
+    chunks = [f"{len(first):x}\r\n".encode() + first + b"\r\n"]
+    chunks += [f"{16384:x}\r\n".encode() + b"\0" * 16384 + b"\r\n"] * 2000
+    head = (
+        b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n"
+        b"Content-Type: multipart/form-data; boundary=XX\r\n\r\n"
+    )
+    r = raw(server, head, chunks)
+    assert _status(r) == 401 and b"connection: close" in r.lower(), r[:400]
+    assert set(_json(r)) == SHAPE

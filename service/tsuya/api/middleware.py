@@ -16,7 +16,9 @@ and then re-raise, and uvicorn would drop the keep-alive connection without a wo
 - the whole body must arrive within `body_timeout` seconds (else 408): a client sending a
   byte a second is dropped;
 - a JSON body is read whole (it is small), checked (`bodies.parse_json`: valid, not too
-  deep, no control characters; else 422) and handed on.
+  deep, no control characters; else 422) and handed on;
+- a route that answers before it has read the whole body (a 401 on an upload) answers with
+  `Connection: close`, so the rest is not read (uvicorn would drain it, unbounded).
 The error responses close the connection.
 """
 
@@ -146,7 +148,7 @@ class BodyGuard:
         if n is not None and n > limit:
             raise _Abort(TooLarge("body", f"{n} bytes is over the limit of {limit} bytes"))
         deadline = asyncio.get_running_loop().time() + s.body_timeout
-        got = [0]
+        got, whole = [0], [False]
         failed: list[TsuyaError] = []
 
         async def receive_limited():
@@ -163,6 +165,7 @@ class BodyGuard:
                 raise _Abort(failed[-1]) from None
             if msg["type"] == "http.request":
                 got[0] += len(msg.get("body", b""))
+                whole[0] = not msg.get("more_body")
                 if got[0] > limit:
                     failed.append(TooLarge("body", f"over the limit of {limit} bytes"))
                     raise _Abort(failed[-1])
@@ -199,6 +202,8 @@ class BodyGuard:
                 return
             if msg["type"] == "http.response.start":
                 started[0] = True
+                if not whole[0]:  # answered before the body was read: close, do not drain it
+                    msg = {**msg, "headers": [*msg.get("headers", []), (b"connection", b"close")]}
             await send(msg)
 
         try:
