@@ -14,18 +14,29 @@ would make it 0600.)
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import secrets
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+_TEMP = re.compile(r"^\..+\.[0-9]+\.[0-9a-f]{8}\.tmp(\.[^.]*)?$")
+
 
 def temp_path(target: Path) -> Path:
-    """A fresh hidden name beside `target`, with the same extension."""
+    """A fresh hidden name beside `target`, with the same extension. Every temporary file
+    and folder the service writes is named so (the sweeper finds them by `is_temporary`)."""
     return target.with_name(
         f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{target.suffix}"
     )
+
+
+def is_temporary(name: str) -> bool:
+    """Whether `name` is one `temp_path` makes (a write a kill may have interrupted)."""
+    return bool(_TEMP.match(name))
 
 
 def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
@@ -56,6 +67,20 @@ def replacing(path: str | Path) -> Iterator[Path]:
         _fsync(target.parent)
     except OSError:
         pass
+
+
+def move(src: str | Path, dst: str | Path) -> None:
+    """Move `src` to `dst` atomically: a rename on one file system, else a copy to a
+    temporary file beside `dst`, fsynced and renamed over it, and `src` removed."""
+    try:
+        os.replace(src, dst)
+        return
+    except OSError as e:
+        if e.errno != errno.EXDEV:
+            raise
+    with replacing(dst) as tmp, open(tmp, "wb") as out, open(src, "rb") as inp:
+        shutil.copyfileobj(inp, out, 1 << 20)
+    os.unlink(src)
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:

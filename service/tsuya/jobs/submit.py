@@ -4,7 +4,14 @@ deleted, and finalised (the chunk manifests merged) once every chunk is done.
 
     STORAGE/jobs/ID/input/    the spec's assets, linked
     STORAGE/jobs/ID/out/      frames, manifest.json, the animation
+    STORAGE/jobs/ID/out/.chunk.IDX.ATTEMPT/
+                              an attempt's frames and manifest part, moved there from the
+                              worker's host before it finishes the chunk
     STORAGE/jobs/ID/parts/    one manifest per finished chunk
+
+An attempt's outputs take their names in out/ and parts/ only once its `Store.finish` has
+won (`promote`: renames, on out/'s own file system), so an attempt that lost its chunk
+leaves nothing there.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ from pathlib import Path
 
 from ..errors import IdempotencyMismatch, SpecError, TsuyaError
 from ..io import manifest as manifest_io
-from ..io.atomic import write_bytes
+from ..io.atomic import is_temporary, move, write_bytes
 from ..io.uploads import CONTROL
 from .assets import Assets
 from .store import Store
@@ -31,8 +38,39 @@ SHA_RE = re.compile(r"^(?:sha256:)?([0-9a-f]{64})$")
 ANIMATIONS = ("webp", "apng")
 
 
+PART = "part.json"  # an attempt's manifest part, in its staged folder
+
+
 def job_dir(settings, job_id: str) -> Path:
     return settings.storage / "jobs" / job_id
+
+
+STAGED = ".chunk."  # the prefix of a staged attempt's folder in out/ (hidden)
+
+
+def staged_dir(settings, job_id: str, idx: int, attempt: int) -> Path:
+    """Where an attempt of a chunk puts its outputs before it finishes the chunk: hidden in
+    the output folder, on its file system, so that promoting them is a rename."""
+    return job_dir(settings, job_id) / "out" / f"{STAGED}{idx}.{attempt}"
+
+
+def promote(settings, job_id: str, idx: int, attempt: int) -> None:
+    """Move a finished attempt's staged frames into out/ and its manifest part into parts/
+    (renames; a copy where parts/ is another file system). Idempotent: what another
+    process moved is skipped."""
+    stage = staged_dir(settings, job_id, idx, attempt)
+    if not stage.is_dir():
+        return
+    folder = job_dir(settings, job_id)
+    for p in sorted(stage.iterdir()):
+        if is_temporary(p.name):
+            continue
+        dst = folder / "parts" / f"{idx}.json" if p.name == PART else folder / "out" / p.name
+        try:
+            move(p, dst)
+        except FileNotFoundError:  # moved by another process, or the job was deleted
+            pass
+    shutil.rmtree(stage, ignore_errors=True)
 
 
 def path_fields(data: dict):
@@ -228,6 +266,8 @@ def finalize(settings, store: Store, job_id: str) -> bool:
 def _merge(settings, store: Store, row: dict) -> None:
     job_id = row["id"]
     chunks = store.chunks(job_id)
+    for c in chunks:  # a worker that died between its finish and its promote
+        promote(settings, job_id, c["idx"], c["attempt"])
     folder = job_dir(settings, job_id)
     out = folder / "out"
     parts = [json.loads((folder / "parts" / f"{c['idx']}.json").read_text()) for c in chunks]
