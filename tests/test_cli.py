@@ -431,3 +431,28 @@ def test_missing_package_reached_late_is_one_line_too(job_dir):
     r = without({"OpenImageIO"}, "compare", job_dir / "dot.png", job_dir / "dot.png")
     assert r.returncode == 4 and r.stderr.startswith("tsuya: error: compare needs OpenImageIO")
     assert "Traceback" not in r.stderr
+
+
+def test_a_folder_it_may_not_write_names_the_uid_and_the_way_out(job_dir, monkeypatch, capsys):
+    """A folder tsuya may not write (in the image: a host folder mounted in, owned by
+    another uid than the image's 10001) is one line that names the folder, the uid that
+    tried, and `--user`; for serve and worker the storage folder is checked up front."""
+    import errno
+    import os
+
+    from tsuya.cli import _io_message, main
+
+    line = _io_message(PermissionError(errno.EACCES, "Permission denied", "/shots/tt"))
+    assert line.startswith("io: Permission denied: /shots/tt is not writable by uid ")
+    assert f"uid {os.getuid()} (gid {os.getgid()})" in line and '--user "$(id -u)' in line
+    assert _io_message(OSError(errno.ENOSPC, "No space left on device", "/x")) == (
+        "io: No space left on device (/x)"
+    )
+    store = job_dir / "store"
+    real_access = os.access
+    monkeypatch.setattr(
+        os, "access", lambda p, mode: False if Path(p) == store else real_access(p, mode)
+    )
+    assert main(["worker", "--storage", str(store)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"tsuya: error: storage: {store} is not writable by {line.split(' by ')[1]}"]

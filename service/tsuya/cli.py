@@ -8,6 +8,7 @@ line, `tsuya: error: FIELD: REASON`, never a traceback (`--log-level debug` logs
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
 import importlib.util
 import json
@@ -344,6 +345,16 @@ def _service_settings(a):
 
     keys = ("storage", "host", "port", "workers", "redis_url", "database_url", "work_dir")
     s = load_settings(a.config, **{k: getattr(a, k, None) for k in keys})
+    storage = Path(s.storage)
+    try:
+        storage.mkdir(parents=True, exist_ok=True)
+        writable = os.access(storage, os.W_OK | os.X_OK)
+    except PermissionError:
+        writable = False
+    if not writable:
+        from .errors import SpecError
+
+        raise SpecError("storage", _whose(storage))
     for k, v in s.env().items():  # so a recycled worker (re-exec) and spawned workers get the same
         os.environ[k] = v
     return s
@@ -408,6 +419,24 @@ def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
         default=d("text"),
         help="log lines on stderr as text (default) or JSON objects",
     )
+
+
+def _whose(folder) -> str:
+    """The hint for a folder this process may not write (in a container: a host folder
+    mounted in, owned by another uid): which uid tried, and how to give it the folder."""
+    uid = f"uid {os.getuid()} (gid {os.getgid()})" if hasattr(os, "getuid") else "this user"
+    return (
+        f"{folder} is not writable by {uid}, the user tsuya runs as: make it writable for "
+        'that uid, or run the container as the folder\'s owner (docker run --user "$(id -u):$(id -g)")'
+    )
+
+
+def _io_message(e: OSError) -> str:
+    """One line for an OSError; a permission error says whose write was refused."""
+    if e.errno in (errno.EACCES, errno.EPERM) and getattr(e, "filename", None):
+        return f"io: {e.strerror}: {_whose(e.filename)}"
+    where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+    return f"io: {e.strerror or e}{where}"
 
 
 def _missing(e: ModuleNotFoundError, cmd: str) -> MissingDependency:
@@ -679,8 +708,7 @@ def main(argv: list[str] | None = None) -> int:
         lines = str(e).splitlines()
         return fail(f"settings: {lines[0]} {' '.join(lines[1:3])}", 2)
     except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
-        where = f" ({e.filename})" if getattr(e, "filename", None) else ""
-        return fail(f"io: {e.strerror or e}{where}", 3)
+        return fail(_io_message(e), 3)
     except KeyboardInterrupt:
         print("tsuya: interrupted", file=sys.stderr)
         return 130
