@@ -15,7 +15,7 @@ import trimesh
 from PIL import Image
 
 import tsuya
-from tsuya.errors import SpecError
+from tsuya.errors import ImageError, SpecError
 from tsuya.io.images import read_pixels_raw, write_png
 
 
@@ -108,6 +108,18 @@ def test_compare_with_idiff_thresholds(tmp_path):
     assert r.code == 0 and r.to_json()["verdict"] == "PASS"
     r = tsuya.compare(tmp_path / "a.png", tmp_path / "b.png", fail=0.05, failpercent=1.0)
     assert r.verdict == "WARNING"
-    assert tsuya.compare(tmp_path / "a.png", tmp_path / "nope.png").code == 4
+    # a missing or unreadable file raises, naming the argument (the CLI exits 4)
+    with pytest.raises(ImageError) as e:
+        tsuya.compare(tmp_path / "a.png", tmp_path / "nope.png")
+    assert (e.value.field, e.value.reason) == (
+        "b",
+        f"cannot read {tmp_path / 'nope.png'}: file not found",
+    )
+    (tmp_path / "bad.exr").write_bytes(b"not an image")
+    with pytest.raises(ImageError) as e:
+        tsuya.compare(tmp_path / "bad.exr", tmp_path / "a.png")
+    assert e.value.field == "a" and e.value.reason.startswith(
+        f"cannot read {tmp_path / 'bad.exr'}: "
+    )
     with pytest.raises(TypeError, match="unknown threshold failure"):
         tsuya.compare(tmp_path / "a.png", tmp_path / "b.png", failure=1)

@@ -109,8 +109,10 @@ def compare(a, b, *, aovs=None, pad: bool = False, flip: bool = False, **thresho
     """Compare two image files (EXR or PNG) as `tsuya compare` does, with idiff's
     thresholds as keywords (`fail`, `failrelative`, `failpercent`, `hardfail`,
     `allowfailures`, `warn`, `warnrelative`, `warnpercent`, `hardwarn`; idiff's defaults).
-    Returns a `tsuya.farm.compare.Result`: `code` (idiff's exit code), `verdict`, `stats`,
-    `per_aov`, `per_channel`, `flip`, `to_json()`."""
+    Returns a `tsuya.farm.compare.Result`: `code` (idiff's exit code: 0 pass, 1 warning,
+    2 failure, 3 size or channel mismatch), `verdict`, `stats`, `per_aov`, `per_channel`,
+    `flip`, `to_json()`. A missing or unreadable file raises `tsuya.errors.ImageError`
+    (`field` "a" or "b", `reason`), where `tsuya compare` exits 4."""
     from dataclasses import fields
 
     from .farm import compare as cmp
@@ -122,4 +124,4 @@ def compare(a, b, *, aovs=None, pad: bool = False, flip: bool = False, **thresho
             f"unknown threshold {', '.join(bad)}; idiff's are {', '.join(sorted(known))}"
         )
     th = cmp.Thresholds(**thresholds)
-    return cmp.compare_paths(str(a), str(b), th, pad=pad, aovs=aovs, flip=flip)
+    return cmp.compare_files(a, b, th, pad=pad, aovs=aovs, flip=flip)

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from ..constants import COMPARE_FAIL, COMPARE_WARN, HALF_MAX
+from ..errors import ImageError
 
 PASS, WARN, FAIL, MISMATCH, FILE_ERROR = 0, 1, 2, 3, 4
 VERDICTS = {
@@ -67,8 +68,11 @@ VERDICTS = {
 IMAGE_EXTS = (".exr", ".png")
 
 
-class CompareFileError(Exception):
-    """An input image cannot be found or read (exit 4)."""
+class CompareFileError(ImageError):
+    """An input image cannot be found or read (`tsuya compare`: exit 4). `field` names
+    the input (`a`, `b`, or `image`), `reason` says why."""
+
+    exit_code = 4  # idiff's file error
 
 
 @dataclass(frozen=True)
@@ -213,17 +217,18 @@ def _oiio_message(obj) -> str:
     return " ".join((obj.geterror() or oiio.geterror() or "unreadable").split())
 
 
-def read(path: str | Path) -> Image:
-    """Read an image the way idiff 2.4 does (see the module docstring)."""
+def read(path: str | Path, field: str = "image") -> Image:
+    """Read an image the way idiff 2.4 does (see the module docstring); a missing or
+    unreadable file raises CompareFileError naming `field`."""
     import OpenImageIO as oiio
 
     path = Path(path)
     if not path.is_file():
-        raise CompareFileError(f"cannot read {path}: file not found")
+        raise CompareFileError(field, f"cannot read {path}: file not found")
     buf = oiio.ImageBuf(str(path))
     spec = buf.spec()
     if buf.has_error:
-        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+        raise CompareFileError(field, f"cannot read {path}: {_oiio_message(buf)}")
     fmt_name = buf.file_format_name
     names = list(spec.channelnames)
     alpha = int(spec.alpha_channel)
@@ -236,14 +241,14 @@ def read(path: str | Path) -> Image:
         raw = oiio.ImageBuf(str(path), 0, 0, cfg)
         px = raw.get_pixels("float") if raw.read(0, 0, True, "float") else None
         if px is None:
-            raise CompareFileError(f"cannot read {path}: {_oiio_message(raw)}")
+            raise CompareFileError(field, f"cannot read {path}: {_oiio_message(raw)}")
         codes = np.round(np.asarray(px, np.float64) * top)
         a = codes[:, :, alpha : alpha + 1]
         assoc = np.floor(codes * a / top)
         assoc[:, :, alpha] = codes[:, :, alpha]
         return Image(path, (assoc / top).astype(np.float32), names, fmt_name)
     if not buf.read(0, 0, True, "float"):
-        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+        raise CompareFileError(field, f"cannot read {path}: {_oiio_message(buf)}")
     return Image(path, None, names, fmt_name, buf=buf)
 
 
@@ -568,7 +573,7 @@ def pairs(a: str, b: str) -> Pairs:
     pa, pb = Path(a), Path(b)
     if pa.is_dir():
         if not pb.is_dir():
-            raise CompareFileError(f"{a} is a folder but {b} is not")
+            raise CompareFileError("b", f"{a} is a folder but {b} is not")
         na, nb = _images_in(pa), _images_in(pb)
         skipped = []
         if any(_FRAME_FILE.match(n) for n in na + nb):
@@ -607,14 +612,14 @@ def _file_pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
                 if m and int(m.group("frame")) not in out:
                     out[int(m.group("frame"))] = (None, p)
         if not out:
-            raise CompareFileError(f"no files match {a}")
+            raise CompareFileError("a", f"no files match {a}")
         return [out[n] for n in sorted(out)]
     if any(c in a for c in "*?["):
         la = sorted(glob.glob(a))
         if not la:
-            raise CompareFileError(f"no files match {a}")
+            raise CompareFileError("a", f"no files match {a}")
         if not pb.is_dir():
-            raise CompareFileError(f"with a glob {a}, {b} must be a folder")
+            raise CompareFileError("b", f"with a glob {a}, {b} must be a folder")
         return [
             (p, str(pb / os.path.basename(p)) if (pb / os.path.basename(p)).is_file() else None)
             for p in la
@@ -624,12 +629,15 @@ def _file_pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
     return [(a, str(pb))]
 
 
-def _read_pair(a: str, b: str) -> tuple[Image, Image]:
-    return read(a), read(b)
+def compare_files(a: str | Path, b: str | Path, th: Thresholds = Thresholds(), **kw) -> Result:
+    """Compare two image files (`compare_images`'s keywords); a missing or unreadable one
+    raises CompareFileError (an ImageError whose field is `a` or `b`)."""
+    return compare_images(read(a, "a"), read(b, "b"), th, **kw)
 
 
 def compare_paths(a: str | None, b: str | None, th: Thresholds = Thresholds(), **kw) -> Result:
-    """Compare two image files; a missing or unreadable one is a FILE ERROR result."""
+    """Compare two image files; a missing or unreadable one is a FILE ERROR result (what a
+    sequence reports per frame)."""
     return _compare_files(a, b, th, **kw)[0]
 
 
@@ -637,9 +645,9 @@ def _compare_files(a, b, th, **kw) -> tuple[Result, Image | None, Image | None]:
     if a is None or b is None:
         return Result(a or "-", b or "-", FILE_ERROR, f"no counterpart of {a or b}"), None, None
     try:
-        ia, ib = _read_pair(a, b)
+        ia, ib = read(a, "a"), read(b, "b")
     except CompareFileError as e:
-        return Result(a, b, FILE_ERROR, str(e)), None, None
+        return Result(a, b, FILE_ERROR, e.reason), None, None
     return compare_images(ia, ib, th, **kw), ia, ib
 
 
@@ -705,7 +713,7 @@ def run(
     try:
         todo = pairs(a, b)
     except CompareFileError as e:
-        out(f"FILE ERROR: {e}")
+        out(f"FILE ERROR: {e.reason}")
         return FILE_ERROR
     if todo.skipped:
         out(
