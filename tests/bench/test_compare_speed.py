@@ -1,5 +1,6 @@
-"""The bench's compare row: tsuya compare and idiff timed in one run on a frame-like
-19-channel EXR pair, with the same exit code; the report section quotes the target."""
+"""The bench's compare row: tsuya compare (with and without --flip) and idiff timed in
+one run on a frame-like 19-channel EXR pair, with the same exit code; the report section
+quotes the targets."""
 
 from __future__ import annotations
 
@@ -21,3 +22,5 @@ def test_compare_row_quick(tmp_path):
     assert px.shape == (256, 256, 19) and len(info["channels"]) == 19
     md = "\n".join(compare_speed.markdown([row]))
     assert "## Image compare" in md and "target 1.2×" in md
+    # --flip timed in the same rounds, with the same exit code
+    assert row["flip_ms"] > 0 and row["ratio_flip"] > 0 and "--flip" in md and "target 3.0×" in md

@@ -330,6 +330,61 @@ def test_diff_image_and_flip(tmp_path):
     assert r.flip is not None and 0.0 < r.flip < 1.0 and math.isfinite(r.flip)
 
 
+def _subject(h=150, w=190, seed=5):
+    """A render-like RGBA frame: a smooth lit disc on an empty (black, alpha 0) background."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:h, 0:w] + 0.5
+    inside = (x - 0.45 * w) ** 2 + (y - 0.5 * h) ** 2 < (0.35 * h) ** 2
+    img = np.zeros((h, w, 4), np.float32)
+    img[inside, :3] = 0.2 + 0.6 * rng.random(3) * (x[inside, None] / w)
+    img[inside, 3] = 1.0
+    return img
+
+
+def test_flip_on_the_region_that_differs_equals_flip_on_the_frame(tmp_path, monkeypatch):
+    """FLIP runs on the bounding box of the pixels that differ, widened by FLIP_MARGIN:
+    its mean equals FLIP's over the whole frame (the margin taken as large as the frame),
+    in LDR (PNG) and HDR (EXR)."""
+    a = _subject()
+    b = a.copy()
+    b[60:70, 70:84, :3] += np.float32(0.5)  # a highlight moved in
+    for ext in ("png", "exr"):
+        pa, pb = tmp_path / f"a.{ext}", tmp_path / f"b.{ext}"
+        for path, img in ((pa, a), (pb, b)):
+            if ext == "png":
+                write_png(path, np.round(np.clip(img, 0, 1) * 255).astype(np.uint8))
+            else:
+                write_exr(path, img, list("RGBA"), ["half"] * 4)
+        ia, ib = cmp.read(pa), cmp.read(pb)
+        cropped = cmp.flip_error(ia, ib)
+        monkeypatch.setattr(cmp, "FLIP_MARGIN", 10**6)
+        whole = cmp.flip_error(ia, ib)
+        monkeypatch.undo()
+        assert whole > 1e-4, ext
+        assert cropped == pytest.approx(whole, rel=1e-5, abs=1e-9), ext
+        assert cmp.flip_error(ia, ia) == 0.0
+
+
+def test_hdr_flip_exposures_follow_flips_rule_over_the_covered_pixels():
+    """The exposure range is FLIP's own rule (what flip_evaluator picks for a frame with
+    no background), over the pixels the reference covers: an empty background does not
+    ask for twenty exposures."""
+    import flip_evaluator as flip
+
+    rng = np.random.default_rng(2)
+    full = (0.05 + 2.0 * rng.random((40, 50, 3))).astype(np.float32)
+    _, _, picked = flip.evaluate(full, full * 1.1, "HDR", inputsRGB=False, applyMagma=False)
+    ours = cmp._exposures(full, np.ones(full.shape[:2], bool))
+    assert ours["numExposures"] == picked["numExposures"]
+    assert ours["startExposure"] == pytest.approx(picked["startExposure"], abs=1e-4)
+    assert ours["stopExposure"] == pytest.approx(picked["stopExposure"], abs=1e-4)
+    frame = _subject()
+    rgb, covered = frame[..., :3], frame[..., 3] > 0
+    _, _, auto = flip.evaluate(rgb, rgb * 1.1, "HDR", inputsRGB=False, applyMagma=False)
+    assert auto["numExposures"] > 10  # the background's median luminance is 0
+    assert cmp._exposures(rgb, covered)["numExposures"] <= 3
+
+
 def test_oiio_statistics_equal_the_numpy_reference():
     """The ImageBufAlgo.compare statistics (overall, per AOV over ROIs, per channel) equal
     a direct numpy evaluation of idiff's rules, also for AOVs whose channels are not

@@ -4,13 +4,15 @@ The pair is what `tsuya render` writes with every AOV: 1024² (256² with --quic
 19 channels (beauty, diffuse and highlight RGBA in half; N, Nb XYZ and Z in float), a
 lit disc on black, the second image with a moved highlight. Each round runs `idiff -q A
 B`, `tsuya compare A B -q` (both as the processes a CI runs, start-up included) and
-OpenImageIO's read + one `ImageBufAlgo.compare` in this process (the floor), one after
-another; the row holds the medians and the median of the per-round ratios. Target:
-tsuya at most 1.2x idiff.
+OpenImageIO's read + one `ImageBufAlgo.compare` in this process (the floor), and
+`tsuya compare A B -q --flip` (where flip-evaluator is installed), one after another; the
+row holds the medians and the median of the per-round ratios. Targets: tsuya at most 1.2x
+idiff, and with --flip at most 3x without.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import statistics
 import subprocess
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 TARGET = 1.2
+FLIP_TARGET = 3.0
 CHANNELS = (
     [*"RGBA"]
     + [f"diffuse.{c}" for c in "RGBA"]
@@ -102,7 +105,8 @@ def rows(work: Path, quick: bool = False, log=print) -> list[dict]:
     folder.mkdir(parents=True, exist_ok=True)
     a, b = frame_pair(folder, size)
     log(f"compare: {size}², 19 channels, {rounds} rounds against idiff")
-    t_idiff, t_tsuya, t_oiio, codes = [], [], [], set()
+    flip = importlib.util.find_spec("flip_evaluator") is not None
+    t_idiff, t_tsuya, t_oiio, t_flip, codes = [], [], [], [], set()
     for _ in range(rounds):
         ms, ci = _timed([idiff, "-q", str(a), str(b)])
         t_idiff.append(ms)
@@ -110,6 +114,10 @@ def rows(work: Path, quick: bool = False, log=print) -> list[dict]:
         t_tsuya.append(ms)
         t_oiio.append(_oiio_floor(a, b))
         codes.add((ci, ct))
+        if flip:
+            ms, cf = _timed([*_tsuya_command(), "compare", str(a), str(b), "-q", "--flip"])
+            t_flip.append(ms)
+            codes.add((ci, cf))
     med = statistics.median
     ratio = med(t / i for t, i in zip(t_tsuya, t_idiff))
     row = {
@@ -126,9 +134,18 @@ def rows(work: Path, quick: bool = False, log=print) -> list[dict]:
         "target": TARGET,
         "same_verdict": all(ci == ct for ci, ct in codes),
     }
+    if t_flip:
+        row["flip_ms"] = round(med(t_flip), 1)
+        row["ratio_flip"] = round(med(f / t for f, t in zip(t_flip, t_tsuya)), 3)
+        row["flip_target"] = FLIP_TARGET
     log(
         f"  tsuya compare {row['frame_ms']:.0f} ms, idiff {row['idiff_ms']:.0f} ms "
         f"({ratio:.2f}x, target {TARGET}x), OpenImageIO read + compare {row['oiio_ms']:.0f} ms"
+        + (
+            f"; --flip {row['flip_ms']:.0f} ms ({row['ratio_flip']:.2f}x, target {FLIP_TARGET}x)"
+            if t_flip
+            else ""
+        )
     )
     return [row]
 
@@ -153,4 +170,12 @@ def markdown(rows_: list[dict]) -> list[str]:
             "",
             f"Same exit code as idiff in every round: {'yes' if r['same_verdict'] else 'NO'}.",
         ]
+        if "ratio_flip" in r:
+            met = "met" if r["ratio_flip"] <= r["flip_target"] else "**not met**"
+            out += [
+                "",
+                f"`tsuya compare A B -q --flip` (NVIDIA FLIP, HDR, on the same pair): "
+                f"{r['flip_ms']:.0f} ms, {r['ratio_flip']:.2f}× the compare without it "
+                f"(median of rounds; target {r['flip_target']}×, {met}).",
+            ]
     return out

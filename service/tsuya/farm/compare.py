@@ -455,8 +455,46 @@ def _rgb(img: Image) -> np.ndarray:
     return np.ascontiguousarray(np.nan_to_num(px, nan=0.0, posinf=0.0), dtype=np.float32)
 
 
+# FLIP's widest filter (its blue-yellow Gaussian, b = 0.04) reaches
+# ceil(3 * sqrt(0.04 / (2 pi^2)) * ppd) = 10 px at its default 67 ppd; the error of a pixel
+# depends on nothing farther. A crop that keeps twice that (and slack) around every pixel
+# where the images differ has the same error map as the whole frame, and 0 outside it.
+FLIP_MARGIN = 24
+# ACES, FLIP's default tone mapper for HDR (its ToneMappingCoefficients, with the 0.6
+# pre-exposure cancellation): the exposure range is where it maps the brightest pixel to
+# 0.85 and where it maps the median one there (FLIP's own rule).
+_ACES = (0.6 * 0.6 * 2.51, 0.6 * 0.03, 0.0, 0.6 * 0.6 * 2.43, 0.6 * 0.59, 0.14)
+
+
+def _exposures(rgb: np.ndarray, covered: np.ndarray) -> dict:
+    """HDR-FLIP's exposure range (start, stop, count) by FLIP's rule, from the luminance
+    of the reference's covered pixels (`covered`, (H, W) bool): the empty background of a
+    render would put the median at 0 and ask for some twenty exposures that tone-map the
+    subject to white."""
+    y = rgb @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    y = y[covered & (y > 0)]
+    if y.size == 0:
+        return {"startExposure": 0.0, "stopExposure": 0.0, "numExposures": 2}
+    t = 0.85
+    a, b, c = (_ACES[i] - t * _ACES[i + 3] for i in range(3))
+    x_max = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+    start = math.log2(x_max / float(y.max()))
+    median = float(np.partition(y, y.size // 2)[y.size // 2])  # FLIP's (the upper one)
+    stop = math.log2(x_max / median)
+    return {
+        "startExposure": start,
+        "stopExposure": stop,
+        "numExposures": max(2, math.ceil(stop - start)),
+    }
+
+
 def flip_error(ia: Image, ib: Image) -> float:
-    """Mean FLIP error of the beauty RGB: LDR (sRGB values) for PNG, HDR (linear) for EXR."""
+    """Mean FLIP error of the beauty RGB of the two images as read (no resampling): LDR
+    (sRGB values) for PNG, HDR (linear) for EXR, with the exposure range from the pixels
+    the reference covers (its alpha, else its non-black pixels). FLIP runs on the
+    bounding box of the pixels that differ, widened by FLIP_MARGIN, and the mean is taken
+    over the whole frame: the same number as on the whole frame, for a fraction of the
+    work where a change is local."""
     import flip_evaluator as flip
 
     hdr = ia.format_name == "openexr"
@@ -465,15 +503,29 @@ def flip_error(ia: Image, ib: Image) -> float:
         ref, test = np.maximum(ref, 0.0), np.maximum(test, 0.0)
     else:
         ref, test = np.clip(ref, 0.0, 1.0), np.clip(test, 0.0, 1.0)
+    differs = (ref != test).any(axis=2)
+    if not differs.any():
+        return 0.0
+    params = {}
+    if hdr:
+        alpha = ia.pixels[..., ia.channels.index("A")] if "A" in ia.channels else None
+        covered = alpha > 0 if alpha is not None else (ref > 0).any(axis=2)
+        params = _exposures(ref, covered)
+    rows, cols = np.flatnonzero(differs.any(axis=1)), np.flatnonzero(differs.any(axis=0))
+    h, w = differs.shape
+    y0, y1 = max(rows[0] - FLIP_MARGIN, 0), min(rows[-1] + 1 + FLIP_MARGIN, h)
+    x0, x1 = max(cols[0] - FLIP_MARGIN, 0), min(cols[-1] + 1 + FLIP_MARGIN, w)
+    crop = np.s_[y0:y1, x0:x1]
     _, mean, _ = flip.evaluate(
-        ref,
-        test,
+        np.ascontiguousarray(ref[crop]),
+        np.ascontiguousarray(test[crop]),
         "HDR" if hdr else "LDR",
         inputsRGB=not hdr,
         applyMagma=False,
         computeMeanError=True,
+        parameters=params,
     )
-    return float(mean)
+    return float(mean) * (y1 - y0) * (x1 - x0) / (h * w)
 
 
 def write_diff(
