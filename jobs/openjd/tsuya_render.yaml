@@ -8,8 +8,8 @@
 # each task a contiguous range such as "7-12", passed to `tsuya render --frames`). Every
 # chunk writes its frames into OutDir and merges its records into OutDir/manifest.json
 # under a lock, so chunks may run anywhere, in any order, at the same time. The Assemble
-# step then checks that the manifest holds every frame and writes contact_sheet.png and
-# keymap.png next to it.
+# step then checks that the manifest holds every frame of Frames (any subset of the job's
+# frames) and writes contact_sheet.png (those frames) and keymap.png next to it.
 #
 # Exit codes: 0 done, 2 bad input (one line naming the field), 3 render failure (or, in
 # Assemble, frames missing, or a missing optional package). Under Open Job Description
@@ -76,5 +76,7 @@ steps:
           args:
             - assemble
             - "{{Param.JobFile}}"
+            - --frames
+            - "{{Param.Frames}}"
             - --out
             - "{{Param.OutDir}}"

@@ -232,7 +232,14 @@ def _cmd_assemble(a) -> int:
     from .farm.pictures import assemble
     from .spec import load_job
 
-    for p in assemble(load_job(a.job), a.out, require_complete=not a.pictures_only):
+    job = load_job(a.job)
+    frames = None
+    if a.frames:
+        from .sequence import parse_frame_ranges
+
+        first = job.spec.outputs.first_frame
+        frames = [first + i for i in parse_frame_ranges(a.frames, job.spec.frame_count(), first)]
+    for p in assemble(job, a.out, require_complete=not a.pictures_only, frames=frames):
         print(p)
     return 0
 
@@ -575,6 +582,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     m.add_argument("job", help="job spec (JSON)")
     m.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
+    m.add_argument(
+        "--frames",
+        help="the frames the sequence must hold and the contact sheet shows, e.g. 1-4 "
+        "(default: all; what the farm rendered)",
+    )
     m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
     m.set_defaults(fn=_cmd_assemble)
 

@@ -199,7 +199,9 @@ def test_openjd_check():
 
 @needs_openjd
 def test_openjd_run_end_to_end(tmp_path):
-    job = sample_job(tmp_path, frames=5, res=32)
+    """`openjd run` on a subset of the job's frames (2-5 of 6): the Render chunks render
+    those, and Assemble checks and pictures those, not all six."""
+    job = sample_job(tmp_path, frames=6, res=32)
     out = tmp_path / "farm"
     r = subprocess.run(
         [
@@ -214,7 +216,7 @@ def test_openjd_run_end_to_end(tmp_path):
             "-p",
             f"OutDir={out}",
             "-p",
-            "Frames=1-5",
+            "Frames=2-5",
             "-p",
             "ChunkSize=2",
             "-p",
@@ -231,11 +233,16 @@ def test_openjd_run_end_to_end(tmp_path):
     logs = "\n".join(x.get("message", "") for x in res["logs"])
     # tsuya found it runs under OpenJD: its progress and status lines, one per frame
     done = re.findall(r"^openjd_status: frame \d+/\d+ done \(frame (\d+)\)$", logs, re.M)
-    assert sorted(map(int, done)) == [1, 2, 3, 4, 5]
-    assert re.findall(r"^openjd_progress: ([\d.]+)$", logs, re.M).count("100.0") == 3  # 3 chunks
+    assert sorted(map(int, done)) == [2, 3, 4, 5]
+    assert re.findall(r"^openjd_progress: ([\d.]+)$", logs, re.M).count("100.0") == 2  # 2 chunks
     m = json.loads((out / "manifest.json").read_text())
-    assert [f["frame"] for f in m["frames"]] == [1, 2, 3, 4, 5]
+    assert [f["frame"] for f in m["frames"]] == [2, 3, 4, 5]
     assert (out / "contact_sheet.png").is_file() and (out / "keymap.png").is_file()
     assert sorted(p.name for p in out.glob("turntable.*.png")) == [
-        f"turntable.{n:04d}.png" for n in range(1, 6)
+        f"turntable.{n:04d}.png" for n in range(2, 6)
     ]
+    # the Assemble step as the template runs it: the subset is complete, the whole is not
+    r = tsuya("assemble", job, "--frames", "2-5", "--out", out)
+    assert r.returncode == 0, r.stderr
+    r = tsuya("assemble", job, "--frames", "1-5", "--out", out)
+    assert r.returncode == 3 and f"1 frames missing from {out}: 1" in r.stderr

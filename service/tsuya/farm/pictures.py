@@ -6,7 +6,8 @@
   v follows Δrx), the keys marked, and the job's highlight path (one point per frame,
   joined in frame order) drawn on it.
 * `assemble`: what a farm runs after the last chunk: the merged manifest must hold every
-  frame with its files, then both pictures are written next to it.
+  frame with its files (or every frame the farm was asked for), then both pictures are
+  written next to it.
 """
 
 from __future__ import annotations
@@ -173,10 +174,13 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
     return dest
 
 
-def missing_frames(job: Job, manifest: dict, out: Path) -> list[int]:
-    """Frame numbers of the job that the manifest lacks, or whose files are not in `out`."""
+def missing_frames(
+    job: Job, manifest: dict, out: Path, frames: list[int] | None = None
+) -> list[int]:
+    """Frame numbers of the job (or of `frames`, numbers) that the manifest lacks, or
+    whose files are not in `out`."""
     first = job.spec.outputs.first_frame
-    want = {first + i for i in range(job.spec.frame_count())}
+    want = set(frames) if frames is not None else {first + i for i in range(job.spec.frame_count())}
     have = {
         r["frame"]
         for r in manifest.get("frames", [])
@@ -197,10 +201,14 @@ def _ranges(ns: list[int]) -> str:
 
 
 def assemble(
-    job: Job, out_dir: str | Path | None = None, require_complete: bool = True
+    job: Job,
+    out_dir: str | Path | None = None,
+    require_complete: bool = True,
+    frames: list[int] | None = None,
 ) -> list[Path]:
-    """Check the merged manifest (every frame, its files present) and write the contact
-    sheet and key map into the output folder. Returns the written paths."""
+    """Check the merged manifest (every frame, or the frame numbers `frames`, with its
+    files present) and write the contact sheet (of those frames) and key map into the
+    output folder. Returns the written paths."""
     out = job.out_dir(out_dir)
     try:
         manifest = json.loads((out / "manifest.json").read_text())
@@ -213,7 +221,10 @@ def assemble(
     if manifest.get("job") != json.loads(job.spec.model_dump_json()):
         raise SpecError("assemble", f"the manifest in {out} is of another job")
     if require_complete:
-        miss = missing_frames(job, manifest, out)
+        miss = missing_frames(job, manifest, out, frames)
         if miss:
             raise RenderError("assemble", f"{len(miss)} frames missing from {out}: {_ranges(miss)}")
+    if frames is not None:
+        keep = set(frames)
+        manifest = {**manifest, "frames": [r for r in manifest["frames"] if r["frame"] in keep]}
     return [contact_sheet(manifest, out, out / SHEET), key_map(job, out / KEYMAP)]
