@@ -314,6 +314,19 @@ def test_log_level_and_json_logs(job_dir):
     assert [x["msg"].split(":")[0] for x in recs] == ["render cli", recs[1]["msg"].split(":")[0]]
     assert recs[0]["level"] == "info" and recs[0]["logger"] == "tsuya.cli"
     assert recs[0]["frames"] == 3 and recs[1]["seconds"] > 0
+    # JSON is all of stderr: the progress lines and the one error line too
+    r = tsuya("render", job_dir / "job.json", "--log-format", "json", "--progress", "lines")
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(x) for x in r.stderr.splitlines()]
+    assert [(x["logger"], x["done"], x["total"], x["frame"]) for x in recs] == [
+        ("tsuya.progress", k, 3, k) for k in (1, 2, 3)
+    ]
+    assert recs[0]["msg"] == "frame 1/3 done (frame 1)" and recs[0]["level"] == "info"
+    r = tsuya("render", job_dir / "job.json", "--frames", "9", "--log-format", "json")
+    assert r.returncode == 2
+    (rec,) = [json.loads(x) for x in r.stderr.splitlines()]
+    assert (rec["level"], rec["field"], rec["exit_code"]) == ("error", "frames", 2)
+    assert rec["msg"] == f"frames: {rec['reason']}" and "outside the job's frames" in rec["reason"]
     # before the command too; the default level (warning) logs nothing on success
     r = tsuya("--log-level", "info", "render", job_dir / "job.json", "--quiet")
     assert "INFO tsuya.cli: render cli: 3 frames" in r.stderr

@@ -154,15 +154,17 @@ def _progress_mode(a) -> str:
     if mode == "auto":
         if os.environ.get(OPENJD_ENV):
             return "openjd"
-        return "bar" if sys.stderr.isatty() else "lines"
+        json_logs = getattr(a, "log_format", "text") == "json"
+        return "bar" if sys.stderr.isatty() and not json_logs else "lines"
     return mode
 
 
 def _progress(a, name: str, picked: list[int], first: int):
-    """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
-    frame on stderr, `tsuya: frame K/N done (frame F)`; under Open Job Description its
-    `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout; nothing with
-    --quiet."""
+    """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), or with
+    --log-format json, one line per frame on stderr, `tsuya: frame K/N done (frame F)` (a
+    JSON object with `done`, `total` and `frame` under --log-format json); under Open Job
+    Description its `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout;
+    nothing with --quiet."""
     mode = _progress_mode(a)
     if mode == "openjd":
         print(f"openjd_status: rendering {len(picked)} frames of {name}", flush=True)
@@ -181,12 +183,17 @@ def _progress(a, name: str, picked: list[int], first: int):
         bar = tqdm(total=len(picked), unit="frame", file=sys.stderr, desc=name)
         return (lambda k, total: bar.update(1)), bar.close
     if mode == "lines":
+        from .logs import console
 
         def line(k, total):
-            print(
-                f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})",
-                file=sys.stderr,
-                flush=True,
+            what = f"frame {k}/{total} done (frame {first + picked[k - 1]})"
+            console(
+                f"tsuya: {what}",
+                logger="tsuya.progress",
+                msg=what,
+                done=k,
+                total=total,
+                frame=first + picked[k - 1],
             )
 
         return line, lambda: None
@@ -703,7 +710,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def fail(e, code: int) -> int:
         log.debug("%s failed", a.cmd, exc_info=True)
-        print(f"tsuya: error: {e}", file=sys.stderr, flush=True)
+        fields = {"field": e.field, "reason": e.reason} if isinstance(e, TsuyaError) else {}
+        logs.console(f"tsuya: error: {e}", "error", msg=str(e), exit_code=code, **fields)
         if openjd:
             print(f"openjd_fail: {e}", flush=True)
         return code
@@ -722,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
         return fail(_io_message(e), 3)
     except KeyboardInterrupt:
-        print("tsuya: interrupted", file=sys.stderr)
+        logs.console("tsuya: interrupted", "error", msg="interrupted", exit_code=130)
         return 130
 
 

@@ -3,7 +3,9 @@
 `setup(level, fmt)` configures the root logger once per process. JSON lines carry the
 time, level, logger and message, plus any `extra` fields a caller passes and the
 request id of the HTTP request being served (`request_id`, a context variable the
-service sets per request), so a log shipper can join a request's lines.
+service sets per request), so a log shipper can join a request's lines. With JSON the
+CLI's own lines on stderr (progress, the one error line) and Python's warnings are JSON
+objects too (`console`, `logging.captureWarnings`): stderr is all JSON.
 """
 
 from __future__ import annotations
@@ -52,6 +54,24 @@ class _TextFormatter(logging.Formatter):
         return f"{line} [{rid}]" if rid is not None else line
 
 
+_format = {"fmt": "text"}
+
+
+def console(
+    text: str, level: str = "info", logger: str = "tsuya", msg: str | None = None, **fields
+):
+    """A line the CLI prints on stderr whatever the log level (a frame done, the one error
+    line): `text` as it is, or with the JSON format one JSON object whose `msg` is `msg`
+    (default: `text`) and which carries `fields`."""
+    if _format["fmt"] == "json":
+        rec = logging.LogRecord(
+            logger, getattr(logging, level.upper()), "", 0, msg or text, None, None
+        )
+        rec.__dict__.update(fields)
+        text = JsonFormatter().format(rec)
+    print(text, file=sys.stderr, flush=True)
+
+
 def setup(level: str = "warning", fmt: str = "text") -> None:
     """Configure the root logger: `level` one of LEVELS, `fmt` one of FORMATS."""
     if level not in LEVELS:
@@ -69,3 +89,5 @@ def setup(level: str = "warning", fmt: str = "text") -> None:
         root.removeHandler(h)
     root.addHandler(handler)
     root.setLevel(level.upper())
+    _format["fmt"] = fmt
+    logging.captureWarnings(fmt == "json")
