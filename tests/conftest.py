@@ -1,4 +1,5 @@
-"""Shared fixtures: one warm GL `renderer` per session, and `failure_dir` for diff images."""
+"""Shared fixtures: one warm GL `renderer` per session, and `failure_dir` for diff images;
+in CI a test skipped for want of the shared assets fails (tests/support/ci.py)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.support.ci import pytest_runtest_makereport  # noqa: F401  (the hook)
 
 FAILURES = Path(__file__).parent / "_failures"
 
