@@ -22,6 +22,11 @@ tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("wheel")
+    # pip builds a local folder in place: a build/ left by an earlier build would carry
+    # files since removed from the package into the wheel
+    import shutil
+
+    shutil.rmtree(ROOT / "build", ignore_errors=True)
     r = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(d), str(ROOT)],
         capture_output=True,
@@ -63,6 +68,9 @@ def test_wheel_contents_and_metadata(wheel):
     ):
         assert f in names, f
     assert not [n for n in names if n.startswith(("tests/", "jobs/")) or "/assets/" in n]
+    # the shared Godette's job renders only beside a checkout
+    assert not [n for n in names if "godette" in n]
+    assert "tsuya/demo/jobs/avatar_turntable.json" in names
     entry = z.read(f"{dist}/entry_points.txt").decode()
     assert "tsuya = tsuya.cli:main" in entry and "tsuya = tsuya.farm.pytest_plugin" in entry
 
@@ -87,13 +95,25 @@ def test_extras_hold_what_the_commands_need():
 
 
 def test_demo_writes_the_sample_jobs_and_assets(tmp_path):
+    """`tsuya demo --jobs DIR` writes the sample jobs that can render in DIR, with every
+    file they name; a job that cannot (the shared Godette's, from a checkout: its mesh is
+    ../shared) is left out with a line saying why."""
     exe = [str(Path(sys.executable).with_name("tsuya"))]
     r = subprocess.run([*exe, "demo", "--jobs", tmp_path / "demo"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     d = tmp_path / "demo"
+    jobs = sorted(p.name for p in d.glob("*.json"))
+    assert jobs == ["avatar_turntable.json", "light_sweep.json", "turntable.json"]
+    if (ROOT / "jobs" / "godette_turntable.json").is_file():  # the checkout's package data
+        assert r.stderr.startswith("godette_turntable.json: not written, it cannot render in ")
+        assert "mesh.path: file not found" in r.stderr
     for f in (
         "turntable.json",
         "light_sweep.json",
+        "avatar_turntable.json",
+        "keys/avatar_eye_l.json",
+        "assets/sparkle.png",
+        "assets/avatar_vrm0.vrm",
         "keys/hair_band.json",
         "keys/sparkle.json",
         "openjd/tsuya_render.yaml",
@@ -121,3 +141,61 @@ def test_fit_model_never_writes_into_an_installed_package(tmp_path, monkeypatch)
     installed = Path("/usr/lib/python3/site-packages/tsuya/quality/model.json")
     monkeypatch.setattr(quality_model, "MODEL_FILE", installed)
     assert cli._model_path(tmp_path) == tmp_path / "model.json"
+
+
+def test_sdist_builds_carries_the_package_data_and_passes_twine(tmp_path, wheel):
+    """The sdist (uv build, as `make dist`) holds the files behind the package's links
+    (shaders/, demo/jobs/ are links to the top-level folders), a wheel built from it
+    holds the same files as one built from the checkout, and twine's check passes."""
+    import shutil
+    import tarfile
+
+    uv = shutil.which("uv", path=str(Path(sys.executable).parent)) or shutil.which("uv")
+    if uv is None:
+        pytest.skip("uv not installed (make setup installs it)")
+    dist = tmp_path / "dist"
+    r = subprocess.run(
+        [uv, "build", "-q", "--sdist", "-o", dist, ROOT],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    (sdist,) = dist.glob("tsuya-*.tar.gz")
+    with tarfile.open(sdist) as t:
+        members = {m.name.split("/", 1)[1]: m for m in t.getmembers() if "/" in m.name}
+        frag = members["service/tsuya/shaders/shade.frag"]
+        assert (
+            frag.isfile()
+            and t.extractfile(frag).read() == (ROOT / "shaders/shade.frag").read_bytes()
+        )
+        assert members["service/tsuya/demo/jobs/avatar_turntable.json"].isfile()
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", dist, sdist],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    (from_sdist,) = dist.glob("tsuya-*.whl")
+    names = lambda w: sorted(n for n in zipfile.ZipFile(w).namelist() if not n.endswith("RECORD"))
+    assert names(from_sdist) == names(wheel)
+    r = subprocess.run(
+        [
+            uv,
+            "tool",
+            "run",
+            "-q",
+            "--from",
+            "twine>=6",
+            "twine",
+            "check",
+            "--strict",
+            sdist,
+            from_sdist,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0 and r.stdout.count("PASSED") == 2, r.stdout + r.stderr

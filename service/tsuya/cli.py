@@ -345,12 +345,16 @@ def _model_path(out: Path) -> Path:
 def _cmd_demo(a) -> int:
     from .demo import make_demo_assets, write_sample_jobs
 
-    paths = []
-    if a.jobs:
-        paths += write_sample_jobs(Path(a.jobs))
     out = a.out or (Path(a.jobs) / "assets" if a.jobs else Path("jobs/assets"))
-    for p in paths + make_demo_assets(Path(out)):
+    paths = make_demo_assets(Path(out))
+    skipped = []
+    if a.jobs:
+        jobs, skipped = write_sample_jobs(Path(a.jobs))
+        paths += jobs
+    for p in paths:
         print(p)
+    for line in skipped:
+        print(line, file=sys.stderr)
     return 0
 
 

@@ -2,11 +2,11 @@
 eyes, a hair-band highlight (the anime "angel ring"), an eye sparkle, and a small
 VRoid-like avatar in VRM 0.x and 1.0 (demo/avatar.py).
 
-`tsuya demo` writes them to jobs/assets/, where jobs/turntable.json and
-jobs/light_sweep.json find them; `tsuya demo --jobs DIR` writes the sample jobs, their key
-files and the OpenJD template (installed with the package as `tsuya.demo.jobs`) into DIR
-and the assets into DIR/assets, so an installed wheel has everything the README runs.
-Nothing here depends on files from outside the project.
+`tsuya demo` writes them to jobs/assets/, where the sample jobs find them; `tsuya demo
+--jobs DIR` writes the assets into DIR/assets, then the key files, the OpenJD template and
+the sample jobs that can render there (installed with the package as `tsuya.demo.jobs`)
+into DIR, so an installed wheel has everything the README runs. Nothing here depends on
+files from outside the project.
 """
 
 from __future__ import annotations
@@ -113,24 +113,35 @@ def make_demo_assets(out: Path) -> list[Path]:
     return paths + make_avatar_assets(out)
 
 
-def write_sample_jobs(dest: Path) -> list[Path]:
-    """Write the packaged sample jobs (`*.json`), `keys/` and `openjd/` into `dest`;
-    returns the paths written (a file that is already the packaged one is left alone)."""
+def write_sample_jobs(dest: Path) -> tuple[list[Path], list[str]]:
+    """Write the packaged key files, OpenJD template and the sample jobs (`*.json`) that can
+    render in `dest` (every file they name is there: write the demo assets first) into
+    `dest`. Returns (the paths written, one line per job left out saying why). A file that
+    is already the packaged one is left alone."""
+    import json
     from importlib.resources import files
 
+    from ..errors import SpecError
     from ..io.atomic import write_bytes
+    from ..spec import parse_spec
 
     root = files("tsuya.demo.jobs")
-    written = []
-    for sub, pattern in (("", ".json"), ("keys", ".json"), ("openjd", ".yaml")):
+    written, skipped = [], []
+    for sub, pattern in (("keys", ".json"), ("openjd", ".yaml"), ("", ".json")):
         folder = root.joinpath(sub) if sub else root
         for item in sorted(folder.iterdir(), key=lambda t: t.name):
             if not item.name.endswith(pattern):
                 continue
+            data = item.read_bytes()
+            if not sub:  # a job: only one that renders here
+                try:
+                    parse_spec(json.loads(data), dest, sandbox=False)
+                except SpecError as e:
+                    skipped.append(f"{item.name}: not written, it cannot render in {dest} ({e})")
+                    continue
             target = dest / sub / item.name
             target.parent.mkdir(parents=True, exist_ok=True)
-            data = item.read_bytes()
             if not (target.is_file() and target.read_bytes() == data):
                 write_bytes(target, data)
             written.append(target)
-    return written
+    return written, skipped
