@@ -67,14 +67,8 @@ def fit(mesh, frame: str = "full") -> Fit:
     if frame == "full":
         c, r = _sphere(pos)
         return Fit(c, r, None, "full", "mesh")
-    if humanoid:
-        pts = _bone_region(pos, mesh.bones, frame)
-        source = "bones"
-    else:
-        lo, hi = pos.min(axis=0), pos.max(axis=0)
-        top = FRAME_HEAD_TOP if frame == "head" else FRAME_BUST_TOP
-        pts = pos[pos[:, 1] >= hi[1] - top * (hi[1] - lo[1])]
-        source = "bounds"
+    pts = framed_points(mesh, frame)
+    source = "bones" if humanoid else "bounds"
     c, r = _sphere(pts)
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     corners = np.array(
@@ -82,6 +76,19 @@ def fit(mesh, frame: str = "full") -> Fit:
     )
     extent = float(np.linalg.norm(corners - c, axis=1).max())
     return Fit(c, r, max(extent, r), frame, source)
+
+
+def framed_points(mesh, frame: str) -> np.ndarray:
+    """(n, 3) float64: the drawn positions the framing `frame` ("full", "bust", "head")
+    holds (see the module docstring)."""
+    pos = np.asarray(mesh.drawn_positions(), dtype=np.float64)
+    if frame == "full":
+        return pos
+    if "head" in mesh.bones and "hips" in mesh.bones:
+        return _bone_region(pos, mesh.bones, frame)
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    top = FRAME_HEAD_TOP if frame == "head" else FRAME_BUST_TOP
+    return pos[pos[:, 1] >= hi[1] - top * (hi[1] - lo[1])]
 
 
 def _bone_region(pos: np.ndarray, bones: dict, frame: str) -> np.ndarray:
