@@ -424,6 +424,12 @@ def without(modules: set[str], *args) -> subprocess.CompletedProcess:
             3,
         ),
         (
+            {"embreex", "rtree"},
+            ["inspect", "MESH", "--sheet", "SHEET"],
+            "tsuya: error: inspect --sheet needs embreex or rtree: pip install 'tsuya[inspect]'",
+            3,
+        ),
+        (
             {"matplotlib"},
             ["bench", "--quick"],
             "tsuya: error: bench needs matplotlib: pip install 'tsuya[bench]'",
@@ -433,7 +439,8 @@ def without(modules: set[str], *args) -> subprocess.CompletedProcess:
 )
 def test_missing_optional_package_is_one_line(job_dir, blocked, args, line, code):
     png = job_dir / "dot.png"
-    args = [{"JOB": job_dir / "job.json", "A": png}.get(x, x) for x in args]
+    known = {"JOB": job_dir / "job.json", "A": png, "MESH": job_dir / "ball.obj"}
+    args = [{**known, "SHEET": job_dir / "sheet.png"}.get(x, x) for x in args]
     r = without(blocked, *args)
     assert (r.returncode, r.stderr) == (code, line + "\n")
 

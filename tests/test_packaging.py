@@ -55,7 +55,7 @@ def test_wheel_contents_and_metadata(wheel):
     assert body.startswith("# Tsuya") and "../shared" not in body and "](docs/" not in body
     assert "pip install 'tsuya[farm]'" in body
     extras = set(meta.get_all("Provides-Extra"))
-    assert {"service", "farm", "bench", "all", "test"} <= extras
+    assert {"service", "farm", "inspect", "bench", "all", "test"} <= extras
     for f in (
         "tsuya/demo/jobs/turntable.json",
         "tsuya/demo/jobs/light_sweep.json",
@@ -87,7 +87,8 @@ def test_extras_hold_what_the_commands_need():
     for extra, modules in NEEDS.values():
         for m in modules:
             names = m if isinstance(m, tuple) else (m,)
-            assert all(EXTRAS[n] in (extra, "farm") for n in names)  # matplotlib: farm and bench
+            # matplotlib: farm and bench; the ray casters: inspect and bench
+            assert all(EXTRAS[n] in (extra, "farm", "inspect") for n in names)
             reqs = {Requirement(r).name for r in project["optional-dependencies"][extra]}
             assert any(dist_of.get(n, n) in reqs for n in names), (names, extra)
     base = {Requirement(r).name for r in project["dependencies"]}

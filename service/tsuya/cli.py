@@ -37,8 +37,8 @@ EXTRAS = {
     "python_multipart": "service",
     "prometheus_client": "service",
     "starlette": "service",
-    "embreex": "bench",
-    "rtree": "bench",
+    "embreex": "inspect",
+    "rtree": "inspect",
 }
 # What each command needs beyond the base install, and the extra that brings it (any
 # one module of a tuple will do).
@@ -57,6 +57,7 @@ NEEDS = {
         ],
     ),
     "bench": ("bench", ["matplotlib", ("embreex", "rtree")]),
+    "inspect --sheet": ("inspect", [("embreex", "rtree")]),
 }
 NEEDS["worker"] = NEEDS["serve"]
 # Set under Open Job Description (openjd-sessions sets it for every action it runs).
@@ -310,6 +311,8 @@ def _cmd_bench(a) -> int:
 
 
 def _cmd_inspect(a) -> int:
+    if a.sheet:
+        _require("inspect --sheet")
     from .io.meshes import load_mesh
     from .meshinfo import describe, text
 
@@ -322,7 +325,7 @@ def _cmd_inspect(a) -> int:
     if a.sheet:
         from .sheet import write_sheet
 
-        info["sheet"] = str(write_sheet(mesh, Path(a.sheet)))
+        info["sheet"] = str(write_sheet(mesh, Path(a.sheet))[0])
     if a.json:
         print(json.dumps(info, indent=1))
     else:
