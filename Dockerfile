@@ -19,10 +19,15 @@
 FROM debian:bookworm-slim AS base
 ENV DEBIAN_FRONTEND=noninteractive
 # Python and Mesa's EGL stack, nothing recommended. Most of this layer is llvmpipe's
-# libLLVM and what it links (libxml2 with ICU, libz3). The stdlib's bytecode goes: with
-# PYTHONPYCACHEPREFIX set (runtime stage) Python never reads it.
+# libLLVM and what it links (libxml2 with ICU, libz3). Left out, as the slim base leaves
+# out docs: the ICU libraries libxml2 does not link (it needs only libicuuc and its data)
+# and X11's locale tables (input methods: nothing here opens a display). The stdlib's
+# bytecode goes too: with PYTHONPYCACHEPREFIX set (runtime stage) Python never reads it.
 # hadolint ignore=DL3008
-RUN apt-get update -qq \
+RUN printf 'path-exclude %s\n' '/usr/lib/*/libicui18n.so*' '/usr/lib/*/libicuio.so*' \
+      '/usr/lib/*/libicutest.so*' '/usr/lib/*/libicutu.so*' '/usr/share/X11/locale/*' \
+      > /etc/dpkg/dpkg.cfg.d/tsuya-slim \
+ && apt-get update -qq \
  && apt-get install -y -qq --no-install-recommends python3 ca-certificates \
       libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri \
  && rm -rf /var/lib/apt/lists/* \

@@ -25,9 +25,9 @@ tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 DOCKERFILE = ROOT / "Dockerfile"
 LOCK = ROOT / "docker" / "requirements.lock"
 # The 600 MB image (decimal MB, as podman and docker report sizes) less what
-# docker/measure.sh measured below /opt/tsuya: debian:bookworm-slim (77.9 MB) and the apt
-# layer, Python and Mesa's EGL stack with llvmpipe (249 MB).
-OPT_BUDGET_MB = 600 - 77.9 - 249
+# docker/measure.sh measured below /opt/tsuya (docs/container.md): debian:bookworm-slim
+# (77.9 MB) and the apt layer, Python and Mesa's EGL stack with llvmpipe (244 MB).
+OPT_BUDGET_MB = 600 - 77.9 - 244
 
 
 def instructions() -> list[tuple[str, str]]:
