@@ -87,6 +87,27 @@ run --entrypoint sh "$TAG" -c 'tsuya render jobs/turntable.json --frames 1-3 && 
 echo "- rendered in the image: \`$(grep -m1 'frames in' "$log")\`; then \`assemble\`; warnings or errors on stderr: $(grep -ciE 'warn|fail|cannot|error' "$log" || true)"
 echo "- sample jobs in the image: \`$(run --entrypoint sh "$TAG" -c 'cd jobs && ls *.json openjd keys | tr "\n" " "')\`"
 
+# --- every extension module still imports (they are stripped), and the pick's ray cast runs
+check=$(run --entrypoint python3 "$TAG" -c '
+import importlib, pathlib, sys, sysconfig
+import numpy as np, trimesh
+import psycopg, scipy.linalg  # what imports their extensions first (their own order)
+root = pathlib.Path(sysconfig.get_path("purelib")); n = bad = 0
+for p in sorted(root.rglob("*.so")):
+    rel = p.relative_to(root)
+    # vendored libraries; Tk is not installed; the scipy sqrtm kernel imports only from the
+    # module that wraps it (it fails the same way unstripped)
+    if rel.parts[0].endswith(".libs") or "tk" in p.name or "sqrtm_triu" in p.name:
+        continue
+    n += 1
+    try:
+        importlib.import_module(".".join(rel.parts[:-1] + (rel.name.split(".")[0],)))
+    except ImportError as e:
+        bad += 1; print("failed:", rel, e)
+hit = trimesh.creation.icosphere().ray.intersects_first([[0, 0, 5]], [[0, 0, -1]])
+print(f"{n - bad} of {n} extension modules import; the ray cast of a pick hits face {hit[0]}")' | tail -1)
+echo "- in the image: $check"
+
 # --- the service and its health check
 podman run -d --name tsuya-measure-serve "${RUN_FLAGS[@]}" -e TSUYA_AUTH=off "$TAG" > /dev/null 2>&1
 ok=no
