@@ -318,6 +318,19 @@ def test_log_level_and_json_logs(job_dir):
     assert [x["msg"].split(":")[0] for x in recs] == ["render cli", recs[1]["msg"].split(":")[0]]
     assert recs[0]["level"] == "info" and recs[0]["logger"] == "tsuya.cli"
     assert recs[0]["frames"] == 3 and recs[1]["seconds"] > 0
+    # JSON is all of stderr: the progress lines and the one error line too
+    r = tsuya("render", job_dir / "job.json", "--log-format", "json", "--progress", "lines")
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(x) for x in r.stderr.splitlines()]
+    assert [(x["logger"], x["done"], x["total"], x["frame"]) for x in recs] == [
+        ("tsuya.progress", k, 3, k) for k in (1, 2, 3)
+    ]
+    assert recs[0]["msg"] == "frame 1/3 done (frame 1)" and recs[0]["level"] == "info"
+    r = tsuya("render", job_dir / "job.json", "--frames", "9", "--log-format", "json")
+    assert r.returncode == 2
+    (rec,) = [json.loads(x) for x in r.stderr.splitlines()]
+    assert (rec["level"], rec["field"], rec["exit_code"]) == ("error", "frames", 2)
+    assert rec["msg"] == f"frames: {rec['reason']}" and "outside the job's frames" in rec["reason"]
     # before the command too; the default level (warning) logs nothing on success
     r = tsuya("--log-level", "info", "render", job_dir / "job.json", "--quiet")
     assert "INFO tsuya.cli: render cli: 3 frames" in r.stderr
@@ -415,6 +428,12 @@ def without(modules: set[str], *args) -> subprocess.CompletedProcess:
             3,
         ),
         (
+            {"embreex", "rtree"},
+            ["inspect", "MESH", "--sheet", "SHEET"],
+            "tsuya: error: inspect --sheet needs embreex or rtree: pip install 'tsuya[inspect]'",
+            3,
+        ),
+        (
             {"matplotlib"},
             ["bench", "--quick"],
             "tsuya: error: bench needs matplotlib: pip install 'tsuya[bench]'",
@@ -424,7 +443,8 @@ def without(modules: set[str], *args) -> subprocess.CompletedProcess:
 )
 def test_missing_optional_package_is_one_line(job_dir, blocked, args, line, code):
     png = job_dir / "dot.png"
-    args = [{"JOB": job_dir / "job.json", "A": png}.get(x, x) for x in args]
+    known = {"JOB": job_dir / "job.json", "A": png, "MESH": job_dir / "ball.obj"}
+    args = [{**known, "SHEET": job_dir / "sheet.png"}.get(x, x) for x in args]
     r = without(blocked, *args)
     assert (r.returncode, r.stderr) == (code, line + "\n")
 
@@ -435,3 +455,28 @@ def test_missing_package_reached_late_is_one_line_too(job_dir):
     r = without({"OpenImageIO"}, "compare", job_dir / "dot.png", job_dir / "dot.png")
     assert r.returncode == 4 and r.stderr.startswith("tsuya: error: compare needs OpenImageIO")
     assert "Traceback" not in r.stderr
+
+
+def test_a_folder_it_may_not_write_names_the_uid_and_the_way_out(job_dir, monkeypatch, capsys):
+    """A folder tsuya may not write (in the image: a host folder mounted in, owned by
+    another uid than the image's 10001) is one line that names the folder, the uid that
+    tried, and `--user`; for serve and worker the storage folder is checked up front."""
+    import errno
+    import os
+
+    from tsuya.cli import _io_message, main
+
+    line = _io_message(PermissionError(errno.EACCES, "Permission denied", "/shots/tt"))
+    assert line.startswith("io: Permission denied: /shots/tt is not writable by uid ")
+    assert f"uid {os.getuid()} (gid {os.getgid()})" in line and '--user "$(id -u)' in line
+    assert _io_message(OSError(errno.ENOSPC, "No space left on device", "/x")) == (
+        "io: No space left on device (/x)"
+    )
+    store = job_dir / "store"
+    real_access = os.access
+    monkeypatch.setattr(
+        os, "access", lambda p, mode: False if Path(p) == store else real_access(p, mode)
+    )
+    assert main(["worker", "--storage", str(store)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"tsuya: error: storage: {store} is not writable by {line.split(' by ')[1]}"]

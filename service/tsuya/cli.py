@@ -8,6 +8,7 @@ line, `tsuya: error: FIELD: REASON`, never a traceback (`--log-level debug` logs
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
 import importlib.util
 import json
@@ -36,8 +37,8 @@ EXTRAS = {
     "python_multipart": "service",
     "prometheus_client": "service",
     "starlette": "service",
-    "embreex": "bench",
-    "rtree": "bench",
+    "embreex": "inspect",
+    "rtree": "inspect",
 }
 # What each command needs beyond the base install, and the extra that brings it (any
 # one module of a tuple will do).
@@ -56,6 +57,7 @@ NEEDS = {
         ],
     ),
     "bench": ("bench", ["matplotlib", ("embreex", "rtree")]),
+    "inspect --sheet": ("inspect", [("embreex", "rtree")]),
 }
 NEEDS["worker"] = NEEDS["serve"]
 # Set under Open Job Description (openjd-sessions sets it for every action it runs).
@@ -153,15 +155,17 @@ def _progress_mode(a) -> str:
     if mode == "auto":
         if os.environ.get(OPENJD_ENV):
             return "openjd"
-        return "bar" if sys.stderr.isatty() else "lines"
+        json_logs = getattr(a, "log_format", "text") == "json"
+        return "bar" if sys.stderr.isatty() and not json_logs else "lines"
     return mode
 
 
 def _progress(a, name: str, picked: list[int], first: int):
-    """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
-    frame on stderr, `tsuya: frame K/N done (frame F)`; under Open Job Description its
-    `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout; nothing with
-    --quiet."""
+    """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), or with
+    --log-format json, one line per frame on stderr, `tsuya: frame K/N done (frame F)` (a
+    JSON object with `done`, `total` and `frame` under --log-format json); under Open Job
+    Description its `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout;
+    nothing with --quiet."""
     mode = _progress_mode(a)
     if mode == "openjd":
         print(f"openjd_status: rendering {len(picked)} frames of {name}", flush=True)
@@ -180,12 +184,17 @@ def _progress(a, name: str, picked: list[int], first: int):
         bar = tqdm(total=len(picked), unit="frame", file=sys.stderr, desc=name)
         return (lambda k, total: bar.update(1)), bar.close
     if mode == "lines":
+        from .logs import console
 
         def line(k, total):
-            print(
-                f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})",
-                file=sys.stderr,
-                flush=True,
+            what = f"frame {k}/{total} done (frame {first + picked[k - 1]})"
+            console(
+                f"tsuya: {what}",
+                logger="tsuya.progress",
+                msg=what,
+                done=k,
+                total=total,
+                frame=first + picked[k - 1],
             )
 
         return line, lambda: None
@@ -231,7 +240,14 @@ def _cmd_assemble(a) -> int:
     from .farm.pictures import assemble
     from .spec import load_job
 
-    for p in assemble(load_job(a.job), a.out, require_complete=not a.pictures_only):
+    job = load_job(a.job)
+    frames = None
+    if a.frames:
+        from .sequence import parse_frame_ranges
+
+        first = job.spec.outputs.first_frame
+        frames = [first + i for i in parse_frame_ranges(a.frames, job.spec.frame_count(), first)]
+    for p in assemble(job, a.out, require_complete=not a.pictures_only, frames=frames):
         print(p)
     return 0
 
@@ -301,6 +317,8 @@ def _cmd_bench(a) -> int:
 
 
 def _cmd_inspect(a) -> int:
+    if a.sheet:
+        _require("inspect --sheet")
     from .io.meshes import load_mesh
     from .meshinfo import describe, text
 
@@ -313,7 +331,7 @@ def _cmd_inspect(a) -> int:
     if a.sheet:
         from .sheet import write_sheet
 
-        info["sheet"] = str(write_sheet(mesh, Path(a.sheet)))
+        info["sheet"] = str(write_sheet(mesh, Path(a.sheet))[0])
     if a.json:
         print(json.dumps(info, indent=1))
     else:
@@ -336,12 +354,16 @@ def _model_path(out: Path) -> Path:
 def _cmd_demo(a) -> int:
     from .demo import make_demo_assets, write_sample_jobs
 
-    paths = []
-    if a.jobs:
-        paths += write_sample_jobs(Path(a.jobs))
     out = a.out or (Path(a.jobs) / "assets" if a.jobs else Path("jobs/assets"))
-    for p in paths + make_demo_assets(Path(out)):
+    paths = make_demo_assets(Path(out))
+    skipped = []
+    if a.jobs:
+        jobs, skipped = write_sample_jobs(Path(a.jobs))
+        paths += jobs
+    for p in paths:
         print(p)
+    for line in skipped:
+        print(line, file=sys.stderr)
     return 0
 
 
@@ -350,6 +372,16 @@ def _service_settings(a):
 
     keys = ("storage", "host", "port", "workers", "redis_url", "database_url", "work_dir")
     s = load_settings(a.config, **{k: getattr(a, k, None) for k in keys})
+    storage = Path(s.storage)
+    try:
+        storage.mkdir(parents=True, exist_ok=True)
+        writable = os.access(storage, os.W_OK | os.X_OK)
+    except PermissionError:
+        writable = False
+    if not writable:
+        from .errors import SpecError
+
+        raise SpecError("storage", _whose(storage))
     for k, v in s.env().items():  # so a recycled worker (re-exec) and spawned workers get the same
         os.environ[k] = v
     return s
@@ -414,6 +446,24 @@ def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
         default=d("text"),
         help="log lines on stderr as text (default) or JSON objects",
     )
+
+
+def _whose(folder) -> str:
+    """The hint for a folder this process may not write (in a container: a host folder
+    mounted in, owned by another uid): which uid tried, and how to give it the folder."""
+    uid = f"uid {os.getuid()} (gid {os.getgid()})" if hasattr(os, "getuid") else "this user"
+    return (
+        f"{folder} is not writable by {uid}, the user tsuya runs as: make it writable for "
+        'that uid, or run the container as the folder\'s owner (docker run --user "$(id -u):$(id -g)")'
+    )
+
+
+def _io_message(e: OSError) -> str:
+    """One line for an OSError; a permission error says whose write was refused."""
+    if e.errno in (errno.EACCES, errno.EPERM) and getattr(e, "filename", None):
+        return f"io: {e.strerror}: {_whose(e.filename)}"
+    where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+    return f"io: {e.strerror or e}{where}"
 
 
 def _missing(e: ModuleNotFoundError, cmd: str) -> MissingDependency:
@@ -552,6 +602,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     m.add_argument("job", help="job spec (JSON)")
     m.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
+    m.add_argument(
+        "--frames",
+        help="the frames the sequence must hold and the contact sheet shows, e.g. 1-4 "
+        "(default: all; what the farm rendered)",
+    )
     m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
     m.set_defaults(fn=_cmd_assemble)
 
@@ -671,7 +726,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def fail(e, code: int) -> int:
         log.debug("%s failed", a.cmd, exc_info=True)
-        print(f"tsuya: error: {e}", file=sys.stderr, flush=True)
+        fields = {"field": e.field, "reason": e.reason} if isinstance(e, TsuyaError) else {}
+        logs.console(f"tsuya: error: {e}", "error", msg=str(e), exit_code=code, **fields)
         if openjd:
             print(f"openjd_fail: {e}", flush=True)
         return code
@@ -688,10 +744,9 @@ def main(argv: list[str] | None = None) -> int:
         lines = str(e).splitlines()
         return fail(f"settings: {lines[0]} {' '.join(lines[1:3])}", 2)
     except OSError as e:  # disk full, permissions, a path that is a file: one line, exit 3
-        where = f" ({e.filename})" if getattr(e, "filename", None) else ""
-        return fail(f"io: {e.strerror or e}{where}", 3)
+        return fail(_io_message(e), 3)
     except KeyboardInterrupt:
-        print("tsuya: interrupted", file=sys.stderr)
+        logs.console("tsuya: interrupted", "error", msg="interrupted", exit_code=130)
         return 130
 
 

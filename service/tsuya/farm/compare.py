@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from ..constants import COMPARE_FAIL, COMPARE_WARN, HALF_MAX
+from ..errors import ImageError
 
 PASS, WARN, FAIL, MISMATCH, FILE_ERROR = 0, 1, 2, 3, 4
 VERDICTS = {
@@ -67,8 +68,11 @@ VERDICTS = {
 IMAGE_EXTS = (".exr", ".png")
 
 
-class CompareFileError(Exception):
-    """An input image cannot be found or read (exit 4)."""
+class CompareFileError(ImageError):
+    """An input image cannot be found or read (`tsuya compare`: exit 4). `field` names
+    the input (`a`, `b`, or `image`), `reason` says why."""
+
+    exit_code = 4  # idiff's file error
 
 
 @dataclass(frozen=True)
@@ -213,17 +217,18 @@ def _oiio_message(obj) -> str:
     return " ".join((obj.geterror() or oiio.geterror() or "unreadable").split())
 
 
-def read(path: str | Path) -> Image:
-    """Read an image the way idiff 2.4 does (see the module docstring)."""
+def read(path: str | Path, field: str = "image") -> Image:
+    """Read an image the way idiff 2.4 does (see the module docstring); a missing or
+    unreadable file raises CompareFileError naming `field`."""
     import OpenImageIO as oiio
 
     path = Path(path)
     if not path.is_file():
-        raise CompareFileError(f"cannot read {path}: file not found")
+        raise CompareFileError(field, f"cannot read {path}: file not found")
     buf = oiio.ImageBuf(str(path))
     spec = buf.spec()
     if buf.has_error:
-        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+        raise CompareFileError(field, f"cannot read {path}: {_oiio_message(buf)}")
     fmt_name = buf.file_format_name
     names = list(spec.channelnames)
     alpha = int(spec.alpha_channel)
@@ -236,14 +241,14 @@ def read(path: str | Path) -> Image:
         raw = oiio.ImageBuf(str(path), 0, 0, cfg)
         px = raw.get_pixels("float") if raw.read(0, 0, True, "float") else None
         if px is None:
-            raise CompareFileError(f"cannot read {path}: {_oiio_message(raw)}")
+            raise CompareFileError(field, f"cannot read {path}: {_oiio_message(raw)}")
         codes = np.round(np.asarray(px, np.float64) * top)
         a = codes[:, :, alpha : alpha + 1]
         assoc = np.floor(codes * a / top)
         assoc[:, :, alpha] = codes[:, :, alpha]
         return Image(path, (assoc / top).astype(np.float32), names, fmt_name)
     if not buf.read(0, 0, True, "float"):
-        raise CompareFileError(f"cannot read {path}: {_oiio_message(buf)}")
+        raise CompareFileError(field, f"cannot read {path}: {_oiio_message(buf)}")
     return Image(path, None, names, fmt_name, buf=buf)
 
 
@@ -450,8 +455,46 @@ def _rgb(img: Image) -> np.ndarray:
     return np.ascontiguousarray(np.nan_to_num(px, nan=0.0, posinf=0.0), dtype=np.float32)
 
 
+# FLIP's widest filter (its blue-yellow Gaussian, b = 0.04) reaches
+# ceil(3 * sqrt(0.04 / (2 pi^2)) * ppd) = 10 px at its default 67 ppd; the error of a pixel
+# depends on nothing farther. A crop that keeps twice that (and slack) around every pixel
+# where the images differ has the same error map as the whole frame, and 0 outside it.
+FLIP_MARGIN = 24
+# ACES, FLIP's default tone mapper for HDR (its ToneMappingCoefficients, with the 0.6
+# pre-exposure cancellation): the exposure range is where it maps the brightest pixel to
+# 0.85 and where it maps the median one there (FLIP's own rule).
+_ACES = (0.6 * 0.6 * 2.51, 0.6 * 0.03, 0.0, 0.6 * 0.6 * 2.43, 0.6 * 0.59, 0.14)
+
+
+def _exposures(rgb: np.ndarray, covered: np.ndarray) -> dict:
+    """HDR-FLIP's exposure range (start, stop, count) by FLIP's rule, from the luminance
+    of the reference's covered pixels (`covered`, (H, W) bool): the empty background of a
+    render would put the median at 0 and ask for some twenty exposures that tone-map the
+    subject to white."""
+    y = rgb @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    y = y[covered & (y > 0)]
+    if y.size == 0:
+        return {"startExposure": 0.0, "stopExposure": 0.0, "numExposures": 2}
+    t = 0.85
+    a, b, c = (_ACES[i] - t * _ACES[i + 3] for i in range(3))
+    x_max = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+    start = math.log2(x_max / float(y.max()))
+    median = float(np.partition(y, y.size // 2)[y.size // 2])  # FLIP's (the upper one)
+    stop = math.log2(x_max / median)
+    return {
+        "startExposure": start,
+        "stopExposure": stop,
+        "numExposures": max(2, math.ceil(stop - start)),
+    }
+
+
 def flip_error(ia: Image, ib: Image) -> float:
-    """Mean FLIP error of the beauty RGB: LDR (sRGB values) for PNG, HDR (linear) for EXR."""
+    """Mean FLIP error of the beauty RGB of the two images as read (no resampling): LDR
+    (sRGB values) for PNG, HDR (linear) for EXR, with the exposure range from the pixels
+    the reference covers (its alpha, else its non-black pixels). FLIP runs on the
+    bounding box of the pixels that differ, widened by FLIP_MARGIN, and the mean is taken
+    over the whole frame: the same number as on the whole frame, for a fraction of the
+    work where a change is local."""
     import flip_evaluator as flip
 
     hdr = ia.format_name == "openexr"
@@ -460,15 +503,29 @@ def flip_error(ia: Image, ib: Image) -> float:
         ref, test = np.maximum(ref, 0.0), np.maximum(test, 0.0)
     else:
         ref, test = np.clip(ref, 0.0, 1.0), np.clip(test, 0.0, 1.0)
+    differs = (ref != test).any(axis=2)
+    if not differs.any():
+        return 0.0
+    params = {}
+    if hdr:
+        alpha = ia.pixels[..., ia.channels.index("A")] if "A" in ia.channels else None
+        covered = alpha > 0 if alpha is not None else (ref > 0).any(axis=2)
+        params = _exposures(ref, covered)
+    rows, cols = np.flatnonzero(differs.any(axis=1)), np.flatnonzero(differs.any(axis=0))
+    h, w = differs.shape
+    y0, y1 = max(rows[0] - FLIP_MARGIN, 0), min(rows[-1] + 1 + FLIP_MARGIN, h)
+    x0, x1 = max(cols[0] - FLIP_MARGIN, 0), min(cols[-1] + 1 + FLIP_MARGIN, w)
+    crop = np.s_[y0:y1, x0:x1]
     _, mean, _ = flip.evaluate(
-        ref,
-        test,
+        np.ascontiguousarray(ref[crop]),
+        np.ascontiguousarray(test[crop]),
         "HDR" if hdr else "LDR",
         inputsRGB=not hdr,
         applyMagma=False,
         computeMeanError=True,
+        parameters=params,
     )
-    return float(mean)
+    return float(mean) * (y1 - y0) * (x1 - x0) / (h * w)
 
 
 def write_diff(
@@ -568,7 +625,7 @@ def pairs(a: str, b: str) -> Pairs:
     pa, pb = Path(a), Path(b)
     if pa.is_dir():
         if not pb.is_dir():
-            raise CompareFileError(f"{a} is a folder but {b} is not")
+            raise CompareFileError("b", f"{a} is a folder but {b} is not")
         na, nb = _images_in(pa), _images_in(pb)
         skipped = []
         if any(_FRAME_FILE.match(n) for n in na + nb):
@@ -607,14 +664,14 @@ def _file_pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
                 if m and int(m.group("frame")) not in out:
                     out[int(m.group("frame"))] = (None, p)
         if not out:
-            raise CompareFileError(f"no files match {a}")
+            raise CompareFileError("a", f"no files match {a}")
         return [out[n] for n in sorted(out)]
     if any(c in a for c in "*?["):
         la = sorted(glob.glob(a))
         if not la:
-            raise CompareFileError(f"no files match {a}")
+            raise CompareFileError("a", f"no files match {a}")
         if not pb.is_dir():
-            raise CompareFileError(f"with a glob {a}, {b} must be a folder")
+            raise CompareFileError("b", f"with a glob {a}, {b} must be a folder")
         return [
             (p, str(pb / os.path.basename(p)) if (pb / os.path.basename(p)).is_file() else None)
             for p in la
@@ -624,12 +681,15 @@ def _file_pairs(a: str, b: str) -> list[tuple[str | None, str | None]]:
     return [(a, str(pb))]
 
 
-def _read_pair(a: str, b: str) -> tuple[Image, Image]:
-    return read(a), read(b)
+def compare_files(a: str | Path, b: str | Path, th: Thresholds = Thresholds(), **kw) -> Result:
+    """Compare two image files (`compare_images`'s keywords); a missing or unreadable one
+    raises CompareFileError (an ImageError whose field is `a` or `b`)."""
+    return compare_images(read(a, "a"), read(b, "b"), th, **kw)
 
 
 def compare_paths(a: str | None, b: str | None, th: Thresholds = Thresholds(), **kw) -> Result:
-    """Compare two image files; a missing or unreadable one is a FILE ERROR result."""
+    """Compare two image files; a missing or unreadable one is a FILE ERROR result (what a
+    sequence reports per frame)."""
     return _compare_files(a, b, th, **kw)[0]
 
 
@@ -637,9 +697,9 @@ def _compare_files(a, b, th, **kw) -> tuple[Result, Image | None, Image | None]:
     if a is None or b is None:
         return Result(a or "-", b or "-", FILE_ERROR, f"no counterpart of {a or b}"), None, None
     try:
-        ia, ib = _read_pair(a, b)
+        ia, ib = read(a, "a"), read(b, "b")
     except CompareFileError as e:
-        return Result(a, b, FILE_ERROR, str(e)), None, None
+        return Result(a, b, FILE_ERROR, e.reason), None, None
     return compare_images(ia, ib, th, **kw), ia, ib
 
 
@@ -705,7 +765,7 @@ def run(
     try:
         todo = pairs(a, b)
     except CompareFileError as e:
-        out(f"FILE ERROR: {e}")
+        out(f"FILE ERROR: {e.reason}")
         return FILE_ERROR
     if todo.skipped:
         out(
