@@ -12,7 +12,9 @@ triangles, 64 x 64 textures):
 - separate eye meshes (EyeL, EyeR): an eye white and a FLAT iris disc (one normal), the
   case the eye sparkle has to cope with; each eye sits on the face facing along its
   normal (a little outward, as anime eyes do), clear of the skin;
-- humanoid bones in a node tree (T-pose), and the meta.
+- humanoid bones in a node tree (T-pose), and the meta;
+- a skin on those bones, a blink and a smile as morph targets, the expressions that
+  drive them (and two that bind materials) and a lookAt of the eye bones (rigging.py).
 
 VRM 0.x faces -Z (the whole avatar is turned 180 degrees about +Y in that file) and keeps
 its materials in `extensions.VRM.materialProperties` (Unity colours, sRGB-encoded);
@@ -226,6 +228,15 @@ def _face_point(x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
     return HEAD_C + p, n / np.linalg.norm(n)
 
 
+def eye_frame(sgn: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(centre on the face, outward normal n, right, up) of the left (sgn 1, at +X) or
+    right (-1) eye, facing +Z: (3,) float64 each."""
+    s, n = _face_point(sgn * EYE_X, EYE_Y)
+    right = np.cross((0.0, 1.0, 0.0), n)
+    right /= np.linalg.norm(right)
+    return s, n, right, np.cross(n, right)
+
+
 def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
     """Mesh name -> [(material name, (positions, normals, faces, uvs))], facing +Z."""
     skin, cloth, hair, white = (ATLAS_UV[k] for k in ("skin", "cloth", "hair", "white"))
@@ -281,10 +292,7 @@ def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
         )
     lashes, eyes = [], {}
     for name, sgn in (("EyeL", 1), ("EyeR", -1)):
-        s, n = _face_point(sgn * EYE_X, EYE_Y)
-        right = np.cross((0.0, 1.0, 0.0), n)
-        right /= np.linalg.norm(right)
-        up = np.cross(n, right)
+        s, n, right, up = eye_frame(sgn)
         # the eye white: a shallow lens sunk into the face along its normal n, so that it
         # shows an oval on the face; the flat iris in front of it (EYE_GAP clear of it)
         w = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
@@ -411,18 +419,27 @@ def build_avatar(version: str) -> bytes:
             v0_props.append(_mtoon_v0(name, t))
         mat_index[name] = g.material(m)
 
+    from . import rigging
+
     bone_node: dict[str, int] = {}
     root = g.node("Root")
     for bone, (parent, p) in BONES.items():
         pw = np.asarray(p) * turn
         ppos = np.asarray(BONES[parent][1]) * turn if parent else np.zeros(3)
         bone_node[bone] = g.node(bone, pw - ppos, parent=bone_node[parent] if parent else root)
+    skin = g.skin([bone_node[b] for b in rigging.JOINTS], rigging.inverse_binds(turn))
+    mesh_node, mesh_index = {}, {}
     for mesh_name, prims in avatar_parts().items():
         ps = [
-            g.primitive(pos * turn, nrm * turn, faces, mat_index[mat], uv)
+            g.primitive(
+                pos * turn, nrm * turn, faces, mat_index[mat], uv,
+                skin=rigging.skin_weights(mesh_name, mat, pos),
+                targets=[d * turn for d in rigging.morph_targets(mesh_name, pos)],
+            )
             for mat, (pos, nrm, faces, uv) in prims
-        ]
-        g.node(mesh_name, mesh=g.mesh(mesh_name, ps), parent=root)
+        ]  # fmt: skip
+        mesh_index[mesh_name] = g.mesh(mesh_name, ps, rigging.TARGETS.get(mesh_name, ()))
+        mesh_node[mesh_name] = g.node(mesh_name, mesh=mesh_index[mesh_name], parent=root, skin=skin)
 
     if version == "1.0":
         g.uses("VRMC_vrm", "VRMC_materials_mtoon")
@@ -441,6 +458,8 @@ def build_avatar(version: str) -> bytes:
                     "modification": "allowModificationRedistribution",
                 },
                 "humanoid": {"humanBones": {b: {"node": n} for b, n in bone_node.items()}},
+                "expressions": rigging.expressions_v1(mesh_node, mat_index),
+                "lookAt": rigging.look_at_v1(),
             }
         }
     else:
@@ -466,6 +485,8 @@ def build_avatar(version: str) -> bytes:
                     ]
                 },
                 "materialProperties": v0_props,
+                "blendShapeMaster": rigging.blend_shapes_v0(mesh_index),
+                "firstPerson": rigging.first_person_v0(bone_node["head"]),
             }
         }
     return g.to_bytes()

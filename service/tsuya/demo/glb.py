@@ -43,7 +43,7 @@ class GlbBuilder:
         self.doc["bufferViews"].append(v)
         return len(self.doc["bufferViews"]) - 1
 
-    def _accessor(self, arr: np.ndarray, kind: str, component: int, target: int) -> int:
+    def _accessor(self, arr: np.ndarray, kind: str, component: int, target: int | None) -> int:
         view = self._view(np.ascontiguousarray(arr).tobytes(), target)
         acc = {"bufferView": view, "componentType": component, "count": len(arr), "type": kind}
         if kind == "VEC3":
@@ -52,8 +52,12 @@ class GlbBuilder:
         self.doc["accessors"].append(acc)
         return len(self.doc["accessors"]) - 1
 
-    def primitive(self, positions, normals, faces, material: int, uvs=None) -> dict:
-        """A triangle primitive dict (accessors written); uvs in the OpenGL convention."""
+    def primitive(
+        self, positions, normals, faces, material: int, uvs=None, skin=None, targets=()
+    ) -> dict:
+        """A triangle primitive dict (accessors written); uvs in the OpenGL convention;
+        skin: ((n, 4) joint indices, (n, 4) weights) as JOINTS_0 (uint16) / WEIGHTS_0;
+        targets: morph targets, each (n, 3) position deltas."""
         attrs = {
             "POSITION": self._accessor(np.asarray(positions, np.float32), "VEC3", 5126, 34962),
             "NORMAL": self._accessor(np.asarray(normals, np.float32), "VEC3", 5126, 34962),
@@ -62,11 +66,39 @@ class GlbBuilder:
             uv = np.asarray(uvs, np.float32).copy()
             uv[:, 1] = 1.0 - uv[:, 1]
             attrs["TEXCOORD_0"] = self._accessor(uv, "VEC2", 5126, 34962)
+        if skin is not None:
+            joints, weights = skin
+            attrs["JOINTS_0"] = self._accessor(np.asarray(joints, "<u2"), "VEC4", 5123, 34962)
+            attrs["WEIGHTS_0"] = self._accessor(
+                np.asarray(weights, np.float32), "VEC4", 5126, 34962
+            )
         idx = self._accessor(np.asarray(faces, np.uint32).reshape(-1), "SCALAR", 5125, 34963)
-        return {"attributes": attrs, "indices": idx, "material": material, "mode": 4}
+        prim = {"attributes": attrs, "indices": idx, "material": material, "mode": 4}
+        if len(targets):
+            prim["targets"] = [
+                {"POSITION": self._accessor(np.asarray(d, np.float32), "VEC3", 5126, 34962)}
+                for d in targets
+            ]
+        return prim
 
-    def mesh(self, name: str, primitives: list[dict]) -> int:
-        self.doc["meshes"].append({"name": name, "primitives": primitives})
+    def floats(self, arr, kind: str) -> int:
+        """A float32 accessor of `arr` (SCALAR, VEC2-4, MAT4 flattened column-major) that is
+        not a vertex attribute (animation keys, matrices)."""
+        return self._accessor(np.asarray(arr, np.float32).reshape(len(arr), -1), kind, 5126, None)
+
+    def skin(self, joints: list[int], inverse_bind: np.ndarray) -> int:
+        """A skin of `joints` (node indices) with (J, 4, 4) row-major inverse bind matrices."""
+        ibm = self.floats(np.asarray(inverse_bind).transpose(0, 2, 1).reshape(-1, 16), "MAT4")
+        self.doc.setdefault("skins", []).append(
+            {"joints": list(joints), "inverseBindMatrices": ibm}
+        )
+        return len(self.doc["skins"]) - 1
+
+    def mesh(self, name: str, primitives: list[dict], target_names=()) -> int:
+        m = {"name": name, "primitives": primitives}
+        if target_names:
+            m["extras"] = {"targetNames": list(target_names)}
+        self.doc["meshes"].append(m)
         return len(self.doc["meshes"]) - 1
 
     def node(
@@ -75,10 +107,13 @@ class GlbBuilder:
         translation=(0.0, 0.0, 0.0),
         mesh: int | None = None,
         parent: int | None = None,
+        skin: int | None = None,
     ) -> int:
         n = {"name": name, "translation": [float(x) for x in translation]}
         if mesh is not None:
             n["mesh"] = mesh
+        if skin is not None:
+            n["skin"] = skin
         self.doc["nodes"].append(n)
         i = len(self.doc["nodes"]) - 1
         if parent is None:
