@@ -89,6 +89,7 @@ from tsuya.io.materials import (
     apply_texture_transform,
     pil_to_linear,
 )
+from tsuya.io.rig import PartSource
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 _FILE_TYPE_ALIASES = {"vrm": "glb"}
@@ -116,7 +117,9 @@ class MeshData:
     default material); uv0 (n, 2) float32 TEXCOORD_0 with the texture transform (OpenGL
     convention) or None; textures: what materials index; turn: degrees about +Y applied
     at load; bones: humanoid bone -> (3,) float64 rest position (turned); vrm: VrmInfo
-    or None.
+    or None; sources: each glTF part's `io.rig.PartSource` (its primitive, node and
+    vertices; [] for other formats), what posing reads the skin and morph targets of;
+    posed: what `tsuya.posing` applied (the manifest's `mesh.pose`), None as stored.
     """
 
     positions: np.ndarray
@@ -135,6 +138,8 @@ class MeshData:
     turn: float = 0.0
     bones: dict[str, np.ndarray] = dc_field(default_factory=dict)
     vrm: vrm_io.VrmInfo | None = None
+    sources: list[PartSource] = dc_field(default_factory=list)
+    posed: dict | None = None
 
     def drawn_positions(self, face_mask: np.ndarray | None = None) -> np.ndarray:
         """(k, 3) float64: the vertices that faces with area use (of the faces in
@@ -301,6 +306,7 @@ class _Part:
     factor: np.ndarray | None  # (4,) float32 linear
     colors: np.ndarray | None  # (n, 4) float32 linear
     material: int = 0  # index into the mesh's materials
+    source: tuple | None = None  # glTF (mesh, primitive, node, kept vertex indices)
 
 
 def _material_info(visual, n: int):
@@ -383,6 +389,9 @@ class _FileMaterials:
     def transform(self, index: int):
         return None
 
+    def source(self, gname: str, transform: np.ndarray, kept: np.ndarray):
+        return None
+
 
 class _PrimitiveMaterials:
     """glTF: each trimesh geometry's primitive (from the `extras.tsuya_mesh` tag) and its
@@ -392,30 +401,54 @@ class _PrimitiveMaterials:
 
     def __init__(self, doc: GltfDocument, scene, gm: GltfMaterials):
         self.gm = gm
+        self.doc = doc
         self.materials, self.textures = gm.materials, gm.textures
         meshes = doc.list("meshes")
         seen: dict[int, int] = {}
         self.prim: dict[str, dict] = {}
+        self.where: dict[str, tuple[int, int]] = {}  # geometry -> (mesh, primitive index)
         for gname, geom in scene.geometry.items():
             i = (getattr(geom, "metadata", None) or {}).get("tsuya_mesh")
             if not isinstance(i, int) or not 0 <= i < len(meshes):
                 raise MeshError(
                     doc.field, f"{doc.path.name}: geometry {gname!r} matches no glTF mesh"
                 )
-            prims = [p for p in meshes[i].get("primitives", []) if p.get("mode", 4) in self._MODES]
+            prims = [
+                (j, p)
+                for j, p in enumerate(meshes[i].get("primitives", []))
+                if p.get("mode", 4) in self._MODES
+            ]
             k = seen.get(i, 0)
             seen[i] = k + 1
             if k >= len(prims):
                 raise MeshError(
                     doc.field, f"{doc.path.name}: mesh {i} has fewer primitives than trimesh read"
                 )
-            self.prim[gname] = prims[k]
+            self.where[gname] = (i, prims[k][0])
+            self.prim[gname] = prims[k][1]
+        self._world = None
+        self._used: set[tuple[int, int]] = set()
 
     def for_part(self, gname: str, geom, uv, image, factor) -> int:
         return self.gm.index(self.prim[gname].get("material"))
 
     def transform(self, index: int):
         return self.materials[index].texture_transform
+
+    def source(self, gname: str, transform: np.ndarray, kept: np.ndarray):
+        """(mesh, primitive, node, kept) of a part: the node is the one drawing the mesh
+        (the first, in order, whose world matrix is trimesh's transform, where several
+        nodes instance it)."""
+        mesh, prim = self.where[gname]
+        nodes = [i for i, n in enumerate(self.doc.list("nodes")) if n.get("mesh") == mesh]
+        if len(nodes) > 1:
+            if self._world is None:
+                self._world = self.doc.node_world()
+            same = [i for i in nodes if np.allclose(self._world[i], transform, atol=1e-9)]
+            nodes = [i for i in same if (i, prim) not in self._used] or same or nodes
+        node = nodes[0] if nodes else -1
+        self._used.add((node, prim))
+        return mesh, prim, node, kept
 
 
 def _collect_parts(scene, field: str, file_type: str, mats) -> list[_Part]:
@@ -463,6 +496,7 @@ def _collect_parts(scene, field: str, file_type: str, mats) -> list[_Part]:
 
         # drop unreferenced vertices, keeping order
         ref = np.unique(faces)
+        source = mats.source(gname, np.asarray(transform, dtype=np.float64), ref)
         if len(ref) < n:
             remap = np.full(n, -1, np.int64)
             remap[ref] = np.arange(len(ref))
@@ -492,8 +526,11 @@ def _collect_parts(scene, field: str, file_type: str, mats) -> list[_Part]:
             k += 1
         used.add(name)
         parts.append(
-            _Part(name, verts, faces, stored, uv, image, alpha_mode, cutoff, factor, colors, mat)
-        )
+            _Part(
+                name, verts, faces, stored, uv, image, alpha_mode, cutoff, factor, colors, mat,
+                source,
+            )
+        )  # fmt: skip
     if not parts:
         what = f"{n_points} points/vertices but no" if n_points else "no"
         raise MeshError(field, f"no triangles: the file holds {what} triangle faces")
@@ -848,9 +885,11 @@ def load_mesh(
     if total > max_triangles:
         raise MeshError(field, f"{total} triangles is more than the limit of {max_triangles}")
 
-    pos_list, nrm_list, face_list, groups = [], [], [], {}
+    pos_list, nrm_list, face_list, groups, sources = [], [], [], {}, []
     v_off = f_off = 0
     for p in parts:
+        if p.source is not None:
+            sources.append(PartSource(*p.source[:3], v_off, p.source[3], p.material))
         fn = _face_normals(p.positions, p.faces)
         computed = _compute_normals(p.positions, p.faces, fn)
         nrm_list.append(_final_normals(p, normals, computed, fn))
@@ -910,4 +949,5 @@ def load_mesh(
         turn=deg,
         bones=bones,
         vrm=info,
+        sources=sources,
     )

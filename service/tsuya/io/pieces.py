@@ -12,7 +12,7 @@ Ids are stable for a file: pieces are numbered in the order of their first face.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -47,6 +47,13 @@ class Pieces:
 
     face_piece: np.ndarray
     pieces: list[Piece]
+
+    def moved(self, positions: np.ndarray, faces: np.ndarray) -> Pieces:
+        """The same pieces (ids, faces, parts) with their bounds taken from `positions`
+        (a posed mesh keeps its rest pose's pieces)."""
+        lo, hi = _bounds(self.face_piece, len(self.pieces), positions, faces)
+        pieces = [replace(p, bounds=np.stack([lo[p.id], hi[p.id]])) for p in self.pieces]
+        return Pieces(self.face_piece, pieces)
 
     def faces_of(self, ids) -> np.ndarray:
         """(m,) bool: the faces of the pieces `ids`."""
@@ -85,12 +92,7 @@ def find_pieces(mesh) -> Pieces:
     remap[labels[order]] = np.arange(len(labels))
     face_piece = remap[face_label].astype(np.int32)
     counts = np.bincount(face_piece, minlength=len(first))
-    pos = np.asarray(mesh.positions, dtype=np.float64)
-    lo = np.full((len(first), 3), np.inf)
-    hi = np.full((len(first), 3), -np.inf)
-    for c in range(3):
-        np.minimum.at(lo, face_piece, pos[faces[:, c]])
-        np.maximum.at(hi, face_piece, pos[faces[:, c]])
+    lo, hi = _bounds(face_piece, len(first), mesh.positions, faces)
     firsts = np.sort(first)
     pieces = [
         Piece(
@@ -104,3 +106,15 @@ def find_pieces(mesh) -> Pieces:
         for i in range(len(first))
     ]
     return Pieces(face_piece, pieces)
+
+
+def _bounds(face_piece: np.ndarray, n: int, positions, faces) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) min and max corners of each piece's face vertices."""
+    pos = np.asarray(positions, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    for c in range(3):
+        np.minimum.at(lo, face_piece, pos[faces[:, c]])
+        np.maximum.at(hi, face_piece, pos[faces[:, c]])
+    return lo, hi
