@@ -20,7 +20,7 @@ import numpy as np
 
 from . import runner
 from .method.angles import direction, relative
-from .scene import load_job_mesh
+from .scene import load_job_mesh, mesh_key
 from .sequence import FrameAngles
 from .spec import Job
 
@@ -82,7 +82,7 @@ class LiveRenderer:
         if b is not None:
             self._built.move_to_end(key)
             return b, False
-        mkey = (str(job.mesh_path), job.spec.mesh.normals, job.spec.mesh.turn)
+        mkey = mesh_key(job)
         mesh = self._meshes.get(mkey)
         if mesh is None:
             mesh = load_job_mesh(job, max_triangles=self.max_triangles)

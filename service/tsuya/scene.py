@@ -20,6 +20,7 @@ a click from any thread.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,7 +75,8 @@ class Scene:
 
     @property
     def bones(self) -> dict[str, np.ndarray]:
-        """Humanoid bone name -> (3,) float64 rest position (after the mesh's turn)."""
+        """Humanoid bone name -> (3,) float64 position (after the mesh's turn; posed
+        when the job poses the avatar)."""
         return self.mesh.bones
 
     @property
@@ -102,6 +104,8 @@ class Scene:
         }
         if m.vrm is not None:
             rec["vrm"] = {"version": m.vrm.version, "meta": m.vrm.meta}
+        if m.posed is not None:
+            rec["pose"] = m.posed
         return rec
 
     def reference_layers(self, places) -> list:
@@ -336,15 +340,48 @@ def material_shading(
 
 
 def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
-    """The job's mesh as its spec asks (normals, turn)."""
+    """The job's mesh as its spec asks (normals, turn), posed when the job asks for a
+    pose, expressions or a gaze (tsuya.posing; an unposed job runs none of it)."""
     m = job.spec.mesh
-    return load_mesh(
+    mesh = load_mesh(
         job.mesh_path,
         field="mesh.path",
         normals=m.normals,
         max_triangles=max_triangles,
         turn=m.turn,
     )
+    if not job.spec.is_posed():
+        return mesh
+    from .posing import pose_mesh, request
+
+    return pose_mesh(mesh, request(job.spec, job.vrma_path, _first_camera(job)))
+
+
+def mesh_key(job: Job) -> tuple:
+    """What `load_job_mesh` depends on (a cache key): the file, normals, turn and pose."""
+    sp = job.spec
+    pose = sp.model_dump(mode="json", include={"pose", "expressions", "look_at"})
+    return (
+        str(job.mesh_path),
+        sp.mesh.normals,
+        sp.mesh.turn,
+        str(job.vrma_path),
+        json.dumps(pose, sort_keys=True),
+    )
+
+
+def _first_camera(job: Job):
+    """For `look_at: "camera"`: the position of the job's first camera, framed on a mesh."""
+
+    def position(mesh: MeshData) -> np.ndarray:
+        from .runner import make_camera
+        from .sequence import frames
+
+        return make_camera(
+            job, frames(job.spec)[0], frame_fit(mesh, job.spec.camera.frame)
+        ).position
+
+    return position
 
 
 def build_scene(job: Job, mesh: MeshData | None = None, images: Images | None = None) -> Scene:

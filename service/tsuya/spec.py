@@ -57,7 +57,8 @@ class Additions(Strict):
     def _without_unused_additions(self, handler):
         d = handler(self)
         for name in self._added:
-            if name in d and getattr(self, name) == type(self).model_fields[name].default:
+            default = type(self).model_fields[name].get_default(call_default_factory=True)
+            if name in d and getattr(self, name) == default:
                 del d[name]
         return d
 
@@ -297,6 +298,98 @@ class HighlightLayer(Additions):
         return self.proxy.model_dump(), "proxy"
 
 
+# ---------------------------------------------------------------- the avatar's pose
+
+
+class BoneTurn(Strict):
+    """A humanoid bone's rotation in the normalised rig (tsuya.method.humanoid): the
+    avatar in its T-pose facing +Z, +Y up, +X its left; relative to the bone's humanoid
+    parent (it turns with it). Degrees about the fixed X, then Y, then Z axes, or a
+    quaternion [x, y, z, w] as glTF and VRM Animation store them."""
+
+    x: Finite = 0.0
+    y: Finite = 0.0
+    z: Finite = 0.0
+    quaternion: tuple[Finite, Finite, Finite, Finite] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        if self.quaternion is not None:
+            if (self.x, self.y, self.z) != (0.0, 0.0, 0.0):
+                raise ValueError("give degrees (x, y, z) or a quaternion, not both")
+            if sum(c * c for c in self.quaternion) < 1e-12:
+                raise ValueError("the quaternion is zero: it has no rotation")
+        return self
+
+
+POSE_PRESETS = ("rest", "a", "relaxed")
+
+
+class PoseSpec(Strict):
+    """The avatar's pose: a preset or a VRM Animation (.vrma) at a time, with per-bone
+    rotations on top (a bone given here replaces what the preset or animation gives it).
+    Needs a file with a skin or humanoid bones; `rest` with no bones leaves it as stored."""
+
+    preset: Literal["rest", "a", "relaxed"] = Field(
+        "rest",
+        description="rest: as stored (the T-pose); a: upper arms 60 degrees down; relaxed: "
+        "upper arms 72 degrees down, elbows 15 degrees forward, hands twisted 10 degrees",
+    )
+    vrma: str | None = Field(None, description="a VRM Animation file (.vrma), posed at `time`")
+    time: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(
+        0.0, description="seconds into the .vrma's first animation"
+    )
+    bones: dict[str, BoneTurn] = Field(
+        default_factory=dict,
+        max_length=64,
+        description="VRM 1.0 humanoid bone name -> rotation in the normalised rig",
+    )
+
+    @field_validator("bones")
+    @classmethod
+    def _known_bones(cls, bones):
+        from .method.humanoid import PARENT
+
+        for b in bones:
+            if b not in PARENT:
+                raise ValueError(
+                    f"{b!r} is not a VRM 1.0 humanoid bone (e.g. hips, spine, chest, neck, "
+                    "head, leftUpperArm, leftLowerArm, leftHand, leftUpperLeg)"
+                )
+        return bones
+
+    @model_validator(mode="after")
+    def _preset_or_vrma(self):
+        if self.vrma is not None and self.preset != "rest":
+            raise ValueError("give a preset or a vrma, not both")
+        if self.vrma is None and self.time != 0.0:
+            raise ValueError("time is for a vrma: give the vrma")
+        return self
+
+    def is_rest(self) -> bool:
+        return self.preset == "rest" and self.vrma is None and not self.bones
+
+
+class LookAtSpec(Strict):
+    """Where the eyes look: a point in mesh coordinates (after the mesh's turn), or yaw and
+    pitch in degrees in the head's frame (yaw > 0 toward the avatar's left, pitch > 0
+    down), through the file's own lookAt (eye bones or expressions, and its range maps)."""
+
+    target: Point | None = None
+    yaw: Finite | None = None
+    pitch: Finite | None = None
+
+    @model_validator(mode="after")
+    def _target_or_angles(self):
+        angles = self.yaw is not None or self.pitch is not None
+        if (self.target is not None) == angles:
+            raise ValueError("give a target point or yaw and pitch")
+        return self
+
+
+ExpressionName = Annotated[str, Field(min_length=1, max_length=200)]
+
+
 class CelSpec(Strict):
     threshold: Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)] = 0.0
     softness: Annotated[float, Field(ge=0.0, le=2.0, allow_inf_nan=False)] = 0.02
@@ -490,8 +583,11 @@ class Outputs(Strict):
     first_frame: Annotated[int, Field(ge=0)] = 1
 
 
-class JobSpec(Strict):
-    """A render job: mesh, highlight layers, camera, light, sequence, outputs."""
+class JobSpec(Additions):
+    """A render job: mesh, highlight layers, camera, light, sequence, outputs, and an
+    avatar's pose, expressions and gaze."""
+
+    _added = ("pose", "expressions", "look_at")
 
     version: Literal[1] = SPEC_VERSION
     name: str = Field("job", pattern=r"^[A-Za-z0-9_.-]+$")
@@ -512,6 +608,20 @@ class JobSpec(Strict):
     env: EnvSpec = EnvSpec()
     aa: AASpec = AASpec()
     outputs: Outputs = Outputs()
+    pose: Literal["rest", "a", "relaxed"] | PoseSpec = Field(
+        "rest", description="the avatar's pose: a preset name (short for {preset: ...}) or a pose"
+    )
+    expressions: dict[ExpressionName, Unit] = Field(
+        default_factory=dict,
+        max_length=64,
+        description="expression name -> weight in [0, 1]: the file's presets (VRM 1.0 or "
+        "0.x names: happy or joy, blink, aa or a, ...) and custom expressions",
+    )
+    look_at: Literal["camera"] | LookAtSpec | None = Field(
+        None,
+        description="where the eyes look: camera (the first frame's camera), a target "
+        "point, or yaw and pitch",
+    )
 
     @model_validator(mode="after")
     def _unique_names(self):
@@ -534,6 +644,15 @@ class JobSpec(Strict):
                     f"no highlight layer {layer!r} (layers: {', '.join(names) or 'none'})",
                 )
         return self
+
+    def pose_spec(self) -> PoseSpec:
+        """`pose` as a PoseSpec (a preset name is short for one)."""
+        return PoseSpec(preset=self.pose) if isinstance(self.pose, str) else self.pose
+
+    def is_posed(self) -> bool:
+        """The job asks for a pose, expressions or a gaze: the mesh is posed when it loads
+        (tsuya.posing); otherwise it is drawn as stored and nothing of posing runs."""
+        return not self.pose_spec().is_rest() or bool(self.expressions) or self.look_at is not None
 
     def frame_count(self) -> int:
         s = self.sequence
@@ -637,6 +756,8 @@ class Job:
             return resolve_path(self.base, rel, field, must_exist, sandbox)
 
         self.mesh_path = resolve(sp.mesh.path, "mesh.path")
+        vrma = sp.pose_spec().vrma
+        self.vrma_path = resolve(vrma, "pose.vrma") if vrma is not None else None
         self.keys: list[KeyFile | None] = []
         self.paths = []
         self.textures = []
