@@ -303,6 +303,8 @@ def _cmd_inspect(a) -> int:
         field="mesh",
         turn="auto" if a.turn is None else a.turn,
     )
+    if a.pose or a.expression:
+        mesh = _posed_for_inspect(mesh, a)
     info = describe(mesh)
     if a.sheet:
         from .sheet import write_sheet
@@ -315,6 +317,44 @@ def _cmd_inspect(a) -> int:
         if a.sheet:
             print(f"sheet: {info['sheet']}")
     return 0
+
+
+def _posed_for_inspect(mesh, a):
+    """`tsuya inspect --pose/--expression`: the mesh posed as a job would pose it."""
+    from pydantic import ValidationError
+
+    from .errors import SpecError
+    from .posing import PoseRequest, pose_mesh
+    from .spec import PoseSpec, _raise_validation
+
+    pose, vrma = {}, None
+    if a.pose:
+        text = a.pose.strip()
+        if text.startswith("{"):
+            try:
+                pose = json.loads(text)
+            except ValueError as e:
+                raise SpecError("pose", f"not valid JSON ({e})") from None
+        elif text.lower().endswith(".vrma"):
+            pose = {"vrma": text, "time": a.time}
+        else:
+            pose = {"preset": text}
+    expressions = {}
+    for item in a.expression or []:
+        name, sep, w = item.partition("=")
+        try:
+            expressions[name] = float(w) if sep else 1.0
+        except ValueError:
+            raise SpecError(f"expressions.{name}", f"{w!r} is not a weight") from None
+    try:
+        spec = PoseSpec.model_validate(pose)
+    except ValidationError as e:
+        _raise_validation(e, "pose")
+    if spec.vrma is not None:
+        vrma = Path(spec.vrma)
+        if not vrma.is_file():
+            raise SpecError("pose.vrma", f"file not found: {spec.vrma}")
+    return pose_mesh(mesh, PoseRequest(spec, expressions, None, vrma))
 
 
 def _model_path(out: Path) -> Path:
@@ -598,6 +638,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     i.add_argument(
         "--turn", type=float, metavar="DEG", help="turn about +Y (default: auto, as jobs do)"
+    )
+    i.add_argument(
+        "--pose",
+        metavar="POSE",
+        help="pose the avatar first: a preset (a, relaxed), a .vrma file, or a job's pose as JSON",
+    )
+    i.add_argument("--time", type=float, default=0.0, metavar="SEC", help="the .vrma's time")
+    i.add_argument(
+        "--expression", action="append", metavar="NAME[=W]", help="an expression (repeatable)"
     )
     i.set_defaults(fn=_cmd_inspect)
 

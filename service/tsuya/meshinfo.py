@@ -2,16 +2,21 @@
 
 `describe` lists the parts (mesh / primitive names, as masks' `parts` name them), the
 materials (name, alpha mode, textures, MToon), the connected pieces (io/pieces.py: id,
-face count, bounds, part, material: masks' `pieces`), the humanoid bones and the VRM
-version and meta (rights a farm checks before it renders). `text` formats it for a
-terminal; the piece sheet is sheet.py.
+face count, bounds, part, material: masks' `pieces`), the humanoid bones, the VRM
+version and meta (rights a farm checks before it renders) and what a job can pose
+(`avatar`: whether the file is skinned, its morph targets, its expressions and its
+lookAt type; tsuya.posing), and what a posed mesh was posed with. `text` formats it for
+a terminal; the piece sheet is sheet.py.
 """
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .io.meshes import MeshData
+from .method.expressions import V0_PRESETS
 
 
 def describe(mesh: MeshData) -> dict:
@@ -35,8 +40,50 @@ def describe(mesh: MeshData) -> dict:
         ],
         "pieces": [p.summary() for p in mesh.pieces.pieces],
         "bones": {b: np.round(p, 6).tolist() for b, p in mesh.bones.items()},
+        "avatar": avatar(mesh),
     }
+    if mesh.posed is not None:
+        out["pose"] = mesh.posed
     return out
+
+
+def avatar(mesh: MeshData) -> dict | None:
+    """What a job can pose in a glTF / VRM (None for other formats): skinned (how many
+    joints), morph targets per mesh, expressions (name, preset or custom, and any
+    problem with one), the lookAt type (bone / expression / None)."""
+    if not mesh.sources:
+        return None
+    from pathlib import Path
+
+    from .io.expressions import morph_names, read_avatar
+    from .io.gltf import read_document
+    from .io.rig import read_rig
+
+    path = Path(mesh.source)
+    doc = read_document(path, "gltf" if path.suffix.lower() == ".gltf" else "glb")
+    rig = read_rig(doc)
+    skins = {int(rig.node_skin[s.node]) for s in mesh.sources if rig.node_skin[s.node] >= 0}
+    meshes = doc.list("meshes")
+    morphs = {
+        str(meshes[i].get("name", f"mesh {i}")): morph_names(doc, i)
+        for i in sorted({s.mesh for s in mesh.sources})
+        if morph_names(doc, i)
+    }
+    face = read_avatar(doc, mesh.vrm.version if mesh.vrm else None)
+    return {
+        "skinned": bool(skins),
+        "joints": sum(len(rig.skins[k].joints) for k in skins),
+        "morph_targets": morphs,
+        "expressions": [
+            {
+                "name": n,
+                "preset": e.preset,
+                **({"problem": face.problems[n]} if n in face.problems else {}),
+            }
+            for n, e in face.expressions.items()
+        ],
+        "look_at": None if face.look_at is None else face.look_at.kind,
+    }
 
 
 def text(info: dict) -> str:
@@ -74,4 +121,30 @@ def text(info: dict) -> str:
         lines.append(f"  {p['id']:>4} {p['faces']:>6} {p['part']}/{p['material']}  [{lo}] [{hi}]")
     if info["bones"]:
         lines.append(f"bones ({len(info['bones'])}): " + ", ".join(info["bones"]))
+    a = info.get("avatar")
+    if a is not None:
+        lines.append(
+            f"skinned: {'yes, ' + str(a['joints']) + ' joints' if a['skinned'] else 'no'}; "
+            f"lookAt: {a['look_at'] or 'none'}"
+        )
+        for mesh, names in a["morph_targets"].items():
+            lines.append(f"morph targets of {mesh} ({len(names)}): {', '.join(names)}")
+        if a["expressions"]:
+            v0 = (
+                {v: k for k, v in V0_PRESETS.items()}
+                if (info["vrm"] or {}).get("version") == "0.x"
+                else {}
+            )
+            shown = [
+                e["name"]
+                + (f" ({v0[e['name']]})" if e["name"] in v0 and v0[e["name"]] != e["name"] else "")
+                + ("" if e["preset"] else " (custom)")
+                for e in a["expressions"]
+            ]
+            lines.append(f"expressions ({len(shown)}): {', '.join(shown)}")
+            for e in a["expressions"]:
+                if "problem" in e:
+                    lines.append(f"  {e['name']}: unusable: {e['problem']}")
+    if info.get("pose"):
+        lines.append(f"posed: {json.dumps(info['pose'])}")
     return "\n".join(lines)
