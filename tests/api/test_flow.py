@@ -223,6 +223,46 @@ def test_failing_render_fails_the_job(a, hashes):
     )
 
 
+def test_a_posed_avatar_with_an_uploaded_vrma(a, assets, tmp_path):
+    """pose, expressions and look_at go through the service unchanged: a .vrma is an
+    asset like a texture (kind animation), the job is posed in the worker, the manifest
+    records the pose; a name the avatar lacks fails the job with the field named."""
+    from tests.support.service import upload
+    from tests.support.vrma import write_vrma
+
+    q = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]
+    vrma = write_vrma(
+        tmp_path / "wave.vrma",
+        {
+            "hips": (None, (0, 0.85, 0), (0, 0, 0, 1)),
+            "leftUpperArm": ("hips", (0.2, 0.4, 0), (0, 0, 0, 1)),
+        },
+        rotations={"leftUpperArm": ([0.0, 1.0], [[0, 0, 0, 1], q])},
+    )
+    with open(vrma, "rb") as fh:
+        r = a.post("/v1/assets", files={"file": ("wave.vrma", fh)})
+    assert r.status_code in (200, 201) and r.json()["kind"] == "animation", r.text
+    spec = {
+        "name": "posed",
+        "mesh": {"path": f"sha256:{upload(a, assets['avatar_vrm1.vrm'])}"},
+        "resolution": [64, 64],
+        "pose": {"vrma": f"sha256:{r.json()['sha256']}", "time": 1.0},
+        "expressions": {"blink": 1.0},
+        "look_at": {"yaw": 10, "pitch": 0},
+    }
+    jid = a.post("/v1/jobs", json={"spec": spec}).json()["id"]
+    j = wait_state(a, jid, timeout=120)
+    assert j["state"] == "done", j
+    man = a.get(a.get(f"/v1/jobs/{jid}/artifacts").json()["links"]["manifest"]).json()
+    assert man["mesh"]["pose"]["pose"] == {"vrma": f"{r.json()['sha256']}.vrma", "time": 1.0}
+    assert man["mesh"]["pose"]["expressions"] == {"blink": 1.0}
+    bad = a.post("/v1/jobs", json={"spec": {**spec, "expressions": {"wink": 1.0}}}).json()["id"]
+    j = wait_state(a, bad, timeout=120)
+    assert j["state"] == "failed" and j["error"].startswith("expressions.wink: ")
+    r = a.post("/v1/jobs", json={"spec": {**spec, "pose": {"vrma": "../../x.vrma"}}})
+    assert r.status_code == 422 and r.json()["detail"].startswith("pose.vrma: ")
+
+
 def test_listing_paging(b, hashes):
     if True:
         ids = [

@@ -26,11 +26,12 @@ MESH_EXT = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 ARCHIVE_EXT = ("zip",)
 IMAGE_EXT = ("png", "jpg", "jpeg", "exr", "tif", "tiff", "webp", "hdr", "tga", "bmp")
 KEYS_EXT = ("json",)
+ANIMATION_EXT = ("vrma",)
 CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 
 
 def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
-    """(kind, ext) of an upload from its file name: kind is mesh, image or keys."""
+    """(kind, ext) of an upload from its file name: kind is mesh, image, keys or animation."""
     name = filename or ""
     if CONTROL.search(name):
         raise SpecError(field, "the file name contains a control character")
@@ -41,12 +42,14 @@ def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
         return "image", ext
     if ext in KEYS_EXT:
         return "keys", ext
+    if ext in ANIMATION_EXT:
+        return "animation", ext
     shown = f".{ext}" if ext else "no extension"
     raise Unsupported(
         field,
         f"unsupported format ({shown}) for {name!r}; meshes: "
         f"{', '.join(MESH_EXT)}, or a zip of a mesh and its files; images: "
-        f"{', '.join(IMAGE_EXT)}; key files: json",
+        f"{', '.join(IMAGE_EXT)}; key files: json; animations: vrma",
     )
 
 
@@ -88,6 +91,10 @@ def check_file(
             from .images import read_image
 
             read_image(path, field=field, max_pixels=settings.max_image_pixels)
+        elif kind == "animation":
+            from .vrma import read_vrma
+
+            read_vrma(path, 0.0, field)
         else:
             from ..spec import load_keys
 

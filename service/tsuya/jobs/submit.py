@@ -42,6 +42,9 @@ def path_fields(data: dict):
     m = data.get("mesh")
     if isinstance(m, dict) and isinstance(m.get("path"), str):
         yield "mesh.path", m, "path", "mesh"
+    pose = data.get("pose")
+    if isinstance(pose, dict) and isinstance(pose.get("vrma"), str):
+        yield "pose.vrma", pose, "vrma", "animation"
     hs = data.get("highlights")
     if isinstance(hs, list):
         for i, h in enumerate(hs):
