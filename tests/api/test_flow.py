@@ -350,7 +350,7 @@ UPLOADS = [
         415,
         "file: unsupported format (.fbx) for 'model.fbx'; meshes: obj, ply, stl, off, gltf, glb, vrm, "
         "or a zip of a mesh and its files; "
-        "images: png, jpg, jpeg, exr, tif, tiff, webp, hdr, tga, bmp; key files: json",
+        "images: png, jpg, jpeg, exr, tif, tiff, webp, hdr, tga, bmp; key files: json; animations: vrma",
     ),
     (
         "big.png",
