@@ -143,3 +143,32 @@ def test_the_posed_godette_turntable_shows_her_face_and_a_star_in_each_eye(rende
     except AssertionError:
         failure_dir.save("godette_posed_frame1", a["beauty"])
         raise
+
+
+@pytest.mark.parametrize("version", ["0", "1"])
+def test_a_posed_demo_avatar_against_the_reference(renderer, demo, failure_dir, version):
+    """The frame pass and the float64 reference draw the same posed avatar (relaxed, a
+    smile, a blush, eyes turned): both take the scene's posed mesh and materials."""
+    from tests.gl.test_materials import check, job
+    from tests.support.avatars import gl_and_reference
+
+    mesh = demo / f"avatar_vrm{version}.vrm"
+    j = job(
+        mesh, demo, {"frame": "bust", "ry": 20}, pose="relaxed",
+        expressions={"happy": 0.7, "blush": 0.5}, look_at={"yaw": 30, "pitch": 10},
+    )  # fmt: skip
+    gl, ref, scene = gl_and_reference(renderer, j)
+    assert scene.mesh.posed["pose"] == "relaxed"
+    check(gl, ref, failure_dir, f"posed_demo{version}")
+
+
+def test_posed_godette_against_the_reference(renderer, failure_dir):
+    from tests.gl.test_materials import check, job
+    from tests.support.avatars import gl_and_reference
+
+    path = godette()
+    j = job(path, path.parent, {"frame": "full"}, pose="a", expressions={"joy": 1.0},
+            look_at={"yaw": -20, "pitch": 0})  # fmt: skip
+    gl, ref, scene = gl_and_reference(renderer, j)
+    assert scene.mesh.posed["look_at"]["type"] == "expression"
+    check(gl, ref, failure_dir, "posed_godette")
