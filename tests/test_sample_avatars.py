@@ -80,6 +80,8 @@ def _frame_1(name: str, demo, out):
     d = json.loads((JOBS / f"{name}.json").read_text())
     if name == "avatar_turntable":
         d["mesh"]["path"] = str(demo / "avatar_vrm0.vrm")
+    else:
+        d["mesh"]["path"] = str(godette())  # the shared assets wherever they are
     for h in d["highlights"]:
         h["texture"] = str(demo / h["texture"].removeprefix("assets/"))
     d["outputs"]["exr"]["aovs"] = ["highlight"] + [f"{h['name']}.mask" for h in d["highlights"]]
