@@ -641,3 +641,35 @@ def test_an_answer_before_the_body_closes_instead_of_draining(server):
     r = raw(server, head, chunks)
     assert _status(r) == 401 and b"connection: close" in r.lower(), r[:400]
     assert set(_json(r)) == SHAPE
+
+
+def _with_outside_buffer(glb: bytes, uri: str) -> bytes:
+    """The GLB with one more buffer, named by `uri` (and a view into it, as a reader would
+    need)."""
+    import struct
+
+    from tsuya.io.gltf import split_glb
+
+    doc, bin_chunk = split_glb(glb, "x.vrma", "file")
+    doc["buffers"].append({"uri": uri, "byteLength": 4})
+    doc.setdefault("bufferViews", []).append({"buffer": len(doc["buffers"]) - 1, "byteLength": 4})
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    bin_chunk += b"\0" * (-len(bin_chunk) % 4)
+    body = struct.pack("<I4s", len(js), b"JSON") + js + struct.pack("<I4s", len(bin_chunk), b"BIN\0")
+    body += bin_chunk
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+def test_vrma_references_outside_the_upload_are_refused(a, assets, tmp_path):
+    """A .vrma is a GLB: a buffer it names outside its own folder is refused as a mesh's
+    is, whether or not that file exists."""
+    from tests.support.vrma import write_vrma
+
+    vrma = write_vrma(tmp_path / "w.vrma", {"hips": (None, (0, 0.85, 0), (0, 0, 0, 1))})
+    reasons = []
+    for ref in (str(assets["sparkle.png"]), "/no/such/file.bin", "../../x.bin"):
+        r = _asset(a, "w.vrma", _with_outside_buffer(vrma.read_bytes(), ref))
+        assert r.status_code == 422, r.text
+        reasons.append(r.json()["reason"].replace(repr(ref), "REF"))
+    assert reasons == [f"w.vrma references REF, {OUTSIDE}"] * 3

@@ -101,7 +101,7 @@ class Artifacts(BaseModel):
 
 class Asset(BaseModel):
     sha256: str
-    kind: Literal["mesh", "image", "keys"]
+    kind: Literal["mesh", "image", "keys", "animation"]
     ext: str
     size: int
     filename: str | None

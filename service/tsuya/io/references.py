@@ -56,7 +56,7 @@ class References:
         self.folder = self.mesh.parent
         self.root = None if root is None else Path(root).resolve()
         self.field, self.label, self.lone, self.hint = field, label, lone, hint
-        self.uri = self.mesh.suffix.lower() in (".gltf", ".glb", ".vrm")
+        self.uri = self.mesh.suffix.lower() in (".gltf", ".glb", ".vrm", ".vrma")
         self.error: MeshError | None = None
         self._by: str | None = None  # the material library being read (its maps name it)
         if self.root is not None:

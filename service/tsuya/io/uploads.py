@@ -34,11 +34,12 @@ MESH_EXT = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 ARCHIVE_EXT = ("zip",)
 IMAGE_EXT = ("png", "jpg", "jpeg", "exr", "tif", "tiff", "webp", "hdr", "tga", "bmp")
 KEYS_EXT = ("json",)
+ANIMATION_EXT = ("vrma",)
 CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 
 
 def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
-    """(kind, ext) of an upload from its file name: kind is mesh, image or keys."""
+    """(kind, ext) of an upload from its file name: kind is mesh, image, keys or animation."""
     name = filename or ""
     if CONTROL.search(name):
         raise SpecError(field, "the file name contains a control character")
@@ -49,12 +50,14 @@ def asset_kind(filename: str | None, field: str = "file") -> tuple[str, str]:
         return "image", ext
     if ext in KEYS_EXT:
         return "keys", ext
+    if ext in ANIMATION_EXT:
+        return "animation", ext
     shown = f".{ext}" if ext else "no extension"
     raise Unsupported(
         field,
         f"unsupported format ({shown}) for {name!r}; meshes: "
         f"{', '.join(MESH_EXT)}, or a zip of a mesh and its files; images: "
-        f"{', '.join(IMAGE_EXT)}; key files: json",
+        f"{', '.join(IMAGE_EXT)}; key files: json; animations: vrma",
     )
 
 
@@ -95,24 +98,23 @@ def check_file(
     and the file as uploaded. `folder`: the asset's own folder, which a mesh's references
     may not leave: the zip's (`zipped`: `path` is its mesh, `filename` the zip's name) or
     the lone file's (it alone in there)."""
+    lone = folder is not None and not zipped
+    refs = References(
+        path, root=folder, field=field, label=filename, lone=lone, hint=LONE_HINT if lone else ""
+    )
     try:
         if kind == "mesh":
             from .meshes import load_mesh
 
-            lone = folder is not None and not zipped
-            refs = References(
-                path,
-                root=folder,
-                field=field,
-                label=filename,
-                lone=lone,
-                hint=LONE_HINT if lone else "",
-            )
             load_mesh(path, field=field, max_triangles=settings.max_triangles, refs=refs)
         elif kind == "image":
             from .images import read_image
 
             read_image(path, field=field, max_pixels=settings.max_image_pixels)
+        elif kind == "animation":
+            from .vrma import read_vrma
+
+            read_vrma(path, 0.0, field, refs)
         else:
             from ..spec import load_keys
 
