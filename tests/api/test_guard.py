@@ -656,7 +656,9 @@ def _with_outside_buffer(glb: bytes, uri: str) -> bytes:
     js = json.dumps(doc).encode()
     js += b" " * (-len(js) % 4)
     bin_chunk += b"\0" * (-len(bin_chunk) % 4)
-    body = struct.pack("<I4s", len(js), b"JSON") + js + struct.pack("<I4s", len(bin_chunk), b"BIN\0")
+    body = (
+        struct.pack("<I4s", len(js), b"JSON") + js + struct.pack("<I4s", len(bin_chunk), b"BIN\0")
+    )
     body += bin_chunk
     return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
 
