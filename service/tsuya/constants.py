@@ -41,7 +41,6 @@ NORMAL_MIN = 1e-12  # a stored or interpolated normal shorter than this is inval
 AREA_MIN = 1e-300  # a face normal (|n| = 2 area) at or below this has no area
 AREA_REL = 1e-12  # ... nor, for the bounds, one below this times its longest edge squared
 VOLUME_REL = 1e-9  # a closed piece encloses volume above this times its bbox side cubed
-UV_SNAP = 1e-6  # UV ranges within this of an integer snap to it (atlas tiling)
 
 # ---- camera (runner.py, gl/culling.py)
 NEAR_MIN_REL = 1e-4  # the near plane stays at least this fraction of the distance away

@@ -141,12 +141,12 @@ def test_open_meshes_and_a_camera_inside_are_not_culled(renderer, tmp_path):
 
 
 def test_vertex_merge_matches_numpy_unique():
-    from tsuya.io.meshes import _merge_equal
+    from tsuya.io.pieces import merge_equal
 
     rng = np.random.default_rng(3)
     p = rng.integers(0, 4, (500, 3)).astype(np.float64)  # many exact duplicates
     p[:5] = [[0.0, -0.0, 1.0]] * 5
-    q, inv = _merge_equal(p)
+    q, inv = merge_equal(p)
     uq, uinv = np.unique(p, axis=0, return_inverse=True)
     assert np.array_equal(q, uq) and np.array_equal(inv, uinv.reshape(-1))
     assert np.array_equal(q[inv], p)

@@ -96,7 +96,10 @@ def sample(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return img[np.clip(((1 - v) * h).astype(int), 0, h - 1), np.clip((u * w).astype(int), 0, w - 1)]
 
 
-def test_godette_groups_texture_atlas():
+def test_godette_groups_and_per_material_textures():
+    """Her parts use several textures: no single base texture (the frame pass draws each
+    material with its own, sampled with `uv0`), and a point inside every face samples the
+    colour of that part's original texture there."""
     path = asset(GODETTE)
     m = load_mesh(path)
     assert {k: len(v) for k, v in m.groups.items()} == {
@@ -105,12 +108,12 @@ def test_godette_groups_texture_atlas():
         "BodyMesh_2": 368,
         "FaceMesh": 742,
     }
-    assert m.base_texture is not None and m.uvs is not None
-    assert m.uvs.min() >= 0.0 and m.uvs.max() <= 1.0  # atlas: no wrapping needed
+    assert m.base_texture is None and m.uvs is not None and m.uv0 is not None
     np.testing.assert_allclose(m.base_color, [1, 1, 1, 1])
     assert m.colors is None
-    # independent check: points inside every face sample the same colour in the atlas as
-    # in that part's original texture (BodyMesh_2 uses repeating UVs in [-1, 2.1])
+    # independent check: points inside every face sample the same colour from their
+    # material's texture through uv0 as from the part's texture through trimesh's UVs
+    # (BodyMesh_2 uses repeating UVs in [-1, 2.1])
     scene = trimesh.load(str(path), file_type="glb", force="scene", process=False)
     rng = np.random.default_rng(1)
     for node in scene.graph.nodes_geometry:
@@ -118,10 +121,12 @@ def test_godette_groups_texture_atlas():
         g = scene.geometry[name]
         ref = _image_to_linear_premul(g.visual.material.baseColorTexture)
         fi = m.groups[name]
+        tex = m.textures[m.materials[m.face_material[fi[0]]].base_texture].pixels
+        premul = np.concatenate([tex[..., :3] * tex[..., 3:4], tex[..., 3:4]], -1)
         bary = rng.dirichlet([1, 1, 1], len(fi))[:, :, None]
         uv_orig = (np.asarray(g.visual.uv)[g.faces] * bary).sum(1)
-        uv_new = (m.uvs[m.faces[fi]].astype(np.float64) * bary).sum(1)
-        diff = np.abs(sample(ref, uv_orig) - sample(m.base_texture, uv_new)).max(axis=1)
+        uv_new = (m.uv0[m.faces[fi]].astype(np.float64) * bary).sum(1)
+        diff = np.abs(sample(ref, uv_orig) - sample(premul, uv_new)).max(axis=1)
         assert (diff > 0.02).mean() < 0.01, name
 
 
@@ -378,7 +383,9 @@ def test_file_type_override(tmp_path):
         load_mesh(out)
 
 
-def test_mixed_textured_and_coloured_parts_atlas(tmp_path):
+def test_mixed_textured_and_coloured_parts_are_their_materials(tmp_path):
+    """A textured and a coloured part: no single base texture; each part's material holds
+    its own (the red factor; the texture, sampled through uv0 as through the file's UVs)."""
     rng = np.random.default_rng(3)
     tex = Image.fromarray(rng.integers(0, 256, (16, 32, 3), dtype=np.uint8))
     a = trimesh.creation.box()
@@ -399,14 +406,17 @@ def test_mixed_textured_and_coloured_parts_atlas(tmp_path):
     m = load_mesh(out)
     check_common(m)
     assert set(m.groups) == {"textured", "red"}
-    assert m.base_texture is not None and m.uvs is not None
-    red = sample(m.base_texture, m.uvs[m.faces[m.groups["red"]].ravel()])
-    np.testing.assert_allclose(red, np.tile([1, 0, 0, 1], (len(red), 1)), atol=1e-6)
-    # textured part: texel centres map to the same texel in the atlas
+    assert m.base_texture is None  # two kinds of part: each drawn with its own material
+    mat = lambda part: m.materials[m.face_material[m.groups[part][0]]]
+    red = mat("red")
+    assert red.base_texture is None
+    np.testing.assert_allclose(red.base_factor, [1, 0, 0, 1], atol=1e-6)
+    # the textured part: its material's texture through uv0 is the file's texture
     ref = _image_to_linear_premul(tex)
+    pixels = m.textures[mat("textured").base_texture].pixels
     back = trimesh.load(str(out), force="scene", process=False).geometry["textured"]
     fi = m.groups["textured"]
     bary = rng.dirichlet([1, 1, 1], len(fi))[:, :, None]
-    got = sample(m.base_texture, (m.uvs[m.faces[fi]].astype(np.float64) * bary).sum(1))
+    got = sample(pixels, (m.uv0[m.faces[fi]].astype(np.float64) * bary).sum(1))
     want = sample(ref, (np.asarray(back.visual.uv)[back.faces] * bary).sum(1))
     assert (np.abs(got - want).max(axis=1) > 0.02).mean() < 0.05

@@ -10,22 +10,16 @@ most one colour source of each kind:
   without any transfer function, so these are only divided by 255. For the other
   formats (PLY/OBJ/OFF) 8-bit vertex colours are taken to be sRGB-encoded and decoded
   with the exact sRGB EOTF.
-* ``base_texture`` + ``uvs``: ONE base-colour texture for the whole mesh, float32
-  linear, premultiplied alpha, row 0 = top of the image; UVs in the OpenGL
-  convention (v = 0 at the bottom row). When the parts use different textures (or
-  some parts are textured and others only have a colour, or factors differ between
-  parts) the textures are packed side by side into an atlas here (trimesh's own
-  packing on concatenation was checked on the Godette VRM and returns wrong colours
-  for the parts that share a texture). A texture used with repeating UVs (outside
-  [0, 1]) is tiled in the atlas over the integer UV range its parts use, so repeat
-  wrapping survives packing; an untextured part gets a small solid block of its
-  base colour. Per-part colour factors are baked into the atlas in that case.
-  A texture with only one user keeps its UVs unchanged (sample it with REPEAT).
+* ``uvs``: the parts' UVs (OpenGL convention: v = 0 at the bottom row) where every part
+  has them; ``base_texture``: the base-colour texture, float32 linear, premultiplied
+  alpha, row 0 = top, where ONE texture serves every part with one factor (sample it
+  with REPEAT), else None: the frame pass draws each material with its own textures
+  (``materials``, ``textures``, ``uv0`` below), so nothing is packed into an atlas.
 * ``base_color``: the linear material base-colour factor shared by all parts (None
-  when no part has one, or when it was baked into the atlas / vertex colours).
+  when no part has one, or when the factors differ).
 
-The albedo the renderer should use is ``base_color * colors * base_texture(uv)`` where
-each missing term is 1. Material alpha follows glTF: OPAQUE materials get alpha 1,
+Where nothing is textured and the factors differ, each part's factor multiplies its
+``colors``. Material alpha follows glTF: OPAQUE materials get alpha 1,
 MASK materials get alpha thresholded at alphaCutoff (default 0.5), BLEND keeps alpha.
 For OBJ materials with a texture map the Kd colour is ignored (trimesh reports 0.4
 grey when the file has none); trimesh's 2x2 placeholder image (made when an OBJ has
@@ -77,7 +71,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from tsuya.constants import AREA_MIN, AREA_REL, NORMAL_MIN, UV_SNAP, VOLUME_REL
+from tsuya.constants import AREA_MIN, AREA_REL, NORMAL_MIN, VOLUME_REL
 from tsuya.errors import MeshError
 from tsuya.io import vrm as vrm_io
 from tsuya.io.color import decode_lut
@@ -89,14 +83,11 @@ from tsuya.io.materials import (
     apply_texture_transform,
     pil_to_linear,
 )
+from tsuya.io.pieces import Pieces, find_pieces, merge_equal
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 _FILE_TYPE_ALIASES = {"vrm": "glb"}
 _LINEAR_FILE_TYPES = ("gltf", "glb")  # vertex colours stored linear
-_ATLAS_PAD = 4  # px of edge-replicated gutter around each atlas block
-_SOLID_BLOCK = 4  # px, content size of a solid-colour atlas block
-_MAX_TILES = 64  # tiles of one repeating texture in the atlas
-_MAX_ATLAS_SIDE = 16384
 _WINDING_FIX_MAX_FACES = 1_000_000
 # a stored normal more than 120 degrees from EVERY adjacent face is treated as invalid
 _OPPOSED_DOT = -0.5
@@ -172,10 +163,8 @@ class MeshData:
         return out
 
     @cached_property
-    def pieces(self):
+    def pieces(self) -> Pieces:
         """The connected pieces (`io.pieces.Pieces`), found once per mesh."""
-        from tsuya.io.pieces import find_pieces
-
         return find_pieces(self)
 
     @cached_property
@@ -199,7 +188,7 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(f) == 0 or len(p) == 0:
         return False
-    q, inv = _merge_equal(p)
+    q, inv = merge_equal(p)
     f = inv[f]
     f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
     if len(f) == 0:
@@ -220,18 +209,6 @@ def closed_outward(positions: np.ndarray, faces: np.ndarray) -> bool:
     per_piece = np.bincount(piece, weights=vol)[np.unique(piece)]  # pieces that have faces
     scale = float(np.ptp(q, axis=0).max()) ** 3
     return bool((per_piece > VOLUME_REL * scale).all())
-
-
-def _merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct rows of (n, 3) `p` and each row's index among them (np.unique(axis=0),
-    by a lexsort: several times faster on large meshes)."""
-    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
-    sp = p[order]
-    first = np.ones(len(p), dtype=bool)
-    first[1:] = np.any(sp[1:] != sp[:-1], axis=1)
-    inv = np.empty(len(p), dtype=np.int64)
-    inv[order] = np.cumsum(first) - 1
-    return sp[first], inv
 
 
 # ----------------------------------------------------------------------------- colour
@@ -623,8 +600,12 @@ def _apply_alpha_mode(img: np.ndarray, part: _Part, bake_factor: bool) -> np.nda
 def _merge_visuals(parts: list[_Part]):
     """-> (uvs, base_texture, base_color, extra_colors) for the concatenated parts.
 
-    extra_colors: per-part (n_i, 4) colour multipliers when factors had to go into vertex
-    colours (no texture anywhere, factors differ), else None.
+    uvs: the parts' own UVs where every part has them; base_texture: the one texture
+    every part uses with one factor, else None (the frame pass draws each material with
+    its own textures: `MeshData.materials`, `textures`, `uv0`); base_color: the one
+    factor the parts share; extra_colors: per-part (n_i, 4) colour multipliers when
+    factors had to go into vertex colours (no texture anywhere, factors differ), else
+    None.
     """
 
     def fkey(p):
@@ -636,14 +617,13 @@ def _merge_visuals(parts: list[_Part]):
     common = None
     if one_factor and factors != {None}:
         common = np.array(next(iter(factors_w)), dtype=np.float32)
+    uvs = (
+        np.concatenate([p.uv for p in parts]).astype(np.float32)
+        if all(p.uv is not None for p in parts)
+        else None
+    )
     textured = [p for p in parts if p.image is not None]
-
     if not textured:
-        uvs = (
-            np.concatenate([p.uv for p in parts]).astype(np.float32)
-            if all(p.uv is not None for p in parts)
-            else None
-        )
         if one_factor:
             return uvs, None, common, None
         extra = [
@@ -653,110 +633,11 @@ def _merge_visuals(parts: list[_Part]):
             for p in parts
         ]
         return uvs, None, None, extra
-
     keys = {_image_key(p.image) for p in textured}
     if len(keys) == 1 and len(textured) == len(parts) and one_factor:
         # one texture for everything: keep UVs (REPEAT sampling) and the factor
-        tex = _block_image(textured[0], bake_factor=False)
-        uvs = np.concatenate([p.uv for p in parts]).astype(np.float32)
-        return uvs, tex, common, None
-
-    bake = not one_factor
-    # --- atlas: blocks keyed by (image, factor if baked, alpha handling)
-    blocks: dict[tuple, dict] = {}
-    part_block: list[tuple] = []
-    for p in parts:
-        if p.image is not None:
-            key = (
-                "tex",
-                _image_key(p.image),
-                fkey(p) if bake else None,
-                p.alpha_mode,
-                p.alpha_cutoff,
-            )
-        else:
-            key = ("solid", fkey(p))
-        b = blocks.setdefault(
-            key, {"parts": [], "lo": np.array([np.inf, np.inf]), "hi": np.array([-np.inf, -np.inf])}
-        )
-        b["parts"].append(p)
-        if p.image is not None:
-            b["lo"] = np.minimum(b["lo"], p.uv.min(axis=0))
-            b["hi"] = np.maximum(b["hi"], p.uv.max(axis=0))
-        part_block.append(key)
-
-    for key, b in blocks.items():
-        p0 = b["parts"][0]
-        if key[0] == "solid":
-            f = p0.factor if (bake and p0.factor is not None) else np.ones(4, np.float32)
-            col = np.array([f[0] * f[3], f[1] * f[3], f[2] * f[3], f[3]], np.float32)
-            b["img"] = np.broadcast_to(col, (_SOLID_BLOCK, _SOLID_BLOCK, 4)).copy()
-            b["tiles"] = None
-            continue
-        img = _block_image(p0, bake_factor=bake)
-        h, w = img.shape[:2]
-        lo = np.floor(b["lo"] + UV_SNAP)
-        hi = np.ceil(b["hi"] - UV_SNAP)
-        n_t = np.maximum(hi - lo, 1).astype(int)
-        if (
-            n_t[0] * n_t[1] > _MAX_TILES
-            or n_t[0] * w > _MAX_ATLAS_SIDE
-            or n_t[1] * h > _MAX_ATLAS_SIDE
-        ):
-            lo, n_t = None, np.array([1, 1])  # too many repeats: wrap UVs (lossy)
-        else:
-            img = np.tile(img, (n_t[1], n_t[0], 1))
-        b["img"] = img
-        b["tiles"] = (lo, n_t)
-
-    # --- shelf packing, tallest first
-    pad = _ATLAS_PAD
-    order = sorted(blocks, key=lambda k: -blocks[k]["img"].shape[0])
-    sizes = {
-        k: (blocks[k]["img"].shape[1] + 2 * pad, blocks[k]["img"].shape[0] + 2 * pad) for k in order
-    }
-    area = sum(w * h for w, h in sizes.values())
-    width = max(max(w for w, _ in sizes.values()), int(np.ceil(np.sqrt(area))))
-    x = y = shelf_h = 0
-    for k in order:
-        w, h = sizes[k]
-        if x + w > width:
-            x, y, shelf_h = 0, y + shelf_h, 0
-        blocks[k]["xy"] = (x + pad, y + pad)
-        x += w
-        shelf_h = max(shelf_h, h)
-    height = y + shelf_h
-    if width > _MAX_ATLAS_SIDE or height > _MAX_ATLAS_SIDE:
-        raise MeshError(
-            "mesh.textures",
-            f"packing the part textures needs a {width}x{height} atlas (limit {_MAX_ATLAS_SIDE})",
-        )
-    atlas = np.zeros((height, width, 4), np.float32)
-    for k in order:
-        b = blocks[k]
-        bx, by = b["xy"]
-        img = b["img"]
-        padded = np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
-        atlas[by - pad : by - pad + padded.shape[0], bx - pad : bx - pad + padded.shape[1]] = padded
-
-    uv_out = []
-    for p, key in zip(parts, part_block):
-        b = blocks[key]
-        bx, by = b["xy"]
-        bh, bw = b["img"].shape[:2]
-        if b["tiles"] is None:
-            st = np.full((len(p.positions), 2), 0.5)
-        else:
-            lo, n_t = b["tiles"]
-            if lo is None:
-                st = p.uv - np.floor(p.uv)
-            else:
-                st = (p.uv - lo) / n_t
-        u = (bx + st[:, 0] * bw) / width
-        v = 1.0 - (by + (1.0 - st[:, 1]) * bh) / height
-        uv_out.append(np.stack([u, v], axis=1))
-    uvs = np.concatenate(uv_out).astype(np.float32)
-    return uvs, atlas, (None if bake else common), None
+        return uvs, _block_image(textured[0], bake_factor=False), common, None
+    return uvs, None, common, None
 
 
 # ----------------------------------------------------------------------------- loader

@@ -55,13 +55,23 @@ class Pieces:
         return want[self.face_piece]
 
 
+def merge_equal(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of (n, 3) `p` and each row's index among them (np.unique(axis=0),
+    by a lexsort: several times faster on large meshes)."""
+    order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    sp = p[order]
+    first = np.ones(len(p), dtype=bool)
+    first[1:] = np.any(sp[1:] != sp[:-1], axis=1)
+    inv = np.empty(len(p), dtype=np.int64)
+    inv[order] = np.cumsum(first) - 1
+    return sp[first], inv
+
+
 def find_pieces(mesh) -> Pieces:
     """The pieces of a `MeshData` (see the module docstring)."""
-    from .meshes import _merge_equal
-
     faces = np.asarray(mesh.faces, dtype=np.int64)
     m = len(faces)
-    _, inv = _merge_equal(np.asarray(mesh.positions, dtype=np.float64))
+    _, inv = merge_equal(np.asarray(mesh.positions, dtype=np.float64))
     materials, face_mat = mesh.material_table()
     part = mesh.part_of_face()
     part_names = sorted({p for p in part if p is not None})
