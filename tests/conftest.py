@@ -1,4 +1,5 @@
-"""Shared fixtures: one warm GL `renderer` per session, and `failure_dir` for diff images."""
+"""Shared fixtures: the process's warm GL `engine` (tsuya.rendering.engine), and
+`failure_dir` for diff images."""
 
 from __future__ import annotations
 
@@ -12,31 +13,29 @@ FAILURES = Path(__file__).parent / "_failures"
 
 
 @pytest.fixture(scope="session")
-def renderer():
-    """One `runner.Renderer()` (GL context + program cache) shared by the whole session."""
-    from tsuya.runner import Renderer
+def engine():
+    """The process's GL engine (context + program cache), opened for the whole session."""
+    from tsuya.rendering.engine import shared
 
-    r = Renderer()
-    yield r
-    r.release()
+    e = shared().open()
+    yield e
+    e.close()
 
 
 @pytest.fixture(autouse=True)
 def _gl_error_check(request):
-    """For tests that use `renderer`: make its context current, and require GL_NO_ERROR after."""
-    if "renderer" not in request.fixturenames:
+    """For tests that use `engine`: the test runs in one turn of it (its context current
+    on the test's thread, as a direct use of `engine.ctx` needs), and GL_NO_ERROR after."""
+    if "engine" not in request.fixturenames:
         yield
         return
-    from tsuya.gl.context import make_current
-
-    r = request.getfixturevalue("renderer")
-    make_current(r.ctx)
-    for _ in range(8):  # drain a flag left by someone else: it is not this test's
-        if r.ctx.error == "GL_NO_ERROR":
-            break
-    yield
-    make_current(r.ctx)
-    err = r.ctx.error
+    e = request.getfixturevalue("engine")
+    with e.current() as ctx:
+        for _ in range(8):  # drain a flag left by someone else: it is not this test's
+            if ctx.error == "GL_NO_ERROR":
+                break
+        yield
+        err = ctx.error
     assert err == "GL_NO_ERROR", f"GL error flag set after {request.node.name}: {err}"
 
 

@@ -21,7 +21,7 @@ from tests.support.sphere import (
     ref_frame,
 )
 from tsuya.bench import accuracy as bench_accuracy
-from tsuya.bench import scenes as bench_scenes
+from tsuya.bench import workloads as bench_workloads
 from tsuya.constants import TOLERANCE
 from tsuya.method.frame import Cel
 from tsuya.method.latlong import from_latlong, to_latlong
@@ -69,7 +69,7 @@ TABLE: list[tuple] = []  # (scene, mode, face size, aa, rmse, p99.9, max)
 
 def ellipse_texture(h: int = 32, w: int = 48) -> np.ndarray:
     """The bench's soft ellipse (asymmetric notch top-left), smaller."""
-    return bench_scenes.ellipse_texture(h, w)
+    return bench_workloads.ellipse_texture(h, w)
 
 
 def letter_f(scale: int = 2) -> np.ndarray:
@@ -84,7 +84,7 @@ def letter_f(scale: int = 2) -> np.ndarray:
 
 def gradient_background(h: int = 16, w: int = 32) -> np.ndarray:
     """The bench's smooth lat-long gradient (it jumps at u = 0/1), smaller."""
-    return bench_scenes.gradient_background(h, w)
+    return bench_workloads.gradient_background(h, w)
 
 
 def quadrant_background(h: int = 16, w: int = 32) -> np.ndarray:
@@ -170,13 +170,13 @@ def _print_table():
 
 @pytest.mark.parametrize("aa", ["none", "ssaa"])
 @pytest.mark.parametrize("mode,face_size", CASES, ids=[f"{m}{f or ''}" for m, f in CASES])
-def test_sphere_scene_accuracy(renderer, failure_dir, mode, face_size, aa):
+def test_sphere_scene_accuracy(engine, failure_dir, mode, face_size, aa):
     tol_rmse, tol_p = TOLERANCES[(mode, aa)]
     failed = []
     for name, s in SCENES.items():
         ref = sphere_reference(name)
         got = gl_render(
-            renderer, [scene_layer(name)], camera(*s["view"]), mode, face_size or 256, aa
+            engine, [scene_layer(name)], camera(*s["view"]), mode, face_size or 256, aa
         )["beauty"]
         mask = interior(ref["coverage"])
         rmse, p999, mx = errors(got, ref["beauty"], mask)
@@ -217,11 +217,11 @@ def _profiles(alpha):
 
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
-def test_letter_f_upright_not_mirrored(renderer, failure_dir, mode):
+def test_letter_f_upright_not_mirrored(engine, failure_dir, mode):
     spec = [_matcap(letter_f(), np.zeros(4, np.float32), footprint=(0.15, 0.25))]
     cam = camera(0.0, 0.0, w=96, projection="orthographic")
     ref = render_sphere(ref_frame(spec, cam, cel=BLACK), Sphere(np.zeros(3), 1.0), ss=3)
-    got = gl_render(renderer, spec, cam, mode, 256, cel=BLACK, aovs=("highlight",))["highlight"]
+    got = gl_render(engine, spec, cam, mode, 256, cel=BLACK, aovs=("highlight",))["highlight"]
     a_ref, a_gl = ref["highlight"][..., 3], got[..., 3]
     try:
         # The F is where the reference puts it: its ink is in the same pixels.
@@ -251,11 +251,11 @@ def test_letter_f_upright_not_mirrored(renderer, failure_dir, mode):
 
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
-def test_background_top_left_quadrant(renderer, failure_dir, mode):
+def test_background_top_left_quadrant(engine, failure_dir, mode):
     spec = [_matcap(np.zeros((4, 4, 4), np.float32), quadrant_background())]
     cam = camera(0.0, 0.0, w=96, projection="orthographic")
     ref = render_sphere(ref_frame(spec, cam, cel=BLACK), Sphere(np.zeros(3), 1.0), ss=2)
-    got = gl_render(renderer, spec, cam, mode, 256, cel=BLACK)["beauty"]
+    got = gl_render(engine, spec, cam, mode, 256, cel=BLACK)["beauty"]
     m = interior(ref["coverage"])
     redness = lambda img: (img[..., 0] - img[..., 1]) * m
     try:
@@ -273,7 +273,7 @@ def test_background_top_left_quadrant(renderer, failure_dir, mode):
 
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
-def test_env_lookup_matches_method(renderer, failure_dir, mode):
+def test_env_lookup_matches_method(engine, failure_dir, mode):
     """lookup normal, gamma 0, orthographic: the Nb AOV is each pixel's lookup direction;
     the highlight AOV must equal Environment.at of exactly that direction."""
     spec = [
@@ -288,7 +288,7 @@ def test_env_lookup_matches_method(renderer, failure_dir, mode):
         )
     ]
     cam = camera(20.0, -30.0, w=128, projection="orthographic")
-    out = gl_render(renderer, spec, cam, mode, 512, aovs=("highlight", "Nb"))
+    out = gl_render(engine, spec, cam, mode, 512, aovs=("highlight", "Nb"))
     nb, hl = out["Nb"][..., :3], out["highlight"]
     hit = np.linalg.norm(nb, axis=-1) > 0.5
     # not the pixels at the silhouette (their mip level is chosen across it)
@@ -311,7 +311,7 @@ def test_env_lookup_matches_method(renderer, failure_dir, mode):
 
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
-def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
+def test_world_space_highlight_follows_world(engine, failure_dir, mode):
     spec = [
         dict(
             hl=HL,
@@ -328,7 +328,7 @@ def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
     for ry in (0.0, 25.0, 50.0):
         cam = camera(10.0, ry, w=96)
         ref = render_sphere(ref_frame(spec, cam), Sphere(np.zeros(3), 1.0), ss=SS)
-        got = gl_render(renderer, spec, cam, mode, 256)["beauty"]
+        got = gl_render(engine, spec, cam, mode, 256)["beauty"]
         mask = interior(ref["coverage"])
         rmse, p999, mx = errors(got, ref["beauty"], mask)
         TABLE.append((f"world{ry:g}", mode, 256 if mode == "cube" else 0, "none", rmse, p999, mx))
@@ -348,7 +348,7 @@ def test_world_space_highlight_follows_world(renderer, failure_dir, mode):
 
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
-def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
+def test_two_layers_face_mask_vs_render_mesh(engine, failure_dir, mode):
     mesh = icosphere(3)
     centroids = mesh.positions[mesh.faces].mean(axis=1)
     upper = centroids[:, 1] > 0.0
@@ -369,7 +369,7 @@ def test_two_layers_face_mask_vs_render_mesh(renderer, failure_dir, mode):
     ref = render_mesh(
         ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS, radius_scale=1.0
     )
-    got = gl_render(renderer, spec, cam, mode, 256, mesh=mesh)["beauty"]
+    got = gl_render(engine, spec, cam, mode, 256, mesh=mesh)["beauty"]
     # interior pixels, not at the mask boundary (faces at the equator): per-face masks are
     # point sampled in GL and box filtered in the reference
     fid = ref["face_id"]
@@ -404,14 +404,14 @@ GOAL_RMSE, GOAL_MAX = 0.5, 4.0  # /255, linear, interior pixels: what the defaul
 
 
 @pytest.mark.parametrize("case", bench_accuracy.VERIFY_CASES, ids=lambda c: c.name)
-def test_defaults_meet_the_tolerance_on_held_out_highlights(renderer, tmp_path, case):
+def test_defaults_meet_the_tolerance_on_held_out_highlights(engine, tmp_path, case):
     """The error model never saw these textures and scenes (a glyph, a checker, a
     one-pixel line, a 0.0035-wide sparkle, a full-width band, both poles, the seam, a
     smooth bump at 256 and 512 px; reflect and normal, view and world, both projections).
     At the defaults (env and AA auto, tolerance 3/255) the highlight's p99.9 must be within
     the tolerance, and every interior pixel within RMSE 0.5/255 and max 4/255 of the
     float64 reference. The smooth bump needs no supersampling: it gets the cube without."""
-    r = bench_accuracy.measure_case(renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
+    r = bench_accuracy.measure_case(engine, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
     TABLE.append(
         (
             case.name,
@@ -441,14 +441,14 @@ HARD = ("south_pole", "north_pole_ortho", "seam_world", "seam_reflect")
 
 
 @pytest.mark.parametrize("name", HARD)
-def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(renderer, tmp_path, name):
+def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(engine, tmp_path, name):
     """At env.tolerance 1.5/255, where the error model is loosest (a glyph on each pole,
     a checker and a glyph on the u' = 0/1 seam), `auto` still measures within it: the
     direct lookup's pole parts (latlong.glsl env_eval_parts) and v' by atan2 (not Mesa's
     acos) took these rows from 1.61 and 1.74/255 to under 1/255 at direct SSAA 4."""
     case = next(c for c in bench_accuracy.VERIFY_CASES if c.name == name)
     r = bench_accuracy.measure_case(
-        renderer, tmp_path, case, {"mode": "auto"}, {"mode": "auto"}, tolerance=TIGHT
+        engine, tmp_path, case, {"mode": "auto"}, {"mode": "auto"}, tolerance=TIGHT
     )
     print(
         f"{name} at 1.5/255: {r['mode']} ssaa {r['ssaa']}: predicted {r['predicted']:.2f}, "
@@ -463,7 +463,7 @@ def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(renderer, tmp_pa
 
 
 @pytest.mark.parametrize("softness", [0.004, 0.02], ids=["narrow", "ramp"])
-def test_auto_antialiases_a_sharp_cel_terminator(renderer, tmp_path, softness):
+def test_auto_antialiases_a_sharp_cel_terminator(engine, tmp_path, softness):
     """A sphere lit from the side with a ramp under a pixel (0.004) or about one (0.02)
     wide on screen, no highlight (bench.cel_fit's scene, at 256 px, which the fit does
     not use for these widths): `aa: auto` supersamples, the cel term decides, and the
@@ -476,7 +476,7 @@ def test_auto_antialiases_a_sharp_cel_terminator(renderer, tmp_path, softness):
     for aa in ({"mode": "auto"}, {"mode": "none"}):
         folder = tmp_path / aa["mode"]
         spec = cel_fit.cel_spec(folder, case, aa)
-        run = bench_measure.run_job(renderer, folder, spec)
+        run = bench_measure.run_job(engine, folder, spec)
         e = bench_measure.errors(folder, run, "sphere", case.ss)
         env = run["manifest"]["env"]
         print(

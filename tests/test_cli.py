@@ -290,7 +290,7 @@ def test_an_output_folder_that_is_a_file_is_one_line_and_exit_3(job_dir):
 # ------------------------------------------------------------------ version, logs, farms
 
 
-def test_version_and_python_m(renderer):
+def test_version_and_python_m(engine):
     r = tsuya("--version")
     from tsuya import __version__
 
@@ -299,8 +299,8 @@ def test_version_and_python_m(renderer):
         [sys.executable, "-m", "tsuya", "--version", "-v"], capture_output=True, text=True
     )
     assert r.returncode == 0 and r.stdout.startswith(f"tsuya {__version__}\n")
-    # (the session's renderer: releasing a second EGL context here would end the display)
-    assert f"renderer: {renderer.fingerprint}\n" in r.stdout
+    # (the session's engine: the same GL as the child process's)
+    assert f"renderer: {engine.fingerprint}\n" in r.stdout
     r = tsuya()
     assert r.returncode == 2 and "a command is needed" in r.stderr
 

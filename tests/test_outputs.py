@@ -13,8 +13,10 @@ import pytest
 import trimesh
 
 from tsuya.io.color import srgb_encode
+from tsuya.io.frames import CHANNELS
 from tsuya.io.images import read_pixels_raw, write_exr, write_png
-from tsuya.runner import CHANNELS, Renderer, render_job
+from tsuya.rendering.batch import render_job
+from tsuya.rendering.engine import Engine
 from tsuya.spec import parse_spec
 
 # Linear colours that half floats hold exactly (the shading targets are half float).
@@ -79,16 +81,16 @@ def flat_spec(bits: int) -> dict:
     }
 
 
-def run(renderer, base: Path, d: dict, out: Path, frames=None) -> dict:
-    return render_job(parse_spec(d, base), frames=frames, out_dir=out, renderer=renderer)
+def run(engine, base: Path, d: dict, out: Path, frames=None) -> dict:
+    return render_job(parse_spec(d, base), frames=frames, out_dir=out, engine=engine)
 
 
 @pytest.fixture(scope="module")
-def rendered(tmp_path_factory, renderer):
+def rendered(tmp_path_factory, engine):
     """One 3-frame turntable with every AOV, rendered once for the module."""
     base = assets(tmp_path_factory.mktemp("outputs"))
     out = base / "out"
-    manifest = run(renderer, base, sphere_spec(), out)
+    manifest = run(engine, base, sphere_spec(), out)
     return base, out, manifest
 
 
@@ -134,30 +136,30 @@ def test_exr_channels_types_compression(rendered):
     assert int(np.count_nonzero(~np.isfinite(px))) == 0
 
 
-def test_exr_and_png_metadata(rendered, renderer):
+def test_exr_and_png_metadata(rendered, engine):
     _, out, manifest = rendered
     _, info = read_pixels_raw(out / "frame.0002.exr")
     attrs = info["attributes"]
-    assert attrs["tsuya:renderer"] == renderer.fingerprint == manifest["fingerprint"]
+    assert attrs["tsuya:renderer"] == engine.fingerprint == manifest["fingerprint"]
     job = json.loads(attrs["tsuya:job"])
     assert job == manifest["job"]
     assert job["mesh"]["path"] == "sphere.obj" and job["resolution"] == [64, 48]
     assert attrs["tsuya:frame"] == 2
     assert json.loads(attrs["tsuya:view"]) == pytest.approx([0.0, 0.0])
     _, pinfo = read_pixels_raw(out / "frame.0002.png")
-    assert pinfo["attributes"]["tsuya:renderer"] == renderer.fingerprint
+    assert pinfo["attributes"]["tsuya:renderer"] == engine.fingerprint
     assert "tsuya:job" not in pinfo["attributes"]
     assert pinfo["formats"] == ["uint8"] * 4
 
 
 @pytest.mark.parametrize("compression", ["piz", "none"])
-def test_exr_other_compressions(renderer, tmp_path, compression):
+def test_exr_other_compressions(engine, tmp_path, compression):
     base = assets(tmp_path)
     d = sphere_spec(
         sequence={"kind": "still"},
         outputs={"exr": {"aovs": ["Z"], "compression": compression}, "png": None},
     )
-    run(renderer, base, d, tmp_path / "o")
+    run(engine, base, d, tmp_path / "o")
     _, info = read_pixels_raw(tmp_path / "o" / "frame.0001.exr")
     assert info["attributes"]["compression"] == compression
 
@@ -183,9 +185,9 @@ def test_exr_values_are_sane(rendered):
 
 
 @pytest.mark.parametrize("bits", [8, 16])
-def test_png_is_srgb_encoded(renderer, tmp_path, bits):
+def test_png_is_srgb_encoded(engine, tmp_path, bits):
     base = assets(tmp_path)
-    m = run(renderer, base, flat_spec(bits), tmp_path / "o")
+    m = run(engine, base, flat_spec(bits), tmp_path / "o")
     png, info = read_pixels_raw(tmp_path / "o" / "frame.0001.png")
     assert info["formats"] == [f"uint{bits}"] * 4
     scale = 2**bits - 1
@@ -208,11 +210,11 @@ def test_png_is_srgb_encoded(renderer, tmp_path, bits):
     )
 
 
-def test_png16_of_a_general_colour_within_one_step(renderer, tmp_path):
+def test_png16_of_a_general_colour_within_one_step(engine, tmp_path):
     base = assets(tmp_path)
     d = flat_spec(16)
     d["cel"]["lit"] = [0.2, 0.7, 0.33]
-    run(renderer, base, d, tmp_path / "o")
+    run(engine, base, d, tmp_path / "o")
     png, _ = read_pixels_raw(tmp_path / "o" / "frame.0001.png")
     got = np.round(png[16:32, 16:32, :3] * 65535.0)
     assert (
@@ -222,11 +224,11 @@ def test_png16_of_a_general_colour_within_one_step(renderer, tmp_path):
 
 
 @pytest.mark.parametrize("lit", [(0.2, 0.7, 0.33), (0.01, 0.9, 0.45)])
-def test_png8_of_a_general_colour_within_one_step(renderer, tmp_path, lit):
+def test_png8_of_a_general_colour_within_one_step(engine, tmp_path, lit):
     base = assets(tmp_path)
     d = flat_spec(8)
     d["cel"]["lit"] = list(lit)
-    run(renderer, base, d, tmp_path / "o")
+    run(engine, base, d, tmp_path / "o")
     png, _ = read_pixels_raw(tmp_path / "o" / "frame.0001.png")
     got = np.round(png[16:32, 16:32, :3] * 255.0)
     assert float(np.abs(got - np.round(srgb_encode(np.array(lit)) * 255.0)).max()) <= 1.0
@@ -236,7 +238,7 @@ def test_png8_of_a_general_colour_within_one_step(renderer, tmp_path, lit):
 
 
 def exr_hash(path: Path) -> str:
-    """sha256 of an EXR's pixels in the order and type the runner hashes them: channel
+    """sha256 of an EXR's pixels in the order and type the batch hashes them: channel
     groups in CHANNELS order (beauty, diffuse, highlight, N, Nb, Z), float32 when any
     channel is float, else float16."""
     px, info = read_pixels_raw(path)
@@ -246,17 +248,17 @@ def exr_hash(path: Path) -> str:
     return hashlib.sha256(np.ascontiguousarray(arr.astype(dt)).tobytes()).hexdigest()
 
 
-def test_manifest_content_and_hashes(rendered, renderer):
+def test_manifest_content_and_hashes(rendered, engine):
     _, out, m = rendered
     on_disk = json.loads((out / "manifest.json").read_text())
     assert on_disk == m
-    assert m["fingerprint"] == renderer.fingerprint
-    assert m["renderer"]["GL_RENDERER"] == renderer.info["GL_RENDERER"]
+    assert m["fingerprint"] == engine.fingerprint
+    assert m["renderer"]["GL_RENDERER"] == engine.info["GL_RENDERER"]
     assert [r["frame"] for r in m["frames"]] == [1, 2, 3]
     assert [r["view"][1] for r in m["frames"]] == pytest.approx([-30.0, 0.0, 30.0])
     assert m["last_run"]["frames"] == 3
     for r in m["frames"]:
-        assert set(r["timings_ms"]) == {"env", "draw", "readback"}
+        assert set(r["timings_ms"]) == {"env", "draw", "readback", "encode"}
         assert all(np.isfinite(v) and v >= 0.0 for v in r["timings_ms"].values())
         assert r["timings_ms"]["draw"] > 0.0
         assert r["files"] == {
@@ -275,7 +277,7 @@ def test_manifest_content_and_hashes(rendered, renderer):
     assert m["last_run"]["cube_rebuilds"] == 1
 
 
-def test_hash_of_clamped_half_pixels_matches_the_file(renderer, tmp_path):
+def test_hash_of_clamped_half_pixels_matches_the_file(engine, tmp_path):
     """A highlight above the half range: the file holds 65504, the hash must be of that."""
     base = assets(tmp_path)
     write_exr(
@@ -298,7 +300,7 @@ def test_hash_of_clamped_half_pixels_matches_the_file(renderer, tmp_path):
             outputs={"exr": {"aovs": aovs}, "png": None},
         )
         out = tmp_path / f"o{len(aovs)}"
-        m = run(renderer, base, d, out)
+        m = run(engine, base, d, out)
         px, _ = read_pixels_raw(out / "frame.0001.exr")
         assert float(px[..., 0].max()) == 65504.0
         assert m["frames"][0]["pixel_sha256"]["exr"] == exr_hash(out / "frame.0001.exr")
@@ -323,11 +325,11 @@ def test_deterministic_with_fresh_renderers(tmp_path):
     d = sphere_spec(sequence={"kind": "still"})
     results = []
     for k in range(2):
-        r = Renderer()
+        r = Engine()  # a context of its own, made and released here
         try:
             m = run(r, base, d, tmp_path / f"o{k}")
         finally:
-            r.release()
+            r.close()
         exr, _ = read_pixels_raw(tmp_path / f"o{k}" / "frame.0001.exr")
         png, _ = read_pixels_raw(tmp_path / f"o{k}" / "frame.0001.png")
         results.append((m["frames"][0]["pixel_sha256"], exr, png))
@@ -336,10 +338,10 @@ def test_deterministic_with_fresh_renderers(tmp_path):
     np.testing.assert_array_equal(results[0][2], results[1][2])
 
 
-def test_frames_subset_then_merge(renderer, tmp_path, rendered):
+def test_frames_subset_then_merge(engine, tmp_path, rendered):
     base = assets(tmp_path)
     out = tmp_path / "o"
-    m1 = run(renderer, base, sphere_spec(), out, frames=[0, 2])
+    m1 = run(engine, base, sphere_spec(), out, frames=[1, 3])
     assert [r["frame"] for r in m1["frames"]] == [1, 3]
     assert sorted(p.name for p in out.glob("frame.*")) == [
         "frame.0001.exr",
@@ -347,7 +349,7 @@ def test_frames_subset_then_merge(renderer, tmp_path, rendered):
         "frame.0003.exr",
         "frame.0003.png",
     ]
-    m2 = run(renderer, base, sphere_spec(), out, frames=[1])
+    m2 = run(engine, base, sphere_spec(), out, frames=[2])
     assert m2["last_run"]["frames"] == 1
     assert [r["frame"] for r in m2["frames"]] == [1, 2, 3]
     assert json.loads((out / "manifest.json").read_text())["frames"] == m2["frames"]
@@ -357,18 +359,18 @@ def test_frames_subset_then_merge(renderer, tmp_path, rendered):
     ]
     assert strip(m2["frames"]) == strip(rendered[2]["frames"])
     # a different job in the same folder starts a new manifest
-    m3 = run(renderer, base, sphere_spec(resolution=[32, 32]), out, frames=[1])
+    m3 = run(engine, base, sphere_spec(resolution=[32, 32]), out, frames=[2])
     assert [r["frame"] for r in m3["frames"]] == [2]
 
 
-def test_no_aa_with_aovs_and_png(renderer, tmp_path):
+def test_no_aa_with_aovs_and_png(engine, tmp_path):
     base = assets(tmp_path)
     d = sphere_spec(
         sequence={"kind": "still"},
         aa={"mode": "none"},
         outputs={"exr": {"aovs": ["N"]}, "png": {"bits": 8}},
     )
-    run(renderer, base, d, tmp_path / "o")
+    run(engine, base, d, tmp_path / "o")
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
         "frame.0001.exr",
         "frame.0001.png",

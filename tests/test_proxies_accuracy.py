@@ -47,7 +47,7 @@ CLEAR = np.zeros(4, np.float32)
 
 
 def gl_frame(
-    renderer,
+    engine,
     mesh: MeshData,
     layers: list[dict],
     cam: Camera,
@@ -57,16 +57,13 @@ def gl_frame(
     cel: Cel = CEL,
     light=LIGHT,
     base: str = "color",
-    origin=None,
-    radius: float = 1.0,
     aa: str = "none",
 ):
-    """One GL frame (support.sphere.gl_render) of `mesh`: the FrameArrays.exr images as
-    float64 and the renderer's defines."""
+    """One GL frame (support.sphere.gl_render: the scene through the product path) of
+    `mesh`: the FrameArrays.exr images as float64 and the GPU scene's defines."""
     return gl_render(
-        renderer, layers, cam, mode, face_size, aa, cel, mesh, aovs, light,
-        base=base, origin=origin, radius=radius, defines=True,
-    )  # fmt: skip
+        engine, layers, cam, mode, face_size, aa, cel, mesh, aovs, light, base=base, defines=True
+    )
 
 
 def check(name, got, want, mask, bound, failure_dir):
@@ -93,14 +90,14 @@ PROXY_BOUND = {"cube": (0.0045, 0.060), "direct": (0.0035, 0.040)}
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 @pytest.mark.parametrize("proxy", [ELLIPSOID, CAPSULE], ids=["ellipsoid", "capsule"])
-def test_proxy_normals_match_the_reference(renderer, failure_dir, mode, proxy):
+def test_proxy_normals_match_the_reference(engine, failure_dir, mode, proxy):
     mesh = icosphere(3)
     spec = [dict(hl=HL, bg=BG, footprint=(0.3, 0.3), place=(0.47, 0.52), center=proxy)]
     cam = camera(-10.0, 15.0, w=96)
     ref = render_mesh(
         ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS, radius_scale=1.0
     )
-    got, _ = gl_frame(renderer, mesh, spec, cam, mode)
+    got, _ = gl_frame(engine, mesh, spec, cam, mode)
     m = interior(ref["coverage"])
     check(f"{proxy.kind}_{mode}", got["beauty"], ref["beauty"], m, PROXY_BOUND[mode], failure_dir)
     # the proxy matters: the sphere the mesh is (its own normals) gives another picture
@@ -126,7 +123,7 @@ class _PerVertexCapsule(SphereProxy):
         return self.capsule.vector(p, origin)
 
 
-def test_capsule_per_fragment_beats_per_vertex(renderer, failure_dir):
+def test_capsule_per_fragment_beats_per_vertex(engine, failure_dir):
     """Why the capsule's closest point is taken per fragment (shaders/shade.frag): per
     vertex, the triangles that straddle a cap's boundary interpolate across the kink of
     `p - q(p)` and bend the highlight there. Coarse mesh (icosphere(2)), short segment
@@ -141,10 +138,10 @@ def test_capsule_per_fragment_beats_per_vertex(renderer, failure_dir):
         ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=SS, radius_scale=1.0
     )
     m = interior(ref["coverage"])
-    frag, d = gl_frame(renderer, mesh, spec, cam, "direct")
+    frag, d = gl_frame(engine, mesh, spec, cam, "direct")
     assert d["PROXY_CAPSULE"]
     vert, dv = gl_frame(
-        renderer, mesh, [{**spec[0], "center": _PerVertexCapsule(np.zeros(3), capsule=cap)}],
+        engine, mesh, [{**spec[0], "center": _PerVertexCapsule(np.zeros(3), capsule=cap)}],
         cam, "direct",
     )  # fmt: skip
     assert not dv["PROXY_CAPSULE"]
@@ -181,11 +178,11 @@ def _shaped_reference(name):
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 @pytest.mark.parametrize("name", sorted(SHAPED))
-def test_shaped_footprint_matches_the_reference(renderer, failure_dir, mode, name):
+def test_shaped_footprint_matches_the_reference(engine, failure_dir, mode, name):
     view, pl = SHAPED[name]
     spec = [dict(hl=HL, bg=BG, footprint=(0.3, 0.3), place=pl)]
     ref = _shaped_reference(name)
-    got, d = gl_frame(renderer, icosphere(5), spec, camera(*view), mode)
+    got, d = gl_frame(engine, icosphere(5), spec, camera(*view), mode)
     assert d["FOOTPRINT_SHAPE"] == (mode == "direct")  # the cube pass has its own variant
     m = interior(ref["coverage"])
     check(f"shaped_{name}_{mode}", got["beauty"], ref["beauty"], m, SHAPED_BOUND[mode], failure_dir)
@@ -207,12 +204,10 @@ def test_shaped_footprint_matches_the_reference(renderer, failure_dir, mode, nam
 LOOKUP_TOL = 1e-4
 
 
-def test_lookup_aovs_equal_the_reference_lookup_and_mask(renderer, failure_dir):
+def test_lookup_aovs_equal_the_reference_lookup_and_mask(engine, failure_dir):
     mesh = icosphere(4)
-    mesh = MeshData(
-        mesh.positions, mesh.normals, mesh.faces, None,
-        np.zeros((len(mesh.positions), 2), np.float32), None, None,
-    )  # fmt: skip
+    uv = np.zeros((len(mesh.positions), 2), np.float32)  # a texture mask needs UVs
+    mesh = MeshData(mesh.positions, mesh.normals, mesh.faces, None, uv, None, None, uv0=uv)
     upper = mesh.positions[mesh.faces].mean(axis=1)[:, 1] > 0.1
     quarter = np.full((2, 2, 1), 0.25, np.float32)  # a texture mask of 0.25 everywhere
     spec = [
@@ -223,7 +218,7 @@ def test_lookup_aovs_equal_the_reference_lookup_and_mask(renderer, failure_dir):
     ]  # fmt: skip
     cam = camera(-15.0, 40.0, w=96)
     aovs = ("a.u", "a.v", "a.mask", "b.u", "b.v", "b.mask")
-    got, d = gl_frame(renderer, mesh, spec, cam, "cube", aovs=aovs)
+    got, d = gl_frame(engine, mesh, spec, cam, "cube", aovs=aovs)
     assert d["LOOKUP_AOVS"] and d["TARGET_LOOKUP_0"] == 1 and d["TARGET_LOOKUP_1"] == 2
     ref = render_mesh(
         ref_frame(spec, cam), mesh.positions, mesh.normals, mesh.faces, ss=1, radius_scale=1.0
@@ -252,7 +247,7 @@ def test_lookup_aovs_equal_the_reference_lookup_and_mask(renderer, failure_dir):
     assert np.all(got["a.u"][ref["coverage"] == 0] == 0.0)
 
 
-def test_a_compositor_replaces_the_highlight_from_the_aovs(renderer, failure_dir):
+def test_a_compositor_replaces_the_highlight_from_the_aovs(engine, failure_dir):
     """The README's recipe: h = Env'(u, v) * mask * intensity from the layer's passes,
     over `diffuse`, gives the beauty a re-render with the highlight moved (and turned)
     gives. Differences: the recipe samples Env' bilinearly at one point per pixel where GL
@@ -264,9 +259,9 @@ def test_a_compositor_replaces_the_highlight_from_the_aovs(renderer, failure_dir
     layer = dict(hl=HL, footprint=(0.3, 0.3), place=(0.48, 0.5), face_mask=upper, name="a")
     cam = camera(-5.0, 10.0, w=96)
     aovs = ("diffuse", "a.u", "a.v", "a.mask")
-    first, _ = gl_frame(renderer, mesh, [layer], cam, "direct", aovs=aovs)
+    first, _ = gl_frame(engine, mesh, [layer], cam, "direct", aovs=aovs)
     moved = Placement(0.53, 0.46, (1.0, 1.0), 30.0, 1.0)
-    again, _ = gl_frame(renderer, mesh, [{**layer, "place": moved}], cam, "direct", aovs=aovs)
+    again, _ = gl_frame(engine, mesh, [{**layer, "place": moved}], cam, "direct", aovs=aovs)
     env = ref_frame([{**layer, "place": moved}], cam).layers[0].env
     u, v, mask = (first[f"a.{c}"][..., 0] for c in ("u", "v", "mask"))
     h = env.at_latlong(u, v) * mask[..., None]
@@ -277,31 +272,31 @@ def test_a_compositor_replaces_the_highlight_from_the_aovs(renderer, failure_dir
     check("recomposited", beauty, again["beauty"], m, (0.0035, 0.05), failure_dir)
 
 
-def test_lookup_aovs_only_when_asked_and_the_plain_variant_is_unchanged(renderer):
+def test_lookup_aovs_only_when_asked_and_the_plain_variant_is_unchanged(engine):
     """A job that uses no proxy, shape or lookup AOV compiles the same program as before
     (none of the new defines), and an ellipsoid proxy uses the sphere's program."""
     mesh = icosphere(2)
     cam = camera(0.0, 0.0, w=16)
     plain = dict(hl=HL, footprint=(0.3, 0.3), place=(0.5, 0.5), center=np.zeros(3))
-    _, d = gl_frame(renderer, mesh, [plain], cam, "direct")
+    _, d = gl_frame(engine, mesh, [plain], cam, "direct")
     assert not any(d[k] for k in ("PROXY_CAPSULE", "FOOTPRINT_SHAPE", "LOOKUP_AOVS"))
     assert not any(k.startswith(("TARGET_LOOKUP", "LAYER_CAPSULE")) for k in d)
-    _, de = gl_frame(renderer, mesh, [{**plain, "center": ELLIPSOID}], cam, "direct")
+    _, de = gl_frame(engine, mesh, [{**plain, "center": ELLIPSOID}], cam, "direct")
     assert de == d
     # a scale key alone only resizes the footprint: same program
-    _, ds = gl_frame(renderer, mesh, [{**plain, "place": Placement(0.5, 0.5, (2.0, 0.5))}], cam,
+    _, ds = gl_frame(engine, mesh, [{**plain, "place": Placement(0.5, 0.5, (2.0, 0.5))}], cam,
                      "direct")  # fmt: skip
     assert ds == d
 
 
-def test_too_many_targets_is_a_spec_error(renderer):
+def test_too_many_targets_is_a_spec_error(engine):
     mesh = icosphere(1)
     layers = [dict(hl=HL, footprint=(0.3, 0.3), place=(0.5, 0.5), name=f"l{i}") for i in range(4)]
     aovs = ("diffuse", "highlight", "N", "Nb", "Z") + tuple(
         f"l{i}.{w}" for i in range(4) for w in ("u", "v", "mask")
     )
     with pytest.raises(SpecError) as e:
-        gl_frame(renderer, mesh, layers, camera(0.0, 0.0, w=8), "cube", face_size=16, aovs=aovs)
+        gl_frame(engine, mesh, layers, camera(0.0, 0.0, w=8), "cube", face_size=16, aovs=aovs)
     assert e.value.field == "outputs.exr.aovs" and "at most 8" in e.value.reason
 
 
@@ -392,14 +387,13 @@ def test_godette_eyes_are_flat_pieces_given_eyeballs():
 
 @pytest.mark.parametrize("aa", ["none", "ssaa"])
 @pytest.mark.parametrize("mode", ["direct", "cube"])
-def test_godette_eye_sparkles_are_shaped_stars(renderer, failure_dir, mode, aa):
+def test_godette_eye_sparkles_are_shaped_stars(engine, failure_dir, mode, aa):
     m, masks, cam, light = godette()
     proxies = _eye_proxies()
     places = _eye_places(m, masks, cam, proxies)
     layers = _eye_layers(m, masks, proxies, places)
-    origin, radius = _origin_radius(m)
-    got, _ = gl_frame(renderer, m, layers, cam, mode, aovs=("highlight",), base="texture",
-                      light=light, origin=origin, radius=radius, aa=aa)  # fmt: skip
+    got, _ = gl_frame(engine, m, layers, cam, mode, aovs=("highlight",), base="texture",
+                      light=light, aa=aa)  # fmt: skip
     ref = _godette_reference(tuple(places))
     fid = ref["face_id"]
     try:
@@ -449,7 +443,7 @@ def _godette_reference(places):
     return render_mesh(frame, m.positions, m.normals, m.faces, ss=SS, radius_scale=radius)
 
 
-def test_godette_eye_sparkles_follow_their_keys(renderer):
+def test_godette_eye_sparkles_follow_their_keys(engine):
     """Each eye's sparkle keyed at two light angles (u moves by 0.05 with dry): between
     the frames, both sparkles move across their eyes as the reference's do."""
     m, masks, cam, _ = godette()
@@ -459,14 +453,14 @@ def test_godette_eye_sparkles_follow_their_keys(renderer):
         HighlightPath([-50.0, -10.0], [u - 0.025, u + 0.025], [-20.0, -20.0], [v, v], "linear")
         for u, v in base
     ]
-    origin, radius = _origin_radius(m)
+    _, radius = _origin_radius(m)
     centroids = []
     for dry in (-45.0, -15.0):
         light = direction(-20.0, cam.ry + dry)
         places = [p.placement(-20.0, dry) for p in paths]
         layers = _eye_layers(m, masks, proxies, places)
-        got, _ = gl_frame(renderer, m, layers, cam, "direct", aovs=("highlight",),
-                          light=light, origin=origin, radius=radius)  # fmt: skip
+        got, _ = gl_frame(engine, m, layers, cam, "direct", aovs=("highlight",),
+                          light=light)  # fmt: skip
         ref = render_mesh(ref_frame(layers, cam, light=light), m.positions, m.normals,
                           m.faces, ss=1, radius_scale=radius)  # fmt: skip
         row = []

@@ -22,7 +22,8 @@ from tests.support.highlights import assert_band, assert_star
 from tests.support.paths import JOBS
 from tests.test_cli import tsuya
 from tsuya.io.images import read_pixels_raw
-from tsuya.runner import make_camera, render_job
+from tsuya.rendering.batch import render_job
+from tsuya.rendering.frame import frame_inputs
 from tsuya.scene import build_scene
 from tsuya.sequence import frames
 from tsuya.spec import parse_spec
@@ -85,13 +86,13 @@ def _frame_1(name: str, demo, out):
     d["outputs"]["exr"]["aovs"] = ["highlight"] + [f"{h['name']}.mask" for h in d["highlights"]]
     d["outputs"]["png"] = None
     job = parse_spec(d, JOBS, sandbox=False)
-    m = render_job(job, frames=[0], out_dir=out)
+    m = render_job(job, frames=[1], out_dir=out)
     px, info = read_pixels_raw(out / m["frames"][0]["files"]["exr"])
     return (lambda c: px[..., info["channels"].index(c)]), job, d, m
 
 
 @pytest.mark.parametrize("name", sorted(HAIR))
-def test_frame_1_face_hair_band_and_a_star_in_each_eye(name, renderer, demo, tmp_path, failure_dir):
+def test_frame_1_face_hair_band_and_a_star_in_each_eye(name, engine, demo, tmp_path, failure_dir):
     """Frame 1 faces the camera (both eyes, each on its side), the highlight is only
     where its layers' masks are, the band is on hair and across it, and each eye holds a
     shaped star on its eyeball proxy. On failure: the highlight over the masks."""
@@ -113,7 +114,7 @@ def test_frame_1_face_hair_band_and_a_star_in_each_eye(name, renderer, demo, tmp
         assert int(((alpha > 0.05) & ~anywhere).sum()) == 0
         # the band is on pixels that show hair (a ray cast), a band across it
         scene = build_scene(job)
-        cam = make_camera(job, frames(job.spec)[0], scene.fit)
+        cam = frame_inputs(job, scene, frames(job.spec)[0]).camera
         ys, xs = np.mgrid[0 : alpha.shape[0], 0 : alpha.shape[1]] + 0.5
         piece = scene.piece_at(cam, xs, ys)
         is_hair = np.array([HAIR[name](p) for p in scene.mesh.pieces.pieces] + [False])

@@ -137,8 +137,9 @@ def test_cli_jobs_may_name_files_anywhere_the_service_may_not(demo):
         assert e.value.field == "mesh.path" and "escapes the job folder" in e.value.reason
 
 
-def test_piece_at_a_pixel(demo, renderer):
-    from tsuya.live import LiveRenderer
+def test_piece_at_a_pixel(demo, engine):
+    from tsuya.rendering.frame import frame_inputs
+    from tsuya.rendering.live import LiveRenderer
     from tsuya.sequence import FrameAngles
 
     d = spec()
@@ -147,7 +148,7 @@ def test_piece_at_a_pixel(demo, renderer):
     d["aa"] = {"mode": "none"}  # pixel centres, as the editor previews (auto may supersample)
     d["outputs"] = {"png": {"bits": 8}, "exr": None}
     job = parse_spec(d, demo)
-    live = LiveRenderer(renderer)
+    live = LiveRenderer(engine)
     try:
         f = FrameAngles(0, (0.0, 0.0), (-30.0, 30.0))
         png, _ = live.frame(job, f)
@@ -158,9 +159,7 @@ def test_piece_at_a_pixel(demo, renderer):
         assert live.piece_at(job, f, 0.5, 0.5) == -1  # a corner: nothing
         # every pixel the PNG covers has a piece, and none it leaves clear
         sc = live._built[next(iter(live._built))].fr.scene
-        from tsuya import runner
-
-        cam = runner.make_camera(job, f, sc.fit)
+        cam = frame_inputs(job, sc, f).camera
         ys, xs = np.mgrid[0:96, 0:96] + 0.5
         ids = sc.piece_at(cam, xs, ys)
         covered = png[..., 3] > 0

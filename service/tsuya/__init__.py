@@ -14,18 +14,22 @@ Frames are numbered as the CLI numbers them and as the files are named: from
 `outputs.first_frame` (1 by default). Bad input raises `tsuya.errors.TsuyaError` (with
 `field` and `reason`). `import tsuya` imports nothing heavy: each function loads what it
 needs on first use, and `render` and `preview` share one GL context per process, kept
-warm (calls from several threads take turns).
+warm (`tsuya.rendering.engine`: calls from several threads take turns on it).
 """
 
 from __future__ import annotations
 
 import threading
 
-__version__ = "0.1.0"
+from .version import __version__
+
 __all__ = ["__version__", "compare", "load_job", "preview", "render"]
 
-_lock = threading.RLock()
-_warm: dict = {}
+_lock = threading.Lock()
+_warm: dict = {}  # "live": the process's warm previewer (rendering.live), made on first use
+
+# Each function imports what it needs when first called: `import tsuya` stays light
+# (no numpy, moderngl, trimesh, OpenImageIO or pydantic; tests/test_api.py checks it).
 
 
 def load_job(job, base=None):
@@ -43,50 +47,34 @@ def load_job(job, base=None):
     return _load(job)
 
 
-def _renderer():
-    """The process's warm `runner.Renderer`, made current (call with `_lock` held)."""
-    from .gl.context import make_current
-    from .runner import Renderer
-
-    if "renderer" not in _warm:
-        _warm["renderer"] = Renderer()
-    make_current(_warm["renderer"].ctx)
-    return _warm["renderer"]
-
-
 def render(job, frames=None, out=None) -> dict:
     """Render `job` (see `load_job`) to EXR/PNG frames and `manifest.json` in `out` (default
     the spec's `outputs.dir`), as `tsuya render` does. `frames`: frame numbers (`[1, 12]`),
     a range text (`"1-8,12"`), or None for all. Returns the merged manifest (a dict)."""
-    from .runner import render_job
+    from .rendering.batch import render_job
     from .sequence import pick_frames
 
     j = load_job(job)
     picked = pick_frames(frames, j.spec.frame_count(), j.spec.outputs.first_frame)
-    with _lock:
-        return render_job(j, frames=picked, out_dir=out, renderer=_renderer())
+    return render_job(j, frames=picked, out_dir=out)
 
 
 def preview(job, frame=None, size=None, format: str = "png") -> bytes:
     """One frame of `job` as PNG (8-bit) or WebP bytes, from the process's warm context
-    (`tsuya.live`: a scene seen before costs one draw). `frame`: a frame number (default
-    the first); `size`: None (the job's resolution), the longer side in pixels, or
+    (`tsuya.rendering.live`: a scene seen before costs one draw). `frame`: a frame number
+    (default the first); `size`: None (the job's resolution), the longer side in pixels, or
     (width, height). Web back-ends make thumbnails with it without running the service."""
     from .errors import SpecError
-    from .live import LiveRenderer, encode_png
-    from .sequence import frames as job_frames
+    from .rendering.live import LiveRenderer, encode_png
+    from .sequence import select
     from .spec import parse_spec
 
     if format not in ("png", "webp"):
         raise SpecError("format", f"must be png or webp, got {format!r}")
     j = load_job(job)
     sp = j.spec
-    first, n = sp.outputs.first_frame, sp.frame_count()
-    number = first if frame is None else int(frame)
-    if not first <= number < first + n:
-        raise SpecError(
-            "frame", f"frame {number} is outside the job's frames {first}-{first + n - 1}"
-        )
+    number = sp.outputs.first_frame if frame is None else int(frame)
+    (angles,) = select(sp, [number])
     data = sp.model_dump(mode="json")
     if size is not None:
         w, h = sp.resolution
@@ -98,10 +86,9 @@ def preview(job, frame=None, size=None, format: str = "png") -> bytes:
     if data != sp.model_dump(mode="json"):
         j = parse_spec(data, j.base)
     with _lock:
-        renderer = _renderer()
         if "live" not in _warm:
-            _warm["live"] = LiveRenderer(renderer)
-        pixels, _ = _warm["live"].frame(j, job_frames(j.spec)[number - first])
+            _warm["live"] = LiveRenderer()
+    pixels, _ = _warm["live"].frame(j, angles)
     return encode_png(pixels, format)
 
 

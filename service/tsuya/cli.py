@@ -16,9 +16,9 @@ import os
 import sys
 from pathlib import Path
 
-from . import __version__
 from .constants import COMPARE_FAIL, COMPARE_WARN
 from .errors import MissingDependency, TsuyaError
+from .version import __version__
 
 log = logging.getLogger("tsuya.cli")
 
@@ -80,7 +80,7 @@ def _require(command: str) -> None:
 
 
 def _cmd_render(a) -> int:
-    from .runner import render_job
+    from .rendering.batch import render_job
     from .sequence import chunk_frames, parse_chunk, parse_frame_ranges
     from .spec import load_job
 
@@ -90,7 +90,8 @@ def _cmd_render(a) -> int:
     frames = parse_frame_ranges(a.frames, n, first) if a.frames else None
     if a.chunk:
         k, m = parse_chunk(a.chunk)
-        frames = chunk_frames(frames if frames is not None else list(range(n)), k, m)
+        every = list(range(first, first + n))
+        frames = chunk_frames(frames if frames is not None else every, k, m)
         if not frames:
             print(f"chunk {a.chunk}: no frames (fewer frames than chunks)")
             return 0
@@ -104,7 +105,7 @@ def _cmd_render(a) -> int:
         raise SpecError(
             "golden-scale", "--golden-scale and --golden-files shape new goldens: add --update"
         )
-    picked = frames if frames is not None else list(range(n))
+    picked = frames if frames is not None else list(range(first, first + n))
     log.info(
         "render %s: %d frames -> %s",
         job.spec.name,
@@ -112,7 +113,7 @@ def _cmd_render(a) -> int:
         job.out_dir(a.out),
         extra={"job": job.spec.name, "frames": len(picked)},
     )
-    progress, close = _progress(a, job.spec.name, picked, first)
+    progress, close = _progress(a, job.spec.name, picked)
     try:
         manifest = render_job(job, frames=frames, out_dir=a.out, progress=progress)
     finally:
@@ -132,12 +133,11 @@ def _cmd_render(a) -> int:
     if a.check:
         from .farm import goldens
 
-        numbers = [first + i for i in picked]
         if a.update:
             dest = goldens.update(a.check, manifest, out, a.golden_scale, a.golden_files)
             print(f"goldens updated: {dest}")
             return 0
-        rep = goldens.check(a.check, manifest, out, frames=numbers, diff_dir=out / "golden_diff")
+        rep = goldens.check(a.check, manifest, out, frames=picked, diff_dir=out / "golden_diff")
         for line in rep.lines():
             print(line)
         return 0 if rep.ok else 1
@@ -157,7 +157,7 @@ def _progress_mode(a) -> str:
     return mode
 
 
-def _progress(a, name: str, picked: list[int], first: int):
+def _progress(a, name: str, picked: list[int]):
     """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), one line per
     frame on stderr, `tsuya: frame K/N done (frame F)`; under Open Job Description its
     `openjd_progress: PERCENT` and `openjd_status: TEXT` lines on stdout; nothing with
@@ -169,7 +169,7 @@ def _progress(a, name: str, picked: list[int], first: int):
         def report(k, total):
             print(f"openjd_progress: {100.0 * k / total:.1f}", flush=True)
             print(
-                f"openjd_status: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                f"openjd_status: frame {k}/{total} done (frame {picked[k - 1]})",
                 flush=True,
             )
 
@@ -183,7 +183,7 @@ def _progress(a, name: str, picked: list[int], first: int):
 
         def line(k, total):
             print(
-                f"tsuya: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                f"tsuya: frame {k}/{total} done (frame {picked[k - 1]})",
                 file=sys.stderr,
                 flush=True,
             )
@@ -381,12 +381,11 @@ def _version(verbose: bool) -> str:
         f"moderngl {moderngl.__version__}"
     )
     try:
-        from .runner import Renderer
+        from .rendering.engine import shared
 
-        r = Renderer()
+        r = shared().open()
         lines.append(f"renderer: {r.fingerprint}")
         lines.append(f"GL: {r.info.get('GL_VERSION', '?')} ({r.info.get('backend', '?')})")
-        r.release()
     except TsuyaError as e:
         lines.append(f"renderer: unavailable ({e})")
     return "\n".join(lines)

@@ -42,7 +42,7 @@ AREA_MIN = 1e-300  # a face normal (|n| = 2 area) at or below this has no area
 AREA_REL = 1e-12  # ... nor, for the bounds, one below this times its longest edge squared
 VOLUME_REL = 1e-9  # a closed piece encloses volume above this times its bbox side cubed
 
-# ---- camera (runner.py, gl/culling.py)
+# ---- camera (rendering/camera.py, gl/culling.py)
 NEAR_MIN_REL = 1e-4  # the near plane stays at least this fraction of the distance away
 CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the near plane
 

@@ -4,8 +4,9 @@
 the framing, the base colour source, the shading of each material (`cel.source`,
 `outline`), and each highlight layer's textures, mask and pseudo-normal centre. Every
 check that can reject the input runs here, before anything reaches the GPU, and errors
-name the field. The runner (`runner.build`), the previews and editor (`tsuya.live`) and
-`tsuya inspect` use it; the GPU side (gl/shade.py) only uploads what it holds.
+name the field. The batch and the previews and editor (`tsuya.rendering`), the bench and
+`tsuya inspect` use it; the GPU side (rendering.gpu, gl/shade.py) only uploads what it
+holds.
 
 Masks (`spec.Mask`): the union of the faces selected by materials, parts (`groups` is the
 old name), pieces (io/pieces.py) and face ranges, less `exclude`, times the mask texture
@@ -31,9 +32,11 @@ from .framing import fit as frame_fit
 from .io.images import read_image
 from .io.materials import Material, TextureData
 from .io.meshes import MeshData, load_mesh
-from .method.frame import Camera, Cel
+from .method.frame import Camera, Cel, Frame, Layer
+from .method.latlong import Environment
 from .method.material import MaterialShade, Outline, Texture
 from .method.proxies import Proxy, fit_proxy
+from .method.reference import first_surface
 from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec
 
 
@@ -104,14 +107,11 @@ class Scene:
             rec["vrm"] = {"version": m.vrm.version, "meta": m.vrm.meta}
         return rec
 
-    def reference_layers(self, places) -> list:
+    def reference_layers(self, places) -> list[Layer]:
         """The float64 reference's layers (method.frame.Layer) at `places` (one Placement
-        per layer), as the runner uploads them: the highlight, the background image times
-        its intensity (or its colour), the footprint scaled by the keys, their rotation
-        and opacity, the proxy and the face mask."""
-        from .method.frame import Layer
-        from .method.latlong import Environment
-
+        per layer), as the GPU scene uploads them: the highlight, the background image
+        times its intensity (or its colour), the footprint scaled by the keys, their
+        rotation and opacity, the proxy and the face mask."""
         out = []
         for sl, pl in zip(self.layers, places):
             h = sl.spec
@@ -131,11 +131,17 @@ class Scene:
             out.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
         return out
 
+    def reference_frame(self, camera: Camera, light: np.ndarray, places) -> Frame:
+        """The float64 reference's Frame of one frame (a frame step's camera, light and
+        placements): the first material's cel and base factor (what `render_sphere` and a
+        `render_mesh` without a `Surface` shade every face with) and `reference_layers`."""
+        sh = self.shading[0]
+        base = tuple(float(c) for c in sh.factor[:3])
+        return Frame(camera, light, sh.cel, base_color=base, layers=self.reference_layers(places))
+
     def piece_at(self, camera: Camera, x, y) -> np.ndarray:
         """Piece ids (int64, -1 where nothing) under pixel coordinates x, y (x right, y
         down from the top-left, pixel centres at +0.5) for `camera`."""
-        from .method.reference import first_surface
-
         o, d = camera.rays(np.asarray(x, np.float64), np.asarray(y, np.float64))
         shape = np.shape(o)[:-1]
         face = first_surface(self.mesh, self.shading, o.reshape(-1, 3), d.reshape(-1, 3))

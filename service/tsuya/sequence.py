@@ -68,8 +68,8 @@ def frames(spec: JobSpec) -> list[FrameAngles]:
 
 
 def parse_frame_ranges(text: str, count: int, first: int) -> list[int]:
-    """Frame numbers from `1-10,20,30-40:2` (inclusive ranges, optional step), as 0-based
-    indices into a job of `count` frames numbered from `first`."""
+    """Frame numbers from `1-10,20,30-40:2` (inclusive ranges, optional step), sorted and
+    each once, of a job of `count` frames numbered from `first`."""
     picked: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -88,19 +88,24 @@ def parse_frame_ranges(text: str, count: int, first: int) -> list[int]:
         if st <= 0 or hi < lo:
             raise SpecError("frames", f"{part!r} is an empty range")
         for n in range(lo, hi + 1, st):
-            if not first <= n < first + count:
-                raise SpecError(
-                    "frames", f"frame {n} is outside the job's frames {first}-{first + count - 1}"
-                )
-            picked.append(n - first)
+            _check_number(n, count, first)
+            picked.append(n)
     if not picked:
         raise SpecError("frames", "no frames selected")
     return sorted(set(picked))
 
 
+def _check_number(n: int, count: int, first: int) -> None:
+    if not first <= n < first + count:
+        raise SpecError(
+            "frames", f"frame {n} is outside the job's frames {first}-{first + count - 1}"
+        )
+
+
 def pick_frames(frames, count: int, first: int) -> list[int] | None:
-    """0-based indices of `frames` given as the CLI numbers them (from `first`,
-    `outputs.first_frame`): None (all), a range text (`"1-8,12"`) or numbers (`[1, 12]`)."""
+    """Frame numbers (from `first`, `outputs.first_frame`, as the CLI numbers them and
+    the files are named), sorted, of `frames`: None (all), a range text (`"1-8,12"`) or
+    numbers (`[1, 12]`)."""
     if frames is None:
         return None
     if isinstance(frames, int):
@@ -108,6 +113,18 @@ def pick_frames(frames, count: int, first: int) -> list[int] | None:
     if not isinstance(frames, str):
         frames = ",".join(str(int(n)) for n in frames)
     return parse_frame_ranges(frames, count, first)
+
+
+def select(spec: JobSpec, numbers: list[int] | None) -> list[FrameAngles]:
+    """The frames with these frame numbers (from `outputs.first_frame`), in the order
+    given; None: every frame. A number outside the job is a SpecError ("frames")."""
+    every = frames(spec)
+    if numbers is None:
+        return every
+    first = spec.outputs.first_frame
+    for n in numbers:
+        _check_number(int(n), len(every), first)
+    return [every[int(n) - first] for n in numbers]
 
 
 def parse_chunk(text: str) -> tuple[int, int]:

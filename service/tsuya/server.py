@@ -1,6 +1,6 @@
 """The composition root of the service: `create_app` builds the FastAPI app from the API's
 routers and the key editor's, around one shared state (settings, job table, queue, assets,
-the GL thread, the change feed, the preview cache); `serve` runs it with uvicorn and keeps
+the GL engine and its warm previewer, the change feed, the preview cache); `serve` runs it with uvicorn and keeps
 the embedded worker processes going; `worker` runs one worker. `api` and `web` do not import
 each other: both are mounted here.
 """
@@ -20,8 +20,11 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 
-from . import __version__
-from .errors import SpecError
+from .errors import SpecError, TsuyaError
+from .rendering.engine import Engine
+from .rendering.engine import shared as shared_engine
+from .rendering.live import LiveRenderer
+from .version import __version__
 
 log = logging.getLogger("tsuya.server")
 
@@ -47,7 +50,8 @@ class State:
             settings.preview_cache_bytes,
         )
         self.want_gl = previews
-        self.gl = None  # tsuya.gl_thread.GLThread, made in the lifespan
+        self.gl = None  # the process's GL engine (tsuya.rendering.engine), opened in the lifespan
+        self.live = None  # its warm previewer (rendering.live), for previews and the editor
         self.feed = None  # tsuya.jobs.feed.Feed, made in the lifespan
         self.loop = None  # tsuya.jobs.loop.Loop
         self.metrics = Metrics(self)
@@ -60,11 +64,20 @@ class State:
             self.loop.wake.set()
 
 
+def _open_engine() -> Engine:
+    """The process's engine, its context made now (or the reason it cannot be, `error`)."""
+    engine = shared_engine()
+    try:
+        engine.open()
+    except TsuyaError:
+        pass  # kept in engine.error: /readyz answers 503 with it
+    return engine
+
+
 def create_app(settings, *, previews: bool = True) -> FastAPI:
     from .api import artifacts, assets, health, jobs, preview
     from .api.handlers import install
     from .api.middleware import BodyGuard, RequestContext
-    from .gl_thread import GLThread
     from .jobs.feed import Feed
     from .jobs.loop import Loop
     from .web import router as editor
@@ -74,9 +87,10 @@ def create_app(settings, *, previews: bool = True) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app):
         if st.want_gl:
-            st.gl = await run_in_threadpool(GLThread, settings.max_triangles)
+            st.gl = await run_in_threadpool(_open_engine)
             if not st.gl.ready:
                 log.error("no GL context: %s; previews and the editor are off", st.gl.error)
+            st.live = LiveRenderer(st.gl, max_scenes=8, max_triangles=settings.max_triangles)
         st.feed = Feed(st.store, lambda job_id: jobs.snapshot(st, job_id))
         st.feed.start()
         name = f"api:{os.uname().nodename}:{os.getpid()}"
@@ -84,6 +98,8 @@ def create_app(settings, *, previews: bool = True) -> FastAPI:
         yield
         st.loop.close()
         await st.feed.close()
+        if st.live is not None:
+            await run_in_threadpool(st.live.release)
         if st.gl is not None:
             await run_in_threadpool(st.gl.close)
 

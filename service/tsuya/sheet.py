@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .framing import fit
+from .io.images import write_png
 from .io.meshes import MeshData
 from .method.frame import Camera
 from .method.reference import first_surface
@@ -105,7 +106,6 @@ def write_sheet(mesh: MeshData, path: Path, height: int = 720) -> Path:
                 stroke_width=2,
                 stroke_fill=(0, 0, 0),
             )
-    from .io.images import write_png
 
     write_png(path, np.asarray(sheet, dtype=np.uint8))
     return Path(path)

@@ -388,7 +388,9 @@ class LightSweep(Strict):
     endpoint: bool = False
 
 
-class FrameAngles(Strict):
+class FrameEntry(Strict):
+    """One frame of a `frames` sequence: its view and light (angles, or vectors)."""
+
     view: Angles | tuple[Finite, Finite, Finite]
     light: Angles | tuple[Finite, Finite, Finite]
 
@@ -397,7 +399,7 @@ class FrameList(Strict):
     """Explicit per-frame view and light (angles, or vectors as [x, y, z])."""
 
     kind: Literal["frames"]
-    frames: list[FrameAngles] = Field(min_length=1, max_length=100_000)
+    frames: list[FrameEntry] = Field(min_length=1, max_length=100_000)
 
 
 Sequence = Annotated[Still | Turntable | LightSweep | FrameList, Field(discriminator="kind")]

@@ -1,5 +1,5 @@
 """`tsuya bench --quick`: the report is produced with both peers, and the measured errors
-are within the bench's stated tolerances (tsuya.bench.run.TOLERANCES). Speed is reported,
+are within the bench's stated tolerances (tsuya.bench.tolerances). Speed is reported,
 never asserted. The automatic settings' held-out rows are in the report."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import json
 
 import pytest
 
-from tsuya.bench.run import TOLERANCES, check_tolerances
+from tsuya.bench.tolerances import TOLERANCES, check_tolerances
 from tsuya.cli import main
 
 
@@ -26,7 +26,7 @@ def test_quick_report_exists(quick):
     assert (out / "bench-quick.png").stat().st_size > 10_000
     rows = list(csv.DictReader((out / "bench-quick.csv").read_text().splitlines()))
     assert len(rows) == len(res["rows"]) >= 10
-    assert res["seconds"] < 60 * 2  # reported; the budget is one minute on this machine
+    assert res["seconds"] > 0 and f"in {res['seconds']:.0f} s" in md  # reported, not bounded
     # the machine and GL renderer are named; both peers and the ratios are there
     assert res["machine"]["gl"]["GL_RENDERER"] in md
     peers = {r.get("peer") for r in res["rows"]}

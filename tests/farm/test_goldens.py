@@ -35,14 +35,14 @@ def sample(name: str):
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLES))
-def test_sample_job_matches_goldens(name, renderer, request):
+def test_sample_job_matches_goldens(name, engine, request):
     """The README's `tsuya render jobs/NAME.json --check tests/goldens/NAME`, on a few frames."""
     update = request.config.getoption("--tsuya-update-goldens")
     assert_matches_golden(
         sample(name),
         GOLDENS / name,
         frames=None if update else SAMPLES[name],
-        renderer=renderer,
+        engine=engine,
         update=update,
         golden_scale=0.25,
         golden_files="png",

@@ -61,9 +61,12 @@ def strip(frames: list[dict]) -> list[dict]:
 
 
 def test_frame_ranges_and_chunks():
-    assert parse_frame_ranges("1-100:2,150", 200, 1)[:3] == [0, 2, 4]
-    assert parse_frame_ranges("1-100:2,150", 200, 1)[-1] == 149
+    assert parse_frame_ranges("1-100:2,150", 200, 1)[:3] == [1, 3, 5]  # frame numbers
+    assert parse_frame_ranges("1-100:2,150", 200, 1)[-1] == 150
     assert len(parse_frame_ranges("1-100:2,150", 200, 1)) == 51
+    assert parse_frame_ranges("12,10-11", 5, 10) == [10, 11, 12]  # numbered from first_frame
+    with pytest.raises(SpecError, match="frame 15 is outside the job's frames 10-14"):
+        parse_frame_ranges("15", 5, 10)
     frames = list(range(10))
     for n in (1, 2, 3, 4, 7, 10, 13):
         chunks = [chunk_frames(frames, k, n) for k in range(1, n + 1)]

@@ -11,7 +11,7 @@ from PIL import Image
 from tests.support.paths import ROOT
 from tsuya.errors import RenderError
 from tsuya.farm.pictures import assemble, contact_sheet, key_map, missing_frames
-from tsuya.runner import render_job
+from tsuya.rendering.batch import render_job
 from tsuya.spec import parse_spec
 
 
@@ -26,10 +26,10 @@ def small(name: str, frames: int):
 
 
 @pytest.mark.parametrize("name", ["turntable", "light_sweep"])
-def test_contact_sheet_and_key_map_of_the_sample_jobs(name, renderer, tmp_path):
+def test_contact_sheet_and_key_map_of_the_sample_jobs(name, engine, tmp_path):
     job = small(name, 5)
     out = tmp_path / "out"
-    m = render_job(job, frames=[0, 1, 2, 3], out_dir=out, renderer=renderer)
+    m = render_job(job, frames=[1, 2, 3, 4], out_dir=out, engine=engine)
     with pytest.raises(RenderError, match=r"1 frames missing .*: 5"):
         assemble(job, out)
     assert missing_frames(job, m, out) == [5]
@@ -51,6 +51,6 @@ def test_contact_sheet_and_key_map_of_the_sample_jobs(name, renderer, tmp_path):
     keys_px = (km == 255).all(-1).sum()
     assert path_px > 200 and keys_px > 50  # the job's path and the keys are drawn
     # everything rendered: assemble writes both pictures into the output folder
-    render_job(job, frames=[4], out_dir=out, renderer=renderer)
+    render_job(job, frames=[5], out_dir=out, engine=engine)
     paths = assemble(job, out)
     assert [p.name for p in paths] == ["contact_sheet.png", "keymap.png"]

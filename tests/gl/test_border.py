@@ -52,10 +52,10 @@ def refs():
     }
 
 
-def _measure(renderer, refs, failure_dir, name, layer, mode, aa):
+def _measure(engine, refs, failure_dir, name, layer, mode, aa):
     ref = refs[name]
     face = 64 if aa == "none" else 128  # no larger than the shading resolution: no mips
-    got = gl_render(renderer, [layer], CAM, mode, face, aa, cel=FLAT, aovs=("highlight",))
+    got = gl_render(engine, [layer], CAM, mode, face, aa, cel=FLAT, aovs=("highlight",))
     mask = interior(ref["coverage"])
     rmse, p999, mx = errors(got["beauty"], ref["beauty"], mask)
     print(
@@ -71,11 +71,11 @@ def _measure(renderer, refs, failure_dir, name, layer, mode, aa):
 
 
 @pytest.mark.parametrize("mode,aa", MODES, ids=IDS)
-def test_full_width_footprint_has_no_seam(renderer, refs, failure_dir, mode, aa):
+def test_full_width_footprint_has_no_seam(engine, refs, failure_dir, mode, aa):
     # lookup normal, orthographic, from the front: the sphere's centre column looks at
     # u' = 0.5, where the footprint centred on u = 0 has its two edges (du = +-0.5)
     ref, got, mask = _measure(
-        renderer, refs, failure_dir, "band", _layer(BAND, (1.0, 0.3), (0.0, 0.5)), mode, aa
+        engine, refs, failure_dir, "band", _layer(BAND, (1.0, 0.3), (0.0, 0.5)), mode, aa
     )
     # on the seam the band is as opaque as beside it (before the fix it dipped to 0.58)
     a = got["highlight"][..., 3]
@@ -87,9 +87,9 @@ def test_full_width_footprint_has_no_seam(renderer, refs, failure_dir, mode, aa)
 
 
 @pytest.mark.parametrize("mode,aa", MODES, ids=IDS)
-def test_one_by_one_texture_is_flat(renderer, refs, failure_dir, mode, aa):
+def test_one_by_one_texture_is_flat(engine, refs, failure_dir, mode, aa):
     ref, got, mask = _measure(
-        renderer, refs, failure_dir, "one", _layer(ONE, (0.4, 0.4), (0.5, 0.5)), mode, aa
+        engine, refs, failure_dir, "one", _layer(ONE, (0.4, 0.4), (0.5, 0.5)), mode, aa
     )
     # where every reference sample lies inside the footprint, GL shows the texel itself
     full = mask & (ref["highlight"][..., 3] == 1.0)

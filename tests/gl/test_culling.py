@@ -10,11 +10,13 @@ import trimesh
 from scipy.ndimage import binary_erosion
 
 from tests.support.paths import SHARED_ASSETS
-from tsuya import runner as R
-from tsuya.bench import scenes
+from tsuya.bench import workloads
 from tsuya.gl.culling import outside
 from tsuya.io.meshes import closed_outward
-from tsuya.method.angles import direction, relative
+from tsuya.rendering.frame import frame_inputs
+from tsuya.rendering.gpu import upload
+from tsuya.scene import build_scene
+from tsuya.sequence import frames as job_frames
 from tsuya.spec import parse_spec
 
 
@@ -71,18 +73,17 @@ def test_outside_means_the_bounding_sphere_is_beyond_the_near_plane():
     assert not outside(view, 1.0, 0.1)
 
 
-def _frames(renderer, folder, spec, cull, n=3):
+def _frames(engine, folder, spec, cull, n=3):
     job = parse_spec(spec, folder)
-    fr, fitted, _mesh = R.build(job, renderer)
+    fr = upload(build_scene(job), engine)
     fr.cull_closed = cull
     out = []
     try:
         arrays = fr.new_arrays()
-        for f in R.job_frames(job.spec)[:n]:
-            cam = R.make_camera(job, f, fitted)
-            drx, dry = relative(f.view, f.light)
-            tm = fr.render(cam, direction(*f.light), [p.at(drx, dry) for p in job.paths], arrays)
-            out.append((arrays.exr["beauty"].astype(np.float32), arrays.png.copy(), tm.culled, cam))
+        for f in job_frames(job.spec)[:n]:
+            x = frame_inputs(job, fr.scene, f)
+            tm = fr.render(x.camera, x.light, x.placements, arrays)
+            out.append((arrays.exr["beauty"].astype(np.float32), arrays.png.copy(), tm.culled))
         return out, fr.closed
     finally:
         fr.release()
@@ -92,16 +93,16 @@ def _frames(renderer, folder, spec, cull, n=3):
     "aa", [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}]
 )
 def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(
-    renderer, tmp_path, aa, failure_dir
+    engine, tmp_path, aa, failure_dir
 ):
-    spec = scenes.job_spec(
+    spec = workloads.job_spec(
         tmp_path, "sphere", 160, {"mode": "cube", "face_size": 128}, aa, 3, level=4
     )
-    culled, closed = _frames(renderer, tmp_path, spec, True)
-    full, _ = _frames(renderer, tmp_path, spec, False)
+    culled, closed = _frames(engine, tmp_path, spec, True)
+    full, _ = _frames(engine, tmp_path, spec, False)
     assert closed
     assert all(c[2] for c in culled) and not any(c[2] for c in full)
-    for (a, pa, _, _), (b, pb, _, _) in zip(culled, full):
+    for (a, pa, _), (b, pb, _) in zip(culled, full):
         diff = np.abs(a - b).max(axis=2)
         covered = (a[..., 3] > 0) | (b[..., 3] > 0)
         # where front and back faces meet at the rim their depths tie within the depth
@@ -117,25 +118,25 @@ def test_culling_a_closed_sphere_changes_only_depth_ties_on_the_silhouette(
         assert np.array_equal(pa[interior], pb[interior])
 
 
-def test_open_meshes_and_a_camera_inside_are_not_culled(renderer, tmp_path):
+def test_open_meshes_and_a_camera_inside_are_not_culled(engine, tmp_path):
     # an open hemisphere seen from its open side shows its inside (back faces)
     v, f = _sphere(3)
     keep = v[f].mean(axis=1)[:, 2] < 0.0
-    scenes.write_obj(tmp_path / "bowl.obj", v, f[keep], v)
-    spec = scenes.job_spec(
+    workloads.write_obj(tmp_path / "bowl.obj", v, f[keep], v)
+    spec = workloads.job_spec(
         tmp_path, "sphere", 96, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2
     )
     spec["mesh"]["path"] = "bowl.obj"
     spec["camera"] = {"rx": 0.0, "ry": 0.0, "fov": 30.0, "distance": 5.0}
-    frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
+    frames, closed = _frames(engine, tmp_path, spec, True, n=1)
     assert not closed and not frames[0][2]
     assert (frames[0][0][..., 3] > 0).mean() > 0.2  # the inside of the bowl is drawn
     # the closed sphere with the eye inside it: nothing may be culled
-    spec = scenes.job_spec(
+    spec = workloads.job_spec(
         tmp_path, "sphere", 64, {"mode": "cube", "face_size": 64}, {"mode": "none"}, 1, level=2
     )
     spec["camera"]["distance"] = 0.5
-    frames, closed = _frames(renderer, tmp_path, spec, True, n=1)
+    frames, closed = _frames(engine, tmp_path, spec, True, n=1)
     assert closed and not frames[0][2]
     assert (frames[0][0][..., 3] > 0).all()  # the inside fills the view
 

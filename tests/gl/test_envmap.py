@@ -23,14 +23,14 @@ def _faces(cb: CubeBuilder) -> np.ndarray:
     "footprint,tex",
     [((0.3, 0.1), "band"), ((0.05, 0.07), "sparkle"), ((1.0, 0.2), "band"), ((0.002, 0.4), "band")],
 )
-def test_partial_updates_equal_full_rebuilds(renderer, footprint, tex):
-    ctx = renderer.ctx
+def test_partial_updates_equal_full_rebuilds(engine, footprint, tex):
+    ctx = engine.ctx
     img = band_texture() if tex == "band" else sparkle_texture()
     hl = textures.upload_highlight(ctx, img)
     bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
     env = LayerEnv(hl, bg, footprint, 1.0)
-    partial = CubeBuilder(ctx, renderer.programs, S, 1)
-    full = CubeBuilder(ctx, renderer.programs, S, 1)
+    partial = CubeBuilder(ctx, engine.programs, S, 1)
+    full = CubeBuilder(ctx, engine.programs, S, 1)
     full.partial = False
     rng = np.random.default_rng(7)
     # small moves, a jump, the u = 0/1 seam, both poles, and random positions
@@ -87,22 +87,22 @@ def test_footprint_boxes_cover_every_sample_of_the_footprint():
 
 
 @pytest.mark.parametrize("v,face", [(0.0, 2), (1.0, 3)], ids=["north", "south"])
-def test_cube_texels_at_a_pole_hold_the_texels_mean(renderer, v, face):
+def test_cube_texels_at_a_pole_hold_the_texels_mean(engine, v, face):
     """Each cube texel holds Env averaged over the texel (what bilinear lookups of it then
     interpolate). At a pole a whole row of the highlight meets in one point: a footprint
     linear in (u', v') and one mip level for it (the old cube_face.frag) put the texels
     there up to 44/255 off; the closed-form derivatives, the footprint's split and the
     4 x 4 parts of the pole texels keep them within a few 1/255."""
-    from tsuya.bench.scenes import ellipse_texture
+    from tsuya.bench.workloads import ellipse_texture
     from tsuya.method.latlong import Environment
 
     S, hl = 128, ellipse_texture()
     fp, pos = (1.0, 0.3), (0.37, v)
-    ctx = renderer.ctx
+    ctx = engine.ctx
     env = LayerEnv(
         textures.upload_highlight(ctx, hl), textures.constant(ctx, (0, 0, 0, 0)), fp, 1.0
     )
-    cb = CubeBuilder(ctx, renderer.programs, S, 1, mipmaps=False)
+    cb = CubeBuilder(ctx, engine.programs, S, 1, mipmaps=False)
     try:
         cb.update(0, env, pos)
         got = np.frombuffer(cb.cubes[0].read(face), np.float16).reshape(S, S, 4).astype(float)
@@ -137,15 +137,15 @@ def test_cube_texels_at_a_pole_hold_the_texels_mean(renderer, v, face):
 
 
 @pytest.mark.parametrize("footprint", [(0.3, 0.1), (0.05, 0.4)])
-def test_partial_updates_of_turned_footprints_equal_full_rebuilds(renderer, footprint):
+def test_partial_updates_of_turned_footprints_equal_full_rebuilds(engine, footprint):
     """Keys that turn, scale and fade the footprint: the face boxes cover the turned
     footprint, across the seam and over both poles."""
-    ctx = renderer.ctx
+    ctx = engine.ctx
     hl = textures.upload_highlight(ctx, band_texture())
     bg = textures.constant(ctx, (0.1, 0.2, 0.3, 1.0))
     env = LayerEnv(hl, bg, footprint, 1.0)
-    partial = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
-    full = CubeBuilder(ctx, renderer.programs, S, 1, shaped=True)
+    partial = CubeBuilder(ctx, engine.programs, S, 1, shaped=True)
+    full = CubeBuilder(ctx, engine.programs, S, 1, shaped=True)
     full.partial = False
     rng = np.random.default_rng(11)
     path = [
@@ -198,11 +198,11 @@ def test_turned_footprint_boxes_cover_every_sample():
             assert x0 <= x <= x1 and y0 <= y <= y1, (rot, f)
 
 
-def test_an_unshaped_cube_builder_refuses_a_turned_placement(renderer):
-    ctx = renderer.ctx
+def test_an_unshaped_cube_builder_refuses_a_turned_placement(engine):
+    ctx = engine.ctx
     hl = textures.upload_highlight(ctx, band_texture())
     env = LayerEnv(hl, textures.constant(ctx, (0, 0, 0, 0)), (0.2, 0.1), 1.0)
-    cb = CubeBuilder(ctx, renderer.programs, 16, 1)
+    cb = CubeBuilder(ctx, engine.programs, 16, 1)
     try:
         assert cb.update(0, env, Placement(0.5, 0.5, scale=(2.0, 1.0)))  # scale is fine
         with pytest.raises(ValueError, match="shaped"):

@@ -52,8 +52,8 @@ def _directions() -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def test_to_latlong_is_float32_exact(renderer):
-    ctx = renderer.ctx
+def test_to_latlong_is_float32_exact(engine):
+    ctx = engine.ctx
     src, _ = preprocess("latlong.glsl")
     cs = ctx.compute_shader(src + MAIN)
     d = _directions()

@@ -75,18 +75,18 @@ VIEWS = {
 
 @pytest.mark.parametrize("view", list(VIEWS))
 @pytest.mark.parametrize("version", ["0", "1"])
-def test_demo_avatar_against_reference(renderer, demo, failure_dir, version, view):
+def test_demo_avatar_against_reference(engine, demo, failure_dir, version, view):
     mesh = demo / f"avatar_vrm{version}.vrm"
-    gl, ref, scene = gl_and_reference(renderer, job(mesh, demo, VIEWS[view]))
+    gl, ref, scene = gl_and_reference(engine, job(mesh, demo, VIEWS[view]))
     assert scene.cel_source == "material" and scene.has_outlines
     check(gl, ref, failure_dir, f"demo{version}_{view}")
     # the view shows what it is meant to: real coverage, alpha 0/1 or a BLEND's alpha
     assert 0.05 < float((gl["beauty"][..., 3] > 0.5).mean()) <= 1.0
 
 
-def test_hair_cards_cut_and_show_what_is_behind(renderer, demo, failure_dir):
+def test_hair_cards_cut_and_show_what_is_behind(engine, demo, failure_dir):
     mesh = demo / "avatar_vrm1.vrm"
-    gl, ref, scene = gl_and_reference(renderer, job(mesh, demo, VIEWS["bangs"]))
+    gl, ref, scene = gl_and_reference(engine, job(mesh, demo, VIEWS["bangs"]))
     mats, fm = scene.mesh.material_table()
     names = np.array([m.name for m in mats])
     fid = ref["face_id"]
@@ -97,9 +97,9 @@ def test_hair_cards_cut_and_show_what_is_behind(renderer, demo, failure_dir):
     check(gl, ref, failure_dir, "cards")
 
 
-def test_lashes_blend_with_their_alpha(renderer, demo, failure_dir):
+def test_lashes_blend_with_their_alpha(engine, demo, failure_dir):
     mesh = demo / "avatar_vrm1.vrm"
-    gl, ref, scene = gl_and_reference(renderer, job(mesh, demo, VIEWS["lashes"]))
+    gl, ref, scene = gl_and_reference(engine, job(mesh, demo, VIEWS["lashes"]))
     mats, fm = scene.mesh.material_table()
     lash = [m.name for m in mats].index("Lashes")
     # the lashes' alpha fades out: dark where it is high, the skin and eye white behind
@@ -112,7 +112,7 @@ def test_lashes_blend_with_their_alpha(renderer, demo, failure_dir):
     check(gl, ref, failure_dir, "lashes")
 
 
-def test_highlight_over_a_blended_material_takes_its_alpha(renderer, demo, failure_dir):
+def test_highlight_over_a_blended_material_takes_its_alpha(engine, demo, failure_dir):
     band = {
         "texture": "hair_band.png",
         "footprint": [1.0, 1.0],
@@ -121,7 +121,7 @@ def test_highlight_over_a_blended_material_takes_its_alpha(renderer, demo, failu
         "mask": {"materials": ["Lashes"]},
     }
     j = job(demo / "avatar_vrm1.vrm", demo, VIEWS["lashes"], highlights=[band])
-    gl, ref, _ = gl_and_reference(renderer, j)
+    gl, ref, _ = gl_and_reference(engine, j)
     hl = gl["highlight"]
     # the white layer covers the lashes only, at their alpha (so never fully opaque there)
     a = hl[..., 3]
@@ -130,10 +130,10 @@ def test_highlight_over_a_blended_material_takes_its_alpha(renderer, demo, failu
     check(gl, ref, failure_dir, "lash_highlight")
 
 
-def test_outlines_ring_the_silhouette(renderer, demo, failure_dir):
+def test_outlines_ring_the_silhouette(engine, demo, failure_dir):
     mesh = demo / "avatar_vrm1.vrm"
-    with_ol, ref, _ = gl_and_reference(renderer, job(mesh, demo))
-    without, _, scene = gl_and_reference(renderer, job(mesh, demo, outline="none"))
+    with_ol, ref, _ = gl_and_reference(engine, job(mesh, demo))
+    without, _, scene = gl_and_reference(engine, job(mesh, demo, outline="none"))
     assert not scene.has_outlines
     grew = (with_ol["beauty"][..., 3] > 0.5) & (without["beauty"][..., 3] < 0.5)
     assert grew.sum() > 30  # the hull adds a rim outside the silhouette
@@ -145,10 +145,10 @@ def test_outlines_ring_the_silhouette(renderer, demo, failure_dir):
 
 
 @pytest.mark.parametrize("mode", ["screen", "world"])
-def test_job_outline_against_reference(renderer, demo, failure_dir, mode):
+def test_job_outline_against_reference(engine, demo, failure_dir, mode):
     width = 0.01 if mode == "screen" else 0.004
     ol = {"width": width, "mode": mode, "color": [0.9, 0.1, 0.1], "lighting_mix": 0.5}
-    gl, ref, scene = gl_and_reference(renderer, job(demo / "avatar_vrm0.vrm", demo, outline=ol))
+    gl, ref, scene = gl_and_reference(engine, job(demo / "avatar_vrm0.vrm", demo, outline=ol))
     assert all(
         s.outline is not None
         for s, m in zip(scene.shading, scene.materials)
@@ -161,7 +161,7 @@ def test_job_outline_against_reference(renderer, demo, failure_dir, mode):
     check(gl, ref, failure_dir, f"job_outline_{mode}")
 
 
-def test_cel_source_job_uses_the_jobs_cel(renderer, demo, failure_dir):
+def test_cel_source_job_uses_the_jobs_cel(engine, demo, failure_dir):
     mesh = demo / "avatar_vrm1.vrm"
     cel = {
         "source": "job",
@@ -170,17 +170,17 @@ def test_cel_source_job_uses_the_jobs_cel(renderer, demo, failure_dir):
         "lit": [1, 1, 1],
         "shade": [0.2, 0.2, 0.2],
     }
-    gl, ref, scene = gl_and_reference(renderer, job(mesh, demo, cel=cel, outline="none"))
+    gl, ref, scene = gl_and_reference(engine, job(mesh, demo, cel=cel, outline="none"))
     assert scene.cel_source == "job"
     assert all(s.cel.ramp == "smooth" and s.cel.shade == (0.2, 0.2, 0.2) for s in scene.shading)
-    mat, _, _ = gl_and_reference(renderer, job(mesh, demo, outline="none"))
+    mat, _, _ = gl_and_reference(engine, job(mesh, demo, outline="none"))
     assert float(np.abs(mat["diffuse"] - gl["diffuse"]).max()) > 0.1  # not MToon's shading
     check(gl, ref, failure_dir, "cel_job")
 
 
-def test_godette_against_reference(renderer, failure_dir):
+def test_godette_against_reference(engine, failure_dir):
     path = godette()
-    gl, ref, scene = gl_and_reference(renderer, job(path, path.parent, {"frame": "auto"}))
+    gl, ref, scene = gl_and_reference(engine, job(path, path.parent, {"frame": "auto"}))
     assert scene.fit.frame == "bust" and scene.mesh.turn == 180.0
     check(gl, ref, failure_dir, "godette")
 
@@ -232,15 +232,15 @@ def _quad_job(path, ry=0.0, **top):
 
 
 @pytest.mark.parametrize("double_sided", [False, True])
-def test_double_sided(renderer, tmp_path, failure_dir, double_sided):
+def test_double_sided(engine, tmp_path, failure_dir, double_sided):
     q = _quad_file(tmp_path / "q.glb", {"name": "m", "doubleSided": double_sided})
-    gl, ref, _ = gl_and_reference(renderer, _quad_job(q, ry=180.0))  # seen from behind
+    gl, ref, _ = gl_and_reference(engine, _quad_job(q, ry=180.0))  # seen from behind
     cover = float((gl["beauty"][..., 3] > 0.5).mean())
     assert cover > 0.9 if double_sided else cover == 0.0
     check(gl, ref, failure_dir, f"double_sided_{double_sided}")
 
 
-def test_texture_transform_places_the_texture(renderer, tmp_path, failure_dir):
+def test_texture_transform_places_the_texture(engine, tmp_path, failure_dir):
     # offset by half a texture in u: the left half of the quad shows the texture's right
     # half (green over white), rotated by 90 degrees as KHR_texture_transform turns it
     info = {
@@ -250,14 +250,14 @@ def test_texture_transform_places_the_texture(renderer, tmp_path, failure_dir):
     }
     mat = {"name": "m", "_texinfo": info}
     q = _quad_file(tmp_path / "t.glb", mat, texture=_quadrants())
-    gl, ref, _ = gl_and_reference(renderer, _quad_job(q))
+    gl, ref, _ = gl_and_reference(engine, _quad_job(q))
     px = gl["diffuse"]
     np.testing.assert_allclose(px[16, 16, :3], [0, 1, 0], atol=1e-3)  # top left: green
     np.testing.assert_allclose(px[48, 48, :3], [0, 0, 1], atol=1e-3)  # bottom right: blue
     check(gl, ref, failure_dir, "texture_transform")
 
 
-def test_unlit_is_the_base_colour(renderer, tmp_path):
+def test_unlit_is_the_base_colour(engine, tmp_path):
     mat = {
         "name": "flat",
         "pbrMetallicRoughness": {"baseColorFactor": [0.2, 0.4, 0.6, 1.0]},
@@ -266,18 +266,18 @@ def test_unlit_is_the_base_colour(renderer, tmp_path):
     q = _quad_file(tmp_path / "u.glb", mat)
     for light in ({"rx": 0, "ry": 0}, {"rx": 0, "ry": 180}):  # lit from the front, behind
         j = _quad_job(q, light=light, cel={"lit": [1, 1, 1], "shade": [0.1, 0.1, 0.1]})
-        gl, _, _ = gl_and_reference(renderer, j)
+        gl, _, _ = gl_and_reference(engine, j)
         np.testing.assert_allclose(gl["diffuse"][32, 32, :3], [0.2, 0.4, 0.6], atol=2e-3)
     lit = dict(mat, extensions={})
     q2 = _quad_file(tmp_path / "l.glb", lit)
     j = _quad_job(q2, light={"rx": 0, "ry": 180}, cel={"lit": [1, 1, 1], "shade": [0.1, 0.1, 0.1]})
-    gl, _, _ = gl_and_reference(renderer, j)
+    gl, _, _ = gl_and_reference(engine, j)
     np.testing.assert_allclose(gl["diffuse"][32, 32, :3], [0.02, 0.04, 0.06], atol=2e-3)
 
 
-def test_no_nan_anywhere(renderer, demo):
+def test_no_nan_anywhere(engine, demo):
     j = job(demo / "avatar_vrm0.vrm", demo, {"frame": "full", "rx": 89.9})
-    gl, _, _ = gl_and_reference(renderer, j)
+    gl, _, _ = gl_and_reference(engine, j)
     for v in gl.values():
         assert np.isfinite(v).all()
     json.dumps({})

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tsuya.bench import measure, scenes
+from tsuya.bench import measure, workloads
 from tsuya.io.images import write_exr
 from tsuya.quality.choose import needs_mipmaps
 from tsuya.spec import SpecError, parse_spec
@@ -32,7 +32,7 @@ def test_the_rule():
 
 
 def test_the_setting_is_checked(tmp_path):
-    spec = scenes.job_spec(
+    spec = workloads.job_spec(
         tmp_path,
         "sphere",
         64,
@@ -49,8 +49,8 @@ def test_the_setting_is_checked(tmp_path):
 @pytest.mark.parametrize(
     "res, face", [(160, 128), (160, 1024)], ids=["face_below_res", "face_above_res"]
 )
-def test_auto_mipmaps_pick_the_more_accurate_lookup(renderer, tmp_path, res, face):
-    spec = scenes.job_spec(
+def test_auto_mipmaps_pick_the_more_accurate_lookup(engine, tmp_path, res, face):
+    spec = workloads.job_spec(
         tmp_path,
         "sphere",
         res,
@@ -64,7 +64,7 @@ def test_auto_mipmaps_pick_the_more_accurate_lookup(renderer, tmp_path, res, fac
     err, used = {}, {}
     for mip in ("auto", True, False):
         spec["env"]["mipmaps"] = mip
-        r = measure.run_job(renderer, tmp_path, spec)
+        r = measure.run_job(engine, tmp_path, spec)
         used[mip] = r["manifest"]["env"]["mipmaps"]
         err[mip] = measure.errors(tmp_path, r, "sphere", ss=4)
     auto = needs_mipmaps(face, res)

@@ -1,4 +1,4 @@
-"""Helpers of the hard-case suite: bench scenes (tsuya.bench.scenes) rendered through the
+"""Helpers of the hard-case suite: bench scenes (tsuya.bench.workloads) rendered through the
 runner, measured against the float64 reference (tsuya.bench.measure)."""
 
 from __future__ import annotations
@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tsuya.bench import measure, scenes
+from tsuya.bench import measure, workloads
 from tsuya.io.images import read_pixels_raw
 
 
 def sphere_spec(folder: Path, res=96, env=None, aa=None, frames=1, **kw) -> dict:
-    return scenes.job_spec(
+    return workloads.job_spec(
         folder,
         "sphere",
         res,
@@ -37,10 +37,8 @@ def fixed_position(spec: dict, position, footprint=None, **layer) -> dict:
     return s
 
 
-def render_and_measure(
-    renderer, folder: Path, spec: dict, scene="sphere", ss=3
-) -> tuple[dict, dict]:
-    r = measure.run_job(renderer, folder, spec)
+def render_and_measure(engine, folder: Path, spec: dict, scene="sphere", ss=3) -> tuple[dict, dict]:
+    r = measure.run_job(engine, folder, spec)
     return r, measure.errors(folder, r, scene, ss)
 
 

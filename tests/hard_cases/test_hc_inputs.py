@@ -16,7 +16,7 @@ import trimesh
 
 from tsuya.errors import ImageError, MeshError, SpecError
 from tsuya.io.images import HALF_MAX, read_pixels_raw, write_exr, write_png
-from tsuya.runner import render_job
+from tsuya.rendering.batch import render_job
 from tsuya.spec import parse_spec
 
 # ------------------------------------------------------------------ helpers
@@ -86,9 +86,9 @@ def all_outputs(out: Path, manifest: dict) -> dict[str, tuple[np.ndarray, dict]]
     return read
 
 
-def render(renderer, tmp_path: Path, d: dict, out="out", frames=None):
+def render(engine, tmp_path: Path, d: dict, out="out", frames=None):
     job = parse_spec(d, tmp_path)
-    m = render_job(job, frames=frames, out_dir=tmp_path / out, renderer=renderer)
+    m = render_job(job, frames=frames, out_dir=tmp_path / out, engine=engine)
     return m, all_outputs(tmp_path / out, m)
 
 
@@ -129,9 +129,9 @@ def plane_job(tmp_path, gamma, center):
     ],
     ids=["O_on_vertex", "O_in_front_gamma_half"],
 )
-def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, center):
-    _m, files = render(renderer, tmp_path, plane_job(tmp_path, gamma, center), out="deg")
-    _, ref = render(renderer, tmp_path, plane_job(tmp_path, 0.0, center), out="ref")
+def test_degenerate_pseudo_normal_falls_back_to_N(engine, tmp_path, gamma, center):
+    _m, files = render(engine, tmp_path, plane_job(tmp_path, gamma, center), out="deg")
+    _, ref = render(engine, tmp_path, plane_job(tmp_path, 0.0, center), out="ref")
     px, ref_px = files["frame.0001.exr"], ref["frame.0001.exr"]
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)
     n = np.stack([channel(px, f"N.{c}") for c in "XYZ"], -1)
@@ -149,13 +149,13 @@ def test_degenerate_pseudo_normal_falls_back_to_N(renderer, tmp_path, gamma, cen
 # ------------------------------------------------------------------ far away, tiny, huge
 
 
-def _beauty(renderer, tmp_path, v, f, name):
+def _beauty(engine, tmp_path, v, f, name):
     d = tmp_path / name
     d.mkdir()
     write_obj(d / "m.obj", v, f)
     square_png(d / "h.png")
     _, files = render(
-        renderer,
+        engine,
         d,
         spec(
             res=(96, 96),
@@ -170,12 +170,12 @@ def _beauty(renderer, tmp_path, v, f, name):
 # 0.2) and mean <= 1e-6. Measured on llvmpipe: bit-identical for +1e6 and x1e4; x1e-4
 # differs in 3 pixel channels by one half step (1.2e-4), mean 1e-8.
 @pytest.mark.parametrize("kind, value", [("translate", 1e6), ("scale", 1e-4), ("scale", 1e4)])
-def test_translated_or_scaled_mesh_renders_the_same(renderer, tmp_path, kind, value):
+def test_translated_or_scaled_mesh_renders_the_same(engine, tmp_path, kind, value):
     v, f = sphere(3)
     v = v * [1.0, 0.8, 0.6]  # not a sphere, so a wrong fit or O would show
-    ref = _beauty(renderer, tmp_path, v, f, "ref")
+    ref = _beauty(engine, tmp_path, v, f, "ref")
     moved = v + value if kind == "translate" else v * value
-    got = _beauty(renderer, tmp_path, moved, f, "moved")
+    got = _beauty(engine, tmp_path, moved, f, "moved")
     assert 0.2 < float((ref[..., 3] > 0.5).mean()) < 0.3  # measured 0.2435
     diff = np.abs(got.astype(np.float64) - ref)
     assert float(diff.max()) <= 1e-3
@@ -185,7 +185,7 @@ def test_translated_or_scaled_mesh_renders_the_same(renderer, tmp_path, kind, va
 # ------------------------------------------------------------------ bad / odd geometry
 
 
-def test_degenerate_and_zero_area_triangles_render(renderer, tmp_path):
+def test_degenerate_and_zero_area_triangles_render(engine, tmp_path):
     v, f = sphere(2)
     n = len(v)
     extra_v = np.array([[0.0, 0.0, 1.2], [0.5, 0.0, 1.2], [1.0, 0.0, 1.2]])  # collinear
@@ -194,20 +194,20 @@ def test_degenerate_and_zero_area_triangles_render(renderer, tmp_path):
     write_obj(tmp_path / "m.obj", v, f)
     square_png(tmp_path / "h.png")
     m, files = render(
-        renderer, tmp_path, spec(outputs={"exr": {"aovs": ["N", "Nb", "Z"]}, "png": None})
+        engine, tmp_path, spec(outputs={"exr": {"aovs": ["N", "Nb", "Z"]}, "png": None})
     )
     assert m["mesh"]["faces"] == len(f)
     px = files["frame.0001.exr"]
     assert 0.1 < float((channel(px, "A") > 0.5).mean()) < 0.6
 
 
-def test_obj_without_normals_gets_computed_normals(renderer, tmp_path):
+def test_obj_without_normals_gets_computed_normals(engine, tmp_path):
     v, f = sphere(3)
     write_obj(tmp_path / "m.obj", v, f)  # no vn lines, like the teapot
     assert "vn" not in (tmp_path / "m.obj").read_text()
     square_png(tmp_path / "h.png")
     _, files = render(
-        renderer, tmp_path, spec(res=(65, 65), outputs={"exr": {"aovs": ["N"]}, "png": None})
+        engine, tmp_path, spec(res=(65, 65), outputs={"exr": {"aovs": ["N"]}, "png": None})
     )
     px = files["frame.0001.exr"]
     # the centre of a unit sphere seen from +Z has N = +Z (view space)
@@ -216,12 +216,12 @@ def test_obj_without_normals_gets_computed_normals(renderer, tmp_path):
 
 
 @pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
-def test_non_finite_positions_are_a_mesh_error(renderer, tmp_path, bad):
+def test_non_finite_positions_are_a_mesh_error(engine, tmp_path, bad):
     (tmp_path / "m.obj").write_text(f"v 0 0 0\nv 1 0 0\nv 0 {bad} 0\nf 1 2 3\n")
     square_png(tmp_path / "h.png")
     job = parse_spec(spec(), tmp_path)
     with pytest.raises(MeshError) as e:
-        render_job(job, out_dir=tmp_path / "out", renderer=renderer)
+        render_job(job, out_dir=tmp_path / "out", engine=engine)
     assert e.value.field == "mesh.path"
     assert "non-finite positions" in e.value.reason
 
@@ -231,11 +231,11 @@ def test_non_finite_positions_are_a_mesh_error(renderer, tmp_path, bad):
     ["v 0 0 0\nv 1 0 0\nv 0 1 0\n", "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2 3\n"],
     ids=["points_only", "lines_only"],
 )
-def test_mesh_without_triangles_is_a_mesh_error(renderer, tmp_path, body):
+def test_mesh_without_triangles_is_a_mesh_error(engine, tmp_path, body):
     (tmp_path / "m.obj").write_text(body)
     square_png(tmp_path / "h.png")
     with pytest.raises(MeshError) as e:
-        render_job(parse_spec(spec(), tmp_path), out_dir=tmp_path / "out", renderer=renderer)
+        render_job(parse_spec(spec(), tmp_path), out_dir=tmp_path / "out", engine=engine)
     assert e.value.field == "mesh.path"
     assert "no triangles" in e.value.reason
     assert not list((tmp_path / "out").glob("*.exr"))
@@ -259,7 +259,7 @@ def sphere_job(tmp_path, layer, **top):
     return spec(layer=layer, **top)
 
 
-def test_keys_at_minus_180_and_180_with_equal_values_merge(renderer, tmp_path):
+def test_keys_at_minus_180_and_180_with_equal_values_merge(engine, tmp_path):
     keys = {
         "interpolation": "smooth",
         "keys": [key(0, -180, 0.3), key(0, 180, 0.3), key(0, 0, 0.6)],
@@ -267,7 +267,7 @@ def test_keys_at_minus_180_and_180_with_equal_values_merge(renderer, tmp_path):
     d = sphere_job(tmp_path, {"keys": keys}, camera={"ry": 0.0}, light={"rx": 0.0, "ry": 90.0})
     job = parse_spec(d, tmp_path)
     assert job.paths[0].u_curve.x.tolist() == [-180.0, 0.0]  # two keys left, not three
-    m, _ = render(renderer, tmp_path, d)
+    m, _ = render(engine, tmp_path, d)
     u, v = m["frames"][0]["highlights"]["highlight"]
     assert u == pytest.approx(0.45, abs=0.1)  # between the keys at dry 0 and 180
     assert 0.3 < u < 0.6
@@ -304,7 +304,7 @@ def test_inline_keys_with_inf_name_the_key_field(tmp_path):
     assert "finite" in e.value.reason
 
 
-def test_keys_a_thousandth_of_a_degree_apart(renderer, tmp_path):
+def test_keys_a_thousandth_of_a_degree_apart(engine, tmp_path):
     keys = {
         "interpolation": "smooth",
         "keys": [
@@ -316,14 +316,14 @@ def test_keys_a_thousandth_of_a_degree_apart(renderer, tmp_path):
     d = sphere_job(tmp_path, {"keys": keys}, light={"rx": 0.0005, "ry": 10.0005})
     job = parse_spec(d, tmp_path)
     assert len(job.paths[0].u_curve.x) == 3
-    m, _ = render(renderer, tmp_path, d)
+    m, _ = render(engine, tmp_path, d)
     u, v = m["frames"][0]["highlights"]["highlight"]
     # monotone cubic between the two close keys: inside their values, no overshoot
     assert 0.2 <= u <= 0.8 and 0.3 <= v <= 0.7
     assert u == pytest.approx(0.5, abs=0.1) and v == pytest.approx(0.5, abs=0.1)
 
 
-def test_ten_thousand_keys(renderer, tmp_path):
+def test_ten_thousand_keys(engine, tmp_path):
     n = 10_000
     ry = np.linspace(-180.0, 180.0, n, endpoint=False)
     keys = {
@@ -332,7 +332,7 @@ def test_ten_thousand_keys(renderer, tmp_path):
     }
     (tmp_path / "k.json").write_text(json.dumps(keys))
     d = sphere_job(tmp_path, {"keys": "k.json"}, light={"rx": 0.0, "ry": 45.0})
-    m, _ = render(renderer, tmp_path, d)
+    m, _ = render(engine, tmp_path, d)
     u, v = m["frames"][0]["highlights"]["highlight"]
     assert u == pytest.approx(0.5 + 45.0 / 720.0, abs=1e-9)
     assert v == pytest.approx(0.5)
@@ -341,14 +341,14 @@ def test_ten_thousand_keys(renderer, tmp_path):
 # ------------------------------------------------------------------ textures
 
 
-def test_one_by_one_highlight_texture(renderer, tmp_path):
+def test_one_by_one_highlight_texture(engine, tmp_path):
     d = sphere_job(
         tmp_path,
         {"footprint": [0.5, 0.5], "gamma": 1.0, "lookup": "normal"},
         light={"rx": 89.0, "ry": 0.0},
     )  # the light from below: the front is shade
     write_png(tmp_path / "h.png", np.array([[[255, 0, 0, 255]]], np.uint8))
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
     # the centre of the sphere looks straight at the highlight centre: red
     # (bilinear over the 1-texel image and its transparent pad: a tent peaking at 1)
@@ -356,7 +356,7 @@ def test_one_by_one_highlight_texture(renderer, tmp_path):
     np.testing.assert_allclose(px[32, 32, 1:], [0.0, 0.0, 1.0], atol=0.03)
 
 
-def test_8192x4096_background(renderer, tmp_path):
+def test_8192x4096_background(engine, tmp_path):
     # mostly constant (cheap to compress); the left half (u' < 0.5) red, the right half blue
     bg = np.zeros((4096, 8192, 3), np.uint8)
     bg[:, :4096] = (255, 0, 0)
@@ -373,29 +373,29 @@ def test_8192x4096_background(renderer, tmp_path):
         },
         resolution=[64, 64],
     )
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
     # lookup normal: the sphere's left half (N.x < 0) sees u' < 0.5
     np.testing.assert_allclose(px[32, 22], [1.0, 0.0, 0.0, 1.0], atol=0.01)
     np.testing.assert_allclose(px[32, 42], [0.0, 0.0, 1.0, 1.0], atol=0.01)
 
 
-def test_background_over_max_pixels_is_an_image_error(renderer, tmp_path):
+def test_background_over_max_pixels_is_an_image_error(engine, tmp_path):
     write_png(tmp_path / "bg.png", np.zeros((8193, 8192, 1), np.uint8))
     d = sphere_job(tmp_path, {"background": {"image": "bg.png"}})
     with pytest.raises(ImageError) as e:
-        render_job(parse_spec(d, tmp_path), out_dir=tmp_path / "out", renderer=renderer)
+        render_job(parse_spec(d, tmp_path), out_dir=tmp_path / "out", engine=engine)
     assert e.value.field == "highlights[0].background.image"
     assert "over the limit of 67108864 pixels" in e.value.reason
 
 
-def test_sixteen_bit_png_highlight(renderer, tmp_path):
+def test_sixteen_bit_png_highlight(engine, tmp_path):
     d = sphere_job(
         tmp_path, {"footprint": [0.5, 0.5], "lookup": "normal"}, light={"rx": 89.0, "ry": 0.0}
     )
     value = 30000  # sRGB-encoded 16-bit; no 8-bit value equals it
     write_png(tmp_path / "h.png", np.full((4, 4, 4), [value, value, value, 65535], np.uint16))
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     px = rgba(files["frame.0001.exr"])
     from tsuya.io.color import srgb_decode
 
@@ -403,7 +403,7 @@ def test_sixteen_bit_png_highlight(renderer, tmp_path):
     np.testing.assert_allclose(px[32, 32, :3], want, rtol=2e-3)
 
 
-def test_exr_highlight_above_half_max(renderer, tmp_path):
+def test_exr_highlight_above_half_max(engine, tmp_path):
     d = sphere_job(
         tmp_path,
         {"footprint": [1.0, 1.0], "lookup": "normal", "texture": "h.exr"},
@@ -416,7 +416,7 @@ def test_exr_highlight_above_half_max(renderer, tmp_path):
         ["R", "G", "B", "A"],
         ["float"] * 4,
     )
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     exr = files["frame.0001.exr"]
     assert exr[1]["formats"][exr[1]["channels"].index("R")] == "half"
     px = rgba(exr)
@@ -431,7 +431,7 @@ def test_exr_highlight_above_half_max(renderer, tmp_path):
 
 
 @pytest.mark.parametrize("gamma", [0.0, 1.0])
-def test_gamma_exactly_0_and_1(renderer, tmp_path, gamma):
+def test_gamma_exactly_0_and_1(engine, tmp_path, gamma):
     write_obj(tmp_path / "m.obj", *sphere(3))
     square_png(tmp_path / "h.png")
     d = spec(
@@ -439,7 +439,7 @@ def test_gamma_exactly_0_and_1(renderer, tmp_path, gamma):
         layer={"gamma": gamma, "center": [0.0, 0.0, -0.5]},
         outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
     )
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     px = files["frame.0001.exr"]
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)
     n = np.stack([channel(px, f"N.{c}") for c in "XYZ"], -1)
@@ -455,13 +455,13 @@ def test_gamma_exactly_0_and_1(renderer, tmp_path, gamma):
 
 
 @pytest.mark.parametrize("footprint", [[0.001, 0.001], [1.0, 1.0]], ids=["thin", "wide"])
-def test_very_thin_and_very_wide_highlights(renderer, tmp_path, footprint):
+def test_very_thin_and_very_wide_highlights(engine, tmp_path, footprint):
     d = sphere_job(
         tmp_path,
         {"footprint": footprint, "gamma": 1.0, "lookup": "normal"},
         env={"mode": "cube", "face_size": 64},
     )
-    _, files = render(renderer, tmp_path, d)
+    _, files = render(engine, tmp_path, d)
     hl = rgba(files["frame.0001.exr"])
     cover = hl[..., 3] > 0.5
     white = (hl[..., :3].min(axis=-1) > 0.98) & cover
@@ -472,14 +472,14 @@ def test_very_thin_and_very_wide_highlights(renderer, tmp_path, footprint):
         assert frac > 0.5  # most of the visible hemisphere
 
 
-def test_direct_mode_very_thin_and_wide(renderer, tmp_path):
+def test_direct_mode_very_thin_and_wide(engine, tmp_path):
     for fp in ([0.001, 0.001], [1.0, 1.0]):
         sub = tmp_path / str(fp[0])
         sub.mkdir()
         d = sphere_job(
             sub, {"footprint": fp, "gamma": 1.0, "lookup": "normal"}, env={"mode": "direct"}
         )
-        _, files = render(renderer, sub, d)  # finite outputs are checked in render()
+        _, files = render(engine, sub, d)  # finite outputs are checked in render()
         hl = rgba(files["frame.0001.exr"])
         cover = hl[..., 3] > 0.5
         white = float(((hl[..., :3].min(axis=-1) > 0.98) & cover).sum() / cover.sum())
@@ -489,7 +489,7 @@ def test_direct_mode_very_thin_and_wide(renderer, tmp_path):
             assert white > 0.5  # most of the visible hemisphere
 
 
-def test_camera_straight_down_and_up_as_vectors(renderer, tmp_path):
+def test_camera_straight_down_and_up_as_vectors(engine, tmp_path):
     write_obj(tmp_path / "m.obj", *sphere(3))
     square_png(tmp_path / "h.png")
     frames = {
@@ -501,7 +501,7 @@ def test_camera_straight_down_and_up_as_vectors(renderer, tmp_path):
         ],
     }
     d = spec(sequence=frames, outputs={"exr": {"aovs": ["Z"]}, "png": None})
-    m, files = render(renderer, tmp_path, d)
+    m, files = render(engine, tmp_path, d)
     assert [r["view"] for r in m["frames"]] == [[-90.0, 0.0], [90.0, 0.0], [-90.0, 0.0]]
     for k in (1, 2, 3):
         px = files[f"frame.{k:04d}.exr"]

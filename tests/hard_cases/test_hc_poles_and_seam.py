@@ -43,7 +43,7 @@ POLE_SS = 16
 @pytest.fixture(scope="module")
 def pole_refs():
     from tests.support.sphere import FLAT, camera, ref_sphere
-    from tsuya.bench.scenes import ellipse_texture
+    from tsuya.bench.workloads import ellipse_texture
 
     cam = camera(0.0, 0.0, w=POLE_RES)
     out = {}
@@ -73,7 +73,7 @@ def _pixels_from_pole(ref, cam, v) -> np.ndarray:
 
 @pytest.mark.parametrize("mode", ["cube", "direct"])
 @pytest.mark.parametrize("v", [0.0, 1.0], ids=["north", "south"])
-def test_poles_converge_with_supersampling(renderer, pole_refs, failure_dir, mode, v):
+def test_poles_converge_with_supersampling(engine, pole_refs, failure_dir, mode, v):
     from tests.support.sphere import FLAT, gl_render, icosphere, interior
 
     layer, cam, ref = pole_refs[v]
@@ -85,7 +85,7 @@ def test_poles_converge_with_supersampling(renderer, pole_refs, failure_dir, mod
     for k in (1, 2, 4):
         aa = "ssaa" if k > 1 else "none"
         got = gl_render(
-            renderer, [layer], cam, mode, POLE_RES * k, aa, cel=FLAT, mesh=icosphere(6), samples=k
+            engine, [layer], cam, mode, POLE_RES * k, aa, cel=FLAT, mesh=icosphere(6), samples=k
         )["beauty"]
         d = np.abs(got - ref["beauty"]).max(axis=-1)
         errs.append((float(d[far].max()), float(d[near].max())))
@@ -103,8 +103,8 @@ def test_poles_converge_with_supersampling(renderer, pole_refs, failure_dir, mod
 
 
 @pytest.mark.parametrize("env", ENVS, ids=ENV_IDS)
-def test_seam_straddle_while_orbiting_through_180(renderer, tmp_path, env):
-    # Keys: u = 0.5 + Δry/720 (see bench.scenes.keys), so at Δry = ±180 the highlight sits
+def test_seam_straddle_while_orbiting_through_180(engine, tmp_path, env):
+    # Keys: u = 0.5 + Δry/720 (see bench.workloads.keys), so at Δry = ±180 the highlight sits
     # on u = 0.25 / 0.75 ... place it instead on the seam with keys that follow Δry one to
     # one: u = 0.5 + Δry/360 puts it at u = 0/1 exactly when Δry passes ±180.
     spec = sphere_spec(tmp_path, env=env, frames=9)
@@ -116,7 +116,7 @@ def test_seam_straddle_while_orbiting_through_180(renderer, tmp_path, env):
     spec["highlights"][0]["footprint"] = [0.35, 0.35]
     # light at ry 80: Δry = 80 - ry_V passes -180 at ry_V = 260; orbit 252..268 in 2° steps
     spec["sequence"] = {"kind": "turntable", "frames": 9, "start": 252.0, "degrees": 18.0}
-    r, e = render_and_measure(renderer, tmp_path, spec)
+    r, e = render_and_measure(engine, tmp_path, spec)
     m = r["manifest"]
     assert all_finite(tmp_path, m)
     drys = [rec["relative"][1] for rec in m["frames"]]
@@ -136,14 +136,14 @@ def test_seam_straddle_while_orbiting_through_180(renderer, tmp_path, env):
 
 
 @pytest.mark.parametrize("rx", [90.0, -90.0])
-def test_camera_at_the_poles_as_a_vector_is_bounded(renderer, tmp_path, rx):
+def test_camera_at_the_poles_as_a_vector_is_bounded(engine, tmp_path, rx):
     # tests/test_hard_cases.py checks that the vector and the angles give the same picture;
     # here the picture is measured against the reference.
     spec = sphere_spec(tmp_path)
     spec["camera"].pop("rx"), spec["camera"].pop("ry")
     spec["camera"]["vector"] = [0.0, -1.0 if rx > 0 else 1.0, 0.0]
     spec["sequence"] = {"kind": "still"}
-    r, e = render_and_measure(renderer, tmp_path, spec)
+    r, e = render_and_measure(engine, tmp_path, spec)
     assert r["manifest"]["frames"][0]["view"][0] == rx
     assert e["finite"] and e["interior_px"] > 2000
     print(f"camera rx={rx}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f}")
@@ -151,11 +151,11 @@ def test_camera_at_the_poles_as_a_vector_is_bounded(renderer, tmp_path, rx):
 
 
 @pytest.mark.parametrize("gamma", [0.0, 1.0])
-def test_gamma_0_and_1_bounded_against_the_reference(renderer, tmp_path, gamma):
+def test_gamma_0_and_1_bounded_against_the_reference(engine, tmp_path, gamma):
     # O off centre, so gamma 1 (pure pseudo normal) and 0 (pure model normal) differ
     spec = sphere_spec(tmp_path, gamma=gamma)
     spec["highlights"][0]["center"] = [0.2, -0.1, 0.3]
-    _r, e = render_and_measure(renderer, tmp_path, spec)
+    _r, e = render_and_measure(engine, tmp_path, spec)
     assert e["finite"]
     print(f"gamma {gamma}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f}")
     assert e["rmse_int"] <= 0.008 and e["p999_int"] <= 0.10, e
@@ -165,9 +165,9 @@ def test_gamma_0_and_1_bounded_against_the_reference(renderer, tmp_path, gamma):
 @pytest.mark.parametrize(
     "fp", [(0.004, 0.004), (1.0, 1.0), (1.0, 0.01)], ids=["tiny", "whole", "thin_band"]
 )
-def test_extreme_footprints_bounded(renderer, tmp_path, env, fp):
+def test_extreme_footprints_bounded(engine, tmp_path, env, fp):
     spec = fixed_position(sphere_spec(tmp_path, env=env), (0.45, 0.5), footprint=fp)
-    _r, e = render_and_measure(renderer, tmp_path, spec)
+    _r, e = render_and_measure(engine, tmp_path, spec)
     assert e["finite"]
     print(f"footprint {fp} {env['mode']}: rmse {e['rmse_int']:.5f} p99.9 {e['p999_int']:.4f}")
     # measured worst: the thin band (1.0 x 0.01) in direct mode, RMSE 0.0137 / p99.9 0.176

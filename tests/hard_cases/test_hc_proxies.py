@@ -30,7 +30,7 @@ from .test_hc_inputs import (
 )
 
 
-def test_manifest_and_exr_record_proxies_shapes_and_layer_aovs(renderer, tmp_path):
+def test_manifest_and_exr_record_proxies_shapes_and_layer_aovs(engine, tmp_path):
     keys = {
         "interpolation": "linear",
         "keys": [
@@ -46,7 +46,7 @@ def test_manifest_and_exr_record_proxies_shapes_and_layer_aovs(renderer, tmp_pat
         outputs={"exr": {"aovs": ["band.u", "band.v", "band.mask", "N"]}, "png": None},
     )  # fmt: skip
     d["highlights"].append({"name": "eye", "texture": "h.png", "mask": {"ranges": [[5, 6]]}})
-    m, files = render(renderer, tmp_path, d)
+    m, files = render(engine, tmp_path, d)
     job = parse_spec(d, tmp_path)
     # the resolved proxies, as fitted
     mesh = load_mesh(job.mesh_path)
@@ -72,20 +72,20 @@ def test_manifest_and_exr_record_proxies_shapes_and_layer_aovs(renderer, tmp_pat
     assert shapes["band"] == m["frames"][1]["shapes"]["band"]
 
 
-def test_one_face_mask_gets_an_eyeball_and_an_ellipsoid_is_refused(renderer, tmp_path):
+def test_one_face_mask_gets_an_eyeball_and_an_ellipsoid_is_refused(engine, tmp_path):
     layer = {"mask": {"ranges": [[100, 101]]}, "gamma": 1.0}
     d = sphere_job(tmp_path, layer)
-    m, _ = render(renderer, tmp_path, d)
+    m, _ = render(engine, tmp_path, d)
     rec = m["proxies"]["highlight"]
     assert rec["fit"] == "flat" and rec["radius"] > 0
     d["highlights"][0]["proxy"] = {"kind": "ellipsoid"}
     with pytest.raises(SpecError) as e:
-        render(renderer, tmp_path, d, out="out2")
+        render(engine, tmp_path, d, out="out2")
     assert e.value.field == "highlights[0].proxy" and "nearly flat" in e.value.reason
     assert not (tmp_path / "out2").exists() or not list((tmp_path / "out2").glob("*.exr"))
 
 
-def test_proxy_fit_on_one_vertex_names_the_field(renderer, tmp_path):
+def test_proxy_fit_on_one_vertex_names_the_field(engine, tmp_path):
     v, f = sphere(2)
     v = np.vstack([v, [[2.0, 0.0, 0.0]] * 3])  # three vertices at one point
     f = np.vstack([f, [[len(v) - 3, len(v) - 2, len(v) - 1]]])
@@ -95,28 +95,28 @@ def test_proxy_fit_on_one_vertex_names_the_field(renderer, tmp_path):
     for kind in ("sphere", "capsule"):
         d = spec(layer={"mask": {"ranges": [[last, last + 1]]}, "proxy": {"kind": kind}})
         with pytest.raises(SpecError) as e:
-            render(renderer, tmp_path, d)
+            render(engine, tmp_path, d)
         assert e.value.field == "highlights[0].proxy" and "one point" in e.value.reason
     # the layer's plain `center: auto` names the layer itself
     d = spec(layer={"mask": {"ranges": [[last, last + 1]]}})
     with pytest.raises(SpecError) as e:
-        render(renderer, tmp_path, d)
+        render(engine, tmp_path, d)
     assert e.value.field == "highlights[0]" and "give the proxy's centre" in e.value.reason
 
 
-def test_bone_names_need_bones(renderer, tmp_path):
+def test_bone_names_need_bones(engine, tmp_path):
     d = sphere_job(tmp_path, {"center": "head"})
     with pytest.raises(SpecError) as e:
-        render(renderer, tmp_path, d)
+        render(engine, tmp_path, d)
     assert e.value.field == "highlights[0].center" and "not a humanoid" in e.value.reason
     d["highlights"][0] = {"texture": "h.png", "proxy": {"kind": "capsule",
                           "segment": [[0, 0, 0], "spine"]}}  # fmt: skip
     with pytest.raises(SpecError) as e:
-        render(renderer, tmp_path, d)
+        render(engine, tmp_path, d)
     assert e.value.field == "highlights[0].proxy.segment[1]"
 
 
-def test_p_on_the_capsule_axis_falls_back_to_N(renderer, tmp_path):
+def test_p_on_the_capsule_axis_falls_back_to_N(engine, tmp_path):
     """The segment runs along the plane's middle row: at its centre vertex (the view axis,
     pixel C, C) p - q(p) = 0, so Nb falls back to N there; nothing is NaN anywhere."""
     write_obj(tmp_path / "m.obj", *grid_plane())
@@ -128,7 +128,7 @@ def test_p_on_the_capsule_axis_falls_back_to_N(renderer, tmp_path):
         light={"rx": 0.0, "ry": 0.0},
         outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
     )  # fmt: skip
-    _m, files = render(renderer, tmp_path, d)
+    _m, files = render(engine, tmp_path, d)
     px = files["frame.0001.exr"]
     nb = np.stack([channel(px, f"Nb.{c}") for c in "XYZ"], -1)
     n = np.stack([channel(px, f"N.{c}") for c in "XYZ"], -1)

@@ -3,7 +3,7 @@ no more per frame than the keyed motion predicts.
 
 The scene: the bench sphere (radius r_px on screen) at 96², camera orbiting a full turn
 in 1° steps, light fixed in the world, so Δry sweeps all of [-180, 180) once; the keys
-move u with Δry (bench.scenes.keys: u = 0.5 + Δry/720 through the keys, and the closing
+move u with Δry (bench.workloads.keys: u = 0.5 + Δry/720 through the keys, and the closing
 segment from Δry 90 back to the first key, the shorter way round, 3x faster). The sphere
 is symmetric, so the keyed position is the only thing that moves the highlight.
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tsuya.bench import measure, scenes
+from tsuya.bench import measure, workloads
 from tsuya.method.latlong import from_latlong
 
 from ._util import exr_channels, sphere_spec
@@ -38,7 +38,7 @@ def centroid(a: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize(
     "env", [{"mode": "cube", "face_size": 128}, {"mode": "direct"}], ids=["cube128", "direct"]
 )
-def test_centroid_path_has_no_jumps(renderer, tmp_path, env):
+def test_centroid_path_has_no_jumps(engine, tmp_path, env):
     spec = sphere_spec(tmp_path, res=RES, env=env, frames=FRAMES)
     spec["sequence"] = {"kind": "turntable", "frames": FRAMES, "start": 0.0, "degrees": 360.0}
     h = spec["highlights"][0]
@@ -50,7 +50,7 @@ def test_centroid_path_has_no_jumps(renderer, tmp_path, env):
         "exr": {"aovs": ["highlight"], "compression": "none"},
         "png": None,
     }
-    r = measure.run_job(renderer, tmp_path, spec)
+    r = measure.run_job(engine, tmp_path, spec)
     m = r["manifest"]
     assert r["rebuilds"] == (FRAMES if env["mode"] == "cube" else 0)
     cents, dirs = [], []
@@ -65,8 +65,8 @@ def test_centroid_path_has_no_jumps(renderer, tmp_path, env):
     dtheta = np.arccos(np.clip(np.sum(dirs * np.roll(dirs, -1, axis=0), axis=1), -1, 1))
     # sphere radius on screen (perspective, fov 30, distance 5)
     r_px = (
-        np.tan(np.arcsin(1.0 / scenes.CAMERA_DISTANCE))
-        / np.tan(np.radians(scenes.FOV / 2))
+        np.tan(np.arcsin(1.0 / workloads.CAMERA_DISTANCE))
+        / np.tan(np.radians(workloads.FOV / 2))
         * RES
         / 2
     )

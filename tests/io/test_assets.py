@@ -16,7 +16,7 @@ import pytest
 from tests.support.paths import SHARED_ASSETS
 from tsuya.io.images import read_pixels_raw
 from tsuya.io.meshes import load_mesh
-from tsuya.runner import render_job
+from tsuya.rendering.batch import render_job
 from tsuya.spec import parse_spec
 
 ASSETS = SHARED_ASSETS
@@ -44,9 +44,9 @@ def asset(rel: str) -> str:
     return rel
 
 
-def render(renderer, tmp_path: Path, d: dict):
+def render(engine, tmp_path: Path, d: dict):
     job = parse_spec(d, ASSETS)
-    m = render_job(job, out_dir=tmp_path, renderer=renderer)
+    m = render_job(job, out_dir=tmp_path, engine=engine)
     px, info = read_pixels_raw(tmp_path / m["frames"][0]["files"]["exr"])
     assert int(np.count_nonzero(~np.isfinite(px))) == 0
     return m, {c: px[..., i] for i, c in enumerate(info["channels"])}
@@ -68,8 +68,8 @@ def job(rel: str, camera=(0.0, 0.0), layer=None, **top) -> dict:
 
 @pytest.mark.parametrize("camera", [(0.0, 0.0), (20.0, 45.0)], ids=["front", "above_right"])
 @pytest.mark.parametrize("rel", list(COVERAGE))
-def test_asset_renders(renderer, tmp_path, rel, camera):
-    m, ch = render(renderer, tmp_path, job(asset(rel), camera))
+def test_asset_renders(engine, tmp_path, rel, camera):
+    m, ch = render(engine, tmp_path, job(asset(rel), camera))
     cover = ch["A"] > 0.5
     lo, hi = COVERAGE[rel]
     assert lo <= float(cover.mean()) <= hi
@@ -81,8 +81,8 @@ def test_asset_renders(renderer, tmp_path, rel, camera):
     assert m["mesh"]["faces"] == len(load_mesh(ASSETS / rel).faces)
 
 
-def test_bad_normals_box_faces_the_camera(renderer, tmp_path):
-    _, ch = render(renderer, tmp_path, job(asset(BADNORMALS)))
+def test_bad_normals_box_faces_the_camera(engine, tmp_path):
+    _, ch = render(engine, tmp_path, job(asset(BADNORMALS)))
     # seen head-on, the box's front face fills the middle: N = +Z there (view space)
     n = np.stack([ch["N.X"], ch["N.Y"], ch["N.Z"]], -1)[54:74, 54:74]
     np.testing.assert_allclose(
@@ -90,7 +90,7 @@ def test_bad_normals_box_faces_the_camera(renderer, tmp_path):
     )
 
 
-def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
+def test_godette_highlight_masked_to_face_mesh(engine, tmp_path):
     rel = asset(GODETTE)
     mesh = load_mesh(ASSETS / rel)
     face = mesh.groups["FaceMesh"]
@@ -99,13 +99,13 @@ def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
     # (no outlines: the outline hull carries no highlight)
     layer = {"footprint": [1.0, 1.0], "background": {"color": [1.0, 1.0, 1.0, 1.0]}}
     _, masked = render(
-        renderer,
+        engine,
         tmp_path / "face",
         job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}}, outline="none"),
     )
-    _, whole = render(renderer, tmp_path / "all", job(rel, layer=layer, outline="none"))
+    _, whole = render(engine, tmp_path / "all", job(rel, layer=layer, outline="none"))
     _, ranged = render(
-        renderer,
+        engine,
         tmp_path / "range",
         job(
             rel,
@@ -128,12 +128,12 @@ def test_godette_highlight_masked_to_face_mesh(renderer, tmp_path):
     np.testing.assert_array_equal(masked["highlight.A"], ranged["highlight.A"])
 
 
-def test_godette_unknown_group_names_the_field(renderer, tmp_path):
+def test_godette_unknown_group_names_the_field(engine, tmp_path):
     from tsuya.errors import SpecError
 
     d = job(asset(GODETTE), layer={"mask": {"groups": ["Hair"]}})
     with pytest.raises(SpecError) as e:
-        render_job(parse_spec(d, ASSETS), out_dir=tmp_path, renderer=renderer)
+        render_job(parse_spec(d, ASSETS), out_dir=tmp_path, engine=engine)
     assert e.value.field == "highlights[0].mask.groups"
     assert "no part 'Hair'" in e.value.reason and "FaceMesh" in e.value.reason
 
@@ -142,7 +142,7 @@ def hue(rgb) -> float:
     return 360.0 * colorsys.rgb_to_hsv(*[float(c) for c in rgb])[0]
 
 
-def test_box_vertex_colours(renderer, tmp_path):
+def test_box_vertex_colours(engine, tmp_path):
     rel = asset(BOXVC)
     # flat white light and shade: the diffuse is the vertex colour itself
     d = job(
@@ -151,7 +151,7 @@ def test_box_vertex_colours(renderer, tmp_path):
         cel={"base": "vertex", "lit": [1, 1, 1], "shade": [1, 1, 1]},
         outputs={"exr": {"aovs": ["diffuse"]}, "png": None},
     )
-    _, ch = render(renderer, tmp_path, d)
+    _, ch = render(engine, tmp_path, d)
     diffuse = np.stack([ch["diffuse.R"], ch["diffuse.G"], ch["diffuse.B"]], -1)
     cover = ch["A"] == 1.0
     ys, xs = np.nonzero(cover)
@@ -166,11 +166,11 @@ def test_box_vertex_colours(renderer, tmp_path):
     np.testing.assert_allclose(diffuse[y1, x0], [0.0, 0.0, 1.0], atol=0.1)
 
 
-def test_box_vertex_base_on_a_mesh_without_colours(renderer, tmp_path):
+def test_box_vertex_base_on_a_mesh_without_colours(engine, tmp_path):
     from tsuya.errors import SpecError
 
     d = job(asset("suzanne/suzanne.obj"), cel={"base": "vertex"})
     with pytest.raises(SpecError) as e:
-        render_job(parse_spec(d, ASSETS), out_dir=tmp_path, renderer=renderer)
+        render_job(parse_spec(d, ASSETS), out_dir=tmp_path, engine=engine)
     assert e.value.field == "cel.base"
     assert "no vertex colours" in e.value.reason

@@ -24,7 +24,9 @@ from tsuya.bench import pyrender_peer
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import load_mesh
 from tsuya.method.angles import direction, rotation
-from tsuya.runner import fit, make_camera, render_job
+from tsuya.rendering.batch import render_job
+from tsuya.rendering.frame import frame_inputs
+from tsuya.scene import build_scene
 from tsuya.sequence import frames as job_frames
 from tsuya.spec import parse_spec
 
@@ -176,7 +178,7 @@ CASES = [
 
 
 @pytest.mark.parametrize("mesh_name", ["blob", "suzanne"])
-def test_mask_and_depth_match_pyrender(renderer, scene_dir, mesh_name, tmp_path):
+def test_mask_and_depth_match_pyrender(engine, scene_dir, mesh_name, tmp_path):
     if mesh_name == "suzanne":
         if not SUZANNE.is_file():
             pytest.skip(f"shared asset missing: {SUZANNE}")
@@ -205,11 +207,12 @@ def test_mask_and_depth_match_pyrender(renderer, scene_dir, mesh_name, tmp_path)
         job = parse_spec(d, base)
         fl = job_frames(job.spec)
         idx = [i for i, c in enumerate(CASES) if c[0] == proj]
-        cams = [make_camera(job, fl[i], fit(mesh)) for i in idx]
+        scene = build_scene(job, mesh)  # the cameras of the frame step, as the batch draws
+        cams = [frame_inputs(job, scene, fl[i]).camera for i in idx]
         out = tmp_path / proj
         out.mkdir()
         depths = pyrender_depths(mesh, cams, out)
-        m = render_job(job, frames=idx, out_dir=out, renderer=renderer)
+        m = render_job(job, frames=[i + 1 for i in idx], out_dir=out, engine=engine)
         for rec, i, dp, cam in zip(m["frames"], idx, depths, cams):
             px, info = read_pixels_raw(out / rec["files"]["exr"])
             a = px[..., info["channels"].index("A")]

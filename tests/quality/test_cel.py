@@ -13,7 +13,7 @@ from tsuya.method.frame import Camera, Cel
 from tsuya.method.material import MaterialShade
 from tsuya.quality import cel as Q
 from tsuya.quality import choose as C
-from tsuya.quality.model import Settings, predict
+from tsuya.quality.model import Candidate, predict
 
 COST = C.Cost(
     px_ns=70.0, direct_px_ns=45.0, cube_px_ns=5.0, tap_ns=12.0, texel_ns=9.0, rebuild_ms=3.0
@@ -57,7 +57,7 @@ def _sphere_scene(softness, res=256, ortho_height=2.5, light=(1.0, 0.0, 0.0)):
     m = trimesh.creation.icosphere(5)
     cam = Camera(0.0, 0.0, np.zeros(3), 5.0, res, res, "orthographic", ortho_height=ortho_height)
     radius_px = res / ortho_height
-    return Q.diffuse_scene(
+    return Q.cel_input(
         m.vertices,
         m.vertex_normals,
         m.faces,
@@ -80,7 +80,7 @@ def test_the_ramp_width_on_a_sphere_lit_from_the_side():
     assert _sphere_scene(0.0)[0].widths[0, 0] == 0.0
     m = trimesh.creation.icosphere(2)
     cam = Camera(0.0, 0.0, np.zeros(3), 5.0, 64, 64, "orthographic")
-    none = Q.diffuse_scene(
+    none = Q.cel_input(
         m.vertices, m.vertex_normals, m.faces, np.zeros(len(m.faces), int),
         [_shade(0.0, shade=(1.0, 1.0, 1.0))], [cam], np.array([[1.0, 0, 0]]), 32.0,
     )  # fmt: skip
@@ -100,8 +100,8 @@ def test_a_terminator_behind_the_sphere_is_not_seen():
     a = np.radians(15.0)
     args = (m.vertices, m.vertex_normals, m.faces, np.zeros(len(m.faces), int), [_shade(0.05)])
     rest = ([cam], np.array([[np.sin(a), 0.0, np.cos(a)]]), 190.0)
-    assert np.isinf(Q.diffuse_scene(*args, *rest, closed=True).widths[0, 0])
-    assert np.isfinite(Q.diffuse_scene(*args, *rest, closed=False).widths[0, 0])
+    assert np.isinf(Q.cel_input(*args, *rest, closed=True).widths[0, 0])
+    assert np.isfinite(Q.cel_input(*args, *rest, closed=False).widths[0, 0])
 
 
 def test_an_opaque_environment_hides_the_diffuse():
@@ -110,10 +110,10 @@ def test_an_opaque_environment_hides_the_diffuse():
     cam = Camera(0.0, 0.0, np.zeros(3), 5.0, 256, 256, "orthographic", ortho_height=2.5)
     args = (m.vertices, m.vertex_normals, m.faces, np.zeros(len(m.faces), int), [_shade(0.0)])
     rest = ([cam], np.array([[1.0, 0.0, 0.0]]), 102.4)
-    half = Q.diffuse_scene(*args, *rest, visible=0.4)
+    half = Q.cel_input(*args, *rest, visible=0.4)
     assert half.contrast[0] == pytest.approx(0.4 * d.contrast[0])
     assert Q.cel_error(half, 2, 1.0)[0] == pytest.approx(0.4 * Q.cel_error(d, 2, 1.0)[0])
-    assert Q.diffuse_scene(*args, *rest, visible=0.0) is None
+    assert Q.cel_input(*args, *rest, visible=0.0) is None
 
 
 def test_auto_supersamples_a_sharp_terminator_and_says_so():
@@ -130,7 +130,7 @@ def test_auto_supersamples_a_sharp_terminator_and_says_so():
     hl = predict(lay, _view(), s, COEF).error
     assert rec["predicted_p999"] == pytest.approx(hl + cel, abs=2e-6)
     # no highlight at all: the diffuse alone decides
-    only = [Settings("direct", None, k) for k in C.SSAA]
+    only = [Candidate("direct", None, k) for k in C.SSAA]
     s2, rec2 = C.choose([], _view(), only, 0.02, 128, 128, False, COEF, COST, diffuse=d)
     assert s2.ssaa > 1 and rec2["deciding"]["layer"] == "diffuse"
     # a scaled-down coefficient is read

@@ -8,7 +8,7 @@ import numpy as np
 
 from tests.quality.test_model import COEF, SHARP, SOFT, _layer, _view
 from tsuya.quality import choose as C
-from tsuya.quality.model import CAP, Settings, predict
+from tsuya.quality.model import CAP, Candidate, predict
 
 COST = C.Cost(
     px_ns=70.0, direct_px_ns=45.0, cube_px_ns=5.0, tap_ns=12.0, texel_ns=9.0, rebuild_ms=3.0
@@ -23,8 +23,8 @@ def test_candidates_follow_the_fixed_fields():
     assert max(s.face_size for s in all_ if s.mode == "cube") == 512
     assert all(s.face_size is None for s in all_ if s.mode == "direct")
     fixed = C.candidates("cube", 256, "ssaa", 2, 128)
-    assert fixed == [Settings("cube", 256, 2)]
-    assert C.candidates("direct", "auto", "msaa", 4, 128) == [Settings("direct", None, 1)]
+    assert fixed == [Candidate("cube", 256, 2)]
+    assert C.candidates("direct", "auto", "msaa", 4, 128) == [Candidate("direct", None, 1)]
     assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 100)} == {32, 64}
 
 
@@ -36,13 +36,13 @@ def test_faces_start_at_a_quarter_of_the_frame():
         faces = {s.face_size for s in C.candidates("cube", "auto", "auto", None, n)}
         assert min(faces) == n // 4 and max(faces) == min(4 * n, C.SIZES[-1])
     # a fixed face is taken as given, however small
-    assert C.candidates("cube", 32, "none", None, 1024) == [Settings("cube", 32, 1)]
+    assert C.candidates("cube", 32, "none", None, 1024) == [Candidate("cube", 32, 1)]
     # a frame too small for any face keeps the smallest
     assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 16)} == {32}
 
 
 def test_cost_order():
-    ms = lambda *s, moving=True: COST.ms(Settings(*s), 512, 512, 1, moving)
+    ms = lambda *s, moving=True: COST.ms(Candidate(*s), 512, 512, 1, moving)
     assert ms("cube", 64, 1) < ms("cube", 256, 1) < ms("cube", 64, 2)
     assert ms("cube", 128, 1) < ms("direct", None, 1) < ms("direct", None, 2)
     assert ms("cube", 512, 1, moving=False) < ms("cube", 512, 1)  # rebuilt only if it moves

@@ -9,7 +9,7 @@ import pytest
 from tsuya.method.angles import rotation
 from tsuya.method.frame import Camera
 from tsuya.quality import model as M
-from tsuya.quality.scene import layer_scene, lookup_curvature, view_scene
+from tsuya.quality.inputs import layer_input, lookup_curvature, view_input
 
 COEF = M.Coefficients(a0=0.001, a_cube=0.3, a_direct=0.3, a_border=0.3, phi_cube=1.0, phi_mip=1.0)
 
@@ -26,11 +26,11 @@ SHARP, SOFT = _disc(edge=1.0), _disc(edge=12.0)
 
 def _view(projection="orthographic", ry=0.0, w=128):
     cam = Camera(0.0, ry, np.zeros(3), 5.0, w, w, projection=projection, ortho_height=2.2)
-    return view_scene([cam], 1.0)
+    return view_input([cam], 1.0)
 
 
 def _layer(img=SHARP, footprint=(0.3, 0.3), position=(0.5, 0.5), lookup="normal", space="view"):
-    return layer_scene("hl", img, None, footprint, 1.0, lookup, space, 1.0, [position])
+    return layer_input("hl", img, None, footprint, 1.0, lookup, space, 1.0, [position])
 
 
 def test_footprint_at_the_centre_is_the_curvature_times_the_pixel():
@@ -61,7 +61,7 @@ def test_the_curvature_of_a_sphere_is_one_over_its_radius():
 def test_what_no_interior_pixel_shows_is_not_predicted():
     # normal lookup in view space: directions facing away from the camera are never seen
     lay = _layer(position=(0.0, 0.5), footprint=(0.2, 0.2))
-    p = M.predict(lay, _view(), M.Settings("cube", 64, 1), COEF)
+    p = M.predict(lay, _view(), M.Candidate("cube", 64, 1), COEF)
     assert p.error == 0.0 and p.frame == -1
 
 
@@ -90,7 +90,7 @@ def test_near_a_pole_u_is_stretched():
 def test_prediction_falls_with_supersampling_face_size_and_softness():
     view = _view("perspective")
     sharp, soft = _layer(SHARP, lookup="reflect"), _layer(SOFT, lookup="reflect")
-    pred = lambda lay, *s: M.predict(lay, view, M.Settings(*s), COEF).error
+    pred = lambda lay, *s: M.predict(lay, view, M.Candidate(*s), COEF).error
     assert pred(sharp, "cube", 128, 1) > pred(sharp, "cube", 128, 2) > pred(sharp, "cube", 256, 4)
     assert pred(sharp, "direct", None, 1) > pred(sharp, "direct", None, 4)
     assert pred(sharp, "cube", 32, 4) > pred(sharp, "cube", 64, 4) > pred(sharp, "cube", 128, 4)
@@ -98,5 +98,5 @@ def test_prediction_falls_with_supersampling_face_size_and_softness():
         assert pred(soft, *s) < 0.5 * pred(sharp, *s)
     # the term that decides: a tiny cube (supersampled) is the cube; a big one without AA,
     # the points
-    assert M.predict(sharp, view, M.Settings("cube", 32, 4), COEF).deciding == "cube"
-    assert M.predict(sharp, view, M.Settings("cube", 256, 1), COEF).deciding == "sampling"
+    assert M.predict(sharp, view, M.Candidate("cube", 32, 4), COEF).deciding == "cube"
+    assert M.predict(sharp, view, M.Candidate("cube", 256, 1), COEF).deciding == "sampling"

@@ -30,16 +30,15 @@ def demo_folder(tmp_path_factory) -> Path:
     return out
 
 
-def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool = False):
+def gl_and_reference(engine, job, ss: int = 1, frame: int = 0, mipmaps: bool = False):
     """(GL EXR arrays, reference dict, scene) of one frame of `job`: the frame pass and
     the float64 reference (method/reference.py) on the job's resolved scene. The
     reference samples textures at level 0 (bilinear); GL does too unless `mipmaps`
     (minified textures then differ by their mip filtering, which the reference does not
     model)."""
-    from tsuya import runner
-    from tsuya.method.angles import direction, relative
-    from tsuya.method.frame import Frame
     from tsuya.method.reference import Surface, render_mesh
+    from tsuya.rendering.frame import frame_inputs
+    from tsuya.rendering.gpu import upload
     from tsuya.scene import build_scene
     from tsuya.sequence import frames as job_frames
 
@@ -49,22 +48,18 @@ def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool =
             for t in (sh.texture, sh.shade_texture):
                 if t is not None:
                     t.mipmaps = False
-    f = job_frames(job.spec)[frame]
-    cam = runner.make_camera(job, f, scene.fit)
-    drx, dry = relative(f.view, f.light)
-    positions = [p.placement(drx, dry) for p in job.paths]
-    fr = runner.upload(scene, renderer)
+    f = frame_inputs(job, scene, job_frames(job.spec)[frame])
+    fr = upload(scene, engine)
     try:
         arrays = fr.new_arrays()
-        fr.render(cam, direction(*f.light), positions, arrays)
+        fr.render(f.camera, f.light, f.placements, arrays)
         gl = {k: v.astype(np.float64) for k, v in arrays.exr.items()}
     finally:
         fr.release()
-    layers = scene.reference_layers(positions)
     m = scene.mesh
     _, fm = m.material_table()
     ref = render_mesh(
-        Frame(cam, direction(*f.light), scene.shading[0].cel, layers=layers),
+        scene.reference_frame(f.camera, f.light, f.placements),
         m.positions,
         m.normals,
         m.faces,

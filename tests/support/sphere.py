@@ -1,23 +1,39 @@
-"""The analytic-sphere scenes of the accuracy tests: one frame through the GL frame pass
-(gl.shade.FrameRenderer) and the same frame's float64 reference (method.reference)."""
+"""The analytic-sphere scenes of the accuracy tests: one frame of a scene built through the
+product path (a job spec and its files -> `scene.build_scene` -> `rendering.gpu.upload`
+-> `FrameRenderer.render`) and the same frame's float64 reference (method.reference).
+
+A test describes each layer once (a dict, see `gl_render`); `job_spec` turns the
+descriptions into the job spec a user would write (textures and masks written as float
+EXR files, face masks as face ranges, a turned or faded placement as a one-key key file so
+the shaped-footprint variant is built), and the GPU scene draws the test's own camera,
+light and placements. A proxy given as an object (an ellipsoid turned by a matrix, a
+fitted eyeball, a proxy no spec can name) stands in for the one the spec would fit.
+"""
 
 from __future__ import annotations
 
+import atexit
+import hashlib
+import shutil
+import tempfile
+from dataclasses import replace
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import trimesh
 from scipy.ndimage import binary_dilation
 
-from tsuya.gl import textures
-from tsuya.gl.envmap import LayerEnv
-from tsuya.gl.shade import FrameRenderer, GpuLayer, Targets
+from tsuya.io.images import write_exr
 from tsuya.io.meshes import MeshData
 from tsuya.method.angles import direction
 from tsuya.method.frame import Camera, Cel, Frame, Layer
 from tsuya.method.keys import placement_of
 from tsuya.method.latlong import Environment
 from tsuya.method.reference import Sphere, render_sphere
+from tsuya.rendering.gpu import upload
+from tsuya.scene import build_scene
+from tsuya.spec import parse_spec
 
 CEL = Cel(threshold=0.0, softness=0.05)
 # a uniform diffuse: no cel terminator, so the error measured is the highlight's
@@ -52,17 +68,121 @@ def _center(s: dict):
     return c if hasattr(c, "vector") else np.asarray(c, np.float64)  # a Proxy or a point
 
 
-def _layer_args(s: dict) -> tuple:
-    """What GpuLayer and Layer share, in their order after the environment: centre, gamma,
-    intensity, lookup, space, face mask."""
-    return (
-        _center(s), s.get("gamma", 1.0), 1.0, s.get("lookup", "reflect"),
-        s.get("space", "view"), s.get("face_mask"),
-    )  # fmt: skip
+# ------------------------------------------------------------------ files of the job
+
+
+@cache
+def _folder() -> Path:
+    d = Path(tempfile.mkdtemp(prefix="tsuya-sphere-"))
+    atexit.register(shutil.rmtree, d, True)
+    return d
+
+
+def _exr(img: np.ndarray) -> str:
+    """`img` (H, W, 4) or (H, W, 1) float written once as a float EXR; its file name."""
+    a = np.asarray(img, np.float32)
+    if a.shape[-1] == 1:  # a mask: its value in R (the spec's mask channel "r")
+        a = np.concatenate([np.repeat(a, 3, -1), np.ones_like(a)], -1)
+    name = hashlib.sha1(a.tobytes() + str(a.shape).encode()).hexdigest()[:16] + ".exr"
+    if not (_folder() / name).exists():
+        write_exr(_folder() / name, a, list("RGBA"), ["float"] * 4)
+    return name
+
+
+def _mesh_file(mesh: MeshData) -> str:
+    """The mesh's file: its source, or an OBJ written from it (the scene is built on the
+    MeshData itself, as the live renderer builds on a mesh it loaded once)."""
+    if mesh.source and Path(mesh.source).is_file():
+        return str(mesh.source)
+    key = hashlib.sha1(mesh.positions.tobytes() + mesh.faces.tobytes()).hexdigest()[:16]
+    path = _folder() / f"{key}.obj"
+    if not path.exists():
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in mesh.positions.tolist()]
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces.tolist()]
+        path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def _ranges(mask: np.ndarray) -> list[list[int]]:
+    """The runs [a, b) of True in a (m,) bool face mask (the spec's `mask.ranges`)."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [[int(a), int(b)] for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _layer_spec(i: int, s: dict) -> dict:
+    pl = _place(s)
+    bg = s.get("bg", np.zeros(4))
+    layer = {
+        "name": s.get("name", f"layer{i}"),
+        "texture": _exr(s["hl"]),
+        "footprint": [float(x) for x in s["footprint"]],
+        "position": [float(pl.u), float(pl.v)],
+        "gamma": float(s.get("gamma", 1.0)),
+        "lookup": s.get("lookup", "reflect"),
+        "space": s.get("space", "view"),
+        "background": (
+            {"image": _exr(bg)} if np.ndim(bg) == 3 else {"color": [float(c) for c in bg]}
+        ),
+    }
+    c = _center(s)
+    if not hasattr(c, "vector"):
+        layer["center"] = [float(x) for x in c]
+    if pl.turned or pl.scale != (1.0, 1.0):  # one key: the shape as placed
+        key = {"view": {"rx": 0, "ry": 0}, "light": {"rx": 0, "ry": 0}, "u": pl.u, "v": pl.v}
+        if pl.scale != (1.0, 1.0):
+            key["scale"] = [float(x) for x in pl.scale]
+        if pl.turned:  # rotation or opacity keyed: the shaped-footprint variant
+            key.update(rotation=float(pl.rotation), opacity=float(pl.opacity))
+        layer["keys"] = {"keys": [key]}
+    mask = {}
+    if s.get("face_mask") is not None:
+        mask["ranges"] = _ranges(s["face_mask"])
+    if s.get("mask_image") is not None:
+        mask.update(texture=_exr(s["mask_image"]), channel="r")
+    if mask:
+        layer["mask"] = mask
+    return layer
+
+
+def job_spec(layers_spec, cam, mode, face_size, aa, cel, mesh, aovs, samples, base) -> dict:
+    """The job spec of a frame of `mesh` with these layers (see `gl_render`)."""
+    return {
+        "name": "sphere",
+        "mesh": {"path": _mesh_file(mesh)},
+        "resolution": [cam.width, cam.height],
+        "camera": {"projection": cam.projection, "frame": "full"},
+        "cel": {
+            "threshold": cel.threshold,
+            "softness": cel.softness,
+            "lit": list(cel.lit),
+            "shade": list(cel.shade),
+            "base": base,
+            "source": "job",
+        },
+        "outline": "none",
+        "highlights": [_layer_spec(i, s) for i, s in enumerate(layers_spec)],
+        "env": {"mode": mode, **({"face_size": face_size} if mode == "cube" else {})},
+        "aa": {"mode": aa, **({"samples": samples} if aa != "none" else {})},
+        "outputs": {"exr": {"aovs": list(aovs)}, "png": None},
+    }
+
+
+def sphere_scene(layers_spec, cam, mode, face_size, aa, cel, mesh, aovs, samples, base):
+    """The resolved scene of the frame: the job spec through `build_scene` on `mesh`, with
+    a layer's proxy object standing in for the one the spec would fit."""
+    sp = job_spec(layers_spec, cam, mode, face_size, aa, cel, mesh, aovs, samples, base)
+    scene = build_scene(parse_spec(sp, _folder(), sandbox=False), mesh)
+    for i, s in enumerate(layers_spec):
+        c = _center(s)
+        if hasattr(c, "vector"):
+            mid = c.center if hasattr(c, "center") else (c.a + c.b) / 2.0
+            scene.layers[i] = replace(scene.layers[i], proxy=c, center=mid, center_from="test")
+    return scene
 
 
 def gl_render(
-    renderer,
+    engine,
     layers_spec,
     cam,
     mode,
@@ -74,41 +194,15 @@ def gl_render(
     light=LIGHT,
     samples=2,
     base="color",
-    origin=None,
-    radius=1.0,
     defines=False,
 ):
     """Render one frame. layers_spec: dicts with hl, bg (default clear), footprint, place
     (a Placement or (u, v); or position), center (a Proxy or a point), gamma, lookup,
     space, face_mask, mask_image, name. Returns FrameArrays.exr as float64 arrays (and the
-    renderer's defines with `defines`)."""
-    ctx = renderer.ctx
+    GPU scene's defines with `defines`)."""
     mesh = mesh or icosphere(5)
-    gl_layers = []
-    for s in layers_spec:
-        hl_tex = textures.upload_highlight(ctx, s["hl"])
-        bg = s.get("bg", np.zeros(4))
-        bg_tex = (
-            textures.upload(ctx, bg, repeat_x=True)
-            if np.ndim(bg) == 3
-            else textures.constant(ctx, bg)
-        )
-        env = LayerEnv(hl_tex, bg_tex, tuple(s["footprint"]), 1.0)
-        gl_layers.append(
-            GpuLayer(
-                env,
-                *_layer_args(s),
-                s.get("mask_image"),
-                shaped=_place(s).turned,
-                name=s.get("name", "highlight"),
-            )
-        )
-    t = Targets(cam.width, cam.height, aa=aa, samples=samples, aovs=tuple(aovs), png_bits=None)
-    o = np.zeros(3) if origin is None else origin
-    fr = FrameRenderer(
-        ctx, renderer.programs, mesh, o, radius, gl_layers, cel, base, (1.0, 1.0, 1.0), mode,
-        face_size, t, cam.projection,
-    )  # fmt: skip
+    scene = sphere_scene(layers_spec, cam, mode, face_size, aa, cel, mesh, aovs, samples, base)
+    fr = upload(scene, engine)
     try:
         arrays = fr.new_arrays()
         fr.render(cam, light, [_place(s) for s in layers_spec], arrays)
@@ -131,7 +225,17 @@ def ref_frame(layers_spec, cam, cel=CEL, light=LIGHT) -> Frame:
             rotation=pl.rotation,
             opacity=pl.opacity,
         )
-        layers.append(Layer(env, *_layer_args(s)))
+        layers.append(
+            Layer(
+                env,
+                _center(s),
+                s.get("gamma", 1.0),
+                1.0,
+                s.get("lookup", "reflect"),
+                s.get("space", "view"),
+                s.get("face_mask"),
+            )
+        )
     return Frame(cam, np.asarray(light, np.float64), cel, layers=layers)
 
 

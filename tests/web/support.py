@@ -1,5 +1,5 @@
 """What the editor tests share: waiting for the page, reading its preview, dragging on the
-lat-long panel, and the batch path (`runner.render_job` on the scene's files) that every
+lat-long panel, and the batch path (`rendering.batch.render_job` on the scene's files) that every
 preview is compared with."""
 
 from __future__ import annotations
@@ -71,19 +71,16 @@ def state(page) -> dict:
 
 
 class Batch:
-    """The batch path: a job folder with the scene's files, runner.render_job."""
+    """The batch path: a job folder with the scene's files, rendering.batch.render_job."""
 
     def __init__(self, service, scene: dict, tmp: Path):
-        from tsuya.runner import Renderer
-
         self.src = service.storage / "ui" / "scenes" / scene["id"]
         self.scene, self.tmp = scene, tmp
-        self.renderer = Renderer()
         self.n = 0
 
     def render(self, payload: dict, *, sequence=None, frame=0, keys: Path | None = None, aovs=()):
         from tsuya.io.images import read_pixels_raw
-        from tsuya.runner import render_job
+        from tsuya.rendering.batch import render_job
         from tsuya.web.jobspec import scene_spec
         from tsuya.web.routes import EditorState
 
@@ -100,7 +97,8 @@ class Batch:
             shutil.copyfile(keys, d / "keys.json")
             spec["highlights"][0]["keys"] = "keys.json"
         job = parse_spec(spec, d)
-        m = render_job(job, frames=[frame], out_dir=d / "out", renderer=self.renderer)
+        number = job.spec.outputs.first_frame + frame  # `frame`: the sequence's index
+        m = render_job(job, frames=[number], out_dir=d / "out")
         rec = m["frames"][0]
         png = np.asarray(Image.open(d / "out" / rec["files"]["png"]).convert("RGBA"))
         hl = None
@@ -110,7 +108,7 @@ class Batch:
         return png, hl, rec
 
     def close(self):
-        self.renderer.release()
+        pass  # the process's engine stays warm
 
 
 def dilate(m: np.ndarray, r: int) -> np.ndarray:

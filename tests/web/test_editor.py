@@ -4,7 +4,7 @@ One walk through the paper's section 3.3: load the demo, drag the highlight on t
 lat-long panel, add two keys at different light angles, delete and undo, reload,
 scrub a light sweep, save the key file, submit a job. Checked: the saved key file
 (spec.KeyFile), that the preview changed where the highlight is (pixels, against the
-batch renderer's highlight AOV), and that the batch renderer (runner.render_job) given
+batch renderer's highlight AOV), and that the batch renderer (rendering.batch.render_job) given
 the saved keys renders the editor's preview for the same angles.
 """
 

@@ -111,7 +111,7 @@ def test_an_uploaded_texture_keeps_its_aspect(client, service, avatar, tmp_path)
 
 
 def test_pick_is_the_scene_ray_cast(client, service, avatar):
-    from tsuya import runner
+    from tsuya.rendering.frame import frame_inputs
     from tsuya.scene import build_scene
     from tsuya.sequence import FrameAngles
     from tsuya.spec import parse_spec
@@ -125,7 +125,7 @@ def test_pick_is_the_scene_ray_cast(client, service, avatar):
     )
     sc = build_scene(job)
     f = FrameAngles(0, (st["view"]["rx"], st["view"]["ry"]), (st["light"]["rx"], st["light"]["ry"]))
-    cam = runner.make_camera(job, f, sc.fit)
+    cam = frame_inputs(job, sc, f).camera
     ys, xs = np.mgrid[0:128:4, 0:128:4] + 0.5
     ids = sc.piece_at(cam, xs, ys)
     seen = [int(p) for p in np.unique(ids) if p >= 0]
@@ -200,7 +200,7 @@ def test_errors_name_the_layer_and_field(client, avatar):
 
 
 def test_saved_scene_renders_as_previewed(client, service, avatar, tmp_path):
-    from tsuya.runner import Renderer, render_job
+    from tsuya.rendering.batch import render_job
     from tsuya.spec import KeyFile, load_job
 
     key = lambda ry, u, **shape: {
@@ -232,11 +232,7 @@ def test_saved_scene_renders_as_previewed(client, service, avatar, tmp_path):
         assert kf == h.keys
     shown, info = render(client, avatar, st | {"view": {"rx": -5, "ry": 0}})  # frame 1
     assert info["shapes"][1]["rotation"] != 0 and info["shapes"][1]["opacity"] < 1
-    rend = Renderer()
-    try:
-        m = render_job(job, frames=[1], out_dir=tmp_path / "out", renderer=rend)
-    finally:
-        rend.release()
+    m = render_job(job, frames=[2], out_dir=tmp_path / "out")  # frame 2: ry 0
     png = np.asarray(Image.open(tmp_path / "out" / m["frames"][0]["files"]["png"]).convert("RGBA"))
     d = np.abs(png.astype(int) - shown.astype(int))
     assert d.max() <= BATCH_TOL_MAX and (d > 0).mean() <= BATCH_TOL_FRACTION, (

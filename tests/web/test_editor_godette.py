@@ -6,7 +6,7 @@ a camera distance); her hair is picked by clicking the preview (the hair cap and
 then the three buns, one of them off and on again) and one eye for the sparkle; both
 layers are keyed on a turntable (u-only drags: with Shift, and where the keys share
 Δrx), the sparkle with a shape (rotation, opacity); the whole scene is saved, and the
-saved job, read by `spec.load_job` and rendered by `runner.render_job`, gives the frame
+saved job, read by `spec.load_job` and rendered by `rendering.batch.render_job`, gives the frame
 the editor showed. Where she is, is the renderer's own answer: `Scene.piece_at` on the
 page's job, in this process.
 
@@ -53,7 +53,7 @@ _MESHES = {}
 
 def piece_map(service, page) -> np.ndarray:
     """(H / STEP, W / STEP) piece ids of the page's current frame, at pixel centres."""
-    from tsuya import runner
+    from tsuya.rendering.frame import frame_inputs
     from tsuya.scene import build_scene, load_job_mesh
     from tsuya.sequence import FrameAngles
     from tsuya.spec import parse_spec
@@ -67,7 +67,7 @@ def piece_map(service, page) -> np.ndarray:
         _MESHES[scene["id"]] = load_job_mesh(job)
     sc = build_scene(job, _MESHES[scene["id"]])
     f = FrameAngles(0, (st["view"]["rx"], st["view"]["ry"]), (st["light"]["rx"], st["light"]["ry"]))
-    cam = runner.make_camera(job, f, sc.fit)
+    cam = frame_inputs(job, sc, f).camera
     r = st["resolution"]
     ys, xs = np.mgrid[0:r:STEP, 0:r:STEP] + 0.5
     return sc.piece_at(cam, xs, ys)
@@ -249,7 +249,7 @@ def test_godette_framed_picked_keyed_saved(page, service, tmp_path):
         ]
         z.extractall(tmp_path)
     folder = tmp_path / "godette_editor"
-    from tsuya.runner import Renderer, render_job
+    from tsuya.rendering.batch import render_job
     from tsuya.spec import KeyFile, load_job
 
     job = load_job(folder / "job.json")
@@ -261,11 +261,7 @@ def test_godette_framed_picked_keyed_saved(page, service, tmp_path):
         kf = KeyFile.model_validate_json((folder / "keys" / f"{h.name}.json").read_text())
         assert kf == h.keys
     assert [k.rotation for k in sp.highlights[1].keys.keys] == [20, -20]
-    r = Renderer()
-    try:
-        m = render_job(job, frames=[2], out_dir=folder / "out", renderer=r)
-    finally:
-        r.release()
+    m = render_job(job, frames=[3], out_dir=folder / "out")  # the sequence's third frame
     rec = m["frames"][0]
     assert rec["view"] == [-5, 0] and m["mesh"]["vrm"]["meta"]["title"] == "Low-Poly Godette"
     assert rec["highlights"]["hair_band"] == pytest.approx(keyed["positions"][0])

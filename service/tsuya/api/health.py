@@ -7,9 +7,9 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import __version__
 from ..errors import TsuyaError
 from ..jobs import queue as q
+from ..version import __version__
 from .deps import metrics_auth, state
 from .handlers import error_response
 from .schemas import Error
@@ -35,8 +35,8 @@ async def readyz(request: Request):
         return error_response(503, e.field, e.reason, {"Retry-After": "5"})
     return {
         "ready": True,
-        "renderer": gl.renderer.info.get("GL_RENDERER"),
-        "fingerprint": gl.renderer.fingerprint,
+        "renderer": gl.info.get("GL_RENDERER"),
+        "fingerprint": gl.fingerprint,
         "database": st.store.db.kind,
         "queue": "redis" if st.settings.redis_url else "sqlite",
     }

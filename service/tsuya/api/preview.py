@@ -1,4 +1,4 @@
-"""POST /v1/preview: one frame rendered at once on the API process's GL thread, bypassing
+"""POST /v1/preview: one frame rendered at once on the API process's GL engine, bypassing
 the queue, cached on disk by the hash of its inputs and its owner (a token never sees
 another's entries), the cache bounded by entries and bytes (least recently used go)."""
 
@@ -72,7 +72,7 @@ class PreviewCache:
 
 
 def _key(st, owner: str, spec: dict, frame: int, fmt: str) -> str:
-    fp = st.gl.renderer.fingerprint if st.gl and st.gl.renderer else ""
+    fp = st.gl.fingerprint if st.gl else ""
     return digest({"owner": owner, "spec": spec, "frame": frame, "format": fmt, "renderer": fp})
 
 
@@ -115,7 +115,7 @@ def preview(req: PreviewRequest, request: Request, owner: Owner):
 
 
 def _render(st, owner: str, spec: dict, frame: int, fmt: str) -> bytes:
-    from ..live import encode_png
+    from ..rendering.live import encode_png
     from ..sequence import frames as job_frames
 
     # Assets are linked under their content hashes into the owner's folder, so a scene
@@ -130,5 +130,5 @@ def _render(st, owner: str, spec: dict, frame: int, fmt: str) -> bytes:
         raise SpecError(
             "frame", f"{frame} is not a frame index of the sequence's {n} frames (0-{n - 1})"
         )
-    pixels, _ = st.gl.call(lambda live: live.frame(job, frames[frame]))
+    pixels, _ = st.live.frame(job, frames[frame])
     return encode_png(pixels, fmt)

@@ -1,5 +1,5 @@
 """The error model's fit and its held-out verification: highlight textures and scenes on
-the analytic sphere, rendered through the runner and measured against the float64
+the analytic sphere, rendered through the batch and measured against the float64
 reference (bench.measure).
 
 Two sets, kept apart. FIT_CASES (soft and sharp blobs, rings, noise, the hair band, an
@@ -18,9 +18,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+from scipy.ndimage import gaussian_filter
+from scipy.optimize import least_squares
 
+from ..demo import band_texture, sparkle_texture
 from ..io.images import write_exr
-from . import measure, scenes
+from ..quality import auto
+from ..quality.choose import auto_faces
+from ..quality.model import CAP, Candidate, Coefficients, predict
+from ..rendering.engine import Engine
+from ..rendering.frame import model_frames
+from ..spec import parse_spec
+from . import measure, workloads
 
 FLAT_CEL = {"threshold": 0.0, "softness": 0.5, "lit": [0.2, 0.2, 0.25], "shade": [0.2, 0.2, 0.25]}
 
@@ -57,7 +67,6 @@ def rings(n: int = 128) -> np.ndarray:
 
 
 def noise(n: int = 64, seed: int = 5) -> np.ndarray:
-    from scipy.ndimage import gaussian_filter
 
     g = gaussian_filter(np.random.default_rng(seed).normal(size=(n, n)), 1.5)
     g = 0.5 + g / (4 * g.std())
@@ -72,7 +81,6 @@ def square(n: int = 8) -> np.ndarray:
 
 def glyph(n: int = 64, letter: str = "G") -> np.ndarray:
     """A sharp letter, drawn 4x larger and box-filtered down: anti-aliased edges a texel wide."""
-    from PIL import Image, ImageDraw, ImageFont
 
     big = Image.new("L", (4 * n, 4 * n), 0)
     font = ImageFont.load_default(size=int(3.4 * n))
@@ -114,19 +122,17 @@ def bump(n: int = 64) -> np.ndarray:
 
 
 def sparkle() -> np.ndarray:
-    from ..demo import sparkle_texture
 
     return sparkle_texture()
 
 
 def hair_band() -> np.ndarray:
-    from ..demo import band_texture
 
     return band_texture()
 
 
 TEXTURES = {
-    "ellipse": scenes.ellipse_texture,
+    "ellipse": workloads.ellipse_texture,
     "gauss": gauss,
     "disc": disc,
     "rings": rings,
@@ -264,16 +270,21 @@ def case_spec(
     degree a frame whose keys move the highlight a little (so the cube is rebuilt every
     frame, as in a keyed sequence), frame 0 at the case's own camera and position."""
     folder.mkdir(parents=True, exist_ok=True)
-    scenes.write_assets(folder)
+    workloads.write_assets(folder)
     tex = folder / f"{case.texture}.exr"
     if not tex.exists():
         write_exr(tex, TEXTURES[case.texture](), list("RGBA"), ["float"] * 4)
     env = dict(env)
     if tolerance is not None:
         env["tolerance"] = tolerance
-    cam = {"rx": case.view[0], "ry": case.view[1], "fov": scenes.FOV, "projection": case.projection}
+    cam = {
+        "rx": case.view[0],
+        "ry": case.view[1],
+        "fov": workloads.FOV,
+        "projection": case.projection,
+    }
     if case.projection == "perspective":
-        cam["distance"] = scenes.CAMERA_DISTANCE
+        cam["distance"] = workloads.CAMERA_DISTANCE
     layer = {
         "texture": tex.name,
         "footprint": list(case.footprint),
@@ -304,7 +315,7 @@ def case_spec(
         }
     return {
         "name": "accuracy",
-        "mesh": {"path": scenes.mesh_file(folder, "sphere", case.level)},
+        "mesh": {"path": workloads.mesh_file(folder, "sphere", case.level)},
         "resolution": [case.res, case.res],
         "camera": cam,
         "cel": {**FLAT_CEL, "base": "color"},
@@ -317,13 +328,13 @@ def case_spec(
 
 
 def measure_case(
-    renderer, folder: Path, case: Case, env: dict, aa: dict, tolerance=None, frames: int = 1
+    engine: Engine, folder: Path, case: Case, env: dict, aa: dict, tolerance=None, frames: int = 1
 ) -> dict:
     """Render the case with these settings; its errors (x 255: steps of 8 bits, linear),
     the settings used, the frame time (frames > 1: steady state) and, for automatic
     settings, what the model predicted."""
     spec = case_spec(folder, case, env, aa, tolerance, frames)
-    r = measure.run_job(renderer, folder, spec)
+    r = measure.run_job(engine, folder, spec)
     e = measure.errors(folder, r, "sphere", case.ss)
     m = r["manifest"]["env"]
     row = {
@@ -366,32 +377,27 @@ def settings_grid(case: Case) -> list[tuple[dict, dict]]:
     return out
 
 
-def case_scene(folder: Path, case: Case):
-    """The error model's view of the case (runner.model_scene): (layers, view, moving)."""
-    from .. import runner
-    from ..scene import build_scene
-    from ..spec import parse_spec
-
+def case_inputs(folder: Path, case: Case):
+    """The error model's view of the case (quality.auto.model_inputs): (layers, view,
+    moving)."""
     job = parse_spec(case_spec(folder, case, {"mode": "auto"}, {"mode": "auto"}), folder)
-    mesh = measure._cached_mesh(str(job.mesh_path))
-    return runner.model_scene(build_scene(job, mesh))
+    scene = measure.job_scene(job)
+    return auto.model_inputs(scene, model_frames(job, scene))
 
 
-def predicted(rows: list[dict], scenes_: dict, coef) -> np.ndarray:
+def predicted(rows: list[dict], inputs_: dict, coef) -> np.ndarray:
     """The model's prediction (x 255) for each measured row under coefficients coef."""
-    from ..quality.model import Settings, predict
 
     out = []
     for r in rows:
-        layers, view, _ = scenes_[r["case"]]
-        s = Settings(r["mode"], r["face_size"], r["ssaa"])
+        layers, view, _ = inputs_[r["case"]]
+        s = Candidate(r["mode"], r["face_size"], r["ssaa"])
         out.append(max(predict(lay, view, s, coef).error for lay in layers) * 255.0)
     return np.array(out)
 
 
 def usable(res: int, face_size: int | None, ssaa: int) -> bool:
     """Whether `auto` may take this setting on a res x res frame (the fit sees no other)."""
-    from ..quality.choose import auto_faces
 
     return face_size is None or face_size in auto_faces(res, ssaa)
 
@@ -401,7 +407,7 @@ UNDER = 3.0  # the fit weighs a prediction under the measurement this much more 
 AT_FLOOR = 1.2  # a row within this factor of its scene's best is at the scene's floor
 
 
-def fit(rows: list[dict], scenes_: dict) -> dict:
+def fit(rows: list[dict], inputs_: dict) -> dict:
     """Fit quality.model's coefficients to the measured rows `auto` may take (`usable`):
     least squares on log(predicted / measured) over (a_cube, a_direct, a_border,
     phi_cube, phi_mip), a prediction under the measurement weighing UNDER times more than
@@ -412,9 +418,6 @@ def fit(rows: list[dict], scenes_: dict) -> dict:
     model's CAP (quality.model): no setting predicted above it is ever chosen, so how far
     above does not matter, and rows far above (a 32-texel cube on a sharp texture) do not
     set the scale of the rows that decide."""
-    from scipy.optimize import least_squares
-
-    from ..quality.model import CAP, Coefficients
 
     res_of = {c.name: c.res for c in FIT_CASES}
     rows = [r for r in rows if usable(res_of[r["case"]], r["face_size"], r["ssaa"])]
@@ -431,7 +434,7 @@ def fit(rows: list[dict], scenes_: dict) -> dict:
         return Coefficients(FLOOR / 255.0 * max(sc, sd), ac * sc, ad * sd, ab * max(sc, sd), pc, pm)
 
     def capped(c):
-        return np.minimum(predicted(rows, scenes_, c), cap)
+        return np.minimum(predicted(rows, inputs_, c), cap)
 
     def resid(x):
         r = np.log(capped(coef(x))) - np.log(meas)
@@ -440,7 +443,7 @@ def fit(rows: list[dict], scenes_: dict) -> dict:
     lo, hi = np.log([1e-3, 1e-3, 1e-3, 0.25, 0.25]), np.log([10.0, 10.0, 10.0, 4.0, 4.0])
     x0 = np.log([0.5, 0.5, 0.5, 1.4, 1.2])
     sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)
-    under = np.where(bounded, meas / predicted(rows, scenes_, coef(sol.x)), 0.0)
+    under = np.where(bounded, meas / predicted(rows, inputs_, coef(sol.x)), 0.0)
     # scale each mode's detail term until its rows are bounded (the shared floor and
     # border terms by the larger of the two), then check every row
     sc, sd = float(under[cube].max()), float(under[~cube].max())
@@ -477,7 +480,9 @@ def fit(rows: list[dict], scenes_: dict) -> dict:
 TODAY = ({"mode": "cube", "face_size": 128}, {"mode": "none"})  # what the old defaults picked
 
 
-def verify(renderer, folder: Path, cases=None, tolerances=(None,), frames: int = 6, log=print):
+def verify(
+    engine: Engine, folder: Path, cases=None, tolerances=(None,), frames: int = 6, log=print
+):
     """The automatic settings on the held-out cases, at each tolerance (None: the default),
     and today's defaults beside them. Returns rows (see measure_case) with `setting`:
     "auto" or "today"."""
@@ -485,13 +490,13 @@ def verify(renderer, folder: Path, cases=None, tolerances=(None,), frames: int =
     for case in cases or VERIFY_CASES:
         f = folder / case.name
         for tol in tolerances:
-            r = measure_case(renderer, f, case, {"mode": "auto"}, {"mode": "auto"}, tol, frames)
+            r = measure_case(engine, f, case, {"mode": "auto"}, {"mode": "auto"}, tol, frames)
             rows.append({**r, "setting": "auto"})
             log(
                 f"  verify {case.name:<22} tol {r['tolerance']:5.2f}  {r['mode']:<6} {r['face_size'] or '-':>4} "
                 f"k{r['ssaa']}  predicted {r['predicted']:6.2f}  measured {r['p999_hl']:6.2f}  "
                 f"max {r['max_int']:5.2f}  {r['frame_ms']:7.1f} ms"
             )
-        r = measure_case(renderer, f, case, *TODAY, None, frames)
+        r = measure_case(engine, f, case, *TODAY, None, frames)
         rows.append({**r, "setting": "today"})
     return rows

@@ -6,8 +6,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..constants import TOLERANCE
+from ..quality.model import CAP
 from . import cel_fit
-from .report import pareto
+from .accuracy import AT_FLOOR, FIT_CASES, VERIFY_CASES
+from .pareto import pareto
 
 
 def _setting(r: dict) -> str:
@@ -21,17 +24,11 @@ def tol_of(r: dict) -> str:
 
 
 def _case(name: str):
-    from .accuracy import FIT_CASES, VERIFY_CASES
-
     return next(c for c in FIT_CASES + VERIFY_CASES if c.name == name)
 
 
 def markdown(result: dict, has_plot: bool) -> list[str]:
     """The accuracy sections of the report (lines of Markdown)."""
-    from ..constants import TOLERANCE
-    from ..quality.model import CAP
-    from .accuracy import AT_FLOOR
-
     L: list[str] = []
     mod = result.get("model")
     if mod:

@@ -12,7 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import measure, scenes
+from ..quality import auto
+from ..quality.cel import cel_error
+from ..rendering.engine import Engine
+from ..rendering.frame import model_frames
+from . import measure, workloads
+from .accuracy import FLOOR
 
 CONTRAST = {"lit": [1.0, 1.0, 1.0], "shade": [0.55, 0.55, 0.7]}  # the bench's cel
 
@@ -39,7 +44,7 @@ CEL_CASES = [
 
 def cel_spec(folder: Path, case: CelCase, aa: dict) -> dict:
     """The case's job: the bench's sphere and cel, no highlight layer."""
-    spec = scenes.job_spec(folder, "sphere", case.res, {"mode": "direct"}, aa, 1, png=False)
+    spec = workloads.job_spec(folder, "sphere", case.res, {"mode": "direct"}, aa, 1, png=False)
     spec["sequence"] = {"kind": "still"}
     spec["camera"]["projection"] = case.projection
     if case.projection == "orthographic":
@@ -49,21 +54,17 @@ def cel_spec(folder: Path, case: CelCase, aa: dict) -> dict:
     return spec
 
 
-def measure_cel(renderer, folder: Path, case: CelCase, k: int) -> dict:
+def measure_cel(engine: Engine, folder: Path, case: CelCase, k: int) -> dict:
     """Render the case at SSAA k; its interior p99.9 (x 255) and the model's cel term
     (a_cel = 1) for it."""
-    from .. import runner
-    from ..quality.cel import cel_error
-    from ..scene import build_scene
-
     aa = {"mode": "ssaa", "samples": k} if k > 1 else {"mode": "none"}
     spec = cel_spec(folder, case, aa)
     shutil.rmtree(folder / "out", ignore_errors=True)
-    r = measure.run_job(renderer, folder, spec)
+    r = measure.run_job(engine, folder, spec)
     e = measure.errors(folder, r, "sphere", case.ss)
     job = r["job"]  # as rendered; its mesh loaded once (measure's cache)
-    scene = build_scene(job, measure._cached_mesh(str(job.mesh_path)))
-    term, _ = cel_error(runner.diffuse_scene(scene), k, 1.0)
+    scene = measure.job_scene(job)
+    term, _ = cel_error(auto.cel_inputs(scene, model_frames(job, scene)), k, 1.0)
     return {
         "case": case.name,
         "softness": case.softness,
@@ -80,7 +81,6 @@ def fit_cel(rows: list[dict], a0: float) -> dict:
     """a_cel: the smallest scale of the term under which no row lies above its prediction
     (a0 + a_cel * term, x 255; rows within FLOOR of the floor are the floor's). Returns it
     and the predicted / measured ratios."""
-    from .accuracy import FLOOR
 
     meas = np.array([r["p999_int"] for r in rows])
     term = np.array([r["term"] for r in rows])
@@ -100,12 +100,12 @@ def fit_cel(rows: list[dict], a0: float) -> dict:
     }
 
 
-def run(renderer, folder: Path, a0: float, log=print) -> tuple[dict, list[dict]]:
+def run(engine: Engine, folder: Path, a0: float, log=print) -> tuple[dict, list[dict]]:
     """Measure every case at SSAA 1, 2, 4 and fit a_cel."""
     rows = []
     for case in CEL_CASES:
         for k in (1, 2, 4):
-            rows.append(measure_cel(renderer, folder / case.name, case, k))
+            rows.append(measure_cel(engine, folder / case.name, case, k))
             r = rows[-1]
             log(f"  cel {case.name:<15} k{k}  term {r['term']:7.3f}  measured {r['p999_int']:7.3f}")
     return fit_cel(rows, a0), rows

@@ -38,11 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import runner as _runner
+from ..demo import band_texture, sparkle_texture
+from ..demo.avatar import make_avatar_assets
+from ..io.gltf import split_glb
 from ..io.images import read_pixels_raw, write_exr
+from ..method.angles import rotation
+from ..method.reference import Surface, render_mesh
+from ..rendering.frame import frame_inputs
+from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import parse_spec
-from . import measure
+from . import measure, peers, pyrender_peer
 
 GODETTE = Path("godette_vrm") / "Godette_vrm_v4.vrm"
 DEGREES_PER_FRAME = 3.0
@@ -84,7 +90,6 @@ def character_mesh(folder: Path) -> tuple[str, Path]:
         p = base / "shared" / "assets" / GODETTE
         if p.is_file():
             return "godette", p
-    from ..demo.avatar import make_avatar_assets
 
     return "demo avatar", make_avatar_assets(folder)[0]
 
@@ -93,7 +98,6 @@ def blend_as_opaque(src: Path, dest: Path) -> Path:
     """Copy the GLB/VRM `src` to `dest` with every BLEND material made OPAQUE (glTF
     `alphaMode`; in VRM 0.x, where Tsuya reads them, MToon's `_ALPHABLEND_ON` keyword and
     the transparent unlit shaders)."""
-    from ..io.gltf import split_glb
 
     doc, bin_chunk = split_glb(src.read_bytes(), src.name, "bench")
     for m in doc.get("materials", []):
@@ -158,7 +162,6 @@ def job_spec(mesh: Path, who: str, res: int, frames: int, outline: str = "file")
 
 def write_textures(folder: Path) -> None:
     """The sample jobs' hair band and sparkle (tsuya demo's), as float EXR."""
-    from ..demo import band_texture, sparkle_texture
 
     folder.mkdir(parents=True, exist_ok=True)
     for name, img in (("band.exr", band_texture()), ("sparkle.exr", sparkle_texture())):
@@ -173,18 +176,13 @@ def pyrender_file_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict 
     """pyrender on the job's mesh FILE (trimesh's loader: textures, materials), turned as
     Tsuya turns it, with the job's cameras (its framing), PNG out, in a child process.
     None where pyrender is not installed or fails (the report says so)."""
-    from . import peers, pyrender_peer
-
     if pyrender_peer.path() is None:
         return None
-    from ..method.angles import rotation
-    from ..scene import build_scene
-
     job = parse_spec(spec, folder)
     scene = build_scene(job)
     poses, cam = [], None
     for f in job_frames(job.spec):
-        cam = _runner.make_camera(job, f, scene.fit)
+        cam = frame_inputs(job, scene, f).camera
         pose = np.eye(4)
         pose[:3, :3] = cam.rot
         pose[:3, 3] = cam.position
@@ -219,22 +217,14 @@ def accuracy(out: Path, result: dict) -> dict:
     through the same pixel centres (see the module docstring): covered pixels, the share
     off by more than OFF, the RMSE of the rest, p99.9 and max over all covered pixels,
     and the reference's time."""
-    from ..method.angles import direction, relative
-    from ..method.frame import Frame
-    from ..method.reference import Surface, render_mesh
-    from ..scene import build_scene
-
     job = result["job"]
     scene = build_scene(job)
-    f = job_frames(job.spec)[0]
-    cam = _runner.make_camera(job, f, scene.fit)
-    drx, dry = relative(f.view, f.light)
-    layers = scene.reference_layers([p.placement(drx, dry) for p in job.paths])
+    f = frame_inputs(job, scene, job_frames(job.spec)[0])
     m = scene.mesh
     _, face_mat = m.material_table()
     t = time.perf_counter()
     ref = render_mesh(
-        Frame(cam, direction(*f.light), scene.shading[0].cel, layers=layers),
+        scene.reference_frame(f.camera, f.light, f.placements),
         m.positions,
         m.normals,
         m.faces,
@@ -290,7 +280,7 @@ def run(bench) -> None:
     for k in range(rounds):
         for peer, spec in specs.items():
             shutil.rmtree(folder / f"out-{peer}", ignore_errors=True)
-            r = measure.run_job(bench.renderer, folder, spec, out=f"out-{peer}")
+            r = measure.run_job(bench.engine, folder, spec, out=f"out-{peer}")
             m = r["manifest"]
             row = {
                 **base,

@@ -19,6 +19,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
+
+from ..io.images import write_exr
 
 TARGET = 1.2
 CHANNELS = (
@@ -34,7 +37,6 @@ FORMATS = ["half"] * 12 + ["float"] * 7
 
 def frame_pair(folder: Path, size: int) -> tuple[Path, Path]:
     """Two frame-like EXRs (see the module docstring); returns their paths."""
-    from ..io.images import write_exr
 
     y, x = (np.mgrid[0:size, 0:size] + 0.5) / size * 2.0 - 1.0
     r2 = x * x + y * y
@@ -79,7 +81,6 @@ def _timed(cmd: list[str]) -> tuple[float, int]:
 
 
 def _oiio_floor(a: Path, b: Path) -> float:
-    import OpenImageIO as oiio
 
     t = time.perf_counter()
     bufs = []

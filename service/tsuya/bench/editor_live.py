@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rendering.live import LiveRenderer
+
 HAIR, EYE = [2, 34, 35, 36], [41]  # her hair cap and bangs, the buns; one eye (tsuya inspect)
 RES = 384
 TARGET_MS = 60
@@ -29,19 +31,6 @@ def godette_path() -> Path:
         return Path(env)
     root = Path(__file__).resolve().parents[3]  # the checkout
     return root.parent / "shared" / "assets" / "godette_vrm" / "Godette_vrm_v4.vrm"
-
-
-class _ThisThread:
-    """The editor's GL thread, as the bench runs it: the bench's renderer, this thread."""
-
-    def __init__(self, renderer):
-        from ..live import LiveRenderer
-
-        self.renderer, self.live = renderer, LiveRenderer(renderer)
-        self.ready, self.error = True, None
-
-    def call(self, fn, *args):
-        return fn(self.live, *args)
 
 
 def _state(sc: dict, override=None) -> dict:
@@ -65,6 +54,8 @@ def _state(sc: dict, override=None) -> dict:
 
 def measure(bench) -> dict | None:
     """Append the `editor` row to `bench.rows` (None, logged, where Godette is absent)."""
+    # lazy: the editor and the service's settings need FastAPI and pydantic-settings (the
+    # service extra), which `tsuya[bench]` does not install
     from ..settings import Settings
     from ..web.editor import Editor
 
@@ -75,8 +66,7 @@ def measure(bench) -> dict | None:
     n = 12 if bench.quick else 60
     bench.log(f"editor live: Godette {RES}², {n} drag steps")
     folder = bench.work / "editor"
-    gl = _ThisThread(bench.renderer)
-    ed = Editor(Settings(storage=folder), gl=gl)
+    ed = Editor(Settings(storage=folder), LiveRenderer(bench.engine))
     try:
         with open(path, "rb") as fh:
             sc = ed.create_upload("bench", {"mesh": (fh, path.name)})
@@ -95,8 +85,7 @@ def measure(bench) -> dict | None:
             ed.pick(sc, _state(sc), float(x), 0.3 * RES)
             picks.append((time.perf_counter() - t0) * 1e3)
     finally:
-        ed.close()
-        gl.live.release()
+        ed.live.release()
     warm, parts = np.array(ms[1:]), infos[1:]
     med = lambda key: round(float(np.median([p[key] for p in parts])), 3)
     row = {

@@ -1,9 +1,9 @@
-"""One bench configuration: render a job with the real runner, time it, measure its error.
+"""One bench configuration: render a job with the real batch, time it, measure its error.
 
-Time: the runner's own per-frame split (env = cube rebuild, draw = frame pass + resolve +
-finish, readback) plus encode (EXR + PNG in the writer thread, timed around the runner's
-`_write_frame`); the frame time is the steady-state wall time per frame (first frame,
-which compiles and uploads, excluded), so it shows the writer thread's overlap.
+Time: the batch's own per-frame split in the manifest (env = cube rebuild, draw = frame
+pass + resolve + finish, readback, encode = EXR + PNG in the writer thread,
+`io.frames.write_frame`); the frame time is the steady-state wall time per frame (first
+frame, which compiles and uploads, excluded), so it shows the writer thread's overlap.
 
 Error: frame 0's files (half EXR beauty and 8-bit PNG) against the float64 reference of
 the same camera, light and keyed position: RMSE, 99.9th percentile and max of |Δ| over
@@ -15,59 +15,40 @@ touches (`*_hl`: what `env.tolerance` bounds).
 
 from __future__ import annotations
 
-import contextlib
 import statistics
 import time
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from scipy.ndimage import binary_dilation
 
-from .. import runner as _runner
 from ..io.color import srgb_decode, srgb_encode
 from ..io.images import read_pixels_raw
-from ..io.meshes import load_mesh
-from ..method.angles import direction, relative
-from ..method.frame import Cel, Frame
+from ..io.meshes import MeshData, load_mesh
+from ..method.frame import Frame
 from ..method.reference import Sphere, render_mesh, render_sphere
-from ..scene import build_scene
+from ..rendering.batch import render_job
+from ..rendering.engine import Engine
+from ..rendering.frame import frame_inputs
+from ..scene import Scene, build_scene
 from ..sequence import frames as job_frames
-from ..spec import parse_spec
+from ..spec import Job, parse_spec
 
 
-@contextlib.contextmanager
-def encode_timer(sink: list):
-    """Times every runner._write_frame call (the writer thread's encode) into `sink` (ms)."""
-    orig = _runner._write_frame
-
-    def timed(*a, **k):
-        t = time.perf_counter()
-        try:
-            return orig(*a, **k)
-        finally:
-            sink.append((time.perf_counter() - t) * 1e3)
-
-    _runner._write_frame = timed
-    try:
-        yield
-    finally:
-        _runner._write_frame = orig
-
-
-def run_job(renderer, folder: Path, spec: dict, out: str = "out") -> dict:
+def run_job(engine: Engine, folder: Path, spec: dict, out: str = "out") -> dict:
     """Render the job; returns timings (medians, ms) and the manifest."""
     job = parse_spec(spec, folder)
-    stamps, enc = [], []
-    with encode_timer(enc):
-        t0 = time.perf_counter()
-        m = _runner.render_job(
-            job,
-            out_dir=folder / out,
-            renderer=renderer,
-            progress=lambda k, n: stamps.append(time.perf_counter()),
-        )
-        total = time.perf_counter() - t0
+    stamps = []
+    t0 = time.perf_counter()
+    m = render_job(
+        job,
+        out_dir=folder / out,
+        engine=engine,
+        progress=lambda k, n: stamps.append(time.perf_counter()),
+    )
+    total = time.perf_counter() - t0
     fr = m["frames"]
     n = len(fr)
     med = lambda key: statistics.median(r["timings_ms"][key] for r in fr[1:] or fr)
@@ -79,7 +60,7 @@ def run_job(renderer, folder: Path, spec: dict, out: str = "out") -> dict:
         "env_ms": med("env"),
         "draw_ms": med("draw"),
         "readback_ms": med("readback"),
-        "encode_ms": statistics.median(enc[1:] or enc),
+        "encode_ms": med("encode"),
         "frame_ms": steady,
         "total_s": total,
         "rebuilds": m["last_run"]["cube_rebuilds"],
@@ -89,37 +70,30 @@ def run_job(renderer, folder: Path, spec: dict, out: str = "out") -> dict:
 # ------------------------------------------------------------------ reference
 
 
-def reference_frame(job) -> tuple[Frame, object]:
-    """The float64 Frame of the job's frame 0 and the camera (exactly the runner's)."""
-    sp = job.spec
-    mesh = _cached_mesh(str(job.mesh_path))
-    f = job_frames(sp)[0]
-    cam = _runner.make_camera(job, f, _runner.fit(mesh))
-    drx, dry = relative(f.view, f.light)
-    # the layers' masks, proxies and textures as the runner resolves them (scene.build_scene)
-    layers = build_scene(job, mesh).reference_layers([p.placement(drx, dry) for p in job.paths])
-    c = sp.cel
-    frame = Frame(
-        cam,
-        direction(*f.light),
-        Cel(c.threshold, c.softness, tuple(c.lit), tuple(c.shade)),
-        base_color=tuple(c.color),
-        layers=layers,
-    )
-    return frame, mesh
+def reference_frame(job: Job) -> tuple[Frame, MeshData]:
+    """The float64 Frame of the job's frame 0 (its camera, light and placements from the
+    frame step, the scene's shading and layers, exactly as the batch draws it) and the
+    mesh."""
+    scene = job_scene(job)
+    f = frame_inputs(job, scene, job_frames(job.spec)[0])
+    return scene.reference_frame(f.camera, f.light, f.placements), scene.mesh
+
+
+def job_scene(job: Job) -> Scene:
+    """The job's resolved scene, on its mesh loaded once per file and load options."""
+    m = job.spec.mesh
+    return build_scene(job, _cached_mesh(str(job.mesh_path), m.normals, m.turn))
 
 
 @lru_cache(maxsize=4)
-def _cached_mesh(path: str):
-    return load_mesh(Path(path))
+def _cached_mesh(path: str, normals: str, turn: float | str) -> MeshData:
+    return load_mesh(Path(path), normals=normals, turn=turn)
 
 
 @lru_cache(maxsize=4)
 def _face_parts(path: str) -> np.ndarray:
     """Connected-component label of each face."""
-    import trimesh
-
-    mesh = _cached_mesh(path)
+    mesh = _cached_mesh(path, "auto", "auto")
     tm = trimesh.Trimesh(mesh.positions, mesh.faces, process=True)  # merge split seams
     return trimesh.graph.connected_component_labels(tm.face_adjacency, node_count=len(mesh.faces))
 

@@ -1,6 +1,7 @@
 """The two peers: pyrender (its own shading, PNG out) and the floor (the same mesh drawn
 with a trivial shader, read back and encoded exactly as Tsuya encodes: half EXR ZIP beauty
-+ 8-bit PNG through the runner's `_write_frame`, in a writer thread with two slots).
++ 8-bit PNG through `io.frames.write_frame`, in a writer thread with two slots). Both
+follow Tsuya's camera path: the frame step's cameras (rendering.frame).
 
 pyrender runs in a child process: its EGL platform shares the process's default EGL
 display with tsuya, and OffscreenRenderer.delete() terminates that display.
@@ -18,10 +19,12 @@ from pathlib import Path
 import moderngl
 import numpy as np
 
-from .. import runner as _runner
 from ..gl.context import finisher
-from ..gl.shade import FrameArrays
-from ..io.meshes import load_mesh
+from ..io.frames import FrameArrays, write_frame
+from ..method.angles import rotation
+from ..rendering.engine import Engine
+from ..rendering.frame import frame_inputs
+from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import parse_spec
 from . import pyrender_peer
@@ -38,16 +41,19 @@ void main() { o_half = vec4(0.8, 0.7, 0.6, 1.0); o_png = o_half; }
 """
 
 
-def floor_run(renderer, folder: Path, spec: dict) -> dict:
+def floor_run(engine: Engine, folder: Path, spec: dict) -> dict:
     """The floor on the job's mesh, resolution and camera path. Returns ms per frame."""
     job = parse_spec(spec, folder)
-    sp = job.spec
-    ctx = renderer.ctx
-    mesh = load_mesh(job.mesh_path)
-    fitted = _runner.fit(mesh)
+    scene = build_scene(job)
+    with engine.current() as ctx:
+        return _floor(ctx, job, scene, folder)
+
+
+def _floor(ctx: moderngl.Context, job, scene, folder: Path) -> dict:
+    sp, mesh, target = job.spec, scene.mesh, scene.fit.target
     w, h = sp.resolution
     prog = ctx.program(vertex_shader=FLOOR_VS, fragment_shader=FLOOR_FS)
-    pos = (mesh.positions - fitted.target).astype(np.float32)
+    pos = (mesh.positions - target).astype(np.float32)
     vbo = ctx.buffer(pos.tobytes())
     ibo = ctx.buffer(np.asarray(mesh.faces, np.uint32).tobytes())
     vao = ctx.vertex_array(prog, [(vbo, "3f", "in_pos")], ibo, index_element_size=4)
@@ -67,7 +73,7 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
 
     def write(arrays, base):
         t = time.perf_counter()
-        r = _runner._write_frame(
+        r = write_frame(
             arrays, ["beauty"], base, {"Software": "tsuya bench floor"}, True, "zip", png_pool
         )
         enc.append((time.perf_counter() - t) * 1e3)
@@ -82,8 +88,8 @@ def floor_run(renderer, folder: Path, spec: dict) -> dict:
                 slot = k % 2
                 if inflight[slot] is not None:
                     inflight[slot].result()
-                cam = _runner.make_camera(job, f, fitted)
-                mvp = cam.projection_matrix(flip_y=True) @ cam.view_matrix(fitted.target)
+                cam = frame_inputs(job, scene, f).camera
+                mvp = cam.projection_matrix(flip_y=True) @ cam.view_matrix(target)
                 t0 = time.perf_counter()
                 prog["u_mvp"].write(mvp.T.astype(np.float32).tobytes())
                 fbo.use()
@@ -158,16 +164,15 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
     None where pyrender is not installed or fails (the report says so)."""
     if pyrender_peer.path() is None:
         return None
-    from ..method.angles import rotation
 
     job = parse_spec(spec, folder)
     sp = job.spec
-    mesh = load_mesh(job.mesh_path)
-    fitted = _runner.fit(mesh)
+    scene = build_scene(job)
+    mesh = scene.mesh
     poses = []
     cam = None
     for f in job_frames(sp):
-        cam = _runner.make_camera(job, f, fitted)
+        cam = frame_inputs(job, scene, f).camera
         pose = np.eye(4)
         pose[:3, :3] = cam.rot
         pose[:3, 3] = cam.position

@@ -6,7 +6,9 @@ import csv
 import json
 from pathlib import Path
 
-from . import character, editor_live
+from . import accuracy_report, character, compare_speed, editor_live
+from .pareto import pareto
+from .tolerances import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
 COLUMNS = [
     "group",
@@ -44,19 +46,6 @@ COLUMNS = [
     "rss_mb_after",
     "rss_growth_mb",
 ]
-
-
-def pareto(rows: list[dict], x="frame_ms", y="p999_int") -> set[int]:
-    """Indices (into rows) of the points no other point beats on both x and y."""
-    pts = [
-        (r[x], r[y], i) for i, r in enumerate(rows) if r.get(x) is not None and r.get(y) is not None
-    ]
-    front, best = set(), float("inf")
-    for _xv, yv, i in sorted(pts):
-        if yv < best:
-            front.add(i)
-            best = yv
-    return front
 
 
 def _f(v, nd=1):
@@ -182,55 +171,6 @@ def plot(path: Path, rows: list[dict]) -> bool:
     return True
 
 
-# What the time went to: py-spy (`py-spy record -r 200 --threads`), then each part timed
-# alone and whole-job CPU time (time.process_time) on the peers job (1024², 81920
-# triangles, cube 256 updated every frame, EXR half ZIP + PNG). Written by hand from those
-# measurements; rerun them after changing the frame loop.
-PROFILE_NOTES = """\
-## Where the time goes (1024², the full method)
-
-Four threads share the 2 cores: the main thread (GL calls; llvmpipe rasterises on 2
-threads of its own) and the writer, which encodes frame k while frame k+1 renders: one
-thread writes the EXR while a second writes the PNG. Each part timed alone, one frame at a
-time (82k-triangle sphere, cube 256 updated every frame, EXR half ZIP + PNG):
-
-- **Main thread, per frame:** the cube update ~4 ms (face boxes 0.9, six face passes and
-  copies), the draw call ~5 ms (llvmpipe's vertex work runs on this thread and holds the
-  GIL), the raster wait ~29 ms (the cube lookup is ~12 ms of it), readback ~2 ms.
-- **Writer, per frame:** EXR ZIP ~25 ms wall, ~36 ms CPU (OpenEXR's own threads;
-  OpenImageIO's write path is ~10 ms of it even uncompressed), PNG (zlib level 1, Up)
-  ~14 ms, SHA-256 of both pixel buffers ~7-10 ms.
-- **The whole job is CPU-bound:** ~136-143 ms of CPU per frame with 1.77 cores busy
-  (the floor: ~95-100 ms). Of Tsuya's ~40 ms more, ~13 ms is encoding a shaded image
-  rather than a constant colour (EXR 38 against 29 ms of CPU, PNG 19 against 15) and the
-  rest the frame pass's fragment work. Encoding alone is ~55 ms of CPU, fixed by what
-  the target asks for (EXR half ZIP + PNG + the manifest's pixel hashes): so 3× pyrender
-  (≤ ~56 ms a frame) is out of reach on two cores; the floor ratio is at its target.
-- **Changed for speed, this round** (side-by-side, 1024², 30-frame job, medians of 3):
-  - *back faces culled* where that cannot change the image (`gl.culling`: every piece of
-    the mesh closed and wound outward, its bounding sphere beyond the near plane): the
-    draw went from ~74 to ~51 ms alone, the job from ~110 to ~88 ms a frame;
-  - *the cube's mip chain only where the face is larger than the frame*
-    (`env.mipmaps: auto`): at a texel per pixel its blur was most of the cube's error
-    (sweep and tests/test_mipmaps.py), and llvmpipe's mipmapped cube lookup cost ~14 ms
-    more than the bilinear one (plus ~5 ms of `build_mipmaps`): ~88 → ~77 ms;
-  - *face boxes from a coarser footprint grid* (3.6 → 0.9 ms, still bit-identical to
-    full rebuilds), *the PNG encoded beside the EXR* and *pixel hashes without a copy*:
-    ~77 → ~68 ms. The floor writes the same way.
-- **Changed for speed, earlier:** the wait for the rasteriser without the GIL (ctypes
-  `glFinish`; moderngl's `ctx.finish` and `read_into` hold it, so the writer sat idle),
-  the half-EXR fast path (NaN/Inf checked on bit patterns: 51 → 22 ms), the PNG encoded
-  in the frame pass without anti-aliasing (no resolve pass), face masks as draws, the
-  cube map updated only where the highlight was and now is, preallocated readback (RSS
-  flat over 1,000 frames, the scaling table).
-- **Left:** the draw call's vertex work still holds the GIL (~5 ms); the frame pass's
-  fragment work is ~2.5× the floor's (the cube lookup, pseudo normals, two targets);
-  `LP_NUM_THREADS` 1, 3 and 4 were all slower than the default 2; OpenEXR's thread pool
-  off (`exr_threads -1`) measured the same; zip levels 2-5 cost the same CPU (level 1
-  more); fsync (~5 % of the writer) is kept for durable outputs.
-"""
-
-
 def write(out: Path, result: dict) -> None:
     rows = result["rows"]
     name = "benchmarks" if not result["quick"] else "bench-quick"
@@ -240,8 +180,6 @@ def write(out: Path, result: dict) -> None:
         for r in rows:
             w.writerow(r)
     has_plot = plot(out / f"{name}.png", rows)
-    from . import accuracy_report
-
     has_acc = bool(result.get("verify")) and accuracy_report.plot(
         out / "accuracy.png", result["verify"]
     )
@@ -261,9 +199,6 @@ def _group(rows, g):
 
 
 def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False) -> str:
-    from . import compare_speed
-    from .run import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
-
     m = result["machine"]
     rows = result["rows"]
     gl = m["gl"]
@@ -276,7 +211,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.",
         "",
         *([result["note"], ""] if result.get("note") else []),
-        "Every row renders a turntable job through the real runner (`render_job`: cube rebuilt "
+        "Every row renders a turntable job through the real batch (`render_job`: cube rebuilt "
         "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
         "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
         "wall time per frame (the first frame, which compiles shaders and uploads, is excluded); "
@@ -304,7 +239,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
             "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
             "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
-            "(half + RGBA8) and encodes it exactly as Tsuya does (the runner's `_write_frame`, writer "
+            "(half + RGBA8) and encodes it exactly as Tsuya does (`io.frames.write_frame`, writer "
             "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "
             "readback), PNG with the same writer settings, one frame after another, in a child process. "
             f"The three ran in {n_rounds} interleaved round(s); the table shows each one's median round.",
@@ -348,7 +283,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         L += [
             "## Warm preview (256², cached mesh)",
             "",
-            f"The service's preview path in process (`live.LiveRenderer.frame` + `live.encode_png`, "
+            f"The service's preview path in process (`rendering.live.LiveRenderer.frame` + `encode_png`, "
             f"what `POST /v1/preview` runs; the HTTP layer is measured under load by "
             f"tests/api/test_load.py): the {pv['triangles']}-triangle sphere, face size {pv['env']}, "
             f"{pv['frames']} requests with new angles each, the first (build, {pv['first_ms']:.0f} ms) "
@@ -389,8 +324,6 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
                 _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT),
                 "",
             ]
-    from . import accuracy_report
-
     L += accuracy_report.markdown(result, has_acc_plot)
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:
@@ -428,8 +361,6 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             "",
         ]
     L += compare_speed.markdown(rows)
-    if not result["quick"]:
-        L += [PROFILE_NOTES]
     L += [
         "## Tolerances checked by `tsuya bench --quick` (tests/test_bench.py)",
         "",

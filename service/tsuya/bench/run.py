@@ -1,8 +1,8 @@
 """`tsuya bench`: the sweep, the peers, the error model's fit and held-out verification,
 the report.
 
-Every row renders a job through the real runner (tsuya.runner.render_job) on one warm
-context and measures frame 0's files against the float64 reference. `--quick` is the CI
+Every row renders a job through the real batch (tsuya.rendering.batch.render_job) on the
+process's warm engine and measures frame 0's files against the float64 reference. `--quick` is the CI
 smoke run (256², a few settings, under a minute); the full run takes several minutes.
 """
 
@@ -22,25 +22,22 @@ import numpy as np
 
 from ..quality.model import MODEL_FILE, Coefficients
 from ..quality.model import load as load_model
+from ..rendering.engine import Engine, shared
+from ..rendering.live import LiveRenderer, encode_png
+from ..sequence import FrameAngles
 from ..spec import parse_spec
-from . import accuracy, cel_fit, character, editor_live, measure, peers, scenes
-
-# Tolerances on interior pixels (linear RGBA, premultiplied): (RMSE, p99.9), per env mode
-# and AA, for the bench scenes at 256² and above; the quick run checks them (test_bench).
-# From the measured full run with a margin of about 1.5x (docs/benchmarks.md).
-TOLERANCES = {
-    ("cube", "none"): (0.006, 0.070),
-    ("cube", "msaa"): (0.006, 0.070),
-    ("cube", "ssaa"): (0.004, 0.050),
-    ("direct", "none"): (0.004, 0.040),
-    ("direct", "msaa"): (0.004, 0.040),
-    ("direct", "ssaa"): (0.002, 0.020),
-}
-# the head mesh: its bumpy cap and part boundaries alias at aa none whatever the lookup
-# (direct measured p99.9 0.067 at 512², 0.099 at 256²)
-TOLERANCES_HEAD = {"none": (0.013, 0.15), "msaa": (0.013, 0.15), "ssaa": (0.008, 0.07)}
-# cube faces below 64 add their own discretisation on top: not held to the table above
-TOLERANCE_MIN_FACE = 64
+from . import (
+    accuracy,
+    cel_fit,
+    character,
+    compare_speed,
+    editor_live,
+    measure,
+    peers,
+    report,
+    tolerances,
+    workloads,
+)
 
 ENVS = [{"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)] + [
     {"mode": "direct"}
@@ -71,17 +68,14 @@ def _resolved_aa(m_env: dict) -> str:
 
 class Bench:
     def __init__(self, out: Path, quick: bool, log=print):
-        from ..runner import Renderer
-
         self.out = out
         self.quick = quick
         self.log = log
-        self.renderer = Renderer()
+        self.engine = shared().open()  # the process's: left open for the process
         self.work = Path(tempfile.mkdtemp(prefix="tsuya-bench-"))
         self.rows: list[dict] = []
 
     def close(self):
-        self.renderer.release()
         shutil.rmtree(self.work, ignore_errors=True)
 
     # -------------------------------------------------------------- one row
@@ -99,11 +93,11 @@ class Bench:
         **extra,
     ) -> dict:
         folder = self.work / scene
-        spec = scenes.job_spec(
+        spec = workloads.job_spec(
             folder, scene, res, env, aa, frames, level=level, footprint=footprint
         )
         shutil.rmtree(folder / "out", ignore_errors=True)
-        r = measure.run_job(self.renderer, folder, spec)
+        r = measure.run_job(self.engine, folder, spec)
         m = r["manifest"]
         row = {
             "group": group,
@@ -189,7 +183,7 @@ class Bench:
             f"peers at {res}², level {level} (full method: cube 256, EXR half ZIP + PNG), {rounds} rounds"
         )
         folder = self.work / "peers"
-        spec = scenes.job_spec(folder, "sphere", res, ENVS[3], AAS[0], nf, level=level)
+        spec = workloads.job_spec(folder, "sphere", res, ENVS[3], AAS[0], nf, level=level)
         for k in range(rounds):
             ts = self.row(
                 "peers",
@@ -211,7 +205,7 @@ class Bench:
                 "aa": "-",
                 "round": k,
             }
-            fl = peers.floor_run(self.renderer, folder, spec)
+            fl = peers.floor_run(self.engine, folder, spec)
             self.rows.append(
                 {
                     **base,
@@ -244,15 +238,12 @@ class Bench:
 
     def preview(self):
         """A warm 256² preview of a cached mesh (the 82k-triangle sphere), as the service's
-        previewer makes it: `live.LiveRenderer.frame` + `live.encode_png`, new angles each
-        request (no cache hit can help), the first request (build) excluded."""
-        from ..live import LiveRenderer, encode_png
-        from ..sequence import FrameAngles
-
+        previewer makes it: `rendering.live.LiveRenderer.frame` + `encode_png`, new angles
+        each request (no cache hit can help), the first request (build) excluded."""
         n = 10 if self.quick else 60
         self.log(f"preview: 256², {n} requests")
         folder = self.work / "preview"
-        spec = scenes.job_spec(
+        spec = workloads.job_spec(
             folder,
             "sphere",
             256,
@@ -263,7 +254,7 @@ class Bench:
             exr=False,
         )
         job = parse_spec(spec, folder)
-        live = LiveRenderer(self.renderer)
+        live = LiveRenderer(self.engine)
         ms = []
         try:
             for k in range(n + 1):
@@ -311,19 +302,19 @@ class Bench:
     def fit_model(self) -> tuple[dict, list[dict]]:
         """Measure the fit cases over the settings grid and fit quality.model to them."""
         self.log(f"error model fit: {len(accuracy.FIT_CASES)} scenes")
-        rows, scenes_ = [], {}
+        rows, inputs_ = [], {}
         for case in accuracy.FIT_CASES:
             folder = self.work / "fit" / case.name
             for env, aa in accuracy.settings_grid(case):
-                rows.append(accuracy.measure_case(self.renderer, folder, case, env, aa))
-            scenes_[case.name] = accuracy.case_scene(folder, case)
+                rows.append(accuracy.measure_case(self.engine, folder, case, env, aa))
+            inputs_[case.name] = accuracy.case_inputs(folder, case)
             self.log(f"  fit {case.name}: {len(rows)} rows")
-        model = accuracy.fit(rows, scenes_)
+        model = accuracy.fit(rows, inputs_)
         coef = Coefficients(**model["coefficients"])
-        for r, p in zip(rows, accuracy.predicted(rows, scenes_, coef)):
+        for r, p in zip(rows, accuracy.predicted(rows, inputs_, coef)):
             r["predicted"] = round(float(p), 3)
         self.log(f"cel terminator fit: {len(cel_fit.CEL_CASES)} scenes")
-        cel, cel_rows = cel_fit.run(self.renderer, self.work / "cel", coef.a0, self.log)
+        cel, cel_rows = cel_fit.run(self.engine, self.work / "cel", coef.a0, self.log)
         model["coefficients"]["a_cel"] = cel["a_cel"]
         model["cel_fit"] = {"ratio_predicted_over_measured": cel["ratio"], "rows": cel_rows}
         return model, rows
@@ -336,7 +327,7 @@ class Bench:
         tols = (None,) if self.quick else (None, 1.5 / 255, 8.0 / 255)
         self.log(f"held-out verification: {len(cases)} scenes")
         return accuracy.verify(
-            self.renderer,
+            self.engine,
             self.work / "verify",
             cases,
             tols,
@@ -353,7 +344,7 @@ def _rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def machine(renderer) -> dict:
+def machine(engine: Engine) -> dict:
     cpu = platform.processor() or ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -367,8 +358,8 @@ def machine(renderer) -> dict:
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "os": platform.platform(),
-        "gl": renderer.info,
-        "fingerprint": renderer.fingerprint,
+        "gl": engine.info,
+        "fingerprint": engine.fingerprint,
         "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "unset"),
         "date": time.strftime("%Y-%m-%d %H:%M"),
     }
@@ -383,13 +374,11 @@ def run(
     model_path: Path = MODEL_FILE,
 ) -> dict:
     """Run the bench; writes REPORT.md (or benchmarks.md), bench.csv, pareto.png into `out`."""
-    from . import compare_speed, report
-
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     b = Bench(out, quick, log)
     try:
-        info = machine(b.renderer)
+        info = machine(b.engine)
         b.sweep()
         b.peers()
         character.run(b)
@@ -415,32 +404,13 @@ def run(
             "model": model,
             "fit_rows": fit_rows,
             "verify": verify,
-            "tolerances": {f"{k[0]}/{k[1]}": v for k, v in TOLERANCES.items()},
+            "tolerances": {f"{k[0]}/{k[1]}": v for k, v in tolerances.TOLERANCES.items()},
             "seconds": round(elapsed, 1),
         }
         report.write(out, result)
         return result
     finally:
         b.close()
-
-
-def check_tolerances(rows: list[dict]) -> list[str]:
-    """Rows whose interior error breaks TOLERANCES (cube faces >= TOLERANCE_MIN_FACE)."""
-    bad = []
-    for r in rows:
-        if "p999_int" not in r or r["group"] in ("fit", "tess"):
-            continue
-        mode = "cube" if r["env"].removeprefix("auto ").startswith("cube") else "direct"
-        if mode == "cube" and (r.get("face_size") or 0) < TOLERANCE_MIN_FACE:
-            continue
-        aa = r["aa"].removeprefix("auto ").rstrip("0123456789")
-        tr, tp = TOLERANCES_HEAD[aa] if r["scene"] == "head" else TOLERANCES[(mode, aa)]
-        if r["rmse_int"] > tr or r["p999_int"] > tp or not r.get("finite", True):
-            bad.append(
-                f"{r['group']} {r['scene']} {r['res']} {r['env']} {r['aa']}: rmse {r['rmse_int']} "
-                f"(tol {tr}), p99.9 {r['p999_int']} (tol {tp})"
-            )
-    return bad
 
 
 def main(argv=None) -> int:

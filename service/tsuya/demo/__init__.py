@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..io.atomic import write_bytes
 from ..io.color import srgb_encode
 from ..io.images import write_png
+from .avatar import make_avatar_assets
 
 SKIN = (0.93, 0.62, 0.50)
 HAIR = (0.10, 0.07, 0.22)
@@ -102,8 +104,6 @@ def _png(path: Path, premul: np.ndarray) -> None:
 def make_demo_assets(out: Path) -> list[Path]:
     """Write head.glb, hair_band.png, sparkle.png and the demo avatar (demo/avatar.py,
     avatar_vrm0.vrm and avatar_vrm1.vrm) into `out`; returns their paths."""
-    from ..io.atomic import write_bytes
-    from .avatar import make_avatar_assets
 
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "head.glb", out / "hair_band.png", out / "sparkle.png"]
@@ -117,8 +117,6 @@ def write_sample_jobs(dest: Path) -> list[Path]:
     """Write the packaged sample jobs (`*.json`), `keys/` and `openjd/` into `dest`;
     returns the paths written (a file that is already the packaged one is left alone)."""
     from importlib.resources import files
-
-    from ..io.atomic import write_bytes
 
     root = files("tsuya.demo.jobs")
     written = []

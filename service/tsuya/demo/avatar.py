@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..io.atomic import write_bytes
 from ..io.color import srgb_encode
 from .glb import GlbBuilder
 
@@ -476,7 +477,6 @@ AVATAR_FILES = {"0.x": "avatar_vrm0.vrm", "1.0": "avatar_vrm1.vrm"}
 
 def make_avatar_assets(out: Path) -> list[Path]:
     """Write avatar_vrm0.vrm and avatar_vrm1.vrm into `out`; returns their paths."""
-    from ..io.atomic import write_bytes
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -13,6 +13,7 @@ import io
 
 import numpy as np
 
+from ..io.atomic import write_bytes
 from ..io.gltf import join_glb
 
 
@@ -125,6 +126,5 @@ class GlbBuilder:
 
     def write(self, path) -> None:
         """Write the GLB atomically (a temporary file beside it, then renamed)."""
-        from ..io.atomic import write_bytes
 
         write_bytes(path, self.to_bytes())

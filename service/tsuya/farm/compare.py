@@ -55,6 +55,8 @@ from pathlib import Path
 import numpy as np
 
 from ..constants import COMPARE_FAIL, COMPARE_WARN, HALF_MAX
+from ..io.atomic import write_text
+from ..io.images import write_exr, write_png
 
 PASS, WARN, FAIL, MISMATCH, FILE_ERROR = 0, 1, 2, 3, 4
 VERDICTS = {
@@ -477,7 +479,6 @@ def write_diff(
     """|a - b| x scale (or, `signed`, (a - b) x scale as idiff's `-o` without `-abs`): an
     EXR keeps every channel (float); a PNG shows the RGB channels (or the largest error
     over all channels, grey), 8 bit, clipped to 0..1."""
-    from ..io.images import write_exr, write_png
 
     a, b = ia.pixels, ib.pixels
     if a.shape != b.shape:
@@ -748,8 +749,6 @@ def run(
             + f" -> {VERDICTS[code]}"
         )
     if json_path:
-        from ..io.atomic import write_text
-
         write_text(
             json_path,
             json.dumps(

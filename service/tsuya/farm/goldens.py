@@ -40,6 +40,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import SpecError
+from ..io.atomic import write_text
+from ..io.images import read_pixels_raw, write_exr, write_png
 from . import compare as cmp
 
 DEFAULT_THRESHOLDS = cmp.Thresholds(
@@ -148,8 +150,6 @@ def reduce_frame(src: Path, dst: Path, factor: int, half: bool = False) -> str:
     number of boxes) to `dst`: a PNG keeps its bit depth (stored values averaged), an EXR
     its channels, in half when `half`. Returns the SHA-256 of the pixels written."""
     import numpy as np
-
-    from ..io.images import read_pixels_raw, write_exr, write_png
 
     px, info = read_pixels_raw(src)
     h, w, c = px.shape
@@ -295,7 +295,6 @@ def update(
     """(Re)write the set of the manifest's fingerprint from the rendered frames in out_dir
     (every frame of the manifest made by this fingerprint), reduced by `scale` and to
     `files` (see the module docstring). Returns the set's folder."""
-    from ..io.atomic import write_text
 
     if files not in FILES:
         raise SpecError("golden-files", f"must be one of {', '.join(FILES)}, got {files!r}")

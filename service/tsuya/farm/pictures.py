@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RenderError, SpecError
+from ..io.color import to_srgb8
+from ..io.images import read_image
 from ..method.angles import relative
 from ..sequence import frames as job_frames
 from ..spec import Job
@@ -28,8 +30,6 @@ KEYMAP = "keymap.png"
 
 def _thumb(out: Path, rec: dict) -> np.ndarray:
     """The frame as 8-bit sRGB RGB over a dark grey, from its PNG or its EXR beauty."""
-    from ..io.color import to_srgb8
-    from ..io.images import read_image
 
     files = rec.get("files", {})
     name = files.get("png") or files.get("exr")

@@ -14,10 +14,12 @@ Installed with tsuya (entry point `pytest11: tsuya`), so any test suite gets:
   A passing test's folder is removed.
 * ``pytest --tsuya-update-goldens`` rewrites the goldens of this fingerprint instead
   (``golden_scale=``, ``golden_files=`` for reduced goldens, as ``render --update``).
-* the fixture ``tsuya_renderer``: one warm GL context for the session.
+* the fixture ``tsuya_engine``: the process's warm GL engine (`tsuya.rendering.engine`).
 * the function ``assert_matches_golden(job, golden_dir, ...)`` for use outside fixtures.
 
-Importing this module imports no GL: the renderer is made on first use.
+pytest loads this plugin in every run where tsuya is installed, whatever the project:
+importing it imports nothing of tsuya's (no numpy, no GL); each function imports what it
+needs when it first runs.
 """
 
 from __future__ import annotations
@@ -53,16 +55,17 @@ def assert_matches_golden(
     frames=None,
     base=None,
     out_dir=None,
-    renderer=None,
+    engine=None,
     update: bool = False,
     golden_scale: float = 1.0,
     golden_files: str = "all",
 ):
     """Render `job` (frame numbers `frames`, as the CLI numbers them; all by default) and
     assert that it matches the goldens in `golden_dir`, or with `update` rewrite them.
-    Frames and diffs go to `out_dir` (kept) or a temporary folder (removed). Returns the
-    goldens report (None after an update)."""
-    from ..runner import render_job
+    Frames and diffs go to `out_dir` (kept) or a temporary folder (removed); `engine`:
+    the GL engine (default the process's). Returns the goldens report (None after an
+    update)."""
+    from ..rendering.batch import render_job
     from ..sequence import pick_frames
     from . import goldens
 
@@ -71,11 +74,11 @@ def assert_matches_golden(
     picked = pick_frames(frames, n, first)
     with tempfile.TemporaryDirectory(prefix="tsuya-golden-") as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp)
-        manifest = render_job(j, frames=picked, out_dir=out, renderer=renderer)
+        manifest = render_job(j, frames=picked, out_dir=out, engine=engine)
         if update:
             goldens.update(golden_dir, manifest, out, golden_scale, golden_files)
             return None
-        numbers = [first + i for i in (picked if picked is not None else range(n))]
+        numbers = picked if picked is not None else list(range(first, first + n))
         rep = goldens.check(
             golden_dir,
             manifest,
@@ -111,13 +114,11 @@ def pytest_addoption(parser):
 
 
 @pytest.fixture(scope="session")
-def tsuya_renderer():
-    """One warm tsuya Renderer (GL context) for the test session."""
-    from ..runner import Renderer
+def tsuya_engine():
+    """The process's warm GL engine (tsuya.rendering.engine), for the test session."""
+    from ..rendering.engine import shared
 
-    r = Renderer()
-    yield r
-    r.release()
+    return shared().open()
 
 
 @pytest.fixture(scope="session")
@@ -127,16 +128,13 @@ def _tsuya_out(request, tmp_path_factory) -> Path:
 
 
 @pytest.fixture
-def tsuya_golden(request, tsuya_renderer, _tsuya_out):
+def tsuya_golden(request, tsuya_engine, _tsuya_out):
     """`tsuya_golden(job, golden_dir, frames=None, base=None, golden_scale=1.0,
     golden_files="all")`: render and assert (or update, with --tsuya-update-goldens)."""
     update = request.config.getoption(UPDATE_FLAG)
     folder = _tsuya_out / re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid)[-120:]
 
     def check(job, golden_dir, frames=None, base=None, golden_scale=1.0, golden_files="all"):
-        from ..gl.context import make_current
-
-        make_current(tsuya_renderer.ctx)
         if folder.exists():
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
@@ -146,7 +144,7 @@ def tsuya_golden(request, tsuya_renderer, _tsuya_out):
             frames=frames,
             base=base,
             out_dir=folder,
-            renderer=tsuya_renderer,
+            engine=tsuya_engine,
             update=update,
             golden_scale=golden_scale,
             golden_files=golden_files,

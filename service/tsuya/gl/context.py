@@ -40,7 +40,10 @@ the ctypes helpers here) go to whatever context is current. Beware: glcontext's
 EGL ``__exit__`` makes EGL_NO_CONTEXT current, so after ``with ctx: ...`` an EGL
 context is *not* current any more (moderngl calls then fail, e.g. "cannot create
 texture"). To switch back to a context after creating another, call
-``make_current(ctx)`` (no ``with``).
+``make_current(ctx)`` (no ``with``). An EGL context current on one thread cannot be made
+current on another (eglMakeCurrent fails, silently here) until the first thread lets it
+go: ``release_current(ctx)``. ``tsuya.rendering.engine`` is the one caller of
+``create_context`` in the package and takes care of both.
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ __all__ = [
     "finisher",
     "gl_is_enabled",
     "make_current",
+    "release_current",
     "renderer_info",
 ]
 
@@ -268,6 +272,13 @@ def _procs(ctx: moderngl.Context):
 def make_current(ctx: moderngl.Context) -> None:
     """Make `ctx` current on this thread and leave it current (no `with`)."""
     ctx.mglo.__enter__()
+
+
+def release_current(ctx: moderngl.Context) -> None:
+    """Make `ctx` current on no thread (call it on the thread where it is current), so
+    that another thread may make it current: EGL refuses a context current elsewhere.
+    OSMesa has no such rule, and its loader's exit does nothing."""
+    ctx.mglo.__exit__(None, None, None)
 
 
 def gl_is_enabled(ctx: moderngl.Context, cap: int) -> bool:

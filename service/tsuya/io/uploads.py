@@ -21,6 +21,9 @@ from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
 from ..errors import ImageError, MeshError, SpecError, TooLarge, TsuyaError, Unsupported
+from ..spec import load_keys
+from .images import read_image
+from .meshes import load_mesh
 
 MESH_EXT = ("obj", "ply", "stl", "off", "gltf", "glb", "vrm")
 ARCHIVE_EXT = ("zip",)
@@ -81,16 +84,10 @@ def check_file(
     and the file as uploaded (`root`: the folder a zip was unpacked into)."""
     try:
         if kind == "mesh":
-            from .meshes import load_mesh
-
             load_mesh(path, field=field, max_triangles=settings.max_triangles)
         elif kind == "image":
-            from .images import read_image
-
             read_image(path, field=field, max_pixels=settings.max_image_pixels)
         else:
-            from ..spec import load_keys
-
             load_keys(path, field)
     except TsuyaError as e:
         if root is not None:

@@ -78,7 +78,7 @@ class Worker:
         self.queue = queue
         self.store = store or Store.open(settings)
         self.name = f"{socket.gethostname()}:{os.getpid()}"
-        self.renderer = None
+        self.engine = None  # the process's GL engine (rendering.engine), opened by `run`
         self.jobs_seen: set[str] = set()
         self.stopping = threading.Event()  # for the helper threads; set outside signal handlers
         self._signalled = False  # set by the signal handler (no locks there)
@@ -120,7 +120,7 @@ class Worker:
         self.jobs_seen.add(job_id)
         t0 = time.perf_counter()
         try:
-            from ..runner import Cancelled, render_job
+            from ..rendering.batch import Cancelled, render_job
             from ..spec import parse_spec
 
             try:
@@ -140,11 +140,12 @@ class Worker:
                 r = st.job(job_id)
                 return r is None or r["state"] not in ACTIVE
 
+            first = job.spec.outputs.first_frame  # the chunk holds 0-based indices
             manifest = render_job(
                 job,
-                frames=frames,
+                frames=[first + i for i in frames],
                 out_dir=work,
-                renderer=self.renderer,
+                engine=self.engine,
                 progress=progress,
                 cancelled=cancelled,
             )
@@ -192,7 +193,7 @@ class Worker:
     # -------------------------------------------------------------- the process
     def run(self) -> int:
         """Dequeue and execute until stopped or recycled. Returns 0, or 75 to be restarted."""
-        from ..runner import Renderer
+        from ..rendering.engine import shared
 
         q.set_handler(self.handle)
 
@@ -201,13 +202,13 @@ class Worker:
 
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, on_signal)
-        self.renderer = Renderer()
-        info = self.renderer.info
+        self.engine = shared().open()
+        info = self.engine.info
         log.warning(
             "tsuya worker %s: GL_RENDERER %s (%s); job table %s, queue %s, work folder %s",
             self.name,
             info.get("GL_RENDERER") if isinstance(info, dict) else info,
-            self.renderer.fingerprint,
+            self.engine.fingerprint,
             self.store.db.kind,
             "redis" if self.settings.redis_url else "sqlite",
             self.settings.work_path,
@@ -247,7 +248,7 @@ class Worker:
         finally:
             self.stopping.set()
             loop.close()
-            self.renderer.release()
+            self.engine.close()
         return code
 
 

@@ -8,7 +8,7 @@ k x k supersampled pixel differs from the box the reference averages by up to
 for a unit step in contrast: the 90th percentile, over the pixels a straight ramp of width
 r touches (every orientation and offset), of |mean of the k x k points - the box's mean|.
 
-The scene side (`diffuse_scene`) is read from the mesh: per sampled frame, every face in
+The scene side (`cel_input`) is read from the mesh: per sampled frame, every face in
 view that the ramp crosses gives r from the screen gradient of t over it (front faces,
 two-sided ones flipped as the frame pass flips them, none steeper than the interior's
 rim); per material the ramp width of its sharpest terminator long enough to hold the
@@ -81,7 +81,7 @@ def ramp_error(k: int, r, kind: str = "smooth") -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class DiffuseScene:
+class CelInput:
     """The cel terminators as the model sees them: per material its contrast (the largest
     channel of |lit - shade|, with the base factor), its ramp kind, and per sampled
     frame the ramp width in pixels of its sharpest terminator (inf: none in view)."""
@@ -101,7 +101,7 @@ def contrast(shade) -> float:
     return float(np.max(np.abs(lit * base - dark)))
 
 
-def diffuse_scene(
+def cel_input(
     positions,
     normals,
     faces,
@@ -112,7 +112,7 @@ def diffuse_scene(
     radius_px: float,
     closed: bool = False,
     visible: float = 1.0,
-) -> DiffuseScene | None:
+) -> CelInput | None:
     """The terminators of a mesh (positions, normals (V, 3), faces (m, 3), face_material
     (m,), shading: MaterialShade per material) seen by `cameras` (method.frame.Camera)
     with the light from `lights` (F, 3) world unit vectors; radius_px: the mesh's bounding
@@ -167,7 +167,7 @@ def diffuse_scene(
             if at < len(order):
                 widths[i, m] = r[sel][order][at]
     kinds = tuple(s.cel.ramp for s in shading)
-    return DiffuseScene(con, kinds, widths)
+    return CelInput(con, kinds, widths)
 
 
 def _screen(cam, p: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,7 +187,7 @@ def _screen(cam, p: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndar
     return xy, to_cam
 
 
-def cel_error(d: DiffuseScene | None, k: int, a_cel: float) -> tuple[float, int]:
+def cel_error(d: CelInput | None, k: int, a_cel: float) -> tuple[float, int]:
     """The predicted p99.9 of the diffuse at SSAA k, and the sampled frame it is worst at
     (-1: no terminator in view)."""
     if d is None:

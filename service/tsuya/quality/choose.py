@@ -23,15 +23,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from .cel import DiffuseScene, cel_error
+from .cel import CelInput, cel_error
 from .model import (
     CAP,
     MODEL_FILE,
+    Candidate,
     Coefficients,
-    LayerScene,
+    LayerInput,
     Prediction,
-    Settings,
-    ViewScene,
+    ViewInput,
     direct_taps,
     footprints,
     load,
@@ -80,7 +80,7 @@ class Cost:
     rebuild_ms: float
 
     def ms(
-        self, s: Settings, width: int, height: int, layers: int, moving: bool, taps: float = 0.0
+        self, s: Candidate, width: int, height: int, layers: int, moving: bool, taps: float = 0.0
     ) -> float:
         """taps: the direct lookup's further boxes per pixel, summed over the layers."""
         px = width * height * s.ssaa * s.ssaa
@@ -97,7 +97,7 @@ def load_cost(path=None) -> Cost:
     return Cost(**json.loads((path or MODEL_FILE).read_text())["cost"])
 
 
-def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Settings]:
+def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Candidate]:
     """Every setting the job allows: `auto` fields range, fixed ones stay."""
     modes = ("cube", "direct") if mode == "auto" else (mode,)
     if aa_mode == "auto":
@@ -110,26 +110,26 @@ def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> li
     for m in modes:
         for k in ks:
             if m == "direct":
-                out.append(Settings("direct", None, k))
+                out.append(Candidate("direct", None, k))
             elif face_size != "auto":
-                out.append(Settings("cube", int(face_size), k))
+                out.append(Candidate("cube", int(face_size), k))
             else:
-                out += [Settings("cube", s, k) for s in auto_faces(short, k)]
+                out += [Candidate("cube", s, k) for s in auto_faces(short, k)]
     return out
 
 
 def choose(
-    layers: list[LayerScene],
-    view: ViewScene,
-    options: list[Settings],
+    layers: list[LayerInput],
+    view: ViewInput,
+    options: list[Candidate],
     tolerance: float,
     width: int,
     height: int,
     moving: bool,
     coef: Coefficients | None = None,
     cost: Cost | None = None,
-    diffuse: DiffuseScene | None = None,
-) -> tuple[Settings, dict]:
+    diffuse: CelInput | None = None,
+) -> tuple[Candidate, dict]:
     """The cheapest of `options` predicted within `tolerance` for every layer, with the
     cel terminators' error (`diffuse`, quality.cel) on top (or the most accurate). Returns
     it and the record the manifest keeps: predicted error, the term and layer that

@@ -17,7 +17,7 @@ the interior pixels the layer's highlight touches, as a bound:
 - and the border's step (a highlight whose edge texels are not transparent) where the
   cube blurs it (the direct lookup filters it exactly, up to COVER_REL).
 
-The footprint sigma comes from the scene (quality.scene): the lookup turns by
+The footprint sigma comes from the scene (quality.inputs): the lookup turns by
 kappa * (world units per pixel) radians per pixel where the surface faces the camera,
 times 2 for `reflect`, and by 1 / cos(theta) more toward the silhouette along the
 radial direction (theta: the normal's angle from the view axis, no more than the
@@ -82,7 +82,7 @@ def load(path: str | None = None) -> Coefficients:
 
 
 @dataclass(frozen=True)
-class Settings:
+class Candidate:
     """What the model is asked about: env mode, cube face size (cube mode), SSAA factor
     per side (1: none; MSAA shades once per pixel, so it is 1 here)."""
 
@@ -92,7 +92,7 @@ class Settings:
 
 
 @dataclass(frozen=True)
-class LayerScene:
+class LayerInput:
     """One highlight layer as the model sees it. positions: (F, 2) (u, v) per frame
     looked at; kappa: radians the lookup normal turns per world unit of surface."""
 
@@ -108,7 +108,7 @@ class LayerScene:
 
 
 @dataclass(frozen=True)
-class ViewScene:
+class ViewInput:
     """The camera side. rotations: (F, 3, 3) camera-to-world per frame (matching the
     layers' positions); world_per_px: world units per pixel at the target; radius_px:
     the mesh's bounding radius in pixels; ray_per_px: radians the view ray turns per
@@ -153,7 +153,7 @@ class Footprints:
     background: Footprints | None = None
 
 
-def footprints(layer: LayerScene, view: ViewScene) -> Footprints:
+def footprints(layer: LayerInput, view: ViewInput) -> Footprints:
     """The layer's footprints over its frames (they do not depend on the settings)."""
     parts = []
     for bg in (False, True) if layer.background is not None else (False,):
@@ -169,7 +169,7 @@ def footprints(layer: LayerScene, view: ViewScene) -> Footprints:
 
 
 def predict(
-    layer: LayerScene, view: ViewScene, s: Settings, c: Coefficients, fp: Footprints | None = None
+    layer: LayerInput, view: ViewInput, s: Candidate, c: Coefficients, fp: Footprints | None = None
 ) -> Prediction:
     """The layer's predicted p99.9 error under settings s, at its worst frame and point
     (fp: its `footprints`, when already at hand)."""
@@ -210,7 +210,7 @@ def predict(
     return Prediction(terms["total"], terms, frame)
 
 
-def _footprints(layer: LayerScene, view: ViewScene, f: int, background: bool = False):
+def _footprints(layer: LayerInput, view: ViewInput, f: int, background: bool = False):
     """At frame f, over a grid across the layer's footprint and the interior's rim where it
     crosses it (or, for the background, every part of the sphere in view): the pixel's
     lookup footprint along u' and v' in radians, and sin of the polar angle, for the
@@ -302,7 +302,7 @@ def _seen_directions(lookup: str, cos_min: float) -> np.ndarray:
     return _seen_directions_cached(lookup, round(float(cos_min), 6))
 
 
-def direct_taps(layer: LayerScene, view: ViewScene, fp: Footprints, ssaa: int) -> float:
+def direct_taps(layer: LayerInput, view: ViewInput, fp: Footprints, ssaa: int) -> float:
     """The direct lookup's boxes per shaded pixel, averaged over the frame: the share of
     the frame the highlight covers times the boxes each of its points splits into (the
     rest of the frame takes one), less the one every pixel takes anyway."""
@@ -313,7 +313,7 @@ def direct_taps(layer: LayerScene, view: ViewScene, fp: Footprints, ssaa: int) -
     return float(np.median(n_s * n_t) - 1.0) * _screen_share(layer, view)
 
 
-def _screen_share(layer: LayerScene, view: ViewScene) -> float:
+def _screen_share(layer: LayerInput, view: ViewInput) -> float:
     """The share of the sphere's pixels whose lookup lands in the footprint, over frames."""
     rng = np.random.default_rng(0)
     r, a = np.sqrt(rng.uniform(size=256)), rng.uniform(0, 2 * np.pi, 256)
@@ -350,7 +350,7 @@ def _splits(rho_s: np.ndarray, rho_t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.maximum(np.where(over, nx2, nx), 1.0), np.maximum(np.where(over, ny2, ny), 1.0)
 
 
-def _terms(detail: Detail, footprint, fp: Footprints, s: Settings, c: Coefficients):
+def _terms(detail: Detail, footprint, fp: Footprints, s: Candidate, c: Coefficients):
     """At each point (arrays): the error ("total") and, apart, what the points alone
     ("sampling"), the lookup's blur alone ("cube" or "mip") and the border's step
     ("border") would make of it."""

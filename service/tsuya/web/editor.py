@@ -1,31 +1,32 @@
-"""The key editor's engine, below HTTP: scenes on disk (`scenes.SceneStore`), one warm GL
-context, a built `FrameRenderer` kept per scene, one frame (or one pick) per request.
+"""The key editor's engine, below HTTP: scenes on disk (`scenes.SceneStore`), the process's
+warm GL context, a built `FrameRenderer` kept per scene, one frame (or one pick) per request.
 
 The page's state (angles, camera, keys, masks, gamma, proxy, ...) travels with every
 request: the server keeps no editing state, so a reload loses nothing that the page saved
 in localStorage.
 
 Every frame goes through the batch path's own code: the request becomes a job spec
-(`jobspec.scene_spec`), validated by `spec.parse_spec`, built by `runner.build` and drawn
-by `FrameRenderer.render` with `runner.make_camera` and the key paths of `spec.KeyFile`
-(exactly as `runner.render_job` does per frame). `tsuya.live` caches the built renderer
-under a key of everything that `build` depends on (mesh, turn, framing, textures, gamma,
-proxy, footprint, mask, resolution, anti-aliasing, env); angles, camera distance, target
-and fov, and the keyed positions are per frame. A click on the preview is answered by
-the same built scene (`LiveRenderer.piece_at`: a ray cast, no draw). GL runs on one
-thread of its own (a context is current on one thread).
+(`jobspec.scene_spec`), validated by `spec.parse_spec`, resolved by `scene.build_scene`,
+uploaded by `rendering.gpu.upload` and drawn by `FrameRenderer.render` from the frame
+step (`rendering.frame.frame_inputs`: the camera and the key paths of `spec.KeyFile`),
+exactly as `rendering.batch.render_job` does per frame. `rendering.live` caches the built
+renderer under a key of everything the build depends on (mesh, turn, framing, textures,
+gamma, proxy, footprint, mask, resolution, anti-aliasing, env); angles, camera distance,
+target and fov, and the keyed positions are per frame. A click on the preview is answered
+by the same built scene (`LiveRenderer.piece_at`: a ray cast, no draw). GL calls take
+turns on the process's engine (`rendering.engine`).
 """
 
 from __future__ import annotations
 
 import re
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import SpecError, TsuyaError
+from ..rendering.live import LiveRenderer, encode_png
 from .jobspec import scene_spec
 from .scenes import SceneStore
 
@@ -35,19 +36,14 @@ __all__ = ["Editor", "scene_spec"]
 
 
 class Editor:
-    def __init__(self, settings, gl=None):
+    def __init__(self, settings, live: LiveRenderer | None = None):
         self.settings = settings
         self.root = Path(settings.storage) / "ui"
         self.store = SceneStore(self.root, settings)
-        self.gl = gl  # the process's GLThread (tsuya.gl_thread); None: one of its own
-        self.pool = (
-            ThreadPoolExecutor(max_workers=1, thread_name_prefix="tsuya-ui-gl")
-            if gl is None
-            else None
-        )
-        self.renderer = None
-        self.error: str | None = None
-        self.live = None  # a tsuya.live.LiveRenderer, made on the GL thread
+        # the service's warm previewer (shared with /v1/preview); None: one of its own on
+        # the process's engine
+        self.own_live = live is None
+        self.live = live or LiveRenderer(max_scenes=MAX_LIVE, max_triangles=settings.max_triangles)
         self.stats: list[float] = []
 
     # ------------------------------------------------------------ scenes
@@ -77,32 +73,6 @@ class Editor:
         return self._named(sc, state, lambda: package.build(folder, sc, state, sequence, name, exr))
 
     # ------------------------------------------------------------ rendering
-    def _gl(self, fn, *args):
-        if self.gl is not None:
-            return self.gl.call(lambda _live: fn(*args))
-        return self.pool.submit(fn, *args).result()
-
-    def _ensure_renderer(self):
-        if self.gl is not None:  # the shared GL thread's renderers
-            from ..errors import RenderError
-
-            if not self.gl.ready:
-                raise RenderError("renderer", f"no GL context: {self.gl.error}")
-            self.renderer, self.live = self.gl.renderer, self.gl.live
-            return
-        if self.renderer is None:
-            from ..live import LiveRenderer
-            from ..runner import Renderer
-
-            try:
-                self.renderer = Renderer()
-            except TsuyaError as e:
-                self.error = str(e)
-                raise
-            self.live = LiveRenderer(
-                self.renderer, max_scenes=MAX_LIVE, max_triangles=self.settings.max_triangles
-            )
-
     def _named(self, sc: dict, state: dict, fn):
         """fn(), its errors naming the layer as the page shows it: highlights[0].gamma ->
         hair_band.gamma."""
@@ -136,21 +106,15 @@ class Editor:
         return self._named(sc, state, lambda: self._render(sc, state))
 
     def _render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
-        from ..live import encode_png
-
         t0 = time.perf_counter()
         job = self._job(sc, state)
-        arr, info = self._gl(self._render_gl, job, self._angles(state))
+        arr, info = self.live.frame(job, self._angles(state))
         t1 = time.perf_counter()
         data = encode_png(arr)
         ms = (time.perf_counter() - t0) * 1e3
         info.update(total_ms=round(ms, 2), encode_ms=round((time.perf_counter() - t1) * 1e3, 2))
         self.stats = (self.stats + [ms])[-1000:]
         return data, info
-
-    def _render_gl(self, job, f):
-        self._ensure_renderer()
-        return self.live.frame(job, f)
 
     def pick(self, sc: dict, state: dict, x: float, y: float) -> dict:
         """The piece the page's frame shows at pixel (x, y) of its resolution (x right, y
@@ -161,7 +125,7 @@ class Editor:
 
         def run():
             job = self._job(sc, state)
-            return self._gl(self._pick_gl, job, self._angles(state), x, y)
+            return self.live.piece_at(job, self._angles(state), x, y)
 
         pid = self._named(sc, state, run)
         if pid < 0:
@@ -169,23 +133,7 @@ class Editor:
         pc = sc["mesh_info"]["pieces"][pid]
         return {"piece": pid, "part": pc["part"], "material": pc["material"], "faces": pc["faces"]}
 
-    def _pick_gl(self, job, f, x, y):
-        self._ensure_renderer()
-        return self.live.piece_at(job, f, x, y)
-
     def close(self):
-        if self.gl is not None:  # the shared GL thread is the server's to close
-            return
-
-        def _release():
-            if self.live is not None:
-                self.live.release()
-            if self.renderer is not None:
-                self.renderer.release()
-                self.renderer = None
-
-        try:
-            self.pool.submit(_release).result(timeout=10)
-        except Exception:
-            pass
-        self.pool.shutdown(wait=False)
+        """Release the editor's own built scenes (the service's previewer is the server's)."""
+        if self.own_live:
+            self.live.release()

@@ -3,7 +3,7 @@
 The editor keeps no state on the server: every request carries the page's state
 (routes.EditorState) and `scene_spec` turns it into the job spec that the batch renderer
 would be given, so that every preview, pick and saved job goes through `spec.parse_spec`
-and the runner's own code. A dragged (not yet keyed) position and shape is a one-key key
+and the batch's own code. A dragged (not yet keyed) position and shape is a one-key key
 file for its layer: the frame is then exactly the batch frame of that job.
 """
 

@@ -4,7 +4,8 @@ Conventions are the service's (tsuya.server mounts this router beside the API's)
 auth when tokens are configured (the app state's `auth`; a scene is visible only to the
 token that made it), domain errors (`SpecError`, `MeshError`, ... from the renderer's own
 loaders) mapped by the app's handler to `{"detail": "FIELD: REASON", "field", "reason"}`
-with 4xx codes. Frames are drawn on the API process's one GL thread (`state.gl`).
+with 4xx codes. Frames are drawn on the API process's GL engine, by its warm previewer
+(`state.live`).
 
   GET  /ui                                   the editor page (static HTML + JS + CSS)
   GET  /ui/static/{name}                     its script and style sheet
@@ -145,12 +146,12 @@ def auth(request: Request) -> str:
 
 
 def _editor(request: Request) -> Editor:
-    """The app's editor engine (on the process's GL thread), made on first use."""
+    """The app's editor (on the process's GL engine), made on first use."""
     app = request.app
     with _EDITOR_LOCK:
         ed = getattr(app.state, "tsuya_editor", None)
         if ed is None:
-            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings, app.state.tsuya.gl)
+            ed = app.state.tsuya_editor = Editor(app.state.tsuya.settings, app.state.tsuya.live)
     return ed
 
 
@@ -199,7 +200,7 @@ def static(name: str):
 def info(request: Request):
     st = request.app.state.tsuya
     jobs = bool(getattr(st, "jobs_enabled", False))  # the server mounted POST /v1/jobs
-    from .. import __version__
+    from ..version import __version__
 
     return {
         "version": __version__,

@@ -1,11 +1,11 @@
-"""Single frames on a warm context, fast: the service's previews and the key editor.
+"""Single frames, warm: the service's previews, the key editor and `tsuya.preview`.
 
-A `LiveRenderer` keeps the `FrameRenderer`s it built from each job's resolved scene
-(tsuya.scene: mesh uploaded, textures, program, targets) in a small LRU keyed by what
-`runner.build` depends on, so a frame of a scene it
-has seen costs one draw and one readback: camera, light, keys and highlight positions are
-per-frame parameters. Frames go through the same `FrameRenderer.render` as the batch
-runner, so a preview is the batch output. Call it from the one thread that owns the context.
+A `LiveRenderer` keeps the GPU scenes (rendering.gpu.upload) it built from each job's
+resolved scene in a small LRU keyed by what the build depends on (`build_key`), so a
+frame of a scene it has seen costs one draw and one readback: camera, light, keys and
+highlight positions are per frame. Frames go through the batch's own frame step
+(rendering.frame) and `FrameRenderer.render`, so a preview is the batch's frame. Every
+call takes a turn on the engine (rendering.engine): any thread may call it.
 """
 
 from __future__ import annotations
@@ -14,17 +14,22 @@ import io
 import json
 import time
 from collections import OrderedDict
-from dataclasses import replace
+from collections.abc import Sequence
 
 import numpy as np
+from PIL import Image
 
-from . import runner
-from .method.angles import direction, relative
-from .scene import load_job_mesh
-from .sequence import FrameAngles
-from .spec import Job
+from ..gl.shade import FrameRenderer
+from ..io.meshes import MeshData
+from ..quality.auto import is_automatic
+from ..scene import build_scene, load_job_mesh
+from ..sequence import FrameAngles
+from ..spec import Job
+from .engine import Engine, shared
+from .frame import frame_inputs
+from .gpu import upload
 
-# per-frame camera parameters (`runner.make_camera`): not part of the build
+# per-frame camera parameters (rendering.camera): not part of the build
 _PER_FRAME_CAMERA = (
     "rx",
     "ry",
@@ -38,7 +43,7 @@ _PER_FRAME_CAMERA = (
 
 
 def build_key(job: Job) -> str:
-    """What `runner.build` depends on: the job less its angles, camera placement, keys,
+    """What a build depends on: the job less its angles, camera placement, keys,
     positions, sequence and name, plus the folder its relative paths resolve against and
     what the keys decide in the build (a rotated or faded footprint's shader variant; the
     smallest footprint, for automatic settings; the positions and angles are not keyed, so
@@ -53,30 +58,36 @@ def build_key(job: Job) -> str:
         h.pop("keys", None)
         h.pop("position", None)
     s["shaped"] = [p.turns for p in job.paths]
-    if runner.is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
+    if is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
         s["min_scale"] = [p.min_scale() for p in job.paths]
     return json.dumps([str(job.base), s], sort_keys=True)
 
 
 class _Built:
-    def __init__(self, fr, fitted):
-        self.fr, self.fitted = fr, fitted
+    def __init__(self, fr: FrameRenderer):
+        self.fr = fr
         self.arrays = fr.new_arrays()
 
 
 class LiveRenderer:
-    """Built frame renderers of recently seen scenes, on one warm `runner.Renderer`."""
+    """GPU scenes of recently seen jobs (at most `max_scenes`) on one engine (default the
+    process's), meshes of up to `max_triangles` triangles."""
 
     def __init__(
-        self, renderer: runner.Renderer, max_scenes: int = 4, max_triangles: int = 5_000_000
+        self,
+        engine: Engine | None = None,
+        max_scenes: int = 4,
+        max_triangles: int = 5_000_000,
     ):
-        self.renderer = renderer
+        self.engine = engine or shared()
         self.max_scenes = max_scenes
         self.max_triangles = max_triangles
         self._built: OrderedDict[str, _Built] = OrderedDict()
-        self._meshes: OrderedDict[tuple, object] = OrderedDict()
+        self._meshes: OrderedDict[tuple, MeshData] = OrderedDict()
 
     def _get(self, job: Job) -> tuple[_Built, bool]:
+        """The GPU scene of `job` (built now unless seen), and whether it was built now;
+        in a turn."""
         key = build_key(job)
         b = self._built.get(key)
         if b is not None:
@@ -90,41 +101,40 @@ class LiveRenderer:
         self._meshes.move_to_end(mkey)
         while len(self._meshes) > self.max_scenes:
             self._meshes.popitem(last=False)
-        fr, fitted, _ = runner.build(job, self.renderer, mesh=mesh)
-        b = self._built[key] = _Built(fr, fitted)
+        b = self._built[key] = _Built(upload(build_scene(job, mesh), self.engine))
         while len(self._built) > self.max_scenes:
             _, old = self._built.popitem(last=False)
             old.fr.release()
         return b, True
 
     def frame(
-        self, job: Job, f: FrameAngles, positions: list[tuple[float, float]] | None = None
+        self,
+        job: Job,
+        angles: FrameAngles,
+        positions: Sequence[tuple[float, float] | None] | None = None,
     ) -> tuple[np.ndarray, dict]:
-        """The job's PNG pixels (H, W, 4) for frame angles `f` (a copy), and timings.
+        """The job's PNG pixels (H, W, 4) at frame angles `angles` (a copy), and what was
+        drawn: positions, shapes, the relative rotation, the camera, timings.
 
-        positions: per-layer (u, v) overriding the keys (None entries keep the keyed one)."""
+        positions: per layer a (u, v) overriding the keys (None entries keep the keyed one)."""
         if job.spec.outputs.png is None:
             raise ValueError("a live frame needs outputs.png")
-        t0 = time.perf_counter()
-        b, rebuilt = self._get(job)
-        t1 = time.perf_counter()
-        drx, dry = relative(f.view, f.light)
-        keyed = [p.placement(drx, dry) for p in job.paths]
-        if positions is not None:  # an override moves the highlight; the keyed shape stays
-            keyed = [
-                k if o is None else replace(k, u=float(o[0]), v=float(o[1]))
-                for k, o in zip(keyed, positions)
-            ]
-        camera = runner.make_camera(job, f, b.fitted)
-        tm = b.fr.render(camera, direction(*f.light), keyed, b.arrays)
-        png = b.arrays.png.copy()
+        with self.engine.current():
+            t0 = time.perf_counter()
+            b, rebuilt = self._get(job)
+            t1 = time.perf_counter()
+            inputs = frame_inputs(job, b.fr.scene, angles, positions)
+            tm = b.fr.render(inputs.camera, inputs.light, inputs.placements, b.arrays)
+            png = b.arrays.png.copy()
+            face_size = b.fr.cubes.size if b.fr.cubes is not None else None
+        keyed, camera = inputs.placements, inputs.camera
         return png, {
             "positions": [[float(k.u), float(k.v)] for k in keyed],
             "shapes": [
                 {"scale": list(k.scale), "rotation": k.rotation, "opacity": k.opacity}
                 for k in keyed
             ],
-            "relative": [drx, dry],
+            "relative": list(inputs.relative),
             "camera": {
                 "distance": round(float(camera.distance), 6),
                 "target": np.round(camera.target, 6).tolist(),
@@ -135,29 +145,32 @@ class LiveRenderer:
             "draw_ms": round(tm.draw_ms, 2),
             "readback_ms": round(tm.readback_ms, 2),
             "cube_rebuilds": tm.cube_rebuilds,
-            "face_size": b.fr.cubes.size if b.fr.cubes is not None else None,
+            "face_size": face_size,
         }
 
-    def piece_at(self, job: Job, f: FrameAngles, x: float, y: float) -> int:
+    def piece_at(self, job: Job, angles: FrameAngles, x: float, y: float) -> int:
         """The piece id (io/pieces.py; -1: none) the job's frame shows at pixel (x, y)
         (x right, y down from the top-left; pixel centres at +0.5), for click-to-pick.
         A ray cast on the job's resolved scene (`Scene.piece_at`): no draw."""
-        b, _ = self._get(job)
-        camera = runner.make_camera(job, f, b.fitted)
-        return int(b.fr.scene.piece_at(camera, np.array([x]), np.array([y]))[0])
+        with self.engine.current():
+            b, _ = self._get(job)
+        scene = b.fr.scene
+        camera = frame_inputs(job, scene, angles).camera
+        return int(scene.piece_at(camera, np.array([x]), np.array([y]))[0])
 
-    def release(self):
-        """Release every built renderer (not the context)."""
-        for b in self._built.values():
-            b.fr.release()
-        self._built.clear()
+    def release(self) -> None:
+        """Release every GPU scene (not the context)."""
         self._meshes.clear()
+        if not self._built:
+            return
+        with self.engine.current():
+            for b in self._built.values():
+                b.fr.release()
+            self._built.clear()
 
 
 def encode_png(pixels: np.ndarray, fmt: str = "png") -> bytes:
     """In-memory PNG (zlib level 1) or WebP of (H, W, 4) uint8 or float (16-bit) pixels."""
-    from PIL import Image
-
     if pixels.dtype != np.uint8:
         pixels = np.round(np.clip(pixels, 0.0, 1.0) * 255.0).astype(np.uint8)
     buf = io.BytesIO()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..method.normals import blend
-from .model import LayerScene, ViewScene
+from .model import LayerInput, ViewInput
 from .sharpness import detail
 
 MAX_FRAMES = 48  # frames looked at, evenly spread over the sequence (first and last kept)
@@ -48,7 +48,7 @@ def lookup_curvature(
     return float(np.percentile(angle[ok] / dp[ok], 99)) if ok.any() else 0.0
 
 
-def layer_scene(
+def layer_input(
     name: str,
     highlight: np.ndarray,
     background: np.ndarray | None,
@@ -58,11 +58,11 @@ def layer_scene(
     space: str,
     kappa: float,
     positions,
-) -> LayerScene:
+) -> LayerInput:
     """A layer for the model. highlight (h, w, 4) and background (H, W, 4) or None:
     linear premultiplied as uploaded (the background times its intensity)."""
     w, h = (float(x) for x in footprint)
-    return LayerScene(
+    return LayerInput(
         name=name,
         detail=detail(highlight, "highlight", whole_turn=w >= 1.0),
         background=None if background is None else detail(background, "background"),
@@ -75,7 +75,7 @@ def layer_scene(
     )
 
 
-def view_scene(cameras, radius: float) -> ViewScene:
+def view_input(cameras, radius: float) -> ViewInput:
     """The camera side from the frames' cameras (method.frame.Camera) and the mesh's
     bounding radius (world units)."""
     c0 = cameras[0]
@@ -85,7 +85,7 @@ def view_scene(cameras, radius: float) -> ViewScene:
     else:
         world_per_px = c0.ortho_height / c0.height
         ray_per_px = 0.0
-    return ViewScene(
+    return ViewInput(
         rotations=np.stack([c.rot for c in cameras]),
         world_per_px=float(world_per_px),
         radius_px=float(radius / world_per_px),

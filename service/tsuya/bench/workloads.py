@@ -1,4 +1,5 @@
-"""The bench's scenes, written as ordinary job folders: meshes, textures, key files.
+"""The bench's workloads, written as ordinary job folders (meshes, textures, key files)
+and their job specs:
 
 - sphere: a unit icosphere (tessellation level L: 20 * 4**L triangles, vertices and
   normals exactly on the unit sphere) at the origin, the analytic sphere its reference;
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..demo import head_scene
 from ..io.images import write_exr
 
 CAMERA_DISTANCE = 5.0  # the sphere covers about half the frame at fov 30
@@ -62,7 +64,6 @@ def sphere_mesh(level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def head_mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from ..demo import head_scene
 
     m = trimesh.util.concatenate(list(head_scene().geometry.values()))
     return (

@@ -1,6 +1,8 @@
-"""runner.fit: the camera's `distance: auto` framing counts only what is drawn. Vertices
-no face uses, and those that only zero-area faces use, must not move the camera (they
-used to shift the highlight by +-3.4 px between the frames of a turntable)."""
+"""The batch (rendering.batch.render_job): frames chosen by number, the settings the
+error model chose recorded in the manifest, and the framing (framing.fit): the camera's
+`distance: auto` counts only what is drawn. Vertices no face uses, and those that only
+zero-area faces use, must not move the camera (they used to shift the highlight by +-3.4
+px between the frames of a turntable)."""
 
 from __future__ import annotations
 
@@ -11,9 +13,12 @@ import numpy as np
 import pytest
 import trimesh
 
+from tsuya.framing import fit
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import MeshData, load_mesh
-from tsuya.runner import choose_settings, fit, render_job
+from tsuya.quality.auto import choose_settings
+from tsuya.rendering.batch import Cancelled, render_job
+from tsuya.rendering.frame import model_frames
 from tsuya.scene import build_scene
 from tsuya.spec import SpecError, parse_spec
 
@@ -65,7 +70,7 @@ def test_bounds_ignore_unused_and_degenerate_only_vertices(tmp_path):
     assert lo[1] > 0.5 and hi[1] <= 1.0 + 1e-9
 
 
-def test_degenerate_faces_do_not_move_a_turntable(renderer, tmp_path):
+def test_degenerate_faces_do_not_move_a_turntable(engine, tmp_path):
     clean, dirty = _meshes(tmp_path)
     write_png(tmp_path / "dot.png", np.full((8, 8, 4), 255, np.uint8))
     frames = {}
@@ -80,7 +85,7 @@ def test_degenerate_faces_do_not_move_a_turntable(renderer, tmp_path):
             "outputs": {"dir": f"out_{p.stem}", "exr": None, "png": {"bits": 8}},
         }
         (tmp_path / f"{p.stem}.json").write_text(json.dumps(spec))
-        m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+        m = render_job(parse_spec(spec, tmp_path), engine=engine)
         out = tmp_path / f"out_{p.stem}"
         frames[p.stem] = [read_pixels_raw(out / r["files"]["png"])[0] for r in m["frames"]]
     for a, b in zip(frames["clean"], frames["dirty"]):
@@ -104,8 +109,8 @@ def _ball_job(folder: Path, **over) -> dict:
     return spec
 
 
-def test_defaults_are_chosen_by_the_error_model_and_recorded(renderer, tmp_path):
-    m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), renderer=renderer)
+def test_defaults_are_chosen_by_the_error_model_and_recorded(engine, tmp_path):
+    m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), engine=engine)
     env = m["env"]
     auto = env["auto"]
     assert auto["auto"] == ["env.mode", "env.face_size", "aa.mode"]
@@ -125,27 +130,27 @@ def test_defaults_are_chosen_by_the_error_model_and_recorded(renderer, tmp_path)
     )
     # a looser tolerance never costs more
     loose = _ball_job(tmp_path, env={"tolerance": 0.2})
-    m2 = render_job(parse_spec(loose, tmp_path), renderer=renderer)
+    m2 = render_job(parse_spec(loose, tmp_path), engine=engine)
     assert m2["env"]["auto"]["estimated_ms"] <= auto["estimated_ms"]
 
 
-def test_without_a_highlight_auto_antialiases_the_cel_step(renderer, tmp_path):
+def test_without_a_highlight_auto_antialiases_the_cel_step(engine, tmp_path):
     """No layer: the environment is never looked up, but a cel step still aliases, and
     `aa: auto` supersamples it (the diffuse decides); a flat cel needs nothing."""
     step = _ball_job(tmp_path, highlights=[], cel={"softness": 0.0})
-    m = render_job(parse_spec(step, tmp_path), renderer=renderer)
+    m = render_job(parse_spec(step, tmp_path), engine=engine)
     auto = m["env"]["auto"]
     assert m["env"]["aa"]["mode"] == "ssaa" and m["env"]["aa"]["samples"] == auto["ssaa"] > 1
     assert auto["deciding"]["layer"] == "diffuse" and auto["deciding"]["term"] == "cel"
     assert m["env"]["mode"] == "direct"  # nothing to build a cube for
     flat = _ball_job(tmp_path, highlights=[], cel={"shade": [1.0, 1.0, 1.0]})
-    m2 = render_job(parse_spec(flat, tmp_path), renderer=renderer)
+    m2 = render_job(parse_spec(flat, tmp_path), engine=engine)
     assert m2["env"]["aa"] == {"mode": "none", "samples": 1}
     assert m2["env"]["auto"]["predicted_p999"] == 0.0  # nothing in it can alias
     assert "deciding" not in m2["env"]["auto"]
 
 
-def test_an_opaque_background_hides_the_cel_step_from_the_model(renderer, tmp_path):
+def test_an_opaque_background_hides_the_cel_step_from_the_model(engine, tmp_path):
     """The diffuse under an opaque environment never shows: its terminator is no error."""
     terms = {}
     for alpha in (0.0, 1.0):
@@ -153,16 +158,17 @@ def test_an_opaque_background_hides_the_cel_step_from_the_model(renderer, tmp_pa
         layer["background"] = {"color": [0.1, 0.1, 0.1, alpha]}
         spec = _ball_job(tmp_path, highlights=[layer], cel={"softness": 0.0})
         job = parse_spec(spec, tmp_path)
-        terms[alpha] = choose_settings(build_scene(job)).auto["deciding"]["terms"]
+        scene = build_scene(job)
+        terms[alpha] = choose_settings(scene, model_frames(job, scene)).auto["deciding"]["terms"]
     assert terms[0.0]["cel"] > 0.0
     assert "cel" not in terms[1.0]
 
 
-def test_fixed_settings_are_kept(renderer, tmp_path):
+def test_fixed_settings_are_kept(engine, tmp_path):
     spec = _ball_job(
         tmp_path, env={"mode": "cube", "face_size": 64}, aa={"mode": "ssaa", "samples": 2}
     )
-    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    m = render_job(parse_spec(spec, tmp_path), engine=engine)
     assert m["env"] == {
         "mode": "cube",
         "face_size": 64,
@@ -171,7 +177,7 @@ def test_fixed_settings_are_kept(renderer, tmp_path):
     }
     # one field left auto: only it is chosen
     spec = _ball_job(tmp_path, env={"mode": "cube"}, aa={"mode": "none"})
-    m = render_job(parse_spec(spec, tmp_path), renderer=renderer)
+    m = render_job(parse_spec(spec, tmp_path), engine=engine)
     assert m["env"]["auto"]["auto"] == ["env.face_size"]
     assert m["env"]["aa"] == {"mode": "none", "samples": 1} and m["env"]["mode"] == "cube"
 
@@ -180,3 +186,32 @@ def test_auto_aa_takes_no_samples(tmp_path):
     with pytest.raises(SpecError) as e:
         parse_spec(_ball_job(tmp_path, aa={"mode": "auto", "samples": 2}), tmp_path)
     assert e.value.field == "aa" and "samples" in e.value.reason
+
+
+def test_frames_are_chosen_by_number(engine, tmp_path):
+    """Frame numbers count from `outputs.first_frame`, as the files are named: the frames
+    asked for are those of the sequence at (number - first)."""
+    seq = {"kind": "turntable", "frames": 4, "degrees": 90}
+    outputs = {"dir": "out", "name": "b", "exr": None, "png": {"bits": 8}, "first_frame": 10}
+    job = parse_spec(_ball_job(tmp_path, sequence=seq, outputs=outputs), tmp_path)
+    m = render_job(job, frames=[11, 13], engine=engine)
+    assert [r["frame"] for r in m["frames"]] == [11, 13]
+    assert [r["view"][1] for r in m["frames"]] == [22.5, 67.5]  # the sequence's 2nd and 4th
+    assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == ["b.0011.png", "b.0013.png"]
+    with pytest.raises(SpecError) as e:
+        render_job(job, frames=[9], engine=engine)
+    assert e.value.field == "frames" and "outside the job's frames 10-13" in e.value.reason
+
+
+def test_cancel_stops_before_the_next_frame(engine, tmp_path):
+    seq = {"kind": "turntable", "frames": 4, "degrees": 90}
+    job = parse_spec(_ball_job(tmp_path, sequence=seq), tmp_path)
+    asked = []
+    with pytest.raises(Cancelled) as e:
+        render_job(job, engine=engine, cancelled=lambda: asked.append(1) or len(asked) > 2)
+    assert (e.value.done, e.value.total) == (2, 4)
+    assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == [
+        "frame.0001.png",
+        "frame.0002.png",
+    ]  # the frames started are written whole; no manifest for a cancelled run
+    assert not (tmp_path / "out" / "manifest.json").exists()

@@ -1,0 +1,170 @@
+"""A resolved scene's render settings: what its spec fixed, and where it said `auto`
+(env.mode, env.face_size, aa.mode) the cheapest setting whose predicted error is within
+env.tolerance.
+
+The error model reads the scene (`scene.build_scene`) over a sample of its frames as the
+frame step makes them (`rendering.frame.model_frames`: cameras, light directions and keyed
+placements), so the model sees the frames that are drawn: `model_inputs` (the highlight
+layers and the view, quality.inputs) and `cel_inputs` (the cel terminators,
+quality.cel); `choose_settings` weighs the candidates (quality.choose) and returns the
+`RenderSettings` the GPU scene is built with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..method.keys import Placement
+from ..scene import Scene
+from ..spec import JobSpec
+from . import cel as quality_cel
+from . import choose as quality_choose
+from . import inputs as quality_inputs
+from .cel import CelInput
+from .model import LayerInput, ViewInput
+
+if TYPE_CHECKING:  # the frames come from the frame step, which imports this module's caller
+    from ..rendering.frame import FrameInputs
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How a scene is rendered: env mode ("cube" | "direct"), cube face size (None in
+    direct mode), whether the cube is mipmapped, anti-aliasing ("none" | "msaa" | "ssaa")
+    and its samples; auto: the error model's record of the choice (None where nothing was
+    automatic), kept in the manifest."""
+
+    mode: str
+    face_size: int | None
+    mipmaps: bool
+    aa: str
+    samples: int
+    auto: dict | None = None
+
+
+def is_automatic(spec: JobSpec) -> bool:
+    """Whether a job spec leaves any of env.mode, env.face_size (cube) or aa.mode `auto`."""
+    env = spec.env
+    return (
+        env.mode == "auto"
+        or spec.aa.mode == "auto"
+        or (env.mode != "direct" and env.face_size == "auto")
+    )
+
+
+def model_inputs(
+    scene: Scene, frames: Sequence[FrameInputs]
+) -> tuple[list[LayerInput], ViewInput, bool]:
+    """What the error model reads of a scene over `frames` (the sample the model looks
+    at): its layers (textures, footprints at their keys' smallest scale, lookups, the
+    curvature of the lookup normal under each, keyed positions), the view, and whether the
+    highlights move (the cube rebuilt each frame)."""
+    job, mesh = scene.job, scene.mesh
+    layers = []
+    for i, sl in enumerate(scene.layers):
+        h = sl.spec
+        kappa = quality_inputs.lookup_curvature(
+            mesh.positions, mesh.normals, mesh.faces, sl.center, h.gamma, sl.face_mask, sl.proxy
+        )
+        bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
+        k = job.paths[i].min_scale()  # scale keys shrink the footprint: the sharpest it gets
+        footprint = Placement(0.0, 0.0, (k, k)).footprint(tuple(h.footprint))
+        positions = [f.placements[i].position for f in frames]
+        layers.append(
+            quality_inputs.layer_input(
+                h.name,
+                sl.highlight,
+                bg,
+                footprint,
+                h.intensity,
+                h.lookup,
+                h.space,
+                kappa,
+                positions,
+            )
+        )
+    view = quality_inputs.view_input([f.camera for f in frames], scene.fit.radius)
+    moving = len(frames) > 1 and any(np.ptp(lay.positions, axis=0).max() > 0 for lay in layers)
+    return layers, view, moving
+
+
+def cel_inputs(scene: Scene, frames: Sequence[FrameInputs]) -> CelInput | None:
+    """The cel terminators the error model reads of a scene over `frames`, or None where
+    no material's lit and shade differ."""
+    mesh = scene.mesh
+    _, face_material = mesh.material_table()
+    cameras = [f.camera for f in frames]
+    radius_px = quality_inputs.view_input(cameras[:1], scene.fit.radius).radius_px
+    visible = 1.0  # what the layers' environments leave of the diffuse wherever it is
+    for sl in scene.layers:
+        if sl.face_mask is None and sl.mask_image is None:
+            bg = sl.spec.background
+            a = float(sl.background[..., 3].min()) if sl.background is not None else bg.color[3]
+            visible *= 1.0 - min(1.0, a * bg.intensity * sl.spec.intensity)
+    return quality_cel.cel_input(
+        mesh.positions,
+        mesh.normals,
+        mesh.faces,
+        face_material,
+        scene.shading,
+        cameras,
+        np.array([f.light for f in frames]),
+        radius_px,
+        closed=mesh.closed,
+        visible=visible,
+    )
+
+
+def choose_settings(scene: Scene, frames: Sequence[FrameInputs]) -> RenderSettings:
+    """The scene's settings: as its spec gives them, and where it says `auto` the cheapest
+    whose predicted error (from the layers' textures, footprints, lookups, the mesh's
+    curvature and the cameras and keyed positions of `frames`) is within `env.tolerance`."""
+    sp = scene.job.spec
+    env, aa = sp.env, sp.aa
+    w, hgt = sp.resolution
+    fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    if not is_automatic(sp):
+        face = int(env.face_size) if env.mode == "cube" else None
+        return _settings(sp, env.mode, face, aa.mode, fixed_samples)
+    layers, view, moving = model_inputs(scene, frames)
+    options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
+    if not scene.layers:  # no highlight: the environment is never looked up
+        mode = "direct" if env.mode == "auto" else env.mode
+        face = quality_choose.MIN_FACE if env.face_size == "auto" else env.face_size
+        face = None if mode == "direct" else int(face)
+        options = list(dict.fromkeys(replace(o, mode=mode, face_size=face) for o in options))
+    s, record = quality_choose.choose(
+        layers, view, options, env.tolerance, w, hgt, moving, diffuse=cel_inputs(scene, frames)
+    )
+    record["auto"] = [
+        k
+        for k, on in (
+            ("env.mode", env.mode == "auto"),
+            ("env.face_size", env.mode != "direct" and env.face_size == "auto"),
+            ("aa.mode", aa.mode == "auto"),
+        )
+        if on
+    ]
+    if aa.mode == "auto":
+        aa_mode, samples = ("ssaa", s.ssaa) if s.ssaa > 1 else ("none", 1)
+    else:
+        aa_mode, samples = aa.mode, fixed_samples
+    return _settings(sp, s.mode, s.face_size, aa_mode, samples, record)
+
+
+def _settings(sp: JobSpec, mode, face_size, aa_mode, samples, record=None) -> RenderSettings:
+    """RenderSettings with the cube's mipmaps resolved (`env.mipmaps`; auto: where the
+    face is larger than the shading resolution, quality.choose.needs_mipmaps)."""
+    mipmaps = False
+    if mode == "cube":
+        face_size = face_size or quality_choose.MIN_FACE
+        if sp.env.mipmaps == "auto":
+            k = samples if aa_mode == "ssaa" else 1
+            mipmaps = quality_choose.needs_mipmaps(face_size, min(sp.resolution) * k)
+        else:
+            mipmaps = bool(sp.env.mipmaps)
+    return RenderSettings(mode, face_size, mipmaps, aa_mode, samples, record)
