@@ -15,8 +15,8 @@ import pytest
 from tests.support.avatars import demo_folder, godette
 from tests.support.highlights import largest_blob
 from tests.support.paths import JOBS
-from tsuya import runner
-from tsuya.method.angles import direction, relative
+from tsuya.rendering.frame import frame_inputs
+from tsuya.rendering.gpu import upload
 from tsuya.scene import build_scene
 from tsuya.sequence import frames
 from tsuya.spec import parse_spec
@@ -27,16 +27,14 @@ def demo(tmp_path_factory):
     return demo_folder(tmp_path_factory)
 
 
-def _frame(renderer, job) -> dict:
+def _frame(engine, job) -> dict:
     """Frame 1's EXR arrays (beauty, the layers' AOVs) as float64."""
     scene = build_scene(job)
-    f = frames(job.spec)[0]
-    cam = runner.make_camera(job, f, scene.fit)
-    fr = runner.upload(scene, renderer)
+    fi = frame_inputs(job, scene, frames(job.spec)[0])
+    fr = upload(scene, engine)
     try:
         arrays = fr.new_arrays()
-        drx, dry = relative(f.view, f.light)
-        fr.render(cam, direction(*f.light), [p.placement(drx, dry) for p in job.paths], arrays)
+        fr.render(fi.camera, fi.light, fi.placements, arrays)
         return {
             k: np.asarray(v, np.float64)[..., 0 if v.shape[-1] == 1 else slice(None)]
             for k, v in arrays.exr.items()
@@ -65,12 +63,12 @@ def _eyes_job(demo, name: str, expressions: dict):
 
 
 @pytest.mark.parametrize("name", ["avatar_vrm0.vrm", "avatar_vrm1.vrm"])
-def test_blink_at_1_closes_the_eyes(renderer, demo, name, failure_dir):
+def test_blink_at_1_closes_the_eyes(engine, demo, name, failure_dir):
     """blink at 1: each iris shows at most 20 % of the pixels it shows open (its mask
     AOV); blinkLeft closes only the left one."""
-    open_ = _frame(renderer, _eyes_job(demo, name, {"blink": 0.0}))
-    shut = _frame(renderer, _eyes_job(demo, name, {"blink": 1.0}))
-    left = _frame(renderer, _eyes_job(demo, name, {"blinkLeft": 1.0}))
+    open_ = _frame(engine, _eyes_job(demo, name, {"blink": 0.0}))
+    shut = _frame(engine, _eyes_job(demo, name, {"blink": 1.0}))
+    left = _frame(engine, _eyes_job(demo, name, {"blinkLeft": 1.0}))
     try:
         for eye in ("eye_l", "eye_r"):
             n_open = int((open_[f"{eye}.mask"] > 0.5).sum())
@@ -90,7 +88,7 @@ def _silhouette(alpha: np.ndarray) -> tuple[int, int]:
     return int(np.ptp(xs)) + 1, int(np.ptp(ys)) + 1
 
 
-def test_godette_in_the_a_pose_is_much_narrower_framed_whole(renderer, failure_dir):
+def test_godette_in_the_a_pose_is_much_narrower_framed_whole(engine, failure_dir):
     """Framed `full`, her T-pose is nearly as wide as tall; the A-pose (arms 60 degrees
     down) brings width / height well under it."""
     g = str(godette())
@@ -101,7 +99,7 @@ def test_godette_in_the_a_pose_is_much_narrower_framed_whole(renderer, failure_d
              "aa": {"mode": "none"}, "outputs": {"exr": {"aovs": []}}},
             JOBS, sandbox=False,
         )  # fmt: skip
-        beauty = _frame(renderer, job)["beauty"]
+        beauty = _frame(engine, job)["beauty"]
         shapes[pose] = (_silhouette(beauty[..., 3]), beauty)
     (wt, ht), (wa, ha) = shapes["rest"][0], shapes["a"][0]
     try:
@@ -113,7 +111,7 @@ def test_godette_in_the_a_pose_is_much_narrower_framed_whole(renderer, failure_d
         raise
 
 
-def test_the_posed_godette_turntable_shows_her_face_and_a_star_in_each_eye(renderer, failure_dir):
+def test_the_posed_godette_turntable_shows_her_face_and_a_star_in_each_eye(engine, failure_dir):
     """Frame 1 of jobs/godette_posed_turntable.json (Godette in place): both eyes in view,
     each on its side, looking at the camera, the highlights only on their masks and a
     star in each eye; the manifest records the pose."""
@@ -121,7 +119,7 @@ def test_the_posed_godette_turntable_shows_her_face_and_a_star_in_each_eye(rende
     d["mesh"]["path"] = str(godette())
     d["outputs"]["exr"]["aovs"] = ["highlight"] + [f"{h['name']}.mask" for h in d["highlights"]]
     job = parse_spec(d, JOBS, sandbox=False)
-    a = _frame(renderer, job)
+    a = _frame(engine, job)
     alpha = a["highlight"][..., 3]
     scene = build_scene(job)
     assert scene.record()["pose"]["pose"] == "a"
@@ -146,7 +144,7 @@ def test_the_posed_godette_turntable_shows_her_face_and_a_star_in_each_eye(rende
 
 
 @pytest.mark.parametrize("version", ["0", "1"])
-def test_a_posed_demo_avatar_against_the_reference(renderer, demo, failure_dir, version):
+def test_a_posed_demo_avatar_against_the_reference(engine, demo, failure_dir, version):
     """The frame pass and the float64 reference draw the same posed avatar (relaxed, a
     smile, a blush, eyes turned): both take the scene's posed mesh and materials."""
     from tests.gl.test_materials import check, job
@@ -157,18 +155,18 @@ def test_a_posed_demo_avatar_against_the_reference(renderer, demo, failure_dir, 
         mesh, demo, {"frame": "bust", "ry": 20}, pose="relaxed",
         expressions={"happy": 0.7, "blush": 0.5}, look_at={"yaw": 30, "pitch": 10},
     )  # fmt: skip
-    gl, ref, scene = gl_and_reference(renderer, j)
+    gl, ref, scene = gl_and_reference(engine, j)
     assert scene.mesh.posed["pose"] == "relaxed"
     check(gl, ref, failure_dir, f"posed_demo{version}")
 
 
-def test_posed_godette_against_the_reference(renderer, failure_dir):
+def test_posed_godette_against_the_reference(engine, failure_dir):
     from tests.gl.test_materials import check, job
     from tests.support.avatars import gl_and_reference
 
     path = godette()
     j = job(path, path.parent, {"frame": "full"}, pose="a", expressions={"joy": 1.0},
             look_at={"yaw": -20, "pitch": 0})  # fmt: skip
-    gl, ref, scene = gl_and_reference(renderer, j)
+    gl, ref, scene = gl_and_reference(engine, j)
     assert scene.mesh.posed["look_at"]["type"] == "expression"
     check(gl, ref, failure_dir, "posed_godette")

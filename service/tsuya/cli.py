@@ -17,9 +17,9 @@ import os
 import sys
 from pathlib import Path
 
-from . import __version__
 from .constants import COMPARE_FAIL, COMPARE_WARN
 from .errors import MissingDependency, TsuyaError
+from .version import __version__
 
 log = logging.getLogger("tsuya.cli")
 
@@ -82,7 +82,7 @@ def _require(command: str) -> None:
 
 
 def _cmd_render(a) -> int:
-    from .runner import render_job
+    from .rendering.batch import render_job
     from .sequence import chunk_frames, parse_chunk, parse_frame_ranges
     from .spec import load_job
 
@@ -92,7 +92,8 @@ def _cmd_render(a) -> int:
     frames = parse_frame_ranges(a.frames, n, first) if a.frames else None
     if a.chunk:
         k, m = parse_chunk(a.chunk)
-        frames = chunk_frames(frames if frames is not None else list(range(n)), k, m)
+        every = list(range(first, first + n))
+        frames = chunk_frames(frames if frames is not None else every, k, m)
         if not frames:
             print(f"chunk {a.chunk}: no frames (fewer frames than chunks)")
             return 0
@@ -106,7 +107,7 @@ def _cmd_render(a) -> int:
         raise SpecError(
             "golden-scale", "--golden-scale and --golden-files shape new goldens: add --update"
         )
-    picked = frames if frames is not None else list(range(n))
+    picked = frames if frames is not None else list(range(first, first + n))
     log.info(
         "render %s: %d frames -> %s",
         job.spec.name,
@@ -114,7 +115,7 @@ def _cmd_render(a) -> int:
         job.out_dir(a.out),
         extra={"job": job.spec.name, "frames": len(picked)},
     )
-    progress, close = _progress(a, job.spec.name, picked, first)
+    progress, close = _progress(a, job.spec.name, picked)
     try:
         manifest = render_job(job, frames=frames, out_dir=a.out, progress=progress)
     finally:
@@ -134,12 +135,11 @@ def _cmd_render(a) -> int:
     if a.check:
         from .farm import goldens
 
-        numbers = [first + i for i in picked]
         if a.update:
             dest = goldens.update(a.check, manifest, out, a.golden_scale, a.golden_files)
             print(f"goldens updated: {dest}")
             return 0
-        rep = goldens.check(a.check, manifest, out, frames=numbers, diff_dir=out / "golden_diff")
+        rep = goldens.check(a.check, manifest, out, frames=picked, diff_dir=out / "golden_diff")
         for line in rep.lines():
             print(line)
         return 0 if rep.ok else 1
@@ -160,7 +160,7 @@ def _progress_mode(a) -> str:
     return mode
 
 
-def _progress(a, name: str, picked: list[int], first: int):
+def _progress(a, name: str, picked: list[int]):
     """Progress: a tqdm bar on a terminal; on a pipe or log file (a farm), or with
     --log-format json, one line per frame on stderr, `tsuya: frame K/N done (frame F)` (a
     JSON object with `done`, `total` and `frame` under --log-format json); under Open Job
@@ -173,7 +173,7 @@ def _progress(a, name: str, picked: list[int], first: int):
         def report(k, total):
             print(f"openjd_progress: {100.0 * k / total:.1f}", flush=True)
             print(
-                f"openjd_status: frame {k}/{total} done (frame {first + picked[k - 1]})",
+                f"openjd_status: frame {k}/{total} done (frame {picked[k - 1]})",
                 flush=True,
             )
 
@@ -187,14 +187,14 @@ def _progress(a, name: str, picked: list[int], first: int):
         from .logs import console
 
         def line(k, total):
-            what = f"frame {k}/{total} done (frame {first + picked[k - 1]})"
+            what = f"frame {k}/{total} done (frame {picked[k - 1]})"
             console(
                 f"tsuya: {what}",
                 logger="tsuya.progress",
                 msg=what,
                 done=k,
                 total=total,
-                frame=first + picked[k - 1],
+                frame=picked[k - 1],
             )
 
         return line, lambda: None
@@ -245,8 +245,8 @@ def _cmd_assemble(a) -> int:
     if a.frames:
         from .sequence import parse_frame_ranges
 
-        first = job.spec.outputs.first_frame
-        frames = [first + i for i in parse_frame_ranges(a.frames, job.spec.frame_count(), first)]
+        sp = job.spec
+        frames = parse_frame_ranges(a.frames, sp.frame_count(), sp.outputs.first_frame)
     for p in assemble(job, a.out, require_complete=not a.pictures_only, frames=frames):
         print(p)
     return 0
@@ -459,12 +459,11 @@ def _version(verbose: bool) -> str:
         f"moderngl {moderngl.__version__}"
     )
     try:
-        from .runner import Renderer
+        from .rendering.engine import shared
 
-        r = Renderer()
+        r = shared().open()
         lines.append(f"renderer: {r.fingerprint}")
         lines.append(f"GL: {r.info.get('GL_VERSION', '?')} ({r.info.get('backend', '?')})")
-        r.release()
     except TsuyaError as e:
         lines.append(f"renderer: unavailable ({e})")
     return "\n".join(lines)

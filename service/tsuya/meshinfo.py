@@ -12,10 +12,14 @@ a terminal; the piece sheet is sheet.py.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
+from .io.expressions import morph_names, read_avatar
+from .io.gltf import read_document
 from .io.meshes import MeshData
+from .io.rig import read_rig
 from .method.expressions import V0_PRESETS
 
 
@@ -53,12 +57,6 @@ def avatar(mesh: MeshData) -> dict | None:
     problem with one), the lookAt type (bone / expression / None)."""
     if not mesh.sources:
         return None
-    from pathlib import Path
-
-    from .io.expressions import morph_names, read_avatar
-    from .io.gltf import read_document
-    from .io.rig import read_rig
-
     path = Path(mesh.source)
     doc = read_document(path, "gltf" if path.suffix.lower() == ".gltf" else "glb")
     rig = read_rig(doc)

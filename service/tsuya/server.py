@@ -15,16 +15,23 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 
-from . import __version__
+from .errors import TsuyaError
+from .rendering.engine import Engine
+from .rendering.engine import shared as shared_engine
+from .rendering.live import LiveRenderer
+from .version import __version__
 
 log = logging.getLogger("tsuya.server")
 
 
-def _engine(settings):
-    """The process's one GL context, on a thread of its own (previews and the editor)."""
-    from .gl_thread import GLThread
-
-    return GLThread(settings.max_triangles)
+def _open_engine() -> Engine:
+    """The process's engine, its context made now (or the reason it cannot be, `error`)."""
+    engine = shared_engine()
+    try:
+        engine.open()
+    except TsuyaError:
+        pass  # kept in engine.error: /readyz answers 503 with it
+    return engine
 
 
 def create_app(settings, *, previews: bool = True) -> FastAPI:
@@ -50,11 +57,12 @@ def create_app(settings, *, previews: bool = True) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app):
         if previews:
-            sv.engine = await run_in_threadpool(_engine, settings)
+            sv.engine = await run_in_threadpool(_open_engine)
             if not sv.engine.ready:
                 log.error("no GL context: %s; previews and the editor are off", sv.engine.error)
-        sv.previews = Previews(settings, sv.assets, sv.engine)
-        sv.editor = Editor(settings, sv.engine, store=store, assets=sv.assets)
+            sv.live = LiveRenderer(sv.engine, max_scenes=8, max_triangles=settings.max_triangles)
+        sv.previews = Previews(settings, sv.assets, sv.live)
+        sv.editor = Editor(settings, sv.live, store=store, assets=sv.assets)
         sv.feed = Feed(store, lambda job_id: jobs.snapshot(store, job_id))
         sv.feed.start()
         name = f"api:{os.uname().nodename}:{os.getpid()}"
@@ -63,6 +71,8 @@ def create_app(settings, *, previews: bool = True) -> FastAPI:
         sv.loop.close()
         await sv.feed.close()
         await run_in_threadpool(sv.editor.close)
+        if sv.live is not None:
+            await run_in_threadpool(sv.live.release)
         if sv.engine is not None:
             await run_in_threadpool(sv.engine.close)
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .framing import framed_points
+from .io.images import write_png
 from .io.meshes import MeshData
 from .method.angles import rotation
 from .method.frame import Camera
@@ -201,7 +202,6 @@ def write_sheet(mesh: MeshData, path: Path, height: int = 560) -> tuple[Path, li
                 b = (box[0] + x0, box[1] + y0 + cap, box[2] + x0, box[3] + y0 + cap)
                 labels.append(Label(name, i, b))
             x0 += w
-    from .io.images import write_png
 
     write_png(path, np.asarray(sheet, dtype=np.uint8))
     return Path(path), labels

@@ -27,7 +27,9 @@ from pydantic import (
 
 from .constants import KEY_SCALE_RANGE, TOLERANCE, TOLERANCE_CAP
 from .errors import SpecError
+from .io.jsondoc import loads
 from .method.angles import relative
+from .method.humanoid import PARENT
 from .method.keys import MODES, HighlightPath, KeyConflict
 
 SPEC_VERSION = 1
@@ -348,8 +350,6 @@ class PoseSpec(Strict):
     @field_validator("bones")
     @classmethod
     def _known_bones(cls, bones):
-        from .method.humanoid import PARENT
-
         for b in bones:
             if b not in PARENT:
                 raise ValueError(
@@ -481,7 +481,9 @@ class LightSweep(Strict):
     endpoint: bool = False
 
 
-class FrameAngles(Strict):
+class FrameEntry(Strict):
+    """One frame of a `frames` sequence: its view and light (angles, or vectors)."""
+
     view: Angles | tuple[Finite, Finite, Finite]
     light: Angles | tuple[Finite, Finite, Finite]
 
@@ -490,7 +492,7 @@ class FrameList(Strict):
     """Explicit per-frame view and light (angles, or vectors as [x, y, z])."""
 
     kind: Literal["frames"]
-    frames: list[FrameAngles] = Field(min_length=1, max_length=100_000)
+    frames: list[FrameEntry] = Field(min_length=1, max_length=100_000)
 
 
 Sequence = Annotated[Still | Turntable | LightSweep | FrameList, Field(discriminator="kind")]
@@ -701,8 +703,6 @@ def _read_json(path: Path, field: str):
         raise SpecError(field, f"file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SpecError(field, f"cannot read {path}: {e}") from None
-    from .io.jsondoc import loads
-
     return loads(text, field)
 
 

@@ -12,8 +12,8 @@ import subprocess
 import sys
 import threading
 
-from . import __version__
 from .errors import SpecError
+from .version import __version__
 
 log = logging.getLogger("tsuya.server")
 

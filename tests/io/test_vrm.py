@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from tests.support.avatars import demo_folder, godette
-from tsuya.demo.avatar import BONES, build_avatar
+from tsuya.demo.avatar import build_avatar
+from tsuya.demo.proportions import BONES
 from tsuya.errors import MeshError
 from tsuya.io.gltf import join_glb, split_glb
 from tsuya.io.meshes import load_mesh

@@ -13,7 +13,6 @@ from fastapi import Depends, Path, Request
 from fastapi.security import HTTPBearer
 
 from ..errors import Unauthorized, Unavailable, Unsupported
-from ..gl_thread import GLThread
 from ..jobs.assets import Assets
 from ..jobs.feed import Feed
 from ..jobs.owners import bearer as _bearer
@@ -21,6 +20,7 @@ from ..jobs.owners import owner_for
 from ..jobs.previews import Previews
 from ..jobs.services import Services
 from ..jobs.store import Store
+from ..rendering.engine import Engine
 from ..settings import Settings
 from .fairness import TokenLimits
 from .metrics import Metrics
@@ -54,7 +54,7 @@ def get_queue(s: ServicesDep) -> Any:
     return s.queue
 
 
-def get_engine(s: ServicesDep) -> GLThread | None:
+def get_engine(s: ServicesDep) -> Engine | None:
     """The process's GL engine (None until the lifespan made it, or where there is none)."""
     return s.engine
 
@@ -83,7 +83,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 AssetsDep = Annotated[Assets, Depends(get_assets)]
 QueueDep = Annotated[Any, Depends(get_queue)]
-EngineDep = Annotated[GLThread | None, Depends(get_engine)]
+EngineDep = Annotated[Engine | None, Depends(get_engine)]
 PreviewsDep = Annotated[Previews, Depends(get_previews)]
 FeedDep = Annotated[Feed, Depends(get_feed)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]

@@ -7,9 +7,9 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import __version__
 from ..errors import TsuyaError
 from ..jobs import queue as q
+from ..version import __version__
 from .deps import EngineDep, MetricsDep, QueueDep, SettingsDep, StoreDep, metrics_auth
 from .handlers import error_response
 from .schemas import Error
@@ -33,8 +33,8 @@ async def readyz(engine: EngineDep, store: StoreDep, queue: QueueDep, settings: 
         return error_response(503, e.field, e.reason, {"Retry-After": "5"})
     return {
         "ready": True,
-        "renderer": engine.renderer.info.get("GL_RENDERER"),
-        "fingerprint": engine.renderer.fingerprint,
+        "renderer": engine.info.get("GL_RENDERER"),
+        "fingerprint": engine.fingerprint,
         "database": store.db.kind,
         "queue": "redis" if settings.redis_url else "sqlite",
     }

@@ -11,13 +11,19 @@ files from outside the project.
 
 from __future__ import annotations
 
+import json
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from ..errors import SpecError
+from ..io.atomic import write_bytes
 from ..io.color import srgb_encode
 from ..io.images import write_png
+from ..spec import parse_spec
+from .avatar import make_avatar_assets
 
 SKIN = (0.93, 0.62, 0.50)
 HAIR = (0.10, 0.07, 0.22)
@@ -102,8 +108,6 @@ def _png(path: Path, premul: np.ndarray) -> None:
 def make_demo_assets(out: Path) -> list[Path]:
     """Write head.glb, hair_band.png, sparkle.png and the demo avatar (demo/avatar.py,
     avatar_vrm0.vrm and avatar_vrm1.vrm) into `out`; returns their paths."""
-    from ..io.atomic import write_bytes
-    from .avatar import make_avatar_assets
 
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "head.glb", out / "hair_band.png", out / "sparkle.png"]
@@ -118,13 +122,6 @@ def write_sample_jobs(dest: Path) -> tuple[list[Path], list[str]]:
     render in `dest` (every file they name is there: write the demo assets first) into
     `dest`. Returns (the paths written, one line per job left out saying why). A file that
     is already the packaged one is left alone."""
-    import json
-    from importlib.resources import files
-
-    from ..errors import SpecError
-    from ..io.atomic import write_bytes
-    from ..spec import parse_spec
-
     root = files("tsuya.demo.jobs")
     written, skipped = [], []
     for sub, pattern in (("keys", ".json"), ("openjd", ".yaml"), ("", ".json")):

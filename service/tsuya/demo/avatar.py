@@ -31,8 +31,21 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..io.atomic import write_bytes
 from ..io.color import srgb_encode
+from . import rigging
 from .glb import GlbBuilder
+from .proportions import (
+    BONES,
+    EYE_GAP,
+    EYE_WHITE_OUT,
+    EYE_WHITE_RADII,
+    HEAD_C,
+    HEAD_R,
+    HEAD_SCALE,
+    IRIS_R,
+    eye_frame,
+)
 
 # linear colours
 SKIN = (0.93, 0.66, 0.56)
@@ -55,29 +68,6 @@ ATLAS_UV = {
 }
 
 META_NAME = "Tsuya demo avatar"
-
-# humanoid bones: name -> (parent, position in +Z-facing model space)
-BONES = {
-    "hips": (None, (0.0, 0.80, 0.0)),
-    "spine": ("hips", (0.0, 0.92, 0.0)),
-    "chest": ("spine", (0.0, 1.06, 0.0)),
-    "neck": ("chest", (0.0, 1.24, 0.0)),
-    "head": ("neck", (0.0, 1.32, 0.0)),
-    "leftEye": ("head", (0.04, 1.426, 0.08)),
-    "rightEye": ("head", (-0.04, 1.426, 0.08)),
-    "leftUpperLeg": ("hips", (0.08, 0.78, 0.0)),
-    "leftLowerLeg": ("leftUpperLeg", (0.08, 0.43, 0.0)),
-    "leftFoot": ("leftLowerLeg", (0.08, 0.07, 0.0)),
-    "rightUpperLeg": ("hips", (-0.08, 0.78, 0.0)),
-    "rightLowerLeg": ("rightUpperLeg", (-0.08, 0.43, 0.0)),
-    "rightFoot": ("rightLowerLeg", (-0.08, 0.07, 0.0)),
-    "leftUpperArm": ("chest", (0.15, 1.20, 0.0)),
-    "leftLowerArm": ("leftUpperArm", (0.38, 1.20, 0.0)),
-    "leftHand": ("leftLowerArm", (0.60, 1.20, 0.0)),
-    "rightUpperArm": ("chest", (-0.15, 1.20, 0.0)),
-    "rightLowerArm": ("rightUpperArm", (-0.38, 1.20, 0.0)),
-    "rightHand": ("rightLowerArm", (-0.60, 1.20, 0.0)),
-}
 
 # MToon per material: (shade colour, 1.0 shift, 1.0 toony)
 MTOON = {
@@ -205,36 +195,6 @@ def _disc(center, radius, normal, segments=24):
     uv = np.vstack([[0.5, 0.5], np.stack([0.5 + 0.5 * np.cos(ang), 0.5 + 0.5 * np.sin(ang)], 1)])
     faces = np.array([[0, 1 + i, 1 + (i + 1) % segments] for i in range(segments)])
     return pos, np.tile(n, (len(pos), 1)), faces, uv
-
-
-HEAD_C = np.array([0.0, 1.43, 0.0])
-HEAD_R = 0.11
-HEAD_SCALE = np.array([0.95, 1.05, 1.0])  # the head's radii, in HEAD_R
-EYE_X, EYE_Y = 0.042, -0.004  # each eye's centre on the face, from HEAD_C (x: +-)
-EYE_WHITE_RADII = np.array([0.026, 0.032, 0.006])  # across, up, deep
-EYE_WHITE_OUT = 0.0015  # how far the eye white stands out of the face at its centre
-EYE_GAP = 0.0015  # iris in front of the eye white (a few steps of a 24-bit depth buffer)
-IRIS_R = 0.018
-
-
-def _face_point(x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-    """The point of the head's front surface at (x, y) from HEAD_C, and its outward unit
-    normal: (3,), (3,) float64. Eyes sit there facing along it (a little outward and up),
-    so neither the face nor the eye white cuts into the flat iris."""
-    r = HEAD_R * HEAD_SCALE
-    z = r[2] * np.sqrt(1.0 - (x / r[0]) ** 2 - (y / r[1]) ** 2)
-    p = np.array([x, y, z])
-    n = p / r**2
-    return HEAD_C + p, n / np.linalg.norm(n)
-
-
-def eye_frame(sgn: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(centre on the face, outward normal n, right, up) of the left (sgn 1, at +X) or
-    right (-1) eye, facing +Z: (3,) float64 each."""
-    s, n = _face_point(sgn * EYE_X, EYE_Y)
-    right = np.cross((0.0, 1.0, 0.0), n)
-    right /= np.linalg.norm(right)
-    return s, n, right, np.cross(n, right)
 
 
 def avatar_parts() -> dict[str, list[tuple[str, tuple]]]:
@@ -419,8 +379,6 @@ def build_avatar(version: str) -> bytes:
             v0_props.append(_mtoon_v0(name, t))
         mat_index[name] = g.material(m)
 
-    from . import rigging
-
     bone_node: dict[str, int] = {}
     root = g.node("Root")
     for bone, (parent, p) in BONES.items():
@@ -497,7 +455,6 @@ AVATAR_FILES = {"0.x": "avatar_vrm0.vrm", "1.0": "avatar_vrm1.vrm"}
 
 def make_avatar_assets(out: Path) -> list[Path]:
     """Write avatar_vrm0.vrm and avatar_vrm1.vrm into `out`; returns their paths."""
-    from ..io.atomic import write_bytes
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -1,7 +1,7 @@
 """The demo avatar's skin and face, made by code: skin weights, a blink and a smile as
 morph targets, and the expressions and lookAt that drive them, in both VRM versions.
 
-* Skin: one joint per humanoid bone (avatar.BONES, in that order), inverse bind matrices
+* Skin: one joint per humanoid bone (proportions.BONES, in that order), inverse bind matrices
   from the bones' rest positions (no rotations). Limbs are weighted along their chains
   (hips-spine-chest up the torso, upper-lower-hand along each arm, upper-lower-foot down
   each leg, chest-neck-head up the neck), two bones blended smoothly over a few
@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..io.color import srgb_encode
-from .avatar import BONES, EYE_WHITE_RADII, HEAD_C, HEAD_R, eye_frame
+from .proportions import BONES, EYE_WHITE_RADII, HEAD_C, HEAD_R, eye_frame
 
 JOINTS = list(BONES)
 BLINK_OPEN = 0.06

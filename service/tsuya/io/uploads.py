@@ -25,8 +25,12 @@ import zlib
 from pathlib import Path, PurePosixPath
 
 from ..errors import ImageError, MeshError, SpecError, TooLarge, TsuyaError, Unsupported
+from ..spec import load_keys
 from .atomic import is_temporary
+from .images import read_image
+from .meshes import load_mesh
 from .references import References
+from .vrma import read_vrma
 
 LONE_HINT = " (upload a mesh with the files it names as one zip)"
 
@@ -104,20 +108,12 @@ def check_file(
     )
     try:
         if kind == "mesh":
-            from .meshes import load_mesh
-
             load_mesh(path, field=field, max_triangles=settings.max_triangles, refs=refs)
         elif kind == "image":
-            from .images import read_image
-
             read_image(path, field=field, max_pixels=settings.max_image_pixels)
         elif kind == "animation":
-            from .vrma import read_vrma
-
             read_vrma(path, 0.0, field, refs)
         else:
-            from ..spec import load_keys
-
             load_keys(path, field)
     except TsuyaError as e:
         e = _scrub(e, folder if folder is not None else path.parent, filename)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 from ..errors import SpecError, Unavailable
 from ..io.atomic import is_temporary, write_bytes
+from ..rendering.live import LiveRenderer, encode_png
+from ..sequence import frames as job_frames
 from .assets import Assets
 from .submit import canonical_spec, check_limits, digest, materialise
 
@@ -88,11 +90,12 @@ class Preview:
 
 
 class Previews:
-    """The previewer of a service process: `engine` is its GL engine (`gl_thread.GLThread`:
-    `ready`, `error`, `renderer.fingerprint`, `call(fn)` with the live renderer)."""
+    """The previewer of a service process: `live` is its warm previewer on the process's
+    GL engine (`rendering.live.LiveRenderer`; None: previews are off)."""
 
-    def __init__(self, settings, assets: Assets, engine):
-        self.settings, self.assets, self.engine = settings, assets, engine
+    def __init__(self, settings, assets: Assets, live: LiveRenderer | None):
+        self.settings, self.assets, self.live = settings, assets, live
+        self.engine = live.engine if live is not None else None
         self.cache = PreviewCache(
             settings.storage / "previews",
             settings.preview_cache_entries,
@@ -102,7 +105,7 @@ class Previews:
         self._inflight: dict[str, Future] = {}
 
     def _key(self, owner: str, spec: dict, frame: int, fmt: str) -> str:
-        fp = self.engine.renderer.fingerprint if self.engine and self.engine.renderer else ""
+        fp = self.engine.fingerprint if self.engine is not None else ""
         return digest({"owner": owner, "spec": spec, "frame": frame, "format": fmt, "renderer": fp})
 
     def get(
@@ -144,10 +147,7 @@ class Previews:
         return Preview(data, key, fmt, "miss")
 
     def _render(self, owner: str, spec: dict, number: int, fmt: str) -> bytes:
-        from ..live import encode_png
-        from ..sequence import frames as job_frames
-
-        if self.engine is None or not self.engine.ready:
+        if self.live is None or self.engine is None or not self.engine.ready:
             raise Unavailable("renderer", "this server has no GL context; previews are off")
         # Assets are linked under their content hashes into the owner's folder, so a scene
         # seen before resolves to the same paths and its built renderer is reused (warm: one
@@ -162,5 +162,5 @@ class Previews:
                 "frame", f"{number} is not a frame of this sequence ({first}-{first + n - 1})"
             )
         f = frames[number - first]
-        pixels, _ = self.engine.call(lambda live: live.frame(job, f))
+        pixels, _ = self.live.frame(job, f)
         return encode_png(pixels, fmt)

@@ -13,7 +13,8 @@ from .assets import Assets
 from .store import Store
 
 if TYPE_CHECKING:
-    from ..gl_thread import GLThread
+    from ..rendering.engine import Engine
+    from ..rendering.live import LiveRenderer
     from .feed import Feed
     from .loop import Loop
     from .previews import Previews
@@ -25,7 +26,8 @@ class Services:
     store: Store
     queue: Any  # the Huey instance (`queue.make_queue`)
     assets: Assets
-    engine: GLThread | None = None  # the process's GL context (made in the app's lifespan)
+    engine: Engine | None = None  # the process's GL context (opened in the app's lifespan)
+    live: LiveRenderer | None = None  # its warm previewer, shared by previews and the editor
     previews: Previews | None = None
     editor: Any = None  # the key editor's engine (`web.editor.Editor`: web is above jobs)
     feed: Feed | None = None
