@@ -1,6 +1,7 @@
 """What a rendered highlight looks like, in numbers: the largest blob of its ink and the
 tests' rules for a shaped star (an eye sparkle) and a hair band, as the sample-job tests
-check them on frames (tests/test_sample_avatars.py)."""
+check them on frames (tests/test_sample_avatars.py); a gaussian highlight texture and
+the sub-pixel peak of its image, for the aim tests (tests/test_aim.py)."""
 
 from __future__ import annotations
 
@@ -59,3 +60,33 @@ def assert_band(alpha: np.ndarray, mask: np.ndarray, name: str) -> Blob:
     ok = b.share >= 0.9 and b.w >= 3 * b.h and b.w >= 0.35 * across
     assert ok, (name, b.w, b.h, across, round(b.share, 2))
     return b
+
+
+def gaussian(n: int = 65, sigma: float = 0.2) -> np.ndarray:
+    """(n, n, 4) premultiplied white gaussian (sigma in units of the half width), centred
+    on the middle texel (n odd), so that bilinear sampling peaks exactly at the centre."""
+    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    x, y = np.meshgrid(c, c)
+    a = np.exp(-(x * x + y * y) / (2.0 * sigma * sigma))
+    return np.stack([a, a, a, a], axis=-1)
+
+
+def peak(img: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
+    """Sub-pixel (x, y) of the brightest pixel of an (H, W) image of a gaussian blob
+    (among the pixels `where` is true, when given): the vertex of the quadric fitted to
+    the log of its 3 x 3 neighbourhood (a gaussian of any orientation is one), pixel
+    centres at +0.5; the pixel's centre where a neighbour is dark or not `where`."""
+    where = np.ones(img.shape, bool) if where is None else where
+    y, x = np.unravel_index(int(np.argmax(np.where(where, img, -1.0))), img.shape)
+    win = np.pad(np.where(where, img, 0.0), 1)[y : y + 3, x : x + 3]
+    if not np.all(win > 1e-6):
+        return np.array([x + 0.5, y + 0.5])
+    lg = np.log(win).ravel()
+    dy, dx = np.mgrid[-1:2, -1:2]
+    dx, dy = dx.ravel().astype(float), dy.ravel().astype(float)
+    a = np.stack([dx * dx, dy * dy, dx * dy, dx, dy, np.ones(9)], axis=1)
+    cxx, cyy, cxy, cx, cy, _ = np.linalg.lstsq(a, lg, rcond=None)[0]
+    h = np.array([[2 * cxx, cxy], [cxy, 2 * cyy]])
+    ok = np.linalg.det(h) > 0 and h[0, 0] < 0
+    off = np.linalg.solve(h, [-cx, -cy]) if ok else np.zeros(2)
+    return np.array([x + 0.5, y + 0.5]) + np.clip(off, -1.0, 1.0)

@@ -98,6 +98,24 @@ class Camera:
             d = np.broadcast_to(-self.view_vector, o.shape).copy()
         return o, d
 
+    def project(self, p) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates (..., 2) of world points p (..., 3) (the inverse of `rays`:
+        x right, y down from the top-left, pixel centres at +0.5) and their view depth
+        (...,) (positive in front of the camera)."""
+        q = (np.asarray(p, dtype=np.float64) - self.position) @ self.rot  # view space
+        depth = -q[..., 2]
+        aspect = self.width / self.height
+        if self.projection == "perspective":
+            k = np.tan(np.radians(self.fov) / 2.0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xn = q[..., 0] / depth / (k * aspect)
+                yn = q[..., 1] / depth / k
+        else:
+            half_h = self.ortho_height / 2.0
+            xn, yn = q[..., 0] / (half_h * aspect), q[..., 1] / half_h
+        xy = np.stack([(xn + 1.0) * self.width / 2.0, (1.0 - yn) * self.height / 2.0], axis=-1)
+        return xy, depth
+
 
 @dataclass
 class Cel:

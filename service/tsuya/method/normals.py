@@ -6,6 +6,9 @@ pass uploads it per vertex with `proxies.gl_offsets`).
 |g(p)| tiny (p at O, or on a capsule's segment) or the blend nearly zero (N* close to -N
 with gamma near 0.5). The GL shader (shaders/shade.frag) applies the same thresholds
 (tsuya.constants).
+
+`lookup` is a layer's environment lookup direction from these, the one formula the
+reference (method/reference.py) and the aim solver (method/aim.py) share.
 """
 
 from __future__ import annotations
@@ -36,3 +39,27 @@ def blend(n: np.ndarray, p_minus_o: np.ndarray, gamma: float) -> np.ndarray:
 def reflect(i: np.ndarray, n: np.ndarray) -> np.ndarray:
     """GLSL reflect: `i - 2 dot(n, i) n` on (..., 3) arrays."""
     return i - 2.0 * np.sum(n * i, axis=-1, keepdims=True) * n
+
+
+def lookup(
+    n: np.ndarray, i: np.ndarray, pseudo: np.ndarray, gamma: float, mode: str, space: str, rot
+) -> tuple[np.ndarray, np.ndarray]:
+    """A layer's lookup of k samples: (Nb, d), each (k, 3) float64.
+
+    n (k, 3): unit model normals, view space; i (k, 3): eye-to-point directions, view
+    space; pseudo (k, 3): the proxy vectors g(p) in view space (any length); gamma: the
+    blend; mode: "reflect" (d from `R = reflect(I, Nb)`) or "normal" (`R = Nb`); space:
+    "view" (d = R) or "world" (d = rot R); rot (3, 3): the camera-to-world rotation.
+    Nb is the blended normal; d is the direction the environment is looked up in."""
+    nb = blend(n, pseudo, gamma)
+    if mode == "reflect":
+        r = reflect(i, nb)
+    elif mode == "normal":
+        r = nb
+    else:
+        raise ValueError(f"layer lookup must be 'reflect' or 'normal', not {mode!r}")
+    if space == "view":
+        return nb, r
+    if space == "world":
+        return nb, r @ np.asarray(rot, dtype=np.float64).T  # (rot R^T)^T
+    raise ValueError(f"layer space must be 'view' or 'world', not {space!r}")

@@ -265,7 +265,9 @@ def region(positions, faces, face_mask, normals, field: str) -> Region:
     return Region(origin, origin + centroid, axes, spread, lo, hi, normal, rel, flat)
 
 
-def _bone(name: str, bones: Mapping | None, field: str) -> np.ndarray:
+def bone_position(name: str, bones: Mapping | None, field: str) -> np.ndarray:
+    """(3,) float64 rest position of humanoid bone `name`; SpecError(field) naming the
+    bones there are when it is not one."""
     if not bones:
         raise SpecError(
             field, f"no bone {name!r}; the mesh's humanoid bones: none (not a humanoid)"
@@ -282,7 +284,7 @@ def _bone(name: str, bones: Mapping | None, field: str) -> np.ndarray:
 def _point(value, bones, field: str):
     """A given point (3 numbers) or a bone name -> (3,) float64; "auto" -> None."""
     if isinstance(value, str):
-        return None if value == "auto" else _bone(value, bones, field)
+        return None if value == "auto" else bone_position(value, bones, field)
     p = np.asarray(value, dtype=np.float64).reshape(-1)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise SpecError(field, "must be three finite numbers, a bone name or 'auto'")

@@ -154,19 +154,7 @@ def shade(
     fid = None if face_id is None else np.asarray(face_id, dtype=np.int64).reshape(-1)
     for li, layer in enumerate(frame.layers):
         po = as_proxy(layer.center).vector(p, origin) / float(radius_scale)
-        Nb = _normals.blend(N, po @ rot, layer.gamma)
-        if layer.lookup == "reflect":
-            Rv = _normals.reflect(I, Nb)
-        elif layer.lookup == "normal":
-            Rv = Nb
-        else:
-            raise ValueError(f"layer lookup must be 'reflect' or 'normal', not {layer.lookup!r}")
-        if layer.space == "view":
-            dv = Rv
-        elif layer.space == "world":
-            dv = Rv @ rot.T  # (rot Rv^T)^T
-        else:
-            raise ValueError(f"layer space must be 'view' or 'world', not {layer.space!r}")
+        Nb, dv = _normals.lookup(N, I, po @ rot, layer.gamma, layer.lookup, layer.space, rot)
         uv[:, li, 0], uv[:, li, 1] = to_latlong(dv)
         h = layer.env.at(dv) * float(layer.intensity)
         if layer.face_mask is not None and fid is not None:
@@ -403,9 +391,10 @@ class Surface:
 
 class _SurfaceTracer:
     """Rays through a mesh with materials and outlines (see the module docstring).
-    Geometry is relative to `origin`; the hull is built for `frame.camera`."""
+    Geometry is relative to `origin`; the hulls are built for `camera` (None: no hulls).
+    source (f,): the mesh face each traced face is (a hull face: the face it pushes out)."""
 
-    def __init__(self, vertices, vnormals, faces, surface: Surface, frame: Frame | None, origin):
+    def __init__(self, vertices, vnormals, faces, surface: Surface, camera, origin):
         import trimesh
 
         self.mats = surface.materials
@@ -415,15 +404,16 @@ class _SurfaceTracer:
         self.n_faces, self.n_vertices = len(faces), len(vertices)
         verts, fcs, nrm = [vertices], [faces], [vnormals]
         self.face_mat, self.is_hull = [fm], [np.zeros(len(faces), bool)]
+        source = [np.arange(len(faces))]
         n = len(vertices)
         for mi, m in enumerate(self.mats):
-            if m.outline is None or frame is None or m.alpha_mode == "BLEND":
+            if m.outline is None or camera is None or m.alpha_mode == "BLEND":
                 continue
             sel = np.flatnonzero(fm == mi)
             if not len(sel):
                 continue
-            cam = frame.camera
-            hv = _hull(vertices + origin, vnormals, m.outline, cam) - origin
+            source.append(sel)
+            hv = _hull(vertices + origin, vnormals, m.outline, camera) - origin
             verts.append(hv)
             nrm.append(vnormals)
             fcs.append(faces[sel] + n)
@@ -435,6 +425,7 @@ class _SurfaceTracer:
         self.faces = np.concatenate(fcs)
         self.face_mat = np.concatenate(self.face_mat)
         self.is_hull = np.concatenate(self.is_hull)
+        self.source = np.concatenate(source)
         self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False)
         try:
             import embreex  # noqa: F401
@@ -576,35 +567,81 @@ class _SurfaceTracer:
         return res
 
 
+@dataclass
+class Hits:
+    """Every surface a set of rays meets where the frame pass would draw it, front to
+    back (see `SurfaceCaster.hits`): ray (h,) int64, sorted, then by t; face (h,) int64;
+    t (h,) float64 distance along the ray (directions are unit); bary (h, 3) float64
+    barycentrics; blended (h,) bool: a BLEND surface (the rest stop a ray in the frame
+    pass: opaque and alpha-cut ones that are drawn there); outline (h,) bool: an outline
+    hull's face (`face` is then the mesh face it pushes out)."""
+
+    ray: np.ndarray
+    face: np.ndarray
+    t: np.ndarray
+    bary: np.ndarray
+    blended: np.ndarray
+    outline: np.ndarray
+
+    def first(self, k: int) -> np.ndarray:
+        """(k,) int64 index into these hits of each ray's first hit, -1 where none."""
+        out = np.full(k, -1, np.int64)
+        first = np.ones(len(self.ray), bool)
+        first[1:] = self.ray[1:] != self.ray[:-1]
+        out[self.ray[first]] = np.flatnonzero(first)
+        return out
+
+
+class SurfaceCaster:
+    """Rays through a MeshData with the frame pass's rules, for picking and aiming: the
+    back faces of single-sided materials and alpha-cut texels let a ray through; with a
+    `camera`, the materials' outline hulls for it are there too (what the frame pass
+    draws over a silhouette). Build once per mesh, shading and camera (the intersector is
+    the costly part)."""
+
+    def __init__(self, mesh, shading: list[MaterialShade], camera=None):
+        pos = np.asarray(mesh.positions, dtype=np.float64)
+        lo, hi = pos.min(axis=0), pos.max(axis=0)
+        self.origin = 0.5 * (lo + hi)
+        _, face_mat = mesh.material_table()
+        surface = Surface(shading, face_mat, mesh.uv0, mesh.colors)
+        self._tracer = _SurfaceTracer(
+            pos - self.origin,
+            mesh.normals.astype(np.float64),
+            mesh.faces.astype(np.int64),
+            surface,
+            camera,
+            self.origin,
+        )
+
+    def hits(self, o: np.ndarray, d: np.ndarray) -> Hits:
+        """The visible hits of rays with world origins o and directions d, (k, 3) each
+        (normalised here), front to back."""
+        o = np.asarray(o, np.float64).reshape(-1, 3) - self.origin
+        d = _unit(np.asarray(d, np.float64).reshape(-1, 3))
+        tr = self._tracer
+        r, f, t, bary = tr._all_hits(o, d)
+        kind, _, _, _ = tr._classify(r, f, bary, d)
+        vis = kind > 0
+        f = f[vis]
+        return Hits(r[vis], tr.source[f], t[vis], bary[vis], kind[vis] == 1, tr.is_hull[f])
+
+    def first(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """(k,) int64: the face each ray meets first (a blended surface stops it), -1
+        where none."""
+        h = self.hits(o, d)
+        i = h.first(len(np.asarray(o).reshape(-1, 3)))
+        out = np.full(len(i), -1, np.int64)
+        out[i >= 0] = h.face[i[i >= 0]]
+        return out
+
+
 def first_surface(mesh, shading: list[MaterialShade], o: np.ndarray, d: np.ndarray) -> np.ndarray:
     """(k,) int64: the face of a MeshData each ray (world origins o, directions d, (k, 3))
     meets first where the frame pass would draw it (alpha-cut texels and the back faces
     of single-sided materials let the ray through; a blended surface stops it), -1 where
-    none. For picking (scene.Scene.piece_at)."""
-    pos = np.asarray(mesh.positions, dtype=np.float64)
-    lo, hi = pos.min(axis=0), pos.max(axis=0)
-    origin = 0.5 * (lo + hi)
-    _, face_mat = mesh.material_table()
-    surface = Surface(shading, face_mat, mesh.uv0, mesh.colors)
-    tr = _SurfaceTracer(
-        pos - origin,
-        mesh.normals.astype(np.float64),
-        mesh.faces.astype(np.int64),
-        surface,
-        None,
-        origin,
-    )
-    o = np.asarray(o, np.float64) - origin
-    d = _unit(np.asarray(d, np.float64))
-    r, f, _, bary = tr._all_hits(o, d)
-    kind, _, _, _ = tr._classify(r, f, bary, d)
-    out = np.full(len(o), -1, np.int64)
-    vis = kind > 0
-    r, f = r[vis], f[vis]
-    first = np.ones(len(r), bool)
-    first[1:] = r[1:] != r[:-1]
-    out[r[first]] = f[first]
-    return out
+    none. For picking (scene.Scene.piece_at); `SurfaceCaster` keeps the intersector."""
+    return SurfaceCaster(mesh, shading).first(o, d)
 
 
 def render_mesh(
@@ -640,7 +677,7 @@ def render_mesh(
             )
     origin = 0.5 * (lo + hi)
     if surface is not None:
-        hit_fn = _SurfaceTracer(pos - origin, nrm, fcs, surface, frame, origin)
+        hit_fn = _SurfaceTracer(pos - origin, nrm, fcs, surface, frame.camera, origin)
     else:
         hit_fn = _mesh_hits(pos - origin, nrm, fcs)
     return _render(frame, ss, hit_fn, origin, float(radius_scale))
