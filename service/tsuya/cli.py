@@ -303,11 +303,15 @@ def _cmd_inspect(a) -> int:
         field="mesh",
         turn="auto" if a.turn is None else a.turn,
     )
-    info = describe(mesh)
+    from .io.pieces import split_piece
+
+    extra = {k: getattr(a, k) for k in ("angle", "tolerance") if getattr(a, k) is not None}
+    splits = [split_piece(mesh, p, a.by, field=f"split {p}", **extra) for p in a.split or []]
+    info = describe(mesh, splits)
     if a.sheet:
         from .sheet import write_sheet
 
-        info["sheet"] = str(write_sheet(mesh, Path(a.sheet)))
+        info["sheet"] = str(write_sheet(mesh, Path(a.sheet), splits=splits))
     if a.json:
         print(json.dumps(info, indent=1))
     else:
@@ -599,6 +603,22 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument(
         "--turn", type=float, metavar="DEG", help="turn about +Y (default: auto, as jobs do)"
     )
+    i.add_argument(
+        "--split",
+        type=int,
+        action="append",
+        metavar="PIECE",
+        help="list (and draw, with --sheet) the regions of this piece, as a mask's `regions` "
+        "names them (repeatable)",
+    )
+    i.add_argument(
+        "--by",
+        choices=("crease", "uv", "color"),
+        default="crease",
+        help="with --split: cut at creases (default), UV seams or colour edges",
+    )
+    i.add_argument("--angle", type=float, help="with --by crease: degrees (default 30)")
+    i.add_argument("--tolerance", type=float, help="with --by color: linear (default 0.1)")
     i.set_defaults(fn=_cmd_inspect)
 
     d = sub.add_parser(

@@ -33,6 +33,10 @@ VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
 # to reach the whole lat-long; the scaled footprint is then capped at 1 (one turn).
 KEY_SCALE_RANGE = (1e-2, 1e2)
 
+# ---- piece regions (io/pieces.py): the defaults of a mask's `regions`
+REGION_ANGLE = 30.0  # by crease: neighbours join up to this angle between their normals
+REGION_TOLERANCE = 0.1  # by color: ... where their linear base colours differ by this at most
+
 # ---- half float (EXR, GL targets and textures)
 HALF_MAX = 65504.0  # the largest finite half: values beyond are clamped, never Inf
 

@@ -3,7 +3,8 @@
 `describe` lists the parts (mesh / primitive names, as masks' `parts` name them), the
 materials (name, alpha mode, textures, MToon), the connected pieces (io/pieces.py: id,
 face count, bounds, part, material: masks' `pieces`), the humanoid bones and the VRM
-version and meta (rights a farm checks before it renders). `text` formats it for a
+version and meta (rights a farm checks before it renders), and, for the pieces asked to
+be split, their regions (io/pieces.py: masks' `regions`). `text` formats it for a
 terminal; the piece sheet is sheet.py.
 """
 
@@ -12,10 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from .io.meshes import MeshData
+from .io.pieces import Split
 
 
-def describe(mesh: MeshData) -> dict:
-    """A JSON-ready description of a loaded mesh."""
+def describe(mesh: MeshData, splits: list[Split] = ()) -> dict:
+    """A JSON-ready description of a loaded mesh (with the regions of `splits`,
+    io.pieces.split_piece)."""
     materials, face_mat = mesh.material_table()
     counts = np.bincount(face_mat, minlength=len(materials))
     parts = []
@@ -36,6 +39,16 @@ def describe(mesh: MeshData) -> dict:
         "pieces": [p.summary() for p in mesh.pieces.pieces],
         "bones": {b: np.round(p, 6).tolist() for b, p in mesh.bones.items()},
     }
+    if splits:
+        out["regions"] = [
+            {
+                "piece": sp.piece,
+                "by": sp.by,
+                **sp.settings,
+                "regions": [r.summary() for r in sp.regions],
+            }
+            for sp in splits
+        ]
     return out
 
 
@@ -72,6 +85,15 @@ def text(info: dict) -> str:
     for p in info["pieces"]:
         lo, hi = (" ".join(f"{x:.3f}" for x in c) for c in p["bounds"])
         lines.append(f"  {p['id']:>4} {p['faces']:>6} {p['part']}/{p['material']}  [{lo}] [{hi}]")
+    for sp in info.get("regions", []):
+        how = ", ".join(f"{k} {sp[k]:g}" for k in ("angle", "tolerance") if k in sp)
+        lines.append(
+            f"regions of piece {sp['piece']} by {sp['by']}{f' ({how})' if how else ''} "
+            f"({len(sp['regions'])}): id faces bounds-min bounds-max"
+        )
+        for r in sp["regions"]:
+            lo, hi = (" ".join(f"{x:.3f}" for x in c) for c in r["bounds"])
+            lines.append(f"  {sp['piece']}.{r['id']:<4} {r['faces']:>6}  [{lo}] [{hi}]")
     if info["bones"]:
         lines.append(f"bones ({len(info['bones'])}): " + ", ".join(info["bones"]))
     return "\n".join(lines)

@@ -8,7 +8,7 @@ name the field. The runner (`runner.build`), the previews and editor (`tsuya.liv
 `tsuya inspect` use it; the GPU side (gl/shade.py) only uploads what it holds.
 
 Masks (`spec.Mask`): the union of the faces selected by materials, parts (`groups` is the
-old name), pieces (io/pieces.py) and face ranges, less `exclude`, times the mask texture
+old name), pieces and regions of pieces (io/pieces.py) and face ranges, less `exclude`, times the mask texture
 where one is given (sampled with the mesh's own UVs, `MeshData.uv0`).
 
 Picking: `Scene.piece_at` answers which piece a pixel shows by casting the pixel's ray
@@ -31,10 +31,11 @@ from .framing import fit as frame_fit
 from .io.images import read_image
 from .io.materials import Material, TextureData
 from .io.meshes import MeshData, load_mesh
+from .io.pieces import region_at, split_piece
 from .method.frame import Camera, Cel
 from .method.material import MaterialShade, Outline, Texture
 from .method.proxies import Proxy, fit_proxy
-from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec
+from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec, PieceRegion
 
 
 @dataclass
@@ -203,6 +204,8 @@ def select_faces(sel: FaceSelect, mesh: MeshData, field: str) -> np.ndarray:
                     f"no piece {p}: the mesh has pieces 0..{n_p - 1} (see `tsuya inspect`)",
                 )
         m |= mesh.pieces.faces_of(sel.pieces)
+    for j, r in enumerate(sel.regions):
+        m |= region_faces(mesh, r, f"{field}.regions[{j}]")
     for j, (a, b) in enumerate(sel.ranges):
         if not a < b <= len(mesh.faces):
             raise SpecError(
@@ -211,6 +214,44 @@ def select_faces(sel: FaceSelect, mesh: MeshData, field: str) -> np.ndarray:
             )
         m[a:b] = True
     return m
+
+
+def region_faces(mesh: MeshData, r: PieceRegion, field: str) -> np.ndarray:
+    """(m,) bool: the faces of a mask's piece region (spec.PieceRegion, io/pieces.py);
+    an unknown piece or region is an error that lists the valid ones."""
+    split = split_piece(mesh, r.piece, r.by, r.angle, r.tolerance, f"{field}.piece")
+    if r.seed is not None:
+        return split.faces_of(region_at(split, mesh, r.seed), len(mesh.faces))
+    n = len(split.regions)
+    out = np.zeros(len(mesh.faces), bool)
+    for k in [r.region] if isinstance(r.region, int) else r.region:
+        if k >= n:
+            raise SpecError(
+                f"{field}.region",
+                f"no region {k}: piece {r.piece} split by {r.by} has regions 0..{n - 1} "
+                "(see `tsuya inspect --split`)",
+            )
+        out |= split.faces_of(k, len(mesh.faces))
+    return out
+
+
+def grown_region(
+    mesh: MeshData, point, by: str = "crease", angle: float | None = None,
+    tolerance: float | None = None,
+) -> tuple[dict, np.ndarray]:  # fmt: skip
+    """The region grown from a click: the piece region (spec.PieceRegion, as a mask's
+    `regions` entry) holding the face nearest `point` (3,) (mesh coordinates after the
+    turn; the editor gets it from tsuya.aim.target_at_pixel or `Scene.piece_at`'s ray),
+    and its faces, (m,) bool. What the editor calls to let a mask take part of a piece
+    (the bangs of a hair cap)."""
+    from .method.aim import closest_face
+
+    face, _ = closest_face(mesh.positions, mesh.faces, point)
+    piece = int(mesh.pieces.face_piece[face])
+    extra = {"angle": angle} if angle is not None else {}
+    extra |= {"tolerance": tolerance} if tolerance is not None else {}
+    r = PieceRegion(piece=piece, by=by, seed=tuple(float(x) for x in point), **extra)
+    return r.model_dump(mode="json"), region_faces(mesh, r, "region")
 
 
 def layer_face_mask(mask: Mask, mesh: MeshData, field: str) -> np.ndarray | None:

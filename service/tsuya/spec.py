@@ -26,7 +26,13 @@ from pydantic import (
     model_validator,
 )
 
-from .constants import KEY_SCALE_RANGE, TOLERANCE, TOLERANCE_CAP
+from .constants import (
+    KEY_SCALE_RANGE,
+    REGION_ANGLE,
+    REGION_TOLERANCE,
+    TOLERANCE,
+    TOLERANCE_CAP,
+)
 from .errors import SpecError
 from .method.angles import relative
 from .method.keys import MODES, HighlightPath, KeyConflict
@@ -57,7 +63,8 @@ class Additions(Strict):
     def _without_unused_additions(self, handler):
         d = handler(self)
         for name in self._added:
-            if name in d and getattr(self, name) == type(self).model_fields[name].default:
+            default = type(self).model_fields[name].get_default(call_default_factory=True)
+            if name in d and getattr(self, name) == default:
                 del d[name]
         return d
 
@@ -71,6 +78,10 @@ class Angles(Strict):
 
     rx: Finite = 0.0
     ry: Finite = 0.0
+
+
+Point = tuple[Finite, Finite, Finite]
+BoneName = Annotated[str, Field(min_length=1, max_length=200, description="a humanoid bone")]
 
 
 class Key(Additions):
@@ -165,25 +176,67 @@ class MeshSpec(Strict):
 FaceRange = tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]
 
 
-class FaceSelect(Strict):
+class PieceRegion(Additions):
+    """Part of one connected piece, where a piece holds several things (a hair cap and its
+    bangs): the piece cut into regions `by` crease (neighbouring faces join where their
+    normals differ by at most `angle` degrees), uv (UV islands: neighbours join where
+    they share their edge's texture coordinates) or color (the material's colour:
+    neighbours join where their base colours, factor times texture at the face, differ
+    by at most `tolerance` in every linear channel, as an image editor's magic wand).
+    The region is chosen by its number (`region`, one or a list, as `tsuya inspect
+    --split` lists and draws them) or by a point on it (`seed`: the region holding the
+    piece's face nearest that point, mesh coordinates after the turn: a region grown from
+    a click). See io/pieces.py."""
+
+    _added = ("angle", "tolerance", "region", "seed")
+
+    piece: Annotated[int, Field(ge=0)]
+    by: Literal["crease", "uv", "color"] = "crease"
+    angle: Annotated[float, Field(gt=0.0, le=180.0, allow_inf_nan=False)] = Field(
+        REGION_ANGLE, description="by crease: the largest angle between neighbours' normals"
+    )
+    tolerance: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        REGION_TOLERANCE, description="by color: the largest difference in a linear channel"
+    )
+    region: Annotated[int, Field(ge=0)] | list[Annotated[int, Field(ge=0)]] | None = None
+    seed: Point | None = None
+
+    @model_validator(mode="after")
+    def _one_choice(self):
+        if (self.region is None) == (self.seed is None):
+            raise ValueError("give region (its number) or seed (a point on it), one of them")
+        if "angle" in self.model_fields_set and self.by != "crease":
+            raise ValueError(f"angle is for by 'crease', not {self.by!r}")
+        if "tolerance" in self.model_fields_set and self.by != "color":
+            raise ValueError(f"tolerance is for by 'color', not {self.by!r}")
+        return self
+
+
+class FaceSelect(Additions):
     """Faces by material name, part name (mesh/primitive, as `tsuya inspect` lists them),
-    piece id (connected pieces, from `tsuya inspect`) and face index range [a, b): the
-    union of all that is given."""
+    piece id (connected pieces, from `tsuya inspect`), region of a piece (`regions`) and
+    face index range [a, b): the union of all that is given."""
+
+    _added = ("regions",)
 
     materials: list[str] = Field(default_factory=list)
     parts: list[str] = Field(default_factory=list)
     groups: list[str] = Field(default_factory=list, description="the old name of parts")
     pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
+    regions: list[PieceRegion] = Field(default_factory=list, max_length=1000)
     ranges: list[FaceRange] = Field(default_factory=list)
 
     def selects_faces(self) -> bool:
-        return bool(self.materials or self.parts or self.groups or self.pieces or self.ranges)
+        return bool(
+            self.materials or self.parts or self.groups or self.pieces or self.regions
+            or self.ranges
+        )  # fmt: skip
 
 
 class Mask(FaceSelect):
     """Which part of the mesh carries the highlight: the union of the faces selected by
-    materials, parts, pieces and ranges, less the faces `exclude` selects, times a mask
-    texture (sampled with the mesh's own UVs; its luminance or a channel gates the
+    materials, parts, pieces, regions and ranges, less the faces `exclude` selects, times
+    a mask texture (sampled with the mesh's own UVs; its luminance or a channel gates the
     highlight) where one is given. A texture alone masks the whole mesh; `exclude` alone
     removes its faces from the whole mesh."""
 
@@ -195,8 +248,8 @@ class Mask(FaceSelect):
     def _selects_something(self):
         if not (self.selects_faces() or self.texture or self.exclude):
             raise ValueError(
-                "the mask selects nothing: give materials, parts, pieces, ranges, "
-                "texture or exclude"
+                "the mask selects nothing: give materials, parts, pieces, regions, "
+                "ranges, texture or exclude"
             )
         return self
 
@@ -213,8 +266,6 @@ class Background(Strict):
     intensity: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
 
 
-Point = tuple[Finite, Finite, Finite]
-BoneName = Annotated[str, Field(min_length=1, max_length=200, description="a humanoid bone")]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 
 

@@ -8,6 +8,16 @@ across parts (Godette's head runs through BodyMesh and FaceMesh) are split there
 piece never mixes materials.
 
 Ids are stable for a file: pieces are numbered in the order of their first face.
+
+Regions: where one piece holds several things (Godette's hair cap and bangs are one
+surface), `split_piece` cuts it into regions: faces joined across their shared edges
+(through merged positions, as pieces are) where the edge is no crease (the angle between
+the two faces' planes at most `angle`: windings may disagree), no UV seam (both ends
+have the same texture coordinates in both faces) or no colour edge (the faces' base
+colours, material factor times texture at the face's UV centroid times its vertex
+colours, differ by at most `tolerance` in every linear channel). Regions are numbered
+in the order of their first face, so their ids are stable for a file and split
+settings. `region_at` finds the region under a point (a click grows one).
 """
 
 from __future__ import annotations
@@ -17,6 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+
+from ..constants import REGION_ANGLE, REGION_TOLERANCE
+from ..errors import SpecError
 
 
 @dataclass(frozen=True)
@@ -104,3 +117,136 @@ def find_pieces(mesh) -> Pieces:
         for i in range(len(first))
     ]
     return Pieces(face_piece, pieces)
+
+
+SPLITS = ("crease", "uv", "color")
+
+
+@dataclass(frozen=True)
+class Region:
+    """One region of a split piece: id (within the piece), faces: how many; bounds
+    (2, 3) float64; first_face: the lowest face index (what orders the ids)."""
+
+    id: int
+    faces: int
+    bounds: np.ndarray
+    first_face: int
+
+    def summary(self) -> dict:
+        return {"id": self.id, "faces": self.faces, "bounds": np.round(self.bounds, 6).tolist()}
+
+
+@dataclass
+class Split:
+    """A piece cut into regions (see the module docstring): piece id, by, faces (k,)
+    int64 the piece's faces (ascending), label (k,) int64 each one's region; regions by
+    id; settings: the split's angle or tolerance."""
+
+    piece: int
+    by: str
+    faces: np.ndarray
+    label: np.ndarray
+    regions: list[Region]
+    settings: dict  # the split's angle (crease) or tolerance (color), as a mask names them
+
+    def faces_of(self, region: int, n_faces: int) -> np.ndarray:
+        """(n_faces,) bool: the faces of region `region`."""
+        out = np.zeros(n_faces, bool)
+        out[self.faces[self.label == region]] = True
+        return out
+
+
+def _face_colors(mesh, faces: np.ndarray) -> np.ndarray:
+    """(k, 3) float64 linear base colour of each face at its UV centroid."""
+    from ..method.material import Texture, sample
+
+    materials, face_mat = mesh.material_table()
+    fv = np.asarray(mesh.faces, np.int64)[faces]
+    out = np.empty((len(faces), 3))
+    for mi in np.unique(face_mat[faces]):
+        sel = np.flatnonzero(face_mat[faces] == mi)
+        mt = materials[int(mi)]
+        c = np.broadcast_to(np.asarray(mt.base_factor[:3], np.float64), (len(sel), 3)).copy()
+        if mt.base_texture is not None and mesh.uv0 is not None:
+            t = mesh.textures[mt.base_texture]
+            uv = np.asarray(mesh.uv0, np.float64)[fv[sel]].mean(axis=1)
+            c *= sample(Texture(t.pixels, t.wrap, t.nearest), uv)[:, :3]
+        if mesh.colors is not None:
+            c *= np.asarray(mesh.colors, np.float64)[fv[sel]].mean(axis=1)[:, :3]
+        out[sel] = c
+    return out
+
+
+def split_piece(
+    mesh, piece: int, by: str = "crease", angle: float = REGION_ANGLE,
+    tolerance: float = REGION_TOLERANCE, field: str = "piece",
+) -> Split:  # fmt: skip
+    """Piece `piece` of a MeshData cut into regions `by` "crease" (`angle` degrees),
+    "uv" or "color" (`tolerance`); see the module docstring. SpecError(field) for an
+    unknown piece or split, or "uv" on a mesh without UVs."""
+    from .meshes import _merge_equal
+
+    pcs = mesh.pieces
+    if not 0 <= piece < len(pcs.pieces):
+        raise SpecError(
+            field,
+            f"no piece {piece}: the mesh has pieces 0..{len(pcs.pieces) - 1} (see `tsuya inspect`)",
+        )
+    if by not in SPLITS:
+        raise SpecError(field, f"split by {by!r}: use {', '.join(SPLITS)}")
+    if by == "uv" and mesh.uv0 is None:
+        raise SpecError(field, f"a split by uv needs UVs, and {mesh.source} has none")
+    faces = np.flatnonzero(pcs.face_piece == piece).astype(np.int64)
+    k = len(faces)
+    fv = np.asarray(mesh.faces, np.int64)[faces]  # (k, 3) vertex ids
+    pos = np.asarray(mesh.positions, np.float64)
+    _, inv = _merge_equal(pos)
+    fm = inv[fv]  # merged ids
+    # half-edges (corner c to c + 1), each with its ends ordered by merged id
+    a, b = fm, np.roll(fm, -1, axis=1)
+    va, vb = fv, np.roll(fv, -1, axis=1)
+    swap = a > b
+    lo, hi = np.where(swap, b, a).ravel(), np.where(swap, a, b).ravel()
+    vlo, vhi = np.where(swap, vb, va).ravel(), np.where(swap, va, vb).ravel()
+    owner = np.repeat(np.arange(k), 3)
+    order = np.lexsort((hi, lo))
+    lo, hi, vlo, vhi, owner = lo[order], hi[order], vlo[order], vhi[order], owner[order]
+    same = (lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1]) & (owner[1:] != owner[:-1])
+    i, j = np.flatnonzero(same), np.flatnonzero(same) + 1  # neighbours across an edge
+    fa, fb = owner[i], owner[j]
+    if by == "crease":
+        tri = pos[fv]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        join = np.abs(np.sum(n[fa] * n[fb], axis=1)) >= np.cos(np.radians(angle)) - 1e-12
+    elif by == "uv":
+        uv = np.asarray(mesh.uv0, np.float64)
+        join = np.all(uv[vlo[i]] == uv[vlo[j]], axis=1) & np.all(uv[vhi[i]] == uv[vhi[j]], axis=1)
+    else:
+        c = _face_colors(mesh, faces)
+        join = np.max(np.abs(c[fa] - c[fb]), axis=1) <= tolerance
+    graph = coo_matrix((np.ones(int(join.sum())), (fa[join], fb[join])), shape=(k, k))
+    _, lab = connected_components(graph, directed=False)
+    labels, first = np.unique(lab, return_index=True)  # faces ascend: first = lowest face
+    remap = np.empty(len(labels), np.int64)
+    remap[labels[np.argsort(first)]] = np.arange(len(labels))
+    label = remap[lab]
+    regions = []
+    for r, f0 in enumerate(np.sort(first)):
+        pts = pos[fv[label == r].ravel()]
+        regions.append(
+            Region(r, int((label == r).sum()), np.stack([pts.min(0), pts.max(0)]), int(faces[f0]))
+        )
+    settings = (
+        {"angle": angle} if by == "crease" else {"tolerance": tolerance} if by == "color" else {}
+    )
+    return Split(piece, by, faces, label, regions, settings)
+
+
+def region_at(split: Split, mesh, point) -> int:
+    """The region of `split` holding the piece's face nearest `point` (3,) (mesh
+    coordinates after the turn): a region grown from a click."""
+    from ..method.aim import closest_face
+
+    face, _ = closest_face(mesh.positions, mesh.faces, point, split.faces)
+    return int(split.label[np.searchsorted(split.faces, face)])
