@@ -313,7 +313,8 @@ def test_key_file_field_error_is_prefixed(turntable, job_dir):
     del bad["u"]
     _write_keys(job_dir / "keys" / "bad.json", [_key(0, 10, 0.5), bad])
     turntable["highlights"][0]["keys"] = "keys/bad.json"
-    assert _err(turntable, job_dir).field == "highlights[0].keys.keys[1].u"
+    e = _err(turntable, job_dir)  # u, v are optional (a key may aim instead), not alone
+    assert (e.field, e.reason) == ("highlights[0].keys.keys[1]", "give u and v together")
     _write_keys(job_dir / "keys" / "bad.json", [], v_range=[0.6, 0.2])
     assert _err(turntable, job_dir).field == "highlights[0].keys.v_range"
     _write_keys(job_dir / "keys" / "bad.json", [], interpolation="cubic")

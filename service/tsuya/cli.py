@@ -236,11 +236,33 @@ def _cmd_assemble(a) -> int:
     return 0
 
 
+AIM_OPTIONS = ("layer", "frame", "pixel", "point", "piece", "bone", "write")
+
+
 def _cmd_keys(a) -> int:
     from .errors import SpecError
+    from .spec import _read_json
+
+    if a.keys == "aim":
+        return _cmd_keys_aim(a)
+    for opt in AIM_OPTIONS[1:] + ("job",):
+        if getattr(a, opt) not in (None, False):
+            raise SpecError(opt, f"--{opt} is for `tsuya keys aim JOB ...`")
+    data = _read_json(Path(a.keys), "keys")
+    if isinstance(data, dict) and "mesh" in data:
+        return _keys_of_job(a)
+    if a.layer is not None:
+        raise SpecError("layer", "--layer is for a job file: this is a key file")
     from .spec import load_keys
 
     kf = load_keys(Path(a.keys), "keys")
+    aimed = [i for i, k in enumerate(kf.keys) if k.aim is not None]
+    if aimed:
+        raise SpecError(
+            f"keys.keys[{aimed[0]}].aim",
+            "an aimed key is solved against the mesh: give the job and the layer "
+            "(tsuya keys JOB --layer NAME)",
+        )
     try:  # the key file itself is the field here (spec.key_path would say "keys.keys")
         path = kf.path(tuple(a.fixed))
     except ValueError as e:  # KeyConflict and other bad key sets
@@ -250,13 +272,124 @@ def _cmd_keys(a) -> int:
     if a.relative is not None:
         rel = [tuple(a.relative)]
     else:
-        rel = [relative((a.view[0], a.view[1]), (a.light[0], a.light[1]))]
+        rel = [relative(tuple(a.view or (0.0, 0.0)), tuple(a.light or (0.0, 0.0)))]
     for drx, dry in rel:
         pl = path.placement(drx, dry)
         out = {"drx": drx, "dry": dry, "u": round(pl.u, 9), "v": round(pl.v, 9)}
         if path.shaped:
             out.update(pl.record())
         print(json.dumps({**out, "interpolation": kf.interpolation, "keys": len(kf.keys)}))
+    return 0
+
+
+def _keys_of_job(a) -> int:
+    """`tsuya keys JOB --layer NAME`: the layer's path with its aimed keys and pin solved
+    against the job's scene, at --view and --light (default: the job's first frame)."""
+    from . import aim
+    from .errors import SpecError
+    from .method.angles import relative
+    from .runner import make_camera
+    from .scene import build_scene
+    from .sequence import FrameAngles
+    from .sequence import frames as job_frames
+    from .spec import load_job
+
+    job = load_job(a.keys)
+    scene = build_scene(job)
+    names = [h.name for h in job.spec.highlights]
+    if a.layer is None and len(names) != 1:
+        raise SpecError("layer", f"give --layer: the job's layers are {', '.join(names) or 'none'}")
+    i = aim.layer_index(scene, a.layer if a.layer is not None else 0)
+    first = job_frames(job.spec)[0]
+    if a.relative is not None:
+        if scene.pins[i] is not None:
+            raise SpecError(
+                "relative", "a pinned layer's position depends on the camera: give --view, --light"
+            )
+        view, light = (0.0, 0.0), (0.0, 0.0)
+        drx, dry = a.relative
+    else:
+        view = tuple(a.view) if a.view is not None else first.view
+        light = tuple(a.light) if a.light is not None else first.light
+        drx, dry = relative(view, light)
+    cam = make_camera(job, FrameAngles(0, view, light), scene.fit)
+    keyed = [p.placement(drx, dry) for p in scene.paths]
+    pins = aim.pinned(scene, cam)
+    pl = aim.placements_for_frame(scene, cam, keyed, pins)[i]
+    path, kf = scene.paths[i], job.keys[i]
+    out = {"layer": names[i], "drx": drx, "dry": dry, "u": round(pl.u, 9), "v": round(pl.v, 9)}
+    if path.shaped or path.fades:
+        out.update(pl.record())
+    if pins[i] is not None:
+        out["pin"] = pins[i].record()
+    out |= {"interpolation": kf.interpolation if kf else None, "keys": len(kf.keys) if kf else 0}
+    if scene.aims[i] is not None:
+        out["aims"] = scene.aims[i]
+    print(json.dumps(out))
+    return 0
+
+
+def _cmd_keys_aim(a) -> int:
+    """`tsuya keys aim JOB --layer NAME --frame N (--pixel X Y | --point X Y Z)`."""
+    from . import aim
+    from .errors import SpecError
+    from .io import keyfile
+    from .runner import make_camera
+    from .scene import build_scene
+    from .sequence import frames as job_frames
+    from .spec import Aim, Angles, Key, load_job, parse_spec, resolve_path
+
+    if a.job is None:
+        raise SpecError("job", "give the job: tsuya keys aim JOB --layer NAME --frame N ...")
+    for opt in ("layer", "frame"):
+        if getattr(a, opt) is None:
+            raise SpecError(opt, f"--{opt} is needed")
+    if (a.pixel is None) == (a.point is None):
+        raise SpecError("aim", "give --pixel X Y or --point X Y Z (one of them)")
+    if a.pixel is not None and (a.piece is not None or a.bone is not None):
+        raise SpecError("piece", "--piece and --bone say which surface a --point is on")
+    job = load_job(a.job)
+    scene = build_scene(job)
+    i = aim.layer_index(scene, a.layer)
+    all_frames = job_frames(job.spec)
+    first = job.spec.outputs.first_frame
+    if not first <= a.frame < first + len(all_frames):
+        raise SpecError(
+            "frame", f"no frame {a.frame}: the job's are {first}..{first + len(all_frames) - 1}"
+        )
+    f = all_frames[a.frame - first]
+    cam = make_camera(job, f, scene.fit)
+    got = aim.aim_at(scene, i, cam, a.pixel, a.point, a.piece, a.bone)
+    if not got.seen:
+        raise SpecError("aim", f"the point is hidden at frame {a.frame}")
+    # the key aims at the surface point it found (stable when the camera or resolution
+    # change), not at the pixel
+    point = tuple(round(float(x), 7) for x in got.target.p)
+    key = Key(
+        view=Angles(rx=f.view[0], ry=f.view[1]),
+        light=Angles(rx=f.light[0], ry=f.light[1]),
+        aim=Aim(point=point, piece=got.target.piece),
+    )
+    out = {"layer": scene.layers[i].spec.name, "frame": a.frame,
+           "key": key.model_dump(mode="json", exclude_none=True), **got.record(),
+           "seen": got.seen}  # fmt: skip
+    if a.write:
+        h = job.spec.highlights[i]
+        if not isinstance(h.keys, str):
+            raise SpecError(
+                f"highlights[{i}].keys",
+                "--write adds to the layer's key file, and its keys are "
+                + ("inline in the job" if h.keys is not None else "not given")
+                + ': give it one (keys: "keys/NAME.json")',
+            )
+        target = resolve_path(job.base, h.keys, f"highlights[{i}].keys", sandbox=False)
+        new = keyfile.with_key(job.keys[i], key)
+        d = job.spec.model_dump(mode="json")
+        d["highlights"][i]["keys"] = new.model_dump(mode="json", exclude_none=True)
+        aim.resolve(scene, parse_spec(d, job.base, sandbox=False))  # solves, or says why not
+        keyfile.write(target, new)
+        out["written"] = str(target)
+    print(json.dumps(out))
     return 0
 
 
@@ -553,10 +686,43 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
     m.set_defaults(fn=_cmd_assemble)
 
-    k = sub.add_parser("keys", help="print the interpolated highlight (u, v) of a key file")
-    k.add_argument("keys", help="key file (JSON)")
-    k.add_argument("--view", nargs=2, type=float, default=(0.0, 0.0), metavar=("RX", "RY"))
-    k.add_argument("--light", nargs=2, type=float, default=(0.0, 0.0), metavar=("RX", "RY"))
+    k = sub.add_parser(
+        "keys",
+        help="print the interpolated highlight (u, v) of a key file, or of a job's layer "
+        "with its aimed keys and pin solved; `keys aim` solves a key from a pixel or point",
+        description="tsuya keys KEYS | JOB --layer NAME [--view RX RY --light RX RY]: the "
+        "highlight (u, v) at a view and light. tsuya keys aim JOB --layer NAME --frame N "
+        "(--pixel X Y | --point X Y Z [--piece ID | --bone NAME]) [--write]: the key that "
+        "puts the layer's highlight centre on that pixel of frame N (x right, y down, pixel "
+        "centres at i + 0.5) or surface point; --write adds it to the layer's key file, "
+        "aimed at the surface point it found (so it stays on that spot when the camera or "
+        "resolution change).",
+    )
+    k.add_argument("keys", help="key file or job file (JSON), or `aim`")
+    k.add_argument("job", nargs="?", help="with `aim`: the job file")
+    k.add_argument("--layer", help="a job's highlight layer (its name)")
+    k.add_argument("--frame", type=int, help="aim: the frame number whose view and light key")
+    k.add_argument("--pixel", nargs=2, type=float, metavar=("X", "Y"), help="aim at a pixel")
+    k.add_argument(
+        "--point", nargs=3, type=float, metavar=("X", "Y", "Z"), help="aim at a surface point"
+    )
+    k.add_argument("--piece", type=int, help="aim: the piece the --point is on")
+    k.add_argument("--bone", help="aim: the bone whose nearest piece the --point is on")
+    k.add_argument("--write", action="store_true", help="aim: add the key to the key file")
+    k.add_argument(
+        "--view",
+        nargs=2,
+        type=float,
+        metavar=("RX", "RY"),
+        help="default 0 0 (a job: its first frame)",
+    )
+    k.add_argument(
+        "--light",
+        nargs=2,
+        type=float,
+        metavar=("RX", "RY"),
+        help="default 0 0 (a job: its first frame)",
+    )
     k.add_argument(
         "--relative",
         nargs=2,

@@ -33,6 +33,16 @@ VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
 # to reach the whole lat-long; the scaled footprint is then capped at 1 (one turn).
 KEY_SCALE_RANGE = (1e-2, 1e2)
 
+# ---- aimed keys and pins (tsuya/aim.py, method/aim.py)
+# A surface point is seen where the first drawn surface on the eye's ray to it lies within
+# this fraction of the mesh radius of it (the hit is recomputed in float64 on its face).
+SEEN_REL = 1e-6
+# A pinned highlight fades out as the surface at its point turns edge-on to the camera:
+# full where |cos| between the model normal and the eye's ray is at least PIN_FADE[1],
+# gone at PIN_FADE[0] (84 degrees) and below, a smoothstep between; a point seen that
+# edge-on covers too little of a pixel for its highlight to land where it is.
+PIN_FADE = (0.1, 0.3)
+
 # ---- piece regions (io/pieces.py): the defaults of a mask's `regions`
 REGION_ANGLE = 30.0  # by crease: neighbours join up to this angle between their normals
 REGION_TOLERANCE = 0.1  # by color: ... where their linear base colours differ by this at most

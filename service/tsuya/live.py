@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import runner
+from . import aim, runner
 from .method.angles import direction, relative
 from .scene import load_job_mesh
 from .sequence import FrameAngles
@@ -52,9 +52,9 @@ def build_key(job: Job) -> str:
     for h in s["highlights"]:
         h.pop("keys", None)
         h.pop("position", None)
-    s["shaped"] = [p.turns for p in job.paths]
+    s["shaped"] = [p.turns for p in job.shapes]
     if runner.is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
-        s["min_scale"] = [p.min_scale() for p in job.paths]
+        s["min_scale"] = [p.min_scale() for p in job.shapes]
     return json.dumps([str(job.base), s], sort_keys=True)
 
 
@@ -109,13 +109,15 @@ class LiveRenderer:
         b, rebuilt = self._get(job)
         t1 = time.perf_counter()
         drx, dry = relative(f.view, f.light)
-        keyed = [p.placement(drx, dry) for p in job.paths]
+        camera = runner.make_camera(job, f, b.fitted)
+        scene = b.fr.scene  # the job's keys are per frame here: aimed ones solved on its scene
+        keyed = [p.placement(drx, dry) for p in aim.resolve(scene, job).paths]
+        keyed = aim.placements_for_frame(scene, camera, keyed)
         if positions is not None:  # an override moves the highlight; the keyed shape stays
             keyed = [
                 k if o is None else replace(k, u=float(o[0]), v=float(o[1]))
                 for k, o in zip(keyed, positions)
             ]
-        camera = runner.make_camera(job, f, b.fitted)
         tm = b.fr.render(camera, direction(*f.light), keyed, b.arrays)
         png = b.arrays.png.copy()
         return png, {

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from . import __version__, aim
 from .constants import NEAR_MIN_REL
 from .framing import Fit
 from .framing import fit as frame_fit
@@ -121,7 +121,7 @@ def upload(scene: Scene, renderer: Renderer) -> FrameRenderer:
     ctx = renderer.ctx
     layers = []
     try:
-        for sl, path in zip(scene.layers, scene.job.paths):
+        for sl, path in zip(scene.layers, scene.paths):
             h = sl.spec
             hl_tex = textures.upload_highlight(ctx, sl.highlight)
             bg_tex = (
@@ -214,9 +214,13 @@ def model_scene(scene: Scene) -> tuple[list, object, bool]:
     (textures, footprints at their keys' smallest scale, lookups, the curvature of the
     lookup normal under each, keyed positions) and cameras over a sample of its frames,
     and whether the highlights move (the cube rebuilt each frame)."""
-    job, mesh, fitted = scene.job, scene.mesh, scene.fit
+    mesh, fitted = scene.mesh, scene.fit
     all_frames, picked, cameras = _model_frames(scene)
     rel = [relative(f.view, f.light) for f in picked]
+    placed = [  # per frame, per layer: the keyed placement, pins solved at the frame's camera
+        aim.placements_for_frame(scene, cam, [p.placement(*r) for p in scene.paths])
+        for cam, r in zip(cameras, rel)
+    ]
     layers = []
     for i, sl in enumerate(scene.layers):
         h = sl.spec
@@ -224,8 +228,8 @@ def model_scene(scene: Scene) -> tuple[list, object, bool]:
             mesh.positions, mesh.normals, mesh.faces, sl.center, h.gamma, sl.face_mask, sl.proxy
         )
         bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
-        path = job.paths[i]
-        positions = [path.at(drx, dry) for drx, dry in rel]
+        path = scene.paths[i]
+        positions = [pl[i].position for pl in placed]
         k = path.min_scale()  # scale keys shrink the footprint: the sharpest it gets
         footprint = Placement(0.0, 0.0, (k, k)).footprint(tuple(h.footprint))
         layers.append(
@@ -440,7 +444,9 @@ def render_job(
                     finish(slot)
                     camera = make_camera(job, f, fitted)
                     drx, dry = relative(f.view, f.light)
-                    places = [path.placement(drx, dry) for path in job.paths]
+                    places = [path.placement(drx, dry) for path in fr.scene.paths]
+                    pins = aim.pinned(fr.scene, camera)
+                    places = aim.placements_for_frame(fr.scene, camera, places, pins)
                     tm = fr.render(camera, direction(*f.light), places, pool[slot])
                     number = sp.outputs.first_frame + f.index
                     hl = {h.name: list(places[i].position) for i, h in enumerate(sp.highlights)}
@@ -454,7 +460,7 @@ def render_job(
                         "tsuya:highlights": json.dumps(hl),
                         "Software": f"tsuya {__version__}",
                     }
-                    if any(p.shaped for p in job.paths):
+                    if any(p.shaped or p.fades for p in fr.scene.paths):
                         meta["tsuya:shapes"] = json.dumps(shapes)
                     rec = {
                         "frame": number,
@@ -471,6 +477,10 @@ def render_job(
                         "cube_rebuilds": tm.cube_rebuilds,
                         "back_faces_culled": tm.culled,
                     }
+                    if any(pins):
+                        rec["pins"] = {
+                            h.name: pins[i].record() for i, h in enumerate(sp.highlights) if pins[i]
+                        }
                     records.append(rec)
                     fut = writer.submit(
                         _write_frame,
@@ -502,6 +512,7 @@ def render_job(
                 "mesh": {**fr.scene.record(), "closed": fr.closed},
                 "env": _env_record(sp, fr),
                 "proxies": {lay.name: lay.pseudo.record() for lay in fr.layers},
+                **_aims_record(fr.scene),
                 "frames": records,
             },
             {
@@ -515,6 +526,13 @@ def render_job(
         fr.release()
         if own:
             renderer.release()
+
+
+def _aims_record(scene: Scene) -> dict:
+    """The manifest's `aims` (only where a layer is pinned or has aimed keys): per such
+    layer its pin's surface point and each aimed key's solve (tsuya.aim.resolve)."""
+    rec = {sl.spec.name: a for sl, a in zip(scene.layers, scene.aims) if a is not None}
+    return {"aims": rec} if rec else {}
 
 
 def _env_record(sp, fr) -> dict:

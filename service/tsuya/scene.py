@@ -4,7 +4,8 @@
 the framing, the base colour source, the shading of each material (`cel.source`,
 `outline`), and each highlight layer's textures, mask and pseudo-normal centre. Every
 check that can reject the input runs here, before anything reaches the GPU, and errors
-name the field. The runner (`runner.build`), the previews and editor (`tsuya.live`) and
+name the field. Aimed keys and pins are solved here too (tsuya.aim.resolve: `Scene.paths`,
+the layers' key paths to render from). The runner (`runner.build`), the previews and editor (`tsuya.live`) and
 `tsuya inspect` use it; the GPU side (gl/shade.py) only uploads what it holds.
 
 Masks (`spec.Mask`): the union of the faces selected by materials, parts (`groups` is the
@@ -21,6 +22,7 @@ a click from any thread.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +74,35 @@ class Scene:
     shading: list[MaterialShade]
     layers: list[SceneLayer]
     materials: list[Material] = field(default_factory=list)
+    # the layers' key paths with aimed keys solved and pins found (tsuya.aim.resolve):
+    # render from these, not job.paths; pins: a Target per pinned layer (else None);
+    # aims: what was solved, per layer (None where nothing was), for the manifest
+    paths: list = field(default_factory=list)
+    pins: list = field(default_factory=list)
+    aims: list = field(default_factory=list)
+    _seen_by: tuple | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def caster(self):
+        """The mesh's `SurfaceCaster` (method/reference.py) under this scene's shading,
+        built once: what picking and aiming cast rays through."""
+        from .method.reference import SurfaceCaster
+
+        return SurfaceCaster(self.mesh, self.shading)
+
+    def caster_for(self, camera: Camera):
+        """The `SurfaceCaster` of what `camera` sees: `caster` plus the outline hulls
+        for that camera where materials have outlines (the last camera's is kept)."""
+        if not self.has_outlines:
+            return self.caster
+        from .method.reference import SurfaceCaster
+
+        key = (camera.rx, camera.ry, tuple(np.asarray(camera.target, np.float64)),
+               camera.distance, camera.width, camera.height, camera.projection, camera.fov,
+               camera.ortho_height)  # fmt: skip
+        if self._seen_by is None or self._seen_by[0] != key:
+            self._seen_by = (key, SurfaceCaster(self.mesh, self.shading, camera))
+        return self._seen_by[1]
 
     @property
     def bones(self) -> dict[str, np.ndarray]:
@@ -135,11 +166,9 @@ class Scene:
     def piece_at(self, camera: Camera, x, y) -> np.ndarray:
         """Piece ids (int64, -1 where nothing) under pixel coordinates x, y (x right, y
         down from the top-left, pixel centres at +0.5) for `camera`."""
-        from .method.reference import first_surface
-
         o, d = camera.rays(np.asarray(x, np.float64), np.asarray(y, np.float64))
         shape = np.shape(o)[:-1]
-        face = first_surface(self.mesh, self.shading, o.reshape(-1, 3), d.reshape(-1, 3))
+        face = self.caster.first(o.reshape(-1, 3), d.reshape(-1, 3))
         ids = np.where(face >= 0, self.mesh.pieces.face_piece[np.maximum(face, 0)], -1)
         return ids.reshape(shape).astype(np.int64)
 
@@ -421,4 +450,9 @@ def build_scene(job: Job, mesh: MeshData | None = None, images: Images | None = 
         layers.append(
             SceneLayer(h, f, hl_img, bg_img, face_mask, m_img, center, _center_from(spec), proxy)
         )
-    return Scene(job, mesh, fitted, base, source, shading, layers, list(materials))
+    scene = Scene(job, mesh, fitted, base, source, shading, layers, list(materials))
+    from .aim import resolve  # aim reads the Scene: import here
+
+    r = resolve(scene)
+    scene.paths, scene.pins, scene.aims = r.paths, r.pins, r.records
+    return scene

@@ -82,17 +82,83 @@ class Angles(Strict):
 
 Point = tuple[Finite, Finite, Finite]
 BoneName = Annotated[str, Field(min_length=1, max_length=200, description="a humanoid bone")]
+PieceId = Annotated[int, Field(ge=0)]
+
+
+class SurfacePoint(Strict):
+    """A point on the mesh: `point` in mesh coordinates (after the file's turn), taken to
+    the closest point of the surface meant: the piece `piece` (an id from `tsuya
+    inspect`), the piece nearest the humanoid bone `bone` (its rest position: `leftEye`
+    names the eyeball it sits in), or, with neither, the whole mesh."""
+
+    point: Point
+    piece: PieceId | None = None
+    bone: BoneName | None = None
+
+    @model_validator(mode="after")
+    def _one_surface(self):
+        if self.piece is not None and self.bone is not None:
+            raise ValueError("give piece or bone (the surface the point is on), not both")
+        return self
+
+
+class Pin(SurfacePoint):
+    """A pinned highlight: its centre solved onto this surface point at every frame (the
+    layer's own lookup there: proxy, gamma, lookup, space; tsuya.aim), so it stays on one
+    spot of the mesh as the camera and light move. The layer's keys then give an
+    `offset` from the pinned position (or only a shape). Where the point is hidden at a
+    frame (behind another drawn surface, or on the back face of a single-sided
+    material) the layer fades out there: its opacity is 0 at that frame; it also fades
+    as the surface there turns edge-on to the camera (constants.PIN_FADE)."""
+
+
+class Aim(Strict):
+    """Where a key puts the highlight's centre instead of (u, v): `pixel` [x, y] of the
+    key's view at the job's resolution (x right, y down from the top-left corner, pixel
+    centres at i + 0.5; the surface point is the first one the pixel's ray meets on the
+    layer's mask, through blended surfaces off it), or `point` (a `SurfacePoint`: with
+    `piece` or `bone`). The (u, v) is solved when the scene is built (tsuya.aim); `tsuya
+    keys` and the manifest show it. The point must be on the layer's mask and seen at
+    the key's view."""
+
+    pixel: tuple[Finite, Finite] | None = None
+    point: Point | None = None
+    piece: PieceId | None = None
+    bone: BoneName | None = None
+
+    @model_validator(mode="after")
+    def _pixel_or_point(self):
+        if (self.pixel is None) == (self.point is None):
+            raise ValueError("give pixel [x, y] or point [x, y, z] (one of them)")
+        if self.pixel is not None and (self.piece is not None or self.bone is not None):
+            raise ValueError("piece and bone say which surface a point is on: not with pixel")
+        if self.piece is not None and self.bone is not None:
+            raise ValueError("give piece or bone (the surface the point is on), not both")
+        return self
 
 
 class Key(Additions):
-    """One key as the user recorded it: what they saw and where they put the highlight."""
+    """One key as the user recorded it: what they saw and where they put the highlight:
+    (u, v), or `aim` (a pixel or point it solves to), or, in a pinned layer, an `offset`
+    from the pin (or no position: a shape alone)."""
 
-    _added = ("scale", "rotation", "opacity")
+    _added = ("u", "v", "aim", "offset", "scale", "rotation", "opacity")
 
     view: Angles
     light: Angles
-    u: Finite = Field(description="highlight centre, lat-long x (may pass 1 to cross the edge)")
-    v: Finite = Field(description="highlight centre, lat-long y (0 top)")
+    u: Finite | None = Field(
+        None, description="highlight centre, lat-long x (may pass 1 to cross the edge)"
+    )
+    v: Finite | None = Field(None, description="highlight centre, lat-long y (0 top)")
+    aim: Aim | None = Field(
+        None, description="instead of u, v: the pixel or surface point the centre goes to"
+    )
+    offset: tuple[Finite, Finite] | None = Field(
+        None,
+        description="a pinned layer's keys: (du, dv) in lat-long units added to the pin's "
+        "solved (u, v), interpolated as u and v are (du over dry, dv over drx); default "
+        "[0, 0]",
+    )
     # Footprint shape: each is optional; a channel is interpolated over the keys that set
     # it (none: the default). See KeyFile.shape_by for the angle they follow.
     scale: tuple[KeyScale, KeyScale] | None = Field(
@@ -104,6 +170,16 @@ class Key(Additions):
         "is displayed (periodic, like u); default 0",
     )
     opacity: Unit | None = Field(None, description="highlight opacity in [0, 1]; default 1")
+
+    @model_validator(mode="after")
+    def _one_position(self):
+        if (self.u is None) != (self.v is None):
+            raise ValueError("give u and v together")
+        if self.aim is not None and self.u is not None:
+            raise ValueError("give u, v or aim, not both")
+        if self.offset is not None and (self.u is not None or self.aim is not None):
+            raise ValueError("offset is a pinned layer's position: not with u, v or aim")
+        return self
 
 
 class KeyFile(Additions):
@@ -128,8 +204,10 @@ class KeyFile(Additions):
             raise ValueError(f"v_range must be [low, high], got {list(v)}")
         return v
 
-    def path(self, fixed: tuple[float, float]) -> HighlightPath:
-        """The interpolated highlight path; raises ValueError on conflicting keys."""
+    def _shape(self) -> tuple[list, list[str], dict]:
+        """The keys' relative rotations (drx, dry), their labels and the shape channels
+        (scale, rotation, opacity: None or (angles, values, labels) over the keys that
+        set them, the angles being the `shape_by` rotation)."""
         rel = [relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in self.keys]
         labels = [f"keys[{i}]" for i in range(len(self.keys))]
         by = 1 if self.shape_by == "dry" else 0
@@ -141,21 +219,62 @@ class KeyFile(Additions):
             vals = [getattr(self.keys[i], name) for i in ks]
             return [rel[i][by] for i in ks], vals, [labels[i] for i in ks]
 
+        return rel, labels, {c: channel(c) for c in ("scale", "rotation", "opacity")}
+
+    def path(
+        self,
+        fixed: tuple[float, float],
+        solved: dict[int, tuple[float, float]] | None = None,
+        pinned: bool = False,
+    ) -> HighlightPath:
+        """The interpolated highlight path; raises ValueError on conflicting keys, and
+        SpecError (field `keys[k]`) for a key without a position.
+
+        solved: key index -> (u, v) of its `aim` (tsuya.aim solves them; in a pinned
+        layer, the offset it makes from the pin). pinned: the path of a pinned layer's
+        offsets (each key's `offset`, its solved aim, or [0, 0]), not clamped to
+        v_range, with the pin's fade (`HighlightPath.fades`)."""
+        solved = solved or {}
+        rel, labels, shape = self._shape()
+
+        def position(i, k):
+            if i in solved:
+                return solved[i]
+            if pinned:
+                return k.offset if k.offset is not None else (0.0, 0.0)
+            if k.u is None:
+                why = "its aim is solved against the mesh (tsuya.aim)" if k.aim else NO_POSITION
+                raise SpecError(labels[i], why)
+            return (k.u, k.v)
+
+        pos = [position(i, k) for i, k in enumerate(self.keys)]
         return HighlightPath(
             dry=[r[1] for r in rel],
-            u=[k.u for k in self.keys],
+            u=[p[0] for p in pos],
             drx=[r[0] for r in rel],
-            v=[k.v for k in self.keys],
+            v=[p[1] for p in pos],
             mode=self.interpolation,
-            v_range=self.v_range,
-            fixed=fixed,
+            v_range=PIN_V_RANGE if pinned else self.v_range,
+            fixed=(0.0, 0.0) if pinned else fixed,
             labels=labels,
             shape_by=self.shape_by,
-            scale=channel("scale"),
-            rotation=channel("rotation"),
-            opacity=channel("opacity"),
+            fades=pinned,
+            **shape,
         )
 
+    def shape_path(self, pinned: bool = False) -> HighlightPath:
+        """The keys' footprint shape alone (scale, rotation, opacity, and a pin's fade; no
+        positions): what a layer's GPU build depends on (`turns`, `min_scale`), known
+        before aimed keys are solved."""
+        _, _, shape = self._shape()
+        return HighlightPath(
+            [], [], [], [], self.interpolation, shape_by=self.shape_by, fades=pinned, **shape
+        )
+
+
+# A pinned layer's offsets dv are not clamped (the pin sets v): only kept within a turn.
+PIN_V_RANGE = (-1.0, 1.0)
+NO_POSITION = "give u and v, or aim (only a pinned layer's keys may leave both out)"
 
 assert set(MODES) == {"step", "linear", "smooth"}
 
@@ -307,7 +426,7 @@ ProxySpec = Annotated[SphereProxy | EllipsoidProxy | CapsuleProxy, Field(discrim
 class HighlightLayer(Additions):
     """One painted highlight: its texture, footprint, keys, pseudo-normal proxy and mask."""
 
-    _added = ("proxy",)
+    _added = ("proxy", "pin")
 
     name: str = Field(default="highlight", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     texture: str = Field(description="highlight shape, RGBA image (PNG/EXR/...)")
@@ -333,6 +452,12 @@ class HighlightLayer(Additions):
     space: Literal["view", "world"] = "view"
     mask: Mask | None = None
     background: Background = Background()
+    pin: Pin | None = Field(
+        None,
+        description="pin the highlight's centre to a point of the mesh at every frame "
+        "(its keys then give an offset from it, or only a shape); it fades out (opacity "
+        "0) at frames where the point is hidden",
+    )
 
     @model_validator(mode="after")
     def _one_centre(self):
@@ -664,19 +789,76 @@ def load_keys(path: Path, field: str = "keys") -> KeyFile:
         _raise_validation(e, field)
 
 
-def key_path(layer: HighlightLayer, keys: KeyFile | None, field: str) -> HighlightPath:
-    """The layer's highlight path from its key file; conflicts become SpecError."""
+def key_path(
+    layer: HighlightLayer,
+    keys: KeyFile | None,
+    field: str,
+    solved: dict[int, tuple[float, float]] | None = None,
+) -> HighlightPath:
+    """The layer's highlight path from its key file (`solved`: its aimed keys' (u, v), or
+    offsets in a pinned layer; see KeyFile.path); conflicts become SpecError."""
     kf = keys if keys is not None else KeyFile()
     try:
-        return kf.path(layer.position)
+        return kf.path(layer.position, solved, pinned=layer.pin is not None)
+    except SpecError as e:
+        raise SpecError(f"{field}.keys.{e.field}", e.reason) from None
     except KeyConflict as e:
-        raise SpecError(f"{field}.keys", str(e)) from None
+        aimed = [i for i, k in enumerate(kf.keys) if k.aim is not None]
+        hint = ""
+        if any(f"keys[{i}]" in e.labels for i in aimed):
+            hint = (
+                " (aimed keys solve u and v at their own views; keys at one relative angle "
+                "share one value, so aim one key per angle, or pin the layer to follow a "
+                "point through a turn)"
+            )
+        raise SpecError(f"{field}.keys", str(e) + hint) from None
     except ValueError as e:
         raise SpecError(f"{field}.keys", str(e)) from None
 
 
+def check_layer_keys(layer: HighlightLayer, keys: KeyFile | None, field: str, resolution) -> None:
+    """What a layer's keys may give, by whether it is pinned (Key documents the forms);
+    an aimed pixel inside the frame. Errors name the key (`FIELD.keys.keys[k]`)."""
+    if keys is None:
+        return
+    pinned = layer.pin is not None
+    if pinned and "v_range" in keys.model_fields_set and keys.v_range != (0.0, 1.0):
+        raise SpecError(
+            f"{field}.keys.v_range",
+            "a pinned layer's v follows its pin: v_range does not apply (leave it out)",
+        )
+    w, h = resolution
+    for k, key in enumerate(keys.keys):
+        at = f"{field}.keys.keys[{k}]"
+        if pinned and key.u is not None:
+            raise SpecError(
+                f"{at}.u", "the layer is pinned: its keys give an offset (or aim), not u, v"
+            )
+        if not pinned and key.offset is not None:
+            raise SpecError(f"{at}.offset", "offset is for the keys of a pinned layer (pin)")
+        if not pinned and key.u is None and key.aim is None:
+            raise SpecError(at, NO_POSITION)
+        px = key.aim.pixel if key.aim is not None else None
+        if px is not None and not (0.0 <= px[0] <= w and 0.0 <= px[1] <= h):
+            raise SpecError(
+                f"{at}.aim.pixel",
+                f"[{px[0]:g}, {px[1]:g}] is outside the {w}x{h} frame (resolution)",
+            )
+
+
+def needs_mesh(layer: HighlightLayer, keys: KeyFile | None) -> bool:
+    """Whether a layer's path is resolved only with the mesh: it is pinned or has aimed
+    keys (tsuya.aim, when the scene is built)."""
+    return layer.pin is not None or (keys is not None and any(k.aim for k in keys.keys))
+
+
 class Job:
-    """A validated spec with its paths resolved and its key files read."""
+    """A validated spec with its paths resolved and its key files read.
+
+    paths: each layer's HighlightPath, or None where the layer is pinned or has aimed
+    keys: those are resolved against the mesh when the scene is built
+    (`scene.Scene.paths`, which every layer has; render from those). shapes: each
+    layer's keys' footprint shape alone (KeyFile.shape_path), known without the mesh."""
 
     def __init__(self, spec: JobSpec, base: Path, sandbox: bool = True):
         self.spec = spec
@@ -689,7 +871,8 @@ class Job:
 
         self.mesh_path = resolve(sp.mesh.path, "mesh.path")
         self.keys: list[KeyFile | None] = []
-        self.paths = []
+        self.paths: list[HighlightPath | None] = []
+        self.shapes: list[HighlightPath] = []
         self.textures = []
         for i, h in enumerate(sp.highlights):
             f = f"highlights[{i}]"
@@ -699,7 +882,9 @@ class Job:
             else:
                 kf = h.keys
             self.keys.append(kf)
-            self.paths.append(key_path(h, kf, f))
+            check_layer_keys(h, kf, f, sp.resolution)
+            self.paths.append(None if needs_mesh(h, kf) else key_path(h, kf, f))
+            self.shapes.append((kf or KeyFile()).shape_path(pinned=h.pin is not None))
         self.backgrounds = [
             resolve(h.background.image, f"highlights[{i}].background.image")
             if h.background.image

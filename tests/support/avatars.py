@@ -37,6 +37,7 @@ def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool =
     (minified textures then differ by their mip filtering, which the reference does not
     model)."""
     from tsuya import runner
+    from tsuya.aim import frame_placements
     from tsuya.method.angles import direction, relative
     from tsuya.method.frame import Frame
     from tsuya.method.reference import Surface, render_mesh
@@ -52,7 +53,7 @@ def gl_and_reference(renderer, job, ss: int = 1, frame: int = 0, mipmaps: bool =
     f = job_frames(job.spec)[frame]
     cam = runner.make_camera(job, f, scene.fit)
     drx, dry = relative(f.view, f.light)
-    positions = [p.placement(drx, dry) for p in job.paths]
+    positions = frame_placements(scene, cam, drx, dry)
     fr = runner.upload(scene, renderer)
     try:
         arrays = fr.new_arrays()

@@ -219,6 +219,7 @@ def accuracy(out: Path, result: dict) -> dict:
     through the same pixel centres (see the module docstring): covered pixels, the share
     off by more than OFF, the RMSE of the rest, p99.9 and max over all covered pixels,
     and the reference's time."""
+    from ..aim import frame_placements
     from ..method.angles import direction, relative
     from ..method.frame import Frame
     from ..method.reference import Surface, render_mesh
@@ -229,7 +230,7 @@ def accuracy(out: Path, result: dict) -> dict:
     f = job_frames(job.spec)[0]
     cam = _runner.make_camera(job, f, scene.fit)
     drx, dry = relative(f.view, f.light)
-    layers = scene.reference_layers([p.placement(drx, dry) for p in job.paths])
+    layers = scene.reference_layers(frame_placements(scene, cam, drx, dry))
     m = scene.mesh
     _, face_mat = m.material_table()
     t = time.perf_counter()

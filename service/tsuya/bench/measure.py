@@ -25,6 +25,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from .. import runner as _runner
+from ..aim import frame_placements
 from ..io.color import srgb_decode, srgb_encode
 from ..io.images import read_pixels_raw
 from ..io.meshes import load_mesh
@@ -97,7 +98,8 @@ def reference_frame(job) -> tuple[Frame, object]:
     cam = _runner.make_camera(job, f, _runner.fit(mesh))
     drx, dry = relative(f.view, f.light)
     # the layers' masks, proxies and textures as the runner resolves them (scene.build_scene)
-    layers = build_scene(job, mesh).reference_layers([p.placement(drx, dry) for p in job.paths])
+    scene = build_scene(job, mesh)
+    layers = scene.reference_layers(frame_placements(scene, cam, drx, dry))
     c = sp.cel
     frame = Frame(
         cam,

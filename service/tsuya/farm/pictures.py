@@ -91,7 +91,9 @@ def contact_sheet(
 
 
 def key_map(job: Job, dest: Path, n: int = 181) -> Path:
-    """Write the key-space map of every highlight layer of `job` to `dest`."""
+    """Write the key-space map of every highlight layer of `job` to `dest`. A layer with
+    aimed keys shows their solved (u, v); a pinned layer its keys' offset from the pin
+    (du, dv), which the pin's per-frame solve adds to."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -106,16 +108,24 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
     fig, axes = plt.subplots(
         len(layers), 2, figsize=(9.0, 3.9 * len(layers)), squeeze=False, constrained_layout=True
     )
+    paths = job.paths
+    if any(p is None for p in paths):  # aimed keys or pins: solved against the mesh
+        from ..scene import build_scene
+
+        paths = build_scene(job).paths
     for row, (i, h) in enumerate(layers):
-        path = job.paths[i]
+        path = paths[i]
         u, v = path.at(drx, dry)
+        if h.pin is not None:
+            u = (u + 0.5) % 1.0 - 0.5  # an offset: about 0, not modulo 1
         kf = job.keys[i]
         keys = (
             np.array([relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry)) for k in kf.keys])
             if kf is not None and kf.keys
             else np.zeros((0, 2))
         )
-        for col, (val, name) in enumerate(((u, "u"), (v, "v"))):
+        names = ("du", "dv") if h.pin is not None else ("u", "v")
+        for col, (val, name) in enumerate(zip((u, v), names)):
             ax = axes[row][col]
             lo, hi = float(np.min(val)), float(np.max(val))
             if hi - lo < 0.02:  # a constant (or nearly) coordinate: a readable scale around it
@@ -161,7 +171,7 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
             ax.set_xlabel("Δry = ry_L − ry_V (°)")
             ax.set_ylabel("Δrx = rx_L − rx_V (°)")
             ax.set_title(
-                f"{h.name or f'layer {i}'}: {name} "
+                f"{h.name or f'layer {i}'}: {name}{' from its pin' if h.pin else ''} "
                 f"({kf.interpolation if kf else 'fixed'}, {len(keys)} keys)"
             )
             if row == 0 and col == 0:

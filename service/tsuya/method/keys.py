@@ -206,7 +206,9 @@ class HighlightPath:
     No keys: `fixed`. One key: constant. v is clamped to v_range; u is modulo 1.
     scale, rotation, opacity: None (no key sets it) or (angles (k,), values, labels (k,))
     over the keys that set it, the angles being the `shape_by` relative rotation;
-    scale values are (k, 2). See `placement`.
+    scale values are (k, 2). See `placement`. fades: the layer's opacity is also set
+    per frame from outside the keys (a pinned highlight fades where its point is hidden,
+    tsuya.aim), so its footprint turns (`turns`) even without opacity keys.
     """
 
     def __init__(
@@ -223,6 +225,7 @@ class HighlightPath:
         scale=None,
         rotation=None,
         opacity=None,
+        fades: bool = False,
     ):
         if shape_by not in ("dry", "drx"):
             raise ValueError(f"shape_by must be 'dry' or 'drx', not {shape_by!r}")
@@ -259,7 +262,8 @@ class HighlightPath:
             curve(opacity, opacity[1], False, "opacity") if opacity is not None else None
         )
         # Keys rotate or fade the footprint (the GL lookup needs the shaped variant).
-        self.turns = rotation is not None or opacity is not None
+        self.fades = fades
+        self.turns = rotation is not None or opacity is not None or fades
 
     def at(self, drx, dry):
         """(u, v) at relative rotation (drx, dry) in degrees; arrays broadcast."""
