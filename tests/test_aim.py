@@ -3,6 +3,10 @@
 - An aimed-key job on the demo avatar (made by code), one key aimed at a pixel and one
   at a point: a gaussian highlight's peak, in GL's highlight AOV and in the float64
   reference, is within 1 px of the target (the pixel; the point's projection).
+- Pinned sparkles through the sample jobs' 24-frame turntables (the demo avatar, and
+  Godette where ../shared is there): wherever the pin shows (the manifest's fade), the
+  layer's mask AOV covers its pixel and the highlight's peak is within 2 px of the
+  point's projection; where it is hidden, the layer draws nothing.
 - Errors name the key: off the mask, hidden, an unknown piece or bone, a solved v
   outside v_range, aimed keys that share an angle, keys of the wrong form.
 """
@@ -10,15 +14,17 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
-from tests.support.avatars import demo_folder, gl_and_reference
+from tests.support.avatars import demo_folder, gl_and_reference, godette
 from tests.support.highlights import gaussian, peak
+from tests.support.paths import JOBS
 from tsuya import aim
 from tsuya.errors import SpecError
-from tsuya.io.images import write_exr
+from tsuya.io.images import read_pixels_raw, write_exr
 from tsuya.runner import make_camera, render_job
 from tsuya.scene import build_scene
 from tsuya.sequence import FrameAngles
@@ -128,6 +134,61 @@ def test_the_manifest_and_tsuya_keys_show_the_solved_keys(demo, tmp_path):
     k0 = rec["keys"][0]
     assert k0["aim"] == {"pixel": list(PIXEL)} and k0["pixel"] == list(PIXEL)
     assert m["frames"][0]["highlights"]["spot"] == pytest.approx([k0["u"], k0["v"]], abs=1e-8)
+
+
+# ---------------------------------------------------------------- pinned turntables
+
+
+def _turntable(name: str, demo, out, gauss: bool = True):
+    """Every frame of jobs/NAME.json with each layer's mask and the highlight AOVs; the
+    eye layers' sparkle swapped for the gaussian (same footprint) when `gauss`, so that
+    their peaks are points. Returns (manifest, channel getter per frame, job)."""
+    d = json.loads((JOBS / f"{name}.json").read_text())
+    if name == "avatar_turntable":
+        d["mesh"]["path"] = str(demo / "avatar_vrm0.vrm")
+    for h in d["highlights"]:
+        tex = "gauss.exr" if gauss and "pin" in h else h["texture"].removeprefix("assets/")
+        h["texture"] = str(demo / tex)
+    d["outputs"] = {"dir": str(out), "name": "t", "png": None,
+                    "exr": {"aovs": ["highlight"] + [f"{h['name']}.mask" for h in d["highlights"]]}}  # fmt: skip
+    job = parse_spec(d, JOBS, sandbox=False)
+    m = render_job(job)
+
+    def channels(rec):
+        px, info = read_pixels_raw(out / rec["files"]["exr"])
+        return lambda c: px[..., info["channels"].index(c)]
+
+    return m, channels, job
+
+
+@pytest.mark.parametrize("name", ["avatar_turntable", "godette_turntable"])
+def test_a_pinned_sparkle_stays_on_its_point_through_the_turn(name, demo, tmp_path, failure_dir):
+    if name == "godette_turntable":
+        godette()  # skips where ../shared is absent
+    m, channels, job = _turntable(name, demo, tmp_path)
+    pinned = [h.name for h in job.spec.highlights if h.pin is not None]
+    assert len(pinned) == 2 and len(m["frames"]) == 24
+    shown, worst = 0, 0.0
+    for rec in m["frames"]:
+        ch = channels(rec)
+        alpha = ch("highlight.A")
+        for layer in pinned:
+            pin, mask = rec["pins"][layer], ch(f"{layer}.mask") > 0
+            if pin["fade"] == 0.0:  # hidden: the layer draws nothing
+                assert float((alpha * mask).max(initial=0.0)) < 1e-3, (rec["frame"], layer)
+                continue
+            shown += 1
+            x, y = (int(c) for c in pin["pixel"])
+            assert mask[y, x], f"frame {rec['frame']}: {layer}'s pin is seen, its mask is not there"
+            err = float(np.hypot(*(peak(alpha, mask) - pin["pixel"])))
+            worst = max(worst, err)
+            if err > 2.0:
+                failure_dir.save(
+                    f"{name}_{rec['frame']}_{layer}", np.stack([alpha, mask * 0.3, alpha], -1)
+                )
+            assert err <= 2.0, (rec["frame"], layer, err)
+    print(f"{name}: {shown} pinned sparkles shown in 24 frames, worst peak {worst:.2f} px")
+    assert shown >= 20  # both eyes over most of the front half of the turn
 
 
 # ---------------------------------------------------------------- errors
@@ -269,3 +330,17 @@ def test_keys_aim_prints_and_writes_the_key(demo, tmp_path):
     assert r.returncode == 2 and "not on the layer's mask" in r.stderr
     r = tsuya("keys", keys)
     assert r.returncode == 2 and "keys.keys[0].aim" in r.stderr and "give the job" in r.stderr
+
+
+def test_sample_jobs_copied_with_their_keys_still_render(demo, tmp_path):
+    """The sample avatar job and its key files, copied as the README's recipe says."""
+    shutil.copy(JOBS / "avatar_turntable.json", tmp_path)
+    shutil.copytree(JOBS / "keys", tmp_path / "keys")
+    (tmp_path / "assets").mkdir()
+    for n in ("avatar_vrm0.vrm", "hair_band.png", "sparkle.png"):
+        shutil.copy(demo / n, tmp_path / "assets")
+    job = parse_spec(
+        json.loads((tmp_path / "avatar_turntable.json").read_text()), tmp_path, sandbox=False
+    )
+    scene = build_scene(job)
+    assert [p is not None for p in scene.pins] == [False, True, True]

@@ -291,12 +291,20 @@ def test_godette_framed_picked_keyed_saved(page, service, tmp_path):
     assert report["p50_ms"] <= 1000, report
 
     # ------------------------------------------------ the screenshot for the README:
-    # the sample job's keys (jobs/godette_turntable.json) opened into both layers
+    # the sample job's hair band keys and shaped sparkle keys opened into the layers (the
+    # sample job pins its sparkles, which the editor does not do yet: these are keyed
+    # round the turn, u by hand, each tilting as it goes)
     page.click("#revert-pos")
-    for layer, keys in ((1, "godette_eye_l.json"), (0, "hair_band.json")):
+    turn = [(90, 0.1091, 20.0), (60, 0.2756, 20.0), (30, 0.4549, 10.0), (0, 0.6426, 0.0),
+            (-30, 0.8187, -10.0), (-60, 0.9836, -20.0), (-90, 1.146, -20.0)]  # fmt: skip
+    sparkle = tmp_path / "eye_l_keys.json"
+    sparkle.write_text(json.dumps({"version": 1, "keys": [
+        {"view": {"rx": -5, "ry": ry}, "light": {"rx": -30, "ry": 30}, "u": u, "v": 0.6,
+         "rotation": rot} for ry, u, rot in turn]}))  # fmt: skip
+    for layer, path in ((1, sparkle), (0, JOBS / "keys" / "hair_band.json")):
         page.select_option("#layer", str(layer))
-        page.set_input_files("#open-keys", str(JOBS / "keys" / keys))
-        wait(page, f"document.querySelector('#message').textContent.startsWith('{keys}')")
+        page.set_input_files("#open-keys", str(path))
+        wait(page, f"document.querySelector('#message').textContent.startsWith('{path.name}')")
     assert state(page)["layers"][1]["keys"][0]["rotation"] == 20  # shape keys read
     page.fill("#scrub", "2")  # she faces the camera
     idle(page)
