@@ -709,20 +709,10 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--piece", type=int, help="aim: the piece the --point is on")
     k.add_argument("--bone", help="aim: the bone whose nearest piece the --point is on")
     k.add_argument("--write", action="store_true", help="aim: add the key to the key file")
-    k.add_argument(
-        "--view",
-        nargs=2,
-        type=float,
-        metavar=("RX", "RY"),
-        help="default 0 0 (a job: its first frame)",
-    )
-    k.add_argument(
-        "--light",
-        nargs=2,
-        type=float,
-        metavar=("RX", "RY"),
-        help="default 0 0 (a job: its first frame)",
-    )
+    for angles in ("--view", "--light"):
+        k.add_argument(
+            angles, nargs=2, type=float, metavar=("RX", "RY"), help="default 0 0 (a job: frame 1's)"
+        )
     k.add_argument(
         "--relative",
         nargs=2,
