@@ -34,9 +34,15 @@ LAYERS = [
         "tsuya.demo",
         "tsuya.farm.compare",
         "tsuya.farm.goldens",
+        "tsuya.aim",
+    ),
+    (  # the resolved scene, and what reads it
+        "tsuya.scene",
+        "tsuya.meshinfo",
+        "tsuya.sheet",
+        "tsuya.quality",
         "tsuya.farm.pictures",
     ),
-    ("tsuya.scene", "tsuya.meshinfo", "tsuya.sheet", "tsuya.quality"),  # the resolved scene
     ("tsuya.gl",),  # the GPU
     ("tsuya.rendering", "tsuya.settings"),  # scene to files; the service's settings
     (  # what uses the render path

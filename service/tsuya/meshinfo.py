@@ -5,8 +5,9 @@ materials (name, alpha mode, textures, MToon), the connected pieces (io/pieces.p
 face count, bounds, part, material: masks' `pieces`), the humanoid bones, the VRM
 version and meta (rights a farm checks before it renders) and what a job can pose
 (`avatar`: whether the file is skinned, its morph targets, its expressions and its
-lookAt type; tsuya.posing), and what a posed mesh was posed with. `text` formats it for
-a terminal; the piece sheet is sheet.py.
+lookAt type; tsuya.posing), what a posed mesh was posed with, and, for the pieces asked
+to be split, their regions (io/pieces.py: masks' `regions`). `text` formats it for a
+terminal; the piece sheet is sheet.py.
 """
 
 from __future__ import annotations
@@ -19,12 +20,14 @@ import numpy as np
 from .io.expressions import morph_names, read_avatar
 from .io.gltf import read_document
 from .io.meshes import MeshData
+from .io.pieces import Split
 from .io.rig import read_rig
 from .method.expressions import V0_PRESETS
 
 
-def describe(mesh: MeshData) -> dict:
-    """A JSON-ready description of a loaded mesh."""
+def describe(mesh: MeshData, splits: list[Split] = ()) -> dict:
+    """A JSON-ready description of a loaded mesh (with the regions of `splits`,
+    io.pieces.split_piece)."""
     materials, face_mat = mesh.material_table()
     counts = np.bincount(face_mat, minlength=len(materials))
     parts = []
@@ -48,6 +51,16 @@ def describe(mesh: MeshData) -> dict:
     }
     if mesh.posed is not None:
         out["pose"] = mesh.posed
+    if splits:
+        out["regions"] = [
+            {
+                "piece": sp.piece,
+                "by": sp.by,
+                **sp.settings,
+                "regions": [r.summary() for r in sp.regions],
+            }
+            for sp in splits
+        ]
     return out
 
 
@@ -117,6 +130,15 @@ def text(info: dict) -> str:
     for p in info["pieces"]:
         lo, hi = (" ".join(f"{x:.3f}" for x in c) for c in p["bounds"])
         lines.append(f"  {p['id']:>4} {p['faces']:>6} {p['part']}/{p['material']}  [{lo}] [{hi}]")
+    for sp in info.get("regions", []):
+        how = ", ".join(f"{k} {sp[k]:g}" for k in ("angle", "tolerance") if k in sp)
+        lines.append(
+            f"regions of piece {sp['piece']} by {sp['by']}{f' ({how})' if how else ''} "
+            f"({len(sp['regions'])}): id faces bounds-min bounds-max"
+        )
+        for r in sp["regions"]:
+            lo, hi = (" ".join(f"{x:.3f}" for x in c) for c in r["bounds"])
+            lines.append(f"  {sp['piece']}.{r['id']:<4} {r['faces']:>6}  [{lo}] [{hi}]")
     if info["bones"]:
         lines.append(f"bones ({len(info['bones'])}): " + ", ".join(info["bones"]))
     a = info.get("avatar")

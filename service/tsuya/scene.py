@@ -4,13 +4,15 @@
 the framing, the base colour source, the shading of each material (`cel.source`,
 `outline`), and each highlight layer's textures, mask and pseudo-normal centre. Every
 check that can reject the input runs here, before anything reaches the GPU, and errors
-name the field. The batch and the previews and editor (`tsuya.rendering`), the bench and
-`tsuya inspect` use it; the GPU side (rendering.gpu, gl/shade.py) only uploads what it
-holds.
+name the field. Aimed keys and pins are solved here too (tsuya.aim.resolve: `Scene.paths`,
+the layers' key paths to render from). The batch and the previews and editor
+(`tsuya.rendering`), the bench and `tsuya inspect` use it; the GPU side (rendering.gpu,
+gl/shade.py) only uploads what it holds.
 
 Masks (`spec.Mask`): the union of the faces selected by materials, parts (`groups` is the
-old name), pieces (io/pieces.py) and face ranges, less `exclude`, times the mask texture
-where one is given (sampled with the mesh's own UVs, `MeshData.uv0`).
+old name), pieces and regions of pieces (io/pieces.py) and face ranges, less `exclude`,
+times the mask texture where one is given (sampled with the mesh's own UVs,
+`MeshData.uv0`).
 
 Picking: `Scene.piece_at` answers which piece a pixel shows by casting the pixel's ray
 (the camera math of method/frame.py) through the mesh on the CPU, with the frame pass's
@@ -23,10 +25,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
+from .aim import resolve as resolve_aims
 from .camera import make_camera
 from .errors import SpecError
 from .framing import Fit
@@ -34,15 +38,17 @@ from .framing import fit as frame_fit
 from .io.images import read_image
 from .io.materials import Material, TextureData
 from .io.meshes import MeshData, load_mesh
+from .io.pieces import region_at, split_piece
 from .io.references import References
+from .method.aim import closest_face
 from .method.frame import Camera, Cel, Frame, Layer
 from .method.latlong import Environment
 from .method.material import MaterialShade, Outline, Texture
 from .method.proxies import Proxy, fit_proxy
-from .method.reference import first_surface
+from .method.reference import SurfaceCaster
 from .posing import pose_mesh, request
 from .sequence import frames
-from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec
+from .spec import CelSpec, FaceSelect, HighlightLayer, Job, Mask, OutlineSpec, PieceRegion
 
 
 @dataclass
@@ -79,6 +85,31 @@ class Scene:
     shading: list[MaterialShade]
     layers: list[SceneLayer]
     materials: list[Material] = field(default_factory=list)
+    # the layers' key paths with aimed keys solved and pins found (tsuya.aim.resolve):
+    # render from these, not job.paths; pins: a Target per pinned layer (else None);
+    # aims: what was solved, per layer (None where nothing was), for the manifest
+    paths: list = field(default_factory=list)
+    pins: list = field(default_factory=list)
+    aims: list = field(default_factory=list)
+    _seen_by: tuple | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def caster(self):
+        """The mesh's `SurfaceCaster` (method/reference.py) under this scene's shading,
+        built once: what picking and aiming cast rays through."""
+        return SurfaceCaster(self.mesh, self.shading)
+
+    def caster_for(self, camera: Camera):
+        """The `SurfaceCaster` of what `camera` sees: `caster` plus the outline hulls
+        for that camera where materials have outlines (the last camera's is kept)."""
+        if not self.has_outlines:
+            return self.caster
+        key = (camera.rx, camera.ry, tuple(np.asarray(camera.target, np.float64)),
+               camera.distance, camera.width, camera.height, camera.projection, camera.fov,
+               camera.ortho_height)  # fmt: skip
+        if self._seen_by is None or self._seen_by[0] != key:
+            self._seen_by = (key, SurfaceCaster(self.mesh, self.shading, camera))
+        return self._seen_by[1]
 
     @property
     def bones(self) -> dict[str, np.ndarray]:
@@ -152,7 +183,7 @@ class Scene:
         down from the top-left, pixel centres at +0.5) for `camera`."""
         o, d = camera.rays(np.asarray(x, np.float64), np.asarray(y, np.float64))
         shape = np.shape(o)[:-1]
-        face = first_surface(self.mesh, self.shading, o.reshape(-1, 3), d.reshape(-1, 3))
+        face = self.caster.first(o.reshape(-1, 3), d.reshape(-1, 3))
         ids = np.where(face >= 0, self.mesh.pieces.face_piece[np.maximum(face, 0)], -1)
         return ids.reshape(shape).astype(np.int64)
 
@@ -217,6 +248,8 @@ def select_faces(sel: FaceSelect, mesh: MeshData, field: str) -> np.ndarray:
                     f"no piece {p}: the mesh has pieces 0..{n_p - 1} (see `tsuya inspect`)",
                 )
         m |= mesh.pieces.faces_of(sel.pieces)
+    for j, r in enumerate(sel.regions):
+        m |= region_faces(mesh, r, f"{field}.regions[{j}]")
     for j, (a, b) in enumerate(sel.ranges):
         if not a < b <= len(mesh.faces):
             raise SpecError(
@@ -225,6 +258,42 @@ def select_faces(sel: FaceSelect, mesh: MeshData, field: str) -> np.ndarray:
             )
         m[a:b] = True
     return m
+
+
+def region_faces(mesh: MeshData, r: PieceRegion, field: str) -> np.ndarray:
+    """(m,) bool: the faces of a mask's piece region (spec.PieceRegion, io/pieces.py);
+    an unknown piece or region is an error that lists the valid ones."""
+    split = split_piece(mesh, r.piece, r.by, r.angle, r.tolerance, f"{field}.piece")
+    if r.seed is not None:
+        return split.faces_of(region_at(split, mesh, r.seed), len(mesh.faces))
+    n = len(split.regions)
+    out = np.zeros(len(mesh.faces), bool)
+    for k in [r.region] if isinstance(r.region, int) else r.region:
+        if k >= n:
+            raise SpecError(
+                f"{field}.region",
+                f"no region {k}: piece {r.piece} split by {r.by} has regions 0..{n - 1} "
+                "(see `tsuya inspect --split`)",
+            )
+        out |= split.faces_of(k, len(mesh.faces))
+    return out
+
+
+def grown_region(
+    mesh: MeshData, point, by: str = "crease", angle: float | None = None,
+    tolerance: float | None = None,
+) -> tuple[dict, np.ndarray]:  # fmt: skip
+    """The region grown from a click: the piece region (spec.PieceRegion, as a mask's
+    `regions` entry) holding the face nearest `point` (3,) (mesh coordinates after the
+    turn; the editor gets it from tsuya.aim.target_at_pixel or `Scene.piece_at`'s ray),
+    and its faces, (m,) bool. What the editor calls to let a mask take part of a piece
+    (the bangs of a hair cap)."""
+    face, _ = closest_face(mesh.positions, mesh.faces, point)
+    piece = int(mesh.pieces.face_piece[face])
+    extra = {"angle": angle} if angle is not None else {}
+    extra |= {"tolerance": tolerance} if tolerance is not None else {}
+    r = PieceRegion(piece=piece, by=by, seed=tuple(float(x) for x in point), **extra)
+    return r.model_dump(mode="json"), region_faces(mesh, r, "region")
 
 
 def layer_face_mask(mask: Mask, mesh: MeshData, field: str) -> np.ndarray | None:
@@ -425,4 +494,7 @@ def build_scene(job: Job, mesh: MeshData | None = None, images: Images | None = 
         layers.append(
             SceneLayer(h, f, hl_img, bg_img, face_mask, m_img, center, _center_from(spec), proxy)
         )
-    return Scene(job, mesh, fitted, base, source, shading, layers, list(materials))
+    scene = Scene(job, mesh, fitted, base, source, shading, layers, list(materials))
+    r = resolve_aims(scene)
+    scene.paths, scene.pins, scene.aims = r.paths, r.pins, r.records
+    return scene

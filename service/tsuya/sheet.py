@@ -14,7 +14,9 @@ Numbers never overlap: in each view they are placed smallest piece first, each a
 point of its visible region farthest from the region's edge, or, where that number's
 box would cover one already placed, at the next best point of the region (deepest
 first); a piece with no free place, or smaller than `MIN_LABEL_PX` pixels, is not
-numbered in that view (its close-up or another side numbers it).
+numbered in that view (its close-up or another side numbers it). A split piece
+(`--split`, io/pieces.py) shows its regions instead, each numbered `PIECE.REGION` as a
+mask's `regions` names them.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from .framing import framed_points
 from .io.images import write_png
 from .io.meshes import MeshData
+from .io.pieces import Split
 from .method.angles import rotation
 from .method.frame import Camera
 from .method.reference import first_surface
@@ -77,10 +80,16 @@ def tile_size(mesh: MeshData, points: np.ndarray, ry: float, height: int) -> tup
 
 
 def render_view(
-    mesh: MeshData, ry: float, width: int, height: int, points: np.ndarray | None = None
+    mesh: MeshData,
+    ry: float,
+    width: int,
+    height: int,
+    points: np.ndarray | None = None,
+    face_label: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """((H, W, 3) float image, (H, W) int64 piece ids, -1 for none) of one view, framed to
-    `points` (default: the whole mesh), orthographic."""
+    """((H, W, 3) float image, (H, W) int64 labels, -1 for none) of one view, framed to
+    `points` (default: the whole mesh), orthographic: each face's piece id, or its
+    `face_label` (m,) where given."""
     pos = np.asarray(mesh.drawn_positions(), np.float64)
     points = pos if points is None else points
     target, w, h = _frame(points, ry)
@@ -100,14 +109,15 @@ def render_view(
     ys, xs = np.mgrid[0:height, 0:width] + 0.5
     o, d = cam.rays(xs.ravel(), ys.ravel())
     face = first_surface(mesh, shading, o, d)
-    ids = np.where(face >= 0, mesh.pieces.face_piece[np.maximum(face, 0)], -1)
+    labels = mesh.pieces.face_piece if face_label is None else face_label
+    ids = np.where(face >= 0, labels[np.maximum(face, 0)], -1)
     p = np.asarray(mesh.positions, np.float64)[np.asarray(mesh.faces, np.int64)]
     ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
     light = np.abs(np.sum(ng[np.maximum(face, 0)] * d, axis=1))
     img = np.ones((len(face), 3))
     hit = face >= 0
-    palette = np.array([piece_color(i) for i in range(len(mesh.pieces.pieces))])
+    palette = np.array([piece_color(i) for i in range(int(labels.max(initial=0)) + 1)])
     img[hit] = palette[ids[hit]] * (0.35 + 0.65 * light[hit, None])
     return img.reshape(height, width, 3), ids.reshape(height, width)
 
@@ -157,11 +167,28 @@ def layout(mesh: MeshData) -> list[tuple[str, float, np.ndarray | None]]:
     return tiles
 
 
-def write_sheet(mesh: MeshData, path: Path, height: int = 560) -> tuple[Path, list[Label]]:
-    """Write the piece sheet of `mesh` as a PNG (atomically); returns the path and the
-    labels drawn."""
+def _labels(mesh: MeshData, splits: list[Split]) -> tuple[np.ndarray, dict[int, str]]:
+    """(m,) int64 label of each face and each label's name: the piece ids, then one label
+    per region of each split piece (named PIECE.REGION)."""
+    label = mesh.pieces.face_piece.astype(np.int64).copy()
+    names = {i: str(i) for i in range(len(mesh.pieces.pieces))}
+    nxt = len(names)
+    for sp in splits:
+        for r in sp.regions:
+            label[sp.faces[sp.label == r.id]] = nxt
+            names[nxt] = f"{sp.piece}.{r.id}"
+            nxt += 1
+    return label, names
+
+
+def write_sheet(
+    mesh: MeshData, path: Path, height: int = 560, splits: list[Split] = ()
+) -> tuple[Path, list[Label]]:
+    """Write the piece sheet of `mesh` as a PNG (atomically), split pieces by their
+    regions; returns the path and the labels drawn."""
     from PIL import Image, ImageDraw, ImageFont
 
+    face_label, names = _labels(mesh, list(splits))
     try:
         font = ImageFont.load_default(size=14)
     except TypeError:  # Pillow < 10.1
@@ -178,21 +205,21 @@ def write_sheet(mesh: MeshData, path: Path, height: int = 560) -> tuple[Path, li
     draw.text((6, 6), title, fill=(0, 0, 0), font=font)
 
     def size_of(i: int) -> tuple[int, int]:
-        x0, y0, x1, y1 = draw.textbbox((0, 0), str(i), font=font, stroke_width=2)
+        x0, y0, x1, y1 = draw.textbbox((0, 0), names[i], font=font, stroke_width=2)
         return x1 - x0 + 2, y1 - y0 + 2
 
     labels = []
     for r, (row, row_sizes) in enumerate(zip(rows, sizes)):
         x0, y0 = 0, head + r * (height + cap)
         for (name, ry, points), (w, h) in zip(row, row_sizes):
-            img, ids = render_view(mesh, ry, w, h, points)
+            img, ids = render_view(mesh, ry, w, h, points, face_label)
             tile = Image.fromarray(np.round(np.clip(img, 0, 1) * 255).astype(np.uint8), "RGB")
             sheet.paste(tile, (x0, y0 + cap))
             draw.text((x0 + 6, y0 + 3), name, fill=(0, 0, 0), font=font)
             for i, (x, y, box) in place_labels(ids, size_of).items():
                 draw.text(
                     (x0 + x, y0 + cap + y),
-                    str(i),
+                    names[i],
                     fill=(255, 255, 255),
                     font=font,
                     anchor="mm",

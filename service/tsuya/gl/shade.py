@@ -127,7 +127,7 @@ class FrameRenderer:
 
     def _upload_layers(self) -> None:
         ctx = self.ctx
-        for sl, path in zip(self.scene.layers, self.scene.job.paths):
+        for sl, path in zip(self.scene.layers, self.scene.paths):
             h = sl.spec
             hl_tex = textures.upload_highlight(ctx, sl.highlight)
             try:

@@ -105,7 +105,7 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
         index[tname] = len(names)
         names.append(tname)
     exr_names = [n for n in names if not n.startswith("lookup")] + list(lookup_slots)
-    shaped = any(p.turns for p in scene.job.paths)
+    shaped = any(p.turns for p in scene.paths)
     capsule = [
         isinstance(as_proxy(_proxy(sl)), CapsuleProxy) and g > 0.0 for sl, g in zip(layers, gamma)
     ]

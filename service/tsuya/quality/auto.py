@@ -63,7 +63,7 @@ def model_inputs(
     at): its layers (textures, footprints at their keys' smallest scale, lookups, the
     curvature of the lookup normal under each, keyed positions), the view, and whether the
     highlights move (the cube rebuilt each frame)."""
-    job, mesh = scene.job, scene.mesh
+    mesh = scene.mesh
     layers = []
     for i, sl in enumerate(scene.layers):
         h = sl.spec
@@ -71,7 +71,7 @@ def model_inputs(
             mesh.positions, mesh.normals, mesh.faces, sl.center, h.gamma, sl.face_mask, sl.proxy
         )
         bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
-        k = job.paths[i].min_scale()  # scale keys shrink the footprint: the sharpest it gets
+        k = scene.paths[i].min_scale()  # scale keys shrink the footprint: the sharpest it gets
         footprint = Placement(0.0, 0.0, (k, k)).footprint(tuple(h.footprint))
         positions = [f.placements[i].position for f in frames]
         layers.append(

@@ -22,7 +22,7 @@ from pathlib import Path
 from ..gl.shade import FrameRenderer
 from ..io import manifest as manifest_io
 from ..io.frames import write_frame
-from ..scene import build_scene
+from ..scene import Scene, build_scene
 from ..sequence import FrameAngles, select
 from ..spec import Job
 from ..version import __version__
@@ -83,6 +83,7 @@ def render_job(
             "mesh": {**scene.record(), "closed": fr.closed},
             "env": env,
             "proxies": proxies,
+            **_aims_record(scene),
             "frames": records,
         },
         {
@@ -132,7 +133,7 @@ def _frames(
                 inputs = frame_inputs(job, fr.scene, f)
                 tm = fr.render(inputs.camera, inputs.light, inputs.placements, pool[slot])
                 number = sp.outputs.first_frame + f.index
-                rec, meta = _record(job, f, inputs, number, spec_json, fingerprint)
+                rec, meta = _record(fr.scene, f, inputs, number, spec_json, fingerprint)
                 rec.update(
                     timings_ms={
                         "env": round(tm.env_ms, 3),
@@ -163,10 +164,11 @@ def _frames(
 
 
 def _record(
-    job: Job, f: FrameAngles, inputs: FrameInputs, number: int, spec_json: str, fingerprint: str
-) -> tuple[dict, dict]:
+    scene: Scene, f: FrameAngles, inputs: FrameInputs, number: int, spec_json: str,
+    fingerprint: str,
+) -> tuple[dict, dict]:  # fmt: skip
     """A frame's manifest record (less its timings and files) and its files' attributes."""
-    names = [h.name for h in job.spec.highlights]
+    names = [h.name for h in scene.job.spec.highlights]
     hl = {n: list(p.position) for n, p in zip(names, inputs.placements)}
     shapes = {n: p.record() for n, p in zip(names, inputs.placements)}
     meta = {
@@ -178,7 +180,7 @@ def _record(
         "tsuya:highlights": json.dumps(hl),
         "Software": f"tsuya {__version__}",
     }
-    if any(p.shaped for p in job.paths):
+    if any(p.shaped or p.fades for p in scene.paths):
         meta["tsuya:shapes"] = json.dumps(shapes)
     rec = {
         "frame": number,
@@ -188,7 +190,16 @@ def _record(
         "highlights": hl,
         "shapes": shapes,
     }
+    if any(inputs.pins):
+        rec["pins"] = {n: p.record() for n, p in zip(names, inputs.pins) if p is not None}
     return rec, meta
+
+
+def _aims_record(scene: Scene) -> dict:
+    """The manifest's `aims` (only where a layer is pinned or has aimed keys): per such
+    layer its pin's surface point and each aimed key's solve (tsuya.aim.resolve)."""
+    rec = {sl.spec.name: a for sl, a in zip(scene.layers, scene.aims) if a is not None}
+    return {"aims": rec} if rec else {}
 
 
 def _env_record(fr: FrameRenderer) -> dict:

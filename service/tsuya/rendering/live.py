@@ -57,9 +57,9 @@ def build_key(job: Job) -> str:
     for h in s["highlights"]:
         h.pop("keys", None)
         h.pop("position", None)
-    s["shaped"] = [p.turns for p in job.paths]
+    s["shaped"] = [p.turns for p in job.shapes]
     if is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
-        s["min_scale"] = [p.min_scale() for p in job.paths]
+        s["min_scale"] = [p.min_scale() for p in job.shapes]
     return json.dumps([str(job.base), s], sort_keys=True)
 
 
