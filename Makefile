@@ -24,7 +24,7 @@ FAST_TESTS := tests/method tests/io tests/gl tests/farm tests/test_cli.py tests/
               tests/test_spec.py tests/test_outputs.py tests/api/test_flow.py
 FLOORS_VENV ?= /tmp/tsuya-floors-venv
 
-.PHONY: setup system demo test test-floors lint format bench lock schema clean serve dist
+.PHONY: setup system demo test test-slow test-fast test-floors lint format bench lock schema clean serve dist
 
 setup: $(STAMP)
 
@@ -66,8 +66,20 @@ demo: jobs/assets/head.glb
 	$(BIN)/tsuya assemble jobs/avatar_turntable.json
 	$(BIN)/tsuya render jobs/turntable.json
 
+# `make test`: every test but the slow ones (marked `slow`: whole-service kills, the
+# container, 8192-texel textures, Chromium walkthroughs), on every core (pytest-xdist);
+# `make test-slow` the slow ones; CI runs both. `make test-fast` is the edit loop: the
+# pure and GL unit tests. TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= auto
+PYTEST := $(BIN)/pytest -q -n $(TEST_WORKERS) --dist loadfile
 test: $(STAMP) jobs/assets/head.glb
-	$(BIN)/pytest -q
+	$(PYTEST) -m "not slow"
+
+test-slow: $(STAMP) jobs/assets/head.glb
+	$(PYTEST) -m slow
+
+test-fast: $(STAMP) jobs/assets/head.glb
+	$(PYTEST) -m "not slow" $(FAST_TESTS)
 
 # The lowest allowed versions of every direct dependency (uv's lowest-direct resolution
 # of pyproject.toml), in a venv of their own, running the fast tests.

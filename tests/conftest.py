@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -13,6 +14,37 @@ import pytest
 from tests.support.ci import pytest_runtest_makereport  # noqa: F401  (the hook)
 
 FAILURES = Path(__file__).parent / "_failures"
+# float64 references computed once per content and code (tsuya.bench.refcache)
+os.environ.setdefault(
+    "TSUYA_REFERENCE_CACHE", str(Path(__file__).parents[1] / ".cache" / "reference")
+)
+
+
+# Tests that take tens of seconds each by themselves and whose subject changes rarely:
+# `make test` leaves them out, `make test-slow` (and CI) runs them. Node id prefixes.
+SLOW = (
+    "tests/test_container.py",  # builds the image's venv steps
+    "tests/hard_cases/test_hc_inputs.py::test_8192x4096_background",
+    "tests/test_accuracy.py::test_auto_antialiases_a_sharp_cel_terminator",  # 16x16 refs
+    "tests/test_accuracy.py::test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam",
+    "tests/api/test_faults.py",  # kills workers, the API, Redis and PostgreSQL mid-job
+    "tests/api/test_scale.py",
+    "tests/api/test_clock.py::test_skewed_worker_clocks_steal_nothing",
+    "tests/api/test_multihost.py",
+    "tests/api/test_load.py",
+    "tests/api/test_fanout.py",
+    "tests/bench/test_bench.py",  # a whole quick bench
+    "tests/test_docs.py::test_block_runs",  # each block from a fresh demo set-up
+    "tests/web/test_editor_godette.py",  # Chromium on the shared Godette
+    "tests/web/test_editor_direct.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Marks the SLOW tests `slow`."""
+    for item in items:
+        if item.nodeid.startswith(SLOW):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

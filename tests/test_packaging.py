@@ -105,14 +105,18 @@ def test_demo_writes_the_sample_jobs_and_assets(tmp_path):
     d = tmp_path / "demo"
     jobs = sorted(p.name for p in d.glob("*.json"))
     assert jobs == ["avatar_turntable.json", "light_sweep.json", "turntable.json"]
-    if (ROOT / "jobs" / "godette_turntable.json").is_file():  # the checkout's package data
-        assert r.stderr.startswith("godette_turntable.json: not written, it cannot render in ")
-        assert "mesh.path: file not found" in r.stderr
+    godettes = sorted(p.name for p in (ROOT / "jobs").glob("godette*.json"))
+    if godettes:  # the checkout's package data: one line for each, saying why
+        lines = r.stderr.splitlines()
+        assert [ln.split(":")[0] for ln in lines] == godettes
+        for ln in lines:
+            assert ": not written, it cannot render in " in ln
+            assert "mesh.path: file not found" in ln
     for f in (
         "turntable.json",
         "light_sweep.json",
         "avatar_turntable.json",
-        "keys/avatar_eye_l.json",
+        "keys/avatar_hair_band.json",
         "assets/sparkle.png",
         "assets/avatar_vrm0.vrm",
         "keys/hair_band.json",

@@ -35,6 +35,7 @@ from ..rendering.frame import frame_inputs
 from ..scene import Scene, build_scene
 from ..sequence import frames as job_frames
 from ..spec import Job, parse_spec
+from . import refcache
 
 
 def run_job(engine: Engine, folder: Path, spec: dict, out: str = "out") -> dict:
@@ -102,23 +103,26 @@ _REF_CACHE: dict = {}
 
 
 def reference(job, scene: str, ss: int) -> dict:
-    """The reference images of the job's frame 0 (cached by everything they depend on:
-    the spec less how GL renders it, and the bytes of its texture files)."""
+    """The reference images of the job's frame 0, cached by everything they depend on:
+    the spec less how GL renders it, and the bytes of its mesh and texture files (in this
+    process, and on disk where TSUYA_REFERENCE_CACHE names a folder: bench.refcache)."""
     sp = job.spec
     files = [*job.textures, *(b for b in job.backgrounds if b)]
     key = (
         scene,
         ss,
         sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}),
-        tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files),
-        str(job.mesh_path),
+        tuple(refcache.file_digest(p) for p in [*files, job.mesh_path]),
     )
     if key not in _REF_CACHE:
-        frame, mesh = reference_frame(job)
-        if scene == "sphere":
-            _REF_CACHE[key] = render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
-        else:
-            _REF_CACHE[key] = render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
+
+        def compute() -> dict:
+            frame, mesh = reference_frame(job)
+            if scene == "sphere":
+                return render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
+            return render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
+
+        _REF_CACHE[key] = refcache.cached(key, compute)
     return _REF_CACHE[key]
 
 
