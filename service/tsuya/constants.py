@@ -33,6 +33,10 @@ VALUE_EPS = 1e-12  # keys at one angle whose values differ less than this merge
 # to reach the whole lat-long; the scaled footprint is then capped at 1 (one turn).
 KEY_SCALE_RANGE = (1e-2, 1e2)
 
+# ---- rotations (method/rotation.py)
+SLERP_LINEAR = 1e-12  # quaternions with cos(angle) above 1 - this interpolate linearly
+EULER_GIMBAL = 0.9999999  # |m[1][2]| at or above this is gimbal lock (three.js's Euler)
+
 # ---- aimed keys and pins (tsuya/aim.py, method/aim.py)
 # A surface point is seen where the first drawn surface on the eye's ray to it lies within
 # this fraction of the mesh radius of it (the hit is recomputed in float64 on its face).
@@ -52,9 +56,13 @@ HALF_MAX = 65504.0  # the largest finite half: values beyond are clamped, never 
 
 # ---- geometry (io/meshes.py, method/reference.py)
 NORMAL_MIN = 1e-12  # a stored or interpolated normal shorter than this is invalid
+DIRECTION_MIN = 1e-300  # a vector at most this long has no direction (skinned normals)
 AREA_MIN = 1e-300  # a face normal (|n| = 2 area) at or below this has no area
 AREA_REL = 1e-12  # ... nor, for the bounds, one below this times its longest edge squared
 VOLUME_REL = 1e-9  # a closed piece encloses volume above this times its bbox side cubed
+# a triangle with |ab x ac|^2 at most this times |ab|^2 |ac|^2 (sin^2 of its angle at a)
+# has no area: its closest point is searched on its edges (method/aim.py)
+TRIANGLE_FLAT = 1e-24
 
 # ---- camera (camera.py, gl/culling.py)
 NEAR_MIN_REL = 1e-4  # the near plane stays at least this fraction of the distance away

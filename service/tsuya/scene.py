@@ -320,7 +320,8 @@ def mask_image(mask: Mask, path: Path, field: str, mesh: MeshData) -> np.ndarray
         "b": img[..., 2],
         "luminance": img[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32),
     }[mask.channel]
-    return np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
+    out: np.ndarray = np.clip(ch, 0.0, 1.0)[..., None].astype(np.float32)
+    return out
 
 
 def _center_from(proxy_spec: dict) -> str:

@@ -32,22 +32,25 @@ Everything is float64 numpy; points are world coordinates (the mesh after its tu
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
-from ..constants import NORMAL_MIN
+from ..constants import NORMAL_MIN, TRIANGLE_FLAT
 from .frame import Camera
 from .latlong import to_latlong
 from .normals import lookup
-from .proxies import as_proxy
+from .proxies import Proxy, as_proxy
+from .vectors import BoolArray, FloatArray, normalize
 
 FACE_CHUNK = 1 << 18  # faces searched for a closest point at a time (bounds the memory)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
-
-
-def surface_point(positions, normals, faces, face, bary) -> tuple[np.ndarray, ...]:
+def surface_point(
+    positions: npt.ArrayLike,
+    normals: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    face: npt.ArrayLike,
+    bary: npt.ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Points on a triangle mesh: positions (n, 3), vertex normals (n, 3), faces (m, 3);
     face (k,) int and bary (k, 3) barycentrics. Returns p (k, 3) world points, n (k, 3)
     unit interpolated model normals (the face normal where they cancel, as the
@@ -57,33 +60,34 @@ def surface_point(positions, normals, faces, face, bary) -> tuple[np.ndarray, ..
     b = np.asarray(bary, dtype=np.float64).reshape(-1, 3)
     tri = pos[f]
     p = np.einsum("ki,kij->kj", b, tri)
-    ng = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    ng = normalize(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
     n = np.einsum("ki,kij->kj", b, np.asarray(normals, dtype=np.float64)[f])
     nl = np.linalg.norm(n, axis=-1)
     n = np.where((nl > NORMAL_MIN)[:, None], n, ng)
-    return p, _unit(n), ng
+    return p, normalize(n), ng
 
 
-def eye_directions(camera: Camera, p) -> np.ndarray:
+def eye_directions(camera: Camera, p: npt.ArrayLike) -> FloatArray:
     """(k, 3) unit world directions from the eye to world points p (k, 3): toward each
     point from the camera's position (perspective) or -V (orthographic)."""
-    p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+    pts = np.asarray(p, dtype=np.float64).reshape(-1, 3)
     if camera.projection == "perspective":
-        return _unit(p - camera.position)
-    return np.broadcast_to(-camera.view_vector, p.shape).copy()
+        return normalize(pts - camera.position)
+    out: FloatArray = np.broadcast_to(-camera.view_vector, pts.shape).copy()
+    return out
 
 
 def directions(
     camera: Camera,
-    p,
-    n,
-    ng,
-    proxy,
+    p: npt.ArrayLike,
+    n: npt.ArrayLike,
+    ng: npt.ArrayLike,
+    proxy: Proxy | npt.ArrayLike,
     gamma: float,
     mode: str = "reflect",
     space: str = "view",
     radius_scale: float = 1.0,
-) -> np.ndarray:
+) -> FloatArray:
     """(k, 3) unit lookup directions, in the environment's space, of a layer at surface
     points p (k, 3) world with unit model normals n (k, 3) and face normals ng (k, 3)
     (any orientation: meshes are two-sided, N is turned to the viewer's side as the
@@ -91,33 +95,33 @@ def directions(
     point (3,) (a sphere); gamma, mode ("reflect" | "normal"), space ("view" |
     "world"): the layer's; radius_scale: what g(p) is divided by (the mesh radius, as
     the frame pass and the reference divide it; it matters only near PSEUDO_MIN)."""
-    p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-    n = _unit(np.asarray(n, dtype=np.float64).reshape(-1, 3))
-    ng = np.asarray(ng, dtype=np.float64).reshape(-1, 3)
-    d = eye_directions(camera, p)
-    ng = np.where((np.sum(ng * d, axis=-1) > 0)[:, None], -ng, ng)  # toward the viewer
-    n = np.where((np.sum(n * ng, axis=-1) < 0)[:, None], -n, n)
+    pts = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+    nm = normalize(np.asarray(n, dtype=np.float64).reshape(-1, 3))
+    fn = np.asarray(ng, dtype=np.float64).reshape(-1, 3)
+    d = eye_directions(camera, pts)
+    fn = np.where((np.sum(fn * d, axis=-1) > 0)[:, None], -fn, fn)  # toward the viewer
+    nm = np.where((np.sum(nm * fn, axis=-1) < 0)[:, None], -nm, nm)
     rot = camera.rot
     if camera.projection == "perspective":
-        i = _unit(d @ rot)
+        i = normalize(d @ rot)
     else:
-        i = np.broadcast_to(np.array([0.0, 0.0, -1.0]), p.shape).copy()
-    g = as_proxy(proxy).vector(p) / float(radius_scale)
-    _, r = lookup(n @ rot, i, g @ rot, gamma, mode, space, rot)
-    return _unit(r)
+        i = np.broadcast_to(np.array([0.0, 0.0, -1.0]), pts.shape).copy()
+    g = as_proxy(proxy).vector(pts) / float(radius_scale)
+    _, r = lookup(nm @ rot, i, g @ rot, gamma, mode, space, rot)
+    return normalize(r)
 
 
 def solve(
     camera: Camera,
-    p,
-    n,
-    ng,
-    proxy,
+    p: npt.ArrayLike,
+    n: npt.ArrayLike,
+    ng: npt.ArrayLike,
+    proxy: Proxy | npt.ArrayLike,
     gamma: float,
     mode: str = "reflect",
     space: str = "view",
     radius_scale: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """(u (k,), v (k,)): the highlight centres that land on surface points p (k, 3),
     u in [0, 1), v in [0, 1]; the arguments are `directions`'s."""
     u, v = to_latlong(directions(camera, p, n, ng, proxy, gamma, mode, space, radius_scale))
@@ -125,17 +129,17 @@ def solve(
     return np.where(u >= 1.0, 0.0, u), v
 
 
-def closest_points(q, tri) -> tuple[np.ndarray, np.ndarray]:
+def closest_points(q: npt.ArrayLike, tri: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     """The closest point of each triangle to the point q (3,): tri (m, 3, 3) float64
     corners. Returns barycentrics (m, 3) and squared distances (m,) (Ericson, Real-Time
     Collision Detection 5.1.5: by the region of the triangle's plane q projects to).
     A degenerate triangle gives its nearest corner or edge point all the same."""
-    q = np.asarray(q, dtype=np.float64).reshape(3)
+    qa = np.asarray(q, dtype=np.float64).reshape(3)
     t = np.asarray(tri, dtype=np.float64).reshape(-1, 3, 3)
     a, b, c = t[:, 0], t[:, 1], t[:, 2]
-    ab, ac, ap = b - a, c - a, q - a
+    ab, ac, ap = b - a, c - a, qa - a
     d1, d2 = np.sum(ab * ap, -1), np.sum(ac * ap, -1)
-    bp, cp = q - b, q - c
+    bp, cp = qa - b, qa - c
     d3, d4 = np.sum(ab * bp, -1), np.sum(ac * bp, -1)
     d5, d6 = np.sum(ab * cp, -1), np.sum(ac * cp, -1)
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
@@ -143,10 +147,10 @@ def closest_points(q, tri) -> tuple[np.ndarray, np.ndarray]:
     bary = np.zeros((m, 3))
     done = np.zeros(m, bool)
 
-    def put(sel, w):  # w: (m, 3) candidate barycentrics
-        sel = sel & ~done
-        bary[sel] = w[sel]
-        done[sel] = True
+    def put(sel: BoolArray, w: FloatArray) -> None:  # w: (m, 3) candidate barycentrics
+        take = sel & ~done
+        bary[take] = w[take]
+        done[take] = True
 
     one = np.ones(m)
     zero = np.zeros(m)
@@ -164,26 +168,32 @@ def closest_points(q, tri) -> tuple[np.ndarray, np.ndarray]:
         v, w = vb / den, vc / den
         put(np.isfinite(v) & np.isfinite(w), np.stack([1 - v - w, v, w], -1))  # inside
     cross = np.cross(ab, ac)
-    flat = np.sum(cross * cross, -1) <= 1e-24 * np.sum(ab * ab, -1) * np.sum(ac * ac, -1)
+    flat = np.sum(cross * cross, -1) <= TRIANGLE_FLAT * np.sum(ab * ab, -1) * np.sum(ac * ac, -1)
     bad = ~done | ~np.all(np.isfinite(bary), axis=-1) | flat
     if bad.any():  # no area: the nearest point of its three edges
-        bary[bad] = _closest_on_edges(q, t[bad])
+        bary[bad] = _closest_on_edges(qa, t[bad])
     p = np.einsum("ki,kij->kj", bary, t)
-    return bary, np.sum((p - q) ** 2, axis=-1)
+    return bary, np.sum((p - qa) ** 2, axis=-1)
 
 
-def closest_face(positions, faces, q, among=None) -> tuple[int, np.ndarray]:
+def closest_face(
+    positions: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    q: npt.ArrayLike,
+    among: npt.ArrayLike | None = None,
+) -> tuple[int, FloatArray | None]:
     """The face of a mesh (positions (n, 3), faces (m, 3); among `among` (k,) face
     indices, default all) with the closest point to q (3,), and that point's
-    barycentrics (3,). Searched FACE_CHUNK faces at a time."""
-    q = np.asarray(q, np.float64)
+    barycentrics (3,); (-1, None) where there is no face. Searched FACE_CHUNK faces at a
+    time."""
+    qa = np.asarray(q, np.float64)
     pos = np.asarray(positions, np.float64)
     fcs = np.asarray(faces, np.int64)
-    among = np.arange(len(fcs), dtype=np.int64) if among is None else np.asarray(among, np.int64)
+    ids = np.arange(len(fcs), dtype=np.int64) if among is None else np.asarray(among, np.int64)
     best, best_d, best_b = -1, np.inf, None
-    for a in range(0, len(among), FACE_CHUNK):
-        f = among[a : a + FACE_CHUNK]
-        bary, d2 = closest_points(q, pos[fcs[f]])
+    for a in range(0, len(ids), FACE_CHUNK):
+        f = ids[a : a + FACE_CHUNK]
+        bary, d2 = closest_points(qa, pos[fcs[f]])
         j = int(np.argmin(d2))
         if d2[j] < best_d:
             best, best_d, best_b = int(f[j]), float(d2[j]), bary[j]

@@ -7,13 +7,22 @@ All angles are degrees; vectors are float64.
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
+import numpy.typing as npt
 
 from ..constants import POLE_EPS
+from .vectors import FloatArray
 
 
-def wrap(a):
-    """Wrap degrees into [-180, 180): `a - 360 floor((a + 180) / 360)`."""
+@overload
+def wrap(a: float) -> float: ...
+@overload
+def wrap(a: FloatArray) -> FloatArray | float: ...
+def wrap(a: npt.ArrayLike) -> FloatArray | float:
+    """Wrap degrees into [-180, 180): `a - 360 floor((a + 180) / 360)`. A scalar (a 0-d
+    array included) gives a float, an array an array."""
     a = np.asarray(a, dtype=np.float64)
     out = a - 360.0 * np.floor((a + 180.0) / 360.0)
     # Floating error: (a + 180) / 360 can round up to an integer for a just below
@@ -23,21 +32,21 @@ def wrap(a):
     return out if out.ndim else float(out)
 
 
-def rot_x(deg: float) -> np.ndarray:
+def rot_x(deg: float) -> FloatArray:
     """(3, 3) rotation about +X by `deg` degrees (right-handed)."""
     a = np.radians(deg)
     c, s = np.cos(a), np.sin(a)
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=np.float64)
 
 
-def rot_y(deg: float) -> np.ndarray:
+def rot_y(deg: float) -> FloatArray:
     """(3, 3) rotation about +Y by `deg` degrees (right-handed)."""
     a = np.radians(deg)
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=np.float64)
 
 
-def rotation(rx: float, ry: float) -> np.ndarray:
+def rotation(rx: float, ry: float) -> FloatArray:
     """(3, 3) `Ry(ry) . Rx(rx)`: maps +Z to `direction(rx, ry)`.
 
     Used as the camera-to-world rotation of a camera at angles (rx, ry): its up
@@ -46,31 +55,31 @@ def rotation(rx: float, ry: float) -> np.ndarray:
     return rot_y(ry) @ rot_x(rx)
 
 
-def direction(rx, ry) -> np.ndarray:
+def direction(rx: npt.ArrayLike, ry: npt.ArrayLike) -> FloatArray:
     """Unit vector(s) `dir(rx, ry)`; broadcasts, shape (..., 3) float64."""
-    rx, ry = np.broadcast_arrays(
+    x, y = np.broadcast_arrays(
         np.radians(np.asarray(rx, dtype=np.float64)), np.radians(np.asarray(ry, dtype=np.float64))
     )
-    return np.stack([np.cos(rx) * np.sin(ry), -np.sin(rx), np.cos(rx) * np.cos(ry)], axis=-1)
+    return np.stack([np.cos(x) * np.sin(y), -np.sin(x), np.cos(x) * np.cos(y)], axis=-1)
 
 
-def angles(d, prev_ry: float | None = None) -> tuple[float, float]:
+def angles(d: npt.ArrayLike, prev_ry: float | None = None) -> tuple[float, float]:
     """Angles (rx, ry) of a direction `d` (normalised here).
 
     `rx = asin(-d.y)`, `ry = atan2(d.x, d.z)`. At a pole (|d.y| within 1e-9 of 1)
     ry is undefined: `prev_ry` is kept (a sequence passes the previous frame's ry),
     else 0.
     """
-    d = np.asarray(d, dtype=np.float64)
-    n = np.linalg.norm(d)
+    v = np.asarray(d, dtype=np.float64)
+    n = np.linalg.norm(v)
     if not np.isfinite(n) or n == 0.0:
         raise ValueError("direction must be a finite non-zero vector")
-    d = d / n
-    y = float(np.clip(d[1], -1.0, 1.0))
+    v = v / n
+    y = float(np.clip(v[1], -1.0, 1.0))
     rx = float(np.degrees(np.arcsin(-y)))
     if abs(abs(y) - 1.0) <= POLE_EPS:
         return (90.0 if y < 0 else -90.0), (prev_ry if prev_ry is not None else 0.0)
-    ry = float(np.degrees(np.arctan2(d[0], d[2])))
+    ry = float(np.degrees(np.arctan2(v[0], v[2])))
     return rx, ry
 
 

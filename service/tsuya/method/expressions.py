@@ -23,9 +23,11 @@ scale and offset.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 BLINK = ("blink", "blinkLeft", "blinkRight")
 LOOK = ("lookUp", "lookDown", "lookLeft", "lookRight")
@@ -142,7 +144,9 @@ def morph_weights(
 
 
 def material_colors(
-    expressions: dict[str, Expression], weights: dict[str, float], base
+    expressions: dict[str, Expression],
+    weights: dict[str, float],
+    base: Callable[[int, str], npt.ArrayLike],
 ) -> dict[tuple[int, str], np.ndarray]:
     """(material, kind) -> (4,) RGBA `base + sum (target - base) * w` for every bound
     colour; `base(material, kind)` gives the material's own value."""
@@ -157,7 +161,9 @@ def material_colors(
 
 
 def uv_transforms(
-    expressions: dict[str, Expression], weights: dict[str, float], base
+    expressions: dict[str, Expression],
+    weights: dict[str, float],
+    base: Callable[[int], tuple[npt.ArrayLike, npt.ArrayLike]],
 ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """material -> ((2,) scale, (2,) offset): `base(material)` ((2,), (2,)) moved toward
     each bind's by its weight (three-vrm VRMExpressionTextureTransformBind)."""

@@ -12,11 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from ..constants import RAMP_MIN
 from .angles import direction, rotation
 from .latlong import Environment
 from .proxies import Proxy
+from .vectors import FloatArray, normalize
 
 
 @dataclass
@@ -48,9 +50,12 @@ class Camera:
     @property
     def position(self) -> np.ndarray:
         """(3,) float64 camera position in world coordinates."""
-        return np.asarray(self.target, dtype=np.float64) + self.distance * self.view_vector
+        out: np.ndarray = (
+            np.asarray(self.target, dtype=np.float64) + self.distance * self.view_vector
+        )
+        return out
 
-    def view_matrix(self, origin) -> np.ndarray:
+    def view_matrix(self, origin: npt.ArrayLike) -> np.ndarray:
         """(4, 4) float64 world-relative-to-`origin` -> view transform."""
         r = self.rot.T
         m = np.eye(4)
@@ -88,8 +93,7 @@ class Camera:
         if self.projection == "perspective":
             k = np.tan(np.radians(self.fov) / 2.0)
             d_view = np.stack([xn * k * aspect, yn * k, -np.ones_like(xn)], axis=-1)
-            d = d_view @ r.T
-            d /= np.linalg.norm(d, axis=-1, keepdims=True)
+            d = normalize(d_view @ r.T)
             o = np.broadcast_to(self.position, d.shape).copy()
         else:
             half_h = self.ortho_height / 2.0
@@ -98,7 +102,7 @@ class Camera:
             d = np.broadcast_to(-self.view_vector, o.shape).copy()
         return o, d
 
-    def project(self, p) -> tuple[np.ndarray, np.ndarray]:
+    def project(self, p: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (..., 2) of world points p (..., 3) (the inverse of `rays`:
         x right, y down from the top-left, pixel centres at +0.5) and their view depth
         (...,) (positive in front of the camera)."""
@@ -134,13 +138,13 @@ class Cel:
         """Whether the ramp is too narrow to be one: the lit weight steps at the threshold."""
         return self.softness <= (RAMP_MIN if self.ramp == "linear" else 0.0)
 
-    def weight(self, t):
+    def weight(self, t: npt.ArrayLike) -> FloatArray:
         """Lit weight s in [0, 1] of t = dot(N, L) (numpy, float64)."""
-        t = np.asarray(t, dtype=np.float64)
+        ta = np.asarray(t, dtype=np.float64)
         if self.is_step:
-            return (t > self.threshold).astype(np.float64)
+            return (ta > self.threshold).astype(np.float64)
         e0 = self.threshold - self.softness / 2.0
-        x = np.clip((t - e0) / self.softness, 0.0, 1.0)
+        x = np.clip((ta - e0) / self.softness, 0.0, 1.0)
         return x if self.ramp == "linear" else x * x * (3.0 - 2.0 * x)
 
 

@@ -44,7 +44,9 @@ weights of the lookUp / lookDown / lookLeft / lookRight expressions
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -131,7 +133,8 @@ def to_file(n: np.ndarray, version: str | None) -> np.ndarray:
     for VRM 1.0 and glTF, conjugated by a half turn about +Y for VRM 0.x (facing -Z)."""
     if version != "0.x":
         return n
-    return _HALF_TURN @ n @ _HALF_TURN.T
+    out: np.ndarray = _HALF_TURN @ n @ _HALF_TURN.T
+    return out
 
 
 def to_file_point(p: np.ndarray, version: str | None) -> np.ndarray:
@@ -145,22 +148,28 @@ def raw_local(n: np.ndarray, parent_world: np.ndarray, local: np.ndarray) -> np.
     """(3, 3) `P^T . N . P . L`: the bone node's local rotation giving normalised rotation
     `n` (file frame), with P its parent node's rest world rotation and L its own rest
     local rotation."""
-    return parent_world.T @ n @ parent_world @ local
+    out: np.ndarray = parent_world.T @ n @ parent_world @ local
+    return out
 
 
-def v1_names(bones: dict, version: str | None) -> dict:
+T = TypeVar("T")
+
+
+def v1_names(bones: dict[str, T], version: str | None) -> dict[str, T]:
     """Humanoid bone name -> value with VRM 1.0 names (the 0.x thumbs renamed)."""
     if version == "0.x" or any(b.endswith("ThumbIntermediate") for b in bones):
         return {V0_THUMBS.get(b, b): v for b, v in bones.items()}
     return dict(bones)
 
 
-def carried(rotations: dict[str, np.ndarray], present) -> tuple[dict[str, np.ndarray], list]:
+def carried(
+    rotations: dict[str, np.ndarray], present: Iterable[str]
+) -> tuple[dict[str, np.ndarray], list[str]]:
     """(rotations onto the bones in `present`, bones whose rotation reached none; VRM 1.0
     names). A missing bone's rotation is applied to its nearest present descendants
     before their own (`N_child' = N_missing . N_child`), so they turn as the full
     skeleton would. Bones not in the humanoid hierarchy count as lost."""
-    present = set(present)
+    have = set(present)
     out: dict[str, np.ndarray] = {}
     lost = [b for b in rotations if b not in PARENT]
     children: dict[str, list[str]] = {}
@@ -169,7 +178,7 @@ def carried(rotations: dict[str, np.ndarray], present) -> tuple[dict[str, np.nda
             children.setdefault(p, []).append(b)
 
     def reach(b: str) -> list[str]:
-        if b in present:
+        if b in have:
             return [b]
         return [d for c in children.get(b, []) for d in reach(c)]
 
@@ -206,7 +215,7 @@ class LookAtMaps:
     up: RangeMap
 
 
-def yaw_pitch_toward(d) -> tuple[float, float]:
+def yaw_pitch_toward(d: Iterable[float]) -> tuple[float, float]:
     """(yaw, pitch) degrees of a direction `d` in lookAt space (+Z forward): lookAt.md's
     CalcYawPitch, yaw = atan2(x, z), pitch = atan2(-y, sqrt(x^2 + z^2))."""
     x, y, z = (float(c) for c in d)

@@ -18,11 +18,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, overload
 
 import numpy as np
+import numpy.typing as npt
 
 from ..constants import ANGLE_EPS, KEY_SCALE_RANGE, VALUE_EPS
 from .angles import wrap
+from .vectors import FloatArray
+
+# A shape channel's keys: (angles (k,), values, labels (k,)) over the keys that set it.
+ShapeKeys = tuple[npt.ArrayLike, npt.ArrayLike, Sequence[str]]
 
 MODES = ("step", "linear", "smooth")
 
@@ -30,7 +36,7 @@ MODES = ("step", "linear", "smooth")
 class KeyConflict(ValueError):
     """Two keys at the same angle with different values; `.labels` names both."""
 
-    def __init__(self, message: str, labels: tuple[str, str]):
+    def __init__(self, message: str, labels: tuple[str, str]) -> None:
         super().__init__(message)
         self.labels = labels
 
@@ -45,36 +51,38 @@ class Curve:
 
     def __init__(
         self,
-        x: Sequence[float],
-        y: Sequence[float],
+        x: npt.ArrayLike,
+        y: npt.ArrayLike,
         mode: str = "smooth",
         periodic_value: bool = False,
         labels: Sequence[str] | None = None,
         angle_name: str = "angle",
         value_name: str = "value",
         period: float = 1.0,
-    ):
+    ) -> None:
         if mode not in MODES:
             raise ValueError(f"interpolation must be one of {', '.join(MODES)}, not {mode!r}")
-        x = np.asarray(x, dtype=np.float64).reshape(-1)
-        y = np.asarray(y, dtype=np.float64).reshape(-1)
-        if x.shape != y.shape:
+        xa = np.asarray(x, dtype=np.float64).reshape(-1)
+        ya = np.asarray(y, dtype=np.float64).reshape(-1)
+        if xa.shape != ya.shape:
             raise ValueError("angles and values differ in length")
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(ya))):
             raise ValueError("key angles and values must be finite")
-        x = wrap(x)
-        labels = list(labels) if labels is not None else [f"keys[{i}]" for i in range(len(x))]
-        order = np.argsort(x, kind="stable")
-        x, y = x[order], y[order]
-        labels = [labels[i] for i in order]
+        xw = np.asarray(wrap(xa), dtype=np.float64)
+        names = list(labels) if labels is not None else [f"keys[{i}]" for i in range(len(xw))]
+        order = np.argsort(xw, kind="stable")
+        xw, ya = xw[order], ya[order]
+        names = [names[i] for i in order]
         self.mode = mode
         self.periodic_value = periodic_value
         self.period = float(period)
-        self.x, self.y = self._merge(x, y, labels, angle_name, value_name)
+        self.x, self.y = self._merge(xw, ya, names, angle_name, value_name)
         self._prepare()
 
     @staticmethod
-    def _merge(x, y, labels, angle_name, value_name):
+    def _merge(
+        x: FloatArray, y: FloatArray, labels: list[str], angle_name: str, value_name: str
+    ) -> tuple[FloatArray, FloatArray]:
         if len(x) == 0:
             return x, y
         keep = np.ones(len(x), dtype=bool)
@@ -103,7 +111,7 @@ class Curve:
             keep[last] = False
         return x[keep], y[keep]
 
-    def _prepare(self):
+    def _prepare(self) -> None:
         n = len(self.x)
         if n < 2:
             return
@@ -128,15 +136,20 @@ class Curve:
             self.m = np.append(m, m[0])
         self.h, self.d = h, d
 
-    def __call__(self, a):
-        """Value(s) at angle(s) `a` (degrees). u is returned modulo 1 by the caller."""
-        a = np.asarray(a, dtype=np.float64)
+    @overload
+    def __call__(self, a: float) -> float: ...
+    @overload
+    def __call__(self, a: npt.ArrayLike) -> FloatArray | float: ...
+    def __call__(self, a: npt.ArrayLike) -> FloatArray | float:
+        """Value(s) at angle(s) `a` (degrees): a float for a scalar, else an array. u is
+        returned modulo 1 by the caller."""
+        aa = np.asarray(a, dtype=np.float64)
         n = len(self.x)
         if n == 0:
             raise ValueError("a curve with no keys has no value")
         if n == 1:
-            return np.full(a.shape, self.y[0]) if a.ndim else float(self.y[0])
-        t = wrap(a)
+            return np.full(aa.shape, self.y[0]) if aa.ndim else float(self.y[0])
+        t = np.asarray(wrap(aa), dtype=np.float64)
         t = np.where(t < self.x[0], t + 360.0, t)
         i = np.clip(np.searchsorted(self.X, t, side="right") - 1, 0, n - 1)
         if self.mode == "step":
@@ -185,7 +198,7 @@ class Placement:
         """The layer's footprint `base` (w, h) times the scale, at most 1 (one turn)."""
         return (min(base[0] * self.scale[0], 1.0), min(base[1] * self.scale[1], 1.0))
 
-    def record(self) -> dict:
+    def record(self) -> dict[str, Any]:
         """The manifest's per-frame shape of a layer."""
         return {
             "scale": [float(self.scale[0]), float(self.scale[1])],
@@ -194,7 +207,7 @@ class Placement:
         }
 
 
-def placement_of(p) -> Placement:
+def placement_of(p: Placement | Sequence[float]) -> Placement:
     """A Placement from a Placement or a plain (u, v) pair."""
     return p if isinstance(p, Placement) else Placement(float(p[0]), float(p[1]))
 
@@ -213,20 +226,20 @@ class HighlightPath:
 
     def __init__(
         self,
-        dry,
-        u,
-        drx,
-        v,
+        dry: npt.ArrayLike,
+        u: npt.ArrayLike,
+        drx: npt.ArrayLike,
+        v: npt.ArrayLike,
         mode: str = "smooth",
         v_range: tuple[float, float] = (0.0, 1.0),
         fixed: tuple[float, float] = (0.5, 0.5),
         labels: Sequence[str] | None = None,
         shape_by: str = "dry",
-        scale=None,
-        rotation=None,
-        opacity=None,
+        scale: ShapeKeys | None = None,
+        rotation: ShapeKeys | None = None,
+        opacity: ShapeKeys | None = None,
         fades: bool = False,
-    ):
+    ) -> None:
         if shape_by not in ("dry", "drx"):
             raise ValueError(f"shape_by must be 'dry' or 'drx', not {shape_by!r}")
         self.shape_by = shape_by
@@ -243,10 +256,13 @@ class HighlightPath:
                 drx, v, mode, periodic_value=False, labels=labels, angle_name="drx", value_name="v"
             )
         self.shaped = any(c is not None for c in (scale, rotation, opacity))
-        curve = lambda keys, values, periodic, name, period=1.0: Curve(
-            keys[0], values, mode, periodic, keys[2], shape_by, name, period
-        )
-        self.scale_curves = None
+
+        def curve(
+            keys: ShapeKeys, values: npt.ArrayLike, periodic: bool, name: str, period: float = 1.0
+        ) -> Curve:
+            return Curve(keys[0], values, mode, periodic, keys[2], shape_by, name, period)
+
+        self.scale_curves: tuple[Curve, Curve] | None = None
         if scale is not None:
             sv = np.asarray(scale[1], dtype=np.float64).reshape(-1, 2)
             self.scale_curves = (
@@ -265,7 +281,15 @@ class HighlightPath:
         self.fades = fades
         self.turns = rotation is not None or opacity is not None or fades
 
-    def at(self, drx, dry):
+    @overload
+    def at(self, drx: float, dry: float) -> tuple[float, float]: ...
+    @overload
+    def at(
+        self, drx: npt.ArrayLike, dry: npt.ArrayLike
+    ) -> tuple[float, float] | tuple[FloatArray, FloatArray]: ...
+    def at(
+        self, drx: npt.ArrayLike, dry: npt.ArrayLike
+    ) -> tuple[float, float] | tuple[FloatArray, FloatArray]:
         """(u, v) at relative rotation (drx, dry) in degrees; arrays broadcast."""
         if self.n == 0:
             u = np.broadcast_to(np.float64(self.fixed[0]), np.shape(dry)).copy()
@@ -299,7 +323,8 @@ class HighlightPath:
         scale = (1.0, 1.0)
         if self.scale_curves is not None:
             lo, hi = KEY_SCALE_RANGE
-            scale = tuple(float(np.clip(c(a), lo, hi)) for c in self.scale_curves)
+            cw, ch = self.scale_curves
+            scale = (float(np.clip(cw(a), lo, hi)), float(np.clip(ch(a), lo, hi)))
         rotation = 0.0
         if self.rotation_curve is not None:
             rotation = float(wrap(self.rotation_curve(a)))

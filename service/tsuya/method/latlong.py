@@ -22,18 +22,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
+
+from .vectors import FloatArray, IntArray, normalize
 
 
-def to_latlong(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u', v') of directions d (..., 3) (normalised here)."""
-    d = np.asarray(d, dtype=np.float64)
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    u = 0.5 + np.arctan2(d[..., 0], d[..., 2]) / (2.0 * np.pi)
-    v = np.arccos(np.clip(d[..., 1], -1.0, 1.0)) / np.pi
+def to_latlong(d: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(u', v') of directions d (..., 3) (normalised here; a zero direction reads (0.5, 0.5))."""
+    n = normalize(d)
+    u = 0.5 + np.arctan2(n[..., 0], n[..., 2]) / (2.0 * np.pi)
+    v = np.arccos(np.clip(n[..., 1], -1.0, 1.0)) / np.pi
     return u, v
 
 
-def from_latlong(u, v) -> np.ndarray:
+def from_latlong(u: npt.ArrayLike, v: npt.ArrayLike) -> FloatArray:
     """Unit directions (..., 3) of lat-long coordinates (u', v')."""
     phi = (np.asarray(u, dtype=np.float64) - 0.5) * 2.0 * np.pi
     theta = np.asarray(v, dtype=np.float64) * np.pi
@@ -41,43 +43,45 @@ def from_latlong(u, v) -> np.ndarray:
     return np.stack([st * np.sin(phi), np.cos(theta), st * np.cos(phi)], axis=-1)
 
 
-def bilinear(img: np.ndarray, s: np.ndarray, t: np.ndarray, wrap_s: bool) -> np.ndarray:
+def bilinear(img: npt.ArrayLike, s: npt.ArrayLike, t: npt.ArrayLike, wrap_s: bool) -> FloatArray:
     """Bilinear sample of img (H, W, C) at top-left-origin coordinates (s, t).
 
     wrap_s: repeat horizontally (a lat-long background); otherwise clamp to the edge
     column. Vertically the image clamps to its edge row (the background's poles, the
     highlight's top and bottom). Returns (..., C) float64.
     """
-    img = np.asarray(img, dtype=np.float64)
-    H, W = img.shape[:2]
+    im = np.asarray(img, dtype=np.float64)
+    H, W = im.shape[:2]
     x = np.asarray(s, dtype=np.float64) * W - 0.5
     y = np.asarray(t, dtype=np.float64) * H - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[..., None]
-    fy = (y - y0)[..., None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
+    xf = np.floor(x)
+    yf = np.floor(y)
+    fx = (x - xf)[..., None]
+    fy = (y - yf)[..., None]
+    x0 = xf.astype(np.int64)
+    y0 = yf.astype(np.int64)
 
-    def fetch(ix, iy):
+    def fetch(ix: IntArray, iy: IntArray) -> FloatArray:
         ix = np.mod(ix, W) if wrap_s else np.clip(ix, 0, W - 1)
-        return img[np.clip(iy, 0, H - 1), ix]
+        texels: FloatArray = im[np.clip(iy, 0, H - 1), ix]
+        return texels
 
     top = fetch(x0, y0) * (1 - fx) + fetch(x0 + 1, y0) * fx
     bottom = fetch(x0, y0 + 1) * (1 - fx) + fetch(x0 + 1, y0 + 1) * fx
-    return top * (1 - fy) + bottom * fy
+    out: FloatArray = top * (1 - fy) + bottom * fy
+    return out
 
 
-def highlight(img: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+def highlight(img: npt.ArrayLike, s: npt.ArrayLike, t: npt.ArrayLike) -> FloatArray:
     """H(s, t) of the highlight image (h, w, 4): clamped bilinear inside [0, 1]^2 (edges
     included), transparent outside. Returns (..., 4) float64."""
-    s = np.asarray(s, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    inside = (s >= 0.0) & (s <= 1.0) & (t >= 0.0) & (t <= 1.0)
-    return bilinear(img, s, t, wrap_s=False) * inside[..., None]
+    sa = np.asarray(s, dtype=np.float64)
+    ta = np.asarray(t, dtype=np.float64)
+    inside = (sa >= 0.0) & (sa <= 1.0) & (ta >= 0.0) & (ta <= 1.0)
+    return bilinear(img, sa, ta, wrap_s=False) * inside[..., None]
 
 
-def over(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def over(a: FloatArray, b: FloatArray) -> FloatArray:
     """Premultiplied `a over b` on (..., 4) arrays."""
     return a + (1.0 - a[..., 3:4]) * b
 
@@ -98,7 +102,7 @@ class Environment:
     rotation: float = 0.0  # degrees, counter-clockwise as displayed (see the module doc)
     opacity: float = 1.0
 
-    def highlight_coords(self, up, vp):
+    def highlight_coords(self, up: FloatArray, vp: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(s, t) of the highlight texture at lat-long (u', v'), with the horizontal wrap."""
         u, v = self.position
         w, h = self.footprint
@@ -114,21 +118,21 @@ class Environment:
         t = dv / h + 0.5
         return s, t
 
-    def at_latlong(self, up, vp) -> np.ndarray:
+    def at_latlong(self, up: npt.ArrayLike, vp: npt.ArrayLike) -> FloatArray:
         """Env(u', v'), (..., 4) float64."""
-        up = np.asarray(up, dtype=np.float64)
-        vp = np.asarray(vp, dtype=np.float64)
-        s, t = self.highlight_coords(up, vp)
+        ua = np.asarray(up, dtype=np.float64)
+        va = np.asarray(vp, dtype=np.float64)
+        s, t = self.highlight_coords(ua, va)
         hl = highlight(self.highlight, s, t)
         if self.opacity != 1.0:
             hl = hl * float(self.opacity)
         bg = np.asarray(self.background, dtype=np.float64)
         if bg.ndim == 1:
-            bg = np.broadcast_to(bg, up.shape + (4,))
+            bg = np.broadcast_to(bg, ua.shape + (4,))
         else:
-            bg = bilinear(bg, up, vp, wrap_s=True)
+            bg = bilinear(bg, ua, va, wrap_s=True)
         return over(hl, bg)
 
-    def at(self, d: np.ndarray) -> np.ndarray:
+    def at(self, d: npt.ArrayLike) -> FloatArray:
         """Env(latlong(d)) for directions d (..., 3)."""
         return self.at_latlong(*to_latlong(d))

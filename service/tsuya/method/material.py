@@ -73,9 +73,8 @@ class MaterialShade:
 
 def _wrap(x: np.ndarray, n: int, mode: str) -> np.ndarray:
     # MIRRORED_REPEAT is sampled as REPEAT, as the frame pass does (moderngl has no mirror)
-    if mode == "clamp":
-        return np.clip(x, 0, n - 1)
-    return np.mod(x, n)
+    out: np.ndarray = np.clip(x, 0, n - 1) if mode == "clamp" else np.mod(x, n)
+    return out
 
 
 def sample(tex: Texture, uv: np.ndarray) -> np.ndarray:
@@ -88,7 +87,8 @@ def sample(tex: Texture, uv: np.ndarray) -> np.ndarray:
     if tex.nearest:
         xi = _wrap(np.floor(x + 0.5).astype(np.int64), w, tex.wrap[0])
         yi = _wrap(np.floor(y + 0.5).astype(np.int64), h, tex.wrap[1])
-        return px[yi, xi]
+        texels: np.ndarray = px[yi, xi]
+        return texels
     x0, y0 = np.floor(x), np.floor(y)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
@@ -96,7 +96,8 @@ def sample(tex: Texture, uv: np.ndarray) -> np.ndarray:
     ya, yb = _wrap(y0, h, tex.wrap[1]), _wrap(y0 + 1, h, tex.wrap[1])
     top = px[ya, xa] * (1.0 - fx) + px[ya, xb] * fx
     bot = px[yb, xa] * (1.0 - fx) + px[yb, xb] * fx
-    return top * (1.0 - fy) + bot * fy
+    out: np.ndarray = top * (1.0 - fy) + bot * fy
+    return out
 
 
 def base_and_alpha(
@@ -134,4 +135,5 @@ def diffuse(
         shade = shade * base
     elif mat.shade_from == "texture" and mat.shade_texture is not None and uv is not None:
         shade = shade * sample(mat.shade_texture, uv)[:, :3]
-    return shade + (lit - shade) * s
+    out: np.ndarray = shade + (lit - shade) * s
+    return out

@@ -14,36 +14,40 @@ reference (method/reference.py) and the aim solver (method/aim.py) share.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from ..constants import BLEND_MIN, PSEUDO_MIN
+from .vectors import FloatArray, normalize
 
 
-def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
-
-
-def blend(n: np.ndarray, p_minus_o: np.ndarray, gamma: float) -> np.ndarray:
+def blend(n: npt.ArrayLike, p_minus_o: npt.ArrayLike, gamma: float) -> FloatArray:
     """Blended normals (..., 3) float64 from unit model normals n and p - O vectors."""
-    n = np.asarray(n, dtype=np.float64)
+    nv = np.asarray(n, dtype=np.float64)
     if gamma <= 0.0:
-        return n
+        return nv
     po = np.asarray(p_minus_o, dtype=np.float64)
     plen = np.linalg.norm(po, axis=-1, keepdims=True)
-    ns = np.where(plen > PSEUDO_MIN, po / np.where(plen > 0, plen, 1.0), n)
-    b = gamma * ns + (1.0 - gamma) * n
+    ns = np.where(plen > PSEUDO_MIN, normalize(po), nv)
+    b = gamma * ns + (1.0 - gamma) * nv
     blen = np.linalg.norm(b, axis=-1, keepdims=True)
-    return np.where(blen > BLEND_MIN, b / np.where(blen > 0, blen, 1.0), n)
+    return np.where(blen > BLEND_MIN, normalize(b), nv)
 
 
-def reflect(i: np.ndarray, n: np.ndarray) -> np.ndarray:
+def reflect(i: FloatArray, n: FloatArray) -> FloatArray:
     """GLSL reflect: `i - 2 dot(n, i) n` on (..., 3) arrays."""
-    return i - 2.0 * np.sum(n * i, axis=-1, keepdims=True) * n
+    out: FloatArray = i - 2.0 * np.sum(n * i, axis=-1, keepdims=True) * n
+    return out
 
 
 def lookup(
-    n: np.ndarray, i: np.ndarray, pseudo: np.ndarray, gamma: float, mode: str, space: str, rot
-) -> tuple[np.ndarray, np.ndarray]:
+    n: FloatArray,
+    i: FloatArray,
+    pseudo: FloatArray,
+    gamma: float,
+    mode: str,
+    space: str,
+    rot: npt.ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
     """A layer's lookup of k samples: (Nb, d), each (k, 3) float64.
 
     n (k, 3): unit model normals, view space; i (k, 3): eye-to-point directions, view
@@ -61,5 +65,7 @@ def lookup(
     if space == "view":
         return nb, r
     if space == "world":
-        return nb, r @ np.asarray(rot, dtype=np.float64).T  # (rot R^T)^T
+        d: FloatArray = r @ np.asarray(rot, dtype=np.float64).T  # (rot R^T)^T
+        return nb, d
+
     raise ValueError(f"layer space must be 'view' or 'world', not {space!r}")

@@ -16,20 +16,20 @@ front faces culled, only its back faces show, as a rim around the silhouette. Th
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .frame import Camera
 from .material import Outline
+from .vectors import FloatArray, normalize
 
 
 def hull(
-    positions: np.ndarray, normals: np.ndarray, outline: Outline, camera: Camera
-) -> np.ndarray:
+    positions: npt.ArrayLike, normals: npt.ArrayLike, outline: Outline, camera: Camera
+) -> FloatArray:
     """(n, 3) float64 world positions of the hull of (n, 3) `positions` with (n, 3)
     `normals` (any length; normalised here) for `camera`."""
     p = np.asarray(positions, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.where(ln > 0, n / np.where(ln > 0, ln, 1.0), 0.0)
+    n = normalize(normals)
     w = float(outline.width)
     target = np.asarray(camera.target, dtype=np.float64)
     view = camera.view_matrix(target)
@@ -39,7 +39,8 @@ def hull(
     if outline.rule == "1.0":
         proj = camera.projection_matrix()
         depth = -(rel @ view[:3, :3].T + view[:3, 3])[:, 2]
-        return p + w * n * (depth / abs(proj[1, 1]))[:, None]
+        result: FloatArray = p + w * n * (depth / abs(proj[1, 1]))[:, None]
+        return result
     if outline.rule != "0.x":
         raise ValueError(f"outline rule must be world, 1.0 or 0.x, not {outline.rule!r}")
     proj = camera.projection_matrix()
@@ -57,4 +58,5 @@ def hull(
     fade = np.clip(1.0 - np.abs(vn[:, 2]), 0.0, 1.0)
     clip[:, :2] += w * pn * fade[:, None]
     back = clip @ np.linalg.inv(pv).T
-    return back[:, :3] / back[:, 3:4] + target
+    world: FloatArray = back[:, :3] / back[:, 3:4] + target
+    return world

@@ -37,23 +37,27 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..constants import AXES_ORTHO_TOL, PROXY_AREA_REL, PROXY_FLAT_CURVE, PROXY_FLAT_RATIO
 from ..errors import SpecError
+from .vectors import FloatArray
 
 KINDS = ("sphere", "ellipsoid", "capsule")
 
 
-def _rel(p, origin, point) -> np.ndarray:
+def _rel(p: npt.ArrayLike, origin: npt.ArrayLike | None, point: npt.ArrayLike) -> FloatArray:
     """(k, 3) `p + origin - point`: world offsets of points p given relative to origin."""
     p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
     o = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
-    return p + (o - np.asarray(point, dtype=np.float64))
+    out: np.ndarray = p + (o - np.asarray(point, dtype=np.float64))
+    return out
 
 
-def _floats(a) -> list:
+def _floats(a: npt.ArrayLike) -> list[float]:
     return [float(x) for x in np.asarray(a, dtype=np.float64).reshape(-1)]
 
 
@@ -68,11 +72,11 @@ class SphereProxy:
     fit: str = "given"
     kind = "sphere"
 
-    def vector(self, p, origin=None) -> np.ndarray:
+    def vector(self, p: npt.ArrayLike, origin: npt.ArrayLike | None = None) -> FloatArray:
         """(k, 3) `p - O` for points p (k, 3) given relative to `origin` (3,) (default 0)."""
         return _rel(p, origin, self.center)
 
-    def record(self) -> dict:
+    def record(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "fit": self.fit,
@@ -92,14 +96,15 @@ class EllipsoidProxy:
     fit: str = "given"
     kind = "ellipsoid"
 
-    def vector(self, p, origin=None) -> np.ndarray:
+    def vector(self, p: npt.ArrayLike, origin: npt.ArrayLike | None = None) -> FloatArray:
         """(k, 3) `sum_i e_i ((p - c) . e_i) (r_max / r_i)^2`, the quadric's gradient."""
         d = _rel(p, origin, self.center)
         r = np.asarray(self.radii, dtype=np.float64)
         w = (r.max() / r) ** 2
-        return ((d @ self.axes.T) * w) @ self.axes
+        out: np.ndarray = ((d @ self.axes.T) * w) @ self.axes
+        return out
 
-    def record(self) -> dict:
+    def record(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "fit": self.fit,
@@ -131,13 +136,14 @@ class CapsuleProxy:
         d = np.asarray(self.b, np.float64) - self.a
         return d / L if L > 0 else np.zeros(3)
 
-    def vector(self, p, origin=None) -> np.ndarray:
+    def vector(self, p: npt.ArrayLike, origin: npt.ArrayLike | None = None) -> FloatArray:
         """(k, 3) `p - q(p)`, q(p) the closest point of the segment to p."""
         d = _rel(p, origin, self.a)
         t = np.clip(d @ self.axis, 0.0, self.length)
-        return d - t[:, None] * self.axis
+        out: np.ndarray = d - t[:, None] * self.axis
+        return out
 
-    def record(self) -> dict:
+    def record(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "fit": self.fit,
@@ -150,14 +156,14 @@ Proxy = SphereProxy | EllipsoidProxy | CapsuleProxy
 PROXIES = (SphereProxy, EllipsoidProxy, CapsuleProxy)
 
 
-def as_proxy(center) -> Proxy:
+def as_proxy(center: Proxy | npt.ArrayLike) -> Proxy:
     """A Proxy as is; a point (3,) as the paper's sphere about it."""
     if isinstance(center, PROXIES):
         return center
     return SphereProxy(np.asarray(center, dtype=np.float64).reshape(3))
 
 
-def gl_offsets(proxy: Proxy, positions: np.ndarray, scale: float) -> np.ndarray:
+def gl_offsets(proxy: Proxy, positions: npt.ArrayLike, scale: float) -> npt.NDArray[np.float32]:
     """(n, 3) float32 per-vertex attribute of the GL pass, formed in float64 then divided
     by `scale` (the mesh radius, to keep it near unit size) before the cast.
 
@@ -204,17 +210,25 @@ class Region:
     @property
     def half(self) -> np.ndarray:
         """(3,) half extents along the axes."""
-        return (self.hi - self.lo) / 2.0
+        out: np.ndarray = (self.hi - self.lo) / 2.0
+        return out
 
     def box_center(self, axes_used: int = 3) -> np.ndarray:
         """(3,) world centre of the extent along the first `axes_used` axes (the others at
         the centroid)."""
         mid = (self.hi + self.lo) / 2.0
         mid[axes_used:] = 0.0
-        return self.centroid + mid @ self.axes
+        out: np.ndarray = self.centroid + mid @ self.axes
+        return out
 
 
-def region(positions, faces, face_mask, normals, field: str) -> Region:
+def region(
+    positions: npt.ArrayLike,
+    faces: npt.ArrayLike,
+    face_mask: npt.ArrayLike | None,
+    normals: npt.ArrayLike | None,
+    field: str,
+) -> Region:
     """PCA of the masked triangles. positions (n, 3) float64, faces (m, 3) int,
     face_mask (m,) bool or None (all faces), normals (n, 3) vertex normals or None.
     Raises SpecError(field) when the faces have no area (one point, or all on a line)."""
@@ -265,7 +279,7 @@ def region(positions, faces, face_mask, normals, field: str) -> Region:
     return Region(origin, origin + centroid, axes, spread, lo, hi, normal, rel, flat)
 
 
-def bone_position(name: str, bones: Mapping | None, field: str) -> np.ndarray:
+def bone_position(name: str, bones: Mapping[str, npt.ArrayLike] | None, field: str) -> FloatArray:
     """(3,) float64 rest position of humanoid bone `name`; SpecError(field) naming the
     bones there are when it is not one."""
     if not bones:
@@ -281,7 +295,9 @@ def bone_position(name: str, bones: Mapping | None, field: str) -> np.ndarray:
     return p
 
 
-def _point(value, bones, field: str):
+def _point(
+    value: str | npt.ArrayLike, bones: Mapping[str, npt.ArrayLike] | None, field: str
+) -> FloatArray | None:
     """A given point (3 numbers) or a bone name -> (3,) float64; "auto" -> None."""
     if isinstance(value, str):
         return None if value == "auto" else bone_position(value, bones, field)
@@ -291,7 +307,7 @@ def _point(value, bones, field: str):
     return p
 
 
-def _axes(value, field: str) -> np.ndarray:
+def _axes(value: npt.ArrayLike, field: str) -> FloatArray:
     a = np.asarray(value, dtype=np.float64)
     if a.shape != (3, 3) or not np.all(np.isfinite(a)):
         raise SpecError(field, "must be three axes of three finite numbers")
@@ -306,10 +322,11 @@ def _axes(value, field: str) -> np.ndarray:
                 f"axes {i} and {j} are not perpendicular (cos {a[i] @ a[j]:.4g}, "
                 f"tolerance {AXES_ORTHO_TOL:g})",
             )
-    return a
+    out: np.ndarray = a
+    return out
 
 
-def _flat_ellipsoid(reg: Region, field: str):
+def _flat_ellipsoid(reg: Region, field: str) -> SpecError:
     ratio = reg.spread[2] / reg.spread[1]
     return SpecError(
         field,
@@ -323,8 +340,8 @@ def fit_proxy(
     positions: np.ndarray,
     faces: np.ndarray,
     face_mask: np.ndarray | None,
-    spec: Mapping,
-    bones: Mapping[str, np.ndarray] | None = None,
+    spec: Mapping[str, Any],
+    bones: Mapping[str, npt.ArrayLike] | None = None,
     normals: np.ndarray | None = None,
     field: str = "proxy",
 ) -> Proxy:
@@ -412,15 +429,18 @@ def fit_proxy(
     raise SpecError(f"{field}.kind", f"must be one of {', '.join(KINDS)}, not {kind!r}")
 
 
-def _radii(value, field: str) -> np.ndarray:
+def _radii(value: npt.ArrayLike, field: str) -> FloatArray:
     r = np.asarray(value, dtype=np.float64).reshape(-1)
     if r.shape != (3,) or not np.all(np.isfinite(r)) or not np.all(r > 0.0):
         raise SpecError(field, "must be three positive numbers")
     return r
 
 
-def _masked_vertices(pos, faces, face_mask) -> np.ndarray:
+def _masked_vertices(
+    pos: FloatArray, faces: npt.ArrayLike, face_mask: npt.ArrayLike | None
+) -> FloatArray:
     fcs = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if face_mask is not None:
         fcs = fcs[np.asarray(face_mask, dtype=bool).reshape(-1)]
-    return pos[np.unique(fcs)]
+    out: np.ndarray = pos[np.unique(fcs)]
+    return out

@@ -51,19 +51,29 @@ with it wherever blended parts do not interleave in depth.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
+import numpy.typing as npt
+import trimesh
+from trimesh.ray.ray_triangle import RayMeshIntersector as TriangleIntersector
+from trimesh.triangles import points_to_barycentric
 
 from ..constants import NORMAL_MIN
 from . import material as _material
 from . import normals as _normals
-from .frame import Frame
+from .frame import Camera, Frame
 from .latlong import over, to_latlong
 from .material import MaterialShade
 from .outline import hull as _hull
 from .proxies import as_proxy
+from .vectors import BoolArray, FloatArray, IntArray, normalize
+
+if TYPE_CHECKING:
+    from trimesh.ray.ray_pyembree import RayMeshIntersector as EmbreeIntersector
 
 # Sub-samples (rays) traced and shaded at a time; bounds the working memory
 # (roughly 1.5 kB per sample at the peak, so ~100 MB).
@@ -80,22 +90,17 @@ class Sphere:
     radius: float
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
-
-
 def shade(
     frame: Frame,
-    p_world,
-    n_world,
-    ng_world,
-    ray_dir,
-    face_id,
+    p_world: npt.ArrayLike,
+    n_world: npt.ArrayLike,
+    ng_world: npt.ArrayLike | None,
+    ray_dir: npt.ArrayLike,
+    face_id: npt.ArrayLike | None,
     radius_scale: float,
-    origin=None,
-    diffuse_fn=None,
-) -> dict[str, np.ndarray]:
+    origin: npt.ArrayLike | None = None,
+    diffuse_fn: Callable[[FloatArray], FloatArray] | None = None,
+) -> dict[str, FloatArray]:
     """Shade k hit samples; the per-sample formulas shared by both renderers.
 
     p_world (k, 3): hit points in world space, or their offsets from `origin` when it is
@@ -118,10 +123,10 @@ def shade(
     cam = frame.camera
     rot = cam.rot  # camera-to-world; R_wc = rot.T
     p = np.asarray(p_world, dtype=np.float64).reshape(-1, 3)
-    n = _unit(np.asarray(n_world, dtype=np.float64).reshape(-1, 3))
-    d = _unit(np.asarray(ray_dir, dtype=np.float64).reshape(-1, 3))
+    n = normalize(np.asarray(n_world, dtype=np.float64).reshape(-1, 3))
+    d = normalize(np.asarray(ray_dir, dtype=np.float64).reshape(-1, 3))
     k = p.shape[0]
-    origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
 
     if ng_world is not None:
         ng = np.asarray(ng_world, dtype=np.float64).reshape(-1, 3)
@@ -131,7 +136,7 @@ def shade(
 
     N = n @ rot  # (R_wc n^T)^T
     if cam.projection == "perspective":
-        I = _unit(d @ rot)
+        I = normalize(d @ rot)
     else:
         I = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (k, 3)).copy()
 
@@ -153,7 +158,7 @@ def shade(
     masks = np.ones((k, len(frame.layers)))
     fid = None if face_id is None else np.asarray(face_id, dtype=np.int64).reshape(-1)
     for li, layer in enumerate(frame.layers):
-        po = as_proxy(layer.center).vector(p, origin) / float(radius_scale)
+        po = as_proxy(layer.center).vector(p, o) / float(radius_scale)
         Nb, dv = _normals.lookup(N, I, po @ rot, layer.gamma, layer.lookup, layer.space, rot)
         uv[:, li, 0], uv[:, li, 1] = to_latlong(dv)
         h = layer.env.at(dv) * float(layer.intensity)
@@ -183,10 +188,25 @@ def shade(
 # --- hit functions: (o_rel (k,3), d (k,3)) -> dict(hit, t, p, n, ng, face_id) ------------
 
 
-def _sphere_hits(radius: float):
+class _Hit(TypedDict):
+    """The first hit of k rays: hit (k,) bool; t (k,) distance; p, n (k, 3) point and unit
+    model normal; ng (k, 3) face normals and face_id (k,) int64, or None (a sphere)."""
+
+    hit: BoolArray
+    t: FloatArray
+    p: FloatArray
+    n: FloatArray
+    ng: FloatArray | None
+    face_id: IntArray | None
+
+
+HitFn = Callable[[FloatArray, FloatArray], _Hit]
+
+
+def _sphere_hits(radius: float) -> HitFn:
     r = float(radius)
 
-    def hits(oc, d):
+    def hits(oc: FloatArray, d: FloatArray) -> _Hit:
         b = np.sum(oc * d, axis=-1)
         perp = oc - b[:, None] * d
         disc = r * r - np.sum(perp * perp, axis=-1)  # = b^2 - c, without cancellation
@@ -201,26 +221,18 @@ def _sphere_hits(radius: float):
         hit = (disc >= 0.0) & (t > 0.0) & np.isfinite(t)
         t = np.where(hit, t, 0.0)
         p = oc + t[:, None] * d
-        return {"hit": hit, "t": t, "p": p, "n": _unit(p), "ng": None, "face_id": None}
+        return {"hit": hit, "t": t, "p": p, "n": normalize(p), "ng": None, "face_id": None}
 
     return hits
 
 
-def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
-    import trimesh
-    from trimesh.triangles import points_to_barycentric
-
+def _mesh_hits(vertices: FloatArray, vnormals: FloatArray, faces: IntArray) -> HitFn:
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
-    try:
-        import embreex  # noqa: F401  (trimesh's embree wrapper needs it)
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except ImportError:  # pragma: no cover - embree is a test dependency
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-    inter = RayMeshIntersector(mesh)
+    inter = _intersector(mesh)
     tri_all = vertices[faces]  # (m, 3, 3) float64
     ng_all = np.cross(tri_all[:, 1] - tri_all[:, 0], tri_all[:, 2] - tri_all[:, 0])
 
-    def hits(o, d):
+    def hits(o: FloatArray, d: FloatArray) -> _Hit:
         k = o.shape[0]
         fid = np.full(k, -1, dtype=np.int64)
         t = np.zeros(k)
@@ -246,7 +258,7 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
                 nn = np.where(
                     (nlen > NORMAL_MIN)[:, None], nn, g
                 )  # degenerate normals: face normal
-                fid[idx], t[idx], p[idx], n[idx], ng[idx] = f, tt, ph, _unit(nn), g
+                fid[idx], t[idx], p[idx], n[idx], ng[idx] = f, tt, ph, normalize(nn), g
         return {"hit": fid >= 0, "t": t, "p": p, "n": n, "ng": ng, "face_id": fid}
 
     return hits
@@ -255,7 +267,14 @@ def _mesh_hits(vertices: np.ndarray, vnormals: np.ndarray, faces: np.ndarray):
 # --- the driver -------------------------------------------------------------------------
 
 
-def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
+def _trace(
+    frame: Frame,
+    x: FloatArray,
+    y: FloatArray,
+    hit_fn: HitFn | _SurfaceTracer,
+    origin: FloatArray,
+    radius_scale: float,
+) -> dict[str, np.ndarray]:
     """Trace and shade flat pixel coordinates x, y (k,), in CHUNK slices."""
     cam = frame.camera
     cam0 = replace(cam, target=np.zeros(3))  # rays relative to the target: exact offsets
@@ -263,7 +282,6 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
     R_wc = cam.rot.T
     k = x.shape[0]
     nl = len(frame.layers)
-    surface = hit_fn if isinstance(hit_fn, _SurfaceTracer) else None
     out = {
         "uv": np.zeros((k, nl, 2)),
         "mask": np.zeros((k, nl)),
@@ -280,12 +298,13 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
         b = min(k, a + CHUNK)
         o0, d = cam0.rays(x[a:b], y[a:b])
         o = o0 + shift
-        if surface is not None:
-            for key, v in surface.trace(frame, o, d, o0, cam0, origin, radius_scale).items():
+        if isinstance(hit_fn, _SurfaceTracer):
+            for key, v in hit_fn.trace(frame, o, d, o0, cam0, origin, radius_scale).items():
                 out[key][a:b] = v
             continue
         hr = hit_fn(o, d)
         hit = hr["hit"]
+        ng, face = hr["ng"], hr["face_id"]
         idx = np.flatnonzero(hit)
         out["hit"][a:b] = hit
         if idx.size == 0:
@@ -294,9 +313,9 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
             frame,
             hr["p"][idx],
             hr["n"][idx],
-            None if hr["ng"] is None else hr["ng"][idx],
+            None if ng is None else ng[idx],
             d[idx],
-            None if hr["face_id"] is None else hr["face_id"][idx],
+            None if face is None else face[idx],
             radius_scale,
             origin=origin,
         )
@@ -306,18 +325,24 @@ def _trace(frame: Frame, x, y, hit_fn, origin, radius_scale):
         # View depth: eye-relative point, (o0 - eye0) is exactly 0 in perspective.
         rel = (o0[idx] - cam0.position) + hr["t"][idx, None] * d[idx]
         out["Z"][gi] = -(rel @ R_wc.T)[:, 2]
-        if hr["face_id"] is not None:
-            out["face_id"][gi] = hr["face_id"][idx]
+        if face is not None:
+            out["face_id"][gi] = face[idx]
     return out
 
 
-def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np.ndarray]:
+def _render(
+    frame: Frame,
+    ss: int,
+    hit_fn: HitFn | _SurfaceTracer,
+    origin: npt.ArrayLike,
+    radius_scale: float,
+) -> dict[str, np.ndarray]:
     ss = int(ss)
     if ss < 1:
         raise ValueError(f"ss (sub-samples per pixel side) must be >= 1, got {ss}")
     cam = frame.camera
     W, H = int(cam.width), int(cam.height)
-    origin = np.asarray(origin, dtype=np.float64)
+    o0 = np.asarray(origin, dtype=np.float64)
     res = {
         "beauty": np.zeros((H, W, 4)),
         "diffuse": np.zeros((H, W, 4)),
@@ -331,8 +356,8 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
         "mask": np.zeros((H, W, len(frame.layers))),
     }
     offs = (np.arange(ss) + 0.5) / ss
-    oy, ox = np.meshgrid(offs, offs, indexing="ij")
-    ox, oy = ox.reshape(-1), oy.reshape(-1)  # (ss*ss,), row-major sub-grid
+    gy, gx = np.meshgrid(offs, offs, indexing="ij")
+    ox, oy = gx.reshape(-1), gy.reshape(-1)  # (ss*ss,), row-major sub-grid
     n_sub = ss * ss
     centre_sub = (ss // 2) * ss + ss // 2 if ss % 2 == 1 else None
     rows = max(1, CHUNK // max(1, W * n_sub))
@@ -342,7 +367,7 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
         py = np.arange(y0, y1, dtype=np.float64)
         X = (px[None, :, None] + ox[None, None, :]) + np.zeros((y1 - y0, 1, 1))
         Y = (py[:, None, None] + oy[None, None, :]) + np.zeros((1, W, 1))
-        o = _trace(frame, X.reshape(-1), Y.reshape(-1), hit_fn, origin, radius_scale)
+        o = _trace(frame, X.reshape(-1), Y.reshape(-1), hit_fn, o0, radius_scale)
         shp = (y1 - y0, W, n_sub)
         for key in ("beauty", "diffuse", "highlight"):
             res[key][y0:y1] = o[key].reshape(shp + (4,)).mean(axis=2)
@@ -354,7 +379,7 @@ def _render(frame: Frame, ss: int, hit_fn, origin, radius_scale) -> dict[str, np
         else:
             Xc = np.broadcast_to(px[None, :] + 0.5, (y1 - y0, W))
             Yc = np.broadcast_to(py[:, None] + 0.5, (y1 - y0, W))
-            oc = _trace(frame, Xc.reshape(-1), Yc.reshape(-1), hit_fn, origin, radius_scale)
+            oc = _trace(frame, Xc.reshape(-1), Yc.reshape(-1), hit_fn, o0, radius_scale)
             c = {key: oc[key].reshape((y1 - y0, W) + oc[key].shape[1:]) for key in CENTRE_KEYS}
         for key, v in c.items():
             res[key][y0:y1] = v
@@ -389,21 +414,37 @@ class Surface:
     colors: np.ndarray | None = None
 
 
+def _intersector(mesh: trimesh.Trimesh) -> TriangleIntersector | EmbreeIntersector:
+    """trimesh's ray intersector of `mesh`: embree's where embreex is installed."""
+    try:
+        import embreex  # noqa: F401  (trimesh's embree wrapper needs it)
+        from trimesh.ray.ray_pyembree import RayMeshIntersector as Embree
+    except ImportError:  # pragma: no cover - embree is a test dependency
+        return TriangleIntersector(mesh)
+    return Embree(mesh)
+
+
 class _SurfaceTracer:
     """Rays through a mesh with materials and outlines (see the module docstring).
     Geometry is relative to `origin`; the hulls are built for `camera` (None: no hulls).
     source (f,): the mesh face each traced face is (a hull face: the face it pushes out)."""
 
-    def __init__(self, vertices, vnormals, faces, surface: Surface, camera, origin):
-        import trimesh
-
+    def __init__(
+        self,
+        vertices: FloatArray,
+        vnormals: FloatArray,
+        faces: IntArray,
+        surface: Surface,
+        camera: Camera | None,
+        origin: FloatArray,
+    ) -> None:
         self.mats = surface.materials
         fm = np.asarray(surface.face_material, dtype=np.int64).reshape(-1)
         self.uvs = None if surface.uvs is None else np.asarray(surface.uvs, np.float64)
         self.colors = None if surface.colors is None else np.asarray(surface.colors, np.float64)
         self.n_faces, self.n_vertices = len(faces), len(vertices)
         verts, fcs, nrm = [vertices], [faces], [vnormals]
-        self.face_mat, self.is_hull = [fm], [np.zeros(len(faces), bool)]
+        face_mat, is_hull = [fm], [np.zeros(len(faces), bool)]
         source = [np.arange(len(faces))]
         n = len(vertices)
         for mi, m in enumerate(self.mats):
@@ -417,30 +458,25 @@ class _SurfaceTracer:
             verts.append(hv)
             nrm.append(vnormals)
             fcs.append(faces[sel] + n)
-            self.face_mat.append(np.full(len(sel), mi))
-            self.is_hull.append(np.ones(len(sel), bool))
+            face_mat.append(np.full(len(sel), mi))
+            is_hull.append(np.ones(len(sel), bool))
             n += len(vertices)
         self.vertices = np.concatenate(verts)
         self.vnormals = np.concatenate(nrm)
         self.faces = np.concatenate(fcs)
-        self.face_mat = np.concatenate(self.face_mat)
-        self.is_hull = np.concatenate(self.is_hull)
+        self.face_mat = np.concatenate(face_mat)
+        self.is_hull = np.concatenate(is_hull)
         self.source = np.concatenate(source)
         self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False)
-        try:
-            import embreex  # noqa: F401
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
-        except ImportError:  # pragma: no cover - embree is a test dependency
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-        self.inter = RayMeshIntersector(self.mesh)
+        self.inter = _intersector(self.mesh)
         tri = self.vertices[self.faces]
         self.tri = tri
         self.ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
 
-    def _all_hits(self, o, d):
+    def _all_hits(
+        self, o: FloatArray, d: FloatArray
+    ) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
         """Every hit, float64: (ray, face, t, bary (h, 3)), sorted by ray then t."""
-        from trimesh.triangles import points_to_barycentric
-
         if len(o) == 0:
             return (np.zeros(0, np.int64),) * 2 + (np.zeros(0), np.zeros((0, 3)))
         f, r = self.inter.intersects_id(o, d, multiple_hits=True, max_hits=64)
@@ -461,7 +497,9 @@ class _SurfaceTracer:
         bary = points_to_barycentric(self.tri[f], p) if len(f) else np.zeros((0, 3))
         return r, f, t, bary
 
-    def _classify(self, r, f, bary, d):
+    def _classify(
+        self, r: IntArray, f: IntArray, bary: FloatArray, d: FloatArray
+    ) -> tuple[npt.NDArray[np.int8], FloatArray, FloatArray | None, FloatArray | None]:
         """Per hit: 0 skipped, 1 blended, 2 opaque; its alpha; uv and colour."""
         src = self.faces[f] % self.n_vertices  # a hull vertex is its mesh vertex, pushed
         uv = None if self.uvs is None else np.einsum("hi,hij->hj", bary, self.uvs[src])
@@ -485,7 +523,16 @@ class _SurfaceTracer:
             kind[sel] = np.where(vis, 1 if m.alpha_mode == "BLEND" else 2, 0)
         return kind, alpha, uv, col
 
-    def trace(self, frame, o, d, o0, cam0, origin, radius_scale) -> dict[str, np.ndarray]:
+    def trace(
+        self,
+        frame: Frame,
+        o: FloatArray,
+        d: FloatArray,
+        o0: FloatArray,
+        cam0: Camera,
+        origin: FloatArray,
+        radius_scale: float,
+    ) -> dict[str, np.ndarray]:
         k = len(o)
         r, f, t, bary = self._all_hits(o, d)
         kind, alpha, uv, col = self._classify(r, f, bary, d)
@@ -522,9 +569,10 @@ class _SurfaceTracer:
                 u_s = None if uv is None else uv[sel]
                 base, _ = _material.base_and_alpha(m, u_s, None if col is None else col[sel])
                 if is_h:
-                    nn = _unit(n[sel]) @ R_wc.T
+                    nn = normalize(n[sel]) @ R_wc.T
                     dif = _material.diffuse(m, nn @ L, base, u_s)
                     ol = m.outline
+                    assert ol is not None  # hull faces are only made for outlined materials
                     c = np.asarray(ol.color, np.float64) * (1.0 + (dif - 1.0) * ol.lighting_mix)
                     rgba = np.concatenate([c, np.ones((len(sel), 1))], axis=1)
                     shaded["beauty"][sel] = rgba
@@ -567,6 +615,20 @@ class _SurfaceTracer:
         return res
 
 
+class MeshLike(Protocol):
+    """What the caster reads of a mesh (io.meshes.MeshData): positions (n, 3), normals
+    (n, 3), faces (m, 3), uv0 (n, 2) or None, colors (n, 4) or None, and its material
+    table (materials, (m,) face material)."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    uv0: np.ndarray | None
+    colors: np.ndarray | None
+
+    def material_table(self) -> tuple[list[object], np.ndarray]: ...
+
+
 @dataclass
 class Hits:
     """Every surface a set of rays meets where the frame pass would draw it, front to
@@ -599,7 +661,9 @@ class SurfaceCaster:
     draws over a silhouette). Build once per mesh, shading and camera (the intersector is
     the costly part)."""
 
-    def __init__(self, mesh, shading: list[MaterialShade], camera=None):
+    def __init__(
+        self, mesh: MeshLike, shading: list[MaterialShade], camera: Camera | None = None
+    ) -> None:
         pos = np.asarray(mesh.positions, dtype=np.float64)
         lo, hi = pos.min(axis=0), pos.max(axis=0)
         self.origin = 0.5 * (lo + hi)
@@ -614,19 +678,19 @@ class SurfaceCaster:
             self.origin,
         )
 
-    def hits(self, o: np.ndarray, d: np.ndarray) -> Hits:
+    def hits(self, o: npt.ArrayLike, d: npt.ArrayLike) -> Hits:
         """The visible hits of rays with world origins o and directions d, (k, 3) each
         (normalised here), front to back."""
-        o = np.asarray(o, np.float64).reshape(-1, 3) - self.origin
-        d = _unit(np.asarray(d, np.float64).reshape(-1, 3))
+        orel = np.asarray(o, np.float64).reshape(-1, 3) - self.origin
+        dn = normalize(np.asarray(d, np.float64).reshape(-1, 3))
         tr = self._tracer
-        r, f, t, bary = tr._all_hits(o, d)
-        kind, _, _, _ = tr._classify(r, f, bary, d)
+        r, f, t, bary = tr._all_hits(orel, dn)
+        kind, _, _, _ = tr._classify(r, f, bary, dn)
         vis = kind > 0
         f = f[vis]
         return Hits(r[vis], tr.source[f], t[vis], bary[vis], kind[vis] == 1, tr.is_hull[f])
 
-    def first(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    def first(self, o: npt.ArrayLike, d: npt.ArrayLike) -> IntArray:
         """(k,) int64: the face each ray meets first (a blended surface stops it), -1
         where none."""
         h = self.hits(o, d)
@@ -636,7 +700,9 @@ class SurfaceCaster:
         return out
 
 
-def first_surface(mesh, shading: list[MaterialShade], o: np.ndarray, d: np.ndarray) -> np.ndarray:
+def first_surface(
+    mesh: MeshLike, shading: list[MaterialShade], o: npt.ArrayLike, d: npt.ArrayLike
+) -> IntArray:
     """(k,) int64: the face of a MeshData each ray (world origins o, directions d, (k, 3))
     meets first where the frame pass would draw it (alpha-cut texels and the back faces
     of single-sided materials let the ray through; a blended surface stops it), -1 where
@@ -646,9 +712,9 @@ def first_surface(mesh, shading: list[MaterialShade], o: np.ndarray, d: np.ndarr
 
 def render_mesh(
     frame: Frame,
-    positions,
-    normals,
-    faces,
+    positions: npt.ArrayLike,
+    normals: npt.ArrayLike,
+    faces: npt.ArrayLike,
     ss: int = 2,
     radius_scale: float | None = None,
     surface: Surface | None = None,
@@ -676,6 +742,7 @@ def render_mesh(
                 f"but the mesh has {len(fcs)} faces"
             )
     origin = 0.5 * (lo + hi)
+    hit_fn: HitFn | _SurfaceTracer
     if surface is not None:
         hit_fn = _SurfaceTracer(pos - origin, nrm, fcs, surface, frame.camera, origin)
     else:

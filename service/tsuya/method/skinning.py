@@ -22,9 +22,13 @@ Shapes: positions (n, 3), joints (n, k) int64 indices into the joint matrices, w
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
+
+from ..constants import DIRECTION_MIN
+from .vectors import FloatArray
 
 
-def trs(t, r, s) -> np.ndarray:
+def trs(t: npt.ArrayLike, r: npt.ArrayLike, s: npt.ArrayLike) -> FloatArray:
     """(4, 4) `T . R . S` from a translation (3,), rotation (3, 3) and scale (3,)."""
     m = np.eye(4)
     m[:3, :3] = np.asarray(r, dtype=np.float64) * np.asarray(s, dtype=np.float64)[None, :]
@@ -51,9 +55,14 @@ def world_matrices(local: np.ndarray, parent: np.ndarray) -> np.ndarray:
     return world
 
 
-def joint_matrices(world: np.ndarray, joints, inverse_bind: np.ndarray) -> np.ndarray:
+def joint_matrices(
+    world: np.ndarray, joints: npt.ArrayLike, inverse_bind: np.ndarray
+) -> FloatArray:
     """(J, 4, 4) `world[joints[j]] . inverse_bind[j]`."""
-    return np.einsum("jab,jbc->jac", world[np.asarray(joints, dtype=np.int64)], inverse_bind)
+    m: FloatArray = np.einsum(
+        "jab,jbc->jac", world[np.asarray(joints, dtype=np.int64)], inverse_bind
+    )
+    return m
 
 
 def normalized_weights(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -97,18 +106,20 @@ def transform_normals(lin: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return unit(n, normals)
 
 
-def unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray, fallback: np.ndarray) -> FloatArray:
     """(n, 3) `v` normalised; rows too short to have a direction take `fallback`'s."""
     length = np.linalg.norm(v, axis=1)
-    ok = length > 1e-300
+    ok = length > DIRECTION_MIN
     out = np.array(fallback, dtype=np.float64, copy=True)
     out[ok] = v[ok] / length[ok][:, None]
     return out
 
 
-def morph(base: np.ndarray, deltas: np.ndarray, weights) -> np.ndarray:
+def morph(base: np.ndarray, deltas: np.ndarray, weights: npt.ArrayLike) -> FloatArray:
     """(n, 3) `base + sum_t weights[t] deltas[t]`; deltas (t, n, 3)."""
     w = np.asarray(weights, dtype=np.float64)
+    b = np.asarray(base, dtype=np.float64)
     if len(w) == 0:
-        return np.asarray(base, dtype=np.float64)
-    return base + np.einsum("t,tna->na", w, deltas)
+        return b
+    result: FloatArray = b + np.einsum("t,tna->na", w, deltas)
+    return result
