@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Final, Literal, NoReturn
 
 from pydantic import (
     BaseModel,
@@ -24,6 +24,9 @@ from pydantic import (
     model_serializer,
     model_validator,
 )
+from pydantic_core import ErrorDetails
+from pydantic_core.core_schema import SerializerFunctionWrapHandler
+from typing_extensions import Self
 
 from .constants import (
     KEY_SCALE_RANGE,
@@ -36,10 +39,10 @@ from .errors import SpecError
 from .io.jsondoc import loads
 from .method.angles import relative
 from .method.humanoid import PARENT
-from .method.keys import MODES, HighlightPath, KeyConflict
+from .method.keys import MODES, HighlightPath, KeyConflict, ShapeKeys
 
-SPEC_VERSION = 1
-KEYS_VERSION = 1
+SPEC_VERSION: Final = 1
+KEYS_VERSION: Final = 1
 NAME_MAX = 100  # characters of a job, output or layer name (file names are built from them)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -62,7 +65,7 @@ class Additions(Strict):
     _added: tuple[str, ...] = ()
 
     @model_serializer(mode="wrap")
-    def _without_unused_additions(self, handler):
+    def _without_unused_additions(self, handler: SerializerFunctionWrapHandler) -> Any:
         d = handler(self)
         for name in self._added:
             default = type(self).model_fields[name].get_default(call_default_factory=True)
@@ -98,7 +101,7 @@ class SurfacePoint(Strict):
     bone: BoneName | None = None
 
     @model_validator(mode="after")
-    def _one_surface(self):
+    def _one_surface(self) -> Self:
         if self.piece is not None and self.bone is not None:
             raise ValueError("give piece or bone (the surface the point is on), not both")
         return self
@@ -129,7 +132,7 @@ class Aim(Strict):
     bone: BoneName | None = None
 
     @model_validator(mode="after")
-    def _pixel_or_point(self):
+    def _pixel_or_point(self) -> Self:
         if (self.pixel is None) == (self.point is None):
             raise ValueError("give pixel [x, y] or point [x, y, z] (one of them)")
         if self.pixel is not None and (self.piece is not None or self.bone is not None):
@@ -174,7 +177,7 @@ class Key(Additions):
     opacity: Unit | None = Field(None, description="highlight opacity in [0, 1]; default 1")
 
     @model_validator(mode="after")
-    def _one_position(self):
+    def _one_position(self) -> Self:
         if (self.u is None) != (self.v is None):
             raise ValueError("give u and v together")
         if self.aim is not None and self.u is not None:
@@ -201,12 +204,14 @@ class KeyFile(Additions):
 
     @field_validator("v_range")
     @classmethod
-    def _ordered(cls, v):
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
         if v[0] > v[1]:
             raise ValueError(f"v_range must be [low, high], got {list(v)}")
         return v
 
-    def _shape(self) -> tuple[list, list[str], dict]:
+    def _shape(
+        self,
+    ) -> tuple[list[tuple[float, float]], list[str], dict[str, ShapeKeys | None]]:
         """The keys' relative rotations (drx, dry), their labels and the shape channels
         (scale, rotation, opacity: None or (angles, values, labels) over the keys that
         set them, the angles being the `shape_by` rotation)."""
@@ -214,7 +219,7 @@ class KeyFile(Additions):
         labels = [f"keys[{i}]" for i in range(len(self.keys))]
         by = 1 if self.shape_by == "dry" else 0
 
-        def channel(name):
+        def channel(name: str) -> ShapeKeys | None:
             ks = [i for i, k in enumerate(self.keys) if getattr(k, name) is not None]
             if not ks:
                 return None
@@ -239,12 +244,12 @@ class KeyFile(Additions):
         solved = solved or {}
         rel, labels, shape = self._shape()
 
-        def position(i, k):
+        def position(i: int, k: Key) -> tuple[float, float]:
             if i in solved:
                 return solved[i]
             if pinned:
                 return k.offset if k.offset is not None else (0.0, 0.0)
-            if k.u is None:
+            if k.u is None or k.v is None:  # both or neither (Key._one_position)
                 why = "its aim is solved against the mesh (tsuya.aim)" if k.aim else NO_POSITION
                 raise SpecError(labels[i], why)
             return (k.u, k.v)
@@ -261,7 +266,9 @@ class KeyFile(Additions):
             labels=labels,
             shape_by=self.shape_by,
             fades=pinned,
-            **shape,
+            scale=shape["scale"],
+            rotation=shape["rotation"],
+            opacity=shape["opacity"],
         )
 
     def shape_path(self, pinned: bool = False) -> HighlightPath:
@@ -270,7 +277,16 @@ class KeyFile(Additions):
         before aimed keys are solved."""
         _, _, shape = self._shape()
         return HighlightPath(
-            [], [], [], [], self.interpolation, shape_by=self.shape_by, fades=pinned, **shape
+            [],
+            [],
+            [],
+            [],
+            self.interpolation,
+            shape_by=self.shape_by,
+            fades=pinned,
+            scale=shape["scale"],
+            rotation=shape["rotation"],
+            opacity=shape["opacity"],
         )
 
 
@@ -323,7 +339,7 @@ class PieceRegion(Additions):
     seed: Point | None = None
 
     @model_validator(mode="after")
-    def _one_choice(self):
+    def _one_choice(self) -> Self:
         if (self.region is None) == (self.seed is None):
             raise ValueError("give region (its number) or seed (a point on it), one of them")
         if "angle" in self.model_fields_set and self.by != "crease":
@@ -366,7 +382,7 @@ class Mask(FaceSelect):
     exclude: FaceSelect | None = None
 
     @model_validator(mode="after")
-    def _selects_something(self):
+    def _selects_something(self) -> Self:
         if not (self.selects_faces() or self.texture or self.exclude):
             raise ValueError(
                 "the mask selects nothing: give materials, parts, pieces, regions, "
@@ -462,12 +478,12 @@ class HighlightLayer(Additions):
     )
 
     @model_validator(mode="after")
-    def _one_centre(self):
+    def _one_centre(self) -> Self:
         if self.proxy is not None and self.center != "auto":
             raise ValueError("give the centre in proxy (center is short for a sphere proxy)")
         return self
 
-    def proxy_spec(self) -> tuple[dict, str]:
+    def proxy_spec(self) -> tuple[dict[str, Any], str]:
         """The proxy as a mapping for method.proxies.fit_proxy, and the field its parts
         are named under ("proxy", or "" when `center` stands for a sphere)."""
         if self.proxy is None:
@@ -490,7 +506,7 @@ class BoneTurn(Strict):
     quaternion: tuple[Finite, Finite, Finite, Finite] | None = None
 
     @model_validator(mode="after")
-    def _one_form(self):
+    def _one_form(self) -> Self:
         if self.quaternion is not None:
             if (self.x, self.y, self.z) != (0.0, 0.0, 0.0):
                 raise ValueError("give degrees (x, y, z) or a quaternion, not both")
@@ -524,7 +540,7 @@ class PoseSpec(Strict):
 
     @field_validator("bones")
     @classmethod
-    def _known_bones(cls, bones):
+    def _known_bones(cls, bones: dict[str, BoneTurn]) -> dict[str, BoneTurn]:
         for b in bones:
             if b not in PARENT:
                 raise ValueError(
@@ -534,7 +550,7 @@ class PoseSpec(Strict):
         return bones
 
     @model_validator(mode="after")
-    def _preset_or_vrma(self):
+    def _preset_or_vrma(self) -> Self:
         if self.vrma is not None and self.preset != "rest":
             raise ValueError("give a preset or a vrma, not both")
         if self.vrma is None and self.time != 0.0:
@@ -555,7 +571,7 @@ class LookAtSpec(Strict):
     pitch: Finite | None = None
 
     @model_validator(mode="after")
-    def _target_or_angles(self):
+    def _target_or_angles(self) -> Self:
         angles = self.yaw is not None or self.pitch is not None
         if (self.target is not None) == angles:
             raise ValueError("give a target point or yaw and pitch")
@@ -715,7 +731,7 @@ class AASpec(Strict):
     samples: Annotated[int, Field(ge=1, le=16)] | None = None
 
     @model_validator(mode="after")
-    def _samples_fit_mode(self):
+    def _samples_fit_mode(self) -> Self:
         if self.mode == "auto" and self.samples is not None:
             raise ValueError("samples are chosen with mode auto: leave samples out")
         if self.mode == "msaa" and self.samples not in (None, 2, 4, 8):
@@ -739,7 +755,7 @@ class ExrOut(Strict):
 
     @field_validator("aovs")
     @classmethod
-    def _known(cls, aovs):
+    def _known(cls, aovs: list[str]) -> list[str]:
         for a in aovs:
             if a not in AOVS and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*\.(u|v|mask)", a):
                 raise ValueError(
@@ -801,7 +817,7 @@ class JobSpec(Additions):
     )
 
     @model_validator(mode="after")
-    def _unique_names(self):
+    def _unique_names(self) -> Self:
         names = [h.name for h in self.highlights]
         # SpecError (not ValueError) so that the field is named: pydantic would report a
         # model-level ValueError with an empty location. It passes through model_validate.
@@ -841,7 +857,7 @@ class JobSpec(Additions):
 # ---------------------------------------------------------------- loading
 
 
-def _loc(err) -> str:
+def _loc(err: ErrorDetails) -> str:
     out, parts = "", list(err["loc"])
     for i, part in enumerate(parts):
         if i > 0 and part in _UNION_TAGS.get(parts[i - 1], ()):
@@ -854,14 +870,14 @@ def _loc(err) -> str:
     return out
 
 
-_UNION_TAGS = {
+_UNION_TAGS: dict[str | int, tuple[str, ...]] = {
     "sequence": ("still", "turntable", "light_sweep", "frames"),
     "proxy": ("sphere", "ellipsoid", "capsule"),
 }
 _TYPE_TAGS = {"str", "int", "float", "bool", "list", "dict", "tuple", "literal", "none"}
 
 
-def _raise_validation(e: ValidationError, prefix: str = ""):
+def _raise_validation(e: ValidationError, prefix: str = "") -> NoReturn:
     # In a union every member reports; the deepest location is the one the user meant.
     err = max(e.errors(), key=lambda er: len(er["loc"]))
     loc = _loc(err)
@@ -871,7 +887,7 @@ def _raise_validation(e: ValidationError, prefix: str = ""):
     raise SpecError(field, msg + more) from None
 
 
-def _read_json(path: Path, field: str):
+def _read_json(path: Path, field: str) -> Any:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -931,7 +947,9 @@ def key_path(
         raise SpecError(f"{field}.keys", str(e)) from None
 
 
-def check_layer_keys(layer: HighlightLayer, keys: KeyFile | None, field: str, resolution) -> None:
+def check_layer_keys(
+    layer: HighlightLayer, keys: KeyFile | None, field: str, resolution: tuple[int, int]
+) -> None:
     """What a layer's keys may give, by whether it is pinned (Key documents the forms);
     an aimed pixel inside the frame. Errors name the key (`FIELD.keys.keys[k]`)."""
     if keys is None:
@@ -981,7 +999,7 @@ class Job:
         self.sandbox = sandbox
         sp = spec
 
-        def resolve(rel, field, must_exist=True):
+        def resolve(rel: str, field: str, must_exist: bool = True) -> Path:
             return resolve_path(self.base, rel, field, must_exist, sandbox)
 
         self.mesh_path = resolve(sp.mesh.path, "mesh.path")
@@ -990,10 +1008,11 @@ class Job:
         self.keys: list[KeyFile | None] = []
         self.paths: list[HighlightPath | None] = []
         self.shapes: list[HighlightPath] = []
-        self.textures = []
+        self.textures: list[Path] = []
         for i, h in enumerate(sp.highlights):
             f = f"highlights[{i}]"
             self.textures.append(resolve(h.texture, f"{f}.texture"))
+            kf: KeyFile | None
             if isinstance(h.keys, str):
                 kf = load_keys(resolve(h.keys, f"{f}.keys"), f"{f}.keys")
             else:
@@ -1024,7 +1043,7 @@ class Job:
         )
 
 
-def parse_spec(data: dict, base: Path, sandbox: bool = True) -> Job:
+def parse_spec(data: Any, base: Path, sandbox: bool = True) -> Job:
     """Validate a spec dict (paths relative to `base`). With `sandbox` (the default: the
     service's door) every path must stay inside `base`."""
     if isinstance(data, dict) and "version" in data and data["version"] != SPEC_VERSION:
@@ -1046,11 +1065,11 @@ def load_job(path: str | Path) -> Job:
     return parse_spec(_read_json(path, "job"), path.parent, sandbox=False)
 
 
-def json_schema() -> dict:
+def json_schema() -> dict[str, Any]:
     """The JSON Schema of the job spec (written out for users by `tsuya schema`)."""
     return JobSpec.model_json_schema()
 
 
-def keys_schema() -> dict:
+def keys_schema() -> dict[str, Any]:
     """The JSON Schema of the key file."""
     return KeyFile.model_json_schema()
