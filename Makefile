@@ -84,6 +84,7 @@ test-floors: $(STAMP) jobs/assets/head.glb
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 	$(BIN)/hadolint Dockerfile
 
 format: $(STAMP)
