@@ -33,19 +33,21 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from .errors import SpecError
 from .io import accessors
 from .io import vrm as vrm_io
-from .io.expressions import Avatar, read_avatar
+from .io.expressions import Avatar, LookAt, read_avatar
 from .io.gltf import GltfDocument, read_document
 from .io.materials import apply_texture_transform
 from .io.meshes import MeshData
 from .io.references import References
-from .io.rig import Rig, part_data, read_rig
-from .io.vrma import read_vrma
+from .io.rig import PartData, PartSource, Rig, part_data, read_rig
+from .io.vrma import VrmaPose, read_vrma
 from .method import expressions as ex
 from .method import humanoid as hu
 from .method.rotation import fixed_xyz, quat_matrix, rotation_part
@@ -67,13 +69,15 @@ class PoseRequest:
     `look_at: "camera"` a function giving the camera position for a (posed) mesh."""
 
     pose: PoseSpec
-    expressions: dict
-    look_at: LookAtSpec | str | None = None
+    expressions: dict[str, float]
+    look_at: LookAtSpec | Literal["camera"] | None = None
     vrma: Path | None = None
     camera: Callable[[MeshData], np.ndarray] | None = None
 
 
-def request(spec: JobSpec, vrma: Path | None, camera=None) -> PoseRequest:
+def request(
+    spec: JobSpec, vrma: Path | None, camera: Callable[[MeshData], np.ndarray] | None = None
+) -> PoseRequest:
     """The PoseRequest of a job spec."""
     return PoseRequest(spec.pose_spec(), dict(spec.expressions), spec.look_at, vrma, camera)
 
@@ -112,18 +116,18 @@ class _Posing:
         self.avatar: Avatar = read_avatar(self.doc, self.version)
         self.file_bones = vrm_io.bone_nodes(self.doc, self.version)  # file names -> node
         self.bones = hu.v1_names(self.file_bones, self.version)  # VRM 1.0 names -> node
-        self.record: dict = {}
-        self._parts: dict = {}
+        self.record: dict[str, Any] = {}
+        self._parts: dict[tuple[int, int, int, int], PartData] = {}
 
     # ------------------------------------------------------------ 1. rotations
-    def rotations(self):
+    def rotations(self) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray], VrmaPose | None]:
         """(node -> local rotation, node -> local translation, vrma pose or None)."""
         pose = self.req.pose
         asked: dict[str, np.ndarray] = dict(hu.PRESETS[pose.preset])
         source = dict.fromkeys(asked, "pose.preset")
         vp = None
         if pose.vrma is not None:
-            vp = read_vrma(self.req.vrma, pose.time, refs=self.vrma_refs)
+            vp = read_vrma(self._vrma(), pose.time, refs=self.vrma_refs)
             asked = dict(vp.rotations)
             source = dict.fromkeys(asked, "pose.vrma")
         for b, turn in pose.bones.items():
@@ -143,7 +147,7 @@ class _Posing:
                 raise SpecError(
                     source[b],
                     f"{self.name} has no {b} bone (nor one below it) to turn: "
-                    + (f"{Path(self.req.vrma).name} " if source[b] == "pose.vrma" else "")
+                    + (f"{self._vrma().name} " if source[b] == "pose.vrma" else "")
                     + f"needs bones it lacks ({b})",
                 )
         rig = self.rig
@@ -165,23 +169,27 @@ class _Posing:
             par = rig.world[rig.parent[node]] if rig.parent[node] >= 0 else np.eye(4)
             trans[node] = (np.linalg.inv(par) @ np.append(pw, 1.0))[:3]
         self.record["pose"] = (
-            {"vrma": Path(self.req.vrma).name, "time": pose.time}
-            if pose.vrma is not None
-            else pose.preset
+            {"vrma": self._vrma().name, "time": pose.time} if pose.vrma is not None else pose.preset
         )
         if pose.bones:
             self.record["bones"] = sorted(pose.bones)
         return rot, trans, vp
 
+    def _vrma(self) -> Path:
+        """The .vrma file `pose.vrma` names (the job resolves it)."""
+        if self.req.vrma is None:
+            raise SpecError("pose.vrma", "no .vrma file was resolved for this pose")
+        return self.req.vrma
+
     # ------------------------------------------------------------ 3. gaze
-    def gaze(self, world: np.ndarray, vp) -> tuple[float, float] | None:
+    def gaze(self, world: np.ndarray, vp: VrmaPose | None) -> tuple[float, float] | None:
         """(yaw, pitch) degrees the eyes turn by, or None (no gaze asked)."""
         la = self.req.look_at
         if la is None:
             return vp.look_at if vp is not None else None
         if isinstance(la, LookAtSpec) and la.target is None:
             return float(la.yaw or 0.0), float(la.pitch or 0.0)
-        if la == "camera":
+        if isinstance(la, str):  # "camera"
             if self.req.camera is None:
                 raise SpecError("look_at", "camera needs a job's camera (not available here)")
             target = np.asarray(self.req.camera(self._deformed(world, {})), dtype=np.float64)
@@ -200,14 +208,14 @@ class _Posing:
         d = space.T @ (target - origin)
         return hu.yaw_pitch_toward(hu.to_file_point(d, self.version))
 
-    def _look_at(self, field: str):
+    def _look_at(self, field: str) -> LookAt:
         look = self.avatar.look_at
         if look is None:
             raise SpecError(field, f"{self.name} has no lookAt (no eye gaze to turn)")
         return look
 
     # ------------------------------------------------------------ 4. expressions
-    def weights(self, vp, look_weights: dict[str, float]) -> dict[str, float]:
+    def weights(self, vp: VrmaPose | None, look_weights: dict[str, float]) -> dict[str, float]:
         """Applied weight of every expression of the file."""
         exprs = self.avatar.expressions
         values: dict[str, float] = {}
@@ -238,14 +246,14 @@ class _Posing:
         return applied
 
     # ------------------------------------------------------------ 5. vertices
-    def _deformed(self, world: np.ndarray, morph_w: dict) -> MeshData:
+    def _deformed(self, world: np.ndarray, morph_w: dict[tuple[int, int], float]) -> MeshData:
         """The mesh with every part's vertices morphed and moved by `world` (positions,
         normals, bones; the rest as loaded)."""
         mesh, rig = self.mesh, self.rig
         pos = mesh.positions.copy()
         nrm = mesh.normals.astype(np.float64)
         rest_n = _turn(nrm, -mesh.turn)
-        mats = {}
+        mats: dict[int, np.ndarray] = {}
         for src in mesh.sources:
             data = self._data(src)
             sl = slice(src.start, src.start + len(src.vertices))
@@ -286,7 +294,7 @@ class _Posing:
             mesh, positions=np.ascontiguousarray(pos), normals=nrm.astype(np.float32), bones=bones
         )
 
-    def _data(self, src):
+    def _data(self, src: PartSource) -> PartData:
         key = (src.mesh, src.primitive, src.node, src.start)
         if key not in self._parts:
             self._parts[key] = part_data(self.doc, src, self.rig)
@@ -301,7 +309,7 @@ class _Posing:
         ours = self._material_map()
         mats = list(posed.materials)
 
-        def base(m: int, kind: str):
+        def base(m: int, kind: str) -> tuple[float, ...]:
             mt = mats[ours[m]] if m in ours else None
             if mt is None:
                 return (0.0, 0.0, 0.0, 1.0)
@@ -312,25 +320,30 @@ class _Posing:
                 return (*c, 1.0)
             return (0.0, 0.0, 0.0, 1.0)
 
-        ignored = set()
+        ignored: set[str] = set()
         for (m, kind), v in ex.material_colors(exprs, applied, base).items():
             if m not in ours:
                 continue
             i = ours[m]
             mt = mats[i]
             if kind == "color":
-                mats[i] = replace(mt, base_factor=tuple(float(c) for c in v))
-            elif kind in ("shadeColor", "outlineColor") and mt.mtoon is not None:
-                key = "shade_color" if kind == "shadeColor" else "outline_color"
                 mats[i] = replace(
-                    mt, mtoon=replace(mt.mtoon, **{key: tuple(float(c) for c in v[:3])})
+                    mt, base_factor=(float(v[0]), float(v[1]), float(v[2]), float(v[3]))
                 )
+            elif kind in ("shadeColor", "outlineColor") and mt.mtoon is not None:
+                c3 = (float(v[0]), float(v[1]), float(v[2]))
+                mtoon = (
+                    replace(mt.mtoon, shade_color=c3)
+                    if kind == "shadeColor"
+                    else replace(mt.mtoon, outline_color=c3)
+                )
+                mats[i] = replace(mt, mtoon=mtoon)
             else:
                 ignored.add(kind)
         if ignored:
             self.record["material_binds_ignored"] = sorted(ignored)
 
-        def uv_base(m: int):
+        def uv_base(m: int) -> tuple[npt.ArrayLike, npt.ArrayLike]:
             tt = mats[ours[m]].texture_transform if m in ours else None
             tt = tt or {"scale": (1.0, 1.0), "offset": (0.0, 0.0)}
             return tt["scale"], tt["offset"]
@@ -357,7 +370,7 @@ class _Posing:
     def _material_map(self) -> dict[int, int]:
         """glTF material index -> index into the mesh's materials."""
         meshes = self.doc.list("meshes")
-        out = {}
+        out: dict[int, int] = {}
         for src in self.mesh.sources:
             m = meshes[src.mesh]["primitives"][src.primitive].get("material")
             if isinstance(m, int):

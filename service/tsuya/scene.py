@@ -24,12 +24,15 @@ a click from any thread.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
+from .aim import Target
 from .aim import resolve as resolve_aims
 from .camera import make_camera
 from .errors import SpecError
@@ -42,6 +45,7 @@ from .io.pieces import region_at, split_piece
 from .io.references import References
 from .method.aim import closest_face
 from .method.frame import Camera, Cel, Frame, Layer
+from .method.keys import HighlightPath, Placement
 from .method.latlong import Environment
 from .method.material import MaterialShade, Outline, Texture
 from .method.proxies import Proxy, fit_proxy
@@ -88,18 +92,20 @@ class Scene:
     # the layers' key paths with aimed keys solved and pins found (tsuya.aim.resolve):
     # render from these, not job.paths; pins: a Target per pinned layer (else None);
     # aims: what was solved, per layer (None where nothing was), for the manifest
-    paths: list = field(default_factory=list)
-    pins: list = field(default_factory=list)
-    aims: list = field(default_factory=list)
-    _seen_by: tuple | None = field(default=None, repr=False, compare=False)
+    paths: list[HighlightPath] = field(default_factory=list)
+    pins: list[Target | None] = field(default_factory=list)
+    aims: list[dict[str, Any] | None] = field(default_factory=list)
+    _seen_by: tuple[tuple[object, ...], SurfaceCaster] | None = field(
+        default=None, repr=False, compare=False
+    )
 
     @cached_property
-    def caster(self):
+    def caster(self) -> SurfaceCaster:
         """The mesh's `SurfaceCaster` (method/reference.py) under this scene's shading,
         built once: what picking and aiming cast rays through."""
         return SurfaceCaster(self.mesh, self.shading)
 
-    def caster_for(self, camera: Camera):
+    def caster_for(self, camera: Camera) -> SurfaceCaster:
         """The `SurfaceCaster` of what `camera` sees: `caster` plus the outline hulls
         for that camera where materials have outlines (the last camera's is kept)."""
         if not self.has_outlines:
@@ -121,11 +127,11 @@ class Scene:
     def has_outlines(self) -> bool:
         return any(s.outline is not None for s in self.shading)
 
-    def record(self) -> dict:
+    def record(self) -> dict[str, Any]:
         """The manifest's `mesh` entry: the file, its size, the turn, the VRM version and
         meta, the framing and the cel source."""
         m = self.mesh
-        rec = {
+        rec: dict[str, Any] = {
             "path": str(self.job.mesh_path),
             "vertices": len(m.positions),
             "faces": len(m.faces),
@@ -146,7 +152,7 @@ class Scene:
             rec["pose"] = m.posed
         return rec
 
-    def reference_layers(self, places) -> list[Layer]:
+    def reference_layers(self, places: list[Placement]) -> list[Layer]:
         """The float64 reference's layers (method.frame.Layer) at `places` (one Placement
         per layer), as the GPU scene uploads them: the highlight, the background image
         times its intensity (or its colour), the footprint scaled by the keys, their
@@ -161,24 +167,25 @@ class Scene:
             )
             env = Environment(
                 np.asarray(sl.highlight, np.float64),
-                pl.footprint(tuple(h.footprint)),
+                pl.footprint(h.footprint),
                 pl.position,
                 bg,
                 rotation=pl.rotation,
                 opacity=pl.opacity,
             )
-            out.append(Layer(env, sl.proxy, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
+            center = sl.proxy if sl.proxy is not None else sl.center
+            out.append(Layer(env, center, h.gamma, h.intensity, h.lookup, h.space, sl.face_mask))
         return out
 
-    def reference_frame(self, camera: Camera, light: np.ndarray, places) -> Frame:
+    def reference_frame(self, camera: Camera, light: np.ndarray, places: list[Placement]) -> Frame:
         """The float64 reference's Frame of one frame (a frame step's camera, light and
         placements): the first material's cel and base factor (what `render_sphere` and a
         `render_mesh` without a `Surface` shade every face with) and `reference_layers`."""
         sh = self.shading[0]
-        base = tuple(float(c) for c in sh.factor[:3])
+        base = (float(sh.factor[0]), float(sh.factor[1]), float(sh.factor[2]))
         return Frame(camera, light, sh.cel, base_color=base, layers=self.reference_layers(places))
 
-    def piece_at(self, camera: Camera, x, y) -> np.ndarray:
+    def piece_at(self, camera: Camera, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Piece ids (int64, -1 where nothing) under pixel coordinates x, y (x right, y
         down from the top-left, pixel centres at +0.5) for `camera`."""
         o, d = camera.rays(np.asarray(x, np.float64), np.asarray(y, np.float64))
@@ -188,7 +195,7 @@ class Scene:
         return ids.reshape(shape).astype(np.int64)
 
 
-def _turn_reason(mesh: MeshData, asked) -> str:
+def _turn_reason(mesh: MeshData, asked: str | float) -> str:
     if asked != "auto":
         return "mesh.turn"
     if mesh.vrm is not None:
@@ -201,7 +208,7 @@ def _turn_reason(mesh: MeshData, asked) -> str:
 class Images:
     """Images read once per scene, by path."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._cache: dict[Path, np.ndarray] = {}
 
     def get(self, path: Path, field: str) -> np.ndarray:
@@ -213,7 +220,7 @@ class Images:
 # ---------------------------------------------------------------- masks
 
 
-def _names_or_none(names) -> str:
+def _names_or_none(names: Iterable[str]) -> str:
     return ", ".join(sorted(names)) or "none"
 
 
@@ -268,7 +275,7 @@ def region_faces(mesh: MeshData, r: PieceRegion, field: str) -> np.ndarray:
         return split.faces_of(region_at(split, mesh, r.seed), len(mesh.faces))
     n = len(split.regions)
     out = np.zeros(len(mesh.faces), bool)
-    for k in [r.region] if isinstance(r.region, int) else r.region:
+    for k in [r.region] if isinstance(r.region, int) else r.region or []:
         if k >= n:
             raise SpecError(
                 f"{field}.region",
@@ -280,9 +287,9 @@ def region_faces(mesh: MeshData, r: PieceRegion, field: str) -> np.ndarray:
 
 
 def grown_region(
-    mesh: MeshData, point, by: str = "crease", angle: float | None = None,
-    tolerance: float | None = None,
-) -> tuple[dict, np.ndarray]:  # fmt: skip
+    mesh: MeshData, point: np.ndarray, by: Literal["crease", "uv", "color"] = "crease",
+    angle: float | None = None, tolerance: float | None = None,
+) -> tuple[dict[str, Any], np.ndarray]:  # fmt: skip
     """The region grown from a click: the piece region (spec.PieceRegion, as a mask's
     `regions` entry) holding the face nearest `point` (3,) (mesh coordinates after the
     turn; the editor gets it from tsuya.aim.target_at_pixel or `Scene.piece_at`'s ray),
@@ -292,7 +299,8 @@ def grown_region(
     piece = int(mesh.pieces.face_piece[face])
     extra = {"angle": angle} if angle is not None else {}
     extra |= {"tolerance": tolerance} if tolerance is not None else {}
-    r = PieceRegion(piece=piece, by=by, seed=tuple(float(x) for x in point), **extra)
+    seed = [float(x) for x in point]
+    r = PieceRegion.model_validate({"piece": piece, "by": by, "seed": seed, **extra})
     return r.model_dump(mode="json"), region_faces(mesh, r, "region")
 
 
@@ -324,7 +332,7 @@ def mask_image(mask: Mask, path: Path, field: str, mesh: MeshData) -> np.ndarray
     return out
 
 
-def _center_from(proxy_spec: dict) -> str:
+def _center_from(proxy_spec: dict[str, Any]) -> str:
     """What a layer's centre came from: "auto", "point", "bone:<name>" (a capsule's given
     segment: "segment")."""
     given = proxy_spec.get("center", proxy_spec.get("segment", "auto"))
@@ -357,19 +365,25 @@ def _base_mode(want: str, mesh: MeshData) -> str:
 
 
 def material_shading(
-    mat: Material, mesh: MeshData, cel: CelSpec, base: str, source: str, outline
+    mat: Material,
+    mesh: MeshData,
+    cel: CelSpec,
+    base: str,
+    source: str,
+    outline: OutlineSpec | str,
 ) -> MaterialShade:
     """A material's `MaterialShade` under the job's cel, base source and outline."""
     has_uv = mesh.uv0 is not None
     tex = _texture(mesh.textures, mat.base_texture) if has_uv else None
-    factor = tuple(mat.base_factor)
+    f = mat.base_factor
+    factor = (f[0], f[1], f[2], f[3])
     if base == "color":
         factor = (*cel.color, factor[3])
     use_texture = tex is not None and base in ("auto", "texture")
     use_vertex = mesh.colors is not None and (
         base == "vertex" or (base == "auto" and mat.mtoon is None)
     )
-    job_cel = Cel(cel.threshold, cel.softness, tuple(cel.lit), tuple(cel.shade))
+    job_cel = Cel(cel.threshold, cel.softness, cel.lit, cel.shade)
     shade_from, shade_tex = "base", None
     if source == "material" and mat.mtoon is not None:
         lo, hi = mat.mtoon.ramp
@@ -384,9 +398,7 @@ def material_shading(
     if isinstance(outline, OutlineSpec):
         if mat.alpha_mode != "BLEND":
             rule = "world" if outline.mode == "world" else "1.0"
-            ol = Outline(
-                outline.mode, rule, outline.width, tuple(outline.color), outline.lighting_mix
-            )
+            ol = Outline(outline.mode, rule, outline.width, outline.color, outline.lighting_mix)
     elif outline == "file" and mat.mtoon is not None:
         mt = mat.mtoon
         if mt.outline_mode != "none" and mt.outline_width > 0:
@@ -438,7 +450,7 @@ def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
     return pose_mesh(mesh, request(job.spec, job.vrma_path, _first_camera(job)), refs)
 
 
-def mesh_key(job: Job) -> tuple:
+def mesh_key(job: Job) -> tuple[str, str, str | float, str, str]:
     """What `load_job_mesh` depends on (a cache key): the file, normals, turn and pose."""
     sp = job.spec
     pose = sp.model_dump(mode="json", include={"pose", "expressions", "look_at"})
@@ -451,7 +463,7 @@ def mesh_key(job: Job) -> tuple:
     )
 
 
-def _first_camera(job: Job):
+def _first_camera(job: Job) -> Callable[[MeshData], np.ndarray]:
     """For `look_at: "camera"`: the position of the job's first camera, framed on a mesh."""
 
     def position(mesh: MeshData) -> np.ndarray:
@@ -481,11 +493,8 @@ def build_scene(job: Job, mesh: MeshData | None = None, images: Images | None = 
         bg = job.backgrounds[i]
         bg_img = images.get(bg, f"{f}.background.image") if bg else None
         face_mask = layer_face_mask(h.mask, mesh, f"{f}.mask") if h.mask is not None else None
-        m_img = (
-            mask_image(h.mask, job.mask_textures[i], f"{f}.mask", mesh)
-            if h.mask is not None and h.mask.texture
-            else None
-        )
+        m_tex = job.mask_textures[i]  # None unless the mask has a texture
+        m_img = mask_image(h.mask, m_tex, f"{f}.mask", mesh) if h.mask and m_tex else None
         spec, sub = h.proxy_spec()
         proxy = fit_proxy(
             mesh.positions, mesh.faces, face_mask, spec, mesh.bones, mesh.normals,

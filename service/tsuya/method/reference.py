@@ -51,7 +51,7 @@ with it wherever blended parts do not interleave in depth.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import TYPE_CHECKING, Protocol, TypedDict
@@ -626,7 +626,7 @@ class MeshLike(Protocol):
     uv0: np.ndarray | None
     colors: np.ndarray | None
 
-    def material_table(self) -> tuple[list[object], np.ndarray]: ...
+    def material_table(self) -> tuple[Sequence[object], np.ndarray]: ...
 
 
 @dataclass

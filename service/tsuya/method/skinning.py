@@ -21,6 +21,8 @@ Shapes: positions (n, 3), joints (n, k) int64 indices into the joint matrices, w
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 import numpy.typing as npt
 
@@ -75,6 +77,22 @@ def normalized_weights(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, empty
 
 
+@overload
+def blend(
+    positions: np.ndarray,
+    normals: np.ndarray,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    matrices: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def blend(
+    positions: np.ndarray,
+    normals: None,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    matrices: np.ndarray,
+) -> tuple[np.ndarray, None]: ...
 def blend(
     positions: np.ndarray,
     normals: np.ndarray | None,
