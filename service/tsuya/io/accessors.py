@@ -11,12 +11,14 @@ the accessor.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..errors import MeshError
 from .gltf import GltfDocument
 
-COMPONENTS = {
+COMPONENTS: dict[int, np.dtype[Any]] = {
     5120: np.dtype("<i1"),
     5121: np.dtype("<u1"),
     5122: np.dtype("<i2"),

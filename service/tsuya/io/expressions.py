@@ -43,7 +43,7 @@ from ..method.expressions import (
 )
 from ..method.humanoid import LookAtMaps, RangeMap
 from .color import srgb_decode
-from .gltf import GltfDocument
+from .gltf import GltfDocument, as_object
 from .rig import morph_count
 
 _V0_COLORS = {
@@ -106,9 +106,9 @@ def _v1(doc: GltfDocument, ext: dict) -> tuple[dict[str, Expression], dict[str, 
     exprs, problems = {}, {}
     nodes = doc.list("nodes")
     n_mat = len(doc.list("materials"))
-    root = ext.get("expressions") if isinstance(ext.get("expressions"), dict) else {}
+    root = as_object(ext.get("expressions"))
     for group in ("preset", "custom"):
-        entries = root.get(group) if isinstance(root.get(group), dict) else {}
+        entries = as_object(root.get(group))
         for name, e in entries.items():
             if not isinstance(e, dict) or (group == "preset") != (name in PRESETS):
                 continue  # an unknown preset, or a custom one named as a preset
@@ -167,7 +167,7 @@ def _pair(v, default: float) -> tuple[float, float]:
 
 def _v0(doc: GltfDocument, ext: dict) -> tuple[dict[str, Expression], dict[str, str]]:
     exprs, problems = {}, {}
-    master = ext.get("blendShapeMaster") if isinstance(ext.get("blendShapeMaster"), dict) else {}
+    master = as_object(ext.get("blendShapeMaster"))
     by_mesh = _mesh_nodes(doc)
     n_mesh = len(doc.list("meshes"))
     mat_names: dict[str, list[int]] = {}
@@ -205,7 +205,8 @@ def _v0(doc: GltfDocument, ext: dict) -> tuple[dict[str, Expression], dict[str, 
                     uvs.append(UvBind(m, (sx, sy), (ox, 1.0 - oy - sy)))
                 elif prop in _V0_COLORS:
                     rgb = [float(srgb_decode(max(0.0, _num(x, 0.0)))) for x in tv[:3]]
-                    colors.append(ColorBind(m, _V0_COLORS[prop], (*rgb, _num(tv[3], 1.0))))
+                    rgba = (rgb[0], rgb[1], rgb[2], _num(tv[3], 1.0))
+                    colors.append(ColorBind(m, _V0_COLORS[prop], rgba))
         exprs[name] = Expression(
             name, preset is not None, bool(g.get("isBinary", False)),
             morphs=tuple(morphs), colors=tuple(colors), uvs=tuple(uvs),
@@ -243,7 +244,7 @@ def _look_at(ext: dict, version: str) -> LookAt | None:
     out = 1.0 if kind == "expression" else 10.0
     maps = []
     for m in _MAPS:
-        d = la.get(prefix + m) if isinstance(la.get(prefix + m), dict) else {}
+        d = as_object(la.get(prefix + m))
         maps.append(RangeMap(_num(d.get(k_in), 90.0), _num(d.get(k_out), out)))
     return LookAt(kind, _offset(la, version), LookAtMaps(*maps))
 

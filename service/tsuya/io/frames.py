@@ -68,7 +68,9 @@ def exr_pixels(
 
 def pixel_hash(px: np.ndarray) -> str:
     """SHA-256 of the pixels' bytes in C order, hashed in place (no copy)."""
-    return hashlib.sha256(memoryview(np.ascontiguousarray(px)).cast("B")).hexdigest()
+    # ndarray is a buffer; numpy's stub does not say so to Python 3.10's typeshed
+    buf = memoryview(np.ascontiguousarray(px))  # type: ignore[arg-type]
+    return hashlib.sha256(buf.cast("B")).hexdigest()
 
 
 def write_frame(
@@ -89,15 +91,14 @@ def write_frame(
     t0 = time.perf_counter()
     files, hashes = {}, {}
 
-    def png_part():
-        png = arrays.png
+    def png_part(png: np.ndarray) -> tuple[str, str]:
         if png.dtype != np.uint8:
             png = np.round(np.clip(png, 0.0, 1.0) * 65535.0).astype(np.uint16)
         p = base.parent / (base.name + ".png")
         write_png(p, png, {k: v for k, v in meta.items() if k != "tsuya:job"})
         return p.name, pixel_hash(png)
 
-    png_job = png_pool.submit(png_part) if arrays.png is not None else None
+    png_job = png_pool.submit(png_part, arrays.png) if arrays.png is not None else None
     try:
         if want_exr:
             px, chans, fmts = exr_pixels(arrays, names)

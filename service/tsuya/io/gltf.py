@@ -13,12 +13,14 @@ files beside it. Every failure is a MeshError naming the field and the JSON path
 
 from __future__ import annotations
 
+import builtins
 import io
 import json
 import struct
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -118,7 +120,7 @@ class GltfDocument:
             raise MeshError(self.field, f"{self.path.name}: textures[{texture}] has no source")
         return self.image(src)
 
-    def node_world(self) -> list[np.ndarray]:
+    def node_world(self) -> builtins.list[np.ndarray]:  # `list` is a method here
         """(4, 4) float64 world matrix of every node, from the node tree's TRS/matrix
         transforms (glTF 2.0 "Transformations": M = T * R * S, parents first)."""
         nodes = self.list("nodes")
@@ -150,6 +152,11 @@ class GltfDocument:
                 m = m @ local[k]
                 world[k] = m
         return world  # type: ignore[return-value]
+
+
+def as_object(v: object) -> dict[str, Any]:
+    """`v` when it is a JSON object, else {} (an absent or malformed optional object)."""
+    return v if isinstance(v, dict) else {}
 
 
 def node_matrix(node: dict) -> np.ndarray:

@@ -188,8 +188,9 @@ def read_image(
     elif nch == 3:
         rgb_i, a_i = [0, 1, 2], None
     else:
-        rgb_i = [_find_channel(names, c) for c in ("R", "G", "B")]
-        if any(i is None for i in rgb_i):
+        found = [_find_channel(names, c) for c in ("R", "G", "B")]
+        rgb_i = [i for i in found if i is not None]
+        if len(rgb_i) < 3:
             rgb_i = [0, 1, 2]
         a_i = _find_channel(names, "A")
         if a_i is None and 0 <= alpha_index < nch:

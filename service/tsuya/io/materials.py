@@ -27,7 +27,7 @@ from .color import decode_lut
 from .gltf import GltfDocument
 
 ALPHA_MODES = ("OPAQUE", "MASK", "BLEND")
-_WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
+_WRAP: dict[object, str] = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 _NEAREST_MAG = 9728
 _MIPMAP_MIN = (9984, 9985, 9986, 9987)
 _NO_MIPMAP_MIN = (9728, 9729)
@@ -222,7 +222,7 @@ class GltfMaterials:
             )
         props = self._v0_props[i] if i < len(self._v0_props) else None
         shader = str(props.get("shader", "")) if isinstance(props, dict) else ""
-        if shader == "VRM/MToon" or shader.startswith("VRM/Unlit"):
+        if isinstance(props, dict) and (shader == "VRM/MToon" or shader.startswith("VRM/Unlit")):
             # 0.x: the materialProperties are what UniVRM draws (three-vrm's v0 compat)
             pw = f"extensions.VRM.materialProperties[{i}]"
             b = mtoon_io.v0_base(props, n_tex, pw, field, fname)
@@ -263,13 +263,11 @@ def _texture_transform(tt, where: str, fname: str, field: str) -> dict | None:
             field,
             f"{fname}: {where} KHR_texture_transform reads TEXCOORD_{tt['texCoord']}; Tsuya reads TEXCOORD_0 only",
         )
-    out = {
-        "offset": [float(x) for x in tt.get("offset", (0.0, 0.0))],
-        "rotation": float(tt.get("rotation", 0.0)),
-        "scale": [float(x) for x in tt.get("scale", (1.0, 1.0))],
-    }
-    vals = out["offset"] + out["scale"] + [out["rotation"]]
-    if len(out["offset"]) != 2 or len(out["scale"]) != 2 or not np.isfinite(vals).all():
+    offset = [float(x) for x in tt.get("offset", (0.0, 0.0))]
+    rotation = float(tt.get("rotation", 0.0))
+    scale = [float(x) for x in tt.get("scale", (1.0, 1.0))]
+    out = {"offset": offset, "rotation": rotation, "scale": scale}
+    if len(offset) != 2 or len(scale) != 2 or not np.isfinite(offset + scale + [rotation]).all():
         raise MeshError(
             field,
             f"{fname}: {where} KHR_texture_transform needs finite offset[2], scale[2], rotation",
@@ -315,7 +313,7 @@ def _check(mat: Material, where: str, fname: str, field: str) -> None:
         raise MeshError(
             field, f"{fname}: {where}: the base colour factor {list(f)!r} is not 4 finite numbers"
         )
-    mat.base_factor = tuple(float(x) for x in f)
+    mat.base_factor = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
 
 
 def _render_order(mat: Material, vrm_version: str | None) -> int:

@@ -284,7 +284,9 @@ class _Part:
     factor: np.ndarray | None  # (4,) float32 linear
     colors: np.ndarray | None  # (n, 4) float32 linear
     material: int = 0  # index into the mesh's materials
-    source: tuple | None = None  # glTF (mesh, primitive, node, kept vertex indices)
+    source: tuple[int, int, int, np.ndarray] | None = (
+        None  # glTF (mesh, primitive, node, kept vertex indices)
+    )
 
 
 def _material_info(visual, n: int):
@@ -360,7 +362,9 @@ class _FileMaterials:
                 self.textures.append(TextureData(pil_to_linear(image), name=name))
             tex = self._tex[key]
         mat_name = getattr(getattr(geom.visual, "material", None), "name", None) or name
-        f = tuple(float(x) for x in factor) if factor is not None else (1.0, 1.0, 1.0, 1.0)
+        f = (1.0, 1.0, 1.0, 1.0)
+        if factor is not None:  # (4,) linear RGBA (_material_info)
+            f = (float(factor[0]), float(factor[1]), float(factor[2]), float(factor[3]))
         self.materials.append(Material(str(mat_name), base_factor=f, base_texture=tex))
         return len(self.materials) - 1
 
@@ -404,7 +408,7 @@ class _PrimitiveMaterials:
                 )
             self.where[gname] = (i, prims[k][0])
             self.prim[gname] = prims[k][1]
-        self._world = None
+        self._world: list[np.ndarray] | None = None
         self._used: set[tuple[int, int]] = set()
 
     def for_part(self, gname: str, geom, uv, image, factor) -> int:
@@ -768,6 +772,7 @@ def load_mesh(
     ft = _resolve_type(path, file_type, field)
     scene, doc = _read_scene(path, ft, field, refs or References(path, field=field))
     vrm_version = vrm_io.version(doc) if doc is not None else None
+    mats: _PrimitiveMaterials | _FileMaterials
     if doc is not None:
         mats = _PrimitiveMaterials(doc, scene, GltfMaterials(doc, vrm_version))
     else:

@@ -81,15 +81,22 @@ def _num(v, default: float, where: str, field: str, name: str) -> float:
     return float(v)
 
 
-def _color(v, default, where: str, field: str, name: str, srgb: bool) -> tuple[float, ...]:
+def _color(
+    v: object,
+    default: tuple[float, float, float],
+    where: str,
+    field: str,
+    name: str,
+    srgb: bool,
+) -> tuple[float, float, float]:
     if v is None:
-        return tuple(float(x) for x in default)
+        return (float(default[0]), float(default[1]), float(default[2]))
     if not isinstance(v, (list, tuple)) or len(v) < 3:
         raise MeshError(field, f"{name}: {where} must be a colour [r, g, b(, a)], got {v!r}")
     c = [_num(x, 0.0, where, field, name) for x in v[:3]]
     if srgb:
         c = [float(srgb_decode(max(0.0, x))) for x in c]
-    return tuple(c)
+    return (c[0], c[1], c[2])
 
 
 def _tex(v, n_textures: int, where: str, field: str, name: str) -> int | None:

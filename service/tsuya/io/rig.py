@@ -128,9 +128,9 @@ def read_rig(doc: GltfDocument) -> Rig:
         else:
             ibm = np.tile(np.eye(4), (len(joints), 1, 1))
         skins.append(Skin(joints, ibm))
-    for i in np.flatnonzero(node_skin >= 0):
-        if node_skin[i] >= len(skins):
-            raise _fail(doc, f"nodes[{i}].skin names skin {int(node_skin[i])}, which is not there")
+    for j in np.flatnonzero(node_skin >= 0):
+        if node_skin[j] >= len(skins):
+            raise _fail(doc, f"nodes[{j}].skin names skin {int(node_skin[j])}, which is not there")
     return Rig(t, r, st, parent, world, node_mesh, node_skin, skins)
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import MeshError
-from .gltf import GltfDocument
+from .gltf import GltfDocument, as_object
 
 BONES = [
     "hips",
@@ -128,7 +128,7 @@ def bone_nodes(doc: GltfDocument, ver: str) -> dict[str, int]:
         raise MeshError(f, f"{name}: {where}.humanoid is missing (a VRM needs its humanoid bones)")
     bones = hum.get("humanBones")
     n_nodes = len(doc.list("nodes"))
-    pairs: list[tuple[str, object, str]] = []
+    pairs: list[tuple[object, object, str]] = []  # (bone, node, where) as the file gives them
     if ver == "1.0":
         if not isinstance(bones, dict):
             raise MeshError(f, f"{name}: {where}.humanoid.humanBones must be an object")
@@ -149,7 +149,7 @@ def bone_nodes(doc: GltfDocument, ver: str) -> dict[str, int]:
     out: dict[str, int] = {}
     by_node: dict[int, str] = {}
     for b, node, at in pairs:
-        if b not in KNOWN_BONES:
+        if not isinstance(b, str) or b not in KNOWN_BONES:
             raise MeshError(f, f"{name}: {at}: {b!r} is not a humanoid bone name")
         if b in out:
             raise MeshError(f, f"{name}: {at}: bone {b!r} is given twice")
@@ -180,7 +180,7 @@ def bone_positions(doc: GltfDocument, ver: str, world: list[np.ndarray]) -> dict
     return out
 
 
-_V0_COMMERCIAL = {"Allow": "allowed", "Disallow": "not allowed"}
+_V0_COMMERCIAL: dict[object, str] = {"Allow": "allowed", "Disallow": "not allowed"}
 _V0_REDISTRIBUTION = {"Redistribution_Prohibited": False, "Other": None}
 
 
@@ -191,7 +191,7 @@ def meta(doc: GltfDocument, ver: str) -> tuple[dict, dict]:
     when the licence text decides), modification (1.0), avatar_permission, credit (1.0
     creditNotation), violent_use, sexual_use. Absent fields are None."""
     root, _ = _root(doc, ver)
-    raw = root.get("meta") if isinstance(root.get("meta"), dict) else {}
+    raw = as_object(root.get("meta"))
     g = raw.get
     if ver == "1.0":
         m = {

@@ -33,7 +33,7 @@ from ..errors import SpecError
 from ..method.humanoid import PARENT
 from ..method.rotation import quat_matrix, rotation_part, slerp, yaw_pitch_of
 from . import accessors
-from .gltf import read_document
+from .gltf import as_object, read_document
 from .references import References
 
 SPEC_VERSIONS = ("1.0", "1.0-draft")
@@ -128,7 +128,7 @@ def read_vrma(
     bones = _node_map(ext, "bones")  # node -> bone
     bone_node = {b: n for n, b in bones.items() if 0 <= n < n_nodes}
     exprs = _node_map(ext, "expressions")
-    look = ext.get("lookAt") if isinstance(ext.get("lookAt"), dict) else {}
+    look = as_object(ext.get("lookAt"))
     look_node = look.get("node")
     rot = {b: rotation_part(world[n][:3, :3]) for b, n in bone_node.items()}
     hips = bone_node.get("hips")
