@@ -34,6 +34,7 @@ aim`); `resolve` solves a job's layers when its scene is built; `pinned` and
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -266,7 +267,8 @@ def key_camera(scene, job: Job, key: Key) -> Camera:
 
 
 def _aim_key(scene, job: Job, layer: int, key: Key, field: str, pin: Target | None) -> Aimed:
-    a: Aim = key.aim
+    a: Aim | None = key.aim
+    assert a is not None  # _solve_keys aims the aimed keys only
     cam = key_camera(scene, job, key)
     got = _aim(scene, layer, cam, a.pixel, a.point, a.piece, a.bone, field, pin)
     if not got.seen:
@@ -291,7 +293,7 @@ class Resolved:
 
     paths: list[HighlightPath]
     pins: list[Target | None]
-    records: list[dict | None]
+    records: list[dict[str, Any] | None]
 
 
 def resolve(scene, job: Job | None = None) -> Resolved:
@@ -299,12 +301,16 @@ def resolve(scene, job: Job | None = None) -> Resolved:
     passes a job whose keys changed) against `scene`. Errors name the key
     (`highlights[i].keys.keys[k].aim`) or the pin (`highlights[i].pin`)."""
     job = job or scene.job
-    paths, pins, records = [], [], []
+    paths: list[HighlightPath] = []
+    pins: list[Target | None] = []
+    records: list[dict[str, Any] | None] = []
     for i, h in enumerate(job.spec.highlights):
         f = f"highlights[{i}]"
         kf = job.keys[i]
         if not needs_mesh(h, kf):
-            paths.append(job.paths[i])
+            path = job.paths[i]
+            assert path is not None  # no pin, no aimed key: spec.Job made its path
+            paths.append(path)
             pins.append(None)
             records.append(None)
             continue
@@ -326,7 +332,8 @@ def _solve_keys(scene, job: Job, i: int, kf, f: str, pin: Target | None) -> tupl
             aimed[k] = _aim_key(scene, job, i, key, f"{f}.keys.keys[{k}].aim", pin)
     if not aimed:
         return {}, []
-    solved = {k: (a.offset if pinned else (a.u, a.v)) for k, a in aimed.items()}
+    # a pinned layer's aims carry their offset from the pin (_aim), the others none
+    solved = {k: a.offset if a.offset is not None else (a.u, a.v) for k, a in aimed.items()}
     if not pinned:
         lo, hi = kf.v_range
         for k, a in aimed.items():
@@ -398,7 +405,7 @@ def _pins(scene) -> list:
 
 def pinned(scene, camera: Camera) -> list[PinnedAt | None]:
     """Each layer's pin at `camera` (None where the layer is not pinned)."""
-    out = []
+    out: list[PinnedAt | None] = []
     for i, t in enumerate(_pins(scene)):
         if t is None:
             out.append(None)

@@ -207,7 +207,7 @@ class LayerEnv:
         r = np.radians(pl.rotation)
         return (float(np.cos(r)), float(np.sin(r)), float(pl.opacity), 0.0)
 
-    def release(self):
+    def release(self) -> None:
         self.hl_tex.release()
         self.bg_tex.release()
 
@@ -319,7 +319,7 @@ class CubeBuilder:
         self.texels = sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes.values())
         return True
 
-    def release(self):
+    def release(self) -> None:
         self.ctx.detect_framebuffer(0).use()  # see FrameRenderer.release
         for obj in [*self.vaos, self.fbo, self.face_tex, self.buffer, *self.cubes]:
             obj.release()

@@ -99,7 +99,7 @@ class Programs:
             self._cache[key] = prog
         return prog
 
-    def release(self):
+    def release(self) -> None:
         for p in self._cache.values():
             p.release()
         self._cache.clear()

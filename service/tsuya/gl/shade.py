@@ -23,6 +23,7 @@ view of each in its own name.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import moderngl
@@ -330,7 +331,7 @@ class FrameRenderer:
         self,
         camera: Camera,
         light_world: np.ndarray,
-        positions: list[Placement | tuple[float, float]],
+        positions: Sequence[Placement | tuple[float, float]],
         out: FrameArrays,
     ) -> Timings:
         """Draw one frame into `out`: the camera, the light's world direction (3,), and
@@ -553,7 +554,7 @@ class FrameRenderer:
                 op[name].value = value
         self.outline_vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
 
-    def release(self):
+    def release(self) -> None:
         """Release every GL object this renderer made, its layers' textures included (the
         programs stay cached)."""
         # moderngl remembers the last framebuffer used and rebinds it whenever it makes a

@@ -72,7 +72,7 @@ def model_inputs(
         )
         bg = None if sl.background is None else sl.background * np.float32(h.background.intensity)
         k = scene.paths[i].min_scale()  # scale keys shrink the footprint: the sharpest it gets
-        footprint = Placement(0.0, 0.0, (k, k)).footprint(tuple(h.footprint))
+        footprint = Placement(0.0, 0.0, (k, k)).footprint(h.footprint)
         positions = [f.placements[i].position for f in frames]
         layers.append(
             quality_inputs.layer_input(

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
 from .cel import CelInput, cel_error
 from .model import (
@@ -89,6 +90,7 @@ class Cost:
         else:
             t = px * (self.px_ns + layers * self.cube_px_ns)
             if moving:
+                assert s.face_size is not None  # a cube has a face size
                 t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
         return t * 1e-6
 
@@ -100,6 +102,7 @@ def load_cost(path=None) -> Cost:
 def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Candidate]:
     """Every setting the job allows: `auto` fields range, fixed ones stay."""
     modes = ("cube", "direct") if mode == "auto" else (mode,)
+    ks: tuple[int, ...]
     if aa_mode == "auto":
         ks = SSAA
     elif aa_mode == "ssaa":
@@ -154,7 +157,7 @@ def choose(
     pool = ok or [r for r in rows if r[0].mode == "direct"] or rows
     pick = min(pool, key=lambda r: r[3]) if ok else min(pool, key=lambda r: (round(r[1], 6), r[3]))
     s, err, (name, pred), ms = pick
-    record = {
+    record: dict[str, Any] = {
         "mode": s.mode,
         "face_size": s.face_size,
         "ssaa": s.ssaa,

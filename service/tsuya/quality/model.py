@@ -134,7 +134,7 @@ class Prediction:
         """The largest part: what would have to change for a smaller error (more
         supersampling, a larger cube or the direct lookup, anti-aliasing of the border)."""
         parts = {k: v for k, v in self.terms.items() if k != "total"}
-        return max(parts, key=parts.get)
+        return max(parts, key=parts.__getitem__)
 
 
 @dataclass(frozen=True)
@@ -157,12 +157,13 @@ def footprints(layer: LayerInput, view: ViewInput) -> Footprints:
     """The layer's footprints over its frames (they do not depend on the settings)."""
     parts = []
     for bg in (False, True) if layer.background is not None else (False,):
-        cols = [[], [], [], [], [], []]
+        cols: list[list[np.ndarray]] = [[], [], [], [], [], []]
         for f in range(len(layer.positions)):
             got = _footprints(layer, view, f, bg)
             for col, v in zip(cols, (np.full(got[0].shape, f), *got)):
                 col.append(v)
-        parts.append(Footprints(*(np.concatenate(c) for c in cols)))
+        fr, ext_u, ext_v, sin_p, s, t = (np.concatenate(c) for c in cols)
+        parts.append(Footprints(fr, ext_u, ext_v, sin_p, s, t))
     if len(parts) > 1:
         parts[0] = replace(parts[0], background=parts[1])
     return parts[0]
@@ -176,7 +177,7 @@ def predict(
     fp = fp or footprints(layer, view)
     n_frames = len(layer.positions)
     per_frame = np.full(n_frames, -np.inf)
-    parts = []
+    parts: list[tuple[dict[str, np.ndarray], np.ndarray] | None] = []
     for det, size, f in (
         (layer.detail, layer.footprint, fp),
         (layer.background, (1.0, 1.0), fp.background),
@@ -361,6 +362,7 @@ def _terms(detail: Detail, footprint, fp: Footprints, s: Candidate, c: Coefficie
     sig_s = np.where(ring, detail.shape[1] / footprint[0], sig_s)
     k = float(s.ssaa)
     if s.mode == "cube":
+        assert s.face_size is not None  # a cube has a face size
         tau = 2.0 / float(s.face_size)  # a cube texel, radians (its largest, at a face centre)
         tau_u, tau_v = np.full_like(ext_u, tau), np.full_like(ext_v, tau)
         b_s, b_t = (c.phi_cube * x for x in _to_texels(detail, footprint, tau_u, tau_v, sin_p))

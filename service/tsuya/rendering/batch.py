@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from ..gl.shade import FrameRenderer
 from ..io import manifest as manifest_io
@@ -46,7 +47,7 @@ def render_job(
     engine: Engine | None = None,
     progress: Callable[[int, int], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Render the job's frames (frame numbers, from `outputs.first_frame`; all by default)
     into `out_dir` (default `outputs.dir`) on `engine` (default the process's), and merge
     the manifest there; returns it.
@@ -102,19 +103,20 @@ def _frames(
     fingerprint: str,
     progress: Callable[[int, int], None] | None,
     cancelled: Callable[[], bool] | None,
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """Draw the frames `picked` and write them; their manifest records. Two readback slots:
     the writer thread encodes one frame while the next renders; each frame's PNG is
     encoded beside its EXR (a second writer thread)."""
     sp = job.spec
     spec_json = sp.model_dump_json()
     pool = [fr.new_arrays(), fr.new_arrays()]
-    inflight: list[tuple[Future, dict] | None] = [None, None]
-    records: list[dict] = []
+    inflight: list[tuple[Future[dict[str, Any]], dict[str, Any]] | None] = [None, None]
+    records: list[dict[str, Any]] = []
 
     def finish(slot: int) -> None:
-        if inflight[slot] is not None:
-            fut, rec = inflight[slot]
+        entry = inflight[slot]
+        if entry is not None:
+            fut, rec = entry
             res = fut.result()
             rec["timings_ms"]["encode"] = res.pop("encode_ms")
             rec.update(res)
@@ -166,7 +168,7 @@ def _frames(
 def _record(
     scene: Scene, f: FrameAngles, inputs: FrameInputs, number: int, spec_json: str,
     fingerprint: str,
-) -> tuple[dict, dict]:  # fmt: skip
+) -> tuple[dict[str, Any], dict[str, Any]]:  # fmt: skip
     """A frame's manifest record (less its timings and files) and its files' attributes."""
     names = [h.name for h in scene.job.spec.highlights]
     hl = {n: list(p.position) for n, p in zip(names, inputs.placements)}
@@ -195,14 +197,14 @@ def _record(
     return rec, meta
 
 
-def _aims_record(scene: Scene) -> dict:
+def _aims_record(scene: Scene) -> dict[str, Any]:
     """The manifest's `aims` (only where a layer is pinned or has aimed keys): per such
     layer its pin's surface point and each aimed key's solve (tsuya.aim.resolve)."""
     rec = {sl.spec.name: a for sl, a in zip(scene.layers, scene.aims) if a is not None}
     return {"aims": rec} if rec else {}
 
 
-def _env_record(fr: FrameRenderer) -> dict:
+def _env_record(fr: FrameRenderer) -> dict[str, Any]:
     """The manifest's `env`: the env mode, face size, mipmaps and anti-aliasing used and,
     where any was automatic, how they were chosen (`auto`: the model's record)."""
     st = fr.settings

@@ -26,7 +26,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import moderngl
 
@@ -54,7 +54,7 @@ class Engine:
         self.backend = backend  # None: TSUYA_GL_BACKEND, else auto
         self.ctx: moderngl.Context | None = None
         self.programs: Programs | None = None
-        self.info: dict = {}
+        self.info: dict[str, Any] = {}
         self.fingerprint = ""
         self.error: str | None = None
         self._lock = threading.RLock()
@@ -101,7 +101,7 @@ class Engine:
                 if self._depth == 0:
                     release_current(ctx)
 
-    def call(self, fn: Callable[..., T], *args) -> T:
+    def call(self, fn: Callable[..., T], *args: Any) -> T:
         """`fn(*args)` in a turn (see the module docstring); its result."""
         with self.current():
             return fn(*args)

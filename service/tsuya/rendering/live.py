@@ -15,6 +15,7 @@ import json
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -83,7 +84,7 @@ class LiveRenderer:
         self.max_scenes = max_scenes
         self.max_triangles = max_triangles
         self._built: OrderedDict[str, _Built] = OrderedDict()
-        self._meshes: OrderedDict[tuple, MeshData] = OrderedDict()
+        self._meshes: OrderedDict[tuple[object, ...], MeshData] = OrderedDict()
 
     def _get(self, job: Job) -> tuple[_Built, bool]:
         """The GPU scene of `job` (built now unless seen), and whether it was built now;
@@ -112,7 +113,7 @@ class LiveRenderer:
         job: Job,
         angles: FrameAngles,
         positions: Sequence[tuple[float, float] | None] | None = None,
-    ) -> tuple[np.ndarray, dict]:
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """The job's PNG pixels (H, W, 4) at frame angles `angles` (a copy), and what was
         drawn: positions, shapes, the relative rotation, the camera, timings.
 
@@ -125,6 +126,7 @@ class LiveRenderer:
             t1 = time.perf_counter()
             inputs = frame_inputs(job, b.fr.scene, angles, positions)
             tm = b.fr.render(inputs.camera, inputs.light, inputs.placements, b.arrays)
+            assert b.arrays.png is not None  # outputs.png, checked above
             png = b.arrays.png.copy()
             face_size = b.fr.cubes.size if b.fr.cubes is not None else None
         keyed, camera = inputs.placements, inputs.camera
