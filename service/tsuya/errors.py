@@ -66,10 +66,15 @@ class IdempotencyMismatch(SpecError):
 
 
 class Unauthorized(TsuyaError):
-    """No bearer token, or one the service does not know (HTTP 401)."""
+    """No bearer token, or one the service does not know (HTTP 401); `challenge` is the
+    response's WWW-Authenticate header."""
 
     exit_code = 2
     status = 401
+
+    def __init__(self, field: str, reason: str, challenge: str = "Bearer"):
+        super().__init__(field, reason)
+        self.headers = {"WWW-Authenticate": challenge}
 
 
 class NotFound(TsuyaError):

@@ -11,7 +11,7 @@ import uuid
 import pytest
 
 from tsuya.errors import Conflict, NotFound, QueueFull, TooLarge
-from tsuya.jobs.db import PostgresDatabase, SqliteDatabase
+from tsuya.jobs.db import Database, PostgresDatabase, SqliteDatabase
 from tsuya.jobs.retry import backoff
 from tsuya.jobs.store import Store
 
@@ -46,6 +46,21 @@ def job(store, chunks=((0, 1), (2, 3)), owner="o", max_active=100, key=None, per
         per_owner,
     )
     return jid if ok else None
+
+
+def test_database_declares_its_hooks():
+    """The base declares every hook a database provides (an ABC): a subclass that lacks
+    one cannot be made, and both drivers provide them all."""
+    hooks = {"_connect", "_run", "_many", "_lock", "_notify", "_errors", "tx"}
+    assert Database.__abstractmethods__ == hooks
+    assert not SqliteDatabase.__abstractmethods__
+    assert not PostgresDatabase.__abstractmethods__
+
+    class NoLock(SqliteDatabase):
+        _lock = Database._lock  # the abstract declaration again: the hook is missing
+
+    with pytest.raises(TypeError, match="_lock"):
+        NoLock(":memory:")
 
 
 def test_claim_takes_the_current_attempt_once(store):

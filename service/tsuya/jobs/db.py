@@ -18,10 +18,14 @@ import re
 import sqlite3
 import threading
 import zlib
-from contextlib import contextmanager
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
+from typing import Any, Protocol
 
 from ..errors import Unavailable
+from ..settings import Settings
 
 log = logging.getLogger("tsuya.db")
 UNREACHABLE = "the job table cannot be reached now; retry later"
@@ -69,25 +73,47 @@ CREATE INDEX IF NOT EXISTS scenes_owner ON scenes(owner);
 
 _NOW = re.compile(r"\bNOW\b")
 
+Row = dict[str, Any]  # a row as a mapping of column names to values
+Args = Sequence[Any]  # a statement's `?` arguments
+# sqlite3.Connection or psycopg.Connection: they share execute and close, not their types
+Connection = Any
+
+
+class Cursor(Protocol):
+    """What a statement's cursor gives back, in both drivers."""
+
+    @property
+    def rowcount(self) -> int: ...
+    def fetchone(self) -> Any: ...
+    def fetchall(self) -> Sequence[Any]: ...
+
 
 class Tx:
     """Statements on one connection (inside a transaction, or autocommit)."""
 
-    def __init__(self, db: Database, conn):
+    def __init__(self, db: Database, conn: Connection):
         self.db, self.conn = db, conn
 
-    def run(self, sql: str, args=()) -> int:
+    def run(self, sql: str, args: Args = ()) -> int:
         """Execute; the number of rows changed."""
         return self.db._run(self.conn, sql, args).rowcount
 
-    def one(self, sql: str, args=()) -> dict | None:
+    def one(self, sql: str, args: Args = ()) -> Row | None:
         r = self.db._run(self.conn, sql, args).fetchone()
         return None if r is None else dict(r)
 
-    def all(self, sql: str, args=()) -> list[dict]:
+    def row(self, sql: str, args: Args = ()) -> Row:
+        """The row of a statement that always gives one (an aggregate, a SELECT of values,
+        a row this transaction has just changed)."""
+        r = self.one(sql, args)
+        if r is None:
+            raise LookupError(f"no row from {sql!r}")
+        return r
+
+    def all(self, sql: str, args: Args = ()) -> list[Row]:
         return [dict(r) for r in self.db._run(self.conn, sql, args).fetchall()]
 
-    def many(self, sql: str, rows) -> None:
+    def many(self, sql: str, rows: Iterable[Args]) -> None:
         self.db._many(self.conn, sql, rows)
 
     def lock(self, name: str) -> None:
@@ -100,26 +126,54 @@ class Tx:
         self.db._notify(self.conn, job_id)
 
 
-class Database:
-    """Base: per-thread connections, `one/all/run` in autocommit, `tx()`."""
+class Database(ABC):
+    """Base: per-thread connections, `one/all/run` in autocommit, `tx()`. A database
+    provides the hooks below: how to connect, run a statement (`?` placeholders, `NOW`)
+    and a batch of them, lock a name and notify listeners inside a transaction, map its
+    driver's connection errors to `Unavailable`, and open a transaction."""
 
     kind = "?"
     skip_locked = ""  # suffix of a SELECT that claims rows
     now_sql = ""  # what `NOW` stands for: the database's clock, seconds since the epoch
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._local = threading.local()
 
-    def _connect(self):
-        raise NotImplementedError
+    @abstractmethod
+    def _connect(self) -> Connection:
+        """A new connection (autocommit; rows readable as mappings)."""
 
-    def _conn(self):
+    @abstractmethod
+    def _run(self, conn: Connection, sql: str, args: Args) -> Cursor:
+        """Execute one statement on `conn`."""
+
+    @abstractmethod
+    def _many(self, conn: Connection, sql: str, rows: Iterable[Args]) -> None:
+        """Execute one statement once per row of arguments."""
+
+    @abstractmethod
+    def _lock(self, conn: Connection, name: str) -> None:
+        """Serialise the transaction on `conn` with every other that locks `name`."""
+
+    @abstractmethod
+    def _notify(self, conn: Connection, job_id: str) -> None:
+        """Tell listeners that a job changed, when the transaction on `conn` commits."""
+
+    @abstractmethod
+    def _errors(self) -> AbstractContextManager[None]:
+        """A context that turns the driver's cannot-reach errors into `Unavailable`."""
+
+    @abstractmethod
+    def tx(self) -> AbstractContextManager[Tx]:
+        """`with db.tx() as t:` runs `t`'s statements in one transaction."""
+
+    def _conn(self) -> Connection:
         c = getattr(self._local, "c", None)
         if c is None:
             c = self._local.c = self._connect()
         return c
 
-    def _drop(self):
+    def _drop(self) -> None:
         c = getattr(self._local, "c", None)
         self._local.c = None
         if c is not None:
@@ -128,15 +182,20 @@ class Database:
             except Exception:
                 pass
 
-    def run(self, sql: str, args=()) -> int:
+    def run(self, sql: str, args: Args = ()) -> int:
         with self._errors():
             return Tx(self, self._conn()).run(sql, args)
 
-    def one(self, sql: str, args=()) -> dict | None:
+    def one(self, sql: str, args: Args = ()) -> Row | None:
         with self._errors():
             return Tx(self, self._conn()).one(sql, args)
 
-    def all(self, sql: str, args=()) -> list[dict]:
+    def row(self, sql: str, args: Args = ()) -> Row:
+        """The row of a statement that always gives one (see `Tx.row`)."""
+        with self._errors():
+            return Tx(self, self._conn()).row(sql, args)
+
+    def all(self, sql: str, args: Args = ()) -> list[Row]:
         with self._errors():
             return Tx(self, self._conn()).all(sql, args)
 
@@ -147,7 +206,7 @@ class Database:
     def now(self) -> float:
         """The database's clock (seconds since the epoch): the one time leases, reaping and
         leadership are measured by."""
-        return float(self.one("SELECT NOW AS now")["now"])
+        return float(self.row("SELECT NOW AS now")["now"])
 
     def _sql(self, sql: str) -> str:
         return _NOW.sub(self.now_sql, sql) if "NOW" in sql else sql
@@ -167,7 +226,7 @@ class SqliteDatabase(Database):
         with self._errors():
             self._conn().executescript(_SCHEMA.format(serial="INTEGER PRIMARY KEY AUTOINCREMENT"))
 
-    def _connect(self):
+    def _connect(self) -> sqlite3.Connection:
         c = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
         c.row_factory = sqlite3.Row
         c.execute("PRAGMA journal_mode=WAL")
@@ -175,20 +234,20 @@ class SqliteDatabase(Database):
         c.execute("PRAGMA busy_timeout=60000")
         return c
 
-    def _run(self, conn, sql, args):
+    def _run(self, conn: Connection, sql: str, args: Args) -> Cursor:
         return conn.execute(self._sql(sql), args)
 
-    def _many(self, conn, sql, rows):
+    def _many(self, conn: Connection, sql: str, rows: Iterable[Args]) -> None:
         conn.executemany(self._sql(sql), rows)
 
-    def _lock(self, conn, name):
-        pass
+    def _lock(self, conn: Connection, name: str) -> None:
+        pass  # BEGIN IMMEDIATE serialises SQLite's writers already
 
-    def _notify(self, conn, job_id):
-        pass
+    def _notify(self, conn: Connection, job_id: str) -> None:
+        pass  # no listeners: the change feed polls SQLite
 
     @contextmanager
-    def _errors(self):
+    def _errors(self) -> Iterator[None]:
         try:
             yield
         except sqlite3.OperationalError as e:
@@ -198,7 +257,7 @@ class SqliteDatabase(Database):
             raise
 
     @contextmanager
-    def tx(self):
+    def tx(self) -> Iterator[Tx]:
         with self._errors():
             c = self._conn()
             c.execute("BEGIN IMMEDIATE")
@@ -232,7 +291,7 @@ class PostgresDatabase(Database):
                 if stmt.strip():
                     t.conn.execute(stmt)
 
-    def connect(self, autocommit: bool = True):
+    def connect(self, autocommit: bool = True) -> Connection:
         """A new connection of its own (the change feed LISTENs on one)."""
         import psycopg
         from psycopg.rows import dict_row
@@ -248,7 +307,7 @@ class PostgresDatabase(Database):
             log.warning("cannot reach PostgreSQL: %s", _first_line(e))
             raise Unavailable("database", UNREACHABLE) from None
 
-    def _connect(self):
+    def _connect(self) -> Connection:
         return self.connect()
 
     def _q(self, sql: str) -> str:
@@ -257,21 +316,21 @@ class PostgresDatabase(Database):
             out = self._cache[sql] = _QMARK.sub("%s", self._sql(sql).replace("%", "%%"))
         return out
 
-    def _run(self, conn, sql, args):
+    def _run(self, conn: Connection, sql: str, args: Args) -> Cursor:
         return conn.execute(self._q(sql), tuple(args))
 
-    def _many(self, conn, sql, rows):
+    def _many(self, conn: Connection, sql: str, rows: Iterable[Args]) -> None:
         with conn.cursor() as cur:
             cur.executemany(self._q(sql), list(rows))
 
-    def _lock(self, conn, name):
+    def _lock(self, conn: Connection, name: str) -> None:
         conn.execute("SELECT pg_advisory_xact_lock(%s)", (zlib.crc32(name.encode()),))
 
-    def _notify(self, conn, job_id):
+    def _notify(self, conn: Connection, job_id: str) -> None:
         conn.execute("SELECT pg_notify(%s, %s)", (self.CHANNEL, job_id))
 
     @contextmanager
-    def _errors(self):
+    def _errors(self) -> Iterator[None]:
         import psycopg
 
         try:
@@ -282,7 +341,7 @@ class PostgresDatabase(Database):
             raise Unavailable("database", UNREACHABLE) from None
 
     @contextmanager
-    def tx(self):
+    def tx(self) -> Iterator[Tx]:
         with self._errors():
             c = self._conn()
             with c.transaction():
@@ -294,7 +353,7 @@ def _first_line(e: Exception) -> str:
     return s[0] if s else type(e).__name__
 
 
-def open_database(settings) -> Database:
+def open_database(settings: Settings) -> Database:
     """The job table named by the settings: PostgreSQL at `database_url`, else SQLite."""
     if settings.database_url:
         return PostgresDatabase(settings.database_url)

@@ -13,6 +13,7 @@ import threading
 from collections.abc import Callable
 
 from ..errors import Unavailable
+from .db import PostgresDatabase
 from .store import Store
 
 log = logging.getLogger("tsuya.feed")
@@ -45,10 +46,13 @@ class Feed:
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._task = self._loop.create_task(self._run())
-        if self.store.db.kind == "postgresql":
-            self._listener = threading.Thread(target=self._listen, name="tsuya-feed", daemon=True)
+        loop = self._loop = asyncio.get_running_loop()
+        self._task = loop.create_task(self._run())
+        db = self.store.db
+        if isinstance(db, PostgresDatabase):
+            self._listener = threading.Thread(
+                target=self._listen, args=(db, loop), name="tsuya-feed", daemon=True
+            )
             self._listener.start()
 
     async def close(self) -> None:
@@ -81,9 +85,8 @@ class Feed:
         if job_id in self.watches:
             self._dirty.add(job_id)
 
-    def _listen(self) -> None:
+    def _listen(self, db: PostgresDatabase, loop: asyncio.AbstractEventLoop) -> None:
         """PostgreSQL: LISTEN on the store's channel; reconnects when the server goes away."""
-        db = self.store.db
         while not self._stop.is_set():
             try:
                 conn = db.connect()
@@ -91,7 +94,7 @@ class Feed:
                     conn.execute(f"LISTEN {db.CHANNEL}")
                     while not self._stop.is_set():
                         for n in conn.notifies(timeout=1.0):
-                            self._loop.call_soon_threadsafe(self._notified, n.payload)
+                            loop.call_soon_threadsafe(self._notified, n.payload)
                 finally:
                     conn.close()
             except Exception as e:
@@ -116,13 +119,13 @@ class Feed:
             if not ids:
                 continue
             try:
-                await asyncio.to_thread(self._refresh, ids)
+                await asyncio.to_thread(self._refresh, ids, asyncio.get_running_loop())
             except Unavailable:
                 pass
             except Exception:
                 log.exception("change feed")
 
-    def _refresh(self, ids: list[str]) -> None:
+    def _refresh(self, ids: list[str], loop: asyncio.AbstractEventLoop) -> None:
         versions = self.store.versions(ids)
         for job_id in ids:
             w = self.watches.get(job_id)
@@ -130,7 +133,7 @@ class Feed:
                 continue
             v = versions.get(job_id, (None, None))[0]
             if v is None:  # deleted
-                self._loop.call_soon_threadsafe(w.publish, 1 << 62, None)
+                loop.call_soon_threadsafe(w.publish, 1 << 62, None)
             elif v != w.version:
                 snap = self.snapshot(job_id)
-                self._loop.call_soon_threadsafe(w.publish, v, snap)
+                loop.call_soon_threadsafe(w.publish, v, snap)

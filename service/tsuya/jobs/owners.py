@@ -32,11 +32,7 @@ def owner_for(tokens: list[str], authorization: str | None) -> str:
         return PUBLIC
     cred = bearer(authorization)
     if cred is None:
-        e = Unauthorized("Authorization", "a bearer token is required")
-        e.headers = {"WWW-Authenticate": "Bearer"}
-        raise e
+        raise Unauthorized("Authorization", "a bearer token is required")
     if not any(hmac.compare_digest(cred.encode(), t.encode()) for t in tokens):
-        e = Unauthorized("Authorization", "unknown token")
-        e.headers = {"WWW-Authenticate": 'Bearer error="invalid_token"'}
-        raise e
+        raise Unauthorized("Authorization", "unknown token", 'Bearer error="invalid_token"')
     return owner_of(cred)

@@ -102,7 +102,7 @@ class Previews:
             settings.preview_cache_bytes,
         )
         self._lock = threading.Lock()
-        self._inflight: dict[str, Future] = {}
+        self._inflight: dict[str, Future[bytes]] = {}
 
     def _key(self, owner: str, spec: dict, frame: int, fmt: str) -> str:
         fp = self.engine.fingerprint if self.engine is not None else ""
@@ -113,7 +113,8 @@ class Previews:
     ) -> Preview:
         """The preview of frame number `frame` (None: the first) of `owner`'s spec."""
         spec = canonical_spec(spec)
-        outs = spec.get("outputs") if isinstance(spec.get("outputs"), dict) else {}
+        given = spec.get("outputs")
+        outs = given if isinstance(given, dict) else {}
         first = outs.get("first_frame", 1)
         spec["outputs"] = {"name": "preview", "exr": None, "png": {"bits": 8}, "first_frame": first}
         number = frame if frame is not None else first
@@ -124,16 +125,16 @@ class Previews:
         data = self.cache.get(name)
         if data is not None:
             return Preview(data, key, fmt, "hit")
+        fut: Future[bytes] = Future()
         with self._lock:
             data = self.cache.get(name) if self.cache.has(name) else None
-            fut = self._inflight.get(name)
-            mine = data is None and fut is None
-            if mine:
-                fut = self._inflight[name] = Future()
+            other = self._inflight.get(name)
+            if data is None and other is None:
+                self._inflight[name] = fut
         if data is not None:
             return Preview(data, key, fmt, "hit")
-        if not mine:
-            return Preview(fut.result(), key, fmt, "shared")
+        if other is not None:
+            return Preview(other.result(), key, fmt, "shared")
         try:
             data = self._render(owner, spec, number, fmt)
             self.cache.put(name, data)

@@ -83,7 +83,7 @@ def ping(queue) -> None:
     """Raises Unavailable when the queue cannot be reached."""
     with _errors():
         conn = getattr(queue.storage, "conn", None)
-        if hasattr(conn, "ping"):
+        if conn is not None and hasattr(conn, "ping"):
             conn.ping()
         else:
             queue.pending_count()

@@ -125,7 +125,7 @@ class Store:
 
     def stored_bytes(self, owner: str, t: Tx | None = None) -> int:
         """The bytes `owner` holds: its assets and its editor scenes."""
-        r = (t or self.db).one(
+        r = (t or self.db).row(
             "SELECT (SELECT COALESCE(SUM(size), 0) FROM asset_owners WHERE owner=?) "
             "+ (SELECT COALESCE(SUM(size), 0) FROM scenes WHERE owner=?) AS n",
             (owner, owner),
@@ -234,13 +234,13 @@ class Store:
         try:
             with self.db.tx() as t:
                 t.lock("active-jobs")
-                n = t.one("SELECT COUNT(*) AS n FROM jobs WHERE state IN ('queued','running')")
+                n = t.row("SELECT COUNT(*) AS n FROM jobs WHERE state IN ('queued','running')")
                 if n["n"] >= max_active:
                     raise QueueFull(
                         "queue", f"{max_active} jobs are queued or running; retry later"
                     )
                 if max_active_owner is not None:
-                    n = t.one(
+                    n = t.row(
                         "SELECT COUNT(*) AS n FROM jobs WHERE owner=? AND state IN ('queued','running')",
                         (row["owner"],),
                     )
@@ -293,7 +293,7 @@ class Store:
 
     def list_jobs(self, owner: str | None, state: str | None, limit: int, before: int | None):
         """(rows newest first, the cursor of the next page or None)."""
-        sql, args = "SELECT *, NOW AS db_now FROM jobs WHERE 1=1", []
+        sql, args = "SELECT *, NOW AS db_now FROM jobs WHERE 1=1", list[object]()
         if owner is not None:
             sql += " AND owner=?"
             args.append(owner)
@@ -400,14 +400,14 @@ class Store:
                 (seconds, job_id, idx, attempt, worker),
             ):
                 return False, False
-            c = t.one("SELECT nframes FROM chunks WHERE job_id=? AND idx=?", (job_id, idx))
+            c = t.row("SELECT nframes FROM chunks WHERE job_id=? AND idx=?", (job_id, idx))
             self._bump(
                 t,
                 job_id,
                 ", chunks_done=chunks_done+1, frames_done=frames_done+?, render_s=render_s+?",
                 (c["nframes"], seconds),
             )
-            j = t.one("SELECT chunks_done, chunks_total FROM jobs WHERE id=?", (job_id,))
+            j = t.row("SELECT chunks_done, chunks_total FROM jobs WHERE id=?", (job_id,))
         return True, j["chunks_done"] >= j["chunks_total"]
 
     def requeue(
@@ -566,7 +566,7 @@ class Store:
     def waiting(self, older: float, limit: int) -> tuple[int, list[tuple[str, int, int]]]:
         """(queued chunks whose message was sent more than `older` seconds ago, the `limit`
         oldest of them)."""
-        n = self.db.one(
+        n = self.db.row(
             "SELECT COUNT(*) AS n FROM chunks WHERE state='queued' AND sent_at IS NOT NULL "
             "AND sent_at < NOW - ?",
             (older,),
@@ -614,7 +614,7 @@ class Store:
         }
 
     def frame_stats(self) -> tuple[int, float]:
-        r = self.db.one(
+        r = self.db.row(
             "SELECT COALESCE(SUM(nframes), 0) AS n, COALESCE(SUM(seconds), 0) AS s "
             "FROM chunks WHERE state='done'"
         )

@@ -25,7 +25,7 @@ import shutil
 import uuid
 from pathlib import Path
 
-from ..errors import IdempotencyMismatch, SpecError, TsuyaError
+from ..errors import IdempotencyMismatch, NotFound, SpecError, TsuyaError
 from ..io import manifest as manifest_io
 from ..io.atomic import is_temporary, move, write_bytes
 from ..io.uploads import CONTROL
@@ -227,9 +227,13 @@ def submit(
         raise
     if not created:  # the same Idempotency-Key raced in
         shutil.rmtree(folder, ignore_errors=True)
-        return _replay(store.job_by_idem(owner, idem_key), req_hash), False
+        old = store.job_by_idem(owner, idem_key) if idem_key is not None else None
+        return _replay(old, req_hash), False
     store.touch_assets(owner, asset_refs(spec))
-    return store.job(job_id), True
+    row = store.job(job_id)
+    if row is None:  # deleted between the insert and this read
+        raise NotFound("job", f"{job_id} was deleted as it was submitted")
+    return row, True
 
 
 def _replay(old: dict | None, req_hash: str) -> dict:

@@ -28,6 +28,7 @@ import signal
 import socket
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from ..errors import TsuyaError, Unavailable
 from ..io import atomic
@@ -38,6 +39,9 @@ from .reaper import frames_label, work_folder
 from .retry import backoff
 from .store import ACTIVE, Store
 from .submit import PART, finalize, job_dir, promote, scrub, staged_dir
+
+if TYPE_CHECKING:  # for annotations: the engine (GL) is imported when the worker runs
+    from ..rendering.engine import Engine
 
 log = logging.getLogger("tsuya.worker")
 
@@ -66,7 +70,8 @@ class Worker:
         self.queue = queue
         self.store = store or Store.open(settings)
         self.name = f"{socket.gethostname()}:{os.getpid()}"
-        self.engine = None  # the process's GL engine (rendering.engine), opened by `run`
+        # the process's GL engine (rendering.engine), opened by `run`
+        self.engine: Engine | None = None
         self.jobs_seen: set[str] = set()
         self.stopping = threading.Event()  # for the helper threads; set outside signal handlers
         self._signalled = False  # set by the signal handler (no locks there)
@@ -197,13 +202,13 @@ class Worker:
 
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, on_signal)
-        self.engine = shared().open()
-        info = self.engine.info
+        engine = self.engine = shared().open()
+        info = engine.info
         log.warning(
             "tsuya worker %s: GL_RENDERER %s (%s); job table %s, queue %s, work folder %s",
             self.name,
             info.get("GL_RENDERER") if isinstance(info, dict) else info,
-            self.engine.fingerprint,
+            engine.fingerprint,
             self.store.db.kind,
             "redis" if self.settings.redis_url else "sqlite",
             self.settings.work_path,
@@ -243,7 +248,7 @@ class Worker:
         finally:
             self.stopping.set()
             loop.close()
-            self.engine.close()
+            engine.close()
         return code
 
 
