@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from .constants import COMPARE_FAIL, COMPARE_WARN
@@ -42,7 +43,7 @@ EXTRAS = {
 }
 # What each command needs beyond the base install, and the extra that brings it (any
 # one module of a tuple will do).
-NEEDS = {
+NEEDS: dict[str, tuple[str, list[str | tuple[str, ...]]]] = {
     "assemble": ("farm", ["matplotlib"]),
     "compare --flip": ("farm", ["flip_evaluator"]),
     "serve": (
@@ -286,9 +287,9 @@ def _cmd_keys(a) -> int:
     from .method.angles import relative
 
     if a.relative is not None:
-        rel = [tuple(a.relative)]
+        rel = [(float(a.relative[0]), float(a.relative[1]))]
     else:
-        rel = [relative(tuple(a.view or (0.0, 0.0)), tuple(a.light or (0.0, 0.0)))]
+        rel = [relative(_pair(a.view), _pair(a.light))]
     for drx, dry in rel:
         pl = path.placement(drx, dry)
         out = {"drx": drx, "dry": dry, "u": round(pl.u, 9), "v": round(pl.v, 9)}
@@ -302,9 +303,9 @@ def _keys_of_job(a) -> int:
     """`tsuya keys JOB --layer NAME`: the layer's path with its aimed keys and pin solved
     against the job's scene, at --view and --light (default: the job's first frame)."""
     from . import aim
+    from .camera import make_camera
     from .errors import SpecError
     from .method.angles import relative
-    from .camera import make_camera
     from .scene import build_scene
     from .sequence import FrameAngles
     from .sequence import frames as job_frames
@@ -336,8 +337,9 @@ def _keys_of_job(a) -> int:
     out = {"layer": names[i], "drx": drx, "dry": dry, "u": round(pl.u, 9), "v": round(pl.v, 9)}
     if path.shaped or path.fades:
         out.update(pl.record())
-    if pins[i] is not None:
-        out["pin"] = pins[i].record()
+    pin = pins[i]
+    if pin is not None:
+        out["pin"] = pin.record()
     out |= {"interpolation": kf.interpolation if kf else None, "keys": len(kf.keys) if kf else 0}
     if scene.aims[i] is not None:
         out["aims"] = scene.aims[i]
@@ -348,9 +350,9 @@ def _keys_of_job(a) -> int:
 def _cmd_keys_aim(a) -> int:
     """`tsuya keys aim JOB --layer NAME --frame N (--pixel X Y | --point X Y Z)`."""
     from . import aim
+    from .camera import make_camera
     from .errors import SpecError
     from .io import keyfile
-    from .camera import make_camera
     from .scene import build_scene
     from .sequence import frames as job_frames
     from .spec import Aim, Angles, Key, load_job, parse_spec, resolve_path
@@ -380,7 +382,8 @@ def _cmd_keys_aim(a) -> int:
         raise SpecError("aim", f"the point is hidden at frame {a.frame}")
     # the key aims at the surface point it found (stable when the camera or resolution
     # change), not at the pixel
-    point = tuple(round(float(x), 7) for x in got.target.p)
+    p = got.target.p
+    point = (round(float(p[0]), 7), round(float(p[1]), 7), round(float(p[2]), 7))
     key = Key(
         view=Angles(rx=f.view[0], ry=f.view[1]),
         light=Angles(rx=f.light[0], ry=f.light[1]),
@@ -399,7 +402,9 @@ def _cmd_keys_aim(a) -> int:
                 + ': give it one (keys: "keys/NAME.json")',
             )
         target = resolve_path(job.base, h.keys, f"highlights[{i}].keys", sandbox=False)
-        new = keyfile.with_key(job.keys[i], key)
+        kf = job.keys[i]
+        assert kf is not None  # a layer's key file path is loaded by spec.Job
+        new = keyfile.with_key(kf, key)
         d = job.spec.model_dump(mode="json")
         d["highlights"][i]["keys"] = new.model_dump(mode="json", exclude_none=True)
         aim.resolve(scene, parse_spec(d, job.base, sandbox=False))  # solves, or says why not
@@ -429,7 +434,7 @@ def _cmd_schema(a) -> int:
 
 def _cmd_bench(a) -> int:
     _require("bench")
-    from .bench.run import run
+    from .bench.run import MODEL_FILE, run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
     model = _model_path(out) if a.fit_model else None
@@ -438,7 +443,7 @@ def _cmd_bench(a) -> int:
         quick=a.quick,
         fit=a.fit_model,
         log=(lambda *x: None) if a.quiet else print,
-        **({"model_path": model} if model else {}),
+        model_path=model or MODEL_FILE,
     )
     if model:
         print(f"cube-size model -> {model}")
@@ -518,6 +523,11 @@ def _posed_for_inspect(mesh, a):
     return pose_mesh(mesh, PoseRequest(spec, expressions, None, vrma))
 
 
+def _pair(v: Sequence[float] | None) -> tuple[float, float]:
+    """An option's two numbers (rx, ry), (0, 0) when not given."""
+    return (float(v[0]), float(v[1])) if v else (0.0, 0.0)
+
+
 def _model_path(out: Path) -> Path:
     """Where `bench --fit-model` writes the error model (tsuya.quality): into the source tree of a
     checkout (an editable install, where the package reads it), else into the report
@@ -533,7 +543,7 @@ def _cmd_demo(a) -> int:
 
     out = a.out or (Path(a.jobs) / "assets" if a.jobs else Path("jobs/assets"))
     paths = make_demo_assets(Path(out))
-    skipped = []
+    skipped: list[str] = []
     if a.jobs:
         jobs, skipped = write_sample_jobs(Path(a.jobs))
         paths += jobs
@@ -593,7 +603,7 @@ def _version(verbose: bool) -> str:
     lines.append(f"python {platform.python_version()} ({sys.executable})")
     lines.append(
         f"numpy {numpy.__version__}, OpenImageIO {OpenImageIO.__version__}, "
-        f"moderngl {moderngl.__version__}"
+        f"moderngl {moderngl.__version__}"  # type: ignore[attr-defined]  # not in moderngl's stub
     )
     try:
         from .rendering.engine import shared
@@ -660,9 +670,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", metavar="COMMAND")
     # every command also takes the global options after its name (a later definition of
     # the same option in a command wins)
-    sub.add_parser = functools.partial(sub.add_parser, parents=[common], conflict_handler="resolve")
+    command = functools.partial(sub.add_parser, parents=[common], conflict_handler="resolve")
 
-    r = sub.add_parser("render", help="render a job file to EXR/PNG frames and a manifest")
+    r = command("render", help="render a job file to EXR/PNG frames and a manifest")
     r.add_argument("job", help="job spec (JSON)")
     r.add_argument("--frames", help="frame numbers, e.g. 1-10,20,30-40:2 (default: all)")
     r.add_argument("--out", help="output folder (default: the spec's outputs.dir)")
@@ -705,7 +715,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     r.set_defaults(fn=_cmd_render)
 
-    c = sub.add_parser(
+    c = command(
         "compare",
         help="compare images or sequences as idiff does (exit 0 pass, "
         "1 warn, 2 fail, 3 size/channel mismatch, 4 file error)",
@@ -771,7 +781,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("-q", action="store_true", help="print only what did not pass, and the summary")
     c.set_defaults(fn=_cmd_compare)
 
-    m = sub.add_parser(
+    m = command(
         "assemble",
         help="after all chunks: check the manifest is complete, write the "
         "contact sheet and key-space map",
@@ -786,7 +796,7 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--pictures-only", action="store_true", help="do not require every frame")
     m.set_defaults(fn=_cmd_assemble)
 
-    k = sub.add_parser(
+    k = command(
         "keys",
         help="print the interpolated highlight (u, v) of a key file, or of a job's layer "
         "with its aimed keys and pin solved; `keys aim` solves a key from a pixel or point",
@@ -830,14 +840,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     k.set_defaults(fn=_cmd_keys)
 
-    s = sub.add_parser(
+    s = command(
         "schema",
         help="write the JSON Schemas of the job spec and key file (and the service's OpenAPI)",
     )
     s.add_argument("--out", default="docs", help="folder (default: docs)")
     s.set_defaults(fn=_cmd_schema)
 
-    b = sub.add_parser("bench", help="speed against error: sweep, peers (pyrender, floor), report")
+    b = command("bench", help="speed against error: sweep, peers (pyrender, floor), report")
     b.add_argument("--quick", action="store_true", help="the CI smoke run (256², under a minute)")
     b.add_argument("--out", help="report folder (default: docs, or bench-out with --quick)")
     b.add_argument(
@@ -849,7 +859,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)
 
-    i = sub.add_parser(
+    i = command(
         "inspect",
         help="list a mesh's parts, materials, connected pieces, bones and VRM meta "
         "(what masks can name); --sheet draws the pieces numbered",
@@ -889,7 +899,7 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--tolerance", type=float, help="with --by color: linear (default 0.1)")
     i.set_defaults(fn=_cmd_inspect)
 
-    d = sub.add_parser(
+    d = command(
         "demo",
         help="make the demo assets (head, avatar, highlight textures) and the sample jobs",
     )
@@ -907,7 +917,7 @@ def main(argv: list[str] | None = None) -> int:
         ("serve", "the HTTP job service: API plus embedded worker processes"),
         ("worker", "a render worker (more on this machine, or others with --redis)"),
     ):
-        w = sub.add_parser(name, help=helptext)
+        w = command(name, help=helptext)
         w.add_argument("--config", help="TOML settings file (else TSUYA_CONFIG)")
         w.add_argument("--storage", help="storage folder: assets, jobs, job table (TSUYA_STORAGE)")
         w.add_argument(

@@ -13,6 +13,7 @@ terminal; the piece sheet is sheet.py.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from .io.rig import read_rig
 from .method.expressions import V0_PRESETS
 
 
-def describe(mesh: MeshData, splits: list[Split] = ()) -> dict:
+def describe(mesh: MeshData, splits: Sequence[Split] = ()) -> dict:
     """A JSON-ready description of a loaded mesh (with the regions of `splits`,
     io.pieces.split_piece)."""
     materials, face_mat = mesh.material_table()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -87,13 +88,16 @@ def create_app(settings, *, previews: bool = True) -> FastAPI:
     app.add_middleware(Admission, settings=settings, limits=app.state.limits)
     app.add_middleware(RequestContext, metrics=app.state.metrics)
 
-    def openapi():
-        if app.openapi_schema is None:
-            app.openapi_schema = openapi_schema(app)
-        return app.openapi_schema
-
-    app.openapi = openapi
     return app
+
+
+class _Service(FastAPI):
+    """The app, serving `openapi_schema` (built once) at /openapi.json."""
+
+    def openapi(self) -> dict[str, Any]:
+        if self.openapi_schema is None:
+            self.openapi_schema = openapi_schema(self)
+        return self.openapi_schema
 
 
 def _app(lifespan=None) -> FastAPI:
@@ -101,7 +105,7 @@ def _app(lifespan=None) -> FastAPI:
     from .api import artifacts, assets, health, jobs, preview
     from .web import router as editor
 
-    app = FastAPI(
+    app = _Service(
         title="Tsuya",
         version=__version__,
         lifespan=lifespan,

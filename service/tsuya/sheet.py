@@ -22,6 +22,7 @@ mask's `regions` names them.
 from __future__ import annotations
 
 import colorsys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -160,7 +161,7 @@ def place_labels(
 def layout(mesh: MeshData) -> list[tuple[str, float, np.ndarray | None]]:
     """The sheet's tiles, row by row: (name, ry, points framed or None for the whole
     mesh): the three sides whole, and for a mesh with a head the three sides of it."""
-    tiles = [(name, ry, None) for name, ry in VIEWS]
+    tiles: list[tuple[str, float, np.ndarray | None]] = [(name, ry, None) for name, ry in VIEWS]
     if "head" in mesh.bones and "hips" in mesh.bones:
         head = framed_points(mesh, "head")
         tiles += [(f"head {name}", ry, head) for name, ry in VIEWS]
@@ -182,7 +183,7 @@ def _labels(mesh: MeshData, splits: list[Split]) -> tuple[np.ndarray, dict[int, 
 
 
 def write_sheet(
-    mesh: MeshData, path: Path, height: int = 560, splits: list[Split] = ()
+    mesh: MeshData, path: Path, height: int = 560, splits: Sequence[Split] = ()
 ) -> tuple[Path, list[Label]]:
     """Write the piece sheet of `mesh` as a PNG (atomically), split pieces by their
     regions; returns the path and the labels drawn."""
@@ -206,7 +207,7 @@ def write_sheet(
 
     def size_of(i: int) -> tuple[int, int]:
         x0, y0, x1, y1 = draw.textbbox((0, 0), names[i], font=font, stroke_width=2)
-        return x1 - x0 + 2, y1 - y0 + 2
+        return int(x1 - x0) + 2, int(y1 - y0) + 2  # whole pixels, typed float by Pillow
 
     labels = []
     for r, (row, row_sizes) in enumerate(zip(rows, sizes)):

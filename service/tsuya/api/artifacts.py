@@ -34,7 +34,7 @@ def frame(
     store: StoreDep,
     settings: SettingsDep,
     format: Literal["png", "exr"] | None = None,
-):
+) -> FileResponse:
     """Frame number `n` (numbered as the files are: from `outputs.first_frame`)."""
     row = own_job(store, job_id, owner)
     outs = json.loads(row["spec"]).get("outputs") or {}
@@ -86,7 +86,7 @@ def artifact(
     owner: Owner,
     store: StoreDep,
     settings: SettingsDep,
-):
+) -> FileResponse:
     row = own_job(store, job_id, owner)
     if row["state"] != "done":
         raise Conflict("state", f"job {job_id} is {row['state']}; artifacts come when it is done")

@@ -36,7 +36,7 @@ def _body(row: dict, created: bool) -> Asset:
     responses={200: {"model": Asset}, **ERRORS},
     dependencies=[Depends(multipart_body)],
 )
-async def upload(file: UploadFile, owner: Owner, assets: AssetsDep):
+async def upload(file: UploadFile, owner: Owner, assets: AssetsDep) -> JSONResponse:
     """A mesh (or a zip of a mesh with its MTL, textures, .bin), an image or a key file;
     checked by the renderer's own loaders. 201 when new to this token, 200 when it holds
     these bytes already."""
@@ -54,7 +54,7 @@ def get(sha256: Sha, owner: Owner, assets: AssetsDep) -> Asset:
 
 
 @router.delete("/{sha256}", status_code=204, responses=ERRORS)
-def delete(sha256: Sha, owner: Owner, assets: AssetsDep):
+def delete(sha256: Sha, owner: Owner, assets: AssetsDep) -> Response:
     """Forget the asset for this token (409 while one of its live jobs uses it)."""
     assets.delete(owner, _sha(sha256))
     return Response(status_code=204)

@@ -5,18 +5,19 @@ in a path is a 422, not an OS error). Errors name the offending field."""
 from __future__ import annotations
 
 import json
+from typing import Any
 
 from ..errors import SpecError
 from ..io.uploads import CONTROL
 
 
-def _label(path: str, key) -> str:
+def _label(path: str, key: object) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
     return f"{path}.{key}" if path else str(key)
 
 
-def check_tree(obj, max_depth: int, root: str = "") -> None:
+def check_tree(obj: object, max_depth: int, root: str = "") -> None:
     """SpecError for nesting past `max_depth` or a control character in a string or key."""
     stack = [(obj, 1, root)]
     while stack:
@@ -39,7 +40,7 @@ def check_tree(obj, max_depth: int, root: str = "") -> None:
             stack.append((v, depth + 1, _label(path, k)))
 
 
-def parse_json(raw: bytes | str, max_depth: int, field: str = "body"):
+def parse_json(raw: bytes | str, max_depth: int, field: str = "body") -> Any:
     """The parsed body; SpecError (422) for invalid JSON, too deep, or control characters."""
     try:
         obj = json.loads(raw)

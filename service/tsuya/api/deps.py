@@ -90,7 +90,7 @@ MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 LimitsDep = Annotated[TokenLimits, Depends(get_limits)]
 
 
-def auth(request: Request, settings: SettingsDep, _doc=Depends(bearer)) -> str:
+def auth(request: Request, settings: SettingsDep, _doc: object = Depends(bearer)) -> str:
     """Routers declare this once; routes read the result with `Owner`."""
     request.state.owner = owner_for(settings.tokens, request.headers.get("authorization"))
     return request.state.owner
@@ -112,9 +112,7 @@ def metrics_auth(request: Request, settings: SettingsDep) -> None:
         return
     cred = _bearer(request.headers.get("authorization"))
     if cred is None or not hmac.compare_digest(cred.encode(), want.encode()):
-        e = Unauthorized("Authorization", "the metrics token is required")
-        e.headers = {"WWW-Authenticate": "Bearer"}
-        raise e
+        raise Unauthorized("Authorization", "the metrics token is required")
 
 
 def _ctype(request: Request) -> str:

@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import threading
 
+from starlette.types import ASGIApp, Receive, Scope, Send
+
 from ..errors import QueueFull, Unauthorized
 from ..jobs.owners import owner_for
+from ..settings import Settings
 from .handlers import error_response
 
 ANONYMOUS = "anonymous"
@@ -29,7 +32,7 @@ KINDS = {
 class TokenLimits:
     """Counters of what each owner holds, against their bounds."""
 
-    def __init__(self, bounds: dict[str, int]):
+    def __init__(self, bounds: dict[str, int]) -> None:
         self.bounds = bounds
         self._held: dict[tuple[str, str], int] = {}
         self._lock = threading.Lock()
@@ -58,7 +61,7 @@ class TokenLimits:
         return self._held.get((owner, kind), 0)
 
 
-def request_owner(settings, scope) -> str:
+def request_owner(settings: Settings, scope: Scope) -> str:
     auth = None
     for k, v in scope.get("headers", ()):
         if k == b"authorization":
@@ -73,10 +76,10 @@ def request_owner(settings, scope) -> str:
 class Admission:
     """ASGI middleware: one of the token's `requests` for each request, or 429."""
 
-    def __init__(self, app, settings, limits: TokenLimits):
+    def __init__(self, app: ASGIApp, settings: Settings, limits: TokenLimits) -> None:
         self.app, self.settings, self.limits = app, settings, limits
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         owner = request_owner(self.settings, scope)

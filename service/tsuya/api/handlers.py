@@ -7,6 +7,7 @@ Anything unexpected is `middleware.RequestContext`'s (500); the connection's own
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping, Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -18,7 +19,9 @@ from ..errors import TsuyaError
 log = logging.getLogger("tsuya.api")
 
 
-def error_response(status: int, field: str | None, reason: str, headers=None) -> JSONResponse:
+def error_response(
+    status: int, field: str | None, reason: str, headers: Mapping[str, str] | None = None
+) -> JSONResponse:
     return JSONResponse(
         {"detail": f"{field}: {reason}" if field else reason, "field": field, "reason": reason},
         status_code=status,
@@ -26,7 +29,7 @@ def error_response(status: int, field: str | None, reason: str, headers=None) ->
     )
 
 
-def _loc(loc) -> str:
+def _loc(loc: Sequence[int | str]) -> str:
     parts = [p for p in loc if p not in ("body", "query", "path", "header", "cookie")] or list(loc)
     out = ""
     for p in parts:
@@ -36,7 +39,7 @@ def _loc(loc) -> str:
 
 def install(app: FastAPI, retry_after: int) -> None:
     @app.exception_handler(TsuyaError)
-    async def _domain(request: Request, e: TsuyaError):
+    async def _domain(request: Request, e: TsuyaError) -> JSONResponse:
         headers = dict(getattr(e, "headers", None) or {})
         if e.status in (429, 503):
             headers["Retry-After"] = str(retry_after)
@@ -45,7 +48,7 @@ def install(app: FastAPI, retry_after: int) -> None:
         return error_response(e.status, e.field, e.reason, headers or None)
 
     @app.exception_handler(RequestValidationError)
-    async def _invalid(request: Request, e: RequestValidationError):
+    async def _invalid(request: Request, e: RequestValidationError) -> JSONResponse:
         errs = e.errors()
         if not errs:
             return error_response(422, "body", "invalid request")
@@ -56,7 +59,7 @@ def install(app: FastAPI, retry_after: int) -> None:
         return error_response(422, _loc(first.get("loc", ())), msg)
 
     @app.exception_handler(HTTPException)
-    async def _http(request: Request, e: HTTPException):
+    async def _http(request: Request, e: HTTPException) -> JSONResponse:
         field = {404: "path", 405: "method", 413: "body"}.get(e.status_code, "request")
         reason = {
             404: f"no such resource: {request.url.path[:200]!r}",

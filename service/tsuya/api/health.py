@@ -41,6 +41,6 @@ async def readyz(engine: EngineDep, store: StoreDep, queue: QueueDep, settings: 
 
 
 @router.get("/metrics", response_class=Response, dependencies=[Depends(metrics_auth)])
-def metrics(m: MetricsDep):
+def metrics(m: MetricsDep) -> Response:
     body, ctype = m.render()
     return Response(body, media_type=ctype)

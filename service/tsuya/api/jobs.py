@@ -7,16 +7,20 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from typing import Literal
+from collections.abc import AsyncIterator, Callable
+from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.types import Receive, Scope, Send
 
 from ..errors import Conflict, NotFound, SpecError, Unsupported
 from ..jobs import submit as jobs
+from ..jobs.assets import Assets
 from ..jobs.store import Store
+from ..settings import Settings
 from .bodies import parse_json
 from .deps import (
     FeedDep,
@@ -28,7 +32,18 @@ from .deps import (
     StoreDep,
     auth,
 )
-from .schemas import ERRORS, MULTIPART_DOC, Job, JobList, JobRequest, SubmittedJob
+from .schemas import (
+    ERRORS,
+    MULTIPART_DOC,
+    Job,
+    JobChunks,
+    JobFrames,
+    JobLinks,
+    JobList,
+    JobRequest,
+    JobTimings,
+    SubmittedJob,
+)
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(auth)])
 
@@ -46,34 +61,36 @@ def view(row: dict, running: tuple[int, int] = (0, 0)) -> Job:
         id=jid,
         name=row["name"],
         state=row["state"],
-        frames={
-            "done": row["frames_done"] + (running[1] if live else 0),
-            "total": row["frames_total"],
-            "first": first,
-        },
-        chunks={
-            "total": row["chunks_total"],
-            "done": row["chunks_done"],
-            "running": running[0] if live else 0,
-            "size": row["chunk_size"],
-            "retries": row["retries"],
-        },
+        frames=JobFrames(
+            done=row["frames_done"] + (running[1] if live else 0),
+            total=row["frames_total"],
+            first=first,
+        ),
+        chunks=JobChunks(
+            total=row["chunks_total"],
+            done=row["chunks_done"],
+            running=running[0] if live else 0,
+            size=row["chunk_size"],
+            retries=row["retries"],
+        ),
         created=row["created"],
         started=row["started"],
         finished=row["finished"],
-        timings={
-            "queued_s": round((row["started"] or row["finished"] or now) - row["created"], 3),
-            "wall_s": round((row["finished"] or now) - row["created"], 3),
-            "render_s": round(row["render_s"], 3),
-        },
+        timings=JobTimings(
+            queued_s=round((row["started"] or row["finished"] or now) - row["created"], 3),
+            wall_s=round((row["finished"] or now) - row["created"], 3),
+            render_s=round(row["render_s"], 3),
+        ),
         error=row["error"],
-        links={
-            "self": f"/v1/jobs/{jid}",
-            "events": f"/v1/jobs/{jid}/events",
-            "cancel": f"/v1/jobs/{jid}/cancel",
-            "frame": f"/v1/jobs/{jid}/frames/{{n}}",
-            "artifacts": f"/v1/jobs/{jid}/artifacts",
-        },
+        links=JobLinks.model_validate(
+            {
+                "self": f"/v1/jobs/{jid}",
+                "events": f"/v1/jobs/{jid}/events",
+                "cancel": f"/v1/jobs/{jid}/cancel",
+                "frame": f"/v1/jobs/{jid}/frames/{{n}}",
+                "artifacts": f"/v1/jobs/{jid}/artifacts",
+            }
+        ),
     )
 
 
@@ -94,7 +111,7 @@ def own_job(store: Store, job_id: str, owner: str) -> dict:
     return row
 
 
-def _validate(obj) -> JobRequest:
+def _validate(obj: object) -> JobRequest:
     if not isinstance(obj, dict):
         raise SpecError("body", f"must be a JSON object with 'spec', got {type(obj).__name__}")
     try:
@@ -105,7 +122,9 @@ def _validate(obj) -> JobRequest:
         raise SpecError(loc, err["msg"]) from None
 
 
-async def _multipart(request: Request, settings, assets, owner: str):
+async def _multipart(
+    request: Request, settings: Settings, assets: Assets, owner: str
+) -> tuple[JobRequest, dict[str, Any], dict[str, str]]:
     try:
         form = await request.form(max_files=16, max_fields=16)
     except Exception:  # malformed multipart (the body limit is the middleware's)
@@ -146,7 +165,7 @@ async def submit(
     owner: Owner,
     services: ServicesDep,
     idempotency_key: str | None = Header(None, max_length=200),
-):
+) -> JSONResponse:
     """A job: 202 with its Location. Chunks are dispatched from the job table, so a job
     accepted while the queue is down runs when it is back."""
     s = services
@@ -213,12 +232,13 @@ def cancel(job_id: JobId, owner: Owner, store: StoreDep) -> Job:
     """Cooperative: running chunks stop after the frame in flight."""
     own_job(store, job_id, owner)
     if not store.cancel_job(job_id):
-        raise Conflict("state", f"job {job_id} is already {store.job(job_id)['state']}")
-    return view(store.job(job_id), store.running([job_id]).get(job_id, (0, 0)))
+        state = own_job(store, job_id, owner)["state"]
+        raise Conflict("state", f"job {job_id} is already {state}")
+    return view(own_job(store, job_id, owner), store.running([job_id]).get(job_id, (0, 0)))
 
 
 @router.delete("/{job_id}", status_code=204, responses=ERRORS)
-def delete(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep):
+def delete(job_id: JobId, owner: Owner, store: StoreDep, settings: SettingsDep) -> Response:
     """Remove an ended job and its files (409 while it is queued or running: cancel it)."""
     row = own_job(store, job_id, owner)
     if not jobs.delete(settings, store, job_id):
@@ -230,11 +250,11 @@ class _Stream(StreamingResponse):
     """A stream that gives back what it holds however it ends (a client gone before the
     first byte included)."""
 
-    def __init__(self, content, release, **kw):
+    def __init__(self, content: AsyncIterator[str], release: Callable[[], None], **kw: Any) -> None:
         super().__init__(content, **kw)
         self._release = release
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         try:
             await super().__call__(scope, receive, send)
         finally:
@@ -246,7 +266,9 @@ class _Stream(StreamingResponse):
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {}}}, **ERRORS},
 )
-async def events(job_id: JobId, owner: Owner, store: StoreDep, feed: FeedDep, limits: LimitsDep):
+async def events(
+    job_id: JobId, owner: Owner, store: StoreDep, feed: FeedDep, limits: LimitsDep
+) -> StreamingResponse:
     """`progress` events, then one of `done`, `failed`, `cancelled` (or `deleted`). Each
     stream is one of the token's `max_streams_per_token` (429 past it)."""
     await run_in_threadpool(own_job, store, job_id, owner)
@@ -257,11 +279,11 @@ async def events(job_id: JobId, owner: Owner, store: StoreDep, feed: FeedDep, li
         limits.leave(owner, "streams")
         raise
 
-    def release():
+    def release() -> None:
         feed.unwatch(job_id)
         limits.leave(owner, "streams")
 
-    async def stream():
+    async def stream() -> AsyncIterator[str]:
         last, n = None, 0
         while True:
             ev = watch.event

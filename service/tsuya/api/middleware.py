@@ -29,11 +29,18 @@ import logging
 import re
 import time
 import uuid
+from typing import TYPE_CHECKING
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from ..errors import SpecError, Timeout, TooLarge, TsuyaError, Unsupported
 from ..logs import request_id
 from .bodies import parse_json
 from .handlers import error_response
+
+if TYPE_CHECKING:  # annotations only: no imports at run time
+    from ..settings import Settings
+    from .metrics import Metrics
 
 access = logging.getLogger("tsuya.access")
 log = logging.getLogger("tsuya.api")
@@ -43,10 +50,10 @@ NO_BODY = ("GET", "HEAD", "OPTIONS", "DELETE")
 
 
 class RequestContext:
-    def __init__(self, app, metrics=None):
+    def __init__(self, app: ASGIApp, metrics: Metrics | None = None) -> None:
         self.app, self.metrics = app, metrics
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         given = _header(scope, b"x-request-id")
@@ -54,7 +61,7 @@ class RequestContext:
         token = request_id.set(rid)
         status: list[int | None] = [None]
 
-        async def send_with_id(msg):
+        async def send_with_id(msg: Message) -> None:
             if msg["type"] == "http.response.start":
                 status[0] = msg["status"]
                 msg["headers"] = [*msg.get("headers", []), (b"x-request-id", rid.encode())]
@@ -91,7 +98,7 @@ class RequestContext:
             request_id.reset(token)
 
 
-def _header(scope, name: bytes) -> str | None:
+def _header(scope: Scope, name: bytes) -> str | None:
     for k, v in scope.get("headers", ()):
         if k == name:
             return v.decode("latin-1")
@@ -99,15 +106,15 @@ def _header(scope, name: bytes) -> str | None:
 
 
 class _Abort(Exception):
-    def __init__(self, error: TsuyaError):
+    def __init__(self, error: TsuyaError) -> None:
         self.error = error
 
 
 class BodyGuard:
-    def __init__(self, app, settings):
+    def __init__(self, app: ASGIApp, settings: Settings) -> None:
         self.app, self.s = app, settings
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         try:
@@ -121,7 +128,7 @@ class BodyGuard:
         except _Abort as a:
             await _respond(send, a.error)
 
-    async def _guard(self, scope, receive, send):
+    async def _guard(self, scope: Scope, receive: Receive, send: Send) -> None:
         s = self.s
         clen = _header(scope, b"content-length")
         chunked = "chunked" in (_header(scope, b"transfer-encoding") or "").lower()
@@ -151,7 +158,7 @@ class BodyGuard:
         got, whole = [0], [False]
         failed: list[TsuyaError] = []
 
-        async def receive_limited():
+        async def receive_limited() -> Message:
             left = deadline - asyncio.get_running_loop().time()
             try:
                 msg = await asyncio.wait_for(receive(), timeout=max(0.001, left))
@@ -187,7 +194,7 @@ class BodyGuard:
                 raise _Abort(e) from None
             sent = [False]
 
-            async def replay():
+            async def replay() -> Message:
                 if not sent[0]:
                     sent[0] = True
                     return {"type": "http.request", "body": body, "more_body": False}
@@ -197,7 +204,7 @@ class BodyGuard:
 
         started = [False]
 
-        async def send_unless_failed(msg):
+        async def send_unless_failed(msg: Message) -> None:
             if failed:
                 return
             if msg["type"] == "http.response.start":
@@ -215,7 +222,7 @@ class BodyGuard:
             raise _Abort(failed[0])
 
 
-async def _respond(send, e: TsuyaError) -> None:
+async def _respond(send: Send, e: TsuyaError) -> None:
     r = error_response(e.status, e.field, e.reason, {"Connection": "close"})
     await send({"type": "http.response.start", "status": r.status_code, "headers": r.raw_headers})
     await send({"type": "http.response.body", "body": r.body})

@@ -27,7 +27,7 @@ router = APIRouter(prefix="/v1/preview", tags=["preview"], dependencies=[Depends
 )
 def preview(
     req: PreviewRequest, request: Request, owner: Owner, previews: PreviewsDep, metrics: MetricsDep
-):
+) -> Response:
     """The frame as PNG or WebP, with an ETag (send it back as If-None-Match for a 304) and
     `X-Tsuya-Cache`: hit, miss (rendered for this request) or shared (rendered once for
     identical requests in flight together)."""

@@ -115,7 +115,9 @@ class Error(BaseModel):
     reason: str | None = None
 
 
-ERRORS = {s: {"model": Error} for s in (401, 404, 408, 409, 413, 415, 422, 429, 503)}
+ERRORS: dict[int | str, dict[str, Any]] = {
+    s: {"model": Error} for s in (401, 404, 408, 409, 413, 415, 422, 429, 503)
+}
 
 MULTIPART_DOC = {
     "requestBody": {
