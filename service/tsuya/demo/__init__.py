@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from importlib.resources import files
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -56,13 +57,13 @@ def head_scene(subdivisions: int = 5) -> trimesh.Scene:
     cap.update_faces(keep)
     cap.remove_unreferenced_vertices()
 
-    eyes = []
+    balls = []
     for x in (-0.34, 0.34):
         e = trimesh.creation.icosphere(subdivisions=3, radius=0.16)
         e.vertices *= [1.0, 1.3, 0.45]
         e.apply_translation([x, 0.05, 0.93])
-        eyes.append(e)
-    eyes = trimesh.util.concatenate(eyes)
+        balls.append(e)
+    eyes = cast(trimesh.Trimesh, trimesh.util.concatenate(balls))  # typed as Geometry
 
     scene = trimesh.Scene()
     scene.add_geometry(_colored(head, SKIN), geom_name="head", node_name="head")

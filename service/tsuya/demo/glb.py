@@ -96,7 +96,7 @@ class GlbBuilder:
         return len(self.doc["skins"]) - 1
 
     def mesh(self, name: str, primitives: list[dict], target_names=()) -> int:
-        m = {"name": name, "primitives": primitives}
+        m: dict[str, object] = {"name": name, "primitives": primitives}
         if target_names:
             m["extras"] = {"targetNames": list(target_names)}
         self.doc["meshes"].append(m)
@@ -110,7 +110,7 @@ class GlbBuilder:
         parent: int | None = None,
         skin: int | None = None,
     ) -> int:
-        n = {"name": name, "translation": [float(x) for x in translation]}
+        n: dict[str, object] = {"name": name, "translation": [float(x) for x in translation]}
         if mesh is not None:
             n["mesh"] = mesh
         if skin is not None:

@@ -21,6 +21,9 @@ morph targets, and the expressions and lookAt that drive them, in both VRM versi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from ..io.color import srgb_encode
@@ -51,8 +54,9 @@ def _chain(t: np.ndarray, stops, bones, width: float) -> list[tuple[str, np.ndar
     return [(b, w[:, i]) for i, b in enumerate(bones)]
 
 
-def _pack(n: int, parts: list[tuple[np.ndarray, list[tuple[str, np.ndarray]]]]):
-    """(n, 4) joint indices, (n, 4) weights from (vertex mask, [(bone, weights)]) regions."""
+def _pack(n: int, parts: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]]):
+    """(n, 4) joint indices, (n, 4) weights from (vertex mask, [(bone, weights)]) regions
+    (a bone's weights: (n,) per vertex, or one number for all)."""
     full = np.zeros((n, len(JOINTS)))
     for mask, bw in parts:
         for b, w in bw:

@@ -388,9 +388,9 @@ def _with_non_finite(ia: Image, ib: Image, res: Result, names, sel, groups, npel
             k = slice(j, j + 1)
             res.per_channel[n] = _array_stats(err[..., k], of[..., k], ow[..., k], [n], npels, th)
     for g, idx in groups.items():
-        j = [sel.index(i) for i in idx]
+        cols = [sel.index(i) for i in idx]
         res.per_aov[g] = _array_stats(
-            err[..., j], of[..., j], ow[..., j], [names[i] for i in idx], npels, th
+            err[..., cols], of[..., cols], ow[..., cols], [names[i] for i in idx], npels, th
         )
 
 
@@ -593,6 +593,7 @@ def _subst(pattern: str, frame: str) -> str:
         n = int(frame)
         return os.path.join(d, name[: m.start()] + f"{n:0{len(m.group())}d}" + name[m.end() :])
     m = _PRINTF.search(name)
+    assert m is not None, f"{pattern} has no frame number pattern"  # callers pass a sequence
     width = int(m.group(1) or 0)
     return os.path.join(d, name[: m.start()] + f"{int(frame):0{width}d}" + name[m.end() :])
 
@@ -790,7 +791,7 @@ def run(
         )
         if flipfail is not None and r.flip is not None and r.flip > flipfail and r.code < FAIL:
             r.code, r.message = FAIL, f"mean FLIP {r.flip:.4g} over {flipfail}"
-        if r.stats is not None:
+        if r.stats is not None and pa is not None and ia is not None and ib is not None:
             for dest, signed in ((diff, False), (idiff_out, not absolute)):
                 if dest:
                     write_diff(_diff_path(dest, pa, many), ia, ib, scale, signed=signed)
@@ -800,7 +801,7 @@ def run(
                 out(line)
     code = max(r.code for r in results)
     if len(results) > 1:
-        counts = {}
+        counts: dict[str, int] = {}
         for r in results:
             counts[r.verdict] = counts.get(r.verdict, 0) + 1
         out(

@@ -38,6 +38,7 @@ import re
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..errors import SpecError
 from ..io.atomic import write_text
@@ -125,9 +126,8 @@ def _thresholds(index: dict) -> cmp.Thresholds:
     if not t:
         return DEFAULT_THRESHOLDS
     try:
-        return cmp.Thresholds(
-            **{k: float(v) if k != "allowfailures" else int(v) for k, v in t.items()}
-        )
+        kw: dict[str, Any] = {k: float(v) if k != "allowfailures" else int(v) for k, v in t.items()}
+        return cmp.Thresholds(**kw)
     except TypeError as e:
         raise SpecError("check", f"{INDEX}: bad thresholds: {e}") from None
 
@@ -216,7 +216,8 @@ def check(
     if mine in sets:
         key, mode = mine, "exact"
     else:
-        key = index.get("reference") if index.get("reference") in sets else next(iter(sets))
+        ref = index.get("reference")
+        key = ref if isinstance(ref, str) and ref in sets else next(iter(sets))
         mode = "thresholds"
     gset = sets[key]
     factor = int(gset.get("factor", 1))

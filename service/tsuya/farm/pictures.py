@@ -72,7 +72,7 @@ def contact_sheet(
     )
     for i, r in enumerate(recs):
         x0, y0 = (i % cols) * tw, title_h + (i // cols) * (th + label_h)
-        im = Image.fromarray(_thumb(out, r)).resize((tw, th), Image.LANCZOS)
+        im = Image.fromarray(_thumb(out, r)).resize((tw, th), Image.Resampling.LANCZOS)
         sheet.paste(im, (x0, y0))
         v, lt = r["view"], r["light"]
         draw.text(
@@ -110,9 +110,10 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
     fig, axes = plt.subplots(
         len(layers), 2, figsize=(9.0, 3.9 * len(layers)), squeeze=False, constrained_layout=True
     )
-    paths = job.paths
-    if any(p is None for p in paths):  # aimed keys or pins: solved against the mesh
+    if any(p is None for p in job.paths):  # aimed keys or pins: solved against the mesh
         paths = build_scene(job).paths
+    else:
+        paths = [p for p in job.paths if p is not None]
     for row, (i, h) in enumerate(layers):
         path = paths[i]
         u, v = path.at(drx, dry)
@@ -141,7 +142,7 @@ def key_map(job: Job, dest: Path, n: int = 181) -> Path:
                 interpolation="nearest",
             )
             cb = fig.colorbar(im, ax=ax, shrink=0.85, label=name)
-            cb.formatter.set_useOffset(False)
+            cb.formatter.set_useOffset(False)  # type: ignore[attr-defined]  # a ScalarFormatter
             cb.update_ticks()
             if len(keys):
                 ax.scatter(
