@@ -14,6 +14,7 @@ env.tolerance's: p99.9 of |GL - reference| over the interior pixels a highlight 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +77,7 @@ def noise(n: int = 64, seed: int = 5) -> np.ndarray:
 
 def square(n: int = 8) -> np.ndarray:
     """Opaque to its border: the footprint's edge is a step."""
-    return np.broadcast_to(np.float32([0.9, 0.8, 0.6, 1.0]), (n, n, 4)).copy()
+    return np.broadcast_to(np.array([0.9, 0.8, 0.6, 1.0], np.float32), (n, n, 4)).copy()
 
 
 def glyph(n: int = 64, letter: str = "G") -> np.ndarray:
@@ -131,7 +132,7 @@ def hair_band() -> np.ndarray:
     return band_texture()
 
 
-TEXTURES = {
+TEXTURES: dict[str, Callable[[], np.ndarray]] = {
     "ellipse": workloads.ellipse_texture,
     "gauss": gauss,
     "disc": disc,
@@ -295,7 +296,7 @@ def case_spec(
     }
     if case.background:
         layer["background"] = {"image": "bg.exr"}
-    sequence = {"kind": "still"}
+    sequence: dict[str, object] = {"kind": "still"}
     if frames > 1:
         sequence = {"kind": "turntable", "frames": frames, "start": case.view[1], "degrees": frames}
         # the default light (rx -30, ry 30): frame 0's relative rotation, then a degree less a frame
@@ -442,7 +443,7 @@ def fit(rows: list[dict], inputs_: dict) -> dict:
 
     lo, hi = np.log([1e-3, 1e-3, 1e-3, 0.25, 0.25]), np.log([10.0, 10.0, 10.0, 4.0, 4.0])
     x0 = np.log([0.5, 0.5, 0.5, 1.4, 1.2])
-    sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)
+    sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)  # type: ignore[arg-type]  # a scalar is broadcast; the stub wants an array
     under = np.where(bounded, meas / predicted(rows, inputs_, coef(sol.x)), 0.0)
     # scale each mode's detail term until its rows are bounded (the shared floor and
     # border terms by the larger of the two), then check every row

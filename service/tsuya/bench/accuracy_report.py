@@ -5,6 +5,7 @@ cost against today's (speed against error, with each case's Pareto front)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from ..constants import TOLERANCE
 from ..quality.model import CAP
@@ -81,7 +82,7 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
         ]
     fit_rows = result.get("fit_rows")
     if fit_rows:
-        by = {}
+        by: dict[str, list[float]] = {}
         for r in fit_rows:
             by.setdefault(r["case"], []).append(r["predicted"] / max(r["p999_hl"], 0.25))
         L += [
@@ -203,10 +204,10 @@ def plot(path: Path, ver: list[dict]) -> bool:
             label=setting,
             alpha=0.8,
         )
-    by = {}
+    rows_by: dict[str, list[dict[str, Any]]] = {}
     for r in ver:
-        by.setdefault(r["case"], []).append(r)
-    for rs in by.values():
+        rows_by.setdefault(r["case"], []).append(r)
+    for rs in rows_by.values():
         rs = sorted(rs, key=lambda r: r["frame_ms"])
         ax.plot(
             [r["frame_ms"] for r in rs], [max(r["p999_hl"], 0.05) for r in rs], lw=0.5, color="grey"

@@ -35,6 +35,7 @@ import shutil
 import struct
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,7 @@ LAYERS = [
     ("eye_l", "sparkle.exr", [0.26, 0.32], 0.0, 1.0, "eye_l", ((0.6426, 0.2756), 0.60)),
     ("eye_r", "sparkle.exr", [0.26, 0.32], 0.0, 1.0, "eye_r", ((0.4174, 0.0764), 0.60)),
 ]
-MASKS = {  # from `tsuya inspect` (see the sample jobs)
+MASKS: dict[str, dict[str, dict[str, Any]]] = {  # from `tsuya inspect` (see the sample jobs)
     "godette": {
         "hair": {"pieces": [2, 34, 35, 36]},
         "eye_l": {"pieces": [41]},
@@ -187,6 +188,7 @@ def pyrender_file_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict 
         pose[:3, :3] = cam.rot
         pose[:3, 3] = cam.position
         poses.append(pose.tolist())
+    assert cam is not None  # a job has frames
     a = np.radians(scene.mesh.turn)
     turn = np.eye(4)
     turn[[0, 0, 2, 2], [0, 2, 0, 2]] = np.cos(a), np.sin(a), -np.sin(a), np.cos(a)
@@ -276,7 +278,8 @@ def run(bench) -> None:
     }
     bench.log(f"character: {who} ({found.name}) at {res}², {nf} frames, {rounds} round(s)")
     base = {"group": "character", "scene": who, "res": res, "aa": "none"}
-    first = last = None
+    first: dict[str, Any] | None = None
+    last: dict[str, Any] | None = None
     for k in range(rounds):
         for peer, spec in specs.items():
             shutil.rmtree(folder / f"out-{peer}", ignore_errors=True)
@@ -304,6 +307,7 @@ def run(bench) -> None:
             bench.rows.append(row)
             bench.log(f"  {peer:<19} {r['frame_ms']:8.1f} ms/frame")
         pr = pyrender_file_run(folder, specs["tsuya"])
+        assert first is not None  # the tsuya row of the first round
         if pr:
             bench.rows.append(
                 {
@@ -320,6 +324,7 @@ def run(bench) -> None:
             )
             bench.log(f"  {'pyrender':<19} {pr['frame_ms']:8.1f} ms/frame")
     # the accuracy of the full method's frame 0, as the last round rendered it
+    assert first is not None and last is not None  # a round or more ran
     acc = accuracy(folder / "out-tsuya", last)
     first["accuracy"] = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in acc.items()}
     bench.log(
@@ -339,6 +344,7 @@ def markdown(rows: list[dict]) -> list[str]:
         return []
     med = {p: _median([r for r in ch if r.get("peer") == p]) for p in [*VARIANTS, "pyrender"]}
     t = med["tsuya"]
+    assert t is not None  # the character rows hold tsuya's
     acc = next((r["accuracy"] for r in ch if "accuracy" in r), None)
     n_rounds = len({r.get("round", 0) for r in ch})
     L = [
@@ -367,14 +373,16 @@ def markdown(rows: list[dict]) -> list[str]:
         )
     L.append("")
     for p, what in (("tsuya-no-outlines", "outlines"), ("tsuya-blend-opaque", "BLEND")):
-        if med[p]:
-            d = t["frame_ms"] - med[p]["frame_ms"]
+        other = med[p]
+        if other:
+            d = t["frame_ms"] - other["frame_ms"]
             L.append(
-                f"- {what} cost {d:+.1f} ms a frame ({100 * d / med[p]['frame_ms']:+.0f} %), "
-                f"draw {t['draw_ms'] - med[p]['draw_ms']:+.1f} ms"
+                f"- {what} cost {d:+.1f} ms a frame ({100 * d / other['frame_ms']:+.0f} %), "
+                f"draw {t['draw_ms'] - other['draw_ms']:+.1f} ms"
             )
-    if med["pyrender"]:
-        L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / med['pyrender']['fps']:.2f}×**")
+    pyr = med["pyrender"]
+    if pyr:
+        L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pyr['fps']:.2f}×**")
     else:
         L.append("- pyrender: not installed or failed, no ratio")
     if acc:

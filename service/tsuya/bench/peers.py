@@ -13,8 +13,9 @@ import json
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import Any, cast
 
 import moderngl
 import numpy as np
@@ -67,8 +68,10 @@ def _floor(ctx: moderngl.Context, job, scene, folder: Path) -> dict:
         FrameArrays({"beauty": np.empty((h, w, 4), np.float16)}, np.empty((h, w, 4), np.uint8))
         for _ in range(2)
     ]
-    inflight = [None, None]
-    stamps, draw, enc = [], [], []
+    inflight: list[Future[dict[str, Any]] | None] = [None, None]
+    stamps: list[float] = []
+    draw: list[float] = []
+    enc: list[float] = []
     finish = finisher(ctx)
 
     def write(arrays, base):
@@ -86,12 +89,13 @@ def _floor(ctx: moderngl.Context, job, scene, folder: Path) -> dict:
         ):
             for k, f in enumerate(job_frames(sp)):
                 slot = k % 2
-                if inflight[slot] is not None:
-                    inflight[slot].result()
+                pending = inflight[slot]
+                if pending is not None:
+                    pending.result()
                 cam = frame_inputs(job, scene, f).camera
                 mvp = cam.projection_matrix(flip_y=True) @ cam.view_matrix(target)
                 t0 = time.perf_counter()
-                prog["u_mvp"].write(mvp.T.astype(np.float32).tobytes())
+                cast(moderngl.Uniform, prog["u_mvp"]).write(mvp.T.astype(np.float32).tobytes())
                 fbo.use()
                 ctx.viewport = (0, 0, w, h)
                 ctx.enable(moderngl.DEPTH_TEST)
@@ -177,6 +181,7 @@ def pyrender_run(folder: Path, spec: dict, timeout: float = 300.0) -> dict | Non
         pose[:3, :3] = cam.rot
         pose[:3, 3] = cam.position
         poses.append(pose.tolist())
+    assert cam is not None  # a job has frames
     lf = job_frames(sp)[0].light
     # pyrender's directional light shines down its node's -Z: put +Z on L
     light_pose = np.eye(4)

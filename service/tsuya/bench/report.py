@@ -226,10 +226,12 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         "",
     ]
     prs = _group(rows, "peers")
-    pe = {
+    # each peer's median row (absent: no rows of it)
+    medians = {
         k: _median_row([r for r in prs if r.get("peer") == k])
         for k in ("tsuya", "floor", "pyrender")
     }
+    pe = {k: m for k, m in medians.items() if m is not None}
     if pe.get("tsuya"):
         t = pe["tsuya"]
         n_rounds = len({r.get("round", 0) for r in prs})

@@ -17,6 +17,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,10 +40,14 @@ from . import (
     workloads,
 )
 
-ENVS = [{"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)] + [
-    {"mode": "direct"}
+ENVS: list[dict[str, Any]] = [
+    {"mode": "cube", "face_size": s} for s in (32, 64, 128, 256, 512, 1024)
+] + [{"mode": "direct"}]
+AAS: list[dict[str, Any]] = [
+    {"mode": "none"},
+    {"mode": "msaa", "samples": 4},
+    {"mode": "ssaa", "samples": 2},
 ]
-AAS = [{"mode": "none"}, {"mode": "msaa", "samples": 4}, {"mode": "ssaa", "samples": 2}]
 
 
 def _aa_name(aa):

@@ -14,6 +14,7 @@ every frame of a turntable, as in the full method.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -65,7 +66,7 @@ def sphere_mesh(level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def head_mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
-    m = trimesh.util.concatenate(list(head_scene().geometry.values()))
+    m = cast(trimesh.Trimesh, trimesh.util.concatenate(list(head_scene().geometry.values())))
     return (
         np.asarray(m.vertices, np.float64),
         np.asarray(m.faces),

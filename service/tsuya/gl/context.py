@@ -116,7 +116,7 @@ class _EGLProcs:
 
 
 def _create_egl() -> tuple[moderngl.Context, object]:
-    ctx = moderngl.create_standalone_context(backend="egl", require=_REQUIRE)
+    ctx = moderngl.create_standalone_context(backend="egl", require=_REQUIRE)  # type: ignore[arg-type]  # the stub types backend as a settings dict
     return ctx, _EGLProcs()
 
 
@@ -124,7 +124,7 @@ def _create_egl() -> tuple[moderngl.Context, object]:
 
 
 def _load_osmesa() -> ctypes.CDLL:
-    candidates = []
+    candidates: list[str | None] = []
     env = os.environ.get("TSUYA_OSMESA_LIBRARY")
     if env:
         candidates.append(env)
@@ -344,7 +344,7 @@ def create_context(backend: str | None = None) -> moderngl.Context:
             profile = ctx.info.get("GL_CONTEXT_PROFILE_MASK", GL_CONTEXT_CORE_PROFILE_BIT)
             if not (int(profile) & GL_CONTEXT_CORE_PROFILE_BIT):
                 raise RuntimeError("context is not a core profile")
-            ctx._tsuya_procs = procs  # keeps the ctypes objects alive with the context
+            ctx._tsuya_procs = procs  # type: ignore[attr-defined]  # keeps the ctypes objects alive with the context
             ctx.extra = {"backend": candidate}
             _ensure_seamless(ctx)
         except Exception as exc:
@@ -389,7 +389,7 @@ def renderer_info(ctx: moderngl.Context) -> dict:
         "GL_VERSION": version,
         "glsl": glsl,
         "mesa": match.group(1) if match else None,
-        "moderngl": moderngl.__version__,
+        "moderngl": moderngl.__version__,  # type: ignore[attr-defined]  # not in moderngl's stub
     }
 
 

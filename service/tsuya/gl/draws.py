@@ -97,8 +97,8 @@ def sort_draws(
         v = pos[np.unique(np.concatenate(fl))]
         blend.append(BlendUnit(rorder, (v.min(axis=0) + v.max(axis=0)) / 2.0, tuple(drs)))
     outlines = []
-    for mi, m in enumerate(shading):
-        if m.outline is None or m.alpha_mode == "BLEND":
+    for mi, mat in enumerate(shading):
+        if mat.outline is None or mat.alpha_mode == "BLEND":
             continue
         runs = [dr for dr in opaque if dr.material == mi]  # contiguous: sorted by material
         if runs:

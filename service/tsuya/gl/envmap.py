@@ -150,8 +150,9 @@ def split_boxes(
         caps.append(radius)
     for radius in caps:
         half = int(np.ceil(size / 2 * np.tan(radius))) + _MARGIN
-        b = (size // 2 - half, size // 2 - half, size // 2 + half, size // 2 + half)
-        b = tuple(int(np.clip(x, 0, size)) for x in b)
+        lo = int(np.clip(size // 2 - half, 0, size))
+        hi = int(np.clip(size // 2 + half, 0, size))
+        b = (lo, lo, hi, hi)
         out[2].append(b)
         out[3].append(b)
     return out
@@ -251,7 +252,8 @@ class CubeBuilder:
             cube.filter = self._filter
             self.cubes.append(cube)
         self._built: list[tuple | None] = [None] * layers
-        self._boxes: list[dict | None] = [None] * layers  # face boxes of each cube's highlight
+        # face boxes of each cube's highlight
+        self._boxes: list[dict[int, Box] | None] = [None] * layers
         self.rebuilds = 0
         self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
         self.partial = True  # update only what the moved highlight touches
@@ -269,7 +271,9 @@ class CubeBuilder:
         full = (0, 0, self.size, self.size)
         here = footprint_boxes(env.rect(pl), self.size, pl.rotation) if self.partial else None
         if old is not None and old[0] == key[0] and self.partial:
-            boxes = dict(self._boxes[i])  # where the highlight was
+            was = self._boxes[i]
+            assert was is not None and here is not None  # both partial builds
+            boxes = dict(was)  # where the highlight was
             for f, b in here.items():
                 a = boxes.get(f, b)
                 boxes[f] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
@@ -310,7 +314,7 @@ class CubeBuilder:
             vp = (x0, y0, x1 - x0, y1 - y0)
             self.fbo.read_into(self.buffer, viewport=vp, components=4, dtype="f2")
             self.cubes[i].write(face, self.buffer, viewport=vp)
-        self.fbo.scissor = None
+        self.fbo.scissor = None  # type: ignore[assignment]  # None: no scissor (the stub says a box)
         if self.mipmaps:
             self.cubes[i].build_mipmaps()
             self.cubes[i].filter = self._filter
@@ -321,5 +325,12 @@ class CubeBuilder:
 
     def release(self) -> None:
         self.ctx.detect_framebuffer(0).use()  # see FrameRenderer.release
-        for obj in [*self.vaos, self.fbo, self.face_tex, self.buffer, *self.cubes]:
+        objs: list[
+            moderngl.VertexArray
+            | moderngl.Framebuffer
+            | moderngl.Texture
+            | moderngl.Buffer
+            | moderngl.TextureCube
+        ] = [*self.vaos, self.fbo, self.face_tex, self.buffer, *self.cubes]
+        for obj in objs:
             obj.release()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import moderngl
 import numpy as np
@@ -45,6 +46,11 @@ from .variant import AOV_COMPONENTS, bool_array, targets, variant
 
 _SHADE_MODE = {"base": 0, "flat": 1, "texture": 2}
 _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
+
+
+def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
+    """`prog[name]`, a uniform (moderngl types a program's members as any kind)."""
+    return cast(moderngl.Uniform, prog[name])
 
 
 def _f4(m) -> tuple:
@@ -111,6 +117,7 @@ class FrameRenderer:
             self._upload_mesh()
             self._make_targets()
             if settings.mode == "cube" and self.layers:
+                assert settings.face_size is not None  # cube settings have a face size
                 self.cubes = CubeBuilder(
                     ctx,
                     programs,
@@ -140,7 +147,7 @@ class FrameRenderer:
             except BaseException:
                 hl_tex.release()
                 raise
-            env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity)
+            env = LayerEnv(hl_tex, bg_tex, h.footprint, h.background.intensity)
             pseudo = as_proxy(sl.proxy if sl.proxy is not None else sl.center)
             self.layers.append(
                 GpuLayer(
@@ -181,8 +188,10 @@ class FrameRenderer:
             (self._buffer(mesh.normals.astype(np.float32)), "3f", "in_normal"),
         ]
         if d["MAT_TEXTURE"] or d["MASK_TEXTURE"]:
+            assert mesh.uv0 is not None  # the variant reads textures only where there are UVs
             common.append((self._buffer(mesh.uv0.astype(np.float32)), "2f", "in_uv"))
         if d["BASE_VERTEX"]:
+            assert mesh.colors is not None  # and vertex colours only where there are some
             common.append((self._buffer(mesh.colors.astype(np.float32)), "4f", "in_color"))
         content = list(common)
         for slot, lay in zip(self.variant.pslot, self.layers):
@@ -227,6 +236,7 @@ class FrameRenderer:
 
     def _texture_for(self, tex: Texture | None) -> moderngl.Texture:
         """The GL texture of a material texture (uploaded once), or the white texel."""
+        assert self.white is not None  # a material's textures have their units
         if tex is None:
             return self.white
         key = id(tex.pixels)
@@ -319,7 +329,7 @@ class FrameRenderer:
 
     def _set(self, name, value):
         if name in self.prog:
-            u = self.prog[name]
+            u = _uniform(self.prog, name)
             if isinstance(value, np.ndarray):
                 # The compiler may drop trailing array elements no code reads.
                 flat = value.reshape(len(value), -1)[: u.array_length]
@@ -441,7 +451,7 @@ class FrameRenderer:
         for j, tex in enumerate(self.shade_texs):
             tex.use(j)
         if "u_src" in self.resolve:
-            u = self.resolve["u_src"]  # trailing samplers no code reads are dropped
+            u = _uniform(self.resolve, "u_src")  # trailing samplers no code reads are dropped
             u.write(np.arange(u.array_length, dtype=np.int32).tobytes())
         self.resolve_fbo.use()
         self.ctx.viewport = (0, 0, self.targets.width, self.targets.height)
@@ -517,17 +527,18 @@ class FrameRenderer:
                     self.shade_fbo.depth_mask = bool(m.z_write)
                 cur = dr.material
             if mask_faces:
-                self.prog["u_mask_bits"].value = dr.bits
+                _uniform(self.prog, "u_mask_bits").value = dr.bits
             self.vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
 
     def _draw_outlines(self, camera: Camera, view, proj, light_world):
         """MToon's inverted hulls (shaders/outline.*), front faces culled."""
         op = self.outline_prog
+        assert op is not None  # render draws outlines where the variant has the pass
         rot = camera.rot
 
         def put(name, value):
             if name in op:
-                op[name].value = value
+                _uniform(op, name).value = value
 
         put("u_modelview", _f4(view))
         put("u_proj", _f4(proj))
@@ -542,6 +553,7 @@ class FrameRenderer:
 
     def _draw_outline(self, op, dr: Draw) -> None:
         ol = self.shading[dr.material].outline
+        assert ol is not None  # draws.outlines holds the materials with an outline
         self._use_material(op, dr.material)
         for name, value in (
             ("u_ol_mode", _OUTLINE_RULE[ol.rule]),

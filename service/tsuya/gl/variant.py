@@ -112,10 +112,11 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
     has_blend = any(m.alpha_mode == "BLEND" for m in sh)
     # Without anti-aliasing (and blending) the frame pass encodes the PNG itself.
     png_in_shade = t.aa == "none" and bool(t.png_bits) and not has_blend
+    n_targets = len(names) + png_in_shade
     d: dict[str, object] = {
         "NUM_LAYERS": len(layers),
         "NUM_PSEUDO": n_pseudo,
-        "NUM_TARGETS": len(names) + png_in_shade,
+        "NUM_TARGETS": n_targets,
         "TARGET_PNG": len(names) if png_in_shade else None,
         "ENV_CUBE": settings.mode == "cube",
         "ENV_DIRECT": settings.mode == "direct",
@@ -147,10 +148,10 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
             d["LOOKUP_" + k] = lookups[name]
         elif name != "beauty":
             d["TARGET_" + name.upper()] = idx
-    if d["NUM_TARGETS"] > max_targets:
+    if n_targets > max_targets:
         raise SpecError(
             "outputs.exr.aovs",
-            f"{d['NUM_TARGETS']} render targets needed (beauty, AOVs, layer AOVs packed "
+            f"{n_targets} render targets needed (beauty, AOVs, layer AOVs packed "
             f"four to a target{', PNG' if png_in_shade else ''}), but this GPU "
             f"draws to at most {max_targets}: ask for fewer AOVs",
         )

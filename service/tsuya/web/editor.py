@@ -107,7 +107,11 @@ class Editor:
         from ..jobs.submit import check_limits
         from ..spec import parse_spec
 
-        outputs = {"name": name, "png": {"bits": 8}, "exr": {"aovs": []} if exr else None}
+        outputs: dict[str, object] = {
+            "name": name,
+            "png": {"bits": 8},
+            "exr": {"aovs": []} if exr else None,
+        }
         spec = scene_spec(sc, state, sequence=sequence, name=name, outputs=outputs)
         folder = self.scene_dir(sc["id"])
         job = self._named(sc, state, lambda: parse_spec(spec, folder))

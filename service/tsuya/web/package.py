@@ -49,7 +49,7 @@ def build(folder: Path, scene: dict, state: dict, sequence: dict, name: str, exr
 
     state = {**state, "override": None}
     names = asset_names(scene)
-    outputs = {
+    outputs: dict[str, object] = {
         "dir": "out",
         "name": name,
         "png": {"bits": 8},

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import re
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -137,7 +138,7 @@ class PickRequest(BaseModel):
 
 router = APIRouter()
 api = "/ui/api"
-TAGS = ["editor"]
+TAGS: list[str | Enum] = ["editor"]  # FastAPI's type
 
 
 @router.get("/ui", response_class=HTMLResponse, include_in_schema=False)

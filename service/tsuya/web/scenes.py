@@ -66,7 +66,7 @@ DEMO_CEL = {"threshold": 0.05, "softness": 0.04, "lit": [1.0, 1.0, 1.0], "shade"
 
 # The stock highlight textures (demo.make_demo_assets) and the starting values of a layer
 # made from one: the footprints keep the textures' aspect on the lat-long.
-STOCK = {
+STOCK: dict[str, dict[str, Any]] = {
     "hair_band": {"texture": "hair_band.png", "long": 0.5, "gamma": 0.85, "intensity": 0.9,
                   "position": (0.5, 0.35)},
     "sparkle": {"texture": "sparkle.png", "long": 0.16, "gamma": 1.0, "intensity": 1.0,
