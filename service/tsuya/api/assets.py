@@ -3,6 +3,8 @@ that uploaded it: other tokens get 404."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter, Depends, UploadFile
 from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
@@ -17,7 +19,7 @@ def _sha(s: str) -> str:
     return s.removeprefix("sha256:")
 
 
-def _body(row: dict, created: bool) -> Asset:
+def _body(row: dict[str, Any], created: bool) -> Asset:
     return Asset(
         sha256=row["sha256"],
         kind=row["kind"],

@@ -32,7 +32,8 @@ SHA = r"^(sha256:)?[0-9a-f]{64}$"
 
 
 def get_services(request: Request) -> Services:
-    return request.app.state.services
+    services: Services = request.app.state.services  # app.state is untyped
+    return services
 
 
 ServicesDep = Annotated[Services, Depends(get_services)]
@@ -72,11 +73,13 @@ def get_feed(s: ServicesDep) -> Feed:
 
 
 def get_metrics(request: Request) -> Metrics:
-    return request.app.state.metrics
+    metrics: Metrics = request.app.state.metrics  # app.state is untyped
+    return metrics
 
 
 def get_limits(request: Request) -> TokenLimits:
-    return request.app.state.limits
+    limits: TokenLimits = request.app.state.limits  # app.state is untyped
+    return limits
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
@@ -92,12 +95,14 @@ LimitsDep = Annotated[TokenLimits, Depends(get_limits)]
 
 def auth(request: Request, settings: SettingsDep, _doc: object = Depends(bearer)) -> str:
     """Routers declare this once; routes read the result with `Owner`."""
-    request.state.owner = owner_for(settings.tokens, request.headers.get("authorization"))
-    return request.state.owner
+    owner = owner_for(settings.tokens, request.headers.get("authorization"))
+    request.state.owner = owner
+    return owner
 
 
 def _owner(request: Request) -> str:
-    return request.state.owner
+    owner: str = request.state.owner  # set by `auth`
+    return owner
 
 
 Owner = Annotated[str, Depends(_owner)]

@@ -4,7 +4,7 @@ queue), /metrics (Prometheus; the metrics token when one is set)."""
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from ..errors import TsuyaError
@@ -17,13 +17,17 @@ from .schemas import Error
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz")
-def healthz():
+# response_model=None: the return annotations are not response models (FastAPI would take
+# them as such), so the OpenAPI document stays as it was
+@router.get("/healthz", response_model=None)
+def healthz() -> dict[str, object]:
     return {"ok": True, "version": __version__}
 
 
-@router.get("/readyz", responses={503: {"model": Error}})
-async def readyz(engine: EngineDep, store: StoreDep, queue: QueueDep, settings: SettingsDep):
+@router.get("/readyz", response_model=None, responses={503: {"model": Error}})
+async def readyz(
+    engine: EngineDep, store: StoreDep, queue: QueueDep, settings: SettingsDep
+) -> dict[str, object] | JSONResponse:
     if engine is None or not engine.ready:
         return error_response(503, "renderer", "no GL context on this server")
     try:

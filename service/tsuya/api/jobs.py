@@ -50,7 +50,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(auth)
 KEEPALIVE = 10.0
 
 
-def view(row: dict, running: tuple[int, int] = (0, 0)) -> Job:
+def view(row: dict[str, Any], running: tuple[int, int] = (0, 0)) -> Job:
     """A job as the API shows it, from its row and its running chunks' (count, frames)."""
     jid = row["id"]
     now = row.get("db_now") or time.time()
@@ -94,7 +94,7 @@ def view(row: dict, running: tuple[int, int] = (0, 0)) -> Job:
     )
 
 
-def snapshot(store: Store, job_id: str) -> dict | None:
+def snapshot(store: Store, job_id: str) -> dict[str, Any] | None:
     """The job as its event streams send it (None: it is gone)."""
     row = store.job(job_id)
     if row is None:
@@ -104,7 +104,7 @@ def snapshot(store: Store, job_id: str) -> dict | None:
     )
 
 
-def own_job(store: Store, job_id: str, owner: str) -> dict:
+def own_job(store: Store, job_id: str, owner: str) -> dict[str, Any]:
     row = store.job(job_id)
     if row is None or row["owner"] != owner:
         raise NotFound("job", f"no job {job_id!r}")

@@ -101,7 +101,8 @@ class RequestContext:
 def _header(scope: Scope, name: bytes) -> str | None:
     for k, v in scope.get("headers", ()):
         if k == name:
-            return v.decode("latin-1")
+            value: str = v.decode("latin-1")
+            return value
     return None
 
 
