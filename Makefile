@@ -96,6 +96,8 @@ test-floors: $(STAMP) jobs/assets/head.glb
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/pytest -q -p no:cacheprovider tests/test_layers.py  # the import contract
 	$(BIN)/hadolint Dockerfile
 
 format: $(STAMP)

@@ -3,6 +3,8 @@ that uploaded it: other tokens get 404."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter, Depends, UploadFile
 from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
@@ -17,7 +19,7 @@ def _sha(s: str) -> str:
     return s.removeprefix("sha256:")
 
 
-def _body(row: dict, created: bool) -> Asset:
+def _body(row: dict[str, Any], created: bool) -> Asset:
     return Asset(
         sha256=row["sha256"],
         kind=row["kind"],
@@ -36,7 +38,7 @@ def _body(row: dict, created: bool) -> Asset:
     responses={200: {"model": Asset}, **ERRORS},
     dependencies=[Depends(multipart_body)],
 )
-async def upload(file: UploadFile, owner: Owner, assets: AssetsDep):
+async def upload(file: UploadFile, owner: Owner, assets: AssetsDep) -> JSONResponse:
     """A mesh (or a zip of a mesh with its MTL, textures, .bin), an image or a key file;
     checked by the renderer's own loaders. 201 when new to this token, 200 when it holds
     these bytes already."""
@@ -54,7 +56,7 @@ def get(sha256: Sha, owner: Owner, assets: AssetsDep) -> Asset:
 
 
 @router.delete("/{sha256}", status_code=204, responses=ERRORS)
-def delete(sha256: Sha, owner: Owner, assets: AssetsDep):
+def delete(sha256: Sha, owner: Owner, assets: AssetsDep) -> Response:
     """Forget the asset for this token (409 while one of its live jobs uses it)."""
     assets.delete(owner, _sha(sha256))
     return Response(status_code=204)
