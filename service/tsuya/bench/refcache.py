@@ -17,6 +17,7 @@ import os
 from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -75,6 +76,7 @@ def cached(parts: tuple, compute: Callable[[], dict[str, np.ndarray]]) -> dict[s
             pass
     result = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, Any] = dict(result)  # (savez's stubs read ** as its allow_pickle too)
     with replacing(path) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **result)
+        np.savez(f, **arrays)
     return result
