@@ -56,3 +56,16 @@ def test_godette_auto_frame_is_her_bust():
     f = fit(m, "auto")
     assert f.frame == "bust" and 1.0 < f.target[1] < 1.25
     assert f.radius < 0.6 * fit(m, "full").radius
+
+
+def test_godette_head_frame_is_her_head_close():
+    """`head` frames the head and hair close (the box of what is above the neck, not its
+    bounding sphere, which framed her hardly closer than her bust): the radius holds the
+    head's half width and height and is well under the bust's."""
+    from tsuya.framing import framed_points
+
+    m = load_mesh(godette())
+    head, bust = fit(m, "head"), fit(m, "bust")
+    half = (framed_points(m, "head").max(axis=0) - framed_points(m, "head").min(axis=0)) / 2
+    assert half[:2].max() <= head.radius <= 1.2 * half.max()
+    assert head.radius < 0.7 * bust.radius, (head.radius, bust.radius)

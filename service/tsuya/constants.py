@@ -64,6 +64,7 @@ CULL_NEAR_REL = 1e-6  # culling needs the bounding sphere this much beyond the n
 FRAME_HEAD_TOP = 0.15  # `head` frames the top 15 % of the height
 FRAME_BUST_TOP = 0.30  # `bust` frames the top 30 %
 FRAME_SHOULDER = 1.6  # `bust` is at least this times the shoulder (upper-arm) span wide
+FRAME_HEAD_ROOM = 1.15  # a humanoid's `head`: this times half the head's longest side
 
 # ---- materials (io/materials.py, shaders/shade.frag, method/reference.py)
 RAMP_MIN = 1e-5  # a linear cel ramp narrower than this is a step (MToon's EPS_COL)

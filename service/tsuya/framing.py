@@ -6,7 +6,11 @@ target that holds the whole mesh (`extent`, for the near and far planes and for 
 * full: the whole mesh (its bounding box centre and half diagonal): what Tsuya always did.
 * head: the head. With humanoid bones: the vertices above the neck bone that lie within
   the width of what is above the head bone (arms held out at shoulder height are left
-  out, hair buns are in). Without bones: the top `FRAME_HEAD_TOP` of the height.
+  out, hair buns are in), framed close: the sphere about their box's centre whose
+  radius is `FRAME_HEAD_ROOM` times half the box's longest side, so the head fills the
+  frame seen from the front or the side (a bounding sphere, the box's half diagonal,
+  would hold its corners too and frame a chibi's head hardly closer than her bust).
+  Without bones: the top `FRAME_HEAD_TOP` of the height.
 * bust: head and shoulders. With bones: the vertices above the chest bone (or half way up
   the spine to the neck) within the head's width or `FRAME_SHOULDER` times the
   shoulder span, whichever is wider. Without bones: the top `FRAME_BUST_TOP`.
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constants import FRAME_BUST_TOP, FRAME_HEAD_TOP, FRAME_SHOULDER
+from .constants import FRAME_BUST_TOP, FRAME_HEAD_ROOM, FRAME_HEAD_TOP, FRAME_SHOULDER
 
 
 @dataclass
@@ -70,6 +74,8 @@ def fit(mesh, frame: str = "full") -> Fit:
     pts = framed_points(mesh, frame)
     source = "bones" if humanoid else "bounds"
     c, r = _sphere(pts)
+    if frame == "head" and humanoid:
+        r = FRAME_HEAD_ROOM * 0.5 * float((pts.max(axis=0) - pts.min(axis=0)).max())
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     corners = np.array(
         [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
