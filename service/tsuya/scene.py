@@ -438,7 +438,8 @@ def load_job_mesh(job: Job, max_triangles: int = 5_000_000) -> MeshData:
 
 
 def mesh_key(job: Job) -> tuple:
-    """What `load_job_mesh` depends on (a cache key): the file, normals, turn and pose."""
+    """What `load_job_mesh` depends on (a cache key): the file, normals, turn and pose
+    (with `look_at: "camera"`, the first frame's camera it looks at: `gaze_key`)."""
     sp = job.spec
     pose = sp.model_dump(mode="json", include={"pose", "expressions", "look_at"})
     return (
@@ -447,7 +448,18 @@ def mesh_key(job: Job) -> tuple:
         sp.mesh.turn,
         str(job.vrma_path),
         json.dumps(pose, sort_keys=True),
+        gaze_key(job),
     )
+
+
+def gaze_key(job: Job) -> str | None:
+    """With `look_at: "camera"`, what the gaze depends on beyond the pose: the view of
+    the job's first frame and the camera spec (a cache key part; None otherwise)."""
+    if job.spec.look_at != "camera":
+        return None
+    first = frames(job.spec)[0]
+    cam = job.spec.camera.model_dump(mode="json")
+    return json.dumps([list(first.view), cam, list(job.spec.resolution)], sort_keys=True)
 
 
 def _first_camera(job: Job):

@@ -22,7 +22,7 @@ from PIL import Image
 from ..gl.shade import FrameRenderer
 from ..io.meshes import MeshData
 from ..quality.auto import is_automatic
-from ..scene import build_scene, load_job_mesh, mesh_key
+from ..scene import Scene, build_scene, gaze_key, load_job_mesh, mesh_key
 from ..sequence import FrameAngles
 from ..spec import Job
 from .engine import Engine, shared
@@ -47,7 +47,8 @@ def build_key(job: Job) -> str:
     positions, sequence and name, plus the folder its relative paths resolve against and
     what the keys decide in the build (a rotated or faded footprint's shader variant; the
     smallest footprint, for automatic settings; the positions and angles are not keyed, so
-    the automatic choice is the one made when the scene was built)."""
+    the automatic choice is the one made when the scene was built) and, where the eyes
+    look at the camera, the first frame's camera (`scene.gaze_key`)."""
     s = job.spec.model_dump(mode="json")
     s["camera"] = {k: v for k, v in s["camera"].items() if k not in _PER_FRAME_CAMERA}
     s["light"] = {k: v for k, v in s["light"].items() if k not in ("rx", "ry", "vector")}
@@ -58,6 +59,7 @@ def build_key(job: Job) -> str:
         h.pop("keys", None)
         h.pop("position", None)
     s["shaped"] = [p.turns for p in job.shapes]
+    s["gaze"] = gaze_key(job)  # look_at "camera": the first frame's camera poses the eyes
     if is_automatic(job.spec):  # chosen at build, for the keys' smallest footprint
         s["min_scale"] = [p.min_scale() for p in job.shapes]
     return json.dumps([str(job.base), s], sort_keys=True)
@@ -114,7 +116,8 @@ class LiveRenderer:
         positions: Sequence[tuple[float, float] | None] | None = None,
     ) -> tuple[np.ndarray, dict]:
         """The job's PNG pixels (H, W, 4) at frame angles `angles` (a copy), and what was
-        drawn: positions, shapes, the relative rotation, the camera, timings.
+        drawn: positions, shapes, the relative rotation, the camera, timings, and each
+        pinned layer's pin at this frame (aim.PinnedAt's record; None where not pinned).
 
         positions: per layer a (u, v) overriding the keys (None entries keep the keyed one)."""
         if job.spec.outputs.png is None:
@@ -146,15 +149,22 @@ class LiveRenderer:
             "readback_ms": round(tm.readback_ms, 2),
             "cube_rebuilds": tm.cube_rebuilds,
             "face_size": face_size,
+            "pins": [None if p is None else p.record() for p in inputs.pins],
         }
+
+    def scene(self, job: Job) -> Scene:
+        """The resolved scene the job's frames are drawn on (its GPU scene built now
+        unless seen): what the editor picks, aims and maps on, with no draw. Its job may
+        be an earlier one that differs only per frame (see `frame_inputs`)."""
+        with self.engine.current():
+            b, _ = self._get(job)
+        return b.fr.scene
 
     def piece_at(self, job: Job, angles: FrameAngles, x: float, y: float) -> int:
         """The piece id (io/pieces.py; -1: none) the job's frame shows at pixel (x, y)
         (x right, y down from the top-left; pixel centres at +0.5), for click-to-pick.
         A ray cast on the job's resolved scene (`Scene.piece_at`): no draw."""
-        with self.engine.current():
-            b, _ = self._get(job)
-        scene = b.fr.scene
+        scene = self.scene(job)
         camera = frame_inputs(job, scene, angles).camera
         return int(scene.piece_at(camera, np.array([x]), np.array([y]))[0])
 

@@ -10,11 +10,16 @@ Every frame goes through the batch path's own code: the request becomes a job sp
 uploaded by `rendering.gpu.upload` and drawn by `FrameRenderer.render` from the frame
 step (`rendering.frame.frame_inputs`: the camera and the key paths of `spec.KeyFile`),
 exactly as `rendering.batch.render_job` does per frame. `rendering.live` caches the built
-renderer under a key of everything the build depends on (mesh, turn, framing, textures,
-gamma, proxy, footprint, mask, resolution, anti-aliasing, env); angles, camera distance,
-target and fov, and the keyed positions are per frame. A click on the preview is answered
-by the same built scene (`LiveRenderer.piece_at`: a ray cast, no draw). GL calls take
-turns on the process's engine (`rendering.engine`).
+renderer under a key of everything the build depends on (mesh, pose, turn, framing,
+textures, gamma, proxy, footprint, mask, pins, resolution, anti-aliasing, env); angles,
+camera distance, target and fov, and the keyed positions are per frame. A click on the
+preview is answered by the same built scene (`LiveRenderer.scene`: a ray cast, no draw):
+the piece under it (`pick`), the (u, v) that puts a layer's highlight there (`aim`, the
+solver of aimed keys and pins, tsuya.aim), the region of a piece under it (`region`),
+and the frame's map the page draws its overlays and handles from (`frame_map`,
+web.surface). A drag on the model is a render whose dragged position gives the pixel:
+it is solved on the built scene, then drawn, in one request. GL calls take turns on the
+process's engine (`rendering.engine`).
 """
 
 from __future__ import annotations
@@ -26,10 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..aim import aim_at, key_camera, layer_index, pinned, placements_for_frame, resolve
+from ..camera import make_camera
 from ..errors import NotFound, SpecError, TsuyaError
 from ..io.jsondoc import loads
+from ..method.angles import relative, wrap
 from ..rendering.live import LiveRenderer, encode_png
-from .jobspec import scene_spec
+from . import surface
+from .jobspec import overrides, sampled, scene_spec
 from .scenes import SceneStore
 
 MAX_LIVE = 4  # built renderers kept (one per recently used scene)
@@ -53,6 +62,7 @@ class Editor:
         self.own_live = live is None
         self.live = live or LiveRenderer(max_scenes=MAX_LIVE, max_triangles=settings.max_triangles)
         self.stats: list[float] = []
+        self._splits: dict = {}  # pieces split into regions (web.surface.region_under)
 
     # ------------------------------------------------------------ scenes
     def scene_dir(self, sid: str) -> Path:
@@ -70,9 +80,13 @@ class Editor:
     def add_layer(self, sid: str, owner: str, stock=None, upload=None) -> dict:
         return self.store.add_layer(sid, owner, stock, upload)
 
+    def add_texture(self, sid: str, owner: str, stock=None, upload=None) -> tuple[dict, str]:
+        return self.store.add_texture(sid, owner, stock, upload)
+
     def image_png(self, sc: dict, name: str) -> bytes:
         """A layer's texture or background as PNG; NotFound for a name the scene lacks."""
         allowed = {x for lay in sc["layers"] for x in (lay.get("texture"), lay.get("background"))}
+        allowed |= set(sc.get("textures") or {})
         if name not in allowed - {None}:
             raise NotFound("name", f"the scene has no image {name!r}")
         return self.store.image_png(sc, name)
@@ -159,6 +173,14 @@ class Editor:
 
         return parse_spec(scene_spec(sc, state), self.scene_dir(sc["id"]))
 
+    def _built(self, sc: dict, state: dict):
+        """(job, its built scene, the frame's camera) of the page's state; its dragged
+        positions as given (a pinned layer's at its pin where it gives no offset), so
+        that the job builds as the frame drawn with them will."""
+        job = self._job(sc, state)
+        scene = self.live.scene(job)
+        return job, scene, make_camera(job, self._angles(state), scene.fit)
+
     @staticmethod
     def _angles(state: dict):
         from ..sequence import FrameAngles
@@ -174,14 +196,115 @@ class Editor:
 
     def _render(self, sc: dict, state: dict) -> tuple[bytes, dict]:
         t0 = time.perf_counter()
+        state, aims = self._dragged(sc, state)
         job = self._job(sc, state)
         arr, info = self.live.frame(job, self._angles(state))
         t1 = time.perf_counter()
         data = encode_png(arr)
         ms = (time.perf_counter() - t0) * 1e3
         info.update(total_ms=round(ms, 2), encode_ms=round((time.perf_counter() - t1) * 1e3, 2))
+        if aims:
+            info["aims"] = aims
         self.stats = (self.stats + [ms])[-1000:]
         return data, info
+
+    def _dragged(self, sc: dict, state: dict) -> tuple[dict, list[dict]]:
+        """The state with its dragged positions solved on the built scene: one dragged on
+        the model (`pixel`) put there by the aim solver, and a pinned layer's made an
+        offset from its pin at this frame's camera. Also, per such drag, what was solved
+        ({layer, u, v, point, piece, face, pixel, seen, offset}, or {layer, error} where
+        the pixel shows none of the layer's mask: the drag keeps its u, v)."""
+        ovs = overrides(state)
+        layers = state.get("layers") or []
+        pinned_at = lambda j: j < len(layers) and layers[j].get("pin") is not None
+        todo = [o for o in ovs if o.get("pixel") is not None or pinned_at(int(o["layer"]))]
+        if not todo:
+            return state, []
+        _, scene, cam = self._built(sc, state)
+        pins = pinned(scene, cam)
+        solved, aims = {}, []
+        for ov in ovs:
+            j, ov = int(ov["layer"]), dict(ov)
+            if ov.get("pixel") is not None:
+                try:
+                    a = aim_at(scene, j, cam, pixel=tuple(ov["pixel"]), field="override.pixel")
+                except SpecError as e:
+                    aims.append({"layer": j, "error": e.reason})
+                else:
+                    ov["u"], ov["v"], ov["offset"] = a.u, a.v, a.offset
+                    aims.append({"layer": j, **a.record(), "seen": a.seen})
+            if pinned_at(j) and ov.get("offset") is None and pins[j] is not None:
+                du = float(wrap((float(ov["u"]) - pins[j].u) * 360.0)) / 360.0
+                ov["offset"] = (du, float(ov["v"]) - pins[j].v)
+            solved[j] = ov
+        return {**state, "override": None, "overrides": list(solved.values())}, aims
+
+    def aim(self, sc: dict, state: dict, layer: int, x: float, y: float) -> dict:
+        """Where pixel (x, y) of the page's frame puts layer `layer`'s highlight
+        (tsuya.aim.aim_at on the built scene): {u, v, point, piece, face, pixel, seen,
+        offset (a pinned layer's)}."""
+
+        def run():
+            _, scene, cam = self._built(sc, state)
+            a = aim_at(scene, layer_index(scene, layer), cam, pixel=(x, y), field="x")
+            return {**a.record(), "seen": a.seen}
+
+        return self._named(sc, state, run)
+
+    def frame_map(self, sc: dict, state: dict, layer: int) -> dict:
+        """The page's frame at coarse cells for its overlays (web.surface.frame_map)."""
+
+        def run():
+            _, scene, cam = self._built(sc, state)
+            return surface.frame_map(scene, layer_index(scene, layer), cam)
+
+        return self._named(sc, state, run)
+
+    def region(self, sc, state, x: float, y: float, by: str, angle: float, tolerance: float):
+        """The piece region pixel (x, y) of the page's frame shows (web.surface)."""
+
+        def run():
+            _, scene, cam = self._built(sc, state)
+            return surface.region_under(scene, cam, x, y, by, angle, tolerance, self._splits)
+
+        return self._named(sc, state, run)
+
+    def curves(self, sc: dict, state: dict, layer: int, samples: int = 361) -> dict:
+        """Layer `layer`'s key curves as the renderer reads them on the built scene:
+        aimed keys solved (tsuya.aim.resolve), a pinned layer's offsets (`pinned`). Per
+        key: drx, dry, its u, v (solved where aimed) or offset, and `at`, the (u, v) it
+        puts the highlight at at its own view and light (a pin's solve there plus the
+        offset)."""
+
+        def run():
+            state0 = {**state, "override": None, "overrides": []}
+            job, scene, _ = self._built(sc, state0)
+            i = layer_index(scene, layer)
+            r = resolve(scene, job)
+            kf = job.keys[i]
+            rec = {k["key"]: k for k in (r.records[i] or {}).get("keys", [])}
+            keys = []
+            for k, key in enumerate(kf.keys if kf is not None else []):
+                drx, dry = relative((key.view.rx, key.view.ry), (key.light.rx, key.light.ry))
+                cam = key_camera(scene, job, key)
+                at = placements_for_frame(scene, cam, [p.placement(drx, dry) for p in r.paths])
+                one = {"drx": drx, "dry": dry, "at": [at[i].u, at[i].v]}
+                if k in rec:
+                    one |= {"aimed": True, "point": rec[k]["point"], "piece": rec[k]["piece"]}
+                if r.pins[i] is not None:
+                    one["offset"] = (
+                        list(rec[k]["offset"]) if k in rec else list(key.offset or (0, 0))
+                    )
+                else:
+                    one |= (
+                        {"u": rec[k]["u"], "v": rec[k]["v"]}
+                        if k in rec
+                        else {"u": key.u, "v": key.v}
+                    )
+                keys.append(one)
+            return {**sampled(r.paths[i], samples), "keys": keys, "pinned": r.pins[i] is not None}
+
+        return self._named(sc, state, run)
 
     def pick(self, sc: dict, state: dict, x: float, y: float) -> dict:
         """The piece the page's frame shows at pixel (x, y) of its resolution (x right, y

@@ -4,7 +4,10 @@ The editor keeps no state on the server: every request carries the page's state
 (routes.EditorState) and `scene_spec` turns it into the job spec that the batch renderer
 would be given, so that every preview, pick and saved job goes through `spec.parse_spec`
 and the batch's own code. A dragged (not yet keyed) position and shape is a one-key key
-file for its layer: the frame is then exactly the batch frame of that job.
+file for its layer (in a pinned layer, a one-key offset from the pin): the frame is then
+exactly the batch frame of that job. The avatar's pose, expressions and gaze are the
+job's own fields, given only where the page sets them, so an unposed scene's job is
+what it was.
 """
 
 from __future__ import annotations
@@ -20,26 +23,40 @@ PROXIES = ("auto", "sphere", "ellipsoid", "capsule")
 
 
 def keyfile(layer: dict) -> dict:
-    """The versioned key file of a page layer (interpolation, v range, shape_by, keys)."""
+    """The versioned key file of a page layer (interpolation, v range, shape_by, keys; a
+    pinned layer's v follows its pin, so it has no v range)."""
     kf = {
         "version": 1,
         "interpolation": layer.get("interpolation", "smooth"),
         "v_range": list(layer.get("v_range", [0.0, 1.0])),
         "keys": layer.get("keys", []),
     }
+    if layer.get("pin") is not None:
+        del kf["v_range"]
     if layer.get("shape_by", "dry") != "dry":
         kf["shape_by"] = layer["shape_by"]
     return kf
 
 
+def overrides(state: dict) -> list[dict]:
+    """The page's dragged (not yet keyed) positions: `override` and `overrides`, one per
+    layer at most (a later one replaces an earlier one of the same layer)."""
+    out: dict[int, dict] = {}
+    for ov in ([state.get("override")] if state.get("override") else []) + list(
+        state.get("overrides") or []
+    ):
+        out[int(ov.get("layer", 0))] = ov
+    return list(out.values())
+
+
 def _override_keys(layer: dict, state: dict, ov: dict) -> dict:
-    """The layer's key file while a position (and shape) is dragged: one key there."""
-    key = {
-        "view": dict(state["view"]),
-        "light": dict(state["light"]),
-        "u": float(ov["u"]) % 1.0,
-        "v": float(ov["v"]),
-    }
+    """The layer's key file while a position (and shape) is dragged: one key there (in a
+    pinned layer its `offset` from the pin, [0, 0] where the page gives none)."""
+    key: dict[str, Any] = {"view": dict(state["view"]), "light": dict(state["light"])}
+    if layer.get("pin") is not None:
+        key["offset"] = [float(x) for x in (ov.get("offset") or (0.0, 0.0))]
+    else:
+        key["u"], key["v"] = float(ov["u"]) % 1.0, float(ov["v"])
     for ch in SHAPE_CHANNELS:
         if ov.get(ch) is not None:
             key[ch] = ov[ch]
@@ -47,14 +64,44 @@ def _override_keys(layer: dict, state: dict, ov: dict) -> dict:
 
 
 def _mask(pl: dict, sl: dict) -> dict | None:
-    """The layer's mask: the page's choice of materials, parts and pieces (all empty: the
-    whole mesh), or the scene's starting mask when the page sends none."""
+    """The layer's mask: the page's choice of materials, parts, pieces and piece regions,
+    less the regions it takes out of its pieces (`exclude`) (all empty: the whole mesh),
+    or the scene's starting mask when the page sends none."""
     m = pl.get("mask")
     if m is None:
         return sl.get("mask")
-    out = {k: list(m.get(k) or []) for k in ("materials", "parts", "pieces")}
+    out = {k: list(m.get(k) or []) for k in ("materials", "parts", "pieces", "regions")}
     out = {k: v for k, v in out.items() if v}
+    gone = list((m.get("exclude") or {}).get("regions") or [])
+    if gone:
+        out["exclude"] = {"regions": gone}
     return out or None
+
+
+def texture_of(scene: dict, pl: dict, sl: dict, field: str) -> str:
+    """The scene file a page layer's highlight texture is: the page's choice (one of the
+    scene's textures) or the scene layer's own."""
+    tex = pl.get("texture") or sl["texture"]
+    known = set(scene.get("textures") or {}) | {x["texture"] for x in scene["layers"]}
+    if tex not in known:
+        raise SpecError(
+            field, f"the scene has no texture {tex!r}; it has: {', '.join(sorted(known))}"
+        )
+    return tex
+
+
+def _posing(state: dict) -> dict:
+    """The job's pose, expressions and gaze fields, where the page sets them."""
+    out: dict[str, Any] = {}
+    pose = state.get("pose", "rest")
+    if pose not in (None, "rest", {"preset": "rest"}, {"preset": "rest", "bones": {}}):
+        out["pose"] = pose
+    expressions = {k: w for k, w in (state.get("expressions") or {}).items() if w}
+    if expressions:
+        out["expressions"] = expressions
+    if state.get("look_at") is not None:
+        out["look_at"] = state["look_at"]
+    return out
 
 
 def _proxy(pl: dict) -> dict:
@@ -74,7 +121,7 @@ def _proxy(pl: dict) -> dict:
     raise SpecError("proxy", f"unknown proxy {kind!r}: use {', '.join(PROXIES)}")
 
 
-def _layers(scene: dict, state: dict) -> list[tuple[int, dict, dict]]:
+def page_layers(scene: dict, state: dict) -> list[tuple[int, dict, dict]]:
     """(scene layer index, scene layer, page layer) of the page's layers, matched by name
     (a page layer without a name: by position)."""
     by_name = {sl["name"]: (i, sl) for i, sl in enumerate(scene["layers"])}
@@ -111,19 +158,21 @@ def scene_spec(
     or as `paths` maps the scene's file names).
 
     `state`: view, light, camera (frame, distance, target, fov), turn, resolution, aa,
-    env, override and per layer its name, gamma, center, proxy, footprint, intensity,
-    interpolation, v_range, shape_by, keys, position, mask (see routes.EditorState)."""
+    env, override(s), pose, expressions, look_at (with the page's sequence: "camera" is
+    its first frame's) and per layer its name, texture, gamma, center, proxy, footprint,
+    intensity, interpolation, v_range, shape_by, keys, position, mask, pin (see
+    routes.EditorState)."""
     paths = paths or {}
     p = lambda n: paths.get(n, n)
-    override = state.get("override")
+    dragged = {int(ov.get("layer", 0)): ov for ov in overrides(state)}
     hl = []
-    for j, (_, sl, pl) in enumerate(_layers(scene, state)):
+    for j, (_, sl, pl) in enumerate(page_layers(scene, state)):
         keys = keyfile(pl)
-        if override is not None and int(override.get("layer", -1)) == j:
-            keys = _override_keys(pl, state, override)
+        if j in dragged:
+            keys = _override_keys(pl, state, dragged[j])
         h = {
             "name": sl["name"],
-            "texture": p(sl["texture"]),
+            "texture": p(texture_of(scene, pl, sl, f"highlights[{j}].texture")),
             "footprint": list(pl["footprint"]),
             "position": list(pl["position"]),
             "keys": keys,
@@ -135,11 +184,17 @@ def scene_spec(
         mask = _mask(pl, sl)
         if mask:
             h["mask"] = mask
+        if pl.get("pin") is not None:
+            h["pin"] = pl["pin"]
         if sl.get("background"):
             h["background"] = {"image": p(sl["background"])}
         hl.append(h)
-    if override is not None and not 0 <= int(override.get("layer", 0)) < len(hl):
-        raise SpecError("override.layer", f"no layer {override.get('layer')} (there are {len(hl)})")
+    for j in dragged:
+        if not 0 <= j < len(hl):
+            raise SpecError("override.layer", f"no layer {j} (there are {len(hl)})")
+    posing = _posing(state)
+    if sequence is None and posing.get("look_at") == "camera":
+        sequence = state.get("sequence")  # the eyes look at its first frame's camera
     r = int(state.get("resolution", 384))
     env = state.get("env") or {"mode": "cube", "face_size": "auto"}
     cam = state.get("camera") or {}
@@ -163,6 +218,7 @@ def scene_spec(
         "env": env,
         "aa": {"mode": state.get("aa", "none"), "samples": 2},
         "outputs": outputs or {"name": "preview", "exr": None, "png": {"bits": 8}},
+        **posing,
     }
 
 
@@ -183,18 +239,23 @@ def curves(layer: dict, samples: int = 361) -> dict:
         path = key_path(HighlightLayer(texture="x", position=pos), kf, "layer")
     except SpecError as e:
         raise SpecError("keys", e.reason) from None
-    a = np.linspace(-180.0, 180.0, samples)
-    u, _ = path.at(np.zeros_like(a), a)
-    _, v = path.at(a, np.zeros_like(a))
     ks = []
     for k in kf.keys:
         drx, dry = relative((k.view.rx, k.view.ry), (k.light.rx, k.light.ry))
         ks.append({"drx": drx, "dry": dry, "u": k.u, "v": k.v})
+    return {**sampled(path, samples), "keys": ks}
+
+
+def sampled(path, samples: int) -> dict:
+    """A key path (method.keys.HighlightPath) sampled over the relative rotation:
+    angles, u(dry) at drx 0 and v(drx) at dry 0, and its number of keys."""
+    a = np.linspace(-180.0, 180.0, samples)
+    u, _ = path.at(np.zeros_like(a), a)
+    _, v = path.at(a, np.zeros_like(a))
     return {
         "angles": a.round(6).tolist(),
         "u": np.asarray(u).round(6).tolist(),
         "v": np.asarray(v).round(6).tolist(),
-        "keys": ks,
         "n": path.n,
     }
 

@@ -1,8 +1,9 @@
 """The whole scene saved: a zip that `tsuya render` takes as it is.
 
-    NAME/job.json            the job: camera, light, sequence, every layer (keys inline)
+    NAME/job.json            the job: camera, light, sequence, pose, every layer (keys inline)
     NAME/keys/LAYER.json     each layer's key file (for `tsuya keys`, other jobs)
-    NAME/assets/...          the mesh (under its uploaded name) and the layers' images
+    NAME/assets/...          the mesh and the images the layers use, under their own names
+                             (as uploaded; a stock texture's own)
 
 The job is written by `jobspec.scene_spec` (the code every preview runs through) and
 checked before it is handed out: unpacked into a temporary folder, read back by
@@ -19,25 +20,34 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .jobspec import keyfile, scene_spec
+from .jobspec import keyfile, page_layers, scene_spec, texture_of
 
 
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".") or "file"
 
 
-def asset_names(scene: dict) -> dict[str, str]:
-    """Scene file name -> its path in the package (assets/...): the mesh under the name it
-    was uploaded with, the images under the scene's names."""
-    files = {scene["mesh"]}
-    for lay in scene["layers"]:
-        files |= {x for x in (lay.get("texture"), lay.get("background")) if x}
-    out = {n: f"assets/{n}" for n in sorted(files)}
-    given = (scene.get("files") or {}).get("mesh")
-    if given:
-        mine = f"assets/{_safe(Path(given).name)}"
-        if mine not in out.values():
-            out[scene["mesh"]] = mine
+def asset_names(scene: dict, state: dict) -> dict[str, str]:
+    """Scene file name -> its path in the package (assets/...) of the files the page's
+    state uses: the mesh under the name it was uploaded with, the textures its layers
+    show under the names they came with (`textures`), their backgrounds; made unique."""
+    given = {
+        scene["mesh"]: (scene.get("files") or {}).get("mesh") or scene["mesh"],
+        **{f: t.get("name") or f for f, t in (scene.get("textures") or {}).items()},
+    }
+    files = [scene["mesh"]]
+    for j, (_, sl, pl) in enumerate(page_layers(scene, state)):
+        files.append(texture_of(scene, pl, sl, f"highlights[{j}].texture"))
+        if sl.get("background"):
+            files.append(sl["background"])
+            given.setdefault(sl["background"], (scene.get("files") or {}).get("background"))
+    out: dict[str, str] = {}
+    for f in dict.fromkeys(files):
+        stem = Path(_safe(Path(given.get(f) or f).name))
+        name, k = stem.name, 2
+        while f"assets/{name}" in out.values():
+            name, k = f"{stem.stem}_{k}{stem.suffix}", k + 1
+        out[f] = f"assets/{name}"
     return out
 
 
@@ -47,8 +57,8 @@ def build(folder: Path, scene: dict, state: dict, sequence: dict, name: str, exr
     from ..scene import build_scene
     from ..spec import load_job, load_keys
 
-    state = {**state, "override": None}
-    names = asset_names(scene)
+    state = {**state, "override": None, "overrides": []}
+    names = asset_names(scene, state)
     outputs = {
         "dir": "out",
         "name": name,

@@ -19,6 +19,11 @@ GL engine.
   GET  /ui/api/scenes/{id}/images/{name}     a layer's texture or background, as PNG
   POST /ui/api/scenes/{id}/render            one frame of the page's state -> PNG
   POST /ui/api/scenes/{id}/pick              the piece under a pixel of that frame
+  POST /ui/api/scenes/{id}/aim               the (u, v) that puts a layer's highlight there
+  POST /ui/api/scenes/{id}/map               the frame's pieces, faces, mask and (u, v), coarse
+  POST /ui/api/scenes/{id}/region            the piece region under a pixel (crease/uv/color)
+  POST /ui/api/scenes/{id}/curves            a layer's key curves, aimed keys and pins solved
+  POST /ui/api/scenes/{id}/textures          one more texture (a layer's, swapped in place)
   POST /ui/api/curves                        u(dry), v(drx) sampled by the renderer's code
   POST /ui/api/keyfile                       the validated, versioned key file (download)
   POST /ui/api/scenes/{id}/save              the whole scene: job + key files + assets (zip)
@@ -37,6 +42,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
+from ..constants import REGION_ANGLE, REGION_TOLERANCE
 from ..errors import SpecError
 from .deps import EditorDep, OwnerDep, ServicesDep
 
@@ -59,16 +65,32 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Point = tuple[Finite, Finite, Finite]
 
 
+class ExcludeState(BaseModel):
+    """Regions taken out of the mask's pieces (spec.PieceRegion entries)."""
+
+    regions: list[dict[str, Any]] = Field(default_factory=list, max_length=1000)
+
+
 class MaskState(BaseModel):
-    """The faces a layer covers: the union of these (all empty: the whole mesh)."""
+    """The faces a layer covers: the union of these, less `exclude` (all empty: the whole
+    mesh). regions: spec.PieceRegion entries (a piece's region, as the page's region
+    pick gives them), checked by the spec."""
 
     materials: list[str] = Field(default_factory=list, max_length=1000)
     parts: list[str] = Field(default_factory=list, max_length=1000)
     pieces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list, max_length=100_000)
+    regions: list[dict[str, Any]] = Field(default_factory=list, max_length=1000)
+    exclude: ExcludeState | None = None
 
 
 class LayerState(BaseModel):
     name: str | None = Field(None, description="the scene layer this is (None: by position)")
+    texture: str | None = Field(
+        None, description="one of the scene's textures (None: the scene layer's own)"
+    )
+    pin: dict[str, Any] | None = Field(
+        None, description="spec.Pin: {point, piece | bone}: the highlight pinned there"
+    )
     gamma: float = Field(1.0, allow_inf_nan=False)
     center: Literal["auto"] | Point | Annotated[str, Field(min_length=1, max_length=200)] = "auto"
     proxy: Literal["auto", "sphere", "ellipsoid", "capsule"] = "auto"
@@ -83,11 +105,16 @@ class LayerState(BaseModel):
 
 
 class Override(BaseModel):
-    """A dragged position (and shape) of one layer, not yet keyed."""
+    """A dragged position (and shape) of one layer, not yet keyed. pixel: dragged on the
+    model: the position is solved there (tsuya.aim.aim_at; u, v are kept where the
+    pixel shows none of the layer's mask). offset: a pinned layer's, from its pin
+    (solved from u, v where not given)."""
 
     layer: int = 0
-    u: float = Field(allow_inf_nan=False)
-    v: float = Field(allow_inf_nan=False)
+    u: float = Field(0.5, allow_inf_nan=False)
+    v: float = Field(0.5, allow_inf_nan=False)
+    offset: tuple[Finite, Finite] | None = None
+    pixel: tuple[Finite, Finite] | None = None
     scale: tuple[Finite, Finite] | None = None
     rotation: Finite | None = None
     opacity: Finite | None = None
@@ -110,6 +137,15 @@ class EditorState(BaseModel):
     env: Literal["cube", "direct"] = "cube"
     layers: list[LayerState] = Field(default_factory=list, max_length=4)
     override: Override | None = None
+    overrides: list[Override] = Field(default_factory=list, max_length=4)
+    pose: Any = Field("rest", description="the job's `pose` (spec.PoseSpec or a preset name)")
+    expressions: dict[str, Finite] = Field(default_factory=dict, max_length=200)
+    look_at: Any = Field(
+        None, description='the job\'s `look_at`: "camera", {target} or {yaw, pitch}'
+    )
+    sequence: dict[str, Any] | None = Field(
+        None, description='the page\'s sequence (look_at "camera" looks at its first frame)'
+    )
 
     def as_state(self) -> dict:
         d = self.model_dump(mode="json")
@@ -133,6 +169,22 @@ class PickRequest(BaseModel):
     state: EditorState
     x: float = Field(allow_inf_nan=False, description="pixel column of the frame, from the left")
     y: float = Field(allow_inf_nan=False, description="pixel row of the frame, from the top")
+
+
+class AimRequest(PickRequest):
+    layer: int = Field(0, ge=0, description="the page's layer (index)")
+
+
+class LayerRequest(BaseModel):
+    state: EditorState
+    layer: int = Field(0, ge=0, description="the page's layer (index)")
+    samples: int = Field(361, ge=2, le=4001)
+
+
+class RegionRequest(PickRequest):
+    by: Literal["crease", "uv", "color"] = "crease"
+    angle: float = Field(REGION_ANGLE, gt=0.0, le=180.0)
+    tolerance: float = Field(REGION_TOLERANCE, ge=0.0, le=1.0)
 
 
 router = APIRouter()
@@ -312,6 +364,80 @@ def pick(sid: str, req: PickRequest, ed: EditorDep, owner: OwnerDep):
     """The piece the page's frame shows at pixel (x, y): {piece (-1: none), part,
     material, faces}; the page toggles it in the current layer's mask."""
     return ed.pick(ed.scene(sid, owner), req.state.as_state(), req.x, req.y)
+
+
+@router.post(f"{api}/scenes/{{sid}}/aim", tags=TAGS)
+def aim(sid: str, req: AimRequest, ed: EditorDep, owner: OwnerDep):
+    """Where a click on the model puts layer `layer`'s highlight: the (u, v) that puts its
+    centre on the surface pixel (x, y) shows (tsuya.aim.aim_at), the surface point (and
+    its piece), its pixel, whether it is seen and, in a pinned layer, the offset from the
+    pin; 422 naming `x` where the pixel shows none of the layer's mask."""
+    return ed.aim(ed.scene(sid, owner), req.state.as_state(), req.layer, req.x, req.y)
+
+
+@router.post(f"{api}/scenes/{{sid}}/map", tags=TAGS)
+def frame_map(sid: str, req: LayerRequest, ed: EditorDep, owner: OwnerDep):
+    """The frame's map at coarse cells (web.surface.frame_map): pieces, faces, where
+    layer `layer`'s mask shows and its (u, v) there, and the mask's centre as seen."""
+    return ed.frame_map(ed.scene(sid, owner), req.state.as_state(), req.layer)
+
+
+@router.post(f"{api}/scenes/{{sid}}/region", tags=TAGS)
+def region(sid: str, req: RegionRequest, ed: EditorDep, owner: OwnerDep):
+    """The region of a piece (split by crease, uv island or colour) that pixel (x, y)
+    shows: {piece, by, angle | tolerance, region, regions, count, faces}, a mask's
+    `regions` entry and its faces."""
+    return ed.region(
+        ed.scene(sid, owner), req.state.as_state(), req.x, req.y, req.by, req.angle, req.tolerance
+    )
+
+
+@router.post(f"{api}/scenes/{{sid}}/curves", tags=TAGS)
+def scene_curves(sid: str, req: LayerRequest, ed: EditorDep, owner: OwnerDep):
+    """Layer `layer`'s key curves on the scene: aimed keys solved, a pinned layer's
+    offsets; per key its relative angles, its (u, v) or offset and where it puts the
+    highlight at its own view (`at`)."""
+    return ed.curves(ed.scene(sid, owner), req.state.as_state(), req.layer, req.samples)
+
+
+@router.post(
+    f"{api}/scenes/{{sid}}/textures",
+    tags=TAGS,
+    status_code=201,
+    openapi_extra={
+        "requestBody": {
+            "content": {
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "properties": {"texture": {"type": "string", "format": "binary"}},
+                    }
+                }
+            },
+        }
+    },
+)
+async def add_texture(
+    sid: str,
+    request: Request,
+    ed: EditorDep,
+    owner: OwnerDep,
+    stock: Literal["hair_band", "sparkle"] | None = None,
+):
+    """One more texture in the scene, for a layer to take in place of its own (the page
+    keeps the layer's mask and keys): a stock one (?stock=) or an uploaded one
+    (multipart `texture`). Returns {scene, texture: its file name in the scene}."""
+    upload = None
+    if stock is None:
+        files = await _files(request, "texture (or ?stock=hair_band|sparkle)")
+        unknown = set(files) - {"texture"}
+        if unknown:
+            raise SpecError(sorted(unknown)[0], "unknown upload field; use texture")
+        if "texture" not in files:
+            raise SpecError("texture", "no file given (or name a stock texture: ?stock=)")
+        upload = files["texture"]
+    sc, name = await run_in_threadpool(ed.add_texture, sid, owner, stock, upload)
+    return JSONResponse({"scene": sc, "texture": name}, status_code=201)
 
 
 @router.post(

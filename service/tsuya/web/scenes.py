@@ -2,10 +2,11 @@
 files (mesh, highlight textures, backgrounds) and `scene.json`.
 
 `scene.json` is what the page is told about a scene: its owner, its files, what is in
-the mesh (parts, materials, pieces, bones, the VRM version and meta, from
-meshinfo.describe: what masks, framing and centres can name) and the layers' starting
-values. The page's edits are not stored here (the page keeps them); only adding a layer
-changes a scene.
+the mesh (parts, materials, pieces, bones, the VRM version and meta, what it can be
+posed with, from meshinfo.describe: what masks, framing, centres and poses can name),
+its textures (`textures`: file -> the name it came with and its size) and the layers'
+starting values. The page's edits are not stored here (the page keeps them); only
+adding a layer or a texture changes a scene.
 
 A scene is made from the demo assets (the head, or the demo avatar in either VRM
 version) or from uploads: a mesh, and optionally a highlight texture, a key file and a
@@ -28,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import NotFound, SpecError, TsuyaError, Unsupported
+from ..errors import NotFound, SpecError, TooLarge, TsuyaError, Unsupported
 from ..io.atomic import temp_path, write_bytes
 from ..io.jsondoc import loads
 
@@ -122,11 +123,16 @@ def layer_start(
     }
 
 
+def _mb(n: float) -> str:
+    return f"{n / 1e6:.1f} MB"
+
+
 def mesh_record(mesh) -> dict:
     """What the page needs to know about a loaded mesh (meshinfo.describe, trimmed)."""
     from ..meshinfo import describe
 
     d = describe(mesh)
+    av = d.get("avatar") or {}
     return {
         "vertices": d["vertices"],
         "faces": d["faces"],
@@ -140,6 +146,11 @@ def mesh_record(mesh) -> dict:
         "pieces": [{k: p[k] for k in ("id", "faces", "part", "material")} for p in d["pieces"]],
         "bones": list(d["bones"]),
         "humanoid": "head" in d["bones"] and "hips" in d["bones"],
+        "avatar": {
+            "skinned": bool(av.get("skinned")),
+            "expressions": [e["name"] for e in av.get("expressions", []) if "problem" not in e],
+            "look_at": av.get("look_at"),
+        },
     }
 
 
@@ -159,6 +170,13 @@ def _image_size(path: Path) -> tuple[int, int]:
 
     h, w = read_image(path, field="texture").shape[:2]
     return w, h
+
+
+def _texture_record(folder: Path, file: str, given: str | None) -> dict:
+    """What `textures` says of a scene image: the name it came with (an upload's file
+    name, a stock texture's own) and its size in pixels."""
+    w, h = _image_size(folder / file)
+    return {"name": Path(given).name if given else file, "size": [w, h]}
 
 
 def _link(src: Path, dst: Path) -> None:
@@ -217,10 +235,18 @@ class SceneStore:
         if sc.get("owner") != owner:
             raise NotFound("scene", f"no scene {sid!r}")
         self._touch(sid)
+        for lay in sc["layers"]:  # (a scene made before textures were listed)
+            sc.setdefault("textures", {}).setdefault(
+                lay["texture"], {"name": lay["texture"], "size": None}
+            )
         return sc
 
     def _save(self, sc: dict) -> dict:
-        write_bytes(self.folder(sc["id"]) / "scene.json", json.dumps(sc, indent=1).encode())
+        folder = self.folder(sc["id"])
+        for lay in sc["layers"]:  # every layer's texture is one the scene lists
+            if lay["texture"] not in sc.setdefault("textures", {}):
+                sc["textures"][lay["texture"]] = _texture_record(folder, lay["texture"], None)
+        write_bytes(folder / "scene.json", json.dumps(sc, indent=1).encode())
         return sc
 
     def _new(self) -> tuple[str, Path]:
@@ -328,7 +354,14 @@ class SceneStore:
         if kind != want:
             raise Unsupported(field, f"{filename!r} is a {kind} file; {field} takes a {want} file")
         name = f"{field}.{ext}"
-        _, size = copy_limited(stream, folder / name, self.settings.max_upload_bytes, field)
+        limit = self.settings.max_upload_bytes
+        try:
+            _, size = copy_limited(stream, folder / name, limit, field)
+        except TooLarge:
+            (folder / name).unlink(missing_ok=True)
+            raise TooLarge(
+                field, f"{filename or name} is over the upload limit of {_mb(limit)}"
+            ) from None
         if size == 0:
             raise empty_error(kind, field, filename)
         if kind != "mesh":
@@ -412,6 +445,9 @@ class SceneStore:
                 layers=layers,
             )
             sc["files"] = {f: n[1] for f, n in names.items()}
+            if "texture" in names:
+                tex, fn = names["texture"]
+                sc["textures"] = {tex: _texture_record(folder, tex, fn)}
             self._charge(sid, owner)
             return self._save(sc)
         except BaseException:
@@ -440,25 +476,62 @@ class SceneStore:
         """`add_layer`'s work (its caller removes the new files if this fails)."""
         taken = {lay["name"] for lay in sc["layers"]}
         if upload is not None:
-            stream, fn = upload
-            n = len(sc["layers"])
-            tex = self._store(folder, f"texture{n}", stream, fn, "image")
+            tex, fn = self._new_texture(sc, folder, upload)
             fp = aspect_footprint(*_image_size(folder / tex))
             layer = layer_start(
                 _layer_name(Path(fn or "highlight").stem, taken), tex, footprint=fp,
                 position=(0.5, 0.35),
             )  # fmt: skip
-            sc.setdefault("files", {})[f"texture{n}"] = fn
         else:
-            if stock not in STOCK:
-                raise SpecError("stock", f"no stock texture {stock!r}: use {', '.join(STOCK)}")
-            st = STOCK[stock]
-            if not (folder / st["texture"]).is_file():
-                _link(self.demo_assets() / st["texture"], folder / st["texture"])
+            self._stock_texture(sc, folder, stock)
             layer = self._stock_layer(folder, stock, _layer_name(stock, taken))
         self._charge(sc["id"], sc["owner"])
         sc["layers"].append(layer)
         return self._save(sc)
+
+    def _new_texture(self, sc: dict, folder: Path, upload) -> tuple[str, str | None]:
+        """An uploaded texture stored in the scene under a name of its own (TEXTUREn.EXT),
+        listed with the name it came with: (its file, that name)."""
+        stream, fn = upload
+        n = len(sc.setdefault("textures", {}))
+        while any(p.stem == f"texture{n}" for p in folder.iterdir()):
+            n += 1
+        tex = self._store(folder, f"texture{n}", stream, fn, "image")
+        sc.setdefault("files", {})[f"texture{n}"] = fn
+        sc["textures"][tex] = _texture_record(folder, tex, fn)
+        return tex, fn
+
+    def _stock_texture(self, sc: dict, folder: Path, stock) -> str:
+        """A stock texture linked into the scene (once) and listed: its file."""
+        if stock not in STOCK:
+            raise SpecError("stock", f"no stock texture {stock!r}: use {', '.join(STOCK)}")
+        tex = STOCK[stock]["texture"]
+        if not (folder / tex).is_file():
+            _link(self.demo_assets() / tex, folder / tex)
+        sc.setdefault("textures", {})[tex] = _texture_record(folder, tex, None)
+        return tex
+
+    def add_texture(
+        self, sid: str, owner: str, stock: str | None, upload: tuple[Any, str | None] | None
+    ) -> tuple[dict, str]:
+        """The scene with one more texture (a stock one or an upload), for a layer to take
+        in place of its own: (the scene, the texture's file; `textures` gives its size
+        and the name it came with)."""
+        with self._write_lock:
+            sc = self.get(sid, owner)
+            folder = self.folder(sid)
+            before = set(folder.iterdir())
+            try:
+                if upload is not None:
+                    tex, _ = self._new_texture(sc, folder, upload)
+                else:
+                    tex = self._stock_texture(sc, folder, stock)
+                self._charge(sid, owner)
+                return self._save(sc), tex
+            except BaseException:
+                for p in set(folder.iterdir()) - before:
+                    p.unlink(missing_ok=True)
+                raise
 
     # ------------------------------------------------------------ images
     def image_png(self, sc: dict, name: str) -> bytes:
