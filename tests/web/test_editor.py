@@ -112,7 +112,13 @@ def test_editor_walkthrough(page, service, tmp_path):
         page.click("#add-key")
         page.wait_for_function("document.querySelector('#message').textContent.includes('refused')")
         assert "dry=" in page.inner_text("#message") and state(page)["layers"][0]["keys"] == keys
+        # the refused, dragged position is not dropped when the view changes: the page
+        # tries to key it, and asks before letting it go (here: yes)
+        asked = []
+        page.once("dialog", lambda d: (asked.append(d.message), d.accept()))
         set_number(page, "#view-rx-num", -10)
+        assert asked and "could not be keyed" in asked[0]
+        assert state(page)["override"] is None and state(page)["view"]["rx"] == -10
 
         # bad value: a clear message, the value is not taken
         page.fill("#gamma-num", "3")

@@ -1,8 +1,12 @@
 // Tsuya key editor: vanilla JS, no build step. Every frame is rendered by the service's
 // own renderer (POST /ui/api/scenes/ID/render); the key curves come from the renderer's
 // interpolation code (POST /ui/api/curves); a click on the preview asks the server which
-// piece it shows (POST /ui/api/scenes/ID/pick). The editing state lives here and in
-// localStorage (with the undo history), so a reload keeps the work in progress.
+// piece it shows (POST /ui/api/scenes/ID/pick), a click or drag with the place tool puts
+// the layer's highlight on the surface under the cursor (the render solves it with the
+// aim solver, tsuya.aim), the pin tool pins the layer to that surface point
+// (POST /ui/api/scenes/ID/aim), and the frame's map (POST /ui/api/scenes/ID/map) gives the
+// hover and mask overlays, the handles and a new layer's centre. The editing state lives
+// here and in localStorage (with the undo history), so a reload keeps the work in progress.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -25,6 +29,9 @@ let frame = null;             // the last rendered frame's info (positions, shap
 let curveData = null;
 let wantSeq = 0, doneSeq = 0, inflight = false, curvesInflight = 0, lastBlob = null, lastUrl = null;
 let picking = 0;
+let fmap = null, fmapSeq = -1, fmapBusy = null;   // the frame's map (overlays, handles), for frame doneSeq
+let hover = null;             // the pointer's pixel over the preview (overlays)
+const NUDGE = 0.005;          // an arrow key moves the highlight this much of u or v (Shift: 5 times)
 let playTimer = null;
 const stats = { server: [], roundtrip: [] };
 
@@ -79,7 +86,7 @@ function layerFromScene(l) {
   return {
     name: l.name, gamma: l.gamma, center: l.center, proxy: l.proxy || "auto", footprint: clone(l.footprint),
     intensity: l.intensity, interpolation: l.interpolation, v_range: clone(l.v_range), shape_by: l.shape_by || "dry",
-    keys: clone(l.keys), position: clone(l.position), mask: maskOf(l.mask), keep_aspect: null };
+    keys: clone(l.keys), position: clone(l.position), mask: maskOf(l.mask), keep_aspect: null, pin: null, texture: null };
 }
 
 function fromScene(sc, old) {
@@ -87,7 +94,8 @@ function fromScene(sc, old) {
     sceneId: sc.id, sceneKind: sc.kind, view: clone(sc.view), light: clone(sc.light),
     camera: clone(sc.camera || { frame: "auto", distance: "auto", target: "auto", fov: 30 }), turn: sc.turn || "auto",
     resolution: old ? old.resolution : 384, aa: old ? old.aa : "none", env: old ? old.env : "cube",
-    layer: 0, override: null, selectedKey: null,
+    layer: 0, override: null, selectedKey: null, tool: old ? old.tool || "pick" : "pick", pickBy: "piece",
+    jobName: old ? old.jobName || "editor" : "editor", pose: "rest", expressions: {}, look_at: null,
     layers: sc.layers.map(layerFromScene),
     seq: old ? clone(old.seq) : { kind: "turntable", axis: "ry", start: -60, degrees: 120, frames: 24, endpoint: true, frame: 0 },
   };
@@ -96,6 +104,9 @@ function fromScene(sc, old) {
 function normalize(st, sc) {  // a state saved by an older page: fill what it lacks
   st.camera = st.camera || clone(sc.camera || { frame: "auto", distance: "auto", target: "auto", fov: 30 });
   st.turn = st.turn || "auto";
+  st.tool = st.tool || "pick"; st.pickBy = st.pickBy || "piece"; st.jobName = st.jobName || "editor";
+  if (st.pose === undefined) st.pose = "rest";
+  st.expressions = st.expressions || {}; if (st.look_at === undefined) st.look_at = null;
   st.layers.forEach((l, i) => {
     const sl = sc.layers.find((x) => x.name === l.name) || sc.layers[i] || {};
     if (!l.name) l.name = sl.name;
@@ -103,6 +114,8 @@ function normalize(st, sc) {  // a state saved by an older page: fill what it la
     delete l.mask_groups;
     l.proxy = l.proxy || "auto"; l.shape_by = l.shape_by || "dry";
     if (l.keep_aspect === undefined) l.keep_aspect = null;
+    if (l.pin === undefined) l.pin = null;
+    if (l.texture === undefined) l.texture = null;
   });
   return st;
 }
@@ -137,6 +150,7 @@ async function restore(snapshot, from, to) {
   }
   S = normalize(next, scene);
   committed = JSON.stringify(S);
+  say(from === undoStack ? "undone (Redo: Ctrl+Shift+Z)" : "redone");   // what the message said is stale now
   save(); syncHistory(); syncUI(); refreshCurves(); requestRender();
 }
 function undo() { if (undoStack.length) restore(undoStack.pop(), undoStack, redoStack); }
@@ -146,6 +160,7 @@ function syncHistory() { $("undo").disabled = !undoStack.length; $("redo").disab
 // ------------------------------------------------------------------ scenes
 
 function sceneLayer(l) { return scene.layers.find((x) => x.name === l.name) || scene.layers[0]; }
+function textureOf(l) { return l.texture || sceneLayer(l).texture; }   // a swapped texture, else the layer's own
 
 function loadImage(name) {
   if (images[name]) return Promise.resolve(images[name]);
@@ -168,6 +183,7 @@ function useScene(sc) {
   scene = sc;
   for (const k of Object.keys(images)) delete images[k];
   for (const l of sc.layers) { loadImage(l.texture); if (l.background) loadImage(l.background); }
+  for (const t of Object.keys(sc.textures || {})) loadImage(t);
   showSceneInfo();
 }
 
@@ -215,11 +231,13 @@ function showSceneInfo() {
 function layerPayload(l) {
   return { name: l.name, gamma: l.gamma, center: l.center, proxy: l.proxy, footprint: l.footprint, intensity: l.intensity,
            interpolation: l.interpolation, v_range: l.v_range, shape_by: l.shape_by, keys: l.keys, position: l.position,
-           mask: l.mask };
+           mask: l.mask, pin: l.pin || null, texture: l.texture || null };
 }
 function renderPayload() {
-  return { view: S.view, light: S.light, camera: S.camera, turn: S.turn, resolution: S.resolution, aa: S.aa, env: S.env,
-           layers: S.layers.map(layerPayload), override: S.override };
+  const p = { view: S.view, light: S.light, camera: S.camera, turn: S.turn, resolution: S.resolution, aa: S.aa, env: S.env,
+              layers: S.layers.map(layerPayload), override: S.override, pose: S.pose, expressions: S.expressions, look_at: S.look_at };
+  if (S.look_at === "camera") p.sequence = seqSpec();   // the eyes look at its first frame's camera
+  return p;
 }
 
 function requestRender() {
@@ -236,7 +254,8 @@ async function pump() {
   const seq = wantSeq;
   const t0 = performance.now();
   try {
-    const r = await api(`/ui/api/scenes/${scene.id}/render`, { method: "POST", json: renderPayload(), raw: true });
+    const sent = renderPayload();
+    const r = await api(`/ui/api/scenes/${scene.id}/render`, { method: "POST", json: sent, raw: true });
     const blob = await r.blob();
     const fi = JSON.parse(r.headers.get("X-Tsuya-Frame") || "{}");
     const img = $("preview");
@@ -249,6 +268,7 @@ async function pump() {
     });
     lastBlob = blob;
     frame = fi;
+    takeAims(fi, sent);
     const rt = performance.now() - t0;
     stats.server.push(fi.total_ms); stats.roundtrip.push(rt);
     if (stats.server.length > 500) { stats.server.shift(); stats.roundtrip.shift(); }
@@ -258,6 +278,8 @@ async function pump() {
       (fi.camera ? ` · distance ${fmt(fi.camera.distance, 2)}` : "");
     if ($("message").className.includes("render-error")) say("");
     syncShape();
+    if (fmap && fmap.key !== `${seq}/${S.layer}`) fmap = null;
+    drawOverlay();
   } catch (e) {
     say(`render: ${e.message}`, "render-error");
     $("message").className = "error render-error";
@@ -277,17 +299,17 @@ function currentPos() {
 }
 
 // The footprint shape shown: the dragged one, else the keyed one of the last frame.
-function currentShape() {
-  const keyed = (frame && frame.shapes && frame.shapes[S.layer]) || { scale: [1, 1], rotation: 0, opacity: 1 };
-  const o = S.override && S.override.layer === S.layer ? S.override : {};
+function currentShape(j = S.layer) {
+  const keyed = (frame && frame.shapes && frame.shapes[j]) || { scale: [1, 1], rotation: 0, opacity: 1 };
+  const o = S.override && S.override.layer === j ? S.override : {};
   return { scale: o.scale || keyed.scale, rotation: o.rotation ?? keyed.rotation, opacity: o.opacity ?? keyed.opacity };
 }
 
 // The shape channels a new key or a drag carries: those the layer's keys set, and those
 // the user has changed (at their current values).
-function shapeChannels() {
-  const l = S.layers[S.layer], cur = currentShape(), out = {};
-  const o = S.override && S.override.layer === S.layer ? S.override : {};
+function shapeChannels(j = S.layer) {
+  const l = S.layers[j], cur = currentShape(j), out = {};
+  const o = S.override && S.override.layer === j ? S.override : {};
   for (const ch of SHAPE) if (o[ch] != null || l.keys.some((k) => k[ch] != null)) out[ch] = clone(cur[ch]);
   return out;
 }
@@ -300,6 +322,7 @@ function rel() { return { drx: wrap(S.light.rx - S.view.rx), dry: wrap(S.light.r
 function uOnlyReason(shift) {
   if (shift) return "Shift held";
   const l = S.layers[S.layer], r = rel();
+  if (l.pin) return null;   // a pinned layer keys offsets from the pin
   const here = (k) => k.view.rx === S.view.rx && k.view.ry === S.view.ry && k.light.rx === S.light.rx && k.light.ry === S.light.ry;
   const i = l.keys.findIndex((k) => !here(k) && Math.abs(wrap(wrap(k.light.rx - k.view.rx) - r.drx)) <= ANGLE_EPS);
   return i >= 0 ? `key ${i + 1} is at this Δrx ${fmt(r.drx, 1)}°, so v stays` : null;
@@ -334,7 +357,7 @@ function drawLatlong() {
   g.setLineDash([]);
   // the highlight, drawn three times so that a part past one edge shows on the other;
   // scaled, turned (counter-clockwise as shown) and faded as its keys or the drag say
-  const p = currentPos(), tex = images[sl.texture], sh = currentShape();
+  const p = currentPos(), tex = images[textureOf(l)], sh = currentShape();
   const w = Math.min(l.footprint[0] * sh.scale[0], 1) * W, h = Math.min(l.footprint[1] * sh.scale[1], 1) * H;
   for (const k of [-1, 0, 1]) {
     g.save();
@@ -359,6 +382,7 @@ function drawLatlong() {
   g.fillText("u=1", M + W - 20, H - 4);
   // keys
   l.keys.forEach((k, i) => {
+    if (k.u === undefined) return;   // a pinned layer's offset key: its place moves with the pin
     const u = ((k.u % 1) + 1) % 1, x = M + u * W, y = clamp(k.v, l.v_range[0], l.v_range[1]) * H;
     g.beginPath(); g.arc(x, y, i === S.selectedKey ? 6 : 4, 0, 2 * Math.PI);
     g.fillStyle = i === S.selectedKey ? "#ffb020" : "#7fd0ff"; g.fill();
@@ -404,22 +428,278 @@ function setupLatlong() {
 
 // ------------------------------------------------------------------ picking
 
-async function pickAt(e) {
-  if (!S || !scene) return;
-  const img = $("preview"), r = img.getBoundingClientRect();
-  const x = (e.clientX - r.left) * S.resolution / r.width, y = (e.clientY - r.top) * S.resolution / r.height;
+function previewXY(e) {   // the pointer as a pixel of the frame (x right, y down)
+  const r = $("preview").getBoundingClientRect();
+  return { x: (e.clientX - r.left) * S.resolution / r.width, y: (e.clientY - r.top) * S.resolution / r.height };
+}
+
+async function pickAt(x, y) {
   const l = S.layers[S.layer];
   picking++;
   try {
+    if (S.pickBy !== "piece") return await pickRegion(l, x, y);
     const d = await api(`/ui/api/scenes/${scene.id}/pick`, { method: "POST", json: { state: renderPayload(), x, y } });
     if (d.piece < 0) { say("nothing there to pick: click on the mesh", "error"); return; }
     const had = l.mask.pieces.includes(d.piece);
     l.mask.pieces = had ? l.mask.pieces.filter((p) => p !== d.piece) : [...l.mask.pieces, d.piece].sort((a, b) => a - b);
-    commit(); syncMask(); requestRender();
+    commit(); syncMask(); requestRender(); centreNew(S.layer);
     say(`piece ${d.piece} (${d.part} · ${d.material}, ${d.faces} faces) ${had ? "removed from" : "added to"} ${l.name}'s mask` +
       ` (pieces: ${l.mask.pieces.join(", ") || "none"})`, "ok");
   } catch (err) { say(`pick: ${err.message}`, "error"); }
   finally { picking--; }
+}
+
+// A region of the piece under the cursor (split by UV island, colour or crease: io.pieces),
+// in or out of the mask: a piece's region is a mask entry of its own, so the bangs can be
+// taken without the hair cap they share a piece with.
+async function pickRegion(l, x, y) {
+  const d = await api(`/ui/api/scenes/${scene.id}/region`, { method: "POST", json: { state: renderPayload(), x, y, by: S.pickBy } });
+  const entry = { piece: d.piece, by: d.by, region: d.region };
+  if (d.by === "crease") entry.angle = d.angle;
+  if (d.by === "color") entry.tolerance = d.tolerance;
+  const same = (r) => r.piece === entry.piece && r.by === entry.by && r.region === entry.region;
+  const regions = l.mask.regions || [];
+  const had = regions.some(same);
+  l.mask.regions = had ? regions.filter((r) => !same(r)) : [...regions, entry];
+  if (!l.mask.regions.length) delete l.mask.regions;
+  commit(); syncMask(); requestRender(); centreNew(S.layer);
+  say(`region ${d.region + 1} of ${d.regions} (${d.by}) of piece ${d.piece}, ${d.count} faces, ${had ? "removed from" : "added to"} ${l.name}'s mask`, "ok");
+}
+
+// The render's solved drags: a position dragged on the model (`pixel`) becomes the (u, v)
+// (a pinned layer's: the offset) the solver found, so that it stays where it was put when
+// the view or light changes; a pixel off the layer's mask is said, and the drag keeps its u, v.
+function takeAims(fi, sent) {
+  const ov = S.override, was = sent.override;
+  if (!ov || !ov.pixel || !was || !was.pixel || ov.pixel[0] !== was.pixel[0] || ov.pixel[1] !== was.pixel[1]) return;
+  const a = (fi.aims || []).find((x) => x.layer === ov.layer);
+  delete ov.pixel;
+  if (!a) return;
+  if (a.error) { say(`place: ${a.error}`, "error"); return; }
+  ov.u = a.u; ov.v = a.v;
+  if (a.offset) ov.offset = a.offset; else delete ov.offset;
+  if (!dragModel) commit();
+}
+
+let dragModel = null;   // a place-tool drag on the model
+function placeAt(x, y) {
+  const l = S.layers[S.layer], p = currentPos();
+  const base = S.override && S.override.layer === S.layer ? S.override : { ...shapeChannels(), layer: S.layer };
+  S.override = { ...base, layer: S.layer, u: p.u, v: p.v, pixel: [+x.toFixed(3), +y.toFixed(3)] };
+  if (l.pin) delete S.override.offset;
+  requestRender();
+}
+
+// Pin the layer to the surface point under the cursor (spec.Pin): its centre is solved onto
+// it at every frame; its keys then give offsets from it (u, v keys are set aside: Undo).
+async function pinAt(x, y) {
+  const l = S.layers[S.layer];
+  picking++;
+  try {
+    const d = await api(`/ui/api/scenes/${scene.id}/aim`, { method: "POST", json: { state: { ...renderPayload(), override: null }, layer: S.layer, x, y } });
+    const gone = l.keys.filter((k) => k.offset === undefined).length;
+    l.pin = { point: d.point, piece: d.piece };
+    if (gone) l.keys = l.keys.filter((k) => k.offset !== undefined);
+    S.override = null; S.selectedKey = null;
+    commit(); syncUI(); refreshCurves(); requestRender();
+    say(`${l.name} pinned to piece ${d.piece} at [${d.point.map((c) => fmt(c, 4)).join(", ")}]` +
+      (gone ? ` (${gone} u, v key(s) set aside: a pinned layer keys offsets; Undo brings them back)` : ""), "ok");
+  } catch (err) { say(`pin: ${err.message}`, "error"); }
+  finally { picking--; }
+}
+function unpin() {
+  const l = S.layers[S.layer];
+  if (!l.pin) return;
+  l.pin = null; l.keys = l.keys.filter((k) => k.offset === undefined); S.override = null;
+  commit(); syncUI(); refreshCurves(); requestRender();
+  say(`${l.name} unpinned (Undo pins it again)`, "ok");
+}
+
+// The frame's map (web.surface): pieces, faces, the layer's mask and its (u, v) per cell.
+async function refreshMap() {
+  if (!S || !scene) return null;
+  const seq = doneSeq, key = `${seq}/${S.layer}`;
+  if (fmap && fmap.key === key) return fmap;
+  if (fmapBusy && fmapBusy.key === key) return fmapBusy.p;
+  const p = (async () => {
+    const m = await api(`/ui/api/scenes/${scene.id}/map`, { method: "POST", json: { state: { ...renderPayload(), override: null }, layer: S.layer } });
+    const dec = (b, T) => new T(Uint8Array.from(atob(b), (c) => c.charCodeAt(0)).buffer);
+    return { key, w: m.w, h: m.h, step: m.step, centre: m.centre, cells: m.cells,
+             piece: dec(m.piece, Int32Array), mask: dec(m.mask, Uint8Array), u: dec(m.u, Float32Array), v: dec(m.v, Float32Array) };
+  })();
+  fmapBusy = { key, p };
+  try { const m = await p; if (fmapBusy && fmapBusy.key === key) fmap = m; drawOverlay(); return m; }
+  catch (e) { return null; }
+  finally { if (fmapBusy && fmapBusy.key === key) fmapBusy = null; }
+}
+
+// A new layer (no keys, no pin, not dragged) starts centred on its mask as seen: its
+// position is the (u, v) that puts its centre on the mask's middle (web.surface.mask_centre).
+async function centreNew(j) {
+  const l = S.layers[j];
+  if (l.keys.length || l.pin || (S.override && S.override.layer === j)) return;
+  picking++;
+  try {
+    while (inflight || doneSeq !== wantSeq) await new Promise((ok) => setTimeout(ok, 20));
+    if (S.layer !== j) return;
+    const m = await refreshMap();
+    if (!m || !m.centre || l.keys.length || l.pin) return;
+    l.position = [+m.centre.u.toFixed(6), +m.centre.v.toFixed(6)];
+    commit(); requestRender();
+  } finally { picking--; }
+}
+
+// The overlays over the preview: the mask's cells (the current layer), the piece under the
+// pointer (pick tool) and the footprint's handles on the model (place tool).
+function drawOverlay() {
+  const c = $("overlay");
+  if (!c) return;
+  const r = S ? S.resolution : 384;
+  if (c.width !== r) { c.width = r; c.height = r; }
+  const g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  if (!S || !scene || !fmap || !$("show-mask")) return;
+  const m = fmap, st = m.step;
+  const hp = hover && S.tool === "pick" ? pieceAt(hover.x, hover.y) : -1;
+  for (let i = 0; i < m.h; i++) for (let k = 0; k < m.w; k++) {
+    const n = i * m.w + k;
+    if ($("show-mask").checked && m.mask[n]) { g.fillStyle = "rgba(90,200,255,0.28)"; g.fillRect(k * st, i * st, st, st); }
+    if (hp >= 0 && m.piece[n] === hp) { g.fillStyle = "rgba(255,210,80,0.35)"; g.fillRect(k * st, i * st, st, st); }
+  }
+  const h = handles();
+  if (h && S.tool === "place") {
+    g.strokeStyle = "#ffb020"; g.lineWidth = 1.5;
+    g.beginPath(); g.moveTo(h.c.x, h.c.y); g.lineTo(h.scale.x, h.scale.y); g.moveTo(h.c.x, h.c.y); g.lineTo(h.rot.x, h.rot.y); g.stroke();
+    for (const [q, col] of [[h.scale, "#ffb020"], [h.rot, "#7fd0ff"]]) { g.beginPath(); g.arc(q.x, q.y, 5, 0, 2 * Math.PI); g.fillStyle = col; g.fill(); }
+    g.beginPath(); g.arc(h.c.x, h.c.y, 3, 0, 2 * Math.PI); g.fillStyle = "#fff"; g.fill();
+  }
+}
+function pieceAt(x, y) {
+  const m = fmap;
+  if (!m) return -1;
+  const k = Math.floor(x / m.step), i = Math.floor(y / m.step);
+  return k >= 0 && i >= 0 && k < m.w && i < m.h ? m.piece[i * m.w + k] : -1;
+}
+// Where (u, v) lies on the model: the mask cell whose (u, v) is nearest (the map's own
+// solve), null where no cell is near.
+function uvPixel(u, v) {
+  const m = fmap;
+  let best = -1, bd = 1e9;
+  for (let n = 0; n < m.u.length; n++) {
+    if (!m.mask[n]) continue;
+    let du = m.u[n] - u; du -= Math.round(du);
+    const d = du * du + (m.v[n] - v) ** 2;
+    if (d < bd) { bd = d; best = n; }
+  }
+  if (best < 0 || bd > 0.02 ** 2) return null;
+  return { x: (best % m.w + 0.5) * m.step, y: (Math.floor(best / m.w) + 0.5) * m.step };
+}
+// The footprint's handles on the model: its centre, the end of its scaled half width
+// along its turned u axis (drag: scale) and of its half height (drag: rotation).
+function handles() {
+  if (!fmap || !S || fmap.key !== `${doneSeq}/${S.layer}`) return null;
+  const l = S.layers[S.layer], p = currentPos(), sh = currentShape();
+  const c = uvPixel(p.u, p.v);
+  if (!c) return null;
+  const a = sh.rotation * Math.PI / 180, hw = l.footprint[0] * sh.scale[0] / 2, hh = l.footprint[1] * sh.scale[1] / 2;
+  const s = uvPixel(p.u + hw * Math.cos(a), p.v - hw * Math.sin(a));
+  const t = uvPixel(p.u + hh * Math.sin(a), p.v + hh * Math.cos(a));
+  if (!s || !t) return null;
+  return { c, scale: s, rot: t };
+}
+
+let handleDrag = null;   // dragging a handle: {kind, c, start distance or angle, shape at the start}
+function handleUnder(x, y) {
+  const h = handles();
+  if (!h) return null;
+  for (const kind of ["scale", "rot"]) if (Math.hypot(h[kind].x - x, h[kind].y - y) <= 7) return { kind, h };
+  return null;
+}
+function dragHandle(x, y) {
+  const d = handleDrag, sh = d.shape;
+  const dist = Math.hypot(x - d.h.c.x, y - d.h.c.y), ang = Math.atan2(-(y - d.h.c.y), x - d.h.c.x);
+  if (d.kind === "scale") {
+    const f = clamp(dist / Math.max(d.dist, 1e-6), 0.05 / sh.scale[0], 4 / sh.scale[0]);
+    setShape("scale", [+(sh.scale[0] * f).toFixed(4), +(sh.scale[1] * f).toFixed(4)]);
+  } else {
+    setShape("rotation", +wrap(sh.rotation + (ang - d.ang) * 180 / Math.PI).toFixed(2));
+  }
+  syncShape(); requestRender();
+}
+
+function setupPreview() {
+  const box = $("preview-box");
+  box.addEventListener("pointerdown", (e) => {
+    if (!S || !scene || e.button !== 0) return;
+    const { x, y } = previewXY(e);
+    stopPlay();
+    if (S.tool === "pick") return pickAt(x, y);
+    if (S.tool === "pin") return pinAt(x, y);
+    box.setPointerCapture(e.pointerId);
+    const hu = handleUnder(x, y);
+    if (hu) {
+      const sh = currentShape();
+      handleDrag = { kind: hu.kind, h: hu.h, shape: clone(sh), dist: Math.hypot(hu.h[hu.kind].x - hu.h.c.x, hu.h[hu.kind].y - hu.h.c.y),
+                     ang: Math.atan2(-(hu.h.rot.y - hu.h.c.y), hu.h.rot.x - hu.h.c.x) };
+      return;
+    }
+    dragModel = { x, y };
+    placeAt(x, y);
+  });
+  box.addEventListener("pointermove", (e) => {
+    if (!S || !scene) return;
+    const { x, y } = previewXY(e);
+    hover = { x, y };
+    if (handleDrag) return dragHandle(x, y);
+    if (dragModel) return placeAt(x, y);
+    if (!fmap || fmap.key !== `${doneSeq}/${S.layer}`) refreshMap(); else drawOverlay();
+  });
+  const end = () => {
+    if (handleDrag) { handleDrag = null; commit(); }
+    if (dragModel) { dragModel = null; if (S.override && !S.override.pixel) commit(); }
+  };
+  box.addEventListener("pointerup", end);
+  box.addEventListener("pointercancel", end);
+  box.addEventListener("pointerleave", () => { hover = null; drawOverlay(); });
+  const arrows = (e) => {   // arrow keys move the highlight (Shift: 5 times as far)
+    if (!S || !scene || !e.key.startsWith("Arrow")) return;
+    e.preventDefault();
+    const s = NUDGE * (e.shiftKey ? 5 : 1);
+    const du = e.key === "ArrowRight" ? s : e.key === "ArrowLeft" ? -s : 0, dv = e.key === "ArrowDown" ? s : e.key === "ArrowUp" ? -s : 0;
+    nudge(du, dv);
+  };
+  box.addEventListener("keydown", arrows);
+  $("latlong").addEventListener("keydown", arrows);
+}
+function nudge(du, dv) {
+  const l = S.layers[S.layer], p = currentPos();
+  const base = S.override && S.override.layer === S.layer ? S.override : { ...shapeChannels(), layer: S.layer };
+  const v = uOnlyReason(false) ? p.v : clamp(p.v + dv, l.v_range[0], l.v_range[1]);
+  S.override = { ...base, layer: S.layer, u: (((p.u + du) % 1) + 1) % 1, v };
+  delete S.override.pixel; delete S.override.offset;
+  commit(); requestRender();
+}
+
+// Changing the view, the light or the frame with a dragged, unkeyed position: it is
+// keyed first (at the angles it was dragged at); where the keys refuse it, the page asks
+// before letting it go. Resolves true when the angles may change.
+async function keepDragged() {
+  if (!S.override) return true;
+  if (S.override.pixel) await new Promise((ok) => { const t = setInterval(() => { if (!S.override || !S.override.pixel || !inflight && doneSeq === wantSeq) { clearInterval(t); ok(); } }, 20); });
+  if (!S.override) return true;
+  const j = S.override.layer;
+  if (await addKey(j, "kept before the angles changed")) return true;
+  if (window.confirm("The dragged position could not be keyed (see the message). Change the angles and let it go?")) {
+    S.override = null; commit(); return true;
+  }
+  return false;
+}
+let guarding = false;
+function guarded(change) {   // run an angle change once the dragged position is kept
+  if (!S.override) { change(); return; }
+  if (guarding) return;
+  guarding = true;
+  keepDragged().then((ok) => { guarding = false; if (ok) change(); else { syncUI(); requestRender(); } });
 }
 
 // ------------------------------------------------------------------ curves
@@ -429,7 +709,7 @@ async function refreshCurves() {
   const l = S.layers[S.layer];
   const my = ++curvesInflight;
   try {
-    const d = await api("/ui/api/curves", { method: "POST", json: { layer: layerPayload(l), samples: 361 } });
+    const d = await checkKeys(S.layer, l.keys);
     if (my === curvesInflight) { curveData = d; drawCurves(); }
   } catch (e) {
     if (my === curvesInflight) { curveData = null; drawCurves(); say(`keys: ${e.message}`, "error"); }
@@ -460,7 +740,8 @@ function drawCurve(id, which) {
     g.stroke(); g.lineWidth = 1;
     curveData.keys.forEach((k, i) => {
       const a = which === "u" ? k.dry : k.drx;
-      const y = which === "u" ? ((k.u % 1) + 1) % 1 : clamp(k.v, l.v_range[0], l.v_range[1]);
+      const ku = k.u ?? k.at[0], kv = k.v ?? k.at[1];   // (a pinned layer's key: where it puts the highlight)
+      const y = which === "u" ? ((ku % 1) + 1) % 1 : clamp(kv, l.v_range[0], l.v_range[1]);
       g.beginPath(); g.arc(X(a), Y(y), i === S.selectedKey ? 5 : 3.5, 0, 2 * Math.PI);
       g.fillStyle = i === S.selectedKey ? "#ffb020" : "#ffffff"; g.fill();
     });
@@ -475,12 +756,24 @@ function drawCurves() { drawCurve("curve-u", "u"); drawCurve("curve-v", "v"); }
 
 // ------------------------------------------------------------------ keys
 
-async function setKeys(keys, selected, what) {
-  const l = S.layers[S.layer];
-  try {   // the renderer's own rules decide (e.g. two keys at one Δry with different u)
-    const d = await api("/ui/api/curves", { method: "POST", json: { layer: { ...layerPayload(l), keys }, samples: 361 } });
-    l.keys = keys; S.selectedKey = selected; S.override = null;
-    curveData = d;
+// The renderer's own rules decide (e.g. two keys at one Δry with different u): the key
+// path is built by the server (a pinned layer's on the scene, where its pin is solved).
+async function checkKeys(j, keys) {
+  const l = S.layers[j];
+  if (l.pin) {
+    const st = renderPayload();
+    st.override = null; st.layers[j] = { ...st.layers[j], keys };
+    return api(`/ui/api/scenes/${scene.id}/curves`, { method: "POST", json: { state: st, layer: j, samples: 361 } });
+  }
+  return api("/ui/api/curves", { method: "POST", json: { layer: { ...layerPayload(l), keys }, samples: 361 } });
+}
+
+async function setKeys(keys, selected, what, j = S.layer) {
+  const l = S.layers[j];
+  try {
+    const d = await checkKeys(j, keys);
+    l.keys = keys; S.override = null;
+    if (j === S.layer) { S.selectedKey = selected; curveData = d; }
     commit(); syncKeys(); requestRender();
     say(what, "ok");
     return true;
@@ -492,40 +785,52 @@ async function setKeys(keys, selected, what) {
   }
 }
 
-function keyAtCurrent() {
-  const p = currentPos();
-  const k = { view: { rx: S.view.rx, ry: S.view.ry }, light: { rx: S.light.rx, ry: S.light.ry }, u: +p.u.toFixed(6), v: +p.v.toFixed(6) };
-  const sh = shapeChannels();
+// A key at the current view and light of layer j: its dragged position (or the frame's),
+// as (u, v), or in a pinned layer as the offset from its pin at this frame.
+function keyAtCurrent(j = S.layer) {
+  const l = S.layers[j], ov = S.override && S.override.layer === j ? S.override : null;
+  const k = { view: { rx: S.view.rx, ry: S.view.ry }, light: { rx: S.light.rx, ry: S.light.ry } };
+  if (l.pin) {
+    let off = ov && ov.offset;
+    const pin = frame && frame.pins && frame.pins[j], pos = ov ? [ov.u, ov.v] : frame && frame.positions && frame.positions[j];
+    if (!off && pin && pos) { let du = pos[0] - pin.u; du -= Math.round(du); off = [du, pos[1] - pin.v]; }
+    k.offset = (off || [0, 0]).map((x) => +x.toFixed(6));
+  } else {
+    const p = ov ? { u: ov.u, v: ov.v } : currentPos();
+    k.u = +p.u.toFixed(6); k.v = +p.v.toFixed(6);
+  }
+  const sh = shapeChannels(j);
   if (sh.scale) k.scale = sh.scale.map((x) => +x.toFixed(6));
   if (sh.rotation != null) k.rotation = +sh.rotation.toFixed(4);
   if (sh.opacity != null) k.opacity = +sh.opacity.toFixed(6);
   return k;
 }
 
-function addKey() {
-  if (!S) return;
-  const l = S.layers[S.layer], k = keyAtCurrent();
+function addKey(j = S.layer, why = "") {
+  if (!S) return false;
+  if (typeof j !== "number") j = S.layer;   // (a click event)
+  const l = S.layers[j], k = keyAtCurrent(j);
   const same = l.keys.findIndex((o) => o.view.rx === k.view.rx && o.view.ry === k.view.ry && o.light.rx === k.light.rx && o.light.ry === k.light.ry);
-  const keys = clone(l.keys);
+  const keys = clone(l.keys), tail = why ? ` (${l.name}, ${why})` : "";
   if (same >= 0) {   // a key at exactly these angles: change it rather than conflict with it
-    keys[same] = { ...k, u: k.u + Math.round(keys[same].u - k.u) };
-    return setKeys(keys, same, `key ${same + 1} changed (same view and light)`);
+    keys[same] = k.u === undefined ? k : { ...k, u: k.u + Math.round(keys[same].u - k.u) };
+    return setKeys(keys, same, `key ${same + 1} changed (same view and light)${tail}`, j);
   }
-  if (keys.length) {   // u is periodic: write it the short way round from the nearest key in Δry
+  if (keys.length && k.u !== undefined) {   // u is periodic: write it the short way round from the nearest key in Δry
     const dry = wrap(k.light.ry - k.view.ry);
     let best = keys[0], bd = 1e9;
     for (const o of keys) { const d = Math.abs(wrap(wrap(o.light.ry - o.view.ry) - dry)); if (d < bd) { bd = d; best = o; } }
     k.u = +(k.u + Math.round(best.u - k.u)).toFixed(6);
   }
   keys.push(k);
-  return setKeys(keys, keys.length - 1, `key ${keys.length} added at Δrx ${fmt(wrap(k.light.rx - k.view.rx), 1)}°, Δry ${fmt(wrap(k.light.ry - k.view.ry), 1)}°`);
+  return setKeys(keys, keys.length - 1, `key ${keys.length} added at Δrx ${fmt(wrap(k.light.rx - k.view.rx), 1)}°, Δry ${fmt(wrap(k.light.ry - k.view.ry), 1)}°${tail}`, j);
 }
 
 function updateKey() {
   const l = S.layers[S.layer], i = S.selectedKey;
   if (i === null || i === undefined || !l.keys[i]) return say("select a key first (click its row)", "error");
   const keys = clone(l.keys), k = keyAtCurrent();
-  keys[i] = { ...k, u: k.u + Math.round(keys[i].u - k.u) };
+  keys[i] = k.u === undefined ? k : { ...k, u: k.u + Math.round(keys[i].u - k.u) };
   return setKeys(keys, i, `key ${i + 1} changed`);
 }
 
@@ -546,6 +851,7 @@ function selectKey(i) {
   const k = S.layers[S.layer].keys[i];
   if (!k) return;
   stopPlay();
+  if (S.override) return guarded(() => selectKey(i));
   S.selectedKey = i; S.view = clone(k.view); S.light = clone(k.light); S.override = null;
   commit(); syncUI(); requestRender();
 }
@@ -554,6 +860,10 @@ function syncKeys() {
   const l = S.layers[S.layer], tb = $("keys-table").querySelector("tbody");
   tb.innerHTML = "";
   $("keys-count").textContent = `(${l.keys.length}, ${l.interpolation})`;
+  const heads = [...$("keys-table").querySelectorAll("thead th")].map((th) => th.title || th.textContent);
+  if (l.pin) { heads[7] = "offset u"; heads[8] = "offset v"; }
+  $("keys-table").querySelectorAll("thead th")[7].textContent = l.pin ? "du" : "u";
+  $("keys-table").querySelectorAll("thead th")[8].textContent = l.pin ? "dv" : "v";
   l.keys.forEach((k, i) => {
     const tr = document.createElement("tr");
     if (i === S.selectedKey) tr.className = "selected";
@@ -563,6 +873,7 @@ function syncKeys() {
     const cell = (get, set, optional = false) => {
       const e = document.createElement("td"), inp = document.createElement("input");
       inp.type = "number"; inp.step = "any"; inp.value = get() ?? "";
+      inp.setAttribute("aria-label", `key ${i + 1} ${heads[tr.children.length] || ""}`);
       if (optional) inp.placeholder = "–";
       inp.addEventListener("click", (ev) => ev.stopPropagation());
       inp.addEventListener("change", () => {
@@ -576,7 +887,9 @@ function syncKeys() {
     cell(() => k.view.rx, (o, x) => { o.view.rx = x; }); cell(() => k.view.ry, (o, x) => { o.view.ry = x; });
     cell(() => k.light.rx, (o, x) => { o.light.rx = x; }); cell(() => k.light.ry, (o, x) => { o.light.ry = x; });
     td(fmt(wrap(k.light.rx - k.view.rx), 1)); td(fmt(wrap(k.light.ry - k.view.ry), 1));
-    cell(() => k.u, (o, x) => { o.u = x; }); cell(() => k.v, (o, x) => { o.v = x; });
+    if (k.offset) {   // a pinned layer's key: (du, dv) from the pin
+      cell(() => k.offset[0], (o, x) => { o.offset = [x, o.offset[1]]; }); cell(() => k.offset[1], (o, x) => { o.offset = [o.offset[0], x]; });
+    } else { cell(() => k.u, (o, x) => { o.u = x; }); cell(() => k.v, (o, x) => { o.v = x; }); }
     const scaleSet = (j) => (o, x) => {
       if (x === null) { delete o.scale; return; }
       o.scale = o.scale ? [...o.scale] : [1, 1]; o.scale[j] = x;
@@ -591,16 +904,17 @@ function syncKeys() {
 // ------------------------------------------------------------------ controls
 
 const controls = [];   // {get, set, range, num, min, max, onLive}
-function control(parent, id, label, min, max, step, get, set, { angle = false, live = null, note = "", free = false } = {}) {
+function control(parent, id, label, min, max, step, get, set, { angle = false, live = null, note = "", free = false, guard = false } = {}) {
   const row = document.createElement("div"); row.className = "ctl";
   row.innerHTML = `<label for="${id}">${label}</label><input type="range" id="${id}" min="${min}" max="${max}" step="${step}">` +
-    `<input type="number" id="${id}-num" step="${step}" ${angle || free ? "" : `min="${min}" max="${max}"`}>` + (note ? `<span class="small">${note}</span>` : "");
+    `<input type="number" id="${id}-num" step="${step}" aria-label="${label} (${parent.dataset.what || ""})" ${angle || free ? "" : `min="${min}" max="${max}"`}>` + (note ? `<span class="small">${note}</span>` : "");
   parent.appendChild(row);
   const range = row.querySelector(`#${id}`), num = row.querySelector(`#${id}-num`);
   const c = { get, set, range, num, angle, min, max, label };
   controls.push(c);
   range.addEventListener("input", () => {
     if (!S) return;
+    if (angle && guard && S.override) { const x = parseFloat(range.value); range.value = wrap(get()); return guarded(() => { range.value = x; range.dispatchEvent(new Event("input")); commit(); }); }
     set(parseFloat(range.value)); num.value = range.value;
     if (live) live(); requestRender();
   });
@@ -612,6 +926,7 @@ function control(parent, id, label, min, max, step, get, set, { angle = false, l
       say(`${label}: must be ${angle || free ? "a finite number" : `between ${min} and ${max}`} (got ${JSON.stringify(num.value)})`, "error");
       num.value = get(); return;
     }
+    if (angle && guard && S.override) { num.value = get(); return guarded(() => { num.value = x; num.dispatchEvent(new Event("change")); }); }
     set(x); range.value = angle ? wrap(x) : x;
     if (live) live(); commit(); requestRender(); if (c.after) c.after();
   });
@@ -619,7 +934,7 @@ function control(parent, id, label, min, max, step, get, set, { angle = false, l
 }
 
 function aspectOf(l) {   // the texture's width / height, once its image is in
-  const im = scene && images[sceneLayer(l).texture];
+  const im = scene && images[textureOf(l)];
   return im && im.naturalHeight ? im.naturalWidth / im.naturalHeight : null;
 }
 function syncAspect() {  // a layer starts keeping its aspect if its footprint has it
@@ -647,13 +962,13 @@ function setShape(ch, value) {   // a shape edit: the dragged state gets the cha
 }
 
 function setupControls() {
-  const angleLive = () => { S.override = null; stopPlay(); };
+  const angleLive = () => stopPlay();   // (a dragged position is kept first: `guarded`)
   const v = $("ctl-view"), li = $("ctl-light"), ly = $("ctl-layer"), sh = $("ctl-shape");
-  control(v, "view-rx", "rx", -89, 89, 1, () => S.view.rx, (x) => { S.view.rx = x; }, { angle: true, live: angleLive });
-  control(v, "view-ry", "ry", -180, 180, 1, () => S.view.ry, (x) => { S.view.ry = x; }, { angle: true, live: angleLive });
+  control(v, "view-rx", "rx", -89, 89, 1, () => S.view.rx, (x) => { S.view.rx = x; }, { angle: true, live: angleLive, guard: true });
+  control(v, "view-ry", "ry", -180, 180, 1, () => S.view.ry, (x) => { S.view.ry = x; }, { angle: true, live: angleLive, guard: true });
   control(v, "fov", "fov", 5, 90, 1, () => S.camera.fov, (x) => { S.camera.fov = clamp(x, 1, 169); });
-  control(li, "light-rx", "rx", -89, 89, 1, () => S.light.rx, (x) => { S.light.rx = x; }, { angle: true, live: angleLive });
-  control(li, "light-ry", "ry", -180, 180, 1, () => S.light.ry, (x) => { S.light.ry = x; }, { angle: true, live: angleLive });
+  control(li, "light-rx", "rx", -89, 89, 1, () => S.light.rx, (x) => { S.light.rx = x; }, { angle: true, live: angleLive, guard: true });
+  control(li, "light-ry", "ry", -180, 180, 1, () => S.light.ry, (x) => { S.light.ry = x; }, { angle: true, live: angleLive, guard: true });
   const L = () => S.layers[S.layer];
   control(ly, "gamma", "γ", 0, 1, 0.01, () => L().gamma, (x) => { L().gamma = x; }, { note: "pseudo : model normal" });
   control(ly, "intensity", "intensity", 0, 4, 0.05, () => L().intensity, (x) => { L().intensity = x; });
@@ -683,7 +998,21 @@ function setupControls() {
     const keys = L().keys; L().shape_by = $("shape-by").value;
     setKeys(clone(keys), S.selectedKey, `the shape now follows ${L().shape_by === "dry" ? "Δry" : "Δrx"}`);
   });
-  $("layer").addEventListener("change", () => { S.layer = +$("layer").value; S.selectedKey = null; commit(); syncUI(); refreshCurves(); requestRender(); });
+  $("layer").addEventListener("change", () => {
+    const to = +$("layer").value;
+    $("layer").value = String(S.layer);
+    guarded(() => { S.layer = to; S.selectedKey = null; commit(); syncUI(); refreshCurves(); requestRender(); });
+  });
+  $("tool").addEventListener("change", () => { S.tool = $("tool").value; commit(); syncUI(); drawOverlay(); });
+  $("pick-by").addEventListener("change", () => { S.pickBy = $("pick-by").value; commit(); });
+  $("show-mask").addEventListener("change", () => { refreshMap(); drawOverlay(); });
+  $("unpin").addEventListener("click", unpin);
+  $("layer-texture").addEventListener("change", () => swapTexture($("layer-texture").value));
+  $("swap-texture-file").addEventListener("change", (e) => { const f = e.target.files[0]; e.target.value = ""; if (f) swapTexture("file", f); });
+  $("pose").addEventListener("change", () => { S.pose = $("pose").value; commit(); requestRender(); });
+  $("look-kind").addEventListener("change", readLook);
+  for (const id of ["look-yaw", "look-pitch"]) $(id).addEventListener("change", readLook);
+  $("job-name").addEventListener("change", () => { S.jobName = jobName(); commit(); });
   for (const id of ["resolution", "aa", "env"]) $(id).addEventListener("change", () => {
     S[id] = id === "resolution" ? +$(id).value : $(id).value; commit(); requestRender();
   });
@@ -753,18 +1082,26 @@ function syncMask() {
   const pieces = mi.pieces || [];
   const chips = m.pieces.map((id) => {
     const p = pieces[id] || { part: "?", material: "?", faces: "?" };
-    return `<span class="chip" data-piece="${id}" title="${esc(p.part)} · ${esc(p.material)}, ${p.faces} faces">#${id} <span class="small">${esc(p.part)} · ${esc(p.material)}</span> <button data-remove="${id}" title="remove">×</button></span>`;
+    return `<span class="chip" data-piece="${id}" title="${esc(p.part)} · ${esc(p.material)}, ${p.faces} faces">#${id} <span class="small">${esc(p.part)} · ${esc(p.material)}</span> <button data-remove="${id}" title="remove" aria-label="remove piece ${id}">×</button></span>`;
   }).join(" ");
-  const none = !m.materials.length && !m.parts.length && !m.pieces.length;
+  const regions = (m.regions || []).map((r, i) =>
+    `<span class="chip" data-region="${i}" title="region ${r.region + 1} (${r.by}) of piece ${r.piece}">#${r.piece}.${r.region + 1} <span class="small">${esc(r.by)}</span> <button data-unregion="${i}" title="remove" aria-label="remove region ${r.region + 1} of piece ${r.piece}">×</button></span>`).join(" ");
+  const none = !m.materials.length && !m.parts.length && !m.pieces.length && !(m.regions || []).length;
   box.innerHTML =
     `<div class="row" id="mask-materials">materials: ${boxes("materials", mi.materials || [])}</div>` +
     `<div class="row" id="mask-parts">parts: ${boxes("parts", (mi.parts || []).map((p) => ({ name: p.name, faces: p.faces })))}</div>` +
     `<div class="row" id="mask-pieces">pieces: ${chips || "<span class='small'>none picked</span>"}` +
     ` <input type="number" id="piece-add" min="0" step="1" placeholder="id" title="add a piece by id (tsuya inspect lists them)"></div>` +
+    (regions ? `<div class="row" id="mask-regions">regions: ${regions}</div>` : "") +
     `<div class="small" id="mask-summary">${none ? "no mask: the whole mesh carries the highlight" : "the highlight covers the union of these"}</div>`;
   box.querySelectorAll("input[type=checkbox]").forEach((inp) => inp.addEventListener("change", () => {
     const k = inp.dataset.kind, n = inp.dataset.name;
     m[k] = inp.checked ? [...m[k], n] : m[k].filter((x) => x !== n);
+    commit(); syncMask(); requestRender();
+  }));
+  box.querySelectorAll("button[data-unregion]").forEach((b) => b.addEventListener("click", () => {
+    m.regions.splice(+b.dataset.unregion, 1);
+    if (!m.regions.length) delete m.regions;
     commit(); syncMask(); requestRender();
   }));
   box.querySelectorAll("button[data-remove]").forEach((b) => b.addEventListener("click", () => {
@@ -807,6 +1144,18 @@ function syncUI() {
   if (kind === "bone") $("center-bone").value = l.center;
   ["x", "y", "z"].forEach((a, i) => { $(`center-${a}`).value = kind === "point" ? l.center[i] : ""; });
   syncAspect(); syncMask();
+  // tools, texture, pin
+  $("tool").value = S.tool; $("pick-by").value = S.pickBy; $("pick-by").disabled = S.tool !== "pick";
+  $("preview-box").dataset.tool = S.tool;
+  $("unpin").disabled = !l.pin;
+  $("pin-info").textContent = l.pin ? `pinned to piece ${l.pin.piece} at [${l.pin.point.map((c) => fmt(c, 3)).join(", ")}]: keys give offsets` : "not pinned";
+  const texs = scene ? { ...(scene.textures || {}) } : {};
+  for (const x of scene ? scene.layers : []) if (!texs[x.texture]) texs[x.texture] = { name: x.texture };
+  $("layer-texture").innerHTML = Object.entries(texs).map(([f, t]) => `<option value="${esc(f)}">${esc(t.name || f)}</option>`).join("") +
+    `<option value="stock:hair_band">+ stock hair band</option><option value="stock:sparkle">+ stock sparkle</option><option value="file">+ texture file…</option>`;
+  $("layer-texture").value = textureOf(l);
+  syncPose();
+  $("job-name").value = S.jobName;
   const q = S.seq;
   $("seq-kind").value = q.kind; $("seq-axis").value = q.axis; $("seq-start").value = q.start; $("seq-degrees").value = q.degrees;
   $("seq-frames").value = q.frames; $("seq-endpoint").checked = q.endpoint;
@@ -836,6 +1185,7 @@ async function addLayer(file) {
     S.layer = S.layers.length - 1; S.selectedKey = null; S.override = null;
     commit(); syncUI(); refreshCurves(); requestRender();
     say(`layer ${added.map((l) => l.name).join(", ")} added: pick its pieces by clicking the preview`, "ok");
+    centreNew(S.layer);
   } catch (e) { say(`add layer: ${e.message}`, "error"); }
 }
 
@@ -845,6 +1195,64 @@ function removeLayer() {
   S.layer = Math.min(S.layer, S.layers.length - 1); S.selectedKey = null; S.override = null;
   commit(); syncUI(); refreshCurves(); requestRender();
   say(`layer ${gone.name} left out (Undo brings it back)`, "ok");
+}
+
+// A layer's texture changed in place: its mask, keys and pin stay. A stock texture or a
+// file is added to the scene first (POST /ui/api/scenes/ID/textures).
+async function swapTexture(value, file) {
+  const l = S.layers[S.layer];
+  if (value === "file" && !file) { $("layer-texture").value = textureOf(l); $("swap-texture-file").click(); return; }
+  try {
+    let tex = value;
+    if (value.startsWith("stock:") || value === "file") {
+      let d;
+      if (file) { const fd = new FormData(); fd.append("texture", file, file.name); d = await api(`/ui/api/scenes/${scene.id}/textures`, { method: "POST", body: fd }); }
+      else d = await api(`/ui/api/scenes/${scene.id}/textures?stock=${value.slice(6)}`, { method: "POST" });
+      scene = d.scene; tex = d.texture;
+    }
+    await loadImage(tex);
+    l.texture = tex === sceneLayer(l).texture ? null : tex;
+    l.keep_aspect = null;
+    commit(); syncUI(); requestRender();
+    say(`${l.name} now shows ${(scene.textures[tex] || {}).name || tex} (mask, keys and pin kept; Undo: the previous texture)`, "ok");
+  } catch (e) { say(`texture${file ? ` ${file.name}` : ""}: ${e.message}`, "error"); syncUI(); }
+}
+
+// The avatar's pose, expressions and gaze (the job's pose, expressions and look_at).
+function syncPose() {
+  const av = (scene && scene.mesh_info && scene.mesh_info.avatar) || { skinned: false, expressions: [], look_at: null };
+  $("pose-box").hidden = !scene || !(av.skinned || av.expressions.length || av.look_at);
+  $("pose").value = typeof S.pose === "string" ? S.pose : "rest";
+  $("pose").disabled = !av.skinned;
+  const box = $("expressions");
+  const names = av.expressions;
+  if (box.dataset.names !== names.join(",")) {
+    box.dataset.names = names.join(",");
+    box.innerHTML = names.map((n, i) => `<div class="ctl"><label for="expr-${i}">${esc(n)}</label>` +
+      `<input type="range" id="expr-${i}" data-name="${esc(n)}" min="0" max="1" step="0.05">` +
+      `<input type="number" id="expr-${i}-num" data-name="${esc(n)}" min="0" max="1" step="0.05" aria-label="${esc(n)} weight"></div>`).join("");
+    box.querySelectorAll("input").forEach((inp) => {
+      inp.addEventListener(inp.type === "range" ? "input" : "change", () => {
+        const x = clamp(parseFloat(inp.value) || 0, 0, 1), n = inp.dataset.name;
+        if (x > 0) S.expressions[n] = x; else delete S.expressions[n];
+        syncPose(); requestRender();
+      });
+      inp.addEventListener("change", () => commit());
+    });
+  }
+  box.querySelectorAll("input").forEach((inp) => { if (document.activeElement !== inp) inp.value = S.expressions[inp.dataset.name] || 0; });
+  const la = S.look_at;
+  $("look-kind").value = la === null ? "none" : la === "camera" ? "camera" : "angles";
+  $("look-kind").disabled = !av.look_at;
+  $("look-angles").hidden = !(la && la !== "camera");
+  if (la && la !== "camera") { $("look-yaw").value = la.yaw; $("look-pitch").value = la.pitch; }
+}
+function readLook() {
+  const k = $("look-kind").value;
+  if (k === "none") S.look_at = null;
+  else if (k === "camera") S.look_at = "camera";
+  else S.look_at = { yaw: parseFloat($("look-yaw").value) || 0, pitch: parseFloat($("look-pitch").value) || 0 };
+  commit(); syncPose(); requestRender();
 }
 
 // ------------------------------------------------------------------ sequence scrub
@@ -861,6 +1269,7 @@ function seqSpec() {
   return s;
 }
 function scrubTo(i) {
+  if (S.override) return guarded(() => scrubTo(i));
   const q = S.seq;
   q.frame = clamp(Math.round(i), 0, q.frames - 1);
   const a = seqAngle(q.frame);
@@ -925,7 +1334,7 @@ async function openKeys(file) {
   } catch (e) { say(`key file ${file.name}: ${e.message}; nothing was changed`, "error"); }
 }
 
-function jobName() { return $("job-name").value.trim() || "editor"; }
+function jobName() { return $("job-name").value.trim() || "editor"; }   // (kept in the state: a reload keeps it)
 
 async function saveScene() {
   if (!S || !scene) return;
@@ -990,7 +1399,6 @@ function setupButtons() {
     if (!fd.has("mesh")) return say("files: choose at least a mesh (a VRM, glTF, OBJ, ...)", "error");
     newScene(api("/ui/api/scenes", { method: "POST", body: fd }), "files");
   });
-  $("preview").addEventListener("click", pickAt);
   $("add-key").addEventListener("click", addKey);
   $("update-key").addEventListener("click", updateKey);
   $("delete-key").addEventListener("click", deleteKey);
@@ -1048,7 +1456,7 @@ window.tsuya = {
   get state() { return S; },
   get scene() { return scene; },
   get frame() { return frame; },
-  idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag && !picking,
+  idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag && !picking && !guarding && !fmapBusy && !dragModel && !handleDrag,
   settled: () => !!scene && !inflight && doneSeq === wantSeq,
   payload: () => renderPayload(),
   previewBase64: async () => {
@@ -1057,8 +1465,11 @@ window.tsuya = {
     let s = ""; for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode.apply(null, b.subarray(i, i + 0x8000));
     return btoa(s);
   },
+  get map() { return fmap; },
+  refreshMap: () => refreshMap().then((m) => !!m),
+  handles: () => handles(),
   latlongPoint: (u, v) => ({ x: (LL.M + u * LL.W) / $("latlong").width, y: v * LL.H / $("latlong").height }),
 };
 
-setupControls(); setupSequence(); setupLatlong(); setupButtons(); drawLatlong(); drawCurves();
+setupControls(); setupSequence(); setupLatlong(); setupPreview(); setupButtons(); drawLatlong(); drawCurves();
 start();
