@@ -270,8 +270,87 @@ def test_bad_uploads_are_named(page, service, tmp_path):
     assert "files loaded" in page.inner_text("#message")
     assert page.evaluate("window.tsuya.scene.groups") == ["eyes", "hair", "head"]
 
+    # a file over the upload limit is named, with its size and the limit in MB, before it
+    # is sent (the service would refuse the whole body unread); sparse: nothing is written
+    limit = page.evaluate("window.tsuya.info.max_upload_bytes")
+    assert limit == 64 * 1024 * 1024
+    with open(tmp_path / "big avatar.vrm", "wb") as f:
+        f.truncate(80_000_000)
+    page.set_input_files("#up-mesh", str(tmp_path / "big avatar.vrm"))
+    page.click("#upload")
+    assert page.inner_text("#message") == (
+        "files: mesh: big avatar.vrm is 80.0 MB, over the upload limit of 67.1 MB"
+    )
+    page.set_input_files("#up-mesh", str(tmp_path / "head.glb"))
+    with open(tmp_path / "huge.png", "wb") as f:
+        f.truncate(70_000_000)
+    page.set_input_files("#up-texture", str(tmp_path / "huge.png"))
+    page.click("#upload")
+    assert page.inner_text("#message") == (
+        "files: texture: huge.png is 70.0 MB, over the upload limit of 67.1 MB"
+    )
+    layers = state(page)["layers"]
+    page.set_input_files("#swap-texture-file", str(tmp_path / "huge.png"))  # a layer's texture
+    assert page.inner_text("#message") == (
+        "texture: huge.png is 70.0 MB, over the upload limit of 67.1 MB"
+    )
+    assert state(page)["layers"] == layers
+
     r = httpx.post(
         service.url + "/ui/api/scenes", files={"mesh": ("m.txt", b"x"), "texture": ("t.png", b"y")}
     )
     assert r.status_code == 415 and r.json()["field"] == "mesh"
+    assert not page.errors, page.errors
+
+
+def test_texture_swapped_in_place_on_the_page(page, service, tmp_path):
+    """A layer's texture changed from the page: its mask, keys and pin stay, and the saved
+    scene holds only the textures in use, under their own names."""
+    import io
+    import zipfile
+
+    from PIL import Image
+
+    page.goto(service.url + "/ui")
+    page.evaluate("localStorage.clear()")
+    page.reload()
+    page.select_option("#demo-which", "avatar_vrm0")
+    page.click("#load-demo")
+    idle(page)
+    page.fill("#job-name", "swapped")
+    page.press("#job-name", "Tab")
+    before = state(page)["layers"]
+    shown = preview(page)
+    Image.new("RGBA", (64, 32), (255, 255, 255, 255)).save(tmp_path / "my star.png")
+    page.select_option("#layer", "0")
+    page.set_input_files("#swap-texture-file", str(tmp_path / "my star.png"))
+    page.wait_for_function("!!window.tsuya.state.layers[0].texture")
+    idle(page)
+    after = state(page)["layers"]
+    assert "hair_band now shows my star.png" in page.inner_text("#message")
+    assert page.input_value("#layer-texture") == after[0]["texture"]
+    assert page.evaluate("document.querySelector('#layer-texture').selectedOptions[0].text") == (
+        "my star.png"
+    )
+    for k in ("mask", "keys", "pin", "name", "position"):
+        assert after[0].get(k) == before[0].get(k), k
+    assert after[1] == before[1]
+    assert np.abs(preview(page).astype(int) - shown.astype(int)).max() > 10  # it is drawn
+    with page.expect_download() as dl:
+        page.click("#save-scene")
+    with zipfile.ZipFile(io.BytesIO(open(dl.value.path(), "rb").read())) as z:
+        names = z.namelist()
+        job = json.loads(z.read("swapped/job.json"))
+    textures = [h["texture"] for h in job["highlights"]]
+    assert textures[0] == "assets/my_star.png", textures
+    assert sorted(n for n in names if n.endswith((".png", ".exr"))) == sorted(
+        {f"swapped/{x}" for x in textures}
+    ), names  # only the textures in use: the stock hair band is gone
+    kept = [{k: v for k, v in x["mask"].items() if v} for x in before]  # empty lists left out
+    assert [h.get("mask") for h in job["highlights"]] == kept
+    # undo: the previous texture
+    page.click("#undo")
+    idle(page)
+    assert state(page)["layers"][0].get("texture") is None
+    assert page.inner_text("#message").startswith("undone")
     assert not page.errors, page.errors

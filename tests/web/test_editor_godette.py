@@ -88,6 +88,7 @@ def inside(ids: np.ndarray, piece: int) -> tuple[float, float]:
 
 def click_piece(page, ids, piece, layer: int, expect_in: bool):
     x, y = inside(ids, piece)
+    page.locator("#preview").scroll_into_view_if_needed()  # a control below may have scrolled
     box = page.locator("#preview").bounding_box()
     res = page.evaluate("window.tsuya.state.resolution")
     page.mouse.click(box["x"] + x * box["width"] / res, box["y"] + y * box["height"] / res)

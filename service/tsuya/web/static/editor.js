@@ -43,11 +43,25 @@ function say(text, kind = "info") {
   m.className = text ? kind : "";
 }
 
+const mb = (n) => `${(n / 1e6).toFixed(1)} MB`;
 function errorText(body, status) {
+  const big = body && body.field === "body" && /^(\d+) bytes is over the limit of (\d+) bytes$/.exec(body.reason || "");
+  if (big) return `the files sent together are ${mb(+big[1])}, over the limit of ${mb(+big[2])} a request`;
   if (body && typeof body.detail === "string") return body.detail;
   if (body && Array.isArray(body.detail))
     return body.detail.map((e) => `${(e.loc || []).filter((x) => x !== "body").join(".")}: ${e.msg}`).join("; ");
   return `HTTP ${status}`;
+}
+
+// Files over the server's upload limit, said before they are sent: each by its name and
+// size, and the request's whole (the service refuses a body over the limit unread).
+function sizeError(files) {
+  const lim = info.max_upload_bytes;
+  if (!lim) return null;
+  for (const [field, f] of files) if (f.size > lim) return `${field}: ${f.name} is ${mb(f.size)}, over the upload limit of ${mb(lim)}`;
+  const total = files.reduce((s, [, f]) => s + f.size, 0);
+  if (total > lim) return `${files.map(([, f]) => f.name).join(", ")} are ${mb(total)} together, over the upload limit of ${mb(lim)} a request: load them one at a time`;
+  return null;
 }
 
 async function api(path, { method = "GET", json, body, raw = false } = {}) {
@@ -631,7 +645,9 @@ function setupPreview() {
   const box = $("preview-box");
   box.addEventListener("pointerdown", (e) => {
     if (!S || !scene || e.button !== 0) return;
+    e.preventDefault();   // no native image drag (it cancels the pointer's moves)
     const { x, y } = previewXY(e);
+    box.focus({ preventScroll: true });   // arrow keys move the highlight from here
     stopPlay();
     if (S.tool === "pick") return pickAt(x, y);
     if (S.tool === "pin") return pinAt(x, y);
@@ -1173,6 +1189,8 @@ async function addLayer(file) {
   const kind = $("add-layer-kind").value;
   let promise;
   if (file) {
+    const big = sizeError([["texture", file]]);
+    if (big) return say(`add layer: ${big}`, "error");
     const fd = new FormData(); fd.append("texture", file, file.name);
     promise = api(`/ui/api/scenes/${scene.id}/layers`, { method: "POST", body: fd });
   } else promise = api(`/ui/api/scenes/${scene.id}/layers?stock=${kind}`, { method: "POST" });
@@ -1202,6 +1220,8 @@ function removeLayer() {
 async function swapTexture(value, file) {
   const l = S.layers[S.layer];
   if (value === "file" && !file) { $("layer-texture").value = textureOf(l); $("swap-texture-file").click(); return; }
+  const big = file && sizeError([["texture", file]]);
+  if (big) { say(big, "error"); syncUI(); return; }
   try {
     let tex = value;
     if (value.startsWith("stock:") || value === "file") {
@@ -1395,8 +1415,11 @@ function setupButtons() {
   $("upload-form").addEventListener("submit", (e) => {
     e.preventDefault();
     const fd = new FormData();
-    for (const f of ["mesh", "texture", "keys", "background"]) { const x = $(`up-${f}`).files[0]; if (x) fd.append(f, x, x.name); }
+    const files = [];
+    for (const f of ["mesh", "texture", "keys", "background"]) { const x = $(`up-${f}`).files[0]; if (x) { fd.append(f, x, x.name); files.push([f, x]); } }
     if (!fd.has("mesh")) return say("files: choose at least a mesh (a VRM, glTF, OBJ, ...)", "error");
+    const big = sizeError(files);
+    if (big) return say(`files: ${big}`, "error");
     newScene(api("/ui/api/scenes", { method: "POST", body: fd }), "files");
   });
   $("add-key").addEventListener("click", addKey);
@@ -1456,6 +1479,7 @@ window.tsuya = {
   get state() { return S; },
   get scene() { return scene; },
   get frame() { return frame; },
+  get info() { return info; },
   idle: () => !!scene && !inflight && doneSeq === wantSeq && !drag && !picking && !guarding && !fmapBusy && !dragModel && !handleDrag,
   settled: () => !!scene && !inflight && doneSeq === wantSeq,
   payload: () => renderPayload(),
