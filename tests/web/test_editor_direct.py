@@ -1,24 +1,31 @@
 """Direct manipulation in the editor on Godette, in headless Chromium at 1366 x 768 against
 a real `tsuya serve` (the shared Godette, used in place; skipped when absent).
 
-She is posed (`a`, eyes to the camera) from the page; a hair band and one pinned sparkle
-per eye are made with at most 10 actions per layer, counted: the band's pieces picked by
-clicking, its highlight dragged on the model (the drag's end solved by tsuya.aim on the
-page's scene, checked here against `aim_at` in this process) and kept as a key when the
-frame changes; each sparkle's mask picked (a new layer starts centred on its mask as
-seen) and pinned by one click. The saved scene renders the editor's pixels exactly, and
-in its 24-frame turntable each star's peak (a gaussian in its place, as tests/test_aim.py
-checks the sample jobs) stays within 2 px of the pinned point's projection wherever that
-point is visible, through the mask and highlight AOVs. Also: the workspace fits 1366 x 768
-with no sideways scroll, every control has an accessible name, no broken image shows
-before the first frame, undo clears a stale message, arrow keys move the highlight, the
-job name persists over a reload, and the map's overlay and handles are there.
+She is posed (`a`, eyes to the camera, a mouth expression) from the page; a hair band and
+one pinned sparkle per eye are made with at most 10 actions per layer, counted: the
+band's pieces picked by clicking, its highlight dragged on the model (each step solved
+live; the drag's end by tsuya.aim on the page's scene, checked here against `aim_at` in
+this process) and kept as a key when the frame changes; each sparkle's mask picked (a new
+layer starts centred on its mask as seen) and pinned by one click. The saved scene
+renders the editor's pixels exactly, and in its 24-frame turntable each star's peak (a
+gaussian in its place, as tests/test_aim.py checks the sample jobs) stays within 2 px of
+the pinned point's projection wherever that point is visible, through the mask and
+highlight AOVs. Also: the workspace (preview, scrubber, key table) on one 1366 x 768
+screen with no sideways scroll, every control with an accessible name, no broken image
+before the first frame, the mask and hover overlays, a region pick (a UV island), the
+footprint's scale and rotation handles, arrow keys on the preview and the lat-long panel,
+undo back to the state before with no stale message, the job name over a reload, and
+pose, expression and gaze in the saved scene.
+
+Set TSUYA_UPDATE_DOCS=1 to write the screenshot to docs/editor_direct.png.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
+import shutil
 import zipfile
 
 import numpy as np
@@ -27,6 +34,7 @@ from PIL import Image
 
 from tests.support.avatars import godette
 from tests.support.highlights import gaussian, peak
+from tests.support.paths import ROOT
 from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX, idle, preview, state
 from tests.web.test_editor_godette import FACE, HAIR, inside, wait
 
@@ -277,6 +285,20 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
     assert hovered["hover"] == pytest.approx(face_px, rel=0.1), (hovered, face_px)
     page.mouse.move(5, 5)
     assert overlay_counts(page)["hover"] == 0
+    # a region of a piece (here: a UV island of her hair cap, which holds the bangs too)
+    page.select_option("#pick-by", "uv")
+    idle(page)
+    kept = state(page)
+    click_at(page, *inside(ids, HAIR[0]))
+    wait(page, "(window.tsuya.state.layers[0].mask.regions || []).length === 1")
+    (reg,) = state(page)["layers"][0]["mask"]["regions"]
+    assert reg["piece"] == HAIR[0] and reg["by"] == "uv", reg
+    assert page.inner_text("#message").startswith(f"region {reg['region'] + 1} of ")
+    page.click("#undo")
+    idle(page)
+    assert state(page) == kept
+    page.select_option("#pick-by", "piece")
+    page.mouse.move(5, 5)
 
     # the footprint's handles on the model (place tool): scale, then rotation
     page.select_option("#tool", "place")
@@ -374,6 +396,18 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
         d.max(),
         (d > 0).mean(),
     )
+
+    # the screenshot of docs/editor.md: the workspace at 1366 x 768, the band's mask tinted
+    # and its handles on the model (TSUYA_UPDATE_DOCS=1 writes it)
+    page.select_option("#tool", "place")
+    page.select_option("#layer", "0")
+    idle(page)
+    assert page.evaluate("window.tsuya.refreshMap()")
+    page.evaluate("window.scrollTo(0, 0)")
+    shot = tmp_path / "editor_direct.png"
+    page.screenshot(path=str(shot))
+    if os.environ.get("TSUYA_UPDATE_DOCS"):
+        shutil.copyfile(shot, ROOT / "docs" / "editor_direct.png")
 
     # ------------------------------------------------ the turntable: each star on its pin
     write_exr(folder / "gauss.exr", gaussian().astype(np.float32), list("RGBA"), ["float"] * 4)
