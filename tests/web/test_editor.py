@@ -354,3 +354,60 @@ def test_texture_swapped_in_place_on_the_page(page, service, tmp_path):
     assert state(page)["layers"][0].get("texture") is None
     assert page.inner_text("#message").startswith("undone")
     assert not page.errors, page.errors
+
+
+def _saved_job(page, name: str) -> dict:
+    import io
+    import zipfile
+
+    page.fill("#job-name", name)
+    page.press("#job-name", "Tab")
+    with page.expect_download() as dl:
+        page.click("#save-scene")
+    with zipfile.ZipFile(io.BytesIO(open(dl.value.path(), "rb").read())) as z:
+        return json.loads(z.read(f"{name}/job.json"))
+
+
+def test_pose_expression_and_gaze_from_the_page(page, service):
+    """Issue 22's controls on the demo avatar (rigged by code, with a blink): the pose, an
+    expression's weight and the gaze as yaw / pitch change the frame, survive a reload and
+    are the saved job's `pose`, `expressions` and `look_at`; back at rest, as stored and
+    0, the saved job has none of them (an unposed job, as before)."""
+    page.goto(service.url + "/ui")
+    page.evaluate("localStorage.clear()")
+    page.reload()
+    page.select_option("#demo-which", "avatar_vrm1")
+    page.click("#load-demo")
+    idle(page)
+    assert not page.is_hidden("#pose-box")
+    names = page.evaluate("window.tsuya.scene.mesh_info.avatar.expressions")
+    assert "blink" in names, names
+    page.select_option("#cam-frame", "full")
+    idle(page)
+    rest = preview(page)
+    page.select_option("#pose", "a")
+    idle(page)
+    posed = preview(page)
+    assert (np.abs(posed.astype(int) - rest.astype(int)).max(axis=2) > 30).mean() > 0.01
+    blink = '#expressions input[type=number][data-name="blink"]'
+    set_number(page, blink, 1)
+    page.select_option("#look-kind", "angles")
+    assert not page.is_hidden("#look-angles")
+    set_number(page, "#look-yaw", 20)
+    set_number(page, "#look-pitch", -5)
+    p = page.evaluate("window.tsuya.payload()")
+    assert p["pose"] == "a" and p["expressions"] == {"blink": 1}
+    assert p["look_at"] == {"yaw": 20, "pitch": -5}
+    page.reload()
+    idle(page)
+    assert page.input_value("#pose") == "a" and page.input_value(blink) == "1"
+    assert page.input_value("#look-kind") == "angles" and page.input_value("#look-yaw") == "20"
+    job = _saved_job(page, "posed")
+    assert job["pose"] == "a" and job["expressions"] == {"blink": 1}
+    assert job["look_at"] == {"yaw": 20, "pitch": -5}
+    page.select_option("#pose", "rest")
+    set_number(page, blink, 0)
+    page.select_option("#look-kind", "none")
+    idle(page)
+    assert not {"pose", "expressions", "look_at"} & set(_saved_job(page, "unposed"))
+    assert not page.errors, page.errors
