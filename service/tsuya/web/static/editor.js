@@ -205,7 +205,7 @@ function sceneSummary(sc) {
   const mi = sc.mesh_info || {}, v = mi.vrm;
   const bits = [`${sc.layers.length} highlight layer(s)`];
   if (v) bits.unshift(`VRM ${v.version} '${v.meta.title || "untitled"}'`);
-  if (mi.pieces) bits.push(`${mi.pieces.length} pieces (click the preview to add one to a layer's mask)`);
+  if (mi.pieces) bits.push(`${mi.pieces.length} pieces (with the pick tool, click the preview to add one to a layer's mask)`);
   return bits.join(", ");
 }
 
