@@ -166,6 +166,7 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
     assert page.evaluate("getComputedStyle(document.querySelector('#preview')).visibility") == (
         "hidden"
     )
+    assert page.evaluate("document.documentElement.scrollWidth <= window.innerWidth")  # empty
     page.set_input_files("#up-mesh", str(vrm))
     page.click("#upload")
     wait(page, "window.tsuya.frame !== null", timeout=120_000)
