@@ -75,13 +75,14 @@ def test_quick_report_has_the_verification(quick):
 
 def test_quick_character_row(quick):
     """The character row (bench/character.py): the avatar through the full method and its
-    two cost variants, pyrender on the same file where installed, in the report; frame 0
+    cost variants (outlines, BLEND, posed), pyrender on the same file where installed, in the report; frame 0
     against the float64 reference within the bounds tests/gl/test_materials.py holds the
     frame pass to (at 128² a larger share of pixels sits on an edge or a minified texel)."""
     out, res = quick
     rows = [r for r in res["rows"] if r["group"] == "character"]
     peers = {r["peer"] for r in rows}
-    assert {"tsuya", "tsuya-no-outlines", "tsuya-blend-opaque"} <= peers
+    assert {"tsuya", "tsuya-no-outlines", "tsuya-blend-opaque", "tsuya-posed"} <= peers
+    assert all(r["setup_s"] > 0 for r in rows if r["peer"].startswith("tsuya"))
     full = next(r for r in rows if r["peer"] == "tsuya")
     no_ol = next(r for r in rows if r["peer"] == "tsuya-no-outlines")
     assert full["outlines"] and not no_ol["outlines"]
@@ -95,5 +96,6 @@ def test_quick_character_row(quick):
     assert acc["off_share"] < 0.05 and acc["rmse_rest"] < 0.006, acc
     md = (out / "bench-quick.md").read_text()
     assert "## Character: a VRM avatar" in md and "outlines cost" in md and "BLEND cost" in md
+    assert "posing (skinning, morphs, gaze, once per job) cost" in md
     if "pyrender" in peers:
         assert "Tsuya fps / pyrender fps" in md.split("## Character")[1]

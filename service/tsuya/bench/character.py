@@ -15,6 +15,9 @@ none, cube 256. In interleaved rounds, four renderers of the same frames:
 - `tsuya-blend-opaque`: the same file with its BLEND materials made OPAQUE (what BLEND
   costs: the back-to-front sort of the blended parts, their second pass, and a resolve
   pass, since a frame with blending cannot write its PNG in the frame pass);
+- `tsuya-posed`: the same job posed as jobs/godette_posed_turntable.json is (`a`, joy,
+  eyes to the camera): skinning and morphs run once, where the mesh loads, so they show
+  in the set-up time (load, build, first frame: `setup_s`), not in ms/frame;
 - `pyrender`: `OffscreenRenderer` on the same file loaded by trimesh (its textures, its
   own PBR shading, every material blended as pyrender does), the same cameras, PNG out,
   in a child process (see bench/peers.py).
@@ -78,7 +81,9 @@ VARIANTS = {
     "tsuya": "the full method",
     "tsuya-no-outlines": "outline: none",
     "tsuya-blend-opaque": "its BLEND materials made OPAQUE",
+    "tsuya-posed": "posed: `a`, joy, eyes to the camera",
 }
+POSED = {"pose": "a", "expressions": {"joy": 1.0}, "look_at": "camera"}  # the posed sample's
 
 
 def character_mesh(folder: Path) -> tuple[str, Path]:
@@ -275,6 +280,7 @@ def run(bench) -> None:
         "tsuya": job_spec(mesh, who, res, nf),
         "tsuya-no-outlines": job_spec(mesh, who, res, nf, outline="none"),
         "tsuya-blend-opaque": job_spec(opaque, who, res, nf),
+        "tsuya-posed": job_spec(mesh, who, res, nf) | POSED,
     }
     bench.log(f"character: {who} ({found.name}) at {res}², {nf} frames, {rounds} round(s)")
     base = {"group": "character", "scene": who, "res": res, "aa": "none"}
@@ -298,6 +304,8 @@ def run(bench) -> None:
                     for x in ("env_ms", "draw_ms", "readback_ms", "encode_ms", "frame_ms")
                 },
                 "fps": round(1e3 / r["frame_ms"], 2),
+                # what the job paid before its steady frames: load (and pose), build, frame 1
+                "setup_s": round(r["total_s"] - (r["frames"] - 1) * r["frame_ms"] / 1e3, 3),
                 "cube_rebuilds": r["rebuilds"],
                 "outlines": m["mesh"]["outlines"],
             }
@@ -359,8 +367,8 @@ def markdown(rows: list[dict]) -> list[str]:
         "PBR shading, 4× MSAA, colour + depth readback), PNG out, in a child process. "
         f"{n_rounds} interleaved round(s); each row is its median round.",
         "",
-        "| renderer | ms/frame | fps | env | draw | readback | encode |",
-        "|---|---|---|---|---|---|---|",
+        "| renderer | ms/frame | fps | env | draw | readback | encode | set-up s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for p in [*VARIANTS, "pyrender"]:
         r = med[p]
@@ -369,7 +377,8 @@ def markdown(rows: list[dict]) -> list[str]:
         label = p if p == "pyrender" else f"{p} ({VARIANTS[p]})"
         L.append(
             f"| {label} | {r['frame_ms']:.1f} | {r['fps']:.2f} | {_fmt(r.get('env_ms'))} | "
-            f"{_fmt(r.get('draw_ms'))} | {_fmt(r.get('readback_ms'))} | {_fmt(r.get('encode_ms'))} |"
+            f"{_fmt(r.get('draw_ms'))} | {_fmt(r.get('readback_ms'))} | {_fmt(r.get('encode_ms'))} | "
+            f"{_fmt(r.get('setup_s'), 2)} |"
         )
     L.append("")
     for p, what in (("tsuya-no-outlines", "outlines"), ("tsuya-blend-opaque", "BLEND")):
@@ -380,6 +389,13 @@ def markdown(rows: list[dict]) -> list[str]:
                 f"- {what} cost {d:+.1f} ms a frame ({100 * d / other['frame_ms']:+.0f} %), "
                 f"draw {t['draw_ms'] - other['draw_ms']:+.1f} ms"
             )
+    posed = med["tsuya-posed"]
+    if posed and "setup_s" in posed and "setup_s" in t:
+        L.append(
+            f"- posing (skinning, morphs, gaze, once per job) cost "
+            f"{posed['setup_s'] - t['setup_s']:+.2f} s of set-up, "
+            f"{posed['frame_ms'] - t['frame_ms']:+.1f} ms a frame"
+        )
     pyr = med["pyrender"]
     if pyr:
         L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pyr['fps']:.2f}×**")
@@ -402,5 +418,5 @@ def markdown(rows: list[dict]) -> list[str]:
     return L
 
 
-def _fmt(v) -> str:
-    return "–" if v is None else f"{v:.1f}"
+def _fmt(v, digits: int = 1) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
