@@ -211,6 +211,16 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
         f"moderngl {gl.get('moderngl')}, LP_NUM_THREADS {m['LP_NUM_THREADS']}.",
         "",
         *([result["note"], ""] if result.get("note") else []),
+        *(
+            [
+                "**GPU:** none. Mesa llvmpipe rasterises on the CPU cores above; no GPU "
+                "machine was lent to the sessions that ran this bench, so no GPU figures "
+                "stand beside these yet.",
+                "",
+            ]
+            if "llvmpipe" in str(gl.get("GL_RENDERER"))
+            else []
+        ),
         "Every row renders a turntable job through the real batch (`render_job`: cube rebuilt "
         "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
         "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
