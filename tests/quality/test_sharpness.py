@@ -86,7 +86,11 @@ def test_sharper_textures_have_more_detail_and_the_scale_matters():
     assert _peak(dh.s, 1, 0, 0.1) < 0.3 * _peak(dh.s, 1, 0, 1.0)
     # and the detail is where the edge is: none in the hard disc's flat middle and corners
     mid = lambda a, x, y: float(a.at(1, 0, 1.0, y, x))
-    assert mid(dh.s, 0.5, 0.5) < 1e-6 and mid(dh.s, 0.02, 0.02) < 1e-6
+    assert mid(dh.s, 0.02, 0.02) < 1e-6
+    # a block reads its neighbours' detail: a disc whose edge lies beyond them leaves none
+    yy, xx = np.mgrid[0:128, 0:128]
+    small = np.repeat((np.hypot(xx + 0.5 - 64, yy + 0.5 - 64) < 50)[..., None], 4, -1)
+    assert mid(S.detail(small.astype(np.float32)).s, 0.5, 0.5) < 1e-6
     assert mid(dh.s, 0.2, 0.5) > 0.05  # the edge at r = 0.6 crosses s = 0.2 at t = 0.5
 
 
@@ -98,3 +102,13 @@ def test_whole_turn_wraps_and_cache():
     assert a.s.step.max() == 1.0 and b.s.step.max() == 0.0  # a whole turn has no border in s
     assert float(b.s.at(1, 0, 1.0, 0.5, 0.99)) > 0.3  # ... but its edges meet in a step
     assert S.detail(band, whole_turn=True) is b  # cached by the texture's bytes
+
+
+def test_every_distinct_line_can_be_kept():
+    """Lines equal in every channel are one line; a block of few distinct lines keeps each
+    (their channels are not counted as more lines), so no edge in it goes unread."""
+    img = np.zeros((64, 64, 4), np.float32)
+    img[0::2, 10:] = 1.0  # two distinct lines taking turns, an edge each, 4 channels
+    img[1::2, 40:] = 1.0
+    e = S.detail(img).s.err[0, 0, 1, 0]  # k = 1, no blur, a 1-texel box, along the blocks
+    assert e[10 * 8 // 64] > 0.05 and e[40 * 8 // 64] > 0.05

@@ -127,7 +127,7 @@ def detail(img: np.ndarray, kind: str = "highlight", whole_turn: bool = False) -
     except horizontally when `whole_turn` (w = 1: its edges meet each other); kind
     "background": wraps horizontally, clamps vertically."""
     img = np.ascontiguousarray(img, dtype=np.float32)
-    key = (hashlib.sha1(img.tobytes()).hexdigest(), img.shape, kind, whole_turn)
+    key = (hashlib.sha1(memoryview(img)).hexdigest(), img.shape, kind, whole_turn)
     hit = _CACHE.get(key)
     if hit is not None:
         _CACHE.move_to_end(key)
@@ -150,7 +150,7 @@ def _axis(img: np.ndarray, edge: str) -> AxisDetail:
     """The table along axis 1 of img (lines, L, C), per block."""
     if edge not in EDGES:
         raise ValueError(f"edge must be one of {EDGES}, not {edge!r}")
-    n, L, C = img.shape
+    n, L = img.shape[:2]
     bo, bp = min(BLOCKS, n), min(BLOCKS, L)
     rows, tags, step = [], [], np.zeros(bo)
     for j in range(bo):
@@ -158,8 +158,7 @@ def _axis(img: np.ndarray, edge: str) -> AxisDetail:
         # the border's step to transparent is kept apart; the table sees the texture clamped
         if edge == "zero":
             step[j] = float(np.abs(block[:, [0, -1]]).max())
-        lines = np.unique(block.reshape(len(block), -1), axis=0).reshape(-1, L, C)
-        f = np.swapaxes(lines, 1, 2).reshape(-1, L)  # a row per line and channel
+        f = _distinct(np.swapaxes(block, 1, 2).reshape(-1, L))  # a row per line and channel
         if len(f) > LINES_PER_BLOCK:
             # the rows that change most: the largest kinks (second differences) and range
             d2 = np.abs(np.diff(f, 2, axis=1)).max(axis=1) if L > 2 else np.zeros(len(f))
@@ -173,6 +172,19 @@ def _axis(img: np.ndarray, edge: str) -> AxisDetail:
     # a point anywhere in a block may see its neighbours' detail within its footprint
     err = maximum_filter(err, size=(1, 1, 1, 3, 3), mode="nearest")
     return AxisDetail(err, step)
+
+
+def _distinct(f: np.ndarray) -> np.ndarray:
+    """The distinct rows of f (rows, L), in their first order, told apart by two random
+    projections (sorting whole rows, np.unique(axis=0), took a second per block of an
+    8192-texel texture). Two rows that differ and still tie on both are all but
+    impossible; it would only leave one of them out of the rows weighed."""
+    if len(f) < 2:
+        return f
+    proj = np.random.default_rng(0).standard_normal((f.shape[1], 2)).astype(np.float32)
+    key = f @ proj
+    _, first = np.unique(key, axis=0, return_index=True)
+    return f[np.sort(first)]
 
 
 def _table(f1: np.ndarray, edge: str, tags=None, bo: int = 1, bp: int = 1) -> np.ndarray:
