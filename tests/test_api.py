@@ -96,6 +96,20 @@ def test_preview_is_the_batch_frame_warm_and_resized(job_dict, tmp_path):
         tsuya.preview(job, frame=5)
 
 
+def test_a_resized_preview_keeps_a_job_files_trust(job_dict, tmp_path):
+    """A job file (the CLI's and Python's door) may name files outside its folder; its
+    resized preview is re-read with the same trust, not under the service's sandbox."""
+    sub = tmp_path / "jobs"
+    sub.mkdir()
+    spec = dict(job_dict, mesh={"path": "../ball.obj"})
+    spec["highlights"] = [dict(job_dict["highlights"][0], texture="../dot.png")]
+    (sub / "job.json").write_text(json.dumps(spec))
+    thumb = Image.open(io.BytesIO(tsuya.preview(sub / "job.json", frame=2, size=24)))
+    assert thumb.size == (24, 16)
+    with pytest.raises(SpecError, match="escapes the job folder"):  # a dict stays sandboxed
+        tsuya.preview(tsuya.load_job(spec, base=sub), frame=2, size=24)
+
+
 def test_compare_with_idiff_thresholds(tmp_path):
     a = np.zeros((10, 10, 3), np.uint8)
     b = a.copy()

@@ -84,7 +84,8 @@ def preview(job, frame=None, size=None, format: str = "png") -> bytes:
         data["resolution"] = [int(v) for v in size]
     data["outputs"]["png"] = {"bits": 8}
     if data != sp.model_dump(mode="json"):
-        j = parse_spec(data, j.base)
+        # the job's own trust: a CLI job's paths may leave its folder
+        j = parse_spec(data, j.base, sandbox=j.sandbox)
     with _lock:
         if "live" not in _warm:
             _warm["live"] = LiveRenderer()
