@@ -26,6 +26,7 @@ from tsuya.constants import TOLERANCE
 from tsuya.method.frame import Cel
 from tsuya.method.latlong import from_latlong, to_latlong
 from tsuya.method.reference import Sphere, render_mesh, render_sphere
+from tsuya.quality.choose import EDGE_SSAA
 
 # Tolerances on |GL - reference| over interior pixels, all RGBA channels (linear,
 # premultiplied). Measured on llvmpipe (Mesa 22.3.6, LLVM 15, EGL): the sphere scenes at
@@ -410,7 +411,8 @@ def test_defaults_meet_the_tolerance_on_held_out_highlights(engine, tmp_path, ca
     smooth bump at 256 and 512 px; reflect and normal, view and world, both projections).
     At the defaults (env and AA auto, tolerance 3/255) the highlight's p99.9 must be within
     the tolerance, and every interior pixel within RMSE 0.5/255 and max 4/255 of the
-    float64 reference. The smooth bump needs no supersampling: it gets the cube without."""
+    float64 reference. The smooth bump needs no supersampling of its own: it gets the cube
+    at the edges' pixel filter (SSAA EDGE_SSAA), no more."""
     r = bench_accuracy.measure_case(engine, tmp_path, case, {"mode": "auto"}, {"mode": "auto"})
     TABLE.append(
         (
@@ -433,7 +435,7 @@ def test_defaults_meet_the_tolerance_on_held_out_highlights(engine, tmp_path, ca
     assert r["p999_hl"] <= r["tolerance"], r
     assert r["rmse_int"] <= GOAL_RMSE and r["max_int"] <= GOAL_MAX, r
     if case.texture == "bump":
-        assert (r["mode"], r["ssaa"]) == ("cube", 1), r
+        assert (r["mode"], r["ssaa"]) == ("cube", EDGE_SSAA), r
 
 
 TIGHT = 1.5 / 255  # the report's tight tolerance
@@ -466,9 +468,10 @@ def test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam(engine, tmp_path
 def test_auto_antialiases_a_sharp_cel_terminator(engine, tmp_path, softness):
     """A sphere lit from the side with a ramp under a pixel (0.004) or about one (0.02)
     wide on screen, no highlight (bench.cel_fit's scene, at 256 px, which the fit does
-    not use for these widths): `aa: auto` supersamples, the cel term decides, and the
-    interior measures within the prediction and the default tolerance against 16 x 16
-    reference samples. Without SSAA the same scene is over the tolerance."""
+    not use for these widths): `aa: auto` gives the terminator the edges' pixel filter
+    (SSAA EDGE_SSAA; env.tolerance bounds highlights only), and the interior measures
+    within what the record's cel model says of it there, against 16 x 16 reference
+    samples. Without SSAA the same scene is over the default tolerance."""
     from tsuya.bench import cel_fit
     from tsuya.bench import measure as bench_measure
 
@@ -484,8 +487,66 @@ def test_auto_antialiases_a_sharp_cel_terminator(engine, tmp_path, softness):
         )
         if aa["mode"] == "auto":
             auto = env["auto"]
-            assert env["aa"]["mode"] == "ssaa" and auto["met"]
-            assert (auto["deciding"]["layer"], auto["deciding"]["term"]) == ("diffuse", "cel")
-            assert e["p999_int"] <= auto["predicted_p999"] <= TOLERANCE
+            assert env["aa"] == {"mode": "ssaa", "samples": EDGE_SSAA} and auto["met"]
+            assert auto["predicted_p999"] == 0.0 and not auto["edges"]["bounded"]
+            assert e["p999_int"] <= auto["edges"]["cel_predicted_p999"]
         else:
             assert e["p999_int"] > TOLERANCE
+
+
+# --- 8. the bound on a character, checked against the converged renderer -----------------
+
+
+@pytest.mark.parametrize(
+    "name, res, frames", [("turntable", 256, (0, 13)), ("avatar_turntable", 192, (0, 3))]
+)
+def test_the_highlight_bound_holds_on_the_sample_characters(
+    engine, tmp_path_factory, name, res, frames
+):
+    """A sample job at the defaults (its env and aa taken out), at a small resolution:
+    the highlight AOV at auto's choice against the renderer converged at 8 x 8 samples
+    (tests/support/converged.py), on the interior pixels the highlight touches, away
+    from geometry edges, lookup seams and mask borders (which the tolerance does not
+    bound, docs/auto.md). The measured p99.9 is within the record's predicted bound, and
+    within the tolerance wherever the record says `met`."""
+    import json
+
+    from tests.support import converged
+    from tests.support.avatars import demo_folder
+    from tests.support.paths import JOBS
+    from tsuya.quality.auto import RenderSettings, choose_settings
+    from tsuya.rendering.frame import frame_inputs, model_frames
+    from tsuya.scene import build_scene
+    from tsuya.sequence import frames as job_frames
+    from tsuya.spec import parse_spec
+
+    d = json.loads((JOBS / f"{name}.json").read_text())
+    demo = demo_folder(tmp_path_factory)
+    d["mesh"]["path"] = str(demo / d["mesh"]["path"].removeprefix("assets/"))
+    for h in d["highlights"]:
+        h["texture"] = str(demo / h["texture"].removeprefix("assets/"))
+    d.pop("env", None)
+    d.pop("aa", None)
+    d["resolution"] = [res, res]
+    names = [h["name"] for h in d["highlights"]]
+    aovs = ["highlight", "Z", "N", "Nb"] + [f"{n}.mask" for n in names]
+    d["outputs"] = {"dir": "out", "exr": {"aovs": aovs}, "png": None}
+    job = parse_spec(d, JOBS, sandbox=False)
+    scene = build_scene(job)
+    st = choose_settings(scene, model_frames(job, scene))
+    auto = st.auto
+    conv = RenderSettings("direct", None, False, "ssaa", converged.CONVERGED)
+    for f in frames:
+        fi = frame_inputs(job, scene, job_frames(job.spec)[f])
+        ref = converged.aovs(engine, scene, conv, fi)
+        got = converged.aovs(engine, scene, st, fi)
+        p999, px = converged.highlight_p999(got, ref, names)
+        print(
+            f"{name} {res}² frame {f}: {st.mode} {st.face_size or '-'} {st.aa} {st.samples}: "
+            f"measured p99.9 {p999:.2f}/255 on {px} px, predicted "
+            f"{auto['predicted_p999'] * 255:.2f}, met {auto['met']}"
+        )
+        assert px > 50
+        assert p999 <= auto["predicted_p999"] * 255.0
+        if auto["met"]:
+            assert p999 <= auto["tolerance"] * 255.0

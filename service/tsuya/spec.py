@@ -678,9 +678,12 @@ class EnvSpec(Strict):
 
     `auto` (the default for `mode`, `face_size` and `aa.mode`) lets the error model
     (tsuya.quality, fitted by `tsuya bench --fit-model`) choose the cheapest settings
-    whose predicted error is within `tolerance` for this scene (its textures, footprints,
-    lookup, space, camera and frames, and the cel terminators' width on screen); the choice, the predicted error and the term that
-    decided it are written to the manifest (`env.auto`). Fixed fields are kept as given."""
+    whose predicted highlight error is within `tolerance` for this scene (its textures,
+    footprints, lookup, space, camera and frames). The tolerance bounds the highlight
+    layers only; geometry edges and cel terminators get `aa: auto`'s pixel filter
+    (docs/auto.md). The choice, what is bounded, the predicted error, whether it is met,
+    the term that decided it and the edges' filter are written to the manifest
+    (`env.auto`). Fixed fields are kept as given."""
 
     mode: Literal["auto", "cube", "direct"] = Field(
         "auto", description="cube (the paper's dynamic cube map), direct, or auto"
@@ -690,9 +693,11 @@ class EnvSpec(Strict):
     )
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         TOLERANCE,
-        description="automatic settings: the largest predicted 99.9th-percentile error, "
-        "against the float64 reference, of the interior pixels a highlight touches, with "
-        "the cel terminator's aliasing under it "
+        description="automatic settings: the largest predicted 99.9th-percentile error of "
+        "the highlight layers (the highlight AOV against the float64 reference, over the "
+        "interior pixels a highlight touches: what env mode, face size, mips and "
+        "supersampling do to it; geometry edges and cel terminators are not in it, they "
+        "get aa auto's pixel filter) "
         f"(linear RGBA units; the default is {TOLERANCE * 255:.0f}/255; the model is a bound up "
         f"to {TOLERANCE_CAP * 255:.0f}/255, and a looser tolerance is taken as "
         f"{TOLERANCE_CAP * 255:.0f}/255)",
@@ -708,8 +713,9 @@ class EnvSpec(Strict):
 class AASpec(Strict):
     """Anti-aliasing. msaa: `samples` per pixel (default 4); ssaa: `samples` is the factor
     per side (default 2, so 2x2), the frame shaded at that multiple and box-filtered;
-    auto (the default): no anti-aliasing or SSAA 2 or 4, as the error model needs for the
-    highlights (see `env`)."""
+    auto (the default): the pixel filter for geometry edges and cel terminators, SSAA 2
+    (2x2 samples, box-filtered), or SSAA 4 where the error model needs it for the
+    highlights (see `env`; docs/auto.md)."""
 
     mode: Literal["auto", "none", "msaa", "ssaa"] = "auto"
     samples: Annotated[int, Field(ge=1, le=16)] | None = None

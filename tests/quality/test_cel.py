@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import trimesh
@@ -116,24 +114,27 @@ def test_an_opaque_environment_hides_the_diffuse():
     assert Q.cel_input(*args, *rest, visible=0.0) is None
 
 
-def test_auto_supersamples_a_sharp_terminator_and_says_so():
+def test_terminators_get_the_edge_filter_and_are_recorded_not_bounded():
+    """env.tolerance bounds the highlight alone: a sharp terminator neither raises the
+    choice nor its predicted error; `aa: auto` gives it (and every edge) the stated
+    pixel filter, EDGE_SSAA x EDGE_SSAA, and the record says what the cel model expects
+    of it there."""
     lay = _layer(SOFT)
     opts = C.candidates("auto", "auto", "auto", None, 128)
-    s0, _ = C.choose([lay], _view(), opts, 0.02, 128, 128, True, COEF, COST)
-    assert s0.ssaa == 1  # a soft highlight alone needs no SSAA
+    assert {o.ssaa for o in opts} == {C.EDGE_SSAA, 4}
+    s0, rec0 = C.choose([lay], _view(), opts, 0.02, 128, 128, True, COEF, COST)
+    assert s0.ssaa == C.EDGE_SSAA and rec0["met"]  # a soft highlight: the edges' filter only
+    assert rec0["bounds"] == "highlight" and rec0["edges"]["cel_predicted_p999"] == 0.0
     d, _ = _sphere_scene(0.0, res=128)
     s, rec = C.choose([lay], _view(), opts, 0.02, 128, 128, True, COEF, COST, diffuse=d)
-    assert s.ssaa > 1 and rec["deciding"]["term"] == "cel"
-    cel = rec["deciding"]["terms"]["cel"]
-    assert cel == pytest.approx(Q.cel_error(d, s.ssaa, COEF.a_cel)[0], abs=1e-6)
-    # the diffuse is under the highlight: the two add
+    assert s == s0 and rec["predicted_p999"] == rec0["predicted_p999"]
     hl = predict(lay, _view(), s, COEF).error
-    assert rec["predicted_p999"] == pytest.approx(hl + cel, abs=2e-6)
-    # no highlight at all: the diffuse alone decides
-    only = [Candidate("direct", None, k) for k in C.SSAA]
+    assert rec["predicted_p999"] == pytest.approx(hl, abs=1e-6)
+    assert "cel" not in rec["deciding"]["terms"]
+    cel = rec["edges"]["cel_predicted_p999"]
+    assert cel == pytest.approx(Q.cel_error(d, s.ssaa, COEF.a_cel)[0], abs=1e-6) and cel > 0.02
+    # no highlight at all: nothing bounded, met, the edges' filter
+    only = [Candidate("direct", None, k) for k in (C.EDGE_SSAA, 4)]
     s2, rec2 = C.choose([], _view(), only, 0.02, 128, 128, False, COEF, COST, diffuse=d)
-    assert s2.ssaa > 1 and rec2["deciding"]["layer"] == "diffuse"
-    # a scaled-down coefficient is read
-    weak = dataclasses.replace(COEF, a_cel=1e-6)
-    s3, _ = C.choose([], _view(), only, 0.02, 128, 128, False, weak, COST, diffuse=d)
-    assert s3.ssaa == 1
+    assert s2.ssaa == C.EDGE_SSAA and rec2["met"] and rec2["predicted_p999"] == 0.0
+    assert "deciding" not in rec2

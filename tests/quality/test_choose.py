@@ -17,7 +17,8 @@ COST = C.Cost(
 
 def test_candidates_follow_the_fixed_fields():
     all_ = C.candidates("auto", "auto", "auto", None, 128)
-    assert {s.mode for s in all_} == {"cube", "direct"} and {s.ssaa for s in all_} == {1, 2, 4}
+    # aa auto: from the edges' pixel filter (EDGE_SSAA) up
+    assert {s.mode for s in all_} == {"cube", "direct"} and {s.ssaa for s in all_} == {2, 4}
     # faces up to the shading resolution only (larger ones would need mips)
     assert all(s.face_size <= 128 * s.ssaa for s in all_ if s.mode == "cube")
     assert max(s.face_size for s in all_ if s.mode == "cube") == 512
@@ -26,6 +27,7 @@ def test_candidates_follow_the_fixed_fields():
     assert fixed == [Candidate("cube", 256, 2)]
     assert C.candidates("direct", "auto", "msaa", 4, 128) == [Candidate("direct", None, 1)]
     assert {s.face_size for s in C.candidates("cube", "auto", "none", None, 100)} == {32, 64}
+    assert {s.ssaa for s in C.candidates("cube", "auto", "none", None, 100)} == {1}
 
 
 def test_faces_start_at_a_quarter_of_the_frame():
@@ -77,10 +79,10 @@ def test_the_cheapest_within_the_tolerance():
     assert errs[s] == min(errs[o] for o in cube)
 
 
-def test_a_smooth_texture_gets_no_supersampling_and_the_worst_layer_decides():
+def test_a_smooth_texture_gets_only_the_edge_filter_and_the_worst_layer_decides():
     soft = _layer(SOFT, lookup="reflect")
     s, rec = _choose([soft], 0.02)
-    assert s.ssaa == 1 and rec["met"]
+    assert s.ssaa == C.EDGE_SSAA and rec["met"]
     sharp = _layer(SHARP, lookup="reflect", footprint=(0.3, 0.3))
     sharp = dataclasses.replace(sharp, name="sharp")
     _, rec2 = _choose([soft, sharp], 0.02)
@@ -98,6 +100,21 @@ def test_a_tolerance_above_the_cap_is_the_cap():
     s_big, rec_big = _choose([lay], 0.5)
     assert s_big == s_cap and errs[s_big] <= CAP and rec_big["met"]
     assert rec_big["tolerance"] == 0.5  # the record keeps what the job asked
+
+
+def test_over_the_cap_the_most_samples_and_the_largest_face():
+    """Above CAP a prediction only says it is over: where nothing meets the tolerance and
+    the job fixes the cube and no AA, the largest face is taken, not the one the model
+    ranks first among predictions it does not bound (issue 18: a hard band got cube 64,
+    predicted 44.8/255, where cube 128 measured better)."""
+    lay = _layer(SHARP, lookup="reflect", footprint=(0.1, 0.1))
+    opts = C.candidates("cube", "auto", "none", None, 128)
+    errs = {o: predict(lay, _view("perspective"), o, COEF).error for o in opts}
+    assert len(opts) > 1 and min(errs.values()) > CAP
+    assert min(errs, key=errs.get).face_size < max(o.face_size for o in opts)  # the trap
+    s, rec = _choose([lay], 1.0 / 255, opts)
+    assert s.face_size == max(o.face_size for o in opts) and not rec["met"]
+    assert rec["fallback"] == "most accurate"
 
 
 def test_a_tiny_footprint_needs_the_direct_lookup():

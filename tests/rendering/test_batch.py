@@ -17,6 +17,7 @@ from tsuya.framing import fit
 from tsuya.io.images import read_pixels_raw, write_png
 from tsuya.io.meshes import MeshData, load_mesh
 from tsuya.quality.auto import choose_settings
+from tsuya.quality.choose import EDGE_SSAA
 from tsuya.rendering.batch import Cancelled, render_job
 from tsuya.rendering.frame import model_frames
 from tsuya.scene import build_scene
@@ -126,42 +127,48 @@ def test_defaults_are_chosen_by_the_error_model_and_recorded(engine, tmp_path):
         "mip",
         "border",
         "floor",
-        "cel",
     )
+    # the tolerance bounds the highlight; edges and terminators get the stated filter
+    assert auto["bounds"] == "highlight" and auto["ssaa"] >= EDGE_SSAA
+    edges = auto["edges"]
+    assert edges["aa"] == env["aa"] and not edges["bounded"]
+    assert edges["default"] == {"mode": "ssaa", "samples": EDGE_SSAA}
     # a looser tolerance never costs more
     loose = _ball_job(tmp_path, env={"tolerance": 0.2})
     m2 = render_job(parse_spec(loose, tmp_path), engine=engine)
     assert m2["env"]["auto"]["estimated_ms"] <= auto["estimated_ms"]
 
 
-def test_without_a_highlight_auto_antialiases_the_cel_step(engine, tmp_path):
-    """No layer: the environment is never looked up, but a cel step still aliases, and
-    `aa: auto` supersamples it (the diffuse decides); a flat cel needs nothing."""
+def test_without_a_highlight_the_edges_filter_is_all_and_the_cel_step_is_recorded(engine, tmp_path):
+    """No layer: the environment is never looked up and nothing is bounded (met, predicted
+    0); `aa: auto` is the edges' pixel filter (SSAA EDGE_SSAA), flat cel or not, and the
+    record says what the cel model expects of a step there."""
     step = _ball_job(tmp_path, highlights=[], cel={"softness": 0.0})
     m = render_job(parse_spec(step, tmp_path), engine=engine)
     auto = m["env"]["auto"]
-    assert m["env"]["aa"]["mode"] == "ssaa" and m["env"]["aa"]["samples"] == auto["ssaa"] > 1
-    assert auto["deciding"]["layer"] == "diffuse" and auto["deciding"]["term"] == "cel"
+    assert m["env"]["aa"] == {"mode": "ssaa", "samples": EDGE_SSAA} and auto["met"]
+    assert auto["predicted_p999"] == 0.0 and "deciding" not in auto
+    assert auto["edges"]["cel_predicted_p999"] > auto["tolerance"]  # a step: not bounded
     assert m["env"]["mode"] == "direct"  # nothing to build a cube for
     flat = _ball_job(tmp_path, highlights=[], cel={"shade": [1.0, 1.0, 1.0]})
     m2 = render_job(parse_spec(flat, tmp_path), engine=engine)
-    assert m2["env"]["aa"] == {"mode": "none", "samples": 1}
-    assert m2["env"]["auto"]["predicted_p999"] == 0.0  # nothing in it can alias
-    assert "deciding" not in m2["env"]["auto"]
+    assert m2["env"]["aa"] == {"mode": "ssaa", "samples": EDGE_SSAA}
+    assert m2["env"]["auto"]["edges"]["cel_predicted_p999"] == 0.0  # no terminator
 
 
 def test_an_opaque_background_hides_the_cel_step_from_the_model(engine, tmp_path):
     """The diffuse under an opaque environment never shows: its terminator is no error."""
-    terms = {}
+    cel = {}
     for alpha in (0.0, 1.0):
         layer = {"name": "disc", "texture": "disc.png", "footprint": [0.3, 0.3]}
         layer["background"] = {"color": [0.1, 0.1, 0.1, alpha]}
         spec = _ball_job(tmp_path, highlights=[layer], cel={"softness": 0.0})
         job = parse_spec(spec, tmp_path)
         scene = build_scene(job)
-        terms[alpha] = choose_settings(scene, model_frames(job, scene)).auto["deciding"]["terms"]
-    assert terms[0.0]["cel"] > 0.0
-    assert "cel" not in terms[1.0]
+        auto = choose_settings(scene, model_frames(job, scene)).auto
+        cel[alpha] = auto["edges"]["cel_predicted_p999"]
+        assert "cel" not in auto["deciding"]["terms"]  # never in the bound
+    assert cel[0.0] > 0.0 and cel[1.0] == 0.0
 
 
 def test_fixed_settings_are_kept(engine, tmp_path):

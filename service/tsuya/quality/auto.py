@@ -1,6 +1,7 @@
 """A resolved scene's render settings: what its spec fixed, and where it said `auto`
-(env.mode, env.face_size, aa.mode) the cheapest setting whose predicted error is within
-env.tolerance.
+(env.mode, env.face_size, aa.mode) the cheapest setting whose predicted highlight error
+is within env.tolerance, with geometry edges and cel terminators at `aa: auto`'s own
+pixel filter (quality.choose.EDGE_SSAA; docs/auto.md says what is bounded and what not).
 
 The error model reads the scene (`scene.build_scene`) over a sample of its frames as the
 frame step makes them (`rendering.frame.model_frames`: cameras, light directions and keyed
@@ -121,8 +122,9 @@ def cel_inputs(scene: Scene, frames: Sequence[FrameInputs]) -> CelInput | None:
 
 def choose_settings(scene: Scene, frames: Sequence[FrameInputs]) -> RenderSettings:
     """The scene's settings: as its spec gives them, and where it says `auto` the cheapest
-    whose predicted error (from the layers' textures, footprints, lookups, the mesh's
-    curvature and the cameras and keyed positions of `frames`) is within `env.tolerance`."""
+    whose predicted highlight error (from the layers' textures, footprints, lookups, the
+    mesh's curvature and the cameras and keyed positions of `frames`) is within
+    `env.tolerance`, supersampled at least EDGE_SSAA under `aa: auto` for the edges."""
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     w, hgt = sp.resolution
@@ -153,6 +155,14 @@ def choose_settings(scene: Scene, frames: Sequence[FrameInputs]) -> RenderSettin
         aa_mode, samples = ("ssaa", s.ssaa) if s.ssaa > 1 else ("none", 1)
     else:
         aa_mode, samples = aa.mode, fixed_samples
+    record["edges"] = {
+        "aa": {"mode": aa_mode, "samples": samples},
+        "default": {"mode": "ssaa", "samples": quality_choose.EDGE_SSAA}
+        if aa.mode == "auto"
+        else None,
+        "bounded": False,  # geometry edges and cel terminators: the pixel filter, no bound
+        **record["edges"],
+    }
     return _settings(sp, s.mode, s.face_size, aa_mode, samples, record)
 
 

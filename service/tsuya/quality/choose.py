@@ -1,5 +1,20 @@
 """Automatic settings: the cheapest env mode, cube face size and supersampling whose
-predicted error (quality.model) is within the job's tolerance.
+predicted highlight error (quality.model) is within the job's tolerance.
+
+What the tolerance bounds and what it does not (docs/auto.md): `env.tolerance` bounds the
+highlight layers, the p99.9 of the highlight AOV's error against the float64 reference
+over the interior pixels a highlight touches: what the env mode, the cube's face size and
+mips and the supersampling do to the highlight term. Geometry edges (silhouettes,
+occlusion, a mask's border) and the cel terminators are not in it: no supersampling up to
+4 x 4 gets a cel step or an occlusion edge within a few 255ths (a step's p99.9 is about
+contrast / 2k at k x k samples), so a bound there would always fail and always buy the
+most expensive setting. They get a stated default instead, as a farm renderer's pixel
+filter: with `aa: auto` every frame is supersampled at least EDGE_SSAA x EDGE_SSAA (a box
+filter of 4 samples per pixel); the highlight may ask for more. SSAA 2 and not MSAA 4:
+MSAA shades once per pixel (nothing for a terminator or a highlight's detail) and on
+llvmpipe it measured dearer than SSAA 2 on every sample job (cube 256: 262 against 169
+ms a frame on the head turntable, 371 against 231 on Godette). The cel model (quality.cel)
+still says, in the record, what the terminators measure at the chosen setting.
 
 Each setting the job leaves `auto` is chosen; the others are taken as given. Face sizes
 run from a quarter of the short side (`min_face`, at least 32) to the shading resolution
@@ -30,7 +45,6 @@ from .model import (
     Candidate,
     Coefficients,
     LayerInput,
-    Prediction,
     ViewInput,
     direct_taps,
     footprints,
@@ -41,6 +55,8 @@ from .model import (
 SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
 SSAA = (1, 2, 4)
 MIN_FACE = SIZES[0]
+EDGE_SSAA = 2  # `aa: auto`'s pixel filter for geometry edges and cel terminators (per side)
+BOUNDS = "highlight"  # what env.tolerance bounds: the highlight AOV (not edges, terminators)
 
 
 def min_face(short: int) -> int:
@@ -98,10 +114,11 @@ def load_cost(path=None) -> Cost:
 
 
 def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Candidate]:
-    """Every setting the job allows: `auto` fields range, fixed ones stay."""
+    """Every setting the job allows: `auto` fields range, fixed ones stay (`aa: auto`
+    from the edges' EDGE_SSAA up)."""
     modes = ("cube", "direct") if mode == "auto" else (mode,)
     if aa_mode == "auto":
-        ks = SSAA
+        ks = tuple(k for k in SSAA if k >= EDGE_SSAA)  # the edges' pixel filter at least
     elif aa_mode == "ssaa":
         ks = (aa_samples or 2,)
     else:
@@ -130,11 +147,13 @@ def choose(
     cost: Cost | None = None,
     diffuse: CelInput | None = None,
 ) -> tuple[Candidate, dict]:
-    """The cheapest of `options` predicted within `tolerance` for every layer, with the
-    cel terminators' error (`diffuse`, quality.cel) on top (or the most accurate). Returns
-    it and the record the manifest keeps: predicted error, the term and layer that
-    decided it, the estimated frame time, how many settings were weighed. A tolerance
-    above the model's CAP is taken as CAP."""
+    """The cheapest of `options` whose predicted highlight error is within `tolerance`
+    for every layer (or the most accurate). Returns it and the record the manifest keeps:
+    what the tolerance bounds (BOUNDS), the predicted error, the term and layer that
+    decided it, the estimated frame time, how many settings were weighed, and `edges`:
+    the cel terminators' predicted p99.9 at the chosen supersampling (`diffuse`,
+    quality.cel), which the tolerance does not bound. A tolerance above the model's CAP
+    is taken as CAP."""
     coef = coef or load()
     cost = cost or load_cost()
     fps = [footprints(lay, view) for lay in layers]
@@ -142,9 +161,6 @@ def choose(
     for s in options:
         preds = [(lay.name, predict(lay, view, s, coef, fp)) for lay, fp in zip(layers, fps)]
         worst = max(preds, key=lambda p: p[1].error, default=(None, None))
-        cel, cel_frame = cel_error(diffuse, s.ssaa, coef.a_cel)
-        if cel > 0.0:
-            worst = _with_cel(worst, cel, cel_frame, coef)
         err = worst[1].error if worst[1] is not None else 0.0
         taps = 0.0
         if s.mode == "direct":
@@ -152,9 +168,24 @@ def choose(
         rows.append((s, err, worst, cost.ms(s, width, height, len(layers), moving, taps)))
     ok = [r for r in rows if r[1] <= min(tolerance, CAP)]  # above CAP the model bounds nothing
     pool = ok or [r for r in rows if r[0].mode == "direct"] or rows
-    pick = min(pool, key=lambda r: r[3]) if ok else min(pool, key=lambda r: (round(r[1], 6), r[3]))
+    if ok:
+        pick = min(pool, key=lambda r: r[3])
+    else:
+        # above CAP a prediction says only that it is over: there more samples and larger
+        # faces are what lowers the error (a hard band: cube 128 measured 38.6/255 where
+        # the 64 that the model ranked first measured 64.9)
+        pick = min(
+            pool,
+            key=lambda r: (
+                round(min(r[1], CAP), 6),
+                -(r[0].face_size or 1 << 30),
+                -r[0].ssaa,
+                r[3],
+            ),
+        )
     s, err, (name, pred), ms = pick
     record = {
+        "bounds": BOUNDS,
         "mode": s.mode,
         "face_size": s.face_size,
         "ssaa": s.ssaa,
@@ -172,15 +203,6 @@ def choose(
             "frame_sample": pred.frame,
             "terms": {k: round(v, 6) for k, v in pred.terms.items()},
         }
+    cel, _ = cel_error(diffuse, s.ssaa, coef.a_cel)
+    record["edges"] = {"cel_predicted_p999": round(cel, 6)}
     return s, record
-
-
-def _with_cel(worst, cel: float, frame: int, coef: Coefficients):
-    """The worst layer's (name, Prediction) with the cel terminators' error added (the
-    diffuse is under every highlight); ("diffuse", ...) where there is no layer."""
-    name, pred = worst
-    if pred is None:
-        terms = {"total": coef.a0 + cel, "floor": coef.a0, "cel": cel}
-        return "diffuse", Prediction(coef.a0 + cel, terms, frame)
-    terms = {**pred.terms, "total": pred.error + cel, "cel": cel}
-    return name, Prediction(pred.error + cel, terms, pred.frame)
