@@ -118,6 +118,9 @@ def plane_job(tmp_path, gamma, center):
         layer={"gamma": gamma, "center": center, "footprint": [0.1, 0.1]},
         light={"rx": 0.0, "ry": 0.0},
         outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
+        # pixel centres: the degenerate point is the centre pixel's own (aa auto's edge
+        # filter, SSAA 2, would average four samples around it)
+        aa={"mode": "none"},
     )
 
 

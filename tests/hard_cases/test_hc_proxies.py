@@ -127,6 +127,7 @@ def test_p_on_the_capsule_axis_falls_back_to_N(engine, tmp_path):
                "proxy": {"kind": "capsule", "segment": [[-1, 0, 0], [1, 0, 0]], "radius": 0.5}},
         light={"rx": 0.0, "ry": 0.0},
         outputs={"exr": {"aovs": ["N", "Nb"]}, "png": None},
+        aa={"mode": "none"},  # pixel centres: the axis vertex is the centre pixel's own
     )  # fmt: skip
     _m, files = render(engine, tmp_path, d)
     px = files["frame.0001.exr"]
