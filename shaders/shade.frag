@@ -43,6 +43,14 @@ const bool LAYER_IS_WORLD[NUM_LAYERS] = LAYER_WORLD;
 const int LAYER_PSEUDO_SLOT[NUM_LAYERS] = LAYER_PSLOT;
 #ifdef ENV_CUBE
 uniform samplerCube u_cube[NUM_LAYERS];
+#ifdef CUBE_TURN
+// A cube drawn with its highlight at u = CUBE_U and opacity 1 (gl/envmap.py): the turn
+// that takes a lookup into the cube's frame, the opacity and the constant background the
+// fade goes toward (identity, 1 and any for a layer whose cube is drawn as placed).
+uniform mat3 u_cube_turn[NUM_LAYERS];
+uniform float u_cube_fade[NUM_LAYERS];
+uniform vec4 u_cube_bg[NUM_LAYERS];
+#endif
 #else
 uniform sampler2D u_hl[NUM_LAYERS];
 uniform sampler2D u_bg[NUM_LAYERS];
@@ -155,7 +163,16 @@ void main() {
         vec3 dRy = dFdy(R);
         vec4 h = vec4(0.0);
 #ifdef ENV_CUBE
+#ifdef CUBE_TURN
+        if (m > 0.0) {
+            mat3 T = u_cube_turn[i];
+            h = textureGrad(u_cube[i], T * R, T * dRx, T * dRy);
+            float a = u_cube_fade[i];
+            h = a == 1.0 ? h : u_cube_bg[i] + a * (h - u_cube_bg[i]);
+        }
+#else
         if (m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
+#endif
 #else
         // the pixel's footprint in (u', v') from dR in closed form (exact at the seam), in
         // parts near a pole (latlong.glsl)

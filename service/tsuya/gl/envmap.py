@@ -14,9 +14,20 @@ When only the keyed placement moved, Env changed only where the highlight was or
 those texels (a conservative box per face, found by projecting the two footprints onto
 the faces, turned by the keys' rotation) are re-rendered under a scissor and written
 back; the rest of the cube stays.
+
+Where a layer's background is a constant colour (or has intensity 0), Env turns with its
+highlight: Env at (u, v) is Env at (CUBE_U, v) turned about the lat-long's axis by
+(u - CUBE_U) turns, and Env at opacity a is B + a (Env at opacity 1 - B), B the constant.
+Such a layer's cube is drawn at CUBE_U and opacity 1 (`LayerEnv.cube_placement`) and the
+frame pass turns its lookup and fades it (`LookupFrame`): a highlight that moves along u
+and fades, as the keys of a turntable and a pin's fade move it, costs no redraw.
+Layers that ask for the same cube (the same textures, footprint and placement in the
+cube's frame) share one (`CubeBuilder.show`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, replace
 
 import moderngl
 import numpy as np
@@ -29,6 +40,7 @@ from .programs import Programs
 
 _MAX_GRID = 96  # most samples per side of a footprint when projecting it onto the faces
 _MARGIN = 3  # texels added around each face box (bilinear and mip footprints)
+CUBE_U = 0.5  # where a turnable layer's cube holds its highlight: the +Z face's centre
 
 
 def face_coords(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -179,8 +191,28 @@ def _meet(a: Box, b: Box) -> Box | None:
     return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
 
 
+@dataclass(frozen=True)
+class LookupFrame:
+    """How the frame pass reads a layer's cube: `turn`, the u offset (turns) of its
+    placement from the cube's (CUBE_U); `fade`, the placement's opacity where the cube was
+    drawn at opacity 1; `background`, the constant B the fade goes toward (premultiplied
+    RGBA, as the cube holds it). Identity: (0, 1, B)."""
+
+    turn: float = 0.0
+    fade: float = 1.0
+    background: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def matrix(self) -> np.ndarray:
+        """(3, 3) float64: the rotation about y that takes a lookup direction into the
+        cube's frame (u' less `turn`: atan2(x, z) less 2 pi turn; method.latlong)."""
+        a = 2.0 * np.pi * self.turn
+        c, s = (1.0, 0.0) if self.turn == 0.0 else (np.cos(a), np.sin(a))
+        return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
 class LayerEnv:
-    """One highlight layer's environment textures on the GPU (highlight, background)."""
+    """One highlight layer's environment textures on the GPU (highlight, background), and
+    the background's constant colour where it has no image (`bg_color`; None: an image)."""
 
     def __init__(
         self,
@@ -188,10 +220,32 @@ class LayerEnv:
         bg_tex: moderngl.Texture,
         footprint: tuple[float, float],
         bg_scale: float,
+        bg_color: tuple[float, float, float, float] | None = None,
     ):
         self.hl_tex, self.bg_tex = hl_tex, bg_tex
         self.footprint = footprint
         self.bg_scale = bg_scale
+        self.bg_color = bg_color
+
+    @property
+    def turnable(self) -> bool:
+        """Whether Env turns and fades with the highlight (see the module docstring): the
+        background is a constant, or is not shown."""
+        return self.bg_color is not None or self.bg_scale == 0.0
+
+    def cube_placement(self, position) -> tuple[Placement, LookupFrame]:
+        """The placement a cube of this layer is drawn at for `position`, and how the
+        frame pass reads that cube so that it shows `position`."""
+        pl = placement_of(position)
+        if not self.turnable:
+            return pl, LookupFrame()
+        if self.bg_scale == 0.0 or self.bg_color is None:
+            b = (0.0, 0.0, 0.0, 0.0)
+        else:  # as the constant texture holds it (half), times the intensity
+            c = np.asarray(self.bg_color, np.float16).astype(np.float32) * np.float32(self.bg_scale)
+            b = tuple(float(x) for x in c)
+        cube = replace(pl, u=CUBE_U, opacity=1.0)
+        return cube, LookupFrame(float(pl.u) - CUBE_U, float(pl.opacity), b)
 
     def rect(self, position) -> tuple[float, float, float, float]:
         """(u, v, w, h) of a Placement (or a (u, v) pair): w, h the scaled footprint."""
@@ -213,7 +267,8 @@ class LayerEnv:
 
 
 class CubeBuilder:
-    """Renders Env into a cube map per layer; skips layers whose position did not change."""
+    """Renders Env into cube maps (`layers` of them); skips a cube whose environment and
+    placement did not change. `show` gives each layer of a frame its cube."""
 
     def __init__(
         self,
@@ -252,9 +307,39 @@ class CubeBuilder:
             self.cubes.append(cube)
         self._built: list[tuple | None] = [None] * layers
         self._boxes: list[dict | None] = [None] * layers  # face boxes of each cube's highlight
+        self._last: list[int | None] = []  # each layer's cube in the last `show`
         self.rebuilds = 0
         self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
         self.partial = True  # update only what the moved highlight touches
+
+    def show(self, envs: list[LayerEnv], places: list[Placement]) -> tuple[list[int], int]:
+        """The cube of each layer (envs and places: one per layer, the placement in the
+        cube's frame, `LayerEnv.cube_placement`), and how many cubes were redrawn. Layers
+        that ask for the same environment at the same placement share a cube; a cube that
+        shows what a layer asks for already is kept; the others are redrawn, each in the
+        cube its layer had last (a partial update, where that showed the same
+        environment)."""
+        keys = [(id(e), p) for e, p in zip(envs, places)]
+        slot: dict[int, int] = {}  # layer -> cube
+        for i, k in enumerate(keys):
+            held = [c for c, b in enumerate(self._built) if b == k]
+            if held:
+                slot[i] = held[0]
+        redrawn = 0
+        for i, k in enumerate(keys):
+            if i in slot:
+                continue
+            same = [j for j in slot if keys[j] == k]
+            if same:  # drawn for an earlier layer this frame
+                slot[i] = slot[same[0]]
+                continue
+            free = [c for c in range(len(self.cubes)) if c not in slot.values()]
+            last = self._last[i] if i < len(self._last) else None
+            slot[i] = last if last in free else free[0]
+            self.update(slot[i], envs[i], places[i])
+            redrawn += 1
+        self._last = [slot[i] for i in range(len(keys))]
+        return self._last, redrawn
 
     def update(self, i: int, env: LayerEnv, position: Placement | tuple[float, float]) -> bool:
         """Make cube i show `env` at `position` (a Placement or (u, v)); False if it

@@ -38,12 +38,31 @@ from ..scene import Scene
 from . import culling, textures
 from .context import finisher
 from .draws import Draw, back_to_front, sort_draws
-from .envmap import CubeBuilder, LayerEnv
+from .envmap import CubeBuilder, LayerEnv, LookupFrame
 from .programs import Programs
 from .variant import AOV_COMPONENTS, bool_array, targets, variant
 
 _SHADE_MODE = {"base": 0, "flat": 1, "texture": 2}
 _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
+
+
+def _same_env(a, b) -> bool:
+    """Whether two scene layers have the same environment: highlight, background (image or
+    colour, and intensity) and footprint."""
+    ha, hb = a.spec, b.spec
+
+    def same(x, y) -> bool:
+        return (x is None and y is None) or (
+            x is not None and y is not None and x.shape == y.shape and np.array_equal(x, y)
+        )
+
+    return (
+        tuple(ha.footprint) == tuple(hb.footprint)
+        and ha.background.intensity == hb.background.intensity
+        and tuple(ha.background.color) == tuple(hb.background.color)
+        and same(a.highlight, b.highlight)
+        and same(a.background, b.background)
+    )
 
 
 def _f4(m) -> tuple:
@@ -85,6 +104,8 @@ class FrameRenderer:
     direct mode), `exr_names` (the EXR's AOVs in order)."""
 
     cull_closed = True  # cull back faces of a closed mesh seen from outside
+    share_envs = True  # layers with the same environment share one LayerEnv (and cube)
+    turn_cubes = True  # turnable layers' cubes are drawn at CUBE_U and turned at lookup
 
     def __init__(
         self, ctx: moderngl.Context, programs: Programs, scene: Scene, settings: RenderSettings
@@ -126,20 +147,15 @@ class FrameRenderer:
     # ------------------------------------------------------------ set-up
 
     def _upload_layers(self) -> None:
-        ctx = self.ctx
+        """Each layer's environment textures (layers with the same highlight, background
+        and footprint share one LayerEnv, and so may share a cube), proxy and lookup."""
+        seen: list[tuple] = []  # (layer, its LayerEnv) of the environments uploaded
         for sl, path in zip(self.scene.layers, self.scene.paths):
             h = sl.spec
-            hl_tex = textures.upload_highlight(ctx, sl.highlight)
-            try:
-                bg_tex = (
-                    textures.upload(ctx, sl.background, repeat_x=True)
-                    if sl.background is not None
-                    else textures.constant(ctx, h.background.color)
-                )
-            except BaseException:
-                hl_tex.release()
-                raise
-            env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity)
+            env = next((e for o, e in seen if self.share_envs and _same_env(o, sl)), None)
+            if env is None:
+                env = self._upload_env(sl)
+                seen.append((sl, env))
             pseudo = as_proxy(sl.proxy if sl.proxy is not None else sl.center)
             self.layers.append(
                 GpuLayer(
@@ -155,6 +171,21 @@ class FrameRenderer:
                     h.name,
                 )
             )
+
+    def _upload_env(self, sl) -> LayerEnv:
+        h = sl.spec
+        hl_tex = textures.upload_highlight(self.ctx, sl.highlight)
+        try:
+            bg_tex = (
+                textures.upload(self.ctx, sl.background, repeat_x=True)
+                if sl.background is not None
+                else textures.constant(self.ctx, h.background.color)
+            )
+        except BaseException:
+            hl_tex.release()
+            raise
+        color = tuple(h.background.color) if sl.background is None else None
+        return LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
 
     def _make_programs(self) -> None:
         v = self.variant
@@ -341,10 +372,15 @@ class FrameRenderer:
                 raise ValueError(f"layer {i} was built without a shaped footprint (its keys)")
         tm = Timings()
         t0 = time.perf_counter()
+        self._slots, self._lookups = [], []
         if self.cubes is not None:
-            for i, lay in enumerate(self.layers):
-                if self.cubes.update(i, lay.env, places[i]):
-                    tm.cube_rebuilds += 1
+            envs = [lay.env for lay in self.layers]
+            built = [
+                e.cube_placement(p) if self.turn_cubes else (p, LookupFrame())
+                for e, p in zip(envs, places)
+            ]
+            self._lookups = [f for _, f in built]
+            self._slots, tm.cube_rebuilds = self.cubes.show(envs, [c for c, _ in built])
         t1 = time.perf_counter()
         tm.env_ms = (t1 - t0) * 1e3
         view = camera.view_matrix(self.origin)
@@ -392,9 +428,14 @@ class FrameRenderer:
             self._set("u_capsule", np.array(caps, np.float32))
         u = self.layer_units
         if self.cubes is not None:
-            for i in range(len(L)):
-                self.cubes.cubes[i].use(u + i)
+            for i, c in enumerate(self._slots):
+                self.cubes.cubes[c].use(u + i)
             self._set("u_cube", np.arange(u, u + len(L), dtype=np.int32))
+            if self.defines["CUBE_TURN"]:
+                lk = self._lookups
+                self._set("u_cube_turn", np.array([f.matrix().T.ravel() for f in lk], np.float32))
+                self._set("u_cube_fade", np.array([f.fade for f in lk], np.float32))
+                self._set("u_cube_bg", np.array([f.background for f in lk], np.float32))
             u += len(L)
         else:
             for i, lay in enumerate(L):
@@ -560,8 +601,8 @@ class FrameRenderer:
         # new one; if that is one of ours, deleted below, the next ctx.framebuffer() raises
         # GL_INVALID_OPERATION. Park the binding on the default framebuffer first.
         self.ctx.detect_framebuffer(0).use()
-        for lay in self.layers:
-            lay.env.release()
+        for env in {id(lay.env): lay.env for lay in self.layers}.values():
+            env.release()
         self.layers = []
         if self.cubes is not None:
             self.cubes.release()

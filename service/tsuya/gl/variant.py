@@ -118,6 +118,8 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
         "NUM_TARGETS": len(names) + png_in_shade,
         "TARGET_PNG": len(names) if png_in_shade else None,
         "ENV_CUBE": settings.mode == "cube",
+        # a cube drawn in its highlight's frame, turned and faded at lookup (gl/envmap.py)
+        "CUBE_TURN": settings.mode == "cube" and any(turnable(sl) for sl in layers),
         "ENV_DIRECT": settings.mode == "direct",
         "PERSPECTIVE": scene.job.spec.camera.projection == "perspective",
         "MAT_TEXTURE": any(
@@ -167,6 +169,12 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
         png_in_shade,
         shaped,
     )
+
+
+def turnable(sl) -> bool:
+    """Whether a scene layer's environment turns and fades with its highlight (a constant
+    background, or none shown): `gl.envmap.LayerEnv.turnable` of its upload."""
+    return sl.background is None or sl.spec.background.intensity == 0.0
 
 
 def _proxy(sl):
