@@ -212,3 +212,17 @@ def test_a_turned_cube_matches_a_redrawn_one(engine, folder, failure_dir, moving
             assert na == nb == 3
         elif k:  # the keys moved every layer along u only: the turned cubes stay
             assert nb >= 2 and na == 0
+
+
+def test_a_hidden_layer_draws_no_cube(engine, folder):
+    """A turnable layer at opacity 0 (a pin out of sight) shows its background alone: it
+    reads the cube it had, undrawn, and the frame is the frame without it (intensity 0)."""
+    spec = job(folder).spec.model_dump(mode="json")
+    for k in spec["highlights"][1]["keys"]["keys"]:
+        k["opacity"] = 0.0
+    hidden = _rebuild(engine, parse_spec(spec, folder))
+    spec["highlights"][1]["intensity"] = 0.0
+    without = _rebuild(engine, parse_spec(spec, folder))
+    for k, ((a, na), (b, _)) in enumerate(zip(hidden, without)):
+        np.testing.assert_array_equal(a, b, err_msg=f"frame {k}")
+        assert na == (2 if k == 0 else 0)  # eye_l and the band, once

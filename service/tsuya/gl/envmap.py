@@ -20,7 +20,8 @@ highlight: Env at (u, v) is Env at (CUBE_U, v) turned about the lat-long's axis 
 (u - CUBE_U) turns, and Env at opacity a is B + a (Env at opacity 1 - B), B the constant.
 Such a layer's cube is drawn at CUBE_U and opacity 1 (`LayerEnv.cube_placement`) and the
 frame pass turns its lookup and fades it (`LookupFrame`): a highlight that moves along u
-and fades, as the keys of a turntable and a pin's fade move it, costs no redraw.
+and fades, as the keys of a turntable and a pin's fade move it, costs no redraw; at
+opacity 0 (a hidden pin) such a layer shows B alone and reads whichever cube it had.
 Layers that ask for the same cube (the same textures, footprint and placement in the
 cube's frame) share one (`CubeBuilder.show`).
 """
@@ -233,19 +234,22 @@ class LayerEnv:
         background is a constant, or is not shown."""
         return self.bg_color is not None or self.bg_scale == 0.0
 
-    def cube_placement(self, position) -> tuple[Placement, LookupFrame]:
+    def cube_placement(self, position) -> tuple[Placement | None, LookupFrame]:
         """The placement a cube of this layer is drawn at for `position`, and how the
-        frame pass reads that cube so that it shows `position`."""
+        frame pass reads that cube so that it shows `position`. None: any cube will do (a
+        turnable layer at opacity 0 shows its constant background alone)."""
         pl = placement_of(position)
         if not self.turnable:
             return pl, LookupFrame()
         if self.bg_scale == 0.0 or self.bg_color is None:
             b = (0.0, 0.0, 0.0, 0.0)
-        else:  # as the constant texture holds it (half), times the intensity
+        else:  # as a cube holds it: the constant texture (half) times the intensity, in half
             c = np.asarray(self.bg_color, np.float16).astype(np.float32) * np.float32(self.bg_scale)
-            b = tuple(float(x) for x in c)
-        cube = replace(pl, u=CUBE_U, opacity=1.0)
-        return cube, LookupFrame(float(pl.u) - CUBE_U, float(pl.opacity), b)
+            b = tuple(float(x) for x in c.astype(np.float16))
+        look = LookupFrame(float(pl.u) - CUBE_U, float(pl.opacity), b)
+        if pl.opacity == 0.0:
+            return None, replace(look, turn=0.0)
+        return replace(pl, u=CUBE_U, opacity=1.0), look
 
     def rect(self, position) -> tuple[float, float, float, float]:
         """(u, v, w, h) of a Placement (or a (u, v) pair): w, h the scaled footprint."""
@@ -312,18 +316,21 @@ class CubeBuilder:
         self.texels = 0  # texels the last update rendered (6 S^2 for a full one)
         self.partial = True  # update only what the moved highlight touches
 
-    def show(self, envs: list[LayerEnv], places: list[Placement]) -> tuple[list[int], int]:
+    def show(self, envs: list[LayerEnv], places: list[Placement | None]) -> tuple[list[int], int]:
         """The cube of each layer (envs and places: one per layer, the placement in the
-        cube's frame, `LayerEnv.cube_placement`), and how many cubes were redrawn. Layers
-        that ask for the same environment at the same placement share a cube; a cube that
-        shows what a layer asks for already is kept; the others are redrawn, each in the
-        cube its layer had last (a partial update, where that showed the same
-        environment)."""
+        cube's frame, `LayerEnv.cube_placement`; None: any cube), and how many cubes were
+        redrawn. Layers that ask for the same environment at the same placement share a
+        cube; a cube that shows what a layer asks for already is kept; the others are
+        redrawn, each in the cube its layer had last (a partial update, where that showed
+        the same environment). A layer that takes any cube keeps its last one."""
         keys = [(id(e), p) for e, p in zip(envs, places)]
         slot: dict[int, int] = {}  # layer -> cube
         for i, k in enumerate(keys):
             held = [c for c, b in enumerate(self._built) if b == k]
-            if held:
+            if k[1] is None:
+                last = self._last[i] if i < len(self._last) else None
+                slot[i] = last if last is not None else 0
+            elif held:
                 slot[i] = held[0]
         redrawn = 0
         for i, k in enumerate(keys):
@@ -333,7 +340,8 @@ class CubeBuilder:
             if same:  # drawn for an earlier layer this frame
                 slot[i] = slot[same[0]]
                 continue
-            free = [c for c in range(len(self.cubes)) if c not in slot.values()]
+            taken = {c for j, c in slot.items() if keys[j][1] is not None}
+            free = [c for c in range(len(self.cubes)) if c not in taken]
             last = self._last[i] if i < len(self._last) else None
             slot[i] = last if last in free else free[0]
             self.update(slot[i], envs[i], places[i])
