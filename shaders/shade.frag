@@ -41,6 +41,14 @@ uniform float u_intensity[NUM_LAYERS];
 const bool LAYER_IS_REFLECT[NUM_LAYERS] = LAYER_REFLECT;
 const bool LAYER_IS_WORLD[NUM_LAYERS] = LAYER_WORLD;
 const int LAYER_PSEUDO_SLOT[NUM_LAYERS] = LAYER_PSLOT;
+#ifdef LAYER_ON
+// Per face-mask class (gl/shade.py): the layers these faces carry; the others' lookups are
+// compiled out (their face mask is 0 here: they would add nothing).
+const bool LAYER_IS_ON[NUM_LAYERS] = LAYER_ON;
+#define LAYER_ACTIVE(i) LAYER_IS_ON[i]
+#else
+#define LAYER_ACTIVE(i) true
+#endif
 #ifdef ENV_CUBE
 uniform samplerCube u_cube[NUM_LAYERS];
 #ifdef CUBE_TURN
@@ -164,19 +172,19 @@ void main() {
         vec4 h = vec4(0.0);
 #ifdef ENV_CUBE
 #ifdef CUBE_TURN
-        if (m > 0.0) {
+        if (LAYER_ACTIVE(i) && m > 0.0) {
             mat3 T = u_cube_turn[i];
             h = textureGrad(u_cube[i], T * R, T * dRx, T * dRy);
             float a = u_cube_fade[i];
             h = a == 1.0 ? h : u_cube_bg[i] + a * (h - u_cube_bg[i]);
         }
 #else
-        if (m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
+        if (LAYER_ACTIVE(i) && m > 0.0) h = textureGrad(u_cube[i], R, dRx, dRy);
 #endif
 #else
         // the pixel's footprint in (u', v') from dR in closed form (exact at the seam), in
         // parts near a pole (latlong.glsl)
-        if (m > 0.0)
+        if (LAYER_ACTIVE(i) && m > 0.0)
             h = env_eval_parts(u_hl[i], u_bg[i], u_rect[i], LAYER_SHAPE(i), u_bg_scale[i],
                                R, dRx, dRy, TAP_TEXELS, pole_parts(R, dRx, dRy));
 #endif

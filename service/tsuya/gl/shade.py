@@ -40,7 +40,7 @@ from .context import finisher
 from .draws import Draw, back_to_front, sort_draws
 from .envmap import CubeBuilder, LayerEnv, LookupFrame
 from .programs import Programs
-from .variant import AOV_COMPONENTS, bool_array, targets, variant
+from .variant import AOV_COMPONENTS, bool_array, layers_on, targets, variant
 
 _SHADE_MODE = {"base": 0, "flat": 1, "texture": 2}
 _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
@@ -105,6 +105,7 @@ class FrameRenderer:
 
     cull_closed = True  # cull back faces of a closed mesh seen from outside
     share_envs = True  # layers with the same environment share one LayerEnv (and cube)
+    split_layers = True  # one program per face-mask class, without the layers it lacks
     turn_cubes = True  # turnable layers' cubes are drawn at CUBE_U and turned at lookup
 
     def __init__(
@@ -188,8 +189,23 @@ class FrameRenderer:
         return LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
 
     def _make_programs(self) -> None:
-        v = self.variant
-        self.prog = self.programs.get("shade.vert", "shade.frag", v.defines)
+        """The frame pass's programs: one per face-mask class of the draws where layers
+        mask faces (`layers_on`: a layer a class's faces do not carry is compiled out of
+        its program, so its lookup costs nothing there), else one; and the outline's."""
+        v, d = self.variant, self.defines
+        masks = [lay.face_mask for lay in self.layers] if d["MASK_FACES"] else []
+        self.draws = sort_draws(self.scene.mesh, self.shading, masks, self.origin)
+        classes = {dr.bits for dr in self.draws.opaque}
+        classes |= {dr.bits for u in self.draws.blend for dr in u.draws}
+        split = bool(d["MASK_FACES"] and self.split_layers)
+        self.progs = {
+            b: self.programs.get(
+                "shade.vert", "shade.frag", layers_on(v.defines, b) if split else v.defines
+            )
+            for b in (sorted(classes) if split else [0])
+        }
+        self._class = (lambda bits: bits) if split else (lambda bits: 0)
+        self.prog = next(iter(self.progs.values()))
         self.outline_prog = None
         if v.outline_defines is not None:
             self.outline_prog = self.programs.get("outline.vert", "outline.frag", v.outline_defines)
@@ -219,12 +235,14 @@ class FrameRenderer:
             if slot >= 0:
                 po = gl_offsets(lay.pseudo, mesh.positions, self.radius)
                 content.append((self._buffer(po), "3f", f"in_po{slot}"))
-        masks = [lay.face_mask for lay in self.layers] if d["MASK_FACES"] else []
-        self.draws = sort_draws(mesh, self.shading, masks, self.origin)
         self.n_faces = len(self.draws.faces)
         ibo = self._buffer(self.draws.faces)
-        self.vao = ctx.vertex_array(self.prog, content, ibo, index_element_size=4, skip_errors=True)
-        self._objs.append(self.vao)
+        self.vaos = {}
+        for b, prog in self.progs.items():
+            self.vaos[b] = ctx.vertex_array(
+                prog, content, ibo, index_element_size=4, skip_errors=True
+            )
+            self._objs.append(self.vaos[b])
         if self.outline_prog is not None:
             self.outline_vao = ctx.vertex_array(
                 self.outline_prog, common, ibo, index_element_size=4, skip_errors=True
@@ -348,14 +366,17 @@ class FrameRenderer:
     # ------------------------------------------------------------ per frame
 
     def _set(self, name, value):
-        if name in self.prog:
-            u = self.prog[name]
-            if isinstance(value, np.ndarray):
-                # The compiler may drop trailing array elements no code reads.
-                flat = value.reshape(len(value), -1)[: u.array_length]
-                u.write(flat.astype(np.int32 if value.dtype.kind in "iu" else np.float32).tobytes())
-            else:
-                u.value = value
+        """Set a uniform of the frame pass's programs (those that have it)."""
+        for prog in self.progs.values():
+            if name in prog:
+                u = prog[name]
+                if isinstance(value, np.ndarray):
+                    # The compiler may drop trailing array elements no code reads.
+                    flat = value.reshape(len(value), -1)[: u.array_length]
+                    kind = np.int32 if value.dtype.kind in "iu" else np.float32
+                    u.write(flat.astype(kind).tobytes())
+                else:
+                    u.value = value
 
     def render(
         self,
@@ -550,15 +571,17 @@ class FrameRenderer:
         mask_faces = self.defines["MASK_FACES"]
         for dr in draws:
             m = self.shading[dr.material]
-            if dr.material != cur:
-                self._use_material(self.prog, dr.material)
+            c = self._class(dr.bits)
+            prog = self.progs[c]
+            if (c, dr.material) != cur:
+                self._use_material(prog, dr.material)
                 self._cull(back=not m.double_sided or (culled and m.alpha_mode == "OPAQUE"))
                 if blend:
                     self.shade_fbo.depth_mask = bool(m.z_write)
-                cur = dr.material
-            if mask_faces:
-                self.prog["u_mask_bits"].value = dr.bits
-            self.vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
+                cur = (c, dr.material)
+            if mask_faces and "u_mask_bits" in prog:
+                prog["u_mask_bits"].value = dr.bits
+            self.vaos[c].render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
 
     def _draw_outlines(self, camera: Camera, view, proj, light_world):
         """MToon's inverted hulls (shaders/outline.*), front faces culled."""

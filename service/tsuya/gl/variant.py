@@ -171,6 +171,14 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
     )
 
 
+def layers_on(defines: dict[str, object], bits: int) -> dict[str, object]:
+    """The frame pass's defines for draws whose faces carry the layers of `bits` (bit i:
+    layer i; a face-mask class, gl/draws.py): LAYER_ON, the layers whose lookup is
+    compiled (the others add nothing on those faces: their face mask is 0 there)."""
+    n = int(defines["NUM_LAYERS"])
+    return {**defines, "LAYER_ON": bool_array(bool(bits >> i & 1) for i in range(n))}
+
+
 def turnable(sl) -> bool:
     """Whether a scene layer's environment turns and fades with its highlight (a constant
     background, or none shown): `gl.envmap.LayerEnv.turnable` of its upload."""
