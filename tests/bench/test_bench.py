@@ -85,10 +85,10 @@ def test_quick_character_row(quick):
     full = next(r for r in rows if r["peer"] == "tsuya")
     no_ol = next(r for r in rows if r["peer"] == "tsuya-no-outlines")
     assert full["outlines"] and not no_ol["outlines"]
+    # the keys move every layer along u over a constant background: the first frame draws
+    # the cubes (the eyes share one), the turn at lookup keeps them (gl/envmap.py)
     assert all(
-        r["frame_ms"] > 0 and r["cube_rebuilds"] >= r["frames"]
-        for r in rows
-        if "cube_rebuilds" in r
+        r["frame_ms"] > 0 and 1 <= r["cube_rebuilds"] <= 3 for r in rows if "cube_rebuilds" in r
     )
     acc = full["accuracy"]
     assert acc["finite"] and acc["covered_px"] > 1000

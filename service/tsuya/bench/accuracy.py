@@ -267,8 +267,9 @@ def case_spec(
     folder: Path, case: Case, env: dict, aa: dict, tolerance: float | None = None, frames: int = 1
 ) -> dict:
     """The job of one case (its texture written into `folder`). frames > 1: a turntable a
-    degree a frame whose keys move the highlight a little (so the cube is rebuilt every
-    frame, as in a keyed sequence), frame 0 at the case's own camera and position."""
+    degree a frame whose keys move the highlight a little (as in a keyed sequence; along u
+    over a constant background the cube is turned at lookup, not redrawn: gl/envmap.py),
+    frame 0 at the case's own camera and position."""
     folder.mkdir(parents=True, exist_ok=True)
     workloads.write_assets(folder)
     tex = folder / f"{case.texture}.exr"

@@ -116,7 +116,8 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
         "",
         "Each case is the analytic sphere (γ 1, a uniform diffuse, so the error is the "
         "highlight's) at 128² (the smooth bumps at 256² and 512²), a 6-frame keyed sequence "
-        "(the cube rebuilt every frame), "
+        "(the keys move the highlight: along u over a constant background a cube turns "
+        "at lookup instead of being redrawn), "
         "measured on frame 0 against the float64 reference (16×16 samples per pixel, 8×8 "
         "for the smooth 512² bump: at 8×8 the reference's own sampling error on a sharp edge "
         "is about 1.5/255). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "

@@ -7,8 +7,9 @@ beside the checkout or named by `TSUYA_BENCH_CHARACTER`), or the project's demo 
 where that file is absent. The job is the sample job's scene (jobs/godette_turntable.json:
 bust framing, MToon cel per material, the file's outlines, its BLEND logo, a hair band and
 a sparkle on each eye's eyeball proxy) as a turntable of a few degrees a frame whose keys
-move every layer, so the cube is rebuilt every frame; EXR half ZIP beauty + 8-bit PNG, AA
-none, cube 256. In interleaved rounds, four renderers of the same frames:
+move every layer along u (the layers' backgrounds are constant, so their cubes are turned
+at lookup, not redrawn: gl/envmap.py; the eyes share one; the rows' `cube_rebuilds` count
+what was redrawn); EXR half ZIP beauty + 8-bit PNG, AA none, cube 256. In interleaved rounds, four renderers of the same frames:
 
 - `tsuya`: that job;
 - `tsuya-no-outlines`: the same with `outline: none` (the outline pass's cost);
@@ -348,7 +349,8 @@ def markdown(rows: list[dict]) -> list[str]:
         f"of a turntable ({DEGREES_PER_FRAME:g}° a frame from her front). Tsuya: bust framing, "
         "MToon cel per material, the file's outlines (" + ", ".join(t["outlines"]) + "), "
         "its BLEND materials blended back to front, a hair band and two eye sparkles on "
-        "eyeball proxies (three layers, the cube rebuilt every frame), AA none, EXR half ZIP "
+        f"eyeball proxies (three layers moving along u; {t.get('cube_rebuilds', 0)} cube "
+        "redraws in the run: a cube over a constant background turns), AA none, EXR half ZIP "
         "beauty + PNG. pyrender renders the same file as trimesh loads it (textures, its own "
         "PBR shading, 4× MSAA, colour + depth readback), PNG out, in a child process. "
         f"{n_rounds} interleaved round(s); each row is its median round.",
