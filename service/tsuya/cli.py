@@ -302,9 +302,9 @@ def _keys_of_job(a) -> int:
     """`tsuya keys JOB --layer NAME`: the layer's path with its aimed keys and pin solved
     against the job's scene, at --view and --light (default: the job's first frame)."""
     from . import aim
+    from .camera import make_camera
     from .errors import SpecError
     from .method.angles import relative
-    from .camera import make_camera
     from .scene import build_scene
     from .sequence import FrameAngles
     from .sequence import frames as job_frames
@@ -348,9 +348,9 @@ def _keys_of_job(a) -> int:
 def _cmd_keys_aim(a) -> int:
     """`tsuya keys aim JOB --layer NAME --frame N (--pixel X Y | --point X Y Z)`."""
     from . import aim
+    from .camera import make_camera
     from .errors import SpecError
     from .io import keyfile
-    from .camera import make_camera
     from .scene import build_scene
     from .sequence import frames as job_frames
     from .spec import Aim, Angles, Key, load_job, parse_spec, resolve_path
