@@ -40,9 +40,9 @@ from ..scene import Scene
 from . import culling, textures
 from .context import finisher
 from .draws import Draw, back_to_front, sort_draws
-from .envmap import CubeBuilder, LayerEnv
+from .envmap import CubeBuilder, LayerEnv, LookupFrame
 from .programs import Programs
-from .variant import AOV_COMPONENTS, bool_array, targets, variant
+from .variant import AOV_COMPONENTS, bool_array, layers_on, targets, variant
 
 _SHADE_MODE = {"base": 0, "flat": 1, "texture": 2}
 _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
@@ -51,6 +51,25 @@ _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
 def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
     """`prog[name]`, a uniform (moderngl types a program's members as any kind)."""
     return cast(moderngl.Uniform, prog[name])
+
+
+def _same_env(a, b) -> bool:
+    """Whether two scene layers have the same environment: highlight, background (image or
+    colour, and intensity) and footprint."""
+    ha, hb = a.spec, b.spec
+
+    def same(x, y) -> bool:
+        return (x is None and y is None) or (
+            x is not None and y is not None and x.shape == y.shape and np.array_equal(x, y)
+        )
+
+    return (
+        tuple(ha.footprint) == tuple(hb.footprint)
+        and ha.background.intensity == hb.background.intensity
+        and tuple(ha.background.color) == tuple(hb.background.color)
+        and same(a.highlight, b.highlight)
+        and same(a.background, b.background)
+    )
 
 
 def _f4(m) -> tuple:
@@ -92,6 +111,9 @@ class FrameRenderer:
     direct mode), `exr_names` (the EXR's AOVs in order)."""
 
     cull_closed = True  # cull back faces of a closed mesh seen from outside
+    share_envs = True  # layers with the same environment share one LayerEnv (and cube)
+    split_layers = True  # one program per face-mask class, without the layers it lacks
+    turn_cubes = True  # turnable layers' cubes are drawn at CUBE_U and turned at lookup
 
     def __init__(
         self, ctx: moderngl.Context, programs: Programs, scene: Scene, settings: RenderSettings
@@ -134,20 +156,15 @@ class FrameRenderer:
     # ------------------------------------------------------------ set-up
 
     def _upload_layers(self) -> None:
-        ctx = self.ctx
+        """Each layer's environment textures (layers with the same highlight, background
+        and footprint share one LayerEnv, and so may share a cube), proxy and lookup."""
+        seen: list[tuple] = []  # (layer, its LayerEnv) of the environments uploaded
         for sl, path in zip(self.scene.layers, self.scene.paths):
             h = sl.spec
-            hl_tex = textures.upload_highlight(ctx, sl.highlight)
-            try:
-                bg_tex = (
-                    textures.upload(ctx, sl.background, repeat_x=True)
-                    if sl.background is not None
-                    else textures.constant(ctx, h.background.color)
-                )
-            except BaseException:
-                hl_tex.release()
-                raise
-            env = LayerEnv(hl_tex, bg_tex, h.footprint, h.background.intensity)
+            env = next((e for o, e in seen if self.share_envs and _same_env(o, sl)), None)
+            if env is None:
+                env = self._upload_env(sl)
+                seen.append((sl, env))
             pseudo = as_proxy(sl.proxy if sl.proxy is not None else sl.center)
             self.layers.append(
                 GpuLayer(
@@ -164,9 +181,39 @@ class FrameRenderer:
                 )
             )
 
+    def _upload_env(self, sl) -> LayerEnv:
+        h = sl.spec
+        hl_tex = textures.upload_highlight(self.ctx, sl.highlight)
+        try:
+            bg_tex = (
+                textures.upload(self.ctx, sl.background, repeat_x=True)
+                if sl.background is not None
+                else textures.constant(self.ctx, h.background.color)
+            )
+        except BaseException:
+            hl_tex.release()
+            raise
+        color = tuple(h.background.color) if sl.background is None else None
+        return LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
+
     def _make_programs(self) -> None:
-        v = self.variant
-        self.prog = self.programs.get("shade.vert", "shade.frag", v.defines)
+        """The frame pass's programs: one per face-mask class of the draws where layers
+        mask faces (`layers_on`: a layer a class's faces do not carry is compiled out of
+        its program, so its lookup costs nothing there), else one; and the outline's."""
+        v, d = self.variant, self.defines
+        masks = [lay.face_mask for lay in self.layers] if d["MASK_FACES"] else []
+        self.draws = sort_draws(self.scene.mesh, self.shading, masks, self.origin)
+        classes = {dr.bits for dr in self.draws.opaque}
+        classes |= {dr.bits for u in self.draws.blend for dr in u.draws}
+        split = bool(d["MASK_FACES"] and self.split_layers)
+        self.progs = {
+            b: self.programs.get(
+                "shade.vert", "shade.frag", layers_on(v.defines, b) if split else v.defines
+            )
+            for b in (sorted(classes) if split else [0])
+        }
+        self._class = (lambda bits: bits) if split else (lambda bits: 0)
+        self.prog = next(iter(self.progs.values()))
         self.outline_prog = None
         if v.outline_defines is not None:
             self.outline_prog = self.programs.get("outline.vert", "outline.frag", v.outline_defines)
@@ -198,12 +245,14 @@ class FrameRenderer:
             if slot >= 0:
                 po = gl_offsets(lay.pseudo, mesh.positions, self.radius)
                 content.append((self._buffer(po), "3f", f"in_po{slot}"))
-        masks = [lay.face_mask for lay in self.layers] if d["MASK_FACES"] else []
-        self.draws = sort_draws(mesh, self.shading, masks, self.origin)
         self.n_faces = len(self.draws.faces)
         ibo = self._buffer(self.draws.faces)
-        self.vao = ctx.vertex_array(self.prog, content, ibo, index_element_size=4, skip_errors=True)
-        self._objs.append(self.vao)
+        self.vaos = {}
+        for b, prog in self.progs.items():
+            self.vaos[b] = ctx.vertex_array(
+                prog, content, ibo, index_element_size=4, skip_errors=True
+            )
+            self._objs.append(self.vaos[b])
         if self.outline_prog is not None:
             self.outline_vao = ctx.vertex_array(
                 self.outline_prog, common, ibo, index_element_size=4, skip_errors=True
@@ -328,14 +377,17 @@ class FrameRenderer:
     # ------------------------------------------------------------ per frame
 
     def _set(self, name, value):
-        if name in self.prog:
-            u = _uniform(self.prog, name)
-            if isinstance(value, np.ndarray):
-                # The compiler may drop trailing array elements no code reads.
-                flat = value.reshape(len(value), -1)[: u.array_length]
-                u.write(flat.astype(np.int32 if value.dtype.kind in "iu" else np.float32).tobytes())
-            else:
-                u.value = value
+        """Set a uniform of the frame pass's programs (those that have it)."""
+        for prog in self.progs.values():
+            if name in prog:
+                u = _uniform(prog, name)
+                if isinstance(value, np.ndarray):
+                    # The compiler may drop trailing array elements no code reads.
+                    flat = value.reshape(len(value), -1)[: u.array_length]
+                    kind = np.int32 if value.dtype.kind in "iu" else np.float32
+                    u.write(flat.astype(kind).tobytes())
+                else:
+                    u.value = value
 
     def render(
         self,
@@ -352,10 +404,16 @@ class FrameRenderer:
                 raise ValueError(f"layer {i} was built without a shaped footprint (its keys)")
         tm = Timings()
         t0 = time.perf_counter()
+        self._slots: list[int] = []
+        self._lookups: list[LookupFrame] = []
         if self.cubes is not None:
-            for i, lay in enumerate(self.layers):
-                if self.cubes.update(i, lay.env, places[i]):
-                    tm.cube_rebuilds += 1
+            envs = [lay.env for lay in self.layers]
+            built = [
+                e.cube_placement(p) if self.turn_cubes else (p, LookupFrame())
+                for e, p in zip(envs, places)
+            ]
+            self._lookups = [f for _, f in built]
+            self._slots, tm.cube_rebuilds = self.cubes.show(envs, [c for c, _ in built])
         t1 = time.perf_counter()
         tm.env_ms = (t1 - t0) * 1e3
         view = camera.view_matrix(self.origin)
@@ -403,9 +461,14 @@ class FrameRenderer:
             self._set("u_capsule", np.array(caps, np.float32))
         u = self.layer_units
         if self.cubes is not None:
-            for i in range(len(L)):
-                self.cubes.cubes[i].use(u + i)
+            for i, c in enumerate(self._slots):
+                self.cubes.cubes[c].use(u + i)
             self._set("u_cube", np.arange(u, u + len(L), dtype=np.int32))
+            if self.defines["CUBE_TURN"]:
+                lk = self._lookups
+                self._set("u_cube_turn", np.array([f.matrix().T.ravel() for f in lk], np.float32))
+                self._set("u_cube_fade", np.array([f.fade for f in lk], np.float32))
+                self._set("u_cube_bg", np.array([f.background for f in lk], np.float32))
             u += len(L)
         else:
             for i, lay in enumerate(L):
@@ -520,15 +583,17 @@ class FrameRenderer:
         mask_faces = self.defines["MASK_FACES"]
         for dr in draws:
             m = self.shading[dr.material]
-            if dr.material != cur:
-                self._use_material(self.prog, dr.material)
+            c = self._class(dr.bits)
+            prog = self.progs[c]
+            if (c, dr.material) != cur:
+                self._use_material(prog, dr.material)
                 self._cull(back=not m.double_sided or (culled and m.alpha_mode == "OPAQUE"))
                 if blend:
                     self.shade_fbo.depth_mask = bool(m.z_write)
-                cur = dr.material
-            if mask_faces:
-                _uniform(self.prog, "u_mask_bits").value = dr.bits
-            self.vao.render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
+                cur = (c, dr.material)
+            if mask_faces and "u_mask_bits" in prog:
+                _uniform(prog, "u_mask_bits").value = dr.bits
+            self.vaos[c].render(moderngl.TRIANGLES, vertices=3 * dr.count, first=3 * dr.first)
 
     def _draw_outlines(self, camera: Camera, view, proj, light_world):
         """MToon's inverted hulls (shaders/outline.*), front faces culled."""
@@ -573,8 +638,8 @@ class FrameRenderer:
         # new one; if that is one of ours, deleted below, the next ctx.framebuffer() raises
         # GL_INVALID_OPERATION. Park the binding on the default framebuffer first.
         self.ctx.detect_framebuffer(0).use()
-        for lay in self.layers:
-            lay.env.release()
+        for env in {id(lay.env): lay.env for lay in self.layers}.values():
+            env.release()
         self.layers = []
         if self.cubes is not None:
             self.cubes.release()

@@ -119,6 +119,8 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
         "NUM_TARGETS": n_targets,
         "TARGET_PNG": len(names) if png_in_shade else None,
         "ENV_CUBE": settings.mode == "cube",
+        # a cube drawn in its highlight's frame, turned and faded at lookup (gl/envmap.py)
+        "CUBE_TURN": settings.mode == "cube" and any(turnable(sl) for sl in layers),
         "ENV_DIRECT": settings.mode == "direct",
         "PERSPECTIVE": scene.job.spec.camera.projection == "perspective",
         "MAT_TEXTURE": any(
@@ -168,6 +170,21 @@ def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int
         png_in_shade,
         shaped,
     )
+
+
+def layers_on(defines: dict[str, object], bits: int) -> dict[str, object]:
+    """The frame pass's defines for draws whose faces carry the layers of `bits` (bit i:
+    layer i; a face-mask class, gl/draws.py): LAYER_ON, the layers whose lookup is
+    compiled (the others add nothing on those faces: their face mask is 0 there)."""
+    n = defines["NUM_LAYERS"]
+    assert isinstance(n, int)
+    return {**defines, "LAYER_ON": bool_array(bool(bits >> i & 1) for i in range(n))}
+
+
+def turnable(sl) -> bool:
+    """Whether a scene layer's environment turns and fades with its highlight (a constant
+    background, or none shown): `gl.envmap.LayerEnv.turnable` of its upload."""
+    return sl.background is None or sl.spec.background.intensity == 0.0
 
 
 def _proxy(sl):
