@@ -52,7 +52,9 @@ def test_centroid_path_has_no_jumps(engine, tmp_path, env):
     }
     r = measure.run_job(engine, tmp_path, spec)
     m = r["manifest"]
-    assert r["rebuilds"] == (FRAMES if env["mode"] == "cube" else 0)
+    # the keys move u alone over a constant background: the cube is drawn once and turned
+    # at lookup every frame after (gl/envmap.py), so the turn is what this path measures
+    assert r["rebuilds"] == (1 if env["mode"] == "cube" else 0)
     cents, dirs = [], []
     for rec in m["frames"]:
         a = exr_channels(tmp_path / "out" / rec["files"]["exr"], ["highlight.A"])[..., 0]

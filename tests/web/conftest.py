@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from tests.support.service import Server
+from tests.web.support import new_page
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -43,10 +44,12 @@ def browser():
 
 @pytest.fixture
 def page(browser, service):
-    ctx = browser.new_context(viewport={"width": 1480, "height": 980}, accept_downloads=True)
-    pg = ctx.new_page()
-    errors = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.errors = errors
-    yield pg
-    ctx.close()
+    with new_page(browser, 1480, 980) as pg:
+        yield pg
+
+
+@pytest.fixture(scope="module")
+def client(service):
+    """An HTTP client of the module's service (two minutes a request: renders)."""
+    with service.client(timeout=120) as c:
+        yield c

@@ -8,6 +8,8 @@ import base64
 import io
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +119,18 @@ def dilate(m: np.ndarray, r: int) -> np.ndarray:
         for dx in range(-r, r + 1):
             out |= np.roll(np.roll(m, dy, 0), dx, 1)
     return out
+
+
+@contextmanager
+def new_page(browser, width: int, height: int) -> Iterator:
+    """A page in a fresh browser context of that viewport (downloads accepted), its
+    uncaught script errors collected in `page.errors`."""
+    ctx = browser.new_context(viewport={"width": width, "height": height}, accept_downloads=True)
+    pg = ctx.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.errors = errors
+    try:
+        yield pg
+    finally:
+        ctx.close()

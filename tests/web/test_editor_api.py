@@ -56,12 +56,6 @@ def render(client, sc, state) -> tuple[np.ndarray, dict]:
 
 
 @pytest.fixture(scope="module")
-def client(service):
-    with service.client(timeout=120) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def avatar(client):
     r = client.post("/ui/api/scenes/demo", params={"which": "avatar_vrm1"})
     assert r.status_code == 201, r.text

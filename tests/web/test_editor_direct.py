@@ -35,7 +35,7 @@ from PIL import Image
 from tests.support.avatars import godette
 from tests.support.highlights import gaussian, peak
 from tests.support.paths import ROOT
-from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX, idle, preview, state
+from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX, idle, new_page, preview, state
 from tests.web.test_editor_godette import FACE, HAIR, inside, wait
 
 EYES = (41, 42)  # her eyes (left, right: tsuya inspect)
@@ -142,13 +142,8 @@ def unnamed_controls(page) -> list[str]:
 
 @pytest.fixture
 def small_page(browser, service):
-    ctx = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
-    pg = ctx.new_page()
-    errors = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.errors = errors
-    yield pg
-    ctx.close()
+    with new_page(browser, 1366, 768) as pg:
+        yield pg
 
 
 def test_godette_band_and_pinned_sparkles_by_direct_manipulation(

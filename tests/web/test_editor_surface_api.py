@@ -20,12 +20,6 @@ from tests.web.test_editor_api import page_state, render
 
 
 @pytest.fixture(scope="module")
-def client(service):
-    with service.client(timeout=120) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def avatar(client):
     r = client.post("/ui/api/scenes/demo", params={"which": "avatar_vrm0"})
     assert r.status_code == 201, r.text

@@ -221,9 +221,11 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             if "llvmpipe" in str(gl.get("GL_RENDERER"))
             else []
         ),
-        "Every row renders a turntable job through the real batch (`render_job`: cube rebuilt "
-        "every frame because the keys move the highlight, half EXR ZIP beauty + 8-bit PNG written "
-        "by the writer thread, SHA-256 and manifest included). **ms/frame** is the steady-state "
+        "Every row renders a turntable job through the real batch (`render_job`: the keys move "
+        "the highlight every frame; a move along u over a constant background turns the cube "
+        "at lookup, any other redraws it, as `cube_rebuilds` in the CSV counts; half EXR ZIP "
+        "beauty + 8-bit PNG written by the writer thread, SHA-256 and manifest included). "
+        "**ms/frame** is the steady-state "
         "wall time per frame (the first frame, which compiles shaders and uploads, is excluded); "
         "env / draw / readback / encode are per-frame medians of the parts (encode runs in the "
         "writer thread, overlapped with the next frame's render, so the parts add up to more "
@@ -249,7 +251,8 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             "## Peers, same mesh, resolution and camera path",
             "",
             f"Sphere, {t['triangles']} triangles, {t['res']}², {t['frames']} frames. Tsuya runs the full "
-            "method (cel + one highlight layer + dynamic cube 256 rebuilt every frame, EXR half ZIP "
+            "method (cel + one highlight layer + dynamic cube 256, "
+            f"{t.get('cube_rebuilds', '?')} redraw(s) in {t['frames']} frames, EXR half ZIP "
             "beauty + PNG). The floor draws the same mesh with a constant-colour shader, reads it back "
             "(half + RGBA8) and encodes it exactly as Tsuya does (`io.frames.write_frame`, writer "
             "thread, two slots). pyrender: `OffscreenRenderer` (EGL, 4× MSAA, PBR, colour + depth "

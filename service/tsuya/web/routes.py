@@ -283,22 +283,26 @@ async def upload_scene(request: Request, ed: EditorDep, owner: OwnerDep):
     return JSONResponse(sc, status_code=201)
 
 
+# a multipart body of one texture file (`texture`), for the OpenAPI document
+_TEXTURE_FORM = {
+    "requestBody": {
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"texture": {"type": "string", "format": "binary"}},
+                }
+            }
+        },
+    }
+}
+
+
 @router.post(
     f"{api}/scenes/{{sid}}/layers",
     tags=TAGS,
     status_code=201,
-    openapi_extra={
-        "requestBody": {
-            "content": {
-                "multipart/form-data": {
-                    "schema": {
-                        "type": "object",
-                        "properties": {"texture": {"type": "string", "format": "binary"}},
-                    }
-                }
-            },
-        }
-    },
+    openapi_extra=_TEXTURE_FORM,
 )
 async def add_layer(
     sid: str,
@@ -405,18 +409,7 @@ def scene_curves(sid: str, req: LayerRequest, ed: EditorDep, owner: OwnerDep):
     f"{api}/scenes/{{sid}}/textures",
     tags=TAGS,
     status_code=201,
-    openapi_extra={
-        "requestBody": {
-            "content": {
-                "multipart/form-data": {
-                    "schema": {
-                        "type": "object",
-                        "properties": {"texture": {"type": "string", "format": "binary"}},
-                    }
-                }
-            },
-        }
-    },
+    openapi_extra=_TEXTURE_FORM,
 )
 async def add_texture(
     sid: str,
