@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -276,7 +278,18 @@ def test_committed_schemas_match_the_code():
     pytest.importorskip("fastapi")
     from tsuya.server import service_schema
 
+    # FastAPI writes the same API with other details from version to version (an upload's
+    # contentMediaType, the validation error's fields): docs/openapi.json is what the
+    # image's FastAPI writes (docker/requirements.lock), so an older one cannot match it
+    locked = re.search(r"^fastapi==([\d.]+)", (ROOT / "docker/requirements.lock").read_text(), re.M)
+    assert locked is not None
+    if _release(metadata.version("fastapi"))[:2] < _release(locked[1])[:2]:
+        pytest.skip(f"docs/openapi.json is FastAPI {locked[1]}'s (the lock's); this is older")
     assert json.loads((docs / "openapi.json").read_text()) == service_schema()
+
+
+def _release(version: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in re.findall(r"\d+", version)[:3])
 
 
 def test_an_output_folder_that_is_a_file_is_one_line_and_exit_3(job_dir):

@@ -108,6 +108,14 @@ def test_closest_points_match_trimesh():
         bary, d2 = solver.closest_points(q, tri)
         p = np.einsum("ki,kij->kj", bary, tri)
         want = trimesh.triangles.closest_point(tri, np.broadcast_to(q, (300, 3)))
+        # trimesh 4.12 (the floor) gives NaN on a degenerate triangle, 5.x its closest point:
+        # there the closest point of the segment (or the point) is worked out here
+        bad = ~np.isfinite(want).all(axis=1)
+        assert not bad[8:].any()
+        a, b = tri[bad, 0], tri[bad, 2]
+        ab = b - a
+        t = np.clip(np.sum((q - a) * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-300), 0, 1)
+        want[bad] = a + t[:, None] * ab
         assert np.allclose(d2, np.sum((want - q) ** 2, axis=1), atol=1e-12)
         assert np.allclose(p, want, atol=1e-9)
         assert np.all(bary >= -1e-12) and np.allclose(bary.sum(axis=1), 1.0)
