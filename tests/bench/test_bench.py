@@ -40,6 +40,11 @@ def test_quick_report_exists(quick):
     pv = [r for r in res["rows"] if r["group"] == "preview"]
     assert len(pv) == 1 and 0 < pv[0]["frame_ms"] <= pv[0]["p95_ms"] and pv[0]["triangles"] > 0
     assert "Warm preview" in md and "target p50 ≤ 30 ms" in md
+    # previews at the defaults (bench/previews.py): the head and the character
+    pd = [r for r in res["rows"] if r["group"] == "preview_defaults"]
+    assert {r["scene"] for r in pd} >= {"head"} and len(pd) == 2
+    assert all(0 < r["frame_ms"] <= r["p95_ms"] for r in pd)
+    assert "## Previews at the defaults" in md
 
 
 def test_quick_errors_within_tolerances(quick):

@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from . import accuracy_report, character, compare_speed, editor_live
+from . import accuracy_report, character, compare_speed, editor_live, previews
 from .pareto import pareto
 from .tolerances import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
@@ -306,6 +306,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
             f"{pv['p95_ms']:.1f} ms (target p50 ≤ 30 ms).",
             "",
         ]
+    L += previews.markdown(rows)
     L += editor_live.markdown(rows)
     sweep = _group(rows, "sweep")
     if sweep:

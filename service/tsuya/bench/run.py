@@ -35,6 +35,7 @@ from . import (
     editor_live,
     measure,
     peers,
+    previews,
     report,
     tolerances,
     workloads,
@@ -388,6 +389,7 @@ def run(
         b.peers()
         character.run(b)
         b.preview()
+        previews.measure(b)
         editor_live.measure(b)
         b.rows += compare_speed.rows(b.work, quick, log)
         fit_rows = None

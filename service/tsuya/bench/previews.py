@@ -1,0 +1,102 @@
+"""Previews at the defaults: what `tsuya.preview(job, frame, size=256)` and
+`POST /v1/preview` cost on the head and on the character, warm, a new angle each time.
+
+The jobs are the bench's head scene and its character job (bench/character.py: Godette
+where she is beside the checkout, else the demo avatar) at 256², with `env` and `aa` left
+at their defaults (`auto`: the error model's choice, with SSAA 2 at least for edges and
+terminators), drawn by `rendering.live.LiveRenderer.frame` + `encode_png` as a preview
+is, frame k of a 24-frame turntable for the k-th request (no cache can help), the first
+request (the build and the settings' choice) apart.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..rendering.live import LiveRenderer, encode_png
+from ..sequence import frames as job_frames
+from ..spec import parse_spec
+from . import character, workloads
+
+RES = 256
+TARGET_MS = 25  # p50, issue 18's target for a preview at the defaults
+
+
+def _specs(bench) -> dict[str, dict]:
+    """The two preview jobs (name -> spec), each written into its own bench folder."""
+    head = workloads.job_spec(
+        bench.work / "preview_head", "head", RES, {"mode": "auto"}, {"mode": "auto"}, 24, exr=False
+    )
+    folder = bench.work / "character"
+    character.write_textures(folder)
+    who, found = character.character_mesh(folder)
+    spec = character.job_spec(found, who, RES, 24)
+    spec["mesh"] = {"path": str(found)}
+    spec.pop("env")
+    spec.pop("aa")
+    spec["outputs"] = {"dir": "out", "name": "f", "png": {"bits": 8}}
+    return {"head": head, who: spec}
+
+
+def measure(bench) -> None:
+    """Append a `preview_defaults` row per job to `bench.rows`."""
+    n = 8 if bench.quick else 40
+    for scene, spec in _specs(bench).items():
+        folder = bench.work / ("preview_head" if scene == "head" else "character")
+        job = parse_spec(spec, folder, sandbox=False)
+        angles = job_frames(job.spec)
+        live = LiveRenderer(bench.engine)
+        ms: list[float] = []
+        info: dict = {}
+        try:
+            for k in range(n + 1):
+                t = time.perf_counter()
+                png, info = live.frame(job, angles[k % len(angles)])
+                encode_png(png)
+                ms.append((time.perf_counter() - t) * 1e3)
+        finally:
+            live.release()
+        warm = np.array(ms[1:])
+        bench.rows.append(
+            {
+                "group": "preview_defaults",
+                "scene": scene,
+                "res": RES,
+                "env": f"auto{info.get('face_size') or ' direct'}",
+                "aa": "auto",
+                "frames": n,
+                "frame_ms": round(float(np.median(warm)), 3),
+                "fps": round(1e3 / float(np.median(warm)), 2),
+                "p95_ms": round(float(np.percentile(warm, 95)), 3),
+                "first_ms": round(ms[0], 1),
+            }
+        )
+        bench.log(f"  preview {scene} at the defaults: p50 {np.median(warm):.1f} ms")
+
+
+def markdown(rows: list[dict]) -> list[str]:
+    """The report's section (empty without its rows)."""
+    pv = [r for r in rows if r["group"] == "preview_defaults"]
+    if not pv:
+        return []
+    L = [
+        f"## Previews at the defaults ({RES}², warm, a new angle each)",
+        "",
+        "`tsuya.preview` and `POST /v1/preview` as they draw a job whose `env` and `aa` are "
+        "left at `auto` (bench/previews.py): the head scene and the character job, frame k of "
+        "a 24-frame turntable for request k, from request to PNG bytes, the first (build and "
+        f"the settings' choice) apart. Target: p50 ≤ {TARGET_MS} ms.",
+        "",
+        "| scene | env | p50 ms | p95 ms | first ms | within the target |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in pv:
+        ok = "yes" if r["frame_ms"] <= TARGET_MS else "no"
+        L.append(
+            f"| {r['scene']} | {r['env']} | {r['frame_ms']:.1f} | {r['p95_ms']:.1f} | "
+            f"{r['first_ms']:.0f} | {ok} |"
+        )
+    L.append("")
+    return L
