@@ -143,7 +143,7 @@ class _Posing:
                     raise SpecError("look_at", f"pose.bones.{b} already turns that eye: give one")
         onto, lost = hu.carried(asked, self.bones)
         for b in lost:
-            if np.abs(asked[b] - np.eye(3)).max() > 1e-9:
+            if np.abs(asked[b] - np.eye(3)).max() > 1e-9:  # a rotation, not float noise
                 raise SpecError(
                     source[b],
                     f"{self.name} has no {b} bone (nor one below it) to turn: "
@@ -164,6 +164,7 @@ class _Posing:
         if vp is not None and vp.hips is not None and "hips" in self.bones:
             node = self.bones["hips"]
             rest_y = rig.world[node][1, 3]
+            # hips at the floor (a file's rest of 0) cannot scale the hips' motion
             scale = rest_y / vp.rest_hips_y if abs(vp.rest_hips_y) > 1e-6 else 1.0
             pw = hu.to_file_point(vp.hips * scale, self.version)
             par = rig.world[rig.parent[node]] if rig.parent[node] >= 0 else np.eye(4)

@@ -35,6 +35,7 @@ from .io.pieces import Split
 from .method.angles import rotation
 from .method.frame import Camera
 from .method.reference import first_surface
+from .method.vectors import normalize
 from .scene import material_shading
 from .spec import CelSpec
 
@@ -76,7 +77,7 @@ def _frame(points: np.ndarray, ry: float) -> tuple[np.ndarray, float, float]:
 def tile_size(mesh: MeshData, points: np.ndarray, ry: float, height: int) -> tuple[int, int]:
     """(width, height) in pixels of a tile `height` tall framing `points` from (0, ry)."""
     _, w, h = _frame(points, ry)
-    aspect = min(max(w / max(h, 1e-12), 0.35), 1.6)
+    aspect = min(max(w / max(h, 1e-12), 0.35), 1.6)  # (a flat view: the widest tile)
     return max(64, round(height * aspect)), height
 
 
@@ -103,7 +104,7 @@ def render_view(
         width,
         height,
         projection="orthographic",
-        ortho_height=MARGIN * max(h, w * height / width, 1e-9),
+        ortho_height=MARGIN * max(h, w * height / width, 1e-9),  # a point: any frame
     )
     mats, _ = mesh.material_table()
     shading = [material_shading(m, mesh, CelSpec(), "auto", "job", "none") for m in mats]
@@ -114,7 +115,7 @@ def render_view(
     ids = np.where(face >= 0, labels[np.maximum(face, 0)], -1)
     p = np.asarray(mesh.positions, np.float64)[np.asarray(mesh.faces, np.int64)]
     ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    ng = normalize(ng)
     light = np.abs(np.sum(ng[np.maximum(face, 0)] * d, axis=1))
     img = np.ones((len(face), 3))
     hit = face >= 0

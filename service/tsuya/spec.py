@@ -510,7 +510,7 @@ class BoneTurn(Strict):
         if self.quaternion is not None:
             if (self.x, self.y, self.z) != (0.0, 0.0, 0.0):
                 raise ValueError("give degrees (x, y, z) or a quaternion, not both")
-            if sum(c * c for c in self.quaternion) < 1e-12:
+            if sum(c * c for c in self.quaternion) < 1e-12:  # no rotation to normalise
                 raise ValueError("the quaternion is zero: it has no rotation")
         return self
 

@@ -442,6 +442,7 @@ def fit(rows: list[dict], inputs_: dict) -> dict:
         r = np.log(capped(coef(x))) - np.log(meas)
         return np.where(r < 0.0, UNDER * r, r)
 
+    # the fit's search box: each coefficient within a factor of 1000 (the exponents 4)
     lo, hi = np.log([1e-3, 1e-3, 1e-3, 0.25, 0.25]), np.log([10.0, 10.0, 10.0, 4.0, 4.0])
     x0 = np.log([0.5, 0.5, 0.5, 1.4, 1.2])
     sol = least_squares(resid, x0=x0, bounds=(lo, hi), diff_step=0.05)  # type: ignore[arg-type]  # a scalar is broadcast; the stub wants an array

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
+from ..constants import COMPARE_FAIL, COMPARE_WARN
 from ..io.images import write_exr
 
 TARGET = 1.2
@@ -91,7 +92,7 @@ def _oiio_floor(a: Path, b: Path) -> float:
         buf = oiio.ImageBuf(str(p))
         buf.read(0, 0, True, "float")
         bufs.append(buf)
-    oiio.ImageBufAlgo.compare(bufs[0], bufs[1], 1e-6, 1e-6)
+    oiio.ImageBufAlgo.compare(bufs[0], bufs[1], COMPARE_FAIL, COMPARE_WARN)
     return (time.perf_counter() - t) * 1e3
 
 

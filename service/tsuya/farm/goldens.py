@@ -140,7 +140,7 @@ def golden_factor(scale: float) -> int:
     if not 0.0 < scale <= 1.0:
         raise SpecError("golden-scale", f"must be in (0, 1], got {scale:g}")
     k = round(1.0 / scale)
-    if abs(k * scale - 1.0) > 1e-6:
+    if abs(k * scale - 1.0) > 1e-6:  # 1/k as a decimal (0.333333) still counts as 1/k
         raise SpecError("golden-scale", f"must be 1/k for a whole k (0.5, 0.25 ...), got {scale:g}")
     return k
 

@@ -426,6 +426,7 @@ class _PrimitiveMaterials:
         if len(nodes) > 1:
             if self._world is None:
                 self._world = self.doc.node_world()
+            # the node placed there (its matrix as trimesh multiplied it, to rounding)
             same = [i for i in nodes if np.allclose(self._world[i], transform, atol=1e-9)]
             nodes = [i for i in same if (i, prim) not in self._used] or same or nodes
         node = nodes[0] if nodes else -1

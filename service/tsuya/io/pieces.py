@@ -32,6 +32,7 @@ from ..constants import REGION_ANGLE, REGION_TOLERANCE
 from ..errors import SpecError
 from ..method.aim import closest_face
 from ..method.material import Texture, sample
+from ..method.vectors import normalize
 
 
 @dataclass(frozen=True)
@@ -240,7 +241,8 @@ def split_piece(
     if by == "crease":
         tri = pos[fv]
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        n = normalize(n)
+        # (rounding: faces exactly at the angle join)
         join = np.abs(np.sum(n[fa] * n[fb], axis=1)) >= np.cos(np.radians(angle)) - 1e-12
     elif by == "uv":
         uv = np.asarray(mesh.uv0, np.float64)

@@ -156,7 +156,7 @@ def read_vrma(
             raise SpecError(field, f"{where} has non-finite keys or values")
         duration = max(duration, float(times[-1]))
         channels.append((tgt.get("node"), tgt.get("path"), times, values, mode))
-    if time > duration + 1e-9:
+    if time > duration + 1e-9:  # the last key's own time, written in decimal, is inside
         raise SpecError(
             "pose.time", f"{time:g} s is past the end of {name}'s animation ({duration:g} s)"
         )

@@ -273,7 +273,7 @@ def region(
     if normals is not None:
         nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
         side = float((area @ nrm[fcs].sum(axis=1)) @ e3)
-    if abs(side) <= 1e-9 * total:
+    if abs(side) <= 1e-9 * total:  # the normals cancel (a closed or symmetric region): no side
         side = float(cr.sum(axis=0) @ e3)  # the windings, where the normals cancel
     normal = -e3 if side < 0.0 else e3
     return Region(origin, origin + centroid, axes, spread, lo, hi, normal, rel, flat)

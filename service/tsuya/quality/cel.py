@@ -26,6 +26,8 @@ from functools import cache
 
 import numpy as np
 
+from ..method.vectors import normalize
+
 RAMPS = np.array([0.0, 0.125, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0])
 SHARE = 1e-3  # the p99.9's share of the frame: a terminator shorter than this is not seen
 EDGE_ON = 1e-9  # a face whose screen area (px²) is below this has no screen gradient
@@ -67,7 +69,7 @@ def _table(k: int, kind: str) -> np.ndarray:
     out = []
     for r, off, box in zip(RAMPS, offs, boxes):
         pts = _ramp(gx * c + gy * s - off, r, kind).mean(axis=1)
-        touched = (box > 1e-6) & (box < 1.0 - 1e-6)
+        touched = (box > 1e-6) & (box < 1.0 - 1e-6)  # pixels the ramp really crosses
         out.append(np.percentile(np.abs(pts - box)[touched], 90) if touched.any() else 0.0)
     return np.minimum.accumulate(np.array(out))  # a wider ramp never errs more
 
@@ -126,7 +128,7 @@ def cel_input(
         return None
     p = np.asarray(positions, np.float64)
     n = np.asarray(normals, np.float64)
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    n = normalize(n)
     f = np.asarray(faces, np.int64).reshape(-1, 3)
     mat = np.asarray(face_material, np.int64)
     lit = con[mat] > 0.0
@@ -137,7 +139,7 @@ def cel_input(
     rim = max(1.0 - 2.0 / max(radius_px, 2.0), 0.0)
     cos_min = np.sqrt(1.0 - rim * rim)
     ng = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    ng = normalize(ng)
     centre = p[f].mean(axis=1)
     widths = np.full((len(cameras), len(shading)), np.inf)
     for i, (cam, light) in enumerate(zip(cameras, lights)):
@@ -158,7 +160,7 @@ def cel_input(
         crosses = ok & (lo <= thr + 0.5 * soft) & (hi >= thr - 0.5 * soft)
         area = 0.5 * np.abs(det)
         need = SHARE * area[seen].sum()  # pixels in view (overlaps counted)
-        r = np.where(grad > 0.0, soft / np.maximum(grad, 1e-300), np.inf)
+        r = np.where(grad > 0.0, soft / np.maximum(grad, 1e-300), np.inf)  # (guarded: grad > 0)
         for m in np.unique(mat[crosses]):
             sel = crosses & (mat == m)
             order = np.argsort(r[sel])
@@ -178,9 +180,9 @@ def _screen(cam, p: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndar
     half = cam.height / 2.0
     if cam.projection == "perspective":
         k = half / np.tan(np.radians(cam.fov) / 2.0)
-        xy = k * v[:, :2] / np.maximum(-v[:, 2:3], 1e-12)
+        xy = k * v[:, :2] / np.maximum(-v[:, 2:3], 1e-12)  # a point on the eye plane: far out
         to_cam = cam.position - centre
-        to_cam /= np.maximum(np.linalg.norm(to_cam, axis=1, keepdims=True), 1e-300)
+        to_cam = normalize(to_cam)
     else:
         xy = v[:, :2] * (half / (cam.ortho_height / 2.0))
         to_cam = np.broadcast_to(cam.view_vector, centre.shape)

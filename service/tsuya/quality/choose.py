@@ -108,7 +108,7 @@ class Cost:
             if moving:
                 assert s.face_size is not None  # a cube has a face size
                 t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
-        return t * 1e-6
+        return t * 1e-6  # ns to ms
 
 
 def load_cost(path=None) -> Cost:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..method.normals import blend
+from ..method.vectors import normalize
 from .model import LayerInput, ViewInput
 from .sharpness import detail
 
@@ -34,7 +35,7 @@ def lookup_curvature(
     e = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
     p = np.asarray(positions, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    n = normalize(n)
     used = np.unique(e)
     nb = np.zeros_like(p)
     offsets = (
@@ -44,6 +45,7 @@ def lookup_curvature(
     dp = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
     chord = np.linalg.norm(nb[e[:, 0]] - nb[e[:, 1]], axis=1)
     angle = 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
+    # edges shorter than this share of the mesh's extent (welded seams) give no curvature
     ok = dp > 1e-9 * max(float(np.ptp(p[used], axis=0).max()), 1e-30)
     return float(np.percentile(angle[ok] / dp[ok], 99)) if ok.any() else 0.0
 

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..constants import MAX_ANISO, POLE_REACH, POLE_SPLIT, TAP_TEXELS, TOLERANCE_CAP
 from ..method.latlong import from_latlong, to_latlong
+from ..method.vectors import normalize
 from .sharpness import Detail, step_err
 
 MODEL_FILE = Path(__file__).with_name("model.json")
@@ -242,10 +243,10 @@ def _footprints(layer: LayerInput, view: ViewInput, f: int, background: bool = F
     z = np.array([0.0, 0.0, 1.0])
     if layer.lookup == "reflect":
         n = d_view + z  # the normal that reflects the view ray (0, 0, -1) into d
-        n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+        n = normalize(n)
     else:
         n = d_view
-    ok = n[:, 2] >= cos_min * (1.0 - 1e-9)
+    ok = n[:, 2] >= cos_min * (1.0 - 1e-9)  # rounding: the rim's own normals count as seen
     if not ok.any():
         return (np.zeros(0),) * 5
     n, dirs = n[ok], dirs[ok]
@@ -267,10 +268,10 @@ def _footprints(layer: LayerInput, view: ViewInput, f: int, background: bool = F
     if layer.space == "world":
         jac = [j @ rot.T for j in jac]
     sin_p = np.hypot(dirs[:, 0], dirs[:, 2])
-    inv = 1.0 / np.maximum(sin_p, 1e-9)[:, None]
+    inv = 1.0 / np.maximum(sin_p, 1e-9)[:, None]  # (at a pole e_u, e_v are set below)
     e_u = np.stack([dirs[:, 2], np.zeros(len(dirs)), -dirs[:, 0]], -1) * inv
     e_v = np.stack([dirs[:, 1] * dirs[:, 0], -(sin_p**2), dirs[:, 1] * dirs[:, 2]], -1) * inv
-    pole = sin_p < 1e-9
+    pole = sin_p < 1e-9  # on the axis: u' has no direction there
     e_u[pole], e_v[pole] = [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]
     # the pixel square's extent along u' and v' (radians): its two edges projected
     ext_u = sum(np.abs(np.sum(j * e_u, -1)) for j in jac)
@@ -343,6 +344,7 @@ def _splits(rho_s: np.ndarray, rho_t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """How many boxes the direct lookup splits a footprint rho_s x rho_t texels into along
     each side (env_eval in shaders/latlong.glsl)."""
     side = np.floor(np.sqrt(MAX_ANISO))
+    # a footprint of no length still takes one tap
     nx = np.ceil(np.maximum(rho_s, 1e-9) / TAP_TEXELS)
     ny = np.ceil(np.maximum(rho_t, 1e-9) / TAP_TEXELS)
     over = nx * ny > MAX_ANISO

@@ -54,7 +54,7 @@ class AxisDetail:
         k, b, sigma, across, along = np.broadcast_arrays(
             np.maximum(np.asarray(k, float), 1.0),
             np.maximum(np.asarray(b, float), 0.0),
-            np.maximum(np.asarray(sigma, float), 1e-12),
+            np.maximum(np.asarray(sigma, float), 1e-12),  # no blur at all: as sharp as it gets
             np.asarray(across, float),
             np.asarray(along, float),
         )
@@ -90,7 +90,7 @@ def step_err(k, b, sigma) -> np.ndarray:
         np.maximum(np.asarray(k, float), 1.0), np.asarray(b, float), np.asarray(sigma, float)
     )
     zero = np.zeros(k.shape, int)
-    r = np.maximum(b, 0.0) / np.maximum(sigma, 1e-12)
+    r = np.maximum(b, 0.0) / np.maximum(sigma, 1e-12)  # sigma 0: no blur, the step whole
     return _lookup(_STEP, k, r, np.ones(k.shape), zero, zero)
 
 
