@@ -104,16 +104,13 @@ _REF_CACHE: dict = {}
 
 def reference(job, scene: str, ss: int) -> dict:
     """The reference images of the job's frame 0, cached by everything they depend on:
-    the spec less how GL renders it, and the bytes of its mesh and texture files (in this
-    process, and on disk where TSUYA_REFERENCE_CACHE names a folder: bench.refcache)."""
+    the spec less how GL renders it, and its mesh and texture files (in this process by
+    their paths and times; on disk, where TSUYA_REFERENCE_CACHE names a folder, by what
+    they hold: bench.refcache)."""
     sp = job.spec
-    files = [*job.textures, *(b for b in job.backgrounds if b)]
-    key = (
-        scene,
-        ss,
-        sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}),
-        tuple(refcache.file_digest(p) for p in [*files, job.mesh_path]),
-    )
+    files = [*job.textures, *(b for b in job.backgrounds if b), job.mesh_path]
+    scene_key = (scene, ss, sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}))
+    key = (*scene_key, tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files))
     if key not in _REF_CACHE:
 
         def compute() -> dict:
@@ -122,7 +119,8 @@ def reference(job, scene: str, ss: int) -> dict:
                 return render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
             return render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
 
-        _REF_CACHE[key] = refcache.cached(key, compute)
+        content = (*scene_key, tuple(refcache.file_digest(p) for p in files))
+        _REF_CACHE[key] = refcache.cached(content, compute)
     return _REF_CACHE[key]
 
 

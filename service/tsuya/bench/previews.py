@@ -16,19 +16,48 @@ import time
 import numpy as np
 
 from ..rendering.live import LiveRenderer, encode_png
+from ..sequence import FrameAngles
 from ..sequence import frames as job_frames
-from ..spec import parse_spec
+from ..spec import Job, parse_spec
 from . import character, workloads
 
 RES = 256
 TARGET_MS = 25  # p50, issue 18's target for a preview at the defaults
 
 
-def _specs(bench) -> dict[str, dict]:
-    """The two preview jobs (name -> spec), each written into its own bench folder."""
+def timed(engine, job: Job, angles: list[FrameAngles]) -> dict:
+    """Preview `job` once per angle, as a preview is drawn (`LiveRenderer.frame` +
+    `encode_png`, from request to PNG bytes) on a fresh live renderer: the p50, fps and
+    p95 of every request but the first (the build), the first's time and the cube's face
+    size (None: direct)."""
+    live = LiveRenderer(engine)
+    ms: list[float] = []
+    info: dict = {}
+    try:
+        for a in angles:
+            t = time.perf_counter()
+            png, info = live.frame(job, a)
+            encode_png(png)
+            ms.append((time.perf_counter() - t) * 1e3)
+    finally:
+        live.release()
+    warm = np.array(ms[1:])
+    return {
+        "frame_ms": round(float(np.median(warm)), 3),
+        "fps": round(1e3 / float(np.median(warm)), 2),
+        "p95_ms": round(float(np.percentile(warm, 95)), 3),
+        "first_ms": round(ms[0], 1),
+        "face_size": info.get("face_size"),
+    }
+
+
+def _jobs(bench) -> dict[str, Job]:
+    """The two preview jobs (name -> job), each in its own bench folder."""
+    folder = bench.work / "preview_head"
     head = workloads.job_spec(
-        bench.work / "preview_head", "head", RES, {"mode": "auto"}, {"mode": "auto"}, 24, exr=False
+        folder, "head", RES, {"mode": "auto"}, {"mode": "auto"}, 24, exr=False
     )
+    jobs = {"head": parse_spec(head, folder)}
     folder = bench.work / "character"
     character.write_textures(folder)
     who, found = character.character_mesh(folder)
@@ -37,43 +66,20 @@ def _specs(bench) -> dict[str, dict]:
     spec.pop("env")
     spec.pop("aa")
     spec["outputs"] = {"dir": "out", "name": "f", "png": {"bits": 8}}
-    return {"head": head, who: spec}
+    jobs[who] = parse_spec(spec, folder, sandbox=False)
+    return jobs
 
 
 def measure(bench) -> None:
     """Append a `preview_defaults` row per job to `bench.rows`."""
     n = 8 if bench.quick else 40
-    for scene, spec in _specs(bench).items():
-        folder = bench.work / ("preview_head" if scene == "head" else "character")
-        job = parse_spec(spec, folder, sandbox=False)
+    for scene, job in _jobs(bench).items():
         angles = job_frames(job.spec)
-        live = LiveRenderer(bench.engine)
-        ms: list[float] = []
-        info: dict = {}
-        try:
-            for k in range(n + 1):
-                t = time.perf_counter()
-                png, info = live.frame(job, angles[k % len(angles)])
-                encode_png(png)
-                ms.append((time.perf_counter() - t) * 1e3)
-        finally:
-            live.release()
-        warm = np.array(ms[1:])
-        bench.rows.append(
-            {
-                "group": "preview_defaults",
-                "scene": scene,
-                "res": RES,
-                "env": f"auto{info.get('face_size') or ' direct'}",
-                "aa": "auto",
-                "frames": n,
-                "frame_ms": round(float(np.median(warm)), 3),
-                "fps": round(1e3 / float(np.median(warm)), 2),
-                "p95_ms": round(float(np.percentile(warm, 95)), 3),
-                "first_ms": round(ms[0], 1),
-            }
-        )
-        bench.log(f"  preview {scene} at the defaults: p50 {np.median(warm):.1f} ms")
+        r = timed(bench.engine, job, [angles[k % len(angles)] for k in range(n + 1)])
+        face = r.pop("face_size")
+        row = {"group": "preview_defaults", "scene": scene, "res": RES, "frames": n}
+        bench.rows.append(row | {"env": f"auto{face or ' direct'}", "aa": "auto"} | r)
+        bench.log(f"  preview {scene} at the defaults: p50 {r['frame_ms']:.1f} ms")
 
 
 def markdown(rows: list[dict]) -> list[str]:

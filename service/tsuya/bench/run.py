@@ -19,12 +19,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..quality.model import MODEL_FILE, Coefficients
 from ..quality.model import load as load_model
 from ..rendering.engine import Engine, shared
-from ..rendering.live import LiveRenderer, encode_png
 from ..sequence import FrameAngles
 from ..spec import parse_spec
 from . import (
@@ -260,35 +257,24 @@ class Bench:
             exr=False,
         )
         job = parse_spec(spec, folder)
-        live = LiveRenderer(self.engine)
-        ms = []
-        try:
-            for k in range(n + 1):
-                t = time.perf_counter()
-                png, info = live.frame(
-                    job, FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0))
-                )
-                encode_png(png)
-                ms.append((time.perf_counter() - t) * 1e3)
-        finally:
-            live.release()
-        warm = np.array(ms[1:])
+        angles = [
+            FrameAngles(0, (-10.0 + k % 7, 20.0 + 3.0 * k), (-10.0, 80.0)) for k in range(n + 1)
+        ]
+        r = previews.timed(self.engine, job, angles)
+        face = r.pop("face_size")
         self.rows.append(
             {
                 "group": "preview",
                 "scene": "sphere",
                 "triangles": 20 * 4**6,  # the level-6 icosphere
                 "res": 256,
-                "env": f"auto{info['face_size']}",
+                "env": f"auto{face}",
                 "aa": "none",
                 "frames": n,
-                "frame_ms": round(float(np.median(warm)), 3),
-                "fps": round(1e3 / float(np.median(warm)), 2),
-                "p95_ms": round(float(np.percentile(warm, 95)), 3),
-                "first_ms": round(ms[0], 1),
+                **r,
             }
         )
-        self.log(f"  preview p50 {np.median(warm):.1f} ms, p95 {np.percentile(warm, 95):.1f} ms")
+        self.log(f"  preview p50 {r['frame_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms")
 
     def scaling(self):
         self.log("scaling")
