@@ -18,6 +18,8 @@ FAILURES = Path(__file__).parent / "_failures"
 os.environ.setdefault(
     "TSUYA_REFERENCE_CACHE", str(Path(__file__).parents[1] / ".cache" / "reference")
 )
+# the pilot's measured settings (tsuya.rendering.pilot), kept per content and code
+os.environ.setdefault("TSUYA_CACHE", str(Path(__file__).parents[1] / ".cache"))
 
 
 # Tests that take tens of seconds each by themselves and whose subject changes rarely:
@@ -27,6 +29,8 @@ SLOW = (
     "tests/hard_cases/test_hc_inputs.py::test_8192x4096_background",
     "tests/test_accuracy.py::test_auto_antialiases_a_sharp_cel_terminator",  # 16x16 refs
     "tests/test_accuracy.py::test_auto_meets_a_tight_tolerance_on_the_poles_and_the_seam",
+    "tests/test_accuracy.py::test_the_defaults_meet_the_tolerance_on_the_sample_characters"
+    "[godette_posed_turntable",  # the posed Godette: the unposed one runs in `make test`
     "tests/api/test_faults.py",  # kills workers, the API, Redis and PostgreSQL mid-job
     "tests/api/test_scale.py",
     "tests/api/test_clock.py::test_skewed_worker_clocks_steal_nothing",

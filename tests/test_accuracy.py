@@ -494,59 +494,76 @@ def test_auto_antialiases_a_sharp_cel_terminator(engine, tmp_path, softness):
             assert e["p999_int"] > TOLERANCE
 
 
-# --- 8. the bound on a character, checked against the converged renderer -----------------
+# --- 8. the promise on the sample characters, checked against the converged renderer ----
 
 
 @pytest.mark.parametrize(
-    "name, res, frames", [("turntable", 256, (0, 13)), ("avatar_turntable", 192, (0, 3))]
+    "name, frames",
+    [
+        ("turntable", (0, 13)),
+        ("avatar_turntable", (0, 3)),
+        ("light_sweep", (0, 7)),
+        ("godette_turntable", (0, 13)),
+        ("godette_posed_turntable", (4, 20)),
+    ],
 )
-def test_the_highlight_bound_holds_on_the_sample_characters(
-    engine, tmp_path_factory, name, res, frames
+def test_the_defaults_meet_the_tolerance_on_the_sample_characters(
+    engine, tmp_path_factory, name, frames
 ):
-    """A sample job at the defaults (its env and aa taken out), at a small resolution:
-    the highlight AOV at auto's choice against the renderer converged at 8 x 8 samples
-    (tests/support/converged.py), on the interior pixels the highlight touches, away
-    from geometry edges, lookup seams and mask borders (which the tolerance does not
-    bound, docs/accuracy.md). The measured p99.9 is within the record's predicted bound, and
-    within the tolerance wherever the record says `met`."""
+    """A sample job at the defaults (its env and aa taken out, at its own resolution): the pilot's record says
+    `met`, and an independent check agrees: the highlight AOV at the pilot's choice against
+    the renderer converged at 8 x 8 samples (tests/support/converged.py) on frames the
+    pilot did not all measure, on the interior pixels the highlight touches (away from
+    geometry edges, lookup seams and mask borders, which the tolerance does not bound,
+    docs/accuracy.md), pooled over those frames, is within the tolerance."""
     import json
 
     from tests.support import converged
-    from tests.support.avatars import demo_folder
+    from tests.support.avatars import demo_folder, godette
     from tests.support.paths import JOBS
-    from tsuya.quality.auto import RenderSettings, choose_settings
-    from tsuya.rendering.frame import frame_inputs, model_frames
+    from tsuya.quality.auto import RenderSettings
+    from tsuya.quality.measured import highlight_errors, interior, p999
+    from tsuya.rendering import pilot
+    from tsuya.rendering.frame import frame_inputs
     from tsuya.scene import build_scene
     from tsuya.sequence import frames as job_frames
     from tsuya.spec import parse_spec
 
     d = json.loads((JOBS / f"{name}.json").read_text())
+    if "godette" in name:
+        godette()
     demo = demo_folder(tmp_path_factory)
-    d["mesh"]["path"] = str(demo / d["mesh"]["path"].removeprefix("assets/"))
+    if d["mesh"]["path"].startswith("assets/"):
+        d["mesh"]["path"] = str(demo / d["mesh"]["path"].removeprefix("assets/"))
     for h in d["highlights"]:
         h["texture"] = str(demo / h["texture"].removeprefix("assets/"))
     d.pop("env", None)
     d.pop("aa", None)
-    d["resolution"] = [res, res]
     names = [h["name"] for h in d["highlights"]]
     aovs = ["highlight", "Z", "N", "Nb"] + [f"{n}.mask" for n in names]
     d["outputs"] = {"dir": "out", "exr": {"aovs": aovs}, "png": None}
     job = parse_spec(d, JOBS, sandbox=False)
     scene = build_scene(job)
-    st = choose_settings(scene, model_frames(job, scene))
+    st = pilot.choose(scene, engine)
     auto = st.auto
+    assert auto is not None and auto["by"] == "pilot"
+    assert set(frames) - set(auto["pilot"]["frames"])  # a frame the pilot did not measure
     conv = RenderSettings("direct", None, False, "ssaa", converged.CONVERGED)
+    errs, px = [], 0
     for f in frames:
         fi = frame_inputs(job, scene, job_frames(job.spec)[f])
         ref = converged.aovs(engine, scene, conv, fi)
         got = converged.aovs(engine, scene, st, fi)
-        p999, px = converged.highlight_p999(got, ref, names)
-        print(
-            f"{name} {res}² frame {f}: {st.mode} {st.face_size or '-'} {st.aa} {st.samples}: "
-            f"measured p99.9 {p999:.2f}/255 on {px} px, predicted "
-            f"{auto['predicted_p999'] * 255:.2f}, met {auto['met']}"
-        )
-        assert px > 50
-        assert p999 <= auto["predicted_p999"] * 255.0
-        if auto["met"]:
-            assert p999 <= auto["tolerance"] * 255.0
+        m = interior(ref, names)
+        errs.append(highlight_errors(got, ref, m))
+        px += int(m.sum())
+    measured = p999(errs)
+    print(
+        f"{name} {d['resolution'][0]}² frames {frames}: {st.mode} {st.face_size or '-'} "
+        f"{st.aa} {st.samples}: measured p99.9 {measured:.2f}/255 on {px} px, pilot "
+        f"{auto['predicted_p999'] * 255:.2f} on frames {auto['pilot']['frames']}, "
+        f"met {auto['met']}"
+    )
+    assert px > 50
+    assert auto["met"], auto["pilot"]["tried"]
+    assert measured <= auto["tolerance"] * 255.0

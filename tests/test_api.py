@@ -81,8 +81,20 @@ def test_render_numbers_frames_as_the_cli(job_dict, tmp_path):
 
 
 def test_preview_is_the_batch_frame_warm_and_resized(job_dict, tmp_path):
+    """A preview is the batch's frame drawn at a draft's settings (quality.auto with
+    `draft`: no supersampling, the env for the draft tolerance): the batch at those
+    settings renders the same pixels."""
+    from tsuya.quality.auto import choose_settings
+    from tsuya.rendering.frame import model_frames
+    from tsuya.scene import build_scene
+
     job = tsuya.load_job(job_dict, base=tmp_path)
-    tsuya.render(job, frames=[3], out=tmp_path / "r")
+    scene = build_scene(job)
+    st = choose_settings(scene, model_frames(job, scene), draft=True)
+    assert st.aa == "none" and st.auto is not None and st.auto["draft"]
+    env = {"mode": st.mode} if st.mode == "direct" else {"mode": "cube", "face_size": st.face_size}
+    fixed = tsuya.load_job({**job_dict, "env": env, "aa": {"mode": "none"}}, base=tmp_path)
+    tsuya.render(fixed, frames=[3], out=tmp_path / "r")
     png = tsuya.preview(job, frame=3)
     got = np.asarray(Image.open(io.BytesIO(png)))
     want, _ = read_pixels_raw(tmp_path / "r" / "ball.0003.png")

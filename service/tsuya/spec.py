@@ -692,14 +692,14 @@ Sequence = Annotated[Still | Turntable | LightSweep | FrameList, Field(discrimin
 class EnvSpec(Strict):
     """How the environment reaches the shading: the paper's dynamic cube map, or direct.
 
-    `auto` (the default for `mode`, `face_size` and `aa.mode`) lets the error model
-    (tsuya.quality, fitted by `tsuya bench --fit-model`) choose the cheapest settings
-    whose predicted highlight error is within `tolerance` for this scene (its textures,
-    footprints, lookup, space, camera and frames). The tolerance bounds the highlight
-    layers only; geometry edges and cel terminators get `aa: auto`'s pixel filter
-    (docs/accuracy.md). The choice, what is bounded, the predicted error, whether it is met,
-    the term that decided it and the edges' filter are written to the manifest
-    (`env.auto`). Fixed fields are kept as given."""
+    `auto` (the default for `mode`, `face_size` and `aa.mode`) takes the cheapest
+    settings whose highlight error, measured on three of the job's frames against the
+    renderer converged (the pilot, tsuya.rendering.pilot; cached per scene), is within
+    `tolerance`. The tolerance bounds the highlight layers only; geometry edges and cel
+    terminators get `aa: auto`'s pixel filter (docs/accuracy.md). The choice, what is
+    bounded, the measured bound, whether it is met, each setting tried and the edges'
+    filter are written to the manifest (`env.auto`). Previews draw a draft instead.
+    Fixed fields are kept as given."""
 
     mode: Literal["auto", "cube", "direct"] = Field(
         "auto", description="cube (the paper's dynamic cube map), direct, or auto"
@@ -709,14 +709,13 @@ class EnvSpec(Strict):
     )
     tolerance: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         TOLERANCE,
-        description="automatic settings: the largest predicted 99.9th-percentile error of "
-        "the highlight layers (the highlight AOV against the float64 reference, over the "
-        "interior pixels a highlight touches: what env mode, face size, mips and "
-        "supersampling do to it; geometry edges and cel terminators are not in it, they "
-        "get aa auto's pixel filter) "
-        f"(linear RGBA units; the default is {TOLERANCE * 255:.0f}/255; the model is a bound up "
-        f"to {TOLERANCE_CAP * 255:.0f}/255, and a looser tolerance is taken as "
-        f"{TOLERANCE_CAP * 255:.0f}/255)",
+        description="automatic settings: the largest 99.9th-percentile error of the "
+        "highlight layers (the highlight AOV against the float64 reference, over the "
+        "interior pixels a highlight touches in the frames: what env mode, face size, mips "
+        "and supersampling do to it; measured by the pilot against the renderer converged; "
+        "geometry edges and cel terminators are not in it, they get aa auto's pixel filter) "
+        f"(linear RGBA units; the default is {TOLERANCE * 255:.0f}/255; a tolerance looser "
+        f"than {TOLERANCE_CAP * 255:.0f}/255 is taken as {TOLERANCE_CAP * 255:.0f}/255)",
     )
     mipmaps: StrictBool | Literal["auto"] = Field(
         "auto",
@@ -730,8 +729,8 @@ class AASpec(Strict):
     """Anti-aliasing. msaa: `samples` per pixel (default 4); ssaa: `samples` is the factor
     per side (default 2, so 2x2), the frame shaded at that multiple and box-filtered;
     auto (the default): the pixel filter for geometry edges and cel terminators, SSAA 2
-    (2x2 samples, box-filtered), or SSAA 4 where the error model needs it for the
-    highlights (see `env`; docs/accuracy.md)."""
+    (2x2 samples, box-filtered), or SSAA 4 where the highlights measure it is needed
+    (see `env`; docs/accuracy.md); a preview's draft, none."""
 
     mode: Literal["auto", "none", "msaa", "ssaa"] = "auto"
     samples: Annotated[int, Field(ge=1, le=16)] | None = None

@@ -520,7 +520,9 @@ def test_preview(a, hashes):
 def test_preview_frames_are_numbered_as_the_files_are(a, hashes):
     """`frame` is a frame number, from `outputs.first_frame`, as GET .../frames/{n} and
     the files name them: the preview of frame 12 is the job's frame 12."""
-    spec = make_spec(hashes, frames=4, res=64, name="num", outputs={"first_frame": 10})
+    # fixed settings: at `auto` a preview is a draft, the job's frames the pilot's choice
+    fixed = {"env": {"mode": "direct"}, "aa": {"mode": "ssaa", "samples": 2}}
+    spec = make_spec(hashes, frames=4, res=64, name="num", outputs={"first_frame": 10}, **fixed)
     job = a.post("/v1/jobs", json={"spec": spec}).json()
     assert job["frames"]["first"] == 10
     assert wait_state(a, job["id"])["state"] == "done"

@@ -98,19 +98,21 @@ def test_godette_highlight_masked_to_face_mesh(engine, tmp_path):
     # an opaque white background: wherever the mask lets the layer through, highlight.A = 1
     # (no outlines: the outline hull carries no highlight)
     layer = {"footprint": [1.0, 1.0], "background": {"color": [1.0, 1.0, 1.0, 1.0]}}
+    # one setting for all three (at `auto` each mask may measure its own)
+    at = {"outline": "none", "env": {"mode": "direct"}, "aa": {"mode": "ssaa", "samples": 2}}
     _, masked = render(
         engine,
         tmp_path / "face",
-        job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}}, outline="none"),
+        job(rel, layer={**layer, "mask": {"groups": ["FaceMesh"]}}, **at),
     )
-    _, whole = render(engine, tmp_path / "all", job(rel, layer=layer, outline="none"))
+    _, whole = render(engine, tmp_path / "all", job(rel, layer=layer, **at))
     _, ranged = render(
         engine,
         tmp_path / "range",
         job(
             rel,
             layer={**layer, "mask": {"ranges": [[int(face.min()), int(face.max()) + 1]]}},
-            outline="none",
+            **at,
         ),
     )
     body = whole["A"] > 0.5

@@ -110,7 +110,11 @@ def _ball_job(folder: Path, **over) -> dict:
     return spec
 
 
-def test_defaults_are_chosen_by_the_error_model_and_recorded(engine, tmp_path):
+def test_defaults_are_measured_by_the_pilot_and_recorded(engine, tmp_path, monkeypatch):
+    """`auto` with a highlight: the pilot (rendering.pilot) tries the settings in the order
+    of their estimated frame time and takes the first whose measured error plus the
+    converged render's own is within the tolerance; the manifest says so."""
+    monkeypatch.setenv("TSUYA_CACHE", str(tmp_path / "cache"))
     m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), engine=engine)
     env = m["env"]
     auto = env["auto"]
@@ -121,13 +125,16 @@ def test_defaults_are_chosen_by_the_error_model_and_recorded(engine, tmp_path):
     assert env["aa"]["mode"] == ("ssaa" if auto["ssaa"] > 1 else "none")
     assert auto["tolerance"] == m["job"]["env"]["tolerance"]
     assert auto["met"] == (auto["predicted_p999"] <= auto["tolerance"])
-    assert auto["deciding"]["layer"] == "disc" and auto["deciding"]["term"] in (
-        "sampling",
-        "cube",
-        "mip",
-        "border",
-        "floor",
+    pilot = auto["pilot"]
+    assert auto["by"] == "pilot" and auto["met"] and pilot["pixels"] > 20
+    assert auto["predicted_p999"] == pytest.approx(
+        auto["measured_p999"] + pilot["noise_p999"], abs=2e-6
     )
+    tried = pilot["tried"]
+    assert [t["ms"] for t in tried] == sorted(t["ms"] for t in tried)
+    assert all(t["p999"] + pilot["noise_p999"] > auto["tolerance"] for t in tried[:-1])
+    assert tried[-1]["p999"] == auto["measured_p999"]
+    assert tried[-1]["ms"] == auto["estimated_ms"]
     # the tolerance bounds the highlight; edges and terminators get the stated filter
     assert auto["bounds"] == "highlight" and auto["ssaa"] >= EDGE_SSAA
     edges = auto["edges"]

@@ -17,8 +17,8 @@ from PIL import Image
 
 from tsuya.spec import parse_spec
 
-# Identical pipeline (same spec, same build, same shader variant, same GL): the batch
-# frame equals the editor's preview. The tolerance only allows for a 1-level rounding
+# Identical pipeline (same spec at the preview's settings, same build, same shader
+# variant, same GL): the batch frame equals the editor's preview. The tolerance only allows for a 1-level rounding
 # difference in a handful of pixels, should the driver ever reorder a computation.
 BATCH_TOL_MAX = 1  # 8-bit levels
 BATCH_TOL_FRACTION = 1e-3  # of pixels allowed to differ at all
@@ -72,6 +72,21 @@ def state(page) -> dict:
     return page.evaluate("JSON.parse(JSON.stringify(window.tsuya.state))")
 
 
+def at_settings(spec: dict, settings: dict | None) -> dict:
+    """`spec` at a preview's settings (the frame info's `settings`): where a job leaves
+    env or aa `auto`, a preview is a draft (quality.auto with `draft`; docs/accuracy.md),
+    and the batch at the same settings draws the same frame."""
+    if settings is None:
+        return spec
+    env, aa = settings["env"], settings["aa"]
+    fixed = {"mode": env["mode"]}
+    if env["mode"] == "cube":
+        fixed["face_size"] = env["face_size"]
+    out = {**spec, "env": {**spec.get("env", {}), **fixed}}
+    out["aa"] = {"mode": aa["mode"]} if aa["mode"] == "none" else dict(aa)
+    return out
+
+
 class Batch:
     """The batch path: a job folder with the scene's files, rendering.batch.render_job."""
 
@@ -80,7 +95,18 @@ class Batch:
         self.scene, self.tmp = scene, tmp
         self.n = 0
 
-    def render(self, payload: dict, *, sequence=None, frame=0, keys: Path | None = None, aovs=()):
+    def render(
+        self,
+        payload: dict,
+        *,
+        sequence=None,
+        frame=0,
+        keys: Path | None = None,
+        aovs=(),
+        settings: dict | None = None,
+    ):
+        """The batch frame of the page's `payload` (at the preview's `settings`, its
+        frame info's, where given): PNG pixels, the highlight AOV's alpha, the record."""
         from tsuya.io.images import read_pixels_raw
         from tsuya.rendering.batch import render_job
         from tsuya.web.jobspec import scene_spec
@@ -98,7 +124,7 @@ class Batch:
         if keys is not None:
             shutil.copyfile(keys, d / "keys.json")
             spec["highlights"][0]["keys"] = "keys.json"
-        job = parse_spec(spec, d)
+        job = parse_spec(at_settings(spec, settings), d)
         number = job.spec.outputs.first_frame + frame  # `frame`: the sequence's index
         m = render_job(job, frames=[number], out_dir=d / "out")
         rec = m["frames"][0]

@@ -51,18 +51,20 @@ def test_editor_walkthrough(page, service, tmp_path):
     set_number(page, "#light-ry-num", 30)
     assert page.evaluate("window.tsuya.frame.positions[0]") == [0.5, 0.3]
     before, before_payload = preview(page), page.evaluate("window.tsuya.payload()")
+    before_settings = page.evaluate("window.tsuya.frame.settings")
 
     # ------------------------------------------------ drag the band: down and to the right
     times = drag(page, (0.5, 0.3), (0.60, 0.37))
     ov = state(page)["override"]
     assert ov["layer"] == 0 and abs(ov["u"] - 0.60) < 0.01 and abs(ov["v"] - 0.37) < 0.01, ov
     after, after_payload = preview(page), page.evaluate("window.tsuya.payload()")
+    after_settings = page.evaluate("window.tsuya.frame.settings")
 
     batch = Batch(service, scene, tmp_path)
     try:
         # the preview changed, and only where the band was or is now (the batch's highlight AOV)
-        b0, hl0, _ = batch.render(before_payload, aovs=["highlight"])
-        b1, hl1, _ = batch.render(after_payload, aovs=["highlight"])
+        b0, hl0, _ = batch.render(before_payload, aovs=["highlight"], settings=before_settings)
+        b1, hl1, _ = batch.render(after_payload, aovs=["highlight"], settings=after_settings)
         changed = np.abs(after.astype(int) - before.astype(int)).max(axis=2) > 2
         where = dilate((hl0 > 0.01) | (hl1 > 0.01), 2)
         assert changed.sum() > 500, changed.sum()
@@ -192,7 +194,13 @@ def test_editor_walkthrough(page, service, tmp_path):
             "frames": 13,
             "endpoint": True,
         }
-        bpng, _, rec = batch.render(scrub_payload, sequence=seq, frame=frame_i, keys=saved)
+        bpng, _, rec = batch.render(
+            scrub_payload,
+            sequence=seq,
+            frame=frame_i,
+            keys=saved,
+            settings=scrub_frame["settings"],
+        )
         assert rec["light"] == [-30, -10] and rec["highlights"]["hair_band"] == pytest.approx(
             scrub_frame["positions"][0]
         )

@@ -15,7 +15,7 @@ import pytest
 from PIL import Image
 
 from tests.support.avatars import godette
-from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX
+from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX, at_settings
 
 
 def layer_state(sl: dict, **change) -> dict:
@@ -195,7 +195,7 @@ def test_errors_name_the_layer_and_field(client, avatar):
 
 def test_saved_scene_renders_as_previewed(client, service, avatar, tmp_path):
     from tsuya.rendering.batch import render_job
-    from tsuya.spec import KeyFile, load_job
+    from tsuya.spec import KeyFile, load_job, parse_spec
 
     key = lambda ry, u, **shape: {
         "view": {"rx": -5, "ry": ry},
@@ -226,6 +226,10 @@ def test_saved_scene_renders_as_previewed(client, service, avatar, tmp_path):
         assert kf == h.keys
     shown, info = render(client, avatar, st | {"view": {"rx": -5, "ry": 0}})  # frame 1
     assert info["shapes"][1]["rotation"] != 0 and info["shapes"][1]["opacity"] < 1
+    # the saved job is at the defaults, the preview a draft of it (docs/accuracy.md): at
+    # the draft's settings the batch frame is the preview
+    saved = json.loads((tmp_path / "av" / "job.json").read_text())
+    job = parse_spec(at_settings(saved, info["settings"]), tmp_path / "av", sandbox=False)
     m = render_job(job, frames=[2], out_dir=tmp_path / "out")  # frame 2: ry 0
     png = np.asarray(Image.open(tmp_path / "out" / m["frames"][0]["files"]["png"]).convert("RGBA"))
     d = np.abs(png.astype(int) - shown.astype(int))

@@ -30,6 +30,7 @@ from tests.support.paths import JOBS, ROOT
 from tests.web.support import (
     BATCH_TOL_FRACTION,
     BATCH_TOL_MAX,
+    at_settings,
     drag,
     idle,
     preview,
@@ -251,10 +252,14 @@ def test_godette_framed_picked_keyed_saved(page, service, tmp_path):
         z.extractall(tmp_path)
     folder = tmp_path / "godette_editor"
     from tsuya.rendering.batch import render_job
-    from tsuya.spec import KeyFile, load_job
+    from tsuya.spec import KeyFile, load_job, parse_spec
 
     job = load_job(folder / "job.json")
     sp = job.spec
+    # the saved job is at the defaults; the preview was a draft of it: drawn at the
+    # draft's settings, the batch frame is the preview
+    saved = json.loads((folder / "job.json").read_text())
+    job = parse_spec(at_settings(saved, keyed["settings"]), folder, sandbox=False)
     assert [h.name for h in sp.highlights] == ["hair_band", "sparkle"]
     assert sp.highlights[0].mask.pieces == HAIR and sp.highlights[1].mask.pieces == [EYE]
     assert sp.sequence.kind == "turntable" and sp.sequence.frames == 5

@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from ..demo import band_texture, sparkle_texture
 from ..io.images import write_exr
 from ..quality import auto
-from ..quality.choose import auto_faces
+from ..quality.choose import auto_faces, candidates
 from ..quality.model import CAP, Candidate, Coefficients, predict
 from ..rendering.engine import Engine
 from ..rendering.frame import model_frames
@@ -480,21 +480,61 @@ def fit(rows: list[dict], inputs_: dict) -> dict:
 
 # ---------------------------------------------------------------- held-out verification
 
+
+def sweep_settings(res: int) -> list[tuple[dict, dict]]:
+    """Every (env, aa) setting `auto` may take on a res x res frame at the defaults."""
+    out = []
+    for c in candidates("auto", "auto", "auto", None, res):
+        env = (
+            {"mode": "direct"} if c.mode == "direct" else {"mode": "cube", "face_size": c.face_size}
+        )
+        out.append((env, {"mode": "ssaa", "samples": c.ssaa} if c.ssaa > 1 else {"mode": "none"}))
+    return out
+
+
+def oracle_rows(rows: list[dict]) -> list[dict]:
+    """Per case: auto's choice at the default tolerance against the oracle, the cheapest
+    swept setting (measured frame time) within the tolerance, in the same run."""
+    out = []
+    for name in dict.fromkeys(r["case"] for r in rows if r["setting"] == "sweep"):
+        sweep = [r for r in rows if r["case"] == name and r["setting"] == "sweep"]
+        a = next(r for r in rows if r["case"] == name and r["setting"] == "auto")
+        ok = [r for r in sweep if r["p999_hl"] <= r["tolerance"]]
+        o = min(ok, key=lambda r: r["frame_ms"]) if ok else None
+        key = lambda r: (r["mode"], r["face_size"], r["ssaa"])
+        # auto's setting as the sweep timed it: both times from one pass of the sweep
+        same = next((r for r in sweep if key(r) == key(a)), a)
+        ratio = same["frame_ms"] / o["frame_ms"] if o else None
+        out.append({"case": name, "auto": same, "oracle": o, "swept": len(sweep), "ratio": ratio})
+    return out
+
+
 TODAY = ({"mode": "cube", "face_size": 128}, {"mode": "none"})  # what the old defaults picked
 
 
 def verify(
-    engine: Engine, folder: Path, cases=None, tolerances=(None,), frames: int = 6, log=print
+    engine: Engine,
+    folder: Path,
+    cases=None,
+    tolerances=(None,),
+    frames: int = 6,
+    log=print,
+    oracle: bool = False,
 ):
     """The automatic settings on the held-out cases, at each tolerance (None: the default),
-    and today's defaults beside them. Returns rows (see measure_case) with `setting`:
-    "auto" or "today"."""
+    and today's defaults beside them; with `oracle`, every setting `auto` may take at the
+    default tolerance too (`sweep`). Returns rows (see measure_case) with `setting`:
+    "auto", "today" or "sweep"."""
     rows = []
     for case in cases or VERIFY_CASES:
         f = folder / case.name
         for tol in tolerances:
             r = measure_case(engine, f, case, {"mode": "auto"}, {"mode": "auto"}, tol, frames)
             rows.append({**r, "setting": "auto"})
+            if oracle and tol is None:
+                for env, aa in sweep_settings(case.res):
+                    s = measure_case(engine, f, case, env, aa, None, frames)
+                    rows.append({**s, "setting": "sweep", "tolerance": r["tolerance"]})
             log(
                 f"  verify {case.name:<22} tol {r['tolerance']:5.2f}  {r['mode']:<6} {r['face_size'] or '-':>4} "
                 f"k{r['ssaa']}  predicted {r['predicted']:6.2f}  measured {r['p999_hl']:6.2f}  "

@@ -7,10 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..constants import TOLERANCE
 from ..quality.model import CAP
 from . import cel_fit
-from .accuracy import AT_FLOOR, FIT_CASES, VERIFY_CASES
+from .accuracy import AT_FLOOR, FIT_CASES, VERIFY_CASES, oracle_rows
 from .pareto import pareto
 
 
@@ -132,7 +134,8 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
     ]
     cases: dict[str, list[dict]] = {}
     for r in ver:
-        cases.setdefault(r["case"], []).append(r)
+        if r["setting"] != "sweep":
+            cases.setdefault(r["case"], []).append(r)
     loose, seen = [], set()
     for name, rs in cases.items():
         c = _case(name)
@@ -148,7 +151,7 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
                 f"| {name} | {c.lookup}, {c.space}, {c.projection[:5]} | "
                 f"{tol_of(r)} | {'★ ' if i in front else ''}{'auto: ' if auto else 'today: '}{_setting(r)} | "
                 f"{r.get('predicted', float('nan')):.2f} | {r['p999_hl']:.2f} | {r['max_int']:.2f} | "
-                f"{r['rmse_int']:.3f} | {within} | {r.get('deciding') or ''} | {r['frame_ms']:.1f} | {x_today} |"
+                f"{r['rmse_int']:.3f} | {within} | {r.get('deciding') or ('pilot' if auto else '')} | {r['frame_ms']:.1f} | {x_today} |"
             )
             if auto and r["p999_hl"] > 0 and (name, _setting(r)) not in seen:
                 seen.add((name, _setting(r)))  # one row per case and setting
@@ -159,31 +162,73 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
     if loose:
         loose.sort(key=lambda t: t[0])
         med = loose[len(loose) // 2][0]
+        under = [t for t in loose if t[0] < 1.0]
         L += [
-            "### Where the model is loose",
+            "### The bound against the measurement",
             "",
-            f"Predicted / measured over the automatic rows: median {med:.1f}, from "
-            f"{loose[0][0]:.1f} ({loose[0][1]}) to {loose[-1][0]:.1f} ({loose[-1][1]}). The "
-            "loosest rows, and why:",
+            "`predicted` is the pilot's (rendering.pilot): its candidates measured on three of "
+            "the frames against the renderer converged at 8×8 samples a pixel, plus that "
+            "render's own error (what SSAA 4 measures against it); `p99.9` is against the "
+            "float64 reference. "
+            f"Predicted / measured over the automatic rows: median **{med:.2f}** (target ≤ 1.5), "
+            f"from {loose[0][0]:.2f} ({loose[0][1]}) to {loose[-1][0]:.2f} ({loose[-1][1]}); "
+            f"{len(under)} of {len(loose)} under the measurement"
+            + (
+                f", by at most {max(t[2]['p999_hl'] - t[2]['predicted'] for t in under):.2f}/255"
+                if under
+                else ""
+            )
+            + ". The loosest rows:",
             "",
         ]
-        for ratio, name, r in loose[::-1][:5]:
+        for ratio, name, r in loose[::-1][:3]:
             L.append(
                 f"- **{name}** ({_setting(r)}): predicted {r['predicted']:.2f}, measured "
-                f"{r['p999_hl']:.2f} (×{ratio:.1f}); decided by `{r.get('deciding')}`."
+                f"{r['p999_hl']:.2f} (×{ratio:.2f})."
             )
+        L.append("")
+    L += _oracle(ver)
+    return L
+
+
+def _oracle(ver: list[dict]) -> list[str]:
+    """The table of auto's choice against the oracle (accuracy.oracle_rows)."""
+    rows = oracle_rows(ver)
+    if not rows:
+        return []
+    L = [
+        "### Auto against the oracle (default tolerance)",
+        "",
+        "Every setting `auto` may take, rendered in the same run (the same 6-frame job, "
+        "steady-state ms/frame) and measured on frame 0 against the float64 reference; the "
+        "oracle is the cheapest of them within the tolerance. Auto's time is its setting's "
+        "row of the same sweep, so the ratio compares two times of one pass.",
+        "",
+        "| case | auto | auto p99.9 | auto ms | oracle | oracle p99.9 | oracle ms | auto / oracle |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    ratios = []
+    for o in rows:
+        a, b = o["auto"], o["oracle"]
+        if b is None:
+            L.append(
+                f"| {o['case']} | {_setting(a)} | {a['p999_hl']:.2f} | {a['frame_ms']:.1f} | "
+                f"none of {o['swept']} within | | | |"
+            )
+            continue
+        ratios.append(o["ratio"])
+        L.append(
+            f"| {o['case']} | {_setting(a)} | {a['p999_hl']:.2f} | {a['frame_ms']:.1f} | "
+            f"{_setting(b)} | {b['p999_hl']:.2f} | {b['frame_ms']:.1f} | {o['ratio']:.2f} |"
+        )
+    if ratios:
+        within = sum(r <= 1.2 for r in ratios)
         L += [
             "",
-            "The detail tables are maxima over every position of the texture and the "
-            "footprint is taken at its worst point across the highlight and over the frames, "
-            "so the prediction is the error of the worst texel seen at the worst angle: a "
-            "highlight whose sharpest texels never face the silhouette, or a point-like "
-            "feature (whose 2-D error is below the sum of its two axes), measures well under "
-            "it. Where no setting is predicted within the tolerance the most accurate one is "
-            "taken, and a loose model then costs time, not accuracy.",
-            "",
+            f"Auto / oracle: median {float(np.median(ratios)):.2f}, max {max(ratios):.2f}; "
+            f"{within} of {len(ratios)} cases within 1.2× (target: all).",
         ]
-    return L
+    return [*L, ""]
 
 
 def plot(path: Path, ver: list[dict]) -> bool:

@@ -38,13 +38,22 @@ from ..spec import Job, parse_spec
 from . import refcache
 
 
-def run_job(engine: Engine, folder: Path, spec: dict, out: str = "out") -> dict:
-    """Render the job; returns timings (medians, ms) and the manifest."""
-    job = parse_spec(spec, folder)
+def run_job(
+    engine: Engine,
+    folder: Path,
+    spec: dict,
+    out: str = "out",
+    frames: list[int] | None = None,
+    sandbox: bool = True,
+) -> dict:
+    """Render the job (`frames`: these frame numbers, default all); returns timings
+    (medians, ms) and the manifest."""
+    job = parse_spec(spec, folder, sandbox=sandbox)
     stamps = []
     t0 = time.perf_counter()
     m = render_job(
         job,
+        frames=frames,
         out_dir=folder / out,
         engine=engine,
         progress=lambda k, n: stamps.append(time.perf_counter()),

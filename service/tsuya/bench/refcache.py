@@ -15,49 +15,19 @@ from __future__ import annotations
 import hashlib
 import os
 from collections.abc import Callable
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..io.atomic import replacing
-from ..io.images import read_pixels_raw
+from ..io.digests import file_digest, source_digest
+
+__all__ = ["ENV", "cached", "file_digest"]
 
 ENV = "TSUYA_REFERENCE_CACHE"
-_NOT_THE_REFERENCE = {"gl", "api", "web", "jobs", "farm"}
-_IMAGES = {".exr", ".png", ".jpg", ".jpeg", ".tif", ".tiff", ".hdr"}
-
-
-@lru_cache(maxsize=1)
-def _source_digest() -> str:
-    """SHA-256 of the source a reference is computed by: every module of the package but
-    the GL frame pass and the service (gl/, api/, web/, jobs/, farm/), whose changes
-    cannot change a reference. Loading, posing, the scene and the frame step can."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        rel = p.relative_to(root)
-        if rel.parts[0] in _NOT_THE_REFERENCE:
-            continue
-        h.update(str(rel).encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of what a file holds: an image's pixels and channel names (its header
-    carries a write time), any other file's bytes."""
-    h = hashlib.sha256()
-    if Path(path).suffix.lower() in _IMAGES:
-        px, info = read_pixels_raw(path)
-        h.update(repr((px.shape, px.dtype.str, info["channels"])).encode())
-        h.update(np.ascontiguousarray(px).tobytes())
-        return h.hexdigest()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+# the GL frame pass and the service: their changes cannot change a reference
+_NOT_THE_REFERENCE = frozenset({"gl", "api", "web", "jobs", "farm"})
 
 
 def cached(parts: tuple, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -66,7 +36,7 @@ def cached(parts: tuple, compute: Callable[[], dict[str, np.ndarray]]) -> dict[s
     folder = os.environ.get(ENV)
     if not folder:
         return compute()
-    key = hashlib.sha256(repr((parts, _source_digest())).encode()).hexdigest()
+    key = hashlib.sha256(repr((parts, source_digest(_NOT_THE_REFERENCE))).encode()).hexdigest()
     path = Path(folder) / f"{key}.npz"
     if path.is_file():
         try:

@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from . import accuracy_report, character, compare_speed, editor_live, previews
+from . import accuracy_report, character, compare_speed, editor_live, oracle, previews
 from .pareto import pareto
 from .tolerances import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
@@ -340,6 +340,7 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
                 _table(gr, SPEED_COLS + ERR_COLS, SPEED_HEADS + ERR_HEADS, ERR_FMT),
                 "",
             ]
+    L += oracle.markdown(result.get("oracle") or [], result.get("startup"))
     L += accuracy_report.markdown(result, has_acc_plot)
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:

@@ -31,6 +31,7 @@ from . import (
     compare_speed,
     editor_live,
     measure,
+    oracle,
     peers,
     previews,
     report,
@@ -325,6 +326,7 @@ class Bench:
             tols,
             frames=3 if self.quick else 6,
             log=self.log,
+            oracle=not self.quick,
         )
 
 
@@ -387,6 +389,8 @@ def run(
         model = json.loads(model_path.read_text())
         b.defaults()
         verify = b.verify()
+        orc = oracle.sweep(b) if not quick else []
+        start = oracle.startup(b) if not quick else None
         if scaling if scaling is not None else not quick:
             b.scaling()
         elapsed = time.perf_counter() - t0
@@ -397,6 +401,8 @@ def run(
             "model": model,
             "fit_rows": fit_rows,
             "verify": verify,
+            "oracle": orc,
+            "startup": start,
             "tolerances": {f"{k[0]}/{k[1]}": v for k, v in tolerances.TOLERANCES.items()},
             "seconds": round(elapsed, 1),
         }

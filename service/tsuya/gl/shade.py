@@ -42,7 +42,7 @@ from .context import finisher
 from .draws import Draw, back_to_front, sort_draws
 from .envmap import CubeBuilder, LayerEnv, LookupFrame
 from .programs import Programs
-from .variant import AOV_COMPONENTS, bool_array, layers_on, targets, variant
+from .variant import AOV_COMPONENTS, bool_array, int_array, layers_on, targets, variant
 
 _SHADE_MODE = {"base": 0, "flat": 1, "texture": 2}
 _OUTLINE_RULE = {"world": 0, "1.0": 1, "0.x": 2}
@@ -70,6 +70,13 @@ def _same_env(a, b) -> bool:
         and same(a.highlight, b.highlight)
         and same(a.background, b.background)
     )
+
+
+def _data_kind(name: str) -> int:
+    """A target's kind for the resolve's `centre` (resolve.frag: SRC_KIND)."""
+    if not is_data(name):
+        return 0
+    return {"N": 1, "Nb": 1, "Z": 2}.get(name, 3)
 
 
 def _f4(m) -> tuple:
@@ -114,6 +121,9 @@ class FrameRenderer:
     share_envs = True  # layers with the same environment share one LayerEnv (and cube)
     split_layers = True  # one program per face-mask class, without the layers it lacks
     turn_cubes = True  # turnable layers' cubes are drawn at CUBE_U and turned at lookup
+    # (x, y, w, h) output pixels (y: the readback array's row) that a frame draws and
+    # resolves; None: all. The pilot (rendering.pilot) measures only where highlights show.
+    region: tuple[int, int, int, int] | None = None
 
     def __init__(
         self, ctx: moderngl.Context, programs: Programs, scene: Scene, settings: RenderSettings
@@ -336,6 +346,7 @@ class FrameRenderer:
         d = {
             "NUM_SRC": len(v.target_names),
             "SRC_IS_DATA": bool_array(is_data(n) for n in v.target_names),
+            "SRC_KIND": int_array(_data_kind(n) for n in v.target_names),
             "MSAA": ms if ms else None,
             "SSAA": k if k > 1 else None,
             "RESOLVE_TARGETS": bool(aa and t.exr),
@@ -490,6 +501,9 @@ class FrameRenderer:
 
     def _draw(self, camera: Camera, view, proj, light_world, culled: bool) -> None:
         ctx = self.ctx
+        k = self.shade_size[0] // self.targets.width
+        x, y, w, h = self.region or (0, 0, self.targets.width, self.targets.height)
+        self.shade_fbo.scissor = (k * x, k * y, k * w, k * h)
         self.shade_fbo.use()
         ctx.viewport = (0, 0, *self.shade_size)
         ctx.enable(moderngl.DEPTH_TEST)
@@ -516,6 +530,7 @@ class FrameRenderer:
         if "u_src" in self.resolve:
             u = _uniform(self.resolve, "u_src")  # trailing samplers no code reads are dropped
             u.write(np.arange(u.array_length, dtype=np.int32).tobytes())
+        self.resolve_fbo.scissor = self.region or (0, 0, self.targets.width, self.targets.height)
         self.resolve_fbo.use()
         self.ctx.viewport = (0, 0, self.targets.width, self.targets.height)
         self.ctx.disable(moderngl.DEPTH_TEST)

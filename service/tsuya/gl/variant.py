@@ -88,6 +88,11 @@ def bool_array(xs) -> str:
     return "bool[](" + ",".join("true" if x else "false" for x in xs) + ")"
 
 
+def int_array(xs) -> str:
+    """A GLSL int array literal."""
+    return "int[](" + ",".join(str(int(x)) for x in xs) + ")"
+
+
 def variant(scene: Scene, settings: RenderSettings, t: Targets, max_targets: int = 8) -> Variant:
     """The variant of `scene` drawn under `settings` into targets `t`. Raises SpecError
     (outputs.exr.aovs) where it needs more render targets than `max_targets` (the GPU's

@@ -120,11 +120,15 @@ def cel_inputs(scene: Scene, frames: Sequence[FrameInputs]) -> CelInput | None:
     )
 
 
-def choose_settings(scene: Scene, frames: Sequence[FrameInputs]) -> RenderSettings:
+def choose_settings(
+    scene: Scene, frames: Sequence[FrameInputs], draft: bool = False
+) -> RenderSettings:
     """The scene's settings: as its spec gives them, and where it says `auto` the cheapest
     whose predicted highlight error (from the layers' textures, footprints, lookups, the
     mesh's curvature and the cameras and keyed positions of `frames`) is within
-    `env.tolerance`, supersampled at least EDGE_SSAA under `aa: auto` for the edges."""
+    `env.tolerance`, supersampled at least EDGE_SSAA under `aa: auto` for the edges.
+    draft: a preview's settings: no supersampling under `aa: auto` (DRAFT_SSAA) and the
+    env for DRAFT_TOLERANCE or the job's, the looser."""
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     w, hgt = sp.resolution
@@ -133,37 +137,60 @@ def choose_settings(scene: Scene, frames: Sequence[FrameInputs]) -> RenderSettin
         face = int(env.face_size) if env.mode == "cube" else None
         return _settings(sp, env.mode, face, aa.mode, fixed_samples)
     layers, view, moving = model_inputs(scene, frames)
-    options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt))
+    options = quality_choose.candidates(
+        env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt), draft
+    )
+    tolerance = max(env.tolerance, quality_choose.DRAFT_TOLERANCE) if draft else env.tolerance
     if not scene.layers:  # no highlight: the environment is never looked up
         mode = "direct" if env.mode == "auto" else env.mode
         face = quality_choose.MIN_FACE if env.face_size == "auto" else env.face_size
         face = None if mode == "direct" else int(face)
         options = list(dict.fromkeys(replace(o, mode=mode, face_size=face) for o in options))
     s, record = quality_choose.choose(
-        layers, view, options, env.tolerance, w, hgt, moving, diffuse=cel_inputs(scene, frames)
+        layers, view, options, tolerance, w, hgt, moving, diffuse=cel_inputs(scene, frames)
     )
-    record["auto"] = [
-        k
-        for k, on in (
-            ("env.mode", env.mode == "auto"),
-            ("env.face_size", env.mode != "direct" and env.face_size == "auto"),
-            ("aa.mode", aa.mode == "auto"),
-        )
-        if on
-    ]
-    if aa.mode == "auto":
-        aa_mode, samples = ("ssaa", s.ssaa) if s.ssaa > 1 else ("none", 1)
-    else:
-        aa_mode, samples = aa.mode, fixed_samples
-    record["edges"] = {
-        "aa": {"mode": aa_mode, "samples": samples},
+    record["draft"] = draft
+    record["auto"] = auto_fields(sp)
+    st = settings_for(sp, s, record)
+    record["edges"] = edges_record(sp, st, record["edges"]["cel_predicted_p999"], draft)
+    return st
+
+
+def auto_fields(sp: JobSpec) -> list[str]:
+    """The settings a job leaves to `auto` (env.mode, env.face_size, aa.mode)."""
+    env = sp.env
+    fields = (
+        ("env.mode", env.mode == "auto"),
+        ("env.face_size", env.mode != "direct" and env.face_size == "auto"),
+        ("aa.mode", sp.aa.mode == "auto"),
+    )
+    return [k for k, on in fields if on]
+
+
+def edges_record(sp: JobSpec, st: RenderSettings, cel: float, draft: bool = False) -> dict:
+    """The manifest's `env.auto.edges`: the anti-aliasing geometry edges and cel
+    terminators get, the pixel filter `aa: auto` promises them (None: aa fixed, or a
+    draft), and what the cel model predicts of the terminators there (not bounded)."""
+    return {
+        "aa": {"mode": st.aa, "samples": st.samples},
         "default": {"mode": "ssaa", "samples": quality_choose.EDGE_SSAA}
-        if aa.mode == "auto"
+        if sp.aa.mode == "auto" and not draft
         else None,
         "bounded": False,  # geometry edges and cel terminators: the pixel filter, no bound
-        **record["edges"],
+        "cel_predicted_p999": round(float(cel), 6),
     }
-    return _settings(sp, s.mode, s.face_size, aa_mode, samples, record)
+
+
+def settings_for(sp: JobSpec, c: quality_choose.Candidate, record=None) -> RenderSettings:
+    """The RenderSettings of candidate `c` for a job: its env mode and face, its
+    supersampling where `aa` is auto (SSAA c.ssaa, none at 1), else the spec's aa."""
+    aa = sp.aa
+    if aa.mode == "auto":
+        aa_mode, samples = ("ssaa", c.ssaa) if c.ssaa > 1 else ("none", 1)
+    else:
+        aa_mode = aa.mode
+        samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+    return _settings(sp, c.mode, c.face_size, aa_mode, samples, record)
 
 
 def _settings(sp: JobSpec, mode, face_size, aa_mode, samples, record=None) -> RenderSettings:

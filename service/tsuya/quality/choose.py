@@ -57,6 +57,8 @@ SIZES = tuple(1 << k for k in range(5, 12))  # 32 .. 2048
 SSAA = (1, 2, 4)
 MIN_FACE = SIZES[0]
 EDGE_SSAA = 2  # `aa: auto`'s pixel filter for geometry edges and cel terminators (per side)
+DRAFT_SSAA = 1  # previews' and the editor's supersampling under `aa: auto` (a draft)
+DRAFT_TOLERANCE = CAP  # the highlight tolerance a draft is chosen for (docs/accuracy.md)
 BOUNDS = "highlight"  # what env.tolerance bounds: the highlight AOV (not edges, terminators)
 
 
@@ -97,14 +99,24 @@ class Cost:
     rebuild_ms: float
 
     def ms(
-        self, s: Candidate, width: int, height: int, layers: int, moving: bool, taps: float = 0.0
+        self,
+        s: Candidate,
+        width: int,
+        height: int,
+        layers: int,
+        moving: bool,
+        taps: float = 0.0,
+        shown: float | None = None,
     ) -> float:
-        """taps: the direct lookup's further boxes per pixel, summed over the layers."""
+        """taps: the direct lookup's further boxes per pixel, summed over the layers;
+        shown: the layers' shares of the frame's pixels, summed (default: each layer
+        everywhere, `layers`): a layer is looked up only where its mask lets it."""
         px = width * height * s.ssaa * s.ssaa
+        per_px = layers if shown is None else shown
         if s.mode == "direct":
-            t = px * (self.px_ns + layers * self.direct_px_ns + taps * self.tap_ns)
+            t = px * (self.px_ns + per_px * self.direct_px_ns + taps * self.tap_ns)
         else:
-            t = px * (self.px_ns + layers * self.cube_px_ns)
+            t = px * (self.px_ns + per_px * self.cube_px_ns)
             if moving:
                 assert s.face_size is not None  # a cube has a face size
                 t += layers * (6 * s.face_size**2 * self.texel_ns + self.rebuild_ms * 1e6)
@@ -115,12 +127,16 @@ def load_cost(path=None) -> Cost:
     return Cost(**json.loads((path or MODEL_FILE).read_text())["cost"])
 
 
-def candidates(mode: str, face_size, aa_mode: str, aa_samples, short: int) -> list[Candidate]:
+def candidates(
+    mode: str, face_size, aa_mode: str, aa_samples, short: int, draft: bool = False
+) -> list[Candidate]:
     """Every setting the job allows: `auto` fields range, fixed ones stay (`aa: auto`
-    from the edges' EDGE_SSAA up)."""
+    from the edges' EDGE_SSAA up; a draft, DRAFT_SSAA)."""
     modes = ("cube", "direct") if mode == "auto" else (mode,)
     ks: tuple[int, ...]
-    if aa_mode == "auto":
+    if aa_mode == "auto" and draft:
+        ks = (DRAFT_SSAA,)
+    elif aa_mode == "auto":
         ks = tuple(k for k in SSAA if k >= EDGE_SSAA)  # the edges' pixel filter at least
     elif aa_mode == "ssaa":
         ks = (aa_samples or 2,)

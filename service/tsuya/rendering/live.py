@@ -104,7 +104,7 @@ class LiveRenderer:
         self._meshes.move_to_end(mkey)
         while len(self._meshes) > self.max_scenes:
             self._meshes.popitem(last=False)
-        b = self._built[key] = _Built(upload(build_scene(job, mesh), self.engine))
+        b = self._built[key] = _Built(upload(build_scene(job, mesh), self.engine, draft=True))
         while len(self._built) > self.max_scenes:
             _, old = self._built.popitem(last=False)
             old.fr.release()
@@ -117,8 +117,10 @@ class LiveRenderer:
         positions: Sequence[tuple[float, float] | None] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """The job's PNG pixels (H, W, 4) at frame angles `angles` (a copy), and what was
-        drawn: positions, shapes, the relative rotation, the camera, timings, and each
-        pinned layer's pin at this frame (aim.PinnedAt's record; None where not pinned).
+        drawn: positions, shapes, the relative rotation, the camera, timings, each
+        pinned layer's pin at this frame (aim.PinnedAt's record; None where not pinned),
+        and the settings it was drawn at (`settings`: a draft's where the job left them
+        `auto`, quality.auto.choose_settings with `draft`).
 
         positions: per layer a (u, v) overriding the keys (None entries keep the keyed one)."""
         if job.spec.outputs.png is None:
@@ -132,6 +134,7 @@ class LiveRenderer:
             assert b.arrays.png is not None  # outputs.png, checked above
             png = b.arrays.png.copy()
             face_size = b.fr.cubes.size if b.fr.cubes is not None else None
+            st = b.fr.settings
         keyed, camera = inputs.placements, inputs.camera
         return png, {
             "positions": [[float(k.u), float(k.v)] for k in keyed],
@@ -152,6 +155,12 @@ class LiveRenderer:
             "cube_rebuilds": tm.cube_rebuilds,
             "face_size": face_size,
             "pins": [None if p is None else p.record() for p in inputs.pins],
+            # what the frame was drawn at: a draft's where the job says `auto`
+            "settings": {
+                "env": {"mode": st.mode, "face_size": st.face_size},
+                "aa": {"mode": st.aa, "samples": st.samples},
+                "draft": bool(st.auto and st.auto.get("draft")),
+            },
         }
 
     def scene(self, job: Job) -> Scene:

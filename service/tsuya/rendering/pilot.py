@@ -1,0 +1,330 @@
+"""The pilot: automatic settings by measurement (docs/accuracy.md, "What auto promises").
+
+Where a job leaves `env` or `aa` to `auto` and has a highlight, the error model's choice
+(quality.auto) is only a first guess: its bound is the worst texel at the worst angle,
+some 2-100x above what a character measures, and it would buy the dearest setting there
+is. The pilot measures instead. It draws PILOT_FRAMES of the job's frames (evenly spread,
+the first among them) with the renderer converged (direct lookup, CONVERGED x CONVERGED
+samples a pixel), then each setting `auto` may take in the order of their frame time
+(quality.choose.Cost, with each layer's share of the pixels the frames show), and takes
+the first whose measured error is within `env.tolerance`: the p99.9 of its highlight AOV
+against the converged one over the interior pixels the highlights touch in the pilot
+frames, pooled (quality.measured), plus the converged render's own error
+(`noise`: what direct SSAA 4 measures against it, which bounds the converged error where
+an error at least halves from 4 to 8 samples a side). Nothing within it: the most accurate
+one measured, and `met: false`. Only where the highlights show is drawn (the frame
+renderer's `region`, found by a draw without supersampling), so the pilot costs about one
+frame of the job per setting it tries.
+
+A measurement depends on the scene's pixels, the frames, the renderer and the source, and
+on nothing else: the choice is kept in a disk cache (`TSUYA_CACHE`, default
+`$XDG_CACHE_HOME/tsuya` or `~/.cache/tsuya`; `off` disables it) keyed by digests of all of
+them (the mesh's arrays, the layers' images and masks, the pilot frames' cameras, lights
+and placements, the spec less its outputs, the GL fingerprint, the package source), so a
+job rendered again, a farm chunk of it, or its frames rendered one by one choose in
+milliseconds and choose the same.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..gl.shade import FrameRenderer
+from ..io.atomic import replacing
+from ..io.digests import array_digest, source_digest
+from ..quality import choose as quality_choose
+from ..quality.auto import (
+    RenderSettings,
+    auto_fields,
+    cel_inputs,
+    choose_settings,
+    edges_record,
+    is_automatic,
+    settings_for,
+)
+from ..quality.cel import cel_error
+from ..quality.measured import SHOWS, aov_names, highlight_errors, interior, p999
+from ..quality.model import load as load_coefficients
+from ..scene import Scene
+from ..sequence import frames as job_frames
+from ..spec import ExrOut, Outputs
+from .engine import Engine
+from .frame import FrameInputs, frame_inputs, model_frames
+
+PILOT_FRAMES = 3  # frames measured, evenly spread over the sequence, the first among them
+CONVERGED = 8  # the converged render's SSAA factor per side
+NOISE_SSAA = 4  # the setting whose distance to the converged one bounds the latter's error
+MARGIN_PX = 2  # pixels around where a highlight shows without supersampling, drawn too
+CACHE_ENV = "TSUYA_CACHE"
+CACHE_VERSION = 1
+
+
+def cache_folder() -> Path | None:
+    """The pilot's cache folder (TSUYA_CACHE; None where it is `off`)."""
+    v = os.environ.get(CACHE_ENV)
+    if v is not None and v.strip().lower() in ("off", "0", "none", ""):
+        return None
+    if v:
+        return Path(v) / "pilot"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "tsuya" / "pilot"
+
+
+def pilot_frames(scene: Scene) -> list[int]:
+    """Indices of the job's frames the pilot measures: PILOT_FRAMES evenly spread, 0 first."""
+    n = len(job_frames(scene.job.spec))
+    return sorted({int(i * n // PILOT_FRAMES) for i in range(min(n, PILOT_FRAMES))})
+
+
+def choose(scene: Scene, engine: Engine) -> RenderSettings:
+    """The scene's render settings: its spec's where fixed; where `auto`, the cheapest
+    setting measured within `env.tolerance` on the pilot frames (module docstring), the
+    error model's where the job has no highlight or none shows in them. In a turn."""
+    sp = scene.job.spec
+    if not is_automatic(sp) or not scene.layers:
+        return choose_settings(scene, model_frames(scene.job, scene))
+    t0 = time.perf_counter()
+    idx = pilot_frames(scene)
+    frames_all = job_frames(sp)
+    frames = [frame_inputs(scene.job, scene, frames_all[i]) for i in idx]
+    key = _key(scene, frames, engine.fingerprint)
+    folder = cache_folder()
+    hit = _read(folder, key)
+    if hit is not None:
+        c = quality_choose.Candidate(hit["mode"], hit["face_size"], hit["ssaa"])
+        hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0)}
+        return settings_for(sp, c, hit)
+    record = _measure(scene, engine, frames, idx)
+    if record is None:  # no highlight shows in the pilot frames: the model's choice
+        return choose_settings(scene, model_frames(scene.job, scene))
+    record["pilot"]["seconds"] = _since(t0)
+    _write(folder, key, record)
+    record["pilot"]["cached"] = False
+    c = quality_choose.Candidate(record["mode"], record["face_size"], record["ssaa"])
+    return settings_for(sp, c, record)
+
+
+def _since(t0: float) -> float:
+    return round(time.perf_counter() - t0, 3)
+
+
+def _measure(
+    scene: Scene, engine: Engine, frames: list[FrameInputs], idx: list[int]
+) -> dict[str, Any] | None:
+    """The pilot's record (module docstring), or None where no highlight shows."""
+    sp = scene.job.spec
+    env, aa = sp.env, sp.aa
+    w, h = sp.resolution
+    names = [sl.spec.name for sl in scene.layers]
+    pscene = _pilot_scene(scene, names)
+    draft = settings_for(sp, quality_choose.Candidate("direct", None, 1))
+    draft = dataclasses.replace(draft, aa="none", samples=1)
+    first = _draw(pscene, engine, draft, frames, None)
+    regions = [_region(a) for a in first]
+    if all(r is None for r in regions):
+        return None
+    shown = _shown(first, names)
+    conv = dataclasses.replace(draft, aa="ssaa", samples=CONVERGED)
+    refs = _draw(pscene, engine, conv, frames, regions)
+    where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
+    px = int(sum(int(m.sum()) for m in where))
+    if px == 0:
+        return None
+
+    def measured(settings: RenderSettings) -> float:
+        got = _draw(pscene, engine, settings, frames, regions)
+        return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where) if g])
+
+    noise_c = quality_choose.Candidate("direct", None, NOISE_SSAA)
+    noise = measured(dataclasses.replace(draft, aa="ssaa", samples=NOISE_SSAA))
+    cost = quality_choose.load_cost()
+    moving = len(frames) > 1 and any(
+        len({(round(p.u, 6), round(p.v, 6)) for p in col}) > 1
+        for col in zip(*(f.placements for f in frames))
+    )
+    options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, h))
+    est = {o: cost.ms(o, w, h, len(names), moving, shown=shown) for o in options}
+    tol = min(env.tolerance, quality_choose.CAP) * 255.0
+    tried: list[tuple[quality_choose.Candidate, float]] = []
+    for o in sorted(options, key=lambda o: (est[o], -o.ssaa)):
+        same = o == noise_c and aa.mode == "auto"
+        tried.append((o, noise if same else measured(settings_for(sp, o))))
+        if tried[-1][1] + noise <= tol:
+            break
+    met = tried[-1][1] + noise <= tol
+    # else the most accurate measured, the cheaper of equals (tried in cost order)
+    pick = tried[-1] if met else min(tried, key=lambda t: t[1])
+    o, err = pick
+    record: dict[str, Any] = {
+        "bounds": quality_choose.BOUNDS,
+        "by": "pilot",
+        "mode": o.mode,
+        "face_size": o.face_size,
+        "ssaa": o.ssaa,
+        "predicted_p999": round((err + noise) / 255.0, 6),
+        "measured_p999": round(err / 255.0, 6),
+        "tolerance": float(env.tolerance),
+        "met": met,
+        "fallback": None if met else "most accurate measured",
+        "estimated_ms": round(est[o], 2),
+        "candidates": len(options),
+        "auto": auto_fields(sp),
+        "draft": False,
+        "pilot": {
+            "frames": idx,
+            "converged": CONVERGED,
+            "noise_p999": round(noise / 255.0, 6),
+            "pixels": px,
+            "region_px": int(sum(r[2] * r[3] for r in regions if r is not None)),
+            "tried": [
+                {"setting": _name(c), "p999": round(e / 255.0, 6), "ms": round(est[c], 2)}
+                for c, e in tried
+            ],
+        },
+    }
+    st = settings_for(sp, o)
+    record["edges"] = edges_record(sp, st, _cel(scene, o.ssaa))
+    return record
+
+
+def _cel(scene: Scene, ssaa: int) -> float:
+    """The cel terminators' predicted p99.9 at SSAA `ssaa` (quality.cel)."""
+    d = cel_inputs(scene, model_frames(scene.job, scene))
+    return cel_error(d, ssaa, load_coefficients().a_cel)[0]
+
+
+def _name(c: quality_choose.Candidate) -> str:
+    env = "direct" if c.mode == "direct" else f"cube {c.face_size}"
+    return f"{env}, SSAA {c.ssaa}"
+
+
+def _pilot_scene(scene: Scene, names: list[str]) -> Scene:
+    """`scene` with outputs of the AOVs the measure reads (quality.measured), no PNG."""
+    job = copy.copy(scene.job)
+    out = Outputs(exr=ExrOut(aovs=aov_names(names)), png=None)
+    job.spec = scene.job.spec.model_copy(update={"outputs": out})
+    return dataclasses.replace(scene, job=job)
+
+
+Region = tuple[int, int, int, int]
+
+
+def _draw(
+    scene: Scene,
+    engine: Engine,
+    settings: RenderSettings,
+    frames: list[FrameInputs],
+    regions: list[Region | None] | None,
+) -> list[dict[str, np.ndarray]]:
+    """The EXR arrays (float64) of `frames` drawn under `settings`, each inside its
+    region (None: all of it; a frame whose region is None is not drawn: empty arrays)."""
+    out: list[dict[str, np.ndarray]] = []
+    with engine.current() as ctx:
+        assert engine.programs is not None
+        fr = FrameRenderer(ctx, engine.programs, scene, settings)
+        try:
+            a = fr.new_arrays()
+            for i, f in enumerate(frames):
+                reg = None if regions is None else regions[i]
+                if regions is not None and reg is None:
+                    out.append({})
+                    continue
+                fr.region = reg
+                fr.render(f.camera, f.light, f.placements, a)
+                out.append({k: np.array(v, np.float64) for k, v in a.exr.items()})
+        finally:
+            fr.release()
+    return out
+
+
+def _region(arrays: dict[str, np.ndarray]) -> Region | None:
+    """(x, y, w, h) around the pixels where a layer's highlight shows, MARGIN_PX more."""
+    if not arrays:
+        return None
+    shows = arrays["highlight"][..., 3] > SHOWS
+    ys, xs = np.nonzero(shows)
+    if ys.size == 0:
+        return None
+    hgt, wid = shows.shape
+    x0, y0 = max(int(xs.min()) - MARGIN_PX, 0), max(int(ys.min()) - MARGIN_PX, 0)
+    x1, y1 = min(int(xs.max()) + MARGIN_PX + 1, wid), min(int(ys.max()) + MARGIN_PX + 1, hgt)
+    return (x0, y0, x1 - x0, y1 - y0)
+
+
+def _interior(ref: dict[str, np.ndarray], reg: Region | None, names: list[str]) -> np.ndarray:
+    """quality.measured.interior inside the region (what was drawn), else nothing."""
+    if reg is None:
+        return np.zeros((0,), bool)
+    x, y, w, h = reg
+    inside = np.zeros(ref["Z"].shape[:2], bool)
+    inside[y + 1 : y + h - 1, x + 1 : x + w - 1] = True
+    return np.asarray(interior(ref, names) & inside)
+
+
+def _shown(arrays: list[dict[str, np.ndarray]], names: list[str]) -> float:
+    """The layers' shares of the frames' pixels (their masks' means), summed, averaged
+    over the frames: how many layer lookups a pixel makes."""
+    return float(
+        np.mean([sum(float((a[f"{n}.mask"] > 0.5).mean()) for n in names) for a in arrays])
+    )
+
+
+def _key(scene: Scene, frames: list[FrameInputs], fingerprint: str) -> str:
+    """The cache key: digests of everything the pilot's measurement depends on."""
+    m = scene.mesh
+    sp = scene.job.spec.model_dump(mode="json", exclude={"outputs", "name"})
+    layers = [
+        array_digest(sl.highlight, sl.background, sl.face_mask, sl.mask_image, sl.center)
+        for sl in scene.layers
+    ]
+    fr = [
+        (
+            f.camera.view_matrix(np.asarray(scene.fit.target)).round(9).tolist(),
+            f.camera.projection_matrix(flip_y=True).round(9).tolist(),
+            np.round(f.light, 9).tolist(),
+            [repr(p) for p in f.placements],
+        )
+        for f in frames
+    ]
+    parts = [
+        CACHE_VERSION,
+        json.dumps(sp, sort_keys=True),
+        array_digest(m.positions, m.normals, m.faces, m.uvs, m.uv0, m.face_material),
+        array_digest(*(t.pixels for t in m.textures)),  # alpha cut-outs change coverage
+        repr(m.materials),
+        layers,
+        [repr(sl.proxy) for sl in scene.layers],
+        fr,
+        fingerprint,
+        source_digest(frozenset({"api", "web", "jobs", "farm", "bench"}), shaders=True),
+    ]
+    return array_digest(np.frombuffer(json.dumps(parts, default=str).encode(), np.uint8))
+
+
+def _read(folder: Path | None, key: str) -> dict[str, Any] | None:
+    if folder is None:
+        return None
+    try:
+        record: dict[str, Any] = json.loads((folder / f"{key}.json").read_text())
+        return record
+    except (OSError, ValueError):  # missing or damaged: measured again
+        return None
+
+
+def _write(folder: Path | None, key: str, record: dict[str, Any]) -> None:
+    if folder is None:
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with replacing(folder / f"{key}.json") as tmp:
+            tmp.write_text(json.dumps(record))
+    except OSError:  # a cache that cannot be written costs time, not the render
+        pass

@@ -1,0 +1,113 @@
+"""The pilot (tsuya.rendering.pilot): automatic settings measured on a few frames against
+the renderer converged, a region-limited draw, and the disk cache that makes a second
+choice of the same scene a lookup."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from tests.rendering.test_batch import _ball_job
+from tsuya.quality.auto import RenderSettings
+from tsuya.rendering import pilot
+from tsuya.rendering.frame import frame_inputs
+from tsuya.rendering.gpu import upload
+from tsuya.scene import build_scene
+from tsuya.sequence import frames as job_frames
+from tsuya.spec import parse_spec
+
+
+def _turning(tmp_path, **over):
+    return _ball_job(tmp_path, sequence={"kind": "turntable", "frames": 6, "degrees": 90}, **over)
+
+
+def test_the_choice_is_cached_and_read_back_the_same(engine, tmp_path, monkeypatch):
+    """A second choice of the same scene reads what the first measured (no draw), and
+    names it `cached`; a different tolerance is a different entry; `off` writes none."""
+    monkeypatch.setenv(pilot.CACHE_ENV, str(tmp_path / "cache"))
+    job = parse_spec(_turning(tmp_path), tmp_path)
+    scene = build_scene(job)
+    first = pilot.choose(scene, engine)
+    assert first.auto is not None and not first.auto["pilot"]["cached"]
+    files = list((tmp_path / "cache" / "pilot").glob("*.json"))
+    assert len(files) == 1
+    again = pilot.choose(build_scene(job), engine)
+    assert again.auto is not None and again.auto["pilot"]["cached"]
+    assert (again.mode, again.face_size, again.aa, again.samples) == (
+        first.mode,
+        first.face_size,
+        first.aa,
+        first.samples,
+    )
+    assert again.auto["pilot"]["tried"] == first.auto["pilot"]["tried"]
+    loose = parse_spec(_turning(tmp_path, env={"tolerance": 0.05}), tmp_path)
+    pilot.choose(build_scene(loose), engine)
+    assert len(list((tmp_path / "cache" / "pilot").glob("*.json"))) == 2
+    # a damaged entry is measured again, and written whole
+    files[0].write_text("{")
+    st = pilot.choose(build_scene(job), engine)
+    assert st.auto is not None and not st.auto["pilot"]["cached"]
+    assert json.loads(files[0].read_text())["mode"] == st.mode
+    monkeypatch.setenv(pilot.CACHE_ENV, "off")
+    assert pilot.cache_folder() is None
+    assert not pilot.choose(build_scene(job), engine).auto["pilot"]["cached"]
+
+
+def test_the_pilot_frames_spread_over_the_sequence(tmp_path):
+    job = parse_spec(_ball_job(tmp_path, sequence={"kind": "turntable", "frames": 24}), tmp_path)
+    assert pilot.pilot_frames(build_scene(job)) == [0, 8, 16]
+    one = parse_spec(_ball_job(tmp_path, sequence={"kind": "turntable", "frames": 1}), tmp_path)
+    assert pilot.pilot_frames(build_scene(one)) == [0]
+
+
+def test_a_region_draws_only_inside_it_and_the_same_as_all(engine, tmp_path):
+    """FrameRenderer.region (what the pilot draws): inside it the pixels are the full
+    frame's, bit for bit; outside it nothing is drawn."""
+    spec = _ball_job(tmp_path, outputs={"dir": "out", "exr": {"aovs": ["highlight"]}, "png": None})
+    job = parse_spec(spec, tmp_path)
+    scene = build_scene(job)
+    fi = frame_inputs(job, scene, job_frames(job.spec)[0])
+    out = {}
+    for name, reg in (("all", None), ("cut", (10, 20, 30, 17))):
+        with engine.current():
+            fr = upload(scene, engine, RenderSettings("direct", None, False, "ssaa", 2))
+            try:
+                fr.region = reg
+                a = fr.new_arrays()
+                for arr in a.exr.values():
+                    arr[...] = 0
+                fr.render(fi.camera, fi.light, fi.placements, a)
+                out[name] = {k: np.array(v, np.float32) for k, v in a.exr.items()}
+            finally:
+                fr.release()
+    full, cut = out["all"]["beauty"], out["cut"]["beauty"]
+    inside = np.zeros(full.shape[:2], bool)
+    inside[20:37, 10:40] = True
+    assert full[inside][..., 3].max() > 0.5  # the ball is in the region
+    np.testing.assert_array_equal(cut[inside], full[inside])
+    assert full[~inside][..., 3].max() > 0.5 and cut[~inside].max() == 0.0
+
+
+def test_no_highlight_in_view_falls_back_to_the_model(engine, tmp_path, monkeypatch):
+    """A highlight that never shows in the pilot frames: nothing to measure, the error
+    model's choice (its record, `by` absent)."""
+    monkeypatch.setenv(pilot.CACHE_ENV, str(tmp_path / "cache"))
+    hidden = {"name": "disc", "texture": "disc.png", "footprint": [0.3, 0.3], "intensity": 0.0}
+    job = parse_spec(_ball_job(tmp_path, highlights=[hidden]), tmp_path)
+    st = pilot.choose(build_scene(job), engine)
+    assert st.auto is not None and "by" not in st.auto and "deciding" in st.auto
+
+
+def test_nothing_within_a_tight_tolerance_takes_the_most_accurate(engine, tmp_path, monkeypatch):
+    """Where no setting measures within the tolerance (plus the converged render's own
+    error), every one is tried, the most accurate taken and `met` false."""
+    monkeypatch.setenv(pilot.CACHE_ENV, "off")
+    job = parse_spec(_turning(tmp_path, env={"tolerance": 1e-6}), tmp_path)
+    st = pilot.choose(build_scene(job), engine)
+    a = st.auto
+    assert a is not None
+    tried = a["pilot"]["tried"]
+    assert not a["met"] and a["predicted_p999"] > 1e-6
+    assert len(tried) == a["candidates"] and a["fallback"] == "most accurate measured"
+    assert a["measured_p999"] == min(t["p999"] for t in tried)
