@@ -74,7 +74,7 @@ def test_quick_report_has_the_verification(quick):
     for r in ver:
         if r["setting"] == "auto":
             assert r["predicted"] > 0 and r["p999_hl"] <= r["tolerance"], r
-    assert "Held-out verification" in md and "Where the model is loose" in md
+    assert "Held-out verification" in md and "The bound against the measurement" in md
     assert (out / "accuracy.png").stat().st_size > 10_000
 
 
@@ -86,7 +86,7 @@ def test_quick_character_row(quick):
     out, res = quick
     rows = [r for r in res["rows"] if r["group"] == "character"]
     peers = {r["peer"] for r in rows}
-    assert {"tsuya", "tsuya-no-outlines", "tsuya-blend-opaque", "tsuya-posed"} <= peers
+    assert {"tsuya", "tsuya-no-outlines", "tsuya-blend-opaque", "tsuya-posed", "tsuya-png"} <= peers
     assert all(r["setup_s"] > 0 for r in rows if r["peer"].startswith("tsuya"))
     full = next(r for r in rows if r["peer"] == "tsuya")
     no_ol = next(r for r in rows if r["peer"] == "tsuya-no-outlines")

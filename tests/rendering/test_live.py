@@ -56,6 +56,32 @@ def test_a_warm_frame_is_the_batch_frame(folder):
     np.testing.assert_array_equal(png, np.round(batch * 255).astype(np.uint8))
 
 
+def test_a_preview_at_auto_is_a_draft_and_says_so(folder):
+    """A job leaving env and aa to `auto` previews as a draft (docs/accuracy.md): no
+    supersampling, the cube, `settings.draft`; the batch at those settings is the same
+    frame. Fixed settings preview as given, no draft."""
+    auto = job(folder, env={"mode": "auto"}, aa={"mode": "auto"})
+    f = job_frames(auto.spec)[1]
+    live = LiveRenderer()
+    try:
+        png, info = live.frame(auto, f)
+        _, fixed = live.frame(job(folder), f)
+    finally:
+        live.release()
+    st = info["settings"]
+    assert st["draft"] and st["aa"] == {"mode": "none", "samples": 1}
+    assert st["env"]["mode"] == "cube" and st["env"]["face_size"] >= 32
+    assert fixed["settings"] == {
+        "env": {"mode": "cube", "face_size": 64},
+        "aa": {"mode": "none", "samples": 1},
+        "draft": False,
+    }
+    at = job(folder, env={"mode": "cube", "face_size": st["env"]["face_size"]}, aa={"mode": "none"})
+    m = render_job(at, frames=[2])
+    batch, _ = read_pixels_raw(folder / "out" / m["frames"][0]["files"]["png"])
+    np.testing.assert_array_equal(png, np.round(batch * 255).astype(np.uint8))
+
+
 def test_the_build_is_kept_for_what_is_per_frame(folder):
     live = LiveRenderer()
     f = job_frames(job(folder).spec)[0]

@@ -101,7 +101,8 @@ def test_no_highlight_in_view_falls_back_to_the_model(engine, tmp_path, monkeypa
 
 def test_nothing_within_a_tight_tolerance_takes_the_most_accurate(engine, tmp_path, monkeypatch):
     """Where no setting measures within the tolerance (plus the converged render's own
-    error), every one is tried, the most accurate taken and `met` false."""
+    error), every one is tried but the cubes at a supersampling where the direct lookup
+    measured over it (pilot.CUBE_RULE), the most accurate taken and `met` false."""
     monkeypatch.setenv(pilot.CACHE_ENV, "off")
     job = parse_spec(_turning(tmp_path, env={"tolerance": 1e-6}), tmp_path)
     st = pilot.choose(build_scene(job), engine)
@@ -109,5 +110,8 @@ def test_nothing_within_a_tight_tolerance_takes_the_most_accurate(engine, tmp_pa
     assert a is not None
     tried = a["pilot"]["tried"]
     assert not a["met"] and a["predicted_p999"] > 1e-6
-    assert len(tried) == a["candidates"] and a["fallback"] == "most accurate measured"
+    skipped = a["pilot"]["skipped"]
+    assert len(tried) + len(skipped) == a["candidates"] and skipped
+    assert all(s.startswith("cube") for s in skipped)
+    assert a["fallback"] == "most accurate measured"
     assert a["measured_p999"] == min(t["p999"] for t in tried)

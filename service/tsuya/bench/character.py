@@ -83,7 +83,9 @@ VARIANTS = {
     "tsuya-no-outlines": "outline: none",
     "tsuya-blend-opaque": "its BLEND materials made OPAQUE",
     "tsuya-posed": "posed: `a`, joy, eyes to the camera",
+    "tsuya-png": "PNG only, as pyrender writes",
 }
+SMALL = 256  # the second resolution the full bench runs (tsuya, tsuya-png and pyrender)
 POSED = {"pose": "a", "expressions": {"joy": 1.0}, "look_at": "camera"}  # the posed sample's
 
 
@@ -268,6 +270,14 @@ def run(bench) -> None:
     Full: 1024², 16 frames; quick: 128², 3 frames."""
     q = bench.quick
     res, nf, rounds = (128, 3, 1) if q else (1024, 16, 3)
+    _run(bench, res, nf, rounds, VARIANTS, accuracy_of_frame_0=True)
+    if not q:  # thumbnails' size: the fixed per-frame cost, against pyrender's
+        _run(bench, SMALL, nf, rounds, ("tsuya", "tsuya-png"), accuracy_of_frame_0=False)
+
+
+def _run(bench, res: int, nf: int, rounds: int, variants, accuracy_of_frame_0: bool) -> None:
+    """The variants and pyrender at `res` in `rounds` interleaved rounds (rows into
+    `bench.rows`), and the accuracy of the full method's frame 0 where asked."""
     folder = bench.work / "character"
     write_textures(folder)
     who, found = character_mesh(folder)
@@ -277,12 +287,16 @@ def run(bench) -> None:
     if found != mesh:
         shutil.copyfile(found, mesh)
     opaque = blend_as_opaque(mesh, folder / "blend_opaque.vrm")
+    png_only = job_spec(mesh, who, res, nf)
+    png_only["outputs"] = {**png_only["outputs"], "exr": None}
     specs = {
         "tsuya": job_spec(mesh, who, res, nf),
         "tsuya-no-outlines": job_spec(mesh, who, res, nf, outline="none"),
         "tsuya-blend-opaque": job_spec(opaque, who, res, nf),
         "tsuya-posed": job_spec(mesh, who, res, nf) | POSED,
+        "tsuya-png": png_only,
     }
+    specs = {k: v for k, v in specs.items() if k in variants}
     bench.log(f"character: {who} ({found.name}) at {res}², {nf} frames, {rounds} round(s)")
     base = {"group": "character", "scene": who, "res": res, "aa": "none"}
     first: dict[str, Any] | None = None
@@ -334,6 +348,8 @@ def run(bench) -> None:
             bench.log(f"  {'pyrender':<19} {pr['frame_ms']:8.1f} ms/frame")
     # the accuracy of the full method's frame 0, as the last round rendered it
     assert first is not None and last is not None  # a round or more ran
+    if not accuracy_of_frame_0:
+        return
     acc = accuracy(folder / "out-tsuya", last)
     first["accuracy"] = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in acc.items()}
     bench.log(
@@ -348,9 +364,11 @@ def _median(rows: list[dict]) -> dict | None:
 
 def markdown(rows: list[dict]) -> list[str]:
     """The report's character section (empty without character rows)."""
-    ch = [r for r in rows if r["group"] == "character"]
-    if not ch:
+    every = [r for r in rows if r["group"] == "character"]
+    if not every:
         return []
+    main = max(r["res"] for r in every)
+    ch = [r for r in every if r["res"] == main]
     med = {p: _median([r for r in ch if r.get("peer") == p]) for p in [*VARIANTS, "pyrender"]}
     t = med["tsuya"]
     assert t is not None  # the character rows hold tsuya's
@@ -400,9 +418,27 @@ def markdown(rows: list[dict]) -> list[str]:
         )
     pyr = med["pyrender"]
     if pyr:
-        L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pyr['fps']:.2f}×**")
+        L.append(f"- Tsuya fps / pyrender fps: **{t['fps'] / pyr['fps']:.2f}×** (target ≥ 2×)")
+        if med["tsuya-png"]:
+            L.append(
+                f"- like for like (both write one 8-bit PNG a frame, no EXR): "
+                f"**{med['tsuya-png']['fps'] / pyr['fps']:.2f}×**"
+            )
     else:
         L.append("- pyrender: not installed or failed, no ratio")
+    small = [r for r in every if r["res"] != main]
+    if small:
+        sm = {p: _median([r for r in small if r.get("peer") == p]) for p in VARIANTS}
+        sp = _median([r for r in small if r.get("peer") == "pyrender"])
+        res = small[0]["res"]
+        for p, what in (("tsuya", "the full method"), ("tsuya-png", "PNG only")):
+            r = sm.get(p)
+            if r and sp:
+                L.append(
+                    f"- at {res}² (same run, same frames): {what} {r['frame_ms']:.1f} ms a frame "
+                    f"against pyrender's {sp['frame_ms']:.1f}: **{r['fps'] / sp['fps']:.2f}×** "
+                    "(target ≥ 1×)"
+                )
     if acc:
         L += [
             "",

@@ -5,7 +5,7 @@ head and avatar jobs on the demo assets, Godette's where she is beside the check
 auto's choice (`rendering.pilot`, measured afresh), then every setting `auto` may take,
 each rendered through the batch (FRAMES frames: steady-state ms/frame, the first apart)
 and its highlight measured against the renderer converged at 8 x 8 samples a pixel on
-CHECK_FRAMES (frames the pilot did not all measure), the p99.9 over the interior pixels
+CHECK_AT (frames the pilot did not all measure), the p99.9 over the interior pixels
 the highlights touch, pooled (quality.measured). The oracle is the cheapest setting
 within the tolerance; auto's time is its own setting's row of the same sweep.
 
@@ -42,16 +42,16 @@ from ..spec import Job, parse_spec
 from . import character, measure
 
 FRAMES = 4  # frames each swept setting renders (the first, which compiles, excluded)
-CHECK_FRAMES = (0, 13)  # the frames each setting is measured on (indices)
+CHECK_AT = (0.0, 0.55)  # the frames each setting is measured on, as fractions of the sequence
 JOBS = ("turntable", "light_sweep", "avatar_turntable", "godette_turntable")
 
 
-def _sample_specs(folder: Path) -> dict[str, dict]:
-    """The sample jobs at their defaults, by name, their files in `folder`."""
+def _sample_specs(folder: Path, jobs=JOBS) -> dict[str, dict]:
+    """The sample jobs `jobs` at their defaults, by name, their files in `folder`."""
     make_demo_assets(folder / "assets")
     write_sample_jobs(folder)
     out = {}
-    for name in JOBS:
+    for name in jobs:
         p = folder / f"{name}.json"
         d = json.loads(p.read_text()) if p.is_file() else None
         if d is None and name.startswith("godette"):
@@ -105,7 +105,7 @@ def sweep(bench) -> list[dict[str, Any]]:
             miss_s = time.perf_counter() - t0
             conv = RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED)
             n = len(job_frames(job.spec))
-            check = [f for f in CHECK_FRAMES if f < n]
+            check = sorted({min(round(x * n), n - 1) for x in CHECK_AT})
             refs = {}
             for f in check:
                 fi = frame_inputs(job, scene, job_frames(job.spec)[f])
@@ -220,7 +220,7 @@ def _child(code: str, *args: str, env: dict | None = None) -> dict:
 def startup(bench) -> dict[str, Any]:
     """The choice's start-up on the character job, and an 8192² texture's (module docstring)."""
     folder = bench.work / "startup"
-    specs = _sample_specs(folder)
+    specs = _sample_specs(folder, ("turntable", "avatar_turntable", "godette_turntable"))
     name = "godette_turntable" if "godette_turntable" in specs else "avatar_turntable"
     cache = folder / "cache"
     env = {pilot.CACHE_ENV: str(cache)}
@@ -263,7 +263,8 @@ def markdown(rows: list[dict], start: dict | None) -> list[str]:
             f"Each sample job with its `env` and `aa` taken out, at its own resolution: "
             f"auto's choice (the pilot, measured afresh), and every setting `auto` may take "
             f"rendered through the batch ({FRAMES} frames, steady-state ms/frame) and "
-            f"measured against the renderer converged at 8×8 on frames {CHECK_FRAMES} "
+            "measured against the renderer converged at 8×8 on frames 0 and 55 % of the way "
+            "(13 of 24; none of the pilot's but the first) "
             "(pooled p99.9 of the highlight over the interior pixels it touches, /255). "
             "The oracle is the cheapest within the tolerance (3/255); auto's time is its "
             "setting's row of the same sweep.",

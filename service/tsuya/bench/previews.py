@@ -3,8 +3,8 @@
 
 The jobs are the bench's head scene and its character job (bench/character.py: Godette
 where she is beside the checkout, else the demo avatar) at 256², with `env` and `aa` left
-at their defaults (`auto`: the error model's choice, with SSAA 2 at least for edges and
-terminators), drawn by `rendering.live.LiveRenderer.frame` + `encode_png` as a preview
+at their defaults (`auto`: a preview draws a draft, docs/accuracy.md: the cube at the face
+the error model predicts within 12/255, no supersampling), drawn by `rendering.live.LiveRenderer.frame` + `encode_png` as a preview
 is, frame k of a 24-frame turntable for the k-th request (no cache can help), the first
 request (the build and the settings' choice) apart.
 """
@@ -91,7 +91,9 @@ def markdown(rows: list[dict]) -> list[str]:
         f"## Previews at the defaults ({RES}², warm, a new angle each)",
         "",
         "`tsuya.preview` and `POST /v1/preview` as they draw a job whose `env` and `aa` are "
-        "left at `auto` (bench/previews.py): the head scene and the character job, frame k of "
+        "left at `auto`, a draft (the cube at the face the error model predicts within 12/255, "
+        "no supersampling; docs/accuracy.md) (bench/previews.py): the head scene and the "
+        "character job, frame k of "
         "a 24-frame turntable for request k, from request to PNG bytes, the first (build and "
         f"the settings' choice) apart. Target: p50 ≤ {TARGET_MS} ms.",
         "",

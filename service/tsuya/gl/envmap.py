@@ -268,6 +268,10 @@ class LayerEnv:
         return (float(np.cos(r)), float(np.sin(r)), float(pl.opacity), 0.0)
 
     def release(self) -> None:
+        """Release the textures (once: a second call does nothing)."""
+        if getattr(self, "_released", False):
+            return
+        self._released = True
         self.hl_tex.release()
         self.bg_tex.release()
 

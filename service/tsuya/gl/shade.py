@@ -126,9 +126,20 @@ class FrameRenderer:
     region: tuple[int, int, int, int] | None = None
 
     def __init__(
-        self, ctx: moderngl.Context, programs: Programs, scene: Scene, settings: RenderSettings
+        self,
+        ctx: moderngl.Context,
+        programs: Programs,
+        scene: Scene,
+        settings: RenderSettings,
+        envs: dict[int, LayerEnv] | None = None,
+        own_envs: bool = False,
     ):
+        """envs: the layers' environments already on the GPU, by id of their SceneLayer:
+        taken from there and new ones added (the pilot builds one renderer per setting on
+        one upload); released with this renderer only where it owns them (`own_envs`)."""
         self.ctx, self.programs = ctx, programs
+        self._shared_envs = envs
+        self._own_envs = own_envs
         self.scene, self.settings = scene, settings
         self.shading = scene.shading
         self.origin = np.asarray(scene.fit.target, dtype=np.float64)
@@ -172,8 +183,13 @@ class FrameRenderer:
         for sl, path in zip(self.scene.layers, self.scene.paths):
             h = sl.spec
             env = next((e for o, e in seen if self.share_envs and _same_env(o, sl)), None)
+            if env is None and self._shared_envs is not None:
+                env = self._shared_envs.get(id(sl))
             if env is None:
                 env = self._upload_env(sl)
+                if self._shared_envs is not None:
+                    self._shared_envs[id(sl)] = env
+            if all(e is not env for _, e in seen):
                 seen.append((sl, env))
             pseudo = as_proxy(sl.proxy if sl.proxy is not None else sl.center)
             self.layers.append(
@@ -653,8 +669,10 @@ class FrameRenderer:
         # new one; if that is one of ours, deleted below, the next ctx.framebuffer() raises
         # GL_INVALID_OPERATION. Park the binding on the default framebuffer first.
         self.ctx.detect_framebuffer(0).use()
+        shared = set() if self._own_envs else {id(e) for e in (self._shared_envs or {}).values()}
         for env in {id(lay.env): lay.env for lay in self.layers}.values():
-            env.release()
+            if id(env) not in shared:
+                env.release()
         self.layers = []
         if self.cubes is not None:
             self.cubes.release()

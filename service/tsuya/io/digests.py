@@ -49,6 +49,22 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+def bytes_digest(path: Path) -> str:
+    """SHA-256 of a file's bytes as stored, kept per path, size and modification time (a
+    file read again costs a stat)."""
+    st = Path(path).stat()
+    return _bytes_digest(str(path), st.st_size, st.st_mtime_ns)
+
+
+@lru_cache(maxsize=256)
+def _bytes_digest(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def array_digest(*arrays: np.ndarray | None) -> str:
     """SHA-256 of arrays' shapes, types and values (None counts as itself)."""
     h = hashlib.sha256()

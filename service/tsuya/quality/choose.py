@@ -131,8 +131,12 @@ def candidates(
     mode: str, face_size, aa_mode: str, aa_samples, short: int, draft: bool = False
 ) -> list[Candidate]:
     """Every setting the job allows: `auto` fields range, fixed ones stay (`aa: auto`
-    from the edges' EDGE_SSAA up; a draft, DRAFT_SSAA)."""
+    from the edges' EDGE_SSAA up; a draft, DRAFT_SSAA and under `env.mode: auto` the
+    cube, one lookup a pixel where the direct lookup's boxes follow the footprint: 44 ms
+    against 8 a frame on the bench's head at 256²)."""
     modes = ("cube", "direct") if mode == "auto" else (mode,)
+    if draft and mode == "auto":
+        modes = ("cube",)
     ks: tuple[int, ...]
     if aa_mode == "auto" and draft:
         ks = (DRAFT_SSAA,)

@@ -7,7 +7,8 @@ is. The pilot measures instead. It draws PILOT_FRAMES of the job's frames (evenl
 the first among them) with the renderer converged (direct lookup, CONVERGED x CONVERGED
 samples a pixel), then each setting `auto` may take in the order of their frame time
 (quality.choose.Cost, with each layer's share of the pixels the frames show), and takes
-the first whose measured error is within `env.tolerance`: the p99.9 of its highlight AOV
+the first whose measured error is within `env.tolerance` (a cube at a supersampling where
+the direct lookup already measured over it is not tried: CUBE_RULE): the p99.9 of its highlight AOV
 against the converged one over the interior pixels the highlights touch in the pilot
 frames, pooled (quality.measured), plus the converged render's own error
 (`noise`: what direct SSAA 4 measures against it, which bounds the converged error where
@@ -19,8 +20,8 @@ frame of the job per setting it tries.
 A measurement depends on the scene's pixels, the frames, the renderer and the source, and
 on nothing else: the choice is kept in a disk cache (`TSUYA_CACHE`, default
 `$XDG_CACHE_HOME/tsuya` or `~/.cache/tsuya`; `off` disables it) keyed by digests of all of
-them (the mesh's arrays, the layers' images and masks, the pilot frames' cameras, lights
-and placements, the spec less its outputs, the GL fingerprint, the package source), so a
+them (the spec less its outputs, the bytes of the files it reads, its keys, the pilot
+frames' cameras, lights and placements, the GL fingerprint, the package source), so a
 job rendered again, a farm chunk of it, or its frames rendered one by one choose in
 milliseconds and choose the same.
 """
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -37,9 +39,10 @@ from typing import Any
 
 import numpy as np
 
+from ..gl.envmap import LayerEnv
 from ..gl.shade import FrameRenderer
 from ..io.atomic import replacing
-from ..io.digests import array_digest, source_digest
+from ..io.digests import bytes_digest, source_digest
 from ..quality import choose as quality_choose
 from ..quality.auto import (
     RenderSettings,
@@ -64,6 +67,10 @@ CONVERGED = 8  # the converged render's SSAA factor per side
 NOISE_SSAA = 4  # the setting whose distance to the converged one bounds the latter's error
 MARGIN_PX = 2  # pixels around where a highlight shows without supersampling, drawn too
 CACHE_ENV = "TSUYA_CACHE"
+# A cube's lookup is the direct one with its texels' blur on top: at the same supersampling
+# it measures no better (the bench's oracle sweep checks it on every sample job), so a cube
+# is not tried where the direct lookup at its SSAA measured over the tolerance.
+CUBE_RULE = "no cube where the direct lookup at its SSAA measured over"
 CACHE_VERSION = 1
 
 
@@ -84,10 +91,12 @@ def pilot_frames(scene: Scene) -> list[int]:
     return sorted({int(i * n // PILOT_FRAMES) for i in range(min(n, PILOT_FRAMES))})
 
 
-def choose(scene: Scene, engine: Engine) -> RenderSettings:
+def choose(scene: Scene, engine: Engine, envs: dict[int, LayerEnv] | None = None) -> RenderSettings:
     """The scene's render settings: its spec's where fixed; where `auto`, the cheapest
     setting measured within `env.tolerance` on the pilot frames (module docstring), the
-    error model's where the job has no highlight or none shows in them. In a turn."""
+    error model's where the job has no highlight or none shows in them. In a turn.
+    envs: where given, the layers' environments the pilot uploads are left there for the
+    caller's renderer (which then owns them), else released."""
     sp = scene.job.spec
     if not is_automatic(sp) or not scene.layers:
         return choose_settings(scene, model_frames(scene.job, scene))
@@ -102,7 +111,15 @@ def choose(scene: Scene, engine: Engine) -> RenderSettings:
         c = quality_choose.Candidate(hit["mode"], hit["face_size"], hit["ssaa"])
         hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0)}
         return settings_for(sp, c, hit)
-    record = _measure(scene, engine, frames, idx)
+    keep = envs is not None
+    envs = {} if envs is None else envs
+    try:
+        record = _measure(scene, engine, frames, idx, envs)
+    finally:
+        if not keep:
+            with engine.current():
+                for env in envs.values():
+                    env.release()
     if record is None:  # no highlight shows in the pilot frames: the model's choice
         return choose_settings(scene, model_frames(scene.job, scene))
     record["pilot"]["seconds"] = _since(t0)
@@ -117,30 +134,35 @@ def _since(t0: float) -> float:
 
 
 def _measure(
-    scene: Scene, engine: Engine, frames: list[FrameInputs], idx: list[int]
+    scene: Scene,
+    engine: Engine,
+    frames: list[FrameInputs],
+    idx: list[int],
+    envs: dict[int, LayerEnv],
 ) -> dict[str, Any] | None:
     """The pilot's record (module docstring), or None where no highlight shows."""
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     w, h = sp.resolution
     names = [sl.spec.name for sl in scene.layers]
-    pscene = _pilot_scene(scene, names)
+    pscene = _pilot_scene(scene, aov_names(names))  # what the measure reads
+    hscene = _pilot_scene(scene, ["highlight"])  # what a candidate is measured by
     draft = settings_for(sp, quality_choose.Candidate("direct", None, 1))
     draft = dataclasses.replace(draft, aa="none", samples=1)
-    first = _draw(pscene, engine, draft, frames, None)
+    first = _draw(pscene, engine, draft, frames, None, envs)
     regions = [_region(a) for a in first]
     if all(r is None for r in regions):
         return None
     shown = _shown(first, names)
     conv = dataclasses.replace(draft, aa="ssaa", samples=CONVERGED)
-    refs = _draw(pscene, engine, conv, frames, regions)
+    refs = _draw(pscene, engine, conv, frames, regions, envs)
     where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
     px = int(sum(int(m.sum()) for m in where))
     if px == 0:
         return None
 
     def measured(settings: RenderSettings) -> float:
-        got = _draw(pscene, engine, settings, frames, regions)
+        got = _draw(hscene, engine, settings, frames, regions, envs)
         return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where) if g])
 
     noise_c = quality_choose.Candidate("direct", None, NOISE_SSAA)
@@ -154,11 +176,20 @@ def _measure(
     est = {o: cost.ms(o, w, h, len(names), moving, shown=shown) for o in options}
     tol = min(env.tolerance, quality_choose.CAP) * 255.0
     tried: list[tuple[quality_choose.Candidate, float]] = []
+    skipped: list[quality_choose.Candidate] = []
+    over = set()  # SSAA factors at which the direct lookup measured over the tolerance
+    if 2 * noise > tol and env.mode == "auto":
+        over.add(NOISE_SSAA)
     for o in sorted(options, key=lambda o: (est[o], -o.ssaa)):
+        if o.mode == "cube" and o.ssaa in over:
+            skipped.append(o)  # a cube is the direct lookup and its texels' blur (CUBE_RULE)
+            continue
         same = o == noise_c and aa.mode == "auto"
         tried.append((o, noise if same else measured(settings_for(sp, o))))
         if tried[-1][1] + noise <= tol:
             break
+        if o.mode == "direct" and env.mode == "auto":
+            over.add(o.ssaa)
     met = tried[-1][1] + noise <= tol
     # else the most accurate measured, the cheaper of equals (tried in cost order)
     pick = tried[-1] if met else min(tried, key=lambda t: t[1])
@@ -188,6 +219,7 @@ def _measure(
                 {"setting": _name(c), "p999": round(e / 255.0, 6), "ms": round(est[c], 2)}
                 for c, e in tried
             ],
+            "skipped": [_name(c) for c in skipped],
         },
     }
     st = settings_for(sp, o)
@@ -206,10 +238,10 @@ def _name(c: quality_choose.Candidate) -> str:
     return f"{env}, SSAA {c.ssaa}"
 
 
-def _pilot_scene(scene: Scene, names: list[str]) -> Scene:
-    """`scene` with outputs of the AOVs the measure reads (quality.measured), no PNG."""
+def _pilot_scene(scene: Scene, aovs: list[str]) -> Scene:
+    """`scene` with outputs of the EXR AOVs `aovs`, no PNG."""
     job = copy.copy(scene.job)
-    out = Outputs(exr=ExrOut(aovs=aov_names(names)), png=None)
+    out = Outputs(exr=ExrOut(aovs=aovs), png=None)
     job.spec = scene.job.spec.model_copy(update={"outputs": out})
     return dataclasses.replace(scene, job=job)
 
@@ -223,13 +255,15 @@ def _draw(
     settings: RenderSettings,
     frames: list[FrameInputs],
     regions: list[Region | None] | None,
+    envs: dict[int, LayerEnv],
 ) -> list[dict[str, np.ndarray]]:
     """The EXR arrays (float64) of `frames` drawn under `settings`, each inside its
-    region (None: all of it; a frame whose region is None is not drawn: empty arrays)."""
+    region (None: all of it; a frame whose region is None is not drawn: empty arrays),
+    on the layers' environments in `envs` (uploaded once for every setting)."""
     out: list[dict[str, np.ndarray]] = []
     with engine.current() as ctx:
         assert engine.programs is not None
-        fr = FrameRenderer(ctx, engine.programs, scene, settings)
+        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
         try:
             a = fr.new_arrays()
             for i, f in enumerate(frames):
@@ -278,13 +312,13 @@ def _shown(arrays: list[dict[str, np.ndarray]], names: list[str]) -> float:
 
 
 def _key(scene: Scene, frames: list[FrameInputs], fingerprint: str) -> str:
-    """The cache key: digests of everything the pilot's measurement depends on."""
-    m = scene.mesh
-    sp = scene.job.spec.model_dump(mode="json", exclude={"outputs", "name"})
-    layers = [
-        array_digest(sl.highlight, sl.background, sl.face_mask, sl.mask_image, sl.center)
-        for sl in scene.layers
-    ]
+    """The cache key: digests of everything the pilot's measurement depends on: the spec
+    (less its outputs and name), the bytes of every file it reads (mesh, animation,
+    textures, backgrounds, masks) and its keys, the pilot frames' cameras, lights and
+    placements, the GL renderer and the source that turns them into pixels."""
+    job = scene.job
+    sp = job.spec.model_dump(mode="json", exclude={"outputs", "name"})
+    files = [job.mesh_path, job.vrma_path, *job.textures, *job.backgrounds, *job.mask_textures]
     fr = [
         (
             f.camera.view_matrix(np.asarray(scene.fit.target)).round(9).tolist(),
@@ -297,16 +331,13 @@ def _key(scene: Scene, frames: list[FrameInputs], fingerprint: str) -> str:
     parts = [
         CACHE_VERSION,
         json.dumps(sp, sort_keys=True),
-        array_digest(m.positions, m.normals, m.faces, m.uvs, m.uv0, m.face_material),
-        array_digest(*(t.pixels for t in m.textures)),  # alpha cut-outs change coverage
-        repr(m.materials),
-        layers,
-        [repr(sl.proxy) for sl in scene.layers],
+        [None if p is None else bytes_digest(p) for p in files],
+        [None if k is None else k.model_dump_json() for k in job.keys],
         fr,
         fingerprint,
         source_digest(frozenset({"api", "web", "jobs", "farm", "bench"}), shaders=True),
     ]
-    return array_digest(np.frombuffer(json.dumps(parts, default=str).encode(), np.uint8))
+    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()
 
 
 def _read(folder: Path | None, key: str) -> dict[str, Any] | None:
