@@ -115,3 +115,41 @@ def test_nothing_within_a_tight_tolerance_takes_the_most_accurate(engine, tmp_pa
     assert all(s.startswith("cube") for s in skipped)
     assert a["fallback"] == "most accurate measured"
     assert a["measured_p999"] == min(t["p999"] for t in tried)
+
+
+_CHOOSE = """
+import json, sys
+from pathlib import Path
+from tsuya.rendering import pilot
+from tsuya.rendering.engine import shared
+from tsuya.scene import build_scene
+from tsuya.spec import parse_spec
+e = shared().open()
+st = pilot.choose(build_scene(parse_spec(json.loads(sys.argv[1]), Path(sys.argv[2]))), e)
+print(json.dumps([st.mode, st.face_size, st.samples, st.auto["pilot"]["cached"]]))
+"""
+
+
+def test_concurrent_processes_measure_once_and_agree(tmp_path):
+    """Two processes choosing for one job at once (a farm's concurrent chunks on one
+    machine): the entry's lock lets one measure, the other reads what it wrote."""
+    import subprocess
+    import sys
+
+    spec = json.dumps(_turning(tmp_path))
+    env = {**__import__("os").environ, pilot.CACHE_ENV: str(tmp_path / "cache")}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _CHOOSE, spec, str(tmp_path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    got = [json.loads(o[0].strip().splitlines()[-1]) for o in outs]
+    assert got[0][:3] == got[1][:3]
+    assert sorted(g[3] for g in got) == [False, True]  # one measured, one read it

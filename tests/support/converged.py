@@ -17,13 +17,6 @@ CONVERGED = 8  # SSAA factor per side of the converged render
 def aovs(engine, scene, settings, frame) -> dict[str, np.ndarray]:
     """The EXR arrays (float64) of one frame (rendering.frame.FrameInputs) of `scene`
     drawn under `settings` (quality.auto.RenderSettings)."""
-    from tsuya.rendering.gpu import upload
+    from tsuya.rendering.gpu_arrays import frame_arrays
 
-    with engine.current():
-        fr = upload(scene, engine, settings)
-        try:
-            a = fr.new_arrays()
-            fr.render(frame.camera, frame.light, frame.placements, a)
-            return {k: np.array(v, np.float64) for k, v in a.exr.items()}
-        finally:
-            fr.release()
+    return frame_arrays(scene, engine, settings, [frame])[0]

@@ -76,10 +76,12 @@ def markdown(result: dict, has_plot: bool) -> list[str]:
                 if fr and "cube" in fr
                 else "."
             )
-            + " The chooser takes the cheapest setting (frame time from `quality/model.json`'s "
-            "cost) predicted within `env.tolerance` (default "
-            f"{TOLERANCE * 255:.1f}/255), else the most accurate; the manifest's `env.auto` "
-            "records the choice, the prediction and the term that decided it.",
+            + " The model chooses where nothing can be measured: a preview's draft (the "
+            "cheapest cube predicted within 12/255), and a job whose highlights show in none "
+            "of the pilot frames. Everywhere else the pilot (rendering.pilot) measures the "
+            "settings in the order of their cost (`quality/model.json`'s) and takes the first "
+            f"within `env.tolerance` (default {TOLERANCE * 255:.1f}/255): the held-out table "
+            "below shows its bound against the float64 reference.",
             "",
         ]
     fit_rows = result.get("fit_rows")

@@ -35,7 +35,7 @@ from ..quality.choose import candidates
 from ..quality.measured import aov_names, highlight_errors, interior, p999
 from ..rendering import pilot
 from ..rendering.frame import frame_inputs
-from ..rendering.gpu import upload
+from ..rendering.gpu_arrays import frame_arrays
 from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import Job, parse_spec
@@ -71,19 +71,9 @@ def _sample_specs(folder: Path, jobs=JOBS) -> dict[str, dict]:
 
 def _measure_setting(engine, job: Job, scene, st: RenderSettings, refs) -> float:
     """Pooled p99.9 (/255) of the setting's highlight against the converged frames."""
-    errs = []
-    for f, (ref, m) in refs.items():
-        fi = frame_inputs(job, scene, job_frames(job.spec)[f])
-        with engine.current():
-            fr = upload(scene, engine, st)
-            try:
-                a = fr.new_arrays()
-                fr.render(fi.camera, fi.light, fi.placements, a)
-                got = {k: np.array(v, np.float64) for k, v in a.exr.items()}
-            finally:
-                fr.release()
-        errs.append(highlight_errors(got, ref, m))
-    return p999(errs)
+    fis = [frame_inputs(job, scene, job_frames(job.spec)[f]) for f in refs]
+    got = frame_arrays(scene, engine, st, fis)
+    return p999([highlight_errors(g, r, m) for g, (r, m) in zip(got, refs.values())])
 
 
 def sweep(bench) -> list[dict[str, Any]]:
@@ -106,18 +96,9 @@ def sweep(bench) -> list[dict[str, Any]]:
             conv = RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED)
             n = len(job_frames(job.spec))
             check = sorted({min(round(x * n), n - 1) for x in CHECK_AT})
-            refs = {}
-            for f in check:
-                fi = frame_inputs(job, scene, job_frames(job.spec)[f])
-                with bench.engine.current():
-                    fr = upload(scene, bench.engine, conv)
-                    try:
-                        a = fr.new_arrays()
-                        fr.render(fi.camera, fi.light, fi.placements, a)
-                        ref = {k: np.array(v, np.float64) for k, v in a.exr.items()}
-                    finally:
-                        fr.release()
-                refs[f] = (ref, interior(ref, names))
+            fis = [frame_inputs(job, scene, job_frames(job.spec)[f]) for f in check]
+            conv_arrays = frame_arrays(scene, bench.engine, conv, fis)
+            refs = {f: (r, interior(r, names)) for f, r in zip(check, conv_arrays)}
             sp = job.spec
             opts = candidates(sp.env.mode, sp.env.face_size, sp.aa.mode, None, min(sp.resolution))
             rec: dict[str, Any] = auto.auto or {}

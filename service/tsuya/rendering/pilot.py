@@ -12,8 +12,10 @@ the direct lookup already measured over it is not tried: CUBE_RULE): the p99.9 o
 against the converged one over the interior pixels the highlights touch in the pilot
 frames, pooled (quality.measured), plus the converged render's own error
 (`noise`: what direct SSAA 4 measures against it, which bounds the converged error where
-an error at least halves from 4 to 8 samples a side). Nothing within it: the most accurate
-one measured, and `met: false`. Only where the highlights show is drawn (the frame
+an error at least halves from 4 to 8 samples a side). The settings up to SPREAD x its
+estimate are measured too, and of those within, a whole frame of each is timed and the
+fastest taken (the estimate orders them; the machine's time decides). Nothing within it:
+the most accurate one measured, and `met: false`. Only where the highlights show is drawn (the frame
 renderer's `region`, found by a draw without supersampling), so the pilot costs about one
 frame of the job per setting it tries.
 
@@ -30,10 +32,13 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import fcntl
 import hashlib
 import json
 import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -61,10 +66,15 @@ from ..sequence import frames as job_frames
 from ..spec import ExrOut, Outputs
 from .engine import Engine
 from .frame import FrameInputs, frame_inputs, model_frames
+from .gpu_arrays import Region, frame_arrays
 
 PILOT_FRAMES = 3  # frames measured, evenly spread over the sequence, the first among them
 CONVERGED = 8  # the converged render's SSAA factor per side
 NOISE_SSAA = 4  # the setting whose distance to the converged one bounds the latter's error
+# how far the cost model's estimate can be off a frame's time (the bench's held-out sweep:
+# direct SSAA 2 estimated cheaper than cube 512 at SSAA 4 ran 1.9x dearer at 128²): the
+# settings within measure up to SPREAD x the first one's estimate, and the fastest is taken
+SPREAD = 4.0
 MARGIN_PX = 2  # pixels around where a highlight shows without supersampling, drawn too
 CACHE_ENV = "TSUYA_CACHE"
 # A cube's lookup is the direct one with its texels' blur on top: at the same supersampling
@@ -106,27 +116,49 @@ def choose(scene: Scene, engine: Engine, envs: dict[int, LayerEnv] | None = None
     frames = [frame_inputs(scene.job, scene, frames_all[i]) for i in idx]
     key = _key(scene, frames, engine.fingerprint)
     folder = cache_folder()
-    hit = _read(folder, key)
-    if hit is not None:
-        c = quality_choose.Candidate(hit["mode"], hit["face_size"], hit["ssaa"])
-        hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0)}
-        return settings_for(sp, c, hit)
-    keep = envs is not None
-    envs = {} if envs is None else envs
-    try:
-        record = _measure(scene, engine, frames, idx, envs)
-    finally:
-        if not keep:
-            with engine.current():
-                for env in envs.values():
-                    env.release()
-    if record is None:  # no highlight shows in the pilot frames: the model's choice
-        return choose_settings(scene, model_frames(scene.job, scene))
-    record["pilot"]["seconds"] = _since(t0)
-    _write(folder, key, record)
+    # the engine's turn first, then the entry's lock, always in this order: no deadlock
+    with engine.current(), _locked(folder, key):  # concurrent chunks measure once, agree
+        hit = _read(folder, key)
+        if hit is not None:
+            c = quality_choose.Candidate(hit["mode"], hit["face_size"], hit["ssaa"])
+            hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0)}
+            return settings_for(sp, c, hit)
+        keep = envs is not None
+        envs = {} if envs is None else envs
+        try:
+            record = _measure(scene, engine, frames, idx, envs)
+        finally:
+            if not keep:
+                with engine.current():
+                    for env in envs.values():
+                        env.release()
+        if record is None:  # no highlight shows in the pilot frames: the model's choice
+            return choose_settings(scene, model_frames(scene.job, scene))
+        record["pilot"]["seconds"] = _since(t0)
+        _write(folder, key, record)
     record["pilot"]["cached"] = False
     c = quality_choose.Candidate(record["mode"], record["face_size"], record["ssaa"])
     return settings_for(sp, c, record)
+
+
+@contextmanager
+def _locked(folder: Path | None, key: str) -> Iterator[None]:
+    """An exclusive lock on the cache entry `key` (none without a cache, or where the
+    folder cannot hold one: then each process measures for itself)."""
+    if folder is None:
+        yield
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / f"{key}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def _since(t0: float) -> float:
@@ -149,50 +181,64 @@ def _measure(
     hscene = _pilot_scene(scene, ["highlight"])  # what a candidate is measured by
     draft = settings_for(sp, quality_choose.Candidate("direct", None, 1))
     draft = dataclasses.replace(draft, aa="none", samples=1)
-    first = _draw(pscene, engine, draft, frames, None, envs)
+    first = frame_arrays(pscene, engine, draft, frames, None, envs)
     regions = [_region(a) for a in first]
     if all(r is None for r in regions):
         return None
     shown = _shown(first, names)
     conv = dataclasses.replace(draft, aa="ssaa", samples=CONVERGED)
-    refs = _draw(pscene, engine, conv, frames, regions, envs)
+    refs = frame_arrays(pscene, engine, conv, frames, regions, envs)
     where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
     px = int(sum(int(m.sum()) for m in where))
     if px == 0:
         return None
 
     def measured(settings: RenderSettings) -> float:
-        got = _draw(hscene, engine, settings, frames, regions, envs)
+        got = frame_arrays(hscene, engine, settings, frames, regions, envs)
         return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where) if g])
 
     noise_c = quality_choose.Candidate("direct", None, NOISE_SSAA)
     noise = measured(dataclasses.replace(draft, aa="ssaa", samples=NOISE_SSAA))
     cost = quality_choose.load_cost()
-    moving = len(frames) > 1 and any(
-        len({(round(p.u, 6), round(p.v, 6)) for p in col}) > 1
-        for col in zip(*(f.placements for f in frames))
-    )
+    redrawn = _redrawn(scene, frames)
     options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, h))
-    est = {o: cost.ms(o, w, h, len(names), moving, shown=shown) for o in options}
+    est = {o: cost.ms(o, w, h, redrawn, redrawn > 0, shown=shown) for o in options}
     tol = min(env.tolerance, quality_choose.CAP) * 255.0
-    tried: list[tuple[quality_choose.Candidate, float]] = []
+    errs: dict[quality_choose.Candidate, float] = {}
+    if aa.mode == "auto":
+        errs[noise_c] = noise
+    if env.mode == "auto":  # the direct lookup first: it bounds the cubes at its SSAA
+        for o in options:
+            if o.mode == "direct" and o not in errs:
+                errs[o] = measured(settings_for(sp, o))
+    over = {o.ssaa for o, e in errs.items() if o.mode == "direct" and e + noise > tol}
     skipped: list[quality_choose.Candidate] = []
-    over = set()  # SSAA factors at which the direct lookup measured over the tolerance
-    if 2 * noise > tol and env.mode == "auto":
-        over.add(NOISE_SSAA)
+    first_ok: float | None = None  # the estimate of the cheapest setting within
     for o in sorted(options, key=lambda o: (est[o], -o.ssaa)):
+        if first_ok is not None and est[o] > SPREAD * first_ok:
+            break  # dearer by more than the estimate can be off: not the cheapest
         if o.mode == "cube" and o.ssaa in over:
             skipped.append(o)  # a cube is the direct lookup and its texels' blur (CUBE_RULE)
             continue
-        same = o == noise_c and aa.mode == "auto"
-        tried.append((o, noise if same else measured(settings_for(sp, o))))
-        if tried[-1][1] + noise <= tol:
-            break
-        if o.mode == "direct" and env.mode == "auto":
-            over.add(o.ssaa)
-    met = tried[-1][1] + noise <= tol
-    # else the most accurate measured, the cheaper of equals (tried in cost order)
-    pick = tried[-1] if met else min(tried, key=lambda t: t[1])
+        if o not in errs:
+            errs[o] = measured(settings_for(sp, o))
+        if errs[o] + noise <= tol and first_ok is None:
+            first_ok = est[o]
+    tried = sorted(
+        ((o, e) for o, e in errs.items() if o in est), key=lambda t: (est[t[0]], -t[0].ssaa)
+    )
+    within = [t for t in tried if t[1] + noise <= tol]
+    met = bool(within)
+    timed: dict[str, float] = {}
+    if len(within) > 1:  # the estimates order them; a frame's time decides
+        timed = {
+            _name(c): _frame_ms(scene, engine, settings_for(sp, c), frames, envs) for c, _ in within
+        }
+        pick = min(within, key=lambda t: timed[_name(t[0])])
+    elif within:
+        pick = within[0]
+    else:  # the most accurate measured, the cheaper of equals (tried in cost order)
+        pick = min(tried, key=lambda t: t[1])
     o, err = pick
     record: dict[str, Any] = {
         "bounds": quality_choose.BOUNDS,
@@ -220,11 +266,51 @@ def _measure(
                 for c, e in tried
             ],
             "skipped": [_name(c) for c in skipped],
+            "timed_ms": timed,
         },
     }
     st = settings_for(sp, o)
     record["edges"] = edges_record(sp, st, _cel(scene, o.ssaa))
     return record
+
+
+def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
+    """How many layers' cubes are redrawn from frame to frame: a layer whose keys move its
+    v, scale or turn, or its u over a background image (over a constant one a cube turns
+    at lookup instead: gl.envmap.LayerEnv.cube_placement)."""
+    n = 0
+    for i, sl in enumerate(scene.layers):
+        ps = [f.placements[i] for f in frames]
+        turnable = sl.background is None or sl.spec.background.intensity == 0.0
+        shape = {(round(p.v, 6), tuple(p.scale), round(p.rotation, 6)) for p in ps}
+        along_u = len({round(p.u, 6) for p in ps}) > 1
+        n += len(shape) > 1 or (along_u and not turnable)
+    return n
+
+
+def _frame_ms(
+    scene: Scene,
+    engine: Engine,
+    settings: RenderSettings,
+    frames: list[FrameInputs],
+    envs: dict[int, LayerEnv],
+) -> float:
+    """The median time (ms) of a whole frame of `scene` (its own targets) under `settings`,
+    over the pilot frames after one to warm up (the compile, the first cube)."""
+    with engine.current() as ctx:
+        assert engine.programs is not None
+        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
+        try:
+            a = fr.new_arrays()
+            fr.render(frames[0].camera, frames[0].light, frames[0].placements, a)
+            ms = []
+            for f in frames:
+                t = time.perf_counter()
+                fr.render(f.camera, f.light, f.placements, a)
+                ms.append((time.perf_counter() - t) * 1e3)
+        finally:
+            fr.release()
+    return round(float(np.median(ms)), 3)
 
 
 def _cel(scene: Scene, ssaa: int) -> float:
@@ -244,39 +330,6 @@ def _pilot_scene(scene: Scene, aovs: list[str]) -> Scene:
     out = Outputs(exr=ExrOut(aovs=aovs), png=None)
     job.spec = scene.job.spec.model_copy(update={"outputs": out})
     return dataclasses.replace(scene, job=job)
-
-
-Region = tuple[int, int, int, int]
-
-
-def _draw(
-    scene: Scene,
-    engine: Engine,
-    settings: RenderSettings,
-    frames: list[FrameInputs],
-    regions: list[Region | None] | None,
-    envs: dict[int, LayerEnv],
-) -> list[dict[str, np.ndarray]]:
-    """The EXR arrays (float64) of `frames` drawn under `settings`, each inside its
-    region (None: all of it; a frame whose region is None is not drawn: empty arrays),
-    on the layers' environments in `envs` (uploaded once for every setting)."""
-    out: list[dict[str, np.ndarray]] = []
-    with engine.current() as ctx:
-        assert engine.programs is not None
-        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
-        try:
-            a = fr.new_arrays()
-            for i, f in enumerate(frames):
-                reg = None if regions is None else regions[i]
-                if regions is not None and reg is None:
-                    out.append({})
-                    continue
-                fr.region = reg
-                fr.render(f.camera, f.light, f.placements, a)
-                out.append({k: np.array(v, np.float64) for k, v in a.exr.items()})
-        finally:
-            fr.release()
-    return out
 
 
 def _region(arrays: dict[str, np.ndarray]) -> Region | None:

@@ -1,0 +1,48 @@
+"""A few frames of a scene drawn straight into arrays, no files: what the pilot measures
+(rendering.pilot), the bench's oracle sweep and the tests' converged renders read."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..gl.envmap import LayerEnv
+from ..gl.shade import FrameRenderer
+from ..quality.auto import RenderSettings
+from ..scene import Scene
+from .engine import Engine
+from .frame import FrameInputs
+
+Region = tuple[int, int, int, int]  # x, y, w, h in output pixels (y: the array's row)
+
+
+def frame_arrays(
+    scene: Scene,
+    engine: Engine,
+    settings: RenderSettings,
+    frames: Sequence[FrameInputs],
+    regions: Sequence[Region | None] | None = None,
+    envs: dict[int, LayerEnv] | None = None,
+) -> list[dict[str, np.ndarray]]:
+    """The EXR arrays (AOV name -> (H, W, C) float64) of `frames` of `scene` drawn under
+    `settings`, each inside its region (None: all of it; a frame whose region is None is
+    not drawn: {}), on the layers' environments in `envs` where given (uploaded once for
+    several settings, FrameRenderer's `envs`)."""
+    out: list[dict[str, np.ndarray]] = []
+    with engine.current() as ctx:
+        assert engine.programs is not None
+        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
+        try:
+            a = fr.new_arrays()
+            for i, f in enumerate(frames):
+                reg = None if regions is None else regions[i]
+                if regions is not None and reg is None:
+                    out.append({})
+                    continue
+                fr.region = reg
+                fr.render(f.camera, f.light, f.placements, a)
+                out.append({k: np.array(v, np.float64) for k, v in a.exr.items()})
+        finally:
+            fr.release()
+    return out
