@@ -1,31 +1,34 @@
-"""The pilot: automatic settings by measurement (docs/accuracy.md, "What auto promises").
+"""The pilot: automatic settings by measurement (docs/accuracy.md, "What `env.tolerance`
+bounds").
 
-Where a job leaves `env` or `aa` to `auto` and has a highlight, the error model's choice
-(quality.auto) is only a first guess: its bound is the worst texel at the worst angle,
-some 2-100x above what a character measures, and it would buy the dearest setting there
-is. The pilot measures instead. It draws PILOT_FRAMES of the job's frames (evenly spread,
-the first among them) with the renderer converged (direct lookup, CONVERGED x CONVERGED
-samples a pixel), then each setting `auto` may take in the order of their frame time
-(quality.choose.Cost, with each layer's share of the pixels the frames show), and takes
-the first whose measured error is within `env.tolerance` (a cube at a supersampling where
-the direct lookup already measured over it is not tried: CUBE_RULE): the p99.9 of its highlight AOV
-against the converged one over the interior pixels the highlights touch in the pilot
-frames, pooled (quality.measured), plus the converged render's own error
-(`noise`: what direct SSAA 4 measures against it, which bounds the converged error where
-an error at least halves from 4 to 8 samples a side). The settings up to SPREAD x its
-estimate are measured too, and of those within, a whole frame of each is timed and the
-fastest taken (the estimate orders them; the machine's time decides). Nothing within it:
-the most accurate one measured, and `met: false`. Only where the highlights show is drawn (the frame
-renderer's `region`, found by a draw without supersampling), so the pilot costs about one
-frame of the job per setting it tries.
+Where a job leaves `env` or `aa` to `auto` and has a highlight, the error model
+(quality.auto) is a loose guess: its bound is the worst texel at the worst angle, some
+2-100x above what a character measures, and it would buy the dearest setting there is.
+The pilot measures instead:
 
-A measurement depends on the scene's pixels, the frames, the renderer and the source, and
-on nothing else: the choice is kept in a disk cache (`TSUYA_CACHE`, default
-`$XDG_CACHE_HOME/tsuya` or `~/.cache/tsuya`; `off` disables it) keyed by digests of all of
-them (the spec less its outputs, the bytes of the files it reads, its keys, the pilot
-frames' cameras, lights and placements, the GL fingerprint, the package source), so a
-job rendered again, a farm chunk of it, or its frames rendered one by one choose in
-milliseconds and choose the same.
+1. PILOT_FRAMES of the job's frames (evenly spread, the first among them) are drawn once
+   without supersampling to find where the highlights show (the frame renderer's
+   `region`, a scissor: only there is anything drawn after this, so a setting costs
+   about a frame of the job to measure);
+2. there the renderer is drawn converged (direct lookup, CONVERGED x CONVERGED samples);
+3. a setting is measured by the p99.9 of its highlight AOV against the converged one over
+   the interior pixels the highlights touch in the pilot frames, pooled
+   (quality.measured), and is within where that plus the converged render's own error
+   (`noise`: what direct SSAA 4 measures against it, a bound where an error at least
+   halves from 4 to 8 samples a side) is within `env.tolerance`;
+4. the direct lookup is measured first at each SSAA, no cube at an SSAA where it is over
+   (CUBE_RULE), the rest in the order of their estimated frame time (quality.choose.Cost,
+   each layer weighed by its share of the pixels) up to SPREAD x the first within;
+5. of those within, a whole frame of each is timed and the fastest taken; nothing within:
+   the most accurate one measured, and `met: false`.
+
+The errors depend on the scene's pixels, the frames, the renderer and the source, the
+choice also on the machine's times: it is kept in a disk cache (`TSUYA_CACHE`, default
+`$XDG_CACHE_HOME/tsuya` or `~/.cache/tsuya`; `off` disables it) keyed by digests of them
+(the spec less its outputs, the bytes of the files it reads, its keys, the pilot frames'
+cameras, lights and placements, the GL fingerprint, the package source), one measurement
+per entry under a lock, so a job rendered again, a concurrent farm chunk of it, or its
+frames rendered one by one choose in milliseconds and choose the same.
 """
 
 from __future__ import annotations
