@@ -112,12 +112,9 @@ def _ball_job(folder: Path, **over) -> dict:
 
 def test_defaults_are_measured_by_the_pilot_and_recorded(engine, tmp_path, monkeypatch):
     """`auto` with a highlight: the pilot (rendering.pilot) measures the settings (the
-    direct lookup first, then in the order of their estimated frame time, up to SPREAD x
-    the first within), and of those whose measured error plus the converged render's own
-    is within the tolerance takes the fastest a whole frame of each timed; the manifest
-    says so."""
-    from tsuya.rendering.pilot import SPREAD
-
+    direct lookup first, then in the order of their estimated frame time) and takes the
+    first whose measured error plus the converged render's own is within the tolerance;
+    the manifest says so."""
     monkeypatch.setenv("TSUYA_CACHE", str(tmp_path / "cache"))
     m = render_job(parse_spec(_ball_job(tmp_path), tmp_path), engine=engine)
     env = m["env"]
@@ -135,36 +132,22 @@ def test_defaults_are_measured_by_the_pilot_and_recorded(engine, tmp_path, monke
     assert auto["predicted_p999"] == pytest.approx(auto["measured_p999"] + noise, abs=2e-6)
     tried = pilot["tried"]
     assert [t["ms"] for t in tried] == sorted(t["ms"] for t in tried)
-    within = [t for t in tried if t["p999"] + noise <= auto["tolerance"]]
-    first = min(t["ms"] for t in within)
-    assert all(t["ms"] <= SPREAD * first for t in tried if t["setting"].startswith("cube"))
     name = ("direct" if auto["mode"] == "direct" else f"cube {auto['face_size']}") + (
         f", SSAA {auto['ssaa']}"
     )
-    pick = next(t for t in tried if t["setting"] == name)
-    assert pick in within and pick["p999"] == auto["measured_p999"]
-    timed = pilot["timed_ms"]
-    if len(within) > 1:  # the fastest of those within, timed
-        assert set(timed) == {t["setting"] for t in within}
-        assert timed[name] == min(timed.values())
-    else:
-        assert timed == {}
+    i = next(k for k, t in enumerate(tried) if t["setting"] == name)
+    assert tried[i]["p999"] == auto["measured_p999"] and tried[i]["ms"] == auto["estimated_ms"]
+    # nothing estimated cheaper was within
+    assert all(t["p999"] + noise > auto["tolerance"] for t in tried[:i])
     # the tolerance bounds the highlight; edges and terminators get the stated filter
     assert auto["bounds"] == "highlight" and auto["ssaa"] >= EDGE_SSAA
     edges = auto["edges"]
     assert edges["aa"] == env["aa"] and not edges["bounded"]
     assert edges["default"] == {"mode": "ssaa", "samples": EDGE_SSAA}
-    # a looser tolerance never costs more: what the strict one took is within it, and its
-    # pick is as fast or faster in its own timing
+    # a looser tolerance never costs more
     loose = _ball_job(tmp_path, env={"tolerance": 0.2})
     a2 = render_job(parse_spec(loose, tmp_path), engine=engine)["env"]["auto"]
-    p2 = a2["pilot"]
-    assert a2["met"] and a2["estimated_ms"] <= SPREAD * auto["estimated_ms"]
-    if p2["timed_ms"] and name in p2["timed_ms"]:
-        name2 = ("direct" if a2["mode"] == "direct" else f"cube {a2['face_size']}") + (
-            f", SSAA {a2['ssaa']}"
-        )
-        assert p2["timed_ms"][name2] <= p2["timed_ms"][name]
+    assert a2["met"] and a2["estimated_ms"] <= auto["estimated_ms"]
 
 
 def test_without_a_highlight_the_edges_filter_is_all_and_the_cel_step_is_recorded(engine, tmp_path):

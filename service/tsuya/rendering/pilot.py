@@ -18,12 +18,13 @@ The pilot measures instead:
    halves from 4 to 8 samples a side) is within `env.tolerance`;
 4. the direct lookup is measured first at each SSAA, no cube at an SSAA where it is over
    (CUBE_RULE), the rest in the order of their estimated frame time (quality.choose.Cost,
-   each layer weighed by its share of the pixels) up to SPREAD x the first within;
-5. of those within, a whole frame of each is timed and the fastest taken; nothing within:
-   the most accurate one measured, and `met: false`.
+   each layer weighed by its share of the pixels, a cube's redraw counted only where the
+   keys move it), and the first within is taken: the choice is the same wherever the
+   pixels are (no clock decides it, so a golden made on one machine holds on another of
+   the same GL renderer); nothing within: the most accurate one measured, `met: false`.
 
-The errors depend on the scene's pixels, the frames, the renderer and the source, the
-choice also on the machine's times: it is kept in a disk cache (`TSUYA_CACHE`, default
+The choice depends on the scene's pixels, the frames, the renderer and the source, and on
+nothing else: it is kept in a disk cache (`TSUYA_CACHE`, default
 `$XDG_CACHE_HOME/tsuya` or `~/.cache/tsuya`; `off` disables it) keyed by digests of them
 (the spec less its outputs, the bytes of the files it reads, its keys, the pilot frames'
 cameras, lights and placements, the GL fingerprint, the package source), one measurement
@@ -48,7 +49,6 @@ from typing import Any
 import numpy as np
 
 from ..gl.envmap import LayerEnv
-from ..gl.shade import FrameRenderer
 from ..io.atomic import replacing
 from ..io.digests import bytes_digest, source_digest
 from ..quality import choose as quality_choose
@@ -74,10 +74,6 @@ from .gpu_arrays import Region, frame_arrays
 PILOT_FRAMES = 3  # frames measured, evenly spread over the sequence, the first among them
 CONVERGED = 8  # the converged render's SSAA factor per side
 NOISE_SSAA = 4  # the setting whose distance to the converged one bounds the latter's error
-# how far the cost model's estimate can be off a frame's time (the bench's held-out sweep:
-# direct SSAA 2 estimated cheaper than cube 512 at SSAA 4 ran 1.9x dearer at 128²): the
-# settings within measure up to SPREAD x the first one's estimate, and the fastest is taken
-SPREAD = 4.0
 MARGIN_PX = 2  # pixels around where a highlight shows without supersampling, drawn too
 CACHE_ENV = "TSUYA_CACHE"
 # A cube's lookup is the direct one with its texels' blur on top: at the same supersampling
@@ -216,31 +212,21 @@ def _measure(
                 errs[o] = measured(settings_for(sp, o))
     over = {o.ssaa for o, e in errs.items() if o.mode == "direct" and e + noise > tol}
     skipped: list[quality_choose.Candidate] = []
-    first_ok: float | None = None  # the estimate of the cheapest setting within
+    pick = None
     for o in sorted(options, key=lambda o: (est[o], -o.ssaa)):
-        if first_ok is not None and est[o] > SPREAD * first_ok:
-            break  # dearer by more than the estimate can be off: not the cheapest
         if o.mode == "cube" and o.ssaa in over:
             skipped.append(o)  # a cube is the direct lookup and its texels' blur (CUBE_RULE)
             continue
         if o not in errs:
             errs[o] = measured(settings_for(sp, o))
-        if errs[o] + noise <= tol and first_ok is None:
-            first_ok = est[o]
+        if errs[o] + noise <= tol:
+            pick = (o, errs[o])
+            break
     tried = sorted(
         ((o, e) for o, e in errs.items() if o in est), key=lambda t: (est[t[0]], -t[0].ssaa)
     )
-    within = [t for t in tried if t[1] + noise <= tol]
-    met = bool(within)
-    timed: dict[str, float] = {}
-    if len(within) > 1:  # the estimates order them; a frame's time decides
-        timed = {
-            _name(c): _frame_ms(scene, engine, settings_for(sp, c), frames, envs) for c, _ in within
-        }
-        pick = min(within, key=lambda t: timed[_name(t[0])])
-    elif within:
-        pick = within[0]
-    else:  # the most accurate measured, the cheaper of equals (tried in cost order)
+    met = pick is not None
+    if pick is None:  # the most accurate measured, the cheaper of equals
         pick = min(tried, key=lambda t: t[1])
     o, err = pick
     record: dict[str, Any] = {
@@ -269,7 +255,6 @@ def _measure(
                 for c, e in tried
             ],
             "skipped": [_name(c) for c in skipped],
-            "timed_ms": timed,
         },
     }
     st = settings_for(sp, o)
@@ -289,31 +274,6 @@ def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
         along_u = len({round(p.u, 6) for p in ps}) > 1
         n += len(shape) > 1 or (along_u and not turnable)
     return n
-
-
-def _frame_ms(
-    scene: Scene,
-    engine: Engine,
-    settings: RenderSettings,
-    frames: list[FrameInputs],
-    envs: dict[int, LayerEnv],
-) -> float:
-    """The median time (ms) of a whole frame of `scene` (its own targets) under `settings`,
-    over the pilot frames after one to warm up (the compile, the first cube)."""
-    with engine.current() as ctx:
-        assert engine.programs is not None
-        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
-        try:
-            a = fr.new_arrays()
-            fr.render(frames[0].camera, frames[0].light, frames[0].placements, a)
-            ms = []
-            for f in frames:
-                t = time.perf_counter()
-                fr.render(f.camera, f.light, f.placements, a)
-                ms.append((time.perf_counter() - t) * 1e3)
-        finally:
-            fr.release()
-    return round(float(np.median(ms)), 3)
 
 
 def _cel(scene: Scene, ssaa: int) -> float:
