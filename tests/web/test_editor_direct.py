@@ -35,7 +35,15 @@ from PIL import Image
 from tests.support.avatars import godette
 from tests.support.highlights import gaussian, peak
 from tests.support.paths import ROOT
-from tests.web.support import BATCH_TOL_FRACTION, BATCH_TOL_MAX, idle, new_page, preview, state
+from tests.web.support import (
+    BATCH_TOL_FRACTION,
+    BATCH_TOL_MAX,
+    at_settings,
+    idle,
+    new_page,
+    preview,
+    state,
+)
 from tests.web.test_editor_godette import FACE, HAIR, inside, wait
 
 EYES = (41, 42)  # her eyes (left, right: tsuya inspect)
@@ -368,6 +376,7 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
     page.fill("#scrub", "12")
     idle(page)
     shown = preview(page)
+    drawn_at = page.evaluate("window.tsuya.frame.settings")
     with page.expect_download() as dl:
         page.click("#save-scene")
     assert dl.value.suggested_filename == "godette_pins.zip"
@@ -383,6 +392,10 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
     assert sp.pose == "a" and sp.look_at == "camera" and sp.sequence.frames == 24
     assert json.loads((folder / "job.json").read_text())["expressions"] == {mouth: 0.5}
     assert [h.pin is not None for h in sp.highlights] == [False, True, True]
+    # the saved job is at the defaults, the preview a draft of it (docs/accuracy.md): at
+    # the draft's settings the batch frame is the preview
+    saved = json.loads((folder / "job.json").read_text())
+    job = parse_spec(at_settings(saved, drawn_at), folder, sandbox=False)
     m = render_job(job, frames=[sp.outputs.first_frame + 12], out_dir=folder / "out")
     batch = np.asarray(Image.open(folder / "out" / m["frames"][0]["files"]["png"]).convert("RGBA"))
     d = np.abs(batch.astype(int) - shown.astype(int))
