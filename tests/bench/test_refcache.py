@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from tsuya.bench import refcache
+from tsuya.io.digests import file_digest
 from tsuya.io.images import write_exr
 
 
@@ -44,5 +45,5 @@ def test_an_image_is_known_by_its_pixels(tmp_path):
     write_exr(tmp_path / "b.exr", img, list("RGBA"), ["float"] * 4)
     img[3, 3, 0] += 0.5
     write_exr(tmp_path / "c.exr", img, list("RGBA"), ["float"] * 4)
-    a, b, c = (refcache.file_digest(tmp_path / f"{n}.exr") for n in "abc")
+    a, b, c = (file_digest(tmp_path / f"{n}.exr") for n in "abc")
     assert a == b != c

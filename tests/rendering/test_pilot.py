@@ -5,6 +5,9 @@ choice of the same scene a lookup."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 
@@ -133,11 +136,8 @@ print(json.dumps([st.mode, st.face_size, st.samples, st.auto["pilot"]["cached"]]
 def test_concurrent_processes_measure_once_and_agree(tmp_path):
     """Two processes choosing for one job at once (a farm's concurrent chunks on one
     machine): the entry's lock lets one measure, the other reads what it wrote."""
-    import subprocess
-    import sys
-
     spec = json.dumps(_turning(tmp_path))
-    env = {**__import__("os").environ, pilot.CACHE_ENV: str(tmp_path / "cache")}
+    env = {**os.environ, pilot.CACHE_ENV: str(tmp_path / "cache")}
     procs = [
         subprocess.Popen(
             [sys.executable, "-c", _CHOOSE, spec, str(tmp_path)],

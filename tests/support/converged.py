@@ -7,10 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsuya.quality.measured import highlight_p999, interior
-
-__all__ = ["CONVERGED", "aovs", "highlight_p999", "interior"]
-
 CONVERGED = 8  # SSAA factor per side of the converged render
 
 

@@ -24,6 +24,20 @@ BATCH_TOL_MAX = 1  # 8-bit levels
 BATCH_TOL_FRACTION = 1e-3  # of pixels allowed to differ at all
 
 
+def open_editor(page, service, demo: str | None = None) -> None:
+    """The editor's page from a clean slate (its saved state cleared); with `demo`, that
+    demo loaded ("" for the default one) and the first frame drawn."""
+    page.goto(service.url + "/ui")
+    page.evaluate("localStorage.clear()")
+    page.reload()
+    if demo is None:
+        return
+    if demo:
+        page.select_option("#demo-which", demo)
+    page.click("#load-demo")
+    idle(page)
+
+
 def idle(page, timeout=30_000):
     page.wait_for_function("window.tsuya.idle() && window.tsuya.frame !== null", timeout=timeout)
 

@@ -23,6 +23,7 @@ from tests.web.support import (
     dilate,
     drag,
     idle,
+    open_editor,
     preview,
     set_number,
     state,
@@ -32,11 +33,7 @@ from tsuya.spec import KeyFile
 
 def test_editor_walkthrough(page, service, tmp_path):
     url = service.url
-    page.goto(url + "/ui")
-    page.evaluate("localStorage.clear()")
-    page.reload()
-    page.click("#load-demo")
-    idle(page)
+    open_editor(page, service, demo="")
     assert "demo loaded" in page.inner_text("#message")
     scene = page.evaluate("window.tsuya.scene")
     assert [x["name"] for x in scene["layers"]] == ["hair_band", "sparkle"]
@@ -319,12 +316,7 @@ def test_texture_swapped_in_place_on_the_page(page, service, tmp_path):
 
     from PIL import Image
 
-    page.goto(service.url + "/ui")
-    page.evaluate("localStorage.clear()")
-    page.reload()
-    page.select_option("#demo-which", "avatar_vrm0")
-    page.click("#load-demo")
-    idle(page)
+    open_editor(page, service, demo="avatar_vrm0")
     page.fill("#job-name", "swapped")
     page.press("#job-name", "Tab")
     before = state(page)["layers"]
@@ -381,12 +373,7 @@ def test_pose_expression_and_gaze_from_the_page(page, service):
     expression's weight and the gaze as yaw / pitch change the frame, survive a reload and
     are the saved job's `pose`, `expressions` and `look_at`; back at rest, as stored and
     0, the saved job has none of them (an unposed job, as before)."""
-    page.goto(service.url + "/ui")
-    page.evaluate("localStorage.clear()")
-    page.reload()
-    page.select_option("#demo-which", "avatar_vrm1")
-    page.click("#load-demo")
-    idle(page)
+    open_editor(page, service, demo="avatar_vrm1")
     assert not page.is_hidden("#pose-box")
     names = page.evaluate("window.tsuya.scene.mesh_info.avatar.expressions")
     assert "blink" in names, names

@@ -41,6 +41,7 @@ from tests.web.support import (
     at_settings,
     idle,
     new_page,
+    open_editor,
     preview,
     state,
 )
@@ -161,9 +162,7 @@ def test_godette_band_and_pinned_sparkles_by_direct_manipulation(
 
     page = small_page
     vrm = godette()
-    page.goto(service.url + "/ui")
-    page.evaluate("localStorage.clear()")
-    page.reload()
+    open_editor(page, service)
     # no broken image before the first frame
     assert page.evaluate("document.querySelector('#preview').getAttribute('src')") is None
     assert page.evaluate("getComputedStyle(document.querySelector('#preview')).visibility") == (

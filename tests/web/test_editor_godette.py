@@ -33,6 +33,7 @@ from tests.web.support import (
     at_settings,
     drag,
     idle,
+    open_editor,
     preview,
     set_number,
     state,
@@ -99,9 +100,7 @@ def click_piece(page, ids, piece, layer: int, expect_in: bool):
 
 def test_godette_framed_picked_keyed_saved(page, service, tmp_path):
     vrm = godette()
-    page.goto(service.url + "/ui")
-    page.evaluate("localStorage.clear()")
-    page.reload()
+    open_editor(page, service)
     page.set_input_files("#up-mesh", str(vrm))
     page.click("#upload")
     wait(page, "window.tsuya.frame !== null", timeout=120_000)

@@ -25,6 +25,7 @@ import trimesh
 from scipy.ndimage import binary_dilation
 
 from ..io.color import srgb_decode, srgb_encode
+from ..io.digests import file_digest
 from ..io.images import read_pixels_raw
 from ..io.meshes import MeshData, load_mesh
 from ..method.frame import Frame
@@ -128,7 +129,7 @@ def reference(job, scene: str, ss: int) -> dict:
                 return render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
             return render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
 
-        content = (*scene_key, tuple(refcache.file_digest(p) for p in files))
+        content = (*scene_key, tuple(file_digest(p) for p in files))
         _REF_CACHE[key] = refcache.cached(content, compute)
     return _REF_CACHE[key]
 

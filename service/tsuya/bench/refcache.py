@@ -21,9 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..io.atomic import replacing
-from ..io.digests import file_digest, source_digest
-
-__all__ = ["ENV", "cached", "file_digest"]
+from ..io.digests import source_digest
 
 ENV = "TSUYA_REFERENCE_CACHE"
 # the GL frame pass and the service: their changes cannot change a reference

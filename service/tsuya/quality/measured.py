@@ -93,12 +93,3 @@ def p999(errors: list[np.ndarray]) -> float:
     `env.tolerance` bounds, over the interior pixels of a job's frames."""
     e = np.concatenate([np.ravel(x) for x in errors]) if errors else np.zeros(0)
     return float(np.percentile(e, 99.9)) if e.size else 0.0
-
-
-def highlight_p999(
-    got: dict, ref: dict, layers, where: np.ndarray | None = None
-) -> tuple[float, int]:
-    """p99.9 of |got - ref| over the highlight AOV's channels at `where` (default
-    `interior(ref, layers)`), in 1/255, and how many pixels that is."""
-    m = interior(ref, layers) if where is None else where
-    return p999([highlight_errors(got, ref, m)]), int(m.sum())

@@ -178,15 +178,12 @@ def _measure(
     names = [sl.spec.name for sl in scene.layers]
     pscene = _pilot_scene(scene, aov_names(names))  # what the measure reads
     hscene = _pilot_scene(scene, ["highlight"])  # what a candidate is measured by
-    draft = settings_for(sp, quality_choose.Candidate("direct", None, 1))
-    draft = dataclasses.replace(draft, aa="none", samples=1)
-    first = frame_arrays(pscene, engine, draft, frames, None, envs)
+    first = frame_arrays(pscene, engine, _direct("none", 1), frames, None, envs)
     regions = [_region(a) for a in first]
     if all(r is None for r in regions):
         return None
     shown = _shown(first, names)
-    conv = dataclasses.replace(draft, aa="ssaa", samples=CONVERGED)
-    refs = frame_arrays(pscene, engine, conv, frames, regions, envs)
+    refs = frame_arrays(pscene, engine, _direct("ssaa", CONVERGED), frames, regions, envs)
     where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
     px = int(sum(int(m.sum()) for m in where))
     if px == 0:
@@ -197,7 +194,7 @@ def _measure(
         return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where) if g])
 
     noise_c = quality_choose.Candidate("direct", None, NOISE_SSAA)
-    noise = measured(dataclasses.replace(draft, aa="ssaa", samples=NOISE_SSAA))
+    noise = measured(_direct("ssaa", NOISE_SSAA))
     cost = quality_choose.load_cost()
     redrawn = _redrawn(scene, frames)
     options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, h))
@@ -274,6 +271,11 @@ def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
         along_u = len({round(p.u, 6) for p in ps}) > 1
         n += len(shape) > 1 or (along_u and not turnable)
     return n
+
+
+def _direct(aa: str, samples: int) -> RenderSettings:
+    """The direct lookup at anti-aliasing `aa` and `samples`: the pilot's own renders."""
+    return RenderSettings("direct", None, False, aa, samples)
 
 
 def _cel(scene: Scene, ssaa: int) -> float:
