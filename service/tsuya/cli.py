@@ -437,16 +437,20 @@ def _cmd_bench(a) -> int:
     from .bench.run import MODEL_FILE, run
 
     out = Path(a.out or ("docs" if not a.quick else "bench-out"))
-    model = _model_path(out) if a.fit_model else None
+    model = _model_path(out) if a.fit_model or a.fit_cost else None
     res = run(
         out,
         quick=a.quick,
         fit=a.fit_model,
+        fit_cost=a.fit_cost,
         log=(lambda *x: None) if a.quiet else print,
         model_path=model or MODEL_FILE,
     )
     if model:
-        print(f"cube-size model -> {model}")
+        print(
+            f"{'error' if a.fit_model else ''}{' and ' if a.fit_model and a.fit_cost else ''}"
+            f"{'cost' if a.fit_cost else ''} model -> {model}"
+        )
     name = "bench-quick" if a.quick else "benchmarks"
     print(
         f"{len(res['rows'])} rows in {res['seconds']:.0f} s -> {out / (name + '.md')}, .csv, .png"
@@ -855,6 +859,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also fit the error model behind the auto settings (tsuya.quality): into the "
         "source tree of a checkout, else into the report folder (--out)",
+    )
+    b.add_argument(
+        "--fit-cost",
+        action="store_true",
+        help="also fit the frame-time model the pilot orders its candidates by (model.json "
+        "cost) to this run's sweeps: written as --fit-model writes",
     )
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(fn=_cmd_bench)

@@ -12,10 +12,13 @@ import sys
 import numpy as np
 
 from tests.rendering.test_batch import _ball_job
-from tsuya.quality.auto import RenderSettings
+from tsuya.quality.auto import RenderSettings, settings_for
+from tsuya.quality.choose import Candidate
+from tsuya.quality.measured import aov_names, highlight_errors, p999
 from tsuya.rendering import pilot
 from tsuya.rendering.frame import frame_inputs
 from tsuya.rendering.gpu import upload
+from tsuya.rendering.gpu_arrays import frame_arrays
 from tsuya.scene import build_scene
 from tsuya.sequence import frames as job_frames
 from tsuya.spec import parse_spec
@@ -103,21 +106,64 @@ def test_no_highlight_in_view_falls_back_to_the_model(engine, tmp_path, monkeypa
 
 
 def test_nothing_within_a_tight_tolerance_takes_the_most_accurate(engine, tmp_path, monkeypatch):
-    """Where no setting measures within the tolerance (plus the converged render's own
-    error), every one is tried but the cubes at a supersampling where the direct lookup
-    measured over it (pilot.CUBE_RULE), the most accurate taken and `met` false."""
+    """Where no setting measures within the tolerance (with the converged render's own
+    error), every one is tried, each drawn only until its first frame's errors put the
+    pooled p99.9 over, and the most accurate is taken, measured on every frame, `met`
+    false."""
     monkeypatch.setenv(pilot.CACHE_ENV, "off")
     job = parse_spec(_turning(tmp_path, env={"tolerance": 1e-6}), tmp_path)
     st = pilot.choose(build_scene(job), engine)
     a = st.auto
     assert a is not None
     tried = a["pilot"]["tried"]
-    assert not a["met"] and a["predicted_p999"] > 1e-6
-    skipped = a["pilot"]["skipped"]
-    assert len(tried) + len(skipped) == a["candidates"] and skipped
-    assert all(s.startswith("cube") for s in skipped)
+    frames = len(a["pilot"]["frames"])
+    assert frames == 3 and not a["met"] and a["predicted_p999"] > 1e-6
+    assert len(tried) == a["candidates"]  # the cubes too, where the direct lookup is over
     assert a["fallback"] == "most accurate measured"
     assert a["measured_p999"] == min(t["p999"] for t in tried)
+    pick = next(t for t in tried if t["p999"] == a["measured_p999"])
+    assert pick["frames"] == frames
+    assert any(t["frames"] == 1 for t in tried if t is not pick)
+
+
+def test_a_setting_over_on_its_first_frame_is_over_whatever_the_rest_measure(
+    engine, tmp_path, monkeypatch
+):
+    """The early stop changes no choice: measured on every frame, the settings the pilot
+    stopped early are over the tolerance too, and the one it took is the same."""
+    monkeypatch.setenv(pilot.CACHE_ENV, "off")
+    job = parse_spec(_turning(tmp_path), tmp_path)
+    scene = build_scene(job)
+    a = pilot.choose(scene, engine).auto
+    assert a is not None and a["met"]
+    stopped = [t for t in a["pilot"]["tried"] if t["frames"] < len(a["pilot"]["frames"])]
+    tol, noise = a["tolerance"] * 255.0, a["pilot"]["noise_p999"] * 255.0
+    for t in stopped:
+        full = _measure_fully(scene, engine, a, t["setting"])
+        assert pilot.bound(full, noise) > tol, (t, full)
+
+
+def _measure_fully(scene, engine, record, setting: str) -> float:
+    """The pooled p99.9 (/255) of `setting` ("cube 128, SSAA 2") on every pilot frame,
+    against the converged render, as the pilot measures (no early stop)."""
+    env, k = setting.split(", SSAA ")
+    c = (
+        Candidate("direct", None, int(k))
+        if env == "direct"
+        else Candidate("cube", int(env.split()[1]), int(k))
+    )
+    names = [sl.spec.name for sl in scene.layers]
+    fs = [
+        frame_inputs(scene.job, scene, job_frames(scene.job.spec)[i])
+        for i in record["pilot"]["frames"]
+    ]
+    ps = pilot._pilot_scene(scene, aov_names(names))
+    refs = frame_arrays(
+        ps, engine, RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED), fs
+    )
+    got = frame_arrays(ps, engine, settings_for(scene.job.spec, c), fs)
+    where = [pilot._interior(r, (0, 0, *r["Z"].shape[1::-1]), names) for r in refs]
+    return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where)])
 
 
 _CHOOSE = """

@@ -126,7 +126,8 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
         "measured on frame 0 against the float64 reference (16×16 samples per pixel, 8×8 "
         "for the smooth 512² bump: at 8×8 the reference's own sampling error on a sharp edge "
         "is about 1.5/255). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
-        "highlight touches (what `env.tolerance` bounds), **max** and **RMSE** over all "
+        "highlight touches, a pixel's error its largest channel's, as the pilot measures "
+        "(what `env.tolerance` bounds), **max** and **RMSE** over all "
         "interior pixels. *today*: the old defaults (cube 128, what the old model chose for "
         "all of these, no AA). ★: on the case's Pareto front (no other row of the case both "
         "faster and more accurate).",

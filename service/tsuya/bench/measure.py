@@ -185,7 +185,10 @@ def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") ->
             np.abs(got - ref["diffuse"]).max(axis=-1) > 1e-3
         )
         hl = inner & binary_dilation(shown, np.ones((3, 3), bool))
-        res["rmse_hl"], res["p999_hl"], res["max_hl"] = _stats(d[hl])
+        # a pixel's error is its largest channel's, as the pilot measures
+        # (quality.measured.highlight_errors): pooling the channels would count the
+        # interior's alpha, exact there, as a quarter of the samples
+        res["rmse_hl"], res["p999_hl"], res["max_hl"] = _stats(d[hl].max(axis=-1))
         res["hl_px"] = int(hl.sum())
         res["finite"] = bool(np.isfinite(got).all())
     if png_name:

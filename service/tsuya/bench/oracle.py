@@ -5,7 +5,7 @@ head and avatar jobs on the demo assets, Godette's where she is beside the check
 auto's choice (`rendering.pilot`, measured afresh), then every setting `auto` may take,
 each rendered through the batch (FRAMES frames: steady-state ms/frame, the first apart)
 and its highlight measured against the renderer converged at 8 x 8 samples a pixel on
-CHECK_AT (frames the pilot did not all measure), the p99.9 over the interior pixels
+CHECK_FRAMES frames (none the pilot measured but the first), the p99.9 over the interior pixels
 the highlights touch, pooled (quality.measured). The oracle is the cheapest setting
 within the tolerance; auto's time is its own setting's row of the same sweep.
 
@@ -40,9 +40,10 @@ from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import Job, parse_spec
 from . import character, measure
+from .accuracy import pilot_inputs
 
 FRAMES = 4  # frames each swept setting renders (the first, which compiles, excluded)
-CHECK_AT = (0.0, 0.55)  # the frames each setting is measured on, as fractions of the sequence
+CHECK_FRAMES = 8  # frames each setting is measured on, evenly spread (none of the pilot's but 0)
 JOBS = ("turntable", "light_sweep", "avatar_turntable", "godette_turntable")
 
 
@@ -67,6 +68,14 @@ def _sample_specs(folder: Path, jobs=JOBS) -> dict[str, dict]:
         d.pop("aa", None)
         out[name] = d
     return out
+
+
+def check_frames(n: int, piloted: list[int]) -> list[int]:
+    """CHECK_FRAMES of a job's n frames, evenly spread from the first, less those the pilot
+    measured (but the first): a setting the pilot found within on its frames but over on
+    others (a sparkle crossing an occlusion edge) counts as over."""
+    spread = sorted({i * n // CHECK_FRAMES for i in range(min(n, CHECK_FRAMES))})
+    return [f for f in spread if f == 0 or f not in piloted]
 
 
 def _measure_setting(engine, job: Job, scene, st: RenderSettings, refs) -> float:
@@ -95,7 +104,7 @@ def sweep(bench) -> list[dict[str, Any]]:
             miss_s = time.perf_counter() - t0
             conv = RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED)
             n = len(job_frames(job.spec))
-            check = sorted({min(round(x * n), n - 1) for x in CHECK_AT})
+            check = check_frames(n, pilot.pilot_frames(scene))
             fis = [frame_inputs(job, scene, job_frames(job.spec)[f]) for f in check]
             conv_arrays = frame_arrays(scene, bench.engine, conv, fis)
             refs = {f: (r, interior(r, names)) for f, r in zip(check, conv_arrays)}
@@ -132,6 +141,9 @@ def sweep(bench) -> list[dict[str, Any]]:
                         "predicted": round(rec.get("predicted_p999", float("nan")) * 255.0, 3),
                         "met": rec.get("met"),
                         "pilot_s": round(miss_s, 2),
+                        "pilot": pilot_inputs(rec, (sp.resolution[0], sp.resolution[1]))
+                        if rec
+                        else None,
                     }
                 )
     finally:
@@ -244,8 +256,8 @@ def markdown(rows: list[dict], start: dict | None) -> list[str]:
             f"Each sample job with its `env` and `aa` taken out, at its own resolution: "
             f"auto's choice (the pilot, measured afresh), and every setting `auto` may take "
             f"rendered through the batch ({FRAMES} frames, steady-state ms/frame) and "
-            "measured against the renderer converged at 8×8 on frames 0 and 55 % of the way "
-            "(13 of 24; none of the pilot's but the first) "
+            f"measured against the renderer converged at 8×8 on {CHECK_FRAMES} frames evenly "
+            "spread (of 24: 0, 3, 6, … 21; none of the pilot's 0, 8, 16 but the first) "
             "(pooled p99.9 of the highlight over the interior pixels it touches, /255). "
             "The oracle is the cheapest within the tolerance (3/255); auto's time is its "
             "setting's row of the same sweep.",

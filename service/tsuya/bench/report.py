@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from . import accuracy_report, character, compare_speed, editor_live, oracle, previews
+from . import accuracy_report, character, compare_speed, cost_fit, editor_live, oracle, previews
 from .pareto import pareto
 from .tolerances import TOLERANCE_MIN_FACE, TOLERANCES, TOLERANCES_HEAD
 
@@ -341,6 +341,10 @@ def markdown(result: dict, name: str, has_plot: bool, has_acc_plot: bool = False
                 "",
             ]
     L += oracle.markdown(result.get("oracle") or [], result.get("startup"))
+    cf = result.get("cost_fit") or {}
+    L += cost_fit.markdown(
+        cf.get("rows") or [], cf.get("used"), cf.get("fitted"), bool(cf.get("written"))
+    )
     L += accuracy_report.markdown(result, has_acc_plot)
     sc = [r for r in rows if r["group"] in ("frames", "tris", "scale_res")]
     if sc:

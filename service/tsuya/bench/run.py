@@ -8,6 +8,7 @@ smoke run (256², a few settings, under a minute); the full run takes several mi
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -19,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..quality.choose import load_cost
 from ..quality.model import MODEL_FILE, Coefficients
 from ..quality.model import load as load_model
 from ..rendering.engine import Engine, shared
@@ -29,6 +31,7 @@ from . import (
     cel_fit,
     character,
     compare_speed,
+    cost_fit,
     editor_live,
     measure,
     oracle,
@@ -363,6 +366,7 @@ def run(
     out: Path,
     quick: bool = False,
     fit: bool = False,
+    fit_cost: bool = False,
     scaling: bool | None = None,
     log=print,
     model_path: Path = MODEL_FILE,
@@ -371,6 +375,7 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     b = Bench(out, quick, log)
+    cost_used = dataclasses.asdict(load_cost())  # what orders this run's pilots
     try:
         info = machine(b.engine)
         b.sweep()
@@ -390,6 +395,11 @@ def run(
         b.defaults()
         verify = b.verify()
         orc = oracle.sweep(b) if not quick else []
+        cost_rows = cost_fit.rows(verify, orc)
+        fitted = cost_fit.fit(cost_rows)
+        if fit_cost and fitted:
+            stored = json.loads(model_path.read_text())
+            model_path.write_text(json.dumps({**stored, "cost": fitted["cost"]}, indent=1) + "\n")
         start = oracle.startup(b) if not quick else None
         if scaling if scaling is not None else not quick:
             b.scaling()
@@ -402,6 +412,12 @@ def run(
             "fit_rows": fit_rows,
             "verify": verify,
             "oracle": orc,
+            "cost_fit": {
+                "rows": cost_rows,
+                "used": cost_used,
+                "fitted": fitted,
+                "written": bool(fit_cost and fitted),
+            },
             "startup": start,
             "tolerances": {f"{k[0]}/{k[1]}": v for k, v in tolerances.TOLERANCES.items()},
             "seconds": round(elapsed, 1),

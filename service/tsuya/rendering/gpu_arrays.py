@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 
 import numpy as np
 
@@ -29,7 +29,19 @@ def frame_arrays(
     `settings`, each inside its region (None: all of it; a frame whose region is None is
     not drawn: {}), on the layers' environments in `envs` where given (uploaded once for
     several settings, FrameRenderer's `envs`)."""
-    out: list[dict[str, np.ndarray]] = []
+    return list(each_frame(scene, engine, settings, frames, regions, envs))
+
+
+def each_frame(
+    scene: Scene,
+    engine: Engine,
+    settings: RenderSettings,
+    frames: Sequence[FrameInputs],
+    regions: Sequence[Region | None] | None = None,
+    envs: dict[int, LayerEnv] | None = None,
+) -> Generator[dict[str, np.ndarray], None, None]:
+    """frame_arrays one frame at a time, drawn as it is asked for: a caller that has seen
+    enough stops drawing (the renderer is released when the iterator is closed)."""
     with engine.current() as ctx:
         assert engine.programs is not None
         fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
@@ -38,11 +50,10 @@ def frame_arrays(
             for i, f in enumerate(frames):
                 reg = None if regions is None else regions[i]
                 if regions is not None and reg is None:
-                    out.append({})
+                    yield {}
                     continue
                 fr.region = reg
                 fr.render(f.camera, f.light, f.placements, a)
-                out.append({k: np.array(v, np.float64) for k, v in a.exr.items()})
+                yield {k: np.array(v, np.float64) for k, v in a.exr.items()}
         finally:
             fr.release()
-    return out

@@ -15,13 +15,17 @@ The pilot measures instead:
    the interior pixels the highlights touch in the pilot frames, pooled
    (quality.measured), and is within where that plus the converged render's own error
    (`noise`: what direct SSAA 4 measures against it, a bound where an error at least
-   halves from 4 to 8 samples a side) is within `env.tolerance`;
-4. the direct lookup is measured first at each SSAA, no cube at an SSAA where it is over
-   (CUBE_RULE), the rest in the order of their estimated frame time (quality.choose.Cost,
-   each layer weighed by its share of the pixels, a cube's redraw counted only where the
-   keys move it), and the first within is taken: the choice is the same wherever the
-   pixels are (no clock decides it, so a golden made on one machine holds on another of
-   the same GL renderer); nothing within: the most accurate one measured, `met: false`.
+   halves from 4 to 8 samples a side; `bound`) is within `env.tolerance`; a setting is
+   drawn frame by frame and stops where its errors already put the pooled p99.9 over;
+4. the settings are measured in the order of their estimated frame time
+   (quality.choose.Cost: the samples shaded, each layer weighed by its share of the
+   pixels, the direct lookup's boxes counted from the first step's lookups by
+   quality.boxes, a cube's redraw only where the keys move it), and the first within is
+   taken: the choice is the same wherever the pixels are (no clock decides it, so a
+   golden made on one machine holds on another of the same GL renderer); nothing within:
+   the most accurate one measured, `met: false`. A cube is tried even where the direct
+   lookup at its SSAA is over: its texels average a sparkle smaller than a pixel that
+   two samples a side miss (sparkle_reflect_ortho in docs/benchmarks.md).
 
 The choice depends on the scene's pixels, the frames, the renderer and the source, and on
 nothing else: it is kept in a disk cache (`TSUYA_CACHE`, default
@@ -42,7 +46,7 @@ import json
 import os
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +65,7 @@ from ..quality.auto import (
     is_automatic,
     settings_for,
 )
+from ..quality.boxes import direct_boxes, lookup_aovs
 from ..quality.cel import cel_error
 from ..quality.measured import SHOWS, aov_names, highlight_errors, interior, p999
 from ..quality.model import load as load_coefficients
@@ -69,18 +74,14 @@ from ..sequence import frames as job_frames
 from ..spec import ExrOut, Outputs
 from .engine import Engine
 from .frame import FrameInputs, frame_inputs, model_frames
-from .gpu_arrays import Region, frame_arrays
+from .gpu_arrays import Region, each_frame, frame_arrays
 
 PILOT_FRAMES = 3  # frames measured, evenly spread over the sequence, the first among them
 CONVERGED = 8  # the converged render's SSAA factor per side
 NOISE_SSAA = 4  # the setting whose distance to the converged one bounds the latter's error
 MARGIN_PX = 2  # pixels around where a highlight shows without supersampling, drawn too
 CACHE_ENV = "TSUYA_CACHE"
-# A cube's lookup is the direct one with its texels' blur on top: at the same supersampling
-# it measures no better (the bench's oracle sweep checks it on every sample job), so a cube
-# is not tried where the direct lookup at its SSAA measured over the tolerance.
-CUBE_RULE = "no cube where the direct lookup at its SSAA measured over"
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 def cache_folder() -> Path | None:
@@ -178,53 +179,71 @@ def _measure(
     names = [sl.spec.name for sl in scene.layers]
     pscene = _pilot_scene(scene, aov_names(names))  # what the measure reads
     hscene = _pilot_scene(scene, ["highlight"])  # what a candidate is measured by
-    first = frame_arrays(pscene, engine, _direct("none", 1), frames, None, envs)
+    fscene = _pilot_scene(scene, list(dict.fromkeys([*aov_names(names), *lookup_aovs(names)])))
+    first = frame_arrays(fscene, engine, _direct("none", 1), frames, None, envs)
     regions = [_region(a) for a in first]
     if all(r is None for r in regions):
         return None
     shown = _shown(first, names)
+    boxes = {k: _boxes(scene, first, frames, k) for k in quality_choose.SSAA}
     refs = frame_arrays(pscene, engine, _direct("ssaa", CONVERGED), frames, regions, envs)
     where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
     px = int(sum(int(m.sum()) for m in where))
     if px == 0:
         return None
 
-    def measured(settings: RenderSettings) -> float:
-        got = frame_arrays(hscene, engine, settings, frames, regions, envs)
-        return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where) if g])
+    # the pooled p99.9 is over `over` wherever this many of the px errors are: a setting
+    # whose first frames hold that many is over, whatever the others measure
+    over_count = px - int(np.floor(0.999 * (px - 1)))
+
+    def measured(settings: RenderSettings, over: float | None = None) -> tuple[float, int]:
+        """The setting's pooled p99.9 and the frames drawn: frame by frame, stopping where
+        the errors over `over` already put the pooled p99.9 over it."""
+        errors: list[np.ndarray] = []
+        drawn = each_frame(hscene, engine, settings, frames, regions, envs)
+        with closing(drawn):
+            for got, ref, m in zip(drawn, refs, where):
+                if not got:
+                    continue
+                errors.append(highlight_errors(got, ref, m))
+                if over is not None and sum(int((e > over).sum()) for e in errors) >= over_count:
+                    break
+        return p999(errors), len(errors)
 
     noise_c = quality_choose.Candidate("direct", None, NOISE_SSAA)
-    noise = measured(_direct("ssaa", NOISE_SSAA))
+    noise, noise_frames = measured(_direct("ssaa", NOISE_SSAA))
     cost = quality_choose.load_cost()
     redrawn = _redrawn(scene, frames)
     options = quality_choose.candidates(env.mode, env.face_size, aa.mode, aa.samples, min(w, h))
-    est = {o: cost.ms(o, w, h, redrawn, redrawn > 0, shown=shown) for o in options}
+    est = {
+        o: cost.ms(o, w, h, redrawn, redrawn > 0, max(boxes[o.ssaa] - shown, 0.0), shown)
+        for o in options
+    }
     tol = min(env.tolerance, quality_choose.CAP) * 255.0
+    limit = max(tol - noise, 0.0)  # bound(err, noise) <= tol
     errs: dict[quality_choose.Candidate, float] = {}
+    drawn: dict[quality_choose.Candidate, int] = {}
     if aa.mode == "auto":
-        errs[noise_c] = noise
-    if env.mode == "auto":  # the direct lookup first: it bounds the cubes at its SSAA
-        for o in options:
-            if o.mode == "direct" and o not in errs:
-                errs[o] = measured(settings_for(sp, o))
-    over = {o.ssaa for o, e in errs.items() if o.mode == "direct" and e + noise > tol}
-    skipped: list[quality_choose.Candidate] = []
+        errs[noise_c], drawn[noise_c] = noise, noise_frames
     pick = None
     for o in sorted(options, key=lambda o: (est[o], -o.ssaa)):
-        if o.mode == "cube" and o.ssaa in over:
-            skipped.append(o)  # a cube is the direct lookup and its texels' blur (CUBE_RULE)
-            continue
         if o not in errs:
-            errs[o] = measured(settings_for(sp, o))
-        if errs[o] + noise <= tol:
+            errs[o], drawn[o] = measured(settings_for(sp, o), limit)
+        if bound(errs[o], noise) <= tol:
             pick = (o, errs[o])
             break
     tried = sorted(
         ((o, e) for o, e in errs.items() if o in est), key=lambda t: (est[t[0]], -t[0].ssaa)
     )
     met = pick is not None
-    if pick is None:  # the most accurate measured, the cheaper of equals
-        pick = min(tried, key=lambda t: t[1])
+    if pick is None:  # the most accurate measured on every frame, the cheaper of equals
+        while True:  # one stopped early is measured on every frame before it is taken
+            o = min(tried, key=lambda t: errs[t[0]])[0]
+            if drawn[o] >= noise_frames:
+                break
+            errs[o], drawn[o] = measured(settings_for(sp, o))
+        pick = (o, errs[o])
+        tried = [(c, errs[c]) for c, _ in tried]
     o, err = pick
     record: dict[str, Any] = {
         "bounds": quality_choose.BOUNDS,
@@ -232,7 +251,7 @@ def _measure(
         "mode": o.mode,
         "face_size": o.face_size,
         "ssaa": o.ssaa,
-        "predicted_p999": round((err + noise) / 255.0, 6),
+        "predicted_p999": round(bound(err, noise) / 255.0, 6),
         "measured_p999": round(err / 255.0, 6),
         "tolerance": float(env.tolerance),
         "met": met,
@@ -247,16 +266,33 @@ def _measure(
             "noise_p999": round(noise / 255.0, 6),
             "pixels": px,
             "region_px": int(sum(r[2] * r[3] for r in regions if r is not None)),
+            "shown": round(shown, 4),
+            "redrawn": redrawn,
+            "boxes": {str(k): round(b, 4) for k, b in boxes.items()},
             "tried": [
-                {"setting": _name(c), "p999": round(e / 255.0, 6), "ms": round(est[c], 2)}
+                {
+                    "setting": _name(c),
+                    "p999": round(e / 255.0, 6),
+                    "ms": round(est[c], 2),
+                    "frames": drawn[c],
+                }
                 for c, e in tried
             ],
-            "skipped": [_name(c) for c in skipped],
         },
     }
     st = settings_for(sp, o)
-    record["edges"] = edges_record(sp, st, _cel(scene, o.ssaa))
+    record["edges"] = edges_record(sp, st, _cel(scene, frames, o.ssaa))
     return record
+
+
+def bound(err: float, noise: float) -> float:
+    """A setting's error against the float64 reference from its error against the
+    converged render (`err`) and the latter's own (`noise`): their sum, the triangle
+    inequality's bound pixel by pixel. (Tighter rules measured worse: in quadrature it
+    took direct SSAA 2 for the posed Godette on 1.99 and 1.19/255 where her frames 4 and
+    20 measure 10.6; the worst pilot frame instead of the pooled p99.9 found nothing within
+    on the avatar, whose frame 16 has SSAA 4 at 4.8 against SSAA 8.)"""
+    return err + noise
 
 
 def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
@@ -273,14 +309,37 @@ def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
     return n
 
 
+def _boxes(
+    scene: Scene, first: list[dict[str, np.ndarray]], frames: list[FrameInputs], k: int
+) -> float:
+    """The direct lookup's boxes per shaded sample at SSAA `k` (quality.boxes), averaged
+    over the pilot frames drawn at SSAA 1 (`first`)."""
+    names = [sl.spec.name for sl in scene.layers]
+    sizes = [(sl.highlight.shape[1], sl.highlight.shape[0]) for sl in scene.layers]
+    bgs = [
+        (sl.background.shape[1], sl.background.shape[0])
+        if sl.background is not None and sl.spec.background.intensity > 0.0
+        else None
+        for sl in scene.layers
+    ]
+    per = []
+    for a, f in zip(first, frames):
+        rects = [
+            (p.u, p.v, *p.footprint(sl.spec.footprint)) for p, sl in zip(f.placements, scene.layers)
+        ]
+        per.append(direct_boxes(a, names, rects, sizes, k, bgs))
+    return float(np.mean(per))
+
+
 def _direct(aa: str, samples: int) -> RenderSettings:
     """The direct lookup at anti-aliasing `aa` and `samples`: the pilot's own renders."""
     return RenderSettings("direct", None, False, aa, samples)
 
 
-def _cel(scene: Scene, ssaa: int) -> float:
-    """The cel terminators' predicted p99.9 at SSAA `ssaa` (quality.cel)."""
-    d = cel_inputs(scene, model_frames(scene.job, scene))
+def _cel(scene: Scene, frames: list[FrameInputs], ssaa: int) -> float:
+    """The cel terminators' predicted p99.9 at SSAA `ssaa` (quality.cel) on the pilot
+    frames."""
+    d = cel_inputs(scene, frames)
     return cel_error(d, ssaa, load_coefficients().a_cel)[0]
 
 
