@@ -25,28 +25,34 @@ RECT = (0.3, 0.5, 0.2, 0.2)  # the highlight over the whole frame's lookups
 TEX = (100, 100)  # texels: 500 per unit of u' and of v' inside the footprint
 
 
-def test_the_aovs_it_reads():
+def _boxes(frame, ssaa=1, rect=RECT, bg=None) -> float:
+    return direct_boxes(frame, ["h"], [rect], [TEX], [ssaa], [bg])[ssaa]
+
+
+def test_the_aovs_it_reads_and_every_factor_from_one_pass():
     assert lookup_aovs(["a", "b"]) == ["a.u", "a.v", "a.mask", "b.u", "b.v", "b.mask"]
+    all_k = direct_boxes(_frame(0.0012, 0.0004), ["h"], [RECT], [TEX], [1, 2, 4])
+    assert all_k == pytest.approx({1: 3.0, 2: 2.0, 4: 1.0})
 
 
 @pytest.mark.parametrize(("ssaa", "boxes"), [(1, 3.0), (2, 2.0), (4, 1.0)])
 def test_a_footprint_splits_by_its_length_in_highlight_texels(ssaa, boxes):
     """0.6 texels a pixel along x, 0.2 along y: ceil(0.6 / k / 0.25) boxes along x."""
-    got = direct_boxes(_frame(0.0012, 0.0004), ["h"], [RECT], [TEX], ssaa)
+    got = _boxes(_frame(0.0012, 0.0004), ssaa)
     assert got == pytest.approx(boxes)
 
 
 def test_a_long_footprint_takes_at_most_max_aniso_boxes():
-    got = direct_boxes(_frame(0.02, 0.02, u0=0.23, v0=0.43), ["h"], [RECT], [TEX], 1)
+    got = _boxes(_frame(0.02, 0.02, u0=0.23, v0=0.43))
     assert got == pytest.approx(MAX_ANISO)
 
 
 def test_far_from_the_highlight_one_box_and_outside_the_mask_none():
-    far = direct_boxes(_frame(0.0012, 0.0004, u0=0.8), ["h"], [RECT], [TEX], 1)
+    far = _boxes(_frame(0.0012, 0.0004, u0=0.8))
     assert far == pytest.approx(1.0)
     half = np.zeros((8, 8), bool)
     half[:, :4] = True
-    got = direct_boxes(_frame(0.0012, 0.0004, mask=half), ["h"], [RECT], [TEX], 1)
+    got = _boxes(_frame(0.0012, 0.0004, mask=half))
     assert got == pytest.approx(0.5 * 3.0)  # a frame average: half its pixels look up
 
 
@@ -54,20 +60,20 @@ def test_a_background_image_splits_every_footprint_by_its_texels():
     """A background of 4096 texels around u' turns 0.0012 of u' a pixel into 4.9 texels:
     20 boxes along x, far from the highlight too, at most MAX_ANISO in all."""
     far = _frame(0.0012, 0.0001, u0=0.8)
-    assert direct_boxes(far, ["h"], [RECT], [TEX], 1, [(4096, 2048)]) == pytest.approx(16.0)
-    assert direct_boxes(far, ["h"], [RECT], [TEX], 1, [None]) == pytest.approx(1.0)
+    assert _boxes(far, bg=(4096, 2048)) == pytest.approx(16.0)
+    assert _boxes(far) == pytest.approx(1.0)
 
 
 def test_near_a_pole_the_parts_multiply_the_boxes():
     """A lookup a few footprints from the north pole is split into POLE_SPLIT² parts."""
-    polar = direct_boxes(_frame(0.0, 0.002, u0=0.8, v0=0.001), ["h"], [RECT], [TEX], 1)
+    polar = _boxes(_frame(0.0, 0.002, u0=0.8, v0=0.001))
     assert polar > 4.0
-    assert direct_boxes(_frame(0.0, 0.002, u0=0.8), ["h"], [RECT], [TEX], 1) == 1.0
+    assert _boxes(_frame(0.0, 0.002, u0=0.8)) == 1.0
 
 
 def test_the_seam_wraps():
     """Lookups across u' = 0/1 step by the short way round, as GL's closed form does."""
     seam = _frame(0.0012, 0.0004, u0=0.996)
     seam["h.u"] = np.mod(seam["h.u"], 1.0)
-    across = direct_boxes(seam, ["h"], [(0.0, 0.5, 0.2, 0.2)], [TEX], 1)
+    across = _boxes(seam, rect=(0.0, 0.5, 0.2, 0.2))
     assert across == pytest.approx(3.0)

@@ -31,28 +31,30 @@ def direct_boxes(
     layers: Sequence[str],
     rects: Sequence[tuple[float, float, float, float]],
     sizes: Sequence[tuple[int, int]],
-    ssaa: int,
+    ssaas: Sequence[int],
     backgrounds: Sequence[tuple[int, int] | None] | None = None,
-) -> float:
-    """Boxes a shaded sample filters at SSAA `ssaa`, summed over the layers and averaged
-    over the frame's samples (a sample outside every mask: 0; inside a mask, far from the
-    highlight: 1 for that layer). arrays: (H, W, C) by AOV name (`lookup_aovs`) of a frame
-    drawn at SSAA 1; rects: each layer's (u, v, w, h) in that frame; sizes: each layer's
-    highlight texture (width, height) in texels; backgrounds: each layer's background
-    image (width, height) where it has one that shows (its texels split every footprint),
-    else None."""
-    total, frame_px = 0.0, 1
+) -> dict[int, float]:
+    """Per SSAA factor in `ssaas`: the boxes a shaded sample filters, summed over the
+    layers and averaged over the frame's samples (a sample outside every mask: 0; inside
+    a mask, far from the highlight: 1 for that layer). arrays: (H, W, C) by AOV name
+    (`lookup_aovs`) of a frame drawn at SSAA 1; rects: each layer's (u, v, w, h) in that
+    frame; sizes: each layer's highlight texture (width, height) in texels; backgrounds:
+    each layer's background image (width, height) where it has one that shows (its
+    texels split every footprint), else None."""
+    total, frame_px = dict.fromkeys(ssaas, 0.0), 1
     bgs = list(backgrounds) if backgrounds is not None else [None] * len(layers)
     for name, rect, size, bg in zip(layers, rects, sizes, bgs):
         m = arrays[f"{name}.mask"][..., 0] > 0.0
         frame_px = m.size
         if not m.any():
             continue
-        u, v = arrays[f"{name}.u"][..., 0], arrays[f"{name}.v"][..., 0]
-        jx = _difference(u, v, m, axis=1)  # (2, H, W): d(u', v') per pixel along x
-        jy = _difference(u, v, m, axis=0)
-        total += float(np.sum(_boxes(u[m], v[m], jx[:, m] / ssaa, jy[:, m] / ssaa, rect, size, bg)))
-    return total / float(frame_px)
+        u, v = arrays[f"{name}.u"][..., 0][m], arrays[f"{name}.v"][..., 0][m]
+        us, vs = arrays[f"{name}.u"][..., 0], arrays[f"{name}.v"][..., 0]
+        jx = _difference(us, vs, m, axis=1)[:, m]  # (2, n): d(u', v') per pixel along x
+        jy = _difference(us, vs, m, axis=0)[:, m]
+        for k in ssaas:
+            total[k] += float(np.sum(_boxes(u, v, jx / k, jy / k, rect, size, bg)))
+    return {k: t / float(frame_px) for k, t in total.items()}
 
 
 def _difference(u: np.ndarray, v: np.ndarray, m: np.ndarray, axis: int) -> np.ndarray:

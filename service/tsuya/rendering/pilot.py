@@ -45,7 +45,7 @@ import hashlib
 import json
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
@@ -185,7 +185,7 @@ def _measure(
     if all(r is None for r in regions):
         return None
     shown = _shown(first, names)
-    boxes = {k: _boxes(scene, first, frames, k) for k in quality_choose.SSAA}
+    boxes = _boxes(scene, first, frames, quality_choose.SSAA)
     refs = frame_arrays(pscene, engine, _direct("ssaa", CONVERGED), frames, regions, envs)
     where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
     px = int(sum(int(m.sum()) for m in where))
@@ -310,10 +310,10 @@ def _redrawn(scene: Scene, frames: list[FrameInputs]) -> int:
 
 
 def _boxes(
-    scene: Scene, first: list[dict[str, np.ndarray]], frames: list[FrameInputs], k: int
-) -> float:
-    """The direct lookup's boxes per shaded sample at SSAA `k` (quality.boxes), averaged
-    over the pilot frames drawn at SSAA 1 (`first`)."""
+    scene: Scene, first: list[dict[str, np.ndarray]], frames: list[FrameInputs], ks: Sequence[int]
+) -> dict[int, float]:
+    """The direct lookup's boxes per shaded sample at each SSAA in `ks` (quality.boxes),
+    averaged over the pilot frames drawn at SSAA 1 (`first`)."""
     names = [sl.spec.name for sl in scene.layers]
     sizes = [(sl.highlight.shape[1], sl.highlight.shape[0]) for sl in scene.layers]
     bgs = [
@@ -327,8 +327,8 @@ def _boxes(
         rects = [
             (p.u, p.v, *p.footprint(sl.spec.footprint)) for p, sl in zip(f.placements, scene.layers)
         ]
-        per.append(direct_boxes(a, names, rects, sizes, k, bgs))
-    return float(np.mean(per))
+        per.append(direct_boxes(a, names, rects, sizes, ks, bgs))
+    return {k: float(np.mean([b[k] for b in per])) for k in ks}
 
 
 def _direct(aa: str, samples: int) -> RenderSettings:
