@@ -14,8 +14,11 @@ from ..constants import HALF_MAX
 
 
 def to_half(img: np.ndarray) -> np.ndarray:
-    """float16 copy, clamped to the half range, rows flipped for GL."""
-    return np.ascontiguousarray(np.clip(img, -HALF_MAX, HALF_MAX)[::-1]).astype(np.float16)
+    """float16 copy, clamped to the half range, rows flipped for GL: one pass, the clip
+    written straight into the half array (rounded as astype rounds)."""
+    out = np.empty(img.shape, np.float16)
+    np.clip(img[::-1], -HALF_MAX, HALF_MAX, out=out)
+    return out
 
 
 def upload(
@@ -23,7 +26,7 @@ def upload(
 ) -> moderngl.Texture:
     """A half-float texture of img (H, W, C), C in 1..4."""
     h, w, c = img.shape
-    tex = ctx.texture((w, h), c, to_half(img).tobytes(), dtype="f2")
+    tex = ctx.texture((w, h), c, to_half(img), dtype="f2")  # the array is the buffer
     tex.repeat_x = repeat_x
     tex.repeat_y = False
     if mipmaps:
