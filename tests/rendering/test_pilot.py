@@ -93,6 +93,11 @@ def test_a_region_draws_only_inside_it_and_the_same_as_all(engine, tmp_path):
     assert full[inside][..., 3].max() > 0.5  # the ball is in the region
     np.testing.assert_array_equal(cut[inside], full[inside])
     assert full[~inside][..., 3].max() > 0.5 and cut[~inside].max() == 0.0
+    # frame_arrays hands back the region's crop, rows and columns as the region names them
+    st = RenderSettings("direct", None, False, "ssaa", 2)
+    crop = frame_arrays(scene, engine, st, [fi, fi], [(10, 20, 30, 17), None])
+    assert crop[1] == {} and crop[0]["beauty"].shape[:2] == (17, 30)
+    np.testing.assert_array_equal(crop[0]["beauty"], full[20:37, 10:40].astype(np.float64))
 
 
 def test_no_highlight_in_view_falls_back_to_the_model(engine, tmp_path, monkeypatch):
@@ -162,7 +167,7 @@ def _measure_fully(scene, engine, record, setting: str) -> float:
         ps, engine, RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED), fs
     )
     got = frame_arrays(ps, engine, settings_for(scene.job.spec, c), fs)
-    where = [pilot._interior(r, (0, 0, *r["Z"].shape[1::-1]), names) for r in refs]
+    where = [pilot._interior(r, names) for r in refs]
     return p999([highlight_errors(g, r, m) for g, r, m in zip(got, refs, where)])
 
 

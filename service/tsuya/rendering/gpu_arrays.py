@@ -26,9 +26,9 @@ def frame_arrays(
     envs: dict[int, LayerEnv] | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """The EXR arrays (AOV name -> (H, W, C) float64) of `frames` of `scene` drawn under
-    `settings`, each inside its region (None: all of it; a frame whose region is None is
-    not drawn: {}), on the layers' environments in `envs` where given (uploaded once for
-    several settings, FrameRenderer's `envs`)."""
+    `settings`, each inside its region and cropped to it (regions None: whole frames; a
+    frame whose region is None is not drawn: {}), on the layers' environments in `envs`
+    where given (uploaded once for several settings, FrameRenderer's `envs`)."""
     return list(each_frame(scene, engine, settings, frames, regions, envs))
 
 
@@ -54,6 +54,15 @@ def each_frame(
                     continue
                 fr.region = reg
                 fr.render(f.camera, f.light, f.placements, a)
-                yield {k: np.array(v, np.float64) for k, v in a.exr.items()}
+                rows, cols = _crop(reg)
+                yield {k: np.array(v[rows, cols], np.float64) for k, v in a.exr.items()}
         finally:
             fr.release()
+
+
+def _crop(reg: Region | None) -> tuple[slice, slice]:
+    """The rows and columns of a readback array inside `reg` (None: all)."""
+    if reg is None:
+        return slice(None), slice(None)
+    x, y, w, h = reg
+    return slice(y, y + h), slice(x, x + w)

@@ -187,7 +187,7 @@ def _measure(
     shown = _shown(first, names)
     boxes = _boxes(scene, first, frames, quality_choose.SSAA)
     refs = frame_arrays(pscene, engine, _direct("ssaa", CONVERGED), frames, regions, envs)
-    where = [_interior(r, reg, names) for r, reg in zip(refs, regions)]
+    where = [_interior(r, names) if r else np.zeros((0, 0), bool) for r in refs]
     px = int(sum(int(m.sum()) for m in where))
     if px == 0:
         return None
@@ -370,14 +370,12 @@ def _region(arrays: dict[str, np.ndarray]) -> Region | None:
     return (x0, y0, x1 - x0, y1 - y0)
 
 
-def _interior(ref: dict[str, np.ndarray], reg: Region | None, names: list[str]) -> np.ndarray:
-    """quality.measured.interior inside the region (what was drawn), else nothing."""
-    if reg is None:
-        return np.zeros((0,), bool)
-    x, y, w, h = reg
-    inside = np.zeros(ref["Z"].shape[:2], bool)
-    inside[y + 1 : y + h - 1, x + 1 : x + w - 1] = True
-    return np.asarray(interior(ref, names) & inside)
+def _interior(ref: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
+    """quality.measured.interior of a region's crop (`ref`), less its outer ring of pixels
+    (what lay outside was not drawn)."""
+    inner = np.zeros(ref["Z"].shape[:2], bool)
+    inner[1:-1, 1:-1] = True
+    return np.asarray(interior(ref, names) & inner)
 
 
 def _shown(arrays: list[dict[str, np.ndarray]], names: list[str]) -> float:
