@@ -512,19 +512,19 @@ def test_the_defaults_meet_the_tolerance_on_the_sample_characters(
 ):
     """A sample job at the defaults (its env and aa taken out, at its own resolution): the pilot's record says
     `met`, and an independent check agrees: the highlight AOV at the pilot's choice against
-    the renderer converged at 8 x 8 samples (tests/support/converged.py) on frames the
+    the renderer converged at 8 x 8 samples (rendering.pilot.CONVERGED) on frames the
     pilot did not all measure, on the interior pixels the highlight touches (away from
     geometry edges, lookup seams and mask borders, which the tolerance does not bound,
     docs/accuracy.md), pooled over those frames, is within the tolerance."""
     import json
 
-    from tests.support import converged
     from tests.support.avatars import demo_folder, godette
     from tests.support.paths import JOBS
     from tsuya.quality.auto import RenderSettings
-    from tsuya.quality.measured import highlight_errors, interior, p999
+    from tsuya.quality.measured import aov_names, highlight_errors, interior, p999
     from tsuya.rendering import pilot
     from tsuya.rendering.frame import frame_inputs
+    from tsuya.rendering.gpu_arrays import frame_arrays
     from tsuya.scene import build_scene
     from tsuya.sequence import frames as job_frames
     from tsuya.spec import parse_spec
@@ -540,20 +540,19 @@ def test_the_defaults_meet_the_tolerance_on_the_sample_characters(
     d.pop("env", None)
     d.pop("aa", None)
     names = [h["name"] for h in d["highlights"]]
-    aovs = ["highlight", "Z", "N", "Nb"] + [f"{n}.mask" for n in names]
-    d["outputs"] = {"dir": "out", "exr": {"aovs": aovs}, "png": None}
+    d["outputs"] = {"dir": "out", "exr": {"aovs": aov_names(names)}, "png": None}
     job = parse_spec(d, JOBS, sandbox=False)
     scene = build_scene(job)
     st = pilot.choose(scene, engine)
     auto = st.auto
     assert auto is not None and auto["by"] == "pilot"
     assert set(frames) - set(auto["pilot"]["frames"])  # a frame the pilot did not measure
-    conv = RenderSettings("direct", None, False, "ssaa", converged.CONVERGED)
+    conv = RenderSettings("direct", None, False, "ssaa", pilot.CONVERGED)
+    fis = [frame_inputs(job, scene, job_frames(job.spec)[f]) for f in frames]
     errs, px = [], 0
-    for f in frames:
-        fi = frame_inputs(job, scene, job_frames(job.spec)[f])
-        ref = converged.aovs(engine, scene, conv, fi)
-        got = converged.aovs(engine, scene, st, fi)
+    for ref, got in zip(
+        frame_arrays(scene, engine, conv, fis), frame_arrays(scene, engine, st, fis)
+    ):
         m = interior(ref, names)
         errs.append(highlight_errors(got, ref, m))
         px += int(m.sum())

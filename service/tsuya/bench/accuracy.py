@@ -31,7 +31,7 @@ from ..quality.model import CAP, Candidate, Coefficients, predict
 from ..rendering.engine import Engine
 from ..rendering.frame import model_frames
 from ..spec import parse_spec
-from . import measure, workloads
+from . import cost_fit, measure, workloads
 
 FLAT_CEL = {"threshold": 0.0, "softness": 0.5, "lit": [0.2, 0.2, 0.25], "shade": [0.2, 0.2, 0.25]}
 
@@ -358,25 +358,8 @@ def measure_case(
         row["predicted"] = round(m["auto"]["predicted_p999"] * 255.0, 3)
         row["tolerance"] = round(m["auto"]["tolerance"] * 255.0, 3)
         row["deciding"] = m["auto"].get("deciding", {}).get("term")
-        row["pilot"] = pilot_inputs(m["auto"], (case.res, case.res))
+        row["pilot"] = cost_fit.inputs(m["auto"], (case.res, case.res))
     return row
-
-
-def pilot_inputs(record: dict, res: tuple[int, int]) -> dict | None:
-    """What the pilot's record says of a frame's cost (bench.cost_fit) and its own
-    measurement: the layers' pixel share, the direct lookup's boxes per sample, the cubes
-    redrawn, the frame's (width, height); its p99.9 and the converged render's noise (/255)."""
-    p = record.get("pilot")
-    if not p:
-        return None
-    return {
-        "res": list(res),
-        "shown": p["shown"],
-        "boxes": p["boxes"],
-        "redrawn": p["redrawn"],
-        "measured": round(record["measured_p999"] * 255.0, 3),
-        "noise": round(p["noise_p999"] * 255.0, 3),
-    }
 
 
 # ---------------------------------------------------------------- fit

@@ -4,7 +4,7 @@
 Rows: every setting the held-out sweep and the sample jobs' oracle sweep rendered, its
 steady-state ms/frame, and what the pilot's record of that scene says of its cost (the
 layers' pixel share, the direct lookup's boxes per sample at each SSAA, the cubes redrawn:
-bench.accuracy.pilot_inputs). Each scene has its own fixed cost (mesh, outlines, encode:
+`inputs`). Each scene has its own fixed cost (mesh, outlines, encode:
 the same for every setting of it, so it decides no order) and the coefficients are shared,
 fitted non-negative on the relative error (scipy.optimize.nnls). `tsuya bench --fit-cost`
 writes them into model.json; the report shows both fits' error on this run's rows.
@@ -17,9 +17,19 @@ from typing import Any
 import numpy as np
 from scipy.optimize import nnls
 
-from ..quality.choose import Cost
+from ..quality.choose import Candidate, Cost
 
 NAMES = ("px_ns", "direct_px_ns", "cube_px_ns", "tap_ns", "texel_ns", "rebuild_ms")
+
+
+def inputs(record: dict, res: tuple[int, int]) -> dict | None:
+    """What a pilot's record (manifest `env.auto`) says of its scene's frame cost: the
+    frame's (width, height), the layers' pixel share, the direct lookup's boxes per
+    sample at each SSAA, the cubes redrawn a frame (None: no pilot measured)."""
+    p = record.get("pilot")
+    if not p:
+        return None
+    return {"res": list(res), "shown": p["shown"], "boxes": p["boxes"], "redrawn": p["redrawn"]}
 
 
 def rows(verify: list[dict], oracle: list[dict]) -> list[dict[str, Any]]:
@@ -47,21 +57,14 @@ def rows(verify: list[dict], oracle: list[dict]) -> list[dict[str, Any]]:
 
 
 def _features(r: dict) -> list[float]:
-    """The row's terms in Cost.ms, per coefficient of NAMES (ms per unit)."""
-    p, k = r["inputs"], r["ssaa"]
+    """The row's terms in Cost.ms, per coefficient of NAMES (ms per unit): Cost.ms is
+    linear in them, so each is Cost.ms with that coefficient 1 and the others 0."""
+    p = r["inputs"]
     w, h = p["res"]
-    px = w * h * k * k * 1e-6  # Msamples: ns x M = ms
-    shown, boxes = p["shown"], p["boxes"][str(k)]
-    direct, cube = r["mode"] == "direct", r["mode"] == "cube"
-    texels = 6 * (r["face_size"] or 0) ** 2 * p["redrawn"] * 1e-6 if cube else 0.0
-    return [
-        px,
-        px * shown if direct else 0.0,
-        px * shown if cube else 0.0,
-        px * max(boxes - shown, 0.0) if direct else 0.0,
-        texels,
-        float(p["redrawn"]) if cube else 0.0,
-    ]
+    c = Candidate(r["mode"], r["face_size"], r["ssaa"])
+    taps = max(p["boxes"][str(c.ssaa)] - p["shown"], 0.0) if c.mode == "direct" else 0.0
+    units = (Cost(**{n: float(n == m) for n in NAMES}) for m in NAMES)
+    return [u.ms(c, w, h, p["redrawn"], p["redrawn"] > 0, taps, p["shown"]) for u in units]
 
 
 def _design(rs: list[dict]) -> tuple[np.ndarray, np.ndarray, list[str]]:

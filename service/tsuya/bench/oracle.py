@@ -39,8 +39,7 @@ from ..rendering.gpu_arrays import frame_arrays
 from ..scene import build_scene
 from ..sequence import frames as job_frames
 from ..spec import Job, parse_spec
-from . import character, measure
-from .accuracy import pilot_inputs
+from . import character, cost_fit, measure
 
 FRAMES = 4  # frames each swept setting renders (the first, which compiles, excluded)
 CHECK_FRAMES = 8  # frames each setting is measured on, evenly spread (none of the pilot's but 0)
@@ -141,7 +140,7 @@ def sweep(bench) -> list[dict[str, Any]]:
                         "predicted": round(rec.get("predicted_p999", float("nan")) * 255.0, 3),
                         "met": rec.get("met"),
                         "pilot_s": round(miss_s, 2),
-                        "pilot": pilot_inputs(rec, (sp.resolution[0], sp.resolution[1]))
+                        "pilot": cost_fit.inputs(rec, (sp.resolution[0], sp.resolution[1]))
                         if rec
                         else None,
                     }

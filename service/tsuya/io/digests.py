@@ -1,5 +1,5 @@
 """Content digests for the disk caches (the bench's float64 references, the pilot's
-measurements): SHA-256 of what a file holds, of arrays, and of the package's own source,
+measurements): SHA-256 of what a file holds and of the package's own source,
 so that an entry keyed by them is never read stale."""
 
 from __future__ import annotations
@@ -43,10 +43,7 @@ def file_digest(path: Path) -> str:
         h.update(repr((px.shape, px.dtype.str, info["channels"])).encode())
         h.update(np.ascontiguousarray(px).tobytes())
         return h.hexdigest()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return bytes_digest(path)
 
 
 def bytes_digest(path: Path) -> str:
@@ -62,17 +59,4 @@ def _bytes_digest(path: str, size: int, mtime_ns: int) -> str:
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
-    return h.hexdigest()
-
-
-def array_digest(*arrays: np.ndarray | None) -> str:
-    """SHA-256 of arrays' shapes, types and values (None counts as itself)."""
-    h = hashlib.sha256()
-    for a in arrays:
-        if a is None:
-            h.update(b"none")
-            continue
-        a = np.ascontiguousarray(a)
-        h.update(repr((a.shape, a.dtype.str)).encode())
-        h.update(a.tobytes())
     return h.hexdigest()

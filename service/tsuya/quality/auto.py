@@ -132,10 +132,9 @@ def choose_settings(
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     w, hgt = sp.resolution
-    fixed_samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
     if not is_automatic(sp):
         face = int(env.face_size) if env.mode == "cube" else None
-        return _settings(sp, env.mode, face, aa.mode, fixed_samples)
+        return _settings(sp, env.mode, face, aa.mode, _fixed_samples(sp))
     layers, view, moving = model_inputs(scene, frames)
     options = quality_choose.candidates(
         env.mode, env.face_size, aa.mode, aa.samples, min(w, hgt), draft
@@ -188,9 +187,14 @@ def settings_for(sp: JobSpec, c: quality_choose.Candidate, record=None) -> Rende
     if aa.mode == "auto":
         aa_mode, samples = ("ssaa", c.ssaa) if c.ssaa > 1 else ("none", 1)
     else:
-        aa_mode = aa.mode
-        samples = aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
+        aa_mode, samples = aa.mode, _fixed_samples(sp)
     return _settings(sp, c.mode, c.face_size, aa_mode, samples, record)
+
+
+def _fixed_samples(sp: JobSpec) -> int:
+    """The samples of an `aa` the job fixes (its own, else MSAA 4, SSAA 2, none 1)."""
+    aa = sp.aa
+    return aa.samples or (4 if aa.mode == "msaa" else 2 if aa.mode == "ssaa" else 1)
 
 
 def _settings(sp: JobSpec, mode, face_size, aa_mode, samples, record=None) -> RenderSettings:

@@ -48,12 +48,11 @@ def direct_boxes(
         frame_px = m.size
         if not m.any():
             continue
-        u, v = arrays[f"{name}.u"][..., 0][m], arrays[f"{name}.v"][..., 0][m]
-        us, vs = arrays[f"{name}.u"][..., 0], arrays[f"{name}.v"][..., 0]
-        jx = _difference(us, vs, m, axis=1)[:, m]  # (2, n): d(u', v') per pixel along x
-        jy = _difference(us, vs, m, axis=0)[:, m]
+        u, v = arrays[f"{name}.u"][..., 0], arrays[f"{name}.v"][..., 0]
+        jx = _difference(u, v, m, axis=1)[:, m]  # (2, n): d(u', v') per pixel along x
+        jy = _difference(u, v, m, axis=0)[:, m]
         for k in ssaas:
-            total[k] += float(np.sum(_boxes(u, v, jx / k, jy / k, rect, size, bg)))
+            total[k] += float(np.sum(_boxes(u[m], v[m], jx / k, jy / k, rect, size, bg)))
     return {k: t / float(frame_px) for k, t in total.items()}
 
 

@@ -28,9 +28,10 @@ model is loosest where it has nothing to offer (a highlight on a pole, a sparkle
 than a cube texel), and there the direct lookup with supersampling converges where a
 cube of any size keeps its texels' blur.
 
-Costs are the frame time a setting adds on this machine (model.json "cost", set by hand
-from the bench's measurements): shaded pixels, the direct lookup's extra work per pixel
-and per further box, the cube's texels rebuilt each frame the highlight moves.
+Costs are the frame time a setting adds on this machine (model.json "cost", fitted to the
+bench's sweeps by `tsuya bench --fit-cost`, bench/cost_fit.py): shaded samples, each
+layer's lookup per sample, the direct lookup's further boxes (quality.boxes), the cube's
+texels rebuilt each frame the highlight moves.
 """
 
 from __future__ import annotations
