@@ -19,6 +19,7 @@ out vec4 v_color;
 
 uniform mat4 u_modelview;
 uniform mat4 u_proj;
+uniform vec4 u_tile;          // the frame's clip coordinates to its tile's (gl/tiles.py)
 uniform mat3 u_view_rot;
 uniform int u_ol_mode;
 uniform float u_ol_width;
@@ -60,5 +61,6 @@ void main() {
 #ifdef BASE_VERTEX
     v_color = in_color;
 #endif
+    clip.xy = clip.xy * u_tile.xy + u_tile.zw * clip.w;
     gl_Position = clip;
 }

@@ -5,7 +5,8 @@
 // PNG target. Defines: NUM_SRC, SRC_IS_DATA (bool array), SRC_KIND (int array: 0 colour,
 // 1 unit vector with w = 1 where covered (N, Nb), 2 depth in x, > 0 where covered (Z),
 // 3 other data, covered where not all 0), MSAA or SSAA (sample count or factor),
-// RESOLVE_TARGETS (write the resolved targets), PNG_OUT.
+// RESOLVE_TARGETS (write the resolved targets), PNG_OUT. A frame shaded in tiles is
+// resolved one tile at a time: its targets hold the tile whose first pixel is u_origin.
 #include "color.glsl"
 
 #if NUM_SRC > 0
@@ -89,8 +90,10 @@ vec4 fetch(int j, ivec2 px) {
 #endif
 }
 
+uniform ivec2 u_origin;  // the output pixel at the tile's first (gl/tiles.py)
+
 void main() {
-    ivec2 px = ivec2(gl_FragCoord.xy);
+    ivec2 px = ivec2(gl_FragCoord.xy) - u_origin;
     vec4 beauty = fetch(0, px);
 #ifdef RESOLVE_TARGETS
     o_target[0] = beauty;

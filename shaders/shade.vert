@@ -28,6 +28,7 @@ out vec3 v_po[NUM_PSEUDO];
 
 uniform mat4 u_modelview;   // target-relative world -> view
 uniform mat4 u_proj;
+uniform vec4 u_tile;        // the frame's clip coordinates to its tile's (gl/tiles.py): xy * s + o * w
 uniform mat3 u_view_rot;    // world -> view rotation
 
 out vec3 v_pos;
@@ -55,5 +56,7 @@ void main() {
 #if NUM_PSEUDO > 3
     v_po[3] = in_po3;
 #endif
-    gl_Position = u_proj * p;
+    vec4 clip = u_proj * p;
+    clip.xy = clip.xy * u_tile.xy + u_tile.zw * clip.w;
+    gl_Position = clip;
 }

@@ -37,7 +37,7 @@ from ..method.material import Texture
 from ..method.proxies import CapsuleProxy, Proxy, as_proxy, gl_capsule, gl_offsets
 from ..quality.auto import RenderSettings
 from ..scene import Scene
-from . import culling, textures
+from . import culling, textures, tiles
 from .context import finisher
 from .draws import Draw, back_to_front, sort_draws
 from .envmap import CubeBuilder, LayerEnv, LookupFrame
@@ -151,6 +151,7 @@ class FrameRenderer:
         self.exr_names = list(self.variant.exr_names)
         self.layers: list[GpuLayer] = []
         self._objs: list = []
+        self._shade_objs: list = []  # the frame pass's targets (`_shade`), remade larger
         self._mat_tex: dict[int, moderngl.Texture] = {}
         self.cubes: CubeBuilder | None = None
         self._finish = finisher(ctx)
@@ -326,30 +327,33 @@ class FrameRenderer:
         return self._mat_tex[key]
 
     def _make_targets(self) -> None:
+        """The output targets and the resolve pass; the frame pass's own targets (`_shade`)
+        now where they are the output (no anti-aliasing), else at the first frame, sized
+        to its tiles (gl/tiles.py)."""
         ctx, t, v = self.ctx, self.targets, self.variant
-        k = t.samples if t.aa == "ssaa" else 1
-        ms = t.samples if t.aa == "msaa" else 0
-        self.shade_size = (t.width * k, t.height * k)
-        fmt = lambda n: "f4" if is_data(n) or (n == "beauty" and self._beauty_f4) else "f2"
-        comps = lambda n: AOV_COMPONENTS.get(n, 4)  # lookupK: four packed channels
-        self.shade_texs = [
-            self._texture(ctx.texture(self.shade_size, comps(n), samples=ms, dtype=fmt(n)))
-            for n in v.target_names
-        ]
-        png_dtype = "f1" if t.png_bits == 8 else "f4"
-        attachments = list(self.shade_texs)
-        if v.png_in_shade:
-            self.png_tex = self._texture(ctx.texture(self.shade_size, 4, dtype=png_dtype))
-            attachments.append(self.png_tex)
-        depth = self._texture(ctx.depth_renderbuffer(self.shade_size, samples=ms))
-        self.shade_fbo = ctx.framebuffer(attachments, depth)
-        self._objs.append(self.shade_fbo)
+        self.ssaa = t.samples if t.aa == "ssaa" else 1
+        self.msaa = t.samples if t.aa == "msaa" else 0
         aa = t.aa != "none"
-        self.read_fbo = self.png_fbo = self.shade_fbo
+        self.tiled = aa  # shaded tile by tile, each resolved into the output
+        limit = min(
+            tiles.TILE,
+            int(ctx.info["GL_MAX_TEXTURE_SIZE"]),
+            int(ctx.info["GL_MAX_RENDERBUFFER_SIZE"]),
+            *(int(d) for d in ctx.info["GL_MAX_VIEWPORT_DIMS"]),
+        )
+        self.tile = tiles.tile_px(self.ssaa, self.msaa, limit)
+        self.shade_extent = (0, 0)
+        self.shade_fbo: moderngl.Framebuffer
+        self.shade_texs: list[moderngl.Texture] = []
         self.png_attachment = len(v.target_names)
         self.resolve = None
+        if not self.tiled:
+            self._shade((t.width, t.height))
+            self.read_fbo = self.png_fbo = self.shade_fbo
         if not (aa or (t.png_bits and not v.png_in_shade)):
             return
+        fmt, comps = self._format, self._components
+        png_dtype = "f1" if t.png_bits == 8 else "f4"
         outs = []
         if aa and t.exr:
             outs += [
@@ -363,8 +367,8 @@ class FrameRenderer:
             "NUM_SRC": len(v.target_names),
             "SRC_IS_DATA": bool_array(is_data(n) for n in v.target_names),
             "SRC_KIND": int_array(_data_kind(n) for n in v.target_names),
-            "MSAA": ms if ms else None,
-            "SSAA": k if k > 1 else None,
+            "MSAA": self.msaa if self.msaa else None,
+            "SSAA": self.ssaa if self.ssaa > 1 else None,
             "RESOLVE_TARGETS": bool(aa and t.exr),
             "PNG_OUT": bool(t.png_bits),
             "PNG_LOCATION": len(v.target_names) if (aa and t.exr) else 0,
@@ -376,8 +380,40 @@ class FrameRenderer:
         self._objs.append(self.resolve_fbo)
         self.png_fbo = self.resolve_fbo
         self.png_attachment = len(v.target_names) if (aa and t.exr) else 0
-        if aa and t.exr:
+        if aa:
             self.read_fbo = self.resolve_fbo
+
+    def _format(self, name: str) -> str:
+        return "f4" if is_data(name) or (name == "beauty" and self._beauty_f4) else "f2"
+
+    @staticmethod
+    def _components(name: str) -> int:
+        return AOV_COMPONENTS.get(name, 4)  # lookupK: four packed channels
+
+    def _shade(self, extent: tuple[int, int]) -> None:
+        """The frame pass's targets for `extent` (w, h) output pixels at a time, in place
+        of any smaller ones."""
+        ctx, t, v = self.ctx, self.targets, self.variant
+        if self._shade_objs:
+            ctx.detect_framebuffer(0).use()  # never delete the bound framebuffer (release)
+            for obj in reversed(self._shade_objs):
+                obj.release()
+        k, ms = self.ssaa, self.msaa
+        size = (extent[0] * k, extent[1] * k)
+        objs = self._shade_objs = [
+            ctx.texture(size, self._components(n), samples=ms, dtype=self._format(n))
+            for n in v.target_names
+        ]
+        self.shade_texs = list(objs)
+        attachments = list(objs)
+        if v.png_in_shade:
+            self.png_tex = ctx.texture(size, 4, dtype="f1" if t.png_bits == 8 else "f4")
+            objs.append(self.png_tex)
+            attachments.append(self.png_tex)
+        objs.append(ctx.depth_renderbuffer(size, samples=ms))
+        self.shade_fbo = ctx.framebuffer(attachments, objs[-1])
+        objs.append(self.shade_fbo)
+        self.shade_extent = extent
 
     @property
     def _beauty_f4(self) -> bool:
@@ -451,7 +487,6 @@ class FrameRenderer:
             self.cull_closed and self.closed and culling.outside(view, self.radius, camera.near)
         )
         self._draw(camera, view, proj, light_world, tm.culled)
-        self._resolve()
         self._finish()  # waits without the GIL: the writer thread runs meanwhile
         t2 = time.perf_counter()
         tm.draw_ms = (t2 - t1) * 1e3
@@ -516,29 +551,65 @@ class FrameRenderer:
             self._set("u_mask_tex", np.arange(u, u + len(L), dtype=np.int32))
 
     def _draw(self, camera: Camera, view, proj, light_world, culled: bool) -> None:
-        ctx = self.ctx
-        k = self.shade_size[0] // self.targets.width
-        x, y, w, h = self.region or (0, 0, self.targets.width, self.targets.height)
-        self.shade_fbo.scissor = (k * x, k * y, k * w, k * h)
+        """The frame pass and its resolve: the region's tiles one by one (one tile, the
+        frame, where the frame pass draws the output itself)."""
+        t = self.targets
+        full = (0, 0, t.width, t.height)
+        rect = self.region or full
+        blend = back_to_front(self.draws.blend, view) if self.draws.blend else []
+        if not self.tiled:
+            self._draw_tile(camera, view, proj, light_world, culled, blend, full, rect)
+            self._resolve(rect, (0, 0))
+            return
+        parts = tiles.split(rect, self.tile)
+        need = (max(p[2] for p in parts), max(p[3] for p in parts))
+        if need[0] > self.shade_extent[0] or need[1] > self.shade_extent[1]:
+            self._shade((max(need[0], self.shade_extent[0]), max(need[1], self.shade_extent[1])))
+        for tile in parts:
+            k = self.ssaa
+            self._draw_tile(
+                camera,
+                view,
+                proj,
+                light_world,
+                culled,
+                blend,
+                tile,
+                (0, 0, k * tile[2], k * tile[3]),
+            )
+            self._resolve(tile, tile[:2])
+
+    def _draw_tile(self, camera, view, proj, light_world, culled, blend, tile, scissor) -> None:
+        """Draw the output pixels `tile` into the frame pass's targets (from their first
+        texel where the frame is tiled), inside `scissor` (their pixels)."""
+        ctx, t = self.ctx, self.targets
+        clip = tiles.clip(tile, t.width, t.height)
+        self._set("u_tile", clip)
+        if self.outline_prog is not None and "u_tile" in self.outline_prog:
+            _uniform(self.outline_prog, "u_tile").value = clip
+        k = self.ssaa
+        self.shade_fbo.scissor = scissor
         self.shade_fbo.use()
-        ctx.viewport = (0, 0, *self.shade_size)
+        ctx.viewport = (0, 0, k * tile[2], k * tile[3])
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         self.shade_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self._draw_surfaces(self.draws.opaque, culled)
         if self.draws.outlines:
             self._draw_outlines(camera, view, proj, light_world)
-        if self.draws.blend:
+        if blend:
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
-            self._draw_surfaces(back_to_front(self.draws.blend, view), False, blend=True)
+            self._draw_surfaces(blend, False, blend=True)
             ctx.disable(moderngl.BLEND)
             self.shade_fbo.depth_mask = True
         ctx.disable(moderngl.CULL_FACE)
         ctx.front_face = "ccw"
 
-    def _resolve(self) -> None:
-        """The resolve pass (anti-aliasing, the PNG's encoding), where the frame has one."""
+    def _resolve(self, rect: tuple[int, int, int, int], origin: tuple[int, int]) -> None:
+        """The resolve pass (anti-aliasing, the PNG's encoding) of the output pixels
+        `rect`, the frame pass's targets holding the tile whose first pixel is `origin`;
+        nothing where the frame has no resolve."""
         if self.resolve is None:
             return
         for j, tex in enumerate(self.shade_texs):
@@ -546,7 +617,9 @@ class FrameRenderer:
         if "u_src" in self.resolve:
             u = _uniform(self.resolve, "u_src")  # trailing samplers no code reads are dropped
             u.write(np.arange(u.array_length, dtype=np.int32).tobytes())
-        self.resolve_fbo.scissor = self.region or (0, 0, self.targets.width, self.targets.height)
+        if "u_origin" in self.resolve:
+            _uniform(self.resolve, "u_origin").value = origin
+        self.resolve_fbo.scissor = rect
         self.resolve_fbo.use()
         self.ctx.viewport = (0, 0, self.targets.width, self.targets.height)
         self.ctx.disable(moderngl.DEPTH_TEST)
@@ -677,6 +750,7 @@ class FrameRenderer:
         if self.cubes is not None:
             self.cubes.release()
             self.cubes = None
-        for obj in reversed(self._objs):
+        for obj in reversed([*self._objs, *self._shade_objs]):
             obj.release()
         self._objs.clear()
+        self._shade_objs = []
