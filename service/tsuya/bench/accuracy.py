@@ -27,6 +27,7 @@ from ..demo import band_texture, sparkle_texture
 from ..io.images import write_exr
 from ..quality import auto
 from ..quality.choose import auto_faces, candidates
+from ..quality.measured import p999
 from ..quality.model import CAP, Candidate, Coefficients, predict
 from ..rendering.engine import Engine
 from ..rendering.frame import model_frames
@@ -325,19 +326,24 @@ def case_spec(
         "sequence": sequence,
         "env": env,
         "aa": aa,
-        "outputs": {"dir": "out", "name": "f", "exr": {"aovs": []}, "png": None},
+        # the highlight AOV: what env.tolerance bounds (measure.bounded_errors)
+        "outputs": {"dir": "out", "name": "f", "exr": {"aovs": ["highlight"]}, "png": None},
     }
 
 
 def measure_case(
     engine: Engine, folder: Path, case: Case, env: dict, aa: dict, tolerance=None, frames: int = 1
 ) -> dict:
-    """Render the case with these settings; its errors (x 255: steps of 8 bits, linear),
-    the settings used, the frame time (frames > 1: steady state) and, for automatic
-    settings, what the model predicted."""
+    """Render the case with these settings; its errors (x 255: steps of 8 bits, linear):
+    `p999_hl` and `max_hl` what env.tolerance bounds (the highlight AOV over every
+    frame, measure.bounded_errors), the others frame 0's beauty; the settings used, the
+    frame time (frames > 1: steady state) and, for automatic settings, what the pilot or
+    the model predicted."""
     spec = case_spec(folder, case, env, aa, tolerance, frames)
     r = measure.run_job(engine, folder, spec)
     e = measure.errors(folder, r, "sphere", case.ss)
+    hl = measure.bounded_errors(folder, r, case.ss)
+    e.update(p999_hl=p999([hl]), max_hl=float(hl.max(initial=0.0)), hl_px=int(hl.size))
     m = r["manifest"]["env"]
     row = {
         "case": case.name,

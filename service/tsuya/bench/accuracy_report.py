@@ -123,12 +123,14 @@ def _verification(ver: list[dict], has_plot: bool) -> list[str]:
         "highlight's) at 128² (the smooth bumps at 256² and 512²), a 6-frame keyed sequence "
         "(the keys move the highlight: along u over a constant background a cube turns "
         "at lookup instead of being redrawn), "
-        "measured on frame 0 against the float64 reference (16×16 samples per pixel, 8×8 "
+        "measured against the float64 reference (16×16 samples per pixel, 8×8 "
         "for the smooth 512² bump: at 8×8 the reference's own sampling error on a sharp edge "
-        "is about 1.5/255). Errors in 1/255 of linear RGBA: **p99.9** over the interior pixels a "
-        "highlight touches, a pixel's error its largest channel's, as the pilot measures "
-        "(what `env.tolerance` bounds), **max** and **RMSE** over all "
-        "interior pixels. *today*: the old defaults (cube 128, what the old model chose for "
+        "is about 1.5/255). Errors in 1/255 of linear RGBA: **p99.9** what `env.tolerance` "
+        "bounds, the highlight AOV's error over the interior pixels a highlight touches in "
+        "all 6 frames, pooled, a pixel's error its largest channel's (as the pilot measures: "
+        "about 1.25× the beauty's error here, where the highlight's alpha over the "
+        "diffuse cancels part of it); **max** and **RMSE** of frame 0's beauty over all "
+        "interior pixels (the accuracy goal). *today*: the old defaults (cube 128, what the old model chose for "
         "all of these, no AA). ★: on the case's Pareto front (no other row of the case both "
         "faster and more accurate).",
         "",
@@ -203,8 +205,8 @@ def _oracle(ver: list[dict]) -> list[str]:
         "### Auto against the oracle (default tolerance)",
         "",
         "Every setting `auto` may take, rendered in the same run (the same 6-frame job, "
-        "steady-state ms/frame) and measured on frame 0 against the float64 reference; the "
-        "oracle is the cheapest of them within the tolerance. Auto's time is its setting's "
+        "steady-state ms/frame) and measured as above (the highlight AOV over all 6 frames "
+        "against the float64 reference); the oracle is the cheapest of them within the tolerance. Auto's time is its setting's "
         "row of the same sweep, so the ratio compares two times of one pass.",
         "",
         "| case | auto | auto p99.9 | auto ms | oracle | oracle p99.9 | oracle ms | auto / oracle |",

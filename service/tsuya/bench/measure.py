@@ -10,7 +10,8 @@ the same camera, light and keyed position: RMSE, 99.9th percentile and max of |Î
 all RGBA channels, linear premultiplied (EXR) and in 8-bit steps (PNG), for interior
 pixels (fully covered, not next to a partly covered one) and silhouette pixels (the
 rest of the pixels either image covers), and for the interior pixels a highlight
-touches (`*_hl`: what `env.tolerance` bounds).
+touches (`*_hl`). What `env.tolerance` bounds, the highlight AOV's error pooled over the
+job's frames, is `bounded_errors` (the held-out cases write the AOV for it).
 """
 
 from __future__ import annotations
@@ -81,12 +82,12 @@ def run_job(
 # ------------------------------------------------------------------ reference
 
 
-def reference_frame(job: Job) -> tuple[Frame, MeshData]:
-    """The float64 Frame of the job's frame 0 (its camera, light and placements from the
-    frame step, the scene's shading and layers, exactly as the batch draws it) and the
-    mesh."""
+def reference_frame(job: Job, frame: int = 0) -> tuple[Frame, MeshData]:
+    """The float64 Frame of the job's frame `frame` (0-based; its camera, light and
+    placements from the frame step, the scene's shading and layers, exactly as the batch
+    draws it) and the mesh."""
     scene = job_scene(job)
-    f = frame_inputs(job, scene, job_frames(job.spec)[0])
+    f = frame_inputs(job, scene, job_frames(job.spec)[frame])
     return scene.reference_frame(f.camera, f.light, f.placements), scene.mesh
 
 
@@ -112,26 +113,45 @@ def _face_parts(path: str) -> np.ndarray:
 _REF_CACHE: dict = {}
 
 
-def reference(job, scene: str, ss: int) -> dict:
-    """The reference images of the job's frame 0, cached by everything they depend on:
+def reference(job, scene: str, ss: int, frame: int = 0) -> dict:
+    """The reference images of the job's frame `frame`, cached by everything they depend on:
     the spec less how GL renders it, and its mesh and texture files (in this process by
     their paths and times; on disk, where TSUYA_REFERENCE_CACHE names a folder, by what
     they hold: bench.refcache)."""
     sp = job.spec
     files = [*job.textures, *(b for b in job.backgrounds if b), job.mesh_path]
-    scene_key = (scene, ss, sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}))
+    scene_key = (scene, ss, frame, sp.model_dump_json(exclude={"env", "aa", "outputs", "name"}))
     key = (*scene_key, tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files))
     if key not in _REF_CACHE:
 
         def compute() -> dict:
-            frame, mesh = reference_frame(job)
+            f, mesh = reference_frame(job, frame)
             if scene == "sphere":
-                return render_sphere(frame, Sphere(np.zeros(3), 1.0), ss=ss)
-            return render_mesh(frame, mesh.positions, mesh.normals, mesh.faces, ss=ss)
+                return render_sphere(f, Sphere(np.zeros(3), 1.0), ss=ss)
+            return render_mesh(f, mesh.positions, mesh.normals, mesh.faces, ss=ss)
 
         content = (*scene_key, tuple(file_digest(p) for p in files))
         _REF_CACHE[key] = refcache.cached(content, compute)
     return _REF_CACHE[key]
+
+
+def bounded_errors(folder: Path, result: dict, ss: int, out: str = "out") -> np.ndarray:
+    """(n,) what `env.tolerance` bounds, of a job on the analytic sphere whose EXR holds
+    the highlight AOV: |GL - reference| of the highlight (linear premultiplied RGBA, a
+    pixel's error its largest channel's) over the interior pixels a highlight touches in
+    either image (dilated by one), pooled over every frame rendered, /1 (not x 255)."""
+    job = result["job"]
+    pooled = []
+    for rec in result["manifest"]["frames"]:
+        ref = reference(job, "sphere", ss, rec["frame"] - job.spec.outputs.first_frame)
+        px, info = read_pixels_raw(folder / out / rec["files"]["exr"])
+        ch = info["channels"]
+        got = np.stack([px[..., ch.index(f"highlight.{c}")] for c in "RGBA"], -1)
+        got = got.astype(np.float64)
+        shown = (ref["highlight"][..., 3] > 1e-4) | (got[..., 3] > 1e-4)
+        hl = interior(ref["coverage"]) & binary_dilation(shown, np.ones((3, 3), bool))
+        pooled.append(np.abs(got - ref["highlight"])[hl].max(axis=-1))
+    return np.concatenate(pooled)
 
 
 def interior(coverage: np.ndarray) -> np.ndarray:
