@@ -3,9 +3,9 @@
 `FrameRenderer(ctx, programs, scene, settings)` uploads what every frame of a job shares
 once (the mesh, the materials' textures, each highlight layer's textures, mask and
 pseudo-normal offsets), compiles the one shader variant the scene needs (gl/variant.py)
-and makes its targets; per frame it updates the cube maps whose layer moved, draws,
-resolves (anti-aliasing, PNG encoding) and reads back into caller-owned, preallocated
-numpy arrays (`io.frames.FrameArrays`).
+and makes its targets; per frame it updates the cube maps whose layer moved, draws and
+resolves (anti-aliasing, PNG encoding; an anti-aliased frame tile by tile, gl/tiles.py)
+and reads back into caller-owned, preallocated numpy arrays (`io.frames.FrameArrays`).
 
 Draws, per frame (gl/draws.py): the OPAQUE and MASK materials (one draw per material
 and face-mask class; MASK cuts in the shader), back faces culled for single-sided
