@@ -97,7 +97,7 @@ def test_a_region_draws_only_inside_it_and_the_same_as_all(engine, tmp_path):
     st = RenderSettings("direct", None, False, "ssaa", 2)
     crop = frame_arrays(scene, engine, st, [fi, fi], [(10, 20, 30, 17), None])
     assert crop[1] == {} and crop[0]["beauty"].shape[:2] == (17, 30)
-    np.testing.assert_array_equal(crop[0]["beauty"], full[20:37, 10:40].astype(np.float64))
+    np.testing.assert_array_equal(crop[0]["beauty"], full[20:37, 10:40])
 
 
 def test_no_highlight_in_view_falls_back_to_the_model(engine, tmp_path, monkeypatch):

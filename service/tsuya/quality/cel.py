@@ -32,7 +32,7 @@ RAMPS = np.array([0.0, 0.125, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0
 SHARE = 1e-3  # the p99.9's share of the frame: a terminator shorter than this is not seen
 EDGE_ON = 1e-9  # a face whose screen area (px²) is below this has no screen gradient
 _ORIENT = 2048  # orientations and offsets `ramp_error` draws
-_BOX = 32  # the box average's points per side
+_QUAD = 96  # Gauss-Legendre nodes along a ramp for the box's mean
 
 
 def _ramp(x: np.ndarray, r: float, kind: str) -> np.ndarray:
@@ -43,21 +43,49 @@ def _ramp(x: np.ndarray, r: float, kind: str) -> np.ndarray:
     return u if kind == "linear" else u * u * (3.0 - 2.0 * u)
 
 
+def _tail(x: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """P(fx c + fy s > x) for (fx, fy) uniform over the unit pixel centred at 0, c, s >= 0:
+    one minus the CDF of the sum of two uniforms of widths c and s (a trapezoid)."""
+    a = np.maximum(np.minimum(c, s), 1e-12)
+    b = np.maximum(c, s)
+    lo, m1 = -(a + b) / 2.0, -(b - a) / 2.0
+    m2, hi = (b - a) / 2.0, (a + b) / 2.0
+    cdf = np.where(
+        x <= m1,
+        np.square(np.clip(x - lo, 0.0, None)) / (2.0 * a * b),
+        np.where(
+            x <= m2,
+            a / (2.0 * b) + (x - m1) / b,
+            1.0 - np.square(np.clip(hi - x, 0.0, None)) / (2.0 * a * b),
+        ),
+    )
+    return 1.0 - np.clip(cdf, 0.0, 1.0)
+
+
+_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(_QUAD)
+_U = 0.5 * (_NODES + 1.0)  # Gauss-Legendre on [0, 1]
+_W = 0.5 * _WEIGHTS
+
+
 @cache
 def _boxes(kind: str):
     """The drawn orientations (cos, sin), offsets (per ramp width) and the box's mean of
-    each: what every k shares."""
+    each, in closed form along the ramp (the box's mean of a lit weight s is the integral
+    of s' times the tail above): what every k shares."""
     rng = np.random.default_rng(0)
     phi = rng.uniform(0.0, 0.5 * np.pi, _ORIENT)
     unit = rng.uniform(-1.0, 1.0, _ORIENT)
     c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    f = (np.arange(_BOX) + 0.5) / _BOX - 0.5
-    fx, fy = (a.ravel()[None] for a in np.meshgrid(f, f))
+    slope = np.ones_like(_U) if kind == "linear" else 6.0 * _U * (1.0 - _U)  # d lit / du
     offs, boxes = [], []
     for r in RAMPS:
         off = (unit * (0.5 * r + np.sqrt(0.5)))[:, None]  # every pixel the ramp touches
         offs.append(off)
-        boxes.append(_ramp(fx * c + fy * s - off, r, kind).mean(axis=1))
+        if r <= 0.0:
+            boxes.append(_tail(off, c, s)[:, 0])
+        else:
+            tail = _tail(r * (_U[None] - 0.5) + off, c, s)
+            boxes.append(tail @ (_W * slope))
     return c, s, offs, boxes
 
 

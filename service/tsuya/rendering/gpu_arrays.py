@@ -25,10 +25,11 @@ def frame_arrays(
     regions: Sequence[Region | None] | None = None,
     envs: dict[int, LayerEnv] | None = None,
 ) -> list[dict[str, np.ndarray]]:
-    """The EXR arrays (AOV name -> (H, W, C) float64) of `frames` of `scene` drawn under
-    `settings`, each inside its region and cropped to it (regions None: whole frames; a
-    frame whose region is None is not drawn: {}), on the layers' environments in `envs`
-    where given (uploaded once for several settings, FrameRenderer's `envs`)."""
+    """The EXR arrays (AOV name -> (H, W, C) float32: the readback's values exactly) of
+    `frames` of `scene` drawn under `settings`, each inside its region and cropped to it
+    (regions None: whole frames; a frame whose region is None is not drawn: {}), on the
+    layers' environments in `envs` where given (uploaded once for several settings,
+    FrameRenderer's `envs`)."""
     return list(each_frame(scene, engine, settings, frames, regions, envs))
 
 
@@ -55,7 +56,7 @@ def each_frame(
                 fr.region = reg
                 fr.render(f.camera, f.light, f.placements, a)
                 rows, cols = _crop(reg)
-                yield {k: np.array(v[rows, cols], np.float64) for k, v in a.exr.items()}
+                yield {k: np.array(v[rows, cols], np.float32) for k, v in a.exr.items()}
         finally:
             fr.release()
 
