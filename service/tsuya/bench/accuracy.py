@@ -343,7 +343,6 @@ def measure_case(
     r = measure.run_job(engine, folder, spec)
     e = measure.errors(folder, r, "sphere", case.ss)
     hl = measure.bounded_errors(folder, r, case.ss)
-    e.update(p999_hl=p999([hl]), max_hl=float(hl.max(initial=0.0)), hl_px=int(hl.size))
     m = r["manifest"]["env"]
     row = {
         "case": case.name,
@@ -354,11 +353,10 @@ def measure_case(
         "frame_ms": round(r["frame_ms"], 2),
         "draw_ms": round(r["draw_ms"], 2),
         "env_ms": round(r["env_ms"], 2),
-        **{
-            k: round(e[k] * 255.0, 3)
-            for k in ("p999_hl", "max_hl", "rmse_int", "max_int", "p999_int")
-        },
-        "hl_px": e["hl_px"],
+        "p999_hl": round(p999([hl]) * 255.0, 3),
+        "max_hl": round(float(hl.max(initial=0.0)) * 255.0, 3),
+        **{k: round(e[k] * 255.0, 3) for k in ("rmse_int", "max_int", "p999_int")},
+        "hl_px": int(hl.size),
     }
     if "auto" in m:
         row["predicted"] = round(m["auto"]["predicted_p999"] * 255.0, 3)

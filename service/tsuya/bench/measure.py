@@ -9,9 +9,9 @@ Error: frame 0's files (half EXR beauty and 8-bit PNG) against the float64 refer
 the same camera, light and keyed position: RMSE, 99.9th percentile and max of |Δ| over
 all RGBA channels, linear premultiplied (EXR) and in 8-bit steps (PNG), for interior
 pixels (fully covered, not next to a partly covered one) and silhouette pixels (the
-rest of the pixels either image covers), and for the interior pixels a highlight
-touches (`*_hl`). What `env.tolerance` bounds, the highlight AOV's error pooled over the
-job's frames, is `bounded_errors` (the held-out cases write the AOV for it).
+rest of the pixels either image covers). What `env.tolerance` bounds, the highlight AOV's
+error over the interior pixels a highlight touches, pooled over the job's frames, is
+`bounded_errors` (the held-out cases write the AOV for it).
 """
 
 from __future__ import annotations
@@ -199,17 +199,6 @@ def errors(folder: Path, result: dict, scene: str, ss: int, out: str = "out") ->
         d = np.abs(got - ref["beauty"])
         for name, m in (("int", inner), ("sil", sil)):
             res[f"rmse_{name}"], res[f"p999_{name}"], res[f"max_{name}"] = _stats(d[m])
-        # the interior pixels a highlight touches, in either image: what env.tolerance
-        # bounds (GL's highlight is wherever its beauty leaves the reference's diffuse)
-        shown = (ref["highlight"][..., 3] > 1e-4) | (
-            np.abs(got - ref["diffuse"]).max(axis=-1) > 1e-3
-        )
-        hl = inner & binary_dilation(shown, np.ones((3, 3), bool))
-        # a pixel's error is its largest channel's, as the pilot measures
-        # (quality.measured.highlight_errors): pooling the channels would count the
-        # interior's alpha, exact there, as a quarter of the samples
-        res["rmse_hl"], res["p999_hl"], res["max_hl"] = _stats(d[hl].max(axis=-1))
-        res["hl_px"] = int(hl.sum())
         res["finite"] = bool(np.isfinite(got).all())
     if png_name:
         png, _ = read_pixels_raw(folder / out / png_name)

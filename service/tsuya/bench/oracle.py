@@ -196,11 +196,10 @@ import tsuya
 m = tsuya.render(tsuya.load_job(json.loads(sys.argv[1]), base=sys.argv[2]), frames=[1],
                  out=sys.argv[3])
 e = m["env"]
-setting = "direct" if e["mode"] == "direct" else f"cube {e['face_size']}"
-if e["aa"]["mode"] != "none":
-    setting += f", {e['aa']['mode'].upper()} {e['aa'].get('samples')}"
+ssaa = e["aa"]["samples"] if e["aa"]["mode"] == "ssaa" else 1
 choice = e.get("auto", {}).get("pilot", {}).get("seconds")
-print(json.dumps({"wall_s": time.perf_counter() - t0, "setting": setting, "choice_s": choice}))
+print(json.dumps({"wall_s": time.perf_counter() - t0, "mode": e["mode"],
+                  "face_size": e.get("face_size"), "ssaa": ssaa, "choice_s": choice}))
 """
 
 
@@ -252,7 +251,7 @@ def startup(bench) -> dict[str, Any]:
         for name, sp in (("auto", d), ("fixed", fixed)):
             r = _child(_FIRST, json.dumps(sp), str(folder), str(folder / f"o_{name}"), env=off)
             walls[name].append(r["wall_s"])
-            out[f"big_{name}_setting"] = r["setting"]
+            out[f"big_{name}_setting"] = _setting(r)
             if name == "auto":
                 choice.append(r["choice_s"])
     diffs = [a - b for a, b in zip(walls["auto"], walls["fixed"])]

@@ -353,7 +353,6 @@ class FrameRenderer:
         if not (aa or (t.png_bits and not v.png_in_shade)):
             return
         fmt, comps = self._format, self._components
-        png_dtype = "f1" if t.png_bits == 8 else "f4"
         outs = []
         if aa and t.exr:
             outs += [
@@ -361,7 +360,7 @@ class FrameRenderer:
                 for n in v.target_names
             ]
         if t.png_bits:
-            self.png_tex = self._texture(ctx.texture((t.width, t.height), 4, dtype=png_dtype))
+            self.png_tex = self._texture(ctx.texture((t.width, t.height), 4, dtype=self._png_dtype))
             outs.append(self.png_tex)
         d = {
             "NUM_SRC": len(v.target_names),
@@ -386,6 +385,10 @@ class FrameRenderer:
     def _format(self, name: str) -> str:
         return "f4" if is_data(name) or (name == "beauty" and self._beauty_f4) else "f2"
 
+    @property
+    def _png_dtype(self) -> str:
+        return "f1" if self.targets.png_bits == 8 else "f4"
+
     @staticmethod
     def _components(name: str) -> int:
         return AOV_COMPONENTS.get(name, 4)  # lookupK: four packed channels
@@ -393,7 +396,7 @@ class FrameRenderer:
     def _shade(self, extent: tuple[int, int]) -> None:
         """The frame pass's targets for `extent` (w, h) output pixels at a time, in place
         of any smaller ones."""
-        ctx, t, v = self.ctx, self.targets, self.variant
+        ctx, v = self.ctx, self.variant
         if self._shade_objs:
             ctx.detect_framebuffer(0).use()  # never delete the bound framebuffer (release)
             for obj in reversed(self._shade_objs):
@@ -407,7 +410,7 @@ class FrameRenderer:
         self.shade_texs = list(objs)
         attachments = list(objs)
         if v.png_in_shade:
-            self.png_tex = ctx.texture(size, 4, dtype="f1" if t.png_bits == 8 else "f4")
+            self.png_tex = ctx.texture(size, 4, dtype=self._png_dtype)
             objs.append(self.png_tex)
             attachments.append(self.png_tex)
         objs.append(ctx.depth_renderbuffer(size, samples=ms))
@@ -561,22 +564,14 @@ class FrameRenderer:
             self._draw_tile(camera, view, proj, light_world, culled, blend, full, rect)
             self._resolve(rect, (0, 0))
             return
-        parts = tiles.split(rect, self.tile)
-        need = (max(p[2] for p in parts), max(p[3] for p in parts))
-        if need[0] > self.shade_extent[0] or need[1] > self.shade_extent[1]:
-            self._shade((max(need[0], self.shade_extent[0]), max(need[1], self.shade_extent[1])))
-        for tile in parts:
-            k = self.ssaa
-            self._draw_tile(
-                camera,
-                view,
-                proj,
-                light_world,
-                culled,
-                blend,
-                tile,
-                (0, 0, k * tile[2], k * tile[3]),
-            )
+        need = (min(self.tile, rect[2]), min(self.tile, rect[3]))  # the first tile's
+        have = self.shade_extent
+        if need[0] > have[0] or need[1] > have[1]:
+            self._shade((max(need[0], have[0]), max(need[1], have[1])))
+        k = self.ssaa
+        for tile in tiles.split(rect, self.tile):
+            scissor = (0, 0, k * tile[2], k * tile[3])
+            self._draw_tile(camera, view, proj, light_world, culled, blend, tile, scissor)
             self._resolve(tile, tile[:2])
 
     def _draw_tile(self, camera, view, proj, light_world, culled, blend, tile, scissor) -> None:
