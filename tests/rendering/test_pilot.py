@@ -12,6 +12,7 @@ import sys
 import numpy as np
 
 from tests.rendering.test_batch import _ball_job
+from tsuya.gl.envmap import CubeBuilder
 from tsuya.quality.auto import RenderSettings, settings_for
 from tsuya.quality.choose import Candidate
 from tsuya.quality.measured import aov_names, highlight_errors, p999
@@ -58,6 +59,53 @@ def test_the_choice_is_cached_and_read_back_the_same(engine, tmp_path, monkeypat
     monkeypatch.setenv(pilot.CACHE_ENV, "off")
     assert pilot.cache_folder() is None
     assert not pilot.choose(build_scene(job), engine).auto["pilot"]["cached"]
+
+
+def test_the_upload_handed_to_the_renderer_is_timed_apart(engine, tmp_path, monkeypatch):
+    """`handed_s` is the part of the choice's seconds that uploaded the textures a
+    caller's renderer takes over: within them where envs are handed on, 0 where they are
+    released and on a cache hit (which uploads nothing)."""
+    monkeypatch.setenv(pilot.CACHE_ENV, str(tmp_path / "cache"))
+    job = parse_spec(_turning(tmp_path), tmp_path)
+    envs: dict = {}
+    handed = pilot.choose(build_scene(job), engine, envs).auto["pilot"]
+    try:
+        assert envs and not handed["cached"]
+        assert 0.0 < handed["handed_s"] <= handed["seconds"]
+    finally:
+        with engine.current():
+            for env in envs.values():
+                env.release()
+    hit = pilot.choose(build_scene(job), engine, {}).auto["pilot"]
+    assert hit["cached"] and hit["handed_s"] == 0.0
+    monkeypatch.setenv(pilot.CACHE_ENV, "off")
+    assert pilot.choose(build_scene(job), engine).auto["pilot"]["handed_s"] == 0.0
+
+
+def test_a_face_size_is_drawn_into_one_set_of_cubes(engine, tmp_path, monkeypatch):
+    """The candidates of one face size (its SSAAs) draw with one CubeBuilder, made once
+    and released once when the choice is made: a cube an SSAA drew is not drawn again."""
+    monkeypatch.setenv(pilot.CACHE_ENV, "off")
+    made, released = [], []
+    init, release = CubeBuilder.__init__, CubeBuilder.release
+
+    def counting_init(self, *a, **k):
+        made.append(self)
+        init(self, *a, **k)
+
+    def counting_release(self):
+        released.append(self)
+        release(self)
+
+    monkeypatch.setattr(CubeBuilder, "__init__", counting_init)
+    monkeypatch.setattr(CubeBuilder, "release", counting_release)
+    job = parse_spec(_turning(tmp_path, env={"tolerance": 0.001}), tmp_path)
+    tried = pilot.choose(build_scene(job), engine).auto["pilot"]["tried"]
+    cubes = [t["setting"] for t in tried if t["setting"].startswith("cube")]
+    sizes = {c.split(",")[0] for c in cubes}
+    assert len(cubes) > len(sizes) > 1  # several SSAAs of a face size were measured
+    assert len(made) == len(sizes)
+    assert sorted(map(id, released)) == sorted(map(id, made))
 
 
 def test_the_pilot_frames_spread_over_the_sequence(tmp_path):

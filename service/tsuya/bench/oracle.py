@@ -13,7 +13,7 @@ Start-up: the choice on a cache miss (the pilot measures), a hit in a fresh proc
 the package's source digest and the scene's hashed for the key) and a hit again in the
 same process (warm), on Godette (or the demo avatar); and a job with an 8192 x 8192
 highlight texture at the defaults against the same job at a fixed setting, both through
-the batch in fresh processes, first frame only, BIG_ROUNDS interleaved rounds (reading
+the batch in fresh processes, first frame only, BIG_ROUNDS rounds, each pair in the other order than the last (reading
 the 8192² PNG alone varies by seconds from one process to the next): medians, and the
 median of the rounds' differences.
 """
@@ -45,7 +45,7 @@ from . import character, cost_fit, measure
 
 FRAMES = 4  # frames each swept setting renders (the first, which compiles, excluded)
 CHECK_FRAMES = 8  # frames each setting is measured on, evenly spread (none of the pilot's but 0)
-BIG_ROUNDS = 3  # interleaved rounds of the 8192² texture job, at the defaults and fixed
+BIG_ROUNDS = 4  # rounds of the 8192² texture job at the defaults and fixed, alternating which first
 JOBS = ("turntable", "light_sweep", "avatar_turntable", "godette_turntable")
 
 
@@ -197,7 +197,8 @@ m = tsuya.render(tsuya.load_job(json.loads(sys.argv[1]), base=sys.argv[2]), fram
                  out=sys.argv[3])
 e = m["env"]
 ssaa = e["aa"]["samples"] if e["aa"]["mode"] == "ssaa" else 1
-choice = e.get("auto", {}).get("pilot", {}).get("seconds")
+pl = e.get("auto", {}).get("pilot", {})
+choice = pl["seconds"] - pl.get("handed_s", 0.0) if "seconds" in pl else None
 print(json.dumps({"wall_s": time.perf_counter() - t0, "mode": e["mode"],
                   "face_size": e.get("face_size"), "ssaa": ssaa, "choice_s": choice}))
 """
@@ -247,8 +248,9 @@ def startup(bench) -> dict[str, Any]:
     off = {pilot.CACHE_ENV: "off"}
     walls: dict[str, list[float]] = {"auto": [], "fixed": []}
     choice: list[float] = []  # the pilot's own time in each auto round (its record)
-    for _ in range(BIG_ROUNDS):
-        for name, sp in (("auto", d), ("fixed", fixed)):
+    for k in range(BIG_ROUNDS):  # the first of a pair runs on the memory the last left
+        pair = (("auto", d), ("fixed", fixed))
+        for name, sp in pair if k % 2 == 0 else pair[::-1]:
             r = _child(_FIRST, json.dumps(sp), str(folder), str(folder / f"o_{name}"), env=off)
             walls[name].append(r["wall_s"])
             out[f"big_{name}_setting"] = _setting(r)
@@ -329,7 +331,8 @@ def markdown(rows: list[dict], start: dict | None) -> list[str]:
             f"{start['big_fixed_s']:.1f} s: {_added(start):+.1f} s (rounds: "
             f"{', '.join(f'{x:+.1f}' for x in start.get('big_rounds', []))}: reading the "
             f"8192² PNG varies by seconds from process to process); the choice itself, "
-            f"timed in the process (the pilot's record): **"
+            f"timed in the process (the pilot's record, less the textures' upload it hands "
+            f"to the renderer, which the fixed setting pays too): **"
             f"{start.get('big_choice_s', float('nan')):.1f} s** (target ≤ 2 s).",
             "",
         ]

@@ -214,7 +214,8 @@ class LookupFrame:
 
 class LayerEnv:
     """One highlight layer's environment textures on the GPU (highlight, background), and
-    the background's constant colour where it has no image (`bg_color`; None: an image)."""
+    the background's constant colour where it has no image (`bg_color`; None: an image).
+    `upload_s`: the seconds their upload took (what a renderer handed them saves)."""
 
     def __init__(
         self,
@@ -228,6 +229,7 @@ class LayerEnv:
         self.footprint = footprint
         self.bg_scale = bg_scale
         self.bg_color = bg_color
+        self.upload_s = 0.0
 
     @property
     def turnable(self) -> bool:

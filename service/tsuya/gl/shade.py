@@ -112,6 +112,16 @@ class Timings:
     culled: bool = False  # back faces were culled (a closed mesh seen from outside)
 
 
+CubeKey = tuple[int, int, bool, bool]  # a CubeBuilder's face size, layers, mipmaps, shaped
+
+
+def cube_key(settings: RenderSettings, layers: int, shaped: bool) -> CubeKey:
+    """What a CubeBuilder is made of (face size, layers, mipmaps, shaped): renderers of
+    one scene whose settings give the same key can draw with the same cubes."""
+    assert settings.face_size is not None  # cube settings have a face size
+    return (settings.face_size, layers, settings.mipmaps, shaped)
+
+
 class FrameRenderer:
     """A resolved scene on the GPU under its render settings (see the module docstring):
     `scene`, `settings`, `targets`, `variant` (its defines), `layers`, `cubes` (None in
@@ -133,13 +143,18 @@ class FrameRenderer:
         settings: RenderSettings,
         envs: dict[int, LayerEnv] | None = None,
         own_envs: bool = False,
+        cubes: dict[CubeKey, CubeBuilder] | None = None,
     ):
         """envs: the layers' environments already on the GPU, by id of their SceneLayer:
         taken from there and new ones added (the pilot builds one renderer per setting on
-        one upload); released with this renderer only where it owns them (`own_envs`)."""
+        one upload); released with this renderer only where it owns them (`own_envs`).
+        cubes: cube builders of renderers of this scene on those envs, by `cube_key`: taken
+        from there and a new one added, so that a setting that differs from another only in
+        its anti-aliasing redraws no cube it already holds; never released here."""
         self.ctx, self.programs = ctx, programs
         self._shared_envs = envs
         self._own_envs = own_envs
+        self._shared_cubes = cubes
         self.scene, self.settings = scene, settings
         self.shading = scene.shading
         self.origin = np.asarray(scene.fit.target, dtype=np.float64)
@@ -162,14 +177,12 @@ class FrameRenderer:
             self._make_targets()
             if settings.mode == "cube" and self.layers:
                 assert settings.face_size is not None  # cube settings have a face size
-                self.cubes = CubeBuilder(
-                    ctx,
-                    programs,
-                    settings.face_size,
-                    len(self.layers),
-                    settings.mipmaps,
-                    self.variant.shaped,
-                )
+                key = cube_key(settings, len(self.layers), self.variant.shaped)
+                self.cubes = (cubes or {}).get(key)
+                if self.cubes is None:
+                    self.cubes = CubeBuilder(ctx, programs, *key)
+                    if cubes is not None:
+                        cubes[key] = self.cubes
         except BaseException:
             self.release()
             raise
@@ -210,6 +223,7 @@ class FrameRenderer:
 
     def _upload_env(self, sl) -> LayerEnv:
         h = sl.spec
+        t0 = time.perf_counter()
         hl_tex = textures.upload_highlight(self.ctx, sl.highlight)
         try:
             bg_tex = (
@@ -221,7 +235,9 @@ class FrameRenderer:
             hl_tex.release()
             raise
         color = tuple(h.background.color) if sl.background is None else None
-        return LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
+        env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
+        env.upload_s = time.perf_counter() - t0
+        return env
 
     def _make_programs(self) -> None:
         """The frame pass's programs: one per face-mask class of the draws where layers
@@ -742,9 +758,9 @@ class FrameRenderer:
             if id(env) not in shared:
                 env.release()
         self.layers = []
-        if self.cubes is not None:
+        if self.cubes is not None and self.cubes not in (self._shared_cubes or {}).values():
             self.cubes.release()
-            self.cubes = None
+        self.cubes = None
         for obj in reversed([*self._objs, *self._shade_objs]):
             obj.release()
         self._objs.clear()

@@ -158,16 +158,15 @@ def read_image(
         basetype = str(spec.format)
         is_int = basetype in _INT_TYPES
         is_float = basetype in _FLOAT_BASETYPES
-        raw = None
+        # integer files stay codes (one byte or two a value) until each channel is
+        # looked up straight into the output: an 8192² RGBA8 texture touches 1.3 GB, not 3.5
+        raw = data = None
         if is_int:
             raw = _read_pixels(inp, spec, oiio.UNKNOWN, path, field)
             if str(raw.dtype) != basetype:  # defensive: fall back to normalized float
                 raw = None
-                data = _read_pixels(inp, spec, "float", path, field).astype(np.float32)
-            else:
-                data = _lut(basetype, False)[raw]
-        else:
-            data = _read_pixels(inp, spec, "float", path, field).astype(np.float32)
+        if raw is None:
+            data = _read_pixels(inp, spec, "float", path, field).astype(np.float32, copy=False)
         file_unassociated = bool(spec.get_int_attribute("oiio:UnassociatedAlpha", 0))
         fmt_name = inp.format_name()
         names = list(spec.channelnames)
@@ -175,7 +174,7 @@ def read_image(
     finally:
         inp.close()
 
-    if raw is None and not np.all(np.isfinite(data)):
+    if data is not None and not np.all(np.isfinite(data)):
         bad = int(np.count_nonzero(~np.isfinite(data)))
         raise ImageError(field, f"image {path.name} has {bad} non-finite (NaN/Inf) values")
 
@@ -197,8 +196,6 @@ def read_image(
             a_i = alpha_index
         if a_i is None and nch == 4:
             a_i = 3
-    rgb = data[:, :, rgb_i]
-    alpha = data[:, :, a_i] if a_i is not None else None
 
     # ---- colour
     if colorspace == "auto":
@@ -206,33 +203,32 @@ def read_image(
     else:
         srgb = colorspace == "srgb"
 
-    def decode(values, codes):
-        # Integer files decode through an exact lookup table (float64 curve, one
-        # entry per code): the same numbers as srgb_decode, without its cost.
-        if codes is not None:
-            return _lut(basetype, True)[codes]
-        return srgb_decode(values)
+    def channel(i: int, decode: bool) -> np.ndarray:
+        """File channel i as float32 (H, W), sRGB-decoded where `decode`. Integer codes
+        decode through an exact lookup table (float64 curve, one entry per code): the
+        same numbers as srgb_decode, without its cost."""
+        if raw is not None:
+            return _lut(basetype, decode)[raw[:, :, i]]
+        assert data is not None
+        v = data[:, :, i]
+        return srgb_decode(v).astype(np.float32, copy=False) if decode else v
 
+    out = np.empty((h, w, 4), np.float32)
+    out[:, :, 3] = 1.0 if a_i is None else channel(a_i, False)
     # Unassociated files (PNG always, TIFF when flagged) were read as stored;
     # others (EXR, associated TIFF) are premultiplied in their own encoding.
     unassociated = file_unassociated or fmt_name == "png"
-    codes = raw[:, :, rgb_i] if raw is not None else None
-    if alpha is None:
-        lin = decode(rgb, codes) if srgb else rgb
-        alpha = np.ones(rgb.shape[:2], np.float32)
-    elif unassociated:
-        lin = decode(rgb, codes) if srgb else rgb
-        lin = lin * alpha[:, :, None]
-    elif srgb:
+    if a_i is not None and not unassociated and srgb:
         # premultiplied in encoded space: unpremultiply, decode, premultiply in linear
-        safe = np.where(alpha > 0, alpha, 1.0)[:, :, None]
-        lin = srgb_decode(rgb.astype(np.float64) / safe) * alpha[:, :, None]
-    else:
-        lin = rgb
-
-    out = np.empty((h, w, 4), np.float32)
-    out[:, :, :3] = lin
-    out[:, :, 3] = alpha
+        alpha = out[:, :, 3]
+        safe = np.where(alpha > 0, alpha, 1.0)
+        for k, i in enumerate(rgb_i):
+            out[:, :, k] = srgb_decode(channel(i, False).astype(np.float64) / safe) * alpha
+        return out
+    for k, i in enumerate(rgb_i):
+        out[:, :, k] = channel(i, srgb)
+    if a_i is not None and unassociated:
+        out[:, :, :3] *= out[:, :, 3:4]
     return out
 
 

@@ -7,8 +7,8 @@ from collections.abc import Generator, Sequence
 
 import numpy as np
 
-from ..gl.envmap import LayerEnv
-from ..gl.shade import FrameRenderer
+from ..gl.envmap import CubeBuilder, LayerEnv
+from ..gl.shade import CubeKey, FrameRenderer
 from ..quality.auto import RenderSettings
 from ..scene import Scene
 from .engine import Engine
@@ -24,13 +24,14 @@ def frame_arrays(
     frames: Sequence[FrameInputs],
     regions: Sequence[Region | None] | None = None,
     envs: dict[int, LayerEnv] | None = None,
+    cubes: dict[CubeKey, CubeBuilder] | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """The EXR arrays (AOV name -> (H, W, C) float32: the readback's values exactly) of
     `frames` of `scene` drawn under `settings`, each inside its region and cropped to it
     (regions None: whole frames; a frame whose region is None is not drawn: {}), on the
     layers' environments in `envs` where given (uploaded once for several settings,
-    FrameRenderer's `envs`)."""
-    return list(each_frame(scene, engine, settings, frames, regions, envs))
+    FrameRenderer's `envs`), with the cubes in `cubes` (FrameRenderer's `cubes`)."""
+    return list(each_frame(scene, engine, settings, frames, regions, envs, cubes))
 
 
 def each_frame(
@@ -40,12 +41,13 @@ def each_frame(
     frames: Sequence[FrameInputs],
     regions: Sequence[Region | None] | None = None,
     envs: dict[int, LayerEnv] | None = None,
+    cubes: dict[CubeKey, CubeBuilder] | None = None,
 ) -> Generator[dict[str, np.ndarray], None, None]:
     """frame_arrays one frame at a time, drawn as it is asked for: a caller that has seen
     enough stops drawing (the renderer is released when the iterator is closed)."""
     with engine.current() as ctx:
         assert engine.programs is not None
-        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs)
+        fr = FrameRenderer(ctx, engine.programs, scene, settings, envs, cubes=cubes)
         try:
             a = fr.new_arrays()
             for i, f in enumerate(frames):

@@ -21,11 +21,13 @@ The pilot measures instead:
    (quality.choose.Cost: the samples shaded, each layer weighed by its share of the
    pixels, the direct lookup's boxes counted from the first step's lookups by
    quality.boxes, a cube's redraw only where the keys move it), and the first within is
-   taken: the choice is the same wherever the pixels are (no clock decides it, so a
-   golden made on one machine holds on another of the same GL renderer); nothing within:
-   the most accurate one measured, `met: false`. A cube is tried even where the direct
-   lookup at its SSAA is over: its texels average a sparkle smaller than a pixel that
-   two samples a side miss (sparkle_reflect_ortho in docs/benchmarks.md).
+   taken (the candidates share one upload of the layers' textures, and the cubes of a
+   face size: an SSAA draws none its cheaper SSAA drew): the choice is the same
+   wherever the pixels are (no clock decides it, so a golden made on one machine holds
+   on another of the same GL renderer); nothing within: the most accurate one measured,
+   `met: false`. A cube is tried even where the direct lookup at its SSAA is over: its
+   texels average a sparkle smaller than a pixel that two samples a side miss
+   (sparkle_reflect_ortho in docs/benchmarks.md).
 
 The choice depends on the scene's pixels, the frames, the renderer and the source, and on
 nothing else: it is kept in a disk cache (`TSUYA_CACHE`, default
@@ -52,7 +54,8 @@ from typing import Any
 
 import numpy as np
 
-from ..gl.envmap import LayerEnv
+from ..gl.envmap import CubeBuilder, LayerEnv
+from ..gl.shade import CubeKey
 from ..io.atomic import replacing
 from ..io.digests import bytes_digest, source_digest
 from ..quality import choose as quality_choose
@@ -121,20 +124,26 @@ def choose(scene: Scene, engine: Engine, envs: dict[int, LayerEnv] | None = None
         hit = _read(folder, key)
         if hit is not None:
             c = quality_choose.Candidate(hit["mode"], hit["face_size"], hit["ssaa"])
-            hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0)}
+            hit["pilot"] = {**hit["pilot"], "cached": True, "seconds": _since(t0), "handed_s": 0.0}
             return settings_for(sp, c, hit)
         keep = envs is not None
         envs = {} if envs is None else envs
+        cubes: dict[CubeKey, CubeBuilder] = {}  # a face size's cubes, drawn once for its SSAAs
         try:
-            record = _measure(scene, engine, frames, idx, envs)
+            record = _measure(scene, engine, frames, idx, envs, cubes)
         finally:
-            if not keep:
-                with engine.current():
-                    for env in envs.values():
-                        env.release()
+            with engine.current():
+                for builder in cubes.values():
+                    builder.release()
+                for env in [] if keep else envs.values():
+                    env.release()
         if record is None:  # no highlight shows in the pilot frames: the model's choice
             return choose_settings(scene, model_frames(scene.job, scene))
         record["pilot"]["seconds"] = _since(t0)
+        # the textures' upload, in `seconds`, that the caller's renderer is spared
+        record["pilot"]["handed_s"] = (
+            round(sum(e.upload_s for e in envs.values()), 6) if keep else 0.0
+        )
         _write(folder, key, record)
     record["pilot"]["cached"] = False
     c = quality_choose.Candidate(record["mode"], record["face_size"], record["ssaa"])
@@ -171,8 +180,10 @@ def _measure(
     frames: list[FrameInputs],
     idx: list[int],
     envs: dict[int, LayerEnv],
+    cubes: dict[CubeKey, CubeBuilder],
 ) -> dict[str, Any] | None:
-    """The pilot's record (module docstring), or None where no highlight shows."""
+    """The pilot's record (module docstring), or None where no highlight shows; the
+    candidates draw on the environments in `envs` and the cubes in `cubes`."""
     sp = scene.job.spec
     env, aa = sp.env, sp.aa
     w, h = sp.resolution
@@ -200,7 +211,7 @@ def _measure(
         """The setting's pooled p99.9 and the frames drawn: frame by frame, stopping where
         the errors over `over` already put the pooled p99.9 over it."""
         errors: list[np.ndarray] = []
-        drawn = each_frame(hscene, engine, settings, frames, regions, envs)
+        drawn = each_frame(hscene, engine, settings, frames, regions, envs, cubes)
         with closing(drawn):
             for got, ref, m in zip(drawn, refs, where):
                 if not got:
