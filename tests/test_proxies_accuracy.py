@@ -207,7 +207,7 @@ LOOKUP_TOL = 1e-4
 def test_lookup_aovs_equal_the_reference_lookup_and_mask(engine, failure_dir):
     mesh = icosphere(4)
     uv = np.zeros((len(mesh.positions), 2), np.float32)  # a texture mask needs UVs
-    mesh = MeshData(mesh.positions, mesh.normals, mesh.faces, None, uv, None, None, uv0=uv)
+    mesh = MeshData(mesh.positions, mesh.normals, mesh.faces, None, uv0=uv)
     upper = mesh.positions[mesh.faces].mean(axis=1)[:, 1] > 0.1
     quarter = np.full((2, 2, 1), 0.25, np.float32)  # a texture mask of 0.25 everywhere
     spec = [

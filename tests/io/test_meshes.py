@@ -15,7 +15,10 @@ from PIL import Image
 from tests.support.paths import SHARED_ASSETS
 from tsuya.errors import MeshError
 from tsuya.io.color import srgb_decode
-from tsuya.io.meshes import MeshData, _image_to_linear_premul, load_mesh
+from tsuya.io.meshes import MeshData, load_mesh
+from tsuya.method.material import base_and_alpha
+from tsuya.scene import material_shading
+from tsuya.spec import CelSpec
 
 ASSETS = SHARED_ASSETS
 
@@ -45,6 +48,19 @@ EXPECTED = {
 }
 
 
+def _image_to_linear_premul(image) -> np.ndarray:
+    """The reference of a file's texture: a PIL image (sRGB) as (H, W, 4) float32
+    linear, premultiplied alpha, row 0 = top."""
+    arr = np.asarray(image.convert("RGBA"), np.float64) / 255.0
+    out = np.concatenate([srgb_decode(arr[..., :3]) * arr[..., 3:4], arr[..., 3:4]], -1)
+    return out.astype(np.float32)
+
+
+def _material(m: MeshData, part: str):
+    """The material of a part's first face."""
+    return m.materials[m.face_material[m.groups[part][0]]]
+
+
 def check_common(m: MeshData):
     n, f = len(m.positions), len(m.faces)
     assert m.positions.dtype == np.float64 and m.positions.shape == (n, 3)
@@ -55,13 +71,13 @@ def check_common(m: MeshData):
     assert m.faces.max() < n
     covered = np.concatenate(list(m.groups.values()))
     np.testing.assert_array_equal(np.sort(covered), np.arange(f))  # groups partition the faces
-    for arr, width in ((m.colors, 4), (m.uvs, 2)):
+    for arr, width in ((m.colors, 4), (m.uv0, 2)):
         if arr is not None:
             assert arr.dtype == np.float32 and arr.shape == (n, width)
-    if m.base_texture is not None:
-        assert m.base_texture.dtype == np.float32 and m.base_texture.shape[2] == 4
-        a = m.base_texture[..., 3:4]
-        assert (m.base_texture[..., :3] <= a + 1e-6).all()  # premultiplied
+    if m.face_material is not None:
+        assert m.face_material.shape == (f,) and m.face_material.max() < len(m.materials)
+    for t in m.textures:
+        assert t.pixels.dtype == np.float32 and t.pixels.shape[2] == 4
 
 
 def face_unit_normals(m: MeshData) -> np.ndarray:
@@ -108,8 +124,8 @@ def test_godette_groups_and_per_material_textures():
         "BodyMesh_2": 368,
         "FaceMesh": 742,
     }
-    assert m.base_texture is None and m.uvs is not None and m.uv0 is not None
-    np.testing.assert_allclose(m.base_color, [1, 1, 1, 1])
+    assert m.uv0 is not None and len(m.textures) == 3
+    assert {mt.base_factor for mt in m.materials} == {(1.0, 1.0, 1.0, 1.0)}
     assert m.colors is None
     # independent check: points inside every face sample the same colour from their
     # material's texture through uv0 as from the part's texture through trimesh's UVs
@@ -146,8 +162,8 @@ def test_spot_uvs_without_material():
     # spot.obj has no `mtllib` line: trimesh invents a 2x2 grey placeholder material,
     # which is not a texture. UVs are kept. (spot_texture.png is only beside it.)
     m = load_mesh(asset(SPOT))
-    assert m.uvs is not None and m.uvs.shape == (3225, 2)
-    assert m.base_texture is None and m.base_color is None
+    assert m.uv0 is not None and m.uv0.shape == (3225, 2)
+    assert not m.textures and all(mt.base_texture is None for mt in m.materials)
 
 
 def test_spot_with_texture_via_obj_mtl(tmp_path):
@@ -157,20 +173,22 @@ def test_spot_with_texture_via_obj_mtl(tmp_path):
         src.positions,
         src.faces,
         process=False,
-        visual=trimesh.visual.TextureVisuals(uv=src.uvs, image=img),
+        visual=trimesh.visual.TextureVisuals(uv=src.uv0, image=img),
     )
     out = tmp_path / "spot_tex.obj"
     tm.export(out)
     assert any(p.suffix == ".mtl" for p in tmp_path.iterdir())
     m = load_mesh(out)
-    assert m.base_texture is not None and m.uvs is not None
-    expected = _image_to_linear_premul(img)
-    assert m.base_texture.shape == expected.shape
-    np.testing.assert_allclose(m.base_texture, expected, atol=1e-6)
+    assert m.uv0 is not None and len(m.textures) == 1
+    mt = m.materials[m.face_material[0]]
+    pixels = m.textures[mt.base_texture].pixels
+    expected = _image_to_linear_premul(img)  # opaque: straight and premultiplied agree
+    assert pixels.shape == expected.shape
+    np.testing.assert_allclose(pixels, expected, atol=1e-6)
     # exact sRGB EOTF on a texel
     raw = np.asarray(img.convert("RGBA"))[10, 20, :3] / 255.0
-    np.testing.assert_allclose(m.base_texture[10, 20, :3], srgb_decode(raw), atol=1e-6)
-    assert m.base_color is None  # Kd is ignored when a map is present
+    np.testing.assert_allclose(pixels[10, 20, :3], srgb_decode(raw), atol=1e-6)
+    assert mt.base_factor == (1.0, 1.0, 1.0, 1.0)  # Kd is ignored when a map is present
 
 
 def test_box_vertex_colors_linear():
@@ -222,7 +240,9 @@ def test_box_bad_normals_repaired():
     fn = face_unit_normals(m)
     d = np.einsum("fij,fj->fi", m.normals[m.faces.astype(np.int64)], fn)
     np.testing.assert_allclose(d, 1.0, atol=1e-5)
-    np.testing.assert_allclose(m.base_color, [0.8, 0.0, 0.0, 1.0], atol=1 / 255)
+    np.testing.assert_allclose(
+        m.materials[m.face_material[0]].base_factor, [0.8, 0, 0, 1], atol=1 / 255
+    )
     # the node transform (a rotation) is applied: box is still a unit cube at the origin
     np.testing.assert_allclose(m.bounds(), [[-0.5] * 3, [0.5] * 3], atol=1e-6)
 
@@ -406,7 +426,6 @@ def test_mixed_textured_and_coloured_parts_are_their_materials(tmp_path):
     m = load_mesh(out)
     check_common(m)
     assert set(m.groups) == {"textured", "red"}
-    assert m.base_texture is None  # two kinds of part: each drawn with its own material
     mat = lambda part: m.materials[m.face_material[m.groups[part][0]]]
     red = mat("red")
     assert red.base_texture is None
@@ -420,3 +439,25 @@ def test_mixed_textured_and_coloured_parts_are_their_materials(tmp_path):
     got = sample(pixels, (m.uv0[m.faces[fi]].astype(np.float64) * bary).sum(1))
     want = sample(ref, (np.asarray(back.visual.uv)[back.faces] * bary).sum(1))
     assert (np.abs(got - want).max(axis=1) > 0.02).mean() < 0.05
+
+
+def test_untextured_parts_take_their_factor_once(tmp_path):
+    """Two untextured OBJ parts of different Kd: each part's material holds its factor
+    (sRGB Kd decoded), nothing is baked into vertex colours, so a part's base colour is
+    its factor, not the factor times itself."""
+    (tmp_path / "two.mtl").write_text("newmtl grey\nKd 0.5 0.5 0.5\nnewmtl white\nKd 1 1 1\n")
+    (tmp_path / "two.obj").write_text(
+        "mtllib two.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nv 3 0 0\nv 2 1 0\n"
+        "usemtl grey\nf 1 2 3\nusemtl white\nf 4 5 6\n"
+    )
+    m = load_mesh(tmp_path / "two.obj")
+    check_common(m)
+    assert m.colors is None
+    grey = srgb_decode(np.array(128 / 255))  # trimesh keeps Kd as 8-bit, round(0.5 * 255)
+    by_x = {float(m.positions[m.faces[f, 0], 0]): m.face_material[f] for f in range(2)}
+    for x, want in ((0.0, grey), (2.0, 1.0)):
+        mt = m.materials[by_x[x]]
+        base, _ = base_and_alpha(
+            material_shading(mt, m, CelSpec(), "auto", "job", "none"), None, m.colors
+        )
+        np.testing.assert_allclose(base[0], [want] * 3, rtol=1e-6)

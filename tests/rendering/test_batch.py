@@ -55,9 +55,6 @@ def test_bounds_ignore_unused_and_degenerate_only_vertices(tmp_path):
         np.vstack([clean.normals, [[0.0, 0.0, 1.0]]]).astype(np.float32),
         clean.faces,
         None,
-        None,
-        None,
-        None,
     )
     np.testing.assert_array_equal(unused.bounds(), clean.bounds())
     a, b = fit(clean), fit(dirty)

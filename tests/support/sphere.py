@@ -47,9 +47,7 @@ def icosphere(subdivisions: int) -> MeshData:
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
     pos = np.asarray(ico.vertices, np.float64)
     pos /= np.linalg.norm(pos, axis=1, keepdims=True)
-    return MeshData(
-        pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32), None, None, None, None
-    )
+    return MeshData(pos, pos.astype(np.float32), np.asarray(ico.faces, np.uint32), None)
 
 
 def camera(rx, ry, w=128, projection="perspective", distance=4.0) -> Camera:

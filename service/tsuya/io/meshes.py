@@ -2,23 +2,15 @@
 
 `load_mesh` reads OBJ, PLY, STL, OFF, glTF, GLB and VRM (VRM is glTF binary) with
 trimesh, flattens the scene graph with its node transforms into ONE triangle list in
-world coordinates, and returns positions (float64), unit normals, uint32 faces, and at
-most one colour source of each kind:
+world coordinates, and returns positions (float64), unit normals, uint32 faces, the
+file's vertex colours and each part's material.
 
-* ``colors``: linear RGBA vertex colours. trimesh stores vertex colours as uint8. For
-  glTF/GLB, trimesh quantises the (linear) float COLOR_0 accessor to ``round(255*c)``
-  without any transfer function, so these are only divided by 255. For the other
-  formats (PLY/OBJ/OFF) 8-bit vertex colours are taken to be sRGB-encoded and decoded
-  with the exact sRGB EOTF.
-* ``uvs``: the parts' UVs (OpenGL convention: v = 0 at the bottom row) where every part
-  has them; ``base_texture``: the base-colour texture, float32 linear, premultiplied
-  alpha, row 0 = top, where ONE texture serves every part with one factor (sample it
-  with REPEAT), else None: the frame pass draws each material with its own textures
-  (``materials``, ``textures``, ``uv0`` below), so nothing is packed into an atlas.
-* ``base_color``: the linear material base-colour factor shared by all parts (None
-  when no part has one, or when the factors differ).
-
-Where nothing is textured and the factors differ, each part's factor multiplies its
+``colors`` are linear RGBA vertex colours. trimesh stores vertex colours as uint8. For
+glTF/GLB, trimesh quantises the (linear) float COLOR_0 accessor to ``round(255*c)``
+without any transfer function, so these are only divided by 255. For the other formats
+(PLY/OBJ/OFF) 8-bit vertex colours are taken to be sRGB-encoded and decoded with the
+exact sRGB EOTF. Each part's material (``materials``, ``face_material``) holds its base-colour factor and
+texture, sampled through ``uv0``; nothing is packed into an atlas or baked into
 ``colors``. Material alpha follows glTF: OPAQUE materials get alpha 1,
 MASK materials get alpha thresholded at alphaCutoff (default 0.5), BLEND keeps alpha.
 For OBJ materials with a texture map the Kd colour is ignored (trimesh reports 0.4
@@ -100,10 +92,8 @@ class MeshData:
     """A flat triangle mesh ready for upload.
 
     positions (n, 3) float64 world coordinates; normals (n, 3) float32 unit;
-    faces (m, 3) uint32; colors (n, 4) float32 linear or None; uvs (n, 2) float32
-    (OpenGL: (0, 0) = bottom-left of the image) or None; base_texture (H, W, 4)
-    float32 linear premultiplied, row 0 = top, or None; base_color (4,) float32
-    linear or None; groups: part name -> (k,) int64 face indices; source: path.
+    faces (m, 3) uint32; colors (n, 4) float32 linear, the file's vertex colours (1 on
+    parts without), or None; groups: part name -> (k,) int64 face indices; source: path.
 
     materials: the parts' materials; face_material (m,) int32 index into them (None: one
     default material); uv0 (n, 2) float32 TEXCOORD_0 with the texture transform (OpenGL
@@ -118,9 +108,6 @@ class MeshData:
     normals: np.ndarray
     faces: np.ndarray
     colors: np.ndarray | None
-    uvs: np.ndarray | None
-    base_texture: np.ndarray | None
-    base_color: np.ndarray | None
     groups: dict[str, np.ndarray] = dc_field(default_factory=dict)
     source: str = ""
     materials: list[Material] = dc_field(default_factory=list)
@@ -241,17 +228,6 @@ def _to_rgba_uint8(colors: np.ndarray) -> np.ndarray:
     if colors.shape[1] == 3:
         colors = np.concatenate([colors, np.full((len(colors), 1), 255, colors.dtype)], 1)
     return colors[:, :4]
-
-
-def _image_to_linear_premul(image) -> np.ndarray:
-    """PIL image (sRGB) -> (H, W, 4) float32 linear, premultiplied alpha, row 0 = top."""
-    if image.mode not in ("RGBA", "RGB", "L", "LA", "P", "PA"):
-        # 16-bit / float modes: go through 8-bit RGBA (sRGB-encoded data assumed)
-        image = image.convert("RGB")
-    arr = np.asarray(image.convert("RGBA"), dtype=np.uint8)
-    out = _rgba_uint8_to_linear(arr, srgb=True)
-    out[..., :3] *= out[..., 3:4]
-    return out
 
 
 def _is_placeholder_image(image) -> bool:
@@ -611,78 +587,6 @@ def _final_normals(part: _Part, mode: str, computed: np.ndarray, fn: np.ndarray)
     return out
 
 
-# ----------------------------------------------------------------------------- textures
-
-
-def _block_image(part: _Part, bake_factor: bool) -> np.ndarray:
-    img = _image_to_linear_premul(part.image)
-    return _apply_alpha_mode(img, part, bake_factor)
-
-
-def _apply_alpha_mode(img: np.ndarray, part: _Part, bake_factor: bool) -> np.ndarray:
-    """Bake the factor (optionally) and the glTF alpha mode into a premultiplied image."""
-    img = img.copy()
-    if bake_factor and part.factor is not None:
-        f = part.factor
-        img[..., :3] *= f[:3] * f[3]
-        img[..., 3] *= f[3]
-    if part.alpha_mode is not None and part.alpha_mode != "BLEND":
-        a = img[..., 3:4]
-        straight = np.divide(img[..., :3], a, out=np.zeros_like(img[..., :3]), where=a > 0)
-        if part.alpha_mode == "MASK":
-            # alpha after the (possibly unbaked) factor decides the mask
-            fa = part.factor[3] if (part.factor is not None and not bake_factor) else 1.0
-            new_a = (a * fa >= part.alpha_cutoff).astype(np.float32)
-        else:  # OPAQUE (or unknown): ignore alpha
-            new_a = np.ones_like(a)
-        img[..., :3] = straight * new_a
-        img[..., 3:4] = new_a
-    return img
-
-
-def _merge_visuals(parts: list[_Part]):
-    """-> (uvs, base_texture, base_color, extra_colors) for the concatenated parts.
-
-    uvs: the parts' own UVs where every part has them; base_texture: the one texture
-    every part uses with one factor, else None (the frame pass draws each material with
-    its own textures: `MeshData.materials`, `textures`, `uv0`); base_color: the one
-    factor the parts share; extra_colors: per-part (n_i, 4) colour multipliers when
-    factors had to go into vertex colours (no texture anywhere, factors differ), else
-    None.
-    """
-
-    def fkey(p):
-        return None if p.factor is None else tuple(np.round(p.factor, 6).tolist())
-
-    factors = {fkey(p) for p in parts}
-    factors_w = {fk if fk is not None else (1.0, 1.0, 1.0, 1.0) for fk in factors}
-    one_factor = len(factors_w) == 1
-    common = None
-    if one_factor and factors != {None}:
-        common = np.array(next(iter(factors_w)), dtype=np.float32)
-    uvs = (
-        np.concatenate([p.uv for p in parts]).astype(np.float32)
-        if all(p.uv is not None for p in parts)
-        else None
-    )
-    textured = [p for p in parts if p.image is not None]
-    if not textured:
-        if one_factor:
-            return uvs, None, common, None
-        extra = [
-            np.tile(
-                p.factor if p.factor is not None else np.ones(4, np.float32), (len(p.positions), 1)
-            )
-            for p in parts
-        ]
-        return uvs, None, None, extra
-    keys = {_image_key(p.image) for p in textured}
-    if len(keys) == 1 and len(textured) == len(parts) and one_factor:
-        # one texture for everything: keep UVs (REPEAT sampling) and the factor
-        return uvs, _block_image(textured[0], bake_factor=False), common, None
-    return uvs, None, common, None
-
-
 # ----------------------------------------------------------------------------- loader
 
 
@@ -819,25 +723,17 @@ def load_mesh(
         meta, raw = vrm_io.meta(doc, vrm_version)
         info = vrm_io.VrmInfo(vrm_version, meta, raw)
 
-    uvs, tex, base_color, extra = _merge_visuals(parts)
     colors = None
-    if any(p.colors is not None for p in parts) or extra is not None:
-        cl = []
-        for i, p in enumerate(parts):
-            c = p.colors if p.colors is not None else np.ones((len(p.positions), 4), np.float32)
-            if extra is not None:
-                c = c * extra[i]
-            cl.append(c)
-        colors = np.concatenate(cl).astype(np.float32)
+    if any(p.colors is not None for p in parts):
+        colors = np.concatenate(
+            [p.colors if p.colors is not None else np.ones((len(p.positions), 4)) for p in parts]
+        ).astype(np.float32)
 
     return MeshData(
         positions=positions,
         normals=nrm,
         faces=faces,
         colors=colors,
-        uvs=uvs,
-        base_texture=tex,
-        base_color=base_color,
         groups=groups,
         source=str(path),
         materials=list(mats.materials),
