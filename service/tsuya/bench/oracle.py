@@ -13,9 +13,9 @@ Start-up: the choice on a cache miss (the pilot measures), a hit in a fresh proc
 the package's source digest and the scene's hashed for the key) and a hit again in the
 same process (warm), on Godette (or the demo avatar); and a job with an 8192 x 8192
 highlight texture at the defaults against the same job at a fixed setting, both through
-the batch in fresh processes, first frame only, BIG_ROUNDS rounds, each pair in the other order than the last (reading
-the 8192² PNG alone varies by seconds from one process to the next): medians, and the
-median of the rounds' differences.
+the batch in fresh processes, first frame only, BIG_ROUNDS rounds, each pair in the
+other order than the last (reading the 8192² PNG alone varies by seconds from one process
+to the next): medians, and the median of the rounds' differences.
 """
 
 from __future__ import annotations
@@ -268,12 +268,6 @@ def startup(bench) -> dict[str, Any]:
     return out
 
 
-def _added(start: dict) -> float:
-    """What the defaults add to the 8192² texture's start-up (a report of an older run:
-    the difference of its single round)."""
-    return start.get("big_added_s", start["big_auto_s"] - start["big_fixed_s"])
-
-
 def markdown(rows: list[dict], start: dict | None) -> list[str]:
     """The report's sections: auto against the oracle per sample job, and start-up."""
     L: list[str] = []
@@ -325,15 +319,15 @@ def markdown(rows: list[dict], start: dict | None) -> list[str]:
             f"**{start['hit_cold_s'] * 1e3:.0f} ms** (target ≤ 400), again in that process "
             f"**{start['hit_warm_s'] * 1e3:.0f} ms** (target ≤ 150). An 8192² highlight "
             f"texture (the head turntable, first frame, fresh processes, cache off, "
-            f"{len(start.get('big_rounds', [0]))} interleaved round(s), medians): at the "
-            f"defaults ({start.get('big_auto_setting', 'their choice')}) "
-            f"{start['big_auto_s']:.1f} s, at direct SSAA 4 fixed "
-            f"{start['big_fixed_s']:.1f} s: {_added(start):+.1f} s (rounds: "
-            f"{', '.join(f'{x:+.1f}' for x in start.get('big_rounds', []))}: reading the "
+            f"{len(start['big_rounds'])} rounds alternating which runs first, medians): at "
+            f"the defaults ({start['big_auto_setting']}) {start['big_auto_s']:.1f} s, at "
+            f"direct SSAA 4 fixed {start['big_fixed_s']:.1f} s: "
+            f"{start['big_added_s']:+.1f} s (rounds: "
+            f"{', '.join(f'{x:+.1f}' for x in start['big_rounds'])}: reading the "
             f"8192² PNG varies by seconds from process to process); the choice itself, "
             f"timed in the process (the pilot's record, less the textures' upload it hands "
             f"to the renderer, which the fixed setting pays too): **"
-            f"{start.get('big_choice_s', float('nan')):.1f} s** (target ≤ 2 s).",
+            f"{start['big_choice_s']:.1f} s** (target ≤ 2 s).",
             "",
         ]
     return L

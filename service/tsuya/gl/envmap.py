@@ -224,12 +224,13 @@ class LayerEnv:
         footprint: tuple[float, float],
         bg_scale: float,
         bg_color: tuple[float, float, float, float] | None = None,
+        upload_s: float = 0.0,
     ):
         self.hl_tex, self.bg_tex = hl_tex, bg_tex
         self.footprint = footprint
         self.bg_scale = bg_scale
         self.bg_color = bg_color
-        self.upload_s = 0.0
+        self.upload_s = upload_s
 
     @property
     def turnable(self) -> bool:

@@ -154,7 +154,7 @@ class FrameRenderer:
         self.ctx, self.programs = ctx, programs
         self._shared_envs = envs
         self._own_envs = own_envs
-        self._shared_cubes = cubes
+        self._own_cubes = cubes is None  # else the cubes' owner releases them
         self.scene, self.settings = scene, settings
         self.shading = scene.shading
         self.origin = np.asarray(scene.fit.target, dtype=np.float64)
@@ -176,7 +176,6 @@ class FrameRenderer:
             self._upload_mesh()
             self._make_targets()
             if settings.mode == "cube" and self.layers:
-                assert settings.face_size is not None  # cube settings have a face size
                 key = cube_key(settings, len(self.layers), self.variant.shaped)
                 self.cubes = (cubes or {}).get(key)
                 if self.cubes is None:
@@ -235,9 +234,8 @@ class FrameRenderer:
             hl_tex.release()
             raise
         color = tuple(h.background.color) if sl.background is None else None
-        env = LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color)
-        env.upload_s = time.perf_counter() - t0
-        return env
+        took = time.perf_counter() - t0
+        return LayerEnv(hl_tex, bg_tex, tuple(h.footprint), h.background.intensity, color, took)
 
     def _make_programs(self) -> None:
         """The frame pass's programs: one per face-mask class of the draws where layers
@@ -758,7 +756,7 @@ class FrameRenderer:
             if id(env) not in shared:
                 env.release()
         self.layers = []
-        if self.cubes is not None and self.cubes not in (self._shared_cubes or {}).values():
+        if self.cubes is not None and self._own_cubes:
             self.cubes.release()
         self.cubes = None
         for obj in reversed([*self._objs, *self._shade_objs]):

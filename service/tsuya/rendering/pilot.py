@@ -135,8 +135,9 @@ def choose(scene: Scene, engine: Engine, envs: dict[int, LayerEnv] | None = None
             with engine.current():
                 for builder in cubes.values():
                     builder.release()
-                for env in [] if keep else envs.values():
-                    env.release()
+                if not keep:
+                    for env in envs.values():
+                        env.release()
         if record is None:  # no highlight shows in the pilot frames: the model's choice
             return choose_settings(scene, model_frames(scene.job, scene))
         record["pilot"]["seconds"] = _since(t0)
